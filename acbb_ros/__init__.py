@@ -1,0 +1,1 @@
+"""acbb_ros: quasi-static angular-contact-ball-bearing model with a localized outer-raceway defect."""

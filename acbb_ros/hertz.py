@@ -1,0 +1,121 @@
+"""Hertz point contact of a ball on a raceway: Q = K * delta**1.5 (spec section 5).
+
+K depends on the contact angle through gamma = D cos(alpha) / Dm. The solver
+needs K and dK/dalpha at every ball and every Newton iteration, so each route
+is sampled once per bearing and stored as a Chebyshev series in c = cos(alpha):
+evaluating it is a few multiply-adds, works on complex arguments (the solver
+differentiates by complex step) and matches the route it was fitted to within
+1e-12 relative.
+"""
+
+import math
+
+import numpy as np
+from numpy.polynomial import chebyshev
+from scipy.optimize import brentq
+from scipy.special import ellipe, ellipk
+
+# Bracket for the ellipticity kappa = a/b: just above a circle to a very
+# slender ellipse; ball-bearing contacts lie between about 5 and 12.
+_KAPPA_BRACKET = (1 + 1e-9, 200.0)
+# Degree of the K(cos alpha) tables: K is smooth in cos alpha; degree 10
+# reproduces the sampled route to 1e-14 relative on cos alpha in [0.05, 1]
+# (tested), and a low degree keeps the solver's inner loop short.
+_TABLE_DEGREE = 10
+
+
+def curvatures(ball_diameter, pitch_diameter, groove_radius, cos_alpha, race):
+    """Curvature sum and difference of a ball on the inner or outer race.
+
+    Returns (sum_rho [1/m], f_rho [-], r_x [m], r_y [m]): the curvature sum,
+    the curvature difference F(rho), and the effective radii in the rolling
+    and transverse directions.
+    """
+    d = ball_diameter
+    gamma = d * cos_alpha / pitch_diameter
+    if race == 'inner':
+        rho_race_rolling = (2 / d) * gamma / (1 - gamma)
+    elif race == 'outer':
+        rho_race_rolling = -(2 / d) * gamma / (1 + gamma)
+    else:
+        raise ValueError(f'race must be inner or outer, got {race!r}')
+    rho_race_transverse = -1 / groove_radius
+    sum_rho = 4 / d + rho_race_rolling + rho_race_transverse
+    f_rho = (rho_race_rolling - rho_race_transverse) / sum_rho
+    r_x = 1 / (2 / d + rho_race_rolling)
+    r_y = 1 / (2 / d + rho_race_transverse)
+    return sum_rho, f_rho, r_x, r_y
+
+
+def _curvature_difference(kappa):
+    m = 1 - 1 / kappa ** 2
+    e, k = ellipe(m), ellipk(m)
+    return ((kappa ** 2 + 1) * e - 2 * k) / ((kappa ** 2 - 1) * e)
+
+
+def ellipticity(f_rho):
+    """kappa = a/b solving F(rho) = [(k^2+1)E(m) - 2K(m)] / [(k^2-1)E(m)], m = 1 - 1/k^2."""
+    return brentq(lambda kappa: _curvature_difference(kappa) - f_rho, *_KAPPA_BRACKET, xtol=1e-14, rtol=1e-15)
+
+
+def dimensionless_deflection(kappa):
+    """delta* = (2K(m)/pi) * [pi / (2 kappa^2 E(m))]^(1/3)."""
+    m = 1 - 1 / kappa ** 2
+    return (2 * ellipk(m) / math.pi) * (math.pi / (2 * kappa ** 2 * ellipe(m))) ** (1 / 3)
+
+
+def contact_constant(sum_rho, f_rho, r_x, r_y, elastic_modulus, poisson_ratio, route='exact'):
+    """Load-deflection constant K [N/m^1.5] of one steel-on-steel contact."""
+    eta = 2 * (1 - poisson_ratio ** 2) / elastic_modulus   # sum of (1-nu^2)/E of the two bodies [1/Pa]
+    if route == 'exact':
+        delta_star = dimensionless_deflection(ellipticity(f_rho))
+        return (4 * math.sqrt(2) / (3 * eta)) * sum_rho ** -0.5 * delta_star ** -1.5
+    ratio = r_y / r_x
+    if route == 'brewe_hamrock_1977':
+        k = 1.0339 * ratio ** 0.6360
+        e = 1.0003 + 0.5968 / ratio
+        f = 1.5277 + 0.6023 * math.log(ratio)
+    elif route == 'hamrock_brewe_1983':
+        k = ratio ** (2 / math.pi)
+        e = 1 + (math.pi / 2 - 1) / ratio
+        f = math.pi / 2 + (math.pi / 2 - 1) * math.log(ratio)
+    else:
+        raise ValueError(f'unknown Hertz route {route!r}')
+    e_prime = 2 / eta
+    radius = 1 / sum_rho
+    return math.pi * k * e_prime * math.sqrt(2 * e * radius / 9) / f ** 1.5
+
+
+def constant_at(bearing, race, cos_alpha, route='exact'):
+    """K [N/m^1.5] of the inner or outer contact of ``bearing`` at one angle."""
+    groove = bearing.inner_groove_radius if race == 'inner' else bearing.outer_groove_radius
+    geometry = curvatures(bearing.ball_diameter, bearing.pitch_diameter, groove, cos_alpha, race)
+    return contact_constant(*geometry, bearing.elastic_modulus, bearing.poisson_ratio, route)
+
+
+class ContactStiffnessTable:
+    """K(cos alpha) of one contact as a Chebyshev series on cos alpha in [0, 1]."""
+
+    def __init__(self, bearing, race, route='exact'):
+        nodes = chebyshev.chebpts2(_TABLE_DEGREE + 1)          # in [-1, 1], endpoints included
+        cos_alpha = (nodes + 1) / 2
+        values = np.array([constant_at(bearing, race, c, route) for c in cos_alpha])
+        self.scale = float(values.mean())
+        # Fitted in the Chebyshev basis (well conditioned), evaluated as a
+        # power series in t = 2c - 1 by Horner's rule (fewest array operations).
+        self._power = chebyshev.cheb2poly(chebyshev.chebfit(nodes, values / self.scale, _TABLE_DEGREE))[::-1]
+        self.race = race
+        self.route = route
+
+    def __call__(self, cos_alpha):
+        """K [N/m^1.5]; real or complex ``cos_alpha`` of any shape."""
+        t = 2 * cos_alpha - 1
+        result = self._power[0]
+        for coefficient in self._power[1:]:
+            result = result * t + coefficient
+        return self.scale * result
+
+
+def series_constant(k_inner, k_outer):
+    """Kn of the inner and outer contacts in series: (Ki^-2/3 + Ko^-2/3)^-3/2."""
+    return (k_inner ** (-2 / 3) + k_outer ** (-2 / 3)) ** -1.5

@@ -1,0 +1,71 @@
+"""Ball kinematics under outer-raceway control and the defect frequencies (spec 6).
+
+The functions take cosines and sines of the contact angles rather than the
+angles, because that is what the solver's unknowns give directly, and they are
+written with plain arithmetic so that complex arguments pass through unchanged
+(the solver differentiates them by complex step).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def outer_control_speeds(cos_inner, sin_inner, cos_outer, sin_outer, diameter_ratio):
+    """Speed ratios of a ball under outer-raceway control.
+
+    Parameters: the contact-angle cosines and sines, and gamma' = D/Dm.
+    Returns (orbit, spin, sin_pitch):
+      orbit     = omega_m / omega, orbital (cage) speed of the ball over ring speed;
+      spin      = omega_R / omega, spin about the ball's own axis (negative);
+      sin_pitch = sin(beta), beta the pitch angle of the spin axis.
+    """
+    g = diameter_ratio
+    tan_pitch = sin_outer / (cos_outer + g)
+    cos_pitch = 1 / np.sqrt(1 + tan_pitch ** 2)
+    orbit = (1 - g * cos_inner) / (1 + cos_inner * cos_outer + sin_inner * sin_outer)
+    spin = -1 / (((cos_outer + tan_pitch * sin_outer) / (1 + g * cos_outer)
+                  + (cos_inner + tan_pitch * sin_inner) / (1 - g * cos_inner)) * g * cos_pitch)
+    return orbit, spin, tan_pitch * cos_pitch
+
+
+@dataclass(frozen=True)
+class DefectFrequencies:
+    """Characteristic defect frequencies [Hz] at one operating point."""
+
+    ftf: float    #: fundamental train (cage) frequency
+    bpfo: float   #: ball pass frequency, outer race
+    bpfi: float   #: ball pass frequency, inner race
+    bsf: float    #: ball spin frequency
+    contact_angle: float  #: the contact angle they were computed with [rad]
+
+    def as_dict(self):
+        return {'ftf': self.ftf, 'bpfo': self.bpfo, 'bpfi': self.bpfi, 'bsf': self.bsf}
+
+    def as_tuple(self):
+        return (self.ftf, self.bpfo, self.bpfi, self.bsf)
+
+
+def defect_frequencies(bearing, shaft_speed, contact_angle):
+    """FTF, BPFO, BPFI, BSF for a shaft speed [rad/s] and contact angle [rad].
+
+    The outer ring is fixed; frequencies are magnitudes (direction-free).
+    ``contact_angle`` may be an array; the fields then are arrays too.
+    """
+    fr = abs(shaft_speed) / (2 * np.pi)
+    gamma = bearing.ball_diameter * np.cos(contact_angle) / bearing.pitch_diameter
+    n = bearing.ball_count
+    scalar = float if np.ndim(contact_angle) == 0 else np.asarray
+    return DefectFrequencies(
+        ftf=scalar(fr / 2 * (1 - gamma)),
+        bpfo=scalar(n * fr / 2 * (1 - gamma)),
+        bpfi=scalar(n * fr / 2 * (1 + gamma)),
+        bsf=scalar(bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr * (1 - gamma ** 2)),
+        contact_angle=scalar(contact_angle),
+    )
+
+
+def nominal_cage_speed(bearing, shaft_speed):
+    """omega_c = (omega/2)(1 - D cos(alpha0)/Dm) [rad/s]: places the balls (spec 3)."""
+    return shaft_speed / 2 * (1 - bearing.ball_diameter * np.cos(bearing.free_contact_angle)
+                              / bearing.pitch_diameter)

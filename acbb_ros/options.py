@@ -1,0 +1,103 @@
+"""Named modelling choices (model-spec.md section 12), each with its default.
+
+Every result carries the options it was computed with, so that a number can
+always be traced back to the choices behind it.
+"""
+
+from dataclasses import asdict, dataclass, fields, replace
+
+from .errors import ConfigError
+
+GYRO_SIGNS = (1, 0, -1)
+HERTZ_ROUTES = ('exact', 'brewe_hamrock_1977', 'hamrock_brewe_1983')
+DROP_LAWS = ('flat_sagitta', 'concave_exact', 'curvature_gap')
+DROP_DIRECTIONS = ('radial', 'contact_normal')
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """Modelling options; the defaults are those of model-spec.md section 12.
+
+    gyro_sign
+        Direction of the gyroscopic friction at the outer contact (spec 4):
+        +1 the derived form (default), 0 no gyroscopic moment, -1 the
+        opposite friction direction some public codes use.
+    include_zp
+        Keep the axial offset zp of the inner-groove-centre locus (spec 2/3,
+        default True). Harris drops it (False).
+    hertz
+        Hertz load-deflection constant (spec 5): 'exact' elliptic integrals
+        (default), or the closed forms 'brewe_hamrock_1977' /
+        'hamrock_brewe_1983'. Always evaluated at the current contact angle.
+    drop_law
+        Defect drop law (spec 10): 'flat_sagitta' (default),
+        'concave_exact', 'curvature_gap'.
+    drop_direction
+        How the drop h moves the outer groove centre (spec 3): 'radial'
+        (default, as the paper says) or along the nominal 'contact_normal'.
+
+    Fixed, not options: outer-raceway control throughout (spec 12.7); ball
+    placement at the nominal cage speed (spec 12.6); quasi-static (12.8).
+    """
+
+    gyro_sign: int = 1
+    include_zp: bool = True
+    hertz: str = 'exact'
+    drop_law: str = 'flat_sagitta'
+    drop_direction: str = 'radial'
+
+    def __post_init__(self):
+        _check_choice('gyro_sign', self.gyro_sign, GYRO_SIGNS)
+        if not isinstance(self.include_zp, bool):
+            raise ConfigError('include_zp', f'must be true or false, got {self.include_zp!r}')
+        _check_choice('hertz', self.hertz, HERTZ_ROUTES)
+        _check_choice('drop_law', self.drop_law, DROP_LAWS)
+        _check_choice('drop_direction', self.drop_direction, DROP_DIRECTIONS)
+
+    def as_dict(self):
+        return asdict(self)
+
+    def with_overrides(self, overrides):
+        """Return a copy with ``{name: value}`` applied; values may be strings."""
+        known = {f.name: f.type for f in fields(self)}
+        parsed = {}
+        for key, value in overrides.items():
+            if key not in known:
+                raise ConfigError(key, f'unknown model option (known: {", ".join(known)})')
+            parsed[key] = _parse_option(key, value)
+        return replace(self, **parsed)
+
+
+def _check_choice(key, value, choices):
+    if isinstance(value, bool) or value not in choices:
+        raise ConfigError(key, f'must be one of {", ".join(map(str, choices))}, got {value!r}')
+
+
+def _parse_option(key, value):
+    if not isinstance(value, str):
+        return value
+    text = value.strip()
+    if key == 'gyro_sign':
+        try:
+            return int(text)
+        except ValueError:
+            raise ConfigError(key, f'must be one of 1, 0, -1, got {value!r}') from None
+    if key == 'include_zp':
+        lowered = text.lower()
+        if lowered in ('true', '1', 'yes', 'on'):
+            return True
+        if lowered in ('false', '0', 'no', 'off'):
+            return False
+        raise ConfigError(key, f'must be true or false, got {value!r}')
+    return text
+
+
+def parse_option_assignments(assignments):
+    """Turn ``['gyro_sign=0', 'hertz=exact']`` into a dict, naming bad items."""
+    result = {}
+    for item in assignments or ():
+        key, sep, value = item.partition('=')
+        if not sep or not key.strip():
+            raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
+        result[key.strip()] = value
+    return result
