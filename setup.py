@@ -1,0 +1,81 @@
+"""Build script of acbb_ros (ament_python; also plain ``pip install .``).
+
+Configuration files
+-------------------
+``config/`` (bearings/*.yaml, defects/*.yaml, *.yaml at its top) is shipped
+twice, from the one source folder:
+
+* as ROS ``data_files`` under ``share/acbb_ros/config/`` -- where ``colcon``
+  users and ``ament_index_python.get_package_share_directory`` expect them;
+* as package data of the data-only package ``acbb_ros.bundled_config``, which
+  ``package_dir`` maps onto ``config/`` (no copy, no move). The files then
+  sit inside the wheel at ``acbb_ros/bundled_config/...``, beside the code,
+  so ``acbb_ros.paths.config_dir()`` finds them after a non-editable
+  ``pip install .`` under any install scheme, without ``AMENT_PREFIX_PATH``.
+  (Not ``acbb_ros/config``: that name belongs to the ``acbb_ros.config``
+  module.) From a source checkout ``config_dir()`` uses ``<repo>/config``.
+
+Both lists come from one walk of ``config/``, so a new YAML or subfolder is
+picked up without editing this file. Note that setuptools reuses ``build/``:
+``tools/setup-env`` deletes it before each build so a removed file cannot
+linger in the wheel.
+"""
+
+import os
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'acbb_ros'
+config_package = package_name + '.bundled_config'
+config_source = 'config'
+
+
+def config_tree():
+    """Map each folder under config/ (relative, '' for the top) to its YAMLs."""
+    tree = {}
+    for folder, _subfolders, _files in os.walk(config_source):
+        relative = os.path.relpath(folder, config_source)
+        relative = '' if relative == '.' else relative
+        yamls = sorted(glob(os.path.join(folder, '*.yaml')))
+        if yamls:
+            tree[relative] = yamls
+    return dict(sorted(tree.items()))
+
+
+tree = config_tree()
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name]
+    + find_packages(include=[package_name + '.*'])
+    + [config_package],
+    package_dir={config_package: config_source},
+    package_data={
+        config_package: [os.path.join(relative, '*.yaml') for relative in tree],
+    },
+    data_files=[
+        ('share/ament_index/resource_index/packages',
+            ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ] + [
+        (os.path.join('share', package_name, 'config', relative).rstrip('/'),
+            files)
+        for relative, files in tree.items()
+    ],
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='acbb maintainers',
+    maintainer_email='acbb-maintainers@example.com',
+    description='Angular-contact ball bearing monitoring for ROS 2 Jazzy.',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest']},
+    entry_points={
+        'console_scripts': [
+            'acbb = acbb_ros.cli:main',
+            'bearing_monitor = acbb_ros.node:main',
+            'bearing_rig = acbb_ros.rig:main',
+        ],
+    },
+)

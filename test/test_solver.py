@@ -1,0 +1,282 @@
+"""The quasi-static solver against model-spec.md section 11 (C2-C5) and invariants."""
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.optimize import brentq
+
+from acbb_ros import hertz
+from acbb_ros.bearing import bearing_from_mapping, load_bearing
+from acbb_ros.options import ModelOptions
+from acbb_ros.solver import BearingModel, Load
+
+RPM = 2 * math.pi / 60
+PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)   # paper section 4 operating point for b218
+
+
+def thrust_closed_form(bearing, axial_force):
+    """Harris' pure-thrust solution at n = 0 (spec C2), K at the current angle.
+
+    Returns contact angle [rad], ball load [N], axial displacement [m].
+    """
+    n, a0, alpha0 = bearing.ball_count, bearing.groove_centre_distance, bearing.free_contact_angle
+
+    def series(alpha):
+        c = math.cos(alpha)
+        return hertz.series_constant(hertz.constant_at(bearing, 'inner', c), hertz.constant_at(bearing, 'outer', c))
+
+    def balance(alpha):
+        return axial_force / (n * series(alpha) * a0 ** 1.5) - math.sin(alpha) * (
+            math.cos(alpha0) / math.cos(alpha) - 1) ** 1.5
+
+    alpha = brentq(balance, alpha0 + 1e-9, math.radians(89), xtol=1e-15, rtol=1e-15)
+    ball_load = axial_force / (n * math.sin(alpha))
+    delta_z = a0 * math.cos(alpha0) * math.tan(alpha) - a0 * math.sin(alpha0)
+    return alpha, ball_load, delta_z
+
+
+# model-spec C2 tables: Fz [N], alpha [deg], Q [N], delta_z [mm], Kzz [N/mm].
+FAG_TABLE = [(500, 25.650, 60.8, 0.007304, 105518), (1000, 26.014, 120.0, 0.011417, 136954),
+             (2000, 26.565, 235.4, 0.017711, 180239), (3000, 27.006, 347.7, 0.022790, 213377),
+             (4000, 27.385, 457.7, 0.027186, 241534), (5000, 27.722, 565.7, 0.031122, 266595)]
+B218_TABLE = [(4450, 40.614, 427.3, 0.01456, 4.651e5), (8900, 40.962, 848.5, 0.02292, 5.955e5),
+              (17800, 41.495, 1679.1, 0.03593, 7.686e5), (22250, 41.720, 2089.6, 0.04147, 8.361e5)]
+
+
+@pytest.mark.parametrize('name, row', [('fag_b7014ac', r) for r in FAG_TABLE] + [('b218', r) for r in B218_TABLE])
+def test_pure_thrust_matches_spec_table(name, row):
+    fz, alpha_deg, ball_load, delta_mm, kzz = row
+    model = BearingModel(load_bearing(name))
+    s = model.solve(Load(fz=fz), 0.0)
+    assert s.converged
+    # The tables print 3 decimals of a degree, 4-5 figures elsewhere: compare at the printed precision.
+    assert np.degrees(s.contact_angle_inner) == pytest.approx(alpha_deg, abs=6e-4)
+    assert s.force_inner == pytest.approx(ball_load, abs=0.06)
+    assert s.displacement[2] * 1e3 == pytest.approx(delta_mm, rel=5e-4)
+    assert s.stiffness[2, 2] / 1e3 == pytest.approx(kzz, rel=5e-4)
+
+
+@pytest.mark.parametrize('name', ['fag_b7014ac', 'b218', 'rpf7039'])
+@pytest.mark.parametrize('fz', [300.0, 2000.0, 20000.0])
+def test_pure_thrust_closed_form_to_1e6(name, fz):
+    bearing = load_bearing(name)
+    alpha, ball_load, delta_z = thrust_closed_form(bearing, fz)
+    s = BearingModel(bearing).solve(Load(fz=fz), 0.0)
+    assert s.converged
+    # C2: the full 5-DOF model reproduces the closed form to 1e-6 relative.
+    assert s.contact_angle_inner == pytest.approx(np.full(bearing.ball_count, alpha), rel=1e-6)
+    assert s.contact_angle_outer == pytest.approx(np.full(bearing.ball_count, alpha), rel=1e-6)
+    assert s.force_inner == pytest.approx(np.full(bearing.ball_count, ball_load), rel=1e-6)
+    assert s.displacement[2] == pytest.approx(delta_z, rel=1e-6)
+    # Kzz = dFz/d(delta_z) of the closed form, by a central difference of +-0.1 % in load
+    # (truncation ~1e-7 relative for this smooth curve).
+    _, _, z_up = thrust_closed_form(bearing, fz * 1.001)
+    _, _, z_dn = thrust_closed_form(bearing, fz * 0.999)
+    assert s.stiffness[2, 2] == pytest.approx(0.002 * fz / (z_up - z_dn), rel=1e-6)
+
+
+def test_pure_axial_invariants_at_speed():
+    """C5: pure axial load gives Kxx = Kyy, Ktx = Kty, no radial shift or tilt, equal balls."""
+    model = BearingModel(load_bearing('b218'))
+    s = model.solve(Load(fz=5000.0), 6000 * RPM, cage_angle=0.123)
+    assert s.converged
+    k = s.stiffness
+    scale = np.abs(k).max()
+    # Symmetric state: differences are rounding in sums of 16 terms (1e-10 of the largest entry).
+    assert abs(k[0, 0] - k[1, 1]) < 1e-10 * scale
+    assert abs(k[3, 3] - k[4, 4]) < 1e-10 * scale
+    assert np.abs(s.displacement[[0, 1]]).max() < 1e-14        # [m]: exactly symmetric up to rounding
+    assert np.abs(s.displacement[[3, 4]]).max() < 1e-12        # [rad]
+    for values in (s.force_inner, s.force_outer, s.contact_angle_inner, s.contact_angle_outer):
+        assert np.ptp(values) < 1e-9 * np.abs(values).max()
+    # Sum Qi sin(ai) = Fz to 1e-8 relative (C5).
+    assert np.sum(s.force_inner * np.sin(s.contact_angle_inner)) == pytest.approx(5000.0, rel=1e-8)
+
+
+def test_speed_trends():
+    """C3: with speed the inner angle rises, the outer falls; equal at n = 0; the gap shrinks with Fz."""
+    model = BearingModel(load_bearing('b218'))
+    gaps = []
+    for fz in (2000.0, 8000.0, 20000.0):
+        still = model.solve(Load(fz=fz), 0.0)
+        fast = model.solve(Load(fz=fz), 10000 * RPM)
+        assert still.converged and fast.converged
+        np.testing.assert_allclose(still.contact_angle_inner, still.contact_angle_outer, rtol=1e-9)
+        np.testing.assert_allclose(still.force_inner, still.force_outer, rtol=1e-9)
+        assert (fast.contact_angle_inner > still.contact_angle_inner).all()
+        assert (fast.contact_angle_outer < still.contact_angle_outer).all()
+        assert (fast.force_outer > fast.force_inner).all()     # the outer race also carries F_c
+        gaps.append(np.mean(fast.contact_angle_inner - fast.contact_angle_outer))
+    assert gaps[0] > gaps[1] > gaps[2]
+
+
+def _finite_difference_stiffness(model, solution):
+    # Steps of 1e-10 m and 1e-9 rad: ~1e-5 of the deflections, so truncation
+    # (~1e-10 relative) and rounding (~1e-16/1e-5 relative... ~1e-9) are both small.
+    steps = np.array([1e-10, 1e-10, 1e-10, 1e-9, 1e-9])
+    k = np.zeros((5, 5))
+    for j, step in enumerate(steps):
+        plus, minus = solution.displacement.copy(), solution.displacement.copy()
+        plus[j] += step
+        minus[j] -= step
+        r_plus = model.reaction(plus, solution.speed, solution.cage_angle, solution.ball_state)
+        r_minus = model.reaction(minus, solution.speed, solution.cage_angle, solution.ball_state)
+        assert r_plus[2] and r_minus[2]
+        k[:, j] = (r_plus[0] - r_minus[0]) / (2 * step)
+    return k
+
+
+@pytest.mark.parametrize('rpm', [0, 2000, 10000])
+@pytest.mark.parametrize('options', [ModelOptions(), ModelOptions(gyro_sign=-1, include_zp=False),
+                                     ModelOptions(hertz='hamrock_brewe_1983')])
+def test_implicit_stiffness_equals_finite_differences(rpm, options):
+    """C4: K from the condensed Newton matrix = central differences of F(u), to 1e-6."""
+    model = BearingModel(load_bearing('b218'), options=options)
+    s = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0, mx=1.0, my=1.0), rpm * RPM, cage_angle=0.05)
+    assert s.converged
+    k_fd = _finite_difference_stiffness(model, s)
+    assert np.abs(s.stiffness - k_fd).max() < 1e-6 * np.abs(s.stiffness).max()
+    if rpm == 0:
+        # C4: symmetric at n = 0 to 1e-5 of its norm (K_Hertz depends on the angle, so not exactly).
+        assert np.linalg.norm(s.stiffness - s.stiffness.T) < 1e-5 * np.linalg.norm(s.stiffness)
+
+
+def test_moment_sign_convention():
+    """Spec 1: Mx = My > 0 with Fx = Fy > 0 gives Kxx > Kyy and Ktyty > Ktxtx; flipping M swaps them."""
+    model = BearingModel(load_bearing('rpf7039'))
+    plus = model.solve(Load(fx=500.0, fy=500.0, fz=2000.0, mx=1.0, my=1.0), 0.0)
+    minus = model.solve(Load(fx=500.0, fy=500.0, fz=2000.0, mx=-1.0, my=-1.0), 0.0)
+    assert plus.converged and minus.converged
+    kp, km = np.diag(plus.stiffness), np.diag(minus.stiffness)
+    assert kp[0] > kp[1] and kp[4] > kp[3]
+    assert km[0] < km[1] and km[4] < km[3]
+
+
+def test_ring_balance_and_pitch_periodicity():
+    """C5: force and moment balance; a healthy bearing repeats after one ball pitch."""
+    bearing = load_bearing('b218')
+    model = BearingModel(bearing)
+    load = Load(fx=300.0, fy=-150.0, fz=1500.0, mx=2.0, my=-1.0)
+    first = model.solve(load, 2000 * RPM, cage_angle=0.1)
+    shifted = model.solve(load, 2000 * RPM, cage_angle=0.1 + 2 * math.pi / bearing.ball_count)
+    assert first.converged and shifted.converged
+    assert first.residual_norm < 1e-6
+    np.testing.assert_allclose(shifted.displacement, first.displacement, rtol=1e-7, atol=1e-13)
+    np.testing.assert_allclose(shifted.force_inner, np.roll(first.force_inner, -1), rtol=1e-7)
+    # Balance from the reported per-ball outputs: sum of ball forces = external load.
+    q, a, phi = first.force_inner, first.contact_angle_inner, first.azimuth
+    rp, zp = bearing.inner_groove_locus_radius, bearing.inner_groove_locus_offset
+    arm = q * (rp * np.sin(a) - zp * np.cos(a))
+    reaction = [np.sum(q * np.cos(a) * np.cos(phi)), np.sum(q * np.cos(a) * np.sin(phi)),
+                np.sum(q * np.sin(a)), np.sum(arm * np.sin(phi)), -np.sum(arm * np.cos(phi))]
+    # Reported forces are clipped at zero; an open contact carries < 1e-4 N in the solver.
+    np.testing.assert_allclose(reaction, load.vector, atol=1e-4)
+
+
+def test_gyroscopic_option_changes_axial_stiffness():
+    """Spec 4: at 2000 rpm under the paper's load the friction direction changes Kzz markedly."""
+    bearing = load_bearing('b218')
+    kzz = {}
+    for sign in (1, 0, -1):
+        s = BearingModel(bearing, options=ModelOptions(gyro_sign=sign)).solve(PAPER_LOAD, 2000 * RPM)
+        assert s.converged and s.options.gyro_sign == sign
+        kzz[sign] = s.stiffness[2, 2]
+    assert kzz[1] != kzz[0] != kzz[-1]
+    assert max(kzz.values()) / min(kzz.values()) > 1.2
+
+
+def test_paper_operating_point():
+    """Spec 7 note: b218 at 2000 rpm under the paper's load shifts ~78 um radially and tilts 1-2 mrad."""
+    s = BearingModel(load_bearing('b218')).solve(PAPER_LOAD, 2000 * RPM)
+    assert s.converged
+    assert s.displacement[0] * 1e3 == pytest.approx(0.078, abs=0.001)
+    assert s.displacement[1] * 1e3 == pytest.approx(0.078, abs=0.001)
+    assert 1e-3 < abs(s.displacement[3]) < 2e-3 and 1e-3 < abs(s.displacement[4]) < 2e-3
+
+
+def test_impossible_load_is_reported_not_raised():
+    """A pull on the ring (Fz < 0) cannot be carried by one ACBB row: not converged, no exception."""
+    s = BearingModel(load_bearing('b218')).solve(Load(fx=100.0, fz=-500.0), 2000 * RPM)
+    assert not s.converged
+    assert s.iterations > 0
+
+
+def test_warm_start_reproduces_cold_solution():
+    model = BearingModel(load_bearing('b218'))
+    cold = model.solve(PAPER_LOAD, 2000 * RPM, cage_angle=0.2)
+    warm = model.solve(PAPER_LOAD, 2000 * RPM, cage_angle=0.2, initial=cold)
+    assert warm.converged and warm.iterations <= 2
+    np.testing.assert_allclose(warm.displacement, cold.displacement, rtol=1e-9, atol=1e-15)
+
+
+def test_frequencies_at_free_angle():
+    """Spec 6: b218 at 2000 rpm with alpha0: FTF 14.401, BPFO 230.42, BPFI 302.91, BSF 92.20 Hz."""
+    from acbb_ros.kinematics import defect_frequencies
+    b = load_bearing('b218')
+    f = defect_frequencies(b, 2000 * RPM, b.free_contact_angle)
+    assert (f.ftf, f.bpfo, f.bpfi, f.bsf) == pytest.approx((14.401, 230.42, 302.91, 92.20), abs=0.006)
+
+
+def test_speed_sanity_limits():
+    """Spec 6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and omega_R/omega -> -Dm/(2D)."""
+    from acbb_ros.kinematics import outer_control_speeds
+    c, s = math.cos(0.6), math.sin(0.6)
+    g = 1e-7
+    orbit, spin, sin_pitch = outer_control_speeds(c, s, c, s, g)
+    assert orbit == pytest.approx(0.5, rel=1e-6)
+    assert spin == pytest.approx(-1 / (2 * g), rel=1e-6)
+    assert sin_pitch == pytest.approx(s, rel=1e-6)
+
+
+def test_core_does_not_import_ros():
+    code = ('import sys, acbb_ros.solver, acbb_ros.bearing, acbb_ros.defect, acbb_ros.kinematics, acbb_ros.hertz;'
+            'bad = [m for m in sys.modules if m.split(".")[0] in ("rclpy", "std_msgs", "geometry_msgs")];'
+            'print(bad); sys.exit(bool(bad))')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+# --- property tests over valid bearings and loads ---------------------------------
+bearings = st.builds(
+    # fill: fraction of the pitch circle occupied by balls (real bearings: 0.6-0.9).
+    lambda d, fill, dm_ratio, alpha, fi, fo: bearing_from_mapping({
+        'ball_diameter_mm': d, 'ball_count': max(3, int(fill * math.pi * dm_ratio)), 'pitch_diameter_mm': d * dm_ratio,
+        'free_contact_angle_deg': alpha, 'inner_groove_radius_mm': fi * d, 'outer_groove_radius_mm': fo * d,
+        'elastic_modulus_mpa': 2.08e5, 'poisson_ratio': 0.3, 'density_kg_m3': 7850.0}),
+    d=st.floats(5.0, 30.0), fill=st.floats(0.55, 0.85), dm_ratio=st.floats(4.5, 8.0), alpha=st.floats(15.0, 40.0),
+    fi=st.floats(0.51, 0.56), fo=st.floats(0.51, 0.56))
+
+
+@settings(max_examples=25, deadline=None)
+@given(bearing=bearings, axial=st.floats(200.0, 5000.0), radial=st.floats(0.0, 0.5),
+       direction=st.floats(0.0, 2 * math.pi), cage=st.floats(0.0, 2 * math.pi))
+def test_properties_at_rest(bearing, axial, radial, direction, cage):
+    """At n = 0: balance, K symmetric positive definite, K = finite differences, over bearings and loads."""
+    fr = radial * axial
+    load = Load(fx=fr * math.cos(direction), fy=fr * math.sin(direction), fz=axial)
+    model = BearingModel(bearing)
+    s = model.solve(load, 0.0, cage_angle=cage)
+    assert s.converged
+    assert s.residual_norm < 1e-5
+    k = s.stiffness
+    # Symmetric up to the small non-conservative part that K_Hertz's dependence on
+    # the current contact angle adds (spec 5 [FLAG]): ~1e-6 for the paper's cases
+    # (checked to 1e-5 in the C4 test), up to ~1e-5 for a small, heavily radially
+    # loaded bearing drawn here.
+    assert np.linalg.norm(k - k.T) < 1e-4 * np.linalg.norm(k)
+    # Positive definite in the scaled sense (translations in um, tilts in mrad).
+    scale = np.array([1e-6, 1e-6, 1e-6, 1e-3, 1e-3])
+    assert np.linalg.eigvalsh((k + k.T) / 2 * np.outer(scale, scale)).min() > 0
+    assert np.abs(k - _finite_difference_stiffness(model, s)).max() < 1e-6 * np.abs(k).max()
+
+
+@settings(max_examples=15, deadline=None)
+@given(bearing=bearings, axial=st.floats(500.0, 5000.0), rpm=st.floats(500.0, 8000.0))
+def test_pure_thrust_at_speed_is_balanced(bearing, axial, rpm):
+    s = BearingModel(bearing).solve(Load(fz=axial), rpm * RPM)
+    assert s.converged
+    assert np.sum(s.force_inner * np.sin(s.contact_angle_inner)) == pytest.approx(axial, rel=1e-8)
