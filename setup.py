@@ -73,7 +73,7 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'acbb = acbb_ros.cli:main',
+            'acbb = acbb_ros.cli:console_main',
             'bearing_monitor = acbb_ros.node:main',
             'bearing_rig = acbb_ros.rig:main',
         ],

@@ -1,0 +1,222 @@
+"""The ``acbb`` command line: a thin ``main(argv) -> int`` over the pure model.
+
+Engineering units on the command line (N, N m, rpm, degrees), SI in every
+output. Exit codes: 0 success, 1 bad input (``ERROR: ...`` on stderr), 2 a
+solve that did not converge (its result is still printed).
+"""
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import AcbbError, ConfigError
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
+RPM = 2 * math.pi / 60
+
+
+def _model_arguments(parser):
+    parser.add_argument('--bearing', required=True, help='bundled bearing name (b218, rpf7039, fag_b7014ac) or YAML path')
+    parser.add_argument('--defect', help='defect YAML path (default: healthy bearing)')
+    for name, unit in (('fx', 'N'), ('fy', 'N'), ('fz', 'N'), ('mx', 'N m'), ('my', 'N m')):
+        parser.add_argument(f'--{name}', type=float, default=0.0, help=f'load on the inner ring [{unit}]')
+    parser.add_argument('--speed-rpm', type=float, default=0.0, help='inner-ring speed [rpm]')
+    parser.add_argument('--option', action='append', default=[], metavar='KEY=VALUE',
+                        help='modelling option (gyro_sign, include_zp, hertz, drop_law, drop_direction)')
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog='acbb', description='Angular-contact ball bearing with a localized '
+                                     'outer-raceway defect: quasi-static model, ROS 2 monitor and tools.')
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    solve = sub.add_parser('solve', help='equilibrium, contact forces and stiffness at one cage angle')
+    _model_arguments(solve)
+    solve.add_argument('--cage-angle-deg', type=float, default=0.0, help='cage angle [deg]; ball 1 at azimuth 0 at 0')
+    solve.add_argument('--json', action='store_true', help='print the result as JSON (SI units)')
+
+    sweep = sub.add_parser('sweep', help='the state as the cage turns (time-varying curves)')
+    _model_arguments(sweep)
+    sweep.add_argument('--cage-angle-deg', required=True, metavar='START:STOP:STEPS',
+                       help='STEPS cage angles from START to STOP inclusive [deg]')
+    out = sweep.add_mutually_exclusive_group()
+    out.add_argument('--json', action='store_true', help='print every step as JSON (SI units)')
+    out.add_argument('--csv', metavar='FILE', help='write one row per step to FILE')
+    sweep.add_argument('--plot', metavar='FILE.png', help='draw the paper-style figures to FILE.png')
+    sweep.add_argument('--ball', type=int, default=3, help='ball (1-based) whose angles and forces are plotted')
+
+    for name, help_text in (('salvage', 'turn a killed recording into a readable bag'),
+                            ('topic', 'list / info / echo / hz of ROS topics (ros2 topic for pip installs)'),
+                            ('demo', 'run the simulated rig and the monitor, record, summarise'),
+                            ('replay', 'run the model and diagnosis over recorded bags')):
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+# Subcommands that live in modules importing rclpy / mcap: imported only when used.
+_DELEGATED = {
+    'salvage': ('acbb_ros.recording', 'salvage_main'),
+    'topic': ('acbb_ros.topic_tools', 'topic_main'),
+    'demo': ('acbb_ros.demo', 'demo_main'),
+    'replay': ('acbb_ros.replay', 'replay_main'),
+}
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in _DELEGATED:
+        import importlib
+        module_name, function = _DELEGATED[argv[0]]
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            print(f'ERROR: acbb {argv[0]} is not available: {exc}', file=sys.stderr)
+            return EXIT_BAD_INPUT
+        return getattr(module, function)(argv[1:])
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == 'solve':
+            return _solve(args)
+        return _sweep(args)
+    except (AcbbError, ValueError) as exc:
+        print(f'ERROR: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def load_model(bearing, defect=None, options=()):
+    """BearingModel from a bearing name/path, an optional defect path and KEY=VALUE options."""
+    from .bearing import load_bearing, read_yaml
+    from .defect import defect_from_mapping
+    from .options import ModelOptions, parse_option_assignments
+    from .solver import BearingModel
+
+    model_options = ModelOptions().with_overrides(parse_option_assignments(options))
+    defect_value = None
+    if defect:
+        if not Path(defect).exists():
+            raise ConfigError('defect', f'no such file: {defect}')
+        defect_value = defect_from_mapping(read_yaml(defect), source=str(defect))
+    return BearingModel(load_bearing(bearing), defect_value, model_options)
+
+
+def _load(args):
+    from .solver import Load
+    for name in ('fx', 'fy', 'fz', 'mx', 'my', 'speed_rpm'):
+        if not math.isfinite(getattr(args, name)):
+            raise ConfigError(f'--{name.replace("_", "-")}', 'must be finite')
+    return Load(args.fx, args.fy, args.fz, args.mx, args.my)
+
+
+def _solve(args):
+    from .results import solution_to_dict
+    model = load_model(args.bearing, args.defect, args.option)
+    if not math.isfinite(args.cage_angle_deg):
+        raise ConfigError('--cage-angle-deg', 'must be finite')
+    solution = model.solve(_load(args), args.speed_rpm * RPM, math.radians(args.cage_angle_deg))
+    if args.json:
+        print(json.dumps(solution_to_dict(solution), indent=2))
+    else:
+        print(_solution_text(model, solution))
+    return EXIT_OK if solution.converged else EXIT_NOT_CONVERGED
+
+
+def parse_sweep_range(text):
+    parts = text.split(':')
+    try:
+        start, stop, steps = float(parts[0]), float(parts[1]), int(parts[2])
+        if len(parts) != 3:
+            raise ValueError
+    except (ValueError, IndexError):
+        raise ConfigError('--cage-angle-deg', f'expected START:STOP:STEPS (degrees, degrees, count), got {text!r}') \
+            from None
+    if not (math.isfinite(start) and math.isfinite(stop)) or steps < 1:
+        raise ConfigError('--cage-angle-deg', f'needs finite angles and at least 1 step, got {text!r}')
+    return np.radians(np.linspace(start, stop, steps))
+
+
+def _sweep(args):
+    from .plotting import plot_sweep
+    from .results import sweep_to_dict, write_sweep_csv
+    model = load_model(args.bearing, args.defect, args.option)
+    cage = parse_sweep_range(args.cage_angle_deg)
+    if not 1 <= args.ball <= model.bearing.ball_count:
+        raise ConfigError('--ball', f'must lie in 1..{model.bearing.ball_count}, got {args.ball}')
+    started = time.perf_counter()
+    sweep = model.sweep(_load(args), args.speed_rpm * RPM, cage)
+    elapsed = time.perf_counter() - started
+    if args.json:
+        print(json.dumps(sweep_to_dict(sweep)))
+    else:
+        print(_sweep_text(model, sweep, elapsed, args.ball))
+    if args.csv:
+        write_sweep_csv(sweep, args.csv)
+        print(f'wrote {args.csv}', file=sys.stderr if args.json else sys.stdout)
+    if args.plot:
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+        plot_sweep(sweep, args.plot, ball=args.ball)
+        print(f'wrote {args.plot}', file=sys.stderr if args.json else sys.stdout)
+    return EXIT_OK if sweep.all_converged else EXIT_NOT_CONVERGED
+
+
+def _solution_text(model, s):
+    lines = [f'bearing {model.bearing.name}, {"converged" if s.converged else "NOT CONVERGED"} after '
+             f'{s.iterations} Newton evaluations, ring residual {s.residual_norm:.3g}',
+             'displacement: ' + ', '.join(f'{n} {v * 1e6:.3f} um' for n, v in zip('xyz', s.displacement[:3]))
+             + f', theta_x {s.displacement[3] * 1e3:.4f} mrad, theta_y {s.displacement[4] * 1e3:.4f} mrad',
+             'stiffness diagonal: ' + ', '.join(f'{n} {v:.4g}' for n, v in zip(
+                 ('Kxx [N/m]', 'Kyy [N/m]', 'Kzz [N/m]', 'Ktx [N m/rad]', 'Kty [N m/rad]'), np.diag(s.stiffness))),
+             'frequencies [Hz]: ' + ', '.join(f'{k.upper()} {v:.3f}' for k, v in s.frequencies.as_dict().items())
+             + f' (loaded contact angle {math.degrees(s.loaded_contact_angle):.3f} deg)',
+             ' ball  azimuth[deg]  a_i[deg]  a_o[deg]   Q_i[N]     Q_o[N]   drop[um]']
+    for j in range(len(s.azimuth)):
+        lines.append(f'{j + 1:5d} {math.degrees(s.azimuth[j]):11.3f} {math.degrees(s.contact_angle_inner[j]):9.3f} '
+                     f'{math.degrees(s.contact_angle_outer[j]):9.3f} {s.force_inner[j]:9.2f} {s.force_outer[j]:10.2f} '
+                     f'{s.defect_drop[j] * 1e6:9.3f}')
+    return '\n'.join(lines)
+
+
+def _sweep_text(model, sweep, elapsed, ball):
+    diagonal = np.diagonal(sweep.stiffness, axis1=1, axis2=2)
+    ok = sweep.converged
+    j = ball - 1
+    first = sweep.step(0)
+    lines = [f'bearing {model.bearing.name}, defect {"none" if model.defect is None else "yes"}, '
+             f'{len(sweep)} steps in {elapsed:.3f} s, {int(ok.sum())} converged, '
+             f'median {int(np.median(sweep.iterations))} Newton evaluations per step',
+             'cage angle {:.3f} .. {:.3f} deg'.format(*np.degrees(sweep.cage_angle[[0, -1]]))
+             + ('' if not np.isfinite(sweep.time).all() else
+                ', time {:.3f} .. {:.3f} ms'.format(*(sweep.time[[0, -1]] * 1e3))),
+             'frequencies at the first step [Hz]: '
+             + ', '.join(f'{k.upper()} {v:.3f}' for k, v in first.frequencies.as_dict().items())]
+    if ok.any():
+        for name, values, unit, scale in (('inner contact angle', sweep.contact_angle_inner[:, j], 'deg', 180 / math.pi),
+                                          ('outer contact angle', sweep.contact_angle_outer[:, j], 'deg', 180 / math.pi),
+                                          ('inner contact force', sweep.force_inner[:, j], 'N', 1.0),
+                                          ('outer contact force', sweep.force_outer[:, j], 'N', 1.0)):
+            lines.append(f'ball {ball} {name}: {values[ok].min() * scale:.4f} .. {values[ok].max() * scale:.4f} {unit}')
+        for k, (name, unit, scale) in enumerate((('Kxx', 'N/um', 1e-6), ('Kyy', 'N/um', 1e-6), ('Kzz', 'N/um', 1e-6),
+                                                 ('Ktx', 'N m/mrad', 1e-3), ('Kty', 'N m/mrad', 1e-3))):
+            lines.append(f'{name}: {diagonal[ok, k].min() * scale:.4f} .. {diagonal[ok, k].max() * scale:.4f} {unit}')
+    over = (sweep.defect_drop[:, j] > 0)
+    if over.any():
+        lines.append('ball {} over the defect from {:.3f} to {:.3f} deg cage angle, max drop {:.3f} um'.format(
+            ball, *np.degrees(sweep.cage_angle[over][[0, -1]]), sweep.defect_drop[:, j].max() * 1e6))
+    return '\n'.join(lines)
+
+
+def console_main():
+    """Entry point of the console script: also quiet when piped into ``head``."""
+    try:
+        return main()
+    except BrokenPipeError:
+        sys.stderr.close()
+        return EXIT_OK
+
+
+if __name__ == '__main__':
+    sys.exit(console_main())
