@@ -1,0 +1,181 @@
+"""``acbb demo``: the simulated rig and the monitor as real processes over real DDS.
+
+Starts ``bearing_rig`` and ``bearing_monitor`` (recording to MCAP), lets them
+run, stops both with SIGINT, then reads the bag back and prints a summary and
+writes plots. Everything stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE).
+"""
+
+import argparse
+import math
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+EXIT_OK, EXIT_FAILED = 0, 1
+STOP_TIMEOUT_S = 10.0
+
+
+def _command(script, module):
+    found = shutil.which(script)
+    return [found] if found else [sys.executable, '-m', module]
+
+
+def ros_environment():
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(101, 200)))
+    return env
+
+
+def _stop(process):
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        return process.wait(timeout=STOP_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        process.terminate()
+        return process.wait(timeout=STOP_TIMEOUT_S)
+
+
+def demo_main(argv):
+    parser = argparse.ArgumentParser(prog='acbb demo', description=__doc__.splitlines()[0])
+    parser.add_argument('--duration', type=float, default=20.0, help='how long to run [s] (default 20)')
+    parser.add_argument('--out', default='out/demo', help='output directory (bag, plots)')
+    parser.add_argument('--namespace', default='/rig/bearing', help='namespace of rig and monitor')
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        print('ERROR: --duration must be a positive number of seconds', file=sys.stderr)
+        return EXIT_FAILED
+    out = Path(args.out)
+    bag = out / 'bag'
+    if bag.exists():
+        shutil.rmtree(bag)
+    out.mkdir(parents=True, exist_ok=True)
+    env = ros_environment()
+    ns = ['--ros-args', '-r', f'__ns:={args.namespace}']
+    monitor = subprocess.Popen(_command('bearing_monitor', 'acbb_ros.node') + ns + [
+        '-p', 'recording.enabled:=true', '-p', f'recording.directory:={bag}'], env=env,
+        stdout=open(out / 'monitor.log', 'w'), stderr=subprocess.STDOUT)
+    rig = subprocess.Popen(_command('bearing_rig', 'acbb_ros.rig') + ns, env=env,
+                           stdout=open(out / 'rig.log', 'w'), stderr=subprocess.STDOUT)
+    print(f'demo: rig (pid {rig.pid}) and monitor (pid {monitor.pid}) running for {args.duration:g} s '
+          f'in {args.namespace}, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}')
+    started = time.monotonic()
+    try:
+        while time.monotonic() - started < args.duration:
+            if monitor.poll() is not None or rig.poll() is not None:
+                break
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        pass
+    rig_rc = _stop(rig)
+    monitor_rc = _stop(monitor)
+    if monitor_rc != 0 or rig_rc not in (0, -signal.SIGINT):
+        print(f'ERROR: monitor exited {monitor_rc}, rig exited {rig_rc}; see {out}/monitor.log, {out}/rig.log',
+              file=sys.stderr)
+        return EXIT_FAILED
+    try:
+        summary = summarise(bag, out, args.namespace)
+    except Exception as exc:        # report, with the logs, rather than a traceback
+        print(f'ERROR: could not read the recording {bag}: {exc}', file=sys.stderr)
+        return EXIT_FAILED
+    print(summary)
+    return EXIT_OK
+
+
+def read_named(bag, topics):
+    """{topic: (times [s], names, values (n, k))} of JointState topics in a bag."""
+    from rosbags.highlevel import AnyReader
+    series = {t: ([], None, []) for t in topics}
+    with AnyReader([Path(bag)]) as reader:
+        connections = [c for c in reader.connections if c.topic in topics]
+        for connection, timestamp, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            times, _, values = series[connection.topic]
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            times.append(stamp)
+            values.append(np.asarray(msg.position, dtype=float))
+            series[connection.topic] = (times, list(msg.name), values)
+    return {t: (np.array(v[0]), v[1], np.array(v[2])) for t, v in series.items()}
+
+
+def last_diagnostics(bag):
+    from rosbags.highlevel import AnyReader
+    latest = {}
+    with AnyReader([Path(bag)]) as reader:
+        connections = [c for c in reader.connections if c.topic == '/diagnostics']
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            for status in msg.status:
+                latest[status.name] = {kv.key: kv.value for kv in status.values} | {'_level': status.level,
+                                                                                   '_message': status.message}
+    return latest
+
+
+def summarise(bag, out, namespace):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    ns = namespace.rstrip('/')
+    topics = [f'{ns}/ball_states', f'{ns}/stiffness', f'{ns}/signature', f'{ns}/displacement']
+    data = read_named(bag, topics)
+    balls_t, ball_names, balls = data[topics[0]]
+    stiff_t, stiff_names, stiff = data[topics[1]]
+    sig_t, sig_names, sig = data[topics[2]]
+    if len(balls_t) == 0:
+        raise RuntimeError('the monitor published no predictions')
+    diag = last_diagnostics(bag)
+    solver = next((v for k, v in diag.items() if k.endswith(': solver')), {})
+    inputs = next((v for k, v in diag.items() if k.endswith(': inputs')), {})
+    diagonal = stiff[:, [stiff_names.index(f'k_{d}_{d}') for d in ('x', 'y', 'z', 'theta_x', 'theta_y')]]
+    signature = dict(zip(sig_names, sig[-1])) if len(sig) else {}
+
+    t0 = balls_t[0]
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), constrained_layout=True)
+    for quantity in ('force_inner', 'force_outer'):
+        axes[0].plot(balls_t - t0, balls[:, ball_names.index(f'ball_03/{quantity}')], '.', ms=2,
+                     label=f'ball 3 {quantity}')
+    axes[0].set_ylabel('contact force [N]')
+    axes[0].legend()
+    for k, label in enumerate(('Kxx', 'Kyy', 'Kzz')):
+        axes[1].plot(stiff_t - t0, diagonal[:, k] / 1e6, '.', ms=2, label=label)
+    axes[1].set_ylabel('stiffness [N/um]')
+    axes[1].legend()
+    if signature:
+        harmonics = [[signature[f'stiffness_{d}_h{k}'] / 1e6 for k in range(1, 6)] for d in ('x', 'y', 'z')]
+        for label, values in zip(('Kxx', 'Kyy', 'Kzz'), harmonics):
+            axes[2].plot(np.arange(1, 6), values, 'o-', label=label)
+        axes[2].set_xlabel('harmonic of the ball-pass frequency')
+        axes[2].set_ylabel('predicted stiffness amplitude [N/um]')
+        axes[2].legend()
+    for ax in axes[:2]:
+        ax.set_xlabel('time [s]')
+        ax.grid(alpha=0.3)
+    plot = Path(out) / 'demo.png'
+    fig.suptitle('acbb demo: live predictions read back from the recorded bag')
+    fig.savefig(plot, dpi=100)
+    plt.close(fig)
+
+    lines = [
+        f'predictions: {len(balls_t)} ball_states messages over {balls_t[-1] - t0:.1f} s '
+        f'({len(balls_t) / max(balls_t[-1] - t0, 1e-9):.1f} Hz)',
+        f"solver: cycles {solver.get('cycles', '?')}, predictions {solver.get('predictions', '?')}, "
+        f"failures {solver.get('failures', '?')}, last cycle {solver.get('cycle_time_ms', '?')} ms",
+        f"inputs: rejected speed {inputs.get('rejected_speed', '?')}, load {inputs.get('rejected_load', '?')}, "
+        f"vibration {inputs.get('rejected_vibration', '?')}; vibration blocks {inputs.get('vibration_blocks', '?')}",
+    ]
+    if signature:
+        lines.append(f"predicted defect frequencies: BPFO {signature['bpfo_hz']:.2f} Hz, BPFI "
+                     f"{signature['bpfi_hz']:.2f} Hz, FTF {signature['ftf_hz']:.2f} Hz, BSF {signature['bsf_hz']:.2f} Hz")
+    for k, label in enumerate(('Kxx', 'Kyy', 'Kzz')):
+        lines.append(f'{label}: {diagonal[:, k].min() / 1e6:.3f} .. {diagonal[:, k].max() / 1e6:.3f} N/um')
+    lines += [f'bag: {bag} (MCAP; read with rosbags AnyReader, mcap, Foxglove)', f'plot: {plot}']
+    return '\n'.join(lines)

@@ -1,0 +1,71 @@
+"""Plausibility checks of live inputs, free of ROS so the node and replay share them.
+
+Each check returns None for a good value or a short reason for a bad one; the
+caller counts, logs and reports the reason. Limits are passed in (they are
+node parameters), never global.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """What counts as absurd. Defaults fit industrial spindles and test rigs."""
+
+    max_speed: float = 20000 * 2 * math.pi / 60   #: [rad/s]
+    max_force: float = 1e6                        #: per component [N]
+    max_moment: float = 1e4                       #: per component [N m]
+    max_acceleration: float = 1e5                 #: per sample [m/s^2] (10^4 g: beyond any accelerometer)
+    max_block_samples: int = 1_000_000            #: per vibration message
+
+
+def speed_problem(speed, limits):
+    if not math.isfinite(speed):
+        return f'speed is not finite ({speed})'
+    if abs(speed) > limits.max_speed:
+        return f'|speed| {abs(speed):.1f} rad/s exceeds the limit {limits.max_speed:.1f} rad/s'
+    return None
+
+
+def load_problem(force, moment, free_contact_angle, limits):
+    """Check a wrench (force [N], moment [N m], 3-vectors) for this bearing.
+
+    One row of angular-contact balls carries a radial load only with enough
+    thrust behind it: with all the load on a single ball the thrust must be
+    at least Fr tan(alpha0); less than that cannot be in equilibrium.
+    """
+    values = list(force) + list(moment)
+    if not all(math.isfinite(v) for v in values):
+        return 'load has a non-finite component'
+    if max(abs(v) for v in force) > limits.max_force:
+        return f'a force component exceeds {limits.max_force:g} N'
+    if max(abs(v) for v in moment) > limits.max_moment:
+        return f'a moment component exceeds {limits.max_moment:g} N m'
+    fx, fy, fz = force
+    if fz <= 0:
+        return f'thrust Fz = {fz:g} N: an angular-contact bearing needs positive thrust'
+    radial = math.hypot(fx, fy)
+    if fz < radial * math.tan(free_contact_angle):
+        return (f'thrust Fz = {fz:g} N cannot hold the radial load {radial:g} N '
+                f'(needs at least Fr tan(alpha0) = {radial * math.tan(free_contact_angle):g} N)')
+    return None
+
+
+def vibration_problem(samples, declared_size, limits):
+    """``samples`` as received; ``declared_size`` from the layout (None if no layout)."""
+    n = len(samples)
+    if n == 0:
+        return 'empty vibration block'
+    if n > limits.max_block_samples:
+        return f'vibration block of {n} samples exceeds {limits.max_block_samples}'
+    if declared_size is not None and declared_size != n:
+        return f'layout says {declared_size} samples but the block has {n}'
+    values = np.asarray(samples, dtype=float)
+    if not np.isfinite(values).all():
+        return 'vibration block has non-finite samples'
+    if np.abs(values).max() > limits.max_acceleration:
+        return f'vibration sample beyond {limits.max_acceleration:g} m/s^2'
+    return None
