@@ -153,7 +153,8 @@ class BearingMonitor(Node):
 
         self._speed = None      # (value [rad/s], receipt time [ns]) of the last accepted message
         self._load = None       # (Load, receipt time [ns])
-        self._input_bad = {'speed': False, 'load': False}   # newest message of that input was rejected
+        # Receipt time [ns] of the newest message of each input if it was rejected, else None.
+        self._input_bad = {'speed': None, 'load': None}
         self._new_load = False
         self._cage_angle = 0.0
         self._last_cycle_ns = None
@@ -238,7 +239,7 @@ class BearingMonitor(Node):
         self._counters.rejected[which] += 1
         self._counters.last_rejection = f'{which}: {reason}'
         if which in self._input_bad:
-            self._input_bad[which] = True
+            self._input_bad[which] = self._now_ns()
         self._warn(which, f'rejected {which}: {reason}')
 
     def _warn(self, key, text):
@@ -253,7 +254,7 @@ class BearingMonitor(Node):
             self._reject('speed', problem)
             return
         self._speed = (float(msg.data), self._now_ns())
-        self._input_bad['speed'] = False
+        self._input_bad['speed'] = None
 
     def _on_load(self, msg):
         if msg.header.frame_id != self._values['frame_id']:
@@ -266,7 +267,7 @@ class BearingMonitor(Node):
             self._reject('load', problem)
             return
         self._load = (Load(f.x, f.y, f.z, m.x, m.y), self._now_ns())
-        self._input_bad['load'] = False
+        self._input_bad['load'] = None
         self._new_load = True
         if self._values['cycle_trigger'] == 'load':
             self._cycle()
@@ -286,12 +287,15 @@ class BearingMonitor(Node):
         for name, value in (('speed', self._speed), ('load', self._load)):
             ages[name] = math.inf if value is None else (now_ns - value[1]) * 1e-9
         timeout = self._values['input_timeout_s']
-        if self._speed is None or self._load is None:
+        rejected_recently = any(t is not None and (now_ns - t) * 1e-9 <= timeout for t in self._input_bad.values())
+        if rejected_recently:            # say why there is no prediction rather than just "stale"
+            state = 'rejected'
+        elif self._speed is None or self._load is None:
             state = 'missing'
         elif max(ages.values()) > timeout:
             state = 'stale'
-        elif any(self._input_bad.values()):
-            state = 'rejected'
+        elif any(t is not None for t in self._input_bad.values()):
+            state = 'rejected'           # the newest message was bad and nothing good came since
         else:
             state = 'ok'
         return state, ages
@@ -483,7 +487,7 @@ class BearingMonitor(Node):
         self._recorder = BagRecorder(directory, topics,
                                      max_bytes=self._values['recording.max_bytes'] or None,
                                      max_duration_s=self._values['recording.max_duration_s'] or None)
-        attach_recorder(self, self._recorder, topics)
+        self._recording_subscriptions = attach_recorder(self, self._recorder, list(topics))
         self.get_logger().info(f'recording {len(topics)} topics to {directory}')
 
     def close(self):

@@ -1,0 +1,238 @@
+"""bearing_monitor as a real process over real DDS (loopback), checked against the pure model."""
+
+import math
+import signal
+import uuid
+
+import numpy as np
+import pytest
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from acbb_ros.cli import load_model
+from acbb_ros.solver import Load
+from ros_harness import RPM, DISCOVERY_TIMEOUT_S, Peer, latest_status, start_node, stop_node, values_of
+
+PAPER_FORCE = (200.0, 200.0, 1000.0)
+
+
+@pytest.fixture
+def namespace():
+    return f'/t{uuid.uuid4().hex[:8]}/front'
+
+
+@pytest.fixture
+def monitor(namespace, tmp_path):
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, log_path=tmp_path / 'monitor.log')
+    yield process
+    stop_node(process)
+
+
+@pytest.fixture
+def peer(ros_context, namespace):
+    p = Peer(ros_context, namespace)
+    yield p
+    p.close()
+
+
+def _named(msg):
+    return dict(zip(msg.name, msg.position))
+
+
+def test_predictions_match_the_pure_model(monitor, peer, namespace):
+    balls = peer.collect('ball_states', JointState)
+    stiffness = peer.collect('stiffness', JointState)
+    displacement = peer.collect('displacement', JointState)
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20 and len(stiffness) >= 20
+                    and len(displacement) >= 20)
+    model = load_model('b218', 'config/defects/fig14.yaml')
+    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in stiffness}
+    disp_by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in displacement}
+    checked = 0
+    for msg in balls[-10:]:
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if key not in by_stamp or key not in disp_by_stamp:
+            continue
+        values = _named(msg)
+        assert msg.header.frame_id == 'bearing'
+        solution = model.solve(Load(*PAPER_FORCE), 2000 * RPM, values['ball_01/azimuth'])
+        assert solution.converged
+        # Same model, same inputs, solved from a different start: equal to solver tolerance.
+        for j in range(16):
+            assert values[f'ball_{j + 1:02d}/force_outer'] == pytest.approx(solution.force_outer[j], rel=1e-6)
+            assert values[f'ball_{j + 1:02d}/contact_angle_inner'] == pytest.approx(
+                solution.contact_angle_inner[j], rel=1e-7)
+            assert values[f'ball_{j + 1:02d}/defect_drop'] == pytest.approx(solution.defect_drop[j], abs=1e-12)
+        k = _named(by_stamp[key])
+        assert k['k_z_z'] == pytest.approx(solution.stiffness[2, 2], rel=1e-6)
+        assert k['k_theta_x_theta_y'] == pytest.approx(solution.stiffness[3, 4], rel=1e-5, abs=1.0)
+        d = _named(disp_by_stamp[key])
+        assert d['x'] == pytest.approx(solution.displacement[0], rel=1e-6)
+        checked += 1
+    assert checked >= 5
+
+    # Names and types through the graph API.
+    types = dict(peer.node.get_topic_names_and_types())
+    expected = {'ball_states': 'sensor_msgs/msg/JointState', 'stiffness': 'sensor_msgs/msg/JointState',
+                'displacement': 'sensor_msgs/msg/JointState', 'signature': 'sensor_msgs/msg/JointState',
+                'markers': 'visualization_msgs/msg/MarkerArray', 'speed': 'std_msgs/msg/Float64',
+                'load': 'geometry_msgs/msg/WrenchStamped', 'vibration': 'std_msgs/msg/Float64MultiArray'}
+    for topic, msgtype in expected.items():
+        assert types.get(f'{namespace}/{topic}') == [msgtype], topic
+    assert types.get('/diagnostics') == ['diagnostic_msgs/msg/DiagnosticArray']
+    publishers = peer.node.get_publishers_info_by_topic(f'{namespace}/ball_states')
+    assert [p.node_name for p in publishers] == ['bearing_monitor']
+    assert publishers[0].node_namespace == namespace
+
+
+def test_signature_is_published_with_frequencies(monitor, peer):
+    signature = peer.collect('signature', JointState)
+    assert peer.run(DISCOVERY_TIMEOUT_S + 10, until=lambda: len(signature) >= 1)
+    values = _named(signature[-1])
+    model = load_model('b218', 'config/defects/fig14.yaml')
+    expected = model.solve(Load(*PAPER_FORCE), 2000 * RPM, math.radians(270)).frequencies
+    # BPFO from the loaded angle at the pitch-centre state vs at one cage angle: within 0.5 %.
+    assert values['bpfo_hz'] == pytest.approx(expected.bpfo, rel=5e-3)
+    assert values['stiffness_z_h1'] > 0
+
+
+def _wait_status(peer, diagnostics, suffix, predicate, seconds=DISCOVERY_TIMEOUT_S, **inputs):
+    return peer.run(seconds, until=lambda: (s := latest_status(diagnostics, suffix)) is not None and predicate(s),
+                    **inputs)
+
+
+@pytest.mark.parametrize('bad, counter', [
+    (dict(rpm=float('nan')), 'rejected_speed'),
+    (dict(rpm=1e6), 'rejected_speed'),
+    (dict(force=(200.0, 200.0, float('inf'))), 'rejected_load'),
+    (dict(force=(200.0, 200.0, 1e9)), 'rejected_load'),
+    (dict(frame='map'), 'rejected_load'),
+    (dict(force=(2000.0, 0.0, 100.0)), 'rejected_load'),       # thrust cannot hold the radial load
+])
+def test_bad_input_is_rejected_and_the_node_recovers(monitor, peer, bad, counter):
+    balls = peer.collect('ball_states', JointState)
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
+    assert _wait_status(peer, diagnostics, ': inputs', lambda s: int(values_of(s)[counter]) > 0,
+                        every=0.02, **bad)
+    status = latest_status(diagnostics, ': inputs')
+    assert status.level == DiagnosticStatus.WARN
+    # Nothing new is published while the newest input is bad.
+    del balls[:]
+    peer.run(0.5, **bad)
+    assert len(balls) <= 2        # at most what was already in flight
+    # Good input again: predictions resume, diagnostics back to OK.
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 10)
+    assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.OK)
+
+
+def test_vibration_blocks_are_validated_and_counted(monitor, peer):
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    pub = peer.node.create_publisher(Float64MultiArray, 'vibration', 10)
+    good = Float64MultiArray(data=list(np.sin(np.arange(1000) * 0.1)))
+    bad = Float64MultiArray(data=[0.0, float('nan'), 1.0])
+
+    def send():
+        pub.publish(good)
+        pub.publish(bad)
+    peer.node.create_timer(0.05, send)
+    assert _wait_status(peer, diagnostics, ': inputs', lambda s: int(values_of(s)['vibration_blocks']) > 0
+                        and int(values_of(s)['rejected_vibration']) > 0)
+
+
+def test_stale_inputs_then_recovery(monitor, peer):
+    balls = peer.collect('ball_states', JointState)
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.STALE,
+                        publish=False)      # nothing published yet: STALE, no predictions
+    assert balls == []
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
+    assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.OK)
+    del diagnostics[:]
+    assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.STALE, publish=False)
+    count = len(balls)
+    peer.run(0.5, publish=False)
+    assert len(balls) == count          # stale: no predictions
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= count + 5)
+
+
+def test_solver_failure_is_reported_and_recovered(monitor, peer):
+    balls = peer.collect('ball_states', JointState)
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
+    # A moment far beyond what 500 N of thrust can hold on a 63 mm lever: no equilibrium.
+    impossible = dict(force=(0.0, 0.0, 500.0), moment=(0.0, 2000.0))
+    assert _wait_status(peer, diagnostics, ': solver', lambda s: s.level == DiagnosticStatus.ERROR, **impossible)
+    del balls[:]
+    peer.run(0.5, **impossible)
+    assert len(balls) <= 2
+    assert _wait_status(peer, diagnostics, ': solver', lambda s: s.level == DiagnosticStatus.OK)
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
+
+
+def test_parameter_changes_are_validated(monitor, peer, namespace):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    client = AsyncParameterClient(peer.node, f'{namespace}/bearing_monitor')
+    assert client.wait_for_services(timeout_sec=DISCOVERY_TIMEOUT_S)
+
+    def set_one(name, value):
+        future = client.set_parameters([Parameter(name, value=value)])
+        peer.executor.spin_until_future_complete(future, timeout_sec=10)
+        return future.result().results[0]
+
+    rejected = set_one('defect.depth_mm', -0.1)
+    assert not rejected.successful and 'depth_mm' in rejected.reason
+    rejected = set_one('model.hertz', 'magic')
+    assert not rejected.successful and 'hertz' in rejected.reason
+    assert not set_one('rate_hz', 1e6).successful          # outside the declared range
+    assert set_one('defect.depth_mm', 0.02).successful
+    balls = peer.collect('ball_states', JointState)
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: any(
+        max(v for n, v in zip(m.name, m.position) if n.endswith('defect_drop')) > 0 for m in balls))
+    drops = [v for m in balls for n, v in zip(m.name, m.position) if n.endswith('defect_drop')]
+    assert max(drops) == pytest.approx(0.02e-3, rel=1e-9)   # the new depth caps the drop
+
+
+def test_invalid_start_up_configuration_exits_naming_the_key(namespace, tmp_path):
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('defect.axial_width_mm', -3.0)],
+                         log_path=tmp_path / 'log')
+    assert process.wait(timeout=30) != 0
+    assert 'defect.axial_width_mm' in (tmp_path / 'log').read_text()
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('bearing', 'no_such_bearing')],
+                         log_path=tmp_path / 'log2')
+    assert process.wait(timeout=30) != 0
+    assert 'bearing' in (tmp_path / 'log2').read_text()
+
+
+def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
+    bag = tmp_path / 'bag'
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace,
+                         [('recording.enabled', 'true'), ('recording.directory', str(bag))],
+                         log_path=tmp_path / 'log')
+    balls = peer.collect('ball_states', JointState)
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 100)
+    finally:
+        assert stop_node(process, signal.SIGINT) == 0
+    from rosbags.highlevel import AnyReader
+    with AnyReader([bag]) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        assert counts[f'{namespace}/ball_states'] >= 50
+        assert counts[f'{namespace}/load'] >= 50
+        connection = next(c for c in reader.connections if c.topic == f'{namespace}/ball_states')
+        _, _, raw = next(reader.messages(connections=[connection]))
+        msg = reader.deserialize(raw, connection.msgtype)
+        assert 'ball_03/force_outer' in msg.name
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    files = sorted(bag.glob('*.mcap'))
+    assert files
+    with open(files[0], 'rb') as handle:
+        reader = make_reader(handle, decoder_factories=[DecoderFactory()])
+        topics = {channel.topic for channel in reader.get_summary().channels.values()}
+        assert f'{namespace}/stiffness' in topics
+        decoded = next(reader.iter_decoded_messages(topics=[f'{namespace}/stiffness']))
+        assert 'k_z_z' in decoded.decoded_message.name
