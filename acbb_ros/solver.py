@@ -474,12 +474,24 @@ class BearingModel:
         azimuth = self.ball_azimuths(cage)
         if initial is not None:
             ring = np.array(initial.displacement, dtype=float)[None].copy()
-            balls = np.array(initial.ball_state, dtype=float)[None].copy()
+            balls = self._warm_balls(initial, azimuth)
             status = self._newton(load.vector, speed, azimuth, ring, balls, caps=WARM_CAPS)
             if status[0][0]:
                 return self._package(load, speed, cage, azimuth, ring, balls, status).step(0)
         ring, balls, status = self._cold(load, speed, azimuth)
         return self._package(load, speed, cage, azimuth, ring, balls, status).step(0)
+
+    def _warm_balls(self, initial, azimuth):
+        """Ball states of ``initial`` carried to the balls' new azimuths.
+
+        Between two calls the cage may have turned by more than a ball pitch
+        (a 100 Hz monitor at 2000 rpm: 55 deg per cycle); every ball's state is
+        a smooth function of its azimuth, so interpolating the previous states
+        over azimuth is a much closer start than keeping them per ball.
+        """
+        if np.array_equal(np.asarray(initial.azimuth), azimuth[0]):
+            return np.array(initial.ball_state, dtype=float)[None].copy()
+        return _periodic_interpolation(azimuth, initial.azimuth, initial.ball_state)
 
     def _cold(self, load, speed, azimuth):
         """Cold start: the healthy bearing first, then the defect (spec 9.2).

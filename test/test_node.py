@@ -236,3 +236,48 @@ def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
         assert f'{namespace}/stiffness' in topics
         decoded = next(reader.iter_decoded_messages(topics=[f'{namespace}/stiffness']))
         assert 'k_z_z' in decoded.decoded_message.name
+
+
+def test_sigkill_then_salvage_loses_at_most_about_a_second(peer, namespace, tmp_path):
+    import time
+    from acbb_ros.recording import salvage
+    bag = tmp_path / 'bag'
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace,
+                         [('recording.enabled', 'true'), ('recording.directory', str(bag))],
+                         log_path=tmp_path / 'log')
+    balls = peer.collect('ball_states', JointState)
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 300)
+        last_seen = balls[-1].header.stamp
+    finally:
+        stop_node(process, signal.SIGKILL)
+    killed_at = time.time()
+    report = salvage(bag, tmp_path / 'salvaged')
+    from rosbags.highlevel import AnyReader
+    with AnyReader([tmp_path / 'salvaged']) as reader:
+        connection = next(c for c in reader.connections if c.topic == f'{namespace}/ball_states')
+        stamps = [reader.deserialize(raw, connection.msgtype).header.stamp
+                  for _, _, raw in reader.messages(connections=[connection])]
+    assert len(stamps) >= 100
+    newest = max(s.sec + s.nanosec * 1e-9 for s in stamps)
+    loss = (last_seen.sec + last_seen.nanosec * 1e-9) - newest
+    # The recorder flushes its chunk every 0.5 s, so at most ~0.5-1 s is lost (brief: "about one second").
+    assert loss <= 1.2, f'lost {loss:.2f} s of ball_states'
+    assert report.message_count >= len(stamps)
+    assert killed_at - newest < 5.0
+
+
+def test_bundled_parameter_file_starts_the_node(peer, namespace, tmp_path):
+    from acbb_ros.paths import config_dir
+    from ros_harness import console
+    import os
+    import subprocess
+    args = console('bearing_monitor', 'acbb_ros.node') + [
+        '--ros-args', '-r', f'__ns:={namespace}', '--params-file', str(config_dir() / 'monitor.yaml')]
+    process = subprocess.Popen(args, env=dict(os.environ), stdout=open(tmp_path / 'log', 'w'),
+                               stderr=subprocess.STDOUT)
+    balls = peer.collect('ball_states', JointState)
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5), (tmp_path / 'log').read_text()
+    finally:
+        assert stop_node(process) == 0

@@ -1,0 +1,37 @@
+# bearing_monitor parameters (ros2 run acbb_ros bearing_monitor --ros-args --params-file config/monitor.yaml).
+# "/**" applies to the node under any namespace, so one file serves /spindle/front, /spindle/rear ...
+# Units are in the names; doubles are written with a decimal point (rclpy rejects 50 for a double).
+/**:
+  ros__parameters:
+    bearing: b218                  # bundled name (b218, rpf7039, fag_b7014ac) or a YAML path
+    defect_enabled: true
+    defect:                        # the paper's Figure 14 case (config/defects/fig14.yaml)
+      center_azimuth_deg: 270.0
+      axial_width_mm: 3.0
+      angular_length_deg: 4.0
+      depth_mm: 0.05
+      offset_mm: 0.0
+      deflection_deg: 0.0
+    model:                         # modelling options, model-spec section 12 defaults
+      gyro_sign: 1
+      include_zp: true
+      hertz: exact
+      drop_law: flat_sagitta
+      drop_direction: radial
+    rate_hz: 100.0
+    cycle_trigger: timer           # timer: every cycle; load: on each new load message
+    input_timeout_s: 0.5
+    frame_id: bearing
+    vibration_sample_rate_hz: 20000.0
+    max_speed_rpm: 20000.0
+    max_force_n: 1000000.0
+    max_moment_nm: 10000.0
+    signature:
+      speed_tolerance: 0.02
+      load_tolerance: 0.05
+    recording:
+      enabled: false
+      directory: ''
+      topics: [speed, load, vibration, ball_states, stiffness, displacement, signature, /diagnostics]
+      max_bytes: 0
+      max_duration_s: 0.0
