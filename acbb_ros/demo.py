@@ -106,6 +106,27 @@ def read_named(bag, topics):
     return {t: (np.array(v[0]), v[1], np.array(v[2])) for t, v in series.items()}
 
 
+def read_operating_point(bag, ns):
+    """One line: mean speed [rpm] and load [N, N m] over the recording."""
+    from rosbags.highlevel import AnyReader
+    speeds, loads = [], []
+    with AnyReader([Path(bag)]) as reader:
+        connections = [c for c in reader.connections if c.topic in (f'{ns}/speed', f'{ns}/load')]
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            if connection.topic.endswith('/speed'):
+                speeds.append(msg.data)
+            else:
+                w = msg.wrench
+                loads.append((w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y))
+    if not speeds or not loads:
+        return 'operating point: no inputs recorded'
+    mean = np.mean(loads, axis=0)
+    spread = np.ptp(loads, axis=0)
+    return (f'operating point: {np.mean(speeds) * 60 / (2 * math.pi):.0f} rpm, Fx {mean[0]:.0f} N, Fy {mean[1]:.0f} N, '
+            f'Fz {mean[2]:.0f} N (+-{spread[2] / 2:.0f} N), Mx {mean[3]:.2f} N m, My {mean[4]:.2f} N m')
+
+
 def last_diagnostics(bag):
     from rosbags.highlevel import AnyReader
     latest = {}
@@ -140,9 +161,16 @@ def summarise(bag, out, namespace):
 
     t0 = balls_t[0]
     fig, axes = plt.subplots(3, 1, figsize=(11, 9), constrained_layout=True)
+    # 100 Hz samples of a 230 Hz ball passage alias in time; against the ball's
+    # azimuth they show the load zone and the defect directly.
+    azimuth = np.degrees(np.mod(balls[:, ball_names.index('ball_03/azimuth')], 2 * np.pi))
     for quantity in ('force_inner', 'force_outer'):
-        axes[0].plot(balls_t - t0, balls[:, ball_names.index(f'ball_03/{quantity}')], '.', ms=2,
+        axes[0].plot(azimuth, balls[:, ball_names.index(f'ball_03/{quantity}')], '.', ms=2,
                      label=f'ball 3 {quantity}')
+    over = balls[:, ball_names.index('ball_03/defect_drop')] > 0
+    if over.any():
+        axes[0].axvspan(azimuth[over].min(), azimuth[over].max(), color='tab:red', alpha=0.15, label='defect')
+    axes[0].set_xlabel('ball 3 azimuth [deg]')
     axes[0].set_ylabel('contact force [N]')
     axes[0].legend()
     for k, label in enumerate(('Kxx', 'Kyy', 'Kzz')):
@@ -156,18 +184,20 @@ def summarise(bag, out, namespace):
         axes[2].set_xlabel('harmonic of the ball-pass frequency')
         axes[2].set_ylabel('predicted stiffness amplitude [N/um]')
         axes[2].legend()
+    axes[1].set_xlabel('time [s]')
     for ax in axes[:2]:
-        ax.set_xlabel('time [s]')
         ax.grid(alpha=0.3)
     plot = Path(out) / 'demo.png'
     fig.suptitle('acbb demo: live predictions read back from the recorded bag')
     fig.savefig(plot, dpi=100)
     plt.close(fig)
 
+    operating = read_operating_point(bag, ns)
     lines = [
+        operating,
         f'predictions: {len(balls_t)} ball_states messages over {balls_t[-1] - t0:.1f} s '
         f'({len(balls_t) / max(balls_t[-1] - t0, 1e-9):.1f} Hz)',
-        f"solver: cycles {solver.get('cycles', '?')}, predictions {solver.get('predictions', '?')}, "
+        f"solver (last diagnostics): cycles {solver.get('cycles', '?')}, predictions {solver.get('predictions', '?')}, "
         f"failures {solver.get('failures', '?')}, last cycle {solver.get('cycle_time_ms', '?')} ms",
         f"inputs: rejected speed {inputs.get('rejected_speed', '?')}, load {inputs.get('rejected_load', '?')}, "
         f"vibration {inputs.get('rejected_vibration', '?')}; vibration blocks {inputs.get('vibration_blocks', '?')}",
