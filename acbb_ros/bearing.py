@@ -20,7 +20,12 @@ _OPTIONAL = ('inner_clearance_mm', 'outer_clearance_mm', 'outer_raceway_radius_m
 # A groove radius above this many ball diameters is a flat race, not a groove:
 # the Hertz and kinematic formulas here no longer describe it.
 _MAX_GROOVE_CONFORMITY = 1.0
-_YAML11_EXPONENT = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE]\d+')
+# PyYAML (YAML 1.1) reads a float as text unless it has a dot and a signed
+# exponent: 2.075e5, 1e5 and 1e-3 all arrive as strings.
+_YAML11_EXPONENT = re.compile(r'[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+')
+# Slack on the lower bound of the outer raceway radius [mm], so that the default
+# (exactly Dm/2 + D/2) survives a to_mapping round trip through metres.
+_RACEWAY_ROUNDING_SLACK_MM = 1e-9
 
 
 @dataclass(frozen=True)
@@ -171,10 +176,17 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
         raise ConfigError('inner_clearance_mm' if v.get('inner_clearance_mm', 0.0) else 'outer_clearance_mm',
                           f'the radial gaps ({gaps} mm) swallow the groove-centre distance '
                           f'A0 cos(alpha0) = {a0 * math.cos(alpha0):.6g} mm', source)
-    raceway = v.get('outer_raceway_radius_mm', v['pitch_diameter_mm'] / 2 + diameter / 2)
-    if not v['pitch_diameter_mm'] / 2 < raceway < v['pitch_diameter_mm'] / 2 + 2 * diameter:
-        raise ConfigError('outer_raceway_radius_mm', f'must lie between the pitch radius and the pitch radius plus '
-                          f'a ball diameter or so, got {raceway}', source)
+    # The outer raceway (groove bottom) lies outside the ball: at least Dm/2 + D/2.
+    # At zero load it is Dm/2 + ro - (ro - D/2) cos(alpha0) + co, below
+    # Dm/2 + D + co because ro <= D (the conformity bound above).
+    pitch_radius = v['pitch_diameter_mm'] / 2
+    raceway = v.get('outer_raceway_radius_mm', pitch_radius + diameter / 2)
+    lowest = pitch_radius + diameter / 2
+    highest = pitch_radius + diameter + v.get('outer_clearance_mm', 0.0)
+    if not lowest - _RACEWAY_ROUNDING_SLACK_MM <= raceway < highest:
+        raise ConfigError('outer_raceway_radius_mm', f'must be at least the pitch radius plus the ball radius '
+                          f'({lowest:.6g} mm) and below the pitch radius plus a ball diameter plus the outer '
+                          f'clearance ({highest:.6g} mm), got {raceway}', source)
     return Bearing(
         name=name,
         ball_diameter=diameter * MM,
@@ -195,9 +207,11 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
 def read_yaml(path):
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding='utf-8')
     except OSError as exc:
         raise ConfigError(str(path), f'cannot read: {exc.strerror}') from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), f'not a UTF-8 text file: {exc.reason} at byte {exc.start}') from exc
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -20,6 +20,26 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
 RPM = 2 * math.pi / 60
 
 
+class _UsageError(Exception):
+    """A command line argparse rejects; carries the (sub)parser that rejected it."""
+
+    def __init__(self, parser, message):
+        super().__init__(message)
+        self.parser = parser
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse with this command's exit codes.
+
+    Plain argparse exits with 2 on a usage error, which here means "did not
+    converge"; a usage error is bad input: ``ERROR: ...`` and exit code 1.
+    Subparsers inherit the class (argparse makes them with the parent's type).
+    """
+
+    def error(self, message):
+        raise _UsageError(self, message)
+
+
 def _model_arguments(parser):
     parser.add_argument('--bearing', required=True, help='bundled bearing name (b218, rpf7039, fag_b7014ac) or YAML path')
     parser.add_argument('--defect', help='defect YAML path (default: healthy bearing)')
@@ -31,8 +51,8 @@ def _model_arguments(parser):
 
 
 def build_parser():
-    parser = argparse.ArgumentParser(prog='acbb', description='Angular-contact ball bearing with a localized '
-                                     'outer-raceway defect: quasi-static model, ROS 2 monitor and tools.')
+    parser = _ArgumentParser(prog='acbb', description='Angular-contact ball bearing with a localized '
+                             'outer-raceway defect: quasi-static model, ROS 2 monitor and tools.')
     sub = parser.add_subparsers(dest='command', required=True)
 
     solve = sub.add_parser('solve', help='equilibrium, contact forces and stiffness at one cage angle')
@@ -78,7 +98,12 @@ def main(argv=None):
             print(f'ERROR: acbb {argv[0]} is not available: {exc}', file=sys.stderr)
             return EXIT_BAD_INPUT
         return getattr(module, function)(argv[1:])
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except _UsageError as exc:
+        exc.parser.print_usage(sys.stderr)
+        print(f'ERROR: {exc.parser.prog}: {exc}', file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         if args.command == 'solve':
             return _solve(args)
@@ -154,11 +179,19 @@ def _sweep(args):
     else:
         print(_sweep_text(model, sweep, elapsed, args.ball))
     if args.csv:
-        write_sweep_csv(sweep, args.csv)
+        try:
+            write_sweep_csv(sweep, args.csv)
+        except OSError as exc:
+            raise ConfigError('--csv', f'cannot write {args.csv}: {exc.strerror or exc}') from exc
         print(f'wrote {args.csv}', file=sys.stderr if args.json else sys.stdout)
     if args.plot:
-        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-        plot_sweep(sweep, args.plot, ball=args.ball)
+        try:
+            Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
+            plot_sweep(sweep, args.plot, ball=args.ball)
+        except OSError as exc:
+            raise ConfigError('--plot', f'cannot write {args.plot}: {exc.strerror or exc}') from exc
+        except ValueError as exc:    # matplotlib: an unsupported file type
+            raise ConfigError('--plot', f'cannot write {args.plot}: {exc}') from exc
         print(f'wrote {args.plot}', file=sys.stderr if args.json else sys.stdout)
     return EXIT_OK if sweep.all_converged else EXIT_NOT_CONVERGED
 

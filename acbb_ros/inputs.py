@@ -69,3 +69,20 @@ def vibration_problem(samples, declared_size, limits):
     if np.abs(values).max() > limits.max_acceleration:
         return f'vibration sample beyond {limits.max_acceleration:g} m/s^2'
     return None
+
+
+def solution_problem(solution):
+    """Why a converged solution is outside what the model describes, or None.
+
+    The groove of the model is a full circle, so under an extreme moment a
+    ball can find an equilibrium on the far side of the groove (contact angle
+    <= 0) or past its bottom: a real angular-contact bearing has a shoulder
+    there, so such a state is not a prediction.
+    """
+    loaded = (solution.force_inner > 0) | (solution.force_outer > 0)
+    for name in ('contact_angle_inner', 'contact_angle_outer'):
+        angles = getattr(solution, name)[loaded]
+        if angles.size and (angles.min() <= 0 or angles.max() >= np.pi / 2):
+            worst = angles.min() if angles.min() <= 0 else angles.max()
+            return f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder'
+    return None

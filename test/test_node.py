@@ -190,10 +190,12 @@ def test_parameter_changes_are_validated(monitor, peer, namespace):
     assert not set_one('rate_hz', 1e6).successful          # outside the declared range
     assert set_one('defect.depth_mm', 0.02).successful
     balls = peer.collect('ball_states', JointState)
-    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: any(
-        max(v for n, v in zip(m.name, m.position) if n.endswith('defect_drop')) > 0 for m in balls))
-    drops = [v for m in balls for n, v in zip(m.name, m.position) if n.endswith('defect_drop')]
-    assert max(drops) == pytest.approx(0.02e-3, rel=1e-9)   # the new depth caps the drop
+
+    def drops():
+        return [v for m in balls for n, v in zip(m.name, m.position) if n.endswith('defect_drop')]
+    # The new depth H = 0.02 mm caps the drop: wait until a ball sits on the platform (h = H).
+    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: max(drops(), default=0) >= 0.02e-3 * (1 - 1e-9))
+    assert max(drops()) == pytest.approx(0.02e-3, rel=1e-9)
 
 
 def test_invalid_start_up_configuration_exits_naming_the_key(namespace, tmp_path):

@@ -1,0 +1,324 @@
+"""What the monitor does each cycle, without ROS: the live node and the offline replay share it.
+
+``MonitorCore`` takes inputs with their receipt times [ns], validates them,
+tracks their freshness and the cage angle, solves the model warm-started from
+the previous cycle and turns the result into *records*: ``(names, values)``
+pairs, one per output topic, that the node wraps into messages and the replay
+writes to a bag. Diagnostics come out the same way, as plain status records.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bearing import load_bearing
+from .defect import defect_from_mapping
+from .errors import ConfigError
+from .inputs import InputLimits, load_problem, solution_problem, speed_problem, vibration_problem
+from .kinematics import nominal_cage_speed
+from .options import ModelOptions
+from .signature import defect_signature
+from .solver import DOF_NAMES, BearingModel, Load
+
+RPM = 2 * math.pi / 60
+# Levels as diagnostic_msgs/DiagnosticStatus numbers them.
+OK, WARN, ERROR, STALE = 0, 1, 2, 3
+
+BALL_QUANTITIES = ('azimuth', 'contact_angle_inner', 'contact_angle_outer', 'force_inner', 'force_outer',
+                   'defect_drop')
+STIFFNESS_NAMES = tuple(f'k_{a}_{b}' for a in DOF_NAMES for b in DOF_NAMES)
+DEFECT_KEYS = ('center_azimuth_deg', 'axial_width_mm', 'angular_length_deg', 'depth_mm', 'offset_mm',
+               'deflection_deg')
+
+# Every setting the monitor has: (name, default, description, inclusive range).
+# The node declares them as parameters; the replay reads the same names.
+SETTINGS = [
+    ('bearing', 'b218', 'bundled bearing name or YAML path', None),
+    ('defect_enabled', True, 'model the outer-raceway defect', None),
+    ('defect.center_azimuth_deg', 270.0, 'defect centre azimuth [deg]', None),
+    ('defect.axial_width_mm', 3.0, 'defect axial width a [mm]', None),
+    ('defect.angular_length_deg', 4.0, 'defect angular length theta_b [deg]', None),
+    ('defect.depth_mm', 0.05, 'defect depth H [mm]', None),
+    ('defect.offset_mm', 0.0, 'defect offset L from the track [mm]', None),
+    ('defect.deflection_deg', 0.0, 'defect deflection angle alpha_beta [deg]', None),
+    ('model.gyro_sign', 1, 'gyroscopic friction direction: 1 derived, 0 none, -1 opposite', (-1, 1)),
+    ('model.include_zp', True, 'keep the axial offset zp of the inner groove centre locus', None),
+    ('model.hertz', 'exact', 'Hertz route: exact, brewe_hamrock_1977, hamrock_brewe_1983', None),
+    ('model.drop_law', 'flat_sagitta', 'defect drop law: flat_sagitta, concave_exact, curvature_gap', None),
+    ('model.drop_direction', 'radial', 'direction of the defect drop: radial, contact_normal', None),
+    ('rate_hz', 100.0, 'prediction cycle rate [Hz]', (1.0, 2000.0)),
+    ('cycle_trigger', 'timer', "'timer': solve every cycle; 'load': solve on each new load message", None),
+    ('input_timeout_s', 0.5, 'inputs older than this are stale [s]', (0.01, 60.0)),
+    ('frame_id', 'bearing', 'frame the load must be expressed in', None),
+    ('vibration_sample_rate_hz', 20000.0, 'sample rate of the vibration blocks [Hz]', (100.0, 1e6)),
+    ('max_speed_rpm', 20000.0, 'speeds above this are rejected [rpm]', (1.0, 1e6)),
+    ('max_force_n', 1e6, 'force components above this are rejected [N]', (1.0, 1e9)),
+    ('max_moment_nm', 1e4, 'moment components above this are rejected [N m]', (1e-3, 1e7)),
+    ('signature.speed_tolerance', 0.02, 'relative speed change that triggers a new signature', (0.0, 1.0)),
+    ('signature.load_tolerance', 0.05, 'relative load change that triggers a new signature', (0.0, 1.0)),
+]
+DEFAULTS = {name: default for name, default, *_ in SETTINGS}
+
+
+def build_model(values):
+    """BearingModel from settings; a ConfigError names the setting at fault."""
+    try:
+        bearing = load_bearing(values['bearing'])
+    except ConfigError as exc:
+        raise ConfigError('bearing', str(exc)) from exc
+    defect = None
+    if values['defect_enabled']:
+        try:
+            defect = defect_from_mapping({k: values[f'defect.{k}'] for k in DEFECT_KEYS})
+        except ConfigError as exc:
+            raise ConfigError(f'defect.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
+    try:
+        options = ModelOptions(**{k.split('.', 1)[1]: values[k] for k in values if k.startswith('model.')})
+    except ConfigError as exc:
+        raise ConfigError(f'model.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
+    return BearingModel(bearing, defect, options)
+
+
+def check_settings(values):
+    """Validate what declared ranges cannot: choices and non-empty strings."""
+    if values['cycle_trigger'] not in ('timer', 'load'):
+        raise ConfigError('cycle_trigger', f"must be 'timer' or 'load', got {values['cycle_trigger']!r}")
+    if not values['frame_id']:
+        raise ConfigError('frame_id', 'must not be empty')
+    for name, default, _, value_range in SETTINGS:
+        value = values[name]
+        if value_range and not value_range[0] <= value <= value_range[1]:
+            raise ConfigError(name, f'must lie in [{value_range[0]}, {value_range[1]}], got {value}')
+
+
+def defect_settings(defect_mapping):
+    """Settings entries for a defect given in YAML form (``config/defects/*.yaml``)."""
+    return {f'defect.{k}': float(v) for k, v in defect_mapping.items()}
+
+
+def ball_record(solution):
+    names = [f'ball_{j + 1:02d}/{q}' for j in range(len(solution.azimuth)) for q in BALL_QUANTITIES]
+    return names, np.stack([getattr(solution, q) for q in BALL_QUANTITIES], -1).ravel()
+
+
+def stiffness_record(solution):
+    return list(STIFFNESS_NAMES), solution.stiffness.ravel()
+
+
+def displacement_record(solution):
+    return list(DOF_NAMES), np.asarray(solution.displacement)
+
+
+def signature_record(signature):
+    summary = signature.summary()
+    return list(summary), np.array(list(summary.values()), dtype=float)
+
+
+@dataclass
+class Counters:
+    cycles: int = 0
+    predictions: int = 0
+    failures: int = 0
+    rejected: dict = field(default_factory=lambda: {'speed': 0, 'load': 0, 'vibration': 0})
+    vibration_blocks: int = 0
+    vibration_samples: int = 0
+    last_rejection: str = ''
+
+
+@dataclass(frozen=True)
+class Status:
+    """One diagnostic status, ROS-free: ``suffix`` is appended to the node name."""
+
+    suffix: str
+    level: int
+    message: str
+    values: dict
+
+
+@dataclass(frozen=True)
+class CycleResult:
+    state: str                  #: 'ok', 'missing', 'stale' or 'rejected'
+    solution: object = None     #: the Solution, converged or not; None when not solved
+    records: dict = None        #: {'ball_states': (names, values), ...} when something is to be published
+
+
+class MonitorCore:
+    """The monitor's state and per-cycle logic; times are integer nanoseconds of one clock."""
+
+    def __init__(self, values):
+        values = {**DEFAULTS, **values}
+        check_settings(values)
+        self.model = build_model(values)
+        self.values = values
+        self.limits = self._limits(values)
+        self.counters = Counters()
+        self.speed = None           # (value [rad/s], receipt time [ns]) of the newest accepted message
+        self.load = None            # (Load, receipt time [ns])
+        self.rejected_at = {'speed': None, 'load': None}   # newest message of that input was bad: when
+        self.cage_angle = 0.0
+        self.last_cycle_ns = None
+        self.previous = None        # last converged Solution: the warm start
+        self.last_solution = None
+        self.signature = None
+        self.solution_problem = None   # why the last solve is not a result, or None
+
+    @staticmethod
+    def _limits(values):
+        return InputLimits(max_speed=values['max_speed_rpm'] * RPM, max_force=values['max_force_n'],
+                           max_moment=values['max_moment_nm'])
+
+    def reconfigure(self, values):
+        """Validate a full new settings dict; returns the prepared model (raises ConfigError)."""
+        values = {**DEFAULTS, **values}
+        check_settings(values)
+        return build_model(values), values
+
+    def apply(self, model, values):
+        """Swap in a model prepared by :meth:`reconfigure` (atomically, between cycles)."""
+        self.model, self.values = model, values
+        self.limits = self._limits(values)
+        self.previous = None
+        self.signature = None
+
+    # --- inputs: each returns None if accepted, else the reason ---------------------
+    def _reject(self, which, reason, now_ns):
+        self.counters.rejected[which] += 1
+        self.counters.last_rejection = f'{which}: {reason}'
+        if which in self.rejected_at:
+            self.rejected_at[which] = now_ns
+        return reason
+
+    def on_speed(self, value, now_ns):
+        problem = speed_problem(value, self.limits)
+        if problem:
+            return self._reject('speed', problem, now_ns)
+        self.speed = (float(value), now_ns)
+        self.rejected_at['speed'] = None
+        return None
+
+    def on_load(self, frame_id, force, moment, now_ns):
+        if frame_id != self.values['frame_id']:
+            return self._reject('load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns)
+        problem = load_problem(force, moment, self.model.bearing.free_contact_angle, self.limits)
+        if problem:
+            return self._reject('load', problem, now_ns)
+        self.load = (Load(float(force[0]), float(force[1]), float(force[2]), float(moment[0]), float(moment[1])),
+                     now_ns)
+        self.rejected_at['load'] = None
+        return None
+
+    def on_vibration(self, samples, declared_size, now_ns):
+        problem = vibration_problem(samples, declared_size, self.limits)
+        if problem:
+            return self._reject('vibration', problem, now_ns)
+        self.counters.vibration_blocks += 1
+        self.counters.vibration_samples += len(samples)
+        return None
+
+    def input_state(self, now_ns):
+        """('ok' | 'missing' | 'stale' | 'rejected', {'speed': age [s], 'load': age [s]})."""
+        ages = {name: math.inf if value is None else (now_ns - value[1]) * 1e-9
+                for name, value in (('speed', self.speed), ('load', self.load))}
+        timeout = self.values['input_timeout_s']
+        if any(t is not None and (now_ns - t) * 1e-9 <= timeout for t in self.rejected_at.values()):
+            return 'rejected', ages          # say why there is no prediction, rather than just "stale"
+        if self.speed is None or self.load is None:
+            return 'missing', ages
+        if max(ages.values()) > timeout:
+            return 'stale', ages
+        if any(t is not None for t in self.rejected_at.values()):
+            return 'rejected', ages          # the newest message was bad and nothing good came since
+        return 'ok', ages
+
+    # --- the cycle -------------------------------------------------------------------
+    def cycle(self, now_ns):
+        """Advance the cage to ``now_ns`` and solve if the inputs allow it."""
+        self.counters.cycles += 1
+        state, _ = self.input_state(now_ns)
+        speed = self.speed[0] if self.speed else 0.0
+        if self.last_cycle_ns is not None:
+            dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
+            self.cage_angle = math.fmod(self.cage_angle + nominal_cage_speed(self.model.bearing, speed) * dt,
+                                        2 * math.pi)
+        self.last_cycle_ns = now_ns
+        if state != 'ok':
+            self.last_solution = None
+            return CycleResult(state)
+        solution = self.model.solve(self.load[0], speed, self.cage_angle, initial=self.previous)
+        self.last_solution = solution
+        self.solution_problem = ('did not converge' if not solution.converged else solution_problem(solution))
+        if self.solution_problem:
+            self.counters.failures += 1
+            self.previous = None             # the next cycle starts cold
+            return CycleResult(state, solution)
+        self.previous = solution
+        self.counters.predictions += 1
+        return CycleResult(state, solution, {'ball_states': ball_record(solution),
+                                             'stiffness': stiffness_record(solution),
+                                             'displacement': displacement_record(solution)})
+
+    # --- signature ------------------------------------------------------------------
+    def signature_job(self):
+        """A callable computing the signature for the current inputs, or None if the cached one holds.
+
+        The node runs it in a worker thread, the replay inline; either hands the
+        result to :meth:`accept_signature`.
+        """
+        if self.model.defect is None or self.load is None or self.speed is None:
+            return None
+        load, speed, model = self.load[0], self.speed[0], self.model
+        s = self.signature
+        if s is not None:
+            speed_ok = abs(speed - s.speed) <= self.values['signature.speed_tolerance'] * max(abs(s.speed), 1.0)
+            scale = max(np.linalg.norm(s.load.vector[:3]), 1.0)
+            load_ok = np.linalg.norm(load.vector - s.load.vector) <= self.values['signature.load_tolerance'] * scale
+            if speed_ok and load_ok:
+                return None
+        return lambda: (model, defect_signature(model, load, speed, initial=self.previous))
+
+    def accept_signature(self, model, signature):
+        """Keep a finished signature if it is for the current model; returns its record or None."""
+        if model is not self.model or not signature.converged:
+            return None
+        self.signature = signature
+        return signature_record(signature)
+
+    # --- diagnostics --------------------------------------------------------------
+    def statuses(self, now_ns, cycle_time_s=float('nan')):
+        state, ages = self.input_state(now_ns)
+        c = self.counters
+        level, message = {
+            'ok': (OK, 'inputs fresh'),
+            'missing': (STALE, 'waiting for speed and load'),
+            'stale': (STALE, 'inputs stale'),
+            'rejected': (WARN, f'latest input rejected: {c.last_rejection}'),
+        }[state]
+        if state == 'ok' and c.last_rejection:
+            message = f'inputs fresh (last rejection: {c.last_rejection})'
+        out = [Status('inputs', level, message, {
+            'speed_age_s': ages['speed'], 'load_age_s': ages['load'],
+            'rejected_speed': c.rejected['speed'], 'rejected_load': c.rejected['load'],
+            'rejected_vibration': c.rejected['vibration'], 'vibration_blocks': c.vibration_blocks,
+            'vibration_samples': c.vibration_samples, 'last_rejection': c.last_rejection})]
+        s = self.last_solution
+        if state != 'ok':
+            level, message = STALE, 'no prediction: inputs not usable'
+        elif s is not None and self.solution_problem:
+            level, message = ERROR, f'no result: {self.solution_problem}'
+        else:
+            level, message = OK, 'converged'
+        out.append(Status('solver', level, message, {
+            'converged': None if s is None else bool(s.converged),
+            'iterations': None if s is None else s.iterations,
+            'residual_norm': None if s is None else s.residual_norm,
+            'cycle_time_ms': cycle_time_s * 1e3, 'cycles': c.cycles, 'predictions': c.predictions,
+            'failures': c.failures, 'cage_angle_deg': math.degrees(self.cage_angle)}))
+        if self.model.defect is not None:
+            if self.signature is None:
+                out.append(Status('signature', STALE if state != 'ok' else OK, 'not computed yet', {}))
+            else:
+                out.append(Status('signature', OK, 'current', {
+                    'bpfo_hz': self.signature.frequencies.bpfo,
+                    'pass_frequency_hz': self.signature.pass_frequency}))
+        return out
