@@ -32,8 +32,10 @@ def test_cycle_produces_records_and_advances_the_cage():
     before = core.cage_angle
     _feed(core, S + S // 100)
     second = core.cycle(S + S // 100)
-    # 10 ms at the nominal cage speed of b218 at 2000 rpm (96.52 rad/s) = 0.9652 rad.
-    assert math.fmod(core.cage_angle - before + 2 * math.pi, 2 * math.pi) == pytest.approx(0.9652, abs=1e-4)
+    # 10 ms at the nominal cage speed (w/2)(1 - D cos(a0)/Dm) of b218 at 2000 rpm.
+    cage_speed = 2000 * RPM / 2 * (1 - 22.225 * math.cos(math.radians(40)) / 125.2601)
+    assert math.fmod(core.cage_angle - before + 2 * math.pi, 2 * math.pi) == pytest.approx(0.01 * cage_speed,
+                                                                                          rel=1e-9)
     assert second.solution.azimuth[0] == pytest.approx(core.cage_angle)
     assert _level(core, S + S // 100, 'solver').level == OK
 
