@@ -57,6 +57,9 @@ SETTINGS = [
     ('max_moment_nm', 1e4, 'moment components above this are rejected [N m]', (1e-3, 1e7)),
     ('signature.speed_tolerance', 0.02, 'relative speed change that triggers a new signature', (0.0, 1.0)),
     ('signature.load_tolerance', 0.05, 'relative load change that triggers a new signature', (0.0, 1.0)),
+    ('diagnosis.enabled', True, 'compare the measured vibration with the prediction', None),
+    ('diagnosis.window_s', 1.0, 'length of the vibration window diagnosed [s]', (0.1, 60.0)),
+    ('diagnosis.period_s', 1.0, 'how often the window is diagnosed [s]', (0.05, 600.0)),
 ]
 DEFAULTS = {name: default for name, default, *_ in SETTINGS}
 
@@ -115,6 +118,65 @@ def signature_record(signature):
     return list(summary), np.array(list(summary.values()), dtype=float)
 
 
+def status_texts(values):
+    """[(key, text)] of a status's values, as diagnostic_msgs/KeyValue wants them."""
+    out = []
+    for key, value in values.items():
+        if isinstance(value, float):
+            text = f'{value:.6g}'
+        elif value is None:
+            text = ''
+        else:
+            text = str(value)
+        out.append((key, text))
+    return out
+
+
+FAULT_LEVELS = {'ok': 0.0, 'warn': 1.0, 'fault': 2.0}
+
+
+def fault_record(diagnosis):
+    """The ``fault`` topic: the diagnosis as named values (NaN where there is none)."""
+    def value(x, scale=1.0):
+        return math.nan if x is None else float(x) * scale
+    d = diagnosis
+    pairs = [('level', FAULT_LEVELS[d.level]), ('indicator', value(d.indicator)),
+             ('predicted_frequency_hz', value(d.predicted_frequency)),
+             ('matched_frequency_hz', value(d.matched_frequency)), ('frequency_error', value(d.frequency_error)),
+             ('harmonics_found', float(d.harmonics_found)),
+             ('signature_correlation', value(d.signature_correlation)),
+             ('size_estimate_deg', value(d.size_estimate, 180 / math.pi)),
+             ('size_uncertainty_deg', value(d.size_uncertainty, 180 / math.pi))]
+    return [p[0] for p in pairs], np.array([p[1] for p in pairs])
+
+
+class VibrationWindow:
+    """The newest ``duration`` seconds of vibration samples, with the shaft speed at each."""
+
+    def __init__(self, sample_rate, duration):
+        self.sample_rate, self.duration = float(sample_rate), float(duration)
+        self.size = int(round(sample_rate * duration))
+        self._samples = np.zeros(self.size)
+        self._speeds = np.full(self.size, np.nan)
+        self._count = 0          # samples ever appended
+
+    def append(self, samples, speed):
+        block = np.asarray(samples, dtype=float)[-self.size:]
+        n = len(block)
+        self._samples = np.roll(self._samples, -n)
+        self._speeds = np.roll(self._speeds, -n)
+        self._samples[-n:] = block
+        self._speeds[-n:] = speed
+        self._count += len(samples)
+
+    @property
+    def full(self):
+        return self._count >= self.size
+
+    def contents(self):
+        return self._samples.copy(), self._speeds.copy()
+
+
 @dataclass
 class Counters:
     cycles: int = 0
@@ -162,6 +224,9 @@ class MonitorCore:
         self.last_solution = None
         self.signature = None
         self.solution_problem = None   # why the last solve is not a result, or None
+        self.vibration = VibrationWindow(values['vibration_sample_rate_hz'], values['diagnosis.window_s'])
+        self.diagnosis = None          # the newest Diagnosis
+        self.last_diagnosis_ns = None
 
     @staticmethod
     def _limits(values):
@@ -180,6 +245,9 @@ class MonitorCore:
         self.limits = self._limits(values)
         self.previous = None
         self.signature = None
+        if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != \
+                (self.vibration.sample_rate, self.vibration.duration):
+            self.vibration = VibrationWindow(values['vibration_sample_rate_hz'], values['diagnosis.window_s'])
 
     # --- inputs: each returns None if accepted, else the reason ---------------------
     def _reject(self, which, reason, now_ns):
@@ -214,6 +282,7 @@ class MonitorCore:
             return self._reject('vibration', problem, now_ns)
         self.counters.vibration_blocks += 1
         self.counters.vibration_samples += len(samples)
+        self.vibration.append(samples, self.speed[0] if self.speed else math.nan)
         return None
 
     def input_state(self, now_ns):
@@ -284,6 +353,40 @@ class MonitorCore:
         self.signature = signature
         return signature_record(signature)
 
+    # --- diagnosis: measured vibration against the prediction ------------------------
+    def diagnosis_job(self, now_ns):
+        """A callable diagnosing the current vibration window, or None if it is not due.
+
+        Due every ``diagnosis.period_s`` once a full window of vibration with a
+        known speed and a converged prediction are at hand.
+        """
+        if not self.values['diagnosis.enabled'] or self.previous is None or not self.vibration.full:
+            return None
+        if self.last_diagnosis_ns is not None and \
+                (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']:
+            return None
+        samples, speeds = self.vibration.contents()
+        if not np.isfinite(speeds).all() or np.abs(speeds).min() <= 0:
+            return None
+        self.last_diagnosis_ns = now_ns
+        from .diagnosis import diagnose      # scipy.signal: only when used
+        shaft_hz = abs(self.previous.speed) / (2 * math.pi)
+        order = self.previous.frequencies.bpfo / shaft_hz
+        rate, signature, model = self.vibration.sample_rate, self.signature, self.model
+        passage = None
+        if model.defect is not None:
+            from .defect import effective_angular_length
+            cage = abs(nominal_cage_speed(model.bearing, self.previous.speed))
+            passage = effective_angular_length(model.defect, model.bearing.outer_raceway_radius) / cage
+        return lambda: (model, diagnose(samples, rate, speeds, order, signature=signature,
+                                        defect_passage_time=passage))
+
+    def accept_diagnosis(self, model, diagnosis):
+        if model is not self.model:
+            return None
+        self.diagnosis = diagnosis
+        return fault_record(diagnosis)
+
     # --- diagnostics --------------------------------------------------------------
     def statuses(self, now_ns, cycle_time_s=float('nan')):
         state, ages = self.input_state(now_ns)
@@ -321,4 +424,13 @@ class MonitorCore:
                 out.append(Status('signature', OK, 'current', {
                     'bpfo_hz': self.signature.frequencies.bpfo,
                     'pass_frequency_hz': self.signature.pass_frequency}))
+        if self.values['diagnosis.enabled']:
+            d = self.diagnosis
+            if d is None:
+                out.append(Status('fault', STALE, 'no diagnosis yet (needs a full vibration window)', {}))
+            else:
+                out.append(Status('fault', {'ok': OK, 'warn': WARN, 'fault': ERROR}[d.level], d.message, {
+                    'indicator': d.indicator, 'matched_frequency_hz': d.matched_frequency,
+                    'predicted_frequency_hz': d.predicted_frequency, 'harmonics_found': d.harmonics_found,
+                    'size_estimate_deg': None if d.size_estimate is None else math.degrees(d.size_estimate)}))
         return out

@@ -12,6 +12,7 @@ ball_states    sensor_msgs/JointState                ``ball_03/force_outer`` ...
 stiffness      sensor_msgs/JointState                ``k_x_x`` ... ``k_theta_y_theta_y`` (25)
 displacement   sensor_msgs/JointState                ``x y z`` [m], ``theta_x theta_y`` [rad]
 signature      sensor_msgs/JointState                frequencies [Hz], means and BPFO harmonics
+fault          sensor_msgs/JointState                diagnosis: level, indicator, matched vs predicted
 markers        visualization_msgs/MarkerArray        balls coloured by force, the defect patch
 /diagnostics   diagnostic_msgs/DiagnosticArray       solver, inputs, signature status
 ============== ===================================== ==============================================
@@ -28,6 +29,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import rclpy
+import rclpy.time
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
@@ -41,7 +43,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .errors import AcbbError, ConfigError
-from .monitor import SETTINGS, MonitorCore
+from .monitor import SETTINGS, MonitorCore, status_texts
 
 DIAGNOSTICS_PERIOD_S = 1.0      # diagnostic aggregators expect about 1 Hz
 MARKER_PERIOD_S = 0.1           # 10 Hz is plenty for a 3-D view
@@ -52,7 +54,7 @@ _RECORDING = [
     ('recording.enabled', False, 'record inputs and outputs to an MCAP rosbag2 directory', None),
     ('recording.directory', '', 'bag directory (empty: ./acbb_bag_<time>)', None),
     ('recording.topics', ['speed', 'load', 'vibration', 'ball_states', 'stiffness', 'displacement', 'signature',
-                          '/diagnostics'], 'topics to record (relative names resolve in the namespace)', None),
+                          'fault', '/diagnostics'], 'topics to record (relative names resolve in the namespace)', None),
     ('recording.max_bytes', 0, 'start a new bag segment after this many bytes (0: never)', (0, 2 ** 62)),
     ('recording.max_duration_s', 0.0, 'start a new segment after this long (0: never) [s]', (0.0, 1e7)),
 ]
@@ -62,7 +64,7 @@ RECORDED_TYPES = {
     'speed': 'std_msgs/msg/Float64', 'load': 'geometry_msgs/msg/WrenchStamped',
     'vibration': 'std_msgs/msg/Float64MultiArray', 'ball_states': 'sensor_msgs/msg/JointState',
     'stiffness': 'sensor_msgs/msg/JointState', 'displacement': 'sensor_msgs/msg/JointState',
-    'signature': 'sensor_msgs/msg/JointState', 'markers': 'visualization_msgs/msg/MarkerArray',
+    'signature': 'sensor_msgs/msg/JointState', 'fault': 'sensor_msgs/msg/JointState', 'markers': 'visualization_msgs/msg/MarkerArray',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
@@ -81,8 +83,9 @@ class BearingMonitor(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cycle_time_s = float('nan')
         self._warned = {}
-        self._signature_job = None
-        self._signature_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix='signature')
+        self._jobs = {}                 # kind -> Future of a background job
+        # One worker: the signature sweep and the diagnosis must not stall the cycle.
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='acbb-worker')
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -94,6 +97,7 @@ class BearingMonitor(Node):
         self._outputs = {topic: self.create_publisher(JointState, topic, reliable)
                             for topic in ('ball_states', 'stiffness', 'displacement')}
         self._outputs['signature'] = self.create_publisher(JointState, 'signature', latched)
+        self._outputs['fault'] = self.create_publisher(JointState, 'fault', latched)
         self._pub_markers = self.create_publisher(MarkerArray, 'markers', reliable)
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
 
@@ -159,7 +163,9 @@ class BearingMonitor(Node):
         if problem:
             self._warn('load', f'rejected load: {problem}')
         elif self._values['cycle_trigger'] == 'load':
-            self._cycle()
+            # Solve for the instant the load was measured: its stamp is the cycle time,
+            # so a replay of the bag reproduces the cage angle and the outputs exactly.
+            self._cycle(rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds)
 
     def _on_vibration(self, msg):
         dims = msg.layout.dim
@@ -174,10 +180,10 @@ class BearingMonitor(Node):
         else:
             self._apply_pending()
 
-    def _cycle(self):
+    def _cycle(self, at_ns=None):
         started = time.perf_counter()
         self._apply_pending()
-        now_ns = self._now_ns()
+        now_ns = self._now_ns() if at_ns is None else at_ns
         result = self._core.cycle(now_ns)
         if result.solution is None:
             return
@@ -187,32 +193,35 @@ class BearingMonitor(Node):
             self._warn('solver', f'no result: {self._core.solution_problem} ({s.iterations} evaluations, '
                                  f'residual {s.residual_norm:.3g})')
             return
-        stamp = self.get_clock().now().to_msg()
+        stamp = rclpy.time.Time(nanoseconds=now_ns).to_msg()
         frame = self._values['frame_id']
         for topic, (names, values) in result.records.items():
             self._outputs[topic].publish(_named(stamp, frame, names, values))
         if now_ns - self._last_markers_ns >= MARKER_PERIOD_S * 1e9:
             self._last_markers_ns = now_ns
             self._pub_markers.publish(self._markers(s, stamp, frame))
-        self._update_signature()
+        self._update_jobs()
 
-    def _update_signature(self):
-        job = self._signature_job
-        if job is not None:
-            if not job.done():
-                return
-            self._signature_job = None
-            try:
-                record = self._core.accept_signature(*job.result())
-            except Exception as exc:     # a failed background sweep must not stop the node
-                self._warn('signature', f'signature failed: {exc}')
-                record = None
-            if record is not None:
-                self._outputs['signature'].publish(
-                    _named(self.get_clock().now().to_msg(), self._values['frame_id'], *record))
-        work = self._core.signature_job()
-        if work is not None:
-            self._signature_job = self._signature_pool.submit(work)
+    def _update_jobs(self):
+        """Finish and start the background jobs: the signature sweep and the vibration diagnosis."""
+        for kind, accept, topic in (('signature', self._core.accept_signature, 'signature'),
+                                    ('diagnosis', self._core.accept_diagnosis, 'fault')):
+            job = self._jobs.get(kind)
+            if job is not None:
+                if not job.done():
+                    continue
+                del self._jobs[kind]
+                try:
+                    record = accept(*job.result())
+                except Exception as exc:     # a failed background job must not stop the node
+                    self._warn(kind, f'{kind} failed: {exc}')
+                    record = None
+                if record is not None:
+                    self._outputs[topic].publish(
+                        _named(self.get_clock().now().to_msg(), self._values['frame_id'], *record))
+            work = self._core.signature_job() if kind == 'signature' else self._core.diagnosis_job(self._now_ns())
+            if work is not None:
+                self._jobs[kind] = self._worker.submit(work)
 
     # --- markers and diagnostics --------------------------------------------------
     def _markers(self, s, stamp, frame):
@@ -285,7 +294,7 @@ class BearingMonitor(Node):
 
     def close(self):
         """Stop background work and close the recording cleanly."""
-        self._signature_pool.shutdown(wait=False, cancel_futures=True)
+        self._worker.shutdown(wait=False, cancel_futures=True)
         if self._recorder is not None:
             self._recorder.close()
             self._recorder = None
@@ -300,16 +309,7 @@ def _named(stamp, frame, names, values):
 
 
 def _key_values(mapping):
-    out = []
-    for key, value in mapping.items():
-        if isinstance(value, float):
-            text = f'{value:.6g}'
-        elif value is None:
-            text = ''
-        else:
-            text = str(value)
-        out.append(KeyValue(key=key, value=text))
-    return out
+    return [KeyValue(key=key, value=text) for key, text in status_texts(mapping)]
 
 
 def _descriptor(default, description, value_range):

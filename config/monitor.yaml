@@ -29,9 +29,13 @@
     signature:
       speed_tolerance: 0.02
       load_tolerance: 0.05
+    diagnosis:                     # measured vibration against the prediction
+      enabled: true
+      window_s: 1.0
+      period_s: 1.0
     recording:
       enabled: false
       directory: ''
-      topics: [speed, load, vibration, ball_states, stiffness, displacement, signature, /diagnostics]
+      topics: [speed, load, vibration, ball_states, stiffness, displacement, signature, fault, /diagnostics]
       max_bytes: 0
       max_duration_s: 0.0
