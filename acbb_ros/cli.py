@@ -147,7 +147,15 @@ def _solve(args):
         print(json.dumps(solution_to_dict(solution), indent=2))
     else:
         print(_solution_text(model, solution))
+    _warn_if_outside_model(solution)
     return EXIT_OK if solution.converged else EXIT_NOT_CONVERGED
+
+
+def _warn_if_outside_model(solution):
+    from .inputs import solution_problem
+    problem = solution.converged and solution_problem(solution)
+    if problem:
+        print(f'WARNING: the equilibrium is outside what the model describes: {problem}', file=sys.stderr)
 
 
 def parse_sweep_range(text):
