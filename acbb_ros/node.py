@@ -347,6 +347,12 @@ def main(argv=None):
     except rclpy.exceptions.InvalidParameterValueException as exc:
         print(f'ERROR: {exc}', file=sys.stderr)
         return 1
+    except Exception:
+        # A SIGINT/SIGTERM that lands while a callback publishes makes rclpy 7.1 raise
+        # RCLError ("context is not valid") instead of ExternalShutdownException: that is
+        # the shutdown, not a failure (seen in about 1 stop in 10 under load).
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.close()

@@ -1,0 +1,612 @@
+"""
+``bearing_rig``: a simulated test rig publishing what the bearing monitor reads.
+
+Topics (relative names, so ``-r __ns:=/rig1`` moves them all):
+
+==============  ===========================  ===========================================
+``speed``       std_msgs/Float64             inner-ring angular speed [rad/s], signed
+``load``        geometry_msgs/WrenchStamped  force [N], torque [N m] on the inner ring,
+                                             bearing frame (z along the axis),
+                                             ``header.frame_id`` = ``frame_id``,
+                                             stamp from the node clock
+``vibration``   std_msgs/Float64MultiArray   blocks of ``vibration_block_size``
+                                             acceleration samples [m/s^2] at
+                                             ``vibration_sample_rate_hz``;
+                                             ``layout.dim[0]`` = ('samples', n, n)
+==============  ===========================  ===========================================
+
+``speed`` and ``load`` go out at ``rate_hz``. The vibration stream is locked
+to the node clock: a timer publishes every block that is due since the start
+(``floor(t fs)`` samples at elapsed time t), so blocks neither drift nor get
+lost when a tick comes late. The samples come from
+:class:`acbb_ros.vibration.OuterRaceFaultSignal`, driven sample by sample by
+the same speed profile that ``speed`` reports, with the ball-pass order
+(BPFO / shaft frequency) from :class:`acbb_ros.solver.BearingModel` at the
+current operating point. That order is re-solved only when the speed or the
+load has moved by more than ``ORDER_RESOLVE_TOLERANCE`` since the last solve
+(a warm-started solve takes ~3 ms, a cold one ~20 ms).
+
+The order is that of the loaded *healthy* bearing: a single spall changes the
+load of one ball during a small part of its passage, and so the mean contact
+angle that sets BPFO hardly moves (b218 at the paper's point: 0.03 % with a
+ball in the fig14 defect). The defect file is still loaded and validated, so
+a wrong path is caught at start-up.
+
+Parameters: see :data:`PARAMETERS` (name, default, unit, range) and
+``config/rig.yaml``. Parameters marked dynamic (speed profile and load) may be
+changed at run time (``AsyncParameterClient`` or ``ros2 param set``); a change
+is checked by the same validator as the start-up values and rejected with a
+reason if impossible; a change of the speed profile restarts the ramp. The
+others are read-only. An impossible value at start-up (or an unknown
+parameter) makes the process print ``ERROR: bearing_rig: <parameter>: ...``
+and exit with status 1.
+
+Structure: the schema, the validator (:func:`rig_settings_from_mapping`), the
+speed and load profiles and the :class:`OrderTracker` are pure; only
+:class:`BearingRig` and :func:`main` touch rclpy (imported inside them).
+"""
+
+from __future__ import annotations
+
+import array
+import difflib
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping, Optional
+
+import numpy as np
+
+from .bearing import load_bearing, read_yaml
+from .defect import defect_from_mapping
+from .errors import AcbbError, ConfigError
+from .kinematics import defect_frequencies
+from .paths import config_dir
+from .solver import BearingModel, Load
+from .vibration import FaultSignalConfig, OuterRaceFaultSignal
+
+NODE_NAME = 'bearing_rig'
+RPM = 2 * math.pi / 60          # [rad/s per rpm]
+SPEED_PROFILES = ('steady', 'ramp')
+EXIT_OK, EXIT_BAD_PARAMETER = 0, 1
+
+#: Re-solve the bearing model when the speed or the load (forces and moments
+#: separately, as vector norms) has moved by more than this fraction since
+#: the last solve. The ball-pass order changes by 0.3 % from 500 to 3000 rpm
+#: and by 0.01 % for a 5 % load change (b218), so 1 % steps keep the order
+#: within ~1e-4 of its exact value.
+ORDER_RESOLVE_TOLERANCE = 0.01
+#: Absolute floors of those thresholds, so that a speed or load near zero
+#: does not trigger a solve at every block: 1 rad/s (~10 rpm), 1 N, 1 N m.
+SPEED_RESOLVE_FLOOR = 1.0
+FORCE_RESOLVE_FLOOR = 1.0
+MOMENT_RESOLVE_FLOOR = 1.0
+#: At most this many vibration blocks are published per timer tick (catching
+#: up after a late tick); a backlog beyond ``MAX_BACKLOG_S`` is dropped with
+#: a warning (the stream then continues, shifted, rather than bursting).
+MAX_BLOCKS_PER_TICK = 5
+MAX_BACKLOG_S = 1.0
+#: Keep this many impact times of the signal generator (memory bound of a
+#: rig that runs for days).
+IMPACT_HISTORY = 10000
+#: Depth of the publishers' history (reliable, volatile: the ROS default).
+QOS_DEPTH = 10
+#: Largest accepted magnitudes: far beyond the b218's ratings, but they keep
+#: a typo (an extra zero or three) from reaching the solver.
+MAX_SPEED_RPM = 50000.0
+MAX_FORCE = 1.0e6               # [N]
+MAX_MOMENT = 1.0e5              # [N m]
+MAX_SEED = 2 ** 63 - 1
+
+
+# --- the parameter schema ---------------------------------------------------------------
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One node parameter: its default (which fixes its type), meaning and limits."""
+
+    name: str
+    default: object
+    description: str                #: meaning and [unit]
+    minimum: Optional[float] = None  #: inclusive lower bound (None: none)
+    maximum: Optional[float] = None  #: inclusive upper bound (None: none)
+    positive: bool = False          #: also require > 0 (an exclusive bound at 0)
+    choices: tuple = ()             #: allowed values of a string parameter
+    dynamic: bool = False           #: may change at run time
+
+    @property
+    def kind(self):
+        return type(self.default)
+
+
+def _p(*args, **kwargs):
+    return ParameterSpec(*args, **kwargs)
+
+
+PARAMETERS = (
+    _p('bearing', 'b218', 'bundled bearing name (b218, rpf7039, fag_b7014ac) or path of a bearing YAML'),
+    _p('defect_enabled', True, 'false: a healthy bearing (no defect impacts in the vibration)'),
+    _p('defect', 'fig14', 'bundled defect name (config/defects/<name>.yaml) or path of a defect YAML'),
+    _p('frame_id', 'bearing', 'header.frame_id of the load messages'),
+    _p('rate_hz', 100.0, 'publication rate of speed and load [Hz]', 0.1, 1000.0),
+    _p('vibration_sample_rate_hz', 20000.0, 'accelerometer sample rate [Hz]', 100.0, 1.0e6),
+    _p('vibration_block_size', 1000, 'samples per vibration message [-]', 1, 1000000),
+    _p('speed_profile', 'steady', "'steady' (speed_rpm) or 'ramp' (ramp_start_rpm to ramp_end_rpm "
+       'over ramp_duration_s, then held)', choices=SPEED_PROFILES, dynamic=True),
+    _p('speed_rpm', 2000.0, 'inner-ring speed of the steady profile [rpm], signed',
+       -MAX_SPEED_RPM, MAX_SPEED_RPM, dynamic=True),
+    _p('ramp_start_rpm', 500.0, 'speed at the start of the ramp [rpm], signed',
+       -MAX_SPEED_RPM, MAX_SPEED_RPM, dynamic=True),
+    _p('ramp_end_rpm', 3000.0, 'speed at the end of the ramp and after it [rpm], signed',
+       -MAX_SPEED_RPM, MAX_SPEED_RPM, dynamic=True),
+    _p('ramp_duration_s', 10.0, 'duration of the ramp [s]', 0.0, 1.0e6, positive=True, dynamic=True),
+    _p('force_x', 200.0, 'radial force on the inner ring along x [N]', -MAX_FORCE, MAX_FORCE, dynamic=True),
+    _p('force_y', 200.0, 'radial force on the inner ring along y [N]', -MAX_FORCE, MAX_FORCE, dynamic=True),
+    _p('force_z', 1000.0, 'axial force on the inner ring [N]', -MAX_FORCE, MAX_FORCE, dynamic=True),
+    _p('moment_x', 0.0, 'moment on the inner ring about x [N m]', -MAX_MOMENT, MAX_MOMENT, dynamic=True),
+    _p('moment_y', 0.0, 'moment on the inner ring about y [N m]', -MAX_MOMENT, MAX_MOMENT, dynamic=True),
+    _p('load_variation', 0.05, 'relative amplitude of a slow sinusoidal variation of the whole load [-]',
+       0.0, 1.0, dynamic=True),
+    _p('load_variation_period_s', 10.0, 'period of that variation [s]', 0.0, 1.0e6, positive=True,
+       dynamic=True),
+    _p('resonance_hz', 4000.0, 'structural resonance excited by the impacts [Hz], below half the '
+       'sample rate', 0.0, 5.0e5, positive=True),
+    _p('damping_ratio', 0.05, 'damping ratio of the resonance [-]', 0.0, 1.0, positive=True),
+    _p('impulse_amplitude', 5.0, 'envelope amplitude of one impact ring-down [m/s^2]', 0.0, 1.0e6),
+    _p('amplitude_jitter', 0.0, 'relative rms of the random impact-to-impact amplitude spread [-]',
+       0.0, 1.0),
+    _p('slip_jitter', 0.01, 'relative rms of each inter-impact interval (ball slip) [-]', 0.0, 0.2),
+    _p('unbalance_amplitude', 0.2, 'amplitude of the 1x shaft-rate component at 2000 rpm, scaling '
+       'with speed squared [m/s^2]', 0.0, 1.0e6),
+    _p('noise_rms', 0.5, 'standard deviation of the broadband Gaussian noise [m/s^2]', 0.0, 1.0e6),
+    _p('seed', 1, 'seed of the vibration signal (slip, noise) [-]', 0, MAX_SEED),
+    _p('duration_s', 0.0, 'run time before a clean exit [s]; 0 runs until stopped', 0.0, 1.0e9),
+)
+PARAMETER_SPECS = {spec.name: spec for spec in PARAMETERS}
+#: Parameters the node itself does not declare but rclpy does (or may).
+_FOREIGN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+_FOREIGN_PREFIXES = ('qos_overrides.',)
+
+
+_ROS_TYPE_NAMES = {float: 'double', int: 'integer', bool: 'bool', str: 'string'}
+
+
+def check_parameter(spec, value):
+    """Return ``value`` if it fits ``spec``, else raise ConfigError naming the parameter."""
+    kind = spec.kind
+    if kind is float:
+        ok = isinstance(value, float) and not isinstance(value, bool)
+        hint = '; write it with a decimal point (2000.0, not 2000)' if isinstance(value, int) \
+            and not isinstance(value, bool) else ''
+    elif kind is int:
+        ok, hint = isinstance(value, int) and not isinstance(value, bool), ''
+    else:
+        ok, hint = isinstance(value, kind), ''
+    if not ok:
+        raise ConfigError(spec.name, f'must be of type {_ROS_TYPE_NAMES[kind]}, got '
+                                     f'{_ROS_TYPE_NAMES.get(type(value), type(value).__name__)} '
+                                     f'{value!r}{hint}')
+    if kind in (int, float):
+        if not math.isfinite(value):
+            raise ConfigError(spec.name, f'must be finite, got {value!r}')
+        if spec.positive and not value > 0:
+            raise ConfigError(spec.name, f'must be > 0, got {value!r}')
+        if (spec.minimum is not None and value < spec.minimum) or \
+                (spec.maximum is not None and value > spec.maximum):
+            raise ConfigError(spec.name, f'must be in [{spec.minimum:g}, {spec.maximum:g}], got {value!r}')
+    if spec.choices and value not in spec.choices:
+        raise ConfigError(spec.name, f'must be one of {", ".join(map(repr, spec.choices))}, got {value!r}')
+    if kind is str and not spec.choices and not value:
+        raise ConfigError(spec.name, 'must not be empty')
+    return value
+
+
+# --- the validated settings ---------------------------------------------------------------
+@dataclass(frozen=True)
+class SpeedProfile:
+    """Inner-ring speed against time [rad/s]: steady, or a linear ramp then held."""
+
+    kind: str                       #: 'steady' or 'ramp'
+    speed: float                    #: steady speed [rad/s]
+    ramp_start: float               #: [rad/s]
+    ramp_end: float                 #: [rad/s]
+    ramp_duration: float            #: [s], > 0
+
+    def at(self, time):
+        """Speed [rad/s] at ``time`` [s] since the profile started (float or array)."""
+        t = np.asarray(time, dtype=float)
+        if self.kind == 'steady':
+            value = np.full(t.shape, self.speed)
+        else:
+            fraction = np.clip(t / self.ramp_duration, 0.0, 1.0)
+            value = self.ramp_start + (self.ramp_end - self.ramp_start) * fraction
+        return float(value) if value.ndim == 0 else value
+
+
+@dataclass(frozen=True)
+class LoadProfile:
+    """Load on the inner ring against time: the nominal load times 1 + v sin(2 pi t / T)."""
+
+    nominal: Load
+    variation: float                #: v [-]
+    period: float                   #: T [s]
+
+    def at(self, time):
+        """The load at ``time`` [s] since start."""
+        scale = 1.0 + self.variation * math.sin(2 * math.pi * time / self.period)
+        n = self.nominal
+        return Load(n.fx * scale, n.fy * scale, n.fz * scale, n.mx * scale, n.my * scale)
+
+
+@dataclass(frozen=True)
+class RigSettings:
+    """Every parameter of the rig, validated, in SI units."""
+
+    values: Mapping[str, object] = field(repr=False)   #: the raw parameter values, by name
+    speed: SpeedProfile
+    load: LoadProfile
+    signal: FaultSignalConfig
+    rate: float                     #: speed/load publication rate [Hz]
+    block_size: int                 #: samples per vibration message [-]
+    duration: float                 #: [s], 0 = forever
+    seed: int
+    frame_id: str
+    bearing: str                    #: name or path, as given
+    defect: str                     #: name or path, as given
+    defect_enabled: bool
+
+
+def rig_settings_from_mapping(mapping):
+    """
+    Validate a full or partial set of rig parameters and convert them to SI.
+
+    Parameters
+    ----------
+    mapping : collections.abc.Mapping
+        Parameter name -> value, as in ``config/rig.yaml``'s
+        ``ros__parameters``; missing names take their defaults.
+
+    Returns
+    -------
+    RigSettings
+
+    Raises
+    ------
+    ConfigError
+        For an unknown name or an impossible value; ``key`` names the
+        parameter.
+
+    """
+    unknown = sorted(str(name) for name in mapping if name not in PARAMETER_SPECS)
+    if unknown:
+        raise ConfigError(unknown[0], _unknown_message(unknown[0]))
+    values = {spec.name: check_parameter(spec, mapping.get(spec.name, spec.default)) for spec in PARAMETERS}
+    v = values
+    try:
+        signal = FaultSignalConfig(
+            sample_rate=v['vibration_sample_rate_hz'], resonance_frequency=v['resonance_hz'],
+            damping_ratio=v['damping_ratio'], impulse_amplitude=v['impulse_amplitude'],
+            slip_jitter=v['slip_jitter'], amplitude_jitter=v['amplitude_jitter'],
+            unbalance_amplitude=v['unbalance_amplitude'], unbalance_reference_speed=2000.0 * RPM,
+            noise_rms=v['noise_rms'], defect_enabled=v['defect_enabled'])
+    except ValueError as exc:
+        # Only a relation between two parameters can fail here (each was
+        # checked alone above): the resonance against the Nyquist frequency.
+        raise ConfigError('resonance_hz', f'must be below vibration_sample_rate_hz / 2 = '
+                                          f'{v["vibration_sample_rate_hz"] / 2:g} Hz, got '
+                                          f'{v["resonance_hz"]!r}') from exc
+    return RigSettings(
+        values=values,
+        speed=SpeedProfile(v['speed_profile'], v['speed_rpm'] * RPM, v['ramp_start_rpm'] * RPM,
+                           v['ramp_end_rpm'] * RPM, v['ramp_duration_s']),
+        load=LoadProfile(Load(v['force_x'], v['force_y'], v['force_z'], v['moment_x'], v['moment_y']),
+                         v['load_variation'], v['load_variation_period_s']),
+        signal=signal, rate=v['rate_hz'], block_size=v['vibration_block_size'],
+        duration=v['duration_s'], seed=v['seed'], frame_id=v['frame_id'], bearing=v['bearing'],
+        defect=v['defect'], defect_enabled=v['defect_enabled'])
+
+
+def _unknown_message(name):
+    close = difflib.get_close_matches(name, list(PARAMETER_SPECS), n=1)
+    return 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else '')
+
+
+def load_defect(name_or_path):
+    """Load a bundled defect by name (``fig14``) or any defect YAML by path."""
+    text = str(name_or_path)
+    candidate = config_dir() / 'defects' / f'{text}.yaml'
+    if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
+        path = candidate
+    else:
+        path = Path(text)
+        if not path.exists():
+            bundled = sorted(p.stem for p in (config_dir() / 'defects').glob('*.yaml'))
+            raise ConfigError('defect', f'{text!r} is neither a bundled defect ({", ".join(bundled)}) '
+                                        'nor an existing file')
+    try:
+        return defect_from_mapping(read_yaml(path), source=str(path))
+    except ConfigError as exc:
+        raise ConfigError('defect', str(exc)) from exc
+
+
+# --- the ball-pass order ------------------------------------------------------------------
+def bpfo_order(bearing, contact_angle):
+    """BPFO / shaft frequency [-] at a contact angle [rad]: BPFO in Hz at 1 rev/s."""
+    return float(defect_frequencies(bearing, 2 * math.pi, contact_angle).bpfo)
+
+
+class OrderTracker:
+    """
+    The ball-pass order at the current operating point, re-solved only when needed.
+
+    Parameters
+    ----------
+    bearing : acbb_ros.bearing.Bearing
+    options : acbb_ros.options.ModelOptions, optional
+
+    Attributes
+    ----------
+    order : float
+        The current BPFO / shaft frequency [-]. Before any converged solve it
+        is the order at the free contact angle.
+    solves, failures : int
+        Solves made and how many of them did not converge (a failed solve
+        keeps the previous order: the model reports, the rig carries on).
+
+    """
+
+    def __init__(self, bearing, options=None):
+        self.bearing = bearing
+        self._model = BearingModel(bearing, None, options)
+        self.order = bpfo_order(bearing, bearing.free_contact_angle)
+        self.solves = 0
+        self.failures = 0
+        self.last_solution = None
+        self._point = None              # (speed, load) of the last solve
+
+    def needs_solve(self, speed, load):
+        """True when (speed [rad/s], load) is beyond the tolerance from the last solve."""
+        if self._point is None:
+            return True
+        last_speed, last_load = self._point
+        tol = ORDER_RESOLVE_TOLERANCE
+        if abs(speed - last_speed) > tol * max(abs(last_speed), SPEED_RESOLVE_FLOOR / tol):
+            return True
+        change = load.vector - last_load.vector
+        last = last_load.vector
+        return bool(np.linalg.norm(change[:3]) > tol * max(np.linalg.norm(last[:3]), FORCE_RESOLVE_FLOOR / tol)
+                    or np.linalg.norm(change[3:]) > tol * max(np.linalg.norm(last[3:]),
+                                                              MOMENT_RESOLVE_FLOOR / tol))
+
+    def update(self, speed, load):
+        """
+        The order at (speed [rad/s], load), solving the model if needed.
+
+        Returns
+        -------
+        (float, bool or None)
+            The order, and whether a solve converged (None: no solve needed).
+
+        """
+        if not self.needs_solve(speed, load):
+            return self.order, None
+        self._point = (speed, load)
+        self.solves += 1
+        solution = self._model.solve(load, speed, 0.0, initial=self.last_solution)
+        if not solution.converged:
+            self.failures += 1
+            return self.order, False
+        self.last_solution = solution
+        self.order = bpfo_order(self.bearing, solution.loaded_contact_angle)
+        return self.order, True
+
+
+# --- the node -----------------------------------------------------------------------------
+def _make_node_class():
+    """Define BearingRig on first use, so that importing this module needs no rclpy."""
+    from geometry_msgs.msg import WrenchStamped
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                    SetParametersResult)
+    from rclpy.exceptions import ParameterException
+    from rclpy.node import Node
+    from rclpy.task import Future
+    from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+    def descriptor(spec):
+        text = spec.description
+        if spec.choices:
+            text += ' [one of: ' + ', '.join(spec.choices) + ']'
+        if not spec.dynamic:
+            text += ' (read-only)'
+        d = ParameterDescriptor(name=spec.name, description=text, read_only=not spec.dynamic)
+        if spec.kind is float and spec.minimum is not None:
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
+                                                         to_value=float(spec.maximum), step=0.0)]
+        elif spec.kind is int and spec.minimum is not None:
+            d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum),
+                                            step=1)]
+        return d
+
+    class BearingRig(Node):
+        """The rig node; construction raises ConfigError (a ValueError) naming a bad parameter."""
+
+        def __init__(self, **kwargs):
+            super().__init__(NODE_NAME, **kwargs)
+            self._reject_unknown_overrides()
+            for spec in PARAMETERS:
+                try:
+                    self.declare_parameter(spec.name, spec.default, descriptor(spec))
+                except ParameterException as exc:
+                    # rclpy rejected a start-up value (type or range): say
+                    # why in the validator's words, naming the parameter.
+                    self._explain_rejected_override(spec)
+                    raise ConfigError(spec.name, str(exc)) from exc
+            self.settings = rig_settings_from_mapping(
+                {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
+            s = self.settings
+            self.bearing = load_bearing(s.bearing)
+            self.defect = load_defect(s.defect) if s.defect_enabled else None
+            self.orders = OrderTracker(self.bearing)
+            self.signal = OuterRaceFaultSignal(s.signal, self.orders.order, s.seed,
+                                               impact_history=IMPACT_HISTORY)
+            self.finished = Future()
+            self._sample_offset = 0         # samples dropped after a backlog
+            self._profile_epoch = 0.0       # profile time origin [s since start]
+            self._update_order(0.0)
+
+            self._speed_pub = self.create_publisher(Float64, 'speed', QOS_DEPTH)
+            self._load_pub = self.create_publisher(WrenchStamped, 'load', QOS_DEPTH)
+            self._vibration_pub = self.create_publisher(Float64MultiArray, 'vibration', QOS_DEPTH)
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+            self._start = self.get_clock().now()
+            self._state_timer = self.create_timer(1.0 / s.rate, self._on_state_timer)
+            # Half a block period: a block is at most half a period late.
+            block_period = s.block_size / s.signal.sample_rate
+            self._vibration_timer = self.create_timer(block_period / 2, self._on_vibration_timer)
+            self.get_logger().info(
+                f'bearing {self.bearing.name}, '
+                f'defect {"off" if self.defect is None else s.defect}, '
+                f'speed profile {s.speed.kind}, BPFO order {self.orders.order:.5f}, '
+                f'{s.block_size} samples per block at {s.signal.sample_rate:g} Hz')
+
+        # --- parameters ---------------------------------------------------------
+        def _overrides(self):
+            # rclpy's (Jazzy) own record of the start-up values (command line,
+            # parameter files); there is no public accessor.
+            return getattr(self, '_parameter_overrides', None) or {}
+
+        def _explain_rejected_override(self, spec):
+            override = self._overrides().get(spec.name)
+            if override is not None:
+                check_parameter(spec, override.value)     # raises ConfigError with the reason
+
+        def _reject_unknown_overrides(self):
+            # rclpy silently ignores overrides of undeclared parameters; a typo
+            # in a YAML file or on the command line must not pass unnoticed.
+            for name in sorted(self._overrides()):
+                if name in PARAMETER_SPECS or name in _FOREIGN_PARAMETERS \
+                        or name.startswith(_FOREIGN_PREFIXES):
+                    continue
+                raise ConfigError(name, _unknown_message(name))
+
+        def _on_set_parameters(self, parameters):
+            values = dict(self.settings.values)
+            values.update({p.name: p.value for p in parameters if p.name in PARAMETER_SPECS})
+            try:
+                settings = rig_settings_from_mapping(values)
+            except ConfigError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+            if settings.speed != self.settings.speed:
+                self._profile_epoch = self._elapsed()
+            self.settings = settings
+            return SetParametersResult(successful=True)
+
+        # --- time -----------------------------------------------------------------
+        def _elapsed(self):
+            """Node-clock time since start [s]."""
+            return (self.get_clock().now() - self._start).nanoseconds * 1e-9
+
+        def _speed_at(self, time):
+            return self.settings.speed.at(np.asarray(time) - self._profile_epoch)
+
+        def _update_order(self, time):
+            order, converged = self.orders.update(self._speed_at(time), self.settings.load.at(time))
+            if converged is False:
+                self.get_logger().warning(
+                    f'bearing model did not converge at {self._speed_at(time) / RPM:.1f} rpm, '
+                    f'{self.settings.load.at(time)}; keeping BPFO order {order:.5f}',
+                    throttle_duration_sec=10.0)
+            self.signal.bpfo_per_shaft_hz = order
+
+        # --- timers ---------------------------------------------------------------
+        def _on_state_timer(self):
+            now = self.get_clock().now()
+            elapsed = (now - self._start).nanoseconds * 1e-9
+            s = self.settings
+            self._speed_pub.publish(Float64(data=float(self._speed_at(elapsed))))
+            load = s.load.at(elapsed)
+            message = WrenchStamped()
+            message.header.stamp = now.to_msg()
+            message.header.frame_id = s.frame_id
+            message.wrench.force.x, message.wrench.force.y, message.wrench.force.z = load.fx, load.fy, load.fz
+            message.wrench.torque.x, message.wrench.torque.y = load.mx, load.my
+            self._load_pub.publish(message)
+            if s.duration > 0 and elapsed >= s.duration and not self.finished.done():
+                self.get_logger().info(f'duration_s = {s.duration:g} s reached; exiting')
+                self.finished.set_result(True)
+
+        def _on_vibration_timer(self):
+            fs = self.settings.signal.sample_rate
+            n = self.settings.block_size
+            due = int(self._elapsed() * fs) - self._sample_offset
+            backlog = due - self.signal.samples_generated
+            if backlog > MAX_BACKLOG_S * fs + n:
+                dropped = backlog - n
+                self._sample_offset += dropped
+                self.get_logger().warning(f'vibration stream {dropped / fs:.2f} s behind the clock; '
+                                          'dropping that backlog', throttle_duration_sec=10.0)
+            for _ in range(MAX_BLOCKS_PER_TICK):
+                start = self.signal.samples_generated
+                if start + n > due:
+                    break
+                times = (start + self._sample_offset + np.arange(n)) / fs
+                self._update_order(float(times[n // 2]))
+                block = self.signal.next_block(n, self._speed_at(times))
+                self._vibration_pub.publish(self._vibration_message(block))
+
+        def _vibration_message(self, block):
+            message = Float64MultiArray()
+            message.layout.dim = [MultiArrayDimension(label='samples', size=len(block), stride=len(block))]
+            message.layout.data_offset = 0
+            # array('d') is taken as is; a numpy array would be checked
+            # element by element by the generated setter.
+            message.data = array.array('d', np.ascontiguousarray(block, dtype=np.float64).tobytes())
+            return message
+
+    return BearingRig
+
+
+_NODE_CLASS = None
+
+
+def node_class():
+    """The :class:`BearingRig` rclpy node class (imports rclpy on first call)."""
+    global _NODE_CLASS
+    if _NODE_CLASS is None:
+        _NODE_CLASS = _make_node_class()
+    return _NODE_CLASS
+
+
+def main(argv=None):
+    """Entry point of ``bearing_rig``: run the rig until stopped or ``duration_s``; return the exit code."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=argv)
+    node = None
+    try:
+        try:
+            node = node_class()()
+        except (AcbbError, ValueError) as exc:
+            print(f'ERROR: {NODE_NAME}: {exc}', file=sys.stderr)
+            return EXIT_BAD_PARAMETER
+        rclpy.spin_until_future_complete(node, node.finished)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        # SIGINT/SIGTERM shut the context down from the signal handler; if
+        # that lands while a callback publishes or while the executor builds
+        # its wait set, rclpy 7.1 raises RCLError ("context is not valid")
+        # instead of ExternalShutdownException (measured: ~1 stop in 8 at
+        # 1 kHz publishing). That is the shutdown, not a failure.
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return EXIT_OK
+
+
+if __name__ == '__main__':
+    sys.exit(main())

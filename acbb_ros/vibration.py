@@ -1,0 +1,366 @@
+"""
+Streaming synthetic accelerometer signal of a bearing with an outer-race defect.
+
+A localized spall on the (fixed) outer race is struck once per ball passage.
+Each strike excites a structural resonance between the contact and the
+sensor, so the signal is a train of decaying sinusoids ("ring-downs") at the
+ball-pass rate, on top of a shaft-rate (1x, unbalance) component and Gaussian
+broadband noise -- the classic model behind envelope analysis (Randall &
+Antoni, "Rolling element bearing diagnostics -- A tutorial", MSSP 25, 2011).
+
+Signal, sample by sample (sample rate fs, sample k at t_k = k / fs)::
+
+    a(t) = sum_i A_i r(t - t_i) + U (w/w_ref)^2 cos(theta(t) + phi_U) + n(t)
+    r(tau) = exp(-zeta w_n tau) sin(w_d tau)  for tau >= 0, 0 before,
+    w_n = 2 pi f_n,  w_d = w_n sqrt(1 - zeta^2)
+
+* **Passage phase.** p(t) counts ball passages over the defect. Between two
+  samples it grows linearly at ``order * |w_k| / (2 pi)`` passages per second
+  (``order`` = BPFO / shaft frequency, from the bearing model, ``w_k`` the
+  shaft speed at sample k), so a speed ramp changes the rate smoothly. An
+  impact happens when p crosses the next threshold; its time t_i is
+  interpolated between samples (sub-sample resolution).
+* **Slip.** Successive thresholds are 1 + s e_i apart (e_i standard normal,
+  truncated to keep the step above ``MIN_INTERVAL_FACTOR``): a random walk,
+  as the cage slip it models accumulates. ``slip_jitter`` s is the relative
+  rms of each inter-impact interval at constant speed.
+* **Amplitude.** A_i = A (1 + m cos(theta(t_i) + phi_m)) (1 + j g_i): a
+  constant impulse amplitude A by default (right for a fixed outer-race
+  defect, which always sits in the same place of the load zone), an optional
+  modulation of depth m at the shaft rate (a rotating unbalance load sweeping
+  past the defect) and an optional random per-impact spread j (g_i standard
+  normal). Amplitudes are clipped at zero.
+* **Unbalance.** A 1x sinusoid of the shaft angle theta(t) (integrated from
+  the signed speed); its amplitude scales with speed squared, as an
+  unbalance force does, and equals ``unbalance_amplitude`` at
+  ``unbalance_reference_speed``.
+* **Noise.** White Gaussian noise of standard deviation ``noise_rms``.
+
+Streaming: :meth:`OuterRaceFaultSignal.next_block` returns the next n
+samples. Every piece of state (passage phase, shaft angle, the ring-downs
+still decaying, the random streams) is carried between calls, so any
+partition of a run into blocks gives the same samples up to rounding. The
+impact draws and the noise come from two independent generators spawned from
+the one seed, so neither depends on how the run is cut into blocks.
+
+A healthy bearing is the same class with ``defect_enabled=False`` (or
+``impulse_amplitude=0``): no impacts are generated or recorded.
+
+Units: SI throughout -- seconds, hertz, rad/s, acceleration in m/s^2. This
+module imports numpy only (no ROS).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# A ring-down is truncated once its envelope exp(-zeta w_n tau) has fallen to
+# this fraction of the impulse amplitude: 1e-6 (-120 dB) is far below any
+# noise floor the signal carries, and it bounds the state kept between blocks.
+RINGDOWN_TAIL_FRACTION = 1e-6
+# Lower bound of the slip factor 1 + s e of one inter-impact interval: keeps
+# the passage order monotonic even for an extreme draw (at s = 2 % a draw
+# below 0.5 is a 25-sigma event, so the bound never shapes the statistics).
+MIN_INTERVAL_FACTOR = 0.5
+# Largest allowed slip jitter: beyond 20 % rms the impacts are no longer a
+# train with a recognisable rate (real bearings show 1-2 %).
+MAX_SLIP_JITTER = 0.2
+
+
+@dataclass(frozen=True)
+class FaultSignalConfig:
+    """
+    Parameters of the synthetic accelerometer signal, in SI units.
+
+    Built once per sensor set-up. The constructor validates every field and
+    raises ``ValueError`` naming the field for an impossible value.
+
+    Attributes
+    ----------
+    sample_rate : float
+        fs, sample rate of the accelerometer [Hz], > 0.
+    resonance_frequency : float
+        f_n, natural frequency of the structural resonance the impacts
+        excite [Hz], in (0, fs/2).
+    damping_ratio : float
+        zeta, damping ratio of that resonance [-], in (0, 1).
+    impulse_amplitude : float
+        A, envelope amplitude of one ring-down at the impact [m/s^2], >= 0.
+    slip_jitter : float
+        s, relative rms of each inter-impact interval [-], in [0, 0.2].
+    amplitude_jitter : float
+        j, relative rms of the random per-impact amplitude spread [-], >= 0.
+    amplitude_modulation_depth : float
+        m, depth of the impulse-amplitude modulation at the shaft rate [-],
+        in [0, 1]; 0 (default) for a constant amplitude.
+    amplitude_modulation_phase : float
+        phi_m, phase of that modulation against the shaft angle [rad].
+    unbalance_amplitude : float
+        U, amplitude of the 1x shaft-rate component at
+        ``unbalance_reference_speed`` [m/s^2], >= 0.
+    unbalance_reference_speed : float
+        w_ref, shaft speed at which the 1x amplitude equals U [rad/s], > 0;
+        it scales with (w / w_ref)^2.
+    unbalance_phase : float
+        phi_U, phase of the 1x component against the shaft angle [rad].
+    noise_rms : float
+        Standard deviation of the white Gaussian noise [m/s^2], >= 0.
+    defect_enabled : bool
+        False for a healthy bearing: no impacts at all.
+
+    """
+
+    sample_rate: float = 20000.0
+    resonance_frequency: float = 4000.0
+    damping_ratio: float = 0.05
+    impulse_amplitude: float = 5.0
+    slip_jitter: float = 0.01
+    amplitude_jitter: float = 0.0
+    amplitude_modulation_depth: float = 0.0
+    amplitude_modulation_phase: float = 0.0
+    unbalance_amplitude: float = 0.2
+    unbalance_reference_speed: float = 2000.0 * 2.0 * math.pi / 60.0
+    unbalance_phase: float = 0.0
+    noise_rms: float = 0.5
+    defect_enabled: bool = True
+
+    def __post_init__(self):
+        for name in _REAL_FIELDS:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+                raise ValueError(f'FaultSignalConfig.{name}: must be a real number, got {value!r}')
+            if not math.isfinite(value):
+                raise ValueError(f'FaultSignalConfig.{name}: must be finite, got {value!r}')
+            object.__setattr__(self, name, float(value))
+        if not isinstance(self.defect_enabled, (bool, np.bool_)):
+            raise ValueError(f'FaultSignalConfig.defect_enabled: must be true or false, '
+                             f'got {self.defect_enabled!r}')
+        object.__setattr__(self, 'defect_enabled', bool(self.defect_enabled))
+        problems = {
+            'sample_rate': self.sample_rate <= 0 and 'must be > 0',
+            'resonance_frequency': not 0 < self.resonance_frequency < self.sample_rate / 2
+            and f'must be in (0, sample_rate/2 = {self.sample_rate / 2:g}) Hz',
+            'damping_ratio': not 0 < self.damping_ratio < 1 and 'must be in (0, 1)',
+            'impulse_amplitude': self.impulse_amplitude < 0 and 'must be >= 0',
+            'slip_jitter': not 0 <= self.slip_jitter <= MAX_SLIP_JITTER
+            and f'must be in [0, {MAX_SLIP_JITTER}]',
+            'amplitude_jitter': self.amplitude_jitter < 0 and 'must be >= 0',
+            'amplitude_modulation_depth': not 0 <= self.amplitude_modulation_depth <= 1
+            and 'must be in [0, 1]',
+            'unbalance_amplitude': self.unbalance_amplitude < 0 and 'must be >= 0',
+            'unbalance_reference_speed': self.unbalance_reference_speed <= 0 and 'must be > 0',
+            'noise_rms': self.noise_rms < 0 and 'must be >= 0',
+        }
+        for name, problem in problems.items():
+            if problem:
+                raise ValueError(f'FaultSignalConfig.{name}: {problem} '
+                                 f'(got {getattr(self, name)!r} {_UNITS[name]})')
+
+    @property
+    def has_impacts(self):
+        """True when the configuration produces defect impacts at all."""
+        return self.defect_enabled and self.impulse_amplitude > 0
+
+    @property
+    def ringdown_samples(self):
+        """Samples after an impact over which its ring-down is evaluated [-]."""
+        decay_rate = self.damping_ratio * 2 * math.pi * self.resonance_frequency   # [1/s]
+        return int(math.ceil(-math.log(RINGDOWN_TAIL_FRACTION) / decay_rate * self.sample_rate)) + 1
+
+
+_UNITS = {
+    'sample_rate': 'Hz', 'resonance_frequency': 'Hz', 'damping_ratio': '-',
+    'impulse_amplitude': 'm/s^2', 'slip_jitter': '-', 'amplitude_jitter': '-',
+    'amplitude_modulation_depth': '-', 'amplitude_modulation_phase': 'rad',
+    'unbalance_amplitude': 'm/s^2', 'unbalance_reference_speed': 'rad/s',
+    'unbalance_phase': 'rad', 'noise_rms': 'm/s^2',
+}
+_REAL_FIELDS = tuple(_UNITS)
+
+
+class OuterRaceFaultSignal:
+    """
+    Stream of accelerometer samples of a bearing with an outer-race defect.
+
+    Parameters
+    ----------
+    config : FaultSignalConfig
+    bpfo_per_shaft_hz : float
+        The ball-pass order BPFO / f_shaft [-] (ball passages over the defect
+        per shaft revolution), > 0; the caller takes it from the bearing
+        model at the operating point and may update it between blocks
+        (attribute of the same name).
+    seed : int or numpy.random.SeedSequence or None
+        Seed of the random streams (slip, amplitude spread, noise); the same
+        seed gives the same signal. None draws fresh entropy.
+    impact_history : int or None, keyword-only
+        Keep only the last ``impact_history`` impact times in
+        :attr:`impact_times` (a stream that runs for days must not grow
+        without bound); None (default) keeps them all.
+
+    """
+
+    def __init__(self, config, bpfo_per_shaft_hz, seed=None, *, impact_history=None):
+        if not isinstance(config, FaultSignalConfig):
+            raise TypeError(f'config must be a FaultSignalConfig, got {type(config).__name__}')
+        if impact_history is not None and (isinstance(impact_history, bool)
+                                           or not isinstance(impact_history, int) or impact_history < 0):
+            raise ValueError(f'impact_history: must be None or an integer >= 0, got {impact_history!r}')
+        self.config = config
+        self.bpfo_per_shaft_hz = bpfo_per_shaft_hz
+        sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        impact_sequence, noise_sequence = sequence.spawn(2)
+        self._impact_rng = np.random.default_rng(impact_sequence)
+        self._noise_rng = np.random.default_rng(noise_sequence)
+        self._samples = 0                   # samples generated so far (absolute index of the next one)
+        self._passages = 0.0                # passage phase p at the next sample [passages]
+        self._shaft_turns = 0.0             # shaft angle at the next sample [rev]
+        # The first threshold is uniform in (0, 1]: the defect is somewhere
+        # between two balls when the stream starts.
+        self._next_threshold = 1.0 - self._impact_rng.random()
+        # Ring-downs not yet finished: absolute sample position (float, sub-
+        # sample) and amplitude of each, in impact order.
+        self._active_positions = np.empty(0)
+        self._active_amplitudes = np.empty(0)
+        self._impact_times = collections.deque(maxlen=impact_history)
+        self._impact_count = 0
+        c = config
+        self._decay_rate = c.damping_ratio * 2 * math.pi * c.resonance_frequency        # zeta w_n [1/s]
+        self._damped_frequency = 2 * math.pi * c.resonance_frequency * math.sqrt(1 - c.damping_ratio ** 2)
+        self._ringdown_samples = c.ringdown_samples
+
+    # --- properties ---------------------------------------------------------------
+    @property
+    def bpfo_per_shaft_hz(self):
+        """BPFO / shaft frequency [-] used for the passages from the next block on."""
+        return self._order
+
+    @bpfo_per_shaft_hz.setter
+    def bpfo_per_shaft_hz(self, value):
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+                or not math.isfinite(value) or value <= 0:
+            raise ValueError(f'bpfo_per_shaft_hz: must be a finite number > 0, got {value!r}')
+        self._order = float(value)
+
+    @property
+    def impact_times(self):
+        """Times of the (kept) impacts so far [s] from the stream's first sample, ascending."""
+        return np.fromiter(self._impact_times, dtype=float, count=len(self._impact_times))
+
+    @property
+    def impact_count(self):
+        """Number of impacts so far, including those no longer kept [-]."""
+        return self._impact_count
+
+    @property
+    def samples_generated(self):
+        """Number of samples returned so far [-]."""
+        return self._samples
+
+    @property
+    def time(self):
+        """Time of the next sample [s] from the stream's first sample."""
+        return self._samples / self.config.sample_rate
+
+    # --- the stream ----------------------------------------------------------------
+    def next_block(self, n_samples, shaft_speed_rad_s):
+        """
+        Generate the next ``n_samples`` samples.
+
+        Parameters
+        ----------
+        n_samples : int
+            Block length [-], >= 0.
+        shaft_speed_rad_s : float or array_like of shape (n_samples,)
+            Signed shaft (inner-ring) speed [rad/s] at each sample, or one
+            value for the whole block. The passage rate uses its magnitude;
+            the speed of sample k holds until sample k + 1.
+
+        Returns
+        -------
+        numpy.ndarray
+            Acceleration [m/s^2], shape (n_samples,), float64.
+
+        """
+        if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 0:
+            raise ValueError(f'n_samples: must be an integer >= 0, got {n_samples!r}')
+        n = int(n_samples)
+        speed = np.asarray(shaft_speed_rad_s, dtype=float)
+        if speed.ndim == 0:
+            speed = np.full(n, float(speed))
+        if speed.shape != (n,):
+            raise ValueError(f'shaft_speed_rad_s: must be a number or have shape ({n},), got shape {speed.shape}')
+        if not np.all(np.isfinite(speed)):
+            raise ValueError('shaft_speed_rad_s: must be finite')
+        c = self.config
+        fs = c.sample_rate
+        start = self._samples
+        # Shaft angle [rev] at each sample of the block and at the next one.
+        turns = np.cumsum(np.concatenate(([self._shaft_turns], speed / (2 * math.pi * fs))))
+        out = np.zeros(n)
+        if c.has_impacts:
+            passages = np.cumsum(np.concatenate(([self._passages],
+                                                 self._order * np.abs(speed) / (2 * math.pi * fs))))
+            self._schedule_impacts(start, passages, turns)
+            self._add_ringdowns(start, out)
+            self._passages = float(passages[-1])
+        if c.unbalance_amplitude > 0:
+            scale = c.unbalance_amplitude / c.unbalance_reference_speed ** 2
+            out += scale * speed ** 2 * np.cos(2 * math.pi * turns[:-1] + c.unbalance_phase)
+        if c.noise_rms > 0:
+            out += c.noise_rms * self._noise_rng.standard_normal(n)
+        self._shaft_turns = float(turns[-1])
+        self._samples = start + n
+        return out
+
+    def _schedule_impacts(self, start, passages, turns):
+        """Append the impacts whose thresholds p crosses in this block to the active set."""
+        c = self.config
+        positions, amplitudes = [], []
+        end_phase = passages[-1]
+        while self._next_threshold <= end_phase:
+            threshold = self._next_threshold
+            # First sample index k (within the block) with passages[k+1] >= threshold.
+            k = int(np.searchsorted(passages, threshold, side='left')) - 1
+            k = max(k, 0)
+            step = passages[k + 1] - passages[k]
+            fraction = (threshold - passages[k]) / step if step > 0 else 1.0
+            position = start + k + fraction        # [samples], absolute
+            shaft_turns = turns[k] + fraction * (turns[k + 1] - turns[k])
+            slip, spread = self._impact_rng.standard_normal(2)
+            amplitude = c.impulse_amplitude * (1 + c.amplitude_jitter * spread)
+            amplitude *= 1 + c.amplitude_modulation_depth * math.cos(
+                2 * math.pi * shaft_turns + c.amplitude_modulation_phase)
+            positions.append(position)
+            amplitudes.append(max(amplitude, 0.0))
+            self._impact_times.append(position / c.sample_rate)
+            self._impact_count += 1
+            self._next_threshold = threshold + max(1 + c.slip_jitter * slip, MIN_INTERVAL_FACTOR)
+        if positions:
+            self._active_positions = np.concatenate((self._active_positions, positions))
+            self._active_amplitudes = np.concatenate((self._active_amplitudes, amplitudes))
+
+    def _add_ringdowns(self, start, out):
+        """Add every active ring-down's samples in [start, start + len(out)) to ``out``."""
+        n = len(out)
+        if not len(self._active_positions) or n == 0:
+            return
+        fs = self.config.sample_rate
+        length = self._ringdown_samples
+        # First sample at or after each impact, relative to the block start.
+        first = np.floor(self._active_positions).astype(np.int64) + 1 - start
+        offsets = np.arange(length)
+        index = first[:, None] + offsets[None, :]                     # (impacts, length)
+        tau = (index + start - self._active_positions[:, None]) / fs  # [s] since the impact
+        inside = (index >= 0) & (index < n)
+        values = (self._active_amplitudes[:, None] * np.exp(-self._decay_rate * tau)
+                  * np.sin(self._damped_frequency * tau))
+        out += np.bincount(index[inside], weights=values[inside], minlength=n)
+        # Keep the ring-downs that continue past this block.
+        alive = first + length > n
+        self._active_positions = self._active_positions[alive]
+        self._active_amplitudes = self._active_amplitudes[alive]
