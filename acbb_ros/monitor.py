@@ -159,6 +159,7 @@ class VibrationWindow:
         self._samples = np.zeros(self.size)
         self._speeds = np.full(self.size, np.nan)
         self._count = 0          # samples ever appended
+        self._last_speed = math.nan
 
     def append(self, samples, speed):
         block = np.asarray(samples, dtype=float)[-self.size:]
@@ -166,7 +167,11 @@ class VibrationWindow:
         self._samples = np.roll(self._samples, -n)
         self._speeds = np.roll(self._speeds, -n)
         self._samples[-n:] = block
-        self._speeds[-n:] = speed
+        # The speed topic is sampled far slower than the vibration: ramp linearly
+        # from the previous block's speed so that order tracking sees no steps.
+        start = self._last_speed if math.isfinite(self._last_speed) else speed
+        self._speeds[-n:] = start + (speed - start) * np.arange(1, n + 1) / n
+        self._last_speed = speed
         self._count += len(samples)
 
     @property
@@ -369,15 +374,12 @@ class MonitorCore:
         if not np.isfinite(speeds).all() or np.abs(speeds).min() <= 0:
             return None
         self.last_diagnosis_ns = now_ns
-        from .diagnosis import diagnose      # scipy.signal: only when used
+        from .diagnosis import PassageTimeModel, diagnose      # scipy.signal: only when used
         shaft_hz = abs(self.previous.speed) / (2 * math.pi)
         order = self.previous.frequencies.bpfo / shaft_hz
         rate, signature, model = self.vibration.sample_rate, self.signature, self.model
-        passage = None
-        if model.defect is not None:
-            from .defect import effective_angular_length
-            cage = abs(nominal_cage_speed(model.bearing, self.previous.speed))
-            passage = effective_angular_length(model.defect, model.bearing.outer_raceway_radius) / cage
+        # The model's mapping from defect length to passage time, for the size estimate.
+        passage = PassageTimeModel.from_model(model) if model.defect is not None else None
         return lambda: (model, diagnose(samples, rate, speeds, order, signature=signature,
                                         defect_passage_time=passage))
 

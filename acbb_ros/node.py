@@ -90,8 +90,10 @@ class BearingMonitor(Node):
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.create_subscription(Float64, 'speed', self._on_speed, reliable)
-        self.create_subscription(WrenchStamped, 'load', self._on_load, reliable)
+        # Input queues hold a few hundred ms at 100 Hz, so a slow cycle drops nothing.
+        inputs = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(Float64, 'speed', self._on_speed, inputs)
+        self.create_subscription(WrenchStamped, 'load', self._on_load, inputs)
         self.create_subscription(Float64MultiArray, 'vibration', self._on_vibration,
                                  QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self._outputs = {topic: self.create_publisher(JointState, topic, reliable)
@@ -104,6 +106,10 @@ class BearingMonitor(Node):
         self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
         self._last_markers_ns = 0
+        if self._values['diagnosis.enabled']:
+            # Import scipy.signal now: importing it in the worker at the first diagnosis
+            # (about 1 s) would hold the interpreter while inputs queue up.
+            from . import diagnosis  # noqa: F401
         self._recorder = None
         if self._values['recording.enabled']:
             self._start_recording()

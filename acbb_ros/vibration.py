@@ -30,6 +30,18 @@ Signal, sample by sample (sample rate fs, sample k at t_k = k / fs)::
   modulation of depth m at the shaft rate (a rotating unbalance load sweeping
   past the defect) and an optional random per-impact spread j (g_i standard
   normal). Amplitudes are clipped at zero.
+* **Spall entry and exit (optional).** A spall of finite length is struck
+  twice per passage: the ball drops in at its entry edge and strikes the
+  exit edge one passage time theta_eff / omega_c later (model-spec 10.4),
+  a fixed fraction ``spall_pitch_fraction`` = theta_eff N / (2 pi) of the
+  ball-pass period (the defect's effective angular length over the ball
+  pitch), so the events stay locked through a speed change. The entry
+  event is at the passage threshold with amplitude
+  ``entry_amplitude_ratio`` x A_i, the exit where p crosses the threshold
+  plus that fraction, with A_i. Sawalhi & Randall (MSSP 25, 2011) find the
+  entry a gentler, lower-frequency event than the exit impact; here both
+  ring the same resonance and the entry is only weaker. 0 (default) keeps
+  the single impact per passage, sample for sample.
 * **Unbalance.** A 1x sinusoid of the shaft angle theta(t) (integrated from
   the signed speed); its amplitude scales with speed squared, as an
   unbalance force does, and equals ``unbalance_amplitude`` at
@@ -69,6 +81,9 @@ MIN_INTERVAL_FACTOR = 0.5
 # Largest allowed slip jitter: beyond 20 % rms the impacts are no longer a
 # train with a recognisable rate (real bearings show 1-2 %).
 MAX_SLIP_JITTER = 0.2
+# Largest spall fraction of the ball-pass period: below MIN_INTERVAL_FACTOR,
+# so a passage's exit event always comes before the next passage's entry.
+MAX_SPALL_PITCH_FRACTION = MIN_INTERVAL_FACTOR
 
 
 @dataclass(frozen=True)
@@ -111,6 +126,13 @@ class FaultSignalConfig:
         Standard deviation of the white Gaussian noise [m/s^2], >= 0.
     defect_enabled : bool
         False for a healthy bearing: no impacts at all.
+    spall_pitch_fraction : float
+        Separation of a spall's entry and exit events as a fraction of the
+        ball-pass period [-] (theta_eff N / (2 pi)), in [0, 0.5); 0
+        (default) for one impact per passage.
+    entry_amplitude_ratio : float
+        Amplitude of the entry event relative to the exit impact [-], >= 0;
+        used only when ``spall_pitch_fraction`` > 0.
 
     """
 
@@ -127,6 +149,8 @@ class FaultSignalConfig:
     unbalance_phase: float = 0.0
     noise_rms: float = 0.5
     defect_enabled: bool = True
+    spall_pitch_fraction: float = 0.0
+    entry_amplitude_ratio: float = 0.5
 
     def __post_init__(self):
         for name in _REAL_FIELDS:
@@ -154,6 +178,9 @@ class FaultSignalConfig:
             'unbalance_amplitude': self.unbalance_amplitude < 0 and 'must be >= 0',
             'unbalance_reference_speed': self.unbalance_reference_speed <= 0 and 'must be > 0',
             'noise_rms': self.noise_rms < 0 and 'must be >= 0',
+            'spall_pitch_fraction': not 0 <= self.spall_pitch_fraction < MAX_SPALL_PITCH_FRACTION
+            and f'must be in [0, {MAX_SPALL_PITCH_FRACTION})',
+            'entry_amplitude_ratio': self.entry_amplitude_ratio < 0 and 'must be >= 0',
         }
         for name, problem in problems.items():
             if problem:
@@ -178,6 +205,7 @@ _UNITS = {
     'amplitude_modulation_depth': '-', 'amplitude_modulation_phase': 'rad',
     'unbalance_amplitude': 'm/s^2', 'unbalance_reference_speed': 'rad/s',
     'unbalance_phase': 'rad', 'noise_rms': 'm/s^2',
+    'spall_pitch_fraction': '-', 'entry_amplitude_ratio': '-',
 }
 _REAL_FIELDS = tuple(_UNITS)
 
@@ -227,6 +255,10 @@ class OuterRaceFaultSignal:
         self._active_positions = np.empty(0)
         self._active_amplitudes = np.empty(0)
         self._impact_times = collections.deque(maxlen=impact_history)
+        self._entry_times = collections.deque(maxlen=impact_history)
+        # Exit events of spall passages whose entry is scheduled but whose
+        # exit threshold p has not crossed yet: (threshold, amplitude).
+        self._pending_exits = collections.deque()
         self._impact_count = 0
         c = config
         self._decay_rate = c.damping_ratio * 2 * math.pi * c.resonance_frequency        # zeta w_n [1/s]
@@ -248,8 +280,17 @@ class OuterRaceFaultSignal:
 
     @property
     def impact_times(self):
-        """Times of the (kept) impacts so far [s] from the stream's first sample, ascending."""
+        """Times of the (kept) impacts so far [s] from the stream's first sample, ascending.
+
+        With a spall (``spall_pitch_fraction`` > 0) these are the exit
+        impacts; the entries are in :attr:`entry_times`.
+        """
         return np.fromiter(self._impact_times, dtype=float, count=len(self._impact_times))
+
+    @property
+    def entry_times(self):
+        """Times of the (kept) spall entry events [s], ascending; empty without a spall."""
+        return np.fromiter(self._entry_times, dtype=float, count=len(self._entry_times))
 
     @property
     def impact_count(self):
@@ -322,27 +363,46 @@ class OuterRaceFaultSignal:
         c = self.config
         positions, amplitudes = [], []
         end_phase = passages[-1]
+        spall = c.spall_pitch_fraction > 0
         while self._next_threshold <= end_phase:
             threshold = self._next_threshold
-            # First sample index k (within the block) with passages[k+1] >= threshold.
-            k = int(np.searchsorted(passages, threshold, side='left')) - 1
-            k = max(k, 0)
-            step = passages[k + 1] - passages[k]
-            fraction = (threshold - passages[k]) / step if step > 0 else 1.0
-            position = start + k + fraction        # [samples], absolute
-            shaft_turns = turns[k] + fraction * (turns[k + 1] - turns[k])
+            position, shaft_turns = self._crossing(threshold, start, passages, turns)
             slip, spread = self._impact_rng.standard_normal(2)
             amplitude = c.impulse_amplitude * (1 + c.amplitude_jitter * spread)
             amplitude *= 1 + c.amplitude_modulation_depth * math.cos(
                 2 * math.pi * shaft_turns + c.amplitude_modulation_phase)
+            amplitude = max(amplitude, 0.0)
+            if spall:
+                positions.append(position)
+                amplitudes.append(c.entry_amplitude_ratio * amplitude)
+                self._entry_times.append(position / c.sample_rate)
+                self._pending_exits.append((threshold + c.spall_pitch_fraction, amplitude))
+            else:
+                positions.append(position)
+                amplitudes.append(amplitude)
+                self._impact_times.append(position / c.sample_rate)
+                self._impact_count += 1
+            self._next_threshold = threshold + max(1 + c.slip_jitter * slip, MIN_INTERVAL_FACTOR)
+        while self._pending_exits and self._pending_exits[0][0] <= end_phase:
+            threshold, amplitude = self._pending_exits.popleft()
+            position, _ = self._crossing(threshold, start, passages, turns)
             positions.append(position)
-            amplitudes.append(max(amplitude, 0.0))
+            amplitudes.append(amplitude)
             self._impact_times.append(position / c.sample_rate)
             self._impact_count += 1
-            self._next_threshold = threshold + max(1 + c.slip_jitter * slip, MIN_INTERVAL_FACTOR)
         if positions:
             self._active_positions = np.concatenate((self._active_positions, positions))
             self._active_amplitudes = np.concatenate((self._active_amplitudes, amplitudes))
+
+    @staticmethod
+    def _crossing(threshold, start, passages, turns):
+        """Absolute sample position [samples] and shaft angle [rev] where p crosses ``threshold``."""
+        # First sample index k (within the block) with passages[k+1] >= threshold.
+        k = int(np.searchsorted(passages, threshold, side='left')) - 1
+        k = max(k, 0)
+        step = passages[k + 1] - passages[k]
+        fraction = (threshold - passages[k]) / step if step > 0 else 1.0
+        return start + k + fraction, turns[k] + fraction * (turns[k + 1] - turns[k])
 
     def _add_ringdowns(self, start, out):
         """Add every active ring-down's samples in [start, start + len(out)) to ``out``."""

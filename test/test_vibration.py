@@ -302,3 +302,70 @@ def test_bad_block_arguments_raise(bpfo_order):
 def test_importing_the_signal_model_does_not_import_rclpy():
     code = 'import sys, acbb_ros.vibration; sys.exit("rclpy" in sys.modules)'
     assert subprocess.run([sys.executable, '-c', code]).returncode == 0
+
+
+# --- spall entry and exit events (spall_pitch_fraction) ---------------------------------------
+
+def test_zero_spall_fraction_is_the_single_impact_stream(bpfo_order):
+    # The option is off by default and, when off, leaves the stream as it was:
+    # the same samples bit for bit and the same impact times.
+    plain = OuterRaceFaultSignal(FaultSignalConfig(), bpfo_order, 21)
+    explicit = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=0.0), bpfo_order, 21)
+    assert np.array_equal(plain.next_block(5000, SPEED), explicit.next_block(5000, SPEED))
+    assert np.array_equal(plain.impact_times, explicit.impact_times)
+    assert len(explicit.entry_times) == 0
+
+
+def test_spall_entry_and_exit_are_one_passage_fraction_apart(bpfo_order):
+    # At constant speed the exit follows its entry by fraction / BPFO exactly
+    # (both crossings are interpolated linearly in a linear phase: rounding
+    # only, 1e-9 s). Through a ramp the separation follows the speed at the
+    # event: fraction / (order x f_shaft(t)), to within the speed change over
+    # one separation (< 0.1 % here).
+    fraction = 0.1778              # the fig14 spall: theta_eff N / (2 pi) = 4 deg x 16 / 360
+    bpfo = bpfo_order * SPEED / (2 * math.pi)
+    stream = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction, **QUIET), bpfo_order, 22)
+    stream.next_block(int(FS), SPEED)
+    entries, exits = stream.entry_times, stream.impact_times
+    assert len(entries) == len(exits) or len(entries) == len(exits) + 1
+    assert np.allclose(exits - entries[:len(exits)], fraction / bpfo, atol=1e-9)
+    ramp = np.linspace(1500, 2500, int(FS)) * RPM
+    stream = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction, **QUIET), bpfo_order, 23)
+    stream.next_block(int(FS), ramp)
+    entries, exits = stream.entry_times, stream.impact_times
+    shaft_hz = np.interp(entries, np.arange(int(FS)) / FS, ramp) / (2 * math.pi)
+    assert np.allclose(exits - entries[:len(exits)], fraction / (bpfo_order * shaft_hz[:len(exits)]), rtol=1e-3)
+
+
+def test_spall_stream_is_block_partition_invariant(bpfo_order):
+    # A pending exit is carried across a block boundary: any partition gives
+    # the same samples to rounding (1e-12 of the 5 m/s^2 ring-downs).
+    config = FaultSignalConfig(spall_pitch_fraction=0.3, entry_amplitude_ratio=0.7)
+    whole = OuterRaceFaultSignal(config, bpfo_order, 24).next_block(6000, SPEED)
+    pieces = OuterRaceFaultSignal(config, bpfo_order, 24)
+    parts = [pieces.next_block(size, SPEED) for size in (1, 7, 300, 1000, 13, 4679)]
+    assert np.allclose(np.concatenate(parts), whole, atol=1e-12)
+
+
+def test_spall_entry_amplitude(bpfo_order):
+    # The entry rings with ratio x A: on a quiet signal its Hilbert envelope
+    # times exp(zeta w_n tau) (the decay undone) is that amplitude. Read
+    # between 3 samples after the onset (the envelope of a ring-down that
+    # starts at sin(0) = 0 needs a few samples) and half-way to the exit; the
+    # Hilbert transform of a block-limited ring-down errs by < 1 % there.
+    config = FaultSignalConfig(spall_pitch_fraction=0.25, entry_amplitude_ratio=0.4, **QUIET)
+    stream = OuterRaceFaultSignal(config, bpfo_order, 25)
+    x = stream.next_block(int(FS) // 10, SPEED)
+    envelope = np.abs(signal.hilbert(x))
+    entry, exit_ = stream.entry_times[0], stream.impact_times[0]
+    k = np.arange(int(entry * FS) + 3, int(entry * FS) + int((exit_ - entry) * FS) // 2)
+    decay = config.damping_ratio * 2 * math.pi * config.resonance_frequency
+    amplitude = np.median(envelope[k] * np.exp(decay * (k / FS - entry)))
+    assert amplitude == pytest.approx(0.4 * config.impulse_amplitude, rel=0.01)
+
+
+@pytest.mark.parametrize('name, value', [('spall_pitch_fraction', 0.5), ('spall_pitch_fraction', -0.1),
+                                         ('entry_amplitude_ratio', -1.0)])
+def test_spall_config_is_validated(name, value):
+    with pytest.raises(ValueError, match=f'FaultSignalConfig.{name}'):
+        FaultSignalConfig(**{name: value})

@@ -1,0 +1,1154 @@
+"""
+Outer-race fault diagnosis of a measured vibration window against the model.
+
+The model predicts *where* a localized outer-raceway defect shows up (the
+ball-pass order BPFO / f_shaft from the loaded contact angle, and the
+stiffness signature over one passage); this module looks for it in an
+accelerometer window by the standard chain of Randall & Antoni ("Rolling
+element bearing diagnostics -- A tutorial", MSSP 25, 2011):
+
+1. **Band selection** -- the impacts ring a structural resonance, so the
+   fault is visible as impulsiveness in some frequency band. The band is
+   either fixed or picked by :func:`fast_kurtogram` (spectral kurtosis over a
+   1/3-binary tree of bands, Antoni, MSSP 21, 2007), among the bands wide
+   enough to carry ``harmonics`` lines of BPFO. When even the best band is
+   not significantly impulsive (overlapping ring-downs at high speed, a weak
+   fault, a healthy bearing) the widest band above that minimum width is
+   used instead.
+2. **Squared envelope** -- zero-phase Butterworth band-pass, Hilbert
+   envelope, squared (:func:`envelope_spectrum`).
+3. **Computed order tracking** -- when the speed varies within the window the
+   squared envelope is resampled at uniform shaft-angle increments
+   (:func:`order_track`), so the defect lines stay at the BPFO *order*.
+   The band-pass and the envelope are done first, in time: the resonance is
+   fixed in hertz, not in orders.
+4. **Harmonic search** -- the envelope (order) spectrum is divided by a local
+   noise floor (median around each harmonic, slip bands excluded) and a
+   fundamental is searched within ``slip_tolerance`` of the predicted order;
+   the fault indicator is the mean over the harmonics of the
+   peak-to-floor ratio at the best fundamental (linear, dimensionless; about
+   2 on noise, see :data:`DEFAULT_THRESHOLD` for its calibration).
+5. **Defect size** -- a spall is entered and left: two events per passage,
+   separated by the passage time tau = theta_eff / omega_c (model-spec 10.4,
+   omega_c the cage speed). The signal is whitened by linear prediction (the
+   residual of an autoregressive model, which cancels the ring-downs so each
+   event becomes a sharp spike: Sawalhi & Randall's AR pre-whitening); the
+   autocorrelation of the residual's power has a peak at the entry-exit lag.
+   tau is mapped back to the angular length theta_b with the model's
+   size -> passage-time map (:class:`PassageTimeModel`), inverted
+   numerically; the uncertainty is a delete-one jackknife over segments
+   combined with the one-sample timing resolution.
+
+Everything here is pure numpy/scipy (no ROS); SI units throughout: seconds,
+hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Tuple
+
+import numpy as np
+from scipy import interpolate, linalg, ndimage, optimize
+from scipy import signal as sps
+from scipy.fft import next_fast_len
+
+from .errors import ConfigError
+
+# --- constants (each says why its value) ---------------------------------------------
+
+#: Order of the Butterworth band-pass (applied forward and backward, so the
+#: magnitude response is that of order 8 and the phase is zero). 4 gives a
+#: flat pass band and > 40 dB rejection one band width outside the band
+#: without the ringing of higher orders.
+BANDPASS_ORDER = 4
+#: Deepest kurtogram level by default: level 6 splits 0..fs/2 into 64 bands
+#: (156 Hz at 20 kHz), finer than any band that can carry 3 BPFO harmonics of a
+#: bearing at speed, so the finest useful band is always in the map.
+DEFAULT_KURTOGRAM_LEVELS = 6
+#: Fewest FFT bins a kurtogram band may hold: the kurtosis of fewer complex
+#: samples has a standard error above ~0.5 (sqrt(24 / n) for n ~ 2 x bins), too
+#: noisy to rank bands; finer levels are dropped for short windows.
+MIN_KURTOGRAM_BAND_BINS = 32
+#: The kurtogram's best band is used only when its kurtosis stands this many
+#: standard errors above 0, the standard error of Gaussian noise's estimate
+#: from m bins being 2 / sqrt(m) (delta method with |c|^2 exponential; the
+#: measured spread is 0.8 of it). Otherwise nothing in the window is
+#: impulsive enough to choose by -- ring-downs that overlap (passage period
+#: below ~2 decay times) or a weak fault -- and the widest band is used,
+#: (min bandwidth, fs/2). Over ~24 eligible bands noise passes 5
+#: standard errors (6 measured sd) with probability < 1e-7.
+KURTOGRAM_SIGNIFICANCE = 5.0
+#: A band must be at least this many times the highest searched harmonic
+#: frequency wide: the squared envelope of a band of width B holds modulation
+#: frequencies up to B only, and one line of margin above the last harmonic
+#: keeps it clear of the band-edge roll-off.
+BAND_WIDTH_HARMONIC_MARGIN = 1.0
+#: Fewest ball passages a window must hold to be assessed: below ~10 periods
+#: an envelope line is not narrower than the distance to its neighbours.
+MIN_PASSAGES = 10
+#: Half-width of the neighbourhood of harmonic k over which the noise floor is
+#: the median [fraction of the predicted order]: half the line spacing, so the
+#: floor is local (the squared-envelope spectrum of band-limited noise falls
+#: towards the band width) ...
+FLOOR_HALF_WIDTH = 0.5
+#: ... but never fewer than this many bins in all: the median of n
+#: Rayleigh-distributed bins scatters by ~1.2 / sqrt(n) relative, so 100 bins
+#: keep the floor within ~12 % (1 sd) for short windows, whose half line
+#: spacing holds few bins (50 at 100 passages).
+MIN_FLOOR_BINS = 100
+#: The floor neighbourhood stays above this fraction of the predicted order:
+#: the lowest bins carry the Hann leakage of the squared envelope's mean.
+FLOOR_LOWEST_ORDER = 0.25
+#: Extra bins excluded around each slip band from the floor estimate: the Hann
+#: main lobe is +-2 bins wide, so a line at the band edge cannot leak into it.
+FLOOR_GUARD_BINS = 3
+#: The slip band is never narrower than this many bins either side, so short
+#: windows (coarse bins) still search the bin the line falls into and its
+#: neighbour.
+MIN_SLIP_HALF_WIDTH_BINS = 2
+#: A harmonic's peak is taken as the largest bin within +-1 bin of k times the
+#: candidate fundamental: the Hann main lobe (+-2 bins) and the line broadening
+#: from slip jitter (pi k^2 s^2 BPFO ~ 0.7 Hz at k = 3, s = 1 %) both fit.
+PEAK_HALF_WIDTH_BINS = 1
+#: The candidate fundamental is stepped in this fraction of a bin divided by
+#: the number of harmonics, so k x candidate visits every bin of harmonic k.
+CANDIDATE_STEP_BINS = 0.5
+
+#: Fault-indicator threshold (mean peak-to-floor ratio over the harmonics),
+#: for a false-alarm rate of at most DESIGN_FALSE_ALARM_RATE per window.
+#: Calibrated on healthy windows (noise + 1x unbalance, b218, 20 kHz,
+#: kurtogram band, 3 harmonics, 2 % slip band), counting windows >= 3.0:
+#: 2000 rpm, 1 s, 1000 seeds: 0 (mean 1.93, sd 0.25, 99th percentile 2.62,
+#: max 2.99); the same through a 1500 -> 2500 rpm ramp (order tracked): 0
+#: (max 2.74); 0.5 s: 0/1000; 2 s: 1/400; 0.25 s: 1/300; 500 rpm 1 s:
+#: 1/300, 2 s: 0/300; 6000 rpm: 1/300; benchmarks/detection_figures.py, other
+#: seeds: 1/600 steady, 0/300 ramp. Pooled: 5 in 5600 windows (0.09 %), at
+#: most 0.33 % in any one condition.
+DEFAULT_THRESHOLD = 3.0
+#: The false-alarm rate per window the default threshold is chosen for [-]:
+#: 0.5 %, above every rate measured (at most 0.33 %, pooled 0.09 %).
+DESIGN_FALSE_ALARM_RATE = 0.005
+#: 'warn' from this fraction of the threshold upwards: 0.9 x 3.0 = 2.7 sits
+#: near the 99.5th percentile of the healthy indicator (mean 1.93, sd 0.25):
+#: a healthy bearing warns in ~0.5-1 % of windows (benchmark: 3/600 steady,
+#: 3/300 ramp), so a node should ask for persistence before acting on 'warn'.
+DEFAULT_WARN_FRACTION = 0.9
+#: A single harmonic counts as found when its peak is this many times the
+#: local floor: for a Rayleigh-distributed noise amplitude (median 1.18 sigma)
+#: P(peak > 4 x median) = exp(-(4 x 1.18)^2 / 2) ~ 1.5e-5 per bin, so even the
+#: ~30 bins of the third harmonic's slip band give < 0.1 % false finds.
+DEFAULT_HARMONIC_THRESHOLD = 4.0
+
+#: Signature degree of freedom compared by default: 'radial' is the
+#: root-sum-square of the x and y stiffness harmonics (an accelerometer on
+#: the housing sees the radial motion, whatever its azimuth).
+SIGNATURE_DOFS = ('radial', 'x', 'y', 'z', 'theta_x', 'theta_y')
+#: Fewest harmonics a correlation is computed over: with two points a Pearson
+#: correlation is +-1 whatever the data.
+MIN_CORRELATION_HARMONICS = 3
+
+#: Order of the autoregressive (linear-prediction) model whose residual
+#: whitens the signal before the entry/exit events are timed: the prediction
+#: error filter cancels the free ring-down of every resonance it has a pole
+#: pair for, so each event becomes a spike one or two samples wide, whatever
+#: the ring-downs of the events before it (Sawalhi & Randall's AR
+#: pre-whitening). 32 poles hold a few structural modes and the noise shape; a
+#: Yule-Walker fit of 32 coefficients on >= 10^4 samples is well conditioned.
+SIZE_AR_ORDER = 32
+#: Relative diagonal loading of the Yule-Walker system: keeps it solvable for
+#: a band-limited signal (Toeplitz matrix nearly singular) without changing
+#: the fit of a broadband one (1e-9 of the signal power).
+SIZE_AR_LOADING = 1e-9
+#: 3-tap smoothing of the squared residual: a whitened event is 1-2 samples
+#: wide, too narrow for a stable parabolic sub-sample fit of the lag peak.
+SIZE_SMOOTHING = (0.5, 1.0, 0.5)
+#: Smallest entry/exit lag searched [samples at fs]: the autocorrelation of the
+#: smoothed squared residual of single impacts falls to the noise level by
+#: ~6 samples (measured on single-impact signals), so a shorter lag cannot be
+#: told from the zero-lag peak. At 20 kHz: 0.3 ms, i.e. theta_eff ~ 1.6 deg of
+#: b218 at 2000 rpm.
+SIZE_MIN_LAG_SAMPLES = 6
+#: ... and up to this fraction of the ball-pass period: a longer "spall" would
+#: be confused with the next passage (and two balls would share it).
+SIZE_MAX_PERIOD_FRACTION = 0.45
+#: A lag peak is an entry/exit pair when it stands this many robust standard
+#: deviations (1.4826 MAD) above the median of the autocorrelation over the
+#: search range. Single-impact signals (no entry event) peak below ~5 over 40
+#: seeds, entry/exit pairs of the fig14 spall at 1000-3000 rpm above ~12.
+SIZE_SIGNIFICANCE = 8.0
+#: Segments of the window for the delete-one jackknife of the lag.
+SIZE_JACKKNIFE_SEGMENTS = 8
+#: Coverage factor of the stated size uncertainty (about 95 % for a normal
+#: error): ``size_uncertainty`` is an expanded uncertainty, |error| <= it in
+#: ~95 % of cases (checked over seeds by the benchmark).
+SIZE_COVERAGE_FACTOR = 2.0
+#: Relative step of the central difference used to check that the size ->
+#: passage-time map still depends on the size at the estimate.
+SIZE_MAP_STEP = 1e-4
+#: Angular-length range the map is inverted over [rad]: (0, pi], as Defect.
+SIZE_MAP_RANGE = (1e-6, math.pi)
+
+#: The values of ``Diagnosis.level``, in increasing severity.
+LEVELS = ('ok', 'warn', 'fault')
+ORDER_TRACKING_CHOICES = ('auto', True, False)
+
+
+# --- results ----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class EnvelopeSpectrum:
+    """
+    Squared-envelope spectrum of one window.
+
+    Attributes
+    ----------
+    frequency : numpy.ndarray
+        (F,) frequency [Hz] (or order [-] where documented).
+    amplitude : numpy.ndarray
+        (F,) amplitude of the squared envelope's spectrum [(signal unit)^2]:
+        a sinusoidal component c cos(2 pi f t) of the squared envelope shows
+        as amplitude c at f (Hann window, coherent-gain corrected).
+    band : tuple of float
+        (lo, hi) band the envelope was taken in [Hz].
+
+    """
+
+    frequency: np.ndarray
+    amplitude: np.ndarray
+    band: Tuple[float, float]
+
+
+@dataclass(frozen=True)
+class KurtosisMap:
+    """
+    Spectral kurtosis of the bands of a 1/3-binary tree (the kurtogram).
+
+    Attributes
+    ----------
+    levels : tuple of float
+        Level of each row, log2 of its number of bands: 0, 1, 1.585, 2,
+        2.585, ... (Antoni's 0, 1, 1.6, 2, 2.6, ...).
+    band_edges : tuple of numpy.ndarray
+        Per level, (B + 1,) band edges [Hz].
+    kurtosis : tuple of numpy.ndarray
+        Per level, (B,) spectral kurtosis of each band's complex envelope
+        [-] (0 for Gaussian noise, -1 for a pure tone, > 0 impulsive).
+
+    """
+
+    levels: Tuple[float, ...]
+    band_edges: Tuple[np.ndarray, ...]
+    kurtosis: Tuple[np.ndarray, ...]
+
+    def bands(self):
+        """Every band as (level, lo [Hz], hi [Hz], kurtosis), flattened."""
+        rows = []
+        for level, edges, values in zip(self.levels, self.band_edges, self.kurtosis):
+            for i, value in enumerate(values):
+                rows.append((level, float(edges[i]), float(edges[i + 1]), float(value)))
+        return rows
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """
+    Result of :func:`diagnose` for one window (SI units).
+
+    Attributes
+    ----------
+    indicator : float
+        Mean over the harmonics of the peak-to-local-noise-floor ratio of the
+        envelope (order) spectrum at the best fundamental within the slip
+        band [-], linear. About 2 on noise; 0 when not assessed.
+    level : str
+        'ok', 'warn' (indicator >= warn_fraction x threshold) or 'fault'
+        (indicator >= threshold).
+    assessed : bool
+        False when the window cannot be judged (too few passages, speed
+        through zero); then ``level`` is 'ok' and ``message`` says why.
+    predicted_frequency : float
+        BPFO at the window's mean speed [Hz] (predicted order x mean shaft
+        frequency).
+    matched_frequency : float or None
+        Measured fault frequency at the mean speed [Hz] when at least one
+        harmonic was found, else None.
+    frequency_error : float or None
+        (matched - predicted) / predicted [-].
+    harmonics_found : int
+        Harmonics whose peak is >= ``harmonic_threshold`` x floor.
+    harmonic_amplitudes : tuple of float
+        (H,) squared-envelope spectrum peak at each harmonic [(signal unit)^2].
+    noise_floor : tuple of float
+        (H,) local median floor at each harmonic [(signal unit)^2].
+    harmonic_ratios : tuple of float
+        (H,) peak / floor at each harmonic [-].
+    band : tuple of float
+        (lo, hi) band of the envelope [Hz].
+    band_kurtosis : float or None
+        Spectral kurtosis of the kurtogram's best band (also when it was not
+        significant and the wide band was used), else None.
+    band_choice : str
+        'kurtogram', 'wide' (the kurtogram found no significantly impulsive
+        band: (min bandwidth, fs/2) is used), 'fixed', or 'none' when not
+        assessed.
+    order_tracked : bool
+        True when the envelope was resampled in the shaft-angle domain.
+    shaft_frequency : float
+        Mean shaft frequency over the window [Hz].
+    signature_correlation : float or None
+        Pearson correlation of the measured harmonic amplitudes with the
+        predicted signature's harmonic amplitudes (None without a signature
+        or with fewer than 3 harmonics). Meaningful only when the harmonics
+        were found.
+    passage_time : float or None
+        Measured entry-to-exit separation at the mean speed [s].
+    size_estimate : float or None
+        Angular length theta_b of the defect [rad].
+    size_uncertainty : float or None
+        Expanded (~95 %) uncertainty of ``size_estimate`` [rad].
+    size_note : str
+        Why there is no size estimate ('' when there is one).
+    message : str
+        One line for a human.
+    spectrum : EnvelopeSpectrum
+        The envelope spectrum searched, its axis in Hz at the mean speed
+        (orders x mean shaft frequency); excluded from repr and comparison.
+
+    """
+
+    indicator: float
+    level: str
+    assessed: bool
+    predicted_frequency: float
+    matched_frequency: Optional[float]
+    frequency_error: Optional[float]
+    harmonics_found: int
+    harmonic_amplitudes: Tuple[float, ...]
+    noise_floor: Tuple[float, ...]
+    harmonic_ratios: Tuple[float, ...]
+    band: Tuple[float, float]
+    band_kurtosis: Optional[float]
+    band_choice: str
+    order_tracked: bool
+    shaft_frequency: float
+    signature_correlation: Optional[float]
+    passage_time: Optional[float]
+    size_estimate: Optional[float]
+    size_uncertainty: Optional[float]
+    size_note: str
+    message: str
+    spectrum: Optional[EnvelopeSpectrum] = field(default=None, repr=False, compare=False)
+
+
+# --- configuration ------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class DiagnosisConfig:
+    """
+    What :func:`diagnose` looks for and when it raises the alarm.
+
+    Built once per monitored bearing (node parameters or a YAML mapping via
+    :meth:`from_mapping`). The constructor validates every field and raises
+    :class:`~acbb_ros.errors.ConfigError` naming the key.
+
+    Attributes
+    ----------
+    band : str or tuple of float
+        'kurtogram' (default): the most impulsive band wide enough for the
+        harmonics -- or, when no band is significantly impulsive, the widest
+        band above that width (``Diagnosis.band_choice`` says which); or a
+        fixed (lo, hi) band [Hz], 0 <= lo < hi (hi above fs/2 is clipped to
+        fs/2).
+    kurtogram_levels : int
+        Deepest kurtogram level, 1..10.
+    order_tracking : 'auto', True or False
+        'auto' (default) resamples in the shaft-angle domain when the speed
+        varies by more than ``speed_variation_tolerance`` within the window.
+    speed_variation_tolerance : float or None
+        Relative speed variation (max - min) / mean above which 'auto'
+        order-tracks [-], in (0, 1). None (default): when the highest
+        harmonic would smear over more than one frequency bin, i.e. above
+        1 / (harmonics x passages in the window).
+    samples_per_revolution : int or None
+        Angle-domain sampling of the order tracking [1/rev], >= 16; None:
+        as dense as the time sampling at the window's lowest speed.
+    harmonics : int
+        Number of BPFO harmonics searched, 1..20.
+    slip_tolerance : float
+        Relative half-width of the band around k x predicted order searched
+        for harmonic k [-], in (0, 0.2]. Real BPFO sits 1-2 % below the
+        kinematic one (cage slip), so 0.02 by default.
+    threshold : float
+        Fault-indicator threshold [-], > 1 (the indicator of noise is ~2).
+    warn_fraction : float
+        'warn' from warn_fraction x threshold, in (0, 1].
+    harmonic_threshold : float
+        Peak-to-floor ratio above which a harmonic counts as found [-], > 1.
+    signature_dof : str
+        Signature stiffness harmonics compared: 'radial' (rss of x and y),
+        or one of 'x', 'y', 'z', 'theta_x', 'theta_y'.
+
+    """
+
+    band: object = 'kurtogram'
+    kurtogram_levels: int = DEFAULT_KURTOGRAM_LEVELS
+    order_tracking: object = 'auto'
+    speed_variation_tolerance: Optional[float] = None
+    samples_per_revolution: Optional[int] = None
+    harmonics: int = 3
+    slip_tolerance: float = 0.02
+    threshold: float = DEFAULT_THRESHOLD
+    warn_fraction: float = DEFAULT_WARN_FRACTION
+    harmonic_threshold: float = DEFAULT_HARMONIC_THRESHOLD
+    signature_dof: str = 'radial'
+
+    def __post_init__(self):
+        set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
+        if isinstance(self.band, str):
+            if self.band != 'kurtogram':
+                raise ConfigError('band', f"must be 'kurtogram' or a (lo, hi) pair in Hz, got {self.band!r}")
+        else:
+            set_('band', _band_pair('band', self.band))
+        set_('kurtogram_levels', _integer('kurtogram_levels', self.kurtogram_levels, 1, 10))
+        if self.order_tracking not in ORDER_TRACKING_CHOICES or (
+                not isinstance(self.order_tracking, (bool, str))):
+            raise ConfigError('order_tracking', f"must be 'auto', true or false, got {self.order_tracking!r}")
+        if self.speed_variation_tolerance is not None:
+            set_('speed_variation_tolerance',
+                 _real('speed_variation_tolerance', self.speed_variation_tolerance, 0.0, 1.0, open_low=True,
+                       open_high=True))
+        if self.samples_per_revolution is not None:
+            set_('samples_per_revolution',
+                 _integer('samples_per_revolution', self.samples_per_revolution, 16, 10 ** 7))
+        set_('harmonics', _integer('harmonics', self.harmonics, 1, 20))
+        set_('slip_tolerance', _real('slip_tolerance', self.slip_tolerance, 0.0, 0.2, open_low=True))
+        set_('threshold', _real('threshold', self.threshold, 1.0, math.inf, open_low=True, open_high=True))
+        set_('warn_fraction', _real('warn_fraction', self.warn_fraction, 0.0, 1.0, open_low=True))
+        set_('harmonic_threshold',
+             _real('harmonic_threshold', self.harmonic_threshold, 1.0, math.inf, open_low=True, open_high=True))
+        if self.signature_dof not in SIGNATURE_DOFS:
+            raise ConfigError('signature_dof', f'must be one of {", ".join(SIGNATURE_DOFS)}, '
+                                               f'got {self.signature_dof!r}')
+
+    @classmethod
+    def from_mapping(cls, mapping, source=None):
+        """
+        Build from a {key: value} mapping (YAML, node parameters).
+
+        Keys are the field names; unknown keys raise ``ConfigError``. A
+        ``band`` of [lo, hi] is a pair in Hz.
+        """
+        if not isinstance(mapping, dict):
+            raise ConfigError('<top level>', f'must be a mapping, got {type(mapping).__name__}', source)
+        names = [f.name for f in dataclasses.fields(cls)]
+        values = {}
+        for key, value in mapping.items():
+            if key not in names:
+                raise ConfigError(str(key), f'unknown key (allowed: {", ".join(names)})', source)
+            values[key] = value
+        try:
+            return cls(**values)
+        except ConfigError as exc:
+            if source is None:
+                raise
+            raise ConfigError(exc.key, str(exc)[len(exc.key) + 2:], source) from exc
+
+
+def _real(key, value, low, high, *, open_low=False, open_high=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(key, f'must be a number, got {value!r}')
+    value = float(value)
+    if not math.isfinite(value) and high != math.inf:
+        raise ConfigError(key, f'must be finite, got {value!r}')
+    below = value <= low if open_low else value < low
+    above = value >= high if open_high else value > high
+    if below or above or math.isnan(value):
+        lo_mark, hi_mark = ('(' if open_low else '['), (')' if open_high else ']')
+        raise ConfigError(key, f'must lie in {lo_mark}{low:g}, {high:g}{hi_mark}, got {value!r}')
+    return value
+
+
+def _integer(key, value, low, high):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, (float, np.floating)) and float(value).is_integer():
+            value = int(value)
+        else:
+            raise ConfigError(key, f'must be a whole number, got {value!r}')
+    if not low <= value <= high:
+        raise ConfigError(key, f'must lie in [{low}, {high}], got {value!r}')
+    return int(value)
+
+
+def _band_pair(key, value):
+    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) != 2:
+        raise ConfigError(key, f'must be a (lo, hi) pair in Hz, got {value!r}')
+    lo, hi = (_real(key, v, 0.0, math.inf, open_high=True) for v in value)
+    if not lo < hi:
+        raise ConfigError(key, f'needs lo < hi, got ({lo:g}, {hi:g}) Hz')
+    return (lo, hi)
+
+
+# --- building blocks ------------------------------------------------------------------------
+
+def _as_signal(signal):
+    x = np.asarray(signal, dtype=float)
+    if x.ndim != 1:
+        raise ValueError(f'signal: must be one-dimensional, got shape {x.shape}')
+    if len(x) < 2 * MIN_KURTOGRAM_BAND_BINS:
+        raise ValueError(f'signal: needs at least {2 * MIN_KURTOGRAM_BAND_BINS} samples, got {len(x)}')
+    if not np.all(np.isfinite(x)):
+        raise ValueError('signal: must be finite')
+    return x
+
+
+def _as_rate(sample_rate):
+    if isinstance(sample_rate, bool) or not isinstance(sample_rate, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(sample_rate) or sample_rate <= 0:
+        raise ValueError(f'sample_rate: must be a finite number > 0, got {sample_rate!r}')
+    return float(sample_rate)
+
+
+def _as_speed(shaft_speed, n):
+    w = np.asarray(shaft_speed, dtype=float)
+    if w.ndim == 0:
+        w = np.full(n, float(w))
+    if w.shape != (n,):
+        raise ValueError(f'shaft_speed: must be a number or have the signal\'s shape ({n},), got shape {w.shape}')
+    if not np.all(np.isfinite(w)):
+        raise ValueError('shaft_speed: must be finite')
+    return np.abs(w)
+
+
+def _clip_band(band, sample_rate, key='band'):
+    nyquist = sample_rate / 2
+    lo, hi = float(band[0]), min(float(band[1]), nyquist)
+    if not 0 <= lo < hi:
+        raise ConfigError(key, f'({band[0]:g}, {band[1]:g}) Hz does not fit below fs/2 = {nyquist:g} Hz')
+    return lo, hi
+
+
+def band_pass(signal, sample_rate, band):
+    """
+    Zero-phase Butterworth band-pass of ``signal`` in ``band`` = (lo, hi) [Hz].
+
+    lo = 0 makes it a low-pass, hi >= fs/2 a high-pass, and both together
+    the identity (mean removed). Filtered forward and backward (``sosfiltfilt``): no phase shift,
+    so events keep their times.
+    """
+    x = np.asarray(signal, dtype=float)
+    fs = _as_rate(sample_rate)
+    lo, hi = _clip_band(band, fs)
+    nyquist = fs / 2
+    if lo <= 0 and hi >= nyquist:
+        return x - x.mean()
+    if lo <= 0:
+        sos = sps.butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
+    elif hi >= nyquist:
+        sos = sps.butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
+    else:
+        sos = sps.butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
+    return sps.sosfiltfilt(sos, x - x.mean())
+
+
+def _analytic(x):
+    """Analytic signal of x (FFT length rounded up to a fast size, then cut back)."""
+    n = len(x)
+    return sps.hilbert(x, N=next_fast_len(n))[:n]
+
+
+def squared_envelope(signal, sample_rate, band=None):
+    """|analytic(band-passed signal)|^2 [(signal unit)^2], same length as ``signal``."""
+    x = np.asarray(signal, dtype=float)
+    fs = _as_rate(sample_rate)
+    filtered = x - x.mean() if band is None else band_pass(x, fs, band)
+    return np.abs(_analytic(filtered)) ** 2
+
+
+def amplitude_spectrum(x, rate):
+    """
+    Hann-windowed amplitude spectrum of x sampled at ``rate`` (mean removed).
+
+    Returns (frequency [1/unit of 1/rate], amplitude): a component
+    c cos(2 pi f t) shows as c at f when f sits on a bin.
+    """
+    x = np.asarray(x, dtype=float)
+    window = np.hanning(len(x))
+    n_fft = next_fast_len(len(x))
+    spectrum = np.fft.rfft((x - x.mean()) * window, n=n_fft)
+    return np.fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window.sum()
+
+
+def envelope_spectrum(signal, sample_rate, band=None):
+    """
+    Squared-envelope spectrum of ``signal`` in ``band``.
+
+    Parameters
+    ----------
+    signal : array_like
+        (n,) samples.
+    sample_rate : float
+        [Hz].
+    band : tuple of float or None
+        (lo, hi) [Hz] of the zero-phase band-pass before the envelope; None:
+        the whole band 0..fs/2 (no filter).
+
+    Returns
+    -------
+    EnvelopeSpectrum
+        The spectrum of |analytic signal|^2 (mean removed, Hann window),
+        amplitudes in (signal unit)^2.
+
+    """
+    x = _as_signal(signal)
+    fs = _as_rate(sample_rate)
+    used = (0.0, fs / 2) if band is None else _clip_band(band, fs)
+    envelope = squared_envelope(x, fs, None if band is None else used)
+    frequency, amplitude = amplitude_spectrum(envelope, fs)
+    return EnvelopeSpectrum(frequency=frequency, amplitude=amplitude, band=used)
+
+
+def _tree_band_counts(levels):
+    """Band counts of the 1/3-binary tree down to ``levels``: 1, 2, 3, 4, 6, 8, 12, ..., 2^levels."""
+    counts = [1]
+    for k in range(1, levels + 1):
+        counts.append(2 ** k)
+        if k < levels:
+            counts.append(3 * 2 ** (k - 1))
+    return sorted(set(counts))
+
+
+def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_bandwidth=0.0):
+    """
+    Pick the most impulsive frequency band by spectral kurtosis.
+
+    A frequency-domain variant of Antoni's fast kurtogram (MSSP 21, 2007):
+    the same 1/3-binary tree of bands (level k: 2^k equal bands of 0..fs/2;
+    between levels k and k+1: 3 x 2^(k-1) bands), but each band's complex
+    envelope is obtained exactly rather than by the cascade of
+    quasi-analytic filters: the FFT bins of the band, zero-padded x 2,
+    inverse-transformed (a brick-wall band-pass, decimated to twice the
+    band width). The spectral kurtosis of a band is that of its complex
+    envelope c: SK = <|c|^4> / <|c|^2>^2 - 2 (0 for Gaussian noise). One
+    forward FFT and one batched inverse FFT per level: O(n log n x levels).
+
+    Parameters
+    ----------
+    signal : array_like
+        (n,) samples.
+    sample_rate : float
+        [Hz].
+    levels : int
+        Deepest level (2^levels bands); levels whose bands would hold fewer
+        than ``MIN_KURTOGRAM_BAND_BINS`` bins are left out.
+    min_bandwidth : float, keyword-only
+        Narrowest band that may be chosen [Hz] (the map still holds all).
+        When no band is that wide, the whole band 0..fs/2 is chosen.
+
+    Returns
+    -------
+    band : tuple of float
+        (lo, hi) [Hz] of the band with the largest kurtosis.
+    kurtosis_map : KurtosisMap
+
+    """
+    x = _as_signal(signal)
+    fs = _as_rate(sample_rate)
+    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or not 0 <= levels <= 20:
+        raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
+    n = len(x)
+    spectrum = np.fft.fft(x - x.mean())
+    positive = n // 2                  # bins 0 .. positive - 1 span [0, fs/2)
+    bin_width = fs / n
+    rows_level, rows_edges, rows_kurtosis = [], [], []
+    best = (-np.inf, (0.0, fs / 2))
+    for count in _tree_band_counts(levels):
+        width = positive // count
+        if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
+            break
+        bins = spectrum[:count * width].reshape(count, width)
+        envelope = np.fft.ifft(bins, n=2 * width, axis=1)
+        power = envelope.real ** 2 + envelope.imag ** 2
+        mean_power = power.mean(axis=1)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            kurtosis = (power ** 2).mean(axis=1) / mean_power ** 2 - 2.0
+        kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
+        edges = np.arange(count + 1) * width * bin_width
+        rows_level.append(math.log2(count))
+        rows_edges.append(edges)
+        rows_kurtosis.append(kurtosis)
+        if width * bin_width >= min(min_bandwidth, positive * bin_width) and np.any(np.isfinite(kurtosis)):
+            i = int(np.nanargmax(kurtosis))
+            if kurtosis[i] > best[0]:
+                best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
+    kurtosis_map = KurtosisMap(levels=tuple(rows_level), band_edges=tuple(rows_edges),
+                               kurtosis=tuple(rows_kurtosis))
+    return best[1], kurtosis_map
+
+
+def shaft_revolutions(shaft_speed, sample_rate):
+    """Shaft angle [rev] at each sample from the speed [rad/s] (trapezoidal integral, 0 at sample 0)."""
+    w = np.abs(np.asarray(shaft_speed, dtype=float))
+    steps = (w[1:] + w[:-1]) / 2 / (2 * math.pi * sample_rate)
+    return np.concatenate(([0.0], np.cumsum(steps)))
+
+
+def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
+    """
+    Resample ``signal`` at uniform increments of shaft angle (computed order tracking).
+
+    The measured speed is integrated to the shaft angle (trapezoidal rule),
+    and the signal is interpolated (cubic spline through the samples) at
+    angles k / samples_per_revolution. A spectrum of the result has its axis
+    in orders (cycles per revolution): a component locked to the shaft
+    angle stays one line however the speed changes.
+
+    Parameters
+    ----------
+    signal : array_like
+        (n,) samples at ``sample_rate`` [Hz].
+    sample_rate : float
+        [Hz].
+    shaft_speed : float or array_like
+        Shaft speed [rad/s], one value or (n,) per sample; its magnitude is
+        used and must be > 0 at every sample.
+    samples_per_revolution : int or None
+        Angle-domain sampling [1/rev]; None: ceil(fs / f_min), as dense in
+        angle as the time sampling is at the lowest speed of the window
+        (never coarser than the data anywhere).
+
+    Returns
+    -------
+    angle_domain_signal : numpy.ndarray
+        (m,) samples at shaft angles 0, 1/spr, 2/spr, ... [rev].
+    samples_per_revolution : int
+
+    """
+    x = _as_signal(signal)
+    fs = _as_rate(sample_rate)
+    w = _as_speed(shaft_speed, len(x))
+    if np.min(w) <= 0:
+        raise ValueError('shaft_speed: must be non-zero at every sample for order tracking')
+    if samples_per_revolution is None:
+        samples_per_revolution = int(math.ceil(fs / (np.min(w) / (2 * math.pi))))
+    else:
+        samples_per_revolution = _integer('samples_per_revolution', samples_per_revolution, 1, 10 ** 9)
+    revolutions = shaft_revolutions(w, fs)
+    count = int(math.floor(revolutions[-1] * samples_per_revolution)) + 1
+    grid = np.arange(count) / samples_per_revolution
+    spline = interpolate.CubicSpline(revolutions, x, extrapolate=False)
+    return spline(grid), samples_per_revolution
+
+
+# --- the size -> passage-time map ---------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PassageTimeModel:
+    """
+    The model's map from defect angular length to passage time (model-spec 10.4).
+
+    ``model(theta_b, shaft_speed)`` = theta_eff(theta_b) / omega_c [s], with
+    theta_eff from :func:`acbb_ros.defect.effective_angular_length` (the
+    defect's width and deflection held) and omega_c the nominal cage speed.
+    Build with :meth:`from_model` or :meth:`from_bearing`.
+
+    Attributes
+    ----------
+    cage_speed_ratio : float
+        omega_c / omega_shaft [-] (``nominal_cage_speed`` at 1 rad/s).
+    defect : acbb_ros.defect.Defect
+        The configured defect (its angular length is replaced when mapping).
+    outer_raceway_radius : float
+        Ro [m].
+
+    """
+
+    cage_speed_ratio: float
+    defect: object
+    outer_raceway_radius: float
+
+    @classmethod
+    def from_bearing(cls, bearing, defect):
+        from .kinematics import nominal_cage_speed
+        return cls(cage_speed_ratio=abs(float(nominal_cage_speed(bearing, 1.0))), defect=defect,
+                   outer_raceway_radius=bearing.outer_raceway_radius)
+
+    @classmethod
+    def from_model(cls, model):
+        if model.defect is None:
+            raise ValueError('model: has no defect to map')
+        return cls.from_bearing(model.bearing, model.defect)
+
+    def effective_length(self, angular_length):
+        """theta_eff [rad] of a defect like the configured one with angular length theta_b [rad]."""
+        from .defect import effective_angular_length
+        resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
+        return effective_angular_length(resized, self.outer_raceway_radius)
+
+    def __call__(self, angular_length, shaft_speed):
+        """Passage time [s] of theta_b = ``angular_length`` [rad] at ``shaft_speed`` [rad/s]."""
+        return self.effective_length(angular_length) / (self.cage_speed_ratio * abs(float(shaft_speed)))
+
+
+# --- the diagnosis ------------------------------------------------------------------------------
+
+def _harmonic_search(axis, amplitude, order, config):
+    """
+    Find the best fundamental near ``order`` in an envelope spectrum with axis in orders.
+
+    Returns (indicator, ratios (H,), peaks (H,), floors (H,), matched order or
+    None, harmonics found).
+    """
+    H = config.harmonics
+    d = axis[1] - axis[0]
+    half = [max(config.slip_tolerance * k * order, MIN_SLIP_HALF_WIDTH_BINS * d) for k in range(1, H + 2)]
+    excluded = np.zeros(len(axis), dtype=bool)
+    for k in range(1, H + 2):
+        excluded |= np.abs(axis - k * order) <= half[k - 1] + FLOOR_GUARD_BINS * d
+    floors, zmax = [], []
+    for k in range(1, H + 1):
+        reach = max(FLOOR_HALF_WIDTH * order, MIN_FLOOR_BINS / 2 * d)
+        near = (np.abs(axis - k * order) <= reach) & ~excluded & (axis > FLOOR_LOWEST_ORDER * order)
+        floor = float(np.median(amplitude[near])) if np.any(near) else 0.0
+        floor = floor if floor > 0 else float(np.finfo(float).tiny)
+        floors.append(floor)
+        zmax.append(ndimage.maximum_filter1d(amplitude / floor, size=2 * PEAK_HALF_WIDTH_BINS + 1))
+    step = CANDIDATE_STEP_BINS * d / H
+    candidates = np.arange(order - half[0], order + half[0] + step / 2, step)
+    score = np.zeros(len(candidates))
+    last = len(axis) - 1
+    indices = []
+    for k in range(1, H + 1):
+        index = np.clip(np.rint(k * candidates / d).astype(int), 0, last)
+        indices.append(index)
+        score += zmax[k - 1][index]
+    score /= H
+    best = int(np.argmax(score))
+    ratios, peaks, estimates, weights = [], [], [], []
+    for k in range(1, H + 1):
+        centre = indices[k - 1][best]
+        lo, hi = max(centre - PEAK_HALF_WIDTH_BINS, 1), min(centre + PEAK_HALF_WIDTH_BINS, last - 1)
+        i = lo + int(np.argmax(amplitude[lo:hi + 1]))
+        ratio = float(amplitude[i] / floors[k - 1])
+        ratios.append(ratio)
+        peaks.append(float(amplitude[i]))
+        if ratio >= config.harmonic_threshold:
+            estimates.append((i + _peak_offset(amplitude, i)) * d / k)
+            weights.append((k * ratio) ** 2)
+    matched = float(np.average(estimates, weights=weights)) if estimates else None
+    return float(score[best]), ratios, peaks, floors, matched, len(estimates)
+
+
+def _peak_offset(values, i):
+    """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
+    a, b, c = (math.log(max(v, np.finfo(float).tiny)) for v in values[i - 1:i + 2])
+    curvature = a - 2 * b + c
+    if curvature >= 0:
+        return 0.0
+    return float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
+
+
+def _signature_correlation(signature, amplitudes, dof):
+    if signature is None:
+        return None
+    harmonics = np.asarray(signature.stiffness_harmonics, dtype=float)
+    if dof == 'radial':
+        predicted = np.hypot(harmonics[:, 0], harmonics[:, 1])
+    else:
+        predicted = harmonics[:, SIGNATURE_DOFS.index(dof) - 1]
+    count = min(len(predicted), len(amplitudes))
+    if count < MIN_CORRELATION_HARMONICS:
+        return None
+    measured = np.asarray(amplitudes[:count], dtype=float)
+    predicted = predicted[:count] / predicted[0] if predicted[0] > 0 else predicted[:count]
+    if np.std(measured) == 0 or np.std(predicted) == 0:
+        return None
+    return float(np.corrcoef(measured, predicted)[0, 1])
+
+
+def _lag_peak(correlation, lo, hi):
+    """(peak index, significance) of correlation[lo:hi+1]; the index is sub-sample."""
+    part = correlation[lo:hi + 1]
+    i = int(np.argmax(part))
+    median = float(np.median(part))
+    spread = 1.4826 * float(np.median(np.abs(part - median)))
+    significance = (part[i] - median) / spread if spread > 0 else 0.0
+    offset = 0.0
+    if 0 < i < len(part) - 1:
+        a, b, c = part[i - 1:i + 2]
+        curvature = a - 2 * b + c
+        if curvature < 0:
+            offset = float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
+    return lo + i + offset, float(significance), 0 < i < len(part) - 1
+
+
+def _autocorrelation(x, max_lag):
+    n = len(x)
+    n_fft = next_fast_len(n + max_lag + 1)
+    spectrum = np.fft.rfft(x - x.mean(), n=n_fft)
+    return np.fft.irfft(spectrum.real ** 2 + spectrum.imag ** 2, n=n_fft)[:max_lag + 1]
+
+
+def prediction_residual(signal, order=SIZE_AR_ORDER):
+    """
+    Residual of an autoregressive (linear-prediction) model fitted to ``signal``.
+
+    Yule-Walker fit of ``order`` coefficients, then the prediction-error
+    filter e[n] = x[n] - sum_k a_k x[n-k]. Returns the (n - order,) residual
+    (the first ``order`` samples, where the filter has no history, dropped).
+    """
+    x = np.asarray(signal, dtype=float)
+    x = x - x.mean()
+    r = _autocorrelation(x, order)
+    r[0] *= 1 + SIZE_AR_LOADING
+    coefficients = linalg.solve_toeplitz(r[:order], r[1:order + 1])
+    return sps.lfilter(np.concatenate(([1.0], -coefficients)), [1.0], x)[order:]
+
+
+def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
+    """
+    Measured entry-to-exit lag [s at the mean speed] and its standard uncertainty, or a reason.
+
+    The signal is whitened (:func:`prediction_residual`), squared and
+    smoothed; its autocorrelation has a peak at the entry-exit lag. In the
+    order-tracked case this is done in the shaft-angle domain (the lag is then
+    constant in angle through a speed change) and converted to time at the
+    mean speed. Returns (lag, standard uncertainty, None) or (None, None,
+    reason).
+    """
+    power = prediction_residual(x) ** 2
+    power = np.convolve(power, SIZE_SMOOTHING, mode='same')
+    mean_speed = float(np.mean(speed))
+    if tracked:
+        power, spr = order_track(power, fs, speed[SIZE_AR_ORDER:], spr)
+        rate = spr * mean_speed / (2 * math.pi)      # angle samples per second at the mean speed
+    else:
+        rate = fs
+    lo = int(math.ceil(SIZE_MIN_LAG_SAMPLES / fs * rate))
+    hi = int(math.floor(SIZE_MAX_PERIOD_FRACTION * passage_period * rate))
+    if hi <= lo + 4:
+        return None, None, (f'passage period {passage_period * 1e3:.2f} ms is too short to resolve entry and '
+                            f'exit at {fs:g} Hz (lags from {lo / rate * 1e3:.2f} ms)')
+    correlation = _autocorrelation(power, hi + 1)
+    lag, significance, interior = _lag_peak(correlation, lo, hi)
+    if not interior and lag <= lo + 1 and significance >= SIZE_SIGNIFICANCE:
+        return None, None, (f'no resolvable entry/exit events: they are closer than the shortest resolvable lag '
+                            f'{lo / rate * 1e3:.2f} ms ({SIZE_MIN_LAG_SAMPLES} samples at {fs:g} Hz)')
+    if significance < SIZE_SIGNIFICANCE or not interior:
+        return None, None, (f'no resolvable entry/exit events: no event pair {lo / rate * 1e3:.2f}-'
+                            f'{hi / rate * 1e3:.2f} ms apart (best lag peak {significance:.1f} robust sd, '
+                            f'needs {SIZE_SIGNIFICANCE:g})')
+    # Delete-one jackknife over contiguous segments.
+    parts = [_autocorrelation(s, hi + 1) for s in np.array_split(power, SIZE_JACKKNIFE_SEGMENTS)]
+    total = np.sum(parts, axis=0)
+    window = max(2, int(round(0.25 * (hi - lo))))
+    a, b = max(lo, int(lag) - window), min(hi, int(lag) + window + 1)
+    estimates = np.array([_lag_peak(total - part, a, b)[0] for part in parts])
+    g = len(estimates)
+    jackknife_sd = math.sqrt((g - 1) / g * np.sum((estimates - estimates.mean()) ** 2))
+    # The data hold no finer timing than one sample (uniform, 1/sqrt(12)); the
+    # sub-sample fit's bias measured on generated pairs stays below 0.15 sample.
+    resolution_sd = (rate / fs) / math.sqrt(12.0)
+    return lag / rate, math.hypot(jackknife_sd, resolution_sd) / rate, None
+
+
+def _invert_size_map(mapping, passage_time, expanded, mean_speed):
+    """theta_b estimate and expanded uncertainty [rad] from the passage time, or a reason."""
+    lo, hi = SIZE_MAP_RANGE
+    top = mapping(hi, mean_speed)
+
+    def solve(target):
+        if not mapping(lo, mean_speed) <= target <= top:
+            return None
+        return optimize.brentq(lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9)
+
+    if passage_time + expanded >= top:
+        h = SIZE_MAP_STEP * hi
+        if mapping(hi - h, mean_speed) >= top:
+            return None, None, (f'the model\'s passage time stops growing with theta_b at {top * 1e3:.3f} ms '
+                                f'(measured {passage_time * 1e3:.3f} ms): for a deflected defect the track then '
+                                f'crosses only its long sides, so the length is not bounded')
+        return None, None, (f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) '
+                            f'reaches what the model maps for theta_b = pi ({top * 1e3:.3f} ms)')
+    estimate, lower, upper = solve(passage_time), solve(passage_time - expanded), solve(passage_time + expanded)
+    if estimate is None or lower is None or upper is None:
+        return None, None, (f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) is '
+                            f'below what the model maps')
+    h = SIZE_MAP_STEP * max(estimate, 1e-3)
+    slope = (mapping(min(estimate + h, hi), mean_speed) - mapping(max(estimate - h, lo), mean_speed)) / (2 * h)
+    if not slope > 0:
+        return None, None, 'the model\'s passage time does not depend on theta_b at the estimate'
+    return float(estimate), float((upper - lower) / 2), None
+
+
+def _not_assessed(reason, predicted_frequency, shaft_frequency, config, band=(0.0, 0.0)):
+    H = config.harmonics
+    zeros = tuple([0.0] * H)
+    return Diagnosis(
+        indicator=0.0, level='ok', assessed=False, predicted_frequency=predicted_frequency,
+        matched_frequency=None, frequency_error=None, harmonics_found=0, harmonic_amplitudes=zeros,
+        noise_floor=zeros, harmonic_ratios=zeros, band=band, band_kurtosis=None, band_choice='none',
+        order_tracked=False,
+        shaft_frequency=shaft_frequency, signature_correlation=None, passage_time=None, size_estimate=None,
+        size_uncertainty=None, size_note=f'not assessed: {reason}', message=f'not assessed: {reason}')
+
+
+def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=DiagnosisConfig(), signature=None,
+             defect_passage_time=None):
+    """
+    Judge one vibration window against the model's predicted ball-pass order.
+
+    Parameters
+    ----------
+    signal : array_like
+        (n,) acceleration (any unit) at ``sample_rate``.
+    sample_rate : float
+        [Hz].
+    shaft_speed : float or array_like
+        Shaft speed [rad/s], one value or (n,) per sample (sign ignored).
+    predicted_order : float
+        BPFO / shaft frequency [-] from the model at the operating point
+        (loaded contact angle), > 0.
+    config : DiagnosisConfig
+    signature : acbb_ros.signature.DefectSignature or None
+        The predicted stiffness signature; gives ``signature_correlation``.
+    defect_passage_time : callable or None
+        The model's size -> passage-time map, ``f(theta_b [rad],
+        shaft_speed [rad/s]) -> [s]``, increasing in theta_b (e.g.
+        :class:`PassageTimeModel`); needed for ``size_estimate``.
+
+    Returns
+    -------
+    Diagnosis
+
+    Raises
+    ------
+    ValueError
+        For malformed input (shape, non-finite values, order <= 0).
+    ConfigError
+        When a fixed band does not fit below fs/2.
+
+    Notes
+    -----
+    Window length T: the envelope spectrum's bins are 1 / T wide, i.e.
+    1 / (T x BPFO) of the line; the threshold was calibrated with windows of
+    57-690 passages (T x BPFO), 1 s at 2000 rpm being 229. Fewer than
+    MIN_PASSAGES passages are not assessed. To tell a 1-2 % slip from the
+    kinematic line the bins must be finer than ~1 % of BPFO: T >= 100 / BPFO.
+    The size estimate needs a 'fault' level, entry and exit at least
+    SIZE_MIN_LAG_SAMPLES samples apart (0.3 ms at 20 kHz) and at most 0.45
+    ball-pass periods.
+
+    """
+    x = _as_signal(signal)
+    fs = _as_rate(sample_rate)
+    if not isinstance(config, DiagnosisConfig):
+        raise TypeError(f'config: must be a DiagnosisConfig, got {type(config).__name__}')
+    if isinstance(predicted_order, bool) or not isinstance(predicted_order, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(predicted_order) or predicted_order <= 0:
+        raise ValueError(f'predicted_order: must be a finite number > 0, got {predicted_order!r}')
+    order = float(predicted_order)
+    speed = _as_speed(shaft_speed, len(x))
+    n = len(x)
+    duration = n / fs
+    mean_speed = float(np.mean(speed))
+    shaft_frequency = mean_speed / (2 * math.pi)
+    predicted_frequency = order * shaft_frequency
+    passages = predicted_frequency * duration
+    if passages < MIN_PASSAGES:
+        return _not_assessed(f'{passages:.1f} ball passages in the window, needs {MIN_PASSAGES} '
+                             f'(longer window or higher speed)', predicted_frequency, shaft_frequency, config)
+
+    # Order tracking: on when the highest harmonic would smear by more than a bin.
+    variation = float((np.max(speed) - np.min(speed)) / mean_speed)
+    tolerance = config.speed_variation_tolerance
+    if tolerance is None:
+        tolerance = 1.0 / (config.harmonics * passages)
+    tracked = config.order_tracking if isinstance(config.order_tracking, bool) else variation > tolerance
+    if tracked and np.min(speed) <= 0:
+        return _not_assessed('the shaft stops within the window (no angle to track)', predicted_frequency,
+                             shaft_frequency, config)
+
+    # Band.
+    highest = config.harmonics * order * float(np.max(speed)) / (2 * math.pi) * (1 + config.slip_tolerance)
+    band_kurtosis = None
+    if config.band == 'kurtogram':
+        min_bandwidth = (config.harmonics + BAND_WIDTH_HARMONIC_MARGIN) * highest / config.harmonics
+        band, kurtosis_map = fast_kurtogram(x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth)
+        for level, lo, hi, value in kurtosis_map.bands():
+            if (lo, hi) == band:
+                band_kurtosis = value
+        bins = (band[1] - band[0]) * n / fs
+        if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(bins):
+            band_choice = 'kurtogram'
+        else:
+            band_choice = 'wide'
+            band = (min(min_bandwidth, fs / 4), fs / 2)
+    else:
+        band = _clip_band(config.band, fs)
+        band_choice = 'fixed'
+
+    # Squared envelope, (order-tracked) spectrum with the axis in orders.
+    envelope = squared_envelope(x, fs, band)
+    spr = None
+    if tracked:
+        envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)
+        axis, amplitude = amplitude_spectrum(envelope, spr)
+    else:
+        axis, amplitude = amplitude_spectrum(envelope, fs)
+        axis = axis / shaft_frequency
+    if (config.harmonics + FLOOR_HALF_WIDTH) * order * (1 + config.slip_tolerance) > axis[-1]:
+        return _not_assessed(f'harmonic {config.harmonics} of order {order:.3f} lies above the envelope '
+                             f'spectrum (up to order {axis[-1]:.1f})', predicted_frequency, shaft_frequency, config)
+    indicator, ratios, peaks, floors, matched_order, found = _harmonic_search(axis, amplitude, order, config)
+    level = ('fault' if indicator >= config.threshold
+             else 'warn' if indicator >= config.warn_fraction * config.threshold else 'ok')
+    matched_frequency = None if matched_order is None else matched_order * shaft_frequency
+    frequency_error = None if matched_frequency is None else matched_frequency / predicted_frequency - 1
+    correlation = _signature_correlation(signature, peaks, config.signature_dof)
+
+    # Size.
+    passage_time = size = size_uncertainty = None
+    if level != 'fault':
+        size_note = 'no fault detected: nothing to size'
+    elif defect_passage_time is None:
+        size_note = 'no size -> passage-time map given (defect_passage_time)'
+    else:
+        period_order = matched_order if matched_order is not None else order
+        passage_period = 1.0 / (period_order * shaft_frequency)
+        passage_time, standard, size_note = _entry_exit_separation(x, fs, speed, tracked, spr, passage_period)
+        if passage_time is not None:
+            size, size_uncertainty, size_note = _invert_size_map(
+                defect_passage_time, passage_time, SIZE_COVERAGE_FACTOR * standard, mean_speed)
+            size_note = size_note or ''
+
+    message = _message(level, indicator, config, predicted_frequency, matched_frequency, frequency_error, found,
+                       band, band_choice, tracked, size, size_uncertainty, size_note)
+    return Diagnosis(
+        indicator=indicator, level=level, assessed=True, predicted_frequency=predicted_frequency,
+        matched_frequency=matched_frequency, frequency_error=frequency_error, harmonics_found=found,
+        harmonic_amplitudes=tuple(peaks), noise_floor=tuple(floors), harmonic_ratios=tuple(ratios),
+        band=(float(band[0]), float(band[1])), band_kurtosis=band_kurtosis, band_choice=band_choice,
+        order_tracked=bool(tracked),
+        shaft_frequency=shaft_frequency, signature_correlation=correlation, passage_time=passage_time,
+        size_estimate=size, size_uncertainty=size_uncertainty, size_note=size_note, message=message,
+        spectrum=EnvelopeSpectrum(frequency=axis * shaft_frequency, amplitude=amplitude,
+                                  band=(float(band[0]), float(band[1]))))
+
+
+def _message(level, indicator, config, predicted, matched, error, found, band, band_choice, tracked, size, size_u,
+             size_note):
+    head = (f'{level}: indicator {indicator:.2f} (threshold {config.threshold:g}), BPFO predicted '
+            f'{predicted:.1f} Hz')
+    if matched is not None:
+        head += f', matched {matched:.1f} Hz ({error * 100:+.2f} %), {found}/{config.harmonics} harmonics'
+    else:
+        head += ', no harmonic found'
+    head += f', band {band[0]:.0f}-{band[1]:.0f} Hz ({band_choice})' + (', order-tracked' if tracked else '')
+    if size is not None:
+        head += f', size {math.degrees(size):.2f} deg +- {math.degrees(size_u):.2f} deg'
+    elif level == 'fault' and size_note:
+        head += f'; no size: {size_note}'
+    return head
