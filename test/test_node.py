@@ -283,3 +283,31 @@ def test_bundled_parameter_file_starts_the_node(peer, namespace, tmp_path):
         assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5), (tmp_path / 'log').read_text()
     finally:
         assert stop_node(process) == 0
+
+
+def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
+    """Rig and monitor as real processes: the monitor finds the rig's defect at the predicted BPFO."""
+    monitor = start_node('bearing_monitor', 'acbb_ros.node', namespace, log_path=tmp_path / 'monitor.log')
+    rig = start_node('bearing_rig', 'acbb_ros.rig', namespace, [('load_variation', 0.0)],
+                     log_path=tmp_path / 'rig.log')
+    fault = peer.collect('fault', JointState)
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    try:
+        # A full 1 s window is needed before the first diagnosis.
+        assert peer.run(DISCOVERY_TIMEOUT_S + 10, publish=False, until=lambda: len(fault) >= 2), \
+            (tmp_path / 'monitor.log').read_text()[-2000:]
+        assert _wait_status(peer, diagnostics, ': fault', lambda s: s.level == DiagnosticStatus.ERROR,
+                            publish=False)
+    finally:
+        stop_node(rig)
+        stop_node(monitor)
+    values = _named(fault[-1])
+    assert values['level'] == 2.0                                   # 'fault'
+    # The rig places its impacts at the model's BPFO; the match is within the 2 % slip band.
+    assert values['matched_frequency_hz'] == pytest.approx(values['predicted_frequency_hz'], rel=0.02)
+    assert values['harmonics_found'] >= 2
+    status = latest_status(diagnostics, ': fault')
+    keys = values_of(status)
+    assert 'fault' in status.name
+    assert float(keys['indicator']) > 3.0
+    assert float(keys['matched_frequency_hz']) == pytest.approx(float(keys['predicted_frequency_hz']), rel=0.02)
