@@ -146,13 +146,14 @@ def summarise(bag, out, namespace):
     import matplotlib.pyplot as plt
 
     ns = namespace.rstrip('/')
-    topics = [f'{ns}/ball_states', f'{ns}/stiffness', f'{ns}/signature', f'{ns}/displacement']
+    topics = [f'{ns}/ball_states', f'{ns}/stiffness', f'{ns}/signature', f'{ns}/displacement', f'{ns}/fault']
     data = read_named(bag, topics)
     balls_t, ball_names, balls = data[topics[0]]
     stiff_t, stiff_names, stiff = data[topics[1]]
     sig_t, sig_names, sig = data[topics[2]]
     if len(balls_t) == 0:
         raise RuntimeError('the monitor published no predictions')
+    fault_t, fault_names, fault = data[topics[4]]
     diag = last_diagnostics(bag)
     solver = next((v for k, v in diag.items() if k.endswith(': solver')), {})
     inputs = next((v for k, v in diag.items() if k.endswith(': inputs')), {})
@@ -207,5 +208,16 @@ def summarise(bag, out, namespace):
                      f"{signature['bpfi_hz']:.2f} Hz, FTF {signature['ftf_hz']:.2f} Hz, BSF {signature['bsf_hz']:.2f} Hz")
     for k, label in enumerate(('Kxx', 'Kyy', 'Kzz')):
         lines.append(f'{label}: {diagonal[:, k].min() / 1e6:.3f} .. {diagonal[:, k].max() / 1e6:.3f} N/um')
+    if len(fault):
+        last = dict(zip(fault_names, fault[-1]))
+        verdict = {0.0: 'ok', 1.0: 'warn', 2.0: 'FAULT'}.get(last['level'], '?')
+        size = last['size_estimate_deg']
+        lines.append(f"diagnosis ({len(fault)} windows, last): {verdict}, indicator {last['indicator']:.2f}, matched "
+                     f"{last['matched_frequency_hz']:.2f} Hz vs predicted {last['predicted_frequency_hz']:.2f} Hz, "
+                     f"{int(last['harmonics_found'])} harmonics"
+                     + ('' if not np.isfinite(size) else
+                        f", defect length {size:.2f} +- {last['size_uncertainty_deg']:.2f} deg"))
+    else:
+        lines.append('diagnosis: no window diagnosed (needs 1 s of vibration)')
     lines += [f'bag: {bag} (MCAP; read with rosbags AnyReader, mcap, Foxglove)', f'plot: {plot}']
     return '\n'.join(lines)

@@ -22,6 +22,11 @@ _KAPPA_BRACKET = (1 + 1e-9, 200.0)
 # reproduces the sampled route to 1e-14 relative on cos alpha in [0.05, 1]
 # (tested), and a low degree keeps the solver's inner loop short.
 _TABLE_DEGREE = 10
+# ContactTablePair evaluates batches of up to this many angles per contact by
+# a matrix product with the powers of t (fewest array operations), larger ones
+# by Horner's rule in place (least memory traffic); the cross-over measured on
+# the development machine is between 256 and 512 (batches of 16 to 32 balls x 16).
+_MATRIX_EVALUATION_LIMIT = 384
 
 
 def curvatures(ball_diameter, pitch_diameter, groove_radius, cos_alpha, race):
@@ -114,6 +119,71 @@ class ContactStiffnessTable:
         for coefficient in self._power[1:]:
             result = result * t + coefficient
         return self.scale * result
+
+    @property
+    def power_coefficients(self):
+        """K / scale as a power series in t = 2 cos(alpha) - 1, highest power first."""
+        return self._power.copy()
+
+
+class ContactTablePair:
+    """The inner and outer K(cos alpha) tables of one bearing, evaluated together.
+
+    The solver needs K and dK/d(cos alpha) of both contacts of every ball at
+    every Newton evaluation. For small batches both series and their slopes
+    come out of one batched matrix product of the coefficients with the
+    powers of t = 2c - 1 (built by one cumulative product): about eight array
+    operations whatever the degree, where Horner's rule needs four per
+    degree, and a solve of 1 x 16 balls is bound by the number of array
+    operations. Large batches are bound by memory traffic instead and use
+    Horner's rule in place.
+    """
+
+    def __init__(self, inner, outer):
+        self.inner, self.outer = inner, outer
+        power = np.stack([inner.power_coefficients * inner.scale,
+                          outer.power_coefficients * outer.scale])[:, ::-1]    # (contact, power), lowest first
+        self.degree = power.shape[1] - 1
+        slope = np.zeros_like(power)
+        slope[:, :-1] = 2 * power[:, 1:] * np.arange(1, self.degree + 1)     # dK/dc = 2 dK/dt
+        self._coefficients = np.stack([power, slope], 1)                    # (contact, value/slope, power)
+
+    def value(self, cos_alpha):
+        """K [N/m^1.5] of ``cos_alpha`` (2, ...) = (inner, outer), real."""
+        return self._evaluate(cos_alpha, 1)[0]
+
+    def value_and_slope(self, cos_alpha):
+        """K and dK/d(cos alpha) [N/m^1.5] of ``cos_alpha`` (2, ...) = (inner, outer), real."""
+        return self._evaluate(cos_alpha, 2)
+
+    def _evaluate(self, cos_alpha, rows):
+        """The first ``rows`` of (K, dK/dc), each shaped like ``cos_alpha``."""
+        shape = cos_alpha.shape
+        t = (2 * cos_alpha - 1).reshape(2, -1)
+        if t.shape[1] > _MATRIX_EVALUATION_LIMIT:
+            results = [self._horner(t, row) for row in range(rows)]
+        else:
+            results = (self._coefficients[:, :rows] @ self._powers(t)).transpose(1, 0, 2)
+        return tuple(result.reshape(shape) for result in results)
+
+    def _powers(self, t):
+        """(2, degree + 1, M): t^0 .. t^degree of t (2, M), by one cumulative product."""
+        powers = np.empty((2, self.degree + 1, t.shape[1]))
+        powers[:, 0] = 1.0
+        powers[:, 1:] = t[:, None]
+        np.multiply.accumulate(powers[:, 1:], axis=1, out=powers[:, 1:])
+        return powers
+
+    def _horner(self, t, row):
+        """Row ``row`` (0: K, 1: dK/dc) of t (2, M) by Horner's rule, in place."""
+        coefficients = self._coefficients[:, row]
+        top = self.degree - row                  # the slope has one degree less
+        result = np.full_like(t, 0.0)
+        result += coefficients[:, top:top + 1]
+        for k in range(top - 1, -1, -1):
+            result *= t
+            result += coefficients[:, k:k + 1]
+        return result
 
 
 def series_constant(k_inner, k_outer):

@@ -29,6 +29,32 @@ def outer_control_speeds(cos_inner, sin_inner, cos_outer, sin_outer, diameter_ra
     return orbit, spin, tan_pitch * cos_pitch
 
 
+def outer_control_orbit(cos_inner, sin_inner, cos_outer, sin_outer, diameter_ratio):
+    """Orbital speed ratio o = omega_m / omega and its slopes along the contact angles.
+
+    o = (1 - gamma' cos a_i) / (1 + cos(a_i - a_o)) (outer-raceway control).
+    Returns (o, do/da_i, do/da_o).
+
+    The solver's analytic Jacobian needs nothing else from the kinematics:
+    with tan beta = sin a_o / (cos a_o + gamma') the spin ratio of
+    :func:`outer_control_speeds` simplifies to omega_R / omega = -o R / gamma'
+    and sin beta = sin a_o / R, with R = |(cos a_o + gamma', sin a_o)| (for
+    cos a_o + gamma' > 0, i.e. any contact angle below 90 deg), so that
+
+        omega_R omega_m sin(beta) = -omega^2 o^2 sin(a_o) / gamma'.
+
+    The centrifugal force and the gyroscopic moment are then both o^2 times a
+    function of a_o alone (tested against the full formulas).
+    """
+    g = diameter_ratio
+    cos_d = cos_inner * cos_outer + sin_inner * sin_outer       # cos(a_i - a_o)
+    sin_d = sin_inner * cos_outer - cos_inner * sin_outer
+    inverse = 1 / (1 + cos_d)
+    orbit = (1 - g * cos_inner) * inverse
+    turn = orbit * sin_d
+    return orbit, (g * sin_inner + turn) * inverse, -turn * inverse
+
+
 @dataclass(frozen=True)
 class DefectFrequencies:
     """Characteristic defect frequencies [Hz] at one operating point."""
@@ -63,6 +89,22 @@ def defect_frequencies(bearing, shaft_speed, contact_angle):
         bsf=scalar(bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr * (1 - gamma ** 2)),
         contact_angle=scalar(contact_angle),
     )
+
+
+def defect_frequency_table(bearing, shaft_speed, contact_angle):
+    """FTF, BPFO, BPFI, BSF [Hz] as an array (..., 4), for contact angles (...) [rad].
+
+    The numbers of :func:`defect_frequencies`, for a batch of states.
+    """
+    fr = abs(shaft_speed) / (2 * np.pi)
+    gamma = bearing.ball_diameter * np.cos(contact_angle) / bearing.pitch_diameter
+    n = bearing.ball_count
+    table = np.empty(np.shape(contact_angle) + (4,))
+    np.multiply(fr / 2, 1 - gamma, out=table[..., 0])
+    np.multiply(n * fr / 2, 1 - gamma, out=table[..., 1])
+    np.multiply(n * fr / 2, 1 + gamma, out=table[..., 2])
+    np.multiply(bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr, 1 - gamma * gamma, out=table[..., 3])
+    return table
 
 
 def nominal_cage_speed(bearing, shaft_speed):

@@ -1,55 +1,52 @@
 """Quasi-static 5-DOF equilibrium of an angular-contact ball bearing (spec 3-9).
 
 Unknowns: the inner-ring displacement u = (x, y, z, theta_x, theta_y) and, for
-every ball j, x_j = (X_r, X_z, delta_i, delta_o): the ball centre relative to
-the outer groove centre and the two Hertz deflections.
+every ball j, the position X_j = (X_r, X_z) of its centre relative to the
+outer groove centre. The two Hertz deflections follow from X_j and the
+geometry exactly (eq. 18), so each ball has two equations, its force balance
+E_j(X_j, A_j) = 0 (eqs. 17-19); see :mod:`acbb_ros.ball_jacobian`.
 
-Ball equations g_j(x_j, A_j) = 0 (spec 17-19) and the ring balance
-F - sum_j T_j r_j(x_j, A_j) = 0 (spec 22) are solved together by one damped
-Newton-Raphson iteration. A_j = (A_r, A_z) are the groove-centre distances of
-ball j; they depend linearly on u, A_j = A_j0 + T_j^T u, and T_j also maps the
-ball's reaction r_j = (Q_i cos a_i, Q_i sin a_i) to ring forces and moments.
+The ball equations and the ring balance F - sum_j T_j r_j(X_j, A_j) = 0
+(spec 22) are solved together by one damped Newton-Raphson iteration. A_j =
+(A_r, A_z) are the groove-centre distances of ball j; they depend linearly on
+u, A_j = A_j0 + T_j^T u, and T_j also maps the ball's reaction r_j =
+(Q_i cos a_i, Q_i sin a_i) to ring forces and moments.
 
 Condensing each ball's linearised equations onto A_j gives its 2x2 reaction
 stiffness S_j = dr_j/dA_j, and the 5x5 Newton matrix sum_j T_j S_j T_j^T is at
 convergence exactly the bearing stiffness of eqs. (23-24): the stiffness comes
 out of the last Newton evaluation without extra work.
 
-Derivatives are taken by complex step: every ball term is evaluated once per
-unknown with an imaginary perturbation, which gives the Jacobian exact to
-rounding (no truncation error), including the dependence of K_Hertz, F_c and
-M_g on the contact angles (spec 6, solver note: nothing is frozen).
+The Jacobian of the ball terms is analytic, in real arithmetic, including the
+dependence of K_Hertz, F_c and M_g on the contact angles (spec 6, solver note:
+nothing is frozen). ``BearingModel(..., jacobian='complex_step')`` takes it by
+complex step instead (exact to rounding, several times slower): the reference
+the analytic one is tested against.
 
 Everything is vectorised over a batch of operating states (time steps) and
-balls, so a single solve is a batch of one and a sweep is one batch.
+balls, so a single solve is a batch of one and a sweep is one batch. Array
+layout inside: per-ball vectors (2, B, N) with the component first, 2x2
+per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 """
 
 import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _lapack_solve
 
-from .defect import defect_drop
-from .hertz import ContactStiffnessTable, series_constant
-from .kinematics import DefectFrequencies, defect_frequencies, nominal_cage_speed, outer_control_speeds
+from .ball_jacobian import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
+from .defect import defect_drop, defect_zone
+from .hertz import ContactStiffnessTable, ContactTablePair, series_constant
+from .kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
 from .options import ModelOptions
 
 DOF_NAMES = ('x', 'y', 'z', 'theta_x', 'theta_y')
+JACOBIANS = ('analytic', 'complex_step')
 
 # --- numerical constants ------------------------------------------------------
-# Complex-step size [m]: any value far below the unknowns (1e-5 m) gives exact
-# derivatives because no difference of nearby values is ever formed.
-COMPLEX_STEP = 1e-30
-# The geometric equations (18) are differences of squared distances [m^2];
-# dividing by 2 rho (so they read as distances) and multiplying by a stiffness
-# of the order of a ball's contact stiffness puts all four ball equations in
-# newtons, so that partial pivoting in the 4x4 solves sees rows of one size.
-GEOMETRY_ROW_SCALE = 1e9  # [N/m]
-# A contact that has opened carries no load. Below zero deflection the force is
-# continued by a very weak linear spring instead of zero, so that a ball that
-# has lost both contacts (possible only at zero speed) still has a regular
-# Jacobian. 1 N/m makes a 10 um gap carry 1e-5 N: far below any load here.
-OPEN_CONTACT_STIFFNESS = 1.0  # [N/m]
+# (Those of the ball equations, COMPLEX_STEP, OPEN_CONTACT_STIFFNESS and
+# PLACEMENT_THRESHOLD, are in acbb_ros.ball_jacobian.)
 
 
 @dataclass(frozen=True)
@@ -59,6 +56,10 @@ class StepCaps:
     translation: float  #: ring translation [m]
     tilt: float         #: ring tilt [rad]
     ball: float         #: any ball unknown [m]
+
+    def __post_init__(self):
+        # 1/cap per ring DOF, for the step factor of every Newton iteration.
+        object.__setattr__(self, 'ring_scale', 1 / np.array([self.translation] * 3 + [self.tilt] * 2))
 
 
 # A cold start is far from the solution: small steps keep it from overshooting
@@ -84,6 +85,10 @@ DEPTH_CONTINUATION_STEPS = 4
 # A tiny ridge on the 5x5 Newton matrix keeps it invertible at a poor start
 # (all balls unloaded); relative to its largest diagonal term.
 RING_MATRIX_RIDGE = 1e-12
+# Accept a state one undamped Newton step after an evaluation whose step was
+# already within the length tolerances, once a residual-only evaluation there
+# is within the force tolerances (see BearingModel._verify_step).
+VERIFY_LAST_STEP = True
 
 
 @dataclass(frozen=True)
@@ -146,16 +151,17 @@ class Sweep:
         return bool(np.all(self.converged))
 
     def step(self, index):
-        per_step = {name: getattr(self, name)[index] for name in _PER_STEP}
-        per_step = {k: (v.item() if np.ndim(v) == 0 else v) for k, v in per_step.items()}
+        scalars = {name: getattr(self, name)[index].item() for name in _PER_STEP_SCALARS}
+        arrays = {name: getattr(self, name)[index] for name in _PER_STEP_ARRAYS}
         ftf, bpfo, bpfi, bsf = self.frequencies[index]
-        return Solution(**per_step, load=self.load, speed=self.speed, options=self.options,
-                        frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, per_step['loaded_contact_angle']))
+        return Solution(**scalars, **arrays, load=self.load, speed=self.speed, options=self.options,
+                        frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']))
 
 
-_PER_STEP = ('cage_angle', 'time', 'converged', 'iterations', 'residual_norm', 'displacement', 'stiffness',
-             'azimuth', 'contact_angle_inner', 'contact_angle_outer', 'force_inner', 'force_outer',
-             'defect_drop', 'ball_state', 'loaded_contact_angle')
+# The per-step fields of a Sweep: scalars per step (returned as Python numbers) and arrays.
+_PER_STEP_SCALARS = ('cage_angle', 'time', 'converged', 'iterations', 'residual_norm', 'loaded_contact_angle')
+_PER_STEP_ARRAYS = ('displacement', 'stiffness', 'azimuth', 'contact_angle_inner', 'contact_angle_outer',
+                    'force_inner', 'force_outer', 'defect_drop', 'ball_state')
 
 
 @dataclass(frozen=True)
@@ -192,19 +198,23 @@ class BearingModel:
     defect : Defect or None
         Outer-raceway defect; None for a healthy bearing.
     options : ModelOptions
+    jacobian : {'analytic', 'complex_step'}
+        How the ball terms are differentiated: by hand (default) or by complex
+        step (the slower reference, for verification).
     """
 
-    def __init__(self, bearing, defect=None, options=None):
+    def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic'):
+        if jacobian not in JACOBIANS:
+            raise ValueError(f'jacobian must be one of {", ".join(JACOBIANS)}, got {jacobian!r}')
         self.bearing = bearing
         self.defect = defect
         self.options = options or ModelOptions()
+        self.jacobian = jacobian
         b = bearing
         self._k_inner = ContactStiffnessTable(b, 'inner', self.options.hertz)
         self._k_outer = ContactStiffnessTable(b, 'outer', self.options.hertz)
         self._inner_free = b.inner_groove_radius - b.ball_radius   # rho_i at zero deflection [m]
         self._outer_free = b.outer_groove_radius - b.ball_radius
-        self._inner_row_scale = GEOMETRY_ROW_SCALE / (2 * self._inner_free)
-        self._outer_row_scale = GEOMETRY_ROW_SCALE / (2 * self._outer_free)
         self._rp = b.inner_groove_locus_radius
         self._zp = b.inner_groove_locus_offset if self.options.include_zp else 0.0
         a0, alpha0 = b.groove_centre_distance, b.free_contact_angle
@@ -213,14 +223,21 @@ class BearingModel:
         self._diameter_ratio = b.ball_diameter / b.pitch_diameter
         self._centrifugal_coefficient = 0.5 * b.ball_mass * b.pitch_diameter      # F_c / omega_m^2 [kg m]
         self._gyro_coefficient = self.options.gyro_sign * b.ball_inertia / b.ball_diameter  # M_g/(D w_R w_m sin b)
+        self._balls = BallEquations(self._inner_free, self._outer_free,
+                                    ContactTablePair(self._k_inner, self._k_outer), self._diameter_ratio,
+                                    self._centrifugal_coefficient, self._gyro_coefficient)
+        self._linearise = (self._balls.linearise if jacobian == 'analytic'
+                           else self._balls.linearise_complex_step)
         cos0 = math.cos(alpha0)
         self._series_constant0 = series_constant(self._k_inner(cos0), self._k_outer(cos0))
+        self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
+        # Azimuths (start, end) [rad] outside which the drop is zero, or None.
+        self._defect_zone = None if defect is None else defect_zone(defect, b.outer_raceway_radius)
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
         """phi_j = cage angle + 2 pi (j-1)/N, ball 1 at azimuth 0 at cage angle 0 (spec 16)."""
-        n = self.bearing.ball_count
-        return np.asarray(cage_angle, dtype=float)[..., None] + 2 * np.pi * np.arange(n) / n
+        return np.asarray(cage_angle, dtype=float)[..., None] + self._pitch_offsets
 
     def defect_drop(self, azimuth):
         if self.defect is None:
@@ -230,75 +247,47 @@ class BearingModel:
                            outer_raceway_radius=b.outer_raceway_radius,
                            outer_groove_radius=b.outer_groove_radius, law=self.options.drop_law)
 
-    def _ring_maps(self, azimuth):
-        """T_j (..., N, 5, 2): columns dA_r/du and dA_z/du (spec 8 chain rule)."""
-        c, s = np.cos(azimuth), np.sin(azimuth)
-        zero, one = np.zeros_like(c), np.ones_like(c)
-        radial = np.stack([c, s, zero, -self._zp * s, self._zp * c], -1)
-        axial = np.stack([zero, zero, one, self._rp * s, -self._rp * c], -1)
-        return np.stack([radial, axial], -1)
+    def _geometry(self, azimuth):
+        """The per-solve constants of a batch of ball azimuths (B, N): ring maps and defect drop."""
+        zone = self._defect_zone
+        if zone is None or not (np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]).any():
+            drop = np.zeros(azimuth.shape)      # no ball over the defect (the usual case)
+        else:
+            drop = self.defect_drop(azimuth)
+        return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
 
-    def _groove_offsets(self, azimuth, drop_fraction=1.0):
-        """A_j0 (..., N, 2): groove-centre distances at u = 0, with the defect drop.
+    def _ring_maps(self, azimuth):
+        """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (spec 8 chain rule)."""
+        c, s = np.cos(azimuth), np.sin(azimuth)
+        maps = np.zeros((azimuth.shape[0], 5, 2, azimuth.shape[1]))
+        maps[:, 0, 0], maps[:, 1, 0] = c, s
+        maps[:, 3, 0], maps[:, 4, 0] = -self._zp * s, self._zp * c
+        maps[:, 2, 1] = 1.0
+        maps[:, 3, 1], maps[:, 4, 1] = self._rp * s, -self._rp * c
+        return maps
+
+    def _groove_offsets(self, drop, drop_fraction=1.0):
+        """A_j0 (2, B, N): groove-centre distances at u = 0 with ``drop_fraction`` of the drop.
 
         ``drop_fraction`` scales the drop (0 = healthy), for continuation.
         """
-        drop = drop_fraction * self.defect_drop(azimuth)
+        offsets = np.empty((2,) + drop.shape)
         if self.options.drop_direction == 'radial':
-            radial, axial = self._a_radial0 - drop, np.full_like(drop, self._a_axial0)
+            offsets[0] = self._a_radial0 - drop_fraction * drop
+            offsets[1] = self._a_axial0
         else:  # along the nominal contact normal
             alpha0 = self.bearing.free_contact_angle
-            radial = self._a_radial0 - drop * math.cos(alpha0)
-            axial = self._a_axial0 - drop * math.sin(alpha0)
-        return np.stack([radial, axial], -1), drop
+            offsets[0] = self._a_radial0 - drop_fraction * math.cos(alpha0) * drop
+            offsets[1] = self._a_axial0 - drop_fraction * math.sin(alpha0) * drop
+        return offsets
 
     # --- per-ball physics -------------------------------------------------------------
-    def _contact_force(self, stiffness, deflection):
-        closed = np.real(deflection) > 0
-        if closed.all():
-            return stiffness * deflection * np.sqrt(deflection)
-        root = np.sqrt(np.where(closed, deflection, 0.0))
-        return np.where(closed, stiffness * deflection * root, OPEN_CONTACT_STIFFNESS * deflection)
-
-    def _ball_terms(self, variables, omega_sq):
-        """Residuals of one ball (eqs. 18-19) and its reaction on the inner ring.
-
-        ``variables`` (..., 6): X_r, X_z, delta_i, delta_o, A_r, A_z [m], real
-        or complex. Returns (..., 6): Eq1..Eq4 [N] and F_r, F_z [N].
-        """
-        xr, xz, di, do, ar, az = np.moveaxis(variables, -1, 0)
-        rho_i = self._inner_free + di
-        rho_o = self._outer_free + do
-        ui, vi = ar - xr, az - xz
-        cos_i, sin_i = ui / rho_i, vi / rho_i
-        cos_o, sin_o = xr / rho_o, xz / rho_o
-        q_i = self._contact_force(self._k_inner(cos_i), di)
-        q_o = self._contact_force(self._k_outer(cos_o), do)
-        orbit, spin, sin_pitch = outer_control_speeds(cos_i, sin_i, cos_o, sin_o, self._diameter_ratio)
-        centrifugal = self._centrifugal_coefficient * omega_sq * orbit ** 2
-        gyro = self._gyro_coefficient * omega_sq * spin * orbit * sin_pitch   # M_g / D [N], signed
-        # Outer-raceway control: lambda_o = 2, lambda_i = 0 (spec 4).
-        return np.stack([
-            self._inner_row_scale * (ui ** 2 + vi ** 2 - rho_i ** 2),
-            self._outer_row_scale * (xr ** 2 + xz ** 2 - rho_o ** 2),
-            q_o * cos_o - q_i * cos_i - centrifugal + 2 * gyro * sin_o,
-            q_o * sin_o - q_i * sin_i - 2 * gyro * cos_o,
-            q_i * cos_i,
-            q_i * sin_i,
-        ], -1)
-
-    def _linearise(self, ball_state, grooves, omega_sq):
-        """Values (..., 6) and Jacobian (..., 6, 6) of the ball terms by complex step."""
-        variables = np.concatenate([ball_state, grooves], -1)
-        perturbed = variables[None] + (1j * COMPLEX_STEP) * np.eye(6)[:, None, None, :]
-        out = self._ball_terms(perturbed, omega_sq)                 # (direction, B, N, output)
-        values = out[0].real
-        jacobian = np.moveaxis(out.imag / COMPLEX_STEP, 0, -1)      # (B, N, output, direction)
-        return values, jacobian
-
     def _initial_balls(self, grooves, omega_sq):
-        """Collinear zero-speed guess (spec 9.3), pushed outward by the centrifugal force."""
-        a_r, a_z = grooves[..., 0], grooves[..., 1]
+        """Collinear zero-speed guess (spec 9.3), pushed outward by the centrifugal force.
+
+        grooves (2, B, N) -> ball states (B, N, 4).
+        """
+        a_r, a_z = grooves
         distance = np.hypot(a_r, a_z)
         cos_a, sin_a = a_r / distance, a_z / distance
         approach = (distance - self.bearing.groove_centre_distance) / 2
@@ -319,89 +308,195 @@ class BearingModel:
         approach = (per_ball / self._series_constant0) ** (2 / 3)
         return np.array([0.0, 0.0, approach / math.sin(alpha0), 0.0, 0.0])
 
+    def _verify_step(self, check, state, dx, du, offsets, maps, load_vector, omega_sq, force_scale, fixed_ring):
+        """Residual check after the last Newton step, for the batch elements in ``check`` (B,).
+
+        Returns which elements pass (B,) and the state tuple (x, u,
+        deflection, ring residual norm, reaction, contact loads, normals) with
+        the stepped state substituted where they pass.
+        """
+        every = np.count_nonzero(check) == len(check)
+        rows = np.arange(len(check)) if every else np.flatnonzero(check)
+        pick = slice(None) if every else rows
+        x_new = state[0][:, pick] + dx[:, pick]
+        u_new = state[1][pick] + du[pick]
+        maps_new = maps if every else maps[rows]
+        grooves = (offsets if every else offsets[:, rows]) + _to_grooves(maps_new, u_new)
+        residual, reactions, deflection_new, load_new, normal_new = self._balls.residual(x_new, grooves,
+                                                                                         omega_sq)
+        total_new = _to_ring(maps_new, reactions)
+        ring_residual = load_vector - total_new
+        norm_new = np.sqrt(np.add.reduce(ring_residual * ring_residual, -1))
+        scale = force_scale[pick]
+        size = _largest(residual, (0, 2)) / scale
+        if not fixed_ring:
+            size = np.maximum(size, norm_new / scale)
+        ok = size <= 1
+        if every and np.count_nonzero(ok) == len(ok):
+            return ok, (x_new, u_new, deflection_new, norm_new, total_new, load_new, normal_new)
+        passed = np.zeros(len(check), bool)
+        passed[rows[ok]] = True
+        if not np.count_nonzero(ok):
+            return passed, state
+        x, u, deflection, ring_norm, total, load, normal = (array.copy() for array in state)
+        where = rows[ok]
+        x[:, where], u[where], deflection[:, where] = x_new[:, ok], u_new[ok], deflection_new[:, ok]
+        ring_norm[where], total[where] = norm_new[ok], total_new[ok]
+        load[:, where], normal[:, :, where] = load_new[:, ok], normal_new[:, :, ok]
+        return passed, (x, u, deflection, ring_norm, total, load, normal)
+
+    def _centre_free_balls(self, x, grooves):
+        """At zero speed, put every ball that has room between its grooves midway (in place).
+
+        A ball whose groove centres are closer than A0 (|A| < A0) carries no
+        load at zero speed, and any position in which neither contact is
+        compressed is an equilibrium. Newton may wander into one where the
+        ball touches both races off the line of centres, at the kink of the
+        Hertz law, where F(u) is not smooth. The ball is placed on the line
+        of centres with both gaps equal, delta_i = delta_o = (|A| - A0)/2:
+        the unique solution of the open-contact equations with both contacts
+        open, and the limit of the loaded state as its load goes to zero.
+        """
+        distance = np.hypot(grooves[0], grooves[1])
+        gap = distance - self.bearing.groove_centre_distance
+        free = gap < 0
+        if free.any():
+            scale = (self._outer_free + gap / 2) / distance
+            x[:, free] = (scale * grooves)[:, free]
+
     # --- the Newton iteration -----------------------------------------------------------
-    def _newton(self, load_vector, omega, azimuth, ring, balls, *, caps=COLD_CAPS, fixed_ring=False,
+    def _newton(self, load_vector, omega, geometry, ring, balls, *, caps=COLD_CAPS, fixed_ring=False,
                 drop_fraction=1.0):
         """Damped Newton on a batch. ring (B, 5) and balls (B, N, 4) are updated in place.
 
-        Returns converged (B,), evaluations (B,), stiffness (B, 5, 5),
-        residual norm (B,), reaction (B, 5).
+        The start is the guess's deflections placed in the current grooves
+        (:meth:`BallEquations.place`); the deflections written back follow
+        from the geometry. Returns converged (B,), evaluations (B,) (Jacobian
+        evaluations plus residual-only checks), stiffness (B, 5, 5), residual
+        norm (B,), reaction (B, 5) and the contact angles and loads (2, B, N)
+        (inner, outer) of the final state.
         """
-        batch = azimuth.shape[0]
-        maps = self._ring_maps(azimuth)                          # (B, N, 5, 2)
-        offsets, _ = self._groove_offsets(azimuth, drop_fraction)  # (B, N, 2)
+        batch = ring.shape[0]
         omega_sq = float(omega) ** 2
         converged = np.zeros(batch, bool)
-        failed = np.zeros(batch, bool)
         evaluations = np.zeros(batch, int)
         stiffness = np.full((batch, 5, 5), np.nan)
         residual_norm = np.full(batch, np.nan)
         reaction = np.full((batch, 5), np.nan)
+        contact_angle = np.full((2,) + balls.shape[:2], np.nan)     # (inner, outer) of the final state
+        contact_load = np.full((2,) + balls.shape[:2], np.nan)
+        checks = np.zeros(batch, int)        # residual-only evaluations (see _verify_step)
+        # The active part of the batch; shrunk only when some steps finish.
         active = np.arange(batch)
-        for _ in range(MAX_ITERATIONS):
-            t = maps[active]
-            u = ring[active]
-            x = balls[active]
-            grooves = offsets[active] + _to_grooves(t, u)
-            values, jac = self._linearise(x, grooves, omega_sq)
-            evaluations[active] += 1
-            g, r = values[..., :4], values[..., 4:]
-            g_x, g_a = jac[..., :4, :4], jac[..., :4, 4:]
-            r_x, r_a = jac[..., 4:, :4], jac[..., 4:, 4:]
-            total = _to_ring(t, r)
+        maps = geometry.maps
+        offsets = geometry.offsets(drop_fraction)
+        u = ring.copy()
+        x = self._balls.place(balls[..., :2].transpose(2, 0, 1), balls[..., 2:].transpose(2, 0, 1),
+                              offsets + _to_grooves(maps, u))            # (2, B, N)
+        ridge = _RIDGE
+        cap_scale = caps.ring_scale
+        for iteration in range(1, MAX_ITERATIONS + 1):
+            grooves = offsets + _to_grooves(maps, u)
+            if omega_sq == 0:
+                self._centre_free_balls(x, grooves)
+            lin = self._linearise(x, grooves, omega_sq)
+            # Condense each ball onto its groove-centre distances:
+            # dX = -(w_g + M_a dA), S = dr/dA along the ball's equilibrium.
+            w_g, m_a, ball_stiffness, r_star = _condense_balls(lin)
+            total, rhs = _to_ring_pair(maps, lin.reaction, r_star)
             ring_residual = load_vector - total
-            # Condense each ball onto its groove-centre distances.
-            solved = np.linalg.solve(g_x, np.concatenate([g[..., None], g_a], -1))
-            w_g, w_a = solved[..., 0], solved[..., 1:]
-            ball_stiffness = r_a - r_x @ w_a                     # S_j = dr_j/dA_j (B, N, 2, 2)
-            r_star = r - np.einsum('bnij,bnj->bni', r_x, w_g)
-            k = _condense(t, ball_stiffness)
+            k = _condense(maps, ball_stiffness)
             if fixed_ring:
                 du = np.zeros_like(u)
             else:
-                rhs = load_vector - _to_ring(t, r_star)
-                ridge = RING_MATRIX_RIDGE * np.abs(np.diagonal(k, axis1=1, axis2=2)).max(-1)
-                du = np.linalg.solve(k + ridge[:, None, None] * np.eye(5), rhs[..., None])[..., 0]
-            dx = -(w_g + np.einsum('bnij,bnj->bni', w_a, _to_grooves(t, du)))
+                scale = _largest(k.reshape(-1, 25)[:, ::6], -1)              # largest diagonal term
+                du = _solve_ring(k + scale[:, None, None] * ridge, load_vector - rhs)
+            d_grooves = _to_grooves(maps, du)
+            # Steps of the four ball unknowns (X_r, X_z, delta_i, delta_o):
+            # the deflections follow the geometry, d delta = n . dw.
+            steps = np.empty((4,) + x.shape[1:])
+            dx = steps[:2]
+            np.add(w_g, _matvec(m_a, d_grooves), out=dx)
+            np.negative(dx, out=dx)
+            n = lin.normal
+            inner = n[:, 0] * (d_grooves - dx)
+            outer = n[:, 1] * dx
+            np.add(inner[0], inner[1], out=steps[2])
+            np.add(outer[0], outer[1], out=steps[3])
 
+            # Convergence, per batch element: every criterion scaled to 1 at its tolerance.
+            # (ufunc reductions called directly: the ndarray methods add a
+            # Python layer that costs as much as the reduction of 32 numbers.)
             force_scale = np.maximum(FORCE_TOLERANCE,
-                                     RELATIVE_FORCE_TOLERANCE * np.abs(r).max(axis=(1, 2)))
-            ball_ok = (np.abs(g[..., 2:]).max(axis=(1, 2)) <= force_scale) & \
-                      (np.abs(dx).max(axis=(1, 2)) <= LENGTH_TOLERANCE)
-            ring_ok = fixed_ring | ((np.abs(ring_residual).max(-1) <= force_scale)
-                                    & (np.abs(du[:, :3]).max(-1) <= LENGTH_TOLERANCE)
-                                    & (np.abs(du[:, 3:]).max(-1) <= TILT_TOLERANCE))
-            done = ball_ok & ring_ok
-            bad = ~np.isfinite(du).all(-1) | ~np.isfinite(dx).all(axis=(1, 2))
-            finished = done | bad
-            idx = active[finished]
-            converged[active[done]] = True
-            failed[active[bad]] = True
-            stiffness[idx] = k[finished]
-            residual_norm[idx] = np.linalg.norm(ring_residual[finished], axis=-1)
-            reaction[idx] = total[finished]
-
-            keep = ~finished
-            du, dx = du[keep], dx[keep]
-            factor = np.minimum.reduce([
-                np.ones(len(du)),
-                caps.translation / np.maximum(np.abs(du[:, :3]).max(-1), 1e-300),
-                caps.tilt / np.maximum(np.abs(du[:, 3:]).max(-1), 1e-300),
-                caps.ball / np.maximum(np.abs(dx).max(axis=(1, 2)), 1e-300),
-            ])
-            active = active[keep]
-            ring[active] = u[keep] + factor[:, None] * du
-            balls[active] = x[keep] + factor[:, None, None] * dx
-            if active.size == 0:
-                break
+                                     RELATIVE_FORCE_TOLERANCE * _largest(lin.reaction, (0, 2)))
+            ball_step = _largest(steps, (0, 2))
+            ring_norm = np.sqrt(np.add.reduce(ring_residual * ring_residual, -1))   # what is reported
+            step_size = ball_step * (1 / LENGTH_TOLERANCE)
+            residual_size = _largest(lin.residual, (0, 2)) / force_scale
+            if not fixed_ring:
+                step_size = np.maximum(step_size, _largest(du * _RING_TOLERANCE_SCALE, -1))
+                residual_size = np.maximum(residual_size, ring_norm / force_scale)
+            done = (step_size <= 1) & (residual_size <= 1)
+            finished = done | ~np.isfinite(step_size + residual_size)
+            state = (x, u, lin.deflection, ring_norm, total, lin.load, lin.normal)
+            # The step is within the length tolerances but the residual is not
+            # yet within the force tolerance: take the (undamped) step and check
+            # the residual there, which is much cheaper than a full evaluation.
+            # If it passes, that state is the solution: its residual is
+            # measured, and the Newton matrix of this evaluation, taken within
+            # the length tolerance of it, is its stiffness, as for a state
+            # accepted directly.
+            check = ~finished & (step_size <= 1) & VERIFY_LAST_STEP
+            if np.count_nonzero(check):
+                verified, state = self._verify_step(check, state, dx, du, offsets, maps, load_vector,
+                                                    omega_sq, force_scale, fixed_ring)
+                checks[active[check]] += 1
+                done |= verified
+                finished |= verified
+            count = np.count_nonzero(finished)
+            if count:
+                # Where every step of the whole batch ends here (a single
+                # solve), plain slices replace the index arrays.
+                everything = count == batch
+                idx = slice(None) if everything else active[finished]
+                rows = slice(None) if everything else finished
+                x_end, u_end, deflection_end, norm_end, total_end, load_end, normal_end = state
+                converged[active[done]] = True
+                contact_angle[:, idx] = np.arctan2(normal_end[1], normal_end[0])[:, rows]
+                contact_load[:, idx] = np.maximum(load_end[:, rows], 0.0)    # an open contact carries 0
+                evaluations[idx] = iteration + checks[idx]
+                stiffness[idx] = k[rows]
+                residual_norm[idx] = norm_end[rows]
+                reaction[idx] = total_end[rows]
+                ring[idx] = u_end[rows]
+                balls[idx, :, :2] = x_end[:, rows].transpose(1, 2, 0)
+                balls[idx, :, 2:] = deflection_end[:, rows].transpose(1, 2, 0)
+                if everything:
+                    active = active[:0]
+                    break
+                keep = ~finished
+                active = active[keep]
+                if active.size == 0:
+                    break
+                maps, offsets, x, u = maps[keep], offsets[:, keep], x[:, keep], u[keep]
+                du, dx, ball_step = du[keep], dx[:, keep], ball_step[keep]
+            # Step factor min(1, cap/|step|) over the ring and ball caps (spec 9.4).
+            limit = np.maximum(ball_step * (1 / caps.ball), _largest(du * cap_scale, -1))
+            factor = 1 / np.maximum(limit, 1.0)
+            u = u + factor[:, None] * du
+            x = x + factor[:, None] * dx
         if active.size:   # out of iterations: report the last state, not converged
-            t = maps[active]
-            grooves = offsets[active] + _to_grooves(t, ring[active])
-            values = self._ball_terms(np.concatenate([balls[active], grooves], -1), omega_sq)
-            total = _to_ring(t, values[..., 4:])
+            evaluations[active] = MAX_ITERATIONS + checks[active]
+            grooves = offsets + _to_grooves(maps, u)
+            _, reactions, deflection = self._balls.terms(x, grooves, omega_sq)
+            total = _to_ring(maps, reactions)
             residual_norm[active] = np.linalg.norm(load_vector - total, axis=-1)
             reaction[active] = total
-        return converged, evaluations, stiffness, residual_norm, reaction
+            ring[active] = u
+            balls[active, :, :2] = x.transpose(1, 2, 0)
+            balls[active, :, 2:] = deflection.transpose(1, 2, 0)
+            contact_angle[:, active], contact_load[:, active] = self._balls.contact_state(x, deflection, grooves)
+        return converged, evaluations, stiffness, residual_norm, reaction, (contact_angle, contact_load)
 
     # --- public entry points ------------------------------------------------------------
     def sweep(self, load, speed, cage_angles, initial=None):
@@ -413,13 +508,14 @@ class BearingModel:
         """
         cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
         azimuth = self.ball_azimuths(cage_angles)
+        geometry = self._geometry(azimuth)
         ring, balls = self._healthy_guess(load, speed, cage_angles, initial)
-        status = self._newton(load.vector, speed, azimuth, ring, balls, caps=WARM_CAPS)
-        result = self._package(load, speed, cage_angles, azimuth, ring, balls, status)
+        status = self._newton(load.vector, speed, geometry, ring, balls, caps=WARM_CAPS)
+        result = self._package(load, speed, cage_angles, geometry, ring, balls, status)
         failed = np.flatnonzero(~result.converged)
         if failed.size == 0 or failed.size == len(cage_angles):
             return result
-        converged, evaluations, stiffness, residual_norm, _ = status
+        converged, evaluations, stiffness, residual_norm, _, (angles, loads) = status
         for index in failed:
             good = np.flatnonzero(converged)
             neighbour = good[np.argmin(np.abs(good - index))]
@@ -428,7 +524,9 @@ class BearingModel:
             converged[index] = retry.converged
             evaluations[index] += retry.iterations
             stiffness[index], residual_norm[index] = retry.stiffness, retry.residual_norm
-        return self._package(load, speed, cage_angles, azimuth, ring, balls, status)
+            angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
+            loads[:, index] = retry.force_inner, retry.force_outer
+        return self._package(load, speed, cage_angles, geometry, ring, balls, status)
 
     def _healthy_guess(self, load, speed, cage_angles, initial):
         """Ring and ball states of the healthy bearing interpolated to ``cage_angles``.
@@ -450,8 +548,8 @@ class BearingModel:
         sample_azimuth = self.ball_azimuths(samples)
         ring = np.tile(reference.displacement, (REFERENCE_SAMPLES, 1))
         balls = _periodic_interpolation(sample_azimuth, reference.azimuth, reference.ball_state)
-        converged = self._newton(load.vector, speed, sample_azimuth, ring, balls, caps=WARM_CAPS,
-                                 drop_fraction=0.0)[0]
+        converged = self._newton(load.vector, speed, self._geometry(sample_azimuth), ring, balls,
+                                 caps=WARM_CAPS, drop_fraction=0.0)[0]
         if not converged.all():      # keep the single healthy state rather than a bad one
             ring[:] = reference.displacement
             balls = _periodic_interpolation(sample_azimuth, reference.azimuth, reference.ball_state)
@@ -463,43 +561,51 @@ class BearingModel:
     def _healthy_solution(self, load, speed):
         if self.defect is None:
             return self.solve(load, speed, 0.0)
-        return BearingModel(self.bearing, None, self.options).solve(load, speed, 0.0)
+        return BearingModel(self.bearing, None, self.options, jacobian=self.jacobian).solve(load, speed, 0.0)
 
     def solve(self, load, speed, cage_angle=0.0, initial=None):
         """Equilibrium at one cage angle [rad]; warm-started from ``initial`` if given.
 
         A cold start that fails is retried by continuation from zero speed.
         """
-        cage = np.array([float(cage_angle)])
-        azimuth = self.ball_azimuths(cage)
+        cage_angle = float(cage_angle)
+        azimuth = self.ball_azimuths(np.array([cage_angle]))
+        geometry = self._geometry(azimuth)
         if initial is not None:
-            ring = np.array(initial.displacement, dtype=float)[None].copy()
+            ring = np.array(initial.displacement, dtype=float)[None]
             balls = self._warm_balls(initial, azimuth)
-            status = self._newton(load.vector, speed, azimuth, ring, balls, caps=WARM_CAPS)
+            status = self._newton(load.vector, speed, geometry, ring, balls, caps=WARM_CAPS)
             if status[0][0]:
-                return self._package(load, speed, cage, azimuth, ring, balls, status).step(0)
-        ring, balls, status = self._cold(load, speed, azimuth)
-        return self._package(load, speed, cage, azimuth, ring, balls, status).step(0)
+                return self._solution(load, speed, cage_angle, geometry, ring, balls, status)
+        ring, balls, status = self._cold(load, speed, geometry)
+        return self._solution(load, speed, cage_angle, geometry, ring, balls, status)
 
     def _warm_balls(self, initial, azimuth):
-        """Ball states of ``initial`` carried to the balls' new azimuths.
+        """Ball states of ``initial`` carried to the balls' new azimuths (1, N) -> (1, N, 4).
 
-        Between two calls the cage may have turned by more than a ball pitch
-        (a 100 Hz monitor at 2000 rpm: 55 deg per cycle); every ball's state is
-        a smooth function of its azimuth, so interpolating the previous states
-        over azimuth is a much closer start than keeping them per ball.
+        Between two calls the cage may have turned by any angle (a 100 Hz
+        monitor at 2000 rpm: 55 deg per cycle, 0.1 deg in a fine sweep); every
+        ball's state is a smooth function of its azimuth, so interpolating the
+        previous states over azimuth is a much closer start than keeping them
+        per ball. The previous balls are one pitch apart, and cubic Lagrange
+        interpolation through the four around each new azimuth is ~4x closer
+        than linear interpolation (~1e-8 m instead of 4e-8 m after a 0.1 deg
+        step at the paper's operating point).
         """
-        if np.array_equal(np.asarray(initial.azimuth), azimuth[0]):
-            return np.array(initial.ball_state, dtype=float)[None].copy()
-        return _periodic_interpolation(azimuth, initial.azimuth, initial.ball_state)
+        values = np.asarray(initial.ball_state, dtype=float)
+        count = len(values)
+        position = np.mod((azimuth - initial.azimuth[0]) * (count / (2 * np.pi)), count)
+        base = np.floor(position)
+        weights = np.power.outer(position - base, _CUBIC_POWERS) @ _CUBIC_WEIGHTS   # (1, N, 4)
+        nodes = base.astype(int)[..., None] + _CUBIC_NODES
+        return np.add.reduce(weights[..., None] * values.take(nodes, axis=0, mode='wrap'), -2)
 
-    def _cold(self, load, speed, azimuth):
+    def _cold(self, load, speed, geometry):
         """Cold start: the healthy bearing first, then the defect (spec 9.2).
 
         Each stage is tried directly and, if that fails, by continuation: in
         speed from zero for the healthy bearing, in defect depth for the drop.
         """
-        maps = self._ring_maps(azimuth)
         ring = self._initial_ring(load)[None].copy()
         stages = [[(speed, 0.0)],
                   [(f * speed, 0.0) for f in np.linspace(0, 1, SPEED_CONTINUATION_STEPS + 1)]]
@@ -513,8 +619,8 @@ class BearingModel:
                 if healthy is not None:
                     ring, balls = healthy[0].copy(), healthy[1].copy()
                 else:
-                    offsets, _ = self._groove_offsets(azimuth, 0.0)
-                    balls = self._initial_balls(offsets + _to_grooves(maps, ring), float(speed) ** 2)
+                    grooves = geometry.offsets(0.0) + _to_grooves(geometry.maps, ring)
+                    balls = self._initial_balls(grooves, float(speed) ** 2)
                 caps = WARM_CAPS if healthy is not None else COLD_CAPS
             elif status[0][0]:
                 continue            # the direct attempt of this stage worked
@@ -523,10 +629,10 @@ class BearingModel:
                     ring, balls = healthy[0].copy(), healthy[1].copy()
                 else:
                     ring = self._initial_ring(load)[None].copy()
-                    offsets, _ = self._groove_offsets(azimuth, 0.0)
-                    balls = self._initial_balls(offsets + _to_grooves(maps, ring), 0.0)
+                    grooves = geometry.offsets(0.0) + _to_grooves(geometry.maps, ring)
+                    balls = self._initial_balls(grooves, 0.0)
             for omega, fraction in path:
-                status = self._newton(load.vector, omega, azimuth, ring, balls, caps=caps,
+                status = self._newton(load.vector, omega, geometry, ring, balls, caps=caps,
                                       drop_fraction=fraction)
                 evaluations += status[1]
                 if not status[0][0]:
@@ -543,62 +649,167 @@ class BearingModel:
         Solves only the ball equations; used for finite-difference checks.
         """
         azimuth = self.ball_azimuths(np.array([float(cage_angle)]))
+        geometry = self._geometry(azimuth)
         ring = np.asarray(displacement, dtype=float)[None].copy()
         if ball_guess is None:
-            offsets, _ = self._groove_offsets(azimuth)
-            grooves = offsets + _to_grooves(self._ring_maps(azimuth), ring)
+            grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, ring)
             balls = self._initial_balls(grooves, float(speed) ** 2)
         else:
             balls = np.array(ball_guess, dtype=float)[None].copy()
-        converged, _, _, _, reaction = self._newton(np.zeros(5), speed, azimuth, ring, balls, fixed_ring=True)
+        converged, _, _, _, reaction, _ = self._newton(np.zeros(5), speed, geometry, ring, balls,
+                                                       fixed_ring=True)
         return reaction[0], balls[0], bool(converged[0])
 
     # --- results ------------------------------------------------------------------------
-    def _package(self, load, speed, cage_angles, azimuth, ring, balls, status):
-        converged, evaluations, stiffness, residual_norm, _ = status
-        offsets, drop = self._groove_offsets(azimuth)
-        grooves = offsets + _to_grooves(self._ring_maps(azimuth), ring)
-        xr, xz, di, do = np.moveaxis(balls, -1, 0)
-        rho_i, rho_o = self._inner_free + di, self._outer_free + do
-        ui, vi = grooves[..., 0] - xr, grooves[..., 1] - xz
-        angle_inner = np.arctan2(vi, ui)
-        angle_outer = np.arctan2(xz, xr)
-        force_inner = self._k_inner(ui / rho_i) * np.maximum(di, 0) ** 1.5
-        force_outer = self._k_outer(xr / rho_o) * np.maximum(do, 0) ** 1.5
-        weight = force_inner + force_outer
-        mean_angle = (angle_inner + angle_outer) / 2
-        total_weight = weight.sum(-1)
-        loaded = np.where(total_weight > 0,
-                          (weight * mean_angle).sum(-1) / np.where(total_weight > 0, total_weight, 1),
-                          self.bearing.free_contact_angle)
+    def _loaded_angle(self, angles, loads):
+        """Load-weighted mean contact angle (B,) [rad] of angles and loads (2, B, N); alpha0 if unloaded."""
+        weight = loads[0] + loads[1]
+        total_weight = np.add.reduce(weight, -1)
+        loaded = np.add.reduce(weight * (angles[0] + angles[1]), -1) / (2 * np.where(total_weight > 0,
+                                                                                      total_weight, 1))
+        return np.where(total_weight > 0, loaded, self.bearing.free_contact_angle)
+
+    def _package(self, load, speed, cage_angles, geometry, ring, balls, status):
+        converged, evaluations, stiffness, residual_norm, _, (angles, forces) = status
+        loaded = self._loaded_angle(angles, forces)
         cage_speed = nominal_cage_speed(self.bearing, speed)
         time = cage_angles / cage_speed if cage_speed != 0 else np.full(len(cage_angles), np.nan)
         return Sweep(
             cage_angle=cage_angles, time=time, converged=converged, iterations=evaluations,
-            residual_norm=residual_norm, displacement=ring, stiffness=stiffness, azimuth=azimuth,
-            contact_angle_inner=angle_inner, contact_angle_outer=angle_outer,
-            force_inner=force_inner, force_outer=force_outer, defect_drop=drop, ball_state=balls,
+            residual_norm=residual_norm, displacement=ring, stiffness=stiffness, azimuth=geometry.azimuth,
+            contact_angle_inner=angles[0], contact_angle_outer=angles[1],
+            force_inner=forces[0], force_outer=forces[1], defect_drop=geometry.drop, ball_state=balls,
             loaded_contact_angle=loaded, load=load, speed=float(speed), options=self.options,
-            frequencies=np.stack(defect_frequencies(self.bearing, speed, loaded).as_tuple(), -1),
+            frequencies=defect_frequency_table(self.bearing, speed, loaded),
         )
+
+    def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
+        """The :class:`Solution` of a batch of one: ``_package(...).step(0)``, built directly."""
+        converged, evaluations, stiffness, residual_norm, _, (angles, forces) = status
+        loaded = self._loaded_angle(angles, forces).item()
+        cage_speed = nominal_cage_speed(self.bearing, speed)
+        ftf, bpfo, bpfi, bsf = defect_frequency_table(self.bearing, speed, np.array([loaded]))[0]
+        return Solution(
+            converged=converged.item(), iterations=evaluations.item(), residual_norm=residual_norm.item(),
+            displacement=ring[0], stiffness=stiffness[0], azimuth=geometry.azimuth[0],
+            contact_angle_inner=angles[0, 0], contact_angle_outer=angles[1, 0],
+            force_inner=forces[0, 0], force_outer=forces[1, 0], defect_drop=geometry.drop[0],
+            ball_state=balls[0], loaded_contact_angle=loaded,
+            frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, loaded), cage_angle=cage_angle,
+            time=float(cage_angle / cage_speed) if cage_speed != 0 else math.nan,
+            load=load, speed=float(speed), options=self.options)
+
+
+class _Geometry:
+    """What a batch of ball azimuths fixes for a whole solve: ring maps, drop, groove offsets."""
+
+    def __init__(self, azimuth, maps, drop, model):
+        self.azimuth = azimuth      #: (B, N) [rad]
+        self.maps = maps            #: T (B, 5, 2, N)
+        self.drop = drop            #: defect drop h (B, N) [m]
+        self._model = model
+        self._offsets = {}
+
+    def offsets(self, drop_fraction):
+        """A_j0 (2, B, N) with ``drop_fraction`` of the defect drop (cached)."""
+        if drop_fraction not in self._offsets:
+            self._offsets[drop_fraction] = self._model._groove_offsets(self.drop, drop_fraction)
+        return self._offsets[drop_fraction]
+
+
+# Cubic Lagrange weights through nodes -1, 0, 1, 2 at t in [0, 1), as the
+# coefficients of 1, t, t^2, t^3 (rows) for each node (columns).
+_CUBIC_WEIGHTS = np.array([[0, 1, 0, 0],
+                           [-1 / 3, -1 / 2, 1, -1 / 6],
+                           [1 / 2, -1, 1 / 2, 0],
+                           [-1 / 6, 1 / 2, -1 / 2, 1 / 6]])
+_RIDGE = RING_MATRIX_RIDGE * np.eye(5)
+_CUBIC_POWERS = np.arange(4)
+_CUBIC_NODES = np.arange(-1, 3)
+# Convergence tolerances and their reciprocals per ring DOF (translations, tilts).
+_RING_TOLERANCE_SCALE = 1 / np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] * 2)
 
 
 def _to_grooves(maps, ring):
-    """T_j^T u: groove-centre distance changes (B, N, 2) of ring displacements (B, 5)."""
-    return (ring[:, None, None, :] @ maps)[..., 0, :]
+    """T_j^T u: groove-centre distance changes (2, B, N) of ring displacements (B, 5)."""
+    batch, _, _, balls = maps.shape
+    flat = (ring[:, None, :] @ maps.reshape(batch, 5, 2 * balls)).reshape(batch, 2, balls)
+    return flat.transpose(1, 0, 2)
 
 
 def _to_ring(maps, reactions):
-    """sum_j T_j r_j: ring forces and moments (B, 5) of ball reactions (B, N, 2)."""
-    return (maps @ reactions[..., None])[..., 0].sum(1)
+    """sum_j T_j r_j: ring forces and moments (B, 5) of ball reactions (2, B, N)."""
+    batch, _, _, balls = maps.shape
+    flat = reactions.transpose(1, 0, 2).reshape(batch, 2 * balls, 1)
+    return (maps.reshape(batch, 5, 2 * balls) @ flat)[..., 0]
 
 
 def _condense(maps, ball_stiffness):
-    """sum_j T_j S_j T_j^T (B, 5, 5) as one batched matrix product over balls."""
-    batch, balls = maps.shape[:2]
-    weighted = (maps @ ball_stiffness).transpose(0, 2, 1, 3).reshape(batch, 5, 2 * balls)
-    flat = maps.transpose(0, 2, 1, 3).reshape(batch, 5, 2 * balls)
-    return weighted @ flat.transpose(0, 2, 1)
+    """sum_j T_j S_j T_j^T (B, 5, 5) of the ball stiffnesses S (2, 2, B, N)."""
+    batch, _, _, balls = maps.shape
+    # (T_j S_j)[a, l] = sum_k T_j[a, k] S_j[k, l], for all balls at once.
+    products = maps[:, :, :, None, :] * ball_stiffness.transpose(2, 0, 1, 3)[:, None]
+    weighted = products[:, :, 0] + products[:, :, 1]
+    return weighted.reshape(batch, 5, 2 * balls) @ maps.reshape(batch, 5, 2 * balls).transpose(0, 2, 1)
+
+
+def _to_ring_pair(maps, first, second):
+    """_to_ring of two reaction fields (2, B, N) at once."""
+    batch, _, _, balls = maps.shape
+    stacked = np.empty((batch, 2, balls, 2))
+    stacked[..., 0] = first.transpose(1, 0, 2)
+    stacked[..., 1] = second.transpose(1, 0, 2)
+    both = maps.reshape(batch, 5, 2 * balls) @ stacked.reshape(batch, 2 * balls, 2)
+    return both[..., 0], both[..., 1]
+
+
+def _condense_balls(lin):
+    """Solve each ball's linearised equations for its groove-centre distances.
+
+    With H = dE/dX: w_g = H^-1 E and M_a = H^-1 dE/dA (closed-form 2x2
+    solves), the ball stiffness S = dr/dA - dr/dX M_a and the reaction
+    r* = r - dr/dX w_g that the ring sees once the ball has followed.
+    """
+    h = lin.residual_x
+    a, b, c, d = h[0, 0], h[0, 1], h[1, 0], h[1, 1]
+    rhs = np.empty((2, 3) + a.shape)
+    rhs[:, 0] = lin.residual
+    rhs[:, 1:] = lin.residual_a
+    solved = np.empty_like(rhs)
+    np.subtract(d * rhs[0], b * rhs[1], out=solved[0])      # adj(H) rhs
+    np.subtract(a * rhs[1], c * rhs[0], out=solved[1])
+    solved /= a * d - b * c
+    products = lin.reaction_x[:, :, None] * solved[None]
+    reduced = products[:, 0] + products[:, 1]
+    return solved[:, 0], solved[:, 1:], lin.reaction_a - reduced[:, 1:], lin.reaction - reduced[:, 0]
+
+
+def _solve_ring(matrix, rhs):
+    """Solve the ring systems matrix (B, 5, 5) du = rhs (B, 5); NaN where a matrix is singular.
+
+    A batch of one goes to LAPACK directly: numpy's solve wraps every call in
+    error-state handling that costs more than the 5x5 solve itself.
+    """
+    if len(matrix) == 1:
+        _, _, solution, info = _lapack_solve(matrix[0], rhs[0])
+        return solution[None] if info == 0 else np.full_like(rhs, np.nan)
+    try:
+        return np.linalg.solve(matrix, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:       # some matrix singular: solve one by one, NaN for those
+        return np.stack([_solve_ring(m[None], r[None])[0] for m, r in zip(matrix, rhs)])
+
+
+def _largest(values, axis):
+    """max |values| over ``axis``."""
+    return np.maximum.reduce(np.abs(values), axis=axis)
+
+
+def _matvec(matrix, vector):
+    """Products of 2x2 fields (2, 2, ...) with 2-vector fields (2, ...)."""
+    products = matrix * vector[None]
+    return products[:, 0] + products[:, 1]
+
+
 
 
 def _periodic_interpolation(query, sample_points, sample_values, period=2 * np.pi):
