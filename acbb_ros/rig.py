@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import array
 import difflib
+import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
@@ -59,12 +60,12 @@ from typing import Mapping, Optional
 import numpy as np
 
 from .bearing import load_bearing, read_yaml
-from .defect import defect_from_mapping
+from .defect import defect_from_mapping, effective_angular_length
 from .errors import AcbbError, ConfigError
 from .kinematics import defect_frequencies
 from .paths import config_dir
 from .solver import BearingModel, Load
-from .vibration import FaultSignalConfig, OuterRaceFaultSignal
+from .vibration import MAX_SPALL_PITCH_FRACTION, FaultSignalConfig, OuterRaceFaultSignal
 
 NODE_NAME = 'bearing_rig'
 RPM = 2 * math.pi / 60          # [rad/s per rpm]
@@ -329,6 +330,22 @@ def load_defect(name_or_path):
         raise ConfigError('defect', str(exc)) from exc
 
 
+def spall_signal(signal, bearing, defect):
+    """The signal configuration with the spall's entry event as well as its exit.
+
+    A ball meets the spall's leading edge, then strikes its trailing edge a
+    passage time theta_eff / omega_c later: a fraction theta_eff N / (2 pi) of
+    the ball-pass period, fixed by the defect geometry. Defects too long for
+    the generator (half a pitch or more) keep the exit impacts only.
+    """
+    if defect is None or not signal.defect_enabled:
+        return signal
+    fraction = effective_angular_length(defect, bearing.outer_raceway_radius) * bearing.ball_count / (2 * math.pi)
+    if not 0 < fraction < MAX_SPALL_PITCH_FRACTION:
+        return signal
+    return dataclasses.replace(signal, spall_pitch_fraction=fraction)
+
+
 # --- the ball-pass order ------------------------------------------------------------------
 def bpfo_order(bearing, contact_angle):
     """BPFO / shaft frequency [-] at a contact angle [rad]: BPFO in Hz at 1 rev/s."""
@@ -447,8 +464,8 @@ def _make_node_class():
             self.bearing = load_bearing(s.bearing)
             self.defect = load_defect(s.defect) if s.defect_enabled else None
             self.orders = OrderTracker(self.bearing)
-            self.signal = OuterRaceFaultSignal(s.signal, self.orders.order, s.seed,
-                                               impact_history=IMPACT_HISTORY)
+            self.signal = OuterRaceFaultSignal(spall_signal(s.signal, self.bearing, self.defect),
+                                               self.orders.order, s.seed, impact_history=IMPACT_HISTORY)
             self.finished = Future()
             self._sample_offset = 0         # samples dropped after a backlog
             self._profile_epoch = 0.0       # profile time origin [s since start]
