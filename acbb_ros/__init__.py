@@ -11,9 +11,13 @@ module              responsibility                                              
 ``hertz``           Hertz load-deflection constants, K(cos alpha) tables         no
 ``kinematics``      outer-raceway-control speeds, FTF/BPFO/BPFI/BSF              no
 ``solver``          ``BearingModel``: 5-DOF equilibrium, stiffness, sweeps       no
+``ball_jacobian``   the per-ball equations and their analytic Jacobian          no
 ``signature``       stiffness/displacement over one ball passage, harmonics      no
 ``inputs``          plausibility checks of live speed, load, vibration           no
 ``vibration``       synthetic accelerometer signal of a defective bearing        no
+``diagnosis``       envelope spectrum, kurtogram, order tracking, fault, size    no
+``monitor``         ``MonitorCore``: the monitor's per-cycle logic (node, replay) no
+``replay``          ``acbb replay``: the monitor offline over recorded bags      no*
 ``results``         JSON / CSV forms of solutions and sweeps                     no
 ``plotting``        paper-style figures (matplotlib, Agg)                        no
 ``cli``             the ``acbb`` command                                         no*
@@ -24,7 +28,8 @@ module              responsibility                                              
 ``demo``            ``acbb demo``: rig + monitor as processes, summary           yes
 ==================  ==========================================================  =====
 
-(*) ``cli`` imports the ROS-side modules only for the subcommands that need them.
+(*) ``cli`` imports the ROS-side modules only for the subcommands that need them;
+``replay`` imports rclpy only for ``--publish``.
 
 Conventions: SI inside (m, rad, N, N m, s, rad/s); catalogue units (mm, deg,
 MPa, rpm) only in YAML keys that carry the unit in their name and on the
