@@ -1522,7 +1522,7 @@ def synthesize_rig_bag(path, parameters=None, *, duration_s, start_ns=SAMPLE_EPO
 
     """
     from .bearing import load_bearing
-    from .rig import OrderTracker, load_defect, rig_settings_from_mapping
+    from .rig import OrderTracker, load_defect, rig_settings_from_mapping, spall_signal
     from .vibration import OuterRaceFaultSignal
 
     if storage not in ('mcap', 'sqlite3'):
@@ -1531,10 +1531,10 @@ def synthesize_rig_bag(path, parameters=None, *, duration_s, start_ns=SAMPLE_EPO
         raise ConfigError('duration_s', f'must be a positive number of seconds, got {duration_s!r}')
     s = rig_settings_from_mapping(dict(parameters or {}))
     bearing = load_bearing(s.bearing)
-    if s.defect_enabled:
-        load_defect(s.defect)            # validated as the rig does; the signal needs only the order
+    defect = load_defect(s.defect) if s.defect_enabled else None
     orders = OrderTracker(bearing)
-    signal = OuterRaceFaultSignal(s.signal, orders.order, s.seed)
+    # As the rig: entry and exit events of the spall, their separation from its geometry.
+    signal = OuterRaceFaultSignal(spall_signal(s.signal, bearing, defect), orders.order, s.seed)
     ts = typestore()
     T = ts.types
     ns = _normalise_namespace(namespace)
