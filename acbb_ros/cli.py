@@ -18,6 +18,7 @@ from .errors import AcbbError, ConfigError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
 RPM = 2 * math.pi / 60
+MAX_SPEED_RPM = 300_000.0     # well above the fastest spindle bearings (DmN ~ 3e6 mm/min)
 
 
 class _UsageError(Exception):
@@ -134,6 +135,10 @@ def _load(args):
     for name in ('fx', 'fy', 'fz', 'mx', 'my', 'speed_rpm'):
         if not math.isfinite(getattr(args, name)):
             raise ConfigError(f'--{name.replace("_", "-")}', 'must be finite')
+    # A modelling tool may be asked about any load (an impossible one is reported as
+    # not converged), but not about speeds no ball bearing reaches.
+    if abs(args.speed_rpm) > MAX_SPEED_RPM:
+        raise ConfigError('--speed-rpm', f'|{args.speed_rpm:g}| rpm is beyond any ball bearing (limit {MAX_SPEED_RPM:g})')
     return Load(args.fx, args.fy, args.fz, args.mx, args.my)
 
 

@@ -30,12 +30,13 @@ def speed_problem(speed, limits):
     return None
 
 
-def load_problem(force, moment, free_contact_angle, limits):
-    """Check a wrench (force [N], moment [N m], 3-vectors) for this bearing.
+def load_problem(force, moment, limits):
+    """Check a wrench (force [N], moment [N m], 3-vectors): finite, not absurd, some thrust.
 
-    One row of angular-contact balls carries a radial load only with enough
-    thrust behind it: with all the load on a single ball the thrust must be
-    at least Fr tan(alpha0); less than that cannot be in equilibrium.
+    Whether a thrust can hold a given radial load and moment is left to the
+    solver: an equilibrium that exists but puts balls over the groove shoulder
+    is caught by :func:`solution_problem`, one that does not exist does not
+    converge; both are reported, neither is published.
     """
     values = list(force) + list(moment)
     if not all(math.isfinite(v) for v in values):
@@ -44,13 +45,8 @@ def load_problem(force, moment, free_contact_angle, limits):
         return f'a force component exceeds {limits.max_force:g} N'
     if max(abs(v) for v in moment) > limits.max_moment:
         return f'a moment component exceeds {limits.max_moment:g} N m'
-    fx, fy, fz = force
-    if fz <= 0:
-        return f'thrust Fz = {fz:g} N: an angular-contact bearing needs positive thrust'
-    radial = math.hypot(fx, fy)
-    if fz < radial * math.tan(free_contact_angle):
-        return (f'thrust Fz = {fz:g} N cannot hold the radial load {radial:g} N '
-                f'(needs at least Fr tan(alpha0) = {radial * math.tan(free_contact_angle):g} N)')
+    if force[2] <= 0:
+        return f'thrust Fz = {force[2]:g} N: an angular-contact bearing needs positive thrust'
     return None
 
 
@@ -74,15 +70,19 @@ def vibration_problem(samples, declared_size, limits):
 def solution_problem(solution):
     """Why a converged solution is outside what the model describes, or None.
 
-    The groove of the model is a full circle, so under an extreme moment a
-    ball can find an equilibrium on the far side of the groove (contact angle
-    <= 0) or past its bottom: a real angular-contact bearing has a shoulder
-    there, so such a state is not a prediction.
+    The groove of the model is a full circle, so under an extreme moment or a
+    radial load with too little thrust a ball can find an equilibrium on the
+    far side of the groove (contact angle <= 0) or past its bottom: a real
+    angular-contact bearing has a shoulder there, so such a state is not a
+    prediction. Only balls in contact with the inner ring count: a ball whose
+    inner contact has opened is held against the outer race by its centrifugal
+    force alone, at an outer angle of about zero (spec 4), which is fine.
     """
-    loaded = (solution.force_inner > 0) | (solution.force_outer > 0)
+    loaded = solution.force_inner > 0
     for name in ('contact_angle_inner', 'contact_angle_outer'):
         angles = getattr(solution, name)[loaded]
         if angles.size and (angles.min() <= 0 or angles.max() >= np.pi / 2):
             worst = angles.min() if angles.min() <= 0 else angles.max()
-            return f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder'
+            return (f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder '
+                    '(thrust too small for the radial load or moment?)')
     return None

@@ -273,7 +273,7 @@ class MonitorCore:
     def on_load(self, frame_id, force, moment, now_ns):
         if frame_id != self.values['frame_id']:
             return self._reject('load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns)
-        problem = load_problem(force, moment, self.model.bearing.free_contact_angle, self.limits)
+        problem = load_problem(force, moment, self.limits)
         if problem:
             return self._reject('load', problem, now_ns)
         self.load = (Load(float(force[0]), float(force[1]), float(force[2]), float(moment[0]), float(moment[1])),

@@ -22,6 +22,7 @@ value's name says what it is, so PlotJuggler shows ``/ball_states/ball_03/
 force_outer/position`` and nobody counts indices. Only ``position`` is filled.
 """
 
+import difflib
 import math
 import sys
 import threading
@@ -59,6 +60,7 @@ _RECORDING = [
     ('recording.max_duration_s', 0.0, 'start a new segment after this long (0: never) [s]', (0.0, 1e7)),
 ]
 _PARAMETERS = SETTINGS + _RECORDING
+_FOREIGN_PARAMETERS = ('use_sim_time', 'start_type_description_service')   # declared by rclpy itself
 _READ_ONLY = {name for name, *_ in _RECORDING} | {'cycle_trigger'}
 RECORDED_TYPES = {
     'speed': 'std_msgs/msg/Float64', 'load': 'geometry_msgs/msg/WrenchStamped',
@@ -74,11 +76,17 @@ class BearingMonitor(Node):
 
     def __init__(self, **kwargs):
         super().__init__('bearing_monitor', **kwargs)
+        self._reject_unknown_overrides()
         for name, default, description, value_range in _PARAMETERS:
-            self.declare_parameter(name, default, _descriptor(default, description, value_range))
+            try:
+                self.declare_parameter(name, default, _descriptor(default, description, value_range))
+            except rclpy.exceptions.ParameterException as exc:
+                # rclpy rejected a start-up value (type or range): name it, no traceback.
+                kind = type(default).__name__
+                raise ConfigError(name, f'{exc} (expected a {kind}, e.g. {default!r})') from exc
         self._values = {name: self.get_parameter(name).value for name, *_ in _PARAMETERS}
         self._core = MonitorCore({name: self._values[name] for name, *_ in SETTINGS})   # ConfigError if invalid
-        self._pending = None            # (model, settings) staged by a parameter change
+        self._pending = None            # (model, settings, parameter values) staged by a parameter change
         self._lock = threading.Lock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cycle_time_s = float('nan')
@@ -119,8 +127,19 @@ class BearingMonitor(Node):
             f'at {self._values["rate_hz"]:g} Hz, trigger {self._values["cycle_trigger"]}')
 
     # --- parameters -------------------------------------------------------------------
+    def _reject_unknown_overrides(self):
+        # rclpy ignores overrides of parameters that are never declared, so a typo in a
+        # YAML file or on the command line would pass unnoticed. rclpy keeps the start-up
+        # values in a private attribute only; without it this check is skipped.
+        known = {name for name, *_ in _PARAMETERS}
+        for name in sorted(getattr(self, '_parameter_overrides', None) or {}):
+            if name not in known and name not in _FOREIGN_PARAMETERS and not name.startswith('qos_overrides.'):
+                close = difflib.get_close_matches(name, sorted(known), n=1)
+                raise ConfigError(name, 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else ''))
+
     def _on_set_parameters(self, parameters):
-        candidate = dict(self._values)
+        with self._lock:        # build on a change still waiting for the next cycle, if any
+            candidate = dict(self._pending[2] if self._pending else self._values)
         for p in parameters:
             if p.name in _READ_ONLY and p.value != self._values.get(p.name):
                 return SetParametersResult(successful=False, reason=f'{p.name} can only be set at start-up')

@@ -41,7 +41,7 @@ def test_cycle_produces_records_and_advances_the_cage():
 
 
 @pytest.mark.parametrize('bad', [dict(rpm=float('nan')), dict(rpm=1e6), dict(frame='map'),
-                                 dict(force=(0.0, 0.0, -10.0)), dict(force=(3000.0, 0.0, 100.0)),
+                                 dict(force=(0.0, 0.0, -10.0)), dict(force=(200.0, 200.0, 0.0)),
                                  dict(force=(200.0, 200.0, float('inf')))])
 def test_bad_inputs_are_rejected_and_block_predictions(bad):
     core = MonitorCore({})
@@ -99,3 +99,156 @@ def test_signature_is_cached_until_the_operating_point_moves():
     assert core.signature_job() is None                 # same inputs: cached
     _feed(core, S // 10, rpm=2100.0)                    # +5 % speed > 2 % tolerance
     assert core.signature_job() is not None
+
+
+# --- a cycle in two halves: begin (inputs, cage) and finish (solution), for batched solving --------------
+
+def _drive(core, steps, solve):
+    """Feed ``steps`` (t_ns, rpm, force) and cycle at each; ``solve(core, pending) -> Solution``."""
+    results = []
+    for t_ns, rpm, force in steps:
+        _feed(core, t_ns, rpm=rpm, force=force)
+        pending = core.begin_cycle(t_ns)
+        results.append(pending if not hasattr(pending, 'load') else core.finish_cycle(pending, solve(core, pending)))
+    return results
+
+
+def _steps(count, start_ns=0):
+    """100 Hz cycles with the rig's kind of load and speed variation (+-5 %)."""
+    return [(start_ns + k * S // 100, 2000.0 * (1 + 0.05 * math.sin(k / 7)),
+             (200.0 * (1 + 0.05 * math.cos(k / 5)), 200.0, 1000.0 * (1 + 0.05 * math.sin(k / 3))))
+            for k in range(count)]
+
+
+def _same_records(a, b, tolerance):
+    assert (a.records is None) == (b.records is None)
+    if a.records is None:
+        return
+    for topic, (names, values) in a.records.items():
+        other_names, other = b.records[topic]
+        assert other_names == names
+        assert np.abs(other - values).max() <= tolerance * np.abs(values).max(), topic
+
+
+def test_cycle_is_begin_solve_finish():
+    """cycle() = begin_cycle + model.solve + finish_cycle: the same records, bit for bit, and the same state."""
+    whole, halves = MonitorCore({}), MonitorCore({})
+    for step in _steps(6):
+        (split,) = _drive(halves, [step], lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle,
+                                                                           initial=p.initial))
+        t_ns, rpm, force = step
+        _feed(whole, t_ns, rpm=rpm, force=force)
+        joined = whole.cycle(t_ns)
+        _same_records(joined, split, 0.0)
+        assert joined.state == split.state and whole.cage_angle == halves.cage_angle
+    assert whole.counters == halves.counters
+
+
+def test_begin_cycle_without_usable_inputs_is_final():
+    core = MonitorCore({})
+    assert not core.would_solve(0)
+    result = core.begin_cycle(0)
+    assert result.state == 'missing' and result.solution is None and result.records is None
+    assert core.counters.cycles == 1
+    _feed(core, S)
+    assert core.would_solve(S)
+    pending = core.begin_cycle(S)
+    assert pending.state == 'ok' and pending.initial is None and pending.time_ns == S
+    assert pending.speed == pytest.approx(2000 * RPM) and pending.load.fz == 1000.0
+
+
+def test_cycles_solved_in_a_batch_finish_like_single_cycles():
+    """Begin 40 cycles, solve them in one solve_batch, finish in order: what single cycles give, to tolerance.
+
+    The batch warm-starts every step from the solution before it, not from the
+    previous cycle's: the same equations from another start, so the results
+    agree to the solver's tolerance (stiffness ~5e-7 relative, see
+    test_solver), not bit for bit.
+    """
+    single, batched = MonitorCore({}), MonitorCore({})
+    warm_up = _steps(1)
+    _drive(single, warm_up, lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial))
+    _drive(batched, warm_up, lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial))
+    steps = _steps(40, start_ns=S // 100)
+    pending = []
+    for t_ns, rpm, force in steps:
+        _feed(batched, t_ns, rpm=rpm, force=force)
+        pending.append(batched.begin_cycle(t_ns))
+    assert all(p.initial is pending[0].initial for p in pending)        # nothing finished yet
+    sweep = batched.model.solve_batch([p.load for p in pending], [p.speed for p in pending],
+                                      [p.cage_angle for p in pending], initial=pending[0].initial)
+    deferred = [batched.finish_cycle(p, s) for p, s in zip(pending, sweep.steps())]
+    for (t_ns, rpm, force), late in zip(steps, deferred):
+        _feed(single, t_ns, rpm=rpm, force=force)
+        _same_records(single.cycle(t_ns), late, 1e-6)
+    assert single.counters == batched.counters and single.cage_angle == batched.cage_angle
+    assert batched.previous is deferred[-1].solution
+
+
+def test_status_inputs_give_the_statuses_of_their_time():
+    """Statuses due while cycles are pending: taken then, completed once the cycles before them are finished."""
+    single, batched = MonitorCore({}), MonitorCore({})
+    steps = _steps(12)
+    for t_ns, rpm, force in steps[:8]:
+        _feed(single, t_ns, rpm=rpm, force=force)
+        single.cycle(t_ns)
+    due_ns = steps[7][0] + S // 200
+    expected = single.statuses(due_ns, 1e-4)
+    pending = []
+    for t_ns, rpm, force in steps[:8]:
+        _feed(batched, t_ns, rpm=rpm, force=force)
+        pending.append(batched.begin_cycle(t_ns))
+    snapshot = batched.status_inputs(due_ns)
+    batched.on_load('map', (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), due_ns + 1)      # later inputs and cycles ...
+    for t_ns, rpm, force in steps[8:]:
+        _feed(batched, t_ns, rpm=rpm, force=force)
+        pending.append(batched.begin_cycle(t_ns))
+    sweep = batched.model.solve_batch([p.load for p in pending], [p.speed for p in pending],
+                                      [p.cage_angle for p in pending], initial=pending[0].initial)
+    for p, solution in list(zip(pending, sweep.steps()))[:8]:           # ... do not change what was due
+        batched.finish_cycle(p, solution)
+    late = batched.statuses(due_ns, 1e-4, snapshot)
+    assert [(s.suffix, s.level, s.message) for s in late] == [(s.suffix, s.level, s.message) for s in expected]
+    for a, b in zip(expected, late):
+        # The last solve's iteration count and residual (below the force tolerance) depend on its start.
+        skip = {'iterations', 'residual_norm'} if a.suffix == 'solver' else set()
+        assert {k: v for k, v in a.values.items() if k not in skip} == \
+            {k: v for k, v in b.values.items() if k not in skip}, a.suffix
+    now = batched.statuses(due_ns)           # taken now instead: the later cycles and the rejection count
+    assert now[1].values['cycles'] == 12 and now[0].values['rejected_load'] == 1
+    assert late[1].values['cycles'] == 8 and late[0].values['rejected_load'] == 0
+
+
+def test_diagnosis_due_needs_no_solution():
+    """diagnosis_due: settings, window and period only; diagnosis_job = due and a converged prediction."""
+    pytest.importorskip('scipy.signal')
+    core = MonitorCore({'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1, 'diagnosis.period_s': 0.5})
+    core.on_speed(2000 * RPM, 0)
+    for k in range(1, 4):
+        assert not core.diagnosis_due(k * S // 20)             # not a full window yet
+        core.on_vibration(np.zeros(40), 40, k * S // 20)
+    assert core.vibration.full and core.diagnosis_due(S // 5)
+    assert core.diagnosis_job(S // 5) is None                   # no prediction to compare with ...
+    assert core.diagnosis_due(S // 5)                           # ... which does not spend the period
+    _feed(core, S // 5)
+    core.cycle(S // 5)
+    assert core.diagnosis_job(S // 5) is not None
+    assert not core.diagnosis_due(S // 5 + S // 4)              # within diagnosis.period_s of the last
+    assert core.diagnosis_due(S // 5 + S // 2)
+
+
+def test_diagnosis_waits_for_a_window_of_usable_speeds():
+    """A window holding a zero or unknown speed cannot be order-tracked: not due until it has slid past."""
+    core = MonitorCore({'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1})
+    core.on_vibration(np.zeros(30), 30, 0)                      # before any speed: unknown
+    core.on_speed(2000 * RPM, 1)
+    t = 2
+    for block, speed in [(40, 2000), (40, 2000), (20, 0), (30, 2000), (40, 2000), (40, 2000)] + [(50, 1900)] * 3:
+        core.on_speed(speed * RPM, t)
+        core.on_vibration(np.zeros(block), block, t)
+        _, speeds = core.vibration.contents()
+        direct = bool(np.isfinite(speeds).all() and np.abs(speeds).min() > 0)
+        assert core.vibration.speeds_usable == direct, t
+        assert core.diagnosis_due(t) == (core.vibration.full and direct), t
+        t += 1
+    assert core.diagnosis_due(t)

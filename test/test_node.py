@@ -109,7 +109,7 @@ def _wait_status(peer, diagnostics, suffix, predicate, seconds=DISCOVERY_TIMEOUT
     (dict(force=(200.0, 200.0, float('inf'))), 'rejected_load'),
     (dict(force=(200.0, 200.0, 1e9)), 'rejected_load'),
     (dict(frame='map'), 'rejected_load'),
-    (dict(force=(2000.0, 0.0, 100.0)), 'rejected_load'),       # thrust cannot hold the radial load
+    (dict(force=(200.0, 200.0, 0.0)), 'rejected_load'),        # no thrust: an ACBB cannot carry it
 ])
 def test_bad_input_is_rejected_and_the_node_recovers(monitor, peer, bad, counter):
     balls = peer.collect('ball_states', JointState)
@@ -202,11 +202,19 @@ def test_invalid_start_up_configuration_exits_naming_the_key(namespace, tmp_path
     process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('defect.axial_width_mm', -3.0)],
                          log_path=tmp_path / 'log')
     assert process.wait(timeout=30) != 0
-    assert 'defect.axial_width_mm' in (tmp_path / 'log').read_text()
+    assert 'ERROR: defect.axial_width_mm' in (tmp_path / 'log').read_text()
     process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('bearing', 'no_such_bearing')],
                          log_path=tmp_path / 'log2')
     assert process.wait(timeout=30) != 0
-    assert 'bearing' in (tmp_path / 'log2').read_text()
+    assert 'ERROR: bearing' in (tmp_path / 'log2').read_text()
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('rate_hz', 50)],
+                         log_path=tmp_path / 'log3')            # an integer for a double parameter
+    assert process.wait(timeout=30) != 0
+    assert 'ERROR' in (tmp_path / 'log3').read_text() and 'rate_hz' in (tmp_path / 'log3').read_text()
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('diagnosis.windw_s', 2.0)],
+                         log_path=tmp_path / 'log4')            # a typo is not silently ignored
+    assert process.wait(timeout=30) != 0
+    assert 'diagnosis.windw_s' in (tmp_path / 'log4').read_text()
 
 
 def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
