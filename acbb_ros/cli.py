@@ -43,7 +43,7 @@ class _ArgumentParser(argparse.ArgumentParser):
 
 def _model_arguments(parser):
     parser.add_argument('--bearing', required=True, help='bundled bearing name (b218, rpf7039, fag_b7014ac) or YAML path')
-    parser.add_argument('--defect', help='defect YAML path (default: healthy bearing)')
+    parser.add_argument('--defect', help='bundled defect name (fig14) or YAML path (default: healthy bearing)')
     for name, unit in (('fx', 'N'), ('fy', 'N'), ('fz', 'N'), ('mx', 'N m'), ('my', 'N m')):
         parser.add_argument(f'--{name}', type=float, default=0.0, help=f'load on the inner ring [{unit}]')
     parser.add_argument('--speed-rpm', type=float, default=0.0, help='inner-ring speed [rpm]')
@@ -116,17 +116,13 @@ def main(argv=None):
 
 def load_model(bearing, defect=None, options=()):
     """BearingModel from a bearing name/path, an optional defect path and KEY=VALUE options."""
-    from .bearing import load_bearing, read_yaml
-    from .defect import defect_from_mapping
+    from .bearing import load_bearing
+    from .defect import load_defect
     from .options import ModelOptions, parse_option_assignments
     from .solver import BearingModel
 
     model_options = ModelOptions().with_overrides(parse_option_assignments(options))
-    defect_value = None
-    if defect:
-        if not Path(defect).exists():
-            raise ConfigError('defect', f'no such file: {defect}')
-        defect_value = defect_from_mapping(read_yaml(defect), source=str(defect))
+    defect_value = load_defect(defect) if defect else None
     return BearingModel(load_bearing(bearing), defect_value, model_options)
 
 

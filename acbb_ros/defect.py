@@ -54,6 +54,8 @@ import difflib
 import math
 import numbers
 
+from pathlib import Path
+
 import numpy as np
 
 from acbb_ros.errors import ConfigError
@@ -529,3 +531,25 @@ def _curvature_gap(s_rot, w_rot, half_b, half_a, cos_d, sin_d, *, kappa_s, kappa
         delta_1 = np.clip(-k12 * delta_2 / k11, -half_b - s_rot, half_b - s_rot)
         best = np.minimum(best, gap(delta_1, delta_2))
     return best
+
+
+def load_defect(name_or_path):
+    """Load a bundled defect by name (``fig14``) or any defect YAML by path.
+
+    A ConfigError names ``defect`` for a name or path that does not exist and
+    the offending key for a file that does.
+    """
+    from .bearing import read_yaml
+    from .paths import config_dir
+
+    text = str(name_or_path)
+    candidate = config_dir() / 'defects' / f'{text}.yaml'
+    if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
+        path = candidate
+    else:
+        path = Path(text)
+        if not path.exists():
+            bundled = sorted(p.stem for p in (config_dir() / 'defects').glob('*.yaml'))
+            raise ConfigError('defect', f'{text!r} is neither a bundled defect ({", ".join(bundled)}) '
+                                        'nor an existing file')
+    return defect_from_mapping(read_yaml(path), source=str(path))

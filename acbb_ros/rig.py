@@ -54,16 +54,14 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Mapping, Optional
 
 import numpy as np
 
-from .bearing import load_bearing, read_yaml
-from .defect import defect_from_mapping, effective_angular_length
+from .bearing import load_bearing
+from .defect import effective_angular_length, load_defect
 from .errors import AcbbError, ConfigError
 from .kinematics import defect_frequencies
-from .paths import config_dir
 from .solver import BearingModel, Load
 from .vibration import MAX_SPALL_PITCH_FRACTION, FaultSignalConfig, OuterRaceFaultSignal
 
@@ -310,24 +308,6 @@ def rig_settings_from_mapping(mapping):
 def _unknown_message(name):
     close = difflib.get_close_matches(name, list(PARAMETER_SPECS), n=1)
     return 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else '')
-
-
-def load_defect(name_or_path):
-    """Load a bundled defect by name (``fig14``) or any defect YAML by path."""
-    text = str(name_or_path)
-    candidate = config_dir() / 'defects' / f'{text}.yaml'
-    if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
-        path = candidate
-    else:
-        path = Path(text)
-        if not path.exists():
-            bundled = sorted(p.stem for p in (config_dir() / 'defects').glob('*.yaml'))
-            raise ConfigError('defect', f'{text!r} is neither a bundled defect ({", ".join(bundled)}) '
-                                        'nor an existing file')
-    try:
-        return defect_from_mapping(read_yaml(path), source=str(path))
-    except ConfigError as exc:
-        raise ConfigError('defect', str(exc)) from exc
 
 
 def spall_signal(signal, bearing, defect):
