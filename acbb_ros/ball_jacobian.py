@@ -43,7 +43,10 @@ Array layout
 ------------
 Vectors carry their components on a leading axis and 2x2 matrices on two:
 X, A, E, r are (2, ...) [r, z]; Jacobian blocks are (2, 2, ...) [row, column];
-``...`` is any batch shape, (B, N) in the solver. Per-contact quantities are
+``...`` is any batch shape, (B, N) in the solver. The squared shaft speed
+``omega_sq`` [rad^2/s^2] is a float, or an array that broadcasts against
+``...`` ((B, 1) in the solver: one speed per batch element, the same for all
+its balls). Per-contact quantities are
 stacked (inner, outer) on one more axis so that both contacts are evaluated
 by the same array operations: a solve of 1 x 16 balls is bound by the number
 of numpy calls, not by arithmetic.
@@ -168,7 +171,7 @@ class BallEquations:
             q = _contact_force(k, delta)
         force = q * n
         residual = force[:, 1] - force[:, 0]
-        if omega_sq != 0 and (self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0):
+        if _turning(omega_sq) and (self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0):
             (ci, co), (si, so) = n
             orbit = (1 - self.diameter_ratio * ci) / (1 + ci * co + si * so)
             a_scale = self.centrifugal_coefficient * omega_sq
@@ -276,7 +279,7 @@ class BallEquations:
         jac_inner = jac[:, :, 0]
         reaction_x = d_inner = -jac_inner                   # dr/dX = dE/dw_i without the kinematics
         d_outer = jac[:, :, 1]                              # dE/dw_o
-        if omega_sq != 0 and (self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0):
+        if _turning(omega_sq) and (self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0):
             correction = self._kinematic_terms(residual, c, s, omega_sq)[:, None] * m_rho[None]
             d_inner = d_inner - correction[:, :, 0]         # - V_k (m_k/rho_k)^T
             d_outer = d_outer - correction[:, :, 1]
@@ -323,6 +326,13 @@ class BallEquations:
         slopes[0, 1] -= turn * (2 * so * co)
         slopes[1, 1] += turn * (co - so) * (co + so)
         return slopes
+
+
+def _turning(omega_sq):
+    """Whether the kinematic terms are needed: omega^2 is a float or an array of per-step values."""
+    if type(omega_sq) is float:         # a single speed: the cheap test of the common case
+        return omega_sq != 0
+    return bool(np.any(omega_sq))
 
 
 def _contact_force(stiffness, deflection):

@@ -5,8 +5,15 @@ tracks their freshness and the cage angle, solves the model warm-started from
 the previous cycle and turns the result into *records*: ``(names, values)``
 pairs, one per output topic, that the node wraps into messages and the replay
 writes to a bag. Diagnostics come out the same way, as plain status records.
+
+A cycle has two halves around the solve: :meth:`MonitorCore.begin_cycle`
+(input state, cage angle; what to solve) and :meth:`MonitorCore.finish_cycle`
+(the solution's checks, counters, warm start, records). :meth:`MonitorCore.cycle`
+does both with one ``model.solve`` in between (the live node); the replay
+begins many cycles, solves them in one batch and finishes them in order.
 """
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -100,8 +107,13 @@ def defect_settings(defect_mapping):
     return {f'defect.{k}': float(v) for k, v in defect_mapping.items()}
 
 
+@functools.lru_cache(maxsize=8)
+def _ball_names(ball_count):
+    return tuple(f'ball_{j + 1:02d}/{q}' for j in range(ball_count) for q in BALL_QUANTITIES)
+
+
 def ball_record(solution):
-    names = [f'ball_{j + 1:02d}/{q}' for j in range(len(solution.azimuth)) for q in BALL_QUANTITIES]
+    names = list(_ball_names(len(solution.azimuth)))
     return names, np.stack([getattr(solution, q) for q in BALL_QUANTITIES], -1).ravel()
 
 
@@ -160,6 +172,7 @@ class VibrationWindow:
         self._speeds = np.full(self.size, np.nan)
         self._count = 0          # samples ever appended
         self._last_speed = math.nan
+        self._last_unusable = -1   # index (in samples ever appended) of the newest non-finite or zero speed
 
     def append(self, samples, speed):
         block = np.asarray(samples, dtype=float)[-self.size:]
@@ -173,10 +186,18 @@ class VibrationWindow:
         self._speeds[-n:] = start + (speed - start) * np.arange(1, n + 1) / n
         self._last_speed = speed
         self._count += len(samples)
+        usable = np.isfinite(self._speeds[-n:]) & (self._speeds[-n:] != 0)
+        if not usable.all():
+            self._last_unusable = self._count - n + int(np.flatnonzero(~usable)[-1])
 
     @property
     def full(self):
         return self._count >= self.size
+
+    @property
+    def speeds_usable(self):
+        """Every sample in the window has a finite, non-zero speed (order tracking needs it)."""
+        return self._last_unusable < self._count - self.size
 
     def contents(self):
         return self._samples.copy(), self._speeds.copy()
@@ -194,6 +215,20 @@ class Counters:
 
 
 @dataclass(frozen=True)
+class StatusInputs:
+    """What the statuses of one instant report about inputs and cycles: nothing that depends on a solution."""
+
+    state: str                  #: input state, as :meth:`MonitorCore.input_state`
+    ages: dict                  #: {'speed': age [s], 'load': age [s]}
+    cycles: int
+    rejected: dict              #: input -> rejected messages
+    vibration_blocks: int
+    vibration_samples: int
+    last_rejection: str
+    cage_angle: float           #: [rad]
+
+
+@dataclass(frozen=True)
 class Status:
     """One diagnostic status, ROS-free: ``suffix`` is appended to the node name."""
 
@@ -201,6 +236,22 @@ class Status:
     level: int
     message: str
     values: dict
+
+
+@dataclass(frozen=True)
+class PendingCycle:
+    """A begun cycle whose inputs are fixed: what :meth:`MonitorCore.finish_cycle` needs solved.
+
+    Solving it is ``model.solve(load, speed, cage_angle, initial=initial)``,
+    or one step of ``model.solve_batch``.
+    """
+
+    time_ns: int                #: the cycle's time [ns]
+    state: str                  #: the input state ('ok': only solvable cycles are pending)
+    load: Load
+    speed: float                #: shaft speed [rad/s]
+    cage_angle: float           #: [rad]
+    initial: object             #: the warm start (the last converged Solution) when the cycle began, or None
 
 
 @dataclass(frozen=True)
@@ -308,6 +359,21 @@ class MonitorCore:
     # --- the cycle -------------------------------------------------------------------
     def cycle(self, now_ns):
         """Advance the cage to ``now_ns`` and solve if the inputs allow it."""
+        pending = self.begin_cycle(now_ns)
+        if isinstance(pending, CycleResult):
+            return pending
+        solution = self.model.solve(pending.load, pending.speed, pending.cage_angle, initial=pending.initial)
+        return self.finish_cycle(pending, solution)
+
+    def begin_cycle(self, now_ns):
+        """First half of :meth:`cycle`: count it, advance the cage to ``now_ns``, fix what to solve.
+
+        Returns a :class:`PendingCycle` when the inputs allow a solve, else the
+        cycle's final :class:`CycleResult` (no solution). Nothing here depends
+        on earlier cycles' solutions, so cycles may be begun before the
+        earlier ones are finished, provided they are finished in order and
+        (see :meth:`would_solve`) no unsolvable cycle is begun in between.
+        """
         self.counters.cycles += 1
         state, _ = self.input_state(now_ns)
         speed = self.speed[0] if self.speed else 0.0
@@ -319,18 +385,34 @@ class MonitorCore:
         if state != 'ok':
             self.last_solution = None
             return CycleResult(state)
-        solution = self.model.solve(self.load[0], speed, self.cage_angle, initial=self.previous)
+        return PendingCycle(now_ns, state, self.load[0], speed, self.cage_angle, self.previous)
+
+    def would_solve(self, now_ns):
+        """Whether a cycle begun at ``now_ns`` would be solvable (a :class:`PendingCycle`).
+
+        An unsolvable cycle's :meth:`begin_cycle` clears the last solution, so
+        a caller holding unfinished cycles finishes them first.
+        """
+        return self.input_state(now_ns)[0] == 'ok'
+
+    def finish_cycle(self, pending, solution):
+        """Second half of :meth:`cycle`: judge ``solution`` of ``pending`` and turn it into records.
+
+        A solution that did not converge, or is outside the model, is a
+        failure (counted; the next cycle starts cold); a good one becomes the
+        warm start and the cycle's records.
+        """
         self.last_solution = solution
         self.solution_problem = ('did not converge' if not solution.converged else solution_problem(solution))
         if self.solution_problem:
             self.counters.failures += 1
             self.previous = None             # the next cycle starts cold
-            return CycleResult(state, solution)
+            return CycleResult(pending.state, solution)
         self.previous = solution
         self.counters.predictions += 1
-        return CycleResult(state, solution, {'ball_states': ball_record(solution),
-                                             'stiffness': stiffness_record(solution),
-                                             'displacement': displacement_record(solution)})
+        return CycleResult(pending.state, solution, {'ball_states': ball_record(solution),
+                                                     'stiffness': stiffness_record(solution),
+                                                     'displacement': displacement_record(solution)})
 
     # --- signature ------------------------------------------------------------------
     def signature_job(self):
@@ -339,17 +421,30 @@ class MonitorCore:
         The node runs it in a worker thread, the replay inline; either hands the
         result to :meth:`accept_signature`.
         """
-        if self.model.defect is None or self.load is None or self.speed is None:
+        if not self.signature_due():
             return None
         load, speed, model = self.load[0], self.speed[0], self.model
-        s = self.signature
-        if s is not None:
-            speed_ok = abs(speed - s.speed) <= self.values['signature.speed_tolerance'] * max(abs(s.speed), 1.0)
-            scale = max(np.linalg.norm(s.load.vector[:3]), 1.0)
-            load_ok = np.linalg.norm(load.vector - s.load.vector) <= self.values['signature.load_tolerance'] * scale
-            if speed_ok and load_ok:
-                return None
         return lambda: (model, defect_signature(model, load, speed, initial=self.previous))
+
+    def signature_due(self):
+        """Whether :meth:`signature_job` would give a job: a defect, inputs, and none cached for them.
+
+        Depends on the inputs and the cached signature only, never on a solution.
+        """
+        if self.model.defect is None or self.load is None or self.speed is None:
+            return False
+        load, speed = self.load[0], self.speed[0]
+        s = self.signature
+        if s is None:
+            return True
+        if abs(speed - s.speed) > self.values['signature.speed_tolerance'] * max(abs(s.speed), 1.0):
+            return True
+        # Plain floats, not Load.vector and np.linalg.norm: this runs every cycle.
+        reference = s.load
+        scale = max(math.hypot(reference.fx, reference.fy, reference.fz), 1.0)
+        change = math.hypot(load.fx - reference.fx, load.fy - reference.fy, load.fz - reference.fz,
+                            load.mx - reference.mx, load.my - reference.my)
+        return change > self.values['signature.load_tolerance'] * scale
 
     def accept_signature(self, model, signature):
         """Keep a finished signature if it is for the current model; returns its record or None."""
@@ -363,16 +458,11 @@ class MonitorCore:
         """A callable diagnosing the current vibration window, or None if it is not due.
 
         Due every ``diagnosis.period_s`` once a full window of vibration with a
-        known speed and a converged prediction are at hand.
+        known speed (:meth:`diagnosis_due`) and a converged prediction are at hand.
         """
-        if not self.values['diagnosis.enabled'] or self.previous is None or not self.vibration.full:
-            return None
-        if self.last_diagnosis_ns is not None and \
-                (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']:
+        if self.previous is None or not self.diagnosis_due(now_ns):
             return None
         samples, speeds = self.vibration.contents()
-        if not np.isfinite(speeds).all() or np.abs(speeds).min() <= 0:
-            return None
         self.last_diagnosis_ns = now_ns
         from .diagnosis import PassageTimeModel, diagnose      # scipy.signal: only when used
         shaft_hz = abs(self.previous.speed) / (2 * math.pi)
@@ -383,6 +473,22 @@ class MonitorCore:
         return lambda: (model, diagnose(samples, rate, speeds, order, signature=signature,
                                         defect_passage_time=passage))
 
+    def diagnosis_due(self, now_ns):
+        """Whether a diagnosis is due at ``now_ns`` given a converged prediction.
+
+        :meth:`diagnosis_job` gives a job exactly when this holds and a
+        converged prediction is at hand; this part depends on the settings,
+        the vibration window and the last diagnosis only, never on a
+        solution, so a caller holding unsolved cycles can tell when it must
+        finish them first.
+        """
+        if not self.values['diagnosis.enabled'] or not self.vibration.full:
+            return False
+        if self.last_diagnosis_ns is not None and \
+                (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']:
+            return False
+        return self.vibration.speeds_usable
+
     def accept_diagnosis(self, model, diagnosis):
         if model is not self.model:
             return None
@@ -390,9 +496,23 @@ class MonitorCore:
         return fault_record(diagnosis)
 
     # --- diagnostics --------------------------------------------------------------
-    def statuses(self, now_ns, cycle_time_s=float('nan')):
+    def status_inputs(self, now_ns):
+        """The part of :meth:`statuses` at ``now_ns`` that does not depend on solutions.
+
+        Taken when statuses are due and handed to :meth:`statuses` later, once
+        the cycles begun before ``now_ns`` are finished, it gives the
+        statuses as they would have been at ``now_ns`` with every cycle
+        finished at once.
+        """
         state, ages = self.input_state(now_ns)
         c = self.counters
+        return StatusInputs(state, ages, c.cycles, dict(c.rejected), c.vibration_blocks, c.vibration_samples,
+                            c.last_rejection, self.cage_angle)
+
+    def statuses(self, now_ns, cycle_time_s=float('nan'), inputs=None):
+        """The diagnostic statuses at ``now_ns``; ``inputs`` from :meth:`status_inputs` if taken earlier."""
+        c = self.status_inputs(now_ns) if inputs is None else inputs
+        state, ages = c.state, c.ages
         level, message = {
             'ok': (OK, 'inputs fresh'),
             'missing': (STALE, 'waiting for speed and load'),
@@ -417,8 +537,8 @@ class MonitorCore:
             'converged': None if s is None else bool(s.converged),
             'iterations': None if s is None else s.iterations,
             'residual_norm': None if s is None else s.residual_norm,
-            'cycle_time_ms': cycle_time_s * 1e3, 'cycles': c.cycles, 'predictions': c.predictions,
-            'failures': c.failures, 'cage_angle_deg': math.degrees(self.cage_angle)}))
+            'cycle_time_ms': cycle_time_s * 1e3, 'cycles': c.cycles, 'predictions': self.counters.predictions,
+            'failures': self.counters.failures, 'cage_angle_deg': math.degrees(c.cage_angle)}))
         if self.model.defect is not None:
             if self.signature is None:
                 out.append(Status('signature', STALE if state != 'ok' else OK, 'not computed yet', {}))

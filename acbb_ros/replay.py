@@ -23,6 +23,17 @@ a rosbag2 bag instead of DDS:
   ``timer`` mode a cycle runs every ``1 / rate_hz`` of bag time. The
   signature and diagnosis jobs, which the node runs in a worker thread, run
   inline right after the cycle that makes them due.
+* **Batches.** A cycle's inputs (load, speed, cage angle) do not depend on
+  earlier solutions, so the replay begins cycles as their messages come
+  (:meth:`~acbb_ros.monitor.MonitorCore.begin_cycle`), solves up to
+  :data:`BATCH_STEPS` of them in one ``model.solve_batch`` and finishes them
+  in order. A batch ends early wherever something depends on the solutions:
+  before a signature or diagnosis job would run, before diagnostics are
+  written, before a cycle that cannot be solved, and at the end. Output
+  messages are buffered so that the output bag holds everything in the
+  order an unbatched replay writes it; ``--no-batch`` solves each cycle on
+  its own (``MonitorCore.cycle``, as live). The two agree to solver
+  tolerance (each batch warm-starts from the solution before it).
 * **Output** (one folder per bag): ``bag/``, a rosbag2 MCAP bag with the
   inputs and every prediction, signature, fault and diagnostics message on
   the topics and types the live node uses, in the inputs' namespace
@@ -59,7 +70,8 @@ from typing import Callable, Mapping, Optional
 import numpy as np
 
 from .errors import AcbbError, ConfigError
-from .monitor import DEFAULTS, DEFECT_KEYS, FAULT_LEVELS, SETTINGS, MonitorCore, defect_settings, status_texts
+from .monitor import (DEFAULTS, DEFECT_KEYS, FAULT_LEVELS, SETTINGS, CycleResult, MonitorCore, defect_settings,
+                      status_texts)
 
 EXIT_OK, EXIT_FAILED = 0, 1
 RPM = 2 * math.pi / 60
@@ -93,6 +105,13 @@ INPUT_TYPES = {
 }
 #: The replay's default trigger: 'load' reproduces a live node run in load mode.
 DEFAULT_TRIGGER = 'load'
+#: Most cycles solved in one batch (model.solve_batch). A single warm solve
+#: costs ~0.5-1 ms, nearly all of it Python overhead of the ~100 numpy calls
+#: per Newton iteration; batched, that overhead is shared, and past ~100
+#: steps a step costs ~0.05 ms. In practice batches end earlier, before the
+#: next diagnosis (once per diagnosis.period_s, 1 s) or signature; the cap
+#: only bounds the memory of long stretches without either (~20 kB a step).
+BATCH_STEPS = 256
 #: Chunk size of the output bag [bytes]: written offline, so no crash safety
 #: is needed; 1 MiB chunks compress well and keep the index small.
 OUTPUT_CHUNK_SIZE = 1 << 20
@@ -673,6 +692,7 @@ class ReplayResult:
     job_failures: dict = dataclasses.field(default_factory=dict)  #: kind -> [count, first message]
     verdict: dict = None
     timing: dict = dataclasses.field(default_factory=dict)        #: part -> seconds
+    batches: int = 0                #: batched solves of the solvable cycles (0: each solved on its own)
     settings: dict = dataclasses.field(default_factory=dict)
     files: tuple = ()
 
@@ -713,10 +733,19 @@ def verdict_of(rows):
     return dict(latest, counts=counts, windows=len(assessed), max_indicator=max(r['indicator'] for r in assessed))
 
 
+@dataclasses.dataclass(frozen=True)
+class _DeferredDiagnostics:
+    """A diagnostics message due while cycles were pending: what it reports that they cannot change."""
+
+    time_ns: int
+    inputs: object          #: MonitorCore.status_inputs at time_ns
+    messages: int           #: input messages replayed by then
+
+
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
-    def __init__(self, source, inputs, settings, out_dir):
+    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS):
         from .recording import BagRecorder, TopicSpec
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time
@@ -746,8 +775,22 @@ class _Replayer:
         self.last_log_ns = None
         self.next_cycle_ns = None
         self.period_ns = int(round(1e9 / settings['rate_hz']))
+        self.batch_steps = int(batch_steps)        # 0: every cycle solved on its own
+        # Cycles begun and not yet solved: (PendingCycle, log time [ns], jobs due after it).
+        self._pending = []
+        # What is to be written once they are, in order: (topic, data, log_ns) of an input, None
+        # for the next pending cycle's records, or a _DeferredDiagnostics.
+        self._writes = []
+        self.batches = 0
 
     # --- output ---------------------------------------------------------------
+    def write_input(self, topic, data, log_ns):
+        """Copy an input message to the output bag (after the records of any cycle still pending)."""
+        if self._pending:
+            self._writes.append((topic, data, log_ns))
+        else:
+            self.recorder.write(topic, data, log_ns)
+
     def _write_named(self, topic, stamp_ns, log_ns, names, values):
         key = (topic, tuple(names))
         encoder = self._encoders.get(key)
@@ -755,12 +798,21 @@ class _Replayer:
             encoder = self._encoders[key] = JointStateEncoder(self.frame, names)
         self.recorder.write(self.out_topics[topic], encoder.encode(stamp_ns, values), log_ns)
 
-    def _write_diagnostics(self, now_ns):
+    def _diagnostics(self, now_ns):
+        """The diagnostics message at ``now_ns``: written now, or after the pending cycles are finished."""
+        if self._pending:
+            self._writes.append(_DeferredDiagnostics(now_ns, self.core.status_inputs(now_ns),
+                                                     sum(self.messages.values())))
+        else:
+            self._write_diagnostics(now_ns)
+
+    def _write_diagnostics(self, now_ns, inputs=None, messages=None):
         hardware = self.core.model.bearing.name
         rows = [(st.level, f'{self.fqn}: {st.suffix}', st.message, hardware, status_texts(st.values))
-                for st in self.core.statuses(now_ns, self.cycle_time_s)]
+                for st in self.core.statuses(now_ns, self.cycle_time_s, inputs)]
         rows.append((0, f'{self.fqn}: replay', f'replaying {self.source.path.name}', hardware,
-                     status_texts({'messages': sum(self.messages.values()), 'source': str(self.source.path)})))
+                     status_texts({'messages': sum(self.messages.values()) if messages is None else messages,
+                                   'source': str(self.source.path)})))
         self.recorder.write(self.out_topics['/diagnostics'], serialize_diagnostics(now_ns, rows), now_ns)
 
     # --- the loop --------------------------------------------------------------
@@ -776,7 +828,7 @@ class _Replayer:
         if self.next_diagnostics_ns is None:
             self.next_diagnostics_ns = log_ns + DIAGNOSTICS_PERIOD_NS
         elif log_ns >= self.next_diagnostics_ns:
-            self._write_diagnostics(log_ns)
+            self._diagnostics(log_ns)
             while self.next_diagnostics_ns <= log_ns:
                 self.next_diagnostics_ns += DIAGNOSTICS_PERIOD_NS
         self.last_log_ns = log_ns
@@ -806,9 +858,76 @@ class _Replayer:
             while self.next_cycle_ns <= self.last_log_ns:
                 self._cycle(self.next_cycle_ns, self.next_cycle_ns)
                 self.next_cycle_ns += self.period_ns
-        self._write_diagnostics(self.last_log_ns)
+        self._diagnostics(self.last_log_ns)
+        self.flush()
 
     def _cycle(self, now_ns, log_ns):
+        """A cycle at ``now_ns``: begun now, solved now or with the next batch."""
+        if not self.batch_steps:
+            self._single_cycle(now_ns, log_ns)
+            return
+        core = self.core
+        if self._pending and not core.would_solve(now_ns):
+            self.flush()                    # an unsolvable cycle clears the latest solution: keep the order
+        started = time.perf_counter()
+        pending = core.begin_cycle(now_ns)
+        if isinstance(pending, CycleResult):
+            self.timing['cycle'] += time.perf_counter() - started
+            return                          # nothing to solve, publish or start
+        # A job would start after this cycle if it gives records: solve up to here first,
+        # so that the job sees the inputs and solutions of this very cycle.
+        due = core.signature_due() or core.diagnosis_due(now_ns)
+        self._pending.append((pending, log_ns, due))
+        self._writes.append(None)
+        self.timing['cycle'] += time.perf_counter() - started
+        if due or len(self._pending) >= self.batch_steps:
+            self.flush()
+
+    def flush(self):
+        """Solve the pending cycles in one batch; finish them and write what waited for them, in order.
+
+        A deferred diagnostics message comes after the cycles begun before it
+        are finished and before the later ones are: it reports what an
+        unbatched replay would have reported at its time.
+        """
+        if not self._pending:
+            return
+        pending, writes = self._pending, self._writes
+        self._pending, self._writes = [], []
+        core = self.core
+        clock = time.perf_counter
+        started = clock()
+        cycles = [p for p, _, _ in pending]
+        self.batches += 1
+        batch = core.model.solve_batch([p.load for p in cycles], [p.speed for p in cycles],
+                                       [p.cage_angle for p in cycles], initial=cycles[0].initial)
+        solved = clock()
+        self.cycle_time_s = (solved - started) / len(cycles)     # a cycle's share of the batch
+        finishing = other = 0.0         # time finishing cycles, and writing diagnostics (not "write")
+        result = None                   # of the latest cycle finished
+        finished = iter(zip(pending, batch.steps()))
+        for item in writes:
+            if item is None:
+                (p, log_ns, _), solution = next(finished)
+                t0 = clock()
+                result = core.finish_cycle(p, solution)
+                finishing += clock() - t0
+                if result.records is not None:
+                    for topic, (names, values) in result.records.items():
+                        self._write_named(topic, p.time_ns, log_ns, names, values)
+            elif type(item) is tuple:
+                self.recorder.write(*item)
+            else:
+                t0 = clock()
+                self._write_diagnostics(item.time_ns, item.inputs, item.messages)
+                other += clock() - t0
+        self.timing['cycle'] += solved - started + finishing
+        self.timing['write'] += clock() - solved - finishing - other
+        last, log_ns, due = pending[-1]       # the cycle of `result`: every cycle has one None in writes
+        if due and result.records is not None:
+            self._jobs(last.time_ns, log_ns)
+
+    def _single_cycle(self, now_ns, log_ns):
         started = time.perf_counter()
         result = self.core.cycle(now_ns)
         middle = time.perf_counter()
@@ -881,21 +1000,21 @@ class _Run:
     read_error: str                 #: ' after 1.234 s: ReaderError: ...' when reading failed, else ''
 
 
-def _run(source, inputs, values, out_dir, progress):
+def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     """Feed every input message of ``source`` to a new :class:`_Replayer`; the output bag is closed on return."""
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
     role_of = {c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t}
     topic_of = {c.id: c.topic for c in connections}
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
-    replayer = _Replayer(source, inputs, values, out_dir)
+    replayer = _Replayer(source, inputs, values, out_dir, batch_steps)
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
     first = last = None
     read_error = ''
     count = 0
     try:
         deserialize = reader.deserialize
-        write = replayer.recorder.write
+        write = replayer.write_input
         timing = replayer.timing
         iterator = reader.messages(connections=connections)
         while True:
@@ -924,7 +1043,7 @@ def _run(source, inputs, values, out_dir, progress):
 
 
 def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, report=True,
-               progress: Optional[Callable[[float], None]] = None) -> ReplayResult:
+               progress: Optional[Callable[[float], None]] = None, batch_steps=BATCH_STEPS) -> ReplayResult:
     """
     Replay one bag through the monitor core; write the output bag and the report into ``out_dir``.
 
@@ -944,6 +1063,10 @@ def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, repo
         Also write the report files.
     progress : callable, optional
         Called with the fraction of the bag's time replayed, now and then.
+    batch_steps : int
+        Most cycles solved in one batch (default :data:`BATCH_STEPS`); 0
+        solves every cycle on its own, as the live node does. Both give the
+        same outputs to solver tolerance.
 
     Returns
     -------
@@ -961,11 +1084,13 @@ def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, repo
     """
     values = {**DEFAULTS, 'cycle_trigger': DEFAULT_TRIGGER, **(settings or {})}
     MonitorCore(values)              # settings errors before any output is created
+    if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
+        raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
     started = time.perf_counter()
     with BagSource(bag) as source:
         inputs = find_inputs(source.available(), topics, namespace)
         out_dir = _prepare_out_dir(out_dir)
-        run = _run(source, inputs, values, out_dir, progress)
+        run = _run(source, inputs, values, out_dir, progress, batch_steps)
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
             # rosbags opened the bag but a chunk is bad (it decompresses chunks
             # ahead, so the error can come before any message): start again
@@ -977,7 +1102,7 @@ def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, repo
             else:
                 inputs = find_inputs(source.available(), topics, namespace)
                 out_dir = _prepare_out_dir(out_dir)
-                run = _run(source, inputs, values, out_dir, progress)
+                run = _run(source, inputs, values, out_dir, progress, batch_steps)
         replayer = run.replayer
         damage = '; '.join(filter(None, (source.damage, run.read_error and f'read error{run.read_error}')))
         elapsed = time.perf_counter() - started
@@ -991,7 +1116,8 @@ def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, repo
             predictions=c.predictions, failures=c.failures, rejected=dict(c.rejected),
             rejection_examples=tuple(replayer.rejection_examples), signatures=replayer.signatures,
             diagnoses=tuple(replayer.diagnoses), job_failures={k: list(v) for k, v in replayer.job_failures.items()},
-            verdict=verdict_of(replayer.diagnoses), timing=dict(replayer.timing), settings=dict(values))
+            verdict=verdict_of(replayer.diagnoses), timing=dict(replayer.timing), batches=replayer.batches,
+            settings=dict(values))
         if progress is not None:
             progress(1.0)
         if report:
@@ -1081,7 +1207,9 @@ def summary_markdown(result):
     lines += ['## Timing', '',
               f'{r.elapsed_s:.2f} s for {r.duration_s:.2f} s of bag: {r.speedup:.1f} x real time '
               f'(solve {t.get("cycle", 0):.2f} s, signature {t.get("signature", 0):.2f} s, diagnosis '
-              f'{t.get("diagnosis", 0):.2f} s, read {t.get("read", 0):.2f} s, write {t.get("write", 0):.2f} s)', '']
+              f'{t.get("diagnosis", 0):.2f} s, read {t.get("read", 0):.2f} s, write {t.get("write", 0):.2f} s); '
+              + (f'{r.predictions + r.failures} solved cycles in {r.batches} batched solves' if r.batches
+                 else 'each cycle solved on its own (--no-batch)'), '']
     figures = [('inputs.png', 'speed, load and fault indicator over time'),
                ('sweep.png', 'the model over a defect passage at the median operating point'),
                ('envelope.png', 'envelope spectrum with the predicted BPFO harmonics and the peaks found')]
@@ -1306,7 +1434,7 @@ def _worker_init(queue):
     _PROGRESS_QUEUE = queue
 
 
-def _replay_job(index, bag, out_dir, settings, topics, namespace, report):
+def _replay_job(index, bag, out_dir, settings, topics, namespace, report, batch_steps):
     """One bag in a worker: errors become a result, never an exception across the pool."""
     queue = _PROGRESS_QUEUE
 
@@ -1315,14 +1443,15 @@ def _replay_job(index, bag, out_dir, settings, topics, namespace, report):
             queue.put((index, fraction))
     try:
         return replay_bag(bag, out_dir, settings, topics=topics, namespace=namespace, report=report,
-                          progress=progress)
+                          progress=progress, batch_steps=batch_steps)
     except (AcbbError, OSError) as exc:
         return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
     except Exception as exc:        # noqa: BLE001 - one broken bag must not lose the others' results
         return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=f'{type(exc).__name__}: {exc}')
 
 
-def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, report=True, progress_bar=None):
+def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, report=True, progress_bar=None,
+                batch_steps=BATCH_STEPS):
     """Replay ``bags`` into ``out/<name>`` each, ``jobs`` at a time in processes; results in bag order."""
     names = _unique_names(bags)
     outs = [Path(out) / name for name in names]
@@ -1333,7 +1462,7 @@ def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, rep
             def progress(fraction, index=index):
                 if bar is not None:
                     bar.update((index + fraction) / len(bags), names[index])
-            results.append(_replay_one(bag, out_dir, settings, topics, namespace, report, progress))
+            results.append(_replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps))
         return results
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
@@ -1356,7 +1485,7 @@ def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, rep
     try:
         with ProcessPoolExecutor(max_workers=min(jobs, len(bags)), mp_context=context,
                                  initializer=_worker_init, initargs=(queue,)) as pool:
-            futures = [pool.submit(_replay_job, i, bag, out_dir, settings, topics, namespace, report)
+            futures = [pool.submit(_replay_job, i, bag, out_dir, settings, topics, namespace, report, batch_steps)
                        for i, (bag, out_dir) in enumerate(zip(bags, outs))]
             # Started after the workers are forked (a fork context forks them all at the
             # first submit), so no child inherits a lock this thread holds.
@@ -1369,10 +1498,10 @@ def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, rep
     return results
 
 
-def _replay_one(bag, out_dir, settings, topics, namespace, report, progress):
+def _replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps):
     try:
         return replay_bag(bag, out_dir, settings, topics=topics, namespace=namespace, report=report,
-                          progress=progress)
+                          progress=progress, batch_steps=batch_steps)
     except (AcbbError, OSError) as exc:
         return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
 
@@ -1638,6 +1767,8 @@ def build_parser():
                         'model.hertz=..., or a model option by its short name); repeatable')
     p.add_argument('--jobs', type=int, default=1, metavar='N', help='bags replayed in parallel (processes)')
     p.add_argument('--no-report', action='store_true', help='write only the output bag (no plots, no summary)')
+    p.add_argument('--no-batch', action='store_true', help='solve every cycle on its own, as the live node does '
+                   f'(default: up to {BATCH_STEPS} cycles in one batched solve; same results to solver tolerance)')
     bar = p.add_mutually_exclusive_group()
     bar.add_argument('--progress', action='store_true', default=None, help='always show the progress bar')
     bar.add_argument('--no-progress', action='store_false', dest='progress', help='never show it')
@@ -1676,7 +1807,8 @@ def replay_main(argv=None) -> int:
     bar = ProgressBar('replay', enabled=args.progress)
     try:
         results = replay_many(bags, args.out, settings, topics=topics, namespace=args.namespace, jobs=args.jobs,
-                              report=not args.no_report, progress_bar=bar)
+                              report=not args.no_report, progress_bar=bar,
+                              batch_steps=0 if args.no_batch else BATCH_STEPS)
     except KeyboardInterrupt:
         bar.close()
         print('ERROR: interrupted', file=sys.stderr)

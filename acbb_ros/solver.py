@@ -31,6 +31,7 @@ per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _lapack_solve
@@ -120,7 +121,9 @@ class Sweep:
     """Equilibrium states for a batch of cage angles (leading axis T; N balls).
 
     A single solve is a Sweep of one step; :meth:`step` returns a
-    :class:`Solution` view of one step.
+    :class:`Solution` view of one step. :meth:`BearingModel.sweep` solves one
+    load and speed at many cage angles; :meth:`BearingModel.solve_batch` gives
+    every step its own load and speed (``loads``, ``speeds``).
     """
 
     cage_angle: np.ndarray          #: (T,) [rad]
@@ -138,10 +141,12 @@ class Sweep:
     defect_drop: np.ndarray         #: (T, N) [m]
     ball_state: np.ndarray          #: (T, N, 4) X_r, X_z, delta_i, delta_o [m], for warm starts
     loaded_contact_angle: np.ndarray  #: (T,) load-weighted mean contact angle [rad]
-    load: Load
-    speed: float                    #: inner-ring speed [rad/s]
+    load: Optional[Load]            #: the load of every step; None if the steps' loads differ
+    speed: float                    #: inner-ring speed of every step [rad/s]; NaN if the steps' speeds differ
     options: ModelOptions
     frequencies: np.ndarray         #: (T, 4) FTF, BPFO, BPFI, BSF [Hz] at each step's loaded angle
+    loads: tuple                    #: (T,) the Load of each step
+    speeds: np.ndarray              #: (T,) inner-ring speed of each step [rad/s]
 
     def __len__(self):
         return len(self.cage_angle)
@@ -154,8 +159,29 @@ class Sweep:
         scalars = {name: getattr(self, name)[index].item() for name in _PER_STEP_SCALARS}
         arrays = {name: getattr(self, name)[index] for name in _PER_STEP_ARRAYS}
         ftf, bpfo, bpfi, bsf = self.frequencies[index]
-        return Solution(**scalars, **arrays, load=self.load, speed=self.speed, options=self.options,
+        return Solution(**scalars, **arrays, load=self.loads[index], speed=self.speeds[index].item(),
+                        options=self.options,
                         frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']))
+
+    def steps(self):
+        """Every step as a :class:`Solution`: the values of ``[self.step(i) for i in range(len(self))]``.
+
+        Built column by column, ~4x faster than step by step (a replay
+        turns every step of its batches into a Solution).
+        """
+        scalars = [getattr(self, name).tolist() for name in _PER_STEP_SCALARS]
+        arrays = [getattr(self, name) for name in _PER_STEP_ARRAYS]
+        rows = zip(*scalars, *arrays, self.frequencies.tolist(), self.loads, self.speeds.tolist())
+        names = _PER_STEP_SCALARS + _PER_STEP_ARRAYS
+        width = len(names)
+        options = self.options
+        out = []
+        for row in rows:
+            fields = dict(zip(names, row[:width]))
+            (ftf, bpfo, bpfi, bsf), load, speed = row[width:]
+            out.append(Solution(**fields, load=load, speed=speed, options=options,
+                                frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, fields['loaded_contact_angle'])))
+        return out
 
 
 # The per-step fields of a Sweep: scalars per step (returned as Python numbers) and arrays.
@@ -321,6 +347,10 @@ class BearingModel:
         x_new = state[0][:, pick] + dx[:, pick]
         u_new = state[1][pick] + du[pick]
         maps_new = maps if every else maps[rows]
+        if load_vector.ndim == 2:           # per-step loads (B, 5) and speeds (B, 1)
+            load_vector = load_vector[pick]
+        if not isinstance(omega_sq, float):
+            omega_sq = omega_sq[pick]
         grooves = (offsets if every else offsets[:, rows]) + _to_grooves(maps_new, u_new)
         residual, reactions, deflection_new, load_new, normal_new = self._balls.residual(x_new, grooves,
                                                                                          omega_sq)
@@ -345,7 +375,7 @@ class BearingModel:
         load[:, where], normal[:, :, where] = load_new[:, ok], normal_new[:, :, ok]
         return passed, (x, u, deflection, ring_norm, total, load, normal)
 
-    def _centre_free_balls(self, x, grooves):
+    def _centre_free_balls(self, x, grooves, still=None):
         """At zero speed, put every ball that has room between its grooves midway (in place).
 
         A ball whose groove centres are closer than A0 (|A| < A0) carries no
@@ -356,10 +386,14 @@ class BearingModel:
         of centres with both gaps equal, delta_i = delta_o = (|A| - A0)/2:
         the unique solution of the open-contact equations with both contacts
         open, and the limit of the loaded state as its load goes to zero.
+        ``still`` (B,) bool, if given, limits this to the batch elements at
+        zero speed (the others are left alone).
         """
         distance = np.hypot(grooves[0], grooves[1])
         gap = distance - self.bearing.groove_centre_distance
         free = gap < 0
+        if still is not None:
+            free &= still[:, None]
         if free.any():
             scale = (self._outer_free + gap / 2) / distance
             x[:, free] = (scale * grooves)[:, free]
@@ -369,7 +403,9 @@ class BearingModel:
                 drop_fraction=1.0):
         """Damped Newton on a batch. ring (B, 5) and balls (B, N, 4) are updated in place.
 
-        The start is the guess's deflections placed in the current grooves
+        ``load_vector`` is one load (5,) for the whole batch or one per
+        element (B, 5) [N, N m]; ``omega`` one shaft speed or one per element
+        (B,) [rad/s]. The start is the guess's deflections placed in the current grooves
         (:meth:`BallEquations.place`); the deflections written back follow
         from the geometry. Returns converged (B,), evaluations (B,) (Jacobian
         evaluations plus residual-only checks), stiffness (B, 5, 5), residual
@@ -377,7 +413,19 @@ class BearingModel:
         (inner, outer) of the final state.
         """
         batch = ring.shape[0]
-        omega_sq = float(omega) ** 2
+        load_vector = np.asarray(load_vector, dtype=float)
+        per_step_load = load_vector.ndim == 2
+        if np.ndim(omega) == 0:
+            omega_sq = float(omega) ** 2
+            # The elements at zero speed (see _centre_free_balls): None for none, slice(None) for all,
+            # else a (B,) mask.
+            still = None if omega_sq else slice(None)
+        else:
+            # (B, 1): broadcasts over the balls of each element in the ball terms.
+            omega_sq = np.square(np.asarray(omega, dtype=float)).reshape(batch, 1)
+            still = omega_sq[:, 0] == 0
+            if not np.count_nonzero(still):
+                still = None
         converged = np.zeros(batch, bool)
         evaluations = np.zeros(batch, int)
         stiffness = np.full((batch, 5, 5), np.nan)
@@ -397,8 +445,8 @@ class BearingModel:
         cap_scale = caps.ring_scale
         for iteration in range(1, MAX_ITERATIONS + 1):
             grooves = offsets + _to_grooves(maps, u)
-            if omega_sq == 0:
-                self._centre_free_balls(x, grooves)
+            if still is not None:
+                self._centre_free_balls(x, grooves, None if isinstance(still, slice) else still)
             lin = self._linearise(x, grooves, omega_sq)
             # Condense each ball onto its groove-centre distances:
             # dX = -(w_g + M_a dA), S = dr/dA along the ball's equilibrium.
@@ -480,6 +528,11 @@ class BearingModel:
                     break
                 maps, offsets, x, u = maps[keep], offsets[:, keep], x[:, keep], u[keep]
                 du, dx, ball_step = du[keep], dx[:, keep], ball_step[keep]
+                if per_step_load:
+                    load_vector = load_vector[keep]
+                if not isinstance(omega_sq, float):
+                    omega_sq = omega_sq[keep]
+                    still = still[keep] if isinstance(still, np.ndarray) else None
             # Step factor min(1, cap/|step|) over the ring and ball caps (spec 9.4).
             limit = np.maximum(ball_step * (1 / caps.ball), _largest(du * cap_scale, -1))
             factor = 1 / np.maximum(limit, 1.0)
@@ -527,6 +580,88 @@ class BearingModel:
             angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
             loads[:, index] = retry.force_inner, retry.force_outer
         return self._package(load, speed, cage_angles, geometry, ring, balls, status)
+
+    def solve_batch(self, loads, speeds, cage_angles, initial=None):
+        """Equilibrium of T independent operating states, each with its own load, speed and cage angle.
+
+        All steps are solved as one batch, the way :meth:`sweep` solves its
+        cage angles, and each step equals :meth:`solve` at its inputs to the
+        solver's tolerance.
+
+        Parameters
+        ----------
+        loads : sequence of T Load, or array_like (T, 5)
+            Each step's load (fx, fy, fz [N], mx, my [N m]).
+        speeds : float or array_like (T,)
+            Each step's inner-ring speed [rad/s] (a float: the same for all).
+        cage_angles : array_like (T,)
+            Each step's cage angle [rad].
+        initial : Solution, optional
+            Warm start for every step: its ring displacement and its ball
+            states interpolated to the step's ball azimuths (as
+            :meth:`solve` does). Without one, the steps start from the
+            healthy bearing's state at the steps' median load and speed
+            (as :meth:`sweep` does).
+
+        Returns
+        -------
+        Sweep
+            ``loads`` and ``speeds`` hold each step's; ``load`` and ``speed``
+            are the common ones, None and NaN where the steps differ. A step
+            that fails from the batch's start is retried on its own (by
+            :meth:`solve`, from the nearest converged step, or from
+            ``initial`` and then cold if none converged); one that still
+            fails is reported in ``converged``, not raised.
+
+        Raises
+        ------
+        ValueError
+            The inputs do not have one value per step, or a load is not finite.
+        """
+        cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
+        if cage_angles.ndim != 1 or not len(cage_angles):
+            raise ValueError(f'cage_angles must be a non-empty 1-D array, got shape {cage_angles.shape}')
+        count = len(cage_angles)
+        step_loads, vectors = _step_loads(loads, count)
+        speeds = np.asarray(speeds, dtype=float)
+        if speeds.ndim == 0:
+            speeds = np.full(count, float(speeds))
+        if speeds.shape != (count,):
+            raise ValueError(f'speeds must have one value per cage angle ({count}), got shape {speeds.shape}')
+        if not np.isfinite(speeds).all():
+            raise ValueError('speeds must be finite')
+        same_load = bool((vectors == vectors[0]).all())
+        same_speed = bool((speeds == speeds[0]).all())
+        common = (step_loads[0] if same_load else None, speeds[0].item() if same_speed else math.nan)
+        azimuth = self.ball_azimuths(cage_angles)
+        geometry = self._geometry(azimuth)
+        if initial is not None:
+            ring = np.tile(np.asarray(initial.displacement, dtype=float), (count, 1))
+            balls = self._warm_balls(initial, azimuth)
+        else:
+            reference_load = common[0] if same_load else Load(*np.median(vectors, axis=0).tolist())
+            reference_speed = common[1] if same_speed else float(np.median(speeds))
+            ring, balls = self._healthy_guess(reference_load, reference_speed, cage_angles, None)
+        status = self._newton(vectors, speeds, geometry, ring, balls, caps=WARM_CAPS)
+        converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads) = status
+        failed = np.flatnonzero(~converged)
+        if failed.size:
+            result = self._package(*common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds))
+            for index in failed:
+                good = np.flatnonzero(converged)     # including the steps retried with success so far
+                if good.size:
+                    start = result.step(good[np.argmin(np.abs(good - index))])
+                else:
+                    start = initial
+                retry = self.solve(step_loads[index], speeds[index].item(), cage_angles[index].item(),
+                                   initial=start)
+                ring[index], balls[index] = retry.displacement, retry.ball_state
+                converged[index] = retry.converged
+                evaluations[index] += retry.iterations
+                stiffness[index], residual_norm[index] = retry.stiffness, retry.residual_norm
+                angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
+                contact_loads[:, index] = retry.force_inner, retry.force_outer
+        return self._package(*common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds))
 
     def _healthy_guess(self, load, speed, cage_angles, initial):
         """Ring and ball states of the healthy bearing interpolated to ``cage_angles``.
@@ -669,18 +804,33 @@ class BearingModel:
                                                                                       total_weight, 1))
         return np.where(total_weight > 0, loaded, self.bearing.free_contact_angle)
 
-    def _package(self, load, speed, cage_angles, geometry, ring, balls, status):
+    def _package(self, load, speed, cage_angles, geometry, ring, balls, status, steps=None):
+        """The :class:`Sweep` of a solved batch.
+
+        ``load`` and ``speed`` are those of every step (a sweep), or, with
+        ``steps`` = (loads (T,) of Load, speeds (T,) [rad/s]) given, what the
+        steps have in common (None and NaN where they differ).
+        """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces) = status
         loaded = self._loaded_angle(angles, forces)
-        cage_speed = nominal_cage_speed(self.bearing, speed)
-        time = cage_angles / cage_speed if cage_speed != 0 else np.full(len(cage_angles), np.nan)
+        if steps is None:
+            cage_speed = nominal_cage_speed(self.bearing, speed)
+            time = cage_angles / cage_speed if cage_speed != 0 else np.full(len(cage_angles), np.nan)
+            loads, speeds = (load,) * len(cage_angles), np.full(len(cage_angles), float(speed))
+        else:
+            loads, speeds = steps
+            cage_speed = nominal_cage_speed(self.bearing, speeds)
+            moving = cage_speed != 0
+            time = np.full(len(cage_angles), np.nan)
+            np.divide(cage_angles, cage_speed, out=time, where=moving)
         return Sweep(
             cage_angle=cage_angles, time=time, converged=converged, iterations=evaluations,
             residual_norm=residual_norm, displacement=ring, stiffness=stiffness, azimuth=geometry.azimuth,
             contact_angle_inner=angles[0], contact_angle_outer=angles[1],
             force_inner=forces[0], force_outer=forces[1], defect_drop=geometry.drop, ball_state=balls,
             loaded_contact_angle=loaded, load=load, speed=float(speed), options=self.options,
-            frequencies=defect_frequency_table(self.bearing, speed, loaded),
+            frequencies=defect_frequency_table(self.bearing, speeds if steps is not None else speed, loaded),
+            loads=loads, speeds=speeds,
         )
 
     def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
@@ -728,6 +878,26 @@ _CUBIC_POWERS = np.arange(4)
 _CUBIC_NODES = np.arange(-1, 3)
 # Convergence tolerances and their reciprocals per ring DOF (translations, tilts).
 _RING_TOLERANCE_SCALE = 1 / np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] * 2)
+
+
+def _step_loads(loads, count):
+    """The loads of solve_batch, T Load objects or (T, 5) [N, N m], as (tuple of T Load, (T, 5) array)."""
+    if isinstance(loads, Load):
+        raise ValueError('loads must have one Load per step (a sequence or a (T, 5) array), got a single Load')
+    if not isinstance(loads, np.ndarray):
+        loads = list(loads)
+    if isinstance(loads, list) and all(isinstance(load, Load) for load in loads):
+        step_loads = tuple(loads)
+        vectors = np.array([(load.fx, load.fy, load.fz, load.mx, load.my) for load in step_loads],
+                           dtype=float).reshape(-1, 5)
+    else:
+        vectors = np.array(loads, dtype=float)
+        if vectors.ndim != 2 or vectors.shape[1] != 5:
+            raise ValueError(f'loads must be Load objects or an array of shape (T, 5), got shape {vectors.shape}')
+        step_loads = tuple(Load(*row) for row in vectors.tolist())     # validates: finite numbers
+    if len(step_loads) != count:
+        raise ValueError(f'loads must have one value per cage angle ({count}), got {len(step_loads)}')
+    return step_loads, vectors
 
 
 def _to_grooves(maps, ring):

@@ -5,13 +5,23 @@ signal code: speed and load at 100 Hz, vibration at 20 kHz in blocks of
 1000, the fig14 defect at 2000 rpm, load varying +-5 %) into a temporary
 folder, then replays it with :func:`acbb_ros.replay.replay_bag` in the
 default ``cycle_trigger: load`` mode (one solve per load message, i.e. 100
-solves per second of bag, signature and diagnosis inline) and prints:
+solves per second of bag, signature and diagnosis inline), twice: batched
+(the default: cycles solved together by ``BearingModel.solve_batch``) and
+unbatched (``--no-batch``: one ``model.solve`` per cycle, as the live node),
+and prints:
 
 * the bag (size, messages) and how long writing it took;
-* the replay's wall time and bag time per wall second (target >= 20 x);
-* where the time goes: model solves (MonitorCore.cycle), signature sweeps,
-  diagnoses, reading + deserializing, writing outputs, the rest;
-* the report (plots, summary) separately.
+* for each replay, its wall time and bag time per wall second (target >= 20 x
+  for the batched one) and where the time goes: model solves (begin, solve,
+  finish of every cycle), signature sweeps, diagnoses, reading +
+  deserializing, writing outputs, the rest;
+* how far the two replays' predictions are apart (they must agree to solver
+  tolerance);
+* the batched replay with the report (plots, summary) separately.
+
+The batched replay runs first, so it alone pays the first import of
+scipy.signal (in "diagnoses"), as a command-line replay does; the unbatched
+figure is the more flattering for that.
 
 The process is pinned to one CPU (``sched_setaffinity``) and numerical
 libraries to one thread, so the figure is a per-core throughput; ``--jobs``
@@ -34,9 +44,54 @@ for _variable in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from acbb_ros.replay import replay_bag, synthesize_rig_bag  # noqa: E402
+import numpy as np  # noqa: E402
+from rosbags.highlevel import AnyReader  # noqa: E402
+
+from acbb_ros.replay import BATCH_STEPS, replay_bag, synthesize_rig_bag  # noqa: E402
 
 TARGET_SPEEDUP = 20.0
+PREDICTION_TOPICS = ('/ball_states', '/stiffness', '/displacement')
+
+
+def print_replay(label, result):
+    t = result.timing
+    solve = t['cycle']
+    rest = result.elapsed_s - sum(t.values())
+    target = f' (target >= {TARGET_SPEEDUP:g} x: {"met" if result.speedup >= TARGET_SPEEDUP else "NOT met"})' \
+        if result.batches else ''
+    print(f'{label}: {result.predictions} predictions, {result.signatures} signatures, '
+          f'{len(result.diagnoses)} diagnoses; {result.elapsed_s:.2f} s wall for {result.duration_s:.2f} s of bag '
+          f'= {result.speedup:.1f} x real time{target}')
+    for name, seconds in (('model solves (begin + solve + finish of each cycle)', solve),
+                          ('signature sweeps', t['signature']),
+                          ('diagnoses (incl. a first scipy.signal import)', t['diagnosis']),
+                          ('read + deserialize', t['read']), ('write outputs', t['write']),
+                          ('rest (input checks, copies, diagnostics, bag open/close)', rest)):
+        print(f'  {name:58s} {seconds:7.2f} s  {100 * seconds / result.elapsed_s:5.1f} %')
+    batches = (f'in {result.batches} batched solves ({result.cycles / max(result.batches, 1):.0f} cycles each '
+               'on average)' if result.batches else 'one solve each')
+    print(f'  per cycle: {1e3 * solve / max(result.cycles, 1):.3f} ms solving, {batches}; with nothing but the '
+          f'solves the replay would run at {result.duration_s / solve:.0f} x real time')
+
+
+def predictions(bag):
+    """{(topic, stamp [ns]): values} of the prediction topics of an output bag."""
+    out = {}
+    with AnyReader([Path(bag)]) as reader:
+        connections = [c for c in reader.connections if c.topic in PREDICTION_TOPICS]
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            out[connection.topic, stamp] = np.asarray(msg.position, dtype=float)
+    return out
+
+
+def largest_difference(first, second):
+    """Largest |difference| of the two bags' predictions, relative to the largest |value| of that message."""
+    a, b = predictions(first), predictions(second)
+    if a.keys() != b.keys():
+        return None
+    return max(float(np.abs(a[k] - b[k]).max() / max(np.abs(a[k]).max(), 1e-300)) for k in a)
 
 
 def main(argv=None):
@@ -59,26 +114,20 @@ def main(argv=None):
               f'{size / 1e6:.1f} MB MCAP, written in {written:.1f} s')
         print(f'pinned to CPU {cpu} (of {os.cpu_count()}), numerical libraries single-threaded')
 
-        result = replay_bag(bag, work / 'replay' / 'bench', report=False)
-        t = result.timing
-        solve = t['cycle']
-        rest = result.elapsed_s - sum(t.values())
-        print(f'replay: {result.predictions} predictions, {result.signatures} signatures, '
-              f'{len(result.diagnoses)} diagnoses; {result.elapsed_s:.2f} s wall for {result.duration_s:.2f} s of bag '
-              f'= {result.speedup:.1f} x real time (target >= {TARGET_SPEEDUP:g} x: '
-              f'{"met" if result.speedup >= TARGET_SPEEDUP else "NOT met"})')
-        for label, seconds in (('model solves (MonitorCore.cycle)', solve), ('signature sweeps', t['signature']),
-                               ('diagnoses (incl. first scipy.signal import)', t['diagnosis']),
-                               ('read + deserialize', t['read']), ('write outputs', t['write']),
-                               ('rest (input checks, copies, diagnostics, bag open/close)', rest)):
-            print(f'  {label:58s} {seconds:7.2f} s  {100 * seconds / result.elapsed_s:5.1f} %')
-        print(f'  per cycle: {1e3 * solve / max(result.cycles, 1):.3f} ms solving; with nothing but the solves '
-              f'the replay would run at {result.duration_s / solve:.1f} x real time')
+        batched = replay_bag(bag, work / 'replay' / 'batched', report=False)
+        print_replay(f'batched replay (up to {BATCH_STEPS} cycles per solve)', batched)
+        single = replay_bag(bag, work / 'replay' / 'single', report=False, batch_steps=0)
+        print_replay('unbatched replay (--no-batch)', single)
+        difference = largest_difference(single.output_bag, batched.output_bag)
+        print(f'batched / unbatched: {batched.speedup / single.speedup:.2f} x the throughput, '
+              f'{single.timing["cycle"] / batched.timing["cycle"]:.1f} x faster solving; predictions apart by '
+              + ('DIFFERENT STAMPS' if difference is None else f'<= {difference:.1e} of each message\'s largest value'))
 
         started = time.perf_counter()
         replay_bag(bag, work / 'replay' / 'bench_report', report=True)
         with_report = time.perf_counter() - started
-        print(f'with the report (plots, summary): {with_report:.2f} s = {args.seconds / with_report:.1f} x real time')
+        print(f'batched, with the report (plots, summary): {with_report:.2f} s = '
+              f'{args.seconds / with_report:.1f} x real time')
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)

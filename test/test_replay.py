@@ -400,3 +400,127 @@ def test_replay_survives_a_missing_diagnosis_module(short_bag, tmp_path, monkeyp
     count, first = result.job_failures['diagnosis']
     assert count >= 1 and 'acbb_ros.diagnosis' in first
     assert 'diagnosis failed' in (tmp_path / 'out' / 'summary.md').read_text()
+
+
+# --- batched solves ---------------------------------------------------------------------------------
+
+def _edited_inputs(source, target):
+    """``source``'s inputs with trouble added: rejected inputs, unsolvable loads, a gap.
+
+    0.30-0.35 s: loads in the wrong frame (rejected); 0.50 s and 0.90 s: a
+    non-finite speed (the load of the same tick then finds the inputs
+    rejected: an unsolvable cycle between solvable ones); 0.70-0.72 s: a
+    2 kN m moment on 500 N of thrust (balls over the groove shoulder: solver
+    failures); 1.30-1.50 s: no speed or load at all (stale with a 0.1 s
+    timeout, in timer mode).
+    """
+    ts = typestore()
+    with AnyReader([Path(source)]) as reader:
+        start = reader.start_time
+        recorder = BagRecorder(target, {c.topic: c.msgtype for c in reader.connections})
+        try:
+            for connection, log_ns, raw in reader.messages():
+                t = (log_ns - start) * 1e-9
+                if connection.topic != '/vibration' and 1.30 <= t < 1.50:
+                    continue
+                if connection.topic == '/speed' and (abs(t - 0.5) < 1e-6 or abs(t - 0.9) < 1e-6):
+                    raw = ts.serialize_cdr(ts.types['std_msgs/msg/Float64'](data=float('nan')), connection.msgtype)
+                elif connection.topic == '/load' and (0.30 <= t < 0.35 or 0.70 <= t < 0.72):
+                    msg = ts.deserialize_cdr(raw, connection.msgtype)
+                    if t < 0.5:
+                        msg.header.frame_id = 'map'
+                    else:
+                        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = 0.0, 0.0, 500.0
+                        msg.wrench.torque.x, msg.wrench.torque.y = 0.0, 2000.0
+                    raw = ts.serialize_cdr(msg, connection.msgtype)
+                recorder.write(connection.topic, raw, log_ns)
+        finally:
+            recorder.close()
+    return target
+
+
+def _diagnostics(bag):
+    """{stamp: [(name, level, message, {key: text})]} of /diagnostics."""
+    out = {}
+    with AnyReader([Path(bag)]) as reader:
+        connections = [c for c in reader.connections if c.topic == '/diagnostics']
+        for connection, _, raw in reader.messages(connections=connections):
+            msg = reader.deserialize(raw, connection.msgtype)
+            stamp = msg.header.stamp.sec * SECOND + msg.header.stamp.nanosec
+            out[stamp] = [(s.name, s.level, s.message, {v.key: v.value for v in s.values}) for s in msg.status]
+    return out
+
+
+def _file_order(bag):
+    """(topic, log time) of every message in the order the MCAP file holds them."""
+    (path,) = Path(bag).glob('*.mcap')
+    with open(path, 'rb') as stream:
+        return [(channel.topic, message.log_time)
+                for _, channel, message in make_reader(stream).iter_messages(log_time_order=False)]
+
+
+def _same_row(a, b):
+    """Two diagnosis rows: strings and counts equal, numbers to 1e-6 relative."""
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, float) and not isinstance(value, bool):
+            assert b[key] == pytest.approx(value, rel=1e-6, abs=1e-12), key
+        elif isinstance(value, dict):
+            _same_row(value, b[key])
+        else:
+            assert b[key] == value, key
+
+
+# Diagnostics values that differ between runs of the same inputs: the wall time of a cycle, and the
+# iteration count and residual (below the force tolerance) of the last solve, which depend on its warm
+# start (the previous cycle's solution, or the one before the batch).
+START_DEPENDENT = {'cycle_time_ms', 'iterations', 'residual_norm'}
+
+
+@pytest.mark.parametrize('trigger, batch_steps', [('load', 256), ('load', 7), ('timer', 256)])
+def test_batched_replay_equals_unbatched(short_bag, tmp_path, trigger, batch_steps):
+    """Batched solves change nothing but the warm starts: every output agrees with --no-batch to 1e-6.
+
+    The bag has rejected inputs, unsolvable cycles, solver failures and a gap,
+    so batches end at each kind of boundary (a job, diagnostics, an
+    unsolvable cycle, a full batch with batch_steps 7, the end).
+    """
+    bag = _edited_inputs(short_bag, tmp_path / 'troubled')
+    settings = {'cycle_trigger': trigger, 'input_timeout_s': 0.1, 'diagnosis.window_s': 0.5,
+                'diagnosis.period_s': 0.25}
+    single = replay_bag(bag, tmp_path / 'single', settings, report=False, batch_steps=0)
+    batched = replay_bag(bag, tmp_path / 'batched', settings, report=False, batch_steps=batch_steps)
+    assert single.batches == 0 and batched.batches > 1
+    assert 0 < single.failures and 0 < single.predictions and sum(single.rejected.values()) > 0
+    for field in ('messages', 'cycles', 'predictions', 'failures', 'rejected', 'rejection_examples', 'signatures',
+                  'job_failures'):
+        assert getattr(batched, field) == getattr(single, field), field
+    assert len(batched.diagnoses) == len(single.diagnoses) >= 3
+    for a, b in zip(single.diagnoses, batched.diagnoses):
+        _same_row(a, b)
+    if single.verdict is not None:
+        _same_row(single.verdict, batched.verdict)
+    for topic in ('/ball_states', '/stiffness', '/displacement', '/signature', '/fault'):
+        expected, actual = read_named(single.output_bag, topic), read_named(batched.output_bag, topic)
+        assert expected.keys() == actual.keys() and expected, topic
+        assert_same_predictions(expected, actual)
+    expected, actual = _diagnostics(single.output_bag), _diagnostics(batched.output_bag)
+    assert expected.keys() == actual.keys()
+    for stamp, statuses in expected.items():
+        for (name, level, message, values), (other_name, other_level, other_message, other) in zip(statuses,
+                                                                                                  actual[stamp]):
+            assert (other_name, other_level, other_message) == (name, level, message), (stamp, name)
+            assert {k: v for k, v in values.items() if k not in START_DEPENDENT} == \
+                {k: v for k, v in other.items() if k not in START_DEPENDENT}, (stamp, name)
+    # The same messages in the same order in the file, not just the same set.
+    assert _file_order(batched.output_bag) == _file_order(single.output_bag)
+
+
+def test_no_batch_on_the_command_line(short_bag, tmp_path, capsys):
+    assert replay_main([str(short_bag), '--out', str(tmp_path), '--no-batch']) == 0
+    assert '200 predictions' in capsys.readouterr().out
+    text = (tmp_path / 'short' / 'summary.md').read_text()
+    assert 'each cycle solved on its own (--no-batch)' in text
+    assert summary(tmp_path / 'short')['batches'] == 0
+    with pytest.raises(ConfigError, match='batch_steps'):
+        replay_bag(short_bag, tmp_path / 'bad', batch_steps=-1)

@@ -280,3 +280,131 @@ def test_pure_thrust_at_speed_is_balanced(bearing, axial, rpm):
     s = BearingModel(bearing).solve(Load(fz=axial), rpm * RPM)
     assert s.converged
     assert np.sum(s.force_inner * np.sin(s.contact_angle_inner)) == pytest.approx(axial, rel=1e-8)
+
+
+# --- solve_batch: many operating states in one batched Newton ----------------------
+def _fig14_model():
+    from acbb_ros.defect import Defect
+    fig14 = Defect(center_azimuth=math.radians(270.0), axial_width=3e-3, angular_length=math.radians(4.0),
+                   depth=0.05e-3, offset=0.0, deflection=0.0)
+    return BearingModel(load_bearing('b218'), fig14)
+
+
+def _monitor_like_steps(count, seed):
+    """Loads +-10 % about the paper's, 1500-2500 rpm and one step at rest, cage angles that put a ball on the defect."""
+    rng = np.random.default_rng(seed)
+    scale = 1 + 0.1 * rng.uniform(-1, 1, size=(count, 3))
+    loads = [Load(fx=200.0 * a, fy=200.0 * b, fz=1000.0 * c, mx=float(m), my=-float(m))
+             for (a, b, c), m in zip(scale, rng.uniform(-2, 2, count))]
+    speeds = rng.uniform(1500, 2500, count) * RPM
+    speeds[3] = 0.0
+    # Ball 3 sits at 45 deg at cage angle 0: 225 deg puts it on the defect centre, 223.3 on its entry ramp.
+    cages = np.concatenate([np.radians([225.0, 223.3, 250.0]), rng.uniform(0, 2 * math.pi, count - 3)])
+    return loads, speeds, cages
+
+
+def _assert_same_state(batch_step, single, tolerance, context):
+    assert batch_step.converged and single.converged, context
+    for name in ('displacement', 'stiffness', 'force_inner', 'force_outer', 'contact_angle_inner',
+                 'contact_angle_outer'):
+        a, b = getattr(batch_step, name), getattr(single, name)
+        assert np.abs(a - b).max() <= tolerance * np.abs(b).max(), (context, name)
+    np.testing.assert_array_equal(batch_step.defect_drop, single.defect_drop)     # pure geometry
+    np.testing.assert_array_equal(batch_step.azimuth, single.azimuth)
+    assert batch_step.load == single.load and batch_step.speed == single.speed
+    assert batch_step.cage_angle == single.cage_angle
+    assert batch_step.time == single.time or (math.isnan(batch_step.time) and math.isnan(single.time))
+
+
+def test_solve_batch_equals_warm_solves_at_each_steps_inputs():
+    """Per-step loads and speeds (one at rest, balls on the defect) from one warm start = solve() from it."""
+    model = _fig14_model()
+    loads, speeds, cages = _monitor_like_steps(12, seed=3)
+    initial = model.solve(PAPER_LOAD, 2000 * RPM, 0.4)
+    batch = model.solve_batch(loads, speeds, cages, initial=initial)
+    assert batch.all_converged and batch.load is None and math.isnan(batch.speed)
+    assert batch.loads == tuple(loads) and np.array_equal(batch.speeds, speeds)
+    # The same start and the same Newton iterates: the batch differs only by the rounding of its
+    # batched products and solves (1e-9 relative leaves room for that, far below the tolerances).
+    for index, step in enumerate(batch.steps()):
+        single = model.solve(loads[index], speeds[index], cages[index], initial=initial)
+        _assert_same_state(step, single, 1e-9, index)
+        assert step.iterations == single.iterations, index
+        frequencies = single.frequencies
+        assert step.frequencies.bpfo == pytest.approx(frequencies.bpfo, rel=1e-12)
+        assert step.frequencies.contact_angle == pytest.approx(frequencies.contact_angle, rel=1e-12)
+
+
+def test_solve_batch_without_initial_equals_cold_solves():
+    """From the healthy guess (no initial) against cold solves: two starts, one solution to solver tolerance.
+
+    The solver stops within 1e-11 m (a step) of the root, on deflections of
+    ~1e-5 m; the stiffness, taken at the last evaluation, moves with
+    delta^0.5, so two converged states can differ by ~1e-11/1e-5/2 = 5e-7 of
+    it (1e-6 allows for that), their displacements and forces by far less.
+    """
+    model = _fig14_model()
+    loads, speeds, cages = _monitor_like_steps(8, seed=5)
+    batch = model.solve_batch(np.array([load.vector for load in loads]), speeds, cages)    # loads as (T, 5)
+    assert batch.all_converged and batch.loads == tuple(loads)
+    for index, step in enumerate(batch.steps()):
+        cold = model.solve(loads[index], speeds[index], cages[index])
+        _assert_same_state(step, cold, 1e-6, index)
+        assert np.abs(step.displacement - cold.displacement).max() < 1e-8 * np.abs(cold.displacement).max()
+
+
+def test_solve_batch_reports_a_step_that_does_not_converge():
+    """A load without thrust in the middle of a batch: that step is retried, reported, not raised; the rest solve."""
+    model = _fig14_model()
+    loads, speeds, cages = _monitor_like_steps(6, seed=8)
+    # A radial load without thrust at rest: no equilibrium (it needs Fz >= Fr tan(alpha0)). (At speed
+    # Newton may find one with balls over the groove shoulder, which the monitor rejects.)
+    loads[4], speeds[4] = Load(fx=100.0), 0.0
+    initial = model.solve(PAPER_LOAD, 2000 * RPM, 0.0)
+    batch = model.solve_batch(loads, speeds, cages, initial=initial)
+    assert list(batch.converged) == [True, True, True, True, False, True]
+    assert batch.iterations[4] > 0
+    for index, step in enumerate(batch.steps()):
+        single = model.solve(loads[index], speeds[index], cages[index], initial=initial)
+        assert step.converged == single.converged
+        if index != 4:
+            _assert_same_state(step, single, 1e-9, index)
+
+
+def test_solve_batch_of_one_load_and_speed_is_the_sweep():
+    """Every step with the sweep's load and speed, no initial: the sweep's start and iterates, bit for bit."""
+    model = _fig14_model()
+    cages = np.radians(np.linspace(220.0, 252.0, 17))
+    sweep = model.sweep(PAPER_LOAD, 2000 * RPM, cages)
+    batch = model.solve_batch([PAPER_LOAD] * len(cages), np.full(len(cages), 2000 * RPM), cages)
+    assert batch.load == sweep.load and batch.speed == sweep.speed
+    for name in ('displacement', 'stiffness', 'ball_state', 'force_inner', 'contact_angle_outer', 'iterations',
+                 'time', 'frequencies', 'loaded_contact_angle'):
+        np.testing.assert_array_equal(getattr(batch, name), getattr(sweep, name), err_msg=name)
+
+
+def test_sweep_steps_are_its_step_views():
+    sweep = _fig14_model().sweep(PAPER_LOAD, 2000 * RPM, np.radians([224.0, 225.0, 300.0]))
+    for index, solution in enumerate(sweep.steps()):
+        view = sweep.step(index)
+        for name in ('displacement', 'stiffness', 'ball_state', 'force_inner', 'defect_drop'):
+            np.testing.assert_array_equal(getattr(solution, name), getattr(view, name))
+        for name in ('converged', 'iterations', 'residual_norm', 'cage_angle', 'time', 'load', 'speed',
+                     'frequencies', 'loaded_contact_angle', 'options'):
+            assert getattr(solution, name) == getattr(view, name), name
+
+
+def test_solve_batch_rejects_inputs_without_one_value_per_step():
+    model = BearingModel(load_bearing('b218'))
+    with pytest.raises(ValueError, match='one value per cage angle'):
+        model.solve_batch([PAPER_LOAD] * 2, [0.0, 0.0, 0.0], [0.0, 0.1, 0.2])
+    with pytest.raises(ValueError, match='loads must have one value per cage angle'):
+        model.solve_batch([PAPER_LOAD] * 2, 0.0, [0.0, 0.1, 0.2])
+    with pytest.raises(ValueError, match=r'shape \(T, 5\)'):
+        model.solve_batch(np.zeros((3, 4)), 0.0, [0.0, 0.1, 0.2])
+    with pytest.raises(ValueError, match='single Load'):
+        model.solve_batch(PAPER_LOAD, 0.0, [0.0])
+    with pytest.raises(ValueError, match='load fz must be a finite number'):
+        model.solve_batch(np.array([[0.0, 0.0, np.nan, 0.0, 0.0]]), 0.0, [0.0])
+    with pytest.raises(ValueError, match='non-empty'):
+        model.solve_batch([], 0.0, [])
