@@ -69,6 +69,9 @@ SETTINGS = [
     ('diagnosis.period_s', 1.0, 'how often the window is diagnosed [s]', (0.05, 600.0)),
 ]
 DEFAULTS = {name: default for name, default, *_ in SETTINGS}
+# Fewest vibration samples per diagnosis window: what diagnosis.diagnose needs
+# to assess a window at all (it also wants 10 ball passages, checked there).
+MIN_WINDOW_SAMPLES = 64
 
 
 def build_model(values):
@@ -91,15 +94,36 @@ def build_model(values):
 
 
 def check_settings(values):
-    """Validate what declared ranges cannot: choices and non-empty strings."""
+    """Validate every setting: its type (that of its default), range, choices and relations.
+
+    The node's parameters arrive typed by rclpy, but the replay's come from YAML
+    and the command line, so types are checked here, once, for both.
+    """
+    for name, default, _, value_range in SETTINGS:
+        value = values[name]
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, (int, float)):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                (isinstance(default, float) or float(value).is_integer())
+            ok = ok and math.isfinite(value)
+        elif isinstance(default, list):
+            ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
+        else:
+            ok = isinstance(value, str)
+        if not ok:
+            raise ConfigError(name, f'must be a {type(default).__name__} like {default!r}, got {value!r}')
+        if value_range and not value_range[0] <= value <= value_range[1]:
+            raise ConfigError(name, f'must lie in [{value_range[0]}, {value_range[1]}], got {value}')
     if values['cycle_trigger'] not in ('timer', 'load'):
         raise ConfigError('cycle_trigger', f"must be 'timer' or 'load', got {values['cycle_trigger']!r}")
     if not values['frame_id']:
         raise ConfigError('frame_id', 'must not be empty')
-    for name, default, _, value_range in SETTINGS:
-        value = values[name]
-        if value_range and not value_range[0] <= value <= value_range[1]:
-            raise ConfigError(name, f'must lie in [{value_range[0]}, {value_range[1]}], got {value}')
+    window = values['diagnosis.window_s'] * values['vibration_sample_rate_hz']
+    if values['diagnosis.enabled'] and window < MIN_WINDOW_SAMPLES:
+        raise ConfigError('diagnosis.window_s', f'{values["diagnosis.window_s"]} s at '
+                          f'{values["vibration_sample_rate_hz"]} Hz is {window:.0f} samples; the envelope '
+                          f'analysis needs at least {MIN_WINDOW_SAMPLES}')
 
 
 def defect_settings(defect_mapping):
@@ -280,6 +304,9 @@ class MonitorCore:
         self.last_solution = None
         self.signature = None
         self.solution_problem = None   # why the last solve is not a result, or None
+        self.signature_attempt = None  # (Load, speed) of the last signature job started
+        self.load_stamp = None         # (stamp, stamp - receipt) [ns] of the last accepted stamped load
+        self.signature_failed = False  # that job's sweep did not converge
         self.vibration = VibrationWindow(values['vibration_sample_rate_hz'], values['diagnosis.window_s'])
         self.diagnosis = None          # the newest Diagnosis
         self.last_diagnosis_ns = None
@@ -300,7 +327,7 @@ class MonitorCore:
         self.model, self.values = model, values
         self.limits = self._limits(values)
         self.previous = None
-        self.signature = None
+        self.signature, self.signature_attempt, self.signature_failed = None, None, False
         if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != \
                 (self.vibration.sample_rate, self.vibration.duration):
             self.vibration = VibrationWindow(values['vibration_sample_rate_hz'], values['diagnosis.window_s'])
@@ -321,9 +348,25 @@ class MonitorCore:
         self.rejected_at['speed'] = None
         return None
 
-    def on_load(self, frame_id, force, moment, now_ns):
+    def on_load(self, frame_id, force, moment, now_ns, stamp_ns=None):
+        """A load at receipt time ``now_ns``; ``stamp_ns`` its header stamp when cycles run on stamps."""
         if frame_id != self.values['frame_id']:
             return self._reject('load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns)
+        if stamp_ns is not None:
+            # Cycles run on the stamps, freshness on receipt times. A constant offset
+            # between the two (another machine's clock, a bag played back) is fine; an
+            # unset stamp, one that jumps against its receipt or runs backwards is not.
+            if stamp_ns <= 0:
+                return self._reject('load', 'header.stamp is not set', now_ns)
+            offset = stamp_ns - now_ns
+            if self.load_stamp is not None:
+                jump = (offset - self.load_stamp[1]) * 1e-9
+                if abs(jump) > self.values['input_timeout_s']:
+                    return self._reject('load', f'header.stamp jumped by {jump:+.3f} s against its receipt time',
+                                        now_ns)
+                if stamp_ns < self.load_stamp[0]:
+                    return self._reject('load', 'header.stamp went backwards', now_ns)
+            self.load_stamp = (stamp_ns, offset)
         problem = load_problem(force, moment, self.limits)
         if problem:
             return self._reject('load', problem, now_ns)
@@ -423,34 +466,45 @@ class MonitorCore:
         """
         if not self.signature_due():
             return None
-        load, speed, model = self.load[0], self.speed[0], self.model
-        return lambda: (model, defect_signature(model, load, speed, initial=self.previous))
+        load, speed, model, initial = self.load[0], self.speed[0], self.model, self.previous
+        self.signature_attempt = (load, speed)
+        return lambda: (model, defect_signature(model, load, speed, initial=initial))
 
     def signature_due(self):
         """Whether :meth:`signature_job` would give a job: a defect, inputs, and none cached for them.
 
-        Depends on the inputs and the cached signature only, never on a solution.
+        None is due while the last attempt (succeeded or not) is for the current
+        operating point within the tolerances, so a sweep that does not converge
+        is not retried every cycle. Depends on the inputs only, never on a solution.
         """
         if self.model.defect is None or self.load is None or self.speed is None:
             return False
-        load, speed = self.load[0], self.speed[0]
-        s = self.signature
-        if s is None:
+        if self.signature_attempt is None:
             return True
-        if abs(speed - s.speed) > self.values['signature.speed_tolerance'] * max(abs(s.speed), 1.0):
+        return self._moved(self.signature_attempt, self.load[0], self.speed[0])
+
+    def _moved(self, reference, load, speed):
+        """Whether speed or load left the signature tolerances around ``reference`` (load, speed)."""
+        ref_load, ref_speed = reference
+        if abs(speed - ref_speed) > self.values['signature.speed_tolerance'] * max(abs(ref_speed), 1.0):
             return True
+        tolerance = self.values['signature.load_tolerance']
         # Plain floats, not Load.vector and np.linalg.norm: this runs every cycle.
-        reference = s.load
-        scale = max(math.hypot(reference.fx, reference.fy, reference.fz), 1.0)
-        change = math.hypot(load.fx - reference.fx, load.fy - reference.fy, load.fz - reference.fz,
-                            load.mx - reference.mx, load.my - reference.my)
-        return change > self.values['signature.load_tolerance'] * scale
+        force = max(math.hypot(ref_load.fx, ref_load.fy, ref_load.fz), 1.0)
+        if math.hypot(load.fx - ref_load.fx, load.fy - ref_load.fy, load.fz - ref_load.fz) > tolerance * force:
+            return True
+        # Moments against their own size or the force's moment about the pitch radius [N m].
+        moment = max(math.hypot(ref_load.mx, ref_load.my), force * self.model.bearing.pitch_diameter / 2)
+        return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > tolerance * moment
 
     def accept_signature(self, model, signature):
         """Keep a finished signature if it is for the current model; returns its record or None."""
-        if model is not self.model or not signature.converged:
+        if model is not self.model:
             return None
-        self.signature = signature
+        if not signature.converged:
+            self.signature_failed = True
+            return None
+        self.signature, self.signature_failed = signature, False
         return signature_record(signature)
 
     # --- diagnosis: measured vibration against the prediction ------------------------
@@ -540,7 +594,10 @@ class MonitorCore:
             'cycle_time_ms': cycle_time_s * 1e3, 'cycles': c.cycles, 'predictions': self.counters.predictions,
             'failures': self.counters.failures, 'cage_angle_deg': math.degrees(c.cage_angle)}))
         if self.model.defect is not None:
-            if self.signature is None:
+            if self.signature_failed:
+                out.append(Status('signature', WARN, 'the signature sweep did not converge at this operating '
+                                                     'point; retried when speed or load move', {}))
+            elif self.signature is None:
                 out.append(Status('signature', STALE if state != 'ok' else OK, 'not computed yet', {}))
             else:
                 out.append(Status('signature', OK, 'current', {

@@ -184,13 +184,16 @@ class BearingMonitor(Node):
 
     def _on_load(self, msg):
         f, m = msg.wrench.force, msg.wrench.torque
-        problem = self._core.on_load(msg.header.frame_id, (f.x, f.y, f.z), (m.x, m.y, m.z), self._now_ns())
+        # In load-trigger mode each load is solved for the instant it was measured: its
+        # stamp is the cycle time, so a replay of the bag reproduces the outputs exactly.
+        stamp_ns = rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds \
+            if self._values['cycle_trigger'] == 'load' else None
+        problem = self._core.on_load(msg.header.frame_id, (f.x, f.y, f.z), (m.x, m.y, m.z), self._now_ns(),
+                                     stamp_ns)
         if problem:
             self._warn('load', f'rejected load: {problem}')
-        elif self._values['cycle_trigger'] == 'load':
-            # Solve for the instant the load was measured: its stamp is the cycle time,
-            # so a replay of the bag reproduces the cage angle and the outputs exactly.
-            self._cycle(rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds)
+        elif stamp_ns is not None:
+            self._cycle(stamp_ns)
 
     def _on_vibration(self, msg):
         dims = msg.layout.dim

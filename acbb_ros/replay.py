@@ -839,11 +839,12 @@ class _Replayer:
         elif role == 'load':
             f, m = msg.wrench.force, msg.wrench.torque
             force, moment = (f.x, f.y, f.z), (m.x, m.y, m.z)
-            problem = core.on_load(msg.header.frame_id, force, moment, log_ns)
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            problem = core.on_load(msg.header.frame_id, force, moment, log_ns,
+                                   stamp_ns if self.trigger == 'load' else None)
             self.history['load'].append((log_ns, force + moment[:2]))
             if problem is None and self.trigger == 'load':
-                stamp = msg.header.stamp
-                self._cycle(stamp.sec * 1_000_000_000 + stamp.nanosec, log_ns)
+                self._cycle(stamp_ns, log_ns)
         else:
             dims = msg.layout.dim
             problem = core.on_vibration(msg.data, dims[0].size if dims else None, log_ns)

@@ -252,3 +252,50 @@ def test_diagnosis_waits_for_a_window_of_usable_speeds():
         assert core.diagnosis_due(t) == (core.vibration.full and direct), t
         t += 1
     assert core.diagnosis_due(t)
+
+
+def test_settings_are_type_checked_naming_the_setting():
+    for name, bad in (('defect.depth_mm', True), ('rate_hz', 'fast'), ('defect_enabled', 'no'),
+                      ('diagnosis.enabled', 'false'), ('model.gyro_sign', 0.5), ('max_speed_rpm', float('nan'))):
+        with pytest.raises(ConfigError, match=name.replace('.', r'\.')):
+            MonitorCore({name: bad})
+    MonitorCore({'rate_hz': 50})           # an integer for a double is fine (YAML 50)
+    with pytest.raises(ConfigError, match='diagnosis.window_s'):
+        MonitorCore({'diagnosis.window_s': 0.01, 'vibration_sample_rate_hz': 1000.0})
+
+
+def test_load_stamps_that_are_unset_jump_or_run_backwards_are_rejected():
+    core = MonitorCore({'cycle_trigger': 'load', 'input_timeout_s': 0.5})
+    t = 4000 * S                                                            # receipt times
+    offset = -3600 * S                                                      # a bag played back: fine
+    core.on_speed(2000 * RPM, t)
+    wrench = ('bearing', (200.0, 200.0, 1000.0), (0.0, 0.0, 0.0))
+    assert core.on_load(*wrench, t, stamp_ns=0)                             # unset
+    assert core.on_load(*wrench, t, stamp_ns=t + offset) is None
+    assert core.on_load(*wrench, t + S // 100, stamp_ns=t + S // 100 + offset) is None
+    assert core.on_load(*wrench, t + S // 50, stamp_ns=t + 2 * S + offset)  # jumped 2 s ahead
+    assert core.on_load(*wrench, t + S // 50, stamp_ns=t + offset)          # went backwards
+
+
+def test_a_failed_signature_is_not_retried_every_cycle():
+    core = MonitorCore({})
+    _feed(core, 0)
+    core.cycle(0)
+    model, signature = core.signature_job()()
+    import dataclasses
+    assert core.accept_signature(model, dataclasses.replace(signature, converged=False)) is None
+    assert core.signature_job() is None                  # same operating point: not again
+    assert next(s for s in core.statuses(0) if s.suffix == 'signature').level == WARN
+    _feed(core, S // 10, rpm=2200.0)
+    assert core.signature_job() is not None              # moved: try again
+
+
+def test_a_moment_change_triggers_a_new_signature():
+    core = MonitorCore({})
+    _feed(core, 0)
+    core.cycle(0)
+    core.accept_signature(*core.signature_job()())
+    assert core.signature_job() is None
+    # 5 N m on b218: far below the 5 % of |F| in newtons, but ~6 % of |F| x pitch radius (1.06e3 N x 0.063 m).
+    _feed(core, S // 10, moment=(5.0, 0.0, 0.0))
+    assert core.signature_job() is not None
