@@ -319,3 +319,25 @@ def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
     assert 'fault' in status.name
     assert float(keys['indicator']) > 3.0
     assert float(keys['matched_frequency_hz']) == pytest.approx(float(keys['predicted_frequency_hz']), rel=0.02)
+
+
+def test_use_sim_time_stamps_follow_the_clock_topic(peer, namespace, tmp_path):
+    from rosgraph_msgs.msg import Clock
+    from builtin_interfaces.msg import Time
+    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('use_sim_time', 'true')],
+                         log_path=tmp_path / 'log')
+    clock = peer.node.create_publisher(Clock, '/clock', 10)
+    sim = {'t': 1000.0}
+
+    def tick():                       # simulated time runs at real rate from t = 1000 s
+        sim['t'] += 0.01
+        clock.publish(Clock(clock=Time(sec=int(sim['t']), nanosec=int((sim['t'] % 1) * 1e9))))
+    peer.node.create_timer(0.01, tick)
+    balls = peer.collect('ball_states', JointState)
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20), (tmp_path / 'log').read_text()
+    finally:
+        stop_node(process)
+    stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in balls[-10:]]
+    # Stamps are simulated time (~1000 s + the run time), not the wall clock (~1.8e9 s).
+    assert all(1000.0 < t < 1000.0 + DISCOVERY_TIMEOUT_S + 5 for t in stamps)
