@@ -768,12 +768,14 @@ class PassageTimeModel:
     cage_speed_ratio: float
     defect: object
     outer_raceway_radius: float
+    pass_order: float = math.nan   #: nominal ball-pass order N omega_c / omega_shaft [-]
 
     @classmethod
     def from_bearing(cls, bearing, defect):
         from .kinematics import nominal_cage_speed
-        return cls(cage_speed_ratio=abs(float(nominal_cage_speed(bearing, 1.0))), defect=defect,
-                   outer_raceway_radius=bearing.outer_raceway_radius)
+        ratio = abs(float(nominal_cage_speed(bearing, 1.0)))
+        return cls(cage_speed_ratio=ratio, defect=defect, outer_raceway_radius=bearing.outer_raceway_radius,
+                   pass_order=bearing.ball_count * ratio)
 
     @classmethod
     def from_model(cls, model):
@@ -1120,8 +1122,15 @@ def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=Diagnosis
         passage_period = 1.0 / (period_order * shaft_frequency)
         passage_time, standard, size_note = _entry_exit_separation(x, fs, speed, tracked, spr, passage_period)
         if passage_time is not None:
+            # The balls cross the defect at the real (loaded, slipping) cage speed, which the
+            # matched BPFO measures: map at the shaft speed at which the nominal cage speed
+            # equals it, rather than at the measured shaft speed (1-2 % of slip otherwise).
+            map_speed = mean_speed
+            pass_order = getattr(defect_passage_time, 'pass_order', math.nan)
+            if matched_order is not None and math.isfinite(pass_order):
+                map_speed = mean_speed * matched_order / pass_order
             size, size_uncertainty, size_note = _invert_size_map(
-                defect_passage_time, passage_time, SIZE_COVERAGE_FACTOR * standard, mean_speed)
+                defect_passage_time, passage_time, SIZE_COVERAGE_FACTOR * standard, map_speed)
             size_note = size_note or ''
 
     message = _message(level, indicator, config, predicted_frequency, matched_frequency, frequency_error, found,

@@ -245,9 +245,10 @@ def entry_exit_window(model, order, theta_b, seed, speed=SPEED, n=WINDOW, **conf
     """Spall of angular length theta_b: entry and exit events one passage time apart."""
     mapping = PassageTimeModel.from_model(model)
     # The generator separates entry and exit by a fraction of the ball-pass
-    # period; choose it so that the time separation is the model's
-    # theta_eff / omega_c (speed-independent: both scale with the speed).
-    fraction = mapping.effective_length(theta_b) / mapping.cage_speed_ratio * order / (2 * math.pi)
+    # period. A ball crosses theta_eff at the real cage speed, which also sets
+    # the ball-pass period, so the fraction is theta_eff N / (2 pi) whatever
+    # the speed or the slip.
+    fraction = mapping.effective_length(theta_b) * model.bearing.ball_count / (2 * math.pi)
     signal = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction, **config), order, seed)
     return signal.next_block(n, speed), mapping
 
@@ -364,3 +365,15 @@ def test_bad_input_raises(order):
 def test_diagnosis_core_does_not_import_rclpy():
     code = 'import sys, acbb_ros.diagnosis; sys.exit("rclpy" in sys.modules)'
     assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
+
+
+def test_size_estimate_is_not_biased_by_cage_slip(model, order):
+    """The balls run 1.5 % slower than the kinematics say: the size comes from the matched BPFO."""
+    theta_b = math.radians(4.0)
+    slipping = order * 0.985
+    x, mapping = entry_exit_window(model, slipping, theta_b, seed=7)
+    d = diagnose(x, FS, SPEED, order, defect_passage_time=mapping)
+    assert d.level == 'fault' and d.size_estimate is not None, d.size_note
+    # Mapped at the nominal cage speed the estimate would read 1.5 % long (0.06 deg);
+    # from the matched BPFO it is within the timing resolution (~0.01 deg here).
+    assert abs(d.size_estimate - theta_b) < 0.005 * theta_b
