@@ -618,19 +618,6 @@ def settings_from_params_file(path):
     return out
 
 
-def resolve_defect(text):
-    """Path of a defect YAML given as a path or a bundled name (``fig14``)."""
-    from .paths import config_dir
-    path = Path(text)
-    if path.exists():
-        return path
-    bundled = config_dir() / 'defects' / f'{text}.yaml'
-    if '/' not in text and bundled.exists():
-        return bundled
-    names = sorted(p.stem for p in (config_dir() / 'defects').glob('*.yaml'))
-    raise ConfigError('--defect', f'{text!r} is neither a file nor a bundled defect ({", ".join(names)})')
-
-
 def replay_settings(*, params_file=None, bearing=None, defect=None, vibration_rate=None, options=()):
     """The monitor settings of a replay: defaults, then the file, then the options; validated."""
     values = {'cycle_trigger': DEFAULT_TRIGGER}
@@ -639,15 +626,12 @@ def replay_settings(*, params_file=None, bearing=None, defect=None, vibration_ra
     if bearing:
         values['bearing'] = bearing
     if defect:
-        from .bearing import read_yaml
-        path = resolve_defect(defect)
-        mapping = read_yaml(path)
-        if not isinstance(mapping, dict):
-            raise ConfigError('--defect', f'{path}: expected a mapping of defect keys')
-        extra = sorted(set(mapping) - set(DEFECT_KEYS))
-        if extra:
-            raise ConfigError('--defect', f'{path}: unknown key {extra[0]!r} (keys: {", ".join(DEFECT_KEYS)})')
-        values.update(defect_settings(mapping))
+        from .defect import defect_to_mapping, load_defect
+        try:
+            loaded = load_defect(defect)      # validated: every key present, known and possible
+        except ConfigError as exc:
+            raise ConfigError('--defect', str(exc)) from exc
+        values.update(defect_settings(defect_to_mapping(loaded)))
         values['defect_enabled'] = True
     if vibration_rate is not None:
         values['vibration_sample_rate_hz'] = float(vibration_rate)
