@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .bearing import load_bearing
-from .defect import defect_from_mapping
+from .defect import YAML_KEYS, defect_from_mapping
 from .errors import ConfigError
 from .inputs import InputLimits, load_problem, solution_problem, speed_problem, vibration_problem
 from .kinematics import nominal_cage_speed
@@ -35,8 +35,7 @@ OK, WARN, ERROR, STALE = 0, 1, 2, 3
 BALL_QUANTITIES = ('azimuth', 'contact_angle_inner', 'contact_angle_outer', 'force_inner', 'force_outer',
                    'defect_drop')
 STIFFNESS_NAMES = tuple(f'k_{a}_{b}' for a in DOF_NAMES for b in DOF_NAMES)
-DEFECT_KEYS = ('center_azimuth_deg', 'axial_width_mm', 'angular_length_deg', 'depth_mm', 'offset_mm',
-               'deflection_deg')
+DEFECT_KEYS = YAML_KEYS       # the defect's YAML keys; settings carry them as defect.<key>
 
 # Every setting the monitor has: (name, default, description, inclusive range).
 # The node declares them as parameters; the replay reads the same names.

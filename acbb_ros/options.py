@@ -6,11 +6,11 @@ always be traced back to the choices behind it.
 
 from dataclasses import asdict, dataclass, fields, replace
 
+from .defect import DROP_LAWS  # the defect module owns its drop laws
 from .errors import ConfigError
 
 GYRO_SIGNS = (1, 0, -1)
 HERTZ_ROUTES = ('exact', 'brewe_hamrock_1977', 'hamrock_brewe_1983')
-DROP_LAWS = ('flat_sagitta', 'concave_exact', 'curvature_gap')
 DROP_DIRECTIONS = ('radial', 'contact_normal')
 
 
