@@ -8,7 +8,7 @@ from pathlib import Path
 import yaml
 
 from .errors import ConfigError
-from .paths import config_dir
+from .paths import bundled_or_path, config_dir
 
 MM = 1e-3
 MPA = 1e6
@@ -224,13 +224,5 @@ def bundled_bearings():
 
 def load_bearing(name_or_path):
     """Load a bundled bearing by name (``b218``) or any YAML file by path."""
-    text = str(name_or_path)
-    candidate = config_dir() / 'bearings' / f'{text}.yaml'
-    if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
-        path = candidate
-    else:
-        path = Path(text)
-        if not path.exists():
-            raise ConfigError('bearing', f'{text!r} is neither a bundled bearing '
-                              f'({", ".join(bundled_bearings())}) nor an existing file')
+    path = bundled_or_path('bearing', name_or_path)
     return bearing_from_mapping(read_yaml(path), name=path.stem, source=str(path))

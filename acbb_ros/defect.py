@@ -54,8 +54,6 @@ import difflib
 import math
 import numbers
 
-from pathlib import Path
-
 import numpy as np
 
 from acbb_ros.errors import ConfigError
@@ -540,16 +538,7 @@ def load_defect(name_or_path):
     the offending key for a file that does.
     """
     from .bearing import read_yaml
-    from .paths import config_dir
+    from .paths import bundled_or_path
 
-    text = str(name_or_path)
-    candidate = config_dir() / 'defects' / f'{text}.yaml'
-    if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
-        path = candidate
-    else:
-        path = Path(text)
-        if not path.exists():
-            bundled = sorted(p.stem for p in (config_dir() / 'defects').glob('*.yaml'))
-            raise ConfigError('defect', f'{text!r} is neither a bundled defect ({", ".join(bundled)}) '
-                                        'nor an existing file')
+    path = bundled_or_path('defect', name_or_path)
     return defect_from_mapping(read_yaml(path), source=str(path))

@@ -86,3 +86,23 @@ def config_dir():
         'no acbb_ros configuration directory (with '
         + ', '.join(f'{sub}/' for sub in REQUIRED_SUBDIRS)
         + ') found; looked in: ' + '; '.join(tried))
+
+
+def bundled_or_path(kind, name_or_path):
+    """Path of a bundled ``config/<kind>s/<name>.yaml`` or of any existing YAML file.
+
+    A bare name (no '/', no .yaml) picks the bundled file; anything else is a
+    path. Raises ConfigError naming ``kind`` and listing the bundled names.
+    """
+    from .errors import ConfigError
+
+    text = str(name_or_path)
+    folder = config_dir() / f'{kind}s'
+    candidate = folder / f'{text}.yaml'
+    if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
+        return candidate
+    path = Path(text)
+    if not path.exists():
+        bundled = ', '.join(sorted(p.stem for p in folder.glob('*.yaml')))
+        raise ConfigError(kind, f'{text!r} is neither a bundled {kind} ({bundled}) nor an existing file')
+    return path
