@@ -512,14 +512,8 @@ def _as_rate(sample_rate):
 
 
 def _as_speed(shaft_speed, n):
-    w = np.asarray(shaft_speed, dtype=float)
-    if w.ndim == 0:
-        w = np.full(n, float(w))
-    if w.shape != (n,):
-        raise ValueError(f'shaft_speed: must be a number or have the signal\'s shape ({n},), got shape {w.shape}')
-    if not np.all(np.isfinite(w)):
-        raise ValueError('shaft_speed: must be finite')
-    return np.abs(w)
+    from .inputs import per_sample_speed
+    return np.abs(per_sample_speed(shaft_speed, n, 'shaft_speed'))
 
 
 def _clip_band(band, sample_rate, key='band'):

@@ -86,3 +86,18 @@ def solution_problem(solution):
             return (f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder '
                     '(thrust too small for the radial load or moment?)')
     return None
+
+
+def per_sample_speed(speed, n, name):
+    """A shaft speed [rad/s] given as one number or one per sample, as an (n,) float array.
+
+    Raises ValueError naming ``name`` for a wrong shape or a non-finite value.
+    """
+    values = np.asarray(speed, dtype=float)
+    if values.ndim == 0:
+        values = np.full(n, float(values))
+    if values.shape != (n,):
+        raise ValueError(f'{name}: must be a number or have shape ({n},), got shape {values.shape}')
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f'{name}: must be finite')
+    return values

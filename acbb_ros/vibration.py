@@ -70,6 +70,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .inputs import per_sample_speed
+
 # A ring-down is truncated once its envelope exp(-zeta w_n tau) has fallen to
 # this fraction of the impulse amplitude: 1e-6 (-120 dB) is far below any
 # noise floor the signal carries, and it bounds the state kept between blocks.
@@ -330,13 +332,7 @@ class OuterRaceFaultSignal:
         if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 0:
             raise ValueError(f'n_samples: must be an integer >= 0, got {n_samples!r}')
         n = int(n_samples)
-        speed = np.asarray(shaft_speed_rad_s, dtype=float)
-        if speed.ndim == 0:
-            speed = np.full(n, float(speed))
-        if speed.shape != (n,):
-            raise ValueError(f'shaft_speed_rad_s: must be a number or have shape ({n},), got shape {speed.shape}')
-        if not np.all(np.isfinite(speed)):
-            raise ValueError('shaft_speed_rad_s: must be finite')
+        speed = per_sample_speed(shaft_speed_rad_s, n, 'shaft_speed_rad_s')
         c = self.config
         fs = c.sample_rate
         start = self._samples
