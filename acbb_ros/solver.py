@@ -568,17 +568,12 @@ class BearingModel:
         failed = np.flatnonzero(~result.converged)
         if failed.size == 0 or failed.size == len(cage_angles):
             return result
-        converged, evaluations, stiffness, residual_norm, _, (angles, loads) = status
+        converged = status[0]
         for index in failed:
             good = np.flatnonzero(converged)
             neighbour = good[np.argmin(np.abs(good - index))]
             retry = self.solve(load, speed, cage_angles[index], initial=result.step(neighbour))
-            ring[index], balls[index] = retry.displacement, retry.ball_state
-            converged[index] = retry.converged
-            evaluations[index] += retry.iterations
-            stiffness[index], residual_norm[index] = retry.stiffness, retry.residual_norm
-            angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
-            loads[:, index] = retry.force_inner, retry.force_outer
+            _adopt_retry(index, retry, ring, balls, status)
         return self._package(load, speed, cage_angles, geometry, ring, balls, status)
 
     def solve_batch(self, loads, speeds, cage_angles, initial=None):
@@ -643,7 +638,7 @@ class BearingModel:
             reference_speed = common[1] if same_speed else float(np.median(speeds))
             ring, balls = self._healthy_guess(reference_load, reference_speed, cage_angles, None)
         status = self._newton(vectors, speeds, geometry, ring, balls, caps=WARM_CAPS)
-        converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads) = status
+        converged = status[0]
         failed = np.flatnonzero(~converged)
         if failed.size:
             result = self._package(*common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds))
@@ -655,12 +650,7 @@ class BearingModel:
                     start = initial
                 retry = self.solve(step_loads[index], speeds[index].item(), cage_angles[index].item(),
                                    initial=start)
-                ring[index], balls[index] = retry.displacement, retry.ball_state
-                converged[index] = retry.converged
-                evaluations[index] += retry.iterations
-                stiffness[index], residual_norm[index] = retry.stiffness, retry.residual_norm
-                angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
-                contact_loads[:, index] = retry.force_inner, retry.force_outer
+                _adopt_retry(index, retry, ring, balls, status)
         return self._package(*common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds))
 
     def _healthy_guess(self, load, speed, cage_angles, initial):
@@ -749,6 +739,7 @@ class BearingModel:
                        [(speed, f) for f in np.linspace(0, 1, DEPTH_CONTINUATION_STEPS + 1)[1:]]]
         evaluations = np.zeros(1, int)
         healthy = None
+        status = None           # of the last attempt; each continuation stage follows its direct attempt
         for index, path in enumerate(stages):
             if index % 2 == 0:      # a direct attempt: from the healthy state if there is one
                 if healthy is not None:
@@ -898,6 +889,17 @@ def _step_loads(loads, count):
     if len(step_loads) != count:
         raise ValueError(f'loads must have one value per cage angle ({count}), got {len(step_loads)}')
     return step_loads, vectors
+
+
+def _adopt_retry(index, retry, ring, balls, status):
+    """Write a step solved again on its own (a Solution) into a batch's state and status, in place."""
+    converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads) = status
+    ring[index], balls[index] = retry.displacement, retry.ball_state
+    converged[index] = retry.converged
+    evaluations[index] += retry.iterations
+    stiffness[index], residual_norm[index] = retry.stiffness, retry.residual_norm
+    angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
+    contact_loads[:, index] = retry.force_inner, retry.force_outer
 
 
 def _to_grooves(maps, ring):
