@@ -73,9 +73,9 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'acbb = acbb_ros.cli:console_main',
-            'bearing_monitor = acbb_ros.node:main',
-            'bearing_rig = acbb_ros.rig:main',
+            'acbb = acbb_ros.cli.main:console_main',
+            'bearing_monitor = acbb_ros.ros.monitor_node:main',
+            'bearing_rig = acbb_ros.ros.rig_node:main',
         ],
     },
 )

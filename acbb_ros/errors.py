@@ -17,3 +17,7 @@ class ConfigError(AcbbError, ValueError):
         self.source = source
         where = f' in {source}' if source else ''
         super().__init__(f'{key}{where}: {message}')
+
+
+class ReplayError(AcbbError):
+    """A bag cannot be replayed: missing, unreadable, without the inputs, or with wrong types."""

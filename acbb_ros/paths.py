@@ -46,18 +46,13 @@ def _candidates():
     repo = _PACKAGE_DIR.parent
     if (repo / 'package.xml').is_file():
         yield repo / 'config'
-    # 3. ament share directory.
-    if os.environ.get('AMENT_PREFIX_PATH'):
-        try:
-            from ament_index_python.packages import (
-                PackageNotFoundError, get_package_share_directory)
-        except ImportError:
-            pass
-        else:
-            try:
-                yield Path(get_package_share_directory(PACKAGE_NAME)) / 'config'
-            except PackageNotFoundError:
-                pass
+    # 3. ament share directories: the ament resource index's rule (a marker
+    # file share/ament_index/resource_index/packages/<name> in a prefix of
+    # AMENT_PREFIX_PATH), applied here so the pure side needs no ROS package.
+    for prefix in filter(None, os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep)):
+        share = Path(prefix) / 'share'
+        if (share / 'ament_index' / 'resource_index' / 'packages' / PACKAGE_NAME).is_file():
+            yield share / PACKAGE_NAME / 'config'
     yield Path(sys.prefix) / 'share' / PACKAGE_NAME / 'config'
 
 
@@ -94,7 +89,7 @@ def bundled_or_path(kind, name_or_path):
     A bare name (no '/', no .yaml) picks the bundled file; anything else is a
     path. Raises ConfigError naming ``kind`` and listing the bundled names.
     """
-    from .errors import ConfigError
+    from acbb_ros.errors import ConfigError
 
     text = str(name_or_path)
     folder = config_dir() / f'{kind}s'

@@ -1,7 +1,7 @@
-"""Cost of one diagnosis window (1 s at 20 kHz) of acbb_ros.diagnosis, by processing chain.
+"""Cost of one diagnosis window (1 s at 20 kHz) of acbb_ros.diagnosis.fault, by processing chain.
 
 b218 with the fig14 spall at the paper's load; the window comes from
-acbb_ros.vibration (default rig signal). Each figure is the median over
+acbb_ros.sim.vibration (default rig signal). Each figure is the median over
 ``--repeats`` runs on one window (the first call, which warms caches, is not
 counted). Prints:
 
@@ -30,13 +30,13 @@ import scipy
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from acbb_ros.cli import load_model  # noqa: E402
-from acbb_ros.diagnosis import (DiagnosisConfig, PassageTimeModel, diagnose, envelope_spectrum,  # noqa: E402
+from acbb_ros.cli.main import load_model  # noqa: E402
+from acbb_ros.diagnosis.fault import (DiagnosisConfig, PassageTimeModel, diagnose, envelope_spectrum,  # noqa: E402
                                 fast_kurtogram, order_track, squared_envelope)
-from acbb_ros.solver import Load  # noqa: E402
-from acbb_ros.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
+from acbb_ros.model.solver import Load  # noqa: E402
+from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 FS = 20000.0
 N = int(FS)
 SPEED = 2000 * RPM

@@ -41,13 +41,13 @@ from scipy.optimize import root
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from acbb_ros.bearing import load_bearing, read_yaml  # noqa: E402
-from acbb_ros.defect import defect_from_mapping  # noqa: E402
-from acbb_ros.hertz import ContactStiffnessTable  # noqa: E402
-from acbb_ros.kinematics import outer_control_speeds  # noqa: E402
-from acbb_ros.solver import BearingModel, Load  # noqa: E402
+from acbb_ros.model.bearing import load_bearing, read_yaml  # noqa: E402
+from acbb_ros.model.defect import defect_from_mapping  # noqa: E402
+from acbb_ros.model.hertz import ContactStiffnessTable  # noqa: E402
+from acbb_ros.model.kinematics import outer_control_speeds  # noqa: E402
+from acbb_ros.model.solver import BearingModel, Load  # noqa: E402
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)     # the paper's operating point for b218
 SPEED = 2000 * RPM
 STEP = math.radians(0.1)                        # cage step of the sweep and the live node

@@ -9,7 +9,6 @@ sustained without falling behind; CPU and RSS of the node process.
 """
 
 import argparse
-import math
 import os
 import random
 import sys
@@ -48,7 +47,7 @@ def _wait_ready(peer, balls, seconds=30.0):
 
 def latency(context, trigger, seconds):
     ns = f'/bench{uuid.uuid4().hex[:6]}'
-    node = start_node('bearing_monitor', 'acbb_ros.node', ns, [('cycle_trigger', trigger), ('rate_hz', 100.0)])
+    node = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', ns, [('cycle_trigger', trigger), ('rate_hz', 100.0)])
     peer = Peer(context, ns)
     arrivals = []
     peer.node.create_subscription(JointState, 'ball_states', lambda m: arrivals.append(
@@ -85,7 +84,7 @@ def latency(context, trigger, seconds):
 
 def sustained(context, rate, seconds):
     ns = f'/bench{uuid.uuid4().hex[:6]}'
-    node = start_node('bearing_monitor', 'acbb_ros.node', ns, [('rate_hz', float(rate))])
+    node = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', ns, [('rate_hz', float(rate))])
     peer = Peer(context, ns)
     arrivals = []
     peer.node.create_subscription(JointState, 'ball_states', lambda m: arrivals.append(time.monotonic()), 100)

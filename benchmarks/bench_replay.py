@@ -47,7 +47,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import numpy as np  # noqa: E402
 from rosbags.highlevel import AnyReader  # noqa: E402
 
-from acbb_ros.replay import BATCH_STEPS, replay_bag, synthesize_rig_bag  # noqa: E402
+from acbb_ros.replay.engine import BATCH_STEPS, replay_bag  # noqa: E402
+from acbb_ros.sim.sample_bags import synthesize_rig_bag  # noqa: E402
 
 TARGET_SPEEDUP = 20.0
 PREDICTION_TOPICS = ('/ball_states', '/stiffness', '/displacement')

@@ -1,8 +1,8 @@
-"""Detection figures of acbb_ros.diagnosis on generated signals: the numbers behind its defaults.
+"""Detection figures of acbb_ros.diagnosis.fault on generated signals: the numbers behind its defaults.
 
 b218 with the bundled fig14 spall, the paper's load, the predicted ball-pass
 order from the model's loaded contact angle; 1 s windows at 20 kHz from
-acbb_ros.vibration (resonance 4 kHz, damping 0.05, noise rms 0.5 m/s^2, 1x
+acbb_ros.sim.vibration (resonance 4 kHz, damping 0.05, noise rms 0.5 m/s^2, 1x
 unbalance 0.2 m/s^2 at 2000 rpm, slip jitter 1 %). SNR = ring-down amplitude
 A over noise rms (the rig's default A = 5 is 10, i.e. 20 dB). Prints:
 
@@ -35,13 +35,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from acbb_ros.cli import load_model  # noqa: E402
-from acbb_ros.diagnosis import (DESIGN_FALSE_ALARM_RATE, DiagnosisConfig,  # noqa: E402
+from acbb_ros.cli.main import load_model  # noqa: E402
+from acbb_ros.diagnosis.fault import (DESIGN_FALSE_ALARM_RATE, DiagnosisConfig,  # noqa: E402
                                 PassageTimeModel, diagnose)
-from acbb_ros.solver import Load  # noqa: E402
-from acbb_ros.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
+from acbb_ros.model.solver import Load  # noqa: E402
+from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 FS = 20000.0
 N = int(FS)                                  # 1 s windows
 LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)

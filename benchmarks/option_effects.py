@@ -23,13 +23,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from acbb_ros.bearing import load_bearing, read_yaml  # noqa: E402
-from acbb_ros.defect import defect_from_mapping  # noqa: E402
-from acbb_ros.options import ModelOptions  # noqa: E402
+from acbb_ros.model.bearing import load_bearing, read_yaml  # noqa: E402
+from acbb_ros.model.defect import defect_from_mapping  # noqa: E402
+from acbb_ros.model.options import ModelOptions  # noqa: E402
 from acbb_ros.paths import config_dir  # noqa: E402
-from acbb_ros.solver import BearingModel, Load  # noqa: E402
+from acbb_ros.model.solver import BearingModel, Load  # noqa: E402
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 SPEED_RPM = 2000.0
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
 BALL = 3                      # 1-based, as in the paper's figures

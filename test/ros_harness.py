@@ -1,6 +1,5 @@
 """Helpers for tests that run ROS processes: start, talk to and stop real nodes."""
 
-import math
 import os
 import shutil
 import signal
@@ -12,8 +11,8 @@ import rclpy
 from geometry_msgs.msg import WrenchStamped
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 DISCOVERY_TIMEOUT_S = 20.0    # discovery is bimodal: usually < 0.1 s, sometimes 2-3 s; be generous
 
 

@@ -6,17 +6,14 @@ from spec 6's kinematics, and the friction direction derived in spec 4 must
 add up to zero on every ball.
 """
 
-import math
 
 import numpy as np
 import pytest
 
-from acbb_ros.bearing import load_bearing
-from acbb_ros.options import ModelOptions
-from acbb_ros.solver import BearingModel, Load
-
-RPM = 2 * math.pi / 60
-
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.options import ModelOptions
+from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.units import RPM
 
 def _kinematics(bearing, alpha_i, alpha_o, omega):
     """omega_m, omega_R, beta of spec 6 (outer-raceway control), written out again here."""

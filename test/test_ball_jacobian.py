@@ -1,6 +1,6 @@
 """The analytic ball Jacobian against its complex-step reference, and the solver's fast paths.
 
-acbb_ros.ball_jacobian differentiates the per-ball equations by hand; the
+acbb_ros.model.ball_equations differentiates the per-ball equations by hand; the
 complex-step route differentiates the same equations (written once, with the
 kinematics of spec eq. 21 as printed) exactly to rounding. They must agree to
 rounding; 1e-9 of each block's largest entry leaves a wide margin over the
@@ -14,18 +14,17 @@ import math
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
-
-from acbb_ros import hertz
-from acbb_ros.ball_jacobian import BallLinearisation
-from acbb_ros.bearing import load_bearing, read_yaml
-from acbb_ros.defect import defect_from_mapping
-from acbb_ros.kinematics import (defect_frequencies, defect_frequency_table, outer_control_orbit,
+from acbb_ros.model import hertz
+from acbb_ros.model.ball_equations import BallLinearisation
+from acbb_ros.model.bearing import load_bearing, read_yaml
+from acbb_ros.model.defect import defect_from_mapping
+from acbb_ros.model.kinematics import (defect_frequencies, defect_frequency_table, outer_control_orbit,
                                  outer_control_speeds)
-from acbb_ros.options import ModelOptions
+from acbb_ros.model.options import ModelOptions
 from acbb_ros.paths import config_dir
-from acbb_ros.solver import BearingModel, Load, Sweep, _to_grooves
+from acbb_ros.model.solver import BearingModel, Load, Sweep, _to_grooves
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
 JACOBIAN_TOLERANCE = 1e-9
 

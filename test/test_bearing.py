@@ -1,4 +1,4 @@
-"""Bearing configuration (acbb_ros.bearing): validation, bundled data, round trips.
+"""Bearing configuration (acbb_ros.model.bearing): validation, bundled data, round trips.
 
 Every rejected value must raise ConfigError whose ``key`` names the offending
 YAML key (and whose message starts with it), because that is what a user sees
@@ -11,7 +11,7 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from acbb_ros.bearing import (MM, Bearing, bearing_from_mapping, bundled_bearings, load_bearing,
+from acbb_ros.model.bearing import (MM, Bearing, bearing_from_mapping, bundled_bearings, load_bearing,
                               read_yaml)
 from acbb_ros.errors import ConfigError
 from acbb_ros.paths import config_dir

@@ -24,15 +24,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from acbb_ros.bearing import load_bearing, read_yaml
-from acbb_ros.cli import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
-from acbb_ros.defect import defect_from_mapping
-from acbb_ros.options import ModelOptions
-from acbb_ros.solver import BearingModel, Load
+from acbb_ros.model.bearing import load_bearing, read_yaml
+from acbb_ros.cli.main import EXIT_BAD_INPUT, EXIT_NOT_CONVERGED, EXIT_OK, main
+from acbb_ros.model.defect import defect_from_mapping
+from acbb_ros.model.options import ModelOptions
+from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.units import RPM
 
 REPO = Path(__file__).resolve().parents[1]
 FIG14 = REPO / 'config' / 'defects' / 'fig14.yaml'
-RPM = 2 * math.pi / 60
 PAPER_LOAD = ['--fx', '200', '--fy', '200', '--fz', '1000', '--speed-rpm', '2000']
 SUBPROCESS_TIMEOUT_S = 120    # a cold solve takes well under a second; this only catches hangs
 
@@ -61,7 +61,7 @@ class Run:
     def __init__(self, args, cwd, command=None):
         self.args = args
         self._process = subprocess.Popen(
-            (command or [sys.executable, '-m', 'acbb_ros.cli']) + list(args), cwd=cwd, env=_environment(),
+            (command or [sys.executable, '-m', 'acbb_ros.cli.main']) + list(args), cwd=cwd, env=_environment(),
             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self._result = None
 

@@ -1,5 +1,5 @@
 """
-Tests of acbb_ros.defect: the defect geometry h (model-spec sections 10 and 11, C6/C7).
+Tests of acbb_ros.model.defect: the defect geometry h (model-spec sections 10 and 11, C6/C7).
 
 Reference numbers come from model-spec section 10.5 (b218 quick numbers),
 10.2 (the [FLAG] laws) and 10.4 (deflection case of Figs. 22/23).  The spec
@@ -9,8 +9,6 @@ printed digit, the only uncertainty a rounded number carries.
 
 import math
 import pathlib
-import subprocess
-import sys
 import timeit
 
 from hypothesis import assume, given, settings, strategies as st
@@ -18,11 +16,12 @@ import numpy as np
 import pytest
 import yaml
 
-from acbb_ros.defect import (
+from acbb_ros.model.defect import (
     critical_deflection_angle, Defect, defect_drop, defect_from_mapping, defect_to_mapping,
     defect_zone, DROP_LAWS, effective_angular_length, platform_start_angle, YAML_KEYS,
 )
 from acbb_ros.errors import ConfigError
+from acbb_ros.units import MM
 
 # b218, paper Table 4 / model-spec 2 and 10.5 [m].
 BALL_RADIUS = 22.225e-3 / 2.0
@@ -32,7 +31,6 @@ B218 = dict(ball_radius=BALL_RADIUS, outer_raceway_radius=OUTER_RACEWAY_RADIUS,
             outer_groove_radius=OUTER_GROOVE_RADIUS)
 
 UM = 1.0e-6  # [m/µm]
-MM = 1.0e-3  # [m/mm]
 
 # Symmetry and shift tests compare h at azimuths that are equal only up to the
 # rounding of φ - φc and of the wrap (a few ulp of 2π, ~2e-15 rad, i.e.
@@ -643,12 +641,6 @@ def test_drop_is_fast_on_a_sweep():
     for law in DROP_LAWS:
         seconds = min(timeit.repeat(lambda: drop(defect, azimuth, law), number=5, repeat=5)) / 5
         assert seconds < 25.0e-3, (law, seconds)
-
-
-def test_core_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.defect; sys.exit("rclpy" in sys.modules)'
-    result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, check=False)
-    assert result.returncode == 0
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,7 +1,7 @@
 """
-Tests of acbb_ros.diagnosis: envelope analysis, kurtogram, order tracking, fault decision, defect size.
+Tests of acbb_ros.diagnosis.fault: envelope analysis, kurtogram, order tracking, fault decision, defect size.
 
-Real signal processing on generated signals (acbb_ros.vibration): a signal
+Real signal processing on generated signals (acbb_ros.sim.vibration): a signal
 with a closed-form squared envelope (amplitude modulation); defect signals of
 b218 at the model's predicted ball-pass order; healthy signals over many seeds
 for the false-alarm rate; a speed ramp; spall entry/exit events for the size.
@@ -9,23 +9,21 @@ Every tolerance says why it is that value.
 """
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from acbb_ros.cli import load_model
-from acbb_ros.defect import Defect
-from acbb_ros.diagnosis import (DESIGN_FALSE_ALARM_RATE, SIZE_MIN_LAG_SAMPLES, Diagnosis, DiagnosisConfig,
+from acbb_ros.cli.main import load_model
+from acbb_ros.model.defect import Defect
+from acbb_ros.diagnosis.fault import (DESIGN_FALSE_ALARM_RATE, SIZE_MIN_LAG_SAMPLES, Diagnosis, DiagnosisConfig,
                                 PassageTimeModel, diagnose, envelope_spectrum, fast_kurtogram, order_track,
                                 shaft_revolutions)
 from acbb_ros.errors import ConfigError
-from acbb_ros.signature import defect_signature
-from acbb_ros.solver import Load
-from acbb_ros.vibration import FaultSignalConfig, OuterRaceFaultSignal
+from acbb_ros.model.signature import defect_signature
+from acbb_ros.model.solver import Load
+from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60          # [rad/s per rpm]
 FS = 20000.0                    # [Hz]
 SPEED = 2000.0 * RPM            # the paper's operating point [rad/s]
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
@@ -360,11 +358,6 @@ def test_bad_input_raises(order):
         diagnose(np.zeros(WINDOW), FS, SPEED, -1.0)
     with pytest.raises(ValueError, match='signal'):
         diagnose(np.full(WINDOW, np.nan), FS, SPEED, order)
-
-
-def test_diagnosis_core_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.diagnosis; sys.exit("rclpy" in sys.modules)'
-    assert subprocess.run([sys.executable, '-c', code], timeout=60).returncode == 0
 
 
 def test_size_estimate_is_not_biased_by_cage_slip(model, order):

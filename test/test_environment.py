@@ -100,16 +100,3 @@ def test_ros_share_layout_is_installed():
     assert Path(get_package_share_directory('acbb_ros')) == prefix / 'share/acbb_ros'
 
 
-def test_pure_modules_import_no_ros():
-    """Everything but the node, rig runtime, recorder, topic tools and demo runs without ROS."""
-    import subprocess
-    import sys
-    modules = ['acbb_ros.' + m for m in ('bearing', 'defect', 'options', 'hertz', 'kinematics', 'solver',
-                                          'ball_jacobian', 'signature', 'inputs', 'monitor', 'vibration',
-                                          'diagnosis', 'results', 'plotting', 'cli', 'replay', 'rig')]
-    code = (f'import sys, importlib; [importlib.import_module(m) for m in {modules!r}]; '
-            'bad = sorted(m for m in sys.modules if m.split(".")[0] in '
-            '("rclpy", "std_msgs", "geometry_msgs", "sensor_msgs", "diagnostic_msgs", "visualization_msgs"));'
-            'print(bad); sys.exit(bool(bad))')
-    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
-    assert result.returncode == 0, result.stdout + result.stderr

@@ -4,12 +4,10 @@ import math
 
 import numpy as np
 import pytest
+from acbb_ros.model import hertz
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.units import MM
 
-from acbb_ros import hertz
-from acbb_ros.bearing import load_bearing
-
-MM = 1e-3
-# model-spec.md section 5, "Checked values at the nominal angle": sum_rho [1/mm],
 # F(rho), kappa, delta*, K exact [N/mm^1.5], closed-form deviations BH77, HB83 [%].
 SPEC_TABLE = [
     ('b218', 'inner', 0.10813, 0.92620, 8.155, 0.6335, 1.2965e6, 1.05, 0.43),

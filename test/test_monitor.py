@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor import ERROR, OK, STALE, WARN, MonitorCore
+from acbb_ros.monitor.core import ERROR, OK, STALE, WARN, MonitorCore
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
 S = 1_000_000_000     # one second in ns
 
 

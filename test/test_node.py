@@ -11,8 +11,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from acbb_ros.cli import load_model
-from acbb_ros.solver import Load
+from acbb_ros.cli.main import load_model
+from acbb_ros.model.solver import Load
 from ros_harness import RPM, DISCOVERY_TIMEOUT_S, Peer, latest_status, start_node, stop_node, values_of
 
 PAPER_FORCE = (200.0, 200.0, 1000.0)
@@ -25,7 +25,7 @@ def namespace():
 
 @pytest.fixture
 def monitor(namespace, tmp_path):
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, log_path=tmp_path / 'monitor.log')
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'monitor.log')
     yield process
     stop_node(process)
 
@@ -199,19 +199,19 @@ def test_parameter_changes_are_validated(monitor, peer, namespace):
 
 
 def test_invalid_start_up_configuration_exits_naming_the_key(namespace, tmp_path):
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('defect.axial_width_mm', -3.0)],
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('defect.axial_width_mm', -3.0)],
                          log_path=tmp_path / 'log')
     assert process.wait(timeout=30) != 0
     assert 'ERROR: defect.axial_width_mm' in (tmp_path / 'log').read_text()
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('bearing', 'no_such_bearing')],
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('bearing', 'no_such_bearing')],
                          log_path=tmp_path / 'log2')
     assert process.wait(timeout=30) != 0
     assert 'ERROR: bearing' in (tmp_path / 'log2').read_text()
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('rate_hz', 50)],
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('rate_hz', 50)],
                          log_path=tmp_path / 'log3')            # an integer for a double parameter
     assert process.wait(timeout=30) != 0
     assert 'ERROR' in (tmp_path / 'log3').read_text() and 'rate_hz' in (tmp_path / 'log3').read_text()
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('diagnosis.windw_s', 2.0)],
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('diagnosis.windw_s', 2.0)],
                          log_path=tmp_path / 'log4')            # a typo is not silently ignored
     assert process.wait(timeout=30) != 0
     assert 'diagnosis.windw_s' in (tmp_path / 'log4').read_text()
@@ -219,7 +219,7 @@ def test_invalid_start_up_configuration_exits_naming_the_key(namespace, tmp_path
 
 def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
     bag = tmp_path / 'bag'
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace,
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace,
                          [('recording.enabled', 'true'), ('recording.directory', str(bag))],
                          log_path=tmp_path / 'log')
     balls = peer.collect('ball_states', JointState)
@@ -250,9 +250,9 @@ def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
 
 def test_sigkill_then_salvage_loses_at_most_about_a_second(peer, namespace, tmp_path):
     import time
-    from acbb_ros.recording import salvage
+    from acbb_ros.bag.salvage import salvage
     bag = tmp_path / 'bag'
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace,
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace,
                          [('recording.enabled', 'true'), ('recording.directory', str(bag))],
                          log_path=tmp_path / 'log')
     balls = peer.collect('ball_states', JointState)
@@ -282,7 +282,7 @@ def test_bundled_parameter_file_starts_the_node(peer, namespace, tmp_path):
     from ros_harness import console
     import os
     import subprocess
-    args = console('bearing_monitor', 'acbb_ros.node') + [
+    args = console('bearing_monitor', 'acbb_ros.ros.monitor_node') + [
         '--ros-args', '-r', f'__ns:={namespace}', '--params-file', str(config_dir() / 'monitor.yaml')]
     process = subprocess.Popen(args, env=dict(os.environ), stdout=open(tmp_path / 'log', 'w'),
                                stderr=subprocess.STDOUT)
@@ -295,8 +295,8 @@ def test_bundled_parameter_file_starts_the_node(peer, namespace, tmp_path):
 
 def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
     """Rig and monitor as real processes: the monitor finds the rig's defect at the predicted BPFO."""
-    monitor = start_node('bearing_monitor', 'acbb_ros.node', namespace, log_path=tmp_path / 'monitor.log')
-    rig = start_node('bearing_rig', 'acbb_ros.rig', namespace, [('load_variation', 0.0)],
+    monitor = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'monitor.log')
+    rig = start_node('bearing_rig', 'acbb_ros.ros.rig_node', namespace, [('load_variation', 0.0)],
                      log_path=tmp_path / 'rig.log')
     fault = peer.collect('fault', JointState)
     diagnostics = peer.collect('/diagnostics', DiagnosticArray)
@@ -324,7 +324,7 @@ def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
 def test_use_sim_time_stamps_follow_the_clock_topic(peer, namespace, tmp_path):
     from rosgraph_msgs.msg import Clock
     from builtin_interfaces.msg import Time
-    process = start_node('bearing_monitor', 'acbb_ros.node', namespace, [('use_sim_time', 'true')],
+    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('use_sim_time', 'true')],
                          log_path=tmp_path / 'log')
     clock = peer.node.create_publisher(Clock, '/clock', 10)
     sim = {'t': 1000.0}

@@ -1,13 +1,12 @@
-"""Modelling options (acbb_ros.options): spec section 12 defaults, validation, --option parsing."""
+"""Modelling options (acbb_ros.model.options): spec section 12 defaults, validation, --option parsing."""
 
 import dataclasses
 import itertools
 
 import pytest
-
-from acbb_ros import defect
+from acbb_ros.model import defect
 from acbb_ros.errors import ConfigError
-from acbb_ros.options import (DROP_DIRECTIONS, DROP_LAWS, GYRO_SIGNS, HERTZ_ROUTES, ModelOptions,
+from acbb_ros.model.options import (DROP_DIRECTIONS, DROP_LAWS, GYRO_SIGNS, HERTZ_ROUTES, ModelOptions,
                               parse_option_assignments)
 
 # model-spec section 12, items 1-4, and the values each [FLAG] allows.

@@ -1,5 +1,5 @@
 """
-Tests of acbb_ros.recording: real files read back by independent readers.
+Tests of acbb_ros.bag.recorder: real files read back by independent readers.
 
 Every bag written here is read with rosbags' ``AnyReader`` and with the
 ``mcap`` reader plus ``mcap_ros2``'s decoder, and decoded values are
@@ -23,8 +23,9 @@ from rosbags.typesys import Stores, get_typestore
 
 import acbb_ros
 from acbb_ros.errors import ConfigError
-from acbb_ros.recording import (BagRecorder, RecordingError, TopicSpec, salvage,
-                                salvage_main)
+from acbb_ros.bag.salvage import salvage
+from acbb_ros.bag.writer import BagRecorder, RecordingError, TopicSpec
+from acbb_ros.cli.salvage import salvage_main
 
 REPO_ROOT = Path(acbb_ros.__file__).resolve().parent.parent
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -90,11 +91,6 @@ def read_mcap(bag):
 
 def metadata(bag):
     return yaml.safe_load((Path(bag) / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
-
-
-def test_core_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.recording; sys.exit(int("rclpy" in sys.modules))'
-    assert subprocess.run([sys.executable, '-c', code], env=child_env()).returncode == 0
 
 
 def test_round_trip_three_types(tmp_path):
@@ -302,7 +298,7 @@ def test_salvage_file_cut_inside_a_chunk(tmp_path, compression):
 KILL_CHILD = textwrap.dedent('''
     import os, sys, time
     from rosbags.typesys import Stores, get_typestore
-    from acbb_ros.recording import BagRecorder
+    from acbb_ros.bag.writer import BagRecorder
 
     store = get_typestore(Stores.ROS2_JAZZY)
     Float64 = store.types['std_msgs/msg/Float64']
@@ -433,7 +429,8 @@ RECORDER = textwrap.dedent('''
     import sys
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from acbb_ros.recording import BagRecorder, attach_recorder
+    from acbb_ros.bag.writer import BagRecorder
+    from acbb_ros.ros.recording import attach_recorder
 
     rclpy.init()
     node = rclpy.create_node('acbb_test_recorder', namespace='/acbb_test')

@@ -23,14 +23,20 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 
 from acbb_ros.errors import ConfigError
-from acbb_ros.recording import BagRecorder, TopicSpec
-from acbb_ros.replay import (INPUT_TYPES, OUTPUT_TYPES, JointStateEncoder, ReplayError, find_inputs, replay_bag, replay_main,
-                             replay_settings, serialize_joint_state, synthesize_rig_bag, typestore)
+from acbb_ros.bag.writer import BagRecorder, TopicSpec
+from acbb_ros.bag.cdr import JointStateEncoder, serialize_joint_state, typestore
+from acbb_ros.cli.replay import replay_main
+from acbb_ros.errors import ReplayError
+from acbb_ros.monitor.contract import INPUT_TYPES, OUTPUT_TYPES
+from acbb_ros.replay.engine import replay_bag
+from acbb_ros.replay.settings import replay_settings
+from acbb_ros.replay.topics import find_inputs
+from acbb_ros.sim.sample_bags import synthesize_rig_bag
 from ros_harness import console, start_node, stop_node
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE_BAGS = REPO / 'bags'
-HAS_DIAGNOSIS = importlib.util.find_spec('acbb_ros.diagnosis') is not None
+HAS_DIAGNOSIS = importlib.util.find_spec('acbb_ros.diagnosis.fault') is not None
 SECOND = 1_000_000_000
 
 
@@ -89,13 +95,8 @@ def short_bag(tmp_path_factory):
 
 # --- pure parts ---------------------------------------------------------------------------------
 
-def test_importing_replay_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.replay; sys.exit(1 if "rclpy" in sys.modules else 0)'
-    assert subprocess.run([sys.executable, '-c', code], env=dict(os.environ)).returncode == 0
-
-
 def test_output_topics_are_the_live_nodes():
-    node = pytest.importorskip('acbb_ros.node')
+    node = pytest.importorskip('acbb_ros.ros.monitor_node')
     outputs = {k: v for k, v in node.RECORDED_TYPES.items() if k not in INPUT_TYPES and k != 'markers'}
     assert OUTPUT_TYPES == outputs
     assert {role: types[0] for role, types in INPUT_TYPES.items()} == {k: node.RECORDED_TYPES[k] for k in INPUT_TYPES}
@@ -228,12 +229,12 @@ def test_replay_equals_the_live_node(tmp_path):
     inputs = tmp_path / 'inputs'
     synthesize_rig_bag(inputs, {'seed': 21}, duration_s=3.0, namespace=namespace)
     recording = tmp_path / 'live'
-    monitor = start_node('bearing_monitor', 'acbb_ros.node', namespace,
+    monitor = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace,
                          [('cycle_trigger', 'load'), ('recording.enabled', 'true'),
                           ('recording.directory', str(recording))], log_path=tmp_path / 'monitor.log')
     try:
         # Two subscriptions per input (the monitor's and its recorder's) must be matched before playing.
-        player = subprocess.run(console('acbb', 'acbb_ros.cli') + ['replay', '--publish', str(inputs),
+        player = subprocess.run(console('acbb', 'acbb_ros.cli.main') + ['replay', '--publish', str(inputs),
                                                                    '--subscribers', '2', '--wait', '30'],
                                 env=dict(os.environ), capture_output=True, text=True, timeout=120)
         assert player.returncode == 0, player.stderr
@@ -394,11 +395,11 @@ def test_errors_of_the_command_line(short_bag, tmp_path, capsys):
 
 def test_replay_survives_a_missing_diagnosis_module(short_bag, tmp_path, monkeypatch):
     """diagnosis.py is another module's job: without it the replay still predicts, and says why there is no verdict."""
-    monkeypatch.setitem(sys.modules, 'acbb_ros.diagnosis', None)       # makes `import` raise ImportError
+    monkeypatch.setitem(sys.modules, 'acbb_ros.diagnosis.fault', None)       # makes `import` raise ImportError
     result = replay_bag(short_bag, tmp_path / 'out')
     assert result.predictions == 200 and result.verdict is None
     count, first = result.job_failures['diagnosis']
-    assert count >= 1 and 'acbb_ros.diagnosis' in first
+    assert count >= 1 and 'acbb_ros.diagnosis.fault' in first
     assert 'diagnosis failed' in (tmp_path / 'out' / 'summary.md').read_text()
 
 

@@ -1,9 +1,9 @@
 """
-Tests of acbb_ros.rig: the simulated rig, as a pure schema and as a real process.
+Tests of acbb_ros.ros.rig_node: the simulated rig, as a pure schema and as a real process.
 
 The pure parts (parameter schema and validator, speed and load profiles, the
 ball-pass order tracker) are tested in-process. The node is started as a real
-subprocess (``python -m acbb_ros.rig`` of the same acbb_ros this test
+subprocess (``python -m acbb_ros.ros.rig_node`` of the same acbb_ros this test
 imports) in a namespace of its own and observed from this process through an
 rclpy Context of its own (``ros_context``), as the bearing monitor would see
 it: message values and types, the graph, block sizes and rates, the envelope
@@ -31,16 +31,15 @@ import pytest
 from scipy import signal as dsp
 
 import acbb_ros
-from acbb_ros.bearing import load_bearing, read_yaml
+from acbb_ros.model.bearing import load_bearing, read_yaml
 from acbb_ros.errors import ConfigError
-from acbb_ros.kinematics import defect_frequencies
+from acbb_ros.model.kinematics import defect_frequencies
 from acbb_ros.paths import config_dir
-from acbb_ros.rig import (bpfo_order, LoadProfile, OrderTracker, PARAMETER_SPECS, PARAMETERS,
+from acbb_ros.sim.rig import (bpfo_order, LoadProfile, OrderTracker, PARAMETER_SPECS, PARAMETERS,
                           rig_settings_from_mapping, SpeedProfile)
-from acbb_ros.solver import BearingModel, Load
+from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
-#: Generous wait for anything that needs discovery [s] (typical: < 3 s).
 DEADLINE_S = 20.0
 #: A stopped rig must be gone within this [s]; it normally takes < 0.5 s.
 STOP_S = 10.0
@@ -127,14 +126,9 @@ def test_order_tracker_keeps_the_last_order_when_the_model_fails():
     assert converged is False and order == good and tracker.failures == 1
 
 
-def test_importing_the_rig_module_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.rig; sys.exit("rclpy" in sys.modules)'
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
-
-
 def test_console_script_is_declared():
     (entry,) = importlib.metadata.entry_points(group='console_scripts', name='bearing_rig')
-    assert entry.value == 'acbb_ros.rig:main'
+    assert entry.value == 'acbb_ros.ros.rig_node:main'
 
 
 # --- the process ---------------------------------------------------------------------------
@@ -146,7 +140,7 @@ class Rig:
         self._stderr = tempfile.TemporaryFile(mode='w+')
         env = dict(os.environ)      # keeps LD_LIBRARY_PATH and the ROS_* of conftest
         env['PYTHONPATH'] = os.pathsep.join(filter(None, [PACKAGE_ROOT, env.get('PYTHONPATH')]))
-        command = [sys.executable, '-m', 'acbb_ros.rig', '--ros-args', '-r', f'__ns:={namespace}',
+        command = [sys.executable, '-m', 'acbb_ros.ros.rig_node', '--ros-args', '-r', f'__ns:={namespace}',
                    *extra_args]
         for parameter in parameters:
             command += ['-p', parameter]

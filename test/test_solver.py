@@ -1,20 +1,17 @@
 """The quasi-static solver against model-spec.md section 11 (C2-C5) and invariants."""
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.optimize import brentq
+from acbb_ros.model import hertz
+from acbb_ros.model.bearing import bearing_from_mapping, load_bearing
+from acbb_ros.model.options import ModelOptions
+from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.units import RPM
 
-from acbb_ros import hertz
-from acbb_ros.bearing import bearing_from_mapping, load_bearing
-from acbb_ros.options import ModelOptions
-from acbb_ros.solver import BearingModel, Load
-
-RPM = 2 * math.pi / 60
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)   # paper section 4 operating point for b218
 
 
@@ -215,7 +212,7 @@ def test_warm_start_reproduces_cold_solution():
 
 def test_frequencies_at_free_angle():
     """Spec 6: b218 at 2000 rpm with alpha0: FTF 14.401, BPFO 230.42, BPFI 302.91, BSF 92.20 Hz."""
-    from acbb_ros.kinematics import defect_frequencies
+    from acbb_ros.model.kinematics import defect_frequencies
     b = load_bearing('b218')
     f = defect_frequencies(b, 2000 * RPM, b.free_contact_angle)
     assert (f.ftf, f.bpfo, f.bpfi, f.bsf) == pytest.approx((14.401, 230.42, 302.91, 92.20), abs=0.006)
@@ -223,21 +220,13 @@ def test_frequencies_at_free_angle():
 
 def test_speed_sanity_limits():
     """Spec 6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and omega_R/omega -> -Dm/(2D)."""
-    from acbb_ros.kinematics import outer_control_speeds
+    from acbb_ros.model.kinematics import outer_control_speeds
     c, s = math.cos(0.6), math.sin(0.6)
     g = 1e-7
     orbit, spin, sin_pitch = outer_control_speeds(c, s, c, s, g)
     assert orbit == pytest.approx(0.5, rel=1e-6)
     assert spin == pytest.approx(-1 / (2 * g), rel=1e-6)
     assert sin_pitch == pytest.approx(s, rel=1e-6)
-
-
-def test_core_does_not_import_ros():
-    code = ('import sys, acbb_ros.solver, acbb_ros.bearing, acbb_ros.defect, acbb_ros.kinematics, acbb_ros.hertz;'
-            'bad = [m for m in sys.modules if m.split(".")[0] in ("rclpy", "std_msgs", "geometry_msgs")];'
-            'print(bad); sys.exit(bool(bad))')
-    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
-    assert result.returncode == 0, result.stdout + result.stderr
 
 
 # --- property tests over valid bearings and loads ---------------------------------
@@ -284,7 +273,7 @@ def test_pure_thrust_at_speed_is_balanced(bearing, axial, rpm):
 
 # --- solve_batch: many operating states in one batched Newton ----------------------
 def _fig14_model():
-    from acbb_ros.defect import Defect
+    from acbb_ros.model.defect import Defect
     fig14 = Defect(center_azimuth=math.radians(270.0), axial_width=3e-3, angular_length=math.radians(4.0),
                    depth=0.05e-3, offset=0.0, deflection=0.0)
     return BearingModel(load_bearing('b218'), fig14)

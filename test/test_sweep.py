@@ -18,12 +18,12 @@ import math
 import numpy as np
 import pytest
 
-from acbb_ros.bearing import load_bearing
-from acbb_ros.defect import Defect
-from acbb_ros.options import ModelOptions
-from acbb_ros.solver import BearingModel, Load
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.defect import Defect
+from acbb_ros.model.options import ModelOptions
+from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.units import MM, RPM
 
-RPM = 2 * math.pi / 60
 B218 = load_bearing('b218')
 SPEED = 2000 * RPM
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
@@ -32,8 +32,6 @@ CENTRE_DEG = 270.0 - 360.0 * BALL / 16   # cage angle with ball 3 at the defect 
 PITCH_DEG = 360.0 / 16
 RO = B218.outer_raceway_radius
 RB = B218.ball_radius
-MM = 1e-3
-# Agreement of two converged solutions of the same equations. The solver stops
 # at a ring residual of 1e-6 N on contact forces of ~100 N and steps below
 # 1e-11 m on deflections of ~3e-6 m, so states agree to ~1e-8 relative at worst.
 SAME_STATE = 1e-8

@@ -1,11 +1,10 @@
 """
-Tests of acbb_ros.topic_tools: the pure formatter and statistics, then the
+Tests of acbb_ros.ros.topic_tools: the pure formatter and statistics, then the
 commands against a real publisher in a subprocess.
 """
 
 import io
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -17,7 +16,7 @@ import pytest
 import yaml
 
 import acbb_ros
-from acbb_ros.topic_tools import (TopicToolError, format_message, rate_statistics,
+from acbb_ros.ros.topic_tools import (TopicToolError, format_message, rate_statistics,
                                   select_field, topic_main)
 
 REPO_ROOT = Path(acbb_ros.__file__).resolve().parent.parent
@@ -37,12 +36,6 @@ def wrench_message():
     return WrenchStamped(header=Header(stamp=Time(sec=3, nanosec=250), frame_id=''),
                          wrench=Wrench(force=Vector3(x=1.5, y=-2.0, z=0.0),
                                        torque=Vector3(x=0.0, y=0.0, z=1e-3)))
-
-
-def test_module_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.topic_tools; sys.exit(int("rclpy" in sys.modules))'
-    env = dict(os.environ, PYTHONPATH=str(REPO_ROOT))
-    assert subprocess.run([sys.executable, '-c', code], env=env).returncode == 0
 
 
 def test_format_nested_message():

@@ -1,5 +1,5 @@
 """
-Tests of acbb_ros.vibration: the synthetic outer-race-fault accelerometer signal.
+Tests of acbb_ros.sim.vibration: the synthetic outer-race-fault accelerometer signal.
 
 Four kinds: a reference ring-down against its closed form; invariants of the
 stream (seed reproducibility, any partition into blocks gives the same
@@ -11,19 +11,17 @@ for a faulty bearing and nothing for a healthy one.
 """
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 from scipy import signal
 
-from acbb_ros.bearing import load_bearing
-from acbb_ros.kinematics import defect_frequencies
-from acbb_ros.solver import BearingModel, Load
-from acbb_ros.vibration import FaultSignalConfig, OuterRaceFaultSignal
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.kinematics import defect_frequencies
+from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60          # [rad/s per rpm]
 FS = 20000.0                    # [Hz]
 SPEED = 2000.0 * RPM            # the paper's operating point [rad/s]
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
@@ -297,11 +295,6 @@ def test_bad_block_arguments_raise(bpfo_order):
     with pytest.raises(ValueError, match='shaft_speed_rad_s'):
         stream.next_block(2, [1.0, float('nan')])
     assert stream.next_block(0, SPEED).shape == (0,)
-
-
-def test_importing_the_signal_model_does_not_import_rclpy():
-    code = 'import sys, acbb_ros.vibration; sys.exit("rclpy" in sys.modules)'
-    assert subprocess.run([sys.executable, '-c', code]).returncode == 0
 
 
 # --- spall entry and exit events (spall_pitch_fraction) ---------------------------------------

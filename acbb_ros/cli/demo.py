@@ -60,10 +60,10 @@ def demo_main(argv):
     out.mkdir(parents=True, exist_ok=True)
     env = ros_environment()
     ns = ['--ros-args', '-r', f'__ns:={args.namespace}']
-    monitor = subprocess.Popen(_command('bearing_monitor', 'acbb_ros.node') + ns + [
+    monitor = subprocess.Popen(_command('bearing_monitor', 'acbb_ros.ros.monitor_node') + ns + [
         '-p', 'recording.enabled:=true', '-p', f'recording.directory:={bag}'], env=env,
         stdout=open(out / 'monitor.log', 'w'), stderr=subprocess.STDOUT)
-    rig = subprocess.Popen(_command('bearing_rig', 'acbb_ros.rig') + ns, env=env,
+    rig = subprocess.Popen(_command('bearing_rig', 'acbb_ros.ros.rig_node') + ns, env=env,
                            stdout=open(out / 'rig.log', 'w'), stderr=subprocess.STDOUT)
     print(f'demo: rig (pid {rig.pid}) and monitor (pid {monitor.pid}) running for {args.duration:g} s '
           f'in {args.namespace}, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}')

@@ -56,7 +56,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .kinematics import outer_control_orbit, outer_control_speeds
+from acbb_ros.model.kinematics import outer_control_orbit, outer_control_speeds
 
 # A contact that has opened carries no load. Below zero deflection the force is
 # continued by a very weak linear spring instead of zero, so that a ball that

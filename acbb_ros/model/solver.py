@@ -4,7 +4,7 @@ Unknowns: the inner-ring displacement u = (x, y, z, theta_x, theta_y) and, for
 every ball j, the position X_j = (X_r, X_z) of its centre relative to the
 outer groove centre. The two Hertz deflections follow from X_j and the
 geometry exactly (eq. 18), so each ball has two equations, its force balance
-E_j(X_j, A_j) = 0 (eqs. 17-19); see :mod:`acbb_ros.ball_jacobian`.
+E_j(X_j, A_j) = 0 (eqs. 17-19); see :mod:`acbb_ros.model.ball_equations`.
 
 The ball equations and the ring balance F - sum_j T_j r_j(X_j, A_j) = 0
 (spec 22) are solved together by one damped Newton-Raphson iteration. A_j =
@@ -36,11 +36,11 @@ from typing import Optional
 import numpy as np
 from scipy.linalg.lapack import dgesv as _lapack_solve
 
-from .ball_jacobian import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
-from .defect import defect_drop, defect_zone
-from .hertz import ContactStiffnessTable, ContactTablePair, series_constant
-from .kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
-from .options import ModelOptions
+from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
+from acbb_ros.model.defect import defect_drop, defect_zone
+from acbb_ros.model.hertz import ContactStiffnessTable, ContactTablePair, series_constant
+from acbb_ros.model.kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
+from acbb_ros.model.options import ModelOptions
 
 DOF_NAMES = ('x', 'y', 'z', 'theta_x', 'theta_y')
 JACOBIANS = ('analytic', 'complex_step')

@@ -43,8 +43,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from .errors import AcbbError, ConfigError
-from .monitor import SETTINGS, MonitorCore, status_texts
+from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.monitor.core import SETTINGS, MonitorCore, status_texts
 
 DIAGNOSTICS_PERIOD_S = 1.0      # diagnostic aggregators expect about 1 Hz
 MARKER_PERIOD_S = 0.1           # 10 Hz is plenty for a 3-D view
@@ -117,7 +117,7 @@ class BearingMonitor(Node):
         if self._values['diagnosis.enabled']:
             # Import scipy.signal now: importing it in the worker at the first diagnosis
             # (about 1 s) would hold the interpreter while inputs queue up.
-            from . import diagnosis  # noqa: F401
+            import acbb_ros.diagnosis.fault  # noqa: F401
         self._recorder = None
         if self._values['recording.enabled']:
             self._start_recording()
@@ -305,7 +305,8 @@ class BearingMonitor(Node):
 
     # --- recording ---------------------------------------------------------------
     def _start_recording(self):
-        from .recording import BagRecorder, attach_recorder
+        from acbb_ros.bag.writer import BagRecorder
+        from acbb_ros.ros.recording import attach_recorder
         directory = self._values['recording.directory'] or time.strftime('acbb_bag_%Y%m%d_%H%M%S')
         topics = {}
         for topic in self._values['recording.topics']:

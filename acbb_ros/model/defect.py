@@ -537,8 +537,8 @@ def load_defect(name_or_path):
     A ConfigError names ``defect`` for a name or path that does not exist and
     the offending key for a file that does.
     """
-    from .bearing import read_yaml
-    from .paths import bundled_or_path
+    from acbb_ros.model.bearing import read_yaml
+    from acbb_ros.paths import bundled_or_path
 
     path = bundled_or_path('defect', name_or_path)
     return defect_from_mapping(read_yaml(path), source=str(path))

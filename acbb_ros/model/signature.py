@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import nominal_cage_speed
-from .solver import DOF_NAMES
+from acbb_ros.model.kinematics import nominal_cage_speed
+from acbb_ros.model.solver import DOF_NAMES
 
 SIGNATURE_STEPS = 360      # per ball pitch: 0.0625 deg of cage angle for 16 balls
 SIGNATURE_HARMONICS = 5

@@ -55,7 +55,8 @@ from scipy import interpolate, linalg, ndimage, optimize
 from scipy import signal as sps
 from scipy.fft import next_fast_len
 
-from .errors import ConfigError
+from acbb_ros.checks import per_sample_speed
+from acbb_ros.errors import ConfigError
 
 # --- constants (each says why its value) ---------------------------------------------
 
@@ -512,7 +513,6 @@ def _as_rate(sample_rate):
 
 
 def _as_speed(shaft_speed, n):
-    from .inputs import per_sample_speed
     return np.abs(per_sample_speed(shaft_speed, n, 'shaft_speed'))
 
 
@@ -766,7 +766,7 @@ class PassageTimeModel:
 
     @classmethod
     def from_bearing(cls, bearing, defect):
-        from .kinematics import nominal_cage_speed
+        from acbb_ros.model.kinematics import nominal_cage_speed
         ratio = abs(float(nominal_cage_speed(bearing, 1.0)))
         return cls(cage_speed_ratio=ratio, defect=defect, outer_raceway_radius=bearing.outer_raceway_radius,
                    pass_order=bearing.ball_count * ratio)
@@ -779,7 +779,7 @@ class PassageTimeModel:
 
     def effective_length(self, angular_length):
         """theta_eff [rad] of a defect like the configured one with angular length theta_b [rad]."""
-        from .defect import effective_angular_length
+        from acbb_ros.model.defect import effective_angular_length
         resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
         return effective_angular_length(resized, self.outer_raceway_radius)
 

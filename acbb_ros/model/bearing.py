@@ -7,10 +7,10 @@ from pathlib import Path
 
 import yaml
 
-from .errors import ConfigError
-from .paths import bundled_or_path, config_dir
+from acbb_ros.errors import ConfigError
+from acbb_ros.paths import bundled_or_path, config_dir
+from acbb_ros.units import MM
 
-MM = 1e-3
 MPA = 1e6
 
 _REQUIRED = ('ball_diameter_mm', 'ball_count', 'pitch_diameter_mm', 'free_contact_angle_deg',

@@ -4,7 +4,7 @@ import csv
 
 import numpy as np
 
-from .solver import DOF_NAMES
+from acbb_ros.model.solver import DOF_NAMES
 
 
 def solution_to_dict(solution):

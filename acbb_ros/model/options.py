@@ -6,8 +6,8 @@ always be traced back to the choices behind it.
 
 from dataclasses import asdict, dataclass, fields, replace
 
-from .defect import DROP_LAWS  # the defect module owns its drop laws
-from .errors import ConfigError
+from acbb_ros.model.defect import DROP_LAWS  # the defect module owns its drop laws
+from acbb_ros.errors import ConfigError
 
 GYRO_SIGNS = (1, 0, -1)
 HERTZ_ROUTES = ('exact', 'brewe_hamrock_1977', 'hamrock_brewe_1983')

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import AcbbError, ConfigError
+from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.units import RPM
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
-RPM = 2 * math.pi / 60
 MAX_SPEED_RPM = 300_000.0     # well above the fastest spindle bearings (DmN ~ 3e6 mm/min)
 
 
@@ -81,10 +81,10 @@ def build_parser():
 
 # Subcommands that live in modules importing rclpy / mcap: imported only when used.
 _DELEGATED = {
-    'salvage': ('acbb_ros.recording', 'salvage_main'),
-    'topic': ('acbb_ros.topic_tools', 'topic_main'),
-    'demo': ('acbb_ros.demo', 'demo_main'),
-    'replay': ('acbb_ros.replay', 'replay_main'),
+    'salvage': ('acbb_ros.cli.salvage', 'salvage_main'),
+    'topic': ('acbb_ros.ros.topic_tools', 'topic_main'),
+    'demo': ('acbb_ros.cli.demo', 'demo_main'),
+    'replay': ('acbb_ros.cli.replay', 'replay_main'),
 }
 
 
@@ -116,10 +116,10 @@ def main(argv=None):
 
 def load_model(bearing, defect=None, options=()):
     """BearingModel from a bearing name/path, an optional defect path and KEY=VALUE options."""
-    from .bearing import load_bearing
-    from .defect import load_defect
-    from .options import ModelOptions, parse_option_assignments
-    from .solver import BearingModel
+    from acbb_ros.model.bearing import load_bearing
+    from acbb_ros.model.defect import load_defect
+    from acbb_ros.model.options import ModelOptions, parse_option_assignments
+    from acbb_ros.model.solver import BearingModel
 
     model_options = ModelOptions().with_overrides(parse_option_assignments(options))
     defect_value = load_defect(defect) if defect else None
@@ -127,7 +127,7 @@ def load_model(bearing, defect=None, options=()):
 
 
 def _load(args):
-    from .solver import Load
+    from acbb_ros.model.solver import Load
     for name in ('fx', 'fy', 'fz', 'mx', 'my', 'speed_rpm'):
         if not math.isfinite(getattr(args, name)):
             raise ConfigError(f'--{name.replace("_", "-")}', 'must be finite')
@@ -139,7 +139,7 @@ def _load(args):
 
 
 def _solve(args):
-    from .results import solution_to_dict
+    from acbb_ros.model.results import solution_to_dict
     model = load_model(args.bearing, args.defect, args.option)
     if not math.isfinite(args.cage_angle_deg):
         raise ConfigError('--cage-angle-deg', 'must be finite')
@@ -153,7 +153,7 @@ def _solve(args):
 
 
 def _warn_if_outside_model(solution):
-    from .inputs import solution_problem
+    from acbb_ros.monitor.inputs import solution_problem
     problem = solution.converged and solution_problem(solution)
     if problem:
         print(f'WARNING: the equilibrium is outside what the model describes: {problem}', file=sys.stderr)
@@ -174,8 +174,8 @@ def parse_sweep_range(text):
 
 
 def _sweep(args):
-    from .plotting import plot_sweep
-    from .results import sweep_to_dict, write_sweep_csv
+    from acbb_ros.model.plotting import plot_sweep
+    from acbb_ros.model.results import sweep_to_dict, write_sweep_csv
     model = load_model(args.bearing, args.defect, args.option)
     cage = parse_sweep_range(args.cage_angle_deg)
     if not 1 <= args.ball <= model.bearing.ball_count:

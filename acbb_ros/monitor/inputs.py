@@ -10,12 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from acbb_ros.units import RPM
+
 
 @dataclass(frozen=True)
 class InputLimits:
     """What counts as absurd. Defaults fit industrial spindles and test rigs."""
 
-    max_speed: float = 20000 * 2 * math.pi / 60   #: [rad/s]
+    max_speed: float = 20000 * RPM   #: [rad/s]
     max_force: float = 1e6                        #: per component [N]
     max_moment: float = 1e4                       #: per component [N m]
     max_acceleration: float = 1e5                 #: per sample [m/s^2] (10^4 g: beyond any accelerometer)
@@ -86,18 +88,3 @@ def solution_problem(solution):
             return (f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder '
                     '(thrust too small for the radial load or moment?)')
     return None
-
-
-def per_sample_speed(speed, n, name):
-    """A shaft speed [rad/s] given as one number or one per sample, as an (n,) float array.
-
-    Raises ValueError naming ``name`` for a wrong shape or a non-finite value.
-    """
-    values = np.asarray(speed, dtype=float)
-    if values.ndim == 0:
-        values = np.full(n, float(values))
-    if values.shape != (n,):
-        raise ValueError(f'{name}: must be a number or have shape ({n},), got shape {values.shape}')
-    if not np.all(np.isfinite(values)):
-        raise ValueError(f'{name}: must be finite')
-    return values

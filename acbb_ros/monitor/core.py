@@ -19,17 +19,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bearing import load_bearing
-from .defect import YAML_KEYS, defect_from_mapping
-from .errors import ConfigError
-from .inputs import InputLimits, load_problem, solution_problem, speed_problem, vibration_problem
-from .kinematics import nominal_cage_speed
-from .options import ModelOptions
-from .signature import defect_signature
-from .solver import DOF_NAMES, BearingModel, Load
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.defect import YAML_KEYS, defect_from_mapping
+from acbb_ros.errors import ConfigError
+from acbb_ros.monitor.inputs import InputLimits, load_problem, solution_problem, speed_problem, vibration_problem
+from acbb_ros.model.kinematics import nominal_cage_speed
+from acbb_ros.model.options import ModelOptions
+from acbb_ros.model.signature import defect_signature
+from acbb_ros.model.solver import DOF_NAMES, BearingModel, Load
+from acbb_ros.units import RPM
 
-RPM = 2 * math.pi / 60
-# Levels as diagnostic_msgs/DiagnosticStatus numbers them.
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
 BALL_QUANTITIES = ('azimuth', 'contact_angle_inner', 'contact_angle_outer', 'force_inner', 'force_outer',
@@ -517,7 +516,7 @@ class MonitorCore:
             return None
         samples, speeds = self.vibration.contents()
         self.last_diagnosis_ns = now_ns
-        from .diagnosis import PassageTimeModel, diagnose      # scipy.signal: only when used
+        from acbb_ros.diagnosis.fault import PassageTimeModel, diagnose      # scipy.signal: only when used
         shaft_hz = abs(self.previous.speed) / (2 * math.pi)
         order = self.previous.frequencies.bpfo / shaft_hz
         rate, signature, model = self.vibration.sample_rate, self.signature, self.model

@@ -263,7 +263,7 @@ def _single_type(session: _Session, name: str, timeout_s: float) -> str:
 
 
 def _subscribe_raw(session: _Session, name: str, msgtype: str, callback):
-    from acbb_ros.recording import compatible_qos, message_class
+    from acbb_ros.ros.recording import compatible_qos, message_class
 
     try:
         cls = message_class(msgtype)

@@ -70,7 +70,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .inputs import per_sample_speed
+from acbb_ros.checks import per_sample_speed
+from acbb_ros.units import RPM
 
 # A ring-down is truncated once its envelope exp(-zeta w_n tau) has fallen to
 # this fraction of the impulse amplitude: 1e-6 (-120 dB) is far below any
@@ -147,7 +148,7 @@ class FaultSignalConfig:
     amplitude_modulation_depth: float = 0.0
     amplitude_modulation_phase: float = 0.0
     unbalance_amplitude: float = 0.2
-    unbalance_reference_speed: float = 2000.0 * 2.0 * math.pi / 60.0
+    unbalance_reference_speed: float = 2000.0 * RPM
     unbalance_phase: float = 0.0
     noise_rms: float = 0.5
     defect_enabled: bool = True

@@ -1,0 +1,238 @@
+"""
+Opening an input bag with rosbags' AnyReader, or a recovered copy of a damaged one.
+
+A file cut short or never closed is read by :func:`acbb_ros.bag.salvage.salvage` (every record
+before the damage); a closed file with a bad chunk by :func:`recover_indexed_mcap` (every intact
+chunk, through the file's index).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import tempfile
+from pathlib import Path
+from acbb_ros.bag.cdr import (typestore)
+from acbb_ros.errors import (ReplayError)
+from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
+
+# --------------------------------------------------------------------------
+# Opening a bag, salvaging a damaged one
+
+def _mcap_files(path):
+    if path.is_file():
+        return [path] if path.suffix == '.mcap' else []
+    return sorted(path.glob('*.mcap'))
+
+
+def _unlisted_segments(path):
+    """MCAP files of a bag folder that metadata.yaml does not list (a killed recording's last segment)."""
+    import yaml
+    meta = path / 'metadata.yaml'
+    if not path.is_dir() or not meta.is_file():
+        return []
+    try:
+        info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        listed = {Path(p).name for p in info.get('relative_file_paths') or ()}
+    except Exception:           # noqa: BLE001 - a bad metadata.yaml is rosbags' error to report
+        return []
+    return [p for p in _mcap_files(path) if p.name not in listed]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Recovery:
+    messages: int                   #: messages recovered into the clean copy
+    findings: tuple                 #: what is damaged, one text per finding
+    first_ns: int
+    last_ns: int
+    where: str                      #: 'before the damage' or 'outside the damaged chunks'
+
+
+def _salvage_sequential(path, target, problem, on_error):
+    """:func:`acbb_ros.recording.salvage` (stream reader: everything up to the first damage)."""
+    from acbb_ros.bag.salvage import salvage
+    from acbb_ros.bag.writer import RecordingError
+    try:
+        report = salvage(path, target)
+    except (RecordingError, OSError) as exc:
+        on_error()
+        raise ReplayError(f'{path}: cannot read the bag ({problem}), and salvage failed: {exc}') from exc
+    findings = [f'{seg.path.name}: {seg.problem}' for seg in report.segments if not seg.complete]
+    findings += [f'{seg.path.name}: {seg.bytes_discarded} damaged bytes skipped' for seg in report.segments
+                 if seg.complete and seg.bytes_discarded]
+    if not findings and _unlisted_segments(path):
+        findings = [problem]
+    first = report.first_log_time_ns or 0
+    return _Recovery(report.message_count, tuple(findings), first, report.last_log_time_ns or first,
+                     'before the damage')
+
+
+def recover_indexed_mcap(path, target):
+    """
+    Copy every intact chunk of closed MCAP files (footer and index present) into a clean bag at ``target``.
+
+    rosbags reads all chunks of a file together, so one chunk that fails its
+    CRC or does not decompress makes the whole file unreadable; here each
+    chunk is read on its own through the file's chunk index, with the
+    schemas and channels of the summary section, and a bad one is skipped.
+    Returns None when a file has no usable index (then only a sequential
+    salvage can help).
+    """
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk, Message
+    from mcap.stream_reader import breakup_chunk
+
+    from acbb_ros.bag.writer import BagRecorder, TopicSpec
+    files = _mcap_files(Path(path))
+    summaries = []
+    for file in files:
+        try:
+            with open(file, 'rb') as stream:
+                summary = make_reader(stream).get_summary()
+        except Exception:               # noqa: BLE001 - a damaged summary: no index to go by
+            return None
+        if summary is None or not summary.chunk_indexes:
+            return None
+        summaries.append(summary)
+    recorder = BagRecorder(target, {}, chunk_size=OFFLINE_CHUNK_SIZE, flush_interval_s=None, background_flush=False)
+    findings, count, first, last = [], 0, None, None
+    try:
+        for file, summary in zip(files, summaries):
+            with open(file, 'rb') as stream:
+                for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                    try:
+                        stream.seek(index.chunk_start_offset + 1 + 8)       # opcode, record length
+                        records = breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True)
+                    except Exception as exc:    # noqa: BLE001 - CRC, codec or framing: skip this chunk
+                        span = (index.message_end_time - index.message_start_time) * 1e-9
+                        findings.append(f'{file.name}: chunk at byte {index.chunk_start_offset} ({span:.2f} s of '
+                                        f'messages) damaged ({type(exc).__name__}: {exc}), skipped')
+                        continue
+                    for record in records:
+                        if not isinstance(record, Message):
+                            continue
+                        channel = summary.channels.get(record.channel_id)
+                        schema = summary.schemas.get(channel.schema_id) if channel is not None else None
+                        if schema is None:
+                            continue
+                        if channel.topic not in recorder.topics:
+                            recorder.add_topic(TopicSpec(channel.topic, schema.name,
+                                                         schema.data.decode('utf-8', errors='replace')))
+                        recorder.write(channel.topic, record.data, record.log_time, record.publish_time)
+                        count += 1
+                        first = record.log_time if first is None else min(first, record.log_time)
+                        last = record.log_time if last is None else max(last, record.log_time)
+    finally:
+        recorder.close()
+    return _Recovery(count, tuple(findings), first or 0, last or first or 0, 'outside the damaged chunks')
+
+
+class BagSource:
+    """
+    An open input bag: rosbags' AnyReader on the bag, or on a salvaged copy of a damaged one.
+
+    Attributes
+    ----------
+    damage : str
+        What is wrong with the bag ('' when it is intact); then the reader
+        holds every message that could be recovered.
+    storage : str
+        'mcap' or 'sqlite3'.
+
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.damage = ''
+        self._temporary = None
+        self.reader = None
+        if not self.path.exists():
+            raise ReplayError(f'{self.path}: no such bag (file or folder)')
+        self.storage = 'mcap' if _mcap_files(self.path) else 'sqlite3'
+
+    def __enter__(self):
+        self.open()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def open(self):
+        from rosbags.highlevel import AnyReader
+        unlisted = _unlisted_segments(self.path)
+        problem = None
+        if not unlisted:
+            try:
+                self.reader = AnyReader([self.path], default_typestore=typestore())
+                self.reader.open()
+                return
+            except Exception as exc:       # noqa: BLE001 - rosbags raises many kinds; judged below
+                self.reader = None
+                problem = f'{type(exc).__name__}: {exc}' if not str(exc) else str(exc)
+        else:
+            problem = f'{", ".join(p.name for p in unlisted)} not listed in metadata.yaml (a killed recording)'
+        if self.storage != 'mcap':
+            raise ReplayError(f'{self.path}: cannot read the bag: {problem}')
+        self._open_salvaged(problem)
+
+    @property
+    def salvaged(self):
+        """True when the reader reads a salvaged copy."""
+        return self._temporary is not None
+
+    def salvage(self, problem):
+        """Read a salvaged copy from now on (after ``problem`` showed while reading the bag itself)."""
+        if self.reader is not None:
+            self.reader.close()
+            self.reader = None
+        self._open_salvaged(problem)
+
+    def _open_salvaged(self, problem):
+        from rosbags.highlevel import AnyReader
+        self._temporary = Path(tempfile.mkdtemp(prefix='acbb-replay-salvage-'))
+        target = self._temporary / 'bag'
+        recovery = None
+        if not _unlisted_segments(self.path):
+            # Closed files keep their index: read chunk by chunk, skipping bad chunks.
+            recovery = recover_indexed_mcap(self.path, target)
+            if recovery is None:
+                shutil.rmtree(target, ignore_errors=True)
+        if recovery is None:
+            # No index (cut short, never closed): read the records in sequence up to the damage.
+            recovery = _salvage_sequential(self.path, target, problem, self.close)
+        if not recovery.findings:
+            self.close()
+            raise ReplayError(f'{self.path}: cannot read the bag: {problem}')
+        findings = '; '.join(recovery.findings)
+        if recovery.messages == 0:
+            self.close()
+            raise ReplayError(f'{self.path}: damaged ({findings}); no message could be recovered')
+        self.damage = (f'damaged bag ({findings}); replayed the {recovery.messages} messages readable '
+                       f'{recovery.where}, {(recovery.last_ns - recovery.first_ns) * 1e-9:.2f} s')
+        try:
+            self.reader = AnyReader([target], default_typestore=typestore())
+            self.reader.open()
+        except Exception as exc:           # noqa: BLE001
+            self.close()
+            raise ReplayError(f'{self.path}: {self.damage}, but the recovered copy cannot be read: {exc}') from exc
+
+    def close(self):
+        if self.reader is not None:
+            try:
+                self.reader.close()
+            except Exception:              # noqa: BLE001 - closing a half-open reader
+                pass
+            self.reader = None
+        if self._temporary is not None:
+            shutil.rmtree(self._temporary, ignore_errors=True)
+            self._temporary = None
+
+    def available(self):
+        """{topic: type or None (several types)} of the bag."""
+        out = {}
+        for connection in self.reader.connections:
+            previous = out.get(connection.topic, connection.msgtype)
+            out[connection.topic] = connection.msgtype if previous == connection.msgtype else None
+        return out

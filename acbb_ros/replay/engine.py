@@ -1,0 +1,549 @@
+"""
+``acbb replay``: the bearing monitor over recorded bags, offline, as fast as the CPU allows.
+
+The live node (:mod:`acbb_ros.ros.monitor_node`) is a thin ROS layer over
+:class:`acbb_ros.monitor.MonitorCore`; this module drives the same core from
+a rosbag2 bag instead of DDS:
+
+* **Input.** A rosbag2 bag (MCAP or sqlite3 storage; a folder with
+  ``metadata.yaml``, or a bare ``.mcap`` / ``.db3`` file) read with rosbags'
+  ``AnyReader``. The input topics are ``speed``, ``load`` and ``vibration``
+  (vibration optional) in the bag's root namespace or in the one namespace
+  that holds them (detected; :func:`find_inputs`). A damaged MCAP bag is
+  copied into a temporary clean bag first and replayed from there, and the
+  result says what was wrong: a file cut short or never closed by
+  :func:`acbb_ros.recording.salvage` (every record before the damage); a
+  closed file with a bad chunk by :func:`recover_indexed_mcap` (every intact
+  chunk, through the file's index).
+* **Clock.** Bag time. Messages are fed in log-time order, each with its log
+  time as the receipt time. In ``cycle_trigger: load`` (the replay default)
+  every accepted load is solved at its header stamp, exactly as the live node
+  does in that mode, so the predictions of a replay equal those of a live run
+  on the same inputs (to solver tolerance: the warm start may differ). In
+  ``timer`` mode a cycle runs every ``1 / rate_hz`` of bag time. The
+  signature and diagnosis jobs, which the node runs in a worker thread, run
+  inline right after the cycle that makes them due.
+* **Batches.** A cycle's inputs (load, speed, cage angle) do not depend on
+  earlier solutions, so the replay begins cycles as their messages come
+  (:meth:`~acbb_ros.monitor.MonitorCore.begin_cycle`), solves up to
+  :data:`BATCH_STEPS` of them in one ``model.solve_batch`` and finishes them
+  in order. A batch ends early wherever something depends on the solutions:
+  before a signature or diagnosis job would run, before diagnostics are
+  written, before a cycle that cannot be solved, and at the end. Output
+  messages are buffered so that the output bag holds everything in the
+  order an unbatched replay writes it; ``--no-batch`` solves each cycle on
+  its own (``MonitorCore.cycle``, as live). The two agree to solver
+  tolerance (each batch warm-starts from the solution before it).
+* **Output** (one folder per bag): ``bag/``, a rosbag2 MCAP bag with the
+  inputs and every prediction, signature, fault and diagnostics message on
+  the topics and types the live node uses, in the inputs' namespace
+  (:data:`OUTPUT_TYPES`; outputs stamped with their cycle time); a report
+  (``summary.md``, ``summary.json``, ``inputs.png``, ``sweep.png``,
+  ``envelope.png``).
+* ``--publish`` plays the input topics into a live ROS graph instead
+  (rclpy, real time x ``--rate``): the only part that imports rclpy.
+
+:func:`synthesize_rig_bag` writes input bags from the simulated rig's signal
+code (no ROS, deterministic): ``tools/make-sample-bags``, the tests and the
+benchmark use it.
+
+Stamps and log times are integer nanoseconds, SI inside, rpm only in the
+report's text and plots.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Callable, Optional
+from acbb_ros.errors import ConfigError
+from acbb_ros.monitor.core import (DEFAULTS, FAULT_LEVELS, CycleResult, MonitorCore, status_texts)
+from acbb_ros.bag.cdr import (JointStateEncoder, serialize_diagnostics)
+from acbb_ros.bag.reader import (BagSource)
+from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
+from acbb_ros.errors import (ReplayError)
+from acbb_ros.monitor.contract import (DIAGNOSTICS_PERIOD_NS, NODE_NAME, OUTPUT_TYPES)
+from acbb_ros.replay.report import (write_report)
+from acbb_ros.replay.settings import (DEFAULT_TRIGGER)
+from acbb_ros.replay.topics import (find_inputs)
+
+EXIT_OK, EXIT_FAILED = 0, 1
+#: costs ~0.5-1 ms, nearly all of it Python overhead of the ~100 numpy calls
+#: per Newton iteration; batched, that overhead is shared, and past ~100
+#: steps a step costs ~0.05 ms. In practice batches end earlier, before the
+#: next diagnosis (once per diagnosis.period_s, 1 s) or signature; the cap
+#: only bounds the memory of long stretches without either (~20 kB a step).
+BATCH_STEPS = 256
+#: Progress is reported every this many messages (cheap: one division).
+PROGRESS_EVERY = 256
+#: Rejection reasons kept as examples for the report (the counts are complete).
+MAX_REJECTION_EXAMPLES = 5
+
+
+# --------------------------------------------------------------------------
+# The replay of one bag
+
+@dataclasses.dataclass(frozen=True)
+class ReplayResult:
+    """What the replay of one bag did (plain data: it crosses process boundaries)."""
+
+    bag: str
+    name: str
+    out_dir: str = ''
+    output_bag: str = ''
+    error: str = ''                 #: why the bag could not be replayed at all ('' if it was)
+    damage: str = ''                #: what is wrong with a bag that was replayed in part
+    storage: str = ''
+    namespace: str = ''
+    topics: dict = dataclasses.field(default_factory=dict)        #: role -> topic
+    start_ns: int = 0
+    duration_s: float = 0.0         #: log-time span of the inputs replayed [s]
+    elapsed_s: float = 0.0          #: wall time of the replay, report excluded [s]
+    messages: dict = dataclasses.field(default_factory=dict)      #: role -> messages replayed
+    ignored_messages: int = 0       #: messages of other topics (e.g. recorded outputs) not replayed
+    cycles: int = 0
+    predictions: int = 0
+    failures: int = 0
+    rejected: dict = dataclasses.field(default_factory=dict)      #: role -> rejected messages
+    rejection_examples: tuple = ()
+    signatures: int = 0
+    diagnoses: tuple = ()           #: per diagnosed window: dict (see _diagnosis_row)
+    job_failures: dict = dataclasses.field(default_factory=dict)  #: kind -> [count, first message]
+    verdict: dict = None
+    timing: dict = dataclasses.field(default_factory=dict)        #: part -> seconds
+    batches: int = 0                #: batched solves of the solvable cycles (0: each solved on its own)
+    settings: dict = dataclasses.field(default_factory=dict)
+    files: tuple = ()
+
+    @property
+    def speedup(self):
+        """Bag time replayed per wall second [-]."""
+        return self.duration_s / self.elapsed_s if self.elapsed_s > 0 else math.nan
+
+    @property
+    def ok(self):
+        return not self.error and not self.damage
+
+
+def _diagnosis_row(t_s, d):
+    def deg(x):
+        return None if x is None else math.degrees(x)
+    return {'time_s': t_s, 'level': d.level, 'assessed': bool(d.assessed), 'indicator': float(d.indicator),
+            'predicted_frequency_hz': d.predicted_frequency, 'matched_frequency_hz': d.matched_frequency,
+            'frequency_error': d.frequency_error, 'harmonics_found': int(d.harmonics_found),
+            'harmonics': len(d.harmonic_ratios), 'size_estimate_deg': deg(d.size_estimate),
+            'size_uncertainty_deg': deg(d.size_uncertainty), 'message': d.message}
+
+
+def verdict_of(rows):
+    """
+    One verdict over the diagnosed windows: the level most of them have.
+
+    A tie goes to the worse level. The details (indicator, frequencies,
+    size) are those of the latest window at that level. None without an
+    assessed window.
+    """
+    assessed = [r for r in rows if r['assessed']]
+    if not assessed:
+        return None
+    counts = {level: sum(r['level'] == level for r in assessed) for level in FAULT_LEVELS}
+    level = max(FAULT_LEVELS, key=lambda lv: (counts[lv], FAULT_LEVELS[lv]))
+    latest = [r for r in assessed if r['level'] == level][-1]
+    return dict(latest, counts=counts, windows=len(assessed), max_indicator=max(r['indicator'] for r in assessed))
+
+
+@dataclasses.dataclass(frozen=True)
+class _DeferredDiagnostics:
+    """A diagnostics message due while cycles were pending: what it reports that they cannot change."""
+
+    time_ns: int
+    inputs: object          #: MonitorCore.status_inputs at time_ns
+    messages: int           #: input messages replayed by then
+
+
+class _Replayer:
+    """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
+
+    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS):
+        from acbb_ros.bag.writer import BagRecorder, TopicSpec
+        self.source, self.inputs, self.settings = source, inputs, settings
+        self.source_start = source.reader.start_time
+        self.core = MonitorCore(settings)
+        self.trigger = settings['cycle_trigger']
+        self.frame = settings['frame_id']
+        ns = inputs.namespace
+        self.fqn = f'{ns}/{NODE_NAME}'
+        self.out_topics = {name: name if name.startswith('/') else f'{ns}/{name}' for name in OUTPUT_TYPES}
+        specs = {topic: TopicSpec.from_type(topic, inputs.types[role]) for role, topic in inputs.topics.items()}
+        specs.update({self.out_topics[name]: TopicSpec.from_type(self.out_topics[name], msgtype)
+                      for name, msgtype in OUTPUT_TYPES.items()})
+        self.bag_dir = Path(out_dir) / 'bag'
+        self.recorder = BagRecorder(self.bag_dir, specs, chunk_size=OFFLINE_CHUNK_SIZE, flush_interval_s=None,
+                                    background_flush=False)
+        self._encoders = {}
+        self.messages = {role: 0 for role in inputs.topics}
+        self.rejection_examples = []
+        self.signatures = 0
+        self.diagnoses = []
+        self.latest_diagnosis = {}      # level -> Diagnosis (the report's envelope spectrum)
+        self.job_failures = {}
+        self.timing = {'read': 0.0, 'cycle': 0.0, 'signature': 0.0, 'diagnosis': 0.0, 'write': 0.0}
+        self.cycle_time_s = math.nan
+        self.history = {'speed': [], 'load': []}      # (t_ns, value(s)) for the report
+        self.next_diagnostics_ns = None
+        self.last_log_ns = None
+        self.next_cycle_ns = None
+        self.period_ns = int(round(1e9 / settings['rate_hz']))
+        self.batch_steps = int(batch_steps)        # 0: every cycle solved on its own
+        # Cycles begun and not yet solved: (PendingCycle, log time [ns], jobs due after it).
+        self._pending = []
+        # What is to be written once they are, in order: (topic, data, log_ns) of an input, None
+        # for the next pending cycle's records, or a _DeferredDiagnostics.
+        self._writes = []
+        self.batches = 0
+
+    # --- output ---------------------------------------------------------------
+    def write_input(self, topic, data, log_ns):
+        """Copy an input message to the output bag (after the records of any cycle still pending)."""
+        if self._pending:
+            self._writes.append((topic, data, log_ns))
+        else:
+            self.recorder.write(topic, data, log_ns)
+
+    def _write_named(self, topic, stamp_ns, log_ns, names, values):
+        key = (topic, tuple(names))
+        encoder = self._encoders.get(key)
+        if encoder is None:
+            encoder = self._encoders[key] = JointStateEncoder(self.frame, names)
+        self.recorder.write(self.out_topics[topic], encoder.encode(stamp_ns, values), log_ns)
+
+    def _diagnostics(self, now_ns):
+        """The diagnostics message at ``now_ns``: written now, or after the pending cycles are finished."""
+        if self._pending:
+            self._writes.append(_DeferredDiagnostics(now_ns, self.core.status_inputs(now_ns),
+                                                     sum(self.messages.values())))
+        else:
+            self._write_diagnostics(now_ns)
+
+    def _write_diagnostics(self, now_ns, inputs=None, messages=None):
+        hardware = self.core.model.bearing.name
+        rows = [(st.level, f'{self.fqn}: {st.suffix}', st.message, hardware, status_texts(st.values))
+                for st in self.core.statuses(now_ns, self.cycle_time_s, inputs)]
+        rows.append((0, f'{self.fqn}: replay', f'replaying {self.source.path.name}', hardware,
+                     status_texts({'messages': sum(self.messages.values()) if messages is None else messages,
+                                   'source': str(self.source.path)})))
+        self.recorder.write(self.out_topics['/diagnostics'], serialize_diagnostics(now_ns, rows), now_ns)
+
+    # --- the loop --------------------------------------------------------------
+    def feed(self, role, msg, log_ns):
+        """One input message at its log time [ns]."""
+        core = self.core
+        if self.trigger == 'timer':
+            if self.next_cycle_ns is None:
+                self.next_cycle_ns = log_ns + self.period_ns
+            while self.next_cycle_ns < log_ns:           # messages logged at a cycle's time came first
+                self._cycle(self.next_cycle_ns, self.next_cycle_ns)
+                self.next_cycle_ns += self.period_ns
+        if self.next_diagnostics_ns is None:
+            self.next_diagnostics_ns = log_ns + DIAGNOSTICS_PERIOD_NS
+        elif log_ns >= self.next_diagnostics_ns:
+            self._diagnostics(log_ns)
+            while self.next_diagnostics_ns <= log_ns:
+                self.next_diagnostics_ns += DIAGNOSTICS_PERIOD_NS
+        self.last_log_ns = log_ns
+        self.messages[role] += 1
+        if role == 'speed':
+            problem = core.on_speed(float(msg.data), log_ns)
+            self.history['speed'].append((log_ns, float(msg.data)))
+        elif role == 'load':
+            f, m = msg.wrench.force, msg.wrench.torque
+            force, moment = (f.x, f.y, f.z), (m.x, m.y, m.z)
+            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            problem = core.on_load(msg.header.frame_id, force, moment, log_ns,
+                                   stamp_ns if self.trigger == 'load' else None)
+            self.history['load'].append((log_ns, force + moment[:2]))
+            if problem is None and self.trigger == 'load':
+                self._cycle(stamp_ns, log_ns)
+        else:
+            dims = msg.layout.dim
+            problem = core.on_vibration(msg.data, dims[0].size if dims else None, log_ns)
+        if problem and len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
+            self.rejection_examples.append(f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}')
+
+    def finish(self):
+        """Cycles still due in timer mode, and the final diagnostics, at the last message's time."""
+        if self.last_log_ns is None:
+            return
+        if self.trigger == 'timer' and self.next_cycle_ns is not None:
+            while self.next_cycle_ns <= self.last_log_ns:
+                self._cycle(self.next_cycle_ns, self.next_cycle_ns)
+                self.next_cycle_ns += self.period_ns
+        self._diagnostics(self.last_log_ns)
+        self.flush()
+
+    def _cycle(self, now_ns, log_ns):
+        """A cycle at ``now_ns``: begun now, solved now or with the next batch."""
+        if not self.batch_steps:
+            self._single_cycle(now_ns, log_ns)
+            return
+        core = self.core
+        if self._pending and not core.would_solve(now_ns):
+            self.flush()                    # an unsolvable cycle clears the latest solution: keep the order
+        started = time.perf_counter()
+        pending = core.begin_cycle(now_ns)
+        if isinstance(pending, CycleResult):
+            self.timing['cycle'] += time.perf_counter() - started
+            return                          # nothing to solve, publish or start
+        # A job would start after this cycle if it gives records: solve up to here first,
+        # so that the job sees the inputs and solutions of this very cycle.
+        due = core.signature_due() or core.diagnosis_due(now_ns)
+        self._pending.append((pending, log_ns, due))
+        self._writes.append(None)
+        self.timing['cycle'] += time.perf_counter() - started
+        if due or len(self._pending) >= self.batch_steps:
+            self.flush()
+
+    def flush(self):
+        """Solve the pending cycles in one batch; finish them and write what waited for them, in order.
+
+        A deferred diagnostics message comes after the cycles begun before it
+        are finished and before the later ones are: it reports what an
+        unbatched replay would have reported at its time.
+        """
+        if not self._pending:
+            return
+        pending, writes = self._pending, self._writes
+        self._pending, self._writes = [], []
+        core = self.core
+        clock = time.perf_counter
+        started = clock()
+        cycles = [p for p, _, _ in pending]
+        self.batches += 1
+        batch = core.model.solve_batch([p.load for p in cycles], [p.speed for p in cycles],
+                                       [p.cage_angle for p in cycles], initial=cycles[0].initial)
+        solved = clock()
+        self.cycle_time_s = (solved - started) / len(cycles)     # a cycle's share of the batch
+        finishing = other = 0.0         # time finishing cycles, and writing diagnostics (not "write")
+        result = None                   # of the latest cycle finished
+        finished = iter(zip(pending, batch.steps()))
+        for item in writes:
+            if item is None:
+                (p, log_ns, _), solution = next(finished)
+                t0 = clock()
+                result = core.finish_cycle(p, solution)
+                finishing += clock() - t0
+                if result.records is not None:
+                    for topic, (names, values) in result.records.items():
+                        self._write_named(topic, p.time_ns, log_ns, names, values)
+            elif type(item) is tuple:
+                self.recorder.write(*item)
+            else:
+                t0 = clock()
+                self._write_diagnostics(item.time_ns, item.inputs, item.messages)
+                other += clock() - t0
+        self.timing['cycle'] += solved - started + finishing
+        self.timing['write'] += clock() - solved - finishing - other
+        last, log_ns, due = pending[-1]       # the cycle of `result`: every cycle has one None in writes
+        if due and result.records is not None:
+            self._jobs(last.time_ns, log_ns)
+
+    def _single_cycle(self, now_ns, log_ns):
+        started = time.perf_counter()
+        result = self.core.cycle(now_ns)
+        middle = time.perf_counter()
+        self.timing['cycle'] += middle - started
+        if result.solution is None:
+            return
+        self.cycle_time_s = middle - started
+        if result.records is None:
+            return                       # a failure: counted by the core, reported by its diagnostics
+        for topic, (names, values) in result.records.items():
+            self._write_named(topic, now_ns, log_ns, names, values)
+        self.timing['write'] += time.perf_counter() - middle
+        self._jobs(now_ns, log_ns)
+
+    def _jobs(self, now_ns, log_ns):
+        core = self.core
+        for kind, topic in (('signature', 'signature'), ('diagnosis', 'fault')):
+            started = time.perf_counter()
+            try:
+                work = core.signature_job() if kind == 'signature' else core.diagnosis_job(now_ns)
+                if work is None:
+                    continue
+                record = (core.accept_signature if kind == 'signature' else core.accept_diagnosis)(*work())
+            except Exception as exc:     # noqa: BLE001 - a failed job must not stop the replay (as live)
+                entry = self.job_failures.setdefault(kind, [0, f'{type(exc).__name__}: {exc}'])
+                entry[0] += 1
+                continue
+            finally:
+                self.timing[kind] += time.perf_counter() - started
+            if kind == 'signature':
+                if record is None:
+                    entry = self.job_failures.setdefault(kind, [0, 'signature sweep did not converge'])
+                    entry[0] += 1
+                    continue
+                self.signatures += 1
+            else:
+                d = core.diagnosis
+                self.diagnoses.append(_diagnosis_row((now_ns - self.source_start) * 1e-9, d))
+                if d.assessed:
+                    self.latest_diagnosis[d.level] = (d, now_ns)
+            if record is not None:
+                self._write_named(topic, now_ns, log_ns, *record)
+
+
+def _output_name(path):
+    path = Path(path)
+    return path.stem if path.is_file() else path.name
+
+
+def _prepare_out_dir(out_dir):
+    """Create ``out_dir``, replacing an earlier replay's output there (never anything else)."""
+    out_dir = Path(out_dir)
+    if out_dir.exists():
+        entries = {p.name for p in out_dir.iterdir()}
+        ours = {'bag', 'summary.md', 'summary.json', 'inputs.png', 'sweep.png', 'envelope.png'}
+        if entries - ours or ('bag' in entries and not (out_dir / 'bag' / 'metadata.yaml').exists()
+                              and any((out_dir / 'bag').iterdir())):
+            raise ReplayError(f'{out_dir} exists and is not the output of an earlier replay; choose another --out')
+        shutil.rmtree(out_dir)
+    out_dir.mkdir(parents=True)
+    return out_dir
+
+
+@dataclasses.dataclass
+class _Run:
+    replayer: object
+    first: Optional[int]            #: log time of the first and last input replayed [ns]
+    last: Optional[int]
+    ignored: int                    #: messages of other topics
+    read_error: str                 #: ' after 1.234 s: ReaderError: ...' when reading failed, else ''
+
+
+def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
+    """Feed every input message of ``source`` to a new :class:`_Replayer`; the output bag is closed on return."""
+    reader = source.reader
+    connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
+    role_of = {c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t}
+    topic_of = {c.id: c.topic for c in connections}
+    ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
+    replayer = _Replayer(source, inputs, values, out_dir, batch_steps)
+    start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
+    first = last = None
+    read_error = ''
+    count = 0
+    try:
+        deserialize = reader.deserialize
+        write = replayer.write_input
+        timing = replayer.timing
+        iterator = reader.messages(connections=connections)
+        while True:
+            t0 = time.perf_counter()
+            try:
+                connection, log_ns, raw = next(iterator)
+                msg = deserialize(raw, connection.msgtype)
+            except StopIteration:
+                break
+            except Exception as exc:     # noqa: BLE001 - damage found while reading: keep what came before
+                at = '' if last is None else f' after {(last - start) * 1e-9:.3f} s'
+                read_error = f'{at}: {type(exc).__name__}: {exc}'
+                break
+            timing['read'] += time.perf_counter() - t0
+            write(topic_of[connection.id], raw, log_ns)
+            replayer.feed(role_of[connection.id], msg, log_ns)
+            first = log_ns if first is None else first
+            last = log_ns
+            count += 1
+            if progress is not None and count % PROGRESS_EVERY == 0:
+                progress((log_ns - start) / span)
+        replayer.finish()
+    finally:
+        replayer.recorder.close()
+    return _Run(replayer, first, last, ignored, read_error)
+
+
+def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, report=True,
+               progress: Optional[Callable[[float], None]] = None, batch_steps=BATCH_STEPS) -> ReplayResult:
+    """
+    Replay one bag through the monitor core; write the output bag and the report into ``out_dir``.
+
+    Parameters
+    ----------
+    bag : str or Path
+        Bag folder, ``.mcap`` or ``.db3`` file.
+    out_dir : str or Path
+        Folder for ``bag/`` and the report (created; an earlier replay's
+        output there is replaced).
+    settings : dict, optional
+        Monitor settings (:data:`acbb_ros.monitor.SETTINGS` names); missing
+        ones take the replay defaults (``cycle_trigger: load``).
+    topics, namespace
+        Input topic choice, see :func:`find_inputs`.
+    report : bool
+        Also write the report files.
+    progress : callable, optional
+        Called with the fraction of the bag's time replayed, now and then.
+    batch_steps : int
+        Most cycles solved in one batch (default :data:`BATCH_STEPS`); 0
+        solves every cycle on its own, as the live node does. Both give the
+        same outputs to solver tolerance.
+
+    Returns
+    -------
+    ReplayResult
+        ``damage`` says what was wrong with a damaged bag that was replayed
+        up to the damage.
+
+    Raises
+    ------
+    ReplayError
+        Nothing could be replayed (see :func:`find_inputs`, :class:`BagSource`).
+    ConfigError
+        Impossible settings.
+
+    """
+    values = {**DEFAULTS, 'cycle_trigger': DEFAULT_TRIGGER, **(settings or {})}
+    MonitorCore(values)              # settings errors before any output is created
+    if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
+        raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
+    started = time.perf_counter()
+    with BagSource(bag) as source:
+        inputs = find_inputs(source.available(), topics, namespace)
+        out_dir = _prepare_out_dir(out_dir)
+        run = _run(source, inputs, values, out_dir, progress, batch_steps)
+        if run.read_error and source.storage == 'mcap' and not source.salvaged:
+            # rosbags opened the bag but a chunk is bad (it decompresses chunks
+            # ahead, so the error can come before any message): start again
+            # from a salvaged copy, which skips what is damaged and keeps the rest.
+            try:
+                source.salvage(f'read error{run.read_error}')
+            except ReplayError:
+                pass                 # nothing better to be had: keep what was read before the error
+            else:
+                inputs = find_inputs(source.available(), topics, namespace)
+                out_dir = _prepare_out_dir(out_dir)
+                run = _run(source, inputs, values, out_dir, progress, batch_steps)
+        replayer = run.replayer
+        damage = '; '.join(filter(None, (source.damage, run.read_error and f'read error{run.read_error}')))
+        elapsed = time.perf_counter() - started
+        c = replayer.core.counters
+        result = ReplayResult(
+            bag=str(bag), name=Path(out_dir).name, out_dir=str(out_dir), output_bag=str(replayer.bag_dir),
+            damage=damage, storage=source.storage, namespace=inputs.namespace or '/', topics=dict(inputs.topics),
+            start_ns=int(replayer.source_start),
+            duration_s=0.0 if run.first is None else (run.last - run.first) * 1e-9, elapsed_s=elapsed,
+            messages=dict(replayer.messages), ignored_messages=int(run.ignored), cycles=c.cycles,
+            predictions=c.predictions, failures=c.failures, rejected=dict(c.rejected),
+            rejection_examples=tuple(replayer.rejection_examples), signatures=replayer.signatures,
+            diagnoses=tuple(replayer.diagnoses), job_failures={k: list(v) for k, v in replayer.job_failures.items()},
+            verdict=verdict_of(replayer.diagnoses), timing=dict(replayer.timing), batches=replayer.batches,
+            settings=dict(values))
+        if progress is not None:
+            progress(1.0)
+        if report:
+            files = write_report(result, replayer)
+            result = dataclasses.replace(result, files=tuple(files))
+    return result

@@ -1,0 +1,151 @@
+"""Many bags: expanding the inputs, parallel replay over processes, the summary table."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from acbb_ros.errors import AcbbError
+from acbb_ros.errors import (ReplayError)
+from acbb_ros.replay.engine import (BATCH_STEPS, ReplayResult, _output_name, replay_bag)
+from acbb_ros.replay.report import (_fmt)
+
+# --------------------------------------------------------------------------
+# Several bags, in parallel
+
+def expand_bags(paths):
+    """Bags named on the command line: bag folders, .mcap/.db3 files, and folders of those."""
+    bags = []
+    for text in paths:
+        path = Path(text)
+        if not path.exists():
+            raise ReplayError(f'{path}: no such bag (file or folder)')
+        if path.is_file() or (path / 'metadata.yaml').exists():
+            bags.append(path)
+            continue
+        mcaps = sorted(path.glob('*.mcap'))
+        if mcaps and all(p.name.startswith(f'{path.name}_') for p in mcaps):
+            bags.append(path)             # a rosbag2 folder whose metadata.yaml is missing
+            continue
+        inside = sorted(p for p in path.iterdir()
+                        if (p.is_dir() and ((p / 'metadata.yaml').exists() or any(p.glob('*.mcap'))))
+                        or (p.is_file() and p.suffix in ('.mcap', '.db3')))
+        if not inside:
+            raise ReplayError(f'{path}: neither a bag nor a folder of bags')
+        bags.extend(inside)
+    return bags
+
+
+def _unique_names(bags):
+    names, seen = [], {}
+    for bag in bags:
+        name = _output_name(bag)
+        seen[name] = seen.get(name, 0) + 1
+        names.append(name if seen[name] == 1 else f'{name}_{seen[name]}')
+    return names
+
+
+_PROGRESS_QUEUE = None
+
+
+def _worker_init(queue):
+    global _PROGRESS_QUEUE
+    _PROGRESS_QUEUE = queue
+
+
+def _replay_job(index, bag, out_dir, settings, topics, namespace, report, batch_steps):
+    """One bag in a worker: errors become a result, never an exception across the pool."""
+    queue = _PROGRESS_QUEUE
+
+    def progress(fraction):
+        if queue is not None:
+            queue.put((index, fraction))
+    try:
+        return replay_bag(bag, out_dir, settings, topics=topics, namespace=namespace, report=report,
+                          progress=progress, batch_steps=batch_steps)
+    except (AcbbError, OSError) as exc:
+        return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
+    except Exception as exc:        # noqa: BLE001 - one broken bag must not lose the others' results
+        return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=f'{type(exc).__name__}: {exc}')
+
+
+def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, report=True, progress_bar=None,
+                batch_steps=BATCH_STEPS):
+    """Replay ``bags`` into ``out/<name>`` each, ``jobs`` at a time in processes; results in bag order."""
+    names = _unique_names(bags)
+    outs = [Path(out) / name for name in names]
+    bar = progress_bar
+    if jobs <= 1 or len(bags) == 1:
+        results = []
+        for index, (bag, out_dir) in enumerate(zip(bags, outs)):
+            def progress(fraction, index=index):
+                if bar is not None:
+                    bar.update((index + fraction) / len(bags), names[index])
+            results.append(_replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps))
+        return results
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    context = multiprocessing.get_context('fork')
+    queue = context.Queue()
+    fractions = [0.0] * len(bags)
+    stop = threading.Event()
+
+    def drain():
+        while not stop.is_set() or not queue.empty():
+            try:
+                index, fraction = queue.get(timeout=0.1)
+            except Exception:       # noqa: BLE001 - queue.Empty, or the queue closing
+                continue
+            fractions[index] = fraction
+            if bar is not None:
+                done = sum(f >= 1.0 for f in fractions)
+                bar.update(sum(fractions) / len(bags), f'{done}/{len(bags)} bags done')
+    reader = threading.Thread(target=drain, daemon=True)
+    try:
+        with ProcessPoolExecutor(max_workers=min(jobs, len(bags)), mp_context=context,
+                                 initializer=_worker_init, initargs=(queue,)) as pool:
+            futures = [pool.submit(_replay_job, i, bag, out_dir, settings, topics, namespace, report, batch_steps)
+                       for i, (bag, out_dir) in enumerate(zip(bags, outs))]
+            # Started after the workers are forked (a fork context forks them all at the
+            # first submit), so no child inherits a lock this thread holds.
+            reader.start()
+            results = [f.result() for f in futures]
+    finally:
+        stop.set()
+        if reader.is_alive():
+            reader.join(timeout=2.0)
+    return results
+
+
+def _replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps):
+    try:
+        return replay_bag(bag, out_dir, settings, topics=topics, namespace=namespace, report=report,
+                          progress=progress, batch_steps=batch_steps)
+    except (AcbbError, OSError) as exc:
+        return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
+
+
+def summary_table(results):
+    """One line per bag, for the console."""
+    header = ('bag', 'bag time', 'predictions', 'rejected', 'failures', 'verdict', 'indicator',
+              'BPFO matched/predicted', 'x real time', 'status')
+    rows = []
+    for r in results:
+        if r.error:
+            rows.append((r.name, '-', '-', '-', '-', '-', '-', '-', '-', 'ERROR'))
+            continue
+        v = r.verdict
+        if v is None:
+            verdict = 'no vibration' if 'vibration' not in r.topics else 'not assessed'
+            indicator = frequencies = '-'
+        else:
+            verdict = v['level']
+            indicator = f'{v["indicator"]:.2f}'
+            frequencies = f'{_fmt(v["matched_frequency_hz"])}/{_fmt(v["predicted_frequency_hz"])} Hz'
+        rows.append((r.name, f'{r.duration_s:.1f} s', str(r.predictions), str(sum(r.rejected.values())),
+                     str(r.failures), verdict, indicator, frequencies, f'{r.speedup:.1f}',
+                     'DAMAGED' if r.damage else 'ok'))
+    widths = [max(len(str(row[k])) for row in rows + [header]) for k in range(len(header))]
+    lines = ['  '.join(str(cell).ljust(w) for cell, w in zip(header, widths)).rstrip()]
+    lines.append('  '.join('-' * w for w in widths))
+    lines += ['  '.join(str(cell).ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    return '\n'.join(lines)

@@ -1,0 +1,83 @@
+"""``acbb replay --publish``: play a bag's input topics into a live ROS graph."""
+
+from __future__ import annotations
+
+import math
+import time
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosbags.highlevel import AnyReaderError
+from rosbags.rosbag2 import ReaderError
+from acbb_ros.bag.reader import (BagSource)
+from acbb_ros.errors import (ReplayError)
+from acbb_ros.replay.settings import DEFAULT_PUBLISH_WAIT_S, PUBLISH_QOS_DEPTH
+from acbb_ros.replay.topics import (find_inputs)
+from acbb_ros.ros.recording import message_class
+
+
+
+# --------------------------------------------------------------------------
+# --publish: play the inputs into a live ROS graph
+
+def publish_bag(bag, *, topics=None, namespace=None, rate=1.0, wait_s=DEFAULT_PUBLISH_WAIT_S, subscribers=1,
+                progress=None, log=print):
+    """
+    Publish a bag's input topics in real time x ``rate`` (log-time spacing).
+
+    Returns (messages published, damage: what is wrong with a damaged bag
+    whose readable part was published, '' when intact).
+
+    Before the first message, waits up to ``wait_s`` for every input
+    publisher to be matched by ``subscribers`` subscriptions (publisher-side
+    matching, so reliable delivery holds from the first message). Stops
+    cleanly on SIGINT/SIGTERM.
+    """
+    if not (rate > 0 and math.isfinite(rate)):
+        raise ReplayError(f'--rate must be a positive number, got {rate}')
+    published = 0
+    read_error = ''
+    with BagSource(bag) as source:
+        inputs = find_inputs(source.available(), topics, namespace)
+        rclpy.init()
+        node = None
+        try:
+            node = rclpy.create_node('acbb_replay_player')
+            qos = QoSProfile(depth=PUBLISH_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+            publishers = {topic: node.create_publisher(message_class(inputs.types[role]), topic, qos)
+                          for role, topic in inputs.topics.items()}
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline and \
+                    any(p.get_subscription_count() < subscribers for p in publishers.values()):
+                time.sleep(0.02)
+            missing = [t for t, p in publishers.items() if p.get_subscription_count() < subscribers]
+            if missing:
+                log(f'acbb replay: no{" " if subscribers == 1 else f" {subscribers} "}subscriber(s) after '
+                    f'{wait_s:g} s on {", ".join(missing)}; publishing anyway')
+            reader = source.reader
+            connections = [c for c in reader.connections if c.topic in publishers]
+            start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
+            wall0, bag0 = time.monotonic(), None
+            try:
+                for connection, log_ns, raw in reader.messages(connections=connections):
+                    if bag0 is None:
+                        bag0 = log_ns
+                    due = wall0 + (log_ns - bag0) * 1e-9 / rate
+                    delay = due - time.monotonic()
+                    if delay > 0:
+                        time.sleep(delay)
+                    publishers[connection.topic].publish(bytes(raw))
+                    published += 1
+                    if progress is not None and published % 64 == 0:
+                        progress((log_ns - start) / span)
+            except (AnyReaderError, ReaderError) as exc:
+                read_error = f'read error after {published} messages: {exc}'
+            # Let the last reliable messages leave before the node goes.
+            time.sleep(0.2)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
+        return published, '; '.join(filter(None, (source.damage, read_error)))

@@ -1,0 +1,142 @@
+"""Recording a live node's topics into a :class:`~acbb_ros.bag.writer.BagRecorder` (raw subscriptions)."""
+
+import importlib
+from typing import Iterable, Mapping, Optional
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from acbb_ros.bag.writer import BagRecorder, RecordingError
+from acbb_ros.errors import ConfigError
+
+# --------------------------------------------------------------------------
+# rclpy edge
+
+#: History depth of the recording subscriptions: room for about 1 s of a
+#: 100 Hz topic while the executor is busy elsewhere.
+SUBSCRIPTION_DEPTH = 100
+
+
+def qos_profile_to_dict(profile) -> dict:
+    """
+    Convert an rclpy ``QoSProfile`` to a rosbag2 v9 offered-QoS dict.
+
+    Enum values become lower-case names (``'keep_last'``, ``'reliable'``),
+    durations become ``{'sec', 'nsec'}``.  Duck-typed.
+    """
+    def duration(value) -> dict:
+        nanoseconds = int(value.nanoseconds)
+        return {'sec': nanoseconds // 1_000_000_000, 'nsec': nanoseconds % 1_000_000_000}
+
+    return {
+        'history': profile.history.name.lower(),
+        'depth': int(profile.depth),
+        'reliability': profile.reliability.name.lower(),
+        'durability': profile.durability.name.lower(),
+        'deadline': duration(profile.deadline),
+        'lifespan': duration(profile.lifespan),
+        'liveliness': profile.liveliness.name.lower(),
+        'liveliness_lease_duration': duration(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
+    }
+
+
+def message_class(msgtype: str):
+    """Import the Python class of ``'pkg/msg/Name'`` (e.g. ``std_msgs.msg.Float64``)."""
+    parts = msgtype.split('/')
+    if len(parts) != 3 or not all(parts):
+        raise ConfigError('type', f'expected pkg/msg/Name, got {msgtype!r}')
+    try:
+        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError('type', f'cannot import message type {msgtype!r}: {exc}') from exc
+
+
+def compatible_qos(publishers, depth: int = SUBSCRIPTION_DEPTH):
+    """
+    Subscription QoS that matches every known publisher (rosbag2's rule).
+
+    Reliable unless some publisher is best effort; transient-local only if
+    every publisher is (so latched data is received); volatile and reliable
+    when no publisher is known yet.  ``publishers`` is what
+    ``node.get_publishers_info_by_topic`` returns.
+    """
+    reliable = all(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for info in publishers)
+    latched = bool(publishers) and all(
+        info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                    else DurabilityPolicy.VOLATILE))
+
+
+def attach_recorder(node, recorder: BagRecorder, topics: Optional[Iterable[str]] = None, *,
+                    qos=None) -> list:
+    """
+    Record topics of a running node into ``recorder``.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node on which the raw subscriptions are created.
+    recorder : BagRecorder
+        Target bag; it must know every topic (by fully qualified name).
+    topics : iterable of str, optional
+        Topic names, relative ones resolved in the node's namespace;
+        default: every topic of the recorder.
+    qos : rclpy.qos.QoSProfile, optional
+        Subscription QoS; default: reliable unless a known publisher is best
+        effort, transient-local only if every known publisher is.
+
+    Returns
+    -------
+    list of rclpy.subscription.Subscription
+        Keep them alive for as long as recording should go on.
+
+    Notes
+    -----
+    Log time is the node clock at the callback [ns]; publish time is the
+    DDS source timestamp.  The publishers' offered QoS is read from the
+    graph when the first message of a topic arrives and written to the bag.
+    Messages arriving after ``recorder.close()`` are dropped silently.
+
+    """
+    known = recorder.topics
+    names = list(known) if topics is None else list(topics)
+    subscriptions = []
+    for name in names:
+        full_name = node.resolve_topic_name(name)
+        bag_topic = full_name if full_name in known else name
+        spec = known.get(bag_topic)
+        if spec is None:
+            raise RecordingError(f'topic {full_name} is not recorded by {recorder.directory}')
+        publishers = node.get_publishers_info_by_topic(full_name)
+        profile = qos if qos is not None else compatible_qos(publishers)
+        callback = _recording_callback(node, recorder, bag_topic, full_name)
+        subscriptions.append(node.create_subscription(
+            message_class(spec.type), full_name, callback, profile, raw=True))
+    return subscriptions
+
+
+def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: str):
+    clock = node.get_clock()
+    state = {'qos_done': recorder.has_messages(bag_topic)}
+
+    def on_message(data, info):
+        if recorder.closed:
+            return
+        if not state['qos_done']:
+            state['qos_done'] = True
+            offered = [qos_profile_to_dict(p.qos_profile)
+                       for p in node.get_publishers_info_by_topic(full_name)]
+            if offered and not recorder.has_messages(bag_topic):
+                recorder.set_offered_qos(bag_topic, offered)
+        sent = info.get('source_timestamp') if isinstance(info, Mapping) else None
+        try:
+            recorder.write(bag_topic, data, clock.now().nanoseconds, sent or None)
+        except RecordingError:
+            if not recorder.closed:
+                raise
+
+    return on_message

@@ -1,0 +1,207 @@
+"""``bearing_rig``: the simulated test rig as a ROS 2 node (the schema and signals: :mod:`acbb_ros.sim.rig`)."""
+
+import array
+import sys
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.task import Future
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+
+from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.defect import load_defect
+from acbb_ros.sim.rig import (EXIT_BAD_PARAMETER, EXIT_OK, IMPACT_HISTORY, MAX_BACKLOG_S, MAX_BLOCKS_PER_TICK,
+                              NODE_NAME, PARAMETER_SPECS, PARAMETERS, QOS_DEPTH, RPM, OrderTracker,
+                              _FOREIGN_PARAMETERS, _FOREIGN_PREFIXES, _unknown_message, check_parameter,
+                              rig_settings_from_mapping, spall_signal)
+from acbb_ros.sim.vibration import OuterRaceFaultSignal
+
+
+def descriptor(spec):
+    text = spec.description
+    if spec.choices:
+        text += ' [one of: ' + ', '.join(spec.choices) + ']'
+    if not spec.dynamic:
+        text += ' (read-only)'
+    d = ParameterDescriptor(name=spec.name, description=text, read_only=not spec.dynamic)
+    if spec.kind is float and spec.minimum is not None:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
+                                                     to_value=float(spec.maximum), step=0.0)]
+    elif spec.kind is int and spec.minimum is not None:
+        d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum),
+                                        step=1)]
+    return d
+
+class BearingRig(Node):
+    """The rig node; construction raises ConfigError (a ValueError) naming a bad parameter."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self._reject_unknown_overrides()
+        for spec in PARAMETERS:
+            try:
+                self.declare_parameter(spec.name, spec.default, descriptor(spec))
+            except ParameterException as exc:
+                # rclpy rejected a start-up value (type or range): say
+                # why in the validator's words, naming the parameter.
+                self._explain_rejected_override(spec)
+                raise ConfigError(spec.name, str(exc)) from exc
+        self.settings = rig_settings_from_mapping(
+            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
+        s = self.settings
+        self.bearing = load_bearing(s.bearing)
+        self.defect = load_defect(s.defect) if s.defect_enabled else None
+        self.orders = OrderTracker(self.bearing)
+        self.signal = OuterRaceFaultSignal(spall_signal(s.signal, self.bearing, self.defect),
+                                           self.orders.order, s.seed, impact_history=IMPACT_HISTORY)
+        self.finished = Future()
+        self._sample_offset = 0         # samples dropped after a backlog
+        self._profile_epoch = 0.0       # profile time origin [s since start]
+        self._update_order(0.0)
+
+        self._speed_pub = self.create_publisher(Float64, 'speed', QOS_DEPTH)
+        self._load_pub = self.create_publisher(WrenchStamped, 'load', QOS_DEPTH)
+        self._vibration_pub = self.create_publisher(Float64MultiArray, 'vibration', QOS_DEPTH)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._start = self.get_clock().now()
+        self._state_timer = self.create_timer(1.0 / s.rate, self._on_state_timer)
+        # Half a block period: a block is at most half a period late.
+        block_period = s.block_size / s.signal.sample_rate
+        self._vibration_timer = self.create_timer(block_period / 2, self._on_vibration_timer)
+        self.get_logger().info(
+            f'bearing {self.bearing.name}, '
+            f'defect {"off" if self.defect is None else s.defect}, '
+            f'speed profile {s.speed.kind}, BPFO order {self.orders.order:.5f}, '
+            f'{s.block_size} samples per block at {s.signal.sample_rate:g} Hz')
+
+    # --- parameters ---------------------------------------------------------
+    def _overrides(self):
+        # rclpy's (Jazzy) own record of the start-up values (command line,
+        # parameter files); there is no public accessor.
+        return getattr(self, '_parameter_overrides', None) or {}
+
+    def _explain_rejected_override(self, spec):
+        override = self._overrides().get(spec.name)
+        if override is not None:
+            check_parameter(spec, override.value)     # raises ConfigError with the reason
+
+    def _reject_unknown_overrides(self):
+        # rclpy silently ignores overrides of undeclared parameters; a typo
+        # in a YAML file or on the command line must not pass unnoticed.
+        for name in sorted(self._overrides()):
+            if name in PARAMETER_SPECS or name in _FOREIGN_PARAMETERS \
+                    or name.startswith(_FOREIGN_PREFIXES):
+                continue
+            raise ConfigError(name, _unknown_message(name))
+
+    def _on_set_parameters(self, parameters):
+        values = dict(self.settings.values)
+        values.update({p.name: p.value for p in parameters if p.name in PARAMETER_SPECS})
+        try:
+            settings = rig_settings_from_mapping(values)
+        except ConfigError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if settings.speed != self.settings.speed:
+            self._profile_epoch = self._elapsed()
+        self.settings = settings
+        return SetParametersResult(successful=True)
+
+    # --- time -----------------------------------------------------------------
+    def _elapsed(self):
+        """Node-clock time since start [s]."""
+        return (self.get_clock().now() - self._start).nanoseconds * 1e-9
+
+    def _speed_at(self, time):
+        return self.settings.speed.at(np.asarray(time) - self._profile_epoch)
+
+    def _update_order(self, time):
+        order, converged = self.orders.update(self._speed_at(time), self.settings.load.at(time))
+        if converged is False:
+            self.get_logger().warning(
+                f'bearing model did not converge at {self._speed_at(time) / RPM:.1f} rpm, '
+                f'{self.settings.load.at(time)}; keeping BPFO order {order:.5f}',
+                throttle_duration_sec=10.0)
+        self.signal.bpfo_per_shaft_hz = order
+
+    # --- timers ---------------------------------------------------------------
+    def _on_state_timer(self):
+        now = self.get_clock().now()
+        elapsed = (now - self._start).nanoseconds * 1e-9
+        s = self.settings
+        self._speed_pub.publish(Float64(data=float(self._speed_at(elapsed))))
+        load = s.load.at(elapsed)
+        message = WrenchStamped()
+        message.header.stamp = now.to_msg()
+        message.header.frame_id = s.frame_id
+        message.wrench.force.x, message.wrench.force.y, message.wrench.force.z = load.fx, load.fy, load.fz
+        message.wrench.torque.x, message.wrench.torque.y = load.mx, load.my
+        self._load_pub.publish(message)
+        if s.duration > 0 and elapsed >= s.duration and not self.finished.done():
+            self.get_logger().info(f'duration_s = {s.duration:g} s reached; exiting')
+            self.finished.set_result(True)
+
+    def _on_vibration_timer(self):
+        fs = self.settings.signal.sample_rate
+        n = self.settings.block_size
+        due = int(self._elapsed() * fs) - self._sample_offset
+        backlog = due - self.signal.samples_generated
+        if backlog > MAX_BACKLOG_S * fs + n:
+            dropped = backlog - n
+            self._sample_offset += dropped
+            self.get_logger().warning(f'vibration stream {dropped / fs:.2f} s behind the clock; '
+                                      'dropping that backlog', throttle_duration_sec=10.0)
+        for _ in range(MAX_BLOCKS_PER_TICK):
+            start = self.signal.samples_generated
+            if start + n > due:
+                break
+            times = (start + self._sample_offset + np.arange(n)) / fs
+            self._update_order(float(times[n // 2]))
+            block = self.signal.next_block(n, self._speed_at(times))
+            self._vibration_pub.publish(self._vibration_message(block))
+
+    def _vibration_message(self, block):
+        message = Float64MultiArray()
+        message.layout.dim = [MultiArrayDimension(label='samples', size=len(block), stride=len(block))]
+        message.layout.data_offset = 0
+        # array('d') is taken as is; a numpy array would be checked
+        # element by element by the generated setter.
+        message.data = array.array('d', np.ascontiguousarray(block, dtype=np.float64).tobytes())
+        return message
+
+
+def main(argv=None):
+    """Entry point of ``bearing_rig``: run the rig until stopped or ``duration_s``; return the exit code."""
+    rclpy.init(args=argv)
+    node = None
+    try:
+        try:
+            node = BearingRig()
+        except (AcbbError, ValueError) as exc:
+            print(f'ERROR: {NODE_NAME}: {exc}', file=sys.stderr)
+            return EXIT_BAD_PARAMETER
+        rclpy.spin_until_future_complete(node, node.finished)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        # SIGINT/SIGTERM shut the context down from the signal handler; if
+        # that lands while a callback publishes or while the executor builds
+        # its wait set, rclpy 7.1 raises RCLError ("context is not valid")
+        # instead of ExternalShutdownException (measured: ~1 stop in 8 at
+        # 1 kHz publishing). That is the shutdown, not a failure.
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return EXIT_OK
+
+
+if __name__ == '__main__':
+    sys.exit(main())
