@@ -48,20 +48,17 @@ tree = config_tree()
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name]
-    + find_packages(include=[package_name + '.*'])
-    + [config_package],
+    packages=[package_name] + find_packages(include=[package_name + '.*']) + [config_package],
     package_dir={config_package: config_source},
     package_data={
         config_package: [os.path.join(relative, '*.yaml') for relative in tree],
     },
     data_files=[
-        ('share/ament_index/resource_index/packages',
-            ['resource/' + package_name]),
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-    ] + [
-        (os.path.join('share', package_name, 'config', relative).rstrip('/'),
-            files)
+    ]
+    + [
+        (os.path.join('share', package_name, 'config', relative).rstrip('/'), files)
         for relative, files in tree.items()
     ],
     install_requires=['setuptools'],

@@ -12,7 +12,9 @@ def per_sample_speed(speed, n, name):
     if values.ndim == 0:
         values = np.full(n, float(values))
     if values.shape != (n,):
-        raise ValueError(f'{name}: must be a number or have shape ({n},), got shape {values.shape}')
+        raise ValueError(
+            f'{name}: must be a number or have shape ({n},), got shape {values.shape}'
+        )
     if not np.all(np.isfinite(values)):
         raise ValueError(f'{name}: must be finite')
     return values

@@ -80,7 +80,9 @@ def config_dir():
     raise FileNotFoundError(
         'no acbb_ros configuration directory (with '
         + ', '.join(f'{sub}/' for sub in REQUIRED_SUBDIRS)
-        + ') found; looked in: ' + '; '.join(tried))
+        + ') found; looked in: '
+        + '; '.join(tried)
+    )
 
 
 def bundled_or_path(kind, name_or_path):
@@ -99,5 +101,7 @@ def bundled_or_path(kind, name_or_path):
     path = Path(text)
     if not path.exists():
         bundled = ', '.join(sorted(p.stem for p in folder.glob('*.yaml')))
-        raise ConfigError(kind, f'{text!r} is neither a bundled {kind} ({bundled}) nor an existing file')
+        raise ConfigError(
+            kind, f'{text!r} is neither a bundled {kind} ({bundled}) nor an existing file'
+        )
     return path

@@ -31,8 +31,15 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from acbb_ros.cli.main import load_model  # noqa: E402
-from acbb_ros.diagnosis.fault import (DiagnosisConfig, PassageTimeModel, diagnose, envelope_spectrum,  # noqa: E402
-                                fast_kurtogram, order_track, squared_envelope)
+from acbb_ros.diagnosis.fault import (
+    DiagnosisConfig,
+    PassageTimeModel,
+    diagnose,
+    envelope_spectrum,  # noqa: E402
+    fast_kurtogram,
+    order_track,
+    squared_envelope,
+)
 from acbb_ros.model.solver import Load  # noqa: E402
 from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
 from acbb_ros.units import RPM
@@ -41,7 +48,7 @@ FS = 20000.0
 N = int(FS)
 SPEED = 2000 * RPM
 RAMP = np.linspace(1500, 2500, N) * RPM
-BAND = (3000.0, 5000.0)                   # fixed band around the generator's 4 kHz resonance
+BAND = (3000.0, 5000.0)  # fixed band around the generator's 4 kHz resonance
 
 
 def median_time(function, repeats):
@@ -59,28 +66,49 @@ def main(argv=None):
     parser.add_argument('--repeats', type=int, default=30)
     args = parser.parse_args(argv)
     model = load_model('b218', str(ROOT / 'config/defects/fig14.yaml'))
-    order = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0), SPEED).frequencies.bpfo / (SPEED / (2 * math.pi))
+    order = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0), SPEED).frequencies.bpfo / (
+        SPEED / (2 * math.pi)
+    )
     mapping = PassageTimeModel.from_model(model)
     steady = OuterRaceFaultSignal(FaultSignalConfig(), order, 1).next_block(N, SPEED)
     ramp = OuterRaceFaultSignal(FaultSignalConfig(), order, 2).next_block(N, RAMP)
-    fraction = mapping.effective_length(model.defect.angular_length) / mapping.cage_speed_ratio * order / (2 * math.pi)
-    spall = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction), order, 3).next_block(N, SPEED)
-    spall_ramp = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction), order, 4).next_block(N, RAMP)
+    fraction = (
+        mapping.effective_length(model.defect.angular_length)
+        / mapping.cage_speed_ratio
+        * order
+        / (2 * math.pi)
+    )
+    spall = OuterRaceFaultSignal(
+        FaultSignalConfig(spall_pitch_fraction=fraction), order, 3
+    ).next_block(N, SPEED)
+    spall_ramp = OuterRaceFaultSignal(
+        FaultSignalConfig(spall_pitch_fraction=fraction), order, 4
+    ).next_block(N, RAMP)
     envelope = squared_envelope(ramp, FS, BAND)
     fixed = DiagnosisConfig(band=BAND)
-    print(f'python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}; '
-          f'1 s windows at {FS:g} Hz ({N} samples), median of {args.repeats}')
+    print(
+        f'python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}; '
+        f'1 s windows at {FS:g} Hz ({N} samples), median of {args.repeats}'
+    )
     cases = [
         ('(a) envelope_spectrum, fixed band', lambda: envelope_spectrum(steady, FS, BAND)),
         ('(a) fast_kurtogram, levels 0-6', lambda: fast_kurtogram(steady, FS)),
         ('(a) order_track of the envelope (ramp)', lambda: order_track(envelope, FS, RAMP)),
         ('(b) diagnose: fixed band', lambda: diagnose(steady, FS, SPEED, order, fixed)),
         ('(b) diagnose: kurtogram', lambda: diagnose(steady, FS, SPEED, order)),
-        ('(b) diagnose: fixed band + order tracking', lambda: diagnose(ramp, FS, RAMP, order, fixed)),
+        (
+            '(b) diagnose: fixed band + order tracking',
+            lambda: diagnose(ramp, FS, RAMP, order, fixed),
+        ),
         ('(b) diagnose: kurtogram + order tracking', lambda: diagnose(ramp, FS, RAMP, order)),
-        ('(b) diagnose: kurtogram + size', lambda: diagnose(spall, FS, SPEED, order, defect_passage_time=mapping)),
-        ('(b) diagnose: kurtogram + order tracking + size',
-         lambda: diagnose(spall_ramp, FS, RAMP, order, defect_passage_time=mapping)),
+        (
+            '(b) diagnose: kurtogram + size',
+            lambda: diagnose(spall, FS, SPEED, order, defect_passage_time=mapping),
+        ),
+        (
+            '(b) diagnose: kurtogram + order tracking + size',
+            lambda: diagnose(spall_ramp, FS, RAMP, order, defect_passage_time=mapping),
+        ),
     ]
     for name, function in cases:
         cost = median_time(function, args.repeats)

@@ -48,10 +48,10 @@ from acbb_ros.model.kinematics import outer_control_speeds  # noqa: E402
 from acbb_ros.model.solver import BearingModel, Load  # noqa: E402
 from acbb_ros.units import RPM
 
-LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)     # the paper's operating point for b218
+LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)  # the paper's operating point for b218
 SPEED = 2000 * RPM
-STEP = math.radians(0.1)                        # cage step of the sweep and the live node
-SWEEP_STEPS = 3600                              # one revolution at 0.1 deg
+STEP = math.radians(0.1)  # cage step of the sweep and the live node
+SWEEP_STEPS = 3600  # one revolution at 0.1 deg
 MM_TO_M = 1e-3
 
 # Baseline settings. Its equations are in the spec's units (mm, N, N mm).
@@ -84,7 +84,7 @@ class NestedRootBaseline:
         mm = 1e3
         self.model = model
         self.d = b.ball_diameter * mm
-        self.ri0 = (b.inner_groove_radius - b.ball_radius) * mm   # rho_i at zero deflection
+        self.ri0 = (b.inner_groove_radius - b.ball_radius) * mm  # rho_i at zero deflection
         self.ro0 = (b.outer_groove_radius - b.ball_radius) * mm
         self.a0 = b.groove_centre_distance * mm
         self.alpha0 = b.free_contact_angle
@@ -94,8 +94,8 @@ class NestedRootBaseline:
         self.n = b.ball_count
         k_inner = ContactStiffnessTable(b, 'inner', o.hertz)
         k_outer = ContactStiffnessTable(b, 'outer', o.hertz)
-        self.k_inner = lambda c: k_inner(c) * MM_TO_M ** 1.5     # N/m^1.5 -> N/mm^1.5
-        self.k_outer = lambda c: k_outer(c) * MM_TO_M ** 1.5
+        self.k_inner = lambda c: k_inner(c) * MM_TO_M**1.5  # N/m^1.5 -> N/mm^1.5
+        self.k_outer = lambda c: k_outer(c) * MM_TO_M**1.5
         self.mass, self.inertia, self.dm = b.ball_mass, b.ball_inertia, b.pitch_diameter
         self.gyro_sign = o.gyro_sign
         self.omega = speed
@@ -111,12 +111,14 @@ class NestedRootBaseline:
         q_o = self.k_outer(cos_o) * math.copysign(abs(do) ** 1.5, do)
         orbit, spin, sin_pitch = outer_control_speeds(cos_i, sin_i, cos_o, sin_o, self.gamma)
         w_m, w_r = orbit * self.omega, spin * self.omega
-        centrifugal = 0.5 * self.mass * self.dm * w_m ** 2                          # N
+        centrifugal = 0.5 * self.mass * self.dm * w_m**2  # N
         gyro = self.gyro_sign * self.inertia * w_r * w_m * sin_pitch * 1e3 / self.d  # M_g / D [N]
-        return [(ar - xr) ** 2 + (az - xz) ** 2 - rho_i ** 2,
-                xr ** 2 + xz ** 2 - rho_o ** 2,
-                q_o * cos_o - q_i * cos_i - centrifugal + 2 * gyro * sin_o,
-                q_o * sin_o - q_i * sin_i - 2 * gyro * cos_o]
+        return [
+            (ar - xr) ** 2 + (az - xz) ** 2 - rho_i**2,
+            xr**2 + xz**2 - rho_o**2,
+            q_o * cos_o - q_i * cos_i - centrifugal + 2 * gyro * sin_o,
+            q_o * sin_o - q_i * sin_i - 2 * gyro * cos_o,
+        ]
 
     def start_balls(self, u, phi, drop):
         """Collinear guess of every ball (spec 9.3); only for the first step."""
@@ -158,7 +160,9 @@ class NestedRootBaseline:
         """Ring equilibrium and diagonal stiffness at one cage angle, warm-started from u, balls."""
         phi = cage_angle + 2 * np.pi * np.arange(self.n) / self.n
         drop = self.model.defect_drop(phi) * 1e3
-        sol = root(lambda v: self.load - self.reaction(v, phi, drop, balls), u, tol=BASELINE_TOLERANCE)
+        sol = root(
+            lambda v: self.load - self.reaction(v, phi, drop, balls), u, tol=BASELINE_TOLERANCE
+        )
         u = sol.x
         diagonal = np.empty(5)
         for k, h in enumerate(BASELINE_FD_STEPS):
@@ -191,7 +195,9 @@ def main(argv=None):
     parser.add_argument('--cold', type=int, default=20, help='cold solves (a)')
     parser.add_argument('--warm', type=int, default=3600, help='warm solves (b), 0.1 deg apart')
     parser.add_argument('--sweeps', type=int, default=5, help='repeats of the 3600-step sweep (c)')
-    parser.add_argument('--baseline-steps', type=int, default=36, help='evenly spaced steps of the baseline (d)')
+    parser.add_argument(
+        '--baseline-steps', type=int, default=36, help='evenly spaced steps of the baseline (d)'
+    )
     args = parser.parse_args(argv)
 
     print(f'Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}')
@@ -200,7 +206,7 @@ def main(argv=None):
     bearing = load_bearing('b218')
     defect = defect_from_mapping(read_yaml(ROOT / 'config' / 'defects' / 'fig14.yaml'))
     model = BearingModel(bearing, defect)
-    model.solve(LOAD, SPEED, 0.0)      # first call: imports, table fits, caches
+    model.solve(LOAD, SPEED, 0.0)  # first call: imports, table fits, caches
 
     # (a) cold single solves
     times, evaluations, converged = [], [], 0
@@ -210,9 +216,11 @@ def main(argv=None):
         times.append(time.perf_counter() - start)
         evaluations.append(s.iterations)
         converged += s.converged
-    print(f'(a) cold single solve + stiffness:  median {1e3 * statistics.median(times):8.3f} ms'
-          f'  ({args.cold} cage angles, {converged} converged;'
-          f' median {statistics.median(evaluations):.0f} Newton evaluations)')
+    print(
+        f'(a) cold single solve + stiffness:  median {1e3 * statistics.median(times):8.3f} ms'
+        f'  ({args.cold} cage angles, {converged} converged;'
+        f' median {statistics.median(evaluations):.0f} Newton evaluations)'
+    )
 
     # (b) warm-started single solves along a 0.1 deg sequence
     s = model.solve(LOAD, SPEED, 0.0)
@@ -226,10 +234,12 @@ def main(argv=None):
     warm_median = statistics.median(times)
     counts = np.bincount(evaluations)
     histogram = ', '.join(f'{n}: {c}' for n, c in enumerate(counts) if c)
-    print(f'(b) warm single solve + stiffness:  median {1e3 * warm_median:8.3f} ms'
-          f'  (p90 {1e3 * np.percentile(times, 90):.3f} ms, mean {1e3 * np.mean(times):.3f} ms;'
-          f' {args.warm} solves 0.1 deg apart, {converged} converged;'
-          f' Newton evaluations {{{histogram}}})')
+    print(
+        f'(b) warm single solve + stiffness:  median {1e3 * warm_median:8.3f} ms'
+        f'  (p90 {1e3 * np.percentile(times, 90):.3f} ms, mean {1e3 * np.mean(times):.3f} ms;'
+        f' {args.warm} solves 0.1 deg apart, {converged} converged;'
+        f' Newton evaluations {{{histogram}}})'
+    )
 
     # (c) the 3600-step sweep
     angles = np.arange(SWEEP_STEPS) * STEP
@@ -239,10 +249,12 @@ def main(argv=None):
         sweep = model.sweep(LOAD, SPEED, angles)
         times.append(time.perf_counter() - start)
     model_sweep = statistics.median(times)
-    print(f'(c) sweep, {SWEEP_STEPS} steps + stiffness:  median {model_sweep:8.3f} s'
-          f'  (min {min(times):.3f} s of {args.sweeps}; {1e6 * model_sweep / SWEEP_STEPS:.1f} us per step;'
-          f' {np.count_nonzero(sweep.converged)} converged;'
-          f' mean {np.mean(sweep.iterations):.2f} Newton evaluations per step)')
+    print(
+        f'(c) sweep, {SWEEP_STEPS} steps + stiffness:  median {model_sweep:8.3f} s'
+        f'  (min {min(times):.3f} s of {args.sweeps}; {1e6 * model_sweep / SWEEP_STEPS:.1f} us per step;'
+        f' {np.count_nonzero(sweep.converged)} converged;'
+        f' mean {np.mean(sweep.iterations):.2f} Newton evaluations per step)'
+    )
 
     # (d) the nested-root baseline on a subset of steps
     baseline = NestedRootBaseline(model, LOAD, SPEED)
@@ -263,21 +275,33 @@ def main(argv=None):
         failures += not ok
         reference = sweep.step(index)
         k_model = np.diag(reference.stiffness)
-        worst_diagonal = max(worst_diagonal, np.max(np.abs(diagonal * DIAGONAL_TO_SI - k_model) / np.abs(k_model)))
-        worst_displacement = max(worst_displacement, np.max(np.abs(u[:3] * 1e-3 - reference.displacement[:3])))
+        worst_diagonal = max(
+            worst_diagonal, np.max(np.abs(diagonal * DIAGONAL_TO_SI - k_model) / np.abs(k_model))
+        )
+        worst_displacement = max(
+            worst_displacement, np.max(np.abs(u[:3] * 1e-3 - reference.displacement[:3]))
+        )
     per_step = float(np.mean(times))
     extrapolated = per_step * SWEEP_STEPS
-    print(f'(d) baseline (nested scipy root, FD stiffness, warm-started): {1e3 * per_step:.1f} ms per step'
-          f' (mean of {len(subset)} evenly spaced steps, median {1e3 * statistics.median(times):.1f} ms);'
-          f' extrapolated to {SWEEP_STEPS} steps: {extrapolated:.1f} s')
-    print(f'    baseline vs model at those steps: diagonal stiffness max relative difference'
-          f' {worst_diagonal:.2e}, displacement max difference {worst_displacement:.1e} m,'
-          f' {failures} baseline roots not converged')
+    print(
+        f'(d) baseline (nested scipy root, FD stiffness, warm-started): {1e3 * per_step:.1f} ms per step'
+        f' (mean of {len(subset)} evenly spaced steps, median {1e3 * statistics.median(times):.1f} ms);'
+        f' extrapolated to {SWEEP_STEPS} steps: {extrapolated:.1f} s'
+    )
+    print(
+        f'    baseline vs model at those steps: diagonal stiffness max relative difference'
+        f' {worst_diagonal:.2e}, displacement max difference {worst_displacement:.1e} m,'
+        f' {failures} baseline roots not converged'
+    )
     # (e) ratios
-    print(f'(e) speed-up over the baseline: 3600-step sweep {extrapolated / model_sweep:.0f}x;'
-          f' one step, baseline vs warm single solve {per_step / warm_median:.0f}x')
-    print('Targets: (b) <= 0.5 ms, (c) <= 0.5 s, (e) >= 50x. "Newton evaluations" count Jacobian'
-          ' evaluations and residual-only checks alike.')
+    print(
+        f'(e) speed-up over the baseline: 3600-step sweep {extrapolated / model_sweep:.0f}x;'
+        f' one step, baseline vs warm single solve {per_step / warm_median:.0f}x'
+    )
+    print(
+        'Targets: (b) <= 0.5 ms, (c) <= 0.5 s, (e) >= 50x. "Newton evaluations" count Jacobian'
+        ' evaluations and residual-only checks alike.'
+    )
     return 0
 
 

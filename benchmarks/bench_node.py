@@ -47,11 +47,22 @@ def _wait_ready(peer, balls, seconds=30.0):
 
 def latency(context, trigger, seconds):
     ns = f'/bench{uuid.uuid4().hex[:6]}'
-    node = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', ns, [('cycle_trigger', trigger), ('rate_hz', 100.0)])
+    node = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        ns,
+        [('cycle_trigger', trigger), ('rate_hz', 100.0)],
+    )
     peer = Peer(context, ns)
     arrivals = []
-    peer.node.create_subscription(JointState, 'ball_states', lambda m: arrivals.append(
-        (time.time(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)), 10)
+    peer.node.create_subscription(
+        JointState,
+        'ball_states',
+        lambda m: arrivals.append(
+            (time.time(), m.header.stamp.sec + m.header.stamp.nanosec * 1e-9)
+        ),
+        10,
+    )
     try:
         if not peer.run(30.0, until=lambda: len(arrivals) >= 20):
             raise RuntimeError('node produced no predictions')
@@ -63,7 +74,7 @@ def latency(context, trigger, seconds):
             if time.monotonic() >= next_send:
                 sends.append(time.time())
                 peer.publish_inputs()
-                next_send += 0.01                     # 100 Hz
+                next_send += 0.01  # 100 Hz
             peer.executor.spin_once(timeout_sec=max(0.0, min(0.002, next_send - time.monotonic())))
         peer.run(0.2, publish=False)
         cpu0, _ = process_usage(node.pid)
@@ -84,10 +95,14 @@ def latency(context, trigger, seconds):
 
 def sustained(context, rate, seconds):
     ns = f'/bench{uuid.uuid4().hex[:6]}'
-    node = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', ns, [('rate_hz', float(rate))])
+    node = start_node(
+        'bearing_monitor', 'acbb_ros.ros.monitor_node', ns, [('rate_hz', float(rate))]
+    )
     peer = Peer(context, ns)
     arrivals = []
-    peer.node.create_subscription(JointState, 'ball_states', lambda m: arrivals.append(time.monotonic()), 100)
+    peer.node.create_subscription(
+        JointState, 'ball_states', lambda m: arrivals.append(time.monotonic()), 100
+    )
     try:
         if not _wait_ready(peer, arrivals):
             raise RuntimeError('node produced no predictions')
@@ -109,21 +124,27 @@ def main():
     args = parser.parse_args()
     context = Context()
     rclpy.init(context=context)
-    print(f'bearing_monitor benchmark: b218, default defect, 2000 rpm, Fx=Fy=200 N, Fz=1000 N; '
-          f'{os.cpu_count()} CPUs; {args.seconds:g} s per run')
+    print(
+        f'bearing_monitor benchmark: b218, default defect, 2000 rpm, Fx=Fy=200 N, Fz=1000 N; '
+        f'{os.cpu_count()} CPUs; {args.seconds:g} s per run'
+    )
     try:
         for trigger in ('load', 'timer'):
             delays, rss, rate = latency(context, trigger, args.seconds)
-            print(f'latency load->ball_states, trigger={trigger:5s} at 100 Hz: p50 {np.percentile(delays, 50):6.2f} ms, '
-                  f'p99 {np.percentile(delays, 99):6.2f} ms, max {delays.max():6.2f} ms '
-                  f'({len(delays)} loads, {rate:.1f} predictions/s), RSS {rss / 2**20:.0f} MB')
+            print(
+                f'latency load->ball_states, trigger={trigger:5s} at 100 Hz: p50 {np.percentile(delays, 50):6.2f} ms, '
+                f'p99 {np.percentile(delays, 99):6.2f} ms, max {delays.max():6.2f} ms '
+                f'({len(delays)} loads, {rate:.1f} predictions/s), RSS {rss / 2**20:.0f} MB'
+            )
         best = None
         for rate in (100, 250, 500, 750, 1000):
             achieved, cpu, rss = sustained(context, rate, args.seconds / 2)
             keeps_up = achieved >= 0.95 * rate
-            print(f'rate_hz {rate:5d}: achieved {achieved:7.1f} predictions/s ({100 * achieved / rate:5.1f} %), '
-                  f'node CPU {100 * cpu:5.1f} % of one core, RSS {rss / 2**20:.0f} MB'
-                  + ('' if keeps_up else '  <- falls behind'))
+            print(
+                f'rate_hz {rate:5d}: achieved {achieved:7.1f} predictions/s ({100 * achieved / rate:5.1f} %), '
+                f'node CPU {100 * cpu:5.1f} % of one core, RSS {rss / 2**20:.0f} MB'
+                + ('' if keeps_up else '  <- falls behind')
+            )
             if keeps_up:
                 best = rate
             else:

@@ -40,7 +40,7 @@ import time
 from pathlib import Path
 
 for _variable in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ[_variable] = '1'       # before numpy is imported
+    os.environ[_variable] = '1'  # before numpy is imported
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
@@ -58,21 +58,35 @@ def print_replay(label, result):
     t = result.timing
     solve = t['cycle']
     rest = result.elapsed_s - sum(t.values())
-    target = f' (target >= {TARGET_SPEEDUP:g} x: {"met" if result.speedup >= TARGET_SPEEDUP else "NOT met"})' \
-        if result.batches else ''
-    print(f'{label}: {result.predictions} predictions, {result.signatures} signatures, '
-          f'{len(result.diagnoses)} diagnoses; {result.elapsed_s:.2f} s wall for {result.duration_s:.2f} s of bag '
-          f'= {result.speedup:.1f} x real time{target}')
-    for name, seconds in (('model solves (begin + solve + finish of each cycle)', solve),
-                          ('signature sweeps', t['signature']),
-                          ('diagnoses (incl. a first scipy.signal import)', t['diagnosis']),
-                          ('read + deserialize', t['read']), ('write outputs', t['write']),
-                          ('rest (input checks, copies, diagnostics, bag open/close)', rest)):
+    target = (
+        f' (target >= {TARGET_SPEEDUP:g} x: {"met" if result.speedup >= TARGET_SPEEDUP else "NOT met"})'
+        if result.batches
+        else ''
+    )
+    print(
+        f'{label}: {result.predictions} predictions, {result.signatures} signatures, '
+        f'{len(result.diagnoses)} diagnoses; {result.elapsed_s:.2f} s wall for {result.duration_s:.2f} s of bag '
+        f'= {result.speedup:.1f} x real time{target}'
+    )
+    for name, seconds in (
+        ('model solves (begin + solve + finish of each cycle)', solve),
+        ('signature sweeps', t['signature']),
+        ('diagnoses (incl. a first scipy.signal import)', t['diagnosis']),
+        ('read + deserialize', t['read']),
+        ('write outputs', t['write']),
+        ('rest (input checks, copies, diagnostics, bag open/close)', rest),
+    ):
         print(f'  {name:58s} {seconds:7.2f} s  {100 * seconds / result.elapsed_s:5.1f} %')
-    batches = (f'in {result.batches} batched solves ({result.cycles / max(result.batches, 1):.0f} cycles each '
-               'on average)' if result.batches else 'one solve each')
-    print(f'  per cycle: {1e3 * solve / max(result.cycles, 1):.3f} ms solving, {batches}; with nothing but the '
-          f'solves the replay would run at {result.duration_s / solve:.0f} x real time')
+    batches = (
+        f'in {result.batches} batched solves ({result.cycles / max(result.batches, 1):.0f} cycles each '
+        'on average)'
+        if result.batches
+        else 'one solve each'
+    )
+    print(
+        f'  per cycle: {1e3 * solve / max(result.cycles, 1):.3f} ms solving, {batches}; with nothing but the '
+        f'solves the replay would run at {result.duration_s / solve:.0f} x real time'
+    )
 
 
 def predictions(bag):
@@ -98,7 +112,9 @@ def largest_difference(first, second):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0, help='bag length [s] (default 60)')
-    parser.add_argument('--keep', help='write the bag and the replay here instead of a temporary folder')
+    parser.add_argument(
+        '--keep', help='write the bag and the replay here instead of a temporary folder'
+    )
     args = parser.parse_args(argv)
     cpu = min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {cpu})
@@ -111,8 +127,10 @@ def main(argv=None):
         counts = synthesize_rig_bag(bag, {'seed': 7}, duration_s=args.seconds)
         written = time.perf_counter() - started
         size = sum(p.stat().st_size for p in bag.iterdir())
-        print(f'bag: {args.seconds:g} s, {", ".join(f"{t} {c}" for t, c in counts.items())}; '
-              f'{size / 1e6:.1f} MB MCAP, written in {written:.1f} s')
+        print(
+            f'bag: {args.seconds:g} s, {", ".join(f"{t} {c}" for t, c in counts.items())}; '
+            f'{size / 1e6:.1f} MB MCAP, written in {written:.1f} s'
+        )
         print(f'pinned to CPU {cpu} (of {os.cpu_count()}), numerical libraries single-threaded')
 
         batched = replay_bag(bag, work / 'replay' / 'batched', report=False)
@@ -120,15 +138,23 @@ def main(argv=None):
         single = replay_bag(bag, work / 'replay' / 'single', report=False, batch_steps=0)
         print_replay('unbatched replay (--no-batch)', single)
         difference = largest_difference(single.output_bag, batched.output_bag)
-        print(f'batched / unbatched: {batched.speedup / single.speedup:.2f} x the throughput, '
-              f'{single.timing["cycle"] / batched.timing["cycle"]:.1f} x faster solving; predictions apart by '
-              + ('DIFFERENT STAMPS' if difference is None else f'<= {difference:.1e} of each message\'s largest value'))
+        print(
+            f'batched / unbatched: {batched.speedup / single.speedup:.2f} x the throughput, '
+            f'{single.timing["cycle"] / batched.timing["cycle"]:.1f} x faster solving; predictions apart by '
+            + (
+                'DIFFERENT STAMPS'
+                if difference is None
+                else f'<= {difference:.1e} of each message\'s largest value'
+            )
+        )
 
         started = time.perf_counter()
         replay_bag(bag, work / 'replay' / 'bench_report', report=True)
         with_report = time.perf_counter() - started
-        print(f'batched, with the report (plots, summary): {with_report:.2f} s = '
-              f'{args.seconds / with_report:.1f} x real time')
+        print(
+            f'batched, with the report (plots, summary): {with_report:.2f} s = '
+            f'{args.seconds / with_report:.1f} x real time'
+        )
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)

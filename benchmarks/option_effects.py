@@ -32,9 +32,9 @@ from acbb_ros.units import RPM
 
 SPEED_RPM = 2000.0
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
-BALL = 3                      # 1-based, as in the paper's figures
-MARGIN_DEG = 0.5              # healthy cage angles swept on either side of the defect
-STEP_DEG = 0.01               # resolves the 0.8 deg edge ramps of fig14 with ~80 steps each
+BALL = 3  # 1-based, as in the paper's figures
+MARGIN_DEG = 0.5  # healthy cage angles swept on either side of the defect
+STEP_DEG = 0.01  # resolves the 0.8 deg edge ramps of fig14 with ~80 steps each
 
 # Every non-default value of every option of spec section 12, one at a time.
 VARIANTS = [
@@ -73,11 +73,19 @@ def option_effects(bearing=None, defect=None, load=PAPER_LOAD, speed_rpm=SPEED_R
         elapsed = time.perf_counter() - started
         kzz = sweep.stiffness[:, 2, 2]
         force = sweep.force_inner[:, ball - 1]
-        rows.append({'option': name, 'converged': sweep.all_converged, 'steps': len(sweep),
-                     'seconds': elapsed,
-                     'kzz_mean': float(kzz.mean()), 'kzz_p2p': float(np.ptp(kzz)),
-                     'qi_mean': float(force.mean()), 'qi_p2p': float(np.ptp(force)),
-                     'drop_max': float(sweep.defect_drop[:, ball - 1].max())})
+        rows.append(
+            {
+                'option': name,
+                'converged': sweep.all_converged,
+                'steps': len(sweep),
+                'seconds': elapsed,
+                'kzz_mean': float(kzz.mean()),
+                'kzz_p2p': float(np.ptp(kzz)),
+                'qi_mean': float(force.mean()),
+                'qi_p2p': float(np.ptp(force)),
+                'drop_max': float(sweep.defect_drop[:, ball - 1].max()),
+            }
+        )
     return rows
 
 
@@ -87,19 +95,22 @@ def _change(value, reference):
 
 def format_table(rows):
     base = rows[0]
-    lines = [f'b218, {SPEED_RPM:.0f} rpm, Fx = Fy = {PAPER_LOAD.fx:g} N, Fz = {PAPER_LOAD.fz:g} N, '
-             f'defect fig14; ball {BALL} passage, {base["steps"]} cage angles',
-             f'{"option":31s} {"Kzz mean":>10s} {"d%":>7s} {"Kzz p2p":>9s} {"d%":>8s} '
-             f'{"Qi mean":>8s} {"d%":>7s} {"Qi p2p":>7s} {"d%":>7s} {"h max":>7s} conv',
-             f'{"":31s} {"[N/um]":>10s} {"":>7s} {"[N/um]":>9s} {"":>8s} {"[N]":>8s} {"":>7s} '
-             f'{"[N]":>7s} {"":>7s} {"[um]":>7s}']
+    lines = [
+        f'b218, {SPEED_RPM:.0f} rpm, Fx = Fy = {PAPER_LOAD.fx:g} N, Fz = {PAPER_LOAD.fz:g} N, '
+        f'defect fig14; ball {BALL} passage, {base["steps"]} cage angles',
+        f'{"option":31s} {"Kzz mean":>10s} {"d%":>7s} {"Kzz p2p":>9s} {"d%":>8s} '
+        f'{"Qi mean":>8s} {"d%":>7s} {"Qi p2p":>7s} {"d%":>7s} {"h max":>7s} conv',
+        f'{"":31s} {"[N/um]":>10s} {"":>7s} {"[N/um]":>9s} {"":>8s} {"[N]":>8s} {"":>7s} '
+        f'{"[N]":>7s} {"":>7s} {"[um]":>7s}',
+    ]
     for r in rows:
         lines.append(
             f'{r["option"]:31s} {r["kzz_mean"] / 1e6:10.3f} {_change(r["kzz_mean"], base["kzz_mean"]):+7.2f} '
             f'{r["kzz_p2p"] / 1e6:9.3f} {_change(r["kzz_p2p"], base["kzz_p2p"]):+8.1f} '
             f'{r["qi_mean"]:8.2f} {_change(r["qi_mean"], base["qi_mean"]):+7.2f} '
             f'{r["qi_p2p"]:7.2f} {_change(r["qi_p2p"], base["qi_p2p"]):+7.1f} '
-            f'{r["drop_max"] * 1e6:7.2f} {"yes" if r["converged"] else "NO"}')
+            f'{r["drop_max"] * 1e6:7.2f} {"yes" if r["converged"] else "NO"}'
+        )
     lines.append('d% = change from the default row; p2p = max - min over the passage.')
     return '\n'.join(lines)
 

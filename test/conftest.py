@@ -36,9 +36,11 @@ if not os.environ.get('ROS_LOG_DIR'):
 
 
 def pytest_report_header(config):
-    return (f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
-            f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
-            f"ROS_LOG_DIR={os.environ['ROS_LOG_DIR']}")
+    return (
+        f"ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "
+        f"ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']} "
+        f"ROS_LOG_DIR={os.environ['ROS_LOG_DIR']}"
+    )
 
 
 def pytest_unconfigure(config):

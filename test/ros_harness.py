@@ -13,7 +13,7 @@ from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64
 from acbb_ros.units import RPM
 
-DISCOVERY_TIMEOUT_S = 20.0    # discovery is bimodal: usually < 0.1 s, sometimes 2-3 s; be generous
+DISCOVERY_TIMEOUT_S = 20.0  # discovery is bimodal: usually < 0.1 s, sometimes 2-3 s; be generous
 
 
 def console(script, module):
@@ -56,7 +56,9 @@ class Peer:
         self.node.create_subscription(msg_type, topic, self.received[topic].append, qos)
         return self.received[topic]
 
-    def publish_inputs(self, rpm=2000.0, force=(200.0, 200.0, 1000.0), moment=(0.0, 0.0), frame='bearing'):
+    def publish_inputs(
+        self, rpm=2000.0, force=(200.0, 200.0, 1000.0), moment=(0.0, 0.0), frame='bearing'
+    ):
         self.speed_pub.publish(Float64(data=rpm * RPM))
         msg = WrenchStamped()
         msg.header.frame_id = frame

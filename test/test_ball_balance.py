@@ -6,7 +6,6 @@ from spec 6's kinematics, and the friction direction derived in spec 4 must
 add up to zero on every ball.
 """
 
-
 import numpy as np
 import pytest
 
@@ -15,14 +14,20 @@ from acbb_ros.model.options import ModelOptions
 from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
 
+
 def _kinematics(bearing, alpha_i, alpha_o, omega):
     """omega_m, omega_R, beta of spec 6 (outer-raceway control), written out again here."""
     g = bearing.ball_diameter / bearing.pitch_diameter
     beta = np.arctan2(np.sin(alpha_o), np.cos(alpha_o) + g)
     orbit = omega * (1 - g * np.cos(alpha_i)) / (1 + np.cos(alpha_i - alpha_o))
-    spin = -omega / (((np.cos(alpha_o) + np.tan(beta) * np.sin(alpha_o)) / (1 + g * np.cos(alpha_o))
-                      + (np.cos(alpha_i) + np.tan(beta) * np.sin(alpha_i)) / (1 - g * np.cos(alpha_i)))
-                     * g * np.cos(beta))
+    spin = -omega / (
+        (
+            (np.cos(alpha_o) + np.tan(beta) * np.sin(alpha_o)) / (1 + g * np.cos(alpha_o))
+            + (np.cos(alpha_i) + np.tan(beta) * np.sin(alpha_i)) / (1 - g * np.cos(alpha_i))
+        )
+        * g
+        * np.cos(beta)
+    )
     return orbit, spin, beta
 
 
@@ -30,13 +35,15 @@ def _kinematics(bearing, alpha_i, alpha_o, omega):
 @pytest.mark.parametrize('load', [Load(fz=3000.0), Load(fx=300.0, fy=-100.0, fz=2000.0, mx=5.0)])
 def test_every_ball_is_in_equilibrium_with_the_derived_friction(rpm, load):
     bearing = load_bearing('b218')
-    s = BearingModel(bearing, options=ModelOptions(gyro_sign=1)).solve(load, rpm * RPM, cage_angle=0.2)
+    s = BearingModel(bearing, options=ModelOptions(gyro_sign=1)).solve(
+        load, rpm * RPM, cage_angle=0.2
+    )
     assert s.converged
     ai, ao, qi, qo = s.contact_angle_inner, s.contact_angle_outer, s.force_inner, s.force_outer
     orbit, spin, beta = _kinematics(bearing, ai, ao, rpm * RPM)
-    centrifugal = 0.5 * bearing.ball_mass * bearing.pitch_diameter * orbit ** 2
-    gyroscopic = bearing.ball_inertia * spin * orbit * np.sin(beta)          # M_g [N m], signed (< 0)
-    lam_o = 2.0                                                               # outer-raceway control
+    centrifugal = 0.5 * bearing.ball_mass * bearing.pitch_diameter * orbit**2
+    gyroscopic = bearing.ball_inertia * spin * orbit * np.sin(beta)  # M_g [N m], signed (< 0)
+    lam_o = 2.0  # outer-raceway control
     # Spec 4: outer friction on the ball F_o = (lam_o M_g / D)(cos a_o e_z - sin a_o e_r).
     friction_r = -(lam_o * gyroscopic / bearing.ball_diameter) * np.sin(ao)
     friction_z = (lam_o * gyroscopic / bearing.ball_diameter) * np.cos(ao)

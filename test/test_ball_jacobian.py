@@ -18,8 +18,12 @@ from acbb_ros.model import hertz
 from acbb_ros.model.ball_equations import BallLinearisation
 from acbb_ros.model.bearing import load_bearing, read_yaml
 from acbb_ros.model.defect import defect_from_mapping
-from acbb_ros.model.kinematics import (defect_frequencies, defect_frequency_table, outer_control_orbit,
-                                 outer_control_speeds)
+from acbb_ros.model.kinematics import (
+    defect_frequencies,
+    defect_frequency_table,
+    outer_control_orbit,
+    outer_control_speeds,
+)
 from acbb_ros.model.options import ModelOptions
 from acbb_ros.paths import config_dir
 from acbb_ros.model.solver import BearingModel, Load, Sweep, _to_grooves
@@ -52,15 +56,24 @@ def _assert_same_linearisation(analytic, reference):
 
 
 @pytest.mark.parametrize('rpm', [0, 2000, 10000])
-@pytest.mark.parametrize('options', [ModelOptions(), ModelOptions(gyro_sign=-1, include_zp=False),
-                                     ModelOptions(gyro_sign=0), ModelOptions(hertz='brewe_hamrock_1977')])
+@pytest.mark.parametrize(
+    'options',
+    [
+        ModelOptions(),
+        ModelOptions(gyro_sign=-1, include_zp=False),
+        ModelOptions(gyro_sign=0),
+        ModelOptions(hertz='brewe_hamrock_1977'),
+    ],
+)
 @pytest.mark.parametrize('name', ['b218', 'fag_b7014ac', 'rpf7039'])
 def test_analytic_jacobian_equals_complex_step(name, options, rpm):
     model = BearingModel(load_bearing(name), options=options)
     x, grooves = _state(model, rpm * RPM)
     omega_sq = (rpm * RPM) ** 2
-    _assert_same_linearisation(model._balls.linearise(x, grooves, omega_sq),
-                               model._balls.linearise_complex_step(x, grooves, omega_sq))
+    _assert_same_linearisation(
+        model._balls.linearise(x, grooves, omega_sq),
+        model._balls.linearise_complex_step(x, grooves, omega_sq),
+    )
 
 
 def test_analytic_jacobian_with_open_contacts():
@@ -68,27 +81,37 @@ def test_analytic_jacobian_with_open_contacts():
     model = BearingModel(load_bearing('b218'))
     x, grooves = _state(model, 2000 * RPM)
     normal = x / np.hypot(x[0], x[1])
-    x_open = x - 4e-6 * normal                     # away from the outer race, towards the inner
+    x_open = x - 4e-6 * normal  # away from the outer race, towards the inner
     for state in (x_open, x + 2e-6 * normal):
         analytic = model._balls.linearise(state, grooves, (2000 * RPM) ** 2)
         assert (analytic.deflection <= 0).any()
-        _assert_same_linearisation(analytic,
-                                   model._balls.linearise_complex_step(state, grooves, (2000 * RPM) ** 2))
+        _assert_same_linearisation(
+            analytic, model._balls.linearise_complex_step(state, grooves, (2000 * RPM) ** 2)
+        )
 
 
 @settings(max_examples=30, deadline=None)
-@given(spread=st.floats(1e-9, 2e-6), seed=st.integers(0, 1000), rpm=st.floats(0.0, 15000.0),
-       gyro=st.sampled_from([1, 0, -1]))
+@given(
+    spread=st.floats(1e-9, 2e-6),
+    seed=st.integers(0, 1000),
+    rpm=st.floats(0.0, 15000.0),
+    gyro=st.sampled_from([1, 0, -1]),
+)
 def test_analytic_jacobian_equals_complex_step_anywhere_near_equilibrium(spread, seed, rpm, gyro):
     model = _B218_MODELS[gyro]
     x, grooves = _B218_STATE
     x = x + np.random.default_rng(seed).normal(0.0, spread, x.shape)
     omega_sq = (rpm * RPM) ** 2
-    _assert_same_linearisation(model._balls.linearise(x, grooves, omega_sq),
-                               model._balls.linearise_complex_step(x, grooves, omega_sq))
+    _assert_same_linearisation(
+        model._balls.linearise(x, grooves, omega_sq),
+        model._balls.linearise_complex_step(x, grooves, omega_sq),
+    )
 
 
-_B218_MODELS = {sign: BearingModel(load_bearing('b218'), options=ModelOptions(gyro_sign=sign)) for sign in (1, 0, -1)}
+_B218_MODELS = {
+    sign: BearingModel(load_bearing('b218'), options=ModelOptions(gyro_sign=sign))
+    for sign in (1, 0, -1)
+}
 _B218_STATE = _state(_B218_MODELS[1], 2000 * RPM, spread=0.0)
 
 
@@ -118,17 +141,20 @@ def test_kinematics_closed_form():
         orbit, spin, sin_pitch = outer_control_speeds(ci, si, co, so, g)
         o, o_i, o_o = outer_control_orbit(ci, si, co, so, g)
         assert o == pytest.approx(orbit, rel=1e-14)
-        assert spin * orbit * sin_pitch == pytest.approx(-orbit ** 2 * so / g, rel=1e-13)
+        assert spin * orbit * sin_pitch == pytest.approx(-(orbit**2) * so / g, rel=1e-13)
         di = outer_control_orbit(np.cos(ai + 1j * h), np.sin(ai + 1j * h), co, so, g)[0].imag / h
         do = outer_control_orbit(ci, si, np.cos(ao + 1j * h), np.sin(ao + 1j * h), g)[0].imag / h
         assert o_i == pytest.approx(di, rel=1e-13)
         assert o_o == pytest.approx(do, rel=1e-13, abs=1e-15)
 
 
-@pytest.mark.parametrize('shape', [(2, 1, 16), (2, 3600, 16)])     # the matrix and the Horner paths
+@pytest.mark.parametrize('shape', [(2, 1, 16), (2, 3600, 16)])  # the matrix and the Horner paths
 def test_stacked_contact_tables(shape):
     bearing = load_bearing('b218')
-    inner, outer = hertz.ContactStiffnessTable(bearing, 'inner'), hertz.ContactStiffnessTable(bearing, 'outer')
+    inner, outer = (
+        hertz.ContactStiffnessTable(bearing, 'inner'),
+        hertz.ContactStiffnessTable(bearing, 'outer'),
+    )
     pair = hertz.ContactTablePair(inner, outer)
     c = np.random.default_rng(3).uniform(0.05, 1.0, shape)
     value, slope = pair.value_and_slope(c)
@@ -168,8 +194,8 @@ def test_placement_keeps_guessed_deflections():
     x = s.ball_state[None, :, :2].transpose(2, 0, 1)
     deflection = s.ball_state[None, :, 2:].transpose(2, 0, 1)
     moved = grooves.copy()
-    moved[0, 0, 3] -= 30e-6                        # a 30 um defect drop under ball 3
-    moved[0, 0, 5] -= 1e-10                        # a tiny change under ball 5
+    moved[0, 0, 3] -= 30e-6  # a 30 um defect drop under ball 3
+    moved[0, 0, 5] -= 1e-10  # a tiny change under ball 5
     placed = model._balls.place(x, deflection, moved)
     rho_o = np.hypot(placed[0], placed[1])
     rho_i = np.hypot(moved[0] - placed[0], moved[1] - placed[1])
@@ -188,7 +214,9 @@ def test_single_solve_is_the_one_step_sweep():
         ring, balls = s.displacement[None].copy(), s.ball_state[None].copy()
         status = model._newton(PAPER_LOAD.vector, 2000 * RPM, geometry, ring, balls)
         direct = model._solution(PAPER_LOAD, 2000 * RPM, cage, geometry, ring, balls, status)
-        swept = model._package(PAPER_LOAD, 2000 * RPM, np.array([cage]), geometry, ring, balls, status)
+        swept = model._package(
+            PAPER_LOAD, 2000 * RPM, np.array([cage]), geometry, ring, balls, status
+        )
         assert isinstance(swept, Sweep)
         expected = swept.step(0)
         for field in dataclasses.fields(direct):
@@ -206,8 +234,11 @@ def test_reported_contacts_follow_from_the_ball_state():
     sweep = model.sweep(PAPER_LOAD, 2000 * RPM, np.radians(np.arange(0, 360, 2.5)))
     geometry = model._geometry(sweep.azimuth)
     grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, sweep.displacement)
-    angles, loads = model._balls.contact_state(sweep.ball_state[..., :2].transpose(2, 0, 1),
-                                               sweep.ball_state[..., 2:].transpose(2, 0, 1), grooves)
+    angles, loads = model._balls.contact_state(
+        sweep.ball_state[..., :2].transpose(2, 0, 1),
+        sweep.ball_state[..., 2:].transpose(2, 0, 1),
+        grooves,
+    )
     # The same quantities by two roundings (n = w/rho then atan2, K summed two ways).
     np.testing.assert_allclose(sweep.contact_angle_inner, angles[0], rtol=1e-13)
     np.testing.assert_allclose(sweep.contact_angle_outer, angles[1], rtol=1e-13)
@@ -230,13 +261,18 @@ def test_warm_start_interpolation():
     same = model._warm_balls(s, s.azimuth[None])
     np.testing.assert_allclose(same[0], s.ball_state, rtol=1e-14, atol=1e-20)
     pitch = 2 * np.pi / 16
-    shifted = model._warm_balls(s, s.azimuth[None] + 3 * pitch)       # a whole number of pitches
-    np.testing.assert_allclose(shifted[0], np.roll(s.ball_state, -3, axis=0), rtol=1e-13, atol=1e-20)
+    shifted = model._warm_balls(s, s.azimuth[None] + 3 * pitch)  # a whole number of pitches
+    np.testing.assert_allclose(
+        shifted[0], np.roll(s.ball_state, -3, axis=0), rtol=1e-13, atol=1e-20
+    )
 
-    class Previous:                        # states that are a cubic in the ball index (no wrap used)
+    class Previous:  # states that are a cubic in the ball index (no wrap used)
         azimuth = s.azimuth
         ball_state = np.stack([np.arange(16.0) ** p for p in range(4)], -1)
+
     between = model._warm_balls(Previous, (s.azimuth + 0.37 * pitch)[None])[0]
     j = np.arange(16.0) + 0.37
-    interior = slice(1, 14)                # nodes j-1 .. j+2 inside 0..15
-    np.testing.assert_allclose(between[interior], np.stack([j ** p for p in range(4)], -1)[interior], rtol=1e-12)
+    interior = slice(1, 14)  # nodes j-1 .. j+2 inside 0..15
+    np.testing.assert_allclose(
+        between[interior], np.stack([j**p for p in range(4)], -1)[interior], rtol=1e-12
+    )

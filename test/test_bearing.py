@@ -11,21 +11,43 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from acbb_ros.model.bearing import (MM, Bearing, bearing_from_mapping, bundled_bearings, load_bearing,
-                              read_yaml)
+from acbb_ros.model.bearing import (
+    MM,
+    Bearing,
+    bearing_from_mapping,
+    bundled_bearings,
+    load_bearing,
+    read_yaml,
+)
 from acbb_ros.errors import ConfigError
 from acbb_ros.paths import config_dir
 
-REQUIRED = ('ball_diameter_mm', 'ball_count', 'pitch_diameter_mm', 'free_contact_angle_deg',
-            'inner_groove_radius_mm', 'outer_groove_radius_mm', 'elastic_modulus_mpa',
-            'poisson_ratio', 'density_kg_m3')
+REQUIRED = (
+    'ball_diameter_mm',
+    'ball_count',
+    'pitch_diameter_mm',
+    'free_contact_angle_deg',
+    'inner_groove_radius_mm',
+    'outer_groove_radius_mm',
+    'elastic_modulus_mpa',
+    'poisson_ratio',
+    'density_kg_m3',
+)
 OPTIONAL = ('inner_clearance_mm', 'outer_clearance_mm', 'outer_raceway_radius_mm')
 
 # b218 (paper Table 4) in catalogue units; what config/bearings/b218.yaml holds.
-B218 = {'ball_diameter_mm': 22.225, 'ball_count': 16, 'pitch_diameter_mm': 125.2601,
-        'free_contact_angle_deg': 40.0, 'inner_groove_radius_mm': 11.62812,
-        'outer_groove_radius_mm': 11.62812, 'elastic_modulus_mpa': 2.075e5, 'poisson_ratio': 0.3,
-        'density_kg_m3': 7800.0, 'outer_raceway_radius_mm': 73.8632}
+B218 = {
+    'ball_diameter_mm': 22.225,
+    'ball_count': 16,
+    'pitch_diameter_mm': 125.2601,
+    'free_contact_angle_deg': 40.0,
+    'inner_groove_radius_mm': 11.62812,
+    'outer_groove_radius_mm': 11.62812,
+    'elastic_modulus_mpa': 2.075e5,
+    'poisson_ratio': 0.3,
+    'density_kg_m3': 7800.0,
+    'outer_raceway_radius_mm': 73.8632,
+}
 
 
 def with_value(key, value, base=B218):
@@ -44,16 +66,19 @@ def assert_names_key(mapping, key, match=None):
 
 # --- keys ------------------------------------------------------------------------------------
 
+
 def test_reference_mapping_is_valid():
     bearing = bearing_from_mapping(B218, name='b218')
     assert isinstance(bearing, Bearing)
     assert bearing == load_bearing('b218')
 
 
-@pytest.mark.parametrize('key', ['ball_diameter', 'Ball_Count', 'pitch_radius_mm', 'clearance_mm', '3'])
+@pytest.mark.parametrize(
+    'key', ['ball_diameter', 'Ball_Count', 'pitch_radius_mm', 'clearance_mm', '3']
+)
 def test_unknown_key_is_named(key):
     error = assert_names_key(with_value(key, 1.0), key, match='unknown key')
-    assert 'ball_diameter_mm' in str(error)   # the message lists the allowed keys
+    assert 'ball_diameter_mm' in str(error)  # the message lists the allowed keys
 
 
 def test_non_string_key_is_named():
@@ -76,6 +101,7 @@ def test_optional_keys_may_be_absent(key):
 
 
 # --- types -----------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('key', REQUIRED + OPTIONAL)
 @pytest.mark.parametrize('value', ['abc', '22.2 mm', '', None, [1.0], {'value': 1.0}, '1e', 'e5'])
@@ -110,8 +136,18 @@ def test_ball_count_must_be_whole():
 
 # --- impossible values ---------------------------------------------------------------------------
 
-@pytest.mark.parametrize('key', ['ball_diameter_mm', 'pitch_diameter_mm', 'inner_groove_radius_mm',
-                                 'outer_groove_radius_mm', 'elastic_modulus_mpa', 'density_kg_m3'])
+
+@pytest.mark.parametrize(
+    'key',
+    [
+        'ball_diameter_mm',
+        'pitch_diameter_mm',
+        'inner_groove_radius_mm',
+        'outer_groove_radius_mm',
+        'elastic_modulus_mpa',
+        'density_kg_m3',
+    ],
+)
 @pytest.mark.parametrize('value', [0.0, -1.0, -1e-12])
 def test_sizes_must_be_positive(key, value):
     assert_names_key(with_value(key, value), key, match='positive')
@@ -135,8 +171,9 @@ def test_groove_radius_beyond_a_ball_diameter_is_not_a_groove(key):
 
 @pytest.mark.parametrize('value', [0.0, 90.0, -5.0, 95.0, 180.0])
 def test_contact_angle_outside_open_interval(value):
-    assert_names_key(with_value('free_contact_angle_deg', value), 'free_contact_angle_deg',
-                     match=r'\(0, 90\)')
+    assert_names_key(
+        with_value('free_contact_angle_deg', value), 'free_contact_angle_deg', match=r'\(0, 90\)'
+    )
 
 
 @pytest.mark.parametrize('value', [0.0, 0.5, -0.1, 0.6])
@@ -176,25 +213,32 @@ def test_outer_raceway_radius():
     mapping = dict(B218)
     del mapping['outer_raceway_radius_mm']
     default = bearing_from_mapping(mapping)
-    assert default.outer_raceway_radius == pytest.approx((125.2601 / 2 + 22.225 / 2) * MM, rel=1e-15)
+    assert default.outer_raceway_radius == pytest.approx(
+        (125.2601 / 2 + 22.225 / 2) * MM, rel=1e-15
+    )
     # Inside the ball (below Dm/2 + D/2) is impossible; so is beyond Dm/2 + D (+ co).
     for value in (60.0, 62.64, 73.7, 125.2601 / 2 + 22.225 + 0.01, 200.0):
         assert_names_key(with_value('outer_raceway_radius_mm', value), 'outer_raceway_radius_mm')
     # An outer clearance moves the raceway outward and widens the upper bound with it.
-    assert bearing_from_mapping(dict(with_value('outer_raceway_radius_mm', 85.0),
-                                     outer_clearance_mm=0.2)).outer_raceway_radius == pytest.approx(0.085)
+    assert bearing_from_mapping(
+        dict(with_value('outer_raceway_radius_mm', 85.0), outer_clearance_mm=0.2)
+    ).outer_raceway_radius == pytest.approx(0.085)
 
 
 def test_b218_raceway_radius_is_the_zero_load_groove_bottom():
     # Spec 2: Table 4's Ro is the outer raceway radius, consistent with alpha0 = 40 deg:
     # Ro = Dm/2 + ro - (ro - D/2) cos(alpha0). Table precision: 1e-4 mm.
     b = load_bearing('b218')
-    groove_bottom = (b.pitch_diameter / 2 + b.outer_groove_radius
-                     - (b.outer_groove_radius - b.ball_radius) * math.cos(b.free_contact_angle))
+    groove_bottom = (
+        b.pitch_diameter / 2
+        + b.outer_groove_radius
+        - (b.outer_groove_radius - b.ball_radius) * math.cos(b.free_contact_angle)
+    )
     assert b.outer_raceway_radius == pytest.approx(groove_bottom, abs=1e-7)
 
 
 # --- YAML files and names ----------------------------------------------------------------------
+
 
 def write(tmp_path, text, name='bearing.yaml'):
     path = tmp_path / name
@@ -219,17 +263,19 @@ def test_non_utf8_file_names_the_file(tmp_path):
 
 def test_unreadable_path_names_the_path(tmp_path):
     with pytest.raises(ConfigError, match='cannot read') as info:
-        read_yaml(tmp_path)          # a directory
+        read_yaml(tmp_path)  # a directory
     assert info.value.key == str(tmp_path)
 
 
-@pytest.mark.parametrize('text', ['- 22.225\n- 16\n', '22.225\n', '', '# only a comment\n', 'just text\n'])
+@pytest.mark.parametrize(
+    'text', ['- 22.225\n- 16\n', '22.225\n', '', '# only a comment\n', 'just text\n']
+)
 def test_non_mapping_yaml_is_rejected(tmp_path, text):
     path = write(tmp_path, text)
     with pytest.raises(ConfigError, match='mapping') as info:
         load_bearing(path)
     assert info.value.key == '<top level>'
-    assert str(path) in str(info.value)      # the file is named too
+    assert str(path) in str(info.value)  # the file is named too
 
 
 def test_error_from_a_file_names_key_and_file(tmp_path):
@@ -240,9 +286,11 @@ def test_error_from_a_file_names_key_and_file(tmp_path):
     assert str(info.value).startswith(f'poisson_ratio in {path}:')
 
 
-@pytest.mark.parametrize('name', ['nosuch', 'b219', 'B218', 'config/bearings/nosuch.yaml', 'b218.yaml'])
+@pytest.mark.parametrize(
+    'name', ['nosuch', 'b219', 'B218', 'config/bearings/nosuch.yaml', 'b218.yaml']
+)
 def test_nonexistent_name_or_path(name, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)       # 'b218.yaml' is then no file either
+    monkeypatch.chdir(tmp_path)  # 'b218.yaml' is then no file either
     with pytest.raises(ConfigError, match='neither a bundled bearing') as info:
         load_bearing(name)
     assert info.value.key == 'bearing'
@@ -258,6 +306,7 @@ def test_load_by_path_uses_the_file_stem_as_name(tmp_path):
 
 
 # --- bundled bearings and spec section 2 numbers ---------------------------------------------------
+
 
 def test_bundled_bearings_all_load():
     assert bundled_bearings() == ['b218', 'fag_b7014ac', 'rpf7039']
@@ -292,6 +341,7 @@ def test_other_bundled_bearings_default_raceway_radius():
 
 # --- round trips --------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('name', ['b218', 'fag_b7014ac', 'rpf7039'])
 def test_round_trip_through_mapping_and_yaml(name):
     bearing = load_bearing(name)
@@ -306,15 +356,30 @@ def test_round_trip_through_mapping_and_yaml(name):
 # per pitch circle limit, any angle in (1, 89) deg.
 valid_bearings = st.builds(
     lambda d, ratio, fi, fo, alpha, spacing, e, nu, rho, ci, co: {
-        'ball_diameter_mm': d, 'pitch_diameter_mm': d * ratio,
+        'ball_diameter_mm': d,
+        'pitch_diameter_mm': d * ratio,
         'ball_count': max(3, int(spacing * math.pi / math.asin(1 / ratio))),
-        'free_contact_angle_deg': alpha, 'inner_groove_radius_mm': fi * d, 'outer_groove_radius_mm': fo * d,
-        'elastic_modulus_mpa': e, 'poisson_ratio': nu, 'density_kg_m3': rho,
+        'free_contact_angle_deg': alpha,
+        'inner_groove_radius_mm': fi * d,
+        'outer_groove_radius_mm': fo * d,
+        'elastic_modulus_mpa': e,
+        'poisson_ratio': nu,
+        'density_kg_m3': rho,
         'inner_clearance_mm': ci * (fi + fo - 1) * d * math.cos(math.radians(alpha)),
-        'outer_clearance_mm': co * (fi + fo - 1) * d * math.cos(math.radians(alpha))},
-    st.floats(0.5, 100), st.floats(2.5, 20), st.floats(0.505, 0.99), st.floats(0.505, 0.99),
-    st.floats(1, 89), st.floats(0.3, 0.99), st.floats(1e3, 1e6), st.floats(0.01, 0.49),
-    st.floats(100, 20000), st.floats(0, 0.3), st.floats(0, 0.3))
+        'outer_clearance_mm': co * (fi + fo - 1) * d * math.cos(math.radians(alpha)),
+    },
+    st.floats(0.5, 100),
+    st.floats(2.5, 20),
+    st.floats(0.505, 0.99),
+    st.floats(0.505, 0.99),
+    st.floats(1, 89),
+    st.floats(0.3, 0.99),
+    st.floats(1e3, 1e6),
+    st.floats(0.01, 0.49),
+    st.floats(100, 20000),
+    st.floats(0, 0.3),
+    st.floats(0, 0.3),
+)
 
 
 @settings(max_examples=200, deadline=None)
@@ -322,24 +387,50 @@ valid_bearings = st.builds(
 def test_round_trip_property(mapping):
     bearing = bearing_from_mapping(mapping)
     again = bearing_from_mapping(bearing.to_mapping())
-    for field in ('ball_diameter', 'pitch_diameter', 'free_contact_angle', 'inner_groove_radius',
-                  'outer_groove_radius', 'elastic_modulus', 'poisson_ratio', 'density',
-                  'inner_clearance', 'outer_clearance', 'outer_raceway_radius'):
+    for field in (
+        'ball_diameter',
+        'pitch_diameter',
+        'free_contact_angle',
+        'inner_groove_radius',
+        'outer_groove_radius',
+        'elastic_modulus',
+        'poisson_ratio',
+        'density',
+        'inner_clearance',
+        'outer_clearance',
+        'outer_raceway_radius',
+    ):
         # mm -> m -> mm -> m may move the last bit or two: 1e-15 relative.
-        assert getattr(again, field) == pytest.approx(getattr(bearing, field), rel=1e-15, abs=1e-300)
+        assert getattr(again, field) == pytest.approx(
+            getattr(bearing, field), rel=1e-15, abs=1e-300
+        )
     assert again.ball_count == bearing.ball_count
 
 
 # --- the YAML 1.1 exponent quirk ---------------------------------------------------------------------
 
-@pytest.mark.parametrize('text, value', [('2.075e5', 2.075e5), ('2.075E5', 2.075e5), ('1e5', 1e5),
-                                         ('+2.075e5', 2.075e5), ('.5e6', 5e5), ('2.06e5', 2.06e5)])
+
+@pytest.mark.parametrize(
+    'text, value',
+    [
+        ('2.075e5', 2.075e5),
+        ('2.075E5', 2.075e5),
+        ('1e5', 1e5),
+        ('+2.075e5', 2.075e5),
+        ('.5e6', 5e5),
+        ('2.06e5', 2.06e5),
+    ],
+)
 def test_yaml11_exponent_without_sign_is_a_number(tmp_path, text, value):
     # PyYAML implements YAML 1.1: a float needs a dot and a signed exponent, so
     # 2.075e5 arrives as the string '2.075e5'. The bundled files are written that way.
     assert yaml.safe_load(f'x: {text}')['x'] == text
-    path = write(tmp_path, yaml.safe_dump(B218).replace('elastic_modulus_mpa: 207500.0',
-                                                        f'elastic_modulus_mpa: {text}'))
+    path = write(
+        tmp_path,
+        yaml.safe_dump(B218).replace(
+            'elastic_modulus_mpa: 207500.0', f'elastic_modulus_mpa: {text}'
+        ),
+    )
     assert f'elastic_modulus_mpa: {text}' in path.read_text()
     assert load_bearing(path).elastic_modulus == pytest.approx(value * 1e6, rel=1e-15)
 
@@ -359,4 +450,6 @@ def test_bundled_b218_file_uses_the_quirk():
 
 def test_exponent_quirk_does_not_accept_other_strings():
     for text in ('2.075e5 MPa', '2.075 e5', '2,075e5', 'e5', '0x10', '1_000'):
-        assert_names_key(with_value('elastic_modulus_mpa', text), 'elastic_modulus_mpa', match='number')
+        assert_names_key(
+            with_value('elastic_modulus_mpa', text), 'elastic_modulus_mpa', match='number'
+        )

@@ -34,17 +34,46 @@ from acbb_ros.units import RPM
 REPO = Path(__file__).resolve().parents[1]
 FIG14 = REPO / 'config' / 'defects' / 'fig14.yaml'
 PAPER_LOAD = ['--fx', '200', '--fy', '200', '--fz', '1000', '--speed-rpm', '2000']
-SUBPROCESS_TIMEOUT_S = 120    # a cold solve takes well under a second; this only catches hangs
+SUBPROCESS_TIMEOUT_S = 120  # a cold solve takes well under a second; this only catches hangs
 
-SOLVE_KEYS = {'converged', 'iterations', 'residual_norm', 'displacement', 'stiffness', 'balls',
-              'frequencies', 'options'}
-BALL_KEYS = {'azimuth', 'contact_angle_inner', 'contact_angle_outer', 'force_inner', 'force_outer',
-             'defect_drop'}
+SOLVE_KEYS = {
+    'converged',
+    'iterations',
+    'residual_norm',
+    'displacement',
+    'stiffness',
+    'balls',
+    'frequencies',
+    'options',
+}
+BALL_KEYS = {
+    'azimuth',
+    'contact_angle_inner',
+    'contact_angle_outer',
+    'force_inner',
+    'force_outer',
+    'defect_drop',
+}
 DOF = ['x', 'y', 'z', 'theta_x', 'theta_y']
 
-SOLVE_ARGS = ['solve', '--bearing', 'b218', '--defect', str(FIG14), *PAPER_LOAD, '--mx', '5', '--my', '-3',
-              '--cage-angle-deg', '225', '--option', 'drop_law=concave_exact', '--json']
-SWEEP_RANGE = (222.0, 228.0, 13)        # carries ball 3 over the fig14 defect (centre at 225 deg)
+SOLVE_ARGS = [
+    'solve',
+    '--bearing',
+    'b218',
+    '--defect',
+    str(FIG14),
+    *PAPER_LOAD,
+    '--mx',
+    '5',
+    '--my',
+    '-3',
+    '--cage-angle-deg',
+    '225',
+    '--option',
+    'drop_law=concave_exact',
+    '--json',
+]
+SWEEP_RANGE = (222.0, 228.0, 13)  # carries ball 3 over the fig14 defect (centre at 225 deg)
 FILES_RANGE = (221.0, 229.0, 33)
 
 
@@ -61,8 +90,14 @@ class Run:
     def __init__(self, args, cwd, command=None):
         self.args = args
         self._process = subprocess.Popen(
-            (command or [sys.executable, '-m', 'acbb_ros.cli.main']) + list(args), cwd=cwd, env=_environment(),
-            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            (command or [sys.executable, '-m', 'acbb_ros.cli.main']) + list(args),
+            cwd=cwd,
+            env=_environment(),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self._result = None
 
     def _collect(self):
@@ -100,20 +135,36 @@ def strict_json(text):
     return json.loads(text, parse_constant=_reject_constant)
 
 
-BAD_DEFECT = 'center_azimuth_deg: 270\naxial_width_mm: 3.0\nangular_length_deg: 4.0\ndepth_mmm: 0.05\n'
-BAD_BEARING = (REPO / 'config' / 'bearings' / 'b218.yaml').read_text().replace('ball_diameter_mm',
-                                                                               'ball_diamater_mm')
+BAD_DEFECT = (
+    'center_azimuth_deg: 270\naxial_width_mm: 3.0\nangular_length_deg: 4.0\ndepth_mmm: 0.05\n'
+)
+BAD_BEARING = (
+    (REPO / 'config' / 'bearings' / 'b218.yaml')
+    .read_text()
+    .replace('ball_diameter_mm', 'ball_diamater_mm')
+)
 
 # The contract's bad inputs, as real processes: name -> (arguments, the key the ERROR line names).
 # More paths run in-process below (each process costs ~0.7 s, mostly importing scipy).
 ERROR_CASES = {
     'unknown_bearing': (['solve', '--bearing', 'nosuch', '--json'], 'nosuch'),
     'bad_bearing_key': (['solve', '--bearing', 'bad_bearing.yaml', '--json'], 'ball_diamater_mm'),
-    'bad_option': (['solve', '--bearing', 'b218', '--option', 'gyro_sign=2', '--json'], 'gyro_sign'),
-    'bad_sweep_range': (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:10', '--json'], '--cage-angle-deg'),
-    'bad_defect_key': (['solve', '--bearing', 'b218', '--defect', 'bad_defect.yaml', '--json'], 'depth_mmm'),
-    'non_finite_load': (['sweep', '--bearing', 'b218', '--fz', '-inf', '--cage-angle-deg', '0:1:2', '--json'],
-                        '--fz'),
+    'bad_option': (
+        ['solve', '--bearing', 'b218', '--option', 'gyro_sign=2', '--json'],
+        'gyro_sign',
+    ),
+    'bad_sweep_range': (
+        ['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:10', '--json'],
+        '--cage-angle-deg',
+    ),
+    'bad_defect_key': (
+        ['solve', '--bearing', 'b218', '--defect', 'bad_defect.yaml', '--json'],
+        'depth_mmm',
+    ),
+    'non_finite_load': (
+        ['sweep', '--bearing', 'b218', '--fz', '-inf', '--cage-angle-deg', '0:1:2', '--json'],
+        '--fz',
+    ),
     # argparse's own errors exit with 1 here too (its default, 2, means "not converged").
     'unparsable_number': (['solve', '--bearing', 'b218', '--my', 'ten'], '--my'),
 }
@@ -127,13 +178,52 @@ def runs(tmp_path_factory):
     started = {
         'solve_json': Run(SOLVE_ARGS, work),
         # Fz pulls the ring off the balls: no equilibrium exists.
-        'not_converged': Run(['solve', '--bearing', 'b218', '--fz', '-500', '--fx', '100', '--speed-rpm', '2000',
-                              '--json'], work),
-        'sweep_json': Run(['sweep', '--bearing', 'b218', '--defect', str(FIG14), *PAPER_LOAD, '--cage-angle-deg',
-                           '{:g}:{:g}:{:d}'.format(*SWEEP_RANGE), '--json'], work),
-        'sweep_files': Run(['sweep', '--bearing', 'b218', '--defect', str(FIG14), *PAPER_LOAD, '--cage-angle-deg',
-                            '{:g}:{:g}:{:d}'.format(*FILES_RANGE), '--csv', 'out.csv', '--plot',
-                            'figures/out.png'], work),
+        'not_converged': Run(
+            [
+                'solve',
+                '--bearing',
+                'b218',
+                '--fz',
+                '-500',
+                '--fx',
+                '100',
+                '--speed-rpm',
+                '2000',
+                '--json',
+            ],
+            work,
+        ),
+        'sweep_json': Run(
+            [
+                'sweep',
+                '--bearing',
+                'b218',
+                '--defect',
+                str(FIG14),
+                *PAPER_LOAD,
+                '--cage-angle-deg',
+                '{:g}:{:g}:{:d}'.format(*SWEEP_RANGE),
+                '--json',
+            ],
+            work,
+        ),
+        'sweep_files': Run(
+            [
+                'sweep',
+                '--bearing',
+                'b218',
+                '--defect',
+                str(FIG14),
+                *PAPER_LOAD,
+                '--cage-angle-deg',
+                '{:g}:{:g}:{:d}'.format(*FILES_RANGE),
+                '--csv',
+                'out.csv',
+                '--plot',
+                'figures/out.png',
+            ],
+            work,
+        ),
     }
     started.update({name: Run(args, work) for name, (args, _key) in ERROR_CASES.items()})
     console = shutil.which('acbb')
@@ -145,10 +235,13 @@ def runs(tmp_path_factory):
 
 
 def direct_model(options=None):
-    return BearingModel(load_bearing('b218'), defect_from_mapping(read_yaml(FIG14)), options or ModelOptions())
+    return BearingModel(
+        load_bearing('b218'), defect_from_mapping(read_yaml(FIG14)), options or ModelOptions()
+    )
 
 
 # --- solve --json ------------------------------------------------------------------------------------
+
 
 def test_solve_json_schema(runs):
     run = runs[1]['solve_json']
@@ -171,13 +264,18 @@ def test_solve_json_schema(runs):
 def test_solve_json_equals_the_model(runs):
     result = strict_json(runs[1]['solve_json'].stdout)
     s = direct_model(ModelOptions(drop_law='concave_exact')).solve(
-        Load(200.0, 200.0, 1000.0, 5.0, -3.0), 2000 * RPM, math.radians(225))
+        Load(200.0, 200.0, 1000.0, 5.0, -3.0), 2000 * RPM, math.radians(225)
+    )
     assert s.converged
     # The same deterministic computation, printed with repr precision: equal to rounding.
-    assert [result['displacement'][d] for d in DOF] == pytest.approx(s.displacement, rel=1e-12, abs=1e-18)
+    assert [result['displacement'][d] for d in DOF] == pytest.approx(
+        s.displacement, rel=1e-12, abs=1e-18
+    )
     assert np.array(result['stiffness']) == pytest.approx(s.stiffness, rel=1e-12)
     for name in BALL_KEYS:
-        assert [ball[name] for ball in result['balls']] == pytest.approx(getattr(s, name), rel=1e-12, abs=1e-18)
+        assert [ball[name] for ball in result['balls']] == pytest.approx(
+            getattr(s, name), rel=1e-12, abs=1e-18
+        )
     assert result['frequencies'] == pytest.approx(s.frequencies.as_dict(), rel=1e-12)
     assert result['iterations'] == s.iterations
 
@@ -202,8 +300,13 @@ def test_solve_json_units(runs):
     b = load_bearing('b218')
     rp, zp = b.inner_groove_locus_radius, b.inner_groove_locus_offset
     lever = q_i * (rp * np.sin(alpha_i) - zp * np.cos(alpha_i))
-    carried = [np.sum(q_i * np.cos(alpha_i) * np.cos(azimuth)), np.sum(q_i * np.cos(alpha_i) * np.sin(azimuth)),
-               np.sum(q_i * np.sin(alpha_i)), np.sum(lever * np.sin(azimuth)), -np.sum(lever * np.cos(azimuth))]
+    carried = [
+        np.sum(q_i * np.cos(alpha_i) * np.cos(azimuth)),
+        np.sum(q_i * np.cos(alpha_i) * np.sin(azimuth)),
+        np.sum(q_i * np.sin(alpha_i)),
+        np.sum(lever * np.sin(azimuth)),
+        -np.sum(lever * np.cos(azimuth)),
+    ]
     # Solver tolerance 1e-6 N (N m); the printed numbers add ~1e-13 relative rounding.
     assert carried == pytest.approx([200.0, 200.0, 1000.0, 5.0, -3.0], abs=1e-5)
     assert result['residual_norm'] <= 1e-5
@@ -227,6 +330,7 @@ def test_solve_json_units(runs):
 
 
 # --- exit codes --------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('case', sorted(ERROR_CASES))
 def test_bad_input_exits_1_naming_the_key(runs, case):
@@ -252,7 +356,7 @@ def test_not_converged_prints_result_and_exits_2(runs):
     run = runs[1]['not_converged']
     assert run.returncode == EXIT_NOT_CONVERGED, run
     assert 'ERROR' not in run.stderr
-    result = strict_json(run.stdout)        # still a complete, valid JSON result
+    result = strict_json(run.stdout)  # still a complete, valid JSON result
     assert SOLVE_KEYS <= set(result)
     assert result['converged'] is False
     assert result['iterations'] >= 1
@@ -260,6 +364,7 @@ def test_not_converged_prints_result_and_exits_2(runs):
 
 
 # --- sweep -----------------------------------------------------------------------------------------
+
 
 def test_sweep_json_structure(runs):
     run = runs[1]['sweep_json']
@@ -276,10 +381,13 @@ def test_sweep_json_structure(runs):
         assert len(step['balls']) == 16 and set(step['balls'][0]) == BALL_KEYS
     # Step i is the state at cage angle i, equal to the model's own sweep.
     sweep = direct_model().sweep(Load(200.0, 200.0, 1000.0), 2000 * RPM, cage)
-    assert [s['balls'][2]['force_inner'] for s in result['steps']] == pytest.approx(sweep.force_inner[:, 2],
-                                                                                   rel=1e-12)
+    assert [s['balls'][2]['force_inner'] for s in result['steps']] == pytest.approx(
+        sweep.force_inner[:, 2], rel=1e-12
+    )
     assert [s['balls'][0]['azimuth'] for s in result['steps']] == pytest.approx(cage, rel=1e-15)
-    assert [s['stiffness'][2][2] for s in result['steps']] == pytest.approx(sweep.stiffness[:, 2, 2], rel=1e-12)
+    assert [s['stiffness'][2][2] for s in result['steps']] == pytest.approx(
+        sweep.stiffness[:, 2, 2], rel=1e-12
+    )
     # Ball 3 crosses the defect in this range and only in its middle.
     drop = np.array([s['balls'][2]['defect_drop'] for s in result['steps']])
     assert drop[0] == drop[-1] == 0 and drop.max() == pytest.approx(5e-5, rel=1e-12)
@@ -296,12 +404,24 @@ def test_sweep_csv_one_row_per_step(runs):
     cage = np.radians(np.linspace(start, stop, steps))
     assert len(rows) == steps
     header = list(rows[0])
-    for column in ('cage_angle', 'time', 'converged', 'iterations', 'residual_norm', 'displacement_x',
-                   'displacement_theta_y', 'stiffness_zz', 'ball1_azimuth', 'ball3_force_inner',
-                   'ball16_defect_drop'):
+    for column in (
+        'cage_angle',
+        'time',
+        'converged',
+        'iterations',
+        'residual_norm',
+        'displacement_x',
+        'displacement_theta_y',
+        'stiffness_zz',
+        'ball1_azimuth',
+        'ball3_force_inner',
+        'ball16_defect_drop',
+    ):
         assert column in header
     assert len(header) == 5 + 5 + 5 + 16 * 6
-    table = {name: np.array([float(row[name]) for row in rows]) for name in header}   # every cell a number
+    table = {
+        name: np.array([float(row[name]) for row in rows]) for name in header
+    }  # every cell a number
     assert table['cage_angle'] == pytest.approx(cage, rel=1e-15)
     assert np.all(table['converged'] == 1)
     sweep = direct_model().sweep(Load(200.0, 200.0, 1000.0), 2000 * RPM, cage)
@@ -316,7 +436,7 @@ def test_sweep_plot_writes_a_png(runs):
     work, started = runs
     run = started['sweep_files']
     assert run.returncode == EXIT_OK, run
-    path = work / 'figures' / 'out.png'     # the folder is created
+    path = work / 'figures' / 'out.png'  # the folder is created
     data = path.read_bytes()
     assert data[:8] == b'\x89PNG\r\n\x1a\n'
     assert len(data) > 10_000
@@ -327,33 +447,65 @@ def test_sweep_plot_writes_a_png(runs):
 
 # --- finer validation paths, in-process (the same main(argv) the console script calls) -------------------
 
-@pytest.mark.parametrize('text', ['0:10', '0:10:5:3', 'a:b:3', '0:10:2.5', '0:10:-1', 'nan:10:3', '0:inf:3',
-                                  '', '::', '0:10:x'])
+
+@pytest.mark.parametrize(
+    'text',
+    [
+        '0:10',
+        '0:10:5:3',
+        'a:b:3',
+        '0:10:2.5',
+        '0:10:-1',
+        'nan:10:3',
+        '0:inf:3',
+        '',
+        '::',
+        '0:10:x',
+    ],
+)
 def test_sweep_range_errors(capsys, text):
     assert main(['sweep', '--bearing', 'b218', '--cage-angle-deg', text]) == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert err.startswith('ERROR: --cage-angle-deg:')
 
 
-@pytest.mark.parametrize('argv, key', [
-    (['solve', '--bearing', 'b218', '--fx', 'nan'], '--fx'),
-    (['solve', '--bearing', 'b218', '--defect', 'no_such_defect.yaml'], 'defect'),
-    (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--option', 'gyro=1'], 'gyro'),
-    (['solve', '--fz', '1000'], '--bearing'),
-    (['solve', '--bearing', 'b218', '--cage-angle-deg', 'nan'], '--cage-angle-deg'),
-    (['solve', '--bearing', 'b218', '--speed-rpm', 'inf'], '--speed-rpm'),
-    (['solve', '--bearing', 'b218', '--mx', 'nan'], '--mx'),
-    (['solve', '--bearing', 'b218', '--option', 'include_zp'], '--option'),
-    (['solve', '--bearing', 'b218', '--option', 'include_zp=perhaps'], 'include_zp'),
-    (['solve', '--bearing', 'b218', '--option', 'hertz=elliptic'], 'hertz'),
-    (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--ball', '0'], '--ball'),
-    (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--ball', '17'], '--ball'),
-    (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--json', '--csv', 'x.csv'], '--csv'),
-    (['sweep', '--bearing', 'b218'], '--cage-angle-deg'),
-    (['solve', '--bearing', 'b218', '--no-such-flag'], '--no-such-flag'),
-    (['frobnicate'], 'frobnicate'),
-    ([], 'command'),
-])
+@pytest.mark.parametrize(
+    'argv, key',
+    [
+        (['solve', '--bearing', 'b218', '--fx', 'nan'], '--fx'),
+        (['solve', '--bearing', 'b218', '--defect', 'no_such_defect.yaml'], 'defect'),
+        (
+            ['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--option', 'gyro=1'],
+            'gyro',
+        ),
+        (['solve', '--fz', '1000'], '--bearing'),
+        (['solve', '--bearing', 'b218', '--cage-angle-deg', 'nan'], '--cage-angle-deg'),
+        (['solve', '--bearing', 'b218', '--speed-rpm', 'inf'], '--speed-rpm'),
+        (['solve', '--bearing', 'b218', '--mx', 'nan'], '--mx'),
+        (['solve', '--bearing', 'b218', '--option', 'include_zp'], '--option'),
+        (['solve', '--bearing', 'b218', '--option', 'include_zp=perhaps'], 'include_zp'),
+        (['solve', '--bearing', 'b218', '--option', 'hertz=elliptic'], 'hertz'),
+        (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--ball', '0'], '--ball'),
+        (['sweep', '--bearing', 'b218', '--cage-angle-deg', '0:1:2', '--ball', '17'], '--ball'),
+        (
+            [
+                'sweep',
+                '--bearing',
+                'b218',
+                '--cage-angle-deg',
+                '0:1:2',
+                '--json',
+                '--csv',
+                'x.csv',
+            ],
+            '--csv',
+        ),
+        (['sweep', '--bearing', 'b218'], '--cage-angle-deg'),
+        (['solve', '--bearing', 'b218', '--no-such-flag'], '--no-such-flag'),
+        (['frobnicate'], 'frobnicate'),
+        ([], 'command'),
+    ],
+)
 def test_usage_and_value_errors(capsys, argv, key, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == EXIT_BAD_INPUT

@@ -17,8 +17,16 @@ import pytest
 import yaml
 
 from acbb_ros.model.defect import (
-    critical_deflection_angle, Defect, defect_drop, defect_from_mapping, defect_to_mapping,
-    defect_zone, DROP_LAWS, effective_angular_length, platform_start_angle, YAML_KEYS,
+    critical_deflection_angle,
+    Defect,
+    defect_drop,
+    defect_from_mapping,
+    defect_to_mapping,
+    defect_zone,
+    DROP_LAWS,
+    effective_angular_length,
+    platform_start_angle,
+    YAML_KEYS,
 )
 from acbb_ros.errors import ConfigError
 from acbb_ros.units import MM
@@ -27,8 +35,11 @@ from acbb_ros.units import MM
 BALL_RADIUS = 22.225e-3 / 2.0
 OUTER_RACEWAY_RADIUS = 73.8632e-3
 OUTER_GROOVE_RADIUS = 11.62812e-3
-B218 = dict(ball_radius=BALL_RADIUS, outer_raceway_radius=OUTER_RACEWAY_RADIUS,
-            outer_groove_radius=OUTER_GROOVE_RADIUS)
+B218 = dict(
+    ball_radius=BALL_RADIUS,
+    outer_raceway_radius=OUTER_RACEWAY_RADIUS,
+    outer_groove_radius=OUTER_GROOVE_RADIUS,
+)
 
 UM = 1.0e-6  # [m/µm]
 
@@ -44,17 +55,21 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def assert_printed(value, reference, decimals):
     """Assert that ``value`` rounds to the printed ``reference``: half a unit in the last digit."""
-    assert abs(value - reference) <= 0.5 * 10.0 ** -decimals, (value, reference)
+    assert abs(value - reference) <= 0.5 * 10.0**-decimals, (value, reference)
 
 
-def make_defect(a_mm, theta_b_deg, depth_mm, offset_mm=0.0, deflection_deg=0.0,
-                center_deg=270.0):
+def make_defect(a_mm, theta_b_deg, depth_mm, offset_mm=0.0, deflection_deg=0.0, center_deg=270.0):
     """Build a defect through the YAML front door, in the units the spec's tables use."""
-    return defect_from_mapping({
-        'center_azimuth_deg': center_deg, 'axial_width_mm': a_mm,
-        'angular_length_deg': theta_b_deg, 'depth_mm': depth_mm,
-        'offset_mm': offset_mm, 'deflection_deg': deflection_deg,
-    })
+    return defect_from_mapping(
+        {
+            'center_azimuth_deg': center_deg,
+            'axial_width_mm': a_mm,
+            'angular_length_deg': theta_b_deg,
+            'depth_mm': depth_mm,
+            'offset_mm': offset_mm,
+            'deflection_deg': deflection_deg,
+        }
+    )
 
 
 def drop(defect, azimuth, law='flat_sagitta'):
@@ -67,7 +82,7 @@ def centre_drop(defect, law='flat_sagitta'):
 
 def sagitta(distance):
     """Rb - sqrt(Rb² - d²) written naively: an independent check of the module's stable form."""
-    return BALL_RADIUS - math.sqrt(BALL_RADIUS ** 2 - distance ** 2)
+    return BALL_RADIUS - math.sqrt(BALL_RADIUS**2 - distance**2)
 
 
 def fine_grid(defect, half_span, step):
@@ -95,6 +110,7 @@ def platform_length(defect, half_span, step, level):
 # Reference values, model-spec 10.5 (b218, flat law, defect centre)
 # --------------------------------------------------------------------------------------------
 
+
 def test_centre_drop_one_millimetre_width():
     # C6 / spec 10.5: h_centre = 11.2543 µm for a = 1 mm with H large.  θb = 6° so
     # the end edges are farther than a/2 and only the width limits.
@@ -106,11 +122,19 @@ def test_centre_drop_one_millimetre_width():
     assert h == pytest.approx(sagitta(0.5 * MM), rel=1e-10)
 
 
-@pytest.mark.parametrize('a_mm, h_um, decimals', [
-    # spec 10.5, "h_a vs a" row, printed to these decimals.
-    (0.02, 0.0045, 4), (0.1, 0.1125, 4), (0.3, 1.012, 3), (0.5, 2.81, 2),
-    (1.0, 11.25, 2), (2.0, 45.1, 1), (3.0, 101.7, 1),
-])
+@pytest.mark.parametrize(
+    'a_mm, h_um, decimals',
+    [
+        # spec 10.5, "h_a vs a" row, printed to these decimals.
+        (0.02, 0.0045, 4),
+        (0.1, 0.1125, 4),
+        (0.3, 1.012, 3),
+        (0.5, 2.81, 2),
+        (1.0, 11.25, 2),
+        (2.0, 45.1, 1),
+        (3.0, 101.7, 1),
+    ],
+)
 def test_width_limited_drop_table(a_mm, h_um, decimals):
     # θb = 10° puts the end edges >= 4.5 mm away (> a/2) and H = 1 mm > 101.7 µm:
     # the width alone limits the centre drop.
@@ -124,10 +148,15 @@ def test_paper_deflection_case_drop_is_nanometres():
     assert_printed(centre_drop(defect) / 1.0e-9, 4.5, 1)
 
 
-@pytest.mark.parametrize('depth_mm, theta_a_deg', [
-    # spec 10.5, "θa (flat)" row, printed to 3 decimals.
-    (0.01, 0.366), (0.05, 0.817), (0.1, 1.154),
-])
+@pytest.mark.parametrize(
+    'depth_mm, theta_a_deg',
+    [
+        # spec 10.5, "θa (flat)" row, printed to 3 decimals.
+        (0.01, 0.366),
+        (0.05, 0.817),
+        (0.1, 1.154),
+    ],
+)
 def test_platform_start_angle_table(depth_mm, theta_a_deg):
     defect = make_defect(a_mm=3.0, theta_b_deg=4.0, depth_mm=depth_mm)
     theta_a = platform_start_angle(defect, BALL_RADIUS, OUTER_RACEWAY_RADIUS)
@@ -147,15 +176,21 @@ def test_fig14_depth_limited_platform():
     assert_printed(math.degrees(expected), 2.366, 3)  # 4° - 2·0.817° (spec 10.5 θa row)
 
 
-@pytest.mark.parametrize('theta_b_deg, length_deg', [
-    # spec 10.5, Fig. 18 (a = 1 mm, H = 0.1 mm) prints 0.23°, 1.23°, 3.23°, 5.22°.
-    # The width-limited platform is |s| <= b/2 - a/2, of length θb - a/Ro =
-    # θb - 0.7757°: 0.2243°, 1.2243°, 3.2243°, 5.2243°.  The spec's list is not
-    # self-consistent (a length θb - const cannot give both 3.23 and 5.22); it
-    # rounded 0.7757 to 0.77 for the first three.  The values here are the
-    # correct 2-decimal roundings.
-    (1.0, 0.22), (2.0, 1.22), (4.0, 3.22), (6.0, 5.22),
-])
+@pytest.mark.parametrize(
+    'theta_b_deg, length_deg',
+    [
+        # spec 10.5, Fig. 18 (a = 1 mm, H = 0.1 mm) prints 0.23°, 1.23°, 3.23°, 5.22°.
+        # The width-limited platform is |s| <= b/2 - a/2, of length θb - a/Ro =
+        # θb - 0.7757°: 0.2243°, 1.2243°, 3.2243°, 5.2243°.  The spec's list is not
+        # self-consistent (a length θb - const cannot give both 3.23 and 5.22); it
+        # rounded 0.7757 to 0.77 for the first three.  The values here are the
+        # correct 2-decimal roundings.
+        (1.0, 0.22),
+        (2.0, 1.22),
+        (4.0, 3.22),
+        (6.0, 5.22),
+    ],
+)
 def test_fig18_width_limited_platform(theta_b_deg, length_deg):
     defect = make_defect(a_mm=1.0, theta_b_deg=theta_b_deg, depth_mm=0.1)
     plateau = centre_drop(defect)
@@ -172,19 +207,30 @@ def test_fig18_peak_grows_then_saturates_with_length():
     # (= a/Ro), then stays constant.
     saturation = 1.0 * MM / OUTER_RACEWAY_RADIUS
     assert_printed(math.degrees(saturation), 0.78, 2)
-    peaks = [centre_drop(make_defect(a_mm=1.0, theta_b_deg=t, depth_mm=0.1))
-             for t in (0.2, 0.4, 0.6, 0.7, 0.8, 1.0, 2.0, 4.0, 6.0)]
+    peaks = [
+        centre_drop(make_defect(a_mm=1.0, theta_b_deg=t, depth_mm=0.1))
+        for t in (0.2, 0.4, 0.6, 0.7, 0.8, 1.0, 2.0, 4.0, 6.0)
+    ]
     assert np.all(np.diff(peaks[:5]) > 0.0)
     assert peaks[4:] == [peaks[4]] * 5  # exactly the width-limited sagitta
     # Below saturation the peak is the edge sagitta at the centre, b/2 away.
     assert peaks[0] == pytest.approx(
-        sagitta(0.5 * OUTER_RACEWAY_RADIUS * math.radians(0.2)), rel=1e-9)
+        sagitta(0.5 * OUTER_RACEWAY_RADIUS * math.radians(0.2)), rel=1e-9
+    )
 
 
-@pytest.mark.parametrize('offset_mm, h_um', [
-    # spec 10.5, Fig. 20 (a = 1 mm, H = 0.05 mm, θb = 6°), printed to 2 decimals.
-    (0.0, 11.25), (0.1, 7.20), (0.25, 2.81), (0.4, 0.45), (0.45, 0.11), (0.5, 0.0),
-])
+@pytest.mark.parametrize(
+    'offset_mm, h_um',
+    [
+        # spec 10.5, Fig. 20 (a = 1 mm, H = 0.05 mm, θb = 6°), printed to 2 decimals.
+        (0.0, 11.25),
+        (0.1, 7.20),
+        (0.25, 2.81),
+        (0.4, 0.45),
+        (0.45, 0.11),
+        (0.5, 0.0),
+    ],
+)
 @pytest.mark.parametrize('sign', [1.0, -1.0])
 def test_fig20_offset_table(offset_mm, h_um, sign):
     # A signed offset: ±L give the same drop.
@@ -193,8 +239,12 @@ def test_fig20_offset_table(offset_mm, h_um, sign):
 
 
 @pytest.mark.parametrize('law', DROP_LAWS)
-@given(a_mm=st.floats(0.01, 5.0), excess=st.floats(0.0, 3.0), sign=st.sampled_from([1, -1]),
-       theta_b_deg=st.floats(0.1, 20.0))
+@given(
+    a_mm=st.floats(0.01, 5.0),
+    excess=st.floats(0.0, 3.0),
+    sign=st.sampled_from([1, -1]),
+    theta_b_deg=st.floats(0.1, 20.0),
+)
 @settings(max_examples=50, deadline=None)
 def test_disengaged_once_offset_reaches_half_width(law, a_mm, excess, sign, theta_b_deg):
     # C6 / spec 10.3: h ≡ 0 for |L| >= a/2 (αβ = 0), with every law.
@@ -209,6 +259,7 @@ def test_disengaged_once_offset_reaches_half_width(law, a_mm, excess, sign, thet
 # Deflection, model-spec 10.4 (Figs. 22/23: a = 0.02 mm, H = 0.05 mm, θb = 2°)
 # --------------------------------------------------------------------------------------------
 
+
 def fig22_defect(deflection_deg):
     return make_defect(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05, deflection_deg=deflection_deg)
 
@@ -219,7 +270,8 @@ def test_fig22_arc_length_and_critical_angle():
     alpha_gamma = critical_deflection_angle(defect, OUTER_RACEWAY_RADIUS)
     # tan αγ = a/b (eq. 8); exact up to the rounding of atan2 and one product.
     assert math.tan(alpha_gamma) == pytest.approx(
-        0.02 * MM / (OUTER_RACEWAY_RADIUS * defect.angular_length), rel=1e-14)
+        0.02 * MM / (OUTER_RACEWAY_RADIUS * defect.angular_length), rel=1e-14
+    )
 
 
 def test_fig22_effective_length_numbers():
@@ -227,7 +279,8 @@ def test_fig22_effective_length_numbers():
     # spec 10.4: θ_eff = 2.000° up to αγ ...
     for deflection in np.linspace(0.0, alpha_gamma, 12, endpoint=False):
         theta_eff = effective_angular_length(
-            fig22_defect(math.degrees(deflection)), OUTER_RACEWAY_RADIUS)
+            fig22_defect(math.degrees(deflection)), OUTER_RACEWAY_RADIUS
+        )
         assert_printed(math.degrees(theta_eff), 2.000, 3)
     # ... 1.778° at 0.5°, 0.889° at 1°.
     for deflection_deg, theta_eff_deg in ((0.5, 1.778), (1.0, 0.889), (-1.0, 0.889)):
@@ -279,9 +332,10 @@ def test_contact_condition_changes_at_critical_angle():
         else:
             assert s_end * math.sin(deflection) == pytest.approx(half_a, rel=1e-12)
             assert s_end * math.cos(deflection) < half_b
-    lengths = [effective_angular_length(fig22_defect(math.degrees(f * alpha_gamma)),
-                                        OUTER_RACEWAY_RADIUS)
-               for f in (0.0, 0.5, 0.99, 1.01, 2.0, 4.0)]
+    lengths = [
+        effective_angular_length(fig22_defect(math.degrees(f * alpha_gamma)), OUTER_RACEWAY_RADIUS)
+        for f in (0.0, 0.5, 0.99, 1.01, 2.0, 4.0)
+    ]
     assert lengths[0] < lengths[1] < lengths[2]
     assert lengths[3] > lengths[4] > lengths[5]
 
@@ -289,6 +343,7 @@ def test_contact_condition_changes_at_critical_angle():
 # --------------------------------------------------------------------------------------------
 # The [FLAG] laws, model-spec 10.2
 # --------------------------------------------------------------------------------------------
+
 
 def test_concave_exact_edge_drop_at_one_degree():
     # spec 10.2: at θi = 1° from the start edge the concave form gives 63.8 µm
@@ -348,12 +403,14 @@ laws = st.sampled_from(DROP_LAWS)
 def near_defect(defect, fractions):
     """Azimuths φc + fraction·span (span well beyond the zone), plus a grid over ±7 rad."""
     span = 2.0 * (defect.angular_length + defect.axial_width / OUTER_RACEWAY_RADIUS)
-    return np.concatenate([defect.center_azimuth + span * np.asarray(fractions),
-                           np.linspace(-7.0, 7.0, 1001)])
+    return np.concatenate(
+        [defect.center_azimuth + span * np.asarray(fractions), np.linspace(-7.0, 7.0, 1001)]
+    )
 
 
-@given(defect=geometries, law=laws,
-       fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50))
+@given(
+    defect=geometries, law=laws, fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50)
+)
 @settings(max_examples=300, deadline=None)
 def test_drop_is_between_zero_and_depth(defect, law, fractions):
     h = drop(defect, near_defect(defect, fractions), law)
@@ -384,17 +441,30 @@ def test_drop_is_zero_outside_and_positive_inside_the_zone(defect, law, u, v):
 
 
 symmetric_geometries = st.one_of(
-    st.builds(make_defect, a_mm=st.floats(0.01, 5.0), theta_b_deg=st.floats(0.1, 20.0),
-              depth_mm=st.floats(0.001, 1.0), offset_mm=st.floats(-3.0, 3.0),
-              center_deg=st.floats(0.0, 360.0, exclude_max=True)),
-    st.builds(make_defect, a_mm=st.floats(0.01, 5.0), theta_b_deg=st.floats(0.1, 20.0),
-              depth_mm=st.floats(0.001, 1.0), deflection_deg=st.floats(-89.0, 89.0),
-              center_deg=st.floats(0.0, 360.0, exclude_max=True)),
+    st.builds(
+        make_defect,
+        a_mm=st.floats(0.01, 5.0),
+        theta_b_deg=st.floats(0.1, 20.0),
+        depth_mm=st.floats(0.001, 1.0),
+        offset_mm=st.floats(-3.0, 3.0),
+        center_deg=st.floats(0.0, 360.0, exclude_max=True),
+    ),
+    st.builds(
+        make_defect,
+        a_mm=st.floats(0.01, 5.0),
+        theta_b_deg=st.floats(0.1, 20.0),
+        depth_mm=st.floats(0.001, 1.0),
+        deflection_deg=st.floats(-89.0, 89.0),
+        center_deg=st.floats(0.0, 360.0, exclude_max=True),
+    ),
 )
 
 
-@given(defect=symmetric_geometries, law=laws,
-       fractions=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=50))
+@given(
+    defect=symmetric_geometries,
+    law=laws,
+    fractions=st.lists(st.floats(0.0, 1.0), min_size=1, max_size=50),
+)
 @settings(max_examples=300, deadline=None)
 def test_drop_is_symmetric_in_s(defect, law, fractions):
     # C6: h(s) = h(-s) for αβ = 0 (any L).  For L = 0 it holds for any αβ too (the
@@ -407,12 +477,19 @@ def test_drop_is_symmetric_in_s(defect, law, fractions):
 
 
 def mirrored(defect, *, offset_sign):
-    return Defect(defect.center_azimuth, defect.axial_width, defect.angular_length,
-                  defect.depth, offset=offset_sign * defect.offset, deflection=-defect.deflection)
+    return Defect(
+        defect.center_azimuth,
+        defect.axial_width,
+        defect.angular_length,
+        defect.depth,
+        offset=offset_sign * defect.offset,
+        deflection=-defect.deflection,
+    )
 
 
-@given(defect=geometries, law=laws,
-       fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50))
+@given(
+    defect=geometries, law=laws, fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50)
+)
 @settings(max_examples=200, deadline=None)
 def test_mirror_symmetries(defect, law, fractions):
     # Mirroring the track (s -> -s) is the same as flipping αβ; mirroring across
@@ -422,15 +499,25 @@ def test_mirror_symmetries(defect, law, fractions):
     delta = span * np.asarray(fractions)
     h = drop(defect, defect.center_azimuth + delta, law)
     np.testing.assert_allclose(
-        h, drop(mirrored(defect, offset_sign=1.0), defect.center_azimuth - delta, law),
-        rtol=0.0, atol=H_ATOL)
+        h,
+        drop(mirrored(defect, offset_sign=1.0), defect.center_azimuth - delta, law),
+        rtol=0.0,
+        atol=H_ATOL,
+    )
     np.testing.assert_allclose(
-        h, drop(mirrored(defect, offset_sign=-1.0), defect.center_azimuth + delta, law),
-        rtol=0.0, atol=H_ATOL)
+        h,
+        drop(mirrored(defect, offset_sign=-1.0), defect.center_azimuth + delta, law),
+        rtol=0.0,
+        atol=H_ATOL,
+    )
 
 
-@given(defect=geometries, law=laws, shift=st.floats(-20.0, 20.0),
-       fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50))
+@given(
+    defect=geometries,
+    law=laws,
+    shift=st.floats(-20.0, 20.0),
+    fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50),
+)
 @settings(max_examples=200, deadline=None)
 def test_drop_depends_only_on_azimuth_relative_to_centre(defect, law, shift, fractions):
     # Rotating balls and defect together (also across φ = 0 and by whole turns)
@@ -438,10 +525,17 @@ def test_drop_depends_only_on_azimuth_relative_to_centre(defect, law, shift, fra
     # rounding of ~ulp(27) = 3.6e-15 rad, i.e. 2.6e-16 m of track: within H_ATOL.
     span = 2.0 * (defect.angular_length + defect.axial_width / OUTER_RACEWAY_RADIUS)
     azimuth = defect.center_azimuth + span * np.asarray(fractions)
-    shifted = Defect(defect.center_azimuth + shift, defect.axial_width, defect.angular_length,
-                     defect.depth, defect.offset, defect.deflection)
-    np.testing.assert_allclose(drop(defect, azimuth, law), drop(shifted, azimuth + shift, law),
-                               rtol=0.0, atol=H_ATOL)
+    shifted = Defect(
+        defect.center_azimuth + shift,
+        defect.axial_width,
+        defect.angular_length,
+        defect.depth,
+        defect.offset,
+        defect.deflection,
+    )
+    np.testing.assert_allclose(
+        drop(defect, azimuth, law), drop(shifted, azimuth + shift, law), rtol=0.0, atol=H_ATOL
+    )
 
 
 @given(defect=geometries, fractions=st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=50))
@@ -470,17 +564,22 @@ def paper_symmetric_drop(theta_i, defect, law):
     if law == 'flat_sagitta':
         h1 = sagitta(min(ro * edge, rb))
     else:  # concave_exact, the three-term law of cosines of spec 10.2
-        h1 = ro * math.cos(edge) - math.sqrt(rb ** 2 - (ro * math.sin(edge)) ** 2) - (ro - rb)
+        h1 = ro * math.cos(edge) - math.sqrt(rb**2 - (ro * math.sin(edge)) ** 2) - (ro - rb)
     return min(h1, sagitta(0.5 * defect.axial_width), defect.depth)
 
 
-@given(a_mm=st.floats(0.01, 5.0), theta_b_deg=st.floats(0.1, 12.0),
-       depth_mm=st.floats(0.001, 1.0), center_deg=st.floats(0.0, 360.0, exclude_max=True),
-       law=st.sampled_from(['flat_sagitta', 'concave_exact']),
-       fractions=st.lists(st.floats(-0.1, 1.1), min_size=1, max_size=30))
+@given(
+    a_mm=st.floats(0.01, 5.0),
+    theta_b_deg=st.floats(0.1, 12.0),
+    depth_mm=st.floats(0.001, 1.0),
+    center_deg=st.floats(0.0, 360.0, exclude_max=True),
+    law=st.sampled_from(['flat_sagitta', 'concave_exact']),
+    fractions=st.lists(st.floats(-0.1, 1.1), min_size=1, max_size=30),
+)
 @settings(max_examples=200, deadline=None)
-def test_symmetric_case_matches_paper_variables(a_mm, theta_b_deg, depth_mm, center_deg, law,
-                                                fractions):
+def test_symmetric_case_matches_paper_variables(
+    a_mm, theta_b_deg, depth_mm, center_deg, law, fractions
+):
     # Spec 10.2 vs 10.1 (L = 0, αβ = 0).  The naive three-term concave form
     # cancels terms of size Ro = 0.074 m: its rounding is a few ulp(Ro) ≈ 1e-17 m,
     # well inside H_ATOL.  θb <= 12° keeps Ro sin θ < Rb (the concave edge exists).
@@ -488,12 +587,15 @@ def test_symmetric_case_matches_paper_variables(a_mm, theta_b_deg, depth_mm, cen
     start = defect.center_azimuth - 0.5 * defect.angular_length
     theta_i = defect.angular_length * np.asarray(fractions)
     expected = [paper_symmetric_drop(t, defect, law) for t in theta_i]
-    np.testing.assert_allclose(drop(defect, start + theta_i, law), expected,
-                               rtol=0.0, atol=H_ATOL)
+    np.testing.assert_allclose(drop(defect, start + theta_i, law), expected, rtol=0.0, atol=H_ATOL)
 
 
-@given(a_mm=st.floats(0.01, 5.0), theta_b_deg=st.floats(0.1, 20.0),
-       depth_mm=st.floats(0.001, 1.0), offset_mm=st.floats(-3.0, 3.0))
+@given(
+    a_mm=st.floats(0.01, 5.0),
+    theta_b_deg=st.floats(0.1, 20.0),
+    depth_mm=st.floats(0.001, 1.0),
+    offset_mm=st.floats(-3.0, 3.0),
+)
 @settings(max_examples=200, deadline=None)
 def test_offset_peak_formula(a_mm, theta_b_deg, depth_mm, offset_mm):
     # Spec 10.3: along the track d = min(b/2 - |s|, a/2 - |L|), so the centre drop
@@ -508,12 +610,18 @@ def test_offset_peak_formula(a_mm, theta_b_deg, depth_mm, offset_mm):
     assert centre_drop(defect) == pytest.approx(expected, rel=1e-9, abs=H_ATOL)
 
 
-@given(a_mm=st.floats(0.01, 5.0), theta_b_deg=st.floats(0.1, 20.0),
-       depth_mm=st.floats(0.001, 1.0), offset_mm=st.floats(-3.0, 3.0),
-       deflection_deg=st.floats(-89.0, 89.0), fraction=st.floats(-0.6, 0.6))
+@given(
+    a_mm=st.floats(0.01, 5.0),
+    theta_b_deg=st.floats(0.1, 20.0),
+    depth_mm=st.floats(0.001, 1.0),
+    offset_mm=st.floats(-3.0, 3.0),
+    deflection_deg=st.floats(-89.0, 89.0),
+    fraction=st.floats(-0.6, 0.6),
+)
 @settings(max_examples=60, deadline=None)
-def test_curvature_gap_is_the_minimum_over_the_rim(a_mm, theta_b_deg, depth_mm, offset_mm,
-                                                   deflection_deg, fraction):
+def test_curvature_gap_is_the_minimum_over_the_rim(
+    a_mm, theta_b_deg, depth_mm, offset_mm, deflection_deg, fraction
+):
     # Brute force: sample the gap ½(κs Δs² + κw Δw²) densely along the four rim
     # edges (in track coordinates) and compare with the module's clipped
     # stationary points.  Sampling can only overestimate the minimum, by at most
@@ -530,8 +638,10 @@ def test_curvature_gap_is_the_minimum_over_the_rim(a_mm, theta_b_deg, depth_mm, 
     half_b = 0.5 * OUTER_RACEWAY_RADIUS * defect.angular_length
     half_a = 0.5 * defect.axial_width
     cos_d, sin_d = math.cos(defect.deflection), math.sin(defect.deflection)
-    inside = (abs(s * cos_d - defect.offset * sin_d) < half_b
-              and abs(-s * sin_d - defect.offset * cos_d) < half_a)
+    inside = (
+        abs(s * cos_d - defect.offset * sin_d) < half_b
+        and abs(-s * sin_d - defect.offset * cos_d) < half_a
+    )
     if not inside:
         assert module == 0.0
         return
@@ -543,7 +653,7 @@ def test_curvature_gap_is_the_minimum_over_the_rim(a_mm, theta_b_deg, depth_mm, 
         along, across = p1 + t * (p2 - p1), q1 + t * (q2 - q1)  # defect frame
         rim_s = along * cos_d - across * sin_d  # back to track coordinates
         rim_w = defect.offset + along * sin_d + across * cos_d
-        gap = 0.5 * (kappa_s * (rim_s - s) ** 2 + kappa_w * rim_w ** 2)
+        gap = 0.5 * (kappa_s * (rim_s - s) ** 2 + kappa_w * rim_w**2)
         best = min(best, float(gap.min()))
         spacing = max(spacing, math.hypot(p2 - p1, q2 - q1) / (samples - 1))
     bound = 0.5 * max(kappa_s, kappa_w) * (0.5 * spacing) ** 2
@@ -564,12 +674,14 @@ def test_curvature_and_concave_reduce_to_their_closed_forms_when_aligned(law):
     if law == 'curvature_gap':
         kappa_s = 1.0 / BALL_RADIUS - 1.0 / OUTER_RACEWAY_RADIUS
         kappa_w = 1.0 / BALL_RADIUS - 1.0 / OUTER_GROOVE_RADIUS
-        expected = np.minimum(0.5 * kappa_s * ds ** 2, 0.5 * kappa_w * dw ** 2)
+        expected = np.minimum(0.5 * kappa_s * ds**2, 0.5 * kappa_w * dw**2)
     elif law == 'concave_exact':
         theta = ds / OUTER_RACEWAY_RADIUS
-        h1 = (OUTER_RACEWAY_RADIUS * np.cos(theta)
-              - np.sqrt(BALL_RADIUS ** 2 - (OUTER_RACEWAY_RADIUS * np.sin(theta)) ** 2)
-              - (OUTER_RACEWAY_RADIUS - BALL_RADIUS))
+        h1 = (
+            OUTER_RACEWAY_RADIUS * np.cos(theta)
+            - np.sqrt(BALL_RADIUS**2 - (OUTER_RACEWAY_RADIUS * np.sin(theta)) ** 2)
+            - (OUTER_RACEWAY_RADIUS - BALL_RADIUS)
+        )
         expected = np.minimum(h1, sagitta(dw))
     else:
         expected = np.array([sagitta(min(d, dw)) for d in ds])
@@ -598,9 +710,11 @@ def test_peak_trends(law):
 # defect_drop interface
 # --------------------------------------------------------------------------------------------
 
+
 def test_drop_keeps_shape_and_matches_elementwise():
-    defect = make_defect(a_mm=1.0, theta_b_deg=6.0, depth_mm=0.05, offset_mm=0.1,
-                         deflection_deg=3.0)
+    defect = make_defect(
+        a_mm=1.0, theta_b_deg=6.0, depth_mm=0.05, offset_mm=0.1, deflection_deg=3.0
+    )
     rng = np.random.default_rng(7)
     azimuth = defect.center_azimuth + rng.uniform(-0.1, 0.1, size=(40, 16))
     for law in DROP_LAWS:
@@ -615,14 +729,17 @@ def test_drop_keeps_shape_and_matches_elementwise():
     np.testing.assert_array_equal(drop(defect, non_contiguous), drop(defect, azimuth)[:, ::2])
 
 
-@pytest.mark.parametrize('kwargs, name', [
-    (dict(law='sagitta'), 'law'),
-    (dict(ball_radius=0.0), 'ball_radius'),
-    (dict(ball_radius=float('nan')), 'ball_radius'),
-    (dict(outer_raceway_radius=-1.0), 'outer_raceway_radius'),
-    (dict(outer_raceway_radius=5.0e-3), 'outer_raceway_radius'),  # smaller than the ball
-    (dict(outer_groove_radius=10.0e-3), 'outer_groove_radius'),  # ro < Rb: no groove
-])
+@pytest.mark.parametrize(
+    'kwargs, name',
+    [
+        (dict(law='sagitta'), 'law'),
+        (dict(ball_radius=0.0), 'ball_radius'),
+        (dict(ball_radius=float('nan')), 'ball_radius'),
+        (dict(outer_raceway_radius=-1.0), 'outer_raceway_radius'),
+        (dict(outer_raceway_radius=5.0e-3), 'outer_raceway_radius'),  # smaller than the ball
+        (dict(outer_groove_radius=10.0e-3), 'outer_groove_radius'),  # ro < Rb: no groove
+    ],
+)
 def test_drop_rejects_impossible_arguments(kwargs, name):
     args = dict(B218, law='flat_sagitta')
     args.update(kwargs)
@@ -635,8 +752,9 @@ def test_drop_is_fast_on_a_sweep():
     # the dev machine; 25 ms (30x) catches a reintroduced Python loop (~100 ms for
     # 57 600 elements) without flaking on a loaded CI machine.  Best of 5 repeats
     # discards scheduling noise.
-    defect = make_defect(a_mm=1.0, theta_b_deg=6.0, depth_mm=0.05, offset_mm=0.1,
-                         deflection_deg=3.0)
+    defect = make_defect(
+        a_mm=1.0, theta_b_deg=6.0, depth_mm=0.05, offset_mm=0.1, deflection_deg=3.0
+    )
     azimuth = np.random.default_rng(1).uniform(0.0, 2.0 * math.pi, size=(3600, 16))
     for law in DROP_LAWS:
         seconds = min(timeit.repeat(lambda: drop(defect, azimuth, law), number=5, repeat=5)) / 5
@@ -648,8 +766,12 @@ def test_drop_is_fast_on_a_sweep():
 # --------------------------------------------------------------------------------------------
 
 VALID = {
-    'center_azimuth_deg': 270.0, 'axial_width_mm': 3.0, 'angular_length_deg': 4.0,
-    'depth_mm': 0.05, 'offset_mm': 0.0, 'deflection_deg': 0.0,
+    'center_azimuth_deg': 270.0,
+    'axial_width_mm': 3.0,
+    'angular_length_deg': 4.0,
+    'depth_mm': 0.05,
+    'offset_mm': 0.0,
+    'deflection_deg': 0.0,
 }
 REQUIRED = ('center_azimuth_deg', 'axial_width_mm', 'angular_length_deg', 'depth_mm')
 
@@ -671,8 +793,12 @@ def assert_config_error(mapping, key):
 
 def test_mapping_converts_units_once():
     defect = defect_from_mapping(VALID)
-    assert defect == Defect(center_azimuth=math.radians(270.0), axial_width=3.0e-3,
-                            angular_length=math.radians(4.0), depth=0.05e-3)
+    assert defect == Defect(
+        center_azimuth=math.radians(270.0),
+        axial_width=3.0e-3,
+        angular_length=math.radians(4.0),
+        depth=0.05e-3,
+    )
 
 
 def test_optional_keys_default_to_zero():
@@ -703,43 +829,90 @@ def test_missing_required_key_is_named(key):
 
 
 @pytest.mark.parametrize('key', YAML_KEYS)
-@pytest.mark.parametrize('value', [
-    None, 'abc', '1e-3', True, False, [1.0], {'mm': 1.0},
-    float('nan'), float('inf'), float('-inf'), np.nan, np.bool_(True),
-])
+@pytest.mark.parametrize(
+    'value',
+    [
+        None,
+        'abc',
+        '1e-3',
+        True,
+        False,
+        [1.0],
+        {'mm': 1.0},
+        float('nan'),
+        float('inf'),
+        float('-inf'),
+        np.nan,
+        np.bool_(True),
+    ],
+)
 def test_non_numeric_or_non_finite_value_is_named(key, value):
     message = assert_config_error(with_value(key, value), key)
     if value == '1e-3':
         assert '1.0e-3' in message  # the YAML 1.1 exponent hint
 
 
-@pytest.mark.parametrize('key, value', [
-    ('axial_width_mm', 0.0), ('axial_width_mm', -1.0),
-    ('depth_mm', 0.0), ('depth_mm', -0.05),
-    ('angular_length_deg', 0.0), ('angular_length_deg', -4.0),
-    ('angular_length_deg', 180.000001), ('angular_length_deg', 360.0),
-    ('angular_length_deg', 720.0),
-    ('deflection_deg', 90.0), ('deflection_deg', -90.0), ('deflection_deg', 135.0),
-])
+@pytest.mark.parametrize(
+    'key, value',
+    [
+        ('axial_width_mm', 0.0),
+        ('axial_width_mm', -1.0),
+        ('depth_mm', 0.0),
+        ('depth_mm', -0.05),
+        ('angular_length_deg', 0.0),
+        ('angular_length_deg', -4.0),
+        ('angular_length_deg', 180.000001),
+        ('angular_length_deg', 360.0),
+        ('angular_length_deg', 720.0),
+        ('deflection_deg', 90.0),
+        ('deflection_deg', -90.0),
+        ('deflection_deg', 135.0),
+    ],
+)
 def test_impossible_value_is_named(key, value):
     message = assert_config_error(with_value(key, value), key)
     assert repr(value) in message
 
 
-@pytest.mark.parametrize('key, value', [
-    ('angular_length_deg', 180.0), ('deflection_deg', 89.9), ('deflection_deg', -89.9),
-    ('offset_mm', -0.4), ('offset_mm', 2.0), ('axial_width_mm', 1), ('depth_mm', np.float32(0.1)),
-    ('center_azimuth_deg', np.int64(90)),
-])
+@pytest.mark.parametrize(
+    'key, value',
+    [
+        ('angular_length_deg', 180.0),
+        ('deflection_deg', 89.9),
+        ('deflection_deg', -89.9),
+        ('offset_mm', -0.4),
+        ('offset_mm', 2.0),
+        ('axial_width_mm', 1),
+        ('depth_mm', np.float32(0.1)),
+        ('center_azimuth_deg', np.int64(90)),
+    ],
+)
 def test_boundary_and_numpy_values_are_accepted(key, value):
     defect = defect_from_mapping(with_value(key, value))
-    assert all(type(getattr(defect, name)) is float for name in (
-        'center_azimuth', 'axial_width', 'angular_length', 'depth', 'offset', 'deflection'))
+    assert all(
+        type(getattr(defect, name)) is float
+        for name in (
+            'center_azimuth',
+            'axial_width',
+            'angular_length',
+            'depth',
+            'offset',
+            'deflection',
+        )
+    )
 
 
-@pytest.mark.parametrize('center_deg, wrapped_deg', [
-    (-90.0, 270.0), (630.0, 270.0), (360.0, 0.0), (-1.0e-15, 0.0), (0.0, 0.0), (-720.0, 0.0),
-])
+@pytest.mark.parametrize(
+    'center_deg, wrapped_deg',
+    [
+        (-90.0, 270.0),
+        (630.0, 270.0),
+        (360.0, 0.0),
+        (-1.0e-15, 0.0),
+        (0.0, 0.0),
+        (-720.0, 0.0),
+    ],
+)
 def test_center_azimuth_is_wrapped(center_deg, wrapped_deg):
     defect = defect_from_mapping(with_value('center_azimuth_deg', center_deg))
     assert 0.0 <= defect.center_azimuth < 2.0 * math.pi
@@ -754,11 +927,19 @@ def test_non_mapping_is_rejected(mapping):
     assert caught.value.key == 'defect'
 
 
-@pytest.mark.parametrize('field, value', [
-    ('depth', -1.0e-3), ('axial_width', 0.0), ('angular_length', 4.0),
-    ('deflection', math.pi / 2), ('offset', math.inf), ('center_azimuth', math.nan),
-    ('depth', '0.05'), ('depth', True),
-])
+@pytest.mark.parametrize(
+    'field, value',
+    [
+        ('depth', -1.0e-3),
+        ('axial_width', 0.0),
+        ('angular_length', 4.0),
+        ('deflection', math.pi / 2),
+        ('offset', math.inf),
+        ('center_azimuth', math.nan),
+        ('depth', '0.05'),
+        ('depth', True),
+    ],
+)
 def test_dataclass_validates_its_fields(field, value):
     fields = dict(center_azimuth=1.0, axial_width=1.0e-3, angular_length=0.05, depth=1.0e-4)
     fields[field] = value
@@ -780,14 +961,16 @@ def signed_magnitudes(limit):
 # Magnitudes near 1e-308 would turn subnormal in SI (x/1000, x·π/180), where
 # floats carry fewer significant bits and no relative bound holds; no defect
 # dimension is that small, so the strategies start at 1e-9 (or exactly 0).
-valid_mappings = st.fixed_dictionaries({
-    'center_azimuth_deg': st.one_of(st.just(0.0), st.floats(1.0e-9, 360.0, exclude_max=True)),
-    'axial_width_mm': st.floats(1.0e-4, 50.0),
-    'angular_length_deg': st.floats(1.0e-4, 180.0),
-    'depth_mm': st.floats(1.0e-6, 10.0),
-    'offset_mm': signed_magnitudes(50.0),
-    'deflection_deg': signed_magnitudes(89.999),
-})
+valid_mappings = st.fixed_dictionaries(
+    {
+        'center_azimuth_deg': st.one_of(st.just(0.0), st.floats(1.0e-9, 360.0, exclude_max=True)),
+        'axial_width_mm': st.floats(1.0e-4, 50.0),
+        'angular_length_deg': st.floats(1.0e-4, 180.0),
+        'depth_mm': st.floats(1.0e-6, 10.0),
+        'offset_mm': signed_magnitudes(50.0),
+        'deflection_deg': signed_magnitudes(89.999),
+    }
+)
 
 
 def angle_difference_deg(first, second):
@@ -819,17 +1002,20 @@ def test_mapping_round_trip(mapping):
 def test_round_trip_fills_optional_keys():
     mapping = {key: VALID[key] for key in REQUIRED}
     assert defect_to_mapping(defect_from_mapping(mapping)) == pytest.approx(
-        dict(mapping, offset_mm=0.0, deflection_deg=0.0), rel=1e-15)
+        dict(mapping, offset_mm=0.0, deflection_deg=0.0), rel=1e-15
+    )
 
 
 # --------------------------------------------------------------------------------------------
 # The bundled default defect
 # --------------------------------------------------------------------------------------------
 
+
 def test_bundled_fig14_defect():
     path = ROOT / 'config' / 'defects' / 'fig14.yaml'
-    defect = defect_from_mapping(yaml.safe_load(path.read_text(encoding='utf-8')),
-                                 source=str(path))
+    defect = defect_from_mapping(
+        yaml.safe_load(path.read_text(encoding='utf-8')), source=str(path)
+    )
     # Paper Fig. 14: centre 270°, a = 3 mm, θb = 4°, H = 0.05 mm, L = 0, αβ = 0.
     assert defect == make_defect(a_mm=3.0, theta_b_deg=4.0, depth_mm=0.05)
     # spec 10.5: depth-limited (h_a = 101.7 µm > H), so the peak is H itself.

@@ -15,20 +15,29 @@ import pytest
 
 from acbb_ros.cli.main import load_model
 from acbb_ros.model.defect import Defect
-from acbb_ros.diagnosis.fault import (DESIGN_FALSE_ALARM_RATE, SIZE_MIN_LAG_SAMPLES, Diagnosis, DiagnosisConfig,
-                                PassageTimeModel, diagnose, envelope_spectrum, fast_kurtogram, order_track,
-                                shaft_revolutions)
+from acbb_ros.diagnosis.fault import (
+    DESIGN_FALSE_ALARM_RATE,
+    SIZE_MIN_LAG_SAMPLES,
+    Diagnosis,
+    DiagnosisConfig,
+    PassageTimeModel,
+    diagnose,
+    envelope_spectrum,
+    fast_kurtogram,
+    order_track,
+    shaft_revolutions,
+)
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.signature import defect_signature
 from acbb_ros.model.solver import Load
 from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal
 from acbb_ros.units import RPM
 
-FS = 20000.0                    # [Hz]
-SPEED = 2000.0 * RPM            # the paper's operating point [rad/s]
+FS = 20000.0  # [Hz]
+SPEED = 2000.0 * RPM  # the paper's operating point [rad/s]
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
-WINDOW = int(FS)                # 1 s windows: 1 Hz bins, 229 ball passages at 2000 rpm
-SEEDS = 40                      # per population (healthy / faulty) in the rate test
+WINDOW = int(FS)  # 1 s windows: 1 Hz bins, 229 ball passages at 2000 rpm
+SEEDS = 40  # per population (healthy / faulty) in the rate test
 # The SNR the hit rate is stated for: ring-down amplitude A over broadband
 # noise rms sigma, A / sigma = 2 (6 dB), a fifth of the rig's default 10
 # (20 dB). Below ~1.4 the kurtogram starts to lose the resonance in 1 s of
@@ -58,6 +67,7 @@ def fault_window(order, seed, speed=SPEED, n=WINDOW, **config):
 
 # --- envelope spectrum ------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('band', [(2500.0, 3500.0), None])
 def test_envelope_spectrum_of_am_signal_has_theory_lines(band):
     # x = (1 + m cos(2 pi fm t)) cos(2 pi fc t): its squared envelope is
@@ -71,11 +81,12 @@ def test_envelope_spectrum_of_am_signal_has_theory_lines(band):
 
     def line(freq):
         return a[np.argmin(np.abs(f - freq))]
+
     # fm sits on a bin (1 Hz bins), so the Hann window has no scalloping loss;
     # what is left is the filter's start/end transient (~ 1 ms of 1 s) under the
     # Hann taper, far below 0.5 %.
     assert line(fm) == pytest.approx(2 * m, rel=5e-3)
-    assert line(2 * fm) == pytest.approx(m ** 2 / 2, rel=5e-3)
+    assert line(2 * fm) == pytest.approx(m**2 / 2, rel=5e-3)
     assert line(2 * fm) / line(fm) == pytest.approx(m / 4, rel=5e-3)
     # No third harmonic: its bin is leakage only (Hann sidelobes < -31 dB of
     # the neighbouring lines, 100 Hz = 100 bins away: far below 1e-3).
@@ -87,6 +98,7 @@ def test_envelope_spectrum_of_am_signal_has_theory_lines(band):
 
 
 # --- kurtogram ------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('resonance', [4000.0, 6500.0])
 def test_kurtogram_picks_a_band_containing_the_resonance(order, resonance):
@@ -114,6 +126,7 @@ def test_kurtogram_of_gaussian_noise_is_near_zero():
 
 # --- order tracking ------------------------------------------------------------------------------
 
+
 def test_order_track_makes_an_angle_locked_tone_a_pure_tone():
     # A component locked to the shaft angle, cos(2 pi q theta) with theta the
     # shaft angle in revolutions, becomes cos(2 pi q k / spr) in the angle
@@ -126,7 +139,7 @@ def test_order_track_makes_an_angle_locked_tone_a_pure_tone():
     theta = shaft_revolutions(speed, FS)
     x = np.cos(2 * np.pi * q * theta)
     y, spr = order_track(x, FS, speed)
-    assert spr == math.ceil(FS / (1500 * RPM / (2 * math.pi)))       # 800 per rev at 1500 rpm
+    assert spr == math.ceil(FS / (1500 * RPM / (2 * math.pi)))  # 800 per rev at 1500 rpm
     k = np.arange(len(y))
     inside = ~np.isnan(y)
     assert inside.sum() >= len(y) - 1
@@ -140,6 +153,7 @@ def test_order_track_rejects_a_stopped_shaft():
 
 # --- detection -------------------------------------------------------------------------------------
 
+
 def test_defect_is_detected_at_the_predicted_frequency(order):
     d = diagnose(fault_window(order, 1), FS, SPEED, order)
     assert isinstance(d, Diagnosis)
@@ -151,8 +165,8 @@ def test_defect_is_detected_at_the_predicted_frequency(order):
     # benchmarks/detection_figures.py: |error| median 0.06 %, max 0.27 % over
     # 530 windows; 0.5 % is above that max.
     assert abs(d.frequency_error) < FREQUENCY_TOLERANCE, d.frequency_error
-    assert not d.order_tracked                 # constant speed: 'auto' does not track
-    assert d.band[0] < 4000.0 < d.band[1]      # the generator's resonance
+    assert not d.order_tracked  # constant speed: 'auto' does not track
+    assert d.band[0] < 4000.0 < d.band[1]  # the generator's resonance
     assert d.band_choice == 'kurtogram' and d.band_kurtosis > 0
     assert 'fault' in d.message
 
@@ -168,10 +182,14 @@ def test_slip_below_the_kinematic_bpfo_is_matched_and_measured(order, slip):
 
 
 def test_false_alarm_rate_and_hit_rate(order):
-    healthy = [diagnose(fault_window(order, 1000 + s, defect_enabled=False), FS, SPEED, order)
-               for s in range(SEEDS)]
-    faulty = [diagnose(fault_window(order, 2000 + s, impulse_amplitude=WEAK_AMPLITUDE), FS, SPEED, order)
-              for s in range(SEEDS)]
+    healthy = [
+        diagnose(fault_window(order, 1000 + s, defect_enabled=False), FS, SPEED, order)
+        for s in range(SEEDS)
+    ]
+    faulty = [
+        diagnose(fault_window(order, 2000 + s, impulse_amplitude=WEAK_AMPLITUDE), FS, SPEED, order)
+        for s in range(SEEDS)
+    ]
     false_alarms = sum(d.level == 'fault' for d in healthy)
     hits = sum(d.level == 'fault' for d in faulty)
     # The stated rate is 0.5 % per window; over 40 windows that allows 0.2
@@ -188,13 +206,15 @@ def test_false_alarm_rate_and_hit_rate(order):
 def test_speed_ramp_is_found_with_order_tracking_only(order):
     speed = np.linspace(1500, 2500, WINDOW) * RPM
     x = fault_window(order, 4, speed=speed)
-    tracked = diagnose(x, FS, speed, order)                     # 'auto'
+    tracked = diagnose(x, FS, speed, order)  # 'auto'
     untracked = diagnose(x, FS, speed, order, DiagnosisConfig(order_tracking=False))
     assert tracked.order_tracked and not untracked.order_tracked
     assert tracked.level == 'fault' and tracked.harmonics_found == 3
     # predicted and matched at the window's mean speed (2000 rpm); the same
     # 0.5 % as at constant speed (the order axis has the same resolution).
-    assert tracked.predicted_frequency == pytest.approx(order * 2000 * RPM / (2 * math.pi), rel=1e-9)
+    assert tracked.predicted_frequency == pytest.approx(
+        order * 2000 * RPM / (2 * math.pi), rel=1e-9
+    )
     assert abs(tracked.frequency_error) < FREQUENCY_TOLERANCE
     # Without tracking the lines smear over +-25 % of BPFO: at most one
     # harmonic stands out and the indicator falls by an order of magnitude
@@ -222,7 +242,7 @@ def test_overlapping_ring_downs_fall_back_to_the_wide_band(order):
 
 
 def test_short_window_is_not_assessed(order):
-    d = diagnose(fault_window(order, 5, n=400), FS, SPEED, order)   # 20 ms: 4.6 passages
+    d = diagnose(fault_window(order, 5, n=400), FS, SPEED, order)  # 20 ms: 4.6 passages
     assert not d.assessed and d.level == 'ok' and 'not assessed' in d.message
 
 
@@ -239,6 +259,7 @@ def test_signature_correlation(model, order):
 
 # --- defect size ---------------------------------------------------------------------------------
 
+
 def entry_exit_window(model, order, theta_b, seed, speed=SPEED, n=WINDOW, **config):
     """Spall of angular length theta_b: entry and exit events one passage time apart."""
     mapping = PassageTimeModel.from_model(model)
@@ -247,7 +268,9 @@ def entry_exit_window(model, order, theta_b, seed, speed=SPEED, n=WINDOW, **conf
     # the ball-pass period, so the fraction is theta_eff N / (2 pi) whatever
     # the speed or the slip.
     fraction = mapping.effective_length(theta_b) * model.bearing.ball_count / (2 * math.pi)
-    signal = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction, **config), order, seed)
+    signal = OuterRaceFaultSignal(
+        FaultSignalConfig(spall_pitch_fraction=fraction, **config), order, seed
+    )
     return signal.next_block(n, speed), mapping
 
 
@@ -284,12 +307,21 @@ def test_size_estimate_through_a_speed_ramp(model, order):
 def test_no_size_without_entry_exit_events(model, order):
     mapping = PassageTimeModel.from_model(model)
     single = diagnose(fault_window(order, 13), FS, SPEED, order, defect_passage_time=mapping)
-    assert single.level == 'fault' and single.size_estimate is None and single.size_uncertainty is None
+    assert (
+        single.level == 'fault'
+        and single.size_estimate is None
+        and single.size_uncertainty is None
+    )
     assert 'no resolvable entry/exit events' in single.size_note
     unmapped = diagnose(fault_window(order, 13), FS, SPEED, order)
     assert unmapped.size_estimate is None and 'defect_passage_time' in unmapped.size_note
-    healthy = diagnose(fault_window(order, 13, defect_enabled=False), FS, SPEED, order,
-                       defect_passage_time=mapping)
+    healthy = diagnose(
+        fault_window(order, 13, defect_enabled=False),
+        FS,
+        SPEED,
+        order,
+        defect_passage_time=mapping,
+    )
     assert healthy.size_estimate is None and 'no fault' in healthy.size_note
 
 
@@ -307,14 +339,27 @@ def test_no_size_when_the_passage_time_does_not_depend_on_the_length(model, orde
     # The paper's Fig. 22 defect (a = 0.02 mm, theta_b = 2 deg) deflected by
     # 1 deg > alpha_gamma = 0.44 deg: the track crosses only the long sides,
     # theta_eff = a / (Ro sin 1 deg) = 0.889 deg whatever theta_b.
-    defect = Defect(center_azimuth=math.radians(270.0), axial_width=0.02e-3,
-                    angular_length=math.radians(2.0), depth=0.05e-3, deflection=math.radians(1.0))
+    defect = Defect(
+        center_azimuth=math.radians(270.0),
+        axial_width=0.02e-3,
+        angular_length=math.radians(2.0),
+        depth=0.05e-3,
+        deflection=math.radians(1.0),
+    )
     mapping = PassageTimeModel.from_bearing(model.bearing, defect)
-    assert math.degrees(mapping.effective_length(math.radians(2.0))) == pytest.approx(0.889, abs=1e-3)
+    assert math.degrees(mapping.effective_length(math.radians(2.0))) == pytest.approx(
+        0.889, abs=1e-3
+    )
     # 0.889 deg at 800 rpm lasts 0.43 ms = 8.6 samples: resolvable.
-    fraction = mapping.effective_length(math.radians(2.0)) / mapping.cage_speed_ratio * order / (2 * math.pi)
-    x = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction), order, 15).next_block(
-        WINDOW, 800 * RPM)
+    fraction = (
+        mapping.effective_length(math.radians(2.0))
+        / mapping.cage_speed_ratio
+        * order
+        / (2 * math.pi)
+    )
+    x = OuterRaceFaultSignal(
+        FaultSignalConfig(spall_pitch_fraction=fraction), order, 15
+    ).next_block(WINDOW, 800 * RPM)
     d = diagnose(x, FS, 800 * RPM, order, defect_passage_time=mapping)
     assert d.passage_time is not None and d.size_estimate is None
     assert 'long sides' in d.size_note, d.size_note
@@ -322,12 +367,25 @@ def test_no_size_when_the_passage_time_does_not_depend_on_the_length(model, orde
 
 # --- configuration ----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize('key, value', [
-    ('band', 'spectral'), ('band', (5000.0, 1000.0)), ('band', (1.0, 2.0, 3.0)), ('kurtogram_levels', 0),
-    ('order_tracking', 'yes'), ('speed_variation_tolerance', 0.0), ('samples_per_revolution', 4),
-    ('harmonics', 0), ('slip_tolerance', 0.5), ('threshold', 0.5), ('warn_fraction', 1.5),
-    ('harmonic_threshold', 'high'), ('signature_dof', 'w'),
-])
+
+@pytest.mark.parametrize(
+    'key, value',
+    [
+        ('band', 'spectral'),
+        ('band', (5000.0, 1000.0)),
+        ('band', (1.0, 2.0, 3.0)),
+        ('kurtogram_levels', 0),
+        ('order_tracking', 'yes'),
+        ('speed_variation_tolerance', 0.0),
+        ('samples_per_revolution', 4),
+        ('harmonics', 0),
+        ('slip_tolerance', 0.5),
+        ('threshold', 0.5),
+        ('warn_fraction', 1.5),
+        ('harmonic_threshold', 'high'),
+        ('signature_dof', 'w'),
+    ],
+)
 def test_bad_config_names_the_key(key, value):
     with pytest.raises(ConfigError) as info:
         DiagnosisConfig(**{key: value})
@@ -347,7 +405,9 @@ def test_config_from_mapping():
 
 def test_fixed_band_above_nyquist_names_the_key(order):
     with pytest.raises(ConfigError) as info:
-        diagnose(fault_window(order, 1), FS, SPEED, order, DiagnosisConfig(band=(12000.0, 15000.0)))
+        diagnose(
+            fault_window(order, 1), FS, SPEED, order, DiagnosisConfig(band=(12000.0, 15000.0))
+        )
     assert info.value.key == 'band'
 
 

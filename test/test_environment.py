@@ -67,18 +67,24 @@ def test_config_dir_holds_bearings():
 
 def test_installed_package_finds_its_config_without_the_tree():
     """The wheel installed by tools/setup-env carries config/ itself."""
-    probe = (
-        'import acbb_ros.paths as p; '
-        'print(p.__file__); print(p.config_dir())')
-    env = {key: value for key, value in os.environ.items()
-           if key not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')}
+    probe = 'import acbb_ros.paths as p; print(p.__file__); print(p.config_dir())'
+    env = {
+        key: value
+        for key, value in os.environ.items()
+        if key not in ('PYTHONPATH', 'AMENT_PREFIX_PATH')
+    }
     # cwd outside the tree, so the installed copy is imported, not ./acbb_ros.
     result = subprocess.run(
-        [sys.executable, '-c', probe], cwd=Path(sys.prefix), env=env,
-        capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S)
+        [sys.executable, '-c', probe],
+        cwd=Path(sys.prefix),
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=SUBPROCESS_TIMEOUT_S,
+    )
     assert result.returncode == 0, (
-        'acbb_ros is not installed in this environment (run tools/setup-env): '
-        + result.stderr)
+        'acbb_ros is not installed in this environment (run tools/setup-env): ' + result.stderr
+    )
     module_file, directory = map(Path, result.stdout.split())
     assert module_file.parent != REPO / 'acbb_ros'
     assert 'site-packages' in module_file.parts
@@ -97,6 +103,5 @@ def test_ros_share_layout_is_installed():
     assert (prefix / 'share/acbb_ros/package.xml').is_file()
     assert (prefix / 'share/acbb_ros/config/bearings').is_dir()
     from ament_index_python.packages import get_package_share_directory
+
     assert Path(get_package_share_directory('acbb_ros')) == prefix / 'share/acbb_ros'
-
-

@@ -18,12 +18,32 @@ PACKAGE = Path(acbb_ros.__file__).resolve().parent
 
 # Rank of each layer: a module may import its own layer or a lower one.
 # The top-level modules (errors, paths, units, checks, schema) are the base.
-LAYERS = {'': 0, 'model': 1, 'bag': 1, 'diagnosis': 2, 'monitor': 3, 'sim': 4, 'replay': 4,
-          'ros': 5, 'cli': 6}
+LAYERS = {
+    '': 0,
+    'model': 1,
+    'bag': 1,
+    'diagnosis': 2,
+    'monitor': 3,
+    'sim': 4,
+    'replay': 4,
+    'ros': 5,
+    'cli': 6,
+}
 # Packages that need a ROS installation (rclpy, its message and index packages).
-ROS_PACKAGES = {'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'geometry_msgs', 'sensor_msgs',
-                'diagnostic_msgs', 'visualization_msgs', 'lifecycle_msgs', 'rosgraph_msgs', 'ament_index_python',
-                'rosidl_runtime_py'}
+ROS_PACKAGES = {
+    'rclpy',
+    'rcl_interfaces',
+    'builtin_interfaces',
+    'std_msgs',
+    'geometry_msgs',
+    'sensor_msgs',
+    'diagnostic_msgs',
+    'visualization_msgs',
+    'lifecycle_msgs',
+    'rosgraph_msgs',
+    'ament_index_python',
+    'rosidl_runtime_py',
+}
 
 
 def _modules():
@@ -56,29 +76,42 @@ def _layer_of(module):
 
 
 def test_layer_table_covers_every_subpackage():
-    subpackages = {p.name for p in PACKAGE.iterdir() if (p / '__init__.py').exists()} - {'bundled_config'}
+    subpackages = {p.name for p in PACKAGE.iterdir() if (p / '__init__.py').exists()} - {
+        'bundled_config'
+    }
     assert subpackages == set(LAYERS) - {''}
 
 
-@pytest.mark.parametrize('relative, layer, path', list(_modules()), ids=lambda v: str(v) if isinstance(v, Path)
-                         and not v.is_absolute() else '')
+@pytest.mark.parametrize(
+    'relative, layer, path',
+    list(_modules()),
+    ids=lambda v: str(v) if isinstance(v, Path) and not v.is_absolute() else '',
+)
 def test_imports_run_downward(relative, layer, path):
     for module in _imports(path):
         top = module.split('.')[0]
         if top in ROS_PACKAGES:
-            assert layer == 'ros', f'{relative} imports {module}: only acbb_ros/ros/ may import ROS'
+            assert layer == 'ros', (
+                f'{relative} imports {module}: only acbb_ros/ros/ may import ROS'
+            )
         if top == 'acbb_ros' and module != 'acbb_ros':
             target = _layer_of(module)
             assert LAYERS[target] <= LAYERS[layer], (
-                f'{relative} ({layer or "base"}) imports {module} ({target or "base"}), a higher layer')
+                f'{relative} ({layer or "base"}) imports {module} ({target or "base"}), a higher layer'
+            )
 
 
 def test_pure_side_imports_no_ros_at_run_time():
-    pure = [('acbb_ros.' + '.'.join(r.with_suffix('').parts)).removesuffix('.__init__')
-            for r, layer, _ in _modules() if layer not in ('ros',)]
-    code = ('import importlib, sys\n'
-            f'for name in {pure!r}: importlib.import_module(name)\n'
-            f'bad = sorted(m for m in sys.modules if m.split(".")[0] in {sorted(ROS_PACKAGES)!r})\n'
-            'print(bad)\nsys.exit(bool(bad))\n')
+    pure = [
+        ('acbb_ros.' + '.'.join(r.with_suffix('').parts)).removesuffix('.__init__')
+        for r, layer, _ in _modules()
+        if layer not in ('ros',)
+    ]
+    code = (
+        'import importlib, sys\n'
+        f'for name in {pure!r}: importlib.import_module(name)\n'
+        f'bad = sorted(m for m in sys.modules if m.split(".")[0] in {sorted(ROS_PACKAGES)!r})\n'
+        'print(bad)\nsys.exit(bool(bad))\n'
+    )
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr

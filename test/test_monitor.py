@@ -9,10 +9,12 @@ from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import ERROR, OK, STALE, WARN, MonitorCore
 from acbb_ros.units import RPM
 
-S = 1_000_000_000     # one second in ns
+S = 1_000_000_000  # one second in ns
 
 
-def _feed(core, t_ns, rpm=2000.0, force=(200.0, 200.0, 1000.0), moment=(0.0, 0.0, 0.0), frame='bearing'):
+def _feed(
+    core, t_ns, rpm=2000.0, force=(200.0, 200.0, 1000.0), moment=(0.0, 0.0, 0.0), frame='bearing'
+):
     return core.on_speed(rpm * RPM, t_ns), core.on_load(frame, force, moment, t_ns)
 
 
@@ -34,15 +36,24 @@ def test_cycle_produces_records_and_advances_the_cage():
     second = core.cycle(S + S // 100)
     # 10 ms at the nominal cage speed (w/2)(1 - D cos(a0)/Dm) of b218 at 2000 rpm.
     cage_speed = 2000 * RPM / 2 * (1 - 22.225 * math.cos(math.radians(40)) / 125.2601)
-    assert math.fmod(core.cage_angle - before + 2 * math.pi, 2 * math.pi) == pytest.approx(0.01 * cage_speed,
-                                                                                          rel=1e-9)
+    assert math.fmod(core.cage_angle - before + 2 * math.pi, 2 * math.pi) == pytest.approx(
+        0.01 * cage_speed, rel=1e-9
+    )
     assert second.solution.azimuth[0] == pytest.approx(core.cage_angle)
     assert _level(core, S + S // 100, 'solver').level == OK
 
 
-@pytest.mark.parametrize('bad', [dict(rpm=float('nan')), dict(rpm=1e6), dict(frame='map'),
-                                 dict(force=(0.0, 0.0, -10.0)), dict(force=(200.0, 200.0, 0.0)),
-                                 dict(force=(200.0, 200.0, float('inf')))])
+@pytest.mark.parametrize(
+    'bad',
+    [
+        dict(rpm=float('nan')),
+        dict(rpm=1e6),
+        dict(frame='map'),
+        dict(force=(0.0, 0.0, -10.0)),
+        dict(force=(200.0, 200.0, 0.0)),
+        dict(force=(200.0, 200.0, float('inf'))),
+    ],
+)
 def test_bad_inputs_are_rejected_and_block_predictions(bad):
     core = MonitorCore({})
     _feed(core, 0)
@@ -54,7 +65,7 @@ def test_bad_inputs_are_rejected_and_block_predictions(bad):
     status = _level(core, S // 10, 'inputs')
     assert status.level == WARN and status.values['last_rejection']
     _feed(core, S // 5)
-    assert core.cycle(S // 5).records is not None        # good input again: predictions resume
+    assert core.cycle(S // 5).records is not None  # good input again: predictions resume
 
 
 def test_stale_inputs_give_no_prediction():
@@ -96,12 +107,13 @@ def test_signature_is_cached_until_the_operating_point_moves():
     record = core.accept_signature(*job())
     names, values = record
     assert 'bpfo_hz' in names and np.all(np.isfinite(values))
-    assert core.signature_job() is None                 # same inputs: cached
-    _feed(core, S // 10, rpm=2100.0)                    # +5 % speed > 2 % tolerance
+    assert core.signature_job() is None  # same inputs: cached
+    _feed(core, S // 10, rpm=2100.0)  # +5 % speed > 2 % tolerance
     assert core.signature_job() is not None
 
 
 # --- a cycle in two halves: begin (inputs, cage) and finish (solution), for batched solving --------------
+
 
 def _drive(core, steps, solve):
     """Feed ``steps`` (t_ns, rpm, force) and cycle at each; ``solve(core, pending) -> Solution``."""
@@ -109,15 +121,24 @@ def _drive(core, steps, solve):
     for t_ns, rpm, force in steps:
         _feed(core, t_ns, rpm=rpm, force=force)
         pending = core.begin_cycle(t_ns)
-        results.append(pending if not hasattr(pending, 'load') else core.finish_cycle(pending, solve(core, pending)))
+        results.append(
+            pending
+            if not hasattr(pending, 'load')
+            else core.finish_cycle(pending, solve(core, pending))
+        )
     return results
 
 
 def _steps(count, start_ns=0):
     """100 Hz cycles with the rig's kind of load and speed variation (+-5 %)."""
-    return [(start_ns + k * S // 100, 2000.0 * (1 + 0.05 * math.sin(k / 7)),
-             (200.0 * (1 + 0.05 * math.cos(k / 5)), 200.0, 1000.0 * (1 + 0.05 * math.sin(k / 3))))
-            for k in range(count)]
+    return [
+        (
+            start_ns + k * S // 100,
+            2000.0 * (1 + 0.05 * math.sin(k / 7)),
+            (200.0 * (1 + 0.05 * math.cos(k / 5)), 200.0, 1000.0 * (1 + 0.05 * math.sin(k / 3))),
+        )
+        for k in range(count)
+    ]
 
 
 def _same_records(a, b, tolerance):
@@ -134,8 +155,11 @@ def test_cycle_is_begin_solve_finish():
     """cycle() = begin_cycle + model.solve + finish_cycle: the same records, bit for bit, and the same state."""
     whole, halves = MonitorCore({}), MonitorCore({})
     for step in _steps(6):
-        (split,) = _drive(halves, [step], lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle,
-                                                                           initial=p.initial))
+        (split,) = _drive(
+            halves,
+            [step],
+            lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial),
+        )
         t_ns, rpm, force = step
         _feed(whole, t_ns, rpm=rpm, force=force)
         joined = whole.cycle(t_ns)
@@ -167,16 +191,28 @@ def test_cycles_solved_in_a_batch_finish_like_single_cycles():
     """
     single, batched = MonitorCore({}), MonitorCore({})
     warm_up = _steps(1)
-    _drive(single, warm_up, lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial))
-    _drive(batched, warm_up, lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial))
+    _drive(
+        single,
+        warm_up,
+        lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial),
+    )
+    _drive(
+        batched,
+        warm_up,
+        lambda core, p: core.model.solve(p.load, p.speed, p.cage_angle, initial=p.initial),
+    )
     steps = _steps(40, start_ns=S // 100)
     pending = []
     for t_ns, rpm, force in steps:
         _feed(batched, t_ns, rpm=rpm, force=force)
         pending.append(batched.begin_cycle(t_ns))
-    assert all(p.initial is pending[0].initial for p in pending)        # nothing finished yet
-    sweep = batched.model.solve_batch([p.load for p in pending], [p.speed for p in pending],
-                                      [p.cage_angle for p in pending], initial=pending[0].initial)
+    assert all(p.initial is pending[0].initial for p in pending)  # nothing finished yet
+    sweep = batched.model.solve_batch(
+        [p.load for p in pending],
+        [p.speed for p in pending],
+        [p.cage_angle for p in pending],
+        initial=pending[0].initial,
+    )
     deferred = [batched.finish_cycle(p, s) for p, s in zip(pending, sweep.steps())]
     for (t_ns, rpm, force), late in zip(steps, deferred):
         _feed(single, t_ns, rpm=rpm, force=force)
@@ -199,22 +235,31 @@ def test_status_inputs_give_the_statuses_of_their_time():
         _feed(batched, t_ns, rpm=rpm, force=force)
         pending.append(batched.begin_cycle(t_ns))
     snapshot = batched.status_inputs(due_ns)
-    batched.on_load('map', (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), due_ns + 1)      # later inputs and cycles ...
+    batched.on_load(
+        'map', (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), due_ns + 1
+    )  # later inputs and cycles ...
     for t_ns, rpm, force in steps[8:]:
         _feed(batched, t_ns, rpm=rpm, force=force)
         pending.append(batched.begin_cycle(t_ns))
-    sweep = batched.model.solve_batch([p.load for p in pending], [p.speed for p in pending],
-                                      [p.cage_angle for p in pending], initial=pending[0].initial)
-    for p, solution in list(zip(pending, sweep.steps()))[:8]:           # ... do not change what was due
+    sweep = batched.model.solve_batch(
+        [p.load for p in pending],
+        [p.speed for p in pending],
+        [p.cage_angle for p in pending],
+        initial=pending[0].initial,
+    )
+    for p, solution in list(zip(pending, sweep.steps()))[:8]:  # ... do not change what was due
         batched.finish_cycle(p, solution)
     late = batched.statuses(due_ns, 1e-4, snapshot)
-    assert [(s.suffix, s.level, s.message) for s in late] == [(s.suffix, s.level, s.message) for s in expected]
+    assert [(s.suffix, s.level, s.message) for s in late] == [
+        (s.suffix, s.level, s.message) for s in expected
+    ]
     for a, b in zip(expected, late):
         # The last solve's iteration count and residual (below the force tolerance) depend on its start.
         skip = {'iterations', 'residual_norm'} if a.suffix == 'solver' else set()
-        assert {k: v for k, v in a.values.items() if k not in skip} == \
-            {k: v for k, v in b.values.items() if k not in skip}, a.suffix
-    now = batched.statuses(due_ns)           # taken now instead: the later cycles and the rejection count
+        assert {k: v for k, v in a.values.items() if k not in skip} == {
+            k: v for k, v in b.values.items() if k not in skip
+        }, a.suffix
+    now = batched.statuses(due_ns)  # taken now instead: the later cycles and the rejection count
     assert now[1].values['cycles'] == 12 and now[0].values['rejected_load'] == 1
     assert late[1].values['cycles'] == 8 and late[0].values['rejected_load'] == 0
 
@@ -222,28 +267,32 @@ def test_status_inputs_give_the_statuses_of_their_time():
 def test_diagnosis_due_needs_no_solution():
     """diagnosis_due: settings, window and period only; diagnosis_job = due and a converged prediction."""
     pytest.importorskip('scipy.signal')
-    core = MonitorCore({'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1, 'diagnosis.period_s': 0.5})
+    core = MonitorCore(
+        {'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1, 'diagnosis.period_s': 0.5}
+    )
     core.on_speed(2000 * RPM, 0)
     for k in range(1, 4):
-        assert not core.diagnosis_due(k * S // 20)             # not a full window yet
+        assert not core.diagnosis_due(k * S // 20)  # not a full window yet
         core.on_vibration(np.zeros(40), 40, k * S // 20)
     assert core.vibration.full and core.diagnosis_due(S // 5)
-    assert core.diagnosis_job(S // 5) is None                   # no prediction to compare with ...
-    assert core.diagnosis_due(S // 5)                           # ... which does not spend the period
+    assert core.diagnosis_job(S // 5) is None  # no prediction to compare with ...
+    assert core.diagnosis_due(S // 5)  # ... which does not spend the period
     _feed(core, S // 5)
     core.cycle(S // 5)
     assert core.diagnosis_job(S // 5) is not None
-    assert not core.diagnosis_due(S // 5 + S // 4)              # within diagnosis.period_s of the last
+    assert not core.diagnosis_due(S // 5 + S // 4)  # within diagnosis.period_s of the last
     assert core.diagnosis_due(S // 5 + S // 2)
 
 
 def test_diagnosis_waits_for_a_window_of_usable_speeds():
     """A window holding a zero or unknown speed cannot be order-tracked: not due until it has slid past."""
     core = MonitorCore({'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1})
-    core.on_vibration(np.zeros(30), 30, 0)                      # before any speed: unknown
+    core.on_vibration(np.zeros(30), 30, 0)  # before any speed: unknown
     core.on_speed(2000 * RPM, 1)
     t = 2
-    for block, speed in [(40, 2000), (40, 2000), (20, 0), (30, 2000), (40, 2000), (40, 2000)] + [(50, 1900)] * 3:
+    for block, speed in [(40, 2000), (40, 2000), (20, 0), (30, 2000), (40, 2000), (40, 2000)] + [
+        (50, 1900)
+    ] * 3:
         core.on_speed(speed * RPM, t)
         core.on_vibration(np.zeros(block), block, t)
         _, speeds = core.vibration.contents()
@@ -255,26 +304,32 @@ def test_diagnosis_waits_for_a_window_of_usable_speeds():
 
 
 def test_settings_are_type_checked_naming_the_setting():
-    for name, bad in (('defect.depth_mm', True), ('rate_hz', 'fast'), ('defect_enabled', 'no'),
-                      ('diagnosis.enabled', 'false'), ('model.gyro_sign', 0.5), ('max_speed_rpm', float('nan'))):
+    for name, bad in (
+        ('defect.depth_mm', True),
+        ('rate_hz', 'fast'),
+        ('defect_enabled', 'no'),
+        ('diagnosis.enabled', 'false'),
+        ('model.gyro_sign', 0.5),
+        ('max_speed_rpm', float('nan')),
+    ):
         with pytest.raises(ConfigError, match=name.replace('.', r'\.')):
             MonitorCore({name: bad})
-    MonitorCore({'rate_hz': 50})           # an integer for a double is fine (YAML 50)
+    MonitorCore({'rate_hz': 50})  # an integer for a double is fine (YAML 50)
     with pytest.raises(ConfigError, match='diagnosis.window_s'):
         MonitorCore({'diagnosis.window_s': 0.01, 'vibration_sample_rate_hz': 1000.0})
 
 
 def test_load_stamps_that_are_unset_jump_or_run_backwards_are_rejected():
     core = MonitorCore({'cycle_trigger': 'load', 'input_timeout_s': 0.5})
-    t = 4000 * S                                                            # receipt times
-    offset = -3600 * S                                                      # a bag played back: fine
+    t = 4000 * S  # receipt times
+    offset = -3600 * S  # a bag played back: fine
     core.on_speed(2000 * RPM, t)
     wrench = ('bearing', (200.0, 200.0, 1000.0), (0.0, 0.0, 0.0))
-    assert core.on_load(*wrench, t, stamp_ns=0)                             # unset
+    assert core.on_load(*wrench, t, stamp_ns=0)  # unset
     assert core.on_load(*wrench, t, stamp_ns=t + offset) is None
     assert core.on_load(*wrench, t + S // 100, stamp_ns=t + S // 100 + offset) is None
     assert core.on_load(*wrench, t + S // 50, stamp_ns=t + 2 * S + offset)  # jumped 2 s ahead
-    assert core.on_load(*wrench, t + S // 50, stamp_ns=t + offset)          # went backwards
+    assert core.on_load(*wrench, t + S // 50, stamp_ns=t + offset)  # went backwards
 
 
 def test_a_failed_signature_is_not_retried_every_cycle():
@@ -283,11 +338,12 @@ def test_a_failed_signature_is_not_retried_every_cycle():
     core.cycle(0)
     model, signature = core.signature_job()()
     import dataclasses
+
     assert core.accept_signature(model, dataclasses.replace(signature, converged=False)) is None
-    assert core.signature_job() is None                  # same operating point: not again
+    assert core.signature_job() is None  # same operating point: not again
     assert next(s for s in core.statuses(0) if s.suffix == 'signature').level == WARN
     _feed(core, S // 10, rpm=2200.0)
-    assert core.signature_job() is not None              # moved: try again
+    assert core.signature_job() is not None  # moved: try again
 
 
 def test_a_moment_change_triggers_a_new_signature():

@@ -13,7 +13,15 @@ from std_msgs.msg import Float64MultiArray
 
 from acbb_ros.cli.main import load_model
 from acbb_ros.model.solver import Load
-from ros_harness import RPM, DISCOVERY_TIMEOUT_S, Peer, latest_status, start_node, stop_node, values_of
+from ros_harness import (
+    RPM,
+    DISCOVERY_TIMEOUT_S,
+    Peer,
+    latest_status,
+    start_node,
+    stop_node,
+    values_of,
+)
 
 PAPER_FORCE = (200.0, 200.0, 1000.0)
 
@@ -25,7 +33,12 @@ def namespace():
 
 @pytest.fixture
 def monitor(namespace, tmp_path):
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'monitor.log')
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        log_path=tmp_path / 'monitor.log',
+    )
     yield process
     stop_node(process)
 
@@ -45,8 +58,10 @@ def test_predictions_match_the_pure_model(monitor, peer, namespace):
     balls = peer.collect('ball_states', JointState)
     stiffness = peer.collect('stiffness', JointState)
     displacement = peer.collect('displacement', JointState)
-    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20 and len(stiffness) >= 20
-                    and len(displacement) >= 20)
+    assert peer.run(
+        DISCOVERY_TIMEOUT_S,
+        until=lambda: len(balls) >= 20 and len(stiffness) >= 20 and len(displacement) >= 20,
+    )
     model = load_model('b218', 'config/defects/fig14.yaml')
     by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in stiffness}
     disp_by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in displacement}
@@ -61,10 +76,15 @@ def test_predictions_match_the_pure_model(monitor, peer, namespace):
         assert solution.converged
         # Same model, same inputs, solved from a different start: equal to solver tolerance.
         for j in range(16):
-            assert values[f'ball_{j + 1:02d}/force_outer'] == pytest.approx(solution.force_outer[j], rel=1e-6)
+            assert values[f'ball_{j + 1:02d}/force_outer'] == pytest.approx(
+                solution.force_outer[j], rel=1e-6
+            )
             assert values[f'ball_{j + 1:02d}/contact_angle_inner'] == pytest.approx(
-                solution.contact_angle_inner[j], rel=1e-7)
-            assert values[f'ball_{j + 1:02d}/defect_drop'] == pytest.approx(solution.defect_drop[j], abs=1e-12)
+                solution.contact_angle_inner[j], rel=1e-7
+            )
+            assert values[f'ball_{j + 1:02d}/defect_drop'] == pytest.approx(
+                solution.defect_drop[j], abs=1e-12
+            )
         k = _named(by_stamp[key])
         assert k['k_z_z'] == pytest.approx(solution.stiffness[2, 2], rel=1e-6)
         assert k['k_theta_x_theta_y'] == pytest.approx(solution.stiffness[3, 4], rel=1e-5, abs=1.0)
@@ -75,10 +95,16 @@ def test_predictions_match_the_pure_model(monitor, peer, namespace):
 
     # Names and types through the graph API.
     types = dict(peer.node.get_topic_names_and_types())
-    expected = {'ball_states': 'sensor_msgs/msg/JointState', 'stiffness': 'sensor_msgs/msg/JointState',
-                'displacement': 'sensor_msgs/msg/JointState', 'signature': 'sensor_msgs/msg/JointState',
-                'markers': 'visualization_msgs/msg/MarkerArray', 'speed': 'std_msgs/msg/Float64',
-                'load': 'geometry_msgs/msg/WrenchStamped', 'vibration': 'std_msgs/msg/Float64MultiArray'}
+    expected = {
+        'ball_states': 'sensor_msgs/msg/JointState',
+        'stiffness': 'sensor_msgs/msg/JointState',
+        'displacement': 'sensor_msgs/msg/JointState',
+        'signature': 'sensor_msgs/msg/JointState',
+        'markers': 'visualization_msgs/msg/MarkerArray',
+        'speed': 'std_msgs/msg/Float64',
+        'load': 'geometry_msgs/msg/WrenchStamped',
+        'vibration': 'std_msgs/msg/Float64MultiArray',
+    }
     for topic, msgtype in expected.items():
         assert types.get(f'{namespace}/{topic}') == [msgtype], topic
     assert types.get('/diagnostics') == ['diagnostic_msgs/msg/DiagnosticArray']
@@ -99,30 +125,37 @@ def test_signature_is_published_with_frequencies(monitor, peer):
 
 
 def _wait_status(peer, diagnostics, suffix, predicate, seconds=DISCOVERY_TIMEOUT_S, **inputs):
-    return peer.run(seconds, until=lambda: (s := latest_status(diagnostics, suffix)) is not None and predicate(s),
-                    **inputs)
+    return peer.run(
+        seconds,
+        until=lambda: (s := latest_status(diagnostics, suffix)) is not None and predicate(s),
+        **inputs,
+    )
 
 
-@pytest.mark.parametrize('bad, counter', [
-    (dict(rpm=float('nan')), 'rejected_speed'),
-    (dict(rpm=1e6), 'rejected_speed'),
-    (dict(force=(200.0, 200.0, float('inf'))), 'rejected_load'),
-    (dict(force=(200.0, 200.0, 1e9)), 'rejected_load'),
-    (dict(frame='map'), 'rejected_load'),
-    (dict(force=(200.0, 200.0, 0.0)), 'rejected_load'),        # no thrust: an ACBB cannot carry it
-])
+@pytest.mark.parametrize(
+    'bad, counter',
+    [
+        (dict(rpm=float('nan')), 'rejected_speed'),
+        (dict(rpm=1e6), 'rejected_speed'),
+        (dict(force=(200.0, 200.0, float('inf'))), 'rejected_load'),
+        (dict(force=(200.0, 200.0, 1e9)), 'rejected_load'),
+        (dict(frame='map'), 'rejected_load'),
+        (dict(force=(200.0, 200.0, 0.0)), 'rejected_load'),  # no thrust: an ACBB cannot carry it
+    ],
+)
 def test_bad_input_is_rejected_and_the_node_recovers(monitor, peer, bad, counter):
     balls = peer.collect('ball_states', JointState)
     diagnostics = peer.collect('/diagnostics', DiagnosticArray)
     assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
-    assert _wait_status(peer, diagnostics, ': inputs', lambda s: int(values_of(s)[counter]) > 0,
-                        every=0.02, **bad)
+    assert _wait_status(
+        peer, diagnostics, ': inputs', lambda s: int(values_of(s)[counter]) > 0, every=0.02, **bad
+    )
     status = latest_status(diagnostics, ': inputs')
     assert status.level == DiagnosticStatus.WARN
     # Nothing new is published while the newest input is bad.
     del balls[:]
     peer.run(0.5, **bad)
-    assert len(balls) <= 2        # at most what was already in flight
+    assert len(balls) <= 2  # at most what was already in flight
     # Good input again: predictions resume, diagnostics back to OK.
     assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 10)
     assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.OK)
@@ -137,24 +170,35 @@ def test_vibration_blocks_are_validated_and_counted(monitor, peer):
     def send():
         pub.publish(good)
         pub.publish(bad)
+
     peer.node.create_timer(0.05, send)
-    assert _wait_status(peer, diagnostics, ': inputs', lambda s: int(values_of(s)['vibration_blocks']) > 0
-                        and int(values_of(s)['rejected_vibration']) > 0)
+    assert _wait_status(
+        peer,
+        diagnostics,
+        ': inputs',
+        lambda s: (
+            int(values_of(s)['vibration_blocks']) > 0
+            and int(values_of(s)['rejected_vibration']) > 0
+        ),
+    )
 
 
 def test_stale_inputs_then_recovery(monitor, peer):
     balls = peer.collect('ball_states', JointState)
     diagnostics = peer.collect('/diagnostics', DiagnosticArray)
-    assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.STALE,
-                        publish=False)      # nothing published yet: STALE, no predictions
+    assert _wait_status(
+        peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.STALE, publish=False
+    )  # nothing published yet: STALE, no predictions
     assert balls == []
     assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
     assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.OK)
     del diagnostics[:]
-    assert _wait_status(peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.STALE, publish=False)
+    assert _wait_status(
+        peer, diagnostics, ': inputs', lambda s: s.level == DiagnosticStatus.STALE, publish=False
+    )
     count = len(balls)
     peer.run(0.5, publish=False)
-    assert len(balls) == count          # stale: no predictions
+    assert len(balls) == count  # stale: no predictions
     assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= count + 5)
 
 
@@ -164,7 +208,9 @@ def test_solver_failure_is_reported_and_recovered(monitor, peer):
     assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5)
     # A moment far beyond what 500 N of thrust can hold on a 63 mm lever: no equilibrium.
     impossible = dict(force=(0.0, 0.0, 500.0), moment=(0.0, 2000.0))
-    assert _wait_status(peer, diagnostics, ': solver', lambda s: s.level == DiagnosticStatus.ERROR, **impossible)
+    assert _wait_status(
+        peer, diagnostics, ': solver', lambda s: s.level == DiagnosticStatus.ERROR, **impossible
+    )
     del balls[:]
     peer.run(0.5, **impossible)
     assert len(balls) <= 2
@@ -175,6 +221,7 @@ def test_solver_failure_is_reported_and_recovered(monitor, peer):
 def test_parameter_changes_are_validated(monitor, peer, namespace):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
+
     client = AsyncParameterClient(peer.node, f'{namespace}/bearing_monitor')
     assert client.wait_for_services(timeout_sec=DISCOVERY_TIMEOUT_S)
 
@@ -187,47 +234,77 @@ def test_parameter_changes_are_validated(monitor, peer, namespace):
     assert not rejected.successful and 'depth_mm' in rejected.reason
     rejected = set_one('model.hertz', 'magic')
     assert not rejected.successful and 'hertz' in rejected.reason
-    assert not set_one('rate_hz', 1e6).successful          # outside the declared range
+    assert not set_one('rate_hz', 1e6).successful  # outside the declared range
     assert set_one('defect.depth_mm', 0.02).successful
     balls = peer.collect('ball_states', JointState)
 
     def drops():
         return [v for m in balls for n, v in zip(m.name, m.position) if n.endswith('defect_drop')]
+
     # The new depth H = 0.02 mm caps the drop: wait until a ball sits on the platform (h = H).
-    assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: max(drops(), default=0) >= 0.02e-3 * (1 - 1e-9))
+    assert peer.run(
+        DISCOVERY_TIMEOUT_S, until=lambda: max(drops(), default=0) >= 0.02e-3 * (1 - 1e-9)
+    )
     assert max(drops()) == pytest.approx(0.02e-3, rel=1e-9)
 
 
 def test_invalid_start_up_configuration_exits_naming_the_key(namespace, tmp_path):
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('defect.axial_width_mm', -3.0)],
-                         log_path=tmp_path / 'log')
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('defect.axial_width_mm', -3.0)],
+        log_path=tmp_path / 'log',
+    )
     assert process.wait(timeout=30) != 0
     assert 'ERROR: defect.axial_width_mm' in (tmp_path / 'log').read_text()
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('bearing', 'no_such_bearing')],
-                         log_path=tmp_path / 'log2')
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('bearing', 'no_such_bearing')],
+        log_path=tmp_path / 'log2',
+    )
     assert process.wait(timeout=30) != 0
     assert 'ERROR: bearing' in (tmp_path / 'log2').read_text()
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('rate_hz', 50)],
-                         log_path=tmp_path / 'log3')            # an integer for a double parameter
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('rate_hz', 50)],
+        log_path=tmp_path / 'log3',
+    )  # an integer for a double parameter
     assert process.wait(timeout=30) != 0
-    assert 'ERROR' in (tmp_path / 'log3').read_text() and 'rate_hz' in (tmp_path / 'log3').read_text()
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('diagnosis.windw_s', 2.0)],
-                         log_path=tmp_path / 'log4')            # a typo is not silently ignored
+    assert (
+        'ERROR' in (tmp_path / 'log3').read_text() and 'rate_hz' in (tmp_path / 'log3').read_text()
+    )
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('diagnosis.windw_s', 2.0)],
+        log_path=tmp_path / 'log4',
+    )  # a typo is not silently ignored
     assert process.wait(timeout=30) != 0
     assert 'diagnosis.windw_s' in (tmp_path / 'log4').read_text()
 
 
 def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
     bag = tmp_path / 'bag'
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace,
-                         [('recording.enabled', 'true'), ('recording.directory', str(bag))],
-                         log_path=tmp_path / 'log')
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('recording.enabled', 'true'), ('recording.directory', str(bag))],
+        log_path=tmp_path / 'log',
+    )
     balls = peer.collect('ball_states', JointState)
     try:
         assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 100)
     finally:
         assert stop_node(process, signal.SIGINT) == 0
     from rosbags.highlevel import AnyReader
+
     with AnyReader([bag]) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
         assert counts[f'{namespace}/ball_states'] >= 50
@@ -238,6 +315,7 @@ def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
         assert 'ball_03/force_outer' in msg.name
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     files = sorted(bag.glob('*.mcap'))
     assert files
     with open(files[0], 'rb') as handle:
@@ -251,10 +329,15 @@ def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
 def test_sigkill_then_salvage_loses_at_most_about_a_second(peer, namespace, tmp_path):
     import time
     from acbb_ros.bag.salvage import salvage
+
     bag = tmp_path / 'bag'
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace,
-                         [('recording.enabled', 'true'), ('recording.directory', str(bag))],
-                         log_path=tmp_path / 'log')
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('recording.enabled', 'true'), ('recording.directory', str(bag))],
+        log_path=tmp_path / 'log',
+    )
     balls = peer.collect('ball_states', JointState)
     try:
         assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 300)
@@ -264,10 +347,13 @@ def test_sigkill_then_salvage_loses_at_most_about_a_second(peer, namespace, tmp_
     killed_at = time.time()
     report = salvage(bag, tmp_path / 'salvaged')
     from rosbags.highlevel import AnyReader
+
     with AnyReader([tmp_path / 'salvaged']) as reader:
         connection = next(c for c in reader.connections if c.topic == f'{namespace}/ball_states')
-        stamps = [reader.deserialize(raw, connection.msgtype).header.stamp
-                  for _, _, raw in reader.messages(connections=[connection])]
+        stamps = [
+            reader.deserialize(raw, connection.msgtype).header.stamp
+            for _, _, raw in reader.messages(connections=[connection])
+        ]
     assert len(stamps) >= 100
     newest = max(s.sec + s.nanosec * 1e-9 for s in stamps)
     loss = (last_seen.sec + last_seen.nanosec * 1e-9) - newest
@@ -282,60 +368,98 @@ def test_bundled_parameter_file_starts_the_node(peer, namespace, tmp_path):
     from ros_harness import console
     import os
     import subprocess
+
     args = console('bearing_monitor', 'acbb_ros.ros.monitor_node') + [
-        '--ros-args', '-r', f'__ns:={namespace}', '--params-file', str(config_dir() / 'monitor.yaml')]
-    process = subprocess.Popen(args, env=dict(os.environ), stdout=open(tmp_path / 'log', 'w'),
-                               stderr=subprocess.STDOUT)
+        '--ros-args',
+        '-r',
+        f'__ns:={namespace}',
+        '--params-file',
+        str(config_dir() / 'monitor.yaml'),
+    ]
+    process = subprocess.Popen(
+        args, env=dict(os.environ), stdout=open(tmp_path / 'log', 'w'), stderr=subprocess.STDOUT
+    )
     balls = peer.collect('ball_states', JointState)
     try:
-        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5), (tmp_path / 'log').read_text()
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 5), (
+            tmp_path / 'log'
+        ).read_text()
     finally:
         assert stop_node(process) == 0
 
 
 def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
     """Rig and monitor as real processes: the monitor finds the rig's defect at the predicted BPFO."""
-    monitor = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'monitor.log')
-    rig = start_node('bearing_rig', 'acbb_ros.ros.rig_node', namespace, [('load_variation', 0.0)],
-                     log_path=tmp_path / 'rig.log')
+    monitor = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        log_path=tmp_path / 'monitor.log',
+    )
+    rig = start_node(
+        'bearing_rig',
+        'acbb_ros.ros.rig_node',
+        namespace,
+        [('load_variation', 0.0)],
+        log_path=tmp_path / 'rig.log',
+    )
     fault = peer.collect('fault', JointState)
     diagnostics = peer.collect('/diagnostics', DiagnosticArray)
     try:
         # A full 1 s window is needed before the first diagnosis.
-        assert peer.run(DISCOVERY_TIMEOUT_S + 10, publish=False, until=lambda: len(fault) >= 2), \
-            (tmp_path / 'monitor.log').read_text()[-2000:]
-        assert _wait_status(peer, diagnostics, ': fault', lambda s: s.level == DiagnosticStatus.ERROR,
-                            publish=False)
+        assert peer.run(DISCOVERY_TIMEOUT_S + 10, publish=False, until=lambda: len(fault) >= 2), (
+            tmp_path / 'monitor.log'
+        ).read_text()[-2000:]
+        assert _wait_status(
+            peer,
+            diagnostics,
+            ': fault',
+            lambda s: s.level == DiagnosticStatus.ERROR,
+            publish=False,
+        )
     finally:
         stop_node(rig)
         stop_node(monitor)
     values = _named(fault[-1])
-    assert values['level'] == 2.0                                   # 'fault'
+    assert values['level'] == 2.0  # 'fault'
     # The rig places its impacts at the model's BPFO; the match is within the 2 % slip band.
-    assert values['matched_frequency_hz'] == pytest.approx(values['predicted_frequency_hz'], rel=0.02)
+    assert values['matched_frequency_hz'] == pytest.approx(
+        values['predicted_frequency_hz'], rel=0.02
+    )
     assert values['harmonics_found'] >= 2
     status = latest_status(diagnostics, ': fault')
     keys = values_of(status)
     assert 'fault' in status.name
     assert float(keys['indicator']) > 3.0
-    assert float(keys['matched_frequency_hz']) == pytest.approx(float(keys['predicted_frequency_hz']), rel=0.02)
+    assert float(keys['matched_frequency_hz']) == pytest.approx(
+        float(keys['predicted_frequency_hz']), rel=0.02
+    )
 
 
 def test_use_sim_time_stamps_follow_the_clock_topic(peer, namespace, tmp_path):
     from rosgraph_msgs.msg import Clock
     from builtin_interfaces.msg import Time
-    process = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, [('use_sim_time', 'true')],
-                         log_path=tmp_path / 'log')
+
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('use_sim_time', 'true')],
+        log_path=tmp_path / 'log',
+    )
     clock = peer.node.create_publisher(Clock, '/clock', 10)
     sim = {'t': 1000.0}
 
-    def tick():                       # simulated time runs at real rate from t = 1000 s
+    def tick():  # simulated time runs at real rate from t = 1000 s
         sim['t'] += 0.01
         clock.publish(Clock(clock=Time(sec=int(sim['t']), nanosec=int((sim['t'] % 1) * 1e9))))
+
     peer.node.create_timer(0.01, tick)
     balls = peer.collect('ball_states', JointState)
     try:
-        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20), (tmp_path / 'log').read_text()
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20), (
+            tmp_path / 'log'
+        ).read_text()
     finally:
         stop_node(process)
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in balls[-10:]]

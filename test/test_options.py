@@ -6,16 +6,22 @@ import itertools
 import pytest
 from acbb_ros.model import defect
 from acbb_ros.errors import ConfigError
-from acbb_ros.model.options import (DROP_DIRECTIONS, DROP_LAWS, GYRO_SIGNS, HERTZ_ROUTES, ModelOptions,
-                              parse_option_assignments)
+from acbb_ros.model.options import (
+    DROP_DIRECTIONS,
+    DROP_LAWS,
+    GYRO_SIGNS,
+    HERTZ_ROUTES,
+    ModelOptions,
+    parse_option_assignments,
+)
 
 # model-spec section 12, items 1-4, and the values each [FLAG] allows.
 SPEC_DEFAULTS = {
-    'gyro_sign': 1,                 # 12.1 derived friction direction (spec 4)
-    'include_zp': True,             # 12.2 zp kept
-    'hertz': 'exact',               # 12.2 elliptic-integral route (spec 5)
-    'drop_law': 'flat_sagitta',     # 12.4 flat sagitta (spec 10.1)
-    'drop_direction': 'radial',     # 12.3 radial, as the paper says (spec 3)
+    'gyro_sign': 1,  # 12.1 derived friction direction (spec 4)
+    'include_zp': True,  # 12.2 zp kept
+    'hertz': 'exact',  # 12.2 elliptic-integral route (spec 5)
+    'drop_law': 'flat_sagitta',  # 12.4 flat sagitta (spec 10.1)
+    'drop_direction': 'radial',  # 12.3 radial, as the paper says (spec 3)
 }
 CHOICES = {
     'gyro_sign': (1, 0, -1),
@@ -60,12 +66,28 @@ def test_every_combination_is_valid_and_round_trips(combination):
 
 
 BAD_VALUES = [
-    ('gyro_sign', 2), ('gyro_sign', -2), ('gyro_sign', 0.5), ('gyro_sign', True), ('gyro_sign', False),
-    ('gyro_sign', '1'), ('gyro_sign', None),
-    ('include_zp', 1), ('include_zp', 0), ('include_zp', 'true'), ('include_zp', None),
-    ('hertz', 'EXACT'), ('hertz', 'brewe_hamrock'), ('hertz', ''), ('hertz', 1), ('hertz', None),
-    ('drop_law', 'flat'), ('drop_law', 'sagitta'), ('drop_law', ['flat_sagitta']),
-    ('drop_direction', 'axial'), ('drop_direction', 'Radial'), ('drop_direction', 0),
+    ('gyro_sign', 2),
+    ('gyro_sign', -2),
+    ('gyro_sign', 0.5),
+    ('gyro_sign', True),
+    ('gyro_sign', False),
+    ('gyro_sign', '1'),
+    ('gyro_sign', None),
+    ('include_zp', 1),
+    ('include_zp', 0),
+    ('include_zp', 'true'),
+    ('include_zp', None),
+    ('hertz', 'EXACT'),
+    ('hertz', 'brewe_hamrock'),
+    ('hertz', ''),
+    ('hertz', 1),
+    ('hertz', None),
+    ('drop_law', 'flat'),
+    ('drop_law', 'sagitta'),
+    ('drop_law', ['flat_sagitta']),
+    ('drop_direction', 'axial'),
+    ('drop_direction', 'Radial'),
+    ('drop_direction', 0),
 ]
 
 
@@ -89,7 +111,9 @@ def test_error_lists_the_allowed_values(key):
             assert str(choice) in str(info.value)
 
 
-@pytest.mark.parametrize('key', ['gyro', 'zp', 'hertz_route', 'Hertz', 'drop', 'gyro_sign ', 'speed_rpm'])
+@pytest.mark.parametrize(
+    'key', ['gyro', 'zp', 'hertz_route', 'Hertz', 'drop', 'gyro_sign ', 'speed_rpm']
+)
 def test_unknown_option_names_the_key(key):
     with pytest.raises(ConfigError, match='unknown model option') as info:
         ModelOptions().with_overrides({key: '1'})
@@ -99,6 +123,7 @@ def test_unknown_option_names_the_key(key):
 
 
 # --- string parsing (the --option KEY=VALUE values) ---------------------------------------------
+
 
 @pytest.mark.parametrize('text, value', [('1', 1), ('0', 0), ('-1', -1), ('+1', 1), (' -1 ', -1)])
 def test_gyro_sign_from_text(text, value):
@@ -113,9 +138,23 @@ def test_gyro_sign_bad_text(text):
     assert info.value.key == 'gyro_sign'
 
 
-@pytest.mark.parametrize('text, value', [('true', True), ('True', True), ('TRUE', True), ('yes', True),
-                                         ('on', True), ('1', True), ('false', False), ('False', False),
-                                         ('no', False), ('off', False), ('0', False), (' false ', False)])
+@pytest.mark.parametrize(
+    'text, value',
+    [
+        ('true', True),
+        ('True', True),
+        ('TRUE', True),
+        ('yes', True),
+        ('on', True),
+        ('1', True),
+        ('false', False),
+        ('False', False),
+        ('no', False),
+        ('off', False),
+        ('0', False),
+        (' false ', False),
+    ],
+)
 def test_include_zp_from_text(text, value):
     assert ModelOptions().with_overrides({'include_zp': text}).include_zp is value
 
@@ -128,7 +167,10 @@ def test_include_zp_bad_text(text):
 
 
 def test_text_choices_are_stripped_but_case_sensitive():
-    assert ModelOptions().with_overrides({'hertz': ' hamrock_brewe_1983 '}).hertz == 'hamrock_brewe_1983'
+    assert (
+        ModelOptions().with_overrides({'hertz': ' hamrock_brewe_1983 '}).hertz
+        == 'hamrock_brewe_1983'
+    )
     with pytest.raises(ConfigError):
         ModelOptions().with_overrides({'drop_law': 'Flat_Sagitta'})
 
@@ -146,14 +188,22 @@ def test_with_overrides_copies():
 
 
 def test_parse_option_assignments():
-    assert parse_option_assignments(['gyro_sign=0', 'hertz=exact']) == {'gyro_sign': '0', 'hertz': 'exact'}
-    assert parse_option_assignments([' drop_law = concave_exact']) == {'drop_law': ' concave_exact'}
-    assert parse_option_assignments(['key=a=b']) == {'key': 'a=b'}       # split at the first '='
-    assert parse_option_assignments(['gyro_sign=1', 'gyro_sign=-1']) == {'gyro_sign': '-1'}  # last wins
+    assert parse_option_assignments(['gyro_sign=0', 'hertz=exact']) == {
+        'gyro_sign': '0',
+        'hertz': 'exact',
+    }
+    assert parse_option_assignments([' drop_law = concave_exact']) == {
+        'drop_law': ' concave_exact'
+    }
+    assert parse_option_assignments(['key=a=b']) == {'key': 'a=b'}  # split at the first '='
+    assert parse_option_assignments(['gyro_sign=1', 'gyro_sign=-1']) == {
+        'gyro_sign': '-1'
+    }  # last wins
     assert parse_option_assignments([]) == {} and parse_option_assignments(None) == {}
     # Together: what `acbb ... --option drop_law=concave_exact --option include_zp=off` builds.
-    options = ModelOptions().with_overrides(parse_option_assignments(
-        ['drop_law = concave_exact', 'include_zp=off', 'gyro_sign=-1']))
+    options = ModelOptions().with_overrides(
+        parse_option_assignments(['drop_law = concave_exact', 'include_zp=off', 'gyro_sign=-1'])
+    )
     assert options == ModelOptions(gyro_sign=-1, include_zp=False, drop_law='concave_exact')
 
 

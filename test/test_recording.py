@@ -33,7 +33,7 @@ FLOAT64 = 'std_msgs/msg/Float64'
 WRENCH = 'geometry_msgs/msg/WrenchStamped'
 ARRAY = 'std_msgs/msg/Float64MultiArray'
 SECOND = 1_000_000_000
-T0 = 1_700_000_000 * SECOND   # an arbitrary epoch stamp [ns]
+T0 = 1_700_000_000 * SECOND  # an arbitrary epoch stamp [ns]
 
 
 def float64(value):
@@ -43,11 +43,12 @@ def float64(value):
 def wrench(i):
     types = STORE.types
     header = types['std_msgs/msg/Header'](
-        stamp=types['builtin_interfaces/msg/Time'](sec=i, nanosec=7 * i),
-        frame_id=f'bearing_{i}')
+        stamp=types['builtin_interfaces/msg/Time'](sec=i, nanosec=7 * i), frame_id=f'bearing_{i}'
+    )
     vector = types['geometry_msgs/msg/Vector3']
     body = types['geometry_msgs/msg/Wrench'](
-        force=vector(x=1.0 * i, y=-2.0 * i, z=0.5), torque=vector(x=0.0, y=0.25 * i, z=-1.0))
+        force=vector(x=1.0 * i, y=-2.0 * i, z=0.5), torque=vector(x=0.0, y=0.25 * i, z=-1.0)
+    )
     return STORE.serialize_cdr(types[WRENCH](header=header, wrench=body), WRENCH)
 
 
@@ -57,7 +58,8 @@ def float_array(i):
     types = STORE.types
     layout = types['std_msgs/msg/MultiArrayLayout'](
         dim=[types['std_msgs/msg/MultiArrayDimension'](label='ball', size=3, stride=3)],
-        data_offset=0)
+        data_offset=0,
+    )
     data = np.array([i, i + 0.5, -i], dtype=np.float64)
     return STORE.serialize_cdr(types[ARRAY](layout=layout, data=data), ARRAY)
 
@@ -65,15 +67,18 @@ def float_array(i):
 def child_env():
     env = dict(os.environ)
     env['PYTHONPATH'] = os.pathsep.join(
-        [str(REPO_ROOT)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
+        [str(REPO_ROOT)] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else [])
+    )
     return env
 
 
 def read_anyreader(bag):
     """[(topic, log_time, decoded)] in log-time order via rosbags."""
     with AnyReader([Path(bag)], default_typestore=STORE) as reader:
-        return [(con.topic, stamp, reader.deserialize(raw, con.msgtype))
-                for con, stamp, raw in reader.messages()]
+        return [
+            (con.topic, stamp, reader.deserialize(raw, con.msgtype))
+            for con, stamp, raw in reader.messages()
+        ]
 
 
 def read_mcap(bag):
@@ -84,7 +89,8 @@ def read_mcap(bag):
         with open(Path(bag) / name, 'rb') as stream:
             reader = make_reader(stream, decoder_factories=[DecoderFactory()])
             for _schema, channel, message, decoded in reader.iter_decoded_messages(
-                    log_time_order=False):
+                log_time_order=False
+            ):
                 out.append((channel.topic, message.log_time, decoded))
     return out
 
@@ -137,12 +143,17 @@ def test_metadata_is_rosbag2_v9(tmp_path):
     assert meta['message_count'] == 10
     assert meta['starting_time']['nanoseconds_since_epoch'] == T0
     assert meta['duration']['nanoseconds'] == 9 * SECOND // 10
-    assert meta['files'] == [{'path': 'run1_0.mcap',
-                              'starting_time': {'nanoseconds_since_epoch': T0},
-                              'duration': {'nanoseconds': 9 * SECOND // 10},
-                              'message_count': 10}]
-    counts = {t['topic_metadata']['name']: t['message_count']
-              for t in meta['topics_with_message_count']}
+    assert meta['files'] == [
+        {
+            'path': 'run1_0.mcap',
+            'starting_time': {'nanoseconds_since_epoch': T0},
+            'duration': {'nanoseconds': 9 * SECOND // 10},
+            'message_count': 10,
+        }
+    ]
+    counts = {
+        t['topic_metadata']['name']: t['message_count'] for t in meta['topics_with_message_count']
+    }
     assert counts == {'/x': 10, '/unused': 0}
     x_meta = meta['topics_with_message_count'][0]['topic_metadata']
     assert x_meta['type'] == FLOAT64 and x_meta['serialization_format'] == 'cdr'
@@ -164,11 +175,17 @@ def test_metadata_is_rosbag2_v9(tmp_path):
 def test_offered_qos_round_trip(tmp_path):
     # rosbags matches a file's channel to a metadata.yaml topic by the QoS
     # text: if the two differed, AnyReader would silently yield nothing.
-    qos = {'history': 'keep_last', 'depth': 7, 'reliability': 'best_effort',
-           'durability': 'volatile', 'deadline': {'sec': 0, 'nsec': 0},
-           'lifespan': {'sec': 0, 'nsec': 0}, 'liveliness': 'automatic',
-           'liveliness_lease_duration': {'sec': 0, 'nsec': 0},
-           'avoid_ros_namespace_conventions': False}
+    qos = {
+        'history': 'keep_last',
+        'depth': 7,
+        'reliability': 'best_effort',
+        'durability': 'volatile',
+        'deadline': {'sec': 0, 'nsec': 0},
+        'lifespan': {'sec': 0, 'nsec': 0},
+        'liveliness': 'automatic',
+        'liveliness_lease_duration': {'sec': 0, 'nsec': 0},
+        'avoid_ros_namespace_conventions': False,
+    }
     bag = tmp_path / 'bag'
     with BagRecorder(bag, {'/x': TopicSpec.from_type('/x', FLOAT64, [qos])}) as rec:
         rec.write('/x', float64(1.5), T0)
@@ -183,8 +200,9 @@ def test_offered_qos_round_trip(tmp_path):
 def test_rotation_by_size(tmp_path):
     bag = tmp_path / 'sized'
     max_bytes = 20_000
-    with BagRecorder(bag, {'/x': FLOAT64, '/w': WRENCH}, max_bytes=max_bytes,
-                     chunk_size=4096) as rec:
+    with BagRecorder(
+        bag, {'/x': FLOAT64, '/w': WRENCH}, max_bytes=max_bytes, chunk_size=4096
+    ) as rec:
         for i in range(3000):
             rec.write('/x', float64(i), T0 + i * 1_000_000)
             if i % 10 == 0:
@@ -247,7 +265,8 @@ def test_timed_flush_and_finished_segments_survive_without_close(tmp_path):
     assert report.message_count == 250
     assert [seg.complete for seg in report.segments] == [True, True, False]
     assert [m.data for _, _, m in read_anyreader(tmp_path / 'clean')] == [
-        float(i) for i in range(250)]
+        float(i) for i in range(250)
+    ]
 
 
 def chunk_offsets(path):
@@ -259,8 +278,9 @@ def chunk_offsets(path):
 @pytest.mark.parametrize('compression', ['zstd', 'none'])
 def test_salvage_file_cut_inside_a_chunk(tmp_path, compression):
     bag = tmp_path / 'cut'
-    with BagRecorder(bag, {'/x': FLOAT64, '/w': WRENCH}, chunk_size=2048,
-                     compression=compression) as rec:
+    with BagRecorder(
+        bag, {'/x': FLOAT64, '/w': WRENCH}, chunk_size=2048, compression=compression
+    ) as rec:
         for i in range(600):
             rec.write('/x', float64(i), T0 + i * 5_000_000)
             rec.write('/w', wrench(i), T0 + i * 5_000_000 + 1)
@@ -323,8 +343,9 @@ def test_sigkill_loses_at_most_about_one_flush_interval(tmp_path):
     script = tmp_path / 'child.py'
     script.write_text(KILL_CHILD)
     bag, side = tmp_path / 'killed', tmp_path / 'side.txt'
-    child = subprocess.Popen([sys.executable, str(script), str(bag), str(side), '200'],
-                             env=child_env())
+    child = subprocess.Popen(
+        [sys.executable, str(script), str(bag), str(side), '200'], env=child_env()
+    )
     try:
         deadline = time.monotonic() + 30.0
         while time.monotonic() < deadline:  # wait for 2 s of recording
@@ -459,9 +480,14 @@ def test_record_from_rclpy_and_stop_with_sigint(tmp_path):
     (tmp_path / 'rec.py').write_text(RECORDER)
     bag = tmp_path / 'ros_bag'
     publisher = subprocess.Popen(
-        [sys.executable, str(tmp_path / 'pub.py'), '/acbb_test/rec', '50'], env=child_env())
-    recorder = subprocess.Popen([sys.executable, str(tmp_path / 'rec.py'), str(bag)],
-                                env=child_env(), stdout=subprocess.PIPE, text=True)
+        [sys.executable, str(tmp_path / 'pub.py'), '/acbb_test/rec', '50'], env=child_env()
+    )
+    recorder = subprocess.Popen(
+        [sys.executable, str(tmp_path / 'rec.py'), str(bag)],
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         # Discovery can take seconds and the first messages can be lost:
         # wait generously for 20 messages, assert nothing about the first.

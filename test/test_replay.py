@@ -42,6 +42,7 @@ SECOND = 1_000_000_000
 
 # --- helpers ---------------------------------------------------------------------------------
 
+
 def read_named(bag, topic):
     """{stamp [ns]: (names, values)} of a JointState topic."""
     out = {}
@@ -56,8 +57,9 @@ def read_named(bag, topic):
 
 def topic_types(bag):
     with AnyReader([Path(bag)]) as reader:
-        return {topic: info.msgtype for topic, info in reader.topics.items()}, \
-            {topic: info.msgcount for topic, info in reader.topics.items()}
+        return {topic: info.msgtype for topic, info in reader.topics.items()}, {
+            topic: info.msgcount for topic, info in reader.topics.items()
+        }
 
 
 def summary(out_dir):
@@ -95,11 +97,16 @@ def short_bag(tmp_path_factory):
 
 # --- pure parts ---------------------------------------------------------------------------------
 
+
 def test_output_topics_are_the_live_nodes():
     node = pytest.importorskip('acbb_ros.ros.monitor_node')
-    outputs = {k: v for k, v in node.RECORDED_TYPES.items() if k not in INPUT_TYPES and k != 'markers'}
+    outputs = {
+        k: v for k, v in node.RECORDED_TYPES.items() if k not in INPUT_TYPES and k != 'markers'
+    }
     assert OUTPUT_TYPES == outputs
-    assert {role: types[0] for role, types in INPUT_TYPES.items()} == {k: node.RECORDED_TYPES[k] for k in INPUT_TYPES}
+    assert {role: types[0] for role, types in INPUT_TYPES.items()} == {
+        k: node.RECORDED_TYPES[k] for k in INPUT_TYPES
+    }
     assert node.DIAGNOSTICS_PERIOD_S == 1.0
 
 
@@ -120,22 +127,35 @@ def test_joint_state_encoder_gives_the_serializers_bytes():
 
 
 def test_find_inputs_detects_the_namespace():
-    std = {'speed': 'std_msgs/msg/Float64', 'load': 'geometry_msgs/msg/WrenchStamped',
-           'vibration': 'std_msgs/msg/Float64MultiArray'}
+    std = {
+        'speed': 'std_msgs/msg/Float64',
+        'load': 'geometry_msgs/msg/WrenchStamped',
+        'vibration': 'std_msgs/msg/Float64MultiArray',
+    }
     root = {f'/{k}': v for k, v in std.items()}
     found = find_inputs(root)
-    assert found.namespace == '' and found.topics == {'speed': '/speed', 'load': '/load', 'vibration': '/vibration'}
-    one = {f'/rig/front/{k}': v for k, v in std.items()} | {'/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'}
+    assert found.namespace == '' and found.topics == {
+        'speed': '/speed',
+        'load': '/load',
+        'vibration': '/vibration',
+    }
+    one = {f'/rig/front/{k}': v for k, v in std.items()} | {
+        '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray'
+    }
     assert find_inputs(one).namespace == '/rig/front'
     # Vibration is optional; then only speed and load are replayed.
-    assert 'vibration' not in find_inputs({'/a/speed': std['speed'], '/a/load': std['load']}).topics
+    assert (
+        'vibration' not in find_inputs({'/a/speed': std['speed'], '/a/load': std['load']}).topics
+    )
     several = one | {f'/rig/rear/{k}': v for k, v in std.items()}
     with pytest.raises(ReplayError, match='several namespaces: /rig/front, /rig/rear'):
         find_inputs(several)
     assert find_inputs(several, namespace='/rig/rear/').topics['load'] == '/rig/rear/load'
     picked = find_inputs(several, {'speed': '/rig/rear/speed', 'load': '/rig/rear/load'})
     assert picked.namespace == '/rig/rear' and picked.topics['vibration'] == '/rig/rear/vibration'
-    renamed = find_inputs({'/s/rpm': std['speed'], '/s/wrench': std['load']}, {'speed': 'rpm', 'load': 'wrench'})
+    renamed = find_inputs(
+        {'/s/rpm': std['speed'], '/s/wrench': std['load']}, {'speed': 'rpm', 'load': 'wrench'}
+    )
     assert renamed.topics == {'speed': '/s/rpm', 'load': '/s/wrench'}
     with pytest.raises(ReplayError, match="no namespace holds both 'speed' and 'load'"):
         find_inputs({'/speed': std['speed']})
@@ -144,16 +164,27 @@ def test_find_inputs_detects_the_namespace():
 
 
 def test_settings_from_the_command_line():
-    values = replay_settings(options=['cycle_trigger=timer', 'rate_hz=50', 'diagnosis.enabled=false',
-                                      'hertz=brewe_hamrock_1977'], vibration_rate=10000.0)
+    values = replay_settings(
+        options=[
+            'cycle_trigger=timer',
+            'rate_hz=50',
+            'diagnosis.enabled=false',
+            'hertz=brewe_hamrock_1977',
+        ],
+        vibration_rate=10000.0,
+    )
     assert values['cycle_trigger'] == 'timer' and values['rate_hz'] == 50.0
     assert values['diagnosis.enabled'] is False and values['model.hertz'] == 'brewe_hamrock_1977'
     assert values['vibration_sample_rate_hz'] == 10000.0
     assert replay_settings()['cycle_trigger'] == 'load'
     # The node's parameters file is the other front door to the same names.
-    assert replay_settings(params_file=REPO / 'config' / 'monitor.yaml')['cycle_trigger'] == 'timer'
+    assert (
+        replay_settings(params_file=REPO / 'config' / 'monitor.yaml')['cycle_trigger'] == 'timer'
+    )
     assert replay_settings(defect='fig14')['defect.angular_length_deg'] == 4.0
-    with pytest.raises(ConfigError, match="unknown setting 'rate_hertz' \\(did you mean 'rate_hz'\\?\\)"):
+    with pytest.raises(
+        ConfigError, match="unknown setting 'rate_hertz' \\(did you mean 'rate_hz'\\?\\)"
+    ):
         replay_settings(options=['rate_hertz=5'])
     with pytest.raises(ConfigError, match='rate_hz'):
         replay_settings(options=['rate_hz=0.0'])
@@ -164,15 +195,23 @@ def test_settings_from_the_command_line():
 def test_sample_bag_generator_is_deterministic(tmp_path):
     script = REPO / 'tools' / 'make-sample-bags'
     for run in ('a', 'b'):
-        subprocess.run([sys.executable, str(script), '--out', str(tmp_path / run), '--duration', '1'],
-                       check=True, stdout=subprocess.DEVNULL)
-    files = sorted(p.relative_to(tmp_path / 'a') for p in (tmp_path / 'a').rglob('*') if p.is_file())
-    assert len(files) == 7      # README.md, 3 x (metadata.yaml, .mcap)
+        subprocess.run(
+            [sys.executable, str(script), '--out', str(tmp_path / run), '--duration', '1'],
+            check=True,
+            stdout=subprocess.DEVNULL,
+        )
+    files = sorted(
+        p.relative_to(tmp_path / 'a') for p in (tmp_path / 'a').rglob('*') if p.is_file()
+    )
+    assert len(files) == 7  # README.md, 3 x (metadata.yaml, .mcap)
     for relative in files:
-        assert (tmp_path / 'a' / relative).read_bytes() == (tmp_path / 'b' / relative).read_bytes(), relative
+        assert (tmp_path / 'a' / relative).read_bytes() == (
+            tmp_path / 'b' / relative
+        ).read_bytes(), relative
 
 
 # --- replay of bags ---------------------------------------------------------------------------------
+
 
 def test_sample_bags(tmp_path, capsys):
     """The committed sample bags, in parallel: the defect is found where there is one."""
@@ -184,18 +223,27 @@ def test_sample_bags(tmp_path, capsys):
         assert s['predictions'] == s['messages']['load'] == 1000 and s['failures'] == 0
         assert sum(s['rejected'].values()) == 0
         types, counts = topic_types(tmp_path / name / 'bag')
-        assert types == {'/speed': 'std_msgs/msg/Float64', '/load': 'geometry_msgs/msg/WrenchStamped',
-                         '/vibration': 'std_msgs/msg/Float64MultiArray'} | {
-            (t if t.startswith('/') else f'/{t}'): m for t, m in OUTPUT_TYPES.items()}
+        assert types == {
+            '/speed': 'std_msgs/msg/Float64',
+            '/load': 'geometry_msgs/msg/WrenchStamped',
+            '/vibration': 'std_msgs/msg/Float64MultiArray',
+        } | {(t if t.startswith('/') else f'/{t}'): m for t, m in OUTPUT_TYPES.items()}
         assert counts['/ball_states'] == counts['/stiffness'] == counts['/displacement'] == 1000
         assert counts['/signature'] >= 1 and counts['/diagnostics'] >= 9
         # The other reader of the project's bags decodes every output topic too.
         (mcap,) = (tmp_path / name / 'bag').glob('*.mcap')
         with open(mcap, 'rb') as stream:
-            decoded = {channel.topic: message for _, channel, _, message in
-                       make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()}
+            decoded = {
+                channel.topic: message
+                for _, channel, _, message in make_reader(
+                    stream, decoder_factories=[DecoderFactory()]
+                ).iter_decoded_messages()
+            }
         assert set(decoded) == set(types)
-        assert len(decoded['/ball_states'].name) == 96 and decoded['/ball_states'].header.frame_id == 'bearing'
+        assert (
+            len(decoded['/ball_states'].name) == 96
+            and decoded['/ball_states'].header.frame_id == 'bearing'
+        )
         for figure in ('summary.md', 'inputs.png', 'sweep.png'):
             assert (tmp_path / name / figure).stat().st_size > 0
         if not HAS_DIAGNOSIS:
@@ -208,10 +256,15 @@ def test_sample_bags(tmp_path, capsys):
         else:
             assert verdict['level'] == 'fault' and verdict['counts']['fault'] >= 8
             # The simulated BPFO comes from the same model: matched within the slip band (~1 %).
-            assert verdict['matched_frequency_hz'] == pytest.approx(verdict['predicted_frequency_hz'], rel=0.01)
+            assert verdict['matched_frequency_hz'] == pytest.approx(
+                verdict['predicted_frequency_hz'], rel=0.01
+            )
             assert verdict['harmonics_found'] >= 2
             assert (tmp_path / name / 'envelope.png').exists()
-        assert f'fault level: **{verdict["level"].upper()}**' in (tmp_path / name / 'summary.md').read_text()
+        assert (
+            f'fault level: **{verdict["level"].upper()}**'
+            in (tmp_path / name / 'summary.md').read_text()
+        )
 
 
 def test_replay_equals_the_live_node(tmp_path):
@@ -229,20 +282,33 @@ def test_replay_equals_the_live_node(tmp_path):
     inputs = tmp_path / 'inputs'
     synthesize_rig_bag(inputs, {'seed': 21}, duration_s=3.0, namespace=namespace)
     recording = tmp_path / 'live'
-    monitor = start_node('bearing_monitor', 'acbb_ros.ros.monitor_node', namespace,
-                         [('cycle_trigger', 'load'), ('recording.enabled', 'true'),
-                          ('recording.directory', str(recording))], log_path=tmp_path / 'monitor.log')
+    monitor = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [
+            ('cycle_trigger', 'load'),
+            ('recording.enabled', 'true'),
+            ('recording.directory', str(recording)),
+        ],
+        log_path=tmp_path / 'monitor.log',
+    )
     try:
         # Two subscriptions per input (the monitor's and its recorder's) must be matched before playing.
-        player = subprocess.run(console('acbb', 'acbb_ros.cli.main') + ['replay', '--publish', str(inputs),
-                                                                   '--subscribers', '2', '--wait', '30'],
-                                env=dict(os.environ), capture_output=True, text=True, timeout=120)
+        player = subprocess.run(
+            console('acbb', 'acbb_ros.cli.main')
+            + ['replay', '--publish', str(inputs), '--subscribers', '2', '--wait', '30'],
+            env=dict(os.environ),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert player.returncode == 0, player.stderr
         assert 'no 2 subscriber' not in player.stderr
     finally:
         assert stop_node(monitor) == 0, (tmp_path / 'monitor.log').read_text()
     result = replay_bag(recording, tmp_path / 'out', report=False)
-    assert result.ok and result.ignored_messages > 0        # the recorded outputs are not inputs
+    assert result.ok and result.ignored_messages > 0  # the recorded outputs are not inputs
     assert result.messages['load'] == 300 and result.predictions == 300
     for topic in ('ball_states', 'stiffness', 'displacement'):
         live = read_named(recording, f'{namespace}/{topic}')
@@ -260,7 +326,9 @@ def test_replay_equals_the_live_node(tmp_path):
 
 def test_sqlite3_input_gives_the_same_predictions(tmp_path):
     synthesize_rig_bag(tmp_path / 'in_mcap', {'seed': 4}, duration_s=1.5, namespace='/db')
-    synthesize_rig_bag(tmp_path / 'in_sqlite', {'seed': 4}, duration_s=1.5, namespace='/db', storage='sqlite3')
+    synthesize_rig_bag(
+        tmp_path / 'in_sqlite', {'seed': 4}, duration_s=1.5, namespace='/db', storage='sqlite3'
+    )
     assert list((tmp_path / 'in_sqlite').glob('*.db3'))
     a = replay_bag(tmp_path / 'in_mcap', tmp_path / 'a', report=False)
     b = replay_bag(tmp_path / 'in_sqlite', tmp_path / 'b', report=False)
@@ -278,12 +346,21 @@ def test_bag_without_vibration(tmp_path):
     assert result.ok and result.predictions == 150 and 'vibration' not in result.topics
     assert result.diagnoses == () and result.verdict is None
     _, counts = topic_types(result.output_bag)
-    assert counts['/ball_states'] == 150 and counts.get('/fault', 0) == 0 and counts['/signature'] == 1
-    assert 'no vibration topic in the bag: predictions only' in (tmp_path / 'out' / 'summary.md').read_text()
+    assert (
+        counts['/ball_states'] == 150
+        and counts.get('/fault', 0) == 0
+        and counts['/signature'] == 1
+    )
+    assert (
+        'no vibration topic in the bag: predictions only'
+        in (tmp_path / 'out' / 'summary.md').read_text()
+    )
 
 
 def test_timer_mode_cycles_on_bag_time(short_bag, tmp_path):
-    result = replay_bag(short_bag, tmp_path / 'out', {'cycle_trigger': 'timer', 'rate_hz': 50.0}, report=False)
+    result = replay_bag(
+        short_bag, tmp_path / 'out', {'cycle_trigger': 'timer', 'rate_hz': 50.0}, report=False
+    )
     # 2 s of bag at 50 Hz: a cycle every 20 ms from the first message on.
     assert result.cycles == pytest.approx(100, abs=1) and result.predictions == result.cycles
     stamps = sorted(read_named(result.output_bag, '/ball_states'))
@@ -309,16 +386,23 @@ def test_truncated_bag(short_bag, tmp_path, capsys, bare):
     assert 'replayed the' in err and 'messages readable before the damage' in err
     result = replay_bag(bag, tmp_path / 'again', report=False)
     assert 40 <= result.predictions < 200 and result.duration_s < 1.5
-    _, counts = topic_types(result.output_bag)       # the output bag is whole
+    _, counts = topic_types(result.output_bag)  # the output bag is whole
     assert counts['/ball_states'] == result.predictions
 
 
 def test_corrupted_chunk_is_skipped(short_bag, tmp_path, capsys):
     """A closed bag with garbage in one chunk: that chunk is skipped, the others are replayed."""
     bag = tmp_path / 'corrupt'
-    with AnyReader([short_bag]) as reader:       # the same inputs in 64 KiB chunks, as the live recorder writes
-        recorder = BagRecorder(bag, {c.topic: c.msgtype for c in reader.connections}, flush_interval_s=None,
-                               background_flush=False, chunk_size=64 * 1024)
+    with AnyReader(
+        [short_bag]
+    ) as reader:  # the same inputs in 64 KiB chunks, as the live recorder writes
+        recorder = BagRecorder(
+            bag,
+            {c.topic: c.msgtype for c in reader.connections},
+            flush_interval_s=None,
+            background_flush=False,
+            chunk_size=64 * 1024,
+        )
         try:
             for connection, log_ns, raw in reader.messages():
                 recorder.write(connection.topic, raw, log_ns)
@@ -327,7 +411,7 @@ def test_corrupted_chunk_is_skipped(short_bag, tmp_path, capsys):
     (mcap,) = bag.glob('*.mcap')
     data = bytearray(mcap.read_bytes())
     middle = len(data) // 2
-    data[middle:middle + 256] = bytes(256)
+    data[middle : middle + 256] = bytes(256)
     mcap.write_bytes(bytes(data))
     assert replay_main([str(bag), '--out', str(tmp_path / 'out'), '--no-report']) == 1
     err = capsys.readouterr().err
@@ -336,7 +420,7 @@ def test_corrupted_chunk_is_skipped(short_bag, tmp_path, capsys):
     # One 64 KiB chunk holds ~0.4 s of this bag (mostly vibration): most loads survive, before and after it.
     assert 100 <= result.predictions < 200
     stamps = sorted(read_named(result.output_bag, '/ball_states'))
-    assert stamps[-1] - stamps[0] > 1.8 * SECOND          # predictions after the damaged chunk too
+    assert stamps[-1] - stamps[0] > 1.8 * SECOND  # predictions after the damaged chunk too
 
 
 def test_killed_recording_is_salvaged(tmp_path):
@@ -345,11 +429,15 @@ def test_killed_recording_is_salvaged(tmp_path):
     synthesize_rig_bag(source, {'seed': 6}, duration_s=1.0, vibration=False)
     killed = tmp_path / 'killed'
     with AnyReader([source]) as reader:
-        recorder = BagRecorder(killed, {c.topic: c.msgtype for c in reader.connections}, flush_interval_s=None,
-                               background_flush=False)
+        recorder = BagRecorder(
+            killed,
+            {c.topic: c.msgtype for c in reader.connections},
+            flush_interval_s=None,
+            background_flush=False,
+        )
         for connection, log_ns, raw in reader.messages():
             recorder.write(connection.topic, raw, log_ns)
-        recorder.flush()               # the data reaches the file, the footer never does
+        recorder.flush()  # the data reaches the file, the footer never does
     result = replay_bag(killed, tmp_path / 'out', report=False)
     assert 'killed_0.mcap: no footer (the recording was not closed)' in result.damage
     assert result.predictions == 100
@@ -360,12 +448,24 @@ def test_unknown_and_mismatched_topic_types(tmp_path, capsys):
     string = ts.serialize_cdr(ts.types['std_msgs/msg/String'](data='fast'), 'std_msgs/msg/String')
     custom = TopicSpec('/speed', 'acme_msgs/msg/Speed', 'float64 rpm\n')
     for name, speed_spec, payload, expected in (
-            ('string', 'std_msgs/msg/String', string, 'speed topic /speed has type std_msgs/msg/String; '
-                                                      'speed is read from std_msgs/msg/Float64 or std_msgs/msg/Float32'),
-            ('custom', custom, b'\x00\x01\x00\x00' + np.float64(2000.0).tobytes(),
-             'speed topic /speed has type acme_msgs/msg/Speed, a type unknown to ROS 2 Jazzy')):
+        (
+            'string',
+            'std_msgs/msg/String',
+            string,
+            'speed topic /speed has type std_msgs/msg/String; '
+            'speed is read from std_msgs/msg/Float64 or std_msgs/msg/Float32',
+        ),
+        (
+            'custom',
+            custom,
+            b'\x00\x01\x00\x00' + np.float64(2000.0).tobytes(),
+            'speed topic /speed has type acme_msgs/msg/Speed, a type unknown to ROS 2 Jazzy',
+        ),
+    ):
         bag = tmp_path / name
-        recorder = BagRecorder(bag, {'/speed': speed_spec, '/load': 'geometry_msgs/msg/WrenchStamped'})
+        recorder = BagRecorder(
+            bag, {'/speed': speed_spec, '/load': 'geometry_msgs/msg/WrenchStamped'}
+        )
         try:
             recorder.write('/speed', payload, SECOND)
         finally:
@@ -373,7 +473,9 @@ def test_unknown_and_mismatched_topic_types(tmp_path, capsys):
         assert replay_main([str(bag), '--out', str(tmp_path / 'out')]) == 1
         err = capsys.readouterr().err
         assert expected in err, err
-        assert not (tmp_path / 'out' / name).exists()       # nothing written for a bag that cannot be replayed
+        assert not (
+            tmp_path / 'out' / name
+        ).exists()  # nothing written for a bag that cannot be replayed
 
 
 def test_errors_of_the_command_line(short_bag, tmp_path, capsys):
@@ -395,7 +497,9 @@ def test_errors_of_the_command_line(short_bag, tmp_path, capsys):
 
 def test_replay_survives_a_missing_diagnosis_module(short_bag, tmp_path, monkeypatch):
     """diagnosis.py is another module's job: without it the replay still predicts, and says why there is no verdict."""
-    monkeypatch.setitem(sys.modules, 'acbb_ros.diagnosis.fault', None)       # makes `import` raise ImportError
+    monkeypatch.setitem(
+        sys.modules, 'acbb_ros.diagnosis.fault', None
+    )  # makes `import` raise ImportError
     result = replay_bag(short_bag, tmp_path / 'out')
     assert result.predictions == 200 and result.verdict is None
     count, first = result.job_failures['diagnosis']
@@ -404,6 +508,7 @@ def test_replay_survives_a_missing_diagnosis_module(short_bag, tmp_path, monkeyp
 
 
 # --- batched solves ---------------------------------------------------------------------------------
+
 
 def _edited_inputs(source, target):
     """``source``'s inputs with trouble added: rejected inputs, unsolvable loads, a gap.
@@ -425,13 +530,19 @@ def _edited_inputs(source, target):
                 if connection.topic != '/vibration' and 1.30 <= t < 1.50:
                     continue
                 if connection.topic == '/speed' and (abs(t - 0.5) < 1e-6 or abs(t - 0.9) < 1e-6):
-                    raw = ts.serialize_cdr(ts.types['std_msgs/msg/Float64'](data=float('nan')), connection.msgtype)
+                    raw = ts.serialize_cdr(
+                        ts.types['std_msgs/msg/Float64'](data=float('nan')), connection.msgtype
+                    )
                 elif connection.topic == '/load' and (0.30 <= t < 0.35 or 0.70 <= t < 0.72):
                     msg = ts.deserialize_cdr(raw, connection.msgtype)
                     if t < 0.5:
                         msg.header.frame_id = 'map'
                     else:
-                        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = 0.0, 0.0, 500.0
+                        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (
+                            0.0,
+                            0.0,
+                            500.0,
+                        )
                         msg.wrench.torque.x, msg.wrench.torque.y = 0.0, 2000.0
                     raw = ts.serialize_cdr(msg, connection.msgtype)
                 recorder.write(connection.topic, raw, log_ns)
@@ -448,7 +559,10 @@ def _diagnostics(bag):
         for connection, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
             stamp = msg.header.stamp.sec * SECOND + msg.header.stamp.nanosec
-            out[stamp] = [(s.name, s.level, s.message, {v.key: v.value for v in s.values}) for s in msg.status]
+            out[stamp] = [
+                (s.name, s.level, s.message, {v.key: v.value for v in s.values})
+                for s in msg.status
+            ]
     return out
 
 
@@ -456,8 +570,10 @@ def _file_order(bag):
     """(topic, log time) of every message in the order the MCAP file holds them."""
     (path,) = Path(bag).glob('*.mcap')
     with open(path, 'rb') as stream:
-        return [(channel.topic, message.log_time)
-                for _, channel, message in make_reader(stream).iter_messages(log_time_order=False)]
+        return [
+            (channel.topic, message.log_time)
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=False)
+        ]
 
 
 def _same_row(a, b):
@@ -487,14 +603,28 @@ def test_batched_replay_equals_unbatched(short_bag, tmp_path, trigger, batch_ste
     unsolvable cycle, a full batch with batch_steps 7, the end).
     """
     bag = _edited_inputs(short_bag, tmp_path / 'troubled')
-    settings = {'cycle_trigger': trigger, 'input_timeout_s': 0.1, 'diagnosis.window_s': 0.5,
-                'diagnosis.period_s': 0.25}
+    settings = {
+        'cycle_trigger': trigger,
+        'input_timeout_s': 0.1,
+        'diagnosis.window_s': 0.5,
+        'diagnosis.period_s': 0.25,
+    }
     single = replay_bag(bag, tmp_path / 'single', settings, report=False, batch_steps=0)
-    batched = replay_bag(bag, tmp_path / 'batched', settings, report=False, batch_steps=batch_steps)
+    batched = replay_bag(
+        bag, tmp_path / 'batched', settings, report=False, batch_steps=batch_steps
+    )
     assert single.batches == 0 and batched.batches > 1
     assert 0 < single.failures and 0 < single.predictions and sum(single.rejected.values()) > 0
-    for field in ('messages', 'cycles', 'predictions', 'failures', 'rejected', 'rejection_examples', 'signatures',
-                  'job_failures'):
+    for field in (
+        'messages',
+        'cycles',
+        'predictions',
+        'failures',
+        'rejected',
+        'rejection_examples',
+        'signatures',
+        'job_failures',
+    ):
         assert getattr(batched, field) == getattr(single, field), field
     assert len(batched.diagnoses) == len(single.diagnoses) >= 3
     for a, b in zip(single.diagnoses, batched.diagnoses):
@@ -502,17 +632,25 @@ def test_batched_replay_equals_unbatched(short_bag, tmp_path, trigger, batch_ste
     if single.verdict is not None:
         _same_row(single.verdict, batched.verdict)
     for topic in ('/ball_states', '/stiffness', '/displacement', '/signature', '/fault'):
-        expected, actual = read_named(single.output_bag, topic), read_named(batched.output_bag, topic)
+        expected, actual = (
+            read_named(single.output_bag, topic),
+            read_named(batched.output_bag, topic),
+        )
         assert expected.keys() == actual.keys() and expected, topic
         assert_same_predictions(expected, actual)
     expected, actual = _diagnostics(single.output_bag), _diagnostics(batched.output_bag)
     assert expected.keys() == actual.keys()
     for stamp, statuses in expected.items():
-        for (name, level, message, values), (other_name, other_level, other_message, other) in zip(statuses,
-                                                                                                  actual[stamp]):
-            assert (other_name, other_level, other_message) == (name, level, message), (stamp, name)
-            assert {k: v for k, v in values.items() if k not in START_DEPENDENT} == \
-                {k: v for k, v in other.items() if k not in START_DEPENDENT}, (stamp, name)
+        for (name, level, message, values), (other_name, other_level, other_message, other) in zip(
+            statuses, actual[stamp]
+        ):
+            assert (other_name, other_level, other_message) == (name, level, message), (
+                stamp,
+                name,
+            )
+            assert {k: v for k, v in values.items() if k not in START_DEPENDENT} == {
+                k: v for k, v in other.items() if k not in START_DEPENDENT
+            }, (stamp, name)
     # The same messages in the same order in the file, not just the same set.
     assert _file_order(batched.output_bag) == _file_order(single.output_bag)
 

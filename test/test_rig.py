@@ -35,8 +35,15 @@ from acbb_ros.model.bearing import load_bearing, read_yaml
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.kinematics import defect_frequencies
 from acbb_ros.paths import config_dir
-from acbb_ros.sim.rig import (bpfo_order, LoadProfile, OrderTracker, PARAMETER_SPECS, PARAMETERS,
-                          rig_settings_from_mapping, SpeedProfile)
+from acbb_ros.sim.rig import (
+    bpfo_order,
+    LoadProfile,
+    OrderTracker,
+    PARAMETER_SPECS,
+    PARAMETERS,
+    rig_settings_from_mapping,
+    SpeedProfile,
+)
 from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
 
@@ -52,20 +59,36 @@ def test_bundled_rig_yaml_lists_every_parameter_at_its_default():
     values = document['bearing_rig']['ros__parameters']
     assert set(values) == set(PARAMETER_SPECS)
     assert values == {spec.name: spec.default for spec in PARAMETERS}
-    for name, value in values.items():      # types too: a YAML 50 is not 50.0
+    for name, value in values.items():  # types too: a YAML 50 is not 50.0
         assert type(value) is type(PARAMETER_SPECS[name].default), name
     settings = rig_settings_from_mapping(values)
     assert settings.speed.at(0.0) == pytest.approx(2000 * RPM)
     assert settings.load.nominal == Load(200.0, 200.0, 1000.0, 0.0, 0.0)
 
 
-@pytest.mark.parametrize('name, value', [
-    ('rate_hz', 0.0), ('rate_hz', 100), ('vibration_block_size', 0), ('vibration_block_size', 10.0),
-    ('speed_profile', 'zigzag'), ('speed_rpm', 1e9), ('speed_rpm', float('nan')),
-    ('ramp_duration_s', 0.0), ('load_variation', 1.5), ('load_variation_period_s', 0.0),
-    ('damping_ratio', 0.0), ('slip_jitter', 0.3), ('noise_rms', -1.0), ('seed', -1),
-    ('defect_enabled', 'yes'), ('frame_id', ''), ('bearing', 3), ('speed_rmp', 1.0),
-])
+@pytest.mark.parametrize(
+    'name, value',
+    [
+        ('rate_hz', 0.0),
+        ('rate_hz', 100),
+        ('vibration_block_size', 0),
+        ('vibration_block_size', 10.0),
+        ('speed_profile', 'zigzag'),
+        ('speed_rpm', 1e9),
+        ('speed_rpm', float('nan')),
+        ('ramp_duration_s', 0.0),
+        ('load_variation', 1.5),
+        ('load_variation_period_s', 0.0),
+        ('damping_ratio', 0.0),
+        ('slip_jitter', 0.3),
+        ('noise_rms', -1.0),
+        ('seed', -1),
+        ('defect_enabled', 'yes'),
+        ('frame_id', ''),
+        ('bearing', 3),
+        ('speed_rmp', 1.0),
+    ],
+)
 def test_validator_rejects_impossible_values_naming_the_parameter(name, value):
     with pytest.raises(ConfigError) as error:
         rig_settings_from_mapping({name: value})
@@ -81,13 +104,15 @@ def test_speed_profiles():
     steady = SpeedProfile('steady', 10.0, 0.0, 0.0, 1.0)
     assert steady.at(123.0) == 10.0
     ramp = SpeedProfile('ramp', 0.0, 50.0, 250.0, 4.0)
-    np.testing.assert_allclose(ramp.at([-1.0, 0.0, 1.0, 4.0, 100.0]), [50.0, 50.0, 100.0, 250.0, 250.0])
+    np.testing.assert_allclose(
+        ramp.at([-1.0, 0.0, 1.0, 4.0, 100.0]), [50.0, 50.0, 100.0, 250.0, 250.0]
+    )
 
 
 def test_load_profile_scales_the_whole_load():
     profile = LoadProfile(Load(200.0, 200.0, 1000.0, 1.0, -2.0), 0.05, 10.0)
     assert profile.at(0.0) == Load(200.0, 200.0, 1000.0, 1.0, -2.0)
-    quarter = profile.at(2.5)      # sin = 1
+    quarter = profile.at(2.5)  # sin = 1
     assert quarter.fz == pytest.approx(1050.0) and quarter.fx == pytest.approx(210.0)
     assert quarter.my == pytest.approx(-2.1)
 
@@ -118,8 +143,9 @@ def test_order_tracker_keeps_the_last_order_when_the_model_fails():
     def failing_solve(*args, **kwargs):
         # A real solution, reported as not converged (what the solver does
         # when Newton fails: it reports, it does not raise).
-        return dataclasses.replace(real_solve(*args, **kwargs), converged=False,
-                                   loaded_contact_angle=0.0)
+        return dataclasses.replace(
+            real_solve(*args, **kwargs), converged=False, loaded_contact_angle=0.0
+        )
 
     tracker._model.solve = failing_solve
     order, converged = tracker.update(3000 * RPM, Load(200.0, 200.0, 1000.0))
@@ -138,13 +164,22 @@ class Rig:
     def __init__(self, namespace, *parameters, extra_args=()):
         self.namespace = namespace
         self._stderr = tempfile.TemporaryFile(mode='w+')
-        env = dict(os.environ)      # keeps LD_LIBRARY_PATH and the ROS_* of conftest
+        env = dict(os.environ)  # keeps LD_LIBRARY_PATH and the ROS_* of conftest
         env['PYTHONPATH'] = os.pathsep.join(filter(None, [PACKAGE_ROOT, env.get('PYTHONPATH')]))
-        command = [sys.executable, '-m', 'acbb_ros.ros.rig_node', '--ros-args', '-r', f'__ns:={namespace}',
-                   *extra_args]
+        command = [
+            sys.executable,
+            '-m',
+            'acbb_ros.ros.rig_node',
+            '--ros-args',
+            '-r',
+            f'__ns:={namespace}',
+            *extra_args,
+        ]
         for parameter in parameters:
             command += ['-p', parameter]
-        self.process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=self._stderr, env=env)
+        self.process = subprocess.Popen(
+            command, stdout=subprocess.DEVNULL, stderr=self._stderr, env=env
+        )
 
     def topic(self, name):
         return f'{self.namespace}/{name}'
@@ -208,11 +243,17 @@ class Listener:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.speed, self.load, self.vibration = [], [], []
-        for name, kind, store in (('speed', Float64, self.speed), ('load', WrenchStamped, self.load),
-                                  ('vibration', Float64MultiArray, self.vibration)):
-            self.node.create_subscription(kind, rig.topic(name),
-                                          lambda message, store=store: store.append((time.monotonic(), message)),
-                                          100)
+        for name, kind, store in (
+            ('speed', Float64, self.speed),
+            ('load', WrenchStamped, self.load),
+            ('vibration', Float64MultiArray, self.vibration),
+        ):
+            self.node.create_subscription(
+                kind,
+                rig.topic(name),
+                lambda message, store=store: store.append((time.monotonic(), message)),
+                100,
+            )
 
     def spin_until(self, condition, timeout=DEADLINE_S):
         """Spin until ``condition()`` holds; return whether it did before ``timeout`` [s]."""
@@ -262,9 +303,11 @@ def squared_envelope_line_ratios(x, fs, centre, line):
 def test_rig_publishes_speed_load_and_vibration_then_stops_on_sigint(start_rig, listen):
     rig = start_rig('frame_id:=rig_frame', 'seed:=3')
     listener = listen(rig)
-    expected_types = {rig.topic('speed'): ['std_msgs/msg/Float64'],
-                      rig.topic('load'): ['geometry_msgs/msg/WrenchStamped'],
-                      rig.topic('vibration'): ['std_msgs/msg/Float64MultiArray']}
+    expected_types = {
+        rig.topic('speed'): ['std_msgs/msg/Float64'],
+        rig.topic('load'): ['geometry_msgs/msg/WrenchStamped'],
+        rig.topic('vibration'): ['std_msgs/msg/Float64MultiArray'],
+    }
 
     def graph_shows_the_topics():
         graph = dict(listener.node.get_topic_names_and_types())
@@ -283,14 +326,21 @@ def test_rig_publishes_speed_load_and_vibration_then_stops_on_sigint(start_rig, 
         assert m.header.frame_id == 'rig_frame'
         scale = m.wrench.force.z / 1000.0
         assert 0.95 - 1e-12 <= scale <= 1.05 + 1e-12
-        assert (m.wrench.force.x, m.wrench.force.y) == pytest.approx((200.0 * scale, 200.0 * scale))
+        assert (m.wrench.force.x, m.wrench.force.y) == pytest.approx(
+            (200.0 * scale, 200.0 * scale)
+        )
         assert (m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z) == (0.0, 0.0, 0.0)
     stamp = listener.load[-1][1].header.stamp
     assert abs(stamp.sec + stamp.nanosec * 1e-9 - time.time()) < 5.0
     # vibration: blocks of 1000 samples, labelled as the monitor expects.
     for _, m in listener.vibration:
         (dim,) = m.layout.dim
-        assert (dim.label, dim.size, dim.stride, m.layout.data_offset) == ('samples', 1000, 1000, 0)
+        assert (dim.label, dim.size, dim.stride, m.layout.data_offset) == (
+            'samples',
+            1000,
+            1000,
+            0,
+        )
         assert len(m.data) == 1000
     # Rates: 20 blocks/s (the stream is locked to the clock) and 100 Hz;
     # +-25 % leaves room for a busy 2-core machine.
@@ -333,8 +383,13 @@ def test_ramp_profile_changes_the_speed(start_rig, listen):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
 
-    rig = start_rig('speed_profile:=ramp', 'ramp_start_rpm:=600.0', 'ramp_end_rpm:=2400.0',
-                    'ramp_duration_s:=2.0', 'rate_hz:=50.0')
+    rig = start_rig(
+        'speed_profile:=ramp',
+        'ramp_start_rpm:=600.0',
+        'ramp_end_rpm:=2400.0',
+        'ramp_duration_s:=2.0',
+        'rate_hz:=50.0',
+    )
     listener = listen(rig)
 
     def speed_is(rpm):
@@ -351,8 +406,9 @@ def test_ramp_profile_changes_the_speed(start_rig, listen):
     client = AsyncParameterClient(listener.node, f'{rig.namespace}/bearing_rig')
     assert client.wait_for_services(timeout_sec=DEADLINE_S)
     mark = len(listener.speed)
-    future = client.set_parameters_atomically([Parameter('ramp_start_rpm', value=2400.0),
-                                               Parameter('ramp_end_rpm', value=600.0)])
+    future = client.set_parameters_atomically(
+        [Parameter('ramp_start_rpm', value=2400.0), Parameter('ramp_end_rpm', value=600.0)]
+    )
     assert listener.spin_until(future.done) and future.result().result.successful
     assert listener.spin_until(speed_is(600.0)), rig.stderr
     times = np.array([t for t, _ in listener.speed[mark:]])
@@ -378,42 +434,52 @@ def test_speed_and_load_can_change_at_run_time_within_the_schema(start_rig, list
     assert client.wait_for_services(timeout_sec=DEADLINE_S)
 
     def set_parameters(*parameters):
-        future = client.set_parameters([Parameter(name, value=value) for name, value in parameters])
+        future = client.set_parameters(
+            [Parameter(name, value=value) for name, value in parameters]
+        )
         assert listener.spin_until(future.done)
         return future.result().results
 
     (result,) = set_parameters(('speed_rpm', 1500.0))
     assert result.successful
-    assert listener.spin_until(lambda: listener.speed and listener.speed[-1][1].data
-                               == pytest.approx(1500 * RPM)), rig.stderr
+    assert listener.spin_until(
+        lambda: listener.speed and listener.speed[-1][1].data == pytest.approx(1500 * RPM)
+    ), rig.stderr
     (result,) = set_parameters(('speed_profile', 'zigzag'))
     assert not result.successful and 'speed_profile' in result.reason
-    (result,) = set_parameters(('seed', 5))          # read-only
+    (result,) = set_parameters(('seed', 5))  # read-only
     assert not result.successful
     (result,) = set_parameters(('load_variation', 0.0))
     assert result.successful
     (result,) = set_parameters(('force_z', 2000.0))
     assert result.successful
-    assert listener.spin_until(lambda: listener.load and listener.load[-1][1].wrench.force.z == 2000.0)
+    assert listener.spin_until(
+        lambda: listener.load and listener.load[-1][1].wrench.force.z == 2000.0
+    )
     assert rig.stop()[0] == 0, rig.stderr
 
 
 def test_duration_ends_the_run_cleanly_with_the_bundled_yaml(start_rig, listen):
-    rig = start_rig('duration_s:=1.0', extra_args=('--params-file', str(config_dir() / 'rig.yaml')))
+    rig = start_rig(
+        'duration_s:=1.0', extra_args=('--params-file', str(config_dir() / 'rig.yaml'))
+    )
     code = rig.wait(DEADLINE_S)
     assert code == 0, rig.stderr
-    assert 'duration_s' in rig.stderr        # the exit is logged
+    assert 'duration_s' in rig.stderr  # the exit is logged
 
 
-@pytest.mark.parametrize('parameter, name', [
-    ('rate_hz:=-1.0', 'rate_hz'),                    # rclpy's range check
-    ('speed_rpm:=2000', 'speed_rpm'),                # an integer for a double
-    ('speed_profile:=zigzag', 'speed_profile'),      # the validator
-    ('bearing:=no_such_bearing', 'bearing'),         # the bearing loader
-    ('defect:=/no/such/defect.yaml', 'defect'),
-    ('resonance_hz:=12000.0', 'resonance_hz'),       # above Nyquist at 20 kHz
-    ('speed_rmp:=1.0', 'speed_rmp'),                 # a typo, not silently ignored
-])
+@pytest.mark.parametrize(
+    'parameter, name',
+    [
+        ('rate_hz:=-1.0', 'rate_hz'),  # rclpy's range check
+        ('speed_rpm:=2000', 'speed_rpm'),  # an integer for a double
+        ('speed_profile:=zigzag', 'speed_profile'),  # the validator
+        ('bearing:=no_such_bearing', 'bearing'),  # the bearing loader
+        ('defect:=/no/such/defect.yaml', 'defect'),
+        ('resonance_hz:=12000.0', 'resonance_hz'),  # above Nyquist at 20 kHz
+        ('speed_rmp:=1.0', 'speed_rmp'),  # a typo, not silently ignored
+    ],
+)
 def test_impossible_parameter_exits_nonzero_naming_it(start_rig, parameter, name):
     rig = start_rig(parameter)
     code = rig.wait(DEADLINE_S)

@@ -12,7 +12,7 @@ from acbb_ros.model.options import ModelOptions
 from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
 
-PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)   # paper section 4 operating point for b218
+PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)  # paper section 4 operating point for b218
 
 
 def thrust_closed_form(bearing, axial_force):
@@ -24,11 +24,15 @@ def thrust_closed_form(bearing, axial_force):
 
     def series(alpha):
         c = math.cos(alpha)
-        return hertz.series_constant(hertz.constant_at(bearing, 'inner', c), hertz.constant_at(bearing, 'outer', c))
+        return hertz.series_constant(
+            hertz.constant_at(bearing, 'inner', c), hertz.constant_at(bearing, 'outer', c)
+        )
 
     def balance(alpha):
-        return axial_force / (n * series(alpha) * a0 ** 1.5) - math.sin(alpha) * (
-            math.cos(alpha0) / math.cos(alpha) - 1) ** 1.5
+        return (
+            axial_force / (n * series(alpha) * a0**1.5)
+            - math.sin(alpha) * (math.cos(alpha0) / math.cos(alpha) - 1) ** 1.5
+        )
 
     alpha = brentq(balance, alpha0 + 1e-9, math.radians(89), xtol=1e-15, rtol=1e-15)
     ball_load = axial_force / (n * math.sin(alpha))
@@ -37,14 +41,25 @@ def thrust_closed_form(bearing, axial_force):
 
 
 # model-spec C2 tables: Fz [N], alpha [deg], Q [N], delta_z [mm], Kzz [N/mm].
-FAG_TABLE = [(500, 25.650, 60.8, 0.007304, 105518), (1000, 26.014, 120.0, 0.011417, 136954),
-             (2000, 26.565, 235.4, 0.017711, 180239), (3000, 27.006, 347.7, 0.022790, 213377),
-             (4000, 27.385, 457.7, 0.027186, 241534), (5000, 27.722, 565.7, 0.031122, 266595)]
-B218_TABLE = [(4450, 40.614, 427.3, 0.01456, 4.651e5), (8900, 40.962, 848.5, 0.02292, 5.955e5),
-              (17800, 41.495, 1679.1, 0.03593, 7.686e5), (22250, 41.720, 2089.6, 0.04147, 8.361e5)]
+FAG_TABLE = [
+    (500, 25.650, 60.8, 0.007304, 105518),
+    (1000, 26.014, 120.0, 0.011417, 136954),
+    (2000, 26.565, 235.4, 0.017711, 180239),
+    (3000, 27.006, 347.7, 0.022790, 213377),
+    (4000, 27.385, 457.7, 0.027186, 241534),
+    (5000, 27.722, 565.7, 0.031122, 266595),
+]
+B218_TABLE = [
+    (4450, 40.614, 427.3, 0.01456, 4.651e5),
+    (8900, 40.962, 848.5, 0.02292, 5.955e5),
+    (17800, 41.495, 1679.1, 0.03593, 7.686e5),
+    (22250, 41.720, 2089.6, 0.04147, 8.361e5),
+]
 
 
-@pytest.mark.parametrize('name, row', [('fag_b7014ac', r) for r in FAG_TABLE] + [('b218', r) for r in B218_TABLE])
+@pytest.mark.parametrize(
+    'name, row', [('fag_b7014ac', r) for r in FAG_TABLE] + [('b218', r) for r in B218_TABLE]
+)
 def test_pure_thrust_matches_spec_table(name, row):
     fz, alpha_deg, ball_load, delta_mm, kzz = row
     model = BearingModel(load_bearing(name))
@@ -86,8 +101,8 @@ def test_pure_axial_invariants_at_speed():
     # Symmetric state: differences are rounding in sums of 16 terms (1e-10 of the largest entry).
     assert abs(k[0, 0] - k[1, 1]) < 1e-10 * scale
     assert abs(k[3, 3] - k[4, 4]) < 1e-10 * scale
-    assert np.abs(s.displacement[[0, 1]]).max() < 1e-14        # [m]: exactly symmetric up to rounding
-    assert np.abs(s.displacement[[3, 4]]).max() < 1e-12        # [rad]
+    assert np.abs(s.displacement[[0, 1]]).max() < 1e-14  # [m]: exactly symmetric up to rounding
+    assert np.abs(s.displacement[[3, 4]]).max() < 1e-12  # [rad]
     for values in (s.force_inner, s.force_outer, s.contact_angle_inner, s.contact_angle_outer):
         assert np.ptp(values) < 1e-9 * np.abs(values).max()
     # Sum Qi sin(ai) = Fz to 1e-8 relative (C5).
@@ -106,7 +121,7 @@ def test_speed_trends():
         np.testing.assert_allclose(still.force_inner, still.force_outer, rtol=1e-9)
         assert (fast.contact_angle_inner > still.contact_angle_inner).all()
         assert (fast.contact_angle_outer < still.contact_angle_outer).all()
-        assert (fast.force_outer > fast.force_inner).all()     # the outer race also carries F_c
+        assert (fast.force_outer > fast.force_inner).all()  # the outer race also carries F_c
         gaps.append(np.mean(fast.contact_angle_inner - fast.contact_angle_outer))
     assert gaps[0] > gaps[1] > gaps[2]
 
@@ -128,12 +143,20 @@ def _finite_difference_stiffness(model, solution):
 
 
 @pytest.mark.parametrize('rpm', [0, 2000, 10000])
-@pytest.mark.parametrize('options', [ModelOptions(), ModelOptions(gyro_sign=-1, include_zp=False),
-                                     ModelOptions(hertz='hamrock_brewe_1983')])
+@pytest.mark.parametrize(
+    'options',
+    [
+        ModelOptions(),
+        ModelOptions(gyro_sign=-1, include_zp=False),
+        ModelOptions(hertz='hamrock_brewe_1983'),
+    ],
+)
 def test_implicit_stiffness_equals_finite_differences(rpm, options):
     """C4: K from the condensed Newton matrix = central differences of F(u), to 1e-6."""
     model = BearingModel(load_bearing('b218'), options=options)
-    s = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0, mx=1.0, my=1.0), rpm * RPM, cage_angle=0.05)
+    s = model.solve(
+        Load(fx=200.0, fy=200.0, fz=1000.0, mx=1.0, my=1.0), rpm * RPM, cage_angle=0.05
+    )
     assert s.converged
     k_fd = _finite_difference_stiffness(model, s)
     assert np.abs(s.stiffness - k_fd).max() < 1e-6 * np.abs(s.stiffness).max()
@@ -168,8 +191,13 @@ def test_ring_balance_and_pitch_periodicity():
     q, a, phi = first.force_inner, first.contact_angle_inner, first.azimuth
     rp, zp = bearing.inner_groove_locus_radius, bearing.inner_groove_locus_offset
     arm = q * (rp * np.sin(a) - zp * np.cos(a))
-    reaction = [np.sum(q * np.cos(a) * np.cos(phi)), np.sum(q * np.cos(a) * np.sin(phi)),
-                np.sum(q * np.sin(a)), np.sum(arm * np.sin(phi)), -np.sum(arm * np.cos(phi))]
+    reaction = [
+        np.sum(q * np.cos(a) * np.cos(phi)),
+        np.sum(q * np.cos(a) * np.sin(phi)),
+        np.sum(q * np.sin(a)),
+        np.sum(arm * np.sin(phi)),
+        -np.sum(arm * np.cos(phi)),
+    ]
     # Reported forces are clipped at zero; an open contact carries < 1e-4 N in the solver.
     np.testing.assert_allclose(reaction, load.vector, atol=1e-4)
 
@@ -179,7 +207,9 @@ def test_gyroscopic_option_changes_axial_stiffness():
     bearing = load_bearing('b218')
     kzz = {}
     for sign in (1, 0, -1):
-        s = BearingModel(bearing, options=ModelOptions(gyro_sign=sign)).solve(PAPER_LOAD, 2000 * RPM)
+        s = BearingModel(bearing, options=ModelOptions(gyro_sign=sign)).solve(
+            PAPER_LOAD, 2000 * RPM
+        )
         assert s.converged and s.options.gyro_sign == sign
         kzz[sign] = s.stiffness[2, 2]
     assert kzz[1] != kzz[0] != kzz[-1]
@@ -213,14 +243,18 @@ def test_warm_start_reproduces_cold_solution():
 def test_frequencies_at_free_angle():
     """Spec 6: b218 at 2000 rpm with alpha0: FTF 14.401, BPFO 230.42, BPFI 302.91, BSF 92.20 Hz."""
     from acbb_ros.model.kinematics import defect_frequencies
+
     b = load_bearing('b218')
     f = defect_frequencies(b, 2000 * RPM, b.free_contact_angle)
-    assert (f.ftf, f.bpfo, f.bpfi, f.bsf) == pytest.approx((14.401, 230.42, 302.91, 92.20), abs=0.006)
+    assert (f.ftf, f.bpfo, f.bpfi, f.bsf) == pytest.approx(
+        (14.401, 230.42, 302.91, 92.20), abs=0.006
+    )
 
 
 def test_speed_sanity_limits():
     """Spec 6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and omega_R/omega -> -Dm/(2D)."""
     from acbb_ros.model.kinematics import outer_control_speeds
+
     c, s = math.cos(0.6), math.sin(0.6)
     g = 1e-7
     orbit, spin, sin_pitch = outer_control_speeds(c, s, c, s, g)
@@ -232,17 +266,36 @@ def test_speed_sanity_limits():
 # --- property tests over valid bearings and loads ---------------------------------
 bearings = st.builds(
     # fill: fraction of the pitch circle occupied by balls (real bearings: 0.6-0.9).
-    lambda d, fill, dm_ratio, alpha, fi, fo: bearing_from_mapping({
-        'ball_diameter_mm': d, 'ball_count': max(3, int(fill * math.pi * dm_ratio)), 'pitch_diameter_mm': d * dm_ratio,
-        'free_contact_angle_deg': alpha, 'inner_groove_radius_mm': fi * d, 'outer_groove_radius_mm': fo * d,
-        'elastic_modulus_mpa': 2.08e5, 'poisson_ratio': 0.3, 'density_kg_m3': 7850.0}),
-    d=st.floats(5.0, 30.0), fill=st.floats(0.55, 0.85), dm_ratio=st.floats(4.5, 8.0), alpha=st.floats(15.0, 40.0),
-    fi=st.floats(0.51, 0.56), fo=st.floats(0.51, 0.56))
+    lambda d, fill, dm_ratio, alpha, fi, fo: bearing_from_mapping(
+        {
+            'ball_diameter_mm': d,
+            'ball_count': max(3, int(fill * math.pi * dm_ratio)),
+            'pitch_diameter_mm': d * dm_ratio,
+            'free_contact_angle_deg': alpha,
+            'inner_groove_radius_mm': fi * d,
+            'outer_groove_radius_mm': fo * d,
+            'elastic_modulus_mpa': 2.08e5,
+            'poisson_ratio': 0.3,
+            'density_kg_m3': 7850.0,
+        }
+    ),
+    d=st.floats(5.0, 30.0),
+    fill=st.floats(0.55, 0.85),
+    dm_ratio=st.floats(4.5, 8.0),
+    alpha=st.floats(15.0, 40.0),
+    fi=st.floats(0.51, 0.56),
+    fo=st.floats(0.51, 0.56),
+)
 
 
 @settings(max_examples=25, deadline=None)
-@given(bearing=bearings, axial=st.floats(200.0, 5000.0), radial=st.floats(0.0, 0.5),
-       direction=st.floats(0.0, 2 * math.pi), cage=st.floats(0.0, 2 * math.pi))
+@given(
+    bearing=bearings,
+    axial=st.floats(200.0, 5000.0),
+    radial=st.floats(0.0, 0.5),
+    direction=st.floats(0.0, 2 * math.pi),
+    cage=st.floats(0.0, 2 * math.pi),
+)
 def test_properties_at_rest(bearing, axial, radial, direction, cage):
     """At n = 0: balance, K symmetric positive definite, K = finite differences, over bearings and loads."""
     fr = radial * axial
@@ -274,8 +327,15 @@ def test_pure_thrust_at_speed_is_balanced(bearing, axial, rpm):
 # --- solve_batch: many operating states in one batched Newton ----------------------
 def _fig14_model():
     from acbb_ros.model.defect import Defect
-    fig14 = Defect(center_azimuth=math.radians(270.0), axial_width=3e-3, angular_length=math.radians(4.0),
-                   depth=0.05e-3, offset=0.0, deflection=0.0)
+
+    fig14 = Defect(
+        center_azimuth=math.radians(270.0),
+        axial_width=3e-3,
+        angular_length=math.radians(4.0),
+        depth=0.05e-3,
+        offset=0.0,
+        deflection=0.0,
+    )
     return BearingModel(load_bearing('b218'), fig14)
 
 
@@ -283,26 +343,38 @@ def _monitor_like_steps(count, seed):
     """Loads +-10 % about the paper's, 1500-2500 rpm and one step at rest, cage angles that put a ball on the defect."""
     rng = np.random.default_rng(seed)
     scale = 1 + 0.1 * rng.uniform(-1, 1, size=(count, 3))
-    loads = [Load(fx=200.0 * a, fy=200.0 * b, fz=1000.0 * c, mx=float(m), my=-float(m))
-             for (a, b, c), m in zip(scale, rng.uniform(-2, 2, count))]
+    loads = [
+        Load(fx=200.0 * a, fy=200.0 * b, fz=1000.0 * c, mx=float(m), my=-float(m))
+        for (a, b, c), m in zip(scale, rng.uniform(-2, 2, count))
+    ]
     speeds = rng.uniform(1500, 2500, count) * RPM
     speeds[3] = 0.0
     # Ball 3 sits at 45 deg at cage angle 0: 225 deg puts it on the defect centre, 223.3 on its entry ramp.
-    cages = np.concatenate([np.radians([225.0, 223.3, 250.0]), rng.uniform(0, 2 * math.pi, count - 3)])
+    cages = np.concatenate(
+        [np.radians([225.0, 223.3, 250.0]), rng.uniform(0, 2 * math.pi, count - 3)]
+    )
     return loads, speeds, cages
 
 
 def _assert_same_state(batch_step, single, tolerance, context):
     assert batch_step.converged and single.converged, context
-    for name in ('displacement', 'stiffness', 'force_inner', 'force_outer', 'contact_angle_inner',
-                 'contact_angle_outer'):
+    for name in (
+        'displacement',
+        'stiffness',
+        'force_inner',
+        'force_outer',
+        'contact_angle_inner',
+        'contact_angle_outer',
+    ):
         a, b = getattr(batch_step, name), getattr(single, name)
         assert np.abs(a - b).max() <= tolerance * np.abs(b).max(), (context, name)
-    np.testing.assert_array_equal(batch_step.defect_drop, single.defect_drop)     # pure geometry
+    np.testing.assert_array_equal(batch_step.defect_drop, single.defect_drop)  # pure geometry
     np.testing.assert_array_equal(batch_step.azimuth, single.azimuth)
     assert batch_step.load == single.load and batch_step.speed == single.speed
     assert batch_step.cage_angle == single.cage_angle
-    assert batch_step.time == single.time or (math.isnan(batch_step.time) and math.isnan(single.time))
+    assert batch_step.time == single.time or (
+        math.isnan(batch_step.time) and math.isnan(single.time)
+    )
 
 
 def test_solve_batch_equals_warm_solves_at_each_steps_inputs():
@@ -321,7 +393,9 @@ def test_solve_batch_equals_warm_solves_at_each_steps_inputs():
         assert step.iterations == single.iterations, index
         frequencies = single.frequencies
         assert step.frequencies.bpfo == pytest.approx(frequencies.bpfo, rel=1e-12)
-        assert step.frequencies.contact_angle == pytest.approx(frequencies.contact_angle, rel=1e-12)
+        assert step.frequencies.contact_angle == pytest.approx(
+            frequencies.contact_angle, rel=1e-12
+        )
 
 
 def test_solve_batch_without_initial_equals_cold_solves():
@@ -334,12 +408,17 @@ def test_solve_batch_without_initial_equals_cold_solves():
     """
     model = _fig14_model()
     loads, speeds, cages = _monitor_like_steps(8, seed=5)
-    batch = model.solve_batch(np.array([load.vector for load in loads]), speeds, cages)    # loads as (T, 5)
+    batch = model.solve_batch(
+        np.array([load.vector for load in loads]), speeds, cages
+    )  # loads as (T, 5)
     assert batch.all_converged and batch.loads == tuple(loads)
     for index, step in enumerate(batch.steps()):
         cold = model.solve(loads[index], speeds[index], cages[index])
         _assert_same_state(step, cold, 1e-6, index)
-        assert np.abs(step.displacement - cold.displacement).max() < 1e-8 * np.abs(cold.displacement).max()
+        assert (
+            np.abs(step.displacement - cold.displacement).max()
+            < 1e-8 * np.abs(cold.displacement).max()
+        )
 
 
 def test_solve_batch_reports_a_step_that_does_not_converge():
@@ -367,8 +446,17 @@ def test_solve_batch_of_one_load_and_speed_is_the_sweep():
     sweep = model.sweep(PAPER_LOAD, 2000 * RPM, cages)
     batch = model.solve_batch([PAPER_LOAD] * len(cages), np.full(len(cages), 2000 * RPM), cages)
     assert batch.load == sweep.load and batch.speed == sweep.speed
-    for name in ('displacement', 'stiffness', 'ball_state', 'force_inner', 'contact_angle_outer', 'iterations',
-                 'time', 'frequencies', 'loaded_contact_angle'):
+    for name in (
+        'displacement',
+        'stiffness',
+        'ball_state',
+        'force_inner',
+        'contact_angle_outer',
+        'iterations',
+        'time',
+        'frequencies',
+        'loaded_contact_angle',
+    ):
         np.testing.assert_array_equal(getattr(batch, name), getattr(sweep, name), err_msg=name)
 
 
@@ -378,8 +466,18 @@ def test_sweep_steps_are_its_step_views():
         view = sweep.step(index)
         for name in ('displacement', 'stiffness', 'ball_state', 'force_inner', 'defect_drop'):
             np.testing.assert_array_equal(getattr(solution, name), getattr(view, name))
-        for name in ('converged', 'iterations', 'residual_norm', 'cage_angle', 'time', 'load', 'speed',
-                     'frequencies', 'loaded_contact_angle', 'options'):
+        for name in (
+            'converged',
+            'iterations',
+            'residual_norm',
+            'cage_angle',
+            'time',
+            'load',
+            'speed',
+            'frequencies',
+            'loaded_contact_angle',
+            'options',
+        ):
             assert getattr(solution, name) == getattr(view, name), name
 
 

@@ -27,8 +27,8 @@ from acbb_ros.units import MM, RPM
 B218 = load_bearing('b218')
 SPEED = 2000 * RPM
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
-BALL = 2                                 # index of ball 3
-CENTRE_DEG = 270.0 - 360.0 * BALL / 16   # cage angle with ball 3 at the defect centre: 225 deg
+BALL = 2  # index of ball 3
+CENTRE_DEG = 270.0 - 360.0 * BALL / 16  # cage angle with ball 3 at the defect centre: 225 deg
 PITCH_DEG = 360.0 / 16
 RO = B218.outer_raceway_radius
 RB = B218.ball_radius
@@ -38,9 +38,14 @@ SAME_STATE = 1e-8
 
 
 def make_defect(a_mm, theta_b_deg, depth_mm, offset_mm=0.0, deflection_deg=0.0):
-    return Defect(center_azimuth=math.radians(270.0), axial_width=a_mm * MM,
-                  angular_length=math.radians(theta_b_deg), depth=depth_mm * MM,
-                  offset=offset_mm * MM, deflection=math.radians(deflection_deg))
+    return Defect(
+        center_azimuth=math.radians(270.0),
+        axial_width=a_mm * MM,
+        angular_length=math.radians(theta_b_deg),
+        depth=depth_mm * MM,
+        offset=offset_mm * MM,
+        deflection=math.radians(deflection_deg),
+    )
 
 
 def cage_grid(half_deg, step_deg):
@@ -51,7 +56,9 @@ def cage_grid(half_deg, step_deg):
 
 @functools.lru_cache(maxsize=None)
 def healthy(half_deg, step_deg, options=ModelOptions()):
-    sweep = BearingModel(B218, None, options).sweep(PAPER_LOAD, SPEED, np.radians(cage_grid(half_deg, step_deg)))
+    sweep = BearingModel(B218, None, options).sweep(
+        PAPER_LOAD, SPEED, np.radians(cage_grid(half_deg, step_deg))
+    )
     assert sweep.all_converged
     return sweep
 
@@ -74,7 +81,7 @@ def peak(values):
 
 
 def sagitta(distance):
-    return RB - math.sqrt(RB ** 2 - distance ** 2)
+    return RB - math.sqrt(RB**2 - distance**2)
 
 
 def relative(a, b):
@@ -83,7 +90,7 @@ def relative(a, b):
 
 # --- Λ/V mutations ---------------------------------------------------------------------------
 
-FIG14 = dict(a_mm=3.0, theta_b_deg=4.0, depth_mm=0.05)   # config/defects/fig14.yaml
+FIG14 = dict(a_mm=3.0, theta_b_deg=4.0, depth_mm=0.05)  # config/defects/fig14.yaml
 
 
 def test_mutation_only_while_ball_3_is_over_the_defect():
@@ -95,12 +102,20 @@ def test_mutation_only_while_ball_3_is_over_the_defect():
     over = drop > 1e-12
     outside = drop == 0
     # Precondition: ball 3 crosses the whole defect, and no other ball comes near it.
-    assert outside[0] and outside[-1] and over.sum() > 150 and (over | outside).sum() >= len(cage) - 2
+    assert (
+        outside[0] and outside[-1] and over.sum() > 150 and (over | outside).sum() >= len(cage) - 2
+    )
     assert np.all(np.delete(s.defect_drop, BALL, axis=1) == 0)
-    assert np.all(np.diff(np.flatnonzero(over)) == 1)          # one contiguous passage
+    assert np.all(np.diff(np.flatnonzero(over)) == 1)  # one contiguous passage
     # Outside the defect: the same state as the healthy bearing (quasi-static, no history).
-    for name in ('displacement', 'stiffness', 'force_inner', 'force_outer', 'contact_angle_inner',
-                 'contact_angle_outer'):
+    for name in (
+        'displacement',
+        'stiffness',
+        'force_inner',
+        'force_outer',
+        'contact_angle_inner',
+        'contact_angle_outer',
+    ):
         assert relative(getattr(s, name)[outside], getattr(h, name)[outside]) < SAME_STATE, name
     # Inside: every step deviates, always the same way. The ball drops radially
     # outward into the spall: it unloads (forces fall, V), its inner contact turns
@@ -117,7 +132,7 @@ def test_mutation_only_while_ball_3_is_over_the_defect():
 
 def _ramps_and_platform(drop, depth):
     platform = drop >= depth * (1 - 1e-12)
-    inside = np.flatnonzero(drop > 1e-12)        # not the feet exactly on the rim
+    inside = np.flatnonzero(drop > 1e-12)  # not the feet exactly on the rim
     first, last = np.flatnonzero(platform)[[0, -1]]
     return inside[inside < first], np.arange(first, last + 1), inside[inside > last]
 
@@ -129,8 +144,12 @@ def test_depth_limited_mutation_is_a_trapezoid():
     drop = s.defect_drop[:, BALL]
     entry, platform, leaving = _ramps_and_platform(drop, 0.05 * MM)
     assert np.ptp(cage[platform]) == pytest.approx(4.0 - 2 * 0.817, abs=0.05)
-    for name, sign in (('force_inner', -1), ('contact_angle_inner', 1), ('force_outer', -1),
-                       ('contact_angle_outer', -1)):
+    for name, sign in (
+        ('force_inner', -1),
+        ('contact_angle_inner', 1),
+        ('force_outer', -1),
+        ('contact_angle_outer', -1),
+    ):
         d = sign * deviation(s, h, name)
         # The mutation deepens strictly along the entry ramp and recedes strictly along the exit ramp ...
         assert np.all(np.diff(d[np.append(entry, platform[0])]) > 0), name
@@ -148,7 +167,9 @@ def test_depth_limited_mutation_is_a_trapezoid():
 def test_short_defect_mutation_is_a_cusp():
     # theta_b = 0.5 deg: the edge drop peaks at sagitta(Ro * 0.25 deg) = 4.67 um < H and < h_a,
     # a pure Λ/V cusp (spec 10.2, eq. 2), extreme at the defect centre.
-    cage, h, s = passage(make_defect(a_mm=3.0, theta_b_deg=0.5, depth_mm=0.05), half_deg=0.5, step_deg=0.01)
+    cage, h, s = passage(
+        make_defect(a_mm=3.0, theta_b_deg=0.5, depth_mm=0.05), half_deg=0.5, step_deg=0.01
+    )
     drop = s.defect_drop[:, BALL]
     assert drop.max() == pytest.approx(sagitta(RO * math.radians(0.25)), rel=1e-3)
     assert drop.max() == pytest.approx(4.67e-6, abs=0.01e-6)
@@ -157,8 +178,8 @@ def test_short_defect_mutation_is_a_cusp():
     for name, sign in (('force_inner', -1), ('contact_angle_inner', 1)):
         d = sign * deviation(s, h, name)
         assert np.argmax(d) == centre, name
-        assert np.all(np.diff(d[inside[0]:centre + 1]) > 0), name
-        assert np.all(np.diff(d[centre:inside[-1] + 1]) < 0), name
+        assert np.all(np.diff(d[inside[0] : centre + 1]) > 0), name
+        assert np.all(np.diff(d[centre : inside[-1] + 1]) < 0), name
 
 
 # --- peaks against H, a, theta_b, L ----------------------------------------------------------------
@@ -223,7 +244,9 @@ def test_peaks_grow_then_saturate_with_angular_length():
     h_a = sagitta(0.5 * MM)
     centre_states, peak_forces = {}, {}
     for theta_b, platform_deg in ((0.5, None), (1.0, 0.23), (2.0, 1.23), (4.0, 3.23), (6.0, 5.22)):
-        cage, h, s = passage(make_defect(1.0, theta_b, 0.1), half_deg=theta_b / 2 + 0.3, step_deg=step)
+        cage, h, s = passage(
+            make_defect(1.0, theta_b, 0.1), half_deg=theta_b / 2 + 0.3, step_deg=step
+        )
         centre = int(np.argmin(np.abs(cage - CENTRE_DEG)))
         d_qi = -deviation(s, h, 'force_inner')
         peak_forces[theta_b] = d_qi.max()
@@ -261,7 +284,9 @@ def test_peaks_shrink_with_offset_and_vanish_at_half_width():
     # drop is sagitta(a/2 - |L|): 11.25, 7.20, 2.81, 0.45, 0.11, 0 um.
     previous = None
     for offset_mm, drop_um in ((0.0, 11.25), (0.1, 7.20), (0.25, 2.81), (0.4, 0.45), (0.45, 0.11)):
-        cage, h, s = passage(make_defect(1.0, 6.0, 0.05, offset_mm=offset_mm), half_deg=3.5, step_deg=0.05)
+        cage, h, s = passage(
+            make_defect(1.0, 6.0, 0.05, offset_mm=offset_mm), half_deg=3.5, step_deg=0.05
+        )
         assert s.defect_drop[:, BALL].max() * 1e6 == pytest.approx(drop_um, abs=0.005)
         current = peaks(s, h)
         if previous is not None:
@@ -270,22 +295,34 @@ def test_peaks_shrink_with_offset_and_vanish_at_half_width():
         previous = current
     # The sign of L does not matter at alpha_beta = 0: the same drops, the same sweep.
     _, _, plus = passage(make_defect(1.0, 6.0, 0.05, offset_mm=0.25), half_deg=3.5, step_deg=0.05)
-    _, _, minus = passage(make_defect(1.0, 6.0, 0.05, offset_mm=-0.25), half_deg=3.5, step_deg=0.05)
+    _, _, minus = passage(
+        make_defect(1.0, 6.0, 0.05, offset_mm=-0.25), half_deg=3.5, step_deg=0.05
+    )
     assert relative(minus.force_inner, plus.force_inner) < SAME_STATE
     # L = a/2: the track runs along the defect's edge; the ball is disengaged (spec 10.3).
     for offset_mm in (0.5, 0.7):
-        cage, h, s = passage(make_defect(1.0, 6.0, 0.05, offset_mm=offset_mm), half_deg=3.5, step_deg=0.05)
+        cage, h, s = passage(
+            make_defect(1.0, 6.0, 0.05, offset_mm=offset_mm), half_deg=3.5, step_deg=0.05
+        )
         assert np.all(s.defect_drop == 0)
-        for name in ('displacement', 'stiffness', 'force_inner', 'force_outer', 'contact_angle_inner',
-                     'contact_angle_outer'):
+        for name in (
+            'displacement',
+            'stiffness',
+            'force_inner',
+            'force_outer',
+            'contact_angle_inner',
+            'contact_angle_outer',
+        ):
             assert relative(getattr(s, name), getattr(h, name)) < SAME_STATE, name
 
 
 # --- the critical deflection angle ---------------------------------------------------------------------
 
-FIG22 = dict(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05)   # spec 10.4: b = 2.5783 mm, h_a = 4.5 nm
+FIG22 = dict(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05)  # spec 10.4: b = 2.5783 mm, h_a = 4.5 nm
 ARC = RO * math.radians(FIG22['theta_b_deg'])
-CRITICAL_DEG = math.degrees(math.atan(FIG22['a_mm'] * MM / ARC))    # tan(alpha_gamma) = a/b: 0.444 deg
+CRITICAL_DEG = math.degrees(
+    math.atan(FIG22['a_mm'] * MM / ARC)
+)  # tan(alpha_gamma) = a/b: 0.444 deg
 
 
 def expected_zone_deg(deflection_deg):
@@ -320,7 +357,9 @@ def test_contact_condition_changes_at_the_critical_deflection():
     assert CRITICAL_DEG == pytest.approx(0.4444, abs=1e-4)
     step = 0.01
     for deflection_deg in (0.0, 0.2, 0.3, 0.4, 0.5, 0.7, 1.0):
-        cage, h, s = passage(make_defect(**FIG22, deflection_deg=deflection_deg), half_deg=1.3, step_deg=step)
+        cage, h, s = passage(
+            make_defect(**FIG22, deflection_deg=deflection_deg), half_deg=1.3, step_deg=step
+        )
         d = -deviation(s, h, 'force_inner')
         # The tiny drop: ~1e-4 of ball 3's load, and the peak at the centre is h_a for every angle.
         assert np.max(d / h.force_inner[:, BALL]) == pytest.approx(1.05e-4, rel=0.05)
@@ -335,7 +374,7 @@ def test_contact_condition_changes_at_the_critical_deflection():
         # Shape at half the half-span.
         shape = _profile_at(cage, d, 0.5, zone)
         if deflection_deg == 0.0:
-            assert shape == pytest.approx(1.0, abs=0.03)        # the flat top at h_a
+            assert shape == pytest.approx(1.0, abs=0.03)  # the flat top at h_a
         elif deflection_deg < CRITICAL_DEG:
             ratio = math.tan(math.radians(deflection_deg)) / math.tan(math.radians(CRITICAL_DEG))
             assert shape == pytest.approx((1 - 0.5 * ratio) ** 2, abs=0.02), deflection_deg
@@ -349,9 +388,12 @@ def test_contact_condition_changes_at_the_critical_deflection():
 
 # --- sweep invariants --------------------------------------------------------------------------------
 
+
 def test_healthy_sweep_repeats_with_the_ball_pitch():
     base = np.linspace(0.0, PITCH_DEG, 12, endpoint=False) + 3.0
-    sweep = BearingModel(B218).sweep(PAPER_LOAD, SPEED, np.radians(np.concatenate([base, base + PITCH_DEG])))
+    sweep = BearingModel(B218).sweep(
+        PAPER_LOAD, SPEED, np.radians(np.concatenate([base, base + PITCH_DEG]))
+    )
     assert sweep.all_converged
     n = len(base)
     assert relative(sweep.displacement[n:], sweep.displacement[:n]) < SAME_STATE
@@ -368,7 +410,8 @@ def test_next_ball_repeats_the_passage_one_pitch_later():
     # Ball 2 crosses the defect exactly one pitch after ball 3: the same ring states (BPFO period).
     cage = cage_grid(2.5, 0.1)
     sweep = BearingModel(B218, make_defect(**FIG14)).sweep(
-        PAPER_LOAD, SPEED, np.radians(np.concatenate([cage, cage + PITCH_DEG])))
+        PAPER_LOAD, SPEED, np.radians(np.concatenate([cage, cage + PITCH_DEG]))
+    )
     assert sweep.all_converged
     n = len(cage)
     assert relative(sweep.displacement[n:], sweep.displacement[:n]) < SAME_STATE
@@ -397,26 +440,38 @@ SOLVE_CHECK_DEG = (221.0, 223.3, 225.0, 226.9, 247.5, 250.0)
 
 @functools.lru_cache(maxsize=None)
 def fig14_sweep_at_check_angles():
-    return BearingModel(B218, make_defect(**FIG14)).sweep(PAPER_LOAD, SPEED, np.radians(SOLVE_CHECK_DEG))
+    return BearingModel(B218, make_defect(**FIG14)).sweep(
+        PAPER_LOAD, SPEED, np.radians(SOLVE_CHECK_DEG)
+    )
 
 
 @pytest.mark.parametrize('index', range(len(SOLVE_CHECK_DEG)))
 def test_sweep_equals_individual_solves(index):
     step = fig14_sweep_at_check_angles().step(index)
-    solved = BearingModel(B218, make_defect(**FIG14)).solve(PAPER_LOAD, SPEED, math.radians(SOLVE_CHECK_DEG[index]))
+    solved = BearingModel(B218, make_defect(**FIG14)).solve(
+        PAPER_LOAD, SPEED, math.radians(SOLVE_CHECK_DEG[index])
+    )
     assert solved.converged and step.converged
     # Two converged solutions of the same equations from different starts (the
     # sweep warm-starts from interpolated healthy states, the solve starts cold).
-    for name in ('displacement', 'stiffness', 'force_inner', 'force_outer', 'contact_angle_inner',
-                 'contact_angle_outer'):
+    for name in (
+        'displacement',
+        'stiffness',
+        'force_inner',
+        'force_outer',
+        'contact_angle_inner',
+        'contact_angle_outer',
+    ):
         assert relative(getattr(step, name), getattr(solved, name)) < 1e-9, name
-    assert np.array_equal(step.defect_drop, solved.defect_drop)       # pure geometry
+    assert np.array_equal(step.defect_drop, solved.defect_drop)  # pure geometry
 
 
 # --- what each modelling option changes (the numbers: benchmarks/option_effects.py) ----------------------
 
 OPTION_VARIANTS = {
-    'default': {}, 'gyro_sign=0': {'gyro_sign': 0}, 'gyro_sign=-1': {'gyro_sign': -1},
+    'default': {},
+    'gyro_sign=0': {'gyro_sign': 0},
+    'gyro_sign=-1': {'gyro_sign': -1},
     'include_zp=false': {'include_zp': False},
     'hertz=brewe_hamrock_1977': {'hertz': 'brewe_hamrock_1977'},
     'hertz=hamrock_brewe_1983': {'hertz': 'hamrock_brewe_1983'},
@@ -459,8 +514,11 @@ def test_option_effects_table(option_sweeps):
     # lever arm): here +1.5 % on K_theta, +0.2 % on Kxx, Kyy, +0.03 % on Kzz.
     # (The spec's "up to +-0.8 %" is for other cases; this one is at speed and tilted.)
     default, no_zp = option_sweeps['default'], option_sweeps['include_zp=false']
-    change = np.abs(np.diagonal(no_zp.stiffness, axis1=1, axis2=2)
-                    / np.diagonal(default.stiffness, axis1=1, axis2=2) - 1)
+    change = np.abs(
+        np.diagonal(no_zp.stiffness, axis1=1, axis2=2)
+        / np.diagonal(default.stiffness, axis1=1, axis2=2)
+        - 1
+    )
     assert np.all(change.max(axis=0)[3:] > change.max(axis=0)[:3].max())
     assert 1e-4 < change.max() < 0.02
     # Closed-form Hertz (C1: within 2.5 % of exact per contact): Kzz within 1 %.
@@ -472,12 +530,22 @@ def test_defect_options_change_only_the_defect_steps(option_sweeps):
     default = option_sweeps['default']
     healthy_steps = ~(default.defect_drop > 0).any(axis=1)
     assert healthy_steps.sum() > 10
-    for name in ('drop_law=concave_exact', 'drop_law=curvature_gap', 'drop_direction=contact_normal'):
+    for name in (
+        'drop_law=concave_exact',
+        'drop_law=curvature_gap',
+        'drop_direction=contact_normal',
+    ):
         sweep = option_sweeps[name]
         for field in ('displacement', 'stiffness', 'force_inner'):
-            assert relative(getattr(sweep, field)[healthy_steps], getattr(default, field)[healthy_steps]) \
-                < SAME_STATE, (name, field)
-        assert relative(sweep.force_inner[~healthy_steps], default.force_inner[~healthy_steps]) > 1e-4, name
+            assert (
+                relative(
+                    getattr(sweep, field)[healthy_steps], getattr(default, field)[healthy_steps]
+                )
+                < SAME_STATE
+            ), (name, field)
+        assert (
+            relative(sweep.force_inner[~healthy_steps], default.force_inner[~healthy_steps]) > 1e-4
+        ), name
 
 
 def test_drop_law_effects(option_sweeps):
@@ -493,11 +561,15 @@ def test_drop_law_effects(option_sweeps):
     # 1/2 kappa_w (a/2)^2 = 4.49 um instead of H = 50 um: a ~4x smaller mutation.
     gap = option_sweeps['drop_law=curvature_gap']
     kappa_w = 1 / RB - 1 / B218.outer_groove_radius
-    assert gap.defect_drop[:, BALL].max() == pytest.approx(0.5 * kappa_w * (1.5 * MM) ** 2, rel=1e-6)
+    assert gap.defect_drop[:, BALL].max() == pytest.approx(
+        0.5 * kappa_w * (1.5 * MM) ** 2, rel=1e-6
+    )
     assert np.ptp(qi['drop_law=curvature_gap']) < 0.4 * np.ptp(qi['default'])
     # contact_normal: the drop moves the groove centre along the nominal 40 deg
     # normal, nearly along ball 3's contact line (~31-54 deg), so it costs more
     # approach than a radial shift of the same size: a deeper V.
     assert qi['drop_direction=contact_normal'].min() < qi['default'].min()
-    assert default.defect_drop[:, BALL].max() == option_sweeps['drop_direction=contact_normal'].defect_drop[
-        :, BALL].max()
+    assert (
+        default.defect_drop[:, BALL].max()
+        == option_sweeps['drop_direction=contact_normal'].defect_drop[:, BALL].max()
+    )

@@ -16,8 +16,13 @@ import pytest
 import yaml
 
 import acbb_ros
-from acbb_ros.ros.topic_tools import (TopicToolError, format_message, rate_statistics,
-                                  select_field, topic_main)
+from acbb_ros.ros.topic_tools import (
+    TopicToolError,
+    format_message,
+    rate_statistics,
+    select_field,
+    topic_main,
+)
 
 REPO_ROOT = Path(acbb_ros.__file__).resolve().parent.parent
 TOPIC = '/acbb_test/x'
@@ -33,15 +38,21 @@ def wrench_message():
     from geometry_msgs.msg import Vector3, Wrench, WrenchStamped
     from std_msgs.msg import Header
 
-    return WrenchStamped(header=Header(stamp=Time(sec=3, nanosec=250), frame_id=''),
-                         wrench=Wrench(force=Vector3(x=1.5, y=-2.0, z=0.0),
-                                       torque=Vector3(x=0.0, y=0.0, z=1e-3)))
+    return WrenchStamped(
+        header=Header(stamp=Time(sec=3, nanosec=250), frame_id=''),
+        wrench=Wrench(force=Vector3(x=1.5, y=-2.0, z=0.0), torque=Vector3(x=0.0, y=0.0, z=1e-3)),
+    )
 
 
 def test_format_nested_message():
     text = format_message(wrench_message())
-    assert text.splitlines()[:5] == ['header:', '  stamp:', '    sec: 3', '    nanosec: 250',
-                                     "  frame_id: ''"]
+    assert text.splitlines()[:5] == [
+        'header:',
+        '  stamp:',
+        '    sec: 3',
+        '    nanosec: 250',
+        "  frame_id: ''",
+    ]
     # The output is YAML and round-trips to the field values.
     loaded = yaml.safe_load(text)
     assert loaded['wrench']['force'] == {'x': 1.5, 'y': -2.0, 'z': 0.0}
@@ -53,11 +64,13 @@ def test_format_sequences():
 
     msg = Float64MultiArray(
         layout=MultiArrayLayout(dim=[MultiArrayDimension(label='ball', size=2, stride=2)]),
-        data=[0.5, -1.25])
+        data=[0.5, -1.25],
+    )
     loaded = yaml.safe_load(format_message(msg))
-    assert loaded == {'layout': {'dim': [{'label': 'ball', 'size': 2, 'stride': 2}],
-                                 'data_offset': 0},
-                      'data': [0.5, -1.25]}
+    assert loaded == {
+        'layout': {'dim': [{'label': 'ball', 'size': 2, 'stride': 2}], 'data_offset': 0},
+        'data': [0.5, -1.25],
+    }
     assert format_message(Float64MultiArray()).splitlines()[-1] == 'data: []'
 
 
@@ -76,7 +89,8 @@ def test_select_field():
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension, MultiArrayLayout
 
     arr = Float64MultiArray(
-        layout=MultiArrayLayout(dim=[MultiArrayDimension(label='ball')]), data=[4.0, 5.0])
+        layout=MultiArrayLayout(dim=[MultiArrayDimension(label='ball')]), data=[4.0, 5.0]
+    )
     assert select_field(arr, 'layout.dim.0.label') == 'ball'
     assert select_field(arr, 'data.1') == 5.0
     with pytest.raises(TopicToolError, match='force'):
@@ -181,8 +195,9 @@ def test_info(publisher):
 
 
 def test_echo_once(publisher):
-    code, text = run(['echo', TOPIC, '--once', '--timeout', '30',
-                      '--discovery-timeout', DISCOVERY])
+    code, text = run(
+        ['echo', TOPIC, '--once', '--timeout', '30', '--discovery-timeout', DISCOVERY]
+    )
     assert code == 0
     body, end = text.rsplit('---', 1)
     assert end.strip() == '' and text.count('---') == 1
@@ -191,8 +206,20 @@ def test_echo_once(publisher):
 
 
 def test_echo_count_and_field(publisher):
-    code, text = run(['echo', TOPIC, '--count', '3', '--field', 'data', '--timeout', '30',
-                      '--discovery-timeout', DISCOVERY])
+    code, text = run(
+        [
+            'echo',
+            TOPIC,
+            '--count',
+            '3',
+            '--field',
+            'data',
+            '--timeout',
+            '30',
+            '--discovery-timeout',
+            DISCOVERY,
+        ]
+    )
     assert code == 0
     values = [float(chunk) for chunk in text.split('---') if chunk.strip()]
     assert len(values) == 3
@@ -201,8 +228,19 @@ def test_echo_count_and_field(publisher):
 
 
 def test_echo_bad_field(publisher, capsys):
-    code, _ = run(['echo', TOPIC, '--once', '--field', 'nope', '--timeout', '30',
-                   '--discovery-timeout', DISCOVERY])
+    code, _ = run(
+        [
+            'echo',
+            TOPIC,
+            '--once',
+            '--field',
+            'nope',
+            '--timeout',
+            '30',
+            '--discovery-timeout',
+            DISCOVERY,
+        ]
+    )
     assert code == 1
     assert 'ERROR:' in capsys.readouterr().err
 
@@ -210,8 +248,9 @@ def test_echo_bad_field(publisher, capsys):
 def test_hz(publisher):
     code, text = run(['hz', TOPIC, '--duration', '3', '--discovery-timeout', DISCOVERY])
     assert code == 0
-    rates = [float(line.split(':')[1]) for line in text.splitlines()
-             if line.startswith('average rate:')]
+    rates = [
+        float(line.split(':')[1]) for line in text.splitlines() if line.startswith('average rate:')
+    ]
     assert rates
     # A loose band: the 2 shared cores can delay timer callbacks, so only
     # check the order of magnitude of the 50 Hz publisher.

@@ -22,8 +22,8 @@ from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal
 from acbb_ros.units import RPM
 
-FS = 20000.0                    # [Hz]
-SPEED = 2000.0 * RPM            # the paper's operating point [rad/s]
+FS = 20000.0  # [Hz]
+SPEED = 2000.0 * RPM  # the paper's operating point [rad/s]
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)
 
 # Quiet signal: only the ring-downs, so samples can be compared with a formula.
@@ -42,8 +42,9 @@ def bpfo_order():
 
 def squared_envelope_spectrum(x, fs, centre, bandwidth):
     """Squared-envelope spectrum of x band-passed around ``centre`` [Hz]: (freqs [Hz], power)."""
-    sos = signal.butter(4, [centre - bandwidth / 2, centre + bandwidth / 2], btype='bandpass',
-                        fs=fs, output='sos')
+    sos = signal.butter(
+        4, [centre - bandwidth / 2, centre + bandwidth / 2], btype='bandpass', fs=fs, output='sos'
+    )
     envelope = np.abs(signal.hilbert(signal.sosfiltfilt(sos, x))) ** 2
     envelope -= envelope.mean()
     power = np.abs(np.fft.rfft(envelope * np.hanning(len(envelope)))) ** 2
@@ -77,11 +78,18 @@ def test_a_single_impact_is_a_decaying_sinusoid_from_its_subsample_time():
     t = np.arange(len(x)) / FS
     tau = t - t_impact
     wn = 2 * math.pi * config.resonance_frequency
-    expected = np.where(tau >= 0, config.impulse_amplitude * np.exp(-config.damping_ratio * wn * tau)
-                        * np.sin(wn * math.sqrt(1 - config.damping_ratio ** 2) * tau), 0.0)
+    expected = np.where(
+        tau >= 0,
+        config.impulse_amplitude
+        * np.exp(-config.damping_ratio * wn * tau)
+        * np.sin(wn * math.sqrt(1 - config.damping_ratio**2) * tau),
+        0.0,
+    )
     # Only the truncation of the tail (1e-6 of the amplitude) separates them.
     window = t < 1.9
-    np.testing.assert_allclose(x[window], expected[window], rtol=0, atol=2e-6 * config.impulse_amplitude)
+    np.testing.assert_allclose(
+        x[window], expected[window], rtol=0, atol=2e-6 * config.impulse_amplitude
+    )
     assert np.max(np.abs(x)) > 0.5 * config.impulse_amplitude
 
 
@@ -104,7 +112,9 @@ def test_any_partition_into_blocks_gives_the_same_samples(bpfo_order, sizes):
     whole = whole_stream.next_block(len(speed), speed)
     pieces_stream = OuterRaceFaultSignal(config, bpfo_order, seed=11)
     cuts = np.cumsum([0] + sizes)
-    pieces = np.concatenate([pieces_stream.next_block(b - a, speed[a:b]) for a, b in zip(cuts, cuts[1:])])
+    pieces = np.concatenate(
+        [pieces_stream.next_block(b - a, speed[a:b]) for a, b in zip(cuts, cuts[1:])]
+    )
     # The same operations in the same order: equal up to rounding (the
     # ring-down sums are accumulated per block; 1e-12 m/s^2 is 1e4 ulp of the
     # 5 m/s^2 amplitude and 1e-12 of it).
@@ -113,7 +123,9 @@ def test_any_partition_into_blocks_gives_the_same_samples(bpfo_order, sizes):
     # The test means something only if ring-downs really straddle some cuts.
     positions = whole_stream.impact_times * FS
     tail = config.ringdown_samples
-    straddling = [cut for cut in cuts[1:-1] if np.any((positions < cut) & (positions > cut - tail))]
+    straddling = [
+        cut for cut in cuts[1:-1] if np.any((positions < cut) & (positions > cut - tail))
+    ]
     assert straddling
 
 
@@ -139,7 +151,9 @@ def test_the_direction_of_rotation_does_not_change_the_impacts(bpfo_order):
     config = FaultSignalConfig(**QUIET)
     forward = OuterRaceFaultSignal(config, bpfo_order, seed=5)
     backward = OuterRaceFaultSignal(config, bpfo_order, seed=5)
-    np.testing.assert_array_equal(forward.next_block(4000, SPEED), backward.next_block(4000, -SPEED))
+    np.testing.assert_array_equal(
+        forward.next_block(4000, SPEED), backward.next_block(4000, -SPEED)
+    )
     np.testing.assert_array_equal(forward.impact_times, backward.impact_times)
 
 
@@ -155,10 +169,10 @@ def test_no_impacts_at_standstill(bpfo_order):
 @pytest.mark.parametrize('jitter', [0.0, 0.01, 0.02])
 def test_impact_rate_is_bpfo_within_the_slip_jitter(bpfo_order, jitter):
     stream = OuterRaceFaultSignal(FaultSignalConfig(slip_jitter=jitter), bpfo_order, seed=3)
-    for _ in range(200):                        # 10 s in 20 blocks/s
+    for _ in range(200):  # 10 s in 20 blocks/s
         stream.next_block(1000, SPEED)
     intervals = np.diff(stream.impact_times)
-    bpfo = bpfo_order * SPEED / (2 * math.pi)   # ~229 Hz
+    bpfo = bpfo_order * SPEED / (2 * math.pi)  # ~229 Hz
     n = len(intervals)
     assert stream.impact_count == pytest.approx(10.0 * bpfo, abs=2 + 5 * jitter * math.sqrt(n))
     # The mean of n random-walk steps is off by jitter/sqrt(n) (1 sigma);
@@ -174,9 +188,9 @@ def test_a_speed_ramp_gives_impacts_whose_rate_follows_the_speed(bpfo_order):
     stream = OuterRaceFaultSignal(FaultSignalConfig(slip_jitter=jitter), bpfo_order, seed=9)
     block, duration = 1000, 10.0
     t = np.arange(int(duration * FS)) / FS
-    speed = (500 + (3000 - 500) * t / duration) * RPM      # 500 -> 3000 rpm
+    speed = (500 + (3000 - 500) * t / duration) * RPM  # 500 -> 3000 rpm
     for start in range(0, len(t), block):
-        stream.next_block(block, speed[start:start + block])
+        stream.next_block(block, speed[start : start + block])
     times = stream.impact_times
     midpoints = 0.5 * (times[1:] + times[:-1])
     measured_rate = 1 / np.diff(times)
@@ -184,18 +198,20 @@ def test_a_speed_ramp_gives_impacts_whose_rate_follows_the_speed(bpfo_order):
     relative = measured_rate / expected_rate - 1
     # Each interval scatters by the jitter (1 % rms) around the local rate;
     # the speed changes by < 0.06 % within one interval, far less.
-    assert np.sqrt(np.mean(relative ** 2)) == pytest.approx(jitter, rel=0.15)
+    assert np.sqrt(np.mean(relative**2)) == pytest.approx(jitter, rel=0.15)
     assert abs(np.mean(relative)) < 5 * jitter / math.sqrt(len(relative))
     # Early (slow) and late (fast) impacts alike follow the local rate, which
     # grows six-fold over the ramp.
     for window in (midpoints < 1, midpoints > duration - 1):
-        assert np.mean(measured_rate[window]) / np.mean(expected_rate[window]) \
-            == pytest.approx(1.0, abs=5 * jitter / math.sqrt(np.sum(window)))
+        assert np.mean(measured_rate[window]) / np.mean(expected_rate[window]) == pytest.approx(
+            1.0, abs=5 * jitter / math.sqrt(np.sum(window))
+        )
     assert expected_rate[-1] / expected_rate[0] > 5.5
     # The number of impacts is the passage phase: order x shaft revolutions.
     revolutions = np.sum(speed) / FS / (2 * math.pi)
-    assert stream.impact_count == pytest.approx(bpfo_order * revolutions,
-                                                abs=2 + 5 * jitter * math.sqrt(stream.impact_count))
+    assert stream.impact_count == pytest.approx(
+        bpfo_order * revolutions, abs=2 + 5 * jitter * math.sqrt(stream.impact_count)
+    )
 
 
 def test_updating_the_order_changes_the_rate_from_the_next_block(bpfo_order):
@@ -220,10 +236,16 @@ def test_impact_history_keeps_the_latest_only(bpfo_order):
 
 # --- diagnosis on the generated signal ---------------------------------------------------
 @pytest.mark.parametrize('seed', [0, 1, 2])
-@pytest.mark.parametrize('levels', [
-    dict(),                                         # defaults: impacts visible in the raw signal
-    dict(impulse_amplitude=1.5, noise_rms=1.0),     # buried: kurtosis ~ 0, only the envelope shows it
-], ids=['default', 'buried'])
+@pytest.mark.parametrize(
+    'levels',
+    [
+        dict(),  # defaults: impacts visible in the raw signal
+        dict(
+            impulse_amplitude=1.5, noise_rms=1.0
+        ),  # buried: kurtosis ~ 0, only the envelope shows it
+    ],
+    ids=['default', 'buried'],
+)
 def test_squared_envelope_spectrum_shows_bpfo_and_harmonics(bpfo_order, seed, levels):
     config = FaultSignalConfig(**levels)
     x = OuterRaceFaultSignal(config, bpfo_order, seed=seed).next_block(int(2 * FS), SPEED)
@@ -239,8 +261,11 @@ def test_squared_envelope_spectrum_shows_bpfo_and_harmonics(bpfo_order, seed, le
 
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
-@pytest.mark.parametrize('healthy', [dict(defect_enabled=False), dict(impulse_amplitude=0.0)],
-                         ids=['disabled', 'zero-amplitude'])
+@pytest.mark.parametrize(
+    'healthy',
+    [dict(defect_enabled=False), dict(impulse_amplitude=0.0)],
+    ids=['disabled', 'zero-amplitude'],
+)
 def test_a_healthy_signal_has_no_impacts_and_no_envelope_line(bpfo_order, seed, healthy):
     config = FaultSignalConfig(**healthy)
     stream = OuterRaceFaultSignal(config, bpfo_order, seed=seed)
@@ -254,27 +279,43 @@ def test_a_healthy_signal_has_no_impacts_and_no_envelope_line(bpfo_order, seed, 
 
 
 def test_healthy_signal_is_unbalance_plus_noise():
-    config = FaultSignalConfig(defect_enabled=False, noise_rms=0.0, unbalance_amplitude=0.3,
-                               unbalance_phase=0.4)
+    config = FaultSignalConfig(
+        defect_enabled=False, noise_rms=0.0, unbalance_amplitude=0.3, unbalance_phase=0.4
+    )
     x = OuterRaceFaultSignal(config, 6.88, seed=1).next_block(int(FS), 2 * SPEED)
     # 1x at twice the reference speed: four times the amplitude (w^2 scaling).
     t = np.arange(len(x)) / FS
     np.testing.assert_allclose(x, 4 * 0.3 * np.cos(2 * SPEED * t + 0.4), rtol=0, atol=1e-9)
-    noisy = OuterRaceFaultSignal(FaultSignalConfig(defect_enabled=False, unbalance_amplitude=0.0),
-                                 6.88, seed=1).next_block(int(FS), SPEED)
+    noisy = OuterRaceFaultSignal(
+        FaultSignalConfig(defect_enabled=False, unbalance_amplitude=0.0), 6.88, seed=1
+    ).next_block(int(FS), SPEED)
     # The rms of 20000 normal draws is within 1.5 % (3 sigma of 0.5 %).
     assert np.std(noisy) == pytest.approx(0.5, rel=0.015)
 
 
 # --- validation -------------------------------------------------------------------------
-@pytest.mark.parametrize('field, value', [
-    ('sample_rate', 0.0), ('resonance_frequency', 10000.0), ('resonance_frequency', -1.0),
-    ('damping_ratio', 0.0), ('damping_ratio', 1.0), ('impulse_amplitude', -1.0),
-    ('slip_jitter', -0.01), ('slip_jitter', 0.5), ('amplitude_jitter', -0.1),
-    ('amplitude_modulation_depth', 1.5), ('unbalance_amplitude', -1.0),
-    ('unbalance_reference_speed', 0.0), ('noise_rms', -0.1), ('noise_rms', float('nan')),
-    ('noise_rms', 'loud'), ('noise_rms', True), ('defect_enabled', 'yes'),
-])
+@pytest.mark.parametrize(
+    'field, value',
+    [
+        ('sample_rate', 0.0),
+        ('resonance_frequency', 10000.0),
+        ('resonance_frequency', -1.0),
+        ('damping_ratio', 0.0),
+        ('damping_ratio', 1.0),
+        ('impulse_amplitude', -1.0),
+        ('slip_jitter', -0.01),
+        ('slip_jitter', 0.5),
+        ('amplitude_jitter', -0.1),
+        ('amplitude_modulation_depth', 1.5),
+        ('unbalance_amplitude', -1.0),
+        ('unbalance_reference_speed', 0.0),
+        ('noise_rms', -0.1),
+        ('noise_rms', float('nan')),
+        ('noise_rms', 'loud'),
+        ('noise_rms', True),
+        ('defect_enabled', 'yes'),
+    ],
+)
 def test_impossible_configuration_raises_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         FaultSignalConfig(**{field: value})
@@ -299,6 +340,7 @@ def test_bad_block_arguments_raise(bpfo_order):
 
 # --- spall entry and exit events (spall_pitch_fraction) ---------------------------------------
 
+
 def test_zero_spall_fraction_is_the_single_impact_stream(bpfo_order):
     # The option is off by default and, when off, leaves the stream as it was:
     # the same samples bit for bit and the same impact times.
@@ -315,19 +357,25 @@ def test_spall_entry_and_exit_are_one_passage_fraction_apart(bpfo_order):
     # only, 1e-9 s). Through a ramp the separation follows the speed at the
     # event: fraction / (order x f_shaft(t)), to within the speed change over
     # one separation (< 0.1 % here).
-    fraction = 0.1778              # the fig14 spall: theta_eff N / (2 pi) = 4 deg x 16 / 360
+    fraction = 0.1778  # the fig14 spall: theta_eff N / (2 pi) = 4 deg x 16 / 360
     bpfo = bpfo_order * SPEED / (2 * math.pi)
-    stream = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction, **QUIET), bpfo_order, 22)
+    stream = OuterRaceFaultSignal(
+        FaultSignalConfig(spall_pitch_fraction=fraction, **QUIET), bpfo_order, 22
+    )
     stream.next_block(int(FS), SPEED)
     entries, exits = stream.entry_times, stream.impact_times
     assert len(entries) == len(exits) or len(entries) == len(exits) + 1
-    assert np.allclose(exits - entries[:len(exits)], fraction / bpfo, atol=1e-9)
+    assert np.allclose(exits - entries[: len(exits)], fraction / bpfo, atol=1e-9)
     ramp = np.linspace(1500, 2500, int(FS)) * RPM
-    stream = OuterRaceFaultSignal(FaultSignalConfig(spall_pitch_fraction=fraction, **QUIET), bpfo_order, 23)
+    stream = OuterRaceFaultSignal(
+        FaultSignalConfig(spall_pitch_fraction=fraction, **QUIET), bpfo_order, 23
+    )
     stream.next_block(int(FS), ramp)
     entries, exits = stream.entry_times, stream.impact_times
     shaft_hz = np.interp(entries, np.arange(int(FS)) / FS, ramp) / (2 * math.pi)
-    assert np.allclose(exits - entries[:len(exits)], fraction / (bpfo_order * shaft_hz[:len(exits)]), rtol=1e-3)
+    assert np.allclose(
+        exits - entries[: len(exits)], fraction / (bpfo_order * shaft_hz[: len(exits)]), rtol=1e-3
+    )
 
 
 def test_spall_stream_is_block_partition_invariant(bpfo_order):
@@ -357,8 +405,14 @@ def test_spall_entry_amplitude(bpfo_order):
     assert amplitude == pytest.approx(0.4 * config.impulse_amplitude, rel=0.01)
 
 
-@pytest.mark.parametrize('name, value', [('spall_pitch_fraction', 0.5), ('spall_pitch_fraction', -0.1),
-                                         ('entry_amplitude_ratio', -1.0)])
+@pytest.mark.parametrize(
+    'name, value',
+    [
+        ('spall_pitch_fraction', 0.5),
+        ('spall_pitch_fraction', -0.1),
+        ('entry_amplitude_ratio', -1.0),
+    ],
+)
 def test_spall_config_is_validated(name, value):
     with pytest.raises(ValueError, match=f'FaultSignalConfig.{name}'):
         FaultSignalConfig(**{name: value})

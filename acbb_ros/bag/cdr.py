@@ -9,10 +9,12 @@ import numpy as np
 # --------------------------------------------------------------------------
 # Message encoding (rosbags type store; no rclpy)
 
+
 @functools.lru_cache(maxsize=1)
 def typestore():
     """The rosbags type store of ROS 2 Jazzy, loaded once."""
     from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -29,8 +31,12 @@ def serialize_joint_state(stamp_ns, frame_id, names, values):
     """CDR bytes of a ``sensor_msgs/JointState`` holding ``values`` in ``position`` (the slow, general way)."""
     ts = typestore()
     msg = ts.types['sensor_msgs/msg/JointState'](
-        header=_header(ts, stamp_ns, frame_id), name=list(names),
-        position=np.asarray(values, dtype=np.float64), velocity=np.zeros(0), effort=np.zeros(0))
+        header=_header(ts, stamp_ns, frame_id),
+        name=list(names),
+        position=np.asarray(values, dtype=np.float64),
+        velocity=np.zeros(0),
+        effort=np.zeros(0),
+    )
     return ts.serialize_cdr(msg, 'sensor_msgs/msg/JointState')
 
 
@@ -52,16 +58,28 @@ class JointStateEncoder:
         template = serialize_joint_state(0, frame_id, self.names, np.zeros(n))
         # After position: two empty sequences (velocity, effort), a uint32 count each.
         end = len(template) - 8
-        self._head, self._middle, self._tail = template[:4], template[12:end - 8 * n], template[end:]
+        self._head, self._middle, self._tail = (
+            template[:4],
+            template[12 : end - 8 * n],
+            template[end:],
+        )
         self._count = n
         probe = np.linspace(-1.5, 2.5, n)
         self.fast = self._encode(1_234_567_891_011, probe) == serialize_joint_state(
-            1_234_567_891_011, frame_id, self.names, probe)
+            1_234_567_891_011, frame_id, self.names, probe
+        )
 
     def _encode(self, stamp_ns, values):
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        return b''.join((self._head, struct.pack('<iI', sec, nanosec), self._middle,
-                         np.asarray(values, dtype='<f8').tobytes(), self._tail))
+        return b''.join(
+            (
+                self._head,
+                struct.pack('<iI', sec, nanosec),
+                self._middle,
+                np.asarray(values, dtype='<f8').tobytes(),
+                self._tail,
+            )
+        )
 
     def encode(self, stamp_ns, values):
         if len(values) != self._count:
@@ -78,7 +96,15 @@ def serialize_diagnostics(stamp_ns, statuses):
     key_value = ts.types['diagnostic_msgs/msg/KeyValue']
     msg = ts.types['diagnostic_msgs/msg/DiagnosticArray'](
         header=_header(ts, stamp_ns, ''),
-        status=[status(level=int(level), name=name, message=message, hardware_id=hardware,
-                       values=[key_value(key=k, value=v) for k, v in values])
-                for level, name, message, hardware, values in statuses])
+        status=[
+            status(
+                level=int(level),
+                name=name,
+                message=message,
+                hardware_id=hardware,
+                values=[key_value(key=k, value=v) for k, v in values],
+            )
+            for level, name, message, hardware, values in statuses
+        ],
+    )
     return ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray')

@@ -12,12 +12,13 @@ import dataclasses
 import shutil
 import tempfile
 from pathlib import Path
-from acbb_ros.bag.cdr import (typestore)
-from acbb_ros.errors import (ReplayError)
+from acbb_ros.bag.cdr import typestore
+from acbb_ros.errors import ReplayError
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
 
 # --------------------------------------------------------------------------
 # Opening a bag, salvaging a damaged one
+
 
 def _mcap_files(path):
     if path.is_file():
@@ -28,43 +29,55 @@ def _mcap_files(path):
 def _unlisted_segments(path):
     """MCAP files of a bag folder that metadata.yaml does not list (a killed recording's last segment)."""
     import yaml
+
     meta = path / 'metadata.yaml'
     if not path.is_dir() or not meta.is_file():
         return []
     try:
         info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
         listed = {Path(p).name for p in info.get('relative_file_paths') or ()}
-    except Exception:           # noqa: BLE001 - a bad metadata.yaml is rosbags' error to report
+    except Exception:  # noqa: BLE001 - a bad metadata.yaml is rosbags' error to report
         return []
     return [p for p in _mcap_files(path) if p.name not in listed]
 
 
 @dataclasses.dataclass(frozen=True)
 class _Recovery:
-    messages: int                   #: messages recovered into the clean copy
-    findings: tuple                 #: what is damaged, one text per finding
+    messages: int  #: messages recovered into the clean copy
+    findings: tuple  #: what is damaged, one text per finding
     first_ns: int
     last_ns: int
-    where: str                      #: 'before the damage' or 'outside the damaged chunks'
+    where: str  #: 'before the damage' or 'outside the damaged chunks'
 
 
 def _salvage_sequential(path, target, problem, on_error):
     """:func:`acbb_ros.recording.salvage` (stream reader: everything up to the first damage)."""
     from acbb_ros.bag.salvage import salvage
     from acbb_ros.bag.writer import RecordingError
+
     try:
         report = salvage(path, target)
     except (RecordingError, OSError) as exc:
         on_error()
-        raise ReplayError(f'{path}: cannot read the bag ({problem}), and salvage failed: {exc}') from exc
+        raise ReplayError(
+            f'{path}: cannot read the bag ({problem}), and salvage failed: {exc}'
+        ) from exc
     findings = [f'{seg.path.name}: {seg.problem}' for seg in report.segments if not seg.complete]
-    findings += [f'{seg.path.name}: {seg.bytes_discarded} damaged bytes skipped' for seg in report.segments
-                 if seg.complete and seg.bytes_discarded]
+    findings += [
+        f'{seg.path.name}: {seg.bytes_discarded} damaged bytes skipped'
+        for seg in report.segments
+        if seg.complete and seg.bytes_discarded
+    ]
     if not findings and _unlisted_segments(path):
         findings = [problem]
     first = report.first_log_time_ns or 0
-    return _Recovery(report.message_count, tuple(findings), first, report.last_log_time_ns or first,
-                     'before the damage')
+    return _Recovery(
+        report.message_count,
+        tuple(findings),
+        first,
+        report.last_log_time_ns or first,
+        'before the damage',
+    )
 
 
 def recover_indexed_mcap(path, target):
@@ -84,48 +97,66 @@ def recover_indexed_mcap(path, target):
     from mcap.stream_reader import breakup_chunk
 
     from acbb_ros.bag.writer import BagRecorder, TopicSpec
+
     files = _mcap_files(Path(path))
     summaries = []
     for file in files:
         try:
             with open(file, 'rb') as stream:
                 summary = make_reader(stream).get_summary()
-        except Exception:               # noqa: BLE001 - a damaged summary: no index to go by
+        except Exception:  # noqa: BLE001 - a damaged summary: no index to go by
             return None
         if summary is None or not summary.chunk_indexes:
             return None
         summaries.append(summary)
-    recorder = BagRecorder(target, {}, chunk_size=OFFLINE_CHUNK_SIZE, flush_interval_s=None, background_flush=False)
+    recorder = BagRecorder(
+        target, {}, chunk_size=OFFLINE_CHUNK_SIZE, flush_interval_s=None, background_flush=False
+    )
     findings, count, first, last = [], 0, None, None
     try:
         for file, summary in zip(files, summaries):
             with open(file, 'rb') as stream:
                 for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
                     try:
-                        stream.seek(index.chunk_start_offset + 1 + 8)       # opcode, record length
-                        records = breakup_chunk(Chunk.read(ReadDataStream(stream)), validate_crc=True)
-                    except Exception as exc:    # noqa: BLE001 - CRC, codec or framing: skip this chunk
+                        stream.seek(index.chunk_start_offset + 1 + 8)  # opcode, record length
+                        records = breakup_chunk(
+                            Chunk.read(ReadDataStream(stream)), validate_crc=True
+                        )
+                    except Exception as exc:  # noqa: BLE001 - CRC, codec or framing: skip this chunk
                         span = (index.message_end_time - index.message_start_time) * 1e-9
-                        findings.append(f'{file.name}: chunk at byte {index.chunk_start_offset} ({span:.2f} s of '
-                                        f'messages) damaged ({type(exc).__name__}: {exc}), skipped')
+                        findings.append(
+                            f'{file.name}: chunk at byte {index.chunk_start_offset} ({span:.2f} s of '
+                            f'messages) damaged ({type(exc).__name__}: {exc}), skipped'
+                        )
                         continue
                     for record in records:
                         if not isinstance(record, Message):
                             continue
                         channel = summary.channels.get(record.channel_id)
-                        schema = summary.schemas.get(channel.schema_id) if channel is not None else None
+                        schema = (
+                            summary.schemas.get(channel.schema_id) if channel is not None else None
+                        )
                         if schema is None:
                             continue
                         if channel.topic not in recorder.topics:
-                            recorder.add_topic(TopicSpec(channel.topic, schema.name,
-                                                         schema.data.decode('utf-8', errors='replace')))
-                        recorder.write(channel.topic, record.data, record.log_time, record.publish_time)
+                            recorder.add_topic(
+                                TopicSpec(
+                                    channel.topic,
+                                    schema.name,
+                                    schema.data.decode('utf-8', errors='replace'),
+                                )
+                            )
+                        recorder.write(
+                            channel.topic, record.data, record.log_time, record.publish_time
+                        )
                         count += 1
                         first = record.log_time if first is None else min(first, record.log_time)
                         last = record.log_time if last is None else max(last, record.log_time)
     finally:
         recorder.close()
-    return _Recovery(count, tuple(findings), first or 0, last or first or 0, 'outside the damaged chunks')
+    return _Recovery(
+        count, tuple(findings), first or 0, last or first or 0, 'outside the damaged chunks'
+    )
 
 
 class BagSource:
@@ -161,6 +192,7 @@ class BagSource:
 
     def open(self):
         from rosbags.highlevel import AnyReader
+
         unlisted = _unlisted_segments(self.path)
         problem = None
         if not unlisted:
@@ -168,7 +200,7 @@ class BagSource:
                 self.reader = AnyReader([self.path], default_typestore=typestore())
                 self.reader.open()
                 return
-            except Exception as exc:       # noqa: BLE001 - rosbags raises many kinds; judged below
+            except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds; judged below
                 self.reader = None
                 problem = f'{type(exc).__name__}: {exc}' if not str(exc) else str(exc)
         else:
@@ -191,6 +223,7 @@ class BagSource:
 
     def _open_salvaged(self, problem):
         from rosbags.highlevel import AnyReader
+
         self._temporary = Path(tempfile.mkdtemp(prefix='acbb-replay-salvage-'))
         target = self._temporary / 'bag'
         recovery = None
@@ -209,20 +242,24 @@ class BagSource:
         if recovery.messages == 0:
             self.close()
             raise ReplayError(f'{self.path}: damaged ({findings}); no message could be recovered')
-        self.damage = (f'damaged bag ({findings}); replayed the {recovery.messages} messages readable '
-                       f'{recovery.where}, {(recovery.last_ns - recovery.first_ns) * 1e-9:.2f} s')
+        self.damage = (
+            f'damaged bag ({findings}); replayed the {recovery.messages} messages readable '
+            f'{recovery.where}, {(recovery.last_ns - recovery.first_ns) * 1e-9:.2f} s'
+        )
         try:
             self.reader = AnyReader([target], default_typestore=typestore())
             self.reader.open()
-        except Exception as exc:           # noqa: BLE001
+        except Exception as exc:  # noqa: BLE001
             self.close()
-            raise ReplayError(f'{self.path}: {self.damage}, but the recovered copy cannot be read: {exc}') from exc
+            raise ReplayError(
+                f'{self.path}: {self.damage}, but the recovered copy cannot be read: {exc}'
+            ) from exc
 
     def close(self):
         if self.reader is not None:
             try:
                 self.reader.close()
-            except Exception:              # noqa: BLE001 - closing a half-open reader
+            except Exception:  # noqa: BLE001 - closing a half-open reader
                 pass
             self.reader = None
         if self._temporary is not None:

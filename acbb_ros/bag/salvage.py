@@ -5,7 +5,6 @@ The reader is sequential (no index, no footer needed); see
 :mod:`acbb_ros.bag.writer` for the layout it recovers.
 """
 
-
 from __future__ import annotations
 
 import dataclasses
@@ -26,8 +25,14 @@ from mcap.stream_reader import StreamReader
 from acbb_ros.errors import ConfigError
 
 
-from acbb_ros.bag.writer import (DEFAULT_CHUNK_SIZE, BagRecorder, RecordingError, TopicSpec, load_qos_profiles,
-                                 message_definition)
+from acbb_ros.bag.writer import (
+    DEFAULT_CHUNK_SIZE,
+    BagRecorder,
+    RecordingError,
+    TopicSpec,
+    load_qos_profiles,
+    message_definition,
+)
 
 #: MCAP file magic, at the start (and after the footer) of every file.
 MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -124,14 +129,18 @@ class SalvageReport:
 
     def summary(self) -> str:
         """Human-readable multi-line summary."""
-        lines = [f'salvaged {self.message_count} messages from {len(self.segments)} '
-                 f'file(s) of {self.source} into {self.out_dir}']
+        lines = [
+            f'salvaged {self.message_count} messages from {len(self.segments)} '
+            f'file(s) of {self.source} into {self.out_dir}'
+        ]
         for topic, count in sorted(self.messages_per_topic.items()):
             lines.append(f'  {topic}: {count}')
         if self.last_log_time_ns is not None:
             span = (self.last_log_time_ns - self.first_log_time_ns) * 1e-9
-            lines.append(f'  last message at {self.last_log_time_ns * 1e-9:.9f} s '
-                         f'(log time), {span:.3f} s recorded')
+            lines.append(
+                f'  last message at {self.last_log_time_ns * 1e-9:.9f} s '
+                f'(log time), {span:.3f} s recorded'
+            )
         lines.append(f'  {self.bytes_discarded} bytes discarded')
         for seg in self.segments:
             state = 'complete' if seg.complete else f'truncated ({seg.problem})'
@@ -141,8 +150,10 @@ class SalvageReport:
             if seg.orphan_messages:
                 extra.append(f'{seg.orphan_messages} without channel dropped')
             more = f' ({", ".join(extra)})' if extra else ''
-            lines.append(f'  {seg.path.name}: {state}, {seg.messages} messages{more}, '
-                         f'{seg.bytes_discarded} bytes discarded')
+            lines.append(
+                f'  {seg.path.name}: {state}, {seg.messages} messages{more}, '
+                f'{seg.bytes_discarded} bytes discarded'
+            )
         return '\n'.join(lines)
 
 
@@ -167,9 +178,11 @@ def _decompress(compression: str, data: bytes, uncompressed_size: int) -> bytes:
         return data
     if compression == 'zstd':
         import zstandard
+
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=uncompressed_size)
     if compression == 'lz4':
         import lz4.frame
+
         return lz4.frame.decompress(data)
     raise RecordingError(f'unsupported chunk compression {compression!r}')
 
@@ -181,9 +194,11 @@ def _decompress_prefix(compression: str, data: bytes) -> bytes:
             return data
         if compression == 'zstd':
             import zstandard
+
             return zstandard.ZstdDecompressor().decompressobj().decompress(data)
         if compression == 'lz4':
             import lz4.frame
+
             return lz4.frame.LZ4FrameDecompressor().decompress(data)
     except Exception:  # noqa: BLE001 - any codec error means nothing usable
         return b''
@@ -199,7 +214,7 @@ def _inner_records(data: bytes) -> Iterator[object]:
         stop = pos + RECORD_PREFIX.size + length
         if stop > end:
             return
-        stream = ReadDataStream(io.BytesIO(data[pos + RECORD_PREFIX.size:stop]))
+        stream = ReadDataStream(io.BytesIO(data[pos + RECORD_PREFIX.size : stop]))
         try:
             if opcode == Opcode.MESSAGE:
                 yield Message.read(stream, length)
@@ -228,8 +243,9 @@ class _SegmentScanner:
         """Yield (record, from_cut_chunk) for Schema, Channel, Message records."""
         with open(self.path, 'rb') as stream:
             counting = _CountingReader(stream)
-            reader = StreamReader(counting, emit_chunks=True,
-                                  record_size_limit=SALVAGE_RECORD_LIMIT)
+            reader = StreamReader(
+                counting, emit_chunks=True, record_size_limit=SALVAGE_RECORD_LIMIT
+            )
             iterator = reader.records
             in_data_section = True
             while True:
@@ -254,8 +270,9 @@ class _SegmentScanner:
                     continue
                 if isinstance(record, Chunk):
                     try:
-                        data = _decompress(record.compression, record.data,
-                                           record.uncompressed_size)
+                        data = _decompress(
+                            record.compression, record.data, record.uncompressed_size
+                        )
                         if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
                             raise RecordingError('chunk CRC mismatch')
                     except Exception:  # noqa: BLE001 - a bad chunk is skipped, not fatal
@@ -286,18 +303,18 @@ class _SegmentScanner:
         opcode, _ = RECORD_PREFIX.unpack_from(tail, 0)
         if opcode != Opcode.CHUNK:
             return
-        body = tail[RECORD_PREFIX.size:]
+        body = tail[RECORD_PREFIX.size :]
         try:
             pos = CHUNK_HEAD.size
             (name_length,) = struct.unpack_from('<I', body, pos)
             pos += 4
-            compression = body[pos:pos + name_length].decode('utf-8')
+            compression = body[pos : pos + name_length].decode('utf-8')
             pos += name_length
             (data_length,) = struct.unpack_from('<Q', body, pos)
             pos += 8
         except (struct.error, UnicodeDecodeError):
             return
-        data = _decompress_prefix(compression, body[pos:pos + data_length])
+        data = _decompress_prefix(compression, body[pos : pos + data_length])
         for inner in _inner_records(data):
             if isinstance(inner, Message):
                 self.partial_messages += 1
@@ -306,9 +323,11 @@ class _SegmentScanner:
 
 def _segment_files(folder: Path) -> list[Path]:
     """MCAP files of a bag folder in segment order (``_<i>.mcap`` index)."""
+
     def key(path: Path):
         match = _SEGMENT_INDEX.search(path.name)
         return (int(match.group(1)) if match else sys.maxsize, path.name)
+
     return sorted((p for p in folder.iterdir() if p.suffix == '.mcap' and p.is_file()), key=key)
 
 
@@ -330,8 +349,9 @@ def _spec_from_records(topic: str, schema: Schema, channel: Channel) -> TopicSpe
     return TopicSpec(topic, schema.name, text, digest, qos)
 
 
-def salvage(broken, out_dir, *, compression: str = 'zstd',
-            chunk_size: int = 16 * DEFAULT_CHUNK_SIZE) -> SalvageReport:
+def salvage(
+    broken, out_dir, *, compression: str = 'zstd', chunk_size: int = 16 * DEFAULT_CHUNK_SIZE
+) -> SalvageReport:
     """
     Recover every intact message of a broken recording into a clean bag.
 
@@ -370,8 +390,14 @@ def salvage(broken, out_dir, *, compression: str = 'zstd',
         raise RecordingError('the output folder must differ from the broken bag')
 
     # Offline: chunks close by size only (flush_interval_s=None).
-    recorder = BagRecorder(out, {}, chunk_size=chunk_size, compression=compression,
-                           flush_interval_s=None, background_flush=False)
+    recorder = BagRecorder(
+        out,
+        {},
+        chunk_size=chunk_size,
+        compression=compression,
+        flush_interval_s=None,
+        background_flush=False,
+    )
     per_topic: dict[str, int] = {}
     segments = []
     first = last = None
@@ -400,24 +426,36 @@ def salvage(broken, out_dir, *, compression: str = 'zstd',
                     elif known.type != schema.name:
                         orphans += 1
                         continue
-                    recorder.write(channel.topic, record.data, record.log_time,
-                                   record.publish_time)
+                    recorder.write(
+                        channel.topic, record.data, record.log_time, record.publish_time
+                    )
                     recovered += 1
                     per_topic[channel.topic] = per_topic.get(channel.topic, 0) + 1
                     stamp = record.log_time
                     seg_last = stamp if seg_last is None else max(seg_last, stamp)
                     first = stamp if first is None else min(first, stamp)
                     last = stamp if last is None else max(last, stamp)
-            discarded = (0 if scanner.complete else scanner.size - scanner.good_end)
-            segments.append(SegmentSalvage(
-                path=path, size_bytes=scanner.size, complete=scanner.complete,
-                messages=recovered, partial_chunk_messages=scanner.partial_messages,
-                orphan_messages=orphans,
-                bytes_discarded=discarded + scanner.corrupt_bytes,
-                last_log_time_ns=seg_last,
-                problem='' if scanner.complete else (scanner.problem or 'no footer')))
+            discarded = 0 if scanner.complete else scanner.size - scanner.good_end
+            segments.append(
+                SegmentSalvage(
+                    path=path,
+                    size_bytes=scanner.size,
+                    complete=scanner.complete,
+                    messages=recovered,
+                    partial_chunk_messages=scanner.partial_messages,
+                    orphan_messages=orphans,
+                    bytes_discarded=discarded + scanner.corrupt_bytes,
+                    last_log_time_ns=seg_last,
+                    problem='' if scanner.complete else (scanner.problem or 'no footer'),
+                )
+            )
     finally:
         recorder.close()
-    return SalvageReport(source=source, out_dir=out, segments=tuple(segments),
-                         messages_per_topic=per_topic, first_log_time_ns=first,
-                         last_log_time_ns=last)
+    return SalvageReport(
+        source=source,
+        out_dir=out,
+        segments=tuple(segments),
+        messages_per_topic=per_topic,
+        first_log_time_ns=first,
+        last_log_time_ns=last,
+    )

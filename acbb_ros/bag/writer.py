@@ -113,8 +113,9 @@ def message_definition(msgtype: str) -> tuple[str, str]:
     """
     store = _typestore()
     if msgtype not in store.types:
-        raise ConfigError('type', f'unknown message type {msgtype!r} '
-                          '(not in the ROS 2 Jazzy type store)')
+        raise ConfigError(
+            'type', f'unknown message type {msgtype!r} (not in the ROS 2 Jazzy type store)'
+        )
     text, _ = store.generate_msgdef(msgtype, ros_version=2)
     return text, store.hash_rihs01(msgtype)
 
@@ -130,8 +131,7 @@ def dump_qos_profiles(profiles: Sequence[Mapping]) -> str:
     """
     if not profiles:
         return ''
-    return yaml.safe_dump([dict(p) for p in profiles], default_flow_style=False,
-                          sort_keys=False)
+    return yaml.safe_dump([dict(p) for p in profiles], default_flow_style=False, sort_keys=False)
 
 
 def load_qos_profiles(text: str) -> tuple[dict, ...]:
@@ -257,14 +257,19 @@ class BagRecorder:
 
     """
 
-    def __init__(self, directory, topics: Mapping[str, Union[str, TopicSpec]], *,
-                 max_bytes: Optional[int] = None,
-                 max_duration_s: Optional[float] = None,
-                 chunk_size: int = DEFAULT_CHUNK_SIZE,
-                 flush_interval_s: Optional[float] = DEFAULT_FLUSH_INTERVAL_S,
-                 compression: str = 'zstd',
-                 background_flush: bool = True,
-                 fsync: bool = False):
+    def __init__(
+        self,
+        directory,
+        topics: Mapping[str, Union[str, TopicSpec]],
+        *,
+        max_bytes: Optional[int] = None,
+        max_duration_s: Optional[float] = None,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        flush_interval_s: Optional[float] = DEFAULT_FLUSH_INTERVAL_S,
+        compression: str = 'zstd',
+        background_flush: bool = True,
+        fsync: bool = False,
+    ):
         if max_bytes is not None and max_bytes <= 0:
             raise ConfigError('max_bytes', f'must be positive, got {max_bytes}')
         if max_duration_s is not None and max_duration_s <= 0:
@@ -274,18 +279,19 @@ class BagRecorder:
         if flush_interval_s is not None and flush_interval_s < 0:
             raise ConfigError('flush_interval_s', f'must be >= 0, got {flush_interval_s}')
         if compression not in _COMPRESSION:
-            raise ConfigError('compression',
-                              f'must be one of {sorted(_COMPRESSION)}, got {compression!r}')
+            raise ConfigError(
+                'compression', f'must be one of {sorted(_COMPRESSION)}, got {compression!r}'
+            )
         self.directory = Path(directory)
         self._specs: dict[str, TopicSpec] = {}
         for name, value in topics.items():
             self._specs[name] = _as_spec(name, value)
         self._max_bytes = max_bytes
-        self._max_duration_ns = (None if max_duration_s is None
-                                 else int(round(max_duration_s * 1e9)))
+        self._max_duration_ns = (
+            None if max_duration_s is None else int(round(max_duration_s * 1e9))
+        )
         self._chunk_size = int(chunk_size)
-        self._flush_interval_s = (None if flush_interval_s is None
-                                  else float(flush_interval_s))
+        self._flush_interval_s = None if flush_interval_s is None else float(flush_interval_s)
         self._compression = _COMPRESSION[compression]
         self._fsync = fsync
 
@@ -315,8 +321,9 @@ class BagRecorder:
         self._stop = threading.Event()
         self._thread = None
         if background_flush and self._flush_interval_s:
-            self._thread = threading.Thread(target=self._flush_loop,
-                                            name='acbb-bag-flush', daemon=True)
+            self._thread = threading.Thread(
+                target=self._flush_loop, name='acbb-bag-flush', daemon=True
+            )
             self._thread.start()
 
     # -- public API --------------------------------------------------------
@@ -369,14 +376,16 @@ class BagRecorder:
             if self._counts[topic]:
                 raise RecordingError(f'topic {topic}: QoS is fixed once messages are written')
             self._specs[topic] = dataclasses.replace(
-                spec, offered_qos=tuple(dict(p) for p in profiles))
+                spec, offered_qos=tuple(dict(p) for p in profiles)
+            )
 
     def has_messages(self, topic: str) -> bool:
         with self._lock:
             return self._counts.get(topic, 0) > 0
 
-    def write(self, topic: str, data, log_time_ns: int,
-              publish_time_ns: Optional[int] = None) -> None:
+    def write(
+        self, topic: str, data, log_time_ns: int, publish_time_ns: Optional[int] = None
+    ) -> None:
         """
         Record one serialized message.
 
@@ -404,17 +413,21 @@ class BagRecorder:
             if channel_id is None:
                 channel_id = self._register(topic)
             self._writer.add_message(
-                channel_id=channel_id, log_time=log_time_ns, data=bytes(data),
+                channel_id=channel_id,
+                log_time=log_time_ns,
+                data=bytes(data),
                 publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-                sequence=(self._counts[topic] + 1) & 0xFFFFFFFF)
+                sequence=(self._counts[topic] + 1) & 0xFFFFFFFF,
+            )
             self._segment.add(log_time_ns)
             self._counts[topic] += 1
             self._segment_counts[topic] = self._segment_counts.get(topic, 0) + 1
             self._pending_bytes += size
             self._pending_count += 1
             if self._pending_bytes >= self._chunk_size or (
-                    self._flush_interval_s is not None
-                    and time.monotonic() - self._last_flush >= self._flush_interval_s):
+                self._flush_interval_s is not None
+                and time.monotonic() - self._last_flush >= self._flush_interval_s
+            ):
                 self._flush_locked()
 
     def flush(self) -> None:
@@ -472,8 +485,10 @@ class BagRecorder:
         segment = self._segment
         if not segment.count:
             return False
-        if (self._max_duration_ns is not None
-                and log_time_ns - segment.start_ns >= self._max_duration_ns):
+        if (
+            self._max_duration_ns is not None
+            and log_time_ns - segment.start_ns >= self._max_duration_ns
+        ):
             return True
         if self._max_bytes is None:
             return False
@@ -489,8 +504,9 @@ class BagRecorder:
         index = len(self._finished)
         path = self.directory / f'{self.directory.name}_{index}.mcap'
         self._file = open(path, 'xb')
-        self._writer = Writer(self._file, chunk_size=self._chunk_size,
-                              compression=self._compression)
+        self._writer = Writer(
+            self._file, chunk_size=self._chunk_size, compression=self._compression
+        )
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
         # Header and magic go to the file at once: an empty segment is a
         # valid (footer-less) MCAP that the salvage reader accepts.
@@ -509,12 +525,15 @@ class BagRecorder:
         schema_id = self._schema_ids.get(spec.type)
         if schema_id is None:
             schema_id = self._writer.register_schema(
-                name=spec.type, encoding='ros2msg',
-                data=spec.message_definition.encode('utf-8'))
+                name=spec.type, encoding='ros2msg', data=spec.message_definition.encode('utf-8')
+            )
             self._schema_ids[spec.type] = schema_id
         channel_id = self._writer.register_channel(
-            topic=topic, message_encoding='cdr', schema_id=schema_id,
-            metadata={'offered_qos_profiles': dump_qos_profiles(spec.offered_qos)})
+            topic=topic,
+            message_encoding='cdr',
+            schema_id=schema_id,
+            metadata={'offered_qos_profiles': dump_qos_profiles(spec.offered_qos)},
+        )
         self._channel_ids[topic] = channel_id
         return channel_id
 
@@ -538,8 +557,9 @@ class BagRecorder:
                     return
                 if time.monotonic() - self._last_flush >= self._flush_interval_s:
                     self._flush_locked()
-                timeout = max(self._last_flush + self._flush_interval_s - time.monotonic(),
-                              MIN_FLUSH_WAIT_S)
+                timeout = max(
+                    self._last_flush + self._flush_interval_s - time.monotonic(), MIN_FLUSH_WAIT_S
+                )
 
     def _finish_segment(self) -> None:
         segment, self._segment = self._segment, None
@@ -552,9 +572,14 @@ class BagRecorder:
         try:
             # The whole-bag metadata, as rosbag2's MCAP plugin embeds it, so a
             # single segment file still says what it belongs to.
-            writer.add_metadata('rosbag2', {
-                'serialized_metadata': yaml.safe_dump(
-                    self._metadata()['rosbag2_bagfile_information'], sort_keys=False)})
+            writer.add_metadata(
+                'rosbag2',
+                {
+                    'serialized_metadata': yaml.safe_dump(
+                        self._metadata()['rosbag2_bagfile_information'], sort_keys=False
+                    )
+                },
+            )
             writer.finish()
             stream.flush()
             os.fsync(stream.fileno())
@@ -578,12 +603,14 @@ class BagRecorder:
         files = []
         counts = {name: 0 for name in self._specs}
         for seg in self._finished:
-            files.append({
-                'path': seg.path.name,
-                'starting_time': {'nanoseconds_since_epoch': seg.start_ns or 0},
-                'duration': {'nanoseconds': (seg.end_ns - seg.start_ns) if seg.count else 0},
-                'message_count': seg.count,
-            })
+            files.append(
+                {
+                    'path': seg.path.name,
+                    'starting_time': {'nanoseconds_since_epoch': seg.start_ns or 0},
+                    'duration': {'nanoseconds': (seg.end_ns - seg.start_ns) if seg.count else 0},
+                    'message_count': seg.count,
+                }
+            )
         # Per-topic counts of finished segments = all counts minus those
         # written to the segment still open.
         for name, count in self._counts.items():
@@ -598,29 +625,34 @@ class BagRecorder:
         custom = {'acbb_state': state}
         if self._segment is not None:
             custom['acbb_segment_in_progress'] = self._segment.path.name
-        return {'rosbag2_bagfile_information': {
-            'version': METADATA_VERSION,
-            'storage_identifier': STORAGE_IDENTIFIER,
-            'duration': {'nanoseconds': duration},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': sum(seg.count for seg in self._finished),
-            'topics_with_message_count': [
-                {'topic_metadata': {
-                    'name': spec.name,
-                    'type': spec.type,
-                    'serialization_format': 'cdr',
-                    'offered_qos_profiles': dump_qos_profiles(spec.offered_qos),
-                    'type_description_hash': spec.type_description_hash,
-                }, 'message_count': counts[spec.name]}
-                for spec in self._specs.values()
-            ],
-            'compression_format': '',
-            'compression_mode': '',
-            'relative_file_paths': [seg.path.name for seg in self._finished],
-            'files': files,
-            'custom_data': custom,
-            'ros_distro': ROS_DISTRO,
-        }}
+        return {
+            'rosbag2_bagfile_information': {
+                'version': METADATA_VERSION,
+                'storage_identifier': STORAGE_IDENTIFIER,
+                'duration': {'nanoseconds': duration},
+                'starting_time': {'nanoseconds_since_epoch': start},
+                'message_count': sum(seg.count for seg in self._finished),
+                'topics_with_message_count': [
+                    {
+                        'topic_metadata': {
+                            'name': spec.name,
+                            'type': spec.type,
+                            'serialization_format': 'cdr',
+                            'offered_qos_profiles': dump_qos_profiles(spec.offered_qos),
+                            'type_description_hash': spec.type_description_hash,
+                        },
+                        'message_count': counts[spec.name],
+                    }
+                    for spec in self._specs.values()
+                ],
+                'compression_format': '',
+                'compression_mode': '',
+                'relative_file_paths': [seg.path.name for seg in self._finished],
+                'files': files,
+                'custom_data': custom,
+                'ros_distro': ROS_DISTRO,
+            }
+        }
 
     def _write_metadata(self) -> None:
         text = yaml.safe_dump(self._metadata(), sort_keys=False, default_flow_style=False)

@@ -46,7 +46,9 @@ def _stop(process):
 
 def demo_main(argv):
     parser = argparse.ArgumentParser(prog='acbb demo', description=__doc__.splitlines()[0])
-    parser.add_argument('--duration', type=float, default=20.0, help='how long to run [s] (default 20)')
+    parser.add_argument(
+        '--duration', type=float, default=20.0, help='how long to run [s] (default 20)'
+    )
     parser.add_argument('--out', default='out/demo', help='output directory (bag, plots)')
     parser.add_argument('--namespace', default='/rig/bearing', help='namespace of rig and monitor')
     args = parser.parse_args(argv)
@@ -60,13 +62,24 @@ def demo_main(argv):
     out.mkdir(parents=True, exist_ok=True)
     env = ros_environment()
     ns = ['--ros-args', '-r', f'__ns:={args.namespace}']
-    monitor = subprocess.Popen(_command('bearing_monitor', 'acbb_ros.ros.monitor_node') + ns + [
-        '-p', 'recording.enabled:=true', '-p', f'recording.directory:={bag}'], env=env,
-        stdout=open(out / 'monitor.log', 'w'), stderr=subprocess.STDOUT)
-    rig = subprocess.Popen(_command('bearing_rig', 'acbb_ros.ros.rig_node') + ns, env=env,
-                           stdout=open(out / 'rig.log', 'w'), stderr=subprocess.STDOUT)
-    print(f'demo: rig (pid {rig.pid}) and monitor (pid {monitor.pid}) running for {args.duration:g} s '
-          f'in {args.namespace}, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}')
+    monitor = subprocess.Popen(
+        _command('bearing_monitor', 'acbb_ros.ros.monitor_node')
+        + ns
+        + ['-p', 'recording.enabled:=true', '-p', f'recording.directory:={bag}'],
+        env=env,
+        stdout=open(out / 'monitor.log', 'w'),
+        stderr=subprocess.STDOUT,
+    )
+    rig = subprocess.Popen(
+        _command('bearing_rig', 'acbb_ros.ros.rig_node') + ns,
+        env=env,
+        stdout=open(out / 'rig.log', 'w'),
+        stderr=subprocess.STDOUT,
+    )
+    print(
+        f'demo: rig (pid {rig.pid}) and monitor (pid {monitor.pid}) running for {args.duration:g} s '
+        f'in {args.namespace}, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}'
+    )
     started = time.monotonic()
     try:
         while time.monotonic() - started < args.duration:
@@ -78,12 +91,14 @@ def demo_main(argv):
     rig_rc = _stop(rig)
     monitor_rc = _stop(monitor)
     if monitor_rc != 0 or rig_rc not in (0, -signal.SIGINT):
-        print(f'ERROR: monitor exited {monitor_rc}, rig exited {rig_rc}; see {out}/monitor.log, {out}/rig.log',
-              file=sys.stderr)
+        print(
+            f'ERROR: monitor exited {monitor_rc}, rig exited {rig_rc}; see {out}/monitor.log, {out}/rig.log',
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     try:
         summary = summarise(bag, out, args.namespace)
-    except Exception as exc:        # report, with the logs, rather than a traceback
+    except Exception as exc:  # report, with the logs, rather than a traceback
         print(f'ERROR: could not read the recording {bag}: {exc}', file=sys.stderr)
         return EXIT_FAILED
     print(summary)
@@ -93,6 +108,7 @@ def demo_main(argv):
 def read_named(bag, topics):
     """{topic: (times [s], names, values (n, k))} of JointState topics in a bag."""
     from rosbags.highlevel import AnyReader
+
     series = {t: ([], None, []) for t in topics}
     with AnyReader([Path(bag)]) as reader:
         connections = [c for c in reader.connections if c.topic in topics]
@@ -109,6 +125,7 @@ def read_named(bag, topics):
 def read_operating_point(bag, ns):
     """One line: mean speed [rpm] and load [N, N m] over the recording."""
     from rosbags.highlevel import AnyReader
+
     speeds, loads = [], []
     with AnyReader([Path(bag)]) as reader:
         connections = [c for c in reader.connections if c.topic in (f'{ns}/speed', f'{ns}/load')]
@@ -123,30 +140,42 @@ def read_operating_point(bag, ns):
         return 'operating point: no inputs recorded'
     mean = np.mean(loads, axis=0)
     spread = np.ptp(loads, axis=0)
-    return (f'operating point: {np.mean(speeds) * 60 / (2 * math.pi):.0f} rpm, Fx {mean[0]:.0f} N, Fy {mean[1]:.0f} N, '
-            f'Fz {mean[2]:.0f} N (+-{spread[2] / 2:.0f} N), Mx {mean[3]:.2f} N m, My {mean[4]:.2f} N m')
+    return (
+        f'operating point: {np.mean(speeds) * 60 / (2 * math.pi):.0f} rpm, Fx {mean[0]:.0f} N, Fy {mean[1]:.0f} N, '
+        f'Fz {mean[2]:.0f} N (+-{spread[2] / 2:.0f} N), Mx {mean[3]:.2f} N m, My {mean[4]:.2f} N m'
+    )
 
 
 def last_diagnostics(bag):
     from rosbags.highlevel import AnyReader
+
     latest = {}
     with AnyReader([Path(bag)]) as reader:
         connections = [c for c in reader.connections if c.topic == '/diagnostics']
         for connection, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
             for status in msg.status:
-                latest[status.name] = {kv.key: kv.value for kv in status.values} | {'_level': status.level,
-                                                                                   '_message': status.message}
+                latest[status.name] = {kv.key: kv.value for kv in status.values} | {
+                    '_level': status.level,
+                    '_message': status.message,
+                }
     return latest
 
 
 def summarise(bag, out, namespace):
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
     ns = namespace.rstrip('/')
-    topics = [f'{ns}/ball_states', f'{ns}/stiffness', f'{ns}/signature', f'{ns}/displacement', f'{ns}/fault']
+    topics = [
+        f'{ns}/ball_states',
+        f'{ns}/stiffness',
+        f'{ns}/signature',
+        f'{ns}/displacement',
+        f'{ns}/fault',
+    ]
     data = read_named(bag, topics)
     balls_t, ball_names, balls = data[topics[0]]
     stiff_t, stiff_names, stiff = data[topics[1]]
@@ -157,7 +186,9 @@ def summarise(bag, out, namespace):
     diag = last_diagnostics(bag)
     solver = next((v for k, v in diag.items() if k.endswith(': solver')), {})
     inputs = next((v for k, v in diag.items() if k.endswith(': inputs')), {})
-    diagonal = stiff[:, [stiff_names.index(f'k_{d}_{d}') for d in ('x', 'y', 'z', 'theta_x', 'theta_y')]]
+    diagonal = stiff[
+        :, [stiff_names.index(f'k_{d}_{d}') for d in ('x', 'y', 'z', 'theta_x', 'theta_y')]
+    ]
     signature = dict(zip(sig_names, sig[-1])) if len(sig) else {}
 
     t0 = balls_t[0]
@@ -166,11 +197,18 @@ def summarise(bag, out, namespace):
     # azimuth they show the load zone and the defect directly.
     azimuth = np.degrees(np.mod(balls[:, ball_names.index('ball_03/azimuth')], 2 * np.pi))
     for quantity in ('force_inner', 'force_outer'):
-        axes[0].plot(azimuth, balls[:, ball_names.index(f'ball_03/{quantity}')], '.', ms=2,
-                     label=f'ball 3 {quantity}')
+        axes[0].plot(
+            azimuth,
+            balls[:, ball_names.index(f'ball_03/{quantity}')],
+            '.',
+            ms=2,
+            label=f'ball 3 {quantity}',
+        )
     over = balls[:, ball_names.index('ball_03/defect_drop')] > 0
     if over.any():
-        axes[0].axvspan(azimuth[over].min(), azimuth[over].max(), color='tab:red', alpha=0.15, label='defect')
+        axes[0].axvspan(
+            azimuth[over].min(), azimuth[over].max(), color='tab:red', alpha=0.15, label='defect'
+        )
     axes[0].set_xlabel('ball 3 azimuth [deg]')
     axes[0].set_ylabel('contact force [N]')
     axes[0].legend()
@@ -179,7 +217,9 @@ def summarise(bag, out, namespace):
     axes[1].set_ylabel('stiffness [N/um]')
     axes[1].legend()
     if signature:
-        harmonics = [[signature[f'stiffness_{d}_h{k}'] / 1e6 for k in range(1, 6)] for d in ('x', 'y', 'z')]
+        harmonics = [
+            [signature[f'stiffness_{d}_h{k}'] / 1e6 for k in range(1, 6)] for d in ('x', 'y', 'z')
+        ]
         for label, values in zip(('Kxx', 'Kyy', 'Kzz'), harmonics):
             axes[2].plot(np.arange(1, 6), values, 'o-', label=label)
         axes[2].set_xlabel('harmonic of the ball-pass frequency')
@@ -204,19 +244,28 @@ def summarise(bag, out, namespace):
         f"vibration {inputs.get('rejected_vibration', '?')}; vibration blocks {inputs.get('vibration_blocks', '?')}",
     ]
     if signature:
-        lines.append(f"predicted defect frequencies: BPFO {signature['bpfo_hz']:.2f} Hz, BPFI "
-                     f"{signature['bpfi_hz']:.2f} Hz, FTF {signature['ftf_hz']:.2f} Hz, BSF {signature['bsf_hz']:.2f} Hz")
+        lines.append(
+            f"predicted defect frequencies: BPFO {signature['bpfo_hz']:.2f} Hz, BPFI "
+            f"{signature['bpfi_hz']:.2f} Hz, FTF {signature['ftf_hz']:.2f} Hz, BSF {signature['bsf_hz']:.2f} Hz"
+        )
     for k, label in enumerate(('Kxx', 'Kyy', 'Kzz')):
-        lines.append(f'{label}: {diagonal[:, k].min() / 1e6:.3f} .. {diagonal[:, k].max() / 1e6:.3f} N/um')
+        lines.append(
+            f'{label}: {diagonal[:, k].min() / 1e6:.3f} .. {diagonal[:, k].max() / 1e6:.3f} N/um'
+        )
     if len(fault):
         last = dict(zip(fault_names, fault[-1]))
         verdict = {0.0: 'ok', 1.0: 'warn', 2.0: 'FAULT'}.get(last['level'], '?')
         size = last['size_estimate_deg']
-        lines.append(f"diagnosis ({len(fault)} windows, last): {verdict}, indicator {last['indicator']:.2f}, matched "
-                     f"{last['matched_frequency_hz']:.2f} Hz vs predicted {last['predicted_frequency_hz']:.2f} Hz, "
-                     f"{int(last['harmonics_found'])} harmonics"
-                     + ('' if not np.isfinite(size) else
-                        f", defect length {size:.2f} +- {last['size_uncertainty_deg']:.2f} deg"))
+        lines.append(
+            f"diagnosis ({len(fault)} windows, last): {verdict}, indicator {last['indicator']:.2f}, matched "
+            f"{last['matched_frequency_hz']:.2f} Hz vs predicted {last['predicted_frequency_hz']:.2f} Hz, "
+            f"{int(last['harmonics_found'])} harmonics"
+            + (
+                ''
+                if not np.isfinite(size)
+                else f", defect length {size:.2f} +- {last['size_uncertainty_deg']:.2f} deg"
+            )
+        )
     else:
         lines.append('diagnosis: no window diagnosed (needs 1 s of vibration)')
     lines += [f'bag: {bag} (MCAP; read with rosbags AnyReader, mcap, Foxglove)', f'plot: {plot}']

@@ -18,7 +18,7 @@ from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.units import RPM
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
-MAX_SPEED_RPM = 300_000.0     # well above the fastest spindle bearings (DmN ~ 3e6 mm/min)
+MAX_SPEED_RPM = 300_000.0  # well above the fastest spindle bearings (DmN ~ 3e6 mm/min)
 
 
 class _UsageError(Exception):
@@ -42,39 +42,72 @@ class _ArgumentParser(argparse.ArgumentParser):
 
 
 def _model_arguments(parser):
-    parser.add_argument('--bearing', required=True, help='bundled bearing name (b218, rpf7039, fag_b7014ac) or YAML path')
-    parser.add_argument('--defect', help='bundled defect name (fig14) or YAML path (default: healthy bearing)')
+    parser.add_argument(
+        '--bearing',
+        required=True,
+        help='bundled bearing name (b218, rpf7039, fag_b7014ac) or YAML path',
+    )
+    parser.add_argument(
+        '--defect', help='bundled defect name (fig14) or YAML path (default: healthy bearing)'
+    )
     for name, unit in (('fx', 'N'), ('fy', 'N'), ('fz', 'N'), ('mx', 'N m'), ('my', 'N m')):
-        parser.add_argument(f'--{name}', type=float, default=0.0, help=f'load on the inner ring [{unit}]')
+        parser.add_argument(
+            f'--{name}', type=float, default=0.0, help=f'load on the inner ring [{unit}]'
+        )
     parser.add_argument('--speed-rpm', type=float, default=0.0, help='inner-ring speed [rpm]')
-    parser.add_argument('--option', action='append', default=[], metavar='KEY=VALUE',
-                        help='modelling option (gyro_sign, include_zp, hertz, drop_law, drop_direction)')
+    parser.add_argument(
+        '--option',
+        action='append',
+        default=[],
+        metavar='KEY=VALUE',
+        help='modelling option (gyro_sign, include_zp, hertz, drop_law, drop_direction)',
+    )
 
 
 def build_parser():
-    parser = _ArgumentParser(prog='acbb', description='Angular-contact ball bearing with a localized '
-                             'outer-raceway defect: quasi-static model, ROS 2 monitor and tools.')
+    parser = _ArgumentParser(
+        prog='acbb',
+        description='Angular-contact ball bearing with a localized '
+        'outer-raceway defect: quasi-static model, ROS 2 monitor and tools.',
+    )
     sub = parser.add_subparsers(dest='command', required=True)
 
-    solve = sub.add_parser('solve', help='equilibrium, contact forces and stiffness at one cage angle')
+    solve = sub.add_parser(
+        'solve', help='equilibrium, contact forces and stiffness at one cage angle'
+    )
     _model_arguments(solve)
-    solve.add_argument('--cage-angle-deg', type=float, default=0.0, help='cage angle [deg]; ball 1 at azimuth 0 at 0')
+    solve.add_argument(
+        '--cage-angle-deg',
+        type=float,
+        default=0.0,
+        help='cage angle [deg]; ball 1 at azimuth 0 at 0',
+    )
     solve.add_argument('--json', action='store_true', help='print the result as JSON (SI units)')
 
     sweep = sub.add_parser('sweep', help='the state as the cage turns (time-varying curves)')
     _model_arguments(sweep)
-    sweep.add_argument('--cage-angle-deg', required=True, metavar='START:STOP:STEPS',
-                       help='STEPS cage angles from START to STOP inclusive [deg]')
+    sweep.add_argument(
+        '--cage-angle-deg',
+        required=True,
+        metavar='START:STOP:STEPS',
+        help='STEPS cage angles from START to STOP inclusive [deg]',
+    )
     out = sweep.add_mutually_exclusive_group()
     out.add_argument('--json', action='store_true', help='print every step as JSON (SI units)')
     out.add_argument('--csv', metavar='FILE', help='write one row per step to FILE')
-    sweep.add_argument('--plot', metavar='FILE.png', help='draw the paper-style figures to FILE.png')
-    sweep.add_argument('--ball', type=int, default=3, help='ball (1-based) whose angles and forces are plotted')
+    sweep.add_argument(
+        '--plot', metavar='FILE.png', help='draw the paper-style figures to FILE.png'
+    )
+    sweep.add_argument(
+        '--ball', type=int, default=3, help='ball (1-based) whose angles and forces are plotted'
+    )
 
-    for name, help_text in (('salvage', 'turn a killed recording into a readable bag'),
-                            ('topic', 'list / info / echo / hz of ROS topics (ros2 topic for pip installs)'),
-                            ('demo', 'run the simulated rig and the monitor, record, summarise'),
-                            ('replay', 'run the model and diagnosis over recorded bags')):
+    for name, help_text in (
+        ('salvage', 'turn a killed recording into a readable bag'),
+        ('topic', 'list / info / echo / hz of ROS topics (ros2 topic for pip installs)'),
+        ('demo', 'run the simulated rig and the monitor, record, summarise'),
+        ('replay', 'run the model and diagnosis over recorded bags'),
+    ):
         sub.add_parser(name, help=help_text, add_help=False)
     return parser
 
@@ -92,6 +125,7 @@ def main(argv=None):
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in _DELEGATED:
         import importlib
+
         module_name, function = _DELEGATED[argv[0]]
         try:
             module = importlib.import_module(module_name)
@@ -128,18 +162,23 @@ def load_model(bearing, defect=None, options=()):
 
 def _load(args):
     from acbb_ros.model.solver import Load
+
     for name in ('fx', 'fy', 'fz', 'mx', 'my', 'speed_rpm'):
         if not math.isfinite(getattr(args, name)):
             raise ConfigError(f'--{name.replace("_", "-")}', 'must be finite')
     # A modelling tool may be asked about any load (an impossible one is reported as
     # not converged), but not about speeds no ball bearing reaches.
     if abs(args.speed_rpm) > MAX_SPEED_RPM:
-        raise ConfigError('--speed-rpm', f'|{args.speed_rpm:g}| rpm is beyond any ball bearing (limit {MAX_SPEED_RPM:g})')
+        raise ConfigError(
+            '--speed-rpm',
+            f'|{args.speed_rpm:g}| rpm is beyond any ball bearing (limit {MAX_SPEED_RPM:g})',
+        )
     return Load(args.fx, args.fy, args.fz, args.mx, args.my)
 
 
 def _solve(args):
     from acbb_ros.model.results import solution_to_dict
+
     model = load_model(args.bearing, args.defect, args.option)
     if not math.isfinite(args.cage_angle_deg):
         raise ConfigError('--cage-angle-deg', 'must be finite')
@@ -154,9 +193,13 @@ def _solve(args):
 
 def _warn_if_outside_model(solution):
     from acbb_ros.monitor.inputs import solution_problem
+
     problem = solution.converged and solution_problem(solution)
     if problem:
-        print(f'WARNING: the equilibrium is outside what the model describes: {problem}', file=sys.stderr)
+        print(
+            f'WARNING: the equilibrium is outside what the model describes: {problem}',
+            file=sys.stderr,
+        )
 
 
 def parse_sweep_range(text):
@@ -166,16 +209,21 @@ def parse_sweep_range(text):
         if len(parts) != 3:
             raise ValueError
     except (ValueError, IndexError):
-        raise ConfigError('--cage-angle-deg', f'expected START:STOP:STEPS (degrees, degrees, count), got {text!r}') \
-            from None
+        raise ConfigError(
+            '--cage-angle-deg',
+            f'expected START:STOP:STEPS (degrees, degrees, count), got {text!r}',
+        ) from None
     if not (math.isfinite(start) and math.isfinite(stop)) or steps < 1:
-        raise ConfigError('--cage-angle-deg', f'needs finite angles and at least 1 step, got {text!r}')
+        raise ConfigError(
+            '--cage-angle-deg', f'needs finite angles and at least 1 step, got {text!r}'
+        )
     return np.radians(np.linspace(start, stop, steps))
 
 
 def _sweep(args):
     from acbb_ros.model.plotting import plot_sweep
     from acbb_ros.model.results import sweep_to_dict, write_sweep_csv
+
     model = load_model(args.bearing, args.defect, args.option)
     cage = parse_sweep_range(args.cage_angle_deg)
     if not 1 <= args.ball <= model.bearing.ball_count:
@@ -198,27 +246,41 @@ def _sweep(args):
             Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
             plot_sweep(sweep, args.plot, ball=args.ball)
         except OSError as exc:
-            raise ConfigError('--plot', f'cannot write {args.plot}: {exc.strerror or exc}') from exc
-        except ValueError as exc:    # matplotlib: an unsupported file type
+            raise ConfigError(
+                '--plot', f'cannot write {args.plot}: {exc.strerror or exc}'
+            ) from exc
+        except ValueError as exc:  # matplotlib: an unsupported file type
             raise ConfigError('--plot', f'cannot write {args.plot}: {exc}') from exc
         print(f'wrote {args.plot}', file=sys.stderr if args.json else sys.stdout)
     return EXIT_OK if sweep.all_converged else EXIT_NOT_CONVERGED
 
 
 def _solution_text(model, s):
-    lines = [f'bearing {model.bearing.name}, {"converged" if s.converged else "NOT CONVERGED"} after '
-             f'{s.iterations} Newton evaluations, ring residual {s.residual_norm:.3g}',
-             'displacement: ' + ', '.join(f'{n} {v * 1e6:.3f} um' for n, v in zip('xyz', s.displacement[:3]))
-             + f', theta_x {s.displacement[3] * 1e3:.4f} mrad, theta_y {s.displacement[4] * 1e3:.4f} mrad',
-             'stiffness diagonal: ' + ', '.join(f'{n} {v:.4g}' for n, v in zip(
-                 ('Kxx [N/m]', 'Kyy [N/m]', 'Kzz [N/m]', 'Ktx [N m/rad]', 'Kty [N m/rad]'), np.diag(s.stiffness))),
-             'frequencies [Hz]: ' + ', '.join(f'{k.upper()} {v:.3f}' for k, v in s.frequencies.as_dict().items())
-             + f' (loaded contact angle {math.degrees(s.loaded_contact_angle):.3f} deg)',
-             ' ball  azimuth[deg]  a_i[deg]  a_o[deg]   Q_i[N]     Q_o[N]   drop[um]']
+    lines = [
+        f'bearing {model.bearing.name}, {"converged" if s.converged else "NOT CONVERGED"} after '
+        f'{s.iterations} Newton evaluations, ring residual {s.residual_norm:.3g}',
+        'displacement: '
+        + ', '.join(f'{n} {v * 1e6:.3f} um' for n, v in zip('xyz', s.displacement[:3]))
+        + f', theta_x {s.displacement[3] * 1e3:.4f} mrad, theta_y {s.displacement[4] * 1e3:.4f} mrad',
+        'stiffness diagonal: '
+        + ', '.join(
+            f'{n} {v:.4g}'
+            for n, v in zip(
+                ('Kxx [N/m]', 'Kyy [N/m]', 'Kzz [N/m]', 'Ktx [N m/rad]', 'Kty [N m/rad]'),
+                np.diag(s.stiffness),
+            )
+        ),
+        'frequencies [Hz]: '
+        + ', '.join(f'{k.upper()} {v:.3f}' for k, v in s.frequencies.as_dict().items())
+        + f' (loaded contact angle {math.degrees(s.loaded_contact_angle):.3f} deg)',
+        ' ball  azimuth[deg]  a_i[deg]  a_o[deg]   Q_i[N]     Q_o[N]   drop[um]',
+    ]
     for j in range(len(s.azimuth)):
-        lines.append(f'{j + 1:5d} {math.degrees(s.azimuth[j]):11.3f} {math.degrees(s.contact_angle_inner[j]):9.3f} '
-                     f'{math.degrees(s.contact_angle_outer[j]):9.3f} {s.force_inner[j]:9.2f} {s.force_outer[j]:10.2f} '
-                     f'{s.defect_drop[j] * 1e6:9.3f}')
+        lines.append(
+            f'{j + 1:5d} {math.degrees(s.azimuth[j]):11.3f} {math.degrees(s.contact_angle_inner[j]):9.3f} '
+            f'{math.degrees(s.contact_angle_outer[j]):9.3f} {s.force_inner[j]:9.2f} {s.force_outer[j]:10.2f} '
+            f'{s.defect_drop[j] * 1e6:9.3f}'
+        )
     return '\n'.join(lines)
 
 
@@ -227,27 +289,50 @@ def _sweep_text(model, sweep, elapsed, ball):
     ok = sweep.converged
     j = ball - 1
     first = sweep.step(0)
-    lines = [f'bearing {model.bearing.name}, defect {"none" if model.defect is None else "yes"}, '
-             f'{len(sweep)} steps in {elapsed:.3f} s, {int(ok.sum())} converged, '
-             f'median {int(np.median(sweep.iterations))} Newton evaluations per step',
-             'cage angle {:.3f} .. {:.3f} deg'.format(*np.degrees(sweep.cage_angle[[0, -1]]))
-             + ('' if not np.isfinite(sweep.time).all() else
-                ', time {:.3f} .. {:.3f} ms'.format(*(sweep.time[[0, -1]] * 1e3))),
-             'frequencies at the first step [Hz]: '
-             + ', '.join(f'{k.upper()} {v:.3f}' for k, v in first.frequencies.as_dict().items())]
+    lines = [
+        f'bearing {model.bearing.name}, defect {"none" if model.defect is None else "yes"}, '
+        f'{len(sweep)} steps in {elapsed:.3f} s, {int(ok.sum())} converged, '
+        f'median {int(np.median(sweep.iterations))} Newton evaluations per step',
+        'cage angle {:.3f} .. {:.3f} deg'.format(*np.degrees(sweep.cage_angle[[0, -1]]))
+        + (
+            ''
+            if not np.isfinite(sweep.time).all()
+            else ', time {:.3f} .. {:.3f} ms'.format(*(sweep.time[[0, -1]] * 1e3))
+        ),
+        'frequencies at the first step [Hz]: '
+        + ', '.join(f'{k.upper()} {v:.3f}' for k, v in first.frequencies.as_dict().items()),
+    ]
     if ok.any():
-        for name, values, unit, scale in (('inner contact angle', sweep.contact_angle_inner[:, j], 'deg', 180 / math.pi),
-                                          ('outer contact angle', sweep.contact_angle_outer[:, j], 'deg', 180 / math.pi),
-                                          ('inner contact force', sweep.force_inner[:, j], 'N', 1.0),
-                                          ('outer contact force', sweep.force_outer[:, j], 'N', 1.0)):
-            lines.append(f'ball {ball} {name}: {values[ok].min() * scale:.4f} .. {values[ok].max() * scale:.4f} {unit}')
-        for k, (name, unit, scale) in enumerate((('Kxx', 'N/um', 1e-6), ('Kyy', 'N/um', 1e-6), ('Kzz', 'N/um', 1e-6),
-                                                 ('Ktx', 'N m/mrad', 1e-3), ('Kty', 'N m/mrad', 1e-3))):
-            lines.append(f'{name}: {diagonal[ok, k].min() * scale:.4f} .. {diagonal[ok, k].max() * scale:.4f} {unit}')
-    over = (sweep.defect_drop[:, j] > 0)
+        for name, values, unit, scale in (
+            ('inner contact angle', sweep.contact_angle_inner[:, j], 'deg', 180 / math.pi),
+            ('outer contact angle', sweep.contact_angle_outer[:, j], 'deg', 180 / math.pi),
+            ('inner contact force', sweep.force_inner[:, j], 'N', 1.0),
+            ('outer contact force', sweep.force_outer[:, j], 'N', 1.0),
+        ):
+            lines.append(
+                f'ball {ball} {name}: {values[ok].min() * scale:.4f} .. {values[ok].max() * scale:.4f} {unit}'
+            )
+        for k, (name, unit, scale) in enumerate(
+            (
+                ('Kxx', 'N/um', 1e-6),
+                ('Kyy', 'N/um', 1e-6),
+                ('Kzz', 'N/um', 1e-6),
+                ('Ktx', 'N m/mrad', 1e-3),
+                ('Kty', 'N m/mrad', 1e-3),
+            )
+        ):
+            lines.append(
+                f'{name}: {diagonal[ok, k].min() * scale:.4f} .. {diagonal[ok, k].max() * scale:.4f} {unit}'
+            )
+    over = sweep.defect_drop[:, j] > 0
     if over.any():
-        lines.append('ball {} over the defect from {:.3f} to {:.3f} deg cage angle, max drop {:.3f} um'.format(
-            ball, *np.degrees(sweep.cage_angle[over][[0, -1]]), sweep.defect_drop[:, j].max() * 1e6))
+        lines.append(
+            'ball {} over the defect from {:.3f} to {:.3f} deg cage angle, max drop {:.3f} um'.format(
+                ball,
+                *np.degrees(sweep.cage_angle[over][[0, -1]]),
+                sweep.defect_drop[:, j].max() * 1e6,
+            )
+        )
     return '\n'.join(lines)
 
 

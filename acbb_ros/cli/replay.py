@@ -5,16 +5,17 @@ from __future__ import annotations
 import argparse
 import sys
 from acbb_ros.errors import AcbbError, ConfigError
-from acbb_ros.monitor.core import (DEFAULTS)
-from acbb_ros.replay.engine import (BATCH_STEPS, EXIT_FAILED, EXIT_OK, _output_name)
-from acbb_ros.replay.fleet import (expand_bags, replay_many, summary_table)
-from acbb_ros.replay.progress import (ProgressBar)
-from acbb_ros.replay.report import (verdict_lines)
+from acbb_ros.monitor.core import DEFAULTS
+from acbb_ros.replay.engine import BATCH_STEPS, EXIT_FAILED, EXIT_OK, _output_name
+from acbb_ros.replay.fleet import expand_bags, replay_many, summary_table
+from acbb_ros.replay.progress import ProgressBar
+from acbb_ros.replay.report import verdict_lines
 from acbb_ros.replay.settings import DEFAULT_PUBLISH_WAIT_S, replay_settings
-from acbb_ros.replay.topics import (parse_topics_option)
+from acbb_ros.replay.topics import parse_topics_option
 
 # --------------------------------------------------------------------------
 # The command line
+
 
 class _ArgumentError(Exception):
     pass
@@ -26,34 +27,98 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser():
-    p = _Parser(prog='acbb replay', description='Run the bearing monitor over recorded rosbag2 bags, offline and as '
-                'fast as the CPU allows (or play their inputs into a live ROS graph with --publish).')
-    p.add_argument('bags', nargs='+', metavar='BAG', help='bag folder, .mcap or .db3 file, or a folder of bags')
-    p.add_argument('--out', default='out/replay', help='output folder; one subfolder per bag (default: out/replay)')
-    p.add_argument('--bearing', help='bundled bearing name or YAML path (default: the monitor default, b218)')
-    p.add_argument('--defect', help='defect YAML path or bundled name (fig14); default: the monitor\'s defect settings')
-    p.add_argument('--params-file', help='a bearing_monitor parameters YAML (config/monitor.yaml form)')
-    p.add_argument('--topics', help='input topics: speed=NAME,load=NAME,vibration=NAME (absolute, or relative '
-                   'to the namespace; default speed, load, vibration)')
-    p.add_argument('--namespace', help='namespace of the inputs when the bag has several (default: detected)')
-    p.add_argument('--vibration-rate', type=float, metavar='HZ', help='vibration sample rate [Hz] (default: '
-                   f'vibration_sample_rate_hz, {DEFAULTS["vibration_sample_rate_hz"]:g})')
-    p.add_argument('--option', action='append', default=[], metavar='KEY=VALUE',
-                   help='any monitor setting (cycle_trigger=timer, rate_hz=50.0, diagnosis.enabled=false, '
-                        'model.hertz=..., or a model option by its short name); repeatable')
-    p.add_argument('--jobs', type=int, default=1, metavar='N', help='bags replayed in parallel (processes)')
-    p.add_argument('--no-report', action='store_true', help='write only the output bag (no plots, no summary)')
-    p.add_argument('--no-batch', action='store_true', help='solve every cycle on its own, as the live node does '
-                   f'(default: up to {BATCH_STEPS} cycles in one batched solve; same results to solver tolerance)')
+    p = _Parser(
+        prog='acbb replay',
+        description='Run the bearing monitor over recorded rosbag2 bags, offline and as '
+        'fast as the CPU allows (or play their inputs into a live ROS graph with --publish).',
+    )
+    p.add_argument(
+        'bags',
+        nargs='+',
+        metavar='BAG',
+        help='bag folder, .mcap or .db3 file, or a folder of bags',
+    )
+    p.add_argument(
+        '--out',
+        default='out/replay',
+        help='output folder; one subfolder per bag (default: out/replay)',
+    )
+    p.add_argument(
+        '--bearing', help='bundled bearing name or YAML path (default: the monitor default, b218)'
+    )
+    p.add_argument(
+        '--defect',
+        help='defect YAML path or bundled name (fig14); default: the monitor\'s defect settings',
+    )
+    p.add_argument(
+        '--params-file', help='a bearing_monitor parameters YAML (config/monitor.yaml form)'
+    )
+    p.add_argument(
+        '--topics',
+        help='input topics: speed=NAME,load=NAME,vibration=NAME (absolute, or relative '
+        'to the namespace; default speed, load, vibration)',
+    )
+    p.add_argument(
+        '--namespace', help='namespace of the inputs when the bag has several (default: detected)'
+    )
+    p.add_argument(
+        '--vibration-rate',
+        type=float,
+        metavar='HZ',
+        help='vibration sample rate [Hz] (default: '
+        f'vibration_sample_rate_hz, {DEFAULTS["vibration_sample_rate_hz"]:g})',
+    )
+    p.add_argument(
+        '--option',
+        action='append',
+        default=[],
+        metavar='KEY=VALUE',
+        help='any monitor setting (cycle_trigger=timer, rate_hz=50.0, diagnosis.enabled=false, '
+        'model.hertz=..., or a model option by its short name); repeatable',
+    )
+    p.add_argument(
+        '--jobs', type=int, default=1, metavar='N', help='bags replayed in parallel (processes)'
+    )
+    p.add_argument(
+        '--no-report', action='store_true', help='write only the output bag (no plots, no summary)'
+    )
+    p.add_argument(
+        '--no-batch',
+        action='store_true',
+        help='solve every cycle on its own, as the live node does '
+        f'(default: up to {BATCH_STEPS} cycles in one batched solve; same results to solver tolerance)',
+    )
     bar = p.add_mutually_exclusive_group()
-    bar.add_argument('--progress', action='store_true', default=None, help='always show the progress bar')
+    bar.add_argument(
+        '--progress', action='store_true', default=None, help='always show the progress bar'
+    )
     bar.add_argument('--no-progress', action='store_false', dest='progress', help='never show it')
-    p.add_argument('--publish', action='store_true', help='publish the input topics into the ROS graph instead')
-    p.add_argument('--rate', type=float, default=1.0, metavar='X', help='--publish: speed, x real time (default 1)')
-    p.add_argument('--wait', type=float, default=DEFAULT_PUBLISH_WAIT_S, metavar='S',
-                   help=f'--publish: wait up to S s for subscribers first (default {DEFAULT_PUBLISH_WAIT_S:g})')
-    p.add_argument('--subscribers', type=int, default=1, metavar='N',
-                   help='--publish: subscriptions each input must have before playing starts (default 1)')
+    p.add_argument(
+        '--publish',
+        action='store_true',
+        help='publish the input topics into the ROS graph instead',
+    )
+    p.add_argument(
+        '--rate',
+        type=float,
+        default=1.0,
+        metavar='X',
+        help='--publish: speed, x real time (default 1)',
+    )
+    p.add_argument(
+        '--wait',
+        type=float,
+        default=DEFAULT_PUBLISH_WAIT_S,
+        metavar='S',
+        help=f'--publish: wait up to S s for subscribers first (default {DEFAULT_PUBLISH_WAIT_S:g})',
+    )
+    p.add_argument(
+        '--subscribers',
+        type=int,
+        default=1,
+        metavar='N',
+        help='--publish: subscriptions each input must have before playing starts (default 1)',
+    )
     return p
 
 
@@ -66,7 +131,7 @@ def replay_main(argv=None) -> int:
         parser.print_usage(sys.stderr)
         print(f'ERROR: acbb replay: {exc}', file=sys.stderr)
         return EXIT_FAILED
-    except SystemExit as exc:          # --help
+    except SystemExit as exc:  # --help
         return EXIT_OK if exc.code in (0, None) else EXIT_FAILED
     try:
         if args.jobs < 1:
@@ -75,16 +140,29 @@ def replay_main(argv=None) -> int:
         bags = expand_bags(args.bags)
         if args.publish:
             return _publish_main(args, bags, topics)
-        settings = replay_settings(params_file=args.params_file, bearing=args.bearing, defect=args.defect,
-                                   vibration_rate=args.vibration_rate, options=args.option)
+        settings = replay_settings(
+            params_file=args.params_file,
+            bearing=args.bearing,
+            defect=args.defect,
+            vibration_rate=args.vibration_rate,
+            options=args.option,
+        )
     except (AcbbError, OSError) as exc:
         print(f'ERROR: {exc}', file=sys.stderr)
         return EXIT_FAILED
     bar = ProgressBar('replay', enabled=args.progress)
     try:
-        results = replay_many(bags, args.out, settings, topics=topics, namespace=args.namespace, jobs=args.jobs,
-                              report=not args.no_report, progress_bar=bar,
-                              batch_steps=0 if args.no_batch else BATCH_STEPS)
+        results = replay_many(
+            bags,
+            args.out,
+            settings,
+            topics=topics,
+            namespace=args.namespace,
+            jobs=args.jobs,
+            report=not args.no_report,
+            progress_bar=bar,
+            batch_steps=0 if args.no_batch else BATCH_STEPS,
+        )
     except KeyboardInterrupt:
         bar.close()
         print('ERROR: interrupted', file=sys.stderr)
@@ -92,14 +170,20 @@ def replay_main(argv=None) -> int:
     bar.close()
     for r in results:
         if r.error:
-            print(f'ERROR: {r.bag}: {r.error}' if not r.error.startswith(str(r.bag)) else f'ERROR: {r.error}',
-                  file=sys.stderr)
+            print(
+                f'ERROR: {r.bag}: {r.error}'
+                if not r.error.startswith(str(r.bag))
+                else f'ERROR: {r.error}',
+                file=sys.stderr,
+            )
         elif r.damage:
             print(f'ERROR: {r.bag}: {r.damage}', file=sys.stderr)
     if len(results) == 1 and not results[0].error:
         r = results[0]
-        print(f'{r.name}: {r.predictions} predictions from {r.duration_s:.1f} s of bag in {r.elapsed_s:.1f} s '
-              f'({r.speedup:.1f} x real time); {sum(r.rejected.values())} rejected inputs, {r.failures} failures')
+        print(
+            f'{r.name}: {r.predictions} predictions from {r.duration_s:.1f} s of bag in {r.elapsed_s:.1f} s '
+            f'({r.speedup:.1f} x real time); {sum(r.rejected.values())} rejected inputs, {r.failures} failures'
+        )
         for line in verdict_lines(r):
             print('  ' + line.replace('**', ''))
         print(f'  output: {r.out_dir}/ (bag/, summary.md)')
@@ -117,9 +201,16 @@ def _publish_main(args, bags, topics):
     for bag in bags:
         bar = ProgressBar(f'publish {_output_name(bag)}', enabled=args.progress)
         try:
-            count, damage = publish_bag(bag, topics=topics, namespace=args.namespace, rate=args.rate,
-                                        wait_s=args.wait, subscribers=args.subscribers, progress=bar.update,
-                                        log=lambda text: print(text, file=sys.stderr))
+            count, damage = publish_bag(
+                bag,
+                topics=topics,
+                namespace=args.namespace,
+                rate=args.rate,
+                wait_s=args.wait,
+                subscribers=args.subscribers,
+                progress=bar.update,
+                log=lambda text: print(text, file=sys.stderr),
+            )
         except (AcbbError, OSError) as exc:
             bar.close()
             print(f'ERROR: {exc}', file=sys.stderr)

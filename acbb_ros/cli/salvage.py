@@ -17,7 +17,8 @@ def salvage_main(argv: Optional[Sequence[str]] = None) -> int:
     """
     parser = argparse.ArgumentParser(
         prog='acbb salvage',
-        description='Recover every intact message of a broken MCAP bag into a clean bag.')
+        description='Recover every intact message of a broken MCAP bag into a clean bag.',
+    )
     parser.add_argument('broken', help='bag folder or .mcap file (may be truncated)')
     parser.add_argument('out', help='folder for the clean bag (must not exist or be empty)')
     try:

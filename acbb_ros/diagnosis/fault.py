@@ -199,6 +199,7 @@ ORDER_TRACKING_CHOICES = ('auto', True, False)
 
 # --- results ----------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class EnvelopeSpectrum:
     """
@@ -346,6 +347,7 @@ class Diagnosis:
 
 # --- configuration ------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class DiagnosisConfig:
     """
@@ -410,29 +412,60 @@ class DiagnosisConfig:
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
         if isinstance(self.band, str):
             if self.band != 'kurtogram':
-                raise ConfigError('band', f"must be 'kurtogram' or a (lo, hi) pair in Hz, got {self.band!r}")
+                raise ConfigError(
+                    'band', f"must be 'kurtogram' or a (lo, hi) pair in Hz, got {self.band!r}"
+                )
         else:
             set_('band', _band_pair('band', self.band))
         set_('kurtogram_levels', _integer('kurtogram_levels', self.kurtogram_levels, 1, 10))
         if self.order_tracking not in ORDER_TRACKING_CHOICES or (
-                not isinstance(self.order_tracking, (bool, str))):
-            raise ConfigError('order_tracking', f"must be 'auto', true or false, got {self.order_tracking!r}")
+            not isinstance(self.order_tracking, (bool, str))
+        ):
+            raise ConfigError(
+                'order_tracking', f"must be 'auto', true or false, got {self.order_tracking!r}"
+            )
         if self.speed_variation_tolerance is not None:
-            set_('speed_variation_tolerance',
-                 _real('speed_variation_tolerance', self.speed_variation_tolerance, 0.0, 1.0, open_low=True,
-                       open_high=True))
+            set_(
+                'speed_variation_tolerance',
+                _real(
+                    'speed_variation_tolerance',
+                    self.speed_variation_tolerance,
+                    0.0,
+                    1.0,
+                    open_low=True,
+                    open_high=True,
+                ),
+            )
         if self.samples_per_revolution is not None:
-            set_('samples_per_revolution',
-                 _integer('samples_per_revolution', self.samples_per_revolution, 16, 10 ** 7))
+            set_(
+                'samples_per_revolution',
+                _integer('samples_per_revolution', self.samples_per_revolution, 16, 10**7),
+            )
         set_('harmonics', _integer('harmonics', self.harmonics, 1, 20))
-        set_('slip_tolerance', _real('slip_tolerance', self.slip_tolerance, 0.0, 0.2, open_low=True))
-        set_('threshold', _real('threshold', self.threshold, 1.0, math.inf, open_low=True, open_high=True))
+        set_(
+            'slip_tolerance', _real('slip_tolerance', self.slip_tolerance, 0.0, 0.2, open_low=True)
+        )
+        set_(
+            'threshold',
+            _real('threshold', self.threshold, 1.0, math.inf, open_low=True, open_high=True),
+        )
         set_('warn_fraction', _real('warn_fraction', self.warn_fraction, 0.0, 1.0, open_low=True))
-        set_('harmonic_threshold',
-             _real('harmonic_threshold', self.harmonic_threshold, 1.0, math.inf, open_low=True, open_high=True))
+        set_(
+            'harmonic_threshold',
+            _real(
+                'harmonic_threshold',
+                self.harmonic_threshold,
+                1.0,
+                math.inf,
+                open_low=True,
+                open_high=True,
+            ),
+        )
         if self.signature_dof not in SIGNATURE_DOFS:
-            raise ConfigError('signature_dof', f'must be one of {", ".join(SIGNATURE_DOFS)}, '
-                                               f'got {self.signature_dof!r}')
+            raise ConfigError(
+                'signature_dof',
+                f'must be one of {", ".join(SIGNATURE_DOFS)}, got {self.signature_dof!r}',
+            )
 
     @classmethod
     def from_mapping(cls, mapping, source=None):
@@ -443,7 +476,9 @@ class DiagnosisConfig:
         ``band`` of [lo, hi] is a pair in Hz.
         """
         if not isinstance(mapping, dict):
-            raise ConfigError('<top level>', f'must be a mapping, got {type(mapping).__name__}', source)
+            raise ConfigError(
+                '<top level>', f'must be a mapping, got {type(mapping).__name__}', source
+            )
         names = [f.name for f in dataclasses.fields(cls)]
         values = {}
         for key, value in mapping.items():
@@ -455,7 +490,7 @@ class DiagnosisConfig:
         except ConfigError as exc:
             if source is None:
                 raise
-            raise ConfigError(exc.key, str(exc)[len(exc.key) + 2:], source) from exc
+            raise ConfigError(exc.key, str(exc)[len(exc.key) + 2 :], source) from exc
 
 
 def _real(key, value, low, high, *, open_low=False, open_high=False):
@@ -494,20 +529,27 @@ def _band_pair(key, value):
 
 # --- building blocks ------------------------------------------------------------------------
 
+
 def _as_signal(signal):
     x = np.asarray(signal, dtype=float)
     if x.ndim != 1:
         raise ValueError(f'signal: must be one-dimensional, got shape {x.shape}')
     if len(x) < 2 * MIN_KURTOGRAM_BAND_BINS:
-        raise ValueError(f'signal: needs at least {2 * MIN_KURTOGRAM_BAND_BINS} samples, got {len(x)}')
+        raise ValueError(
+            f'signal: needs at least {2 * MIN_KURTOGRAM_BAND_BINS} samples, got {len(x)}'
+        )
     if not np.all(np.isfinite(x)):
         raise ValueError('signal: must be finite')
     return x
 
 
 def _as_rate(sample_rate):
-    if isinstance(sample_rate, bool) or not isinstance(sample_rate, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(sample_rate) or sample_rate <= 0:
+    if (
+        isinstance(sample_rate, bool)
+        or not isinstance(sample_rate, (int, float, np.integer, np.floating))
+        or not math.isfinite(sample_rate)
+        or sample_rate <= 0
+    ):
         raise ValueError(f'sample_rate: must be a finite number > 0, got {sample_rate!r}')
     return float(sample_rate)
 
@@ -520,7 +562,9 @@ def _clip_band(band, sample_rate, key='band'):
     nyquist = sample_rate / 2
     lo, hi = float(band[0]), min(float(band[1]), nyquist)
     if not 0 <= lo < hi:
-        raise ConfigError(key, f'({band[0]:g}, {band[1]:g}) Hz does not fit below fs/2 = {nyquist:g} Hz')
+        raise ConfigError(
+            key, f'({band[0]:g}, {band[1]:g}) Hz does not fit below fs/2 = {nyquist:g} Hz'
+        )
     return lo, hi
 
 
@@ -608,7 +652,7 @@ def _tree_band_counts(levels):
     """Band counts of the 1/3-binary tree down to ``levels``: 1, 2, 3, 4, 6, 8, 12, ..., 2^levels."""
     counts = [1]
     for k in range(1, levels + 1):
-        counts.append(2 ** k)
+        counts.append(2**k)
         if k < levels:
             counts.append(3 * 2 ** (k - 1))
     return sorted(set(counts))
@@ -650,11 +694,15 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
     """
     x = _as_signal(signal)
     fs = _as_rate(sample_rate)
-    if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) or not 0 <= levels <= 20:
+    if (
+        isinstance(levels, bool)
+        or not isinstance(levels, (int, np.integer))
+        or not 0 <= levels <= 20
+    ):
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
     n = len(x)
     spectrum = np.fft.fft(x - x.mean())
-    positive = n // 2                  # bins 0 .. positive - 1 span [0, fs/2)
+    positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n
     rows_level, rows_edges, rows_kurtosis = [], [], []
     best = (-np.inf, (0.0, fs / 2))
@@ -662,23 +710,26 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
         width = positive // count
         if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
             break
-        bins = spectrum[:count * width].reshape(count, width)
+        bins = spectrum[: count * width].reshape(count, width)
         envelope = np.fft.ifft(bins, n=2 * width, axis=1)
-        power = envelope.real ** 2 + envelope.imag ** 2
+        power = envelope.real**2 + envelope.imag**2
         mean_power = power.mean(axis=1)
         with np.errstate(invalid='ignore', divide='ignore'):
-            kurtosis = (power ** 2).mean(axis=1) / mean_power ** 2 - 2.0
+            kurtosis = (power**2).mean(axis=1) / mean_power**2 - 2.0
         kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
         edges = np.arange(count + 1) * width * bin_width
         rows_level.append(math.log2(count))
         rows_edges.append(edges)
         rows_kurtosis.append(kurtosis)
-        if width * bin_width >= min(min_bandwidth, positive * bin_width) and np.any(np.isfinite(kurtosis)):
+        if width * bin_width >= min(min_bandwidth, positive * bin_width) and np.any(
+            np.isfinite(kurtosis)
+        ):
             i = int(np.nanargmax(kurtosis))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
-    kurtosis_map = KurtosisMap(levels=tuple(rows_level), band_edges=tuple(rows_edges),
-                               kurtosis=tuple(rows_kurtosis))
+    kurtosis_map = KurtosisMap(
+        levels=tuple(rows_level), band_edges=tuple(rows_edges), kurtosis=tuple(rows_kurtosis)
+    )
     return best[1], kurtosis_map
 
 
@@ -728,7 +779,9 @@ def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
     if samples_per_revolution is None:
         samples_per_revolution = int(math.ceil(fs / (np.min(w) / (2 * math.pi))))
     else:
-        samples_per_revolution = _integer('samples_per_revolution', samples_per_revolution, 1, 10 ** 9)
+        samples_per_revolution = _integer(
+            'samples_per_revolution', samples_per_revolution, 1, 10**9
+        )
     revolutions = shaft_revolutions(w, fs)
     count = int(math.floor(revolutions[-1] * samples_per_revolution)) + 1
     grid = np.arange(count) / samples_per_revolution
@@ -737,6 +790,7 @@ def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
 
 
 # --- the size -> passage-time map ---------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class PassageTimeModel:
@@ -762,14 +816,19 @@ class PassageTimeModel:
     cage_speed_ratio: float
     defect: object
     outer_raceway_radius: float
-    pass_order: float = math.nan   #: nominal ball-pass order N omega_c / omega_shaft [-]
+    pass_order: float = math.nan  #: nominal ball-pass order N omega_c / omega_shaft [-]
 
     @classmethod
     def from_bearing(cls, bearing, defect):
         from acbb_ros.model.kinematics import nominal_cage_speed
+
         ratio = abs(float(nominal_cage_speed(bearing, 1.0)))
-        return cls(cage_speed_ratio=ratio, defect=defect, outer_raceway_radius=bearing.outer_raceway_radius,
-                   pass_order=bearing.ball_count * ratio)
+        return cls(
+            cage_speed_ratio=ratio,
+            defect=defect,
+            outer_raceway_radius=bearing.outer_raceway_radius,
+            pass_order=bearing.ball_count * ratio,
+        )
 
     @classmethod
     def from_model(cls, model):
@@ -780,15 +839,19 @@ class PassageTimeModel:
     def effective_length(self, angular_length):
         """theta_eff [rad] of a defect like the configured one with angular length theta_b [rad]."""
         from acbb_ros.model.defect import effective_angular_length
+
         resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
         return effective_angular_length(resized, self.outer_raceway_radius)
 
     def __call__(self, angular_length, shaft_speed):
         """Passage time [s] of theta_b = ``angular_length`` [rad] at ``shaft_speed`` [rad/s]."""
-        return self.effective_length(angular_length) / (self.cage_speed_ratio * abs(float(shaft_speed)))
+        return self.effective_length(angular_length) / (
+            self.cage_speed_ratio * abs(float(shaft_speed))
+        )
 
 
 # --- the diagnosis ------------------------------------------------------------------------------
+
 
 def _harmonic_search(axis, amplitude, order, config):
     """
@@ -799,14 +862,19 @@ def _harmonic_search(axis, amplitude, order, config):
     """
     H = config.harmonics
     d = axis[1] - axis[0]
-    half = [max(config.slip_tolerance * k * order, MIN_SLIP_HALF_WIDTH_BINS * d) for k in range(1, H + 2)]
+    half = [
+        max(config.slip_tolerance * k * order, MIN_SLIP_HALF_WIDTH_BINS * d)
+        for k in range(1, H + 2)
+    ]
     excluded = np.zeros(len(axis), dtype=bool)
     for k in range(1, H + 2):
         excluded |= np.abs(axis - k * order) <= half[k - 1] + FLOOR_GUARD_BINS * d
     floors, zmax = [], []
     for k in range(1, H + 1):
         reach = max(FLOOR_HALF_WIDTH * order, MIN_FLOOR_BINS / 2 * d)
-        near = (np.abs(axis - k * order) <= reach) & ~excluded & (axis > FLOOR_LOWEST_ORDER * order)
+        near = (
+            (np.abs(axis - k * order) <= reach) & ~excluded & (axis > FLOOR_LOWEST_ORDER * order)
+        )
         floor = float(np.median(amplitude[near])) if np.any(near) else 0.0
         floor = floor if floor > 0 else float(np.finfo(float).tiny)
         floors.append(floor)
@@ -825,8 +893,11 @@ def _harmonic_search(axis, amplitude, order, config):
     ratios, peaks, estimates, weights = [], [], [], []
     for k in range(1, H + 1):
         centre = indices[k - 1][best]
-        lo, hi = max(centre - PEAK_HALF_WIDTH_BINS, 1), min(centre + PEAK_HALF_WIDTH_BINS, last - 1)
-        i = lo + int(np.argmax(amplitude[lo:hi + 1]))
+        lo, hi = (
+            max(centre - PEAK_HALF_WIDTH_BINS, 1),
+            min(centre + PEAK_HALF_WIDTH_BINS, last - 1),
+        )
+        i = lo + int(np.argmax(amplitude[lo : hi + 1]))
         ratio = float(amplitude[i] / floors[k - 1])
         ratios.append(ratio)
         peaks.append(float(amplitude[i]))
@@ -839,7 +910,7 @@ def _harmonic_search(axis, amplitude, order, config):
 
 def _peak_offset(values, i):
     """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
-    a, b, c = (math.log(max(v, np.finfo(float).tiny)) for v in values[i - 1:i + 2])
+    a, b, c = (math.log(max(v, np.finfo(float).tiny)) for v in values[i - 1 : i + 2])
     curvature = a - 2 * b + c
     if curvature >= 0:
         return 0.0
@@ -866,14 +937,14 @@ def _signature_correlation(signature, amplitudes, dof):
 
 def _lag_peak(correlation, lo, hi):
     """(peak index, significance) of correlation[lo:hi+1]; the index is sub-sample."""
-    part = correlation[lo:hi + 1]
+    part = correlation[lo : hi + 1]
     i = int(np.argmax(part))
     median = float(np.median(part))
     spread = 1.4826 * float(np.median(np.abs(part - median)))
     significance = (part[i] - median) / spread if spread > 0 else 0.0
     offset = 0.0
     if 0 < i < len(part) - 1:
-        a, b, c = part[i - 1:i + 2]
+        a, b, c = part[i - 1 : i + 2]
         curvature = a - 2 * b + c
         if curvature < 0:
             offset = float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
@@ -884,7 +955,7 @@ def _autocorrelation(x, max_lag):
     n = len(x)
     n_fft = next_fast_len(n + max_lag + 1)
     spectrum = np.fft.rfft(x - x.mean(), n=n_fft)
-    return np.fft.irfft(spectrum.real ** 2 + spectrum.imag ** 2, n=n_fft)[:max_lag + 1]
+    return np.fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft)[: max_lag + 1]
 
 
 def prediction_residual(signal, order=SIZE_AR_ORDER):
@@ -899,7 +970,7 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     x = x - x.mean()
     r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
-    coefficients = linalg.solve_toeplitz(r[:order], r[1:order + 1])
+    coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
     return sps.lfilter(np.concatenate(([1.0], -coefficients)), [1.0], x)[order:]
 
 
@@ -919,23 +990,41 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
     mean_speed = float(np.mean(speed))
     if tracked:
         power, spr = order_track(power, fs, speed[SIZE_AR_ORDER:], spr)
-        rate = spr * mean_speed / (2 * math.pi)      # angle samples per second at the mean speed
+        rate = spr * mean_speed / (2 * math.pi)  # angle samples per second at the mean speed
     else:
         rate = fs
     lo = int(math.ceil(SIZE_MIN_LAG_SAMPLES / fs * rate))
     hi = int(math.floor(SIZE_MAX_PERIOD_FRACTION * passage_period * rate))
     if hi <= lo + 4:
-        return None, None, (f'passage period {passage_period * 1e3:.2f} ms is too short to resolve entry and '
-                            f'exit at {fs:g} Hz (lags from {lo / rate * 1e3:.2f} ms)')
+        return (
+            None,
+            None,
+            (
+                f'passage period {passage_period * 1e3:.2f} ms is too short to resolve entry and '
+                f'exit at {fs:g} Hz (lags from {lo / rate * 1e3:.2f} ms)'
+            ),
+        )
     correlation = _autocorrelation(power, hi + 1)
     lag, significance, interior = _lag_peak(correlation, lo, hi)
     if not interior and lag <= lo + 1 and significance >= SIZE_SIGNIFICANCE:
-        return None, None, (f'no resolvable entry/exit events: they are closer than the shortest resolvable lag '
-                            f'{lo / rate * 1e3:.2f} ms ({SIZE_MIN_LAG_SAMPLES} samples at {fs:g} Hz)')
+        return (
+            None,
+            None,
+            (
+                f'no resolvable entry/exit events: they are closer than the shortest resolvable lag '
+                f'{lo / rate * 1e3:.2f} ms ({SIZE_MIN_LAG_SAMPLES} samples at {fs:g} Hz)'
+            ),
+        )
     if significance < SIZE_SIGNIFICANCE or not interior:
-        return None, None, (f'no resolvable entry/exit events: no event pair {lo / rate * 1e3:.2f}-'
-                            f'{hi / rate * 1e3:.2f} ms apart (best lag peak {significance:.1f} robust sd, '
-                            f'needs {SIZE_SIGNIFICANCE:g})')
+        return (
+            None,
+            None,
+            (
+                f'no resolvable entry/exit events: no event pair {lo / rate * 1e3:.2f}-'
+                f'{hi / rate * 1e3:.2f} ms apart (best lag peak {significance:.1f} robust sd, '
+                f'needs {SIZE_SIGNIFICANCE:g})'
+            ),
+        )
     # Delete-one jackknife over contiguous segments.
     parts = [_autocorrelation(s, hi + 1) for s in np.array_split(power, SIZE_JACKKNIFE_SEGMENTS)]
     total = np.sum(parts, axis=0)
@@ -958,22 +1047,48 @@ def _invert_size_map(mapping, passage_time, expanded, mean_speed):
     def solve(target):
         if not mapping(lo, mean_speed) <= target <= top:
             return None
-        return optimize.brentq(lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9)
+        return optimize.brentq(
+            lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9
+        )
 
     if passage_time + expanded >= top:
         h = SIZE_MAP_STEP * hi
         if mapping(hi - h, mean_speed) >= top:
-            return None, None, (f'the model\'s passage time stops growing with theta_b at {top * 1e3:.3f} ms '
-                                f'(measured {passage_time * 1e3:.3f} ms): for a deflected defect the track then '
-                                f'crosses only its long sides, so the length is not bounded')
-        return None, None, (f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) '
-                            f'reaches what the model maps for theta_b = pi ({top * 1e3:.3f} ms)')
-    estimate, lower, upper = solve(passage_time), solve(passage_time - expanded), solve(passage_time + expanded)
+            return (
+                None,
+                None,
+                (
+                    f'the model\'s passage time stops growing with theta_b at {top * 1e3:.3f} ms '
+                    f'(measured {passage_time * 1e3:.3f} ms): for a deflected defect the track then '
+                    f'crosses only its long sides, so the length is not bounded'
+                ),
+            )
+        return (
+            None,
+            None,
+            (
+                f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) '
+                f'reaches what the model maps for theta_b = pi ({top * 1e3:.3f} ms)'
+            ),
+        )
+    estimate, lower, upper = (
+        solve(passage_time),
+        solve(passage_time - expanded),
+        solve(passage_time + expanded),
+    )
     if estimate is None or lower is None or upper is None:
-        return None, None, (f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) is '
-                            f'below what the model maps')
+        return (
+            None,
+            None,
+            (
+                f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) is '
+                f'below what the model maps'
+            ),
+        )
     h = SIZE_MAP_STEP * max(estimate, 1e-3)
-    slope = (mapping(min(estimate + h, hi), mean_speed) - mapping(max(estimate - h, lo), mean_speed)) / (2 * h)
+    slope = (
+        mapping(min(estimate + h, hi), mean_speed) - mapping(max(estimate - h, lo), mean_speed)
+    ) / (2 * h)
     if not slope > 0:
         return None, None, 'the model\'s passage time does not depend on theta_b at the estimate'
     return float(estimate), float((upper - lower) / 2), None
@@ -983,16 +1098,39 @@ def _not_assessed(reason, predicted_frequency, shaft_frequency, config, band=(0.
     H = config.harmonics
     zeros = tuple([0.0] * H)
     return Diagnosis(
-        indicator=0.0, level='ok', assessed=False, predicted_frequency=predicted_frequency,
-        matched_frequency=None, frequency_error=None, harmonics_found=0, harmonic_amplitudes=zeros,
-        noise_floor=zeros, harmonic_ratios=zeros, band=band, band_kurtosis=None, band_choice='none',
+        indicator=0.0,
+        level='ok',
+        assessed=False,
+        predicted_frequency=predicted_frequency,
+        matched_frequency=None,
+        frequency_error=None,
+        harmonics_found=0,
+        harmonic_amplitudes=zeros,
+        noise_floor=zeros,
+        harmonic_ratios=zeros,
+        band=band,
+        band_kurtosis=None,
+        band_choice='none',
         order_tracked=False,
-        shaft_frequency=shaft_frequency, signature_correlation=None, passage_time=None, size_estimate=None,
-        size_uncertainty=None, size_note=f'not assessed: {reason}', message=f'not assessed: {reason}')
+        shaft_frequency=shaft_frequency,
+        signature_correlation=None,
+        passage_time=None,
+        size_estimate=None,
+        size_uncertainty=None,
+        size_note=f'not assessed: {reason}',
+        message=f'not assessed: {reason}',
+    )
 
 
-def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=DiagnosisConfig(), signature=None,
-             defect_passage_time=None):
+def diagnose(
+    signal,
+    sample_rate,
+    shaft_speed,
+    predicted_order,
+    config=DiagnosisConfig(),
+    signature=None,
+    defect_passage_time=None,
+):
     """
     Judge one vibration window against the model's predicted ball-pass order.
 
@@ -1042,8 +1180,12 @@ def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=Diagnosis
     fs = _as_rate(sample_rate)
     if not isinstance(config, DiagnosisConfig):
         raise TypeError(f'config: must be a DiagnosisConfig, got {type(config).__name__}')
-    if isinstance(predicted_order, bool) or not isinstance(predicted_order, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(predicted_order) or predicted_order <= 0:
+    if (
+        isinstance(predicted_order, bool)
+        or not isinstance(predicted_order, (int, float, np.integer, np.floating))
+        or not math.isfinite(predicted_order)
+        or predicted_order <= 0
+    ):
         raise ValueError(f'predicted_order: must be a finite number > 0, got {predicted_order!r}')
     order = float(predicted_order)
     speed = _as_speed(shaft_speed, len(x))
@@ -1054,30 +1196,53 @@ def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=Diagnosis
     predicted_frequency = order * shaft_frequency
     passages = predicted_frequency * duration
     if passages < MIN_PASSAGES:
-        return _not_assessed(f'{passages:.1f} ball passages in the window, needs {MIN_PASSAGES} '
-                             f'(longer window or higher speed)', predicted_frequency, shaft_frequency, config)
+        return _not_assessed(
+            f'{passages:.1f} ball passages in the window, needs {MIN_PASSAGES} '
+            f'(longer window or higher speed)',
+            predicted_frequency,
+            shaft_frequency,
+            config,
+        )
 
     # Order tracking: on when the highest harmonic would smear by more than a bin.
     variation = float((np.max(speed) - np.min(speed)) / mean_speed)
     tolerance = config.speed_variation_tolerance
     if tolerance is None:
         tolerance = 1.0 / (config.harmonics * passages)
-    tracked = config.order_tracking if isinstance(config.order_tracking, bool) else variation > tolerance
+    tracked = (
+        config.order_tracking if isinstance(config.order_tracking, bool) else variation > tolerance
+    )
     if tracked and np.min(speed) <= 0:
-        return _not_assessed('the shaft stops within the window (no angle to track)', predicted_frequency,
-                             shaft_frequency, config)
+        return _not_assessed(
+            'the shaft stops within the window (no angle to track)',
+            predicted_frequency,
+            shaft_frequency,
+            config,
+        )
 
     # Band.
-    highest = config.harmonics * order * float(np.max(speed)) / (2 * math.pi) * (1 + config.slip_tolerance)
+    highest = (
+        config.harmonics
+        * order
+        * float(np.max(speed))
+        / (2 * math.pi)
+        * (1 + config.slip_tolerance)
+    )
     band_kurtosis = None
     if config.band == 'kurtogram':
-        min_bandwidth = (config.harmonics + BAND_WIDTH_HARMONIC_MARGIN) * highest / config.harmonics
-        band, kurtosis_map = fast_kurtogram(x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth)
+        min_bandwidth = (
+            (config.harmonics + BAND_WIDTH_HARMONIC_MARGIN) * highest / config.harmonics
+        )
+        band, kurtosis_map = fast_kurtogram(
+            x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth
+        )
         for level, lo, hi, value in kurtosis_map.bands():
             if (lo, hi) == band:
                 band_kurtosis = value
         bins = (band[1] - band[0]) * n / fs
-        if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(bins):
+        if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(
+            bins
+        ):
             band_choice = 'kurtogram'
         else:
             band_choice = 'wide'
@@ -1096,13 +1261,27 @@ def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=Diagnosis
         axis, amplitude = amplitude_spectrum(envelope, fs)
         axis = axis / shaft_frequency
     if (config.harmonics + FLOOR_HALF_WIDTH) * order * (1 + config.slip_tolerance) > axis[-1]:
-        return _not_assessed(f'harmonic {config.harmonics} of order {order:.3f} lies above the envelope '
-                             f'spectrum (up to order {axis[-1]:.1f})', predicted_frequency, shaft_frequency, config)
-    indicator, ratios, peaks, floors, matched_order, found = _harmonic_search(axis, amplitude, order, config)
-    level = ('fault' if indicator >= config.threshold
-             else 'warn' if indicator >= config.warn_fraction * config.threshold else 'ok')
+        return _not_assessed(
+            f'harmonic {config.harmonics} of order {order:.3f} lies above the envelope '
+            f'spectrum (up to order {axis[-1]:.1f})',
+            predicted_frequency,
+            shaft_frequency,
+            config,
+        )
+    indicator, ratios, peaks, floors, matched_order, found = _harmonic_search(
+        axis, amplitude, order, config
+    )
+    level = (
+        'fault'
+        if indicator >= config.threshold
+        else 'warn'
+        if indicator >= config.warn_fraction * config.threshold
+        else 'ok'
+    )
     matched_frequency = None if matched_order is None else matched_order * shaft_frequency
-    frequency_error = None if matched_frequency is None else matched_frequency / predicted_frequency - 1
+    frequency_error = (
+        None if matched_frequency is None else matched_frequency / predicted_frequency - 1
+    )
     correlation = _signature_correlation(signature, peaks, config.signature_dof)
 
     # Size.
@@ -1114,7 +1293,9 @@ def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=Diagnosis
     else:
         period_order = matched_order if matched_order is not None else order
         passage_period = 1.0 / (period_order * shaft_frequency)
-        passage_time, standard, size_note = _entry_exit_separation(x, fs, speed, tracked, spr, passage_period)
+        passage_time, standard, size_note = _entry_exit_separation(
+            x, fs, speed, tracked, spr, passage_period
+        )
         if passage_time is not None:
             # The balls cross the defect at the real (loaded, slipping) cage speed, which the
             # matched BPFO measures: map at the shaft speed at which the nominal cage speed
@@ -1124,32 +1305,81 @@ def diagnose(signal, sample_rate, shaft_speed, predicted_order, config=Diagnosis
             if matched_order is not None and math.isfinite(pass_order):
                 map_speed = mean_speed * matched_order / pass_order
             size, size_uncertainty, size_note = _invert_size_map(
-                defect_passage_time, passage_time, SIZE_COVERAGE_FACTOR * standard, map_speed)
+                defect_passage_time, passage_time, SIZE_COVERAGE_FACTOR * standard, map_speed
+            )
             size_note = size_note or ''
 
-    message = _message(level, indicator, config, predicted_frequency, matched_frequency, frequency_error, found,
-                       band, band_choice, tracked, size, size_uncertainty, size_note)
+    message = _message(
+        level,
+        indicator,
+        config,
+        predicted_frequency,
+        matched_frequency,
+        frequency_error,
+        found,
+        band,
+        band_choice,
+        tracked,
+        size,
+        size_uncertainty,
+        size_note,
+    )
     return Diagnosis(
-        indicator=indicator, level=level, assessed=True, predicted_frequency=predicted_frequency,
-        matched_frequency=matched_frequency, frequency_error=frequency_error, harmonics_found=found,
-        harmonic_amplitudes=tuple(peaks), noise_floor=tuple(floors), harmonic_ratios=tuple(ratios),
-        band=(float(band[0]), float(band[1])), band_kurtosis=band_kurtosis, band_choice=band_choice,
+        indicator=indicator,
+        level=level,
+        assessed=True,
+        predicted_frequency=predicted_frequency,
+        matched_frequency=matched_frequency,
+        frequency_error=frequency_error,
+        harmonics_found=found,
+        harmonic_amplitudes=tuple(peaks),
+        noise_floor=tuple(floors),
+        harmonic_ratios=tuple(ratios),
+        band=(float(band[0]), float(band[1])),
+        band_kurtosis=band_kurtosis,
+        band_choice=band_choice,
         order_tracked=bool(tracked),
-        shaft_frequency=shaft_frequency, signature_correlation=correlation, passage_time=passage_time,
-        size_estimate=size, size_uncertainty=size_uncertainty, size_note=size_note, message=message,
-        spectrum=EnvelopeSpectrum(frequency=axis * shaft_frequency, amplitude=amplitude,
-                                  band=(float(band[0]), float(band[1]))))
+        shaft_frequency=shaft_frequency,
+        signature_correlation=correlation,
+        passage_time=passage_time,
+        size_estimate=size,
+        size_uncertainty=size_uncertainty,
+        size_note=size_note,
+        message=message,
+        spectrum=EnvelopeSpectrum(
+            frequency=axis * shaft_frequency,
+            amplitude=amplitude,
+            band=(float(band[0]), float(band[1])),
+        ),
+    )
 
 
-def _message(level, indicator, config, predicted, matched, error, found, band, band_choice, tracked, size, size_u,
-             size_note):
-    head = (f'{level}: indicator {indicator:.2f} (threshold {config.threshold:g}), BPFO predicted '
-            f'{predicted:.1f} Hz')
+def _message(
+    level,
+    indicator,
+    config,
+    predicted,
+    matched,
+    error,
+    found,
+    band,
+    band_choice,
+    tracked,
+    size,
+    size_u,
+    size_note,
+):
+    head = (
+        f'{level}: indicator {indicator:.2f} (threshold {config.threshold:g}), BPFO predicted '
+        f'{predicted:.1f} Hz'
+    )
     if matched is not None:
         head += f', matched {matched:.1f} Hz ({error * 100:+.2f} %), {found}/{config.harmonics} harmonics'
     else:
         head += ', no harmonic found'
-    head += f', band {band[0]:.0f}-{band[1]:.0f} Hz ({band_choice})' + (', order-tracked' if tracked else '')
+    head += f', band {band[0]:.0f}-{band[1]:.0f} Hz ({band_choice})' + (
+        ', order-tracked' if tracked else ''
+    )
     if size is not None:
         head += f', size {math.degrees(size):.2f} deg +- {math.degrees(size_u):.2f} deg'
     elif level == 'fault' and size_note:

@@ -81,15 +81,15 @@ COMPLEX_STEP = 1e-30
 class BallLinearisation(NamedTuple):
     """Values and first derivatives of the ball terms at one state (layout: module docstring)."""
 
-    residual: np.ndarray      #: E (2, ...) [N]
-    reaction: np.ndarray      #: r = Q_i n_i (2, ...) [N]
-    residual_x: np.ndarray    #: dE/dX (2, 2, ...) [N/m]
-    residual_a: np.ndarray    #: dE/dA (2, 2, ...) [N/m]
-    reaction_x: np.ndarray    #: dr/dX (2, 2, ...) [N/m]
-    reaction_a: np.ndarray    #: dr/dA (2, 2, ...) [N/m]
-    deflection: np.ndarray    #: (delta_i, delta_o) (2, ...) [m]
-    normal: np.ndarray        #: contact normals n (2 components, 2 contacts (i, o), ...)
-    load: np.ndarray          #: contact loads Q (2, ...) (i, o) [N]; the weak spring's where open
+    residual: np.ndarray  #: E (2, ...) [N]
+    reaction: np.ndarray  #: r = Q_i n_i (2, ...) [N]
+    residual_x: np.ndarray  #: dE/dX (2, 2, ...) [N/m]
+    residual_a: np.ndarray  #: dE/dA (2, 2, ...) [N/m]
+    reaction_x: np.ndarray  #: dr/dX (2, 2, ...) [N/m]
+    reaction_a: np.ndarray  #: dr/dA (2, 2, ...) [N/m]
+    deflection: np.ndarray  #: (delta_i, delta_o) (2, ...) [m]
+    normal: np.ndarray  #: contact normals n (2 components, 2 contacts (i, o), ...)
+    load: np.ndarray  #: contact loads Q (2, ...) (i, o) [N]; the weak spring's where open
 
 
 class BallEquations:
@@ -111,10 +111,17 @@ class BallEquations:
         the gyroscopic moment.
     """
 
-    def __init__(self, inner_free, outer_free, tables, diameter_ratio, centrifugal_coefficient,
-                 gyro_coefficient):
+    def __init__(
+        self,
+        inner_free,
+        outer_free,
+        tables,
+        diameter_ratio,
+        centrifugal_coefficient,
+        gyro_coefficient,
+    ):
         self.free = np.array([inner_free, outer_free])
-        self._free_3d = self.free.reshape(2, 1, 1)       # for the solver's (contact, B, N) arrays
+        self._free_3d = self.free.reshape(2, 1, 1)  # for the solver's (contact, B, N) arrays
         self.tables = tables
         self.diameter_ratio = diameter_ratio
         self.centrifugal_coefficient = centrifugal_coefficient
@@ -133,7 +140,7 @@ class BallEquations:
         keep ``x``.
         """
         gap = a - x
-        change = np.hypot(gap[0], gap[1]) - (self.free[0] + deflection[0])    # in delta_i
+        change = np.hypot(gap[0], gap[1]) - (self.free[0] + deflection[0])  # in delta_i
         moved = np.abs(change) > PLACEMENT_THRESHOLD * np.abs(deflection[0])
         if not np.count_nonzero(moved):
             return x.copy()
@@ -165,13 +172,15 @@ class BallEquations:
         n = w / rho
         delta = rho - self._free_column(rho.ndim)
         k = self.tables.value(n[0])
-        if np.minimum.reduce(delta, axis=None) > 0:         # every contact closed
+        if np.minimum.reduce(delta, axis=None) > 0:  # every contact closed
             q = k * delta * np.sqrt(delta)
         else:
             q = _contact_force(k, delta)
         force = q * n
         residual = force[:, 1] - force[:, 0]
-        if _turning(omega_sq) and (self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0):
+        if _turning(omega_sq) and (
+            self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0
+        ):
             (ci, co), (si, so) = n
             orbit = (1 - self.diameter_ratio * ci) / (1 + ci * co + si * so)
             a_scale = self.centrifugal_coefficient * omega_sq
@@ -211,29 +220,51 @@ class BallEquations:
         cos_o, sin_o = xr / rho_o, xz / rho_o
         q_i = _contact_force(self.tables.inner(cos_i), di)
         q_o = _contact_force(self.tables.outer(cos_o), do)
-        orbit, spin, sin_pitch = outer_control_speeds(cos_i, sin_i, cos_o, sin_o, self.diameter_ratio)
-        centrifugal = self.centrifugal_coefficient * omega_sq * orbit ** 2
-        gyro = self.gyro_coefficient * omega_sq * spin * orbit * sin_pitch    # G = M_g / D [N], signed
-        residual = np.stack([q_o * cos_o - q_i * cos_i - centrifugal + 2 * gyro * sin_o,
-                             q_o * sin_o - q_i * sin_i - 2 * gyro * cos_o])
+        orbit, spin, sin_pitch = outer_control_speeds(
+            cos_i, sin_i, cos_o, sin_o, self.diameter_ratio
+        )
+        centrifugal = self.centrifugal_coefficient * omega_sq * orbit**2
+        gyro = (
+            self.gyro_coefficient * omega_sq * spin * orbit * sin_pitch
+        )  # G = M_g / D [N], signed
+        residual = np.stack(
+            [
+                q_o * cos_o - q_i * cos_i - centrifugal + 2 * gyro * sin_o,
+                q_o * sin_o - q_i * sin_i - 2 * gyro * cos_o,
+            ]
+        )
         return residual, np.stack([q_i * cos_i, q_i * sin_i]), np.stack([di, do])
 
     def linearise_complex_step(self, x, a, omega_sq):
         """:class:`BallLinearisation` with the derivatives of :meth:`terms` by complex step."""
         shape = np.shape(x)[1:]
-        variables = np.concatenate([x, a]).astype(complex)                  # (4, ...)
+        variables = np.concatenate([x, a]).astype(complex)  # (4, ...)
         direction = np.eye(4).reshape((4, 4) + (1,) * len(shape))
-        perturbed = variables[:, None] + (1j * COMPLEX_STEP) * direction    # (variable, direction, ...)
+        perturbed = (
+            variables[:, None] + (1j * COMPLEX_STEP) * direction
+        )  # (variable, direction, ...)
         residual, reaction, deflection = self.terms(perturbed[:2], perturbed[2:], omega_sq)
-        d_residual = residual.imag / COMPLEX_STEP                           # (output, direction, ...)
+        d_residual = residual.imag / COMPLEX_STEP  # (output, direction, ...)
         d_reaction = reaction.imag / COMPLEX_STEP
         rho = np.stack([np.hypot(a[0] - x[0], a[1] - x[1]), np.hypot(x[0], x[1])])
         normal = np.stack([np.stack([a[0] - x[0], x[0]]), np.stack([a[1] - x[1], x[1]])]) / rho
-        load = np.stack([_contact_force(self.tables.inner(normal[0, 0]), deflection[0, 0].real),
-                         _contact_force(self.tables.outer(normal[0, 1]), deflection[1, 0].real)])
-        return BallLinearisation(residual[:, 0].real, reaction[:, 0].real,
-                                 d_residual[:, :2], d_residual[:, 2:], d_reaction[:, :2], d_reaction[:, 2:],
-                                 deflection[:, 0].real, normal, load)
+        load = np.stack(
+            [
+                _contact_force(self.tables.inner(normal[0, 0]), deflection[0, 0].real),
+                _contact_force(self.tables.outer(normal[0, 1]), deflection[1, 0].real),
+            ]
+        )
+        return BallLinearisation(
+            residual[:, 0].real,
+            reaction[:, 0].real,
+            d_residual[:, :2],
+            d_residual[:, 2:],
+            d_reaction[:, :2],
+            d_reaction[:, 2:],
+            deflection[:, 0].real,
+            normal,
+            load,
+        )
 
     # --- values and the analytic Jacobian ---------------------------------------------------
     def linearise(self, x, a, omega_sq):
@@ -248,15 +279,15 @@ class BallEquations:
         w = np.empty((2, 2) + x.shape[1:])
         np.subtract(a, x, out=w[:, 0])
         w[:, 1] = x
-        rho = np.hypot(w[0], w[1])                          # (contact, ...)
+        rho = np.hypot(w[0], w[1])  # (contact, ...)
         inv_rho = 1 / rho
         n = w * inv_rho
         c, s = n[0], n[1]
         delta = rho - self._free_column(rho.ndim)
-        k, k_slope = self.tables.value_and_slope(c)         # K, dK/d(cos a)
+        k, k_slope = self.tables.value_and_slope(c)  # K, dK/d(cos a)
 
         # Q = K delta^1.5 and its partial derivatives along rho and along a.
-        if np.minimum.reduce(delta, axis=None) > 0:         # the usual case: every contact closed
+        if np.minimum.reduce(delta, axis=None) > 0:  # the usual case: every contact closed
             root = np.sqrt(delta)
             d15 = delta * root
             q = k * d15
@@ -267,24 +298,29 @@ class BallEquations:
             d15 = delta * root
             q = np.where(closed, k * d15, OPEN_CONTACT_STIFFNESS * delta)
             q_rho = np.where(closed, 1.5 * k * root, OPEN_CONTACT_STIFFNESS)
-        q_a = (-s * d15) * k_slope                          # Q_a (dc/da = -s)
+        q_a = (-s * d15) * k_slope  # Q_a (dc/da = -s)
 
         # dP/dw = Q_rho n n^T + (Q_a n + Q m) (m/rho)^T, per contact.
-        m = n[::-1] * (_ROTATION if n.ndim == 4 else _ROTATION.reshape((2,) + (1,) * (n.ndim - 1)))  # (-s, c)
-        m_rho = m * inv_rho                                 # da/dw
-        force = q * n                                       # P
+        m = n[::-1] * (
+            _ROTATION if n.ndim == 4 else _ROTATION.reshape((2,) + (1,) * (n.ndim - 1))
+        )  # (-s, c)
+        m_rho = m * inv_rho  # da/dw
+        force = q * n  # P
         jac = q_rho * (n[:, None] * n[None]) + (q_a * n + q * m)[:, None] * m_rho[None]
 
-        residual = force[:, 1] - force[:, 0]                # P_o - P_i
+        residual = force[:, 1] - force[:, 0]  # P_o - P_i
         jac_inner = jac[:, :, 0]
-        reaction_x = d_inner = -jac_inner                   # dr/dX = dE/dw_i without the kinematics
-        d_outer = jac[:, :, 1]                              # dE/dw_o
-        if _turning(omega_sq) and (self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0):
+        reaction_x = d_inner = -jac_inner  # dr/dX = dE/dw_i without the kinematics
+        d_outer = jac[:, :, 1]  # dE/dw_o
+        if _turning(omega_sq) and (
+            self.centrifugal_coefficient != 0 or self.gyro_coefficient != 0
+        ):
             correction = self._kinematic_terms(residual, c, s, omega_sq)[:, None] * m_rho[None]
-            d_inner = d_inner - correction[:, :, 0]         # - V_k (m_k/rho_k)^T
+            d_inner = d_inner - correction[:, :, 0]  # - V_k (m_k/rho_k)^T
             d_outer = d_outer - correction[:, :, 1]
-        return BallLinearisation(residual, force[:, 0], d_outer - d_inner, d_inner,
-                                 reaction_x, jac_inner, delta, n, q)
+        return BallLinearisation(
+            residual, force[:, 0], d_outer - d_inner, d_inner, reaction_x, jac_inner, delta, n, q
+        )
 
     def _free_column(self, ndim):
         """The zero-deflection lengths (r_i - D/2, r_o - D/2) shaped (2, 1, ...) for ``ndim`` dimensions."""
@@ -330,7 +366,7 @@ class BallEquations:
 
 def _turning(omega_sq):
     """Whether the kinematic terms are needed: omega^2 is a float or an array of per-step values."""
-    if type(omega_sq) is float:         # a single speed: the cheap test of the common case
+    if type(omega_sq) is float:  # a single speed: the cheap test of the common case
         return omega_sq != 0
     return bool(np.any(omega_sq))
 

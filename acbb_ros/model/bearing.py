@@ -13,9 +13,17 @@ from acbb_ros.units import MM
 
 MPA = 1e6
 
-_REQUIRED = ('ball_diameter_mm', 'ball_count', 'pitch_diameter_mm', 'free_contact_angle_deg',
-             'inner_groove_radius_mm', 'outer_groove_radius_mm', 'elastic_modulus_mpa',
-             'poisson_ratio', 'density_kg_m3')
+_REQUIRED = (
+    'ball_diameter_mm',
+    'ball_count',
+    'pitch_diameter_mm',
+    'free_contact_angle_deg',
+    'inner_groove_radius_mm',
+    'outer_groove_radius_mm',
+    'elastic_modulus_mpa',
+    'poisson_ratio',
+    'density_kg_m3',
+)
 _OPTIONAL = ('inner_clearance_mm', 'outer_clearance_mm', 'outer_raceway_radius_mm')
 # A groove radius above this many ball diameters is a flat race, not a groove:
 # the Hertz and kinematic formulas here no longer describe it.
@@ -37,23 +45,24 @@ class Bearing:
     """
 
     name: str
-    ball_diameter: float          #: D [m]
-    ball_count: int               #: N [-]
-    pitch_diameter: float         #: Dm [m]
-    free_contact_angle: float     #: alpha0 [rad]
-    inner_groove_radius: float    #: ri [m]
-    outer_groove_radius: float    #: ro [m]
-    elastic_modulus: float        #: E [Pa], same for balls and rings
-    poisson_ratio: float          #: nu [-]
-    density: float                #: rho [kg/m^3]
+    ball_diameter: float  #: D [m]
+    ball_count: int  #: N [-]
+    pitch_diameter: float  #: Dm [m]
+    free_contact_angle: float  #: alpha0 [rad]
+    inner_groove_radius: float  #: ri [m]
+    outer_groove_radius: float  #: ro [m]
+    elastic_modulus: float  #: E [Pa], same for balls and rings
+    poisson_ratio: float  #: nu [-]
+    density: float  #: rho [kg/m^3]
     inner_clearance: float = 0.0  #: ci [m], radial gap at the inner race
     outer_clearance: float = 0.0  #: co [m], radial gap at the outer race
     outer_raceway_radius: float = math.nan  #: Ro [m]; NaN means Dm/2 + D/2
 
     def __post_init__(self):
         if math.isnan(self.outer_raceway_radius):
-            object.__setattr__(self, 'outer_raceway_radius',
-                               self.pitch_diameter / 2 + self.ball_diameter / 2)
+            object.__setattr__(
+                self, 'outer_raceway_radius', self.pitch_diameter / 2 + self.ball_diameter / 2
+            )
 
     @property
     def ball_radius(self):
@@ -67,18 +76,19 @@ class Bearing:
     @property
     def ball_mass(self):
         """m = rho*pi*D^3/6 [kg]."""
-        return self.density * math.pi * self.ball_diameter ** 3 / 6
+        return self.density * math.pi * self.ball_diameter**3 / 6
 
     @property
     def ball_inertia(self):
         """J = m*D^2/10 [kg m^2], solid sphere about a diameter."""
-        return self.ball_mass * self.ball_diameter ** 2 / 10
+        return self.ball_mass * self.ball_diameter**2 / 10
 
     @property
     def inner_groove_locus_radius(self):
         """rp = Dm/2 + (ri - D/2) cos alpha0 [m] (spec eq. 15)."""
-        return (self.pitch_diameter / 2
-                + (self.inner_groove_radius - self.ball_radius) * math.cos(self.free_contact_angle))
+        return self.pitch_diameter / 2 + (self.inner_groove_radius - self.ball_radius) * math.cos(
+            self.free_contact_angle
+        )
 
     @property
     def inner_groove_locus_offset(self):
@@ -107,7 +117,7 @@ def number(mapping, key, source, *, integer=False):
     """Fetch ``mapping[key]`` as a finite float (or int), naming the key on failure."""
     value = mapping[key]
     if isinstance(value, str) and _YAML11_EXPONENT.fullmatch(value.strip()):
-        value = float(value)        # PyYAML reads 2.075e5 (no exponent sign) as a string
+        value = float(value)  # PyYAML reads 2.075e5 (no exponent sign) as a string
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(key, f'must be a number, got {value!r}', source)
     if not math.isfinite(value):
@@ -121,11 +131,16 @@ def number(mapping, key, source, *, integer=False):
 
 def check_keys(mapping, required, optional, source):
     if not isinstance(mapping, dict):
-        raise ConfigError('<top level>', f'must be a mapping of keys to values, got {type(mapping).__name__}',
-                          source)
+        raise ConfigError(
+            '<top level>',
+            f'must be a mapping of keys to values, got {type(mapping).__name__}',
+            source,
+        )
     for key in mapping:
         if key not in required and key not in optional:
-            raise ConfigError(str(key), f'unknown key (allowed: {", ".join(required + optional)})', source)
+            raise ConfigError(
+                str(key), f'unknown key (allowed: {", ".join(required + optional)})', source
+            )
     for key in required:
         if key not in mapping:
             raise ConfigError(key, 'required key is missing', source)
@@ -134,38 +149,65 @@ def check_keys(mapping, required, optional, source):
 def bearing_from_mapping(mapping, name='bearing', source=None):
     """Validate a bearing mapping in catalogue units and return it in SI."""
     check_keys(mapping, _REQUIRED, _OPTIONAL, source)
-    v = {key: number(mapping, key, source, integer=(key == 'ball_count'))
-         for key in _REQUIRED + _OPTIONAL if key in mapping}
+    v = {
+        key: number(mapping, key, source, integer=(key == 'ball_count'))
+        for key in _REQUIRED + _OPTIONAL
+        if key in mapping
+    }
 
     def positive(key):
         if v[key] <= 0:
             raise ConfigError(key, f'must be positive, got {v[key]}', source)
 
-    for key in ('ball_diameter_mm', 'pitch_diameter_mm', 'inner_groove_radius_mm',
-                'outer_groove_radius_mm', 'elastic_modulus_mpa', 'density_kg_m3'):
+    for key in (
+        'ball_diameter_mm',
+        'pitch_diameter_mm',
+        'inner_groove_radius_mm',
+        'outer_groove_radius_mm',
+        'elastic_modulus_mpa',
+        'density_kg_m3',
+    ):
         positive(key)
     diameter = v['ball_diameter_mm']
     if v['ball_count'] < 3:
         raise ConfigError('ball_count', f'must be at least 3, got {v["ball_count"]}', source)
     if not 0 < v['free_contact_angle_deg'] < 90:
-        raise ConfigError('free_contact_angle_deg', f'must lie in (0, 90), got {v["free_contact_angle_deg"]}',
-                          source)
+        raise ConfigError(
+            'free_contact_angle_deg',
+            f'must lie in (0, 90), got {v["free_contact_angle_deg"]}',
+            source,
+        )
     if not 0 < v['poisson_ratio'] < 0.5:
-        raise ConfigError('poisson_ratio', f'must lie in (0, 0.5), got {v["poisson_ratio"]}', source)
+        raise ConfigError(
+            'poisson_ratio', f'must lie in (0, 0.5), got {v["poisson_ratio"]}', source
+        )
     for key in ('inner_groove_radius_mm', 'outer_groove_radius_mm'):
         if v[key] <= diameter / 2:
-            raise ConfigError(key, f'must exceed the ball radius {diameter / 2} mm, got {v[key]}', source)
+            raise ConfigError(
+                key, f'must exceed the ball radius {diameter / 2} mm, got {v[key]}', source
+            )
         if v[key] > _MAX_GROOVE_CONFORMITY * diameter:
-            raise ConfigError(key, f'{v[key]} mm is more than {_MAX_GROOVE_CONFORMITY} ball diameter: '
-                              'not a groove this model describes', source)
+            raise ConfigError(
+                key,
+                f'{v[key]} mm is more than {_MAX_GROOVE_CONFORMITY} ball diameter: '
+                'not a groove this model describes',
+                source,
+            )
     if v['pitch_diameter_mm'] <= 2 * diameter:
-        raise ConfigError('pitch_diameter_mm', f'must exceed twice the ball diameter, got {v["pitch_diameter_mm"]}',
-                          source)
+        raise ConfigError(
+            'pitch_diameter_mm',
+            f'must exceed twice the ball diameter, got {v["pitch_diameter_mm"]}',
+            source,
+        )
     # Neighbouring balls may not overlap on the pitch circle.
     pitch_chord = v['pitch_diameter_mm'] * math.sin(math.pi / v['ball_count'])
     if pitch_chord <= diameter:
-        raise ConfigError('ball_count', f'{v["ball_count"]} balls of {diameter} mm do not fit on a '
-                          f'{v["pitch_diameter_mm"]} mm pitch circle', source)
+        raise ConfigError(
+            'ball_count',
+            f'{v["ball_count"]} balls of {diameter} mm do not fit on a '
+            f'{v["pitch_diameter_mm"]} mm pitch circle',
+            source,
+        )
     for key in ('inner_clearance_mm', 'outer_clearance_mm'):
         if v.get(key, 0.0) < 0:
             raise ConfigError(key, f'must not be negative, got {v[key]}', source)
@@ -173,9 +215,12 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
     a0 = v['inner_groove_radius_mm'] + v['outer_groove_radius_mm'] - diameter
     gaps = v.get('inner_clearance_mm', 0.0) + v.get('outer_clearance_mm', 0.0)
     if gaps >= a0 * math.cos(alpha0):
-        raise ConfigError('inner_clearance_mm' if v.get('inner_clearance_mm', 0.0) else 'outer_clearance_mm',
-                          f'the radial gaps ({gaps} mm) swallow the groove-centre distance '
-                          f'A0 cos(alpha0) = {a0 * math.cos(alpha0):.6g} mm', source)
+        raise ConfigError(
+            'inner_clearance_mm' if v.get('inner_clearance_mm', 0.0) else 'outer_clearance_mm',
+            f'the radial gaps ({gaps} mm) swallow the groove-centre distance '
+            f'A0 cos(alpha0) = {a0 * math.cos(alpha0):.6g} mm',
+            source,
+        )
     # The outer raceway (groove bottom) lies outside the ball: at least Dm/2 + D/2.
     # At zero load it is Dm/2 + ro - (ro - D/2) cos(alpha0) + co, below
     # Dm/2 + D + co because ro <= D (the conformity bound above).
@@ -184,9 +229,13 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
     lowest = pitch_radius + diameter / 2
     highest = pitch_radius + diameter + v.get('outer_clearance_mm', 0.0)
     if not lowest - _RACEWAY_ROUNDING_SLACK_MM <= raceway < highest:
-        raise ConfigError('outer_raceway_radius_mm', f'must be at least the pitch radius plus the ball radius '
-                          f'({lowest:.6g} mm) and below the pitch radius plus a ball diameter plus the outer '
-                          f'clearance ({highest:.6g} mm), got {raceway}', source)
+        raise ConfigError(
+            'outer_raceway_radius_mm',
+            f'must be at least the pitch radius plus the ball radius '
+            f'({lowest:.6g} mm) and below the pitch radius plus a ball diameter plus the outer '
+            f'clearance ({highest:.6g} mm), got {raceway}',
+            source,
+        )
     return Bearing(
         name=name,
         ball_diameter=diameter * MM,
@@ -211,7 +260,9 @@ def read_yaml(path):
     except OSError as exc:
         raise ConfigError(str(path), f'cannot read: {exc.strerror}') from exc
     except UnicodeDecodeError as exc:
-        raise ConfigError(str(path), f'not a UTF-8 text file: {exc.reason} at byte {exc.start}') from exc
+        raise ConfigError(
+            str(path), f'not a UTF-8 text file: {exc.reason} at byte {exc.start}'
+        ) from exc
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -221,8 +221,10 @@ def defect_from_mapping(mapping, source=None):
     """
     if not hasattr(mapping, 'keys') or not hasattr(mapping, '__getitem__'):
         raise ConfigError(
-            'defect', f'must be a mapping of {", ".join(YAML_KEYS)}, got {type(mapping).__name__}',
-            source)
+            'defect',
+            f'must be a mapping of {", ".join(YAML_KEYS)}, got {type(mapping).__name__}',
+            source,
+        )
     unknown = sorted(str(key) for key in mapping.keys() if key not in YAML_KEYS)
     if unknown:
         hints = []
@@ -233,7 +235,8 @@ def defect_from_mapping(mapping, source=None):
             unknown[0],
             f'unknown defect key{"s" if len(unknown) > 1 else ""} {", ".join(hints)}; '
             f'allowed: {", ".join(YAML_KEYS)}',
-            source)
+            source,
+        )
     values = {}
     for name, (key, unit, to_si, _from_si, default) in _YAML_SCHEMA.items():
         if key not in mapping:
@@ -249,8 +252,10 @@ def defect_from_mapping(mapping, source=None):
                 # PyYAML (YAML 1.1) reads 1e-3 as text; 1.0e-3 is a float.
                 hint = '; YAML reads an exponent without a dot (1e-3) as text: write 1.0e-3'
             raise ConfigError(
-                key, f'must be a real number [{unit}], got {type(raw).__name__} {raw!r}{hint}',
-                source)
+                key,
+                f'must be a real number [{unit}], got {type(raw).__name__} {raw!r}{hint}',
+                source,
+            )
         values[name] = to_si(value)
         problem = _range_problem(name, values[name])
         if problem is not None:
@@ -317,8 +322,10 @@ def platform_start_angle(defect, ball_radius, outer_raceway_radius, law=DEFAULT_
     ``ball_radius`` is Rb [m], ``outer_raceway_radius`` Ro [m].
     """
     _check_law(law)
-    rb, ro_race = _check_radius('ball_radius', ball_radius), _check_radius(
-        'outer_raceway_radius', outer_raceway_radius)
+    rb, ro_race = (
+        _check_radius('ball_radius', ball_radius),
+        _check_radius('outer_raceway_radius', outer_raceway_radius),
+    )
     if ro_race <= rb:
         raise ValueError(f'outer_raceway_radius ({ro_race} m) must exceed ball_radius ({rb} m)')
     depth = defect.depth
@@ -327,7 +334,7 @@ def platform_start_angle(defect, ball_radius, outer_raceway_radius, law=DEFAULT_
         return math.sqrt(drop * (2.0 * rb - drop)) / ro_race
     if law == 'concave_exact':
         rho = ro_race - rb + depth
-        cosine = (ro_race ** 2 + rho ** 2 - rb ** 2) / (2.0 * ro_race * rho)
+        cosine = (ro_race**2 + rho**2 - rb**2) / (2.0 * ro_race * rho)
         return math.acos(min(1.0, max(-1.0, cosine)))
     kappa_s = 1.0 / rb - 1.0 / ro_race
     return math.sqrt(2.0 * depth / kappa_s) / ro_race
@@ -368,8 +375,15 @@ def defect_zone(defect, outer_raceway_radius):
     return start, start + (upper - lower) / ro_race
 
 
-def defect_drop(azimuth, defect, *, ball_radius, outer_raceway_radius, outer_groove_radius,
-                law=DEFAULT_DROP_LAW):
+def defect_drop(
+    azimuth,
+    defect,
+    *,
+    ball_radius,
+    outer_raceway_radius,
+    outer_groove_radius,
+    law=DEFAULT_DROP_LAW,
+):
     """
     Return h [m], the radial drop of the ball centre into the defect.
 
@@ -435,12 +449,21 @@ def defect_drop(azimuth, defect, *, ball_radius, outer_raceway_radius, outer_gro
     if law == 'flat_sagitta':
         drop = _sagitta(np.minimum(half_b - np.abs(s_in), half_a - np.abs(w_in)), rb)
     elif law == 'concave_exact':
-        drop = np.minimum(_concave_edge_drop((half_b - np.abs(s_in)) / ro_race, rb, ro_race),
-                          _sagitta(half_a - np.abs(w_in), rb))
+        drop = np.minimum(
+            _concave_edge_drop((half_b - np.abs(s_in)) / ro_race, rb, ro_race),
+            _sagitta(half_a - np.abs(w_in), rb),
+        )
     else:
-        drop = _curvature_gap(s_in, w_in, half_b, half_a, cos_d, sin_d,
-                              kappa_s=1.0 / rb - 1.0 / ro_race,
-                              kappa_w=1.0 / rb - 1.0 / ro_groove)
+        drop = _curvature_gap(
+            s_in,
+            w_in,
+            half_b,
+            half_a,
+            cos_d,
+            sin_d,
+            kappa_s=1.0 / rb - 1.0 / ro_race,
+            kappa_w=1.0 / rb - 1.0 / ro_groove,
+        )
     h = np.zeros(phi.shape)
     h[inside] = np.minimum(drop, defect.depth)
     return h.reshape(shape)
@@ -515,8 +538,9 @@ def _curvature_gap(s_rot, w_rot, half_b, half_a, cos_d, sin_d, *, kappa_s, kappa
     k12 = (kappa_w - kappa_s) * cos_d * sin_d
 
     def gap(delta_1, delta_2):
-        return 0.5 * (k11 * delta_1 * delta_1 + 2.0 * k12 * delta_1 * delta_2
-                      + k22 * delta_2 * delta_2)
+        return 0.5 * (
+            k11 * delta_1 * delta_1 + 2.0 * k12 * delta_1 * delta_2 + k22 * delta_2 * delta_2
+        )
 
     best = None
     for end in (half_b, -half_b):  # end edges s' = ±b/2, w' in [-a/2, a/2]

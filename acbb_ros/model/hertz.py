@@ -53,31 +53,35 @@ def curvatures(ball_diameter, pitch_diameter, groove_radius, cos_alpha, race):
 
 
 def _curvature_difference(kappa):
-    m = 1 - 1 / kappa ** 2
+    m = 1 - 1 / kappa**2
     e, k = ellipe(m), ellipk(m)
-    return ((kappa ** 2 + 1) * e - 2 * k) / ((kappa ** 2 - 1) * e)
+    return ((kappa**2 + 1) * e - 2 * k) / ((kappa**2 - 1) * e)
 
 
 def ellipticity(f_rho):
     """kappa = a/b solving F(rho) = [(k^2+1)E(m) - 2K(m)] / [(k^2-1)E(m)], m = 1 - 1/k^2."""
-    return brentq(lambda kappa: _curvature_difference(kappa) - f_rho, *_KAPPA_BRACKET, xtol=1e-14, rtol=1e-15)
+    return brentq(
+        lambda kappa: _curvature_difference(kappa) - f_rho, *_KAPPA_BRACKET, xtol=1e-14, rtol=1e-15
+    )
 
 
 def dimensionless_deflection(kappa):
     """delta* = (2K(m)/pi) * [pi / (2 kappa^2 E(m))]^(1/3)."""
-    m = 1 - 1 / kappa ** 2
-    return (2 * ellipk(m) / math.pi) * (math.pi / (2 * kappa ** 2 * ellipe(m))) ** (1 / 3)
+    m = 1 - 1 / kappa**2
+    return (2 * ellipk(m) / math.pi) * (math.pi / (2 * kappa**2 * ellipe(m))) ** (1 / 3)
 
 
 def contact_constant(sum_rho, f_rho, r_x, r_y, elastic_modulus, poisson_ratio, route='exact'):
     """Load-deflection constant K [N/m^1.5] of one steel-on-steel contact."""
-    eta = 2 * (1 - poisson_ratio ** 2) / elastic_modulus   # sum of (1-nu^2)/E of the two bodies [1/Pa]
+    eta = (
+        2 * (1 - poisson_ratio**2) / elastic_modulus
+    )  # sum of (1-nu^2)/E of the two bodies [1/Pa]
     if route == 'exact':
         delta_star = dimensionless_deflection(ellipticity(f_rho))
-        return (4 * math.sqrt(2) / (3 * eta)) * sum_rho ** -0.5 * delta_star ** -1.5
+        return (4 * math.sqrt(2) / (3 * eta)) * sum_rho**-0.5 * delta_star**-1.5
     ratio = r_y / r_x
     if route == 'brewe_hamrock_1977':
-        k = 1.0339 * ratio ** 0.6360
+        k = 1.0339 * ratio**0.6360
         e = 1.0003 + 0.5968 / ratio
         f = 1.5277 + 0.6023 * math.log(ratio)
     elif route == 'hamrock_brewe_1983':
@@ -88,7 +92,7 @@ def contact_constant(sum_rho, f_rho, r_x, r_y, elastic_modulus, poisson_ratio, r
         raise ValueError(f'unknown Hertz route {route!r}')
     e_prime = 2 / eta
     radius = 1 / sum_rho
-    return math.pi * k * e_prime * math.sqrt(2 * e * radius / 9) / f ** 1.5
+    return math.pi * k * e_prime * math.sqrt(2 * e * radius / 9) / f**1.5
 
 
 def constant_at(bearing, race, cos_alpha, route='exact'):
@@ -102,13 +106,15 @@ class ContactStiffnessTable:
     """K(cos alpha) of one contact as a Chebyshev series on cos alpha in [0, 1]."""
 
     def __init__(self, bearing, race, route='exact'):
-        nodes = chebyshev.chebpts2(_TABLE_DEGREE + 1)          # in [-1, 1], endpoints included
+        nodes = chebyshev.chebpts2(_TABLE_DEGREE + 1)  # in [-1, 1], endpoints included
         cos_alpha = (nodes + 1) / 2
         values = np.array([constant_at(bearing, race, c, route) for c in cos_alpha])
         self.scale = float(values.mean())
         # Fitted in the Chebyshev basis (well conditioned), evaluated as a
         # power series in t = 2c - 1 by Horner's rule (fewest array operations).
-        self._power = chebyshev.cheb2poly(chebyshev.chebfit(nodes, values / self.scale, _TABLE_DEGREE))[::-1]
+        self._power = chebyshev.cheb2poly(
+            chebyshev.chebfit(nodes, values / self.scale, _TABLE_DEGREE)
+        )[::-1]
         self.race = race
         self.route = route
 
@@ -141,12 +147,13 @@ class ContactTablePair:
 
     def __init__(self, inner, outer):
         self.inner, self.outer = inner, outer
-        power = np.stack([inner.power_coefficients * inner.scale,
-                          outer.power_coefficients * outer.scale])[:, ::-1]    # (contact, power), lowest first
+        power = np.stack(
+            [inner.power_coefficients * inner.scale, outer.power_coefficients * outer.scale]
+        )[:, ::-1]  # (contact, power), lowest first
         self.degree = power.shape[1] - 1
         slope = np.zeros_like(power)
-        slope[:, :-1] = 2 * power[:, 1:] * np.arange(1, self.degree + 1)     # dK/dc = 2 dK/dt
-        self._coefficients = np.stack([power, slope], 1)                    # (contact, value/slope, power)
+        slope[:, :-1] = 2 * power[:, 1:] * np.arange(1, self.degree + 1)  # dK/dc = 2 dK/dt
+        self._coefficients = np.stack([power, slope], 1)  # (contact, value/slope, power)
 
     def value(self, cos_alpha):
         """K [N/m^1.5] of ``cos_alpha`` (2, ...) = (inner, outer), real."""
@@ -177,12 +184,12 @@ class ContactTablePair:
     def _horner(self, t, row):
         """Row ``row`` (0: K, 1: dK/dc) of t (2, M) by Horner's rule, in place."""
         coefficients = self._coefficients[:, row]
-        top = self.degree - row                  # the slope has one degree less
+        top = self.degree - row  # the slope has one degree less
         result = np.full_like(t, 0.0)
-        result += coefficients[:, top:top + 1]
+        result += coefficients[:, top : top + 1]
         for k in range(top - 1, -1, -1):
             result *= t
-            result += coefficients[:, k:k + 1]
+            result += coefficients[:, k : k + 1]
         return result
 
 

@@ -22,10 +22,16 @@ def outer_control_speeds(cos_inner, sin_inner, cos_outer, sin_outer, diameter_ra
     """
     g = diameter_ratio
     tan_pitch = sin_outer / (cos_outer + g)
-    cos_pitch = 1 / np.sqrt(1 + tan_pitch ** 2)
+    cos_pitch = 1 / np.sqrt(1 + tan_pitch**2)
     orbit = (1 - g * cos_inner) / (1 + cos_inner * cos_outer + sin_inner * sin_outer)
-    spin = -1 / (((cos_outer + tan_pitch * sin_outer) / (1 + g * cos_outer)
-                  + (cos_inner + tan_pitch * sin_inner) / (1 - g * cos_inner)) * g * cos_pitch)
+    spin = -1 / (
+        (
+            (cos_outer + tan_pitch * sin_outer) / (1 + g * cos_outer)
+            + (cos_inner + tan_pitch * sin_inner) / (1 - g * cos_inner)
+        )
+        * g
+        * cos_pitch
+    )
     return orbit, spin, tan_pitch * cos_pitch
 
 
@@ -47,7 +53,7 @@ def outer_control_orbit(cos_inner, sin_inner, cos_outer, sin_outer, diameter_rat
     function of a_o alone (tested against the full formulas).
     """
     g = diameter_ratio
-    cos_d = cos_inner * cos_outer + sin_inner * sin_outer       # cos(a_i - a_o)
+    cos_d = cos_inner * cos_outer + sin_inner * sin_outer  # cos(a_i - a_o)
     sin_d = sin_inner * cos_outer - cos_inner * sin_outer
     inverse = 1 / (1 + cos_d)
     orbit = (1 - g * cos_inner) * inverse
@@ -59,10 +65,10 @@ def outer_control_orbit(cos_inner, sin_inner, cos_outer, sin_outer, diameter_rat
 class DefectFrequencies:
     """Characteristic defect frequencies [Hz] at one operating point."""
 
-    ftf: float    #: fundamental train (cage) frequency
-    bpfo: float   #: ball pass frequency, outer race
-    bpfi: float   #: ball pass frequency, inner race
-    bsf: float    #: ball spin frequency
+    ftf: float  #: fundamental train (cage) frequency
+    bpfo: float  #: ball pass frequency, outer race
+    bpfi: float  #: ball pass frequency, inner race
+    bsf: float  #: ball spin frequency
     contact_angle: float  #: the contact angle they were computed with [rad]
 
     def as_dict(self):
@@ -86,7 +92,7 @@ def defect_frequencies(bearing, shaft_speed, contact_angle):
         ftf=scalar(fr / 2 * (1 - gamma)),
         bpfo=scalar(n * fr / 2 * (1 - gamma)),
         bpfi=scalar(n * fr / 2 * (1 + gamma)),
-        bsf=scalar(bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr * (1 - gamma ** 2)),
+        bsf=scalar(bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr * (1 - gamma**2)),
         contact_angle=scalar(contact_angle),
     )
 
@@ -103,11 +109,18 @@ def defect_frequency_table(bearing, shaft_speed, contact_angle):
     np.multiply(fr / 2, 1 - gamma, out=table[..., 0])
     np.multiply(n * fr / 2, 1 - gamma, out=table[..., 1])
     np.multiply(n * fr / 2, 1 + gamma, out=table[..., 2])
-    np.multiply(bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr, 1 - gamma * gamma, out=table[..., 3])
+    np.multiply(
+        bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr,
+        1 - gamma * gamma,
+        out=table[..., 3],
+    )
     return table
 
 
 def nominal_cage_speed(bearing, shaft_speed):
     """omega_c = (omega/2)(1 - D cos(alpha0)/Dm) [rad/s]: places the balls (spec 3)."""
-    return shaft_speed / 2 * (1 - bearing.ball_diameter * np.cos(bearing.free_contact_angle)
-                              / bearing.pitch_diameter)
+    return (
+        shaft_speed
+        / 2
+        * (1 - bearing.ball_diameter * np.cos(bearing.free_contact_angle) / bearing.pitch_diameter)
+    )

@@ -14,6 +14,7 @@ def plot_sweep(sweep, path, ball=3, title=None):
     any ball (stiffness panels) sits over the defect, h > 0.
     """
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -28,11 +29,36 @@ def plot_sweep(sweep, path, ball=3, title=None):
 
     fig, axes = plt.subplots(3, 3, figsize=(14, 10), constrained_layout=True)
     panels = [
-        (axes[0, 0], np.degrees(sweep.contact_angle_inner[:, index]), f'ball {ball} inner contact angle [deg]', in_defect_ball),
-        (axes[0, 1], np.degrees(sweep.contact_angle_outer[:, index]), f'ball {ball} outer contact angle [deg]', in_defect_ball),
-        (axes[0, 2], sweep.defect_drop[:, index] * 1e6, f'ball {ball} defect drop h [um]', in_defect_ball),
-        (axes[1, 0], sweep.force_inner[:, index], f'ball {ball} inner contact force [N]', in_defect_ball),
-        (axes[1, 1], sweep.force_outer[:, index], f'ball {ball} outer contact force [N]', in_defect_ball),
+        (
+            axes[0, 0],
+            np.degrees(sweep.contact_angle_inner[:, index]),
+            f'ball {ball} inner contact angle [deg]',
+            in_defect_ball,
+        ),
+        (
+            axes[0, 1],
+            np.degrees(sweep.contact_angle_outer[:, index]),
+            f'ball {ball} outer contact angle [deg]',
+            in_defect_ball,
+        ),
+        (
+            axes[0, 2],
+            sweep.defect_drop[:, index] * 1e6,
+            f'ball {ball} defect drop h [um]',
+            in_defect_ball,
+        ),
+        (
+            axes[1, 0],
+            sweep.force_inner[:, index],
+            f'ball {ball} inner contact force [N]',
+            in_defect_ball,
+        ),
+        (
+            axes[1, 1],
+            sweep.force_outer[:, index],
+            f'ball {ball} outer contact force [N]',
+            in_defect_ball,
+        ),
         (axes[1, 2], diagonal[:, 0] / 1e6, 'Kxx [N/um]', in_defect_any),
         (axes[2, 0], diagonal[:, 1] / 1e6, 'Kyy [N/um]', in_defect_any),
         (axes[2, 1], diagonal[:, 2] / 1e6, 'Kzz [N/um]', in_defect_any),
@@ -53,9 +79,14 @@ def plot_sweep(sweep, path, ball=3, title=None):
         ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
     load = sweep.load
-    fig.suptitle(title or (f'speed {abs(sweep.speed) * 60 / (2 * np.pi):.0f} rpm, Fx {load.fx:g} N, '
-                           f'Fy {load.fy:g} N, Fz {load.fz:g} N, Mx {load.mx:g} N m, My {load.my:g} N m; '
-                           'shaded: over the defect'))
+    fig.suptitle(
+        title
+        or (
+            f'speed {abs(sweep.speed) * 60 / (2 * np.pi):.0f} rpm, Fx {load.fx:g} N, '
+            f'Fy {load.fy:g} N, Fz {load.fz:g} N, Mx {load.mx:g} N m, My {load.my:g} N m; '
+            'shaded: over the defect'
+        )
+    )
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

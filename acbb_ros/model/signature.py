@@ -15,7 +15,7 @@ import numpy as np
 from acbb_ros.model.kinematics import nominal_cage_speed
 from acbb_ros.model.solver import DOF_NAMES
 
-SIGNATURE_STEPS = 360      # per ball pitch: 0.0625 deg of cage angle for 16 balls
+SIGNATURE_STEPS = 360  # per ball pitch: 0.0625 deg of cage angle for 16 balls
 SIGNATURE_HARMONICS = 5
 
 
@@ -23,13 +23,13 @@ SIGNATURE_HARMONICS = 5
 class DefectSignature:
     """Stiffness and displacement over one ball passage and their BPFO harmonics."""
 
-    speed: float                  #: [rad/s]
-    load: object                  #: the Load it was computed for
-    frequencies: object           #: DefectFrequencies at the operating point (loaded angle)
-    pass_frequency: float         #: nominal ball-pass frequency the harmonics refer to [Hz]
-    time: np.ndarray              #: (M,) [s] over one ball pitch
+    speed: float  #: [rad/s]
+    load: object  #: the Load it was computed for
+    frequencies: object  #: DefectFrequencies at the operating point (loaded angle)
+    pass_frequency: float  #: nominal ball-pass frequency the harmonics refer to [Hz]
+    time: np.ndarray  #: (M,) [s] over one ball pitch
     stiffness_diagonal: np.ndarray  #: (M, 5) [N/m, N m/rad]
-    displacement: np.ndarray      #: (M, 5) [m, rad]
+    displacement: np.ndarray  #: (M, 5) [m, rad]
     stiffness_harmonics: np.ndarray  #: (H, 5) amplitude at k * pass_frequency, k = 1..H
     displacement_harmonics: np.ndarray  #: (H, 5)
     converged: bool
@@ -50,10 +50,12 @@ class DefectSignature:
 def harmonic_amplitudes(samples, count):
     """Amplitudes of harmonics 1..count of one period sampled uniformly (M, ...) -> (count, ...)."""
     spectrum = np.fft.rfft(samples, axis=0) / samples.shape[0]
-    return 2 * np.abs(spectrum[1:count + 1])
+    return 2 * np.abs(spectrum[1 : count + 1])
 
 
-def defect_signature(model, load, speed, steps=SIGNATURE_STEPS, harmonics=SIGNATURE_HARMONICS, initial=None):
+def defect_signature(
+    model, load, speed, steps=SIGNATURE_STEPS, harmonics=SIGNATURE_HARMONICS, initial=None
+):
     """Sweep one ball pitch, centred on a ball passing the defect centre."""
     n = model.bearing.ball_count
     pitch = 2 * np.pi / n
@@ -66,9 +68,14 @@ def defect_signature(model, load, speed, steps=SIGNATURE_STEPS, harmonics=SIGNAT
     time = (cage - cage[0]) / cage_speed if cage_speed > 0 else np.full(steps, np.nan)
     middle = sweep.step(steps // 2)
     return DefectSignature(
-        speed=float(speed), load=load, frequencies=middle.frequencies,
+        speed=float(speed),
+        load=load,
+        frequencies=middle.frequencies,
         pass_frequency=float(n * cage_speed / (2 * np.pi)),
-        time=time, stiffness_diagonal=diagonal, displacement=sweep.displacement,
+        time=time,
+        stiffness_diagonal=diagonal,
+        displacement=sweep.displacement,
         stiffness_harmonics=harmonic_amplitudes(diagonal, harmonics),
         displacement_harmonics=harmonic_amplitudes(sweep.displacement, harmonics),
-        converged=sweep.all_converged)
+        converged=sweep.all_converged,
+    )

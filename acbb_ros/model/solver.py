@@ -55,12 +55,14 @@ class StepCaps:
     """Largest Newton step per iteration (the paper's step factors h1, h2)."""
 
     translation: float  #: ring translation [m]
-    tilt: float         #: ring tilt [rad]
-    ball: float         #: any ball unknown [m]
+    tilt: float  #: ring tilt [rad]
+    ball: float  #: any ball unknown [m]
 
     def __post_init__(self):
         # 1/cap per ring DOF, for the step factor of every Newton iteration.
-        object.__setattr__(self, 'ring_scale', 1 / np.array([self.translation] * 3 + [self.tilt] * 2))
+        object.__setattr__(
+            self, 'ring_scale', 1 / np.array([self.translation] * 3 + [self.tilt] * 2)
+        )
 
 
 # A cold start is far from the solution: small steps keep it from overshooting
@@ -74,9 +76,9 @@ WARM_CAPS = StepCaps(translation=1e-4, tilt=1e-3, ball=1e-4)
 REFERENCE_SAMPLES = 8
 # Convergence: the paper's 1e-8 mm on every length, 1e-10 rad on tilts, and
 # force residuals far below anything measurable.
-LENGTH_TOLERANCE = 1e-11      # [m]
-TILT_TOLERANCE = 1e-10        # [rad]
-FORCE_TOLERANCE = 1e-6        # [N]; moments use the same number in N m
+LENGTH_TOLERANCE = 1e-11  # [m]
+TILT_TOLERANCE = 1e-10  # [rad]
+FORCE_TOLERANCE = 1e-6  # [N]; moments use the same number in N m
 RELATIVE_FORCE_TOLERANCE = 1e-10  # of the largest contact force, for heavy loads
 MAX_ITERATIONS = 200
 # Cold start at speed: continue from zero speed in this many steps (spec 9.2)
@@ -105,7 +107,11 @@ class Load:
     def __post_init__(self):
         for name in ('fx', 'fy', 'fz', 'mx', 'my'):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+            ):
                 raise ValueError(f'load {name} must be a finite number, got {value!r}')
 
     @property
@@ -126,27 +132,27 @@ class Sweep:
     every step its own load and speed (``loads``, ``speeds``).
     """
 
-    cage_angle: np.ndarray          #: (T,) [rad]
-    time: np.ndarray                #: (T,) [s] at the nominal cage speed; NaN at zero speed
-    converged: np.ndarray           #: (T,) bool
-    iterations: np.ndarray          #: (T,) Newton evaluations
-    residual_norm: np.ndarray       #: (T,) norm of the ring residual [N, N m]
-    displacement: np.ndarray        #: (T, 5) x, y, z [m], theta_x, theta_y [rad]
-    stiffness: np.ndarray           #: (T, 5, 5) dF/du [N/m, N/rad, N m/m, N m/rad]
-    azimuth: np.ndarray             #: (T, N) [rad]
+    cage_angle: np.ndarray  #: (T,) [rad]
+    time: np.ndarray  #: (T,) [s] at the nominal cage speed; NaN at zero speed
+    converged: np.ndarray  #: (T,) bool
+    iterations: np.ndarray  #: (T,) Newton evaluations
+    residual_norm: np.ndarray  #: (T,) norm of the ring residual [N, N m]
+    displacement: np.ndarray  #: (T, 5) x, y, z [m], theta_x, theta_y [rad]
+    stiffness: np.ndarray  #: (T, 5, 5) dF/du [N/m, N/rad, N m/m, N m/rad]
+    azimuth: np.ndarray  #: (T, N) [rad]
     contact_angle_inner: np.ndarray  #: (T, N) [rad]
     contact_angle_outer: np.ndarray  #: (T, N) [rad]
-    force_inner: np.ndarray         #: (T, N) [N]
-    force_outer: np.ndarray         #: (T, N) [N]
-    defect_drop: np.ndarray         #: (T, N) [m]
-    ball_state: np.ndarray          #: (T, N, 4) X_r, X_z, delta_i, delta_o [m], for warm starts
+    force_inner: np.ndarray  #: (T, N) [N]
+    force_outer: np.ndarray  #: (T, N) [N]
+    defect_drop: np.ndarray  #: (T, N) [m]
+    ball_state: np.ndarray  #: (T, N, 4) X_r, X_z, delta_i, delta_o [m], for warm starts
     loaded_contact_angle: np.ndarray  #: (T,) load-weighted mean contact angle [rad]
-    load: Optional[Load]            #: the load of every step; None if the steps' loads differ
-    speed: float                    #: inner-ring speed of every step [rad/s]; NaN if the steps' speeds differ
+    load: Optional[Load]  #: the load of every step; None if the steps' loads differ
+    speed: float  #: inner-ring speed of every step [rad/s]; NaN if the steps' speeds differ
     options: ModelOptions
-    frequencies: np.ndarray         #: (T, 4) FTF, BPFO, BPFI, BSF [Hz] at each step's loaded angle
-    loads: tuple                    #: (T,) the Load of each step
-    speeds: np.ndarray              #: (T,) inner-ring speed of each step [rad/s]
+    frequencies: np.ndarray  #: (T, 4) FTF, BPFO, BPFI, BSF [Hz] at each step's loaded angle
+    loads: tuple  #: (T,) the Load of each step
+    speeds: np.ndarray  #: (T,) inner-ring speed of each step [rad/s]
 
     def __len__(self):
         return len(self.cage_angle)
@@ -159,9 +165,14 @@ class Sweep:
         scalars = {name: getattr(self, name)[index].item() for name in _PER_STEP_SCALARS}
         arrays = {name: getattr(self, name)[index] for name in _PER_STEP_ARRAYS}
         ftf, bpfo, bpfi, bsf = self.frequencies[index]
-        return Solution(**scalars, **arrays, load=self.loads[index], speed=self.speeds[index].item(),
-                        options=self.options,
-                        frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']))
+        return Solution(
+            **scalars,
+            **arrays,
+            load=self.loads[index],
+            speed=self.speeds[index].item(),
+            options=self.options,
+            frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']),
+        )
 
     def steps(self):
         """Every step as a :class:`Solution`: the values of ``[self.step(i) for i in range(len(self))]``.
@@ -179,15 +190,40 @@ class Sweep:
         for row in rows:
             fields = dict(zip(names, row[:width]))
             (ftf, bpfo, bpfi, bsf), load, speed = row[width:]
-            out.append(Solution(**fields, load=load, speed=speed, options=options,
-                                frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, fields['loaded_contact_angle'])))
+            out.append(
+                Solution(
+                    **fields,
+                    load=load,
+                    speed=speed,
+                    options=options,
+                    frequencies=DefectFrequencies(
+                        ftf, bpfo, bpfi, bsf, fields['loaded_contact_angle']
+                    ),
+                )
+            )
         return out
 
 
 # The per-step fields of a Sweep: scalars per step (returned as Python numbers) and arrays.
-_PER_STEP_SCALARS = ('cage_angle', 'time', 'converged', 'iterations', 'residual_norm', 'loaded_contact_angle')
-_PER_STEP_ARRAYS = ('displacement', 'stiffness', 'azimuth', 'contact_angle_inner', 'contact_angle_outer',
-                    'force_inner', 'force_outer', 'defect_drop', 'ball_state')
+_PER_STEP_SCALARS = (
+    'cage_angle',
+    'time',
+    'converged',
+    'iterations',
+    'residual_norm',
+    'loaded_contact_angle',
+)
+_PER_STEP_ARRAYS = (
+    'displacement',
+    'stiffness',
+    'azimuth',
+    'contact_angle_inner',
+    'contact_angle_outer',
+    'force_inner',
+    'force_outer',
+    'defect_drop',
+    'ball_state',
+)
 
 
 @dataclass(frozen=True)
@@ -239,7 +275,7 @@ class BearingModel:
         b = bearing
         self._k_inner = ContactStiffnessTable(b, 'inner', self.options.hertz)
         self._k_outer = ContactStiffnessTable(b, 'outer', self.options.hertz)
-        self._inner_free = b.inner_groove_radius - b.ball_radius   # rho_i at zero deflection [m]
+        self._inner_free = b.inner_groove_radius - b.ball_radius  # rho_i at zero deflection [m]
         self._outer_free = b.outer_groove_radius - b.ball_radius
         self._rp = b.inner_groove_locus_radius
         self._zp = b.inner_groove_locus_offset if self.options.include_zp else 0.0
@@ -247,13 +283,23 @@ class BearingModel:
         self._a_radial0 = a0 * math.cos(alpha0) - b.inner_clearance - b.outer_clearance
         self._a_axial0 = a0 * math.sin(alpha0)
         self._diameter_ratio = b.ball_diameter / b.pitch_diameter
-        self._centrifugal_coefficient = 0.5 * b.ball_mass * b.pitch_diameter      # F_c / omega_m^2 [kg m]
-        self._gyro_coefficient = self.options.gyro_sign * b.ball_inertia / b.ball_diameter  # M_g/(D w_R w_m sin b)
-        self._balls = BallEquations(self._inner_free, self._outer_free,
-                                    ContactTablePair(self._k_inner, self._k_outer), self._diameter_ratio,
-                                    self._centrifugal_coefficient, self._gyro_coefficient)
-        self._linearise = (self._balls.linearise if jacobian == 'analytic'
-                           else self._balls.linearise_complex_step)
+        self._centrifugal_coefficient = (
+            0.5 * b.ball_mass * b.pitch_diameter
+        )  # F_c / omega_m^2 [kg m]
+        self._gyro_coefficient = (
+            self.options.gyro_sign * b.ball_inertia / b.ball_diameter
+        )  # M_g/(D w_R w_m sin b)
+        self._balls = BallEquations(
+            self._inner_free,
+            self._outer_free,
+            ContactTablePair(self._k_inner, self._k_outer),
+            self._diameter_ratio,
+            self._centrifugal_coefficient,
+            self._gyro_coefficient,
+        )
+        self._linearise = (
+            self._balls.linearise if jacobian == 'analytic' else self._balls.linearise_complex_step
+        )
         cos0 = math.cos(alpha0)
         self._series_constant0 = series_constant(self._k_inner(cos0), self._k_outer(cos0))
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
@@ -269,15 +315,20 @@ class BearingModel:
         if self.defect is None:
             return np.zeros(np.shape(azimuth))
         b = self.bearing
-        return defect_drop(azimuth, self.defect, ball_radius=b.ball_radius,
-                           outer_raceway_radius=b.outer_raceway_radius,
-                           outer_groove_radius=b.outer_groove_radius, law=self.options.drop_law)
+        return defect_drop(
+            azimuth,
+            self.defect,
+            ball_radius=b.ball_radius,
+            outer_raceway_radius=b.outer_raceway_radius,
+            outer_groove_radius=b.outer_groove_radius,
+            law=self.options.drop_law,
+        )
 
     def _geometry(self, azimuth):
         """The per-solve constants of a batch of ball azimuths (B, N): ring maps and defect drop."""
         zone = self._defect_zone
         if zone is None or not (np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]).any():
-            drop = np.zeros(azimuth.shape)      # no ball over the defect (the usual case)
+            drop = np.zeros(azimuth.shape)  # no ball over the defect (the usual case)
         else:
             drop = self.defect_drop(azimuth)
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
@@ -317,7 +368,11 @@ class BearingModel:
         distance = np.hypot(a_r, a_z)
         cos_a, sin_a = a_r / distance, a_z / distance
         approach = (distance - self.bearing.groove_centre_distance) / 2
-        centrifugal = self._centrifugal_coefficient * omega_sq * ((1 - self._diameter_ratio * cos_a) / 2) ** 2
+        centrifugal = (
+            self._centrifugal_coefficient
+            * omega_sq
+            * ((1 - self._diameter_ratio * cos_a) / 2) ** 2
+        )
         outer_extra = (centrifugal / self._k_outer(cos_a)) ** (2 / 3)
         delta_o = approach + outer_extra / 2
         delta_i = approach - outer_extra / 2
@@ -329,12 +384,17 @@ class BearingModel:
         b = self.bearing
         alpha0 = b.free_contact_angle
         radial = math.hypot(load.fx, load.fy)
-        per_ball = (max(load.fz, 0.0) / (b.ball_count * math.sin(alpha0))
-                    + 2 * radial / (b.ball_count * math.cos(alpha0)) + 1.0)
+        per_ball = (
+            max(load.fz, 0.0) / (b.ball_count * math.sin(alpha0))
+            + 2 * radial / (b.ball_count * math.cos(alpha0))
+            + 1.0
+        )
         approach = (per_ball / self._series_constant0) ** (2 / 3)
         return np.array([0.0, 0.0, approach / math.sin(alpha0), 0.0, 0.0])
 
-    def _verify_step(self, check, state, dx, du, offsets, maps, load_vector, omega_sq, force_scale, fixed_ring):
+    def _verify_step(
+        self, check, state, dx, du, offsets, maps, load_vector, omega_sq, force_scale, fixed_ring
+    ):
         """Residual check after the last Newton step, for the batch elements in ``check`` (B,).
 
         Returns which elements pass (B,) and the state tuple (x, u,
@@ -347,13 +407,14 @@ class BearingModel:
         x_new = state[0][:, pick] + dx[:, pick]
         u_new = state[1][pick] + du[pick]
         maps_new = maps if every else maps[rows]
-        if load_vector.ndim == 2:           # per-step loads (B, 5) and speeds (B, 1)
+        if load_vector.ndim == 2:  # per-step loads (B, 5) and speeds (B, 1)
             load_vector = load_vector[pick]
         if not isinstance(omega_sq, float):
             omega_sq = omega_sq[pick]
         grooves = (offsets if every else offsets[:, rows]) + _to_grooves(maps_new, u_new)
-        residual, reactions, deflection_new, load_new, normal_new = self._balls.residual(x_new, grooves,
-                                                                                         omega_sq)
+        residual, reactions, deflection_new, load_new, normal_new = self._balls.residual(
+            x_new, grooves, omega_sq
+        )
         total_new = _to_ring(maps_new, reactions)
         ring_residual = load_vector - total_new
         norm_new = np.sqrt(np.add.reduce(ring_residual * ring_residual, -1))
@@ -370,7 +431,11 @@ class BearingModel:
             return passed, state
         x, u, deflection, ring_norm, total, load, normal = (array.copy() for array in state)
         where = rows[ok]
-        x[:, where], u[where], deflection[:, where] = x_new[:, ok], u_new[ok], deflection_new[:, ok]
+        x[:, where], u[where], deflection[:, where] = (
+            x_new[:, ok],
+            u_new[ok],
+            deflection_new[:, ok],
+        )
         ring_norm[where], total[where] = norm_new[ok], total_new[ok]
         load[:, where], normal[:, :, where] = load_new[:, ok], normal_new[:, :, ok]
         return passed, (x, u, deflection, ring_norm, total, load, normal)
@@ -399,8 +464,18 @@ class BearingModel:
             x[:, free] = (scale * grooves)[:, free]
 
     # --- the Newton iteration -----------------------------------------------------------
-    def _newton(self, load_vector, omega, geometry, ring, balls, *, caps=COLD_CAPS, fixed_ring=False,
-                drop_fraction=1.0):
+    def _newton(
+        self,
+        load_vector,
+        omega,
+        geometry,
+        ring,
+        balls,
+        *,
+        caps=COLD_CAPS,
+        fixed_ring=False,
+        drop_fraction=1.0,
+    ):
         """Damped Newton on a batch. ring (B, 5) and balls (B, N, 4) are updated in place.
 
         ``load_vector`` is one load (5,) for the whole batch or one per
@@ -431,16 +506,21 @@ class BearingModel:
         stiffness = np.full((batch, 5, 5), np.nan)
         residual_norm = np.full(batch, np.nan)
         reaction = np.full((batch, 5), np.nan)
-        contact_angle = np.full((2,) + balls.shape[:2], np.nan)     # (inner, outer) of the final state
+        contact_angle = np.full(
+            (2,) + balls.shape[:2], np.nan
+        )  # (inner, outer) of the final state
         contact_load = np.full((2,) + balls.shape[:2], np.nan)
-        checks = np.zeros(batch, int)        # residual-only evaluations (see _verify_step)
+        checks = np.zeros(batch, int)  # residual-only evaluations (see _verify_step)
         # The active part of the batch; shrunk only when some steps finish.
         active = np.arange(batch)
         maps = geometry.maps
         offsets = geometry.offsets(drop_fraction)
         u = ring.copy()
-        x = self._balls.place(balls[..., :2].transpose(2, 0, 1), balls[..., 2:].transpose(2, 0, 1),
-                              offsets + _to_grooves(maps, u))            # (2, B, N)
+        x = self._balls.place(
+            balls[..., :2].transpose(2, 0, 1),
+            balls[..., 2:].transpose(2, 0, 1),
+            offsets + _to_grooves(maps, u),
+        )  # (2, B, N)
         ridge = _RIDGE
         cap_scale = caps.ring_scale
         for iteration in range(1, MAX_ITERATIONS + 1):
@@ -457,7 +537,7 @@ class BearingModel:
             if fixed_ring:
                 du = np.zeros_like(u)
             else:
-                scale = _largest(k.reshape(-1, 25)[:, ::6], -1)              # largest diagonal term
+                scale = _largest(k.reshape(-1, 25)[:, ::6], -1)  # largest diagonal term
                 du = _solve_ring(k + scale[:, None, None] * ridge, load_vector - rhs)
             d_grooves = _to_grooves(maps, du)
             # Steps of the four ball unknowns (X_r, X_z, delta_i, delta_o):
@@ -475,10 +555,13 @@ class BearingModel:
             # Convergence, per batch element: every criterion scaled to 1 at its tolerance.
             # (ufunc reductions called directly: the ndarray methods add a
             # Python layer that costs as much as the reduction of 32 numbers.)
-            force_scale = np.maximum(FORCE_TOLERANCE,
-                                     RELATIVE_FORCE_TOLERANCE * _largest(lin.reaction, (0, 2)))
+            force_scale = np.maximum(
+                FORCE_TOLERANCE, RELATIVE_FORCE_TOLERANCE * _largest(lin.reaction, (0, 2))
+            )
             ball_step = _largest(steps, (0, 2))
-            ring_norm = np.sqrt(np.add.reduce(ring_residual * ring_residual, -1))   # what is reported
+            ring_norm = np.sqrt(
+                np.add.reduce(ring_residual * ring_residual, -1)
+            )  # what is reported
             step_size = ball_step * (1 / LENGTH_TOLERANCE)
             residual_size = _largest(lin.residual, (0, 2)) / force_scale
             if not fixed_ring:
@@ -496,8 +579,18 @@ class BearingModel:
             # accepted directly.
             check = ~finished & (step_size <= 1) & VERIFY_LAST_STEP
             if np.count_nonzero(check):
-                verified, state = self._verify_step(check, state, dx, du, offsets, maps, load_vector,
-                                                    omega_sq, force_scale, fixed_ring)
+                verified, state = self._verify_step(
+                    check,
+                    state,
+                    dx,
+                    du,
+                    offsets,
+                    maps,
+                    load_vector,
+                    omega_sq,
+                    force_scale,
+                    fixed_ring,
+                )
                 checks[active[check]] += 1
                 done |= verified
                 finished |= verified
@@ -511,7 +604,9 @@ class BearingModel:
                 x_end, u_end, deflection_end, norm_end, total_end, load_end, normal_end = state
                 converged[active[done]] = True
                 contact_angle[:, idx] = np.arctan2(normal_end[1], normal_end[0])[:, rows]
-                contact_load[:, idx] = np.maximum(load_end[:, rows], 0.0)    # an open contact carries 0
+                contact_load[:, idx] = np.maximum(
+                    load_end[:, rows], 0.0
+                )  # an open contact carries 0
                 evaluations[idx] = iteration + checks[idx]
                 stiffness[idx] = k[rows]
                 residual_norm[idx] = norm_end[rows]
@@ -538,7 +633,7 @@ class BearingModel:
             factor = 1 / np.maximum(limit, 1.0)
             u = u + factor[:, None] * du
             x = x + factor[:, None] * dx
-        if active.size:   # out of iterations: report the last state, not converged
+        if active.size:  # out of iterations: report the last state, not converged
             evaluations[active] = MAX_ITERATIONS + checks[active]
             grooves = offsets + _to_grooves(maps, u)
             _, reactions, deflection = self._balls.terms(x, grooves, omega_sq)
@@ -548,8 +643,17 @@ class BearingModel:
             ring[active] = u
             balls[active, :, :2] = x.transpose(1, 2, 0)
             balls[active, :, 2:] = deflection.transpose(1, 2, 0)
-            contact_angle[:, active], contact_load[:, active] = self._balls.contact_state(x, deflection, grooves)
-        return converged, evaluations, stiffness, residual_norm, reaction, (contact_angle, contact_load)
+            contact_angle[:, active], contact_load[:, active] = self._balls.contact_state(
+                x, deflection, grooves
+            )
+        return (
+            converged,
+            evaluations,
+            stiffness,
+            residual_norm,
+            reaction,
+            (contact_angle, contact_load),
+        )
 
     # --- public entry points ------------------------------------------------------------
     def sweep(self, load, speed, cage_angles, initial=None):
@@ -615,19 +719,26 @@ class BearingModel:
         """
         cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
         if cage_angles.ndim != 1 or not len(cage_angles):
-            raise ValueError(f'cage_angles must be a non-empty 1-D array, got shape {cage_angles.shape}')
+            raise ValueError(
+                f'cage_angles must be a non-empty 1-D array, got shape {cage_angles.shape}'
+            )
         count = len(cage_angles)
         step_loads, vectors = _step_loads(loads, count)
         speeds = np.asarray(speeds, dtype=float)
         if speeds.ndim == 0:
             speeds = np.full(count, float(speeds))
         if speeds.shape != (count,):
-            raise ValueError(f'speeds must have one value per cage angle ({count}), got shape {speeds.shape}')
+            raise ValueError(
+                f'speeds must have one value per cage angle ({count}), got shape {speeds.shape}'
+            )
         if not np.isfinite(speeds).all():
             raise ValueError('speeds must be finite')
         same_load = bool((vectors == vectors[0]).all())
         same_speed = bool((speeds == speeds[0]).all())
-        common = (step_loads[0] if same_load else None, speeds[0].item() if same_speed else math.nan)
+        common = (
+            step_loads[0] if same_load else None,
+            speeds[0].item() if same_speed else math.nan,
+        )
         azimuth = self.ball_azimuths(cage_angles)
         geometry = self._geometry(azimuth)
         if initial is not None:
@@ -641,17 +752,25 @@ class BearingModel:
         converged = status[0]
         failed = np.flatnonzero(~converged)
         if failed.size:
-            result = self._package(*common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds))
+            result = self._package(
+                *common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds)
+            )
             for index in failed:
-                good = np.flatnonzero(converged)     # including the steps retried with success so far
+                good = np.flatnonzero(converged)  # including the steps retried with success so far
                 if good.size:
                     start = result.step(good[np.argmin(np.abs(good - index))])
                 else:
                     start = initial
-                retry = self.solve(step_loads[index], speeds[index].item(), cage_angles[index].item(),
-                                   initial=start)
+                retry = self.solve(
+                    step_loads[index],
+                    speeds[index].item(),
+                    cage_angles[index].item(),
+                    initial=start,
+                )
                 _adopt_retry(index, retry, ring, balls, status)
-        return self._package(*common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds))
+        return self._package(
+            *common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds)
+        )
 
     def _healthy_guess(self, load, speed, cage_angles, initial):
         """Ring and ball states of the healthy bearing interpolated to ``cage_angles``.
@@ -673,20 +792,34 @@ class BearingModel:
         sample_azimuth = self.ball_azimuths(samples)
         ring = np.tile(reference.displacement, (REFERENCE_SAMPLES, 1))
         balls = _periodic_interpolation(sample_azimuth, reference.azimuth, reference.ball_state)
-        converged = self._newton(load.vector, speed, self._geometry(sample_azimuth), ring, balls,
-                                 caps=WARM_CAPS, drop_fraction=0.0)[0]
-        if not converged.all():      # keep the single healthy state rather than a bad one
+        converged = self._newton(
+            load.vector,
+            speed,
+            self._geometry(sample_azimuth),
+            ring,
+            balls,
+            caps=WARM_CAPS,
+            drop_fraction=0.0,
+        )[0]
+        if not converged.all():  # keep the single healthy state rather than a bad one
             ring[:] = reference.displacement
-            balls = _periodic_interpolation(sample_azimuth, reference.azimuth, reference.ball_state)
-        ring_guess = _periodic_interpolation(np.mod(cage_angles, pitch), samples, ring, period=pitch)
-        ball_guess = _periodic_interpolation(self.ball_azimuths(cage_angles), sample_azimuth.ravel(),
-                                             balls.reshape(-1, 4))
+            balls = _periodic_interpolation(
+                sample_azimuth, reference.azimuth, reference.ball_state
+            )
+        ring_guess = _periodic_interpolation(
+            np.mod(cage_angles, pitch), samples, ring, period=pitch
+        )
+        ball_guess = _periodic_interpolation(
+            self.ball_azimuths(cage_angles), sample_azimuth.ravel(), balls.reshape(-1, 4)
+        )
         return ring_guess, ball_guess
 
     def _healthy_solution(self, load, speed):
         if self.defect is None:
             return self.solve(load, speed, 0.0)
-        return BearingModel(self.bearing, None, self.options, jacobian=self.jacobian).solve(load, speed, 0.0)
+        return BearingModel(self.bearing, None, self.options, jacobian=self.jacobian).solve(
+            load, speed, 0.0
+        )
 
     def solve(self, load, speed, cage_angle=0.0, initial=None):
         """Equilibrium at one cage angle [rad]; warm-started from ``initial`` if given.
@@ -721,7 +854,7 @@ class BearingModel:
         count = len(values)
         position = np.mod((azimuth - initial.azimuth[0]) * (count / (2 * np.pi)), count)
         base = np.floor(position)
-        weights = np.power.outer(position - base, _CUBIC_POWERS) @ _CUBIC_WEIGHTS   # (1, N, 4)
+        weights = np.power.outer(position - base, _CUBIC_POWERS) @ _CUBIC_WEIGHTS  # (1, N, 4)
         nodes = base.astype(int)[..., None] + _CUBIC_NODES
         return np.add.reduce(weights[..., None] * values.take(nodes, axis=0, mode='wrap'), -2)
 
@@ -732,16 +865,20 @@ class BearingModel:
         speed from zero for the healthy bearing, in defect depth for the drop.
         """
         ring = self._initial_ring(load)[None].copy()
-        stages = [[(speed, 0.0)],
-                  [(f * speed, 0.0) for f in np.linspace(0, 1, SPEED_CONTINUATION_STEPS + 1)]]
+        stages = [
+            [(speed, 0.0)],
+            [(f * speed, 0.0) for f in np.linspace(0, 1, SPEED_CONTINUATION_STEPS + 1)],
+        ]
         if self.defect is not None:
-            stages += [[(speed, 1.0)],
-                       [(speed, f) for f in np.linspace(0, 1, DEPTH_CONTINUATION_STEPS + 1)[1:]]]
+            stages += [
+                [(speed, 1.0)],
+                [(speed, f) for f in np.linspace(0, 1, DEPTH_CONTINUATION_STEPS + 1)[1:]],
+            ]
         evaluations = np.zeros(1, int)
         healthy = None
-        status = None           # of the last attempt; each continuation stage follows its direct attempt
+        status = None  # of the last attempt; each continuation stage follows its direct attempt
         for index, path in enumerate(stages):
-            if index % 2 == 0:      # a direct attempt: from the healthy state if there is one
+            if index % 2 == 0:  # a direct attempt: from the healthy state if there is one
                 if healthy is not None:
                     ring, balls = healthy[0].copy(), healthy[1].copy()
                 else:
@@ -749,8 +886,8 @@ class BearingModel:
                     balls = self._initial_balls(grooves, float(speed) ** 2)
                 caps = WARM_CAPS if healthy is not None else COLD_CAPS
             elif status[0][0]:
-                continue            # the direct attempt of this stage worked
-            else:                   # continuation: restart this stage from its beginning
+                continue  # the direct attempt of this stage worked
+            else:  # continuation: restart this stage from its beginning
                 if healthy is not None:
                     ring, balls = healthy[0].copy(), healthy[1].copy()
                 else:
@@ -758,14 +895,15 @@ class BearingModel:
                     grooves = geometry.offsets(0.0) + _to_grooves(geometry.maps, ring)
                     balls = self._initial_balls(grooves, 0.0)
             for omega, fraction in path:
-                status = self._newton(load.vector, omega, geometry, ring, balls, caps=caps,
-                                      drop_fraction=fraction)
+                status = self._newton(
+                    load.vector, omega, geometry, ring, balls, caps=caps, drop_fraction=fraction
+                )
                 evaluations += status[1]
                 if not status[0][0]:
                     break
             if index == 1 or (index == 0 and status[0][0]):
                 if not status[0][0]:
-                    break           # the healthy bearing does not converge: report that
+                    break  # the healthy bearing does not converge: report that
                 healthy = (ring.copy(), balls.copy())
         return ring, balls, (status[0], evaluations) + tuple(status[2:])
 
@@ -782,8 +920,9 @@ class BearingModel:
             balls = self._initial_balls(grooves, float(speed) ** 2)
         else:
             balls = np.array(ball_guess, dtype=float)[None].copy()
-        converged, _, _, _, reaction, _ = self._newton(np.zeros(5), speed, geometry, ring, balls,
-                                                       fixed_ring=True)
+        converged, _, _, _, reaction, _ = self._newton(
+            np.zeros(5), speed, geometry, ring, balls, fixed_ring=True
+        )
         return reaction[0], balls[0], bool(converged[0])
 
     # --- results ------------------------------------------------------------------------
@@ -791,8 +930,9 @@ class BearingModel:
         """Load-weighted mean contact angle (B,) [rad] of angles and loads (2, B, N); alpha0 if unloaded."""
         weight = loads[0] + loads[1]
         total_weight = np.add.reduce(weight, -1)
-        loaded = np.add.reduce(weight * (angles[0] + angles[1]), -1) / (2 * np.where(total_weight > 0,
-                                                                                      total_weight, 1))
+        loaded = np.add.reduce(weight * (angles[0] + angles[1]), -1) / (
+            2 * np.where(total_weight > 0, total_weight, 1)
+        )
         return np.where(total_weight > 0, loaded, self.bearing.free_contact_angle)
 
     def _package(self, load, speed, cage_angles, geometry, ring, balls, status, steps=None):
@@ -806,7 +946,9 @@ class BearingModel:
         loaded = self._loaded_angle(angles, forces)
         if steps is None:
             cage_speed = nominal_cage_speed(self.bearing, speed)
-            time = cage_angles / cage_speed if cage_speed != 0 else np.full(len(cage_angles), np.nan)
+            time = (
+                cage_angles / cage_speed if cage_speed != 0 else np.full(len(cage_angles), np.nan)
+            )
             loads, speeds = (load,) * len(cage_angles), np.full(len(cage_angles), float(speed))
         else:
             loads, speeds = steps
@@ -815,13 +957,29 @@ class BearingModel:
             time = np.full(len(cage_angles), np.nan)
             np.divide(cage_angles, cage_speed, out=time, where=moving)
         return Sweep(
-            cage_angle=cage_angles, time=time, converged=converged, iterations=evaluations,
-            residual_norm=residual_norm, displacement=ring, stiffness=stiffness, azimuth=geometry.azimuth,
-            contact_angle_inner=angles[0], contact_angle_outer=angles[1],
-            force_inner=forces[0], force_outer=forces[1], defect_drop=geometry.drop, ball_state=balls,
-            loaded_contact_angle=loaded, load=load, speed=float(speed), options=self.options,
-            frequencies=defect_frequency_table(self.bearing, speeds if steps is not None else speed, loaded),
-            loads=loads, speeds=speeds,
+            cage_angle=cage_angles,
+            time=time,
+            converged=converged,
+            iterations=evaluations,
+            residual_norm=residual_norm,
+            displacement=ring,
+            stiffness=stiffness,
+            azimuth=geometry.azimuth,
+            contact_angle_inner=angles[0],
+            contact_angle_outer=angles[1],
+            force_inner=forces[0],
+            force_outer=forces[1],
+            defect_drop=geometry.drop,
+            ball_state=balls,
+            loaded_contact_angle=loaded,
+            load=load,
+            speed=float(speed),
+            options=self.options,
+            frequencies=defect_frequency_table(
+                self.bearing, speeds if steps is not None else speed, loaded
+            ),
+            loads=loads,
+            speeds=speeds,
         )
 
     def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
@@ -831,23 +989,35 @@ class BearingModel:
         cage_speed = nominal_cage_speed(self.bearing, speed)
         ftf, bpfo, bpfi, bsf = defect_frequency_table(self.bearing, speed, np.array([loaded]))[0]
         return Solution(
-            converged=converged.item(), iterations=evaluations.item(), residual_norm=residual_norm.item(),
-            displacement=ring[0], stiffness=stiffness[0], azimuth=geometry.azimuth[0],
-            contact_angle_inner=angles[0, 0], contact_angle_outer=angles[1, 0],
-            force_inner=forces[0, 0], force_outer=forces[1, 0], defect_drop=geometry.drop[0],
-            ball_state=balls[0], loaded_contact_angle=loaded,
-            frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, loaded), cage_angle=cage_angle,
+            converged=converged.item(),
+            iterations=evaluations.item(),
+            residual_norm=residual_norm.item(),
+            displacement=ring[0],
+            stiffness=stiffness[0],
+            azimuth=geometry.azimuth[0],
+            contact_angle_inner=angles[0, 0],
+            contact_angle_outer=angles[1, 0],
+            force_inner=forces[0, 0],
+            force_outer=forces[1, 0],
+            defect_drop=geometry.drop[0],
+            ball_state=balls[0],
+            loaded_contact_angle=loaded,
+            frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, loaded),
+            cage_angle=cage_angle,
             time=float(cage_angle / cage_speed) if cage_speed != 0 else math.nan,
-            load=load, speed=float(speed), options=self.options)
+            load=load,
+            speed=float(speed),
+            options=self.options,
+        )
 
 
 class _Geometry:
     """What a batch of ball azimuths fixes for a whole solve: ring maps, drop, groove offsets."""
 
     def __init__(self, azimuth, maps, drop, model):
-        self.azimuth = azimuth      #: (B, N) [rad]
-        self.maps = maps            #: T (B, 5, 2, N)
-        self.drop = drop            #: defect drop h (B, N) [m]
+        self.azimuth = azimuth  #: (B, N) [rad]
+        self.maps = maps  #: T (B, 5, 2, N)
+        self.drop = drop  #: defect drop h (B, N) [m]
         self._model = model
         self._offsets = {}
 
@@ -860,10 +1030,14 @@ class _Geometry:
 
 # Cubic Lagrange weights through nodes -1, 0, 1, 2 at t in [0, 1), as the
 # coefficients of 1, t, t^2, t^3 (rows) for each node (columns).
-_CUBIC_WEIGHTS = np.array([[0, 1, 0, 0],
-                           [-1 / 3, -1 / 2, 1, -1 / 6],
-                           [1 / 2, -1, 1 / 2, 0],
-                           [-1 / 6, 1 / 2, -1 / 2, 1 / 6]])
+_CUBIC_WEIGHTS = np.array(
+    [
+        [0, 1, 0, 0],
+        [-1 / 3, -1 / 2, 1, -1 / 6],
+        [1 / 2, -1, 1 / 2, 0],
+        [-1 / 6, 1 / 2, -1 / 2, 1 / 6],
+    ]
+)
 _RIDGE = RING_MATRIX_RIDGE * np.eye(5)
 _CUBIC_POWERS = np.arange(4)
 _CUBIC_NODES = np.arange(-1, 3)
@@ -874,20 +1048,27 @@ _RING_TOLERANCE_SCALE = 1 / np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] *
 def _step_loads(loads, count):
     """The loads of solve_batch, T Load objects or (T, 5) [N, N m], as (tuple of T Load, (T, 5) array)."""
     if isinstance(loads, Load):
-        raise ValueError('loads must have one Load per step (a sequence or a (T, 5) array), got a single Load')
+        raise ValueError(
+            'loads must have one Load per step (a sequence or a (T, 5) array), got a single Load'
+        )
     if not isinstance(loads, np.ndarray):
         loads = list(loads)
     if isinstance(loads, list) and all(isinstance(load, Load) for load in loads):
         step_loads = tuple(loads)
-        vectors = np.array([(load.fx, load.fy, load.fz, load.mx, load.my) for load in step_loads],
-                           dtype=float).reshape(-1, 5)
+        vectors = np.array(
+            [(load.fx, load.fy, load.fz, load.mx, load.my) for load in step_loads], dtype=float
+        ).reshape(-1, 5)
     else:
         vectors = np.array(loads, dtype=float)
         if vectors.ndim != 2 or vectors.shape[1] != 5:
-            raise ValueError(f'loads must be Load objects or an array of shape (T, 5), got shape {vectors.shape}')
-        step_loads = tuple(Load(*row) for row in vectors.tolist())     # validates: finite numbers
+            raise ValueError(
+                f'loads must be Load objects or an array of shape (T, 5), got shape {vectors.shape}'
+            )
+        step_loads = tuple(Load(*row) for row in vectors.tolist())  # validates: finite numbers
     if len(step_loads) != count:
-        raise ValueError(f'loads must have one value per cage angle ({count}), got {len(step_loads)}')
+        raise ValueError(
+            f'loads must have one value per cage angle ({count}), got {len(step_loads)}'
+        )
     return step_loads, vectors
 
 
@@ -922,7 +1103,9 @@ def _condense(maps, ball_stiffness):
     # (T_j S_j)[a, l] = sum_k T_j[a, k] S_j[k, l], for all balls at once.
     products = maps[:, :, :, None, :] * ball_stiffness.transpose(2, 0, 1, 3)[:, None]
     weighted = products[:, :, 0] + products[:, :, 1]
-    return weighted.reshape(batch, 5, 2 * balls) @ maps.reshape(batch, 5, 2 * balls).transpose(0, 2, 1)
+    return weighted.reshape(batch, 5, 2 * balls) @ maps.reshape(batch, 5, 2 * balls).transpose(
+        0, 2, 1
+    )
 
 
 def _to_ring_pair(maps, first, second):
@@ -948,12 +1131,17 @@ def _condense_balls(lin):
     rhs[:, 0] = lin.residual
     rhs[:, 1:] = lin.residual_a
     solved = np.empty_like(rhs)
-    np.subtract(d * rhs[0], b * rhs[1], out=solved[0])      # adj(H) rhs
+    np.subtract(d * rhs[0], b * rhs[1], out=solved[0])  # adj(H) rhs
     np.subtract(a * rhs[1], c * rhs[0], out=solved[1])
     solved /= a * d - b * c
     products = lin.reaction_x[:, :, None] * solved[None]
     reduced = products[:, 0] + products[:, 1]
-    return solved[:, 0], solved[:, 1:], lin.reaction_a - reduced[:, 1:], lin.reaction - reduced[:, 0]
+    return (
+        solved[:, 0],
+        solved[:, 1:],
+        lin.reaction_a - reduced[:, 1:],
+        lin.reaction - reduced[:, 0],
+    )
 
 
 def _solve_ring(matrix, rhs):
@@ -967,7 +1155,7 @@ def _solve_ring(matrix, rhs):
         return solution[None] if info == 0 else np.full_like(rhs, np.nan)
     try:
         return np.linalg.solve(matrix, rhs[..., None])[..., 0]
-    except np.linalg.LinAlgError:       # some matrix singular: solve one by one, NaN for those
+    except np.linalg.LinAlgError:  # some matrix singular: solve one by one, NaN for those
         return np.stack([_solve_ring(m[None], r[None])[0] for m, r in zip(matrix, rhs)])
 
 
@@ -980,8 +1168,6 @@ def _matvec(matrix, vector):
     """Products of 2x2 fields (2, 2, ...) with 2-vector fields (2, ...)."""
     products = matrix * vector[None]
     return products[:, 0] + products[:, 1]
-
-
 
 
 def _periodic_interpolation(query, sample_points, sample_values, period=2 * np.pi):

@@ -31,6 +31,7 @@ INPUT_TYPES = {
     'vibration': ('std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float32MultiArray'),
 }
 
+
 def normalise_namespace(namespace):
     text = '/' + namespace.strip().strip('/')
     return '' if text == '/' else text

@@ -22,7 +22,13 @@ import numpy as np
 from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.defect import YAML_KEYS, defect_from_mapping
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor.inputs import InputLimits, load_problem, solution_problem, speed_problem, vibration_problem
+from acbb_ros.monitor.inputs import (
+    InputLimits,
+    load_problem,
+    solution_problem,
+    speed_problem,
+    vibration_problem,
+)
 from acbb_ros.model.kinematics import nominal_cage_speed
 from acbb_ros.model.options import ModelOptions
 from acbb_ros.model.signature import defect_signature
@@ -31,10 +37,16 @@ from acbb_ros.units import RPM
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
 
-BALL_QUANTITIES = ('azimuth', 'contact_angle_inner', 'contact_angle_outer', 'force_inner', 'force_outer',
-                   'defect_drop')
+BALL_QUANTITIES = (
+    'azimuth',
+    'contact_angle_inner',
+    'contact_angle_outer',
+    'force_inner',
+    'force_outer',
+    'defect_drop',
+)
 STIFFNESS_NAMES = tuple(f'k_{a}_{b}' for a in DOF_NAMES for b in DOF_NAMES)
-DEFECT_KEYS = YAML_KEYS       # the defect's YAML keys; settings carry them as defect.<key>
+DEFECT_KEYS = YAML_KEYS  # the defect's YAML keys; settings carry them as defect.<key>
 
 # Every setting the monitor has: (name, default, description, inclusive range).
 # The node declares them as parameters; the replay reads the same names.
@@ -47,21 +59,56 @@ SETTINGS = [
     ('defect.depth_mm', 0.05, 'defect depth H [mm]', None),
     ('defect.offset_mm', 0.0, 'defect offset L from the track [mm]', None),
     ('defect.deflection_deg', 0.0, 'defect deflection angle alpha_beta [deg]', None),
-    ('model.gyro_sign', 1, 'gyroscopic friction direction: 1 derived, 0 none, -1 opposite', (-1, 1)),
+    (
+        'model.gyro_sign',
+        1,
+        'gyroscopic friction direction: 1 derived, 0 none, -1 opposite',
+        (-1, 1),
+    ),
     ('model.include_zp', True, 'keep the axial offset zp of the inner groove centre locus', None),
     ('model.hertz', 'exact', 'Hertz route: exact, brewe_hamrock_1977, hamrock_brewe_1983', None),
-    ('model.drop_law', 'flat_sagitta', 'defect drop law: flat_sagitta, concave_exact, curvature_gap', None),
-    ('model.drop_direction', 'radial', 'direction of the defect drop: radial, contact_normal', None),
+    (
+        'model.drop_law',
+        'flat_sagitta',
+        'defect drop law: flat_sagitta, concave_exact, curvature_gap',
+        None,
+    ),
+    (
+        'model.drop_direction',
+        'radial',
+        'direction of the defect drop: radial, contact_normal',
+        None,
+    ),
     ('rate_hz', 100.0, 'prediction cycle rate [Hz]', (1.0, 2000.0)),
-    ('cycle_trigger', 'timer', "'timer': solve every cycle; 'load': solve on each new load message", None),
+    (
+        'cycle_trigger',
+        'timer',
+        "'timer': solve every cycle; 'load': solve on each new load message",
+        None,
+    ),
     ('input_timeout_s', 0.5, 'inputs older than this are stale [s]', (0.01, 60.0)),
     ('frame_id', 'bearing', 'frame the load must be expressed in', None),
-    ('vibration_sample_rate_hz', 20000.0, 'sample rate of the vibration blocks [Hz]', (100.0, 1e6)),
+    (
+        'vibration_sample_rate_hz',
+        20000.0,
+        'sample rate of the vibration blocks [Hz]',
+        (100.0, 1e6),
+    ),
     ('max_speed_rpm', 20000.0, 'speeds above this are rejected [rpm]', (1.0, 1e6)),
     ('max_force_n', 1e6, 'force components above this are rejected [N]', (1.0, 1e9)),
     ('max_moment_nm', 1e4, 'moment components above this are rejected [N m]', (1e-3, 1e7)),
-    ('signature.speed_tolerance', 0.02, 'relative speed change that triggers a new signature', (0.0, 1.0)),
-    ('signature.load_tolerance', 0.05, 'relative load change that triggers a new signature', (0.0, 1.0)),
+    (
+        'signature.speed_tolerance',
+        0.02,
+        'relative speed change that triggers a new signature',
+        (0.0, 1.0),
+    ),
+    (
+        'signature.load_tolerance',
+        0.05,
+        'relative load change that triggers a new signature',
+        (0.0, 1.0),
+    ),
     ('diagnosis.enabled', True, 'compare the measured vibration with the prediction', None),
     ('diagnosis.window_s', 1.0, 'length of the vibration window diagnosed [s]', (0.1, 60.0)),
     ('diagnosis.period_s', 1.0, 'how often the window is diagnosed [s]', (0.05, 600.0)),
@@ -85,7 +132,9 @@ def build_model(values):
         except ConfigError as exc:
             raise ConfigError(f'defect.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
     try:
-        options = ModelOptions(**{k.split('.', 1)[1]: values[k] for k in values if k.startswith('model.')})
+        options = ModelOptions(
+            **{k.split('.', 1)[1]: values[k] for k in values if k.startswith('model.')}
+        )
     except ConfigError as exc:
         raise ConfigError(f'model.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
     return BearingModel(bearing, defect, options)
@@ -102,26 +151,38 @@ def check_settings(values):
         if isinstance(default, bool):
             ok = isinstance(value, bool)
         elif isinstance(default, (int, float)):
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
-                (isinstance(default, float) or float(value).is_integer())
+            ok = (
+                isinstance(value, (int, float))
+                and not isinstance(value, bool)
+                and (isinstance(default, float) or float(value).is_integer())
+            )
             ok = ok and math.isfinite(value)
         elif isinstance(default, list):
             ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
         else:
             ok = isinstance(value, str)
         if not ok:
-            raise ConfigError(name, f'must be a {type(default).__name__} like {default!r}, got {value!r}')
+            raise ConfigError(
+                name, f'must be a {type(default).__name__} like {default!r}, got {value!r}'
+            )
         if value_range and not value_range[0] <= value <= value_range[1]:
-            raise ConfigError(name, f'must lie in [{value_range[0]}, {value_range[1]}], got {value}')
+            raise ConfigError(
+                name, f'must lie in [{value_range[0]}, {value_range[1]}], got {value}'
+            )
     if values['cycle_trigger'] not in ('timer', 'load'):
-        raise ConfigError('cycle_trigger', f"must be 'timer' or 'load', got {values['cycle_trigger']!r}")
+        raise ConfigError(
+            'cycle_trigger', f"must be 'timer' or 'load', got {values['cycle_trigger']!r}"
+        )
     if not values['frame_id']:
         raise ConfigError('frame_id', 'must not be empty')
     window = values['diagnosis.window_s'] * values['vibration_sample_rate_hz']
     if values['diagnosis.enabled'] and window < MIN_WINDOW_SAMPLES:
-        raise ConfigError('diagnosis.window_s', f'{values["diagnosis.window_s"]} s at '
-                          f'{values["vibration_sample_rate_hz"]} Hz is {window:.0f} samples; the envelope '
-                          f'analysis needs at least {MIN_WINDOW_SAMPLES}')
+        raise ConfigError(
+            'diagnosis.window_s',
+            f'{values["diagnosis.window_s"]} s at '
+            f'{values["vibration_sample_rate_hz"]} Hz is {window:.0f} samples; the envelope '
+            f'analysis needs at least {MIN_WINDOW_SAMPLES}',
+        )
 
 
 def defect_settings(defect_mapping):
@@ -171,16 +232,22 @@ FAULT_LEVELS = {'ok': 0.0, 'warn': 1.0, 'fault': 2.0}
 
 def fault_record(diagnosis):
     """The ``fault`` topic: the diagnosis as named values (NaN where there is none)."""
+
     def value(x, scale=1.0):
         return math.nan if x is None else float(x) * scale
+
     d = diagnosis
-    pairs = [('level', FAULT_LEVELS[d.level]), ('indicator', value(d.indicator)),
-             ('predicted_frequency_hz', value(d.predicted_frequency)),
-             ('matched_frequency_hz', value(d.matched_frequency)), ('frequency_error', value(d.frequency_error)),
-             ('harmonics_found', float(d.harmonics_found)),
-             ('signature_correlation', value(d.signature_correlation)),
-             ('size_estimate_deg', value(d.size_estimate, 180 / math.pi)),
-             ('size_uncertainty_deg', value(d.size_uncertainty, 180 / math.pi))]
+    pairs = [
+        ('level', FAULT_LEVELS[d.level]),
+        ('indicator', value(d.indicator)),
+        ('predicted_frequency_hz', value(d.predicted_frequency)),
+        ('matched_frequency_hz', value(d.matched_frequency)),
+        ('frequency_error', value(d.frequency_error)),
+        ('harmonics_found', float(d.harmonics_found)),
+        ('signature_correlation', value(d.signature_correlation)),
+        ('size_estimate_deg', value(d.size_estimate, 180 / math.pi)),
+        ('size_uncertainty_deg', value(d.size_uncertainty, 180 / math.pi)),
+    ]
     return [p[0] for p in pairs], np.array([p[1] for p in pairs])
 
 
@@ -192,12 +259,14 @@ class VibrationWindow:
         self.size = int(round(sample_rate * duration))
         self._samples = np.zeros(self.size)
         self._speeds = np.full(self.size, np.nan)
-        self._count = 0          # samples ever appended
+        self._count = 0  # samples ever appended
         self._last_speed = math.nan
-        self._last_unusable = -1   # index (in samples ever appended) of the newest non-finite or zero speed
+        self._last_unusable = (
+            -1
+        )  # index (in samples ever appended) of the newest non-finite or zero speed
 
     def append(self, samples, speed):
-        block = np.asarray(samples, dtype=float)[-self.size:]
+        block = np.asarray(samples, dtype=float)[-self.size :]
         n = len(block)
         self._samples = np.roll(self._samples, -n)
         self._speeds = np.roll(self._speeds, -n)
@@ -240,14 +309,14 @@ class Counters:
 class StatusInputs:
     """What the statuses of one instant report about inputs and cycles: nothing that depends on a solution."""
 
-    state: str                  #: input state, as :meth:`MonitorCore.input_state`
-    ages: dict                  #: {'speed': age [s], 'load': age [s]}
+    state: str  #: input state, as :meth:`MonitorCore.input_state`
+    ages: dict  #: {'speed': age [s], 'load': age [s]}
     cycles: int
-    rejected: dict              #: input -> rejected messages
+    rejected: dict  #: input -> rejected messages
     vibration_blocks: int
     vibration_samples: int
     last_rejection: str
-    cage_angle: float           #: [rad]
+    cage_angle: float  #: [rad]
 
 
 @dataclass(frozen=True)
@@ -268,19 +337,21 @@ class PendingCycle:
     or one step of ``model.solve_batch``.
     """
 
-    time_ns: int                #: the cycle's time [ns]
-    state: str                  #: the input state ('ok': only solvable cycles are pending)
+    time_ns: int  #: the cycle's time [ns]
+    state: str  #: the input state ('ok': only solvable cycles are pending)
     load: Load
-    speed: float                #: shaft speed [rad/s]
-    cage_angle: float           #: [rad]
-    initial: object             #: the warm start (the last converged Solution) when the cycle began, or None
+    speed: float  #: shaft speed [rad/s]
+    cage_angle: float  #: [rad]
+    initial: object  #: the warm start (the last converged Solution) when the cycle began, or None
 
 
 @dataclass(frozen=True)
 class CycleResult:
-    state: str                  #: 'ok', 'missing', 'stale' or 'rejected'
-    solution: object = None     #: the Solution, converged or not; None when not solved
-    records: dict = None        #: {'ball_states': (names, values), ...} when something is to be published
+    state: str  #: 'ok', 'missing', 'stale' or 'rejected'
+    solution: object = None  #: the Solution, converged or not; None when not solved
+    records: dict = (
+        None  #: {'ball_states': (names, values), ...} when something is to be published
+    )
 
 
 class MonitorCore:
@@ -293,26 +364,34 @@ class MonitorCore:
         self.values = values
         self.limits = self._limits(values)
         self.counters = Counters()
-        self.speed = None           # (value [rad/s], receipt time [ns]) of the newest accepted message
-        self.load = None            # (Load, receipt time [ns])
-        self.rejected_at = {'speed': None, 'load': None}   # newest message of that input was bad: when
+        self.speed = None  # (value [rad/s], receipt time [ns]) of the newest accepted message
+        self.load = None  # (Load, receipt time [ns])
+        self.rejected_at = {
+            'speed': None,
+            'load': None,
+        }  # newest message of that input was bad: when
         self.cage_angle = 0.0
         self.last_cycle_ns = None
-        self.previous = None        # last converged Solution: the warm start
+        self.previous = None  # last converged Solution: the warm start
         self.last_solution = None
         self.signature = None
-        self.solution_problem = None   # why the last solve is not a result, or None
+        self.solution_problem = None  # why the last solve is not a result, or None
         self.signature_attempt = None  # (Load, speed) of the last signature job started
-        self.load_stamp = None         # (stamp, stamp - receipt) [ns] of the last accepted stamped load
+        self.load_stamp = None  # (stamp, stamp - receipt) [ns] of the last accepted stamped load
         self.signature_failed = False  # that job's sweep did not converge
-        self.vibration = VibrationWindow(values['vibration_sample_rate_hz'], values['diagnosis.window_s'])
-        self.diagnosis = None          # the newest Diagnosis
+        self.vibration = VibrationWindow(
+            values['vibration_sample_rate_hz'], values['diagnosis.window_s']
+        )
+        self.diagnosis = None  # the newest Diagnosis
         self.last_diagnosis_ns = None
 
     @staticmethod
     def _limits(values):
-        return InputLimits(max_speed=values['max_speed_rpm'] * RPM, max_force=values['max_force_n'],
-                           max_moment=values['max_moment_nm'])
+        return InputLimits(
+            max_speed=values['max_speed_rpm'] * RPM,
+            max_force=values['max_force_n'],
+            max_moment=values['max_moment_nm'],
+        )
 
     def reconfigure(self, values):
         """Validate a full new settings dict; returns the prepared model (raises ConfigError)."""
@@ -326,9 +405,13 @@ class MonitorCore:
         self.limits = self._limits(values)
         self.previous = None
         self.signature, self.signature_attempt, self.signature_failed = None, None, False
-        if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != \
-                (self.vibration.sample_rate, self.vibration.duration):
-            self.vibration = VibrationWindow(values['vibration_sample_rate_hz'], values['diagnosis.window_s'])
+        if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != (
+            self.vibration.sample_rate,
+            self.vibration.duration,
+        ):
+            self.vibration = VibrationWindow(
+                values['vibration_sample_rate_hz'], values['diagnosis.window_s']
+            )
 
     # --- inputs: each returns None if accepted, else the reason ---------------------
     def _reject(self, which, reason, now_ns):
@@ -349,7 +432,9 @@ class MonitorCore:
     def on_load(self, frame_id, force, moment, now_ns, stamp_ns=None):
         """A load at receipt time ``now_ns``; ``stamp_ns`` its header stamp when cycles run on stamps."""
         if frame_id != self.values['frame_id']:
-            return self._reject('load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns)
+            return self._reject(
+                'load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns
+            )
         if stamp_ns is not None:
             # Cycles run on the stamps, freshness on receipt times. A constant offset
             # between the two (another machine's clock, a bag played back) is fine; an
@@ -360,16 +445,27 @@ class MonitorCore:
             if self.load_stamp is not None:
                 jump = (offset - self.load_stamp[1]) * 1e-9
                 if abs(jump) > self.values['input_timeout_s']:
-                    return self._reject('load', f'header.stamp jumped by {jump:+.3f} s against its receipt time',
-                                        now_ns)
+                    return self._reject(
+                        'load',
+                        f'header.stamp jumped by {jump:+.3f} s against its receipt time',
+                        now_ns,
+                    )
                 if stamp_ns < self.load_stamp[0]:
                     return self._reject('load', 'header.stamp went backwards', now_ns)
             self.load_stamp = (stamp_ns, offset)
         problem = load_problem(force, moment, self.limits)
         if problem:
             return self._reject('load', problem, now_ns)
-        self.load = (Load(float(force[0]), float(force[1]), float(force[2]), float(moment[0]), float(moment[1])),
-                     now_ns)
+        self.load = (
+            Load(
+                float(force[0]),
+                float(force[1]),
+                float(force[2]),
+                float(moment[0]),
+                float(moment[1]),
+            ),
+            now_ns,
+        )
         self.rejected_at['load'] = None
         return None
 
@@ -384,17 +480,21 @@ class MonitorCore:
 
     def input_state(self, now_ns):
         """('ok' | 'missing' | 'stale' | 'rejected', {'speed': age [s], 'load': age [s]})."""
-        ages = {name: math.inf if value is None else (now_ns - value[1]) * 1e-9
-                for name, value in (('speed', self.speed), ('load', self.load))}
+        ages = {
+            name: math.inf if value is None else (now_ns - value[1]) * 1e-9
+            for name, value in (('speed', self.speed), ('load', self.load))
+        }
         timeout = self.values['input_timeout_s']
-        if any(t is not None and (now_ns - t) * 1e-9 <= timeout for t in self.rejected_at.values()):
-            return 'rejected', ages          # say why there is no prediction, rather than just "stale"
+        if any(
+            t is not None and (now_ns - t) * 1e-9 <= timeout for t in self.rejected_at.values()
+        ):
+            return 'rejected', ages  # say why there is no prediction, rather than just "stale"
         if self.speed is None or self.load is None:
             return 'missing', ages
         if max(ages.values()) > timeout:
             return 'stale', ages
         if any(t is not None for t in self.rejected_at.values()):
-            return 'rejected', ages          # the newest message was bad and nothing good came since
+            return 'rejected', ages  # the newest message was bad and nothing good came since
         return 'ok', ages
 
     # --- the cycle -------------------------------------------------------------------
@@ -403,7 +503,9 @@ class MonitorCore:
         pending = self.begin_cycle(now_ns)
         if isinstance(pending, CycleResult):
             return pending
-        solution = self.model.solve(pending.load, pending.speed, pending.cage_angle, initial=pending.initial)
+        solution = self.model.solve(
+            pending.load, pending.speed, pending.cage_angle, initial=pending.initial
+        )
         return self.finish_cycle(pending, solution)
 
     def begin_cycle(self, now_ns):
@@ -420,8 +522,9 @@ class MonitorCore:
         speed = self.speed[0] if self.speed else 0.0
         if self.last_cycle_ns is not None:
             dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
-            self.cage_angle = math.fmod(self.cage_angle + nominal_cage_speed(self.model.bearing, speed) * dt,
-                                        2 * math.pi)
+            self.cage_angle = math.fmod(
+                self.cage_angle + nominal_cage_speed(self.model.bearing, speed) * dt, 2 * math.pi
+            )
         self.last_cycle_ns = now_ns
         if state != 'ok':
             self.last_solution = None
@@ -444,16 +547,24 @@ class MonitorCore:
         warm start and the cycle's records.
         """
         self.last_solution = solution
-        self.solution_problem = ('did not converge' if not solution.converged else solution_problem(solution))
+        self.solution_problem = (
+            'did not converge' if not solution.converged else solution_problem(solution)
+        )
         if self.solution_problem:
             self.counters.failures += 1
-            self.previous = None             # the next cycle starts cold
+            self.previous = None  # the next cycle starts cold
             return CycleResult(pending.state, solution)
         self.previous = solution
         self.counters.predictions += 1
-        return CycleResult(pending.state, solution, {'ball_states': ball_record(solution),
-                                                     'stiffness': stiffness_record(solution),
-                                                     'displacement': displacement_record(solution)})
+        return CycleResult(
+            pending.state,
+            solution,
+            {
+                'ball_states': ball_record(solution),
+                'stiffness': stiffness_record(solution),
+                'displacement': displacement_record(solution),
+            },
+        )
 
     # --- signature ------------------------------------------------------------------
     def signature_job(self):
@@ -484,15 +595,22 @@ class MonitorCore:
     def _moved(self, reference, load, speed):
         """Whether speed or load left the signature tolerances around ``reference`` (load, speed)."""
         ref_load, ref_speed = reference
-        if abs(speed - ref_speed) > self.values['signature.speed_tolerance'] * max(abs(ref_speed), 1.0):
+        if abs(speed - ref_speed) > self.values['signature.speed_tolerance'] * max(
+            abs(ref_speed), 1.0
+        ):
             return True
         tolerance = self.values['signature.load_tolerance']
         # Plain floats, not Load.vector and np.linalg.norm: this runs every cycle.
         force = max(math.hypot(ref_load.fx, ref_load.fy, ref_load.fz), 1.0)
-        if math.hypot(load.fx - ref_load.fx, load.fy - ref_load.fy, load.fz - ref_load.fz) > tolerance * force:
+        if (
+            math.hypot(load.fx - ref_load.fx, load.fy - ref_load.fy, load.fz - ref_load.fz)
+            > tolerance * force
+        ):
             return True
         # Moments against their own size or the force's moment about the pitch radius [N m].
-        moment = max(math.hypot(ref_load.mx, ref_load.my), force * self.model.bearing.pitch_diameter / 2)
+        moment = max(
+            math.hypot(ref_load.mx, ref_load.my), force * self.model.bearing.pitch_diameter / 2
+        )
         return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > tolerance * moment
 
     def accept_signature(self, model, signature):
@@ -516,14 +634,22 @@ class MonitorCore:
             return None
         samples, speeds = self.vibration.contents()
         self.last_diagnosis_ns = now_ns
-        from acbb_ros.diagnosis.fault import PassageTimeModel, diagnose      # scipy.signal: only when used
+        from acbb_ros.diagnosis.fault import (
+            PassageTimeModel,
+            diagnose,
+        )  # scipy.signal: only when used
+
         shaft_hz = abs(self.previous.speed) / (2 * math.pi)
         order = self.previous.frequencies.bpfo / shaft_hz
         rate, signature, model = self.vibration.sample_rate, self.signature, self.model
         # The model's mapping from defect length to passage time, for the size estimate.
         passage = PassageTimeModel.from_model(model) if model.defect is not None else None
-        return lambda: (model, diagnose(samples, rate, speeds, order, signature=signature,
-                                        defect_passage_time=passage))
+        return lambda: (
+            model,
+            diagnose(
+                samples, rate, speeds, order, signature=signature, defect_passage_time=passage
+            ),
+        )
 
     def diagnosis_due(self, now_ns):
         """Whether a diagnosis is due at ``now_ns`` given a converged prediction.
@@ -536,8 +662,10 @@ class MonitorCore:
         """
         if not self.values['diagnosis.enabled'] or not self.vibration.full:
             return False
-        if self.last_diagnosis_ns is not None and \
-                (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']:
+        if (
+            self.last_diagnosis_ns is not None
+            and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
+        ):
             return False
         return self.vibration.speeds_usable
 
@@ -558,8 +686,16 @@ class MonitorCore:
         """
         state, ages = self.input_state(now_ns)
         c = self.counters
-        return StatusInputs(state, ages, c.cycles, dict(c.rejected), c.vibration_blocks, c.vibration_samples,
-                            c.last_rejection, self.cage_angle)
+        return StatusInputs(
+            state,
+            ages,
+            c.cycles,
+            dict(c.rejected),
+            c.vibration_blocks,
+            c.vibration_samples,
+            c.last_rejection,
+            self.cage_angle,
+        )
 
     def statuses(self, now_ns, cycle_time_s=float('nan'), inputs=None):
         """The diagnostic statuses at ``now_ns``; ``inputs`` from :meth:`status_inputs` if taken earlier."""
@@ -573,11 +709,23 @@ class MonitorCore:
         }[state]
         if state == 'ok' and c.last_rejection:
             message = f'inputs fresh (last rejection: {c.last_rejection})'
-        out = [Status('inputs', level, message, {
-            'speed_age_s': ages['speed'], 'load_age_s': ages['load'],
-            'rejected_speed': c.rejected['speed'], 'rejected_load': c.rejected['load'],
-            'rejected_vibration': c.rejected['vibration'], 'vibration_blocks': c.vibration_blocks,
-            'vibration_samples': c.vibration_samples, 'last_rejection': c.last_rejection})]
+        out = [
+            Status(
+                'inputs',
+                level,
+                message,
+                {
+                    'speed_age_s': ages['speed'],
+                    'load_age_s': ages['load'],
+                    'rejected_speed': c.rejected['speed'],
+                    'rejected_load': c.rejected['load'],
+                    'rejected_vibration': c.rejected['vibration'],
+                    'vibration_blocks': c.vibration_blocks,
+                    'vibration_samples': c.vibration_samples,
+                    'last_rejection': c.last_rejection,
+                },
+            )
+        ]
         s = self.last_solution
         if state != 'ok':
             level, message = STALE, 'no prediction: inputs not usable'
@@ -585,29 +733,71 @@ class MonitorCore:
             level, message = ERROR, f'no result: {self.solution_problem}'
         else:
             level, message = OK, 'converged'
-        out.append(Status('solver', level, message, {
-            'converged': None if s is None else bool(s.converged),
-            'iterations': None if s is None else s.iterations,
-            'residual_norm': None if s is None else s.residual_norm,
-            'cycle_time_ms': cycle_time_s * 1e3, 'cycles': c.cycles, 'predictions': self.counters.predictions,
-            'failures': self.counters.failures, 'cage_angle_deg': math.degrees(c.cage_angle)}))
+        out.append(
+            Status(
+                'solver',
+                level,
+                message,
+                {
+                    'converged': None if s is None else bool(s.converged),
+                    'iterations': None if s is None else s.iterations,
+                    'residual_norm': None if s is None else s.residual_norm,
+                    'cycle_time_ms': cycle_time_s * 1e3,
+                    'cycles': c.cycles,
+                    'predictions': self.counters.predictions,
+                    'failures': self.counters.failures,
+                    'cage_angle_deg': math.degrees(c.cage_angle),
+                },
+            )
+        )
         if self.model.defect is not None:
             if self.signature_failed:
-                out.append(Status('signature', WARN, 'the signature sweep did not converge at this operating '
-                                                     'point; retried when speed or load move', {}))
+                out.append(
+                    Status(
+                        'signature',
+                        WARN,
+                        'the signature sweep did not converge at this operating '
+                        'point; retried when speed or load move',
+                        {},
+                    )
+                )
             elif self.signature is None:
-                out.append(Status('signature', STALE if state != 'ok' else OK, 'not computed yet', {}))
+                out.append(
+                    Status('signature', STALE if state != 'ok' else OK, 'not computed yet', {})
+                )
             else:
-                out.append(Status('signature', OK, 'current', {
-                    'bpfo_hz': self.signature.frequencies.bpfo,
-                    'pass_frequency_hz': self.signature.pass_frequency}))
+                out.append(
+                    Status(
+                        'signature',
+                        OK,
+                        'current',
+                        {
+                            'bpfo_hz': self.signature.frequencies.bpfo,
+                            'pass_frequency_hz': self.signature.pass_frequency,
+                        },
+                    )
+                )
         if self.values['diagnosis.enabled']:
             d = self.diagnosis
             if d is None:
-                out.append(Status('fault', STALE, 'no diagnosis yet (needs a full vibration window)', {}))
+                out.append(
+                    Status('fault', STALE, 'no diagnosis yet (needs a full vibration window)', {})
+                )
             else:
-                out.append(Status('fault', {'ok': OK, 'warn': WARN, 'fault': ERROR}[d.level], d.message, {
-                    'indicator': d.indicator, 'matched_frequency_hz': d.matched_frequency,
-                    'predicted_frequency_hz': d.predicted_frequency, 'harmonics_found': d.harmonics_found,
-                    'size_estimate_deg': None if d.size_estimate is None else math.degrees(d.size_estimate)}))
+                out.append(
+                    Status(
+                        'fault',
+                        {'ok': OK, 'warn': WARN, 'fault': ERROR}[d.level],
+                        d.message,
+                        {
+                            'indicator': d.indicator,
+                            'matched_frequency_hz': d.matched_frequency,
+                            'predicted_frequency_hz': d.predicted_frequency,
+                            'harmonics_found': d.harmonics_found,
+                            'size_estimate_deg': None
+                            if d.size_estimate is None
+                            else math.degrees(d.size_estimate),
+                        },
+                    )
+                )
         return out

@@ -17,11 +17,11 @@ from acbb_ros.units import RPM
 class InputLimits:
     """What counts as absurd. Defaults fit industrial spindles and test rigs."""
 
-    max_speed: float = 20000 * RPM   #: [rad/s]
-    max_force: float = 1e6                        #: per component [N]
-    max_moment: float = 1e4                       #: per component [N m]
-    max_acceleration: float = 1e5                 #: per sample [m/s^2] (10^4 g: beyond any accelerometer)
-    max_block_samples: int = 1_000_000            #: per vibration message
+    max_speed: float = 20000 * RPM  #: [rad/s]
+    max_force: float = 1e6  #: per component [N]
+    max_moment: float = 1e4  #: per component [N m]
+    max_acceleration: float = 1e5  #: per sample [m/s^2] (10^4 g: beyond any accelerometer)
+    max_block_samples: int = 1_000_000  #: per vibration message
 
 
 def speed_problem(speed, limits):
@@ -85,6 +85,8 @@ def solution_problem(solution):
         angles = getattr(solution, name)[loaded]
         if angles.size and (angles.min() <= 0 or angles.max() >= np.pi / 2):
             worst = angles.min() if angles.min() <= 0 else angles.max()
-            return (f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder '
-                    '(thrust too small for the radial load or moment?)')
+            return (
+                f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder '
+                '(thrust too small for the radial load or moment?)'
+            )
     return None

@@ -60,15 +60,15 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor.core import (DEFAULTS, FAULT_LEVELS, CycleResult, MonitorCore, status_texts)
-from acbb_ros.bag.cdr import (JointStateEncoder, serialize_diagnostics)
-from acbb_ros.bag.reader import (BagSource)
+from acbb_ros.monitor.core import DEFAULTS, FAULT_LEVELS, CycleResult, MonitorCore, status_texts
+from acbb_ros.bag.cdr import JointStateEncoder, serialize_diagnostics
+from acbb_ros.bag.reader import BagSource
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
-from acbb_ros.errors import (ReplayError)
-from acbb_ros.monitor.contract import (DIAGNOSTICS_PERIOD_NS, NODE_NAME, OUTPUT_TYPES)
-from acbb_ros.replay.report import (write_report)
-from acbb_ros.replay.settings import (DEFAULT_TRIGGER)
-from acbb_ros.replay.topics import (find_inputs)
+from acbb_ros.errors import ReplayError
+from acbb_ros.monitor.contract import DIAGNOSTICS_PERIOD_NS, NODE_NAME, OUTPUT_TYPES
+from acbb_ros.replay.report import write_report
+from acbb_ros.replay.settings import DEFAULT_TRIGGER
+from acbb_ros.replay.topics import find_inputs
 
 EXIT_OK, EXIT_FAILED = 0, 1
 #: costs ~0.5-1 ms, nearly all of it Python overhead of the ~100 numpy calls
@@ -86,6 +86,7 @@ MAX_REJECTION_EXAMPLES = 5
 # --------------------------------------------------------------------------
 # The replay of one bag
 
+
 @dataclasses.dataclass(frozen=True)
 class ReplayResult:
     """What the replay of one bag did (plain data: it crosses process boundaries)."""
@@ -94,27 +95,27 @@ class ReplayResult:
     name: str
     out_dir: str = ''
     output_bag: str = ''
-    error: str = ''                 #: why the bag could not be replayed at all ('' if it was)
-    damage: str = ''                #: what is wrong with a bag that was replayed in part
+    error: str = ''  #: why the bag could not be replayed at all ('' if it was)
+    damage: str = ''  #: what is wrong with a bag that was replayed in part
     storage: str = ''
     namespace: str = ''
-    topics: dict = dataclasses.field(default_factory=dict)        #: role -> topic
+    topics: dict = dataclasses.field(default_factory=dict)  #: role -> topic
     start_ns: int = 0
-    duration_s: float = 0.0         #: log-time span of the inputs replayed [s]
-    elapsed_s: float = 0.0          #: wall time of the replay, report excluded [s]
-    messages: dict = dataclasses.field(default_factory=dict)      #: role -> messages replayed
-    ignored_messages: int = 0       #: messages of other topics (e.g. recorded outputs) not replayed
+    duration_s: float = 0.0  #: log-time span of the inputs replayed [s]
+    elapsed_s: float = 0.0  #: wall time of the replay, report excluded [s]
+    messages: dict = dataclasses.field(default_factory=dict)  #: role -> messages replayed
+    ignored_messages: int = 0  #: messages of other topics (e.g. recorded outputs) not replayed
     cycles: int = 0
     predictions: int = 0
     failures: int = 0
-    rejected: dict = dataclasses.field(default_factory=dict)      #: role -> rejected messages
+    rejected: dict = dataclasses.field(default_factory=dict)  #: role -> rejected messages
     rejection_examples: tuple = ()
     signatures: int = 0
-    diagnoses: tuple = ()           #: per diagnosed window: dict (see _diagnosis_row)
+    diagnoses: tuple = ()  #: per diagnosed window: dict (see _diagnosis_row)
     job_failures: dict = dataclasses.field(default_factory=dict)  #: kind -> [count, first message]
     verdict: dict = None
-    timing: dict = dataclasses.field(default_factory=dict)        #: part -> seconds
-    batches: int = 0                #: batched solves of the solvable cycles (0: each solved on its own)
+    timing: dict = dataclasses.field(default_factory=dict)  #: part -> seconds
+    batches: int = 0  #: batched solves of the solvable cycles (0: each solved on its own)
     settings: dict = dataclasses.field(default_factory=dict)
     files: tuple = ()
 
@@ -131,11 +132,21 @@ class ReplayResult:
 def _diagnosis_row(t_s, d):
     def deg(x):
         return None if x is None else math.degrees(x)
-    return {'time_s': t_s, 'level': d.level, 'assessed': bool(d.assessed), 'indicator': float(d.indicator),
-            'predicted_frequency_hz': d.predicted_frequency, 'matched_frequency_hz': d.matched_frequency,
-            'frequency_error': d.frequency_error, 'harmonics_found': int(d.harmonics_found),
-            'harmonics': len(d.harmonic_ratios), 'size_estimate_deg': deg(d.size_estimate),
-            'size_uncertainty_deg': deg(d.size_uncertainty), 'message': d.message}
+
+    return {
+        'time_s': t_s,
+        'level': d.level,
+        'assessed': bool(d.assessed),
+        'indicator': float(d.indicator),
+        'predicted_frequency_hz': d.predicted_frequency,
+        'matched_frequency_hz': d.matched_frequency,
+        'frequency_error': d.frequency_error,
+        'harmonics_found': int(d.harmonics_found),
+        'harmonics': len(d.harmonic_ratios),
+        'size_estimate_deg': deg(d.size_estimate),
+        'size_uncertainty_deg': deg(d.size_uncertainty),
+        'message': d.message,
+    }
 
 
 def verdict_of(rows):
@@ -152,7 +163,12 @@ def verdict_of(rows):
     counts = {level: sum(r['level'] == level for r in assessed) for level in FAULT_LEVELS}
     level = max(FAULT_LEVELS, key=lambda lv: (counts[lv], FAULT_LEVELS[lv]))
     latest = [r for r in assessed if r['level'] == level][-1]
-    return dict(latest, counts=counts, windows=len(assessed), max_indicator=max(r['indicator'] for r in assessed))
+    return dict(
+        latest,
+        counts=counts,
+        windows=len(assessed),
+        max_indicator=max(r['indicator'] for r in assessed),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -160,8 +176,8 @@ class _DeferredDiagnostics:
     """A diagnostics message due while cycles were pending: what it reports that they cannot change."""
 
     time_ns: int
-    inputs: object          #: MonitorCore.status_inputs at time_ns
-    messages: int           #: input messages replayed by then
+    inputs: object  #: MonitorCore.status_inputs at time_ns
+    messages: int  #: input messages replayed by then
 
 
 class _Replayer:
@@ -169,6 +185,7 @@ class _Replayer:
 
     def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS):
         from acbb_ros.bag.writer import BagRecorder, TopicSpec
+
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time
         self.core = MonitorCore(settings)
@@ -176,28 +193,42 @@ class _Replayer:
         self.frame = settings['frame_id']
         ns = inputs.namespace
         self.fqn = f'{ns}/{NODE_NAME}'
-        self.out_topics = {name: name if name.startswith('/') else f'{ns}/{name}' for name in OUTPUT_TYPES}
-        specs = {topic: TopicSpec.from_type(topic, inputs.types[role]) for role, topic in inputs.topics.items()}
-        specs.update({self.out_topics[name]: TopicSpec.from_type(self.out_topics[name], msgtype)
-                      for name, msgtype in OUTPUT_TYPES.items()})
+        self.out_topics = {
+            name: name if name.startswith('/') else f'{ns}/{name}' for name in OUTPUT_TYPES
+        }
+        specs = {
+            topic: TopicSpec.from_type(topic, inputs.types[role])
+            for role, topic in inputs.topics.items()
+        }
+        specs.update(
+            {
+                self.out_topics[name]: TopicSpec.from_type(self.out_topics[name], msgtype)
+                for name, msgtype in OUTPUT_TYPES.items()
+            }
+        )
         self.bag_dir = Path(out_dir) / 'bag'
-        self.recorder = BagRecorder(self.bag_dir, specs, chunk_size=OFFLINE_CHUNK_SIZE, flush_interval_s=None,
-                                    background_flush=False)
+        self.recorder = BagRecorder(
+            self.bag_dir,
+            specs,
+            chunk_size=OFFLINE_CHUNK_SIZE,
+            flush_interval_s=None,
+            background_flush=False,
+        )
         self._encoders = {}
         self.messages = {role: 0 for role in inputs.topics}
         self.rejection_examples = []
         self.signatures = 0
         self.diagnoses = []
-        self.latest_diagnosis = {}      # level -> Diagnosis (the report's envelope spectrum)
+        self.latest_diagnosis = {}  # level -> Diagnosis (the report's envelope spectrum)
         self.job_failures = {}
         self.timing = {'read': 0.0, 'cycle': 0.0, 'signature': 0.0, 'diagnosis': 0.0, 'write': 0.0}
         self.cycle_time_s = math.nan
-        self.history = {'speed': [], 'load': []}      # (t_ns, value(s)) for the report
+        self.history = {'speed': [], 'load': []}  # (t_ns, value(s)) for the report
         self.next_diagnostics_ns = None
         self.last_log_ns = None
         self.next_cycle_ns = None
         self.period_ns = int(round(1e9 / settings['rate_hz']))
-        self.batch_steps = int(batch_steps)        # 0: every cycle solved on its own
+        self.batch_steps = int(batch_steps)  # 0: every cycle solved on its own
         # Cycles begun and not yet solved: (PendingCycle, log time [ns], jobs due after it).
         self._pending = []
         # What is to be written once they are, in order: (topic, data, log_ns) of an input, None
@@ -223,19 +254,37 @@ class _Replayer:
     def _diagnostics(self, now_ns):
         """The diagnostics message at ``now_ns``: written now, or after the pending cycles are finished."""
         if self._pending:
-            self._writes.append(_DeferredDiagnostics(now_ns, self.core.status_inputs(now_ns),
-                                                     sum(self.messages.values())))
+            self._writes.append(
+                _DeferredDiagnostics(
+                    now_ns, self.core.status_inputs(now_ns), sum(self.messages.values())
+                )
+            )
         else:
             self._write_diagnostics(now_ns)
 
     def _write_diagnostics(self, now_ns, inputs=None, messages=None):
         hardware = self.core.model.bearing.name
-        rows = [(st.level, f'{self.fqn}: {st.suffix}', st.message, hardware, status_texts(st.values))
-                for st in self.core.statuses(now_ns, self.cycle_time_s, inputs)]
-        rows.append((0, f'{self.fqn}: replay', f'replaying {self.source.path.name}', hardware,
-                     status_texts({'messages': sum(self.messages.values()) if messages is None else messages,
-                                   'source': str(self.source.path)})))
-        self.recorder.write(self.out_topics['/diagnostics'], serialize_diagnostics(now_ns, rows), now_ns)
+        rows = [
+            (st.level, f'{self.fqn}: {st.suffix}', st.message, hardware, status_texts(st.values))
+            for st in self.core.statuses(now_ns, self.cycle_time_s, inputs)
+        ]
+        rows.append(
+            (
+                0,
+                f'{self.fqn}: replay',
+                f'replaying {self.source.path.name}',
+                hardware,
+                status_texts(
+                    {
+                        'messages': sum(self.messages.values()) if messages is None else messages,
+                        'source': str(self.source.path),
+                    }
+                ),
+            )
+        )
+        self.recorder.write(
+            self.out_topics['/diagnostics'], serialize_diagnostics(now_ns, rows), now_ns
+        )
 
     # --- the loop --------------------------------------------------------------
     def feed(self, role, msg, log_ns):
@@ -244,7 +293,7 @@ class _Replayer:
         if self.trigger == 'timer':
             if self.next_cycle_ns is None:
                 self.next_cycle_ns = log_ns + self.period_ns
-            while self.next_cycle_ns < log_ns:           # messages logged at a cycle's time came first
+            while self.next_cycle_ns < log_ns:  # messages logged at a cycle's time came first
                 self._cycle(self.next_cycle_ns, self.next_cycle_ns)
                 self.next_cycle_ns += self.period_ns
         if self.next_diagnostics_ns is None:
@@ -262,8 +311,13 @@ class _Replayer:
             f, m = msg.wrench.force, msg.wrench.torque
             force, moment = (f.x, f.y, f.z), (m.x, m.y, m.z)
             stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            problem = core.on_load(msg.header.frame_id, force, moment, log_ns,
-                                   stamp_ns if self.trigger == 'load' else None)
+            problem = core.on_load(
+                msg.header.frame_id,
+                force,
+                moment,
+                log_ns,
+                stamp_ns if self.trigger == 'load' else None,
+            )
             self.history['load'].append((log_ns, force + moment[:2]))
             if problem is None and self.trigger == 'load':
                 self._cycle(stamp_ns, log_ns)
@@ -271,7 +325,9 @@ class _Replayer:
             dims = msg.layout.dim
             problem = core.on_vibration(msg.data, dims[0].size if dims else None, log_ns)
         if problem and len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
-            self.rejection_examples.append(f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}')
+            self.rejection_examples.append(
+                f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}'
+            )
 
     def finish(self):
         """Cycles still due in timer mode, and the final diagnostics, at the last message's time."""
@@ -291,12 +347,12 @@ class _Replayer:
             return
         core = self.core
         if self._pending and not core.would_solve(now_ns):
-            self.flush()                    # an unsolvable cycle clears the latest solution: keep the order
+            self.flush()  # an unsolvable cycle clears the latest solution: keep the order
         started = time.perf_counter()
         pending = core.begin_cycle(now_ns)
         if isinstance(pending, CycleResult):
             self.timing['cycle'] += time.perf_counter() - started
-            return                          # nothing to solve, publish or start
+            return  # nothing to solve, publish or start
         # A job would start after this cycle if it gives records: solve up to here first,
         # so that the job sees the inputs and solutions of this very cycle.
         due = core.signature_due() or core.diagnosis_due(now_ns)
@@ -322,12 +378,16 @@ class _Replayer:
         started = clock()
         cycles = [p for p, _, _ in pending]
         self.batches += 1
-        batch = core.model.solve_batch([p.load for p in cycles], [p.speed for p in cycles],
-                                       [p.cage_angle for p in cycles], initial=cycles[0].initial)
+        batch = core.model.solve_batch(
+            [p.load for p in cycles],
+            [p.speed for p in cycles],
+            [p.cage_angle for p in cycles],
+            initial=cycles[0].initial,
+        )
         solved = clock()
-        self.cycle_time_s = (solved - started) / len(cycles)     # a cycle's share of the batch
-        finishing = other = 0.0         # time finishing cycles, and writing diagnostics (not "write")
-        result = None                   # of the latest cycle finished
+        self.cycle_time_s = (solved - started) / len(cycles)  # a cycle's share of the batch
+        finishing = other = 0.0  # time finishing cycles, and writing diagnostics (not "write")
+        result = None  # of the latest cycle finished
         finished = iter(zip(pending, batch.steps()))
         for item in writes:
             if item is None:
@@ -346,7 +406,9 @@ class _Replayer:
                 other += clock() - t0
         self.timing['cycle'] += solved - started + finishing
         self.timing['write'] += clock() - solved - finishing - other
-        last, log_ns, due = pending[-1]       # the cycle of `result`: every cycle has one None in writes
+        last, log_ns, due = pending[
+            -1
+        ]  # the cycle of `result`: every cycle has one None in writes
         if due and result.records is not None:
             self._jobs(last.time_ns, log_ns)
 
@@ -359,7 +421,7 @@ class _Replayer:
             return
         self.cycle_time_s = middle - started
         if result.records is None:
-            return                       # a failure: counted by the core, reported by its diagnostics
+            return  # a failure: counted by the core, reported by its diagnostics
         for topic, (names, values) in result.records.items():
             self._write_named(topic, now_ns, log_ns, names, values)
         self.timing['write'] += time.perf_counter() - middle
@@ -373,8 +435,10 @@ class _Replayer:
                 work = core.signature_job() if kind == 'signature' else core.diagnosis_job(now_ns)
                 if work is None:
                     continue
-                record = (core.accept_signature if kind == 'signature' else core.accept_diagnosis)(*work())
-            except Exception as exc:     # noqa: BLE001 - a failed job must not stop the replay (as live)
+                record = (core.accept_signature if kind == 'signature' else core.accept_diagnosis)(
+                    *work()
+                )
+            except Exception as exc:  # noqa: BLE001 - a failed job must not stop the replay (as live)
                 entry = self.job_failures.setdefault(kind, [0, f'{type(exc).__name__}: {exc}'])
                 entry[0] += 1
                 continue
@@ -382,7 +446,9 @@ class _Replayer:
                 self.timing[kind] += time.perf_counter() - started
             if kind == 'signature':
                 if record is None:
-                    entry = self.job_failures.setdefault(kind, [0, 'signature sweep did not converge'])
+                    entry = self.job_failures.setdefault(
+                        kind, [0, 'signature sweep did not converge']
+                    )
                     entry[0] += 1
                     continue
                 self.signatures += 1
@@ -406,9 +472,14 @@ def _prepare_out_dir(out_dir):
     if out_dir.exists():
         entries = {p.name for p in out_dir.iterdir()}
         ours = {'bag', 'summary.md', 'summary.json', 'inputs.png', 'sweep.png', 'envelope.png'}
-        if entries - ours or ('bag' in entries and not (out_dir / 'bag' / 'metadata.yaml').exists()
-                              and any((out_dir / 'bag').iterdir())):
-            raise ReplayError(f'{out_dir} exists and is not the output of an earlier replay; choose another --out')
+        if entries - ours or (
+            'bag' in entries
+            and not (out_dir / 'bag' / 'metadata.yaml').exists()
+            and any((out_dir / 'bag').iterdir())
+        ):
+            raise ReplayError(
+                f'{out_dir} exists and is not the output of an earlier replay; choose another --out'
+            )
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
     return out_dir
@@ -417,17 +488,19 @@ def _prepare_out_dir(out_dir):
 @dataclasses.dataclass
 class _Run:
     replayer: object
-    first: Optional[int]            #: log time of the first and last input replayed [ns]
+    first: Optional[int]  #: log time of the first and last input replayed [ns]
     last: Optional[int]
-    ignored: int                    #: messages of other topics
-    read_error: str                 #: ' after 1.234 s: ReaderError: ...' when reading failed, else ''
+    ignored: int  #: messages of other topics
+    read_error: str  #: ' after 1.234 s: ReaderError: ...' when reading failed, else ''
 
 
 def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     """Feed every input message of ``source`` to a new :class:`_Replayer`; the output bag is closed on return."""
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
-    role_of = {c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t}
+    role_of = {
+        c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t
+    }
     topic_of = {c.id: c.topic for c in connections}
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
     replayer = _Replayer(source, inputs, values, out_dir, batch_steps)
@@ -447,7 +520,7 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
                 msg = deserialize(raw, connection.msgtype)
             except StopIteration:
                 break
-            except Exception as exc:     # noqa: BLE001 - damage found while reading: keep what came before
+            except Exception as exc:  # noqa: BLE001 - damage found while reading: keep what came before
                 at = '' if last is None else f' after {(last - start) * 1e-9:.3f} s'
                 read_error = f'{at}: {type(exc).__name__}: {exc}'
                 break
@@ -465,8 +538,17 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     return _Run(replayer, first, last, ignored, read_error)
 
 
-def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, report=True,
-               progress: Optional[Callable[[float], None]] = None, batch_steps=BATCH_STEPS) -> ReplayResult:
+def replay_bag(
+    bag,
+    out_dir,
+    settings=None,
+    *,
+    topics=None,
+    namespace=None,
+    report=True,
+    progress: Optional[Callable[[float], None]] = None,
+    batch_steps=BATCH_STEPS,
+) -> ReplayResult:
     """
     Replay one bag through the monitor core; write the output bag and the report into ``out_dir``.
 
@@ -506,7 +588,7 @@ def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, repo
 
     """
     values = {**DEFAULTS, 'cycle_trigger': DEFAULT_TRIGGER, **(settings or {})}
-    MonitorCore(values)              # settings errors before any output is created
+    MonitorCore(values)  # settings errors before any output is created
     if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
         raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
     started = time.perf_counter()
@@ -521,26 +603,44 @@ def replay_bag(bag, out_dir, settings=None, *, topics=None, namespace=None, repo
             try:
                 source.salvage(f'read error{run.read_error}')
             except ReplayError:
-                pass                 # nothing better to be had: keep what was read before the error
+                pass  # nothing better to be had: keep what was read before the error
             else:
                 inputs = find_inputs(source.available(), topics, namespace)
                 out_dir = _prepare_out_dir(out_dir)
                 run = _run(source, inputs, values, out_dir, progress, batch_steps)
         replayer = run.replayer
-        damage = '; '.join(filter(None, (source.damage, run.read_error and f'read error{run.read_error}')))
+        damage = '; '.join(
+            filter(None, (source.damage, run.read_error and f'read error{run.read_error}'))
+        )
         elapsed = time.perf_counter() - started
         c = replayer.core.counters
         result = ReplayResult(
-            bag=str(bag), name=Path(out_dir).name, out_dir=str(out_dir), output_bag=str(replayer.bag_dir),
-            damage=damage, storage=source.storage, namespace=inputs.namespace or '/', topics=dict(inputs.topics),
+            bag=str(bag),
+            name=Path(out_dir).name,
+            out_dir=str(out_dir),
+            output_bag=str(replayer.bag_dir),
+            damage=damage,
+            storage=source.storage,
+            namespace=inputs.namespace or '/',
+            topics=dict(inputs.topics),
             start_ns=int(replayer.source_start),
-            duration_s=0.0 if run.first is None else (run.last - run.first) * 1e-9, elapsed_s=elapsed,
-            messages=dict(replayer.messages), ignored_messages=int(run.ignored), cycles=c.cycles,
-            predictions=c.predictions, failures=c.failures, rejected=dict(c.rejected),
-            rejection_examples=tuple(replayer.rejection_examples), signatures=replayer.signatures,
-            diagnoses=tuple(replayer.diagnoses), job_failures={k: list(v) for k, v in replayer.job_failures.items()},
-            verdict=verdict_of(replayer.diagnoses), timing=dict(replayer.timing), batches=replayer.batches,
-            settings=dict(values))
+            duration_s=0.0 if run.first is None else (run.last - run.first) * 1e-9,
+            elapsed_s=elapsed,
+            messages=dict(replayer.messages),
+            ignored_messages=int(run.ignored),
+            cycles=c.cycles,
+            predictions=c.predictions,
+            failures=c.failures,
+            rejected=dict(c.rejected),
+            rejection_examples=tuple(replayer.rejection_examples),
+            signatures=replayer.signatures,
+            diagnoses=tuple(replayer.diagnoses),
+            job_failures={k: list(v) for k, v in replayer.job_failures.items()},
+            verdict=verdict_of(replayer.diagnoses),
+            timing=dict(replayer.timing),
+            batches=replayer.batches,
+            settings=dict(values),
+        )
         if progress is not None:
             progress(1.0)
         if report:

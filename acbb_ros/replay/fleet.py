@@ -5,12 +5,13 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 from acbb_ros.errors import AcbbError
-from acbb_ros.errors import (ReplayError)
-from acbb_ros.replay.engine import (BATCH_STEPS, ReplayResult, _output_name, replay_bag)
-from acbb_ros.replay.report import (_fmt)
+from acbb_ros.errors import ReplayError
+from acbb_ros.replay.engine import BATCH_STEPS, ReplayResult, _output_name, replay_bag
+from acbb_ros.replay.report import _fmt
 
 # --------------------------------------------------------------------------
 # Several bags, in parallel
+
 
 def expand_bags(paths):
     """Bags named on the command line: bag folders, .mcap/.db3 files, and folders of those."""
@@ -24,11 +25,14 @@ def expand_bags(paths):
             continue
         mcaps = sorted(path.glob('*.mcap'))
         if mcaps and all(p.name.startswith(f'{path.name}_') for p in mcaps):
-            bags.append(path)             # a rosbag2 folder whose metadata.yaml is missing
+            bags.append(path)  # a rosbag2 folder whose metadata.yaml is missing
             continue
-        inside = sorted(p for p in path.iterdir()
-                        if (p.is_dir() and ((p / 'metadata.yaml').exists() or any(p.glob('*.mcap'))))
-                        or (p.is_file() and p.suffix in ('.mcap', '.db3')))
+        inside = sorted(
+            p
+            for p in path.iterdir()
+            if (p.is_dir() and ((p / 'metadata.yaml').exists() or any(p.glob('*.mcap'))))
+            or (p.is_file() and p.suffix in ('.mcap', '.db3'))
+        )
         if not inside:
             raise ReplayError(f'{path}: neither a bag nor a folder of bags')
         bags.extend(inside)
@@ -59,17 +63,38 @@ def _replay_job(index, bag, out_dir, settings, topics, namespace, report, batch_
     def progress(fraction):
         if queue is not None:
             queue.put((index, fraction))
+
     try:
-        return replay_bag(bag, out_dir, settings, topics=topics, namespace=namespace, report=report,
-                          progress=progress, batch_steps=batch_steps)
+        return replay_bag(
+            bag,
+            out_dir,
+            settings,
+            topics=topics,
+            namespace=namespace,
+            report=report,
+            progress=progress,
+            batch_steps=batch_steps,
+        )
     except (AcbbError, OSError) as exc:
         return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
-    except Exception as exc:        # noqa: BLE001 - one broken bag must not lose the others' results
-        return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=f'{type(exc).__name__}: {exc}')
+    except Exception as exc:  # noqa: BLE001 - one broken bag must not lose the others' results
+        return ReplayResult(
+            bag=str(bag), name=Path(out_dir).name, error=f'{type(exc).__name__}: {exc}'
+        )
 
 
-def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, report=True, progress_bar=None,
-                batch_steps=BATCH_STEPS):
+def replay_many(
+    bags,
+    out,
+    settings,
+    *,
+    topics=None,
+    namespace=None,
+    jobs=1,
+    report=True,
+    progress_bar=None,
+    batch_steps=BATCH_STEPS,
+):
     """Replay ``bags`` into ``out/<name>`` each, ``jobs`` at a time in processes; results in bag order."""
     names = _unique_names(bags)
     outs = [Path(out) / name for name in names]
@@ -77,13 +102,20 @@ def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, rep
     if jobs <= 1 or len(bags) == 1:
         results = []
         for index, (bag, out_dir) in enumerate(zip(bags, outs)):
+
             def progress(fraction, index=index):
                 if bar is not None:
                     bar.update((index + fraction) / len(bags), names[index])
-            results.append(_replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps))
+
+            results.append(
+                _replay_one(
+                    bag, out_dir, settings, topics, namespace, report, progress, batch_steps
+                )
+            )
         return results
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+
     context = multiprocessing.get_context('fork')
     queue = context.Queue()
     fractions = [0.0] * len(bags)
@@ -93,18 +125,27 @@ def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, rep
         while not stop.is_set() or not queue.empty():
             try:
                 index, fraction = queue.get(timeout=0.1)
-            except Exception:       # noqa: BLE001 - queue.Empty, or the queue closing
+            except Exception:  # noqa: BLE001 - queue.Empty, or the queue closing
                 continue
             fractions[index] = fraction
             if bar is not None:
                 done = sum(f >= 1.0 for f in fractions)
                 bar.update(sum(fractions) / len(bags), f'{done}/{len(bags)} bags done')
+
     reader = threading.Thread(target=drain, daemon=True)
     try:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(bags)), mp_context=context,
-                                 initializer=_worker_init, initargs=(queue,)) as pool:
-            futures = [pool.submit(_replay_job, i, bag, out_dir, settings, topics, namespace, report, batch_steps)
-                       for i, (bag, out_dir) in enumerate(zip(bags, outs))]
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(bags)),
+            mp_context=context,
+            initializer=_worker_init,
+            initargs=(queue,),
+        ) as pool:
+            futures = [
+                pool.submit(
+                    _replay_job, i, bag, out_dir, settings, topics, namespace, report, batch_steps
+                )
+                for i, (bag, out_dir) in enumerate(zip(bags, outs))
+            ]
             # Started after the workers are forked (a fork context forks them all at the
             # first submit), so no child inherits a lock this thread holds.
             reader.start()
@@ -118,16 +159,34 @@ def replay_many(bags, out, settings, *, topics=None, namespace=None, jobs=1, rep
 
 def _replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps):
     try:
-        return replay_bag(bag, out_dir, settings, topics=topics, namespace=namespace, report=report,
-                          progress=progress, batch_steps=batch_steps)
+        return replay_bag(
+            bag,
+            out_dir,
+            settings,
+            topics=topics,
+            namespace=namespace,
+            report=report,
+            progress=progress,
+            batch_steps=batch_steps,
+        )
     except (AcbbError, OSError) as exc:
         return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
 
 
 def summary_table(results):
     """One line per bag, for the console."""
-    header = ('bag', 'bag time', 'predictions', 'rejected', 'failures', 'verdict', 'indicator',
-              'BPFO matched/predicted', 'x real time', 'status')
+    header = (
+        'bag',
+        'bag time',
+        'predictions',
+        'rejected',
+        'failures',
+        'verdict',
+        'indicator',
+        'BPFO matched/predicted',
+        'x real time',
+        'status',
+    )
     rows = []
     for r in results:
         if r.error:
@@ -140,12 +199,27 @@ def summary_table(results):
         else:
             verdict = v['level']
             indicator = f'{v["indicator"]:.2f}'
-            frequencies = f'{_fmt(v["matched_frequency_hz"])}/{_fmt(v["predicted_frequency_hz"])} Hz'
-        rows.append((r.name, f'{r.duration_s:.1f} s', str(r.predictions), str(sum(r.rejected.values())),
-                     str(r.failures), verdict, indicator, frequencies, f'{r.speedup:.1f}',
-                     'DAMAGED' if r.damage else 'ok'))
+            frequencies = (
+                f'{_fmt(v["matched_frequency_hz"])}/{_fmt(v["predicted_frequency_hz"])} Hz'
+            )
+        rows.append(
+            (
+                r.name,
+                f'{r.duration_s:.1f} s',
+                str(r.predictions),
+                str(sum(r.rejected.values())),
+                str(r.failures),
+                verdict,
+                indicator,
+                frequencies,
+                f'{r.speedup:.1f}',
+                'DAMAGED' if r.damage else 'ok',
+            )
+        )
     widths = [max(len(str(row[k])) for row in rows + [header]) for k in range(len(header))]
     lines = ['  '.join(str(cell).ljust(w) for cell, w in zip(header, widths)).rstrip()]
     lines.append('  '.join('-' * w for w in widths))
-    lines += ['  '.join(str(cell).ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
+    lines += [
+        '  '.join(str(cell).ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows
+    ]
     return '\n'.join(lines)

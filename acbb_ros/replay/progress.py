@@ -15,6 +15,7 @@ PROGRESS_REDRAW_S = 0.2
 # --------------------------------------------------------------------------
 # Progress on stderr
 
+
 class ProgressBar:
     """A one-line progress bar on a terminal: ``label [#####-----]  45 %``; silent elsewhere."""
 
@@ -35,8 +36,10 @@ class ProgressBar:
         self._drawn_at = now
         fraction = min(max(fraction, 0.0), 1.0)
         filled = int(round(fraction * self.width))
-        self.stream.write(f'\r{self.label} [{"#" * filled}{"-" * (self.width - filled)}] '
-                          f'{fraction * 100:3.0f} % {note}\033[K')
+        self.stream.write(
+            f'\r{self.label} [{"#" * filled}{"-" * (self.width - filled)}] '
+            f'{fraction * 100:3.0f} % {note}\033[K'
+        )
         self.stream.flush()
         self._shown = True
 

@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 import numpy as np
-from acbb_ros.monitor.core import (DEFECT_KEYS)
+from acbb_ros.monitor.core import DEFECT_KEYS
 from acbb_ros.units import RPM
 
 #: Cage-angle steps of the report's sweep over one defect passage: 0.2 deg
@@ -21,8 +21,13 @@ REPORT_BALL = 3
 # --------------------------------------------------------------------------
 # The report
 
+
 def _fmt(value, spec='.1f', none='-'):
-    return none if value is None or (isinstance(value, float) and not math.isfinite(value)) else format(value, spec)
+    return (
+        none
+        if value is None or (isinstance(value, float) and not math.isfinite(value))
+        else format(value, spec)
+    )
 
 
 def verdict_lines(result):
@@ -41,8 +46,11 @@ def verdict_lines(result):
     if v is None and failed and not result.diagnoses:
         return failed + ['no verdict: no window could be diagnosed']
     if v is None:
-        reason = result.diagnoses[-1]['message'] if result.diagnoses else \
-            f'no diagnosis (needs a full {s.get("diagnosis.window_s", 1.0):g} s vibration window with a prediction)'
+        reason = (
+            result.diagnoses[-1]['message']
+            if result.diagnoses
+            else f'no diagnosis (needs a full {s.get("diagnosis.window_s", 1.0):g} s vibration window with a prediction)'
+        )
         return failed + [f'not assessed: {reason}']
     counts = ', '.join(f'{v["counts"][level]} {level}' for level in ('fault', 'warn', 'ok'))
     lines = failed + [
@@ -54,9 +62,15 @@ def verdict_lines(result):
         f'harmonics found: {v["harmonics_found"]}/{v["harmonics"]}',
     ]
     if v['size_estimate_deg'] is not None:
-        model = result.settings.get('defect.angular_length_deg') if result.settings.get('defect_enabled') else None
-        lines.append(f'size estimate: {v["size_estimate_deg"]:.2f} deg +- {_fmt(v["size_uncertainty_deg"], ".2f")} deg'
-                     + ('' if model is None else f' (the model\'s defect: {model:g} deg)'))
+        model = (
+            result.settings.get('defect.angular_length_deg')
+            if result.settings.get('defect_enabled')
+            else None
+        )
+        lines.append(
+            f'size estimate: {v["size_estimate_deg"]:.2f} deg +- {_fmt(v["size_uncertainty_deg"], ".2f")} deg'
+            + ('' if model is None else f' (the model\'s defect: {model:g} deg)')
+        )
     elif v['level'] == 'fault':
         lines.append('size estimate: none (' + v['message'].split('no size: ')[-1] + ')')
     return lines
@@ -70,41 +84,74 @@ def summary_markdown(result):
     if r.damage:
         lines += [f'> **ERROR: {r.damage}**', '']
     lines += ['## Verdict', ''] + [f'- {line}' for line in verdict_lines(r)] + ['']
-    lines += ['## Counts', '',
-              '| what | count |', '|---|---|',
-              f'| input messages | {", ".join(f"{k} {v}" for k, v in r.messages.items())} |',
-              f'| other messages in the bag (not replayed) | {r.ignored_messages} |',
-              f'| cycles | {r.cycles} |', f'| predictions | {r.predictions} |',
-              f'| solver failures (no result) | {r.failures} |',
-              f'| rejected inputs | {rejected} ({", ".join(f"{k} {v}" for k, v in r.rejected.items())}) |',
-              f'| signatures | {r.signatures} |', f'| diagnosed windows | {len(r.diagnoses)} |']
+    lines += [
+        '## Counts',
+        '',
+        '| what | count |',
+        '|---|---|',
+        f'| input messages | {", ".join(f"{k} {v}" for k, v in r.messages.items())} |',
+        f'| other messages in the bag (not replayed) | {r.ignored_messages} |',
+        f'| cycles | {r.cycles} |',
+        f'| predictions | {r.predictions} |',
+        f'| solver failures (no result) | {r.failures} |',
+        f'| rejected inputs | {rejected} ({", ".join(f"{k} {v}" for k, v in r.rejected.items())}) |',
+        f'| signatures | {r.signatures} |',
+        f'| diagnosed windows | {len(r.diagnoses)} |',
+    ]
     for kind, (count, first) in r.job_failures.items():
         lines.append(f'| {kind} failures | {count} (first: {first}) |')
     lines.append('')
     if r.rejection_examples:
-        lines += ['Rejected inputs (first ones):', ''] + [f'- {text}' for text in r.rejection_examples] + ['']
+        lines += (
+            ['Rejected inputs (first ones):', '']
+            + [f'- {text}' for text in r.rejection_examples]
+            + ['']
+        )
     s = r.settings
-    defect = ('none (healthy model)' if not s['defect_enabled'] else
-              ', '.join(f'{k} {s[f"defect.{k}"]:g}' for k in DEFECT_KEYS))
-    lines += ['## Bag and settings', '',
-              f'- storage {r.storage}, {r.duration_s:.2f} s of inputs, namespace `{r.namespace}`',
-              '- topics: ' + ', '.join(f'{role} `{topic}`' for role, topic in r.topics.items()),
-              f'- bearing {s["bearing"]}, defect {defect}',
-              f'- cycle trigger {s["cycle_trigger"]}' + (f' at {s["rate_hz"]:g} Hz' if s['cycle_trigger'] == 'timer'
-                                                          else ' (each load solved at its stamp)'),
-              f'- vibration sample rate {s["vibration_sample_rate_hz"]:g} Hz, diagnosis window '
-              f'{s["diagnosis.window_s"]:g} s every {s["diagnosis.period_s"]:g} s',
-              f'- output bag: `{r.output_bag}` (MCAP, the live node\'s topics and types)', '']
+    defect = (
+        'none (healthy model)'
+        if not s['defect_enabled']
+        else ', '.join(f'{k} {s[f"defect.{k}"]:g}' for k in DEFECT_KEYS)
+    )
+    lines += [
+        '## Bag and settings',
+        '',
+        f'- storage {r.storage}, {r.duration_s:.2f} s of inputs, namespace `{r.namespace}`',
+        '- topics: ' + ', '.join(f'{role} `{topic}`' for role, topic in r.topics.items()),
+        f'- bearing {s["bearing"]}, defect {defect}',
+        f'- cycle trigger {s["cycle_trigger"]}'
+        + (
+            f' at {s["rate_hz"]:g} Hz'
+            if s['cycle_trigger'] == 'timer'
+            else ' (each load solved at its stamp)'
+        ),
+        f'- vibration sample rate {s["vibration_sample_rate_hz"]:g} Hz, diagnosis window '
+        f'{s["diagnosis.window_s"]:g} s every {s["diagnosis.period_s"]:g} s',
+        f'- output bag: `{r.output_bag}` (MCAP, the live node\'s topics and types)',
+        '',
+    ]
     t = r.timing
-    lines += ['## Timing', '',
-              f'{r.elapsed_s:.2f} s for {r.duration_s:.2f} s of bag: {r.speedup:.1f} x real time '
-              f'(solve {t.get("cycle", 0):.2f} s, signature {t.get("signature", 0):.2f} s, diagnosis '
-              f'{t.get("diagnosis", 0):.2f} s, read {t.get("read", 0):.2f} s, write {t.get("write", 0):.2f} s); '
-              + (f'{r.predictions + r.failures} solved cycles in {r.batches} batched solves' if r.batches
-                 else 'each cycle solved on its own (--no-batch)'), '']
-    figures = [('inputs.png', 'speed, load and fault indicator over time'),
-               ('sweep.png', 'the model over a defect passage at the median operating point'),
-               ('envelope.png', 'envelope spectrum with the predicted BPFO harmonics and the peaks found')]
+    lines += [
+        '## Timing',
+        '',
+        f'{r.elapsed_s:.2f} s for {r.duration_s:.2f} s of bag: {r.speedup:.1f} x real time '
+        f'(solve {t.get("cycle", 0):.2f} s, signature {t.get("signature", 0):.2f} s, diagnosis '
+        f'{t.get("diagnosis", 0):.2f} s, read {t.get("read", 0):.2f} s, write {t.get("write", 0):.2f} s); '
+        + (
+            f'{r.predictions + r.failures} solved cycles in {r.batches} batched solves'
+            if r.batches
+            else 'each cycle solved on its own (--no-batch)'
+        ),
+        '',
+    ]
+    figures = [
+        ('inputs.png', 'speed, load and fault indicator over time'),
+        ('sweep.png', 'the model over a defect passage at the median operating point'),
+        (
+            'envelope.png',
+            'envelope spectrum with the predicted BPFO harmonics and the peaks found',
+        ),
+    ]
     present = [(f, text) for f, text in figures if (Path(r.out_dir) / f).exists()]
     if present:
         lines += ['## Figures', ''] + [f'![{text}]({f})' for f, text in present] + ['']
@@ -113,6 +160,7 @@ def summary_markdown(result):
 
 def _median_operating_point(replayer):
     from acbb_ros.model.solver import Load
+
     speeds = np.array([v for _, v in replayer.history['speed']])
     loads = np.array([v for _, v in replayer.history['load']])
     if not len(speeds) or not len(loads):
@@ -123,6 +171,7 @@ def _median_operating_point(replayer):
 def write_report(result, replayer):
     """Plots and ``summary.md`` / ``summary.json`` into the result's folder; returns the paths written."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -146,17 +195,32 @@ def write_report(result, replayer):
     if result.diagnoses:
         rows = result.diagnoses
         colours = {'ok': 'tab:green', 'warn': 'tab:orange', 'fault': 'tab:red'}
-        axes[2].scatter([r['time_s'] for r in rows], [r['indicator'] for r in rows],
-                        c=[colours[r['level']] for r in rows], zorder=3)
-        axes[2].plot([r['time_s'] for r in rows], [r['indicator'] for r in rows], color='0.6', lw=1)
+        axes[2].scatter(
+            [r['time_s'] for r in rows],
+            [r['indicator'] for r in rows],
+            c=[colours[r['level']] for r in rows],
+            zorder=3,
+        )
+        axes[2].plot(
+            [r['time_s'] for r in rows], [r['indicator'] for r in rows], color='0.6', lw=1
+        )
         try:
             from acbb_ros.diagnosis.fault import DiagnosisConfig
-            axes[2].axhline(DiagnosisConfig().threshold, color='tab:red', ls='--', lw=1, label='fault threshold')
+
+            axes[2].axhline(
+                DiagnosisConfig().threshold,
+                color='tab:red',
+                ls='--',
+                lw=1,
+                label='fault threshold',
+            )
             axes[2].legend(loc='best', fontsize=8)
-        except Exception:           # noqa: BLE001 - the plot does without the line
+        except Exception:  # noqa: BLE001 - the plot does without the line
             pass
     else:
-        axes[2].text(0.5, 0.5, 'no diagnosis', ha='center', va='center', transform=axes[2].transAxes)
+        axes[2].text(
+            0.5, 0.5, 'no diagnosis', ha='center', va='center', transform=axes[2].transAxes
+        )
     axes[2].set_ylabel('fault indicator [-]')
     axes[2].set_xlabel('bag time [s]')
     for ax in axes:
@@ -170,17 +234,26 @@ def write_report(result, replayer):
     speed_value, load = _median_operating_point(replayer)
     if result.predictions and speed_value is not None:
         from acbb_ros.model.plotting import plot_sweep
+
         model = replayer.core.model
         pitch = 2 * math.pi / model.bearing.ball_count
-        centre = (model.defect.center_azimuth - (REPORT_BALL - 1) * pitch) if model.defect is not None else 0.0
+        centre = (
+            (model.defect.center_azimuth - (REPORT_BALL - 1) * pitch)
+            if model.defect is not None
+            else 0.0
+        )
         cage = centre + np.linspace(-pitch, pitch, REPORT_SWEEP_STEPS)
         try:
             sweep = model.sweep(load, speed_value, cage)
-            plot_sweep(sweep, out / 'sweep.png', ball=REPORT_BALL,
-                       title=f'{result.name}: median operating point {abs(speed_value) / RPM:.0f} rpm, '
-                             f'Fx {load.fx:.0f} N, Fy {load.fy:.0f} N, Fz {load.fz:.0f} N; shaded: over the defect')
+            plot_sweep(
+                sweep,
+                out / 'sweep.png',
+                ball=REPORT_BALL,
+                title=f'{result.name}: median operating point {abs(speed_value) / RPM:.0f} rpm, '
+                f'Fx {load.fx:.0f} N, Fy {load.fy:.0f} N, Fz {load.fz:.0f} N; shaded: over the defect',
+            )
             files.append(out / 'sweep.png')
-        except Exception as exc:    # noqa: BLE001 - a report without this figure is still a report
+        except Exception as exc:  # noqa: BLE001 - a report without this figure is still a report
             print(f'WARNING: {result.name}: no sweep figure: {exc}', file=sys.stderr)
 
     # Envelope spectrum of the verdict's window.
@@ -192,15 +265,17 @@ def write_report(result, replayer):
         if spectrum is None:
             try:
                 from acbb_ros.diagnosis.fault import envelope_spectrum
+
                 samples, _speeds = replayer.core.vibration.contents()
                 spectrum = envelope_spectrum(samples, replayer.core.vibration.sample_rate, d.band)
-            except Exception:       # noqa: BLE001
+            except Exception:  # noqa: BLE001
                 spectrum = None
         if spectrum is not None:
             files.append(_plot_envelope(out / 'envelope.png', result.name, d, spectrum))
 
-    (out / 'summary.json').write_text(json.dumps(_jsonable(dataclasses.asdict(result)), indent=1) + '\n',
-                                      encoding='utf-8')
+    (out / 'summary.json').write_text(
+        json.dumps(_jsonable(dataclasses.asdict(result)), indent=1) + '\n', encoding='utf-8'
+    )
     files.append(out / 'summary.json')
     (out / 'summary.md').write_text(summary_markdown(result) + '\n', encoding='utf-8')
     files.append(out / 'summary.md')
@@ -209,6 +284,7 @@ def write_report(result, replayer):
 
 def _plot_envelope(path, name, d, spectrum):
     import matplotlib.pyplot as plt
+
     harmonics = len(d.harmonic_ratios)
     predicted = d.predicted_frequency
     top = (harmonics + 1.5) * predicted
@@ -218,17 +294,37 @@ def _plot_envelope(path, name, d, spectrum):
     fig, ax = plt.subplots(figsize=(11, 5), constrained_layout=True)
     ax.plot(f[keep], a[keep], lw=0.8, color='0.3', label='squared-envelope spectrum')
     for k in range(1, harmonics + 1):
-        ax.axvline(k * predicted, color='tab:blue', ls='--', lw=1, label='predicted k x BPFO' if k == 1 else None)
+        ax.axvline(
+            k * predicted,
+            color='tab:blue',
+            ls='--',
+            lw=1,
+            label='predicted k x BPFO' if k == 1 else None,
+        )
     if d.matched_frequency is not None:
         ks = np.arange(1, harmonics + 1)
-        ax.plot(ks * d.matched_frequency, d.harmonic_amplitudes, 'v', color='tab:red', ms=9,
-                label='peaks found (k x matched)')
+        ax.plot(
+            ks * d.matched_frequency,
+            d.harmonic_amplitudes,
+            'v',
+            color='tab:red',
+            ms=9,
+            label='peaks found (k x matched)',
+        )
         for k, ratio, amplitude in zip(ks, d.harmonic_ratios, d.harmonic_amplitudes):
-            ax.annotate(f'{ratio:.1f}x floor', (k * d.matched_frequency, amplitude), textcoords='offset points',
-                        xytext=(4, 6), fontsize=8)
-    ax.set_xlabel('frequency [Hz]' + (' (order-tracked, at the mean speed)' if d.order_tracked else ''))
+            ax.annotate(
+                f'{ratio:.1f}x floor',
+                (k * d.matched_frequency, amplitude),
+                textcoords='offset points',
+                xytext=(4, 6),
+                fontsize=8,
+            )
+    ax.set_xlabel(
+        'frequency [Hz]' + (' (order-tracked, at the mean speed)' if d.order_tracked else '')
+    )
     ax.set_ylabel('amplitude [(m/s^2)^2]')
     import textwrap
+
     ax.set_title(textwrap.fill(f'{name}: {d.message}', 150), fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc='best', fontsize=8)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor.core import (SETTINGS, MonitorCore, defect_settings)
+from acbb_ros.monitor.core import SETTINGS, MonitorCore, defect_settings
 
 #: The replay's default trigger: 'load' reproduces a live node run in load mode.
 DEFAULT_TRIGGER = 'load'
@@ -13,7 +13,9 @@ DEFAULT_TRIGGER = 'load'
 # Settings from the command line (the node's names and validator)
 
 _SETTING_DEFAULTS = {name: default for name, default, *_ in SETTINGS}
-_MODEL_OPTIONS = {name.split('.', 1)[1]: name for name in _SETTING_DEFAULTS if name.startswith('model.')}
+_MODEL_OPTIONS = {
+    name.split('.', 1)[1]: name for name in _SETTING_DEFAULTS if name.startswith('model.')
+}
 #: Node-only parameters a params file may hold; the replay ignores them.
 _NODE_ONLY_PREFIXES = ('recording.', 'use_sim_time', 'qos_overrides.')
 
@@ -33,8 +35,10 @@ def _parse_value(name, text):
         if isinstance(default, float):
             return float(text)
     except ValueError:
-        raise ConfigError(name, f'expected a{"n integer" if isinstance(default, int) else " number"}, '
-                                f'got {text!r}') from None
+        raise ConfigError(
+            name,
+            f'expected a{"n integer" if isinstance(default, int) else " number"}, got {text!r}',
+        ) from None
     return text
 
 
@@ -44,8 +48,12 @@ def _setting_name(key):
     if key in _MODEL_OPTIONS:
         return _MODEL_OPTIONS[key]
     import difflib
+
     close = difflib.get_close_matches(key, list(_SETTING_DEFAULTS) + list(_MODEL_OPTIONS), n=1)
-    raise ConfigError('--option', f'unknown setting {key!r}' + (f' (did you mean {close[0]!r}?)' if close else ''))
+    raise ConfigError(
+        '--option',
+        f'unknown setting {key!r}' + (f' (did you mean {close[0]!r}?)' if close else ''),
+    )
 
 
 def _flatten(mapping, prefix=''):
@@ -60,10 +68,17 @@ def _flatten(mapping, prefix=''):
 def settings_from_params_file(path):
     """Monitor settings from a node parameters file (``config/monitor.yaml`` form)."""
     from acbb_ros.model.bearing import read_yaml
+
     data = read_yaml(path)
-    if not isinstance(data, dict) or len(data) != 1 or not isinstance(next(iter(data.values())), dict) \
-            or 'ros__parameters' not in next(iter(data.values())):
-        raise ConfigError(str(path), 'expected one top key (node name or /**) with ros__parameters')
+    if (
+        not isinstance(data, dict)
+        or len(data) != 1
+        or not isinstance(next(iter(data.values())), dict)
+        or 'ros__parameters' not in next(iter(data.values()))
+    ):
+        raise ConfigError(
+            str(path), 'expected one top key (node name or /**) with ros__parameters'
+        )
     parameters = next(iter(data.values()))['ros__parameters'] or {}
     out = {}
     for name, value in _flatten(parameters):
@@ -78,7 +93,9 @@ def settings_from_params_file(path):
     return out
 
 
-def replay_settings(*, params_file=None, bearing=None, defect=None, vibration_rate=None, options=()):
+def replay_settings(
+    *, params_file=None, bearing=None, defect=None, vibration_rate=None, options=()
+):
     """The monitor settings of a replay: defaults, then the file, then the options; validated."""
     values = {'cycle_trigger': DEFAULT_TRIGGER}
     if params_file:
@@ -87,8 +104,9 @@ def replay_settings(*, params_file=None, bearing=None, defect=None, vibration_ra
         values['bearing'] = bearing
     if defect:
         from acbb_ros.model.defect import defect_to_mapping, load_defect
+
         try:
-            loaded = load_defect(defect)      # validated: every key present, known and possible
+            loaded = load_defect(defect)  # validated: every key present, known and possible
         except ConfigError as exc:
             raise ConfigError('--defect', str(exc)) from exc
         values.update(defect_settings(defect_to_mapping(loaded)))
@@ -101,7 +119,7 @@ def replay_settings(*, params_file=None, bearing=None, defect=None, vibration_ra
             raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
         name = _setting_name(key.strip())
         values[name] = _parse_value(name, text.strip())
-    MonitorCore(values)       # validates everything (ConfigError naming the setting)
+    MonitorCore(values)  # validates everything (ConfigError naming the setting)
     return values
 
 

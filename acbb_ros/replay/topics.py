@@ -4,29 +4,32 @@ from __future__ import annotations
 
 import dataclasses
 from typing import Mapping, Optional
-from acbb_ros.bag.cdr import (typestore)
-from acbb_ros.errors import (ReplayError)
-from acbb_ros.monitor.contract import (normalise_namespace, INPUT_ROLES, INPUT_TYPES, REQUIRED_ROLES)
+from acbb_ros.bag.cdr import typestore
+from acbb_ros.errors import ReplayError
+from acbb_ros.monitor.contract import normalise_namespace, INPUT_ROLES, INPUT_TYPES, REQUIRED_ROLES
 
 # --------------------------------------------------------------------------
 # Finding the input topics
+
 
 @dataclasses.dataclass(frozen=True)
 class InputTopics:
     """The input topics of one bag."""
 
-    namespace: str          #: '' (root) or e.g. '/rig/bearing'; the outputs go there too
-    topics: dict            #: role -> absolute topic name (no 'vibration' key when there is none)
-    types: dict             #: role -> message type
-
+    namespace: str  #: '' (root) or e.g. '/rig/bearing'; the outputs go there too
+    topics: dict  #: role -> absolute topic name (no 'vibration' key when there is none)
+    types: dict  #: role -> message type
 
 
 def _parent(topic):
     return topic.rsplit('/', 1)[0]
 
 
-def find_inputs(available: Mapping[str, Optional[str]], requested: Mapping[str, str] = None,
-                namespace: Optional[str] = None) -> InputTopics:
+def find_inputs(
+    available: Mapping[str, Optional[str]],
+    requested: Mapping[str, str] = None,
+    namespace: Optional[str] = None,
+) -> InputTopics:
     """
     Pick the input topics of a bag and check their types.
 
@@ -54,7 +57,9 @@ def find_inputs(available: Mapping[str, Optional[str]], requested: Mapping[str, 
     names = {role: role for role in INPUT_ROLES}
     unknown = sorted(set(requested or {}) - set(INPUT_ROLES))
     if unknown:
-        raise ReplayError(f'--topics: unknown role {unknown[0]!r} (roles: {", ".join(INPUT_ROLES)})')
+        raise ReplayError(
+            f'--topics: unknown role {unknown[0]!r} (roles: {", ".join(INPUT_ROLES)})'
+        )
     names.update({role: name.strip() for role, name in (requested or {}).items()})
     for role, name in names.items():
         if not name.strip('/'):
@@ -70,17 +75,24 @@ def find_inputs(available: Mapping[str, Optional[str]], requested: Mapping[str, 
         found = None
         for role in REQUIRED_ROLES:
             name = names[role]
-            here = {topic[:-len(name) - 1] for topic in available
-                    if topic == '/' + name or topic.endswith('/' + name)}
+            here = {
+                topic[: -len(name) - 1]
+                for topic in available
+                if topic == '/' + name or topic.endswith('/' + name)
+            }
             found = here if found is None else found & here
         if not found:
-            raise ReplayError(f'no namespace holds both {names["speed"]!r} and {names["load"]!r} topics '
-                              f'(topics in the bag: {listing}); name them with --topics')
+            raise ReplayError(
+                f'no namespace holds both {names["speed"]!r} and {names["load"]!r} topics '
+                f'(topics in the bag: {listing}); name them with --topics'
+            )
         if len(found) > 1:
             choices = ', '.join(n or '/' for n in sorted(found))
-            raise ReplayError(f'the bag holds the inputs in several namespaces: {choices}; pick one with '
-                              f'--namespace NS or --topics speed=NS/{names["speed"]},load=NS/{names["load"]},'
-                              f'vibration=NS/{names["vibration"]}')
+            raise ReplayError(
+                f'the bag holds the inputs in several namespaces: {choices}; pick one with '
+                f'--namespace NS or --topics speed=NS/{names["speed"]},load=NS/{names["load"]},'
+                f'vibration=NS/{names["vibration"]}'
+            )
         ns = found.pop()
     topics, types = {}, {}
     for role in INPUT_ROLES:
@@ -88,15 +100,23 @@ def find_inputs(available: Mapping[str, Optional[str]], requested: Mapping[str, 
         topic = name if name.startswith('/') else f'{ns}/{name}'
         if topic not in available:
             if role == 'vibration' and role not in (requested or {}):
-                continue                    # optional: predictions only
-            raise ReplayError(f'{role} topic {topic} is not in the bag (topics in the bag: {listing})')
+                continue  # optional: predictions only
+            raise ReplayError(
+                f'{role} topic {topic} is not in the bag (topics in the bag: {listing})'
+            )
         msgtype = available[topic]
         if msgtype not in INPUT_TYPES[role]:
             known = msgtype is not None and msgtype in typestore().types
-            what = ('several types' if msgtype is None else
-                    f'type {msgtype}' + ('' if known else ', a type unknown to ROS 2 Jazzy\'s standard messages'))
-            raise ReplayError(f'{role} topic {topic} has {what}; {role} is read from '
-                              f'{" or ".join(INPUT_TYPES[role])} (choose the topic with --topics {role}=NAME)')
+            what = (
+                'several types'
+                if msgtype is None
+                else f'type {msgtype}'
+                + ('' if known else ', a type unknown to ROS 2 Jazzy\'s standard messages')
+            )
+            raise ReplayError(
+                f'{role} topic {topic} has {what}; {role} is read from '
+                f'{" or ".join(INPUT_TYPES[role])} (choose the topic with --topics {role}=NAME)'
+            )
         topics[role], types[role] = topic, msgtype
     return InputTopics(ns, topics, types)
 

@@ -34,8 +34,13 @@ import rclpy.time
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -46,27 +51,59 @@ from visualization_msgs.msg import Marker, MarkerArray
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.core import SETTINGS, MonitorCore, status_texts
 
-DIAGNOSTICS_PERIOD_S = 1.0      # diagnostic aggregators expect about 1 Hz
-MARKER_PERIOD_S = 0.1           # 10 Hz is plenty for a 3-D view
+DIAGNOSTICS_PERIOD_S = 1.0  # diagnostic aggregators expect about 1 Hz
+MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
 
 # Node-only parameters, in addition to the monitor's SETTINGS.
 _RECORDING = [
     ('recording.enabled', False, 'record inputs and outputs to an MCAP rosbag2 directory', None),
     ('recording.directory', '', 'bag directory (empty: ./acbb_bag_<time>)', None),
-    ('recording.topics', ['speed', 'load', 'vibration', 'ball_states', 'stiffness', 'displacement', 'signature',
-                          'fault', '/diagnostics'], 'topics to record (relative names resolve in the namespace)', None),
-    ('recording.max_bytes', 0, 'start a new bag segment after this many bytes (0: never)', (0, 2 ** 62)),
-    ('recording.max_duration_s', 0.0, 'start a new segment after this long (0: never) [s]', (0.0, 1e7)),
+    (
+        'recording.topics',
+        [
+            'speed',
+            'load',
+            'vibration',
+            'ball_states',
+            'stiffness',
+            'displacement',
+            'signature',
+            'fault',
+            '/diagnostics',
+        ],
+        'topics to record (relative names resolve in the namespace)',
+        None,
+    ),
+    (
+        'recording.max_bytes',
+        0,
+        'start a new bag segment after this many bytes (0: never)',
+        (0, 2**62),
+    ),
+    (
+        'recording.max_duration_s',
+        0.0,
+        'start a new segment after this long (0: never) [s]',
+        (0.0, 1e7),
+    ),
 ]
 _PARAMETERS = SETTINGS + _RECORDING
-_FOREIGN_PARAMETERS = ('use_sim_time', 'start_type_description_service')   # declared by rclpy itself
+_FOREIGN_PARAMETERS = (
+    'use_sim_time',
+    'start_type_description_service',
+)  # declared by rclpy itself
 _READ_ONLY = {name for name, *_ in _RECORDING} | {'cycle_trigger'}
 RECORDED_TYPES = {
-    'speed': 'std_msgs/msg/Float64', 'load': 'geometry_msgs/msg/WrenchStamped',
-    'vibration': 'std_msgs/msg/Float64MultiArray', 'ball_states': 'sensor_msgs/msg/JointState',
-    'stiffness': 'sensor_msgs/msg/JointState', 'displacement': 'sensor_msgs/msg/JointState',
-    'signature': 'sensor_msgs/msg/JointState', 'fault': 'sensor_msgs/msg/JointState', 'markers': 'visualization_msgs/msg/MarkerArray',
+    'speed': 'std_msgs/msg/Float64',
+    'load': 'geometry_msgs/msg/WrenchStamped',
+    'vibration': 'std_msgs/msg/Float64MultiArray',
+    'ball_states': 'sensor_msgs/msg/JointState',
+    'stiffness': 'sensor_msgs/msg/JointState',
+    'displacement': 'sensor_msgs/msg/JointState',
+    'signature': 'sensor_msgs/msg/JointState',
+    'fault': 'sensor_msgs/msg/JointState',
+    'markers': 'visualization_msgs/msg/MarkerArray',
     '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
 }
 
@@ -79,33 +116,46 @@ class BearingMonitor(Node):
         self._reject_unknown_overrides()
         for name, default, description, value_range in _PARAMETERS:
             try:
-                self.declare_parameter(name, default, _descriptor(default, description, value_range))
+                self.declare_parameter(
+                    name, default, _descriptor(default, description, value_range)
+                )
             except rclpy.exceptions.ParameterException as exc:
                 # rclpy rejected a start-up value (type or range): name it, no traceback.
                 kind = type(default).__name__
                 raise ConfigError(name, f'{exc} (expected a {kind}, e.g. {default!r})') from exc
         self._values = {name: self.get_parameter(name).value for name, *_ in _PARAMETERS}
-        self._core = MonitorCore({name: self._values[name] for name, *_ in SETTINGS})   # ConfigError if invalid
-        self._pending = None            # (model, settings, parameter values) staged by a parameter change
+        self._core = MonitorCore(
+            {name: self._values[name] for name, *_ in SETTINGS}
+        )  # ConfigError if invalid
+        self._pending = None  # (model, settings, parameter values) staged by a parameter change
         self._lock = threading.Lock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cycle_time_s = float('nan')
         self._warned = {}
-        self._jobs = {}                 # kind -> Future of a background job
+        self._jobs = {}  # kind -> Future of a background job
         # One worker: the signature sweep and the diagnosis must not stall the cycle.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='acbb-worker')
 
         reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched = QoSProfile(
+            depth=1,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         # Input queues hold a few hundred ms at 100 Hz, so a slow cycle drops nothing.
         inputs = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.create_subscription(Float64, 'speed', self._on_speed, inputs)
         self.create_subscription(WrenchStamped, 'load', self._on_load, inputs)
-        self.create_subscription(Float64MultiArray, 'vibration', self._on_vibration,
-                                 QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-        self._outputs = {topic: self.create_publisher(JointState, topic, reliable)
-                            for topic in ('ball_states', 'stiffness', 'displacement')}
+        self.create_subscription(
+            Float64MultiArray,
+            'vibration',
+            self._on_vibration,
+            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
+        )
+        self._outputs = {
+            topic: self.create_publisher(JointState, topic, reliable)
+            for topic in ('ball_states', 'stiffness', 'displacement')
+        }
         self._outputs['signature'] = self.create_publisher(JointState, 'signature', latched)
         self._outputs['fault'] = self.create_publisher(JointState, 'fault', latched)
         self._pub_markers = self.create_publisher(MarkerArray, 'markers', reliable)
@@ -124,7 +174,8 @@ class BearingMonitor(Node):
         model = self._core.model
         self.get_logger().info(
             f'monitoring {model.bearing.name} ({"defect" if model.defect else "healthy"}) '
-            f'at {self._values["rate_hz"]:g} Hz, trigger {self._values["cycle_trigger"]}')
+            f'at {self._values["rate_hz"]:g} Hz, trigger {self._values["cycle_trigger"]}'
+        )
 
     # --- parameters -------------------------------------------------------------------
     def _reject_unknown_overrides(self):
@@ -133,23 +184,33 @@ class BearingMonitor(Node):
         # values in a private attribute only; without it this check is skipped.
         known = {name for name, *_ in _PARAMETERS}
         for name in sorted(getattr(self, '_parameter_overrides', None) or {}):
-            if name not in known and name not in _FOREIGN_PARAMETERS and not name.startswith('qos_overrides.'):
+            if (
+                name not in known
+                and name not in _FOREIGN_PARAMETERS
+                and not name.startswith('qos_overrides.')
+            ):
                 close = difflib.get_close_matches(name, sorted(known), n=1)
-                raise ConfigError(name, 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else ''))
+                raise ConfigError(
+                    name, 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else '')
+                )
 
     def _on_set_parameters(self, parameters):
-        with self._lock:        # build on a change still waiting for the next cycle, if any
+        with self._lock:  # build on a change still waiting for the next cycle, if any
             candidate = dict(self._pending[2] if self._pending else self._values)
         for p in parameters:
             if p.name in _READ_ONLY and p.value != self._values.get(p.name):
-                return SetParametersResult(successful=False, reason=f'{p.name} can only be set at start-up')
+                return SetParametersResult(
+                    successful=False, reason=f'{p.name} can only be set at start-up'
+                )
             candidate[p.name] = p.value
         try:
-            model, settings = self._core.reconfigure({name: candidate[name] for name, *_ in SETTINGS})
+            model, settings = self._core.reconfigure(
+                {name: candidate[name] for name, *_ in SETTINGS}
+            )
         except AcbbError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         with self._lock:
-            self._pending = (model, settings, candidate)    # applied atomically at the next cycle
+            self._pending = (model, settings, candidate)  # applied atomically at the next cycle
         return SetParametersResult(successful=True)
 
     def _apply_pending(self):
@@ -186,10 +247,14 @@ class BearingMonitor(Node):
         f, m = msg.wrench.force, msg.wrench.torque
         # In load-trigger mode each load is solved for the instant it was measured: its
         # stamp is the cycle time, so a replay of the bag reproduces the outputs exactly.
-        stamp_ns = rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds \
-            if self._values['cycle_trigger'] == 'load' else None
-        problem = self._core.on_load(msg.header.frame_id, (f.x, f.y, f.z), (m.x, m.y, m.z), self._now_ns(),
-                                     stamp_ns)
+        stamp_ns = (
+            rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds
+            if self._values['cycle_trigger'] == 'load'
+            else None
+        )
+        problem = self._core.on_load(
+            msg.header.frame_id, (f.x, f.y, f.z), (m.x, m.y, m.z), self._now_ns(), stamp_ns
+        )
         if problem:
             self._warn('load', f'rejected load: {problem}')
         elif stamp_ns is not None:
@@ -218,8 +283,11 @@ class BearingMonitor(Node):
         self._cycle_time_s = time.perf_counter() - started
         s = result.solution
         if result.records is None:
-            self._warn('solver', f'no result: {self._core.solution_problem} ({s.iterations} evaluations, '
-                                 f'residual {s.residual_norm:.3g})')
+            self._warn(
+                'solver',
+                f'no result: {self._core.solution_problem} ({s.iterations} evaluations, '
+                f'residual {s.residual_norm:.3g})',
+            )
             return
         stamp = rclpy.time.Time(nanoseconds=now_ns).to_msg()
         frame = self._values['frame_id']
@@ -232,8 +300,10 @@ class BearingMonitor(Node):
 
     def _update_jobs(self):
         """Finish and start the background jobs: the signature sweep and the vibration diagnosis."""
-        for kind, accept, topic in (('signature', self._core.accept_signature, 'signature'),
-                                    ('diagnosis', self._core.accept_diagnosis, 'fault')):
+        for kind, accept, topic in (
+            ('signature', self._core.accept_signature, 'signature'),
+            ('diagnosis', self._core.accept_diagnosis, 'fault'),
+        ):
             job = self._jobs.get(kind)
             if job is not None:
                 if not job.done():
@@ -241,13 +311,18 @@ class BearingMonitor(Node):
                 del self._jobs[kind]
                 try:
                     record = accept(*job.result())
-                except Exception as exc:     # a failed background job must not stop the node
+                except Exception as exc:  # a failed background job must not stop the node
                     self._warn(kind, f'{kind} failed: {exc}')
                     record = None
                 if record is not None:
                     self._outputs[topic].publish(
-                        _named(self.get_clock().now().to_msg(), self._values['frame_id'], *record))
-            work = self._core.signature_job() if kind == 'signature' else self._core.diagnosis_job(self._now_ns())
+                        _named(self.get_clock().now().to_msg(), self._values['frame_id'], *record)
+                    )
+            work = (
+                self._core.signature_job()
+                if kind == 'signature'
+                else self._core.diagnosis_job(self._now_ns())
+            )
             if work is not None:
                 self._jobs[kind] = self._worker.submit(work)
 
@@ -265,7 +340,7 @@ class BearingMonitor(Node):
             m.pose.position.y = b.pitch_diameter / 2 * math.sin(phi)
             m.pose.orientation.w = 1.0
             m.scale.x = m.scale.y = m.scale.z = b.ball_diameter
-            share = float(force) / peak           # blue (unloaded) to red (most loaded)
+            share = float(force) / peak  # blue (unloaded) to red (most loaded)
             m.color.r, m.color.g, m.color.b, m.color.a = share, 0.2, 1.0 - share, 1.0
             m.lifetime = Duration(sec=1)
             array.markers.append(m)
@@ -291,14 +366,26 @@ class BearingMonitor(Node):
     def _publish_diagnostics(self):
         name = self.get_fully_qualified_name()
         hardware = self._core.model.bearing.name
-        statuses = [DiagnosticStatus(level=bytes([st.level]), name=f'{name}: {st.suffix}', message=st.message,
-                                     hardware_id=hardware, values=_key_values(st.values))
-                    for st in self._core.statuses(self._now_ns(), self._cycle_time_s)]
+        statuses = [
+            DiagnosticStatus(
+                level=bytes([st.level]),
+                name=f'{name}: {st.suffix}',
+                message=st.message,
+                hardware_id=hardware,
+                values=_key_values(st.values),
+            )
+            for st in self._core.statuses(self._now_ns(), self._cycle_time_s)
+        ]
         if self._recorder is not None:
-            statuses.append(DiagnosticStatus(
-                level=DiagnosticStatus.OK, name=f'{name}: recording', hardware_id=hardware,
-                message=f'recording to {self._recording_directory}',
-                values=_key_values({'messages': sum(self._recorder.message_counts.values())})))
+            statuses.append(
+                DiagnosticStatus(
+                    level=DiagnosticStatus.OK,
+                    name=f'{name}: recording',
+                    hardware_id=hardware,
+                    message=f'recording to {self._recording_directory}',
+                    values=_key_values({'messages': sum(self._recorder.message_counts.values())}),
+                )
+            )
         array = DiagnosticArray(status=statuses)
         array.header.stamp = self.get_clock().now().to_msg()
         self._pub_diagnostics.publish(array)
@@ -307,17 +394,24 @@ class BearingMonitor(Node):
     def _start_recording(self):
         from acbb_ros.bag.writer import BagRecorder
         from acbb_ros.ros.recording import attach_recorder
+
         directory = self._values['recording.directory'] or time.strftime('acbb_bag_%Y%m%d_%H%M%S')
         topics = {}
         for topic in self._values['recording.topics']:
             msgtype = RECORDED_TYPES.get(topic)
             if msgtype is None:
-                raise ConfigError('recording.topics', f'cannot record {topic!r} (known: {", ".join(RECORDED_TYPES)})')
+                raise ConfigError(
+                    'recording.topics',
+                    f'cannot record {topic!r} (known: {", ".join(RECORDED_TYPES)})',
+                )
             topics[self.resolve_topic_name(topic)] = msgtype
         self._recording_directory = directory
-        self._recorder = BagRecorder(directory, topics,
-                                     max_bytes=self._values['recording.max_bytes'] or None,
-                                     max_duration_s=self._values['recording.max_duration_s'] or None)
+        self._recorder = BagRecorder(
+            directory,
+            topics,
+            max_bytes=self._values['recording.max_bytes'] or None,
+            max_duration_s=self._values['recording.max_duration_s'] or None,
+        )
         self._recording_subscriptions = attach_recorder(self, self._recorder, list(topics))
         self.get_logger().info(f'recording {len(topics)} topics to {directory}')
 
@@ -348,12 +442,17 @@ def _descriptor(default, description, value_range):
     elif isinstance(default, int):
         d.type = ParameterType.PARAMETER_INTEGER
         if value_range:
-            d.integer_range = [IntegerRange(from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)]
+            d.integer_range = [
+                IntegerRange(from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)
+            ]
     elif isinstance(default, float):
         d.type = ParameterType.PARAMETER_DOUBLE
         if value_range:
-            d.floating_point_range = [FloatingPointRange(from_value=float(value_range[0]),
-                                                         to_value=float(value_range[1]), step=0.0)]
+            d.floating_point_range = [
+                FloatingPointRange(
+                    from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0
+                )
+            ]
     elif isinstance(default, list):
         d.type = ParameterType.PARAMETER_STRING_ARRAY
     else:

@@ -9,19 +9,28 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReaderError
 from rosbags.rosbag2 import ReaderError
-from acbb_ros.bag.reader import (BagSource)
-from acbb_ros.errors import (ReplayError)
+from acbb_ros.bag.reader import BagSource
+from acbb_ros.errors import ReplayError
 from acbb_ros.replay.settings import DEFAULT_PUBLISH_WAIT_S, PUBLISH_QOS_DEPTH
-from acbb_ros.replay.topics import (find_inputs)
+from acbb_ros.replay.topics import find_inputs
 from acbb_ros.ros.recording import message_class
-
 
 
 # --------------------------------------------------------------------------
 # --publish: play the inputs into a live ROS graph
 
-def publish_bag(bag, *, topics=None, namespace=None, rate=1.0, wait_s=DEFAULT_PUBLISH_WAIT_S, subscribers=1,
-                progress=None, log=print):
+
+def publish_bag(
+    bag,
+    *,
+    topics=None,
+    namespace=None,
+    rate=1.0,
+    wait_s=DEFAULT_PUBLISH_WAIT_S,
+    subscribers=1,
+    progress=None,
+    log=print,
+):
     """
     Publish a bag's input topics in real time x ``rate`` (log-time spacing).
 
@@ -44,16 +53,23 @@ def publish_bag(bag, *, topics=None, namespace=None, rate=1.0, wait_s=DEFAULT_PU
         try:
             node = rclpy.create_node('acbb_replay_player')
             qos = QoSProfile(depth=PUBLISH_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
-            publishers = {topic: node.create_publisher(message_class(inputs.types[role]), topic, qos)
-                          for role, topic in inputs.topics.items()}
+            publishers = {
+                topic: node.create_publisher(message_class(inputs.types[role]), topic, qos)
+                for role, topic in inputs.topics.items()
+            }
             deadline = time.monotonic() + wait_s
-            while time.monotonic() < deadline and \
-                    any(p.get_subscription_count() < subscribers for p in publishers.values()):
+            while time.monotonic() < deadline and any(
+                p.get_subscription_count() < subscribers for p in publishers.values()
+            ):
                 time.sleep(0.02)
-            missing = [t for t, p in publishers.items() if p.get_subscription_count() < subscribers]
+            missing = [
+                t for t, p in publishers.items() if p.get_subscription_count() < subscribers
+            ]
             if missing:
-                log(f'acbb replay: no{" " if subscribers == 1 else f" {subscribers} "}subscriber(s) after '
-                    f'{wait_s:g} s on {", ".join(missing)}; publishing anyway')
+                log(
+                    f'acbb replay: no{" " if subscribers == 1 else f" {subscribers} "}subscriber(s) after '
+                    f'{wait_s:g} s on {", ".join(missing)}; publishing anyway'
+                )
             reader = source.reader
             connections = [c for c in reader.connections if c.topic in publishers]
             start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)

@@ -23,6 +23,7 @@ def qos_profile_to_dict(profile) -> dict:
     Enum values become lower-case names (``'keep_last'``, ``'reliable'``),
     durations become ``{'sec', 'nsec'}``.  Duck-typed.
     """
+
     def duration(value) -> dict:
         nanoseconds = int(value.nanoseconds)
         return {'sec': nanoseconds // 1_000_000_000, 'nsec': nanoseconds % 1_000_000_000}
@@ -60,19 +61,23 @@ def compatible_qos(publishers, depth: int = SUBSCRIPTION_DEPTH):
     when no publisher is known yet.  ``publishers`` is what
     ``node.get_publishers_info_by_topic`` returns.
     """
-    reliable = all(info.qos_profile.reliability == ReliabilityPolicy.RELIABLE
-                   for info in publishers)
+    reliable = all(
+        info.qos_profile.reliability == ReliabilityPolicy.RELIABLE for info in publishers
+    )
     latched = bool(publishers) and all(
-        info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers)
+        info.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for info in publishers
+    )
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
-                    else DurabilityPolicy.VOLATILE))
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE),
+    )
 
 
-def attach_recorder(node, recorder: BagRecorder, topics: Optional[Iterable[str]] = None, *,
-                    qos=None) -> list:
+def attach_recorder(
+    node, recorder: BagRecorder, topics: Optional[Iterable[str]] = None, *, qos=None
+) -> list:
     """
     Record topics of a running node into ``recorder``.
 
@@ -114,8 +119,11 @@ def attach_recorder(node, recorder: BagRecorder, topics: Optional[Iterable[str]]
         publishers = node.get_publishers_info_by_topic(full_name)
         profile = qos if qos is not None else compatible_qos(publishers)
         callback = _recording_callback(node, recorder, bag_topic, full_name)
-        subscriptions.append(node.create_subscription(
-            message_class(spec.type), full_name, callback, profile, raw=True))
+        subscriptions.append(
+            node.create_subscription(
+                message_class(spec.type), full_name, callback, profile, raw=True
+            )
+        )
     return subscriptions
 
 
@@ -128,8 +136,10 @@ def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: 
             return
         if not state['qos_done']:
             state['qos_done'] = True
-            offered = [qos_profile_to_dict(p.qos_profile)
-                       for p in node.get_publishers_info_by_topic(full_name)]
+            offered = [
+                qos_profile_to_dict(p.qos_profile)
+                for p in node.get_publishers_info_by_topic(full_name)
+            ]
             if offered and not recorder.has_messages(bag_topic):
                 recorder.set_offered_qos(bag_topic, offered)
         sent = info.get('source_timestamp') if isinstance(info, Mapping) else None

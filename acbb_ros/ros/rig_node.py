@@ -6,7 +6,12 @@ import sys
 import numpy as np
 import rclpy
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -16,10 +21,25 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.defect import load_defect
-from acbb_ros.sim.rig import (EXIT_BAD_PARAMETER, EXIT_OK, IMPACT_HISTORY, MAX_BACKLOG_S, MAX_BLOCKS_PER_TICK,
-                              NODE_NAME, PARAMETER_SPECS, PARAMETERS, QOS_DEPTH, RPM, OrderTracker,
-                              _FOREIGN_PARAMETERS, _FOREIGN_PREFIXES, _unknown_message, check_parameter,
-                              rig_settings_from_mapping, spall_signal)
+from acbb_ros.sim.rig import (
+    EXIT_BAD_PARAMETER,
+    EXIT_OK,
+    IMPACT_HISTORY,
+    MAX_BACKLOG_S,
+    MAX_BLOCKS_PER_TICK,
+    NODE_NAME,
+    PARAMETER_SPECS,
+    PARAMETERS,
+    QOS_DEPTH,
+    RPM,
+    OrderTracker,
+    _FOREIGN_PARAMETERS,
+    _FOREIGN_PREFIXES,
+    _unknown_message,
+    check_parameter,
+    rig_settings_from_mapping,
+    spall_signal,
+)
 from acbb_ros.sim.vibration import OuterRaceFaultSignal
 
 
@@ -31,12 +51,17 @@ def descriptor(spec):
         text += ' (read-only)'
     d = ParameterDescriptor(name=spec.name, description=text, read_only=not spec.dynamic)
     if spec.kind is float and spec.minimum is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
-                                                     to_value=float(spec.maximum), step=0.0)]
+        d.floating_point_range = [
+            FloatingPointRange(
+                from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0
+            )
+        ]
     elif spec.kind is int and spec.minimum is not None:
-        d.integer_range = [IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum),
-                                        step=1)]
+        d.integer_range = [
+            IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)
+        ]
     return d
+
 
 class BearingRig(Node):
     """The rig node; construction raises ConfigError (a ValueError) naming a bad parameter."""
@@ -53,16 +78,21 @@ class BearingRig(Node):
                 self._explain_rejected_override(spec)
                 raise ConfigError(spec.name, str(exc)) from exc
         self.settings = rig_settings_from_mapping(
-            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS})
+            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
+        )
         s = self.settings
         self.bearing = load_bearing(s.bearing)
         self.defect = load_defect(s.defect) if s.defect_enabled else None
         self.orders = OrderTracker(self.bearing)
-        self.signal = OuterRaceFaultSignal(spall_signal(s.signal, self.bearing, self.defect),
-                                           self.orders.order, s.seed, impact_history=IMPACT_HISTORY)
+        self.signal = OuterRaceFaultSignal(
+            spall_signal(s.signal, self.bearing, self.defect),
+            self.orders.order,
+            s.seed,
+            impact_history=IMPACT_HISTORY,
+        )
         self.finished = Future()
-        self._sample_offset = 0         # samples dropped after a backlog
-        self._profile_epoch = 0.0       # profile time origin [s since start]
+        self._sample_offset = 0  # samples dropped after a backlog
+        self._profile_epoch = 0.0  # profile time origin [s since start]
         self._update_order(0.0)
 
         self._speed_pub = self.create_publisher(Float64, 'speed', QOS_DEPTH)
@@ -78,7 +108,8 @@ class BearingRig(Node):
             f'bearing {self.bearing.name}, '
             f'defect {"off" if self.defect is None else s.defect}, '
             f'speed profile {s.speed.kind}, BPFO order {self.orders.order:.5f}, '
-            f'{s.block_size} samples per block at {s.signal.sample_rate:g} Hz')
+            f'{s.block_size} samples per block at {s.signal.sample_rate:g} Hz'
+        )
 
     # --- parameters ---------------------------------------------------------
     def _overrides(self):
@@ -89,14 +120,17 @@ class BearingRig(Node):
     def _explain_rejected_override(self, spec):
         override = self._overrides().get(spec.name)
         if override is not None:
-            check_parameter(spec, override.value)     # raises ConfigError with the reason
+            check_parameter(spec, override.value)  # raises ConfigError with the reason
 
     def _reject_unknown_overrides(self):
         # rclpy silently ignores overrides of undeclared parameters; a typo
         # in a YAML file or on the command line must not pass unnoticed.
         for name in sorted(self._overrides()):
-            if name in PARAMETER_SPECS or name in _FOREIGN_PARAMETERS \
-                    or name.startswith(_FOREIGN_PREFIXES):
+            if (
+                name in PARAMETER_SPECS
+                or name in _FOREIGN_PARAMETERS
+                or name.startswith(_FOREIGN_PREFIXES)
+            ):
                 continue
             raise ConfigError(name, _unknown_message(name))
 
@@ -126,7 +160,8 @@ class BearingRig(Node):
             self.get_logger().warning(
                 f'bearing model did not converge at {self._speed_at(time) / RPM:.1f} rpm, '
                 f'{self.settings.load.at(time)}; keeping BPFO order {order:.5f}',
-                throttle_duration_sec=10.0)
+                throttle_duration_sec=10.0,
+            )
         self.signal.bpfo_per_shaft_hz = order
 
     # --- timers ---------------------------------------------------------------
@@ -139,7 +174,11 @@ class BearingRig(Node):
         message = WrenchStamped()
         message.header.stamp = now.to_msg()
         message.header.frame_id = s.frame_id
-        message.wrench.force.x, message.wrench.force.y, message.wrench.force.z = load.fx, load.fy, load.fz
+        message.wrench.force.x, message.wrench.force.y, message.wrench.force.z = (
+            load.fx,
+            load.fy,
+            load.fz,
+        )
         message.wrench.torque.x, message.wrench.torque.y = load.mx, load.my
         self._load_pub.publish(message)
         if s.duration > 0 and elapsed >= s.duration and not self.finished.done():
@@ -154,8 +193,10 @@ class BearingRig(Node):
         if backlog > MAX_BACKLOG_S * fs + n:
             dropped = backlog - n
             self._sample_offset += dropped
-            self.get_logger().warning(f'vibration stream {dropped / fs:.2f} s behind the clock; '
-                                      'dropping that backlog', throttle_duration_sec=10.0)
+            self.get_logger().warning(
+                f'vibration stream {dropped / fs:.2f} s behind the clock; dropping that backlog',
+                throttle_duration_sec=10.0,
+            )
         for _ in range(MAX_BLOCKS_PER_TICK):
             start = self.signal.samples_generated
             if start + n > due:
@@ -167,7 +208,9 @@ class BearingRig(Node):
 
     def _vibration_message(self, block):
         message = Float64MultiArray()
-        message.layout.dim = [MultiArrayDimension(label='samples', size=len(block), stride=len(block))]
+        message.layout.dim = [
+            MultiArrayDimension(label='samples', size=len(block), stride=len(block))
+        ]
         message.layout.data_offset = 0
         # array('d') is taken as is; a numpy array would be checked
         # element by element by the generated setter.

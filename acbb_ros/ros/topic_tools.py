@@ -74,7 +74,7 @@ def message_to_plain(value):
         return list(value)
     if isinstance(value, (list, tuple, array.array)):
         return [message_to_plain(item) for item in value]
-    if hasattr(value, 'tolist') and hasattr(value, 'dtype'):   # numpy array or scalar
+    if hasattr(value, 'tolist') and hasattr(value, 'dtype'):  # numpy array or scalar
         return value.tolist()
     return value
 
@@ -85,10 +85,16 @@ def format_message(value) -> str:
     if isinstance(plain, (dict, list)):
         if not plain:
             return '{}' if isinstance(plain, dict) else '[]'
-        return yaml.safe_dump(plain, sort_keys=False, default_flow_style=False,
-                              allow_unicode=True, width=float('inf')).rstrip('\n')
-    text = yaml.safe_dump(plain, default_flow_style=True, allow_unicode=True,
-                          width=float('inf')).rstrip('\n')
+        return yaml.safe_dump(
+            plain,
+            sort_keys=False,
+            default_flow_style=False,
+            allow_unicode=True,
+            width=float('inf'),
+        ).rstrip('\n')
+    text = yaml.safe_dump(
+        plain, default_flow_style=True, allow_unicode=True, width=float('inf')
+    ).rstrip('\n')
     return text[:-4] if text.endswith('\n...') else text
 
 
@@ -144,9 +150,11 @@ class RateStatistics:
     window: int
 
     def format(self) -> str:
-        return (f'average rate: {self.rate_hz:.3f}\n'
-                f'\tmin: {self.min_period_s:.3f}s max: {self.max_period_s:.3f}s '
-                f'std dev: {self.std_dev_s:.5f}s window: {self.window}')
+        return (
+            f'average rate: {self.rate_hz:.3f}\n'
+            f'\tmin: {self.min_period_s:.3f}s max: {self.max_period_s:.3f}s '
+            f'std dev: {self.std_dev_s:.5f}s window: {self.window}'
+        )
 
 
 def rate_statistics(stamps_ns: Sequence[int]) -> Optional[RateStatistics]:
@@ -160,9 +168,13 @@ def rate_statistics(stamps_ns: Sequence[int]) -> Optional[RateStatistics]:
         return None
     mean = span / len(periods)
     variance = sum((p - mean) ** 2 for p in periods) / len(periods)
-    return RateStatistics(rate_hz=len(periods) / span, min_period_s=min(periods),
-                          max_period_s=max(periods), std_dev_s=math.sqrt(variance),
-                          window=len(periods))
+    return RateStatistics(
+        rate_hz=len(periods) / span,
+        min_period_s=min(periods),
+        max_period_s=max(periods),
+        std_dev_s=math.sqrt(variance),
+        window=len(periods),
+    )
 
 
 def _duration_text(duration) -> str:
@@ -176,24 +188,29 @@ def format_endpoint(info) -> str:
     """The ``-v`` block of ``topic info`` for one TopicEndpointInfo."""
     qos = info.qos_profile
     gid = '.'.join(f'{byte:02x}' for byte in info.endpoint_gid)
-    depth = (f'{qos.history.name} ({qos.depth})' if qos.history.name == 'KEEP_LAST'
-             else qos.history.name)
-    return '\n'.join([
-        f'Node name: {info.node_name}',
-        f'Node namespace: {info.node_namespace}',
-        f'Topic type: {info.topic_type}',
-        f'Topic type hash: {info.topic_type_hash}',
-        f'Endpoint type: {info.endpoint_type.name}',
-        f'GID: {gid}',
-        'QoS profile:',
-        f'  Reliability: {qos.reliability.name}',
-        f'  History (Depth): {depth}',
-        f'  Durability: {qos.durability.name}',
-        f'  Lifespan: {_duration_text(qos.lifespan)}',
-        f'  Deadline: {_duration_text(qos.deadline)}',
-        f'  Liveliness: {qos.liveliness.name}',
-        f'  Liveliness lease duration: {_duration_text(qos.liveliness_lease_duration)}',
-    ])
+    depth = (
+        f'{qos.history.name} ({qos.depth})'
+        if qos.history.name == 'KEEP_LAST'
+        else qos.history.name
+    )
+    return '\n'.join(
+        [
+            f'Node name: {info.node_name}',
+            f'Node namespace: {info.node_namespace}',
+            f'Topic type: {info.topic_type}',
+            f'Topic type hash: {info.topic_type_hash}',
+            f'Endpoint type: {info.endpoint_type.name}',
+            f'GID: {gid}',
+            'QoS profile:',
+            f'  Reliability: {qos.reliability.name}',
+            f'  History (Depth): {depth}',
+            f'  Durability: {qos.durability.name}',
+            f'  Lifespan: {_duration_text(qos.lifespan)}',
+            f'  Deadline: {_duration_text(qos.deadline)}',
+            f'  Liveliness: {qos.liveliness.name}',
+            f'  Liveliness lease duration: {_duration_text(qos.liveliness_lease_duration)}',
+        ]
+    )
 
 
 # --------------------------------------------------------------------------
@@ -211,8 +228,9 @@ class _Session:
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f'_acbb_topic_{os.getpid()}', context=self.context,
-                                      start_parameter_services=False)
+        self.node = rclpy.create_node(
+            f'_acbb_topic_{os.getpid()}', context=self.context, start_parameter_services=False
+        )
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
 
@@ -291,13 +309,17 @@ def _cmd_info(session: _Session, args, out) -> int:
     name = _resolve(session, args.topic)
     types = session.topic_types(name, args.discovery_timeout)
     if not types:
-        raise TopicToolError(f'topic {name} not found '
-                             f'(waited {args.discovery_timeout:g} s for discovery)')
+        raise TopicToolError(
+            f'topic {name} not found (waited {args.discovery_timeout:g} s for discovery)'
+        )
     deadline = time.monotonic() + NODE_NAME_GRACE_S
     while True:
         publishers = session.node.get_publishers_info_by_topic(name)
-        subscriptions = [info for info in session.node.get_subscriptions_info_by_topic(name)
-                         if info.node_name != session.node.get_name()]
+        subscriptions = [
+            info
+            for info in session.node.get_subscriptions_info_by_topic(name)
+            if info.node_name != session.node.get_name()
+        ]
         named = all(info.node_name != _UNKNOWN_NODE for info in publishers + subscriptions)
         if not args.verbose or named or time.monotonic() >= deadline:
             break
@@ -340,12 +362,14 @@ def _cmd_echo(session: _Session, args, out) -> int:
     deadline = None if args.timeout is None else time.monotonic() + args.timeout
     session.spin_until(
         lambda: state['error'] is not None or (limit is not None and state['received'] >= limit),
-        deadline)
+        deadline,
+    )
     if state['error'] is not None:
         raise state['error']
     if limit is not None and state['received'] < limit:
-        raise TopicToolError(f'received {state["received"]} of {limit} message(s) on {name} '
-                             f'in {args.timeout:g} s')
+        raise TopicToolError(
+            f'received {state["received"]} of {limit} message(s) on {name} in {args.timeout:g} s'
+        )
     return 0
 
 
@@ -363,8 +387,7 @@ def _cmd_hz(session: _Session, args, out) -> int:
     try:
         while end is None or time.monotonic() < end:
             next_print = time.monotonic() + HZ_PRINT_PERIOD_S
-            session.spin_until(lambda: False,
-                               next_print if end is None else min(next_print, end))
+            session.spin_until(lambda: False, next_print if end is None else min(next_print, end))
             stats = rate_statistics(stamps)
             if stats is not None:
                 print(stats.format(), file=out, flush=True)
@@ -379,11 +402,17 @@ def _cmd_hz(session: _Session, args, out) -> int:
 
 def _parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument('--discovery-timeout', type=float, default=DEFAULT_DISCOVERY_TIMEOUT_S,
-                        metavar='S', help='time to wait for discovery before calling a topic '
-                        f'absent [s] (default {DEFAULT_DISCOVERY_TIMEOUT_S:g})')
-    parser = argparse.ArgumentParser(prog='acbb topic',
-                                     description='Inspect ROS 2 topics (no ros2cli needed).')
+    common.add_argument(
+        '--discovery-timeout',
+        type=float,
+        default=DEFAULT_DISCOVERY_TIMEOUT_S,
+        metavar='S',
+        help='time to wait for discovery before calling a topic '
+        f'absent [s] (default {DEFAULT_DISCOVERY_TIMEOUT_S:g})',
+    )
+    parser = argparse.ArgumentParser(
+        prog='acbb topic', description='Inspect ROS 2 topics (no ros2cli needed).'
+    )
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
 
     p_list = sub.add_parser('list', parents=[common], help='list topics')
@@ -392,22 +421,33 @@ def _parser() -> argparse.ArgumentParser:
 
     p_info = sub.add_parser('info', parents=[common], help='type and endpoints of a topic')
     p_info.add_argument('topic')
-    p_info.add_argument('-v', '--verbose', action='store_true',
-                        help='print every endpoint with its QoS')
+    p_info.add_argument(
+        '-v', '--verbose', action='store_true', help='print every endpoint with its QoS'
+    )
 
     p_echo = sub.add_parser('echo', parents=[common], help='print messages')
     p_echo.add_argument('topic')
     p_echo.add_argument('--once', action='store_true', help='print one message, then exit')
-    p_echo.add_argument('--count', type=_positive_int, metavar='N',
-                        help='print N messages, then exit')
+    p_echo.add_argument(
+        '--count', type=_positive_int, metavar='N', help='print N messages, then exit'
+    )
     p_echo.add_argument('--field', metavar='A.B', help='print only this field')
-    p_echo.add_argument('--timeout', type=float, metavar='S',
-                        help='give up after S seconds (error if fewer messages came)')
+    p_echo.add_argument(
+        '--timeout',
+        type=float,
+        metavar='S',
+        help='give up after S seconds (error if fewer messages came)',
+    )
 
     p_hz = sub.add_parser('hz', parents=[common], help='measure the message rate')
     p_hz.add_argument('topic')
-    p_hz.add_argument('--window', type=_positive_int, default=DEFAULT_HZ_WINDOW, metavar='N',
-                      help=f'intervals averaged (default {DEFAULT_HZ_WINDOW})')
+    p_hz.add_argument(
+        '--window',
+        type=_positive_int,
+        default=DEFAULT_HZ_WINDOW,
+        metavar='N',
+        help=f'intervals averaged (default {DEFAULT_HZ_WINDOW})',
+    )
     p_hz.add_argument('--duration', type=float, metavar='S', help='stop after S seconds')
     return parser
 
@@ -434,8 +474,11 @@ def topic_main(argv: Optional[Sequence[str]] = None, out=None) -> int:
         args = _parser().parse_args(argv)
     except SystemExit as exc:
         return 0 if exc.code in (0, None) else 1
-    if args.discovery_timeout < 0 or (getattr(args, 'timeout', None) or 0) < 0 \
-            or (getattr(args, 'duration', None) or 0) < 0:
+    if (
+        args.discovery_timeout < 0
+        or (getattr(args, 'timeout', None) or 0) < 0
+        or (getattr(args, 'duration', None) or 0) < 0
+    ):
         print('ERROR: times must not be negative', file=sys.stderr)
         return 1
     session = None

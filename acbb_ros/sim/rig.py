@@ -91,9 +91,9 @@ QOS_DEPTH = 10
 #: Largest accepted magnitudes: far beyond the b218's ratings, but they keep
 #: a typo (an extra zero or three) from reaching the solver.
 MAX_SPEED_RPM = 50000.0
-MAX_FORCE = 1.0e6               # [N]
-MAX_MOMENT = 1.0e5              # [N m]
-MAX_SEED = 2 ** 63 - 1
+MAX_FORCE = 1.0e6  # [N]
+MAX_MOMENT = 1.0e5  # [N m]
+MAX_SEED = 2**63 - 1
 
 
 # --- the parameter schema ---------------------------------------------------------------
@@ -103,12 +103,12 @@ class ParameterSpec:
 
     name: str
     default: object
-    description: str                #: meaning and [unit]
+    description: str  #: meaning and [unit]
     minimum: Optional[float] = None  #: inclusive lower bound (None: none)
     maximum: Optional[float] = None  #: inclusive upper bound (None: none)
-    positive: bool = False          #: also require > 0 (an exclusive bound at 0)
-    choices: tuple = ()             #: allowed values of a string parameter
-    dynamic: bool = False           #: may change at run time
+    positive: bool = False  #: also require > 0 (an exclusive bound at 0)
+    choices: tuple = ()  #: allowed values of a string parameter
+    dynamic: bool = False  #: may change at run time
 
     @property
     def kind(self):
@@ -120,40 +120,141 @@ def _p(*args, **kwargs):
 
 
 PARAMETERS = (
-    _p('bearing', 'b218', 'bundled bearing name (b218, rpf7039, fag_b7014ac) or path of a bearing YAML'),
+    _p(
+        'bearing',
+        'b218',
+        'bundled bearing name (b218, rpf7039, fag_b7014ac) or path of a bearing YAML',
+    ),
     _p('defect_enabled', True, 'false: a healthy bearing (no defect impacts in the vibration)'),
-    _p('defect', 'fig14', 'bundled defect name (config/defects/<name>.yaml) or path of a defect YAML'),
+    _p(
+        'defect',
+        'fig14',
+        'bundled defect name (config/defects/<name>.yaml) or path of a defect YAML',
+    ),
     _p('frame_id', 'bearing', 'header.frame_id of the load messages'),
     _p('rate_hz', 100.0, 'publication rate of speed and load [Hz]', 0.1, 1000.0),
     _p('vibration_sample_rate_hz', 20000.0, 'accelerometer sample rate [Hz]', 100.0, 1.0e6),
     _p('vibration_block_size', 1000, 'samples per vibration message [-]', 1, 1000000),
-    _p('speed_profile', 'steady', "'steady' (speed_rpm) or 'ramp' (ramp_start_rpm to ramp_end_rpm "
-       'over ramp_duration_s, then held)', choices=SPEED_PROFILES, dynamic=True),
-    _p('speed_rpm', 2000.0, 'inner-ring speed of the steady profile [rpm], signed',
-       -MAX_SPEED_RPM, MAX_SPEED_RPM, dynamic=True),
-    _p('ramp_start_rpm', 500.0, 'speed at the start of the ramp [rpm], signed',
-       -MAX_SPEED_RPM, MAX_SPEED_RPM, dynamic=True),
-    _p('ramp_end_rpm', 3000.0, 'speed at the end of the ramp and after it [rpm], signed',
-       -MAX_SPEED_RPM, MAX_SPEED_RPM, dynamic=True),
-    _p('ramp_duration_s', 10.0, 'duration of the ramp [s]', 0.0, 1.0e6, positive=True, dynamic=True),
-    _p('force_x', 200.0, 'radial force on the inner ring along x [N]', -MAX_FORCE, MAX_FORCE, dynamic=True),
-    _p('force_y', 200.0, 'radial force on the inner ring along y [N]', -MAX_FORCE, MAX_FORCE, dynamic=True),
-    _p('force_z', 1000.0, 'axial force on the inner ring [N]', -MAX_FORCE, MAX_FORCE, dynamic=True),
-    _p('moment_x', 0.0, 'moment on the inner ring about x [N m]', -MAX_MOMENT, MAX_MOMENT, dynamic=True),
-    _p('moment_y', 0.0, 'moment on the inner ring about y [N m]', -MAX_MOMENT, MAX_MOMENT, dynamic=True),
-    _p('load_variation', 0.05, 'relative amplitude of a slow sinusoidal variation of the whole load [-]',
-       0.0, 1.0, dynamic=True),
-    _p('load_variation_period_s', 10.0, 'period of that variation [s]', 0.0, 1.0e6, positive=True,
-       dynamic=True),
-    _p('resonance_hz', 4000.0, 'structural resonance excited by the impacts [Hz], below half the '
-       'sample rate', 0.0, 5.0e5, positive=True),
+    _p(
+        'speed_profile',
+        'steady',
+        "'steady' (speed_rpm) or 'ramp' (ramp_start_rpm to ramp_end_rpm "
+        'over ramp_duration_s, then held)',
+        choices=SPEED_PROFILES,
+        dynamic=True,
+    ),
+    _p(
+        'speed_rpm',
+        2000.0,
+        'inner-ring speed of the steady profile [rpm], signed',
+        -MAX_SPEED_RPM,
+        MAX_SPEED_RPM,
+        dynamic=True,
+    ),
+    _p(
+        'ramp_start_rpm',
+        500.0,
+        'speed at the start of the ramp [rpm], signed',
+        -MAX_SPEED_RPM,
+        MAX_SPEED_RPM,
+        dynamic=True,
+    ),
+    _p(
+        'ramp_end_rpm',
+        3000.0,
+        'speed at the end of the ramp and after it [rpm], signed',
+        -MAX_SPEED_RPM,
+        MAX_SPEED_RPM,
+        dynamic=True,
+    ),
+    _p(
+        'ramp_duration_s',
+        10.0,
+        'duration of the ramp [s]',
+        0.0,
+        1.0e6,
+        positive=True,
+        dynamic=True,
+    ),
+    _p(
+        'force_x',
+        200.0,
+        'radial force on the inner ring along x [N]',
+        -MAX_FORCE,
+        MAX_FORCE,
+        dynamic=True,
+    ),
+    _p(
+        'force_y',
+        200.0,
+        'radial force on the inner ring along y [N]',
+        -MAX_FORCE,
+        MAX_FORCE,
+        dynamic=True,
+    ),
+    _p(
+        'force_z', 1000.0, 'axial force on the inner ring [N]', -MAX_FORCE, MAX_FORCE, dynamic=True
+    ),
+    _p(
+        'moment_x',
+        0.0,
+        'moment on the inner ring about x [N m]',
+        -MAX_MOMENT,
+        MAX_MOMENT,
+        dynamic=True,
+    ),
+    _p(
+        'moment_y',
+        0.0,
+        'moment on the inner ring about y [N m]',
+        -MAX_MOMENT,
+        MAX_MOMENT,
+        dynamic=True,
+    ),
+    _p(
+        'load_variation',
+        0.05,
+        'relative amplitude of a slow sinusoidal variation of the whole load [-]',
+        0.0,
+        1.0,
+        dynamic=True,
+    ),
+    _p(
+        'load_variation_period_s',
+        10.0,
+        'period of that variation [s]',
+        0.0,
+        1.0e6,
+        positive=True,
+        dynamic=True,
+    ),
+    _p(
+        'resonance_hz',
+        4000.0,
+        'structural resonance excited by the impacts [Hz], below half the sample rate',
+        0.0,
+        5.0e5,
+        positive=True,
+    ),
     _p('damping_ratio', 0.05, 'damping ratio of the resonance [-]', 0.0, 1.0, positive=True),
     _p('impulse_amplitude', 5.0, 'envelope amplitude of one impact ring-down [m/s^2]', 0.0, 1.0e6),
-    _p('amplitude_jitter', 0.0, 'relative rms of the random impact-to-impact amplitude spread [-]',
-       0.0, 1.0),
-    _p('slip_jitter', 0.01, 'relative rms of each inter-impact interval (ball slip) [-]', 0.0, 0.2),
-    _p('unbalance_amplitude', 0.2, 'amplitude of the 1x shaft-rate component at 2000 rpm, scaling '
-       'with speed squared [m/s^2]', 0.0, 1.0e6),
+    _p(
+        'amplitude_jitter',
+        0.0,
+        'relative rms of the random impact-to-impact amplitude spread [-]',
+        0.0,
+        1.0,
+    ),
+    _p(
+        'slip_jitter', 0.01, 'relative rms of each inter-impact interval (ball slip) [-]', 0.0, 0.2
+    ),
+    _p(
+        'unbalance_amplitude',
+        0.2,
+        'amplitude of the 1x shaft-rate component at 2000 rpm, scaling with speed squared [m/s^2]',
+        0.0,
+        1.0e6,
+    ),
     _p('noise_rms', 0.5, 'standard deviation of the broadband Gaussian noise [m/s^2]', 0.0, 1.0e6),
     _p('seed', 1, 'seed of the vibration signal (slip, noise) [-]', 0, MAX_SEED),
     _p('duration_s', 0.0, 'run time before a clean exit [s]; 0 runs until stopped', 0.0, 1.0e9),
@@ -172,26 +273,37 @@ def check_parameter(spec, value):
     kind = spec.kind
     if kind is float:
         ok = isinstance(value, float) and not isinstance(value, bool)
-        hint = '; write it with a decimal point (2000.0, not 2000)' if isinstance(value, int) \
-            and not isinstance(value, bool) else ''
+        hint = (
+            '; write it with a decimal point (2000.0, not 2000)'
+            if isinstance(value, int) and not isinstance(value, bool)
+            else ''
+        )
     elif kind is int:
         ok, hint = isinstance(value, int) and not isinstance(value, bool), ''
     else:
         ok, hint = isinstance(value, kind), ''
     if not ok:
-        raise ConfigError(spec.name, f'must be of type {_ROS_TYPE_NAMES[kind]}, got '
-                                     f'{_ROS_TYPE_NAMES.get(type(value), type(value).__name__)} '
-                                     f'{value!r}{hint}')
+        raise ConfigError(
+            spec.name,
+            f'must be of type {_ROS_TYPE_NAMES[kind]}, got '
+            f'{_ROS_TYPE_NAMES.get(type(value), type(value).__name__)} '
+            f'{value!r}{hint}',
+        )
     if kind in (int, float):
         if not math.isfinite(value):
             raise ConfigError(spec.name, f'must be finite, got {value!r}')
         if spec.positive and not value > 0:
             raise ConfigError(spec.name, f'must be > 0, got {value!r}')
-        if (spec.minimum is not None and value < spec.minimum) or \
-                (spec.maximum is not None and value > spec.maximum):
-            raise ConfigError(spec.name, f'must be in [{spec.minimum:g}, {spec.maximum:g}], got {value!r}')
+        if (spec.minimum is not None and value < spec.minimum) or (
+            spec.maximum is not None and value > spec.maximum
+        ):
+            raise ConfigError(
+                spec.name, f'must be in [{spec.minimum:g}, {spec.maximum:g}], got {value!r}'
+            )
     if spec.choices and value not in spec.choices:
-        raise ConfigError(spec.name, f'must be one of {", ".join(map(repr, spec.choices))}, got {value!r}')
+        raise ConfigError(
+            spec.name, f'must be one of {", ".join(map(repr, spec.choices))}, got {value!r}'
+        )
     if kind is str and not spec.choices and not value:
         raise ConfigError(spec.name, 'must not be empty')
     return value
@@ -202,11 +314,11 @@ def check_parameter(spec, value):
 class SpeedProfile:
     """Inner-ring speed against time [rad/s]: steady, or a linear ramp then held."""
 
-    kind: str                       #: 'steady' or 'ramp'
-    speed: float                    #: steady speed [rad/s]
-    ramp_start: float               #: [rad/s]
-    ramp_end: float                 #: [rad/s]
-    ramp_duration: float            #: [s], > 0
+    kind: str  #: 'steady' or 'ramp'
+    speed: float  #: steady speed [rad/s]
+    ramp_start: float  #: [rad/s]
+    ramp_end: float  #: [rad/s]
+    ramp_duration: float  #: [s], > 0
 
     def at(self, time):
         """Speed [rad/s] at ``time`` [s] since the profile started (float or array)."""
@@ -224,8 +336,8 @@ class LoadProfile:
     """Load on the inner ring against time: the nominal load times 1 + v sin(2 pi t / T)."""
 
     nominal: Load
-    variation: float                #: v [-]
-    period: float                   #: T [s]
+    variation: float  #: v [-]
+    period: float  #: T [s]
 
     def at(self, time):
         """The load at ``time`` [s] since start."""
@@ -238,17 +350,17 @@ class LoadProfile:
 class RigSettings:
     """Every parameter of the rig, validated, in SI units."""
 
-    values: Mapping[str, object] = field(repr=False)   #: the raw parameter values, by name
+    values: Mapping[str, object] = field(repr=False)  #: the raw parameter values, by name
     speed: SpeedProfile
     load: LoadProfile
     signal: FaultSignalConfig
-    rate: float                     #: speed/load publication rate [Hz]
-    block_size: int                 #: samples per vibration message [-]
-    duration: float                 #: [s], 0 = forever
+    rate: float  #: speed/load publication rate [Hz]
+    block_size: int  #: samples per vibration message [-]
+    duration: float  #: [s], 0 = forever
     seed: int
     frame_id: str
-    bearing: str                    #: name or path, as given
-    defect: str                     #: name or path, as given
+    bearing: str  #: name or path, as given
+    defect: str  #: name or path, as given
     defect_enabled: bool
 
 
@@ -276,30 +388,57 @@ def rig_settings_from_mapping(mapping):
     unknown = sorted(str(name) for name in mapping if name not in PARAMETER_SPECS)
     if unknown:
         raise ConfigError(unknown[0], _unknown_message(unknown[0]))
-    values = {spec.name: check_parameter(spec, mapping.get(spec.name, spec.default)) for spec in PARAMETERS}
+    values = {
+        spec.name: check_parameter(spec, mapping.get(spec.name, spec.default))
+        for spec in PARAMETERS
+    }
     v = values
     try:
         signal = FaultSignalConfig(
-            sample_rate=v['vibration_sample_rate_hz'], resonance_frequency=v['resonance_hz'],
-            damping_ratio=v['damping_ratio'], impulse_amplitude=v['impulse_amplitude'],
-            slip_jitter=v['slip_jitter'], amplitude_jitter=v['amplitude_jitter'],
-            unbalance_amplitude=v['unbalance_amplitude'], unbalance_reference_speed=2000.0 * RPM,
-            noise_rms=v['noise_rms'], defect_enabled=v['defect_enabled'])
+            sample_rate=v['vibration_sample_rate_hz'],
+            resonance_frequency=v['resonance_hz'],
+            damping_ratio=v['damping_ratio'],
+            impulse_amplitude=v['impulse_amplitude'],
+            slip_jitter=v['slip_jitter'],
+            amplitude_jitter=v['amplitude_jitter'],
+            unbalance_amplitude=v['unbalance_amplitude'],
+            unbalance_reference_speed=2000.0 * RPM,
+            noise_rms=v['noise_rms'],
+            defect_enabled=v['defect_enabled'],
+        )
     except ValueError as exc:
         # Only a relation between two parameters can fail here (each was
         # checked alone above): the resonance against the Nyquist frequency.
-        raise ConfigError('resonance_hz', f'must be below vibration_sample_rate_hz / 2 = '
-                                          f'{v["vibration_sample_rate_hz"] / 2:g} Hz, got '
-                                          f'{v["resonance_hz"]!r}') from exc
+        raise ConfigError(
+            'resonance_hz',
+            f'must be below vibration_sample_rate_hz / 2 = '
+            f'{v["vibration_sample_rate_hz"] / 2:g} Hz, got '
+            f'{v["resonance_hz"]!r}',
+        ) from exc
     return RigSettings(
         values=values,
-        speed=SpeedProfile(v['speed_profile'], v['speed_rpm'] * RPM, v['ramp_start_rpm'] * RPM,
-                           v['ramp_end_rpm'] * RPM, v['ramp_duration_s']),
-        load=LoadProfile(Load(v['force_x'], v['force_y'], v['force_z'], v['moment_x'], v['moment_y']),
-                         v['load_variation'], v['load_variation_period_s']),
-        signal=signal, rate=v['rate_hz'], block_size=v['vibration_block_size'],
-        duration=v['duration_s'], seed=v['seed'], frame_id=v['frame_id'], bearing=v['bearing'],
-        defect=v['defect'], defect_enabled=v['defect_enabled'])
+        speed=SpeedProfile(
+            v['speed_profile'],
+            v['speed_rpm'] * RPM,
+            v['ramp_start_rpm'] * RPM,
+            v['ramp_end_rpm'] * RPM,
+            v['ramp_duration_s'],
+        ),
+        load=LoadProfile(
+            Load(v['force_x'], v['force_y'], v['force_z'], v['moment_x'], v['moment_y']),
+            v['load_variation'],
+            v['load_variation_period_s'],
+        ),
+        signal=signal,
+        rate=v['rate_hz'],
+        block_size=v['vibration_block_size'],
+        duration=v['duration_s'],
+        seed=v['seed'],
+        frame_id=v['frame_id'],
+        bearing=v['bearing'],
+        defect=v['defect'],
+        defect_enabled=v['defect_enabled'],
+    )
 
 
 def _unknown_message(name):
@@ -317,7 +456,11 @@ def spall_signal(signal, bearing, defect):
     """
     if defect is None or not signal.defect_enabled:
         return signal
-    fraction = effective_angular_length(defect, bearing.outer_raceway_radius) * bearing.ball_count / (2 * math.pi)
+    fraction = (
+        effective_angular_length(defect, bearing.outer_raceway_radius)
+        * bearing.ball_count
+        / (2 * math.pi)
+    )
     if not 0 < fraction < MAX_SPALL_PITCH_FRACTION:
         return signal
     return dataclasses.replace(signal, spall_pitch_fraction=fraction)
@@ -356,7 +499,7 @@ class OrderTracker:
         self.solves = 0
         self.failures = 0
         self.last_solution = None
-        self._point = None              # (speed, load) of the last solve
+        self._point = None  # (speed, load) of the last solve
 
     def needs_solve(self, speed, load):
         """True when (speed [rad/s], load) is beyond the tolerance from the last solve."""
@@ -368,9 +511,12 @@ class OrderTracker:
             return True
         change = load.vector - last_load.vector
         last = last_load.vector
-        return bool(np.linalg.norm(change[:3]) > tol * max(np.linalg.norm(last[:3]), FORCE_RESOLVE_FLOOR / tol)
-                    or np.linalg.norm(change[3:]) > tol * max(np.linalg.norm(last[3:]),
-                                                              MOMENT_RESOLVE_FLOOR / tol))
+        return bool(
+            np.linalg.norm(change[:3])
+            > tol * max(np.linalg.norm(last[:3]), FORCE_RESOLVE_FLOOR / tol)
+            or np.linalg.norm(change[3:])
+            > tol * max(np.linalg.norm(last[3:]), MOMENT_RESOLVE_FLOOR / tol)
+        )
 
     def update(self, speed, load):
         """

@@ -158,14 +158,18 @@ class FaultSignalConfig:
     def __post_init__(self):
         for name in _REAL_FIELDS:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+            if isinstance(value, bool) or not isinstance(
+                value, (int, float, np.floating, np.integer)
+            ):
                 raise ValueError(f'FaultSignalConfig.{name}: must be a real number, got {value!r}')
             if not math.isfinite(value):
                 raise ValueError(f'FaultSignalConfig.{name}: must be finite, got {value!r}')
             object.__setattr__(self, name, float(value))
         if not isinstance(self.defect_enabled, (bool, np.bool_)):
-            raise ValueError(f'FaultSignalConfig.defect_enabled: must be true or false, '
-                             f'got {self.defect_enabled!r}')
+            raise ValueError(
+                f'FaultSignalConfig.defect_enabled: must be true or false, '
+                f'got {self.defect_enabled!r}'
+            )
         object.__setattr__(self, 'defect_enabled', bool(self.defect_enabled))
         problems = {
             'sample_rate': self.sample_rate <= 0 and 'must be > 0',
@@ -187,8 +191,10 @@ class FaultSignalConfig:
         }
         for name, problem in problems.items():
             if problem:
-                raise ValueError(f'FaultSignalConfig.{name}: {problem} '
-                                 f'(got {getattr(self, name)!r} {_UNITS[name]})')
+                raise ValueError(
+                    f'FaultSignalConfig.{name}: {problem} '
+                    f'(got {getattr(self, name)!r} {_UNITS[name]})'
+                )
 
     @property
     def has_impacts(self):
@@ -198,17 +204,27 @@ class FaultSignalConfig:
     @property
     def ringdown_samples(self):
         """Samples after an impact over which its ring-down is evaluated [-]."""
-        decay_rate = self.damping_ratio * 2 * math.pi * self.resonance_frequency   # [1/s]
-        return int(math.ceil(-math.log(RINGDOWN_TAIL_FRACTION) / decay_rate * self.sample_rate)) + 1
+        decay_rate = self.damping_ratio * 2 * math.pi * self.resonance_frequency  # [1/s]
+        return (
+            int(math.ceil(-math.log(RINGDOWN_TAIL_FRACTION) / decay_rate * self.sample_rate)) + 1
+        )
 
 
 _UNITS = {
-    'sample_rate': 'Hz', 'resonance_frequency': 'Hz', 'damping_ratio': '-',
-    'impulse_amplitude': 'm/s^2', 'slip_jitter': '-', 'amplitude_jitter': '-',
-    'amplitude_modulation_depth': '-', 'amplitude_modulation_phase': 'rad',
-    'unbalance_amplitude': 'm/s^2', 'unbalance_reference_speed': 'rad/s',
-    'unbalance_phase': 'rad', 'noise_rms': 'm/s^2',
-    'spall_pitch_fraction': '-', 'entry_amplitude_ratio': '-',
+    'sample_rate': 'Hz',
+    'resonance_frequency': 'Hz',
+    'damping_ratio': '-',
+    'impulse_amplitude': 'm/s^2',
+    'slip_jitter': '-',
+    'amplitude_jitter': '-',
+    'amplitude_modulation_depth': '-',
+    'amplitude_modulation_phase': 'rad',
+    'unbalance_amplitude': 'm/s^2',
+    'unbalance_reference_speed': 'rad/s',
+    'unbalance_phase': 'rad',
+    'noise_rms': 'm/s^2',
+    'spall_pitch_fraction': '-',
+    'entry_amplitude_ratio': '-',
 }
 _REAL_FIELDS = tuple(_UNITS)
 
@@ -238,18 +254,25 @@ class OuterRaceFaultSignal:
     def __init__(self, config, bpfo_per_shaft_hz, seed=None, *, impact_history=None):
         if not isinstance(config, FaultSignalConfig):
             raise TypeError(f'config must be a FaultSignalConfig, got {type(config).__name__}')
-        if impact_history is not None and (isinstance(impact_history, bool)
-                                           or not isinstance(impact_history, int) or impact_history < 0):
-            raise ValueError(f'impact_history: must be None or an integer >= 0, got {impact_history!r}')
+        if impact_history is not None and (
+            isinstance(impact_history, bool)
+            or not isinstance(impact_history, int)
+            or impact_history < 0
+        ):
+            raise ValueError(
+                f'impact_history: must be None or an integer >= 0, got {impact_history!r}'
+            )
         self.config = config
         self.bpfo_per_shaft_hz = bpfo_per_shaft_hz
-        sequence = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        sequence = (
+            seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+        )
         impact_sequence, noise_sequence = sequence.spawn(2)
         self._impact_rng = np.random.default_rng(impact_sequence)
         self._noise_rng = np.random.default_rng(noise_sequence)
-        self._samples = 0                   # samples generated so far (absolute index of the next one)
-        self._passages = 0.0                # passage phase p at the next sample [passages]
-        self._shaft_turns = 0.0             # shaft angle at the next sample [rev]
+        self._samples = 0  # samples generated so far (absolute index of the next one)
+        self._passages = 0.0  # passage phase p at the next sample [passages]
+        self._shaft_turns = 0.0  # shaft angle at the next sample [rev]
         # The first threshold is uniform in (0, 1]: the defect is somewhere
         # between two balls when the stream starts.
         self._next_threshold = 1.0 - self._impact_rng.random()
@@ -264,8 +287,10 @@ class OuterRaceFaultSignal:
         self._pending_exits = collections.deque()
         self._impact_count = 0
         c = config
-        self._decay_rate = c.damping_ratio * 2 * math.pi * c.resonance_frequency        # zeta w_n [1/s]
-        self._damped_frequency = 2 * math.pi * c.resonance_frequency * math.sqrt(1 - c.damping_ratio ** 2)
+        self._decay_rate = c.damping_ratio * 2 * math.pi * c.resonance_frequency  # zeta w_n [1/s]
+        self._damped_frequency = (
+            2 * math.pi * c.resonance_frequency * math.sqrt(1 - c.damping_ratio**2)
+        )
         self._ringdown_samples = c.ringdown_samples
 
     # --- properties ---------------------------------------------------------------
@@ -276,8 +301,12 @@ class OuterRaceFaultSignal:
 
     @bpfo_per_shaft_hz.setter
     def bpfo_per_shaft_hz(self, value):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
-                or not math.isfinite(value) or value <= 0:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float, np.floating, np.integer))
+            or not math.isfinite(value)
+            or value <= 0
+        ):
             raise ValueError(f'bpfo_per_shaft_hz: must be a finite number > 0, got {value!r}')
         self._order = float(value)
 
@@ -330,7 +359,11 @@ class OuterRaceFaultSignal:
             Acceleration [m/s^2], shape (n_samples,), float64.
 
         """
-        if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) or n_samples < 0:
+        if (
+            isinstance(n_samples, bool)
+            or not isinstance(n_samples, (int, np.integer))
+            or n_samples < 0
+        ):
             raise ValueError(f'n_samples: must be an integer >= 0, got {n_samples!r}')
         n = int(n_samples)
         speed = per_sample_speed(shaft_speed_rad_s, n, 'shaft_speed_rad_s')
@@ -341,14 +374,17 @@ class OuterRaceFaultSignal:
         turns = np.cumsum(np.concatenate(([self._shaft_turns], speed / (2 * math.pi * fs))))
         out = np.zeros(n)
         if c.has_impacts:
-            passages = np.cumsum(np.concatenate(([self._passages],
-                                                 self._order * np.abs(speed) / (2 * math.pi * fs))))
+            passages = np.cumsum(
+                np.concatenate(
+                    ([self._passages], self._order * np.abs(speed) / (2 * math.pi * fs))
+                )
+            )
             self._schedule_impacts(start, passages, turns)
             self._add_ringdowns(start, out)
             self._passages = float(passages[-1])
         if c.unbalance_amplitude > 0:
-            scale = c.unbalance_amplitude / c.unbalance_reference_speed ** 2
-            out += scale * speed ** 2 * np.cos(2 * math.pi * turns[:-1] + c.unbalance_phase)
+            scale = c.unbalance_amplitude / c.unbalance_reference_speed**2
+            out += scale * speed**2 * np.cos(2 * math.pi * turns[:-1] + c.unbalance_phase)
         if c.noise_rms > 0:
             out += c.noise_rms * self._noise_rng.standard_normal(n)
         self._shaft_turns = float(turns[-1])
@@ -367,7 +403,8 @@ class OuterRaceFaultSignal:
             slip, spread = self._impact_rng.standard_normal(2)
             amplitude = c.impulse_amplitude * (1 + c.amplitude_jitter * spread)
             amplitude *= 1 + c.amplitude_modulation_depth * math.cos(
-                2 * math.pi * shaft_turns + c.amplitude_modulation_phase)
+                2 * math.pi * shaft_turns + c.amplitude_modulation_phase
+            )
             amplitude = max(amplitude, 0.0)
             if spall:
                 positions.append(position)
@@ -411,11 +448,14 @@ class OuterRaceFaultSignal:
         # First sample at or after each impact, relative to the block start.
         first = np.floor(self._active_positions).astype(np.int64) + 1 - start
         offsets = np.arange(length)
-        index = first[:, None] + offsets[None, :]                     # (impacts, length)
+        index = first[:, None] + offsets[None, :]  # (impacts, length)
         tau = (index + start - self._active_positions[:, None]) / fs  # [s] since the impact
         inside = (index >= 0) & (index < n)
-        values = (self._active_amplitudes[:, None] * np.exp(-self._decay_rate * tau)
-                  * np.sin(self._damped_frequency * tau))
+        values = (
+            self._active_amplitudes[:, None]
+            * np.exp(-self._decay_rate * tau)
+            * np.sin(self._damped_frequency * tau)
+        )
         out += np.bincount(index[inside], weights=values[inside], minlength=n)
         # Keep the ring-downs that continue past this block.
         alive = first + length > n
