@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>acbb_ros</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>Angular-contact ball bearing monitoring: a pure quasi-static bearing model with a thin ROS 2 node, rig simulator and command-line tools.</description>
   <maintainer email="acbb-maintainers@example.com">acbb maintainers</maintainer>
   <license>Apache-2.0</license>

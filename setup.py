@@ -22,6 +22,7 @@ linger in the wheel.
 """
 
 import os
+import re
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -45,9 +46,15 @@ def config_tree():
 
 tree = config_tree()
 
+
+def package_version():
+    """Read ``__version__`` from acbb_ros/version.py without importing the package."""
+    with open(os.path.join(package_name, 'version.py'), encoding='utf-8') as stream:
+        return re.search(r"^__version__ = '([^']+)'", stream.read(), re.M).group(1)
+
 setup(
     name=package_name,
-    version='0.1.0',
+    version=package_version(),
     packages=[package_name] + find_packages(include=[package_name + '.*']) + [config_package],
     package_dir={config_package: config_source},
     package_data={
