@@ -44,6 +44,7 @@ class Setting:
     positive: bool = False  #: also require > 0 (an exclusive bound at 0)
     choices: tuple = ()  #: allowed values
     dynamic: bool = True  #: may change at run time (else read-only once started)
+    allow_empty: bool = True  #: a string or list may be empty
 
     @property
     def kind(self):
@@ -55,7 +56,7 @@ class Setting:
         """The ROS parameter type name ('double', 'integer', ...)."""
         return ROS_TYPE_NAMES[self.kind]
 
-    def check(self, value, *, strict_float=False):
+    def check(self, value, *, strict=False):
         """
         Return ``value`` if it fits, converted to the setting's type; else raise ConfigError.
 
@@ -63,16 +64,17 @@ class Setting:
         ----------
         value : object
             The candidate value.
-        strict_float : bool
-            Refuse an integer for a float setting (rclpy does, so the message
-            can say how to write it); by default a whole number is accepted
-            and converted, as YAML and the command line need.
+        strict : bool
+            Types exactly as ROS parameters have them: refuse an integer for a
+            float setting (rclpy does, so the message can say how to write it)
+            and a whole float for an integer one. By default a whole number is
+            accepted and converted, as YAML and the command line need.
 
         """
         kind = self.kind
         if kind is float:
             ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if strict_float and isinstance(value, int):
+            if strict and isinstance(value, int):
                 ok = False
             hint = (
                 '; write it with a decimal point (2000.0, not 2000)'
@@ -81,7 +83,7 @@ class Setting:
             )
         elif kind is int:
             ok = isinstance(value, int) and not isinstance(value, bool)
-            if isinstance(value, float) and value.is_integer():
+            if not strict and isinstance(value, float) and value.is_integer():
                 ok, value = True, int(value)
             hint = ''
         elif kind is list:
@@ -112,6 +114,8 @@ class Setting:
                 self.name,
                 f'must be one of {", ".join(map(repr, self.choices))}, got {_excerpt(value)}',
             )
+        if kind in (str, list) and not self.allow_empty and not value:
+            raise ConfigError(self.name, 'must not be empty')
         return list(value) if kind is list else value
 
     def parse(self, text):
@@ -177,9 +181,9 @@ class Schema:
         except KeyError:
             raise ConfigError(key or name, self.unknown_message(name)) from None
 
-    def unknown_message(self, name):
-        """'unknown setting ... (did you mean ...?)' for a name not in the schema."""
-        return f'unknown setting{suggestion(name, self.names)}'
+    def unknown_message(self, name, noun='setting'):
+        """Say 'unknown setting (did you mean ...?)' for a name not in the schema."""
+        return f'unknown {noun}{suggestion(name, self.names)}'
 
     def validate(self, values: Mapping, *, complete=True):
         """

@@ -39,7 +39,6 @@ from acbb_ros.sim.rig import (
     bpfo_order,
     LoadProfile,
     OrderTracker,
-    PARAMETER_SPECS,
     PARAMETERS,
     rig_settings_from_mapping,
     SpeedProfile,
@@ -57,10 +56,10 @@ PACKAGE_ROOT = str(Path(acbb_ros.__file__).resolve().parent.parent)
 def test_bundled_rig_yaml_lists_every_parameter_at_its_default():
     document = read_yaml(config_dir() / 'rig.yaml')
     values = document['bearing_rig']['ros__parameters']
-    assert set(values) == set(PARAMETER_SPECS)
+    assert set(values) == set(PARAMETERS.names)
     assert values == {spec.name: spec.default for spec in PARAMETERS}
     for name, value in values.items():  # types too: a YAML 50 is not 50.0
-        assert type(value) is type(PARAMETER_SPECS[name].default), name
+        assert type(value) is type(PARAMETERS[name].default), name
     settings = rig_settings_from_mapping(values)
     assert settings.speed.at(0.0) == pytest.approx(2000 * RPM)
     assert settings.load.nominal == Load(200.0, 200.0, 1000.0, 0.0, 0.0)

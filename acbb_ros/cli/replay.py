@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from acbb_ros.errors import AcbbError, ConfigError
-from acbb_ros.monitor.core import DEFAULTS
+from acbb_ros.monitor.settings import DEFAULTS
 from acbb_ros.replay.engine import BATCH_STEPS, EXIT_FAILED, EXIT_OK, _output_name
 from acbb_ros.replay.fleet import expand_bags, replay_many, summary_table
 from acbb_ros.replay.progress import ProgressBar

@@ -19,9 +19,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from acbb_ros.model.bearing import load_bearing
-from acbb_ros.model.defect import YAML_KEYS, defect_from_mapping
-from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.inputs import (
     InputLimits,
     load_problem,
@@ -30,9 +27,9 @@ from acbb_ros.monitor.inputs import (
     vibration_problem,
 )
 from acbb_ros.model.kinematics import nominal_cage_speed
-from acbb_ros.model.options import ModelOptions
 from acbb_ros.model.signature import defect_signature
-from acbb_ros.model.solver import DOF_NAMES, BearingModel, Load
+from acbb_ros.model.solver import DOF_NAMES, Load
+from acbb_ros.monitor.settings import build_model, check_settings
 from acbb_ros.units import RPM
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -46,149 +43,6 @@ BALL_QUANTITIES = (
     'defect_drop',
 )
 STIFFNESS_NAMES = tuple(f'k_{a}_{b}' for a in DOF_NAMES for b in DOF_NAMES)
-DEFECT_KEYS = YAML_KEYS  # the defect's YAML keys; settings carry them as defect.<key>
-
-# Every setting the monitor has: (name, default, description, inclusive range).
-# The node declares them as parameters; the replay reads the same names.
-SETTINGS = [
-    ('bearing', 'b218', 'bundled bearing name or YAML path', None),
-    ('defect_enabled', True, 'model the outer-raceway defect', None),
-    ('defect.center_azimuth_deg', 270.0, 'defect centre azimuth [deg]', None),
-    ('defect.axial_width_mm', 3.0, 'defect axial width a [mm]', None),
-    ('defect.angular_length_deg', 4.0, 'defect angular length theta_b [deg]', None),
-    ('defect.depth_mm', 0.05, 'defect depth H [mm]', None),
-    ('defect.offset_mm', 0.0, 'defect offset L from the track [mm]', None),
-    ('defect.deflection_deg', 0.0, 'defect deflection angle alpha_beta [deg]', None),
-    (
-        'model.gyro_sign',
-        1,
-        'gyroscopic friction direction: 1 derived, 0 none, -1 opposite',
-        (-1, 1),
-    ),
-    ('model.include_zp', True, 'keep the axial offset zp of the inner groove centre locus', None),
-    ('model.hertz', 'exact', 'Hertz route: exact, brewe_hamrock_1977, hamrock_brewe_1983', None),
-    (
-        'model.drop_law',
-        'flat_sagitta',
-        'defect drop law: flat_sagitta, concave_exact, curvature_gap',
-        None,
-    ),
-    (
-        'model.drop_direction',
-        'radial',
-        'direction of the defect drop: radial, contact_normal',
-        None,
-    ),
-    ('rate_hz', 100.0, 'prediction cycle rate [Hz]', (1.0, 2000.0)),
-    (
-        'cycle_trigger',
-        'timer',
-        "'timer': solve every cycle; 'load': solve on each new load message",
-        None,
-    ),
-    ('input_timeout_s', 0.5, 'inputs older than this are stale [s]', (0.01, 60.0)),
-    ('frame_id', 'bearing', 'frame the load must be expressed in', None),
-    (
-        'vibration_sample_rate_hz',
-        20000.0,
-        'sample rate of the vibration blocks [Hz]',
-        (100.0, 1e6),
-    ),
-    ('max_speed_rpm', 20000.0, 'speeds above this are rejected [rpm]', (1.0, 1e6)),
-    ('max_force_n', 1e6, 'force components above this are rejected [N]', (1.0, 1e9)),
-    ('max_moment_nm', 1e4, 'moment components above this are rejected [N m]', (1e-3, 1e7)),
-    (
-        'signature.speed_tolerance',
-        0.02,
-        'relative speed change that triggers a new signature',
-        (0.0, 1.0),
-    ),
-    (
-        'signature.load_tolerance',
-        0.05,
-        'relative load change that triggers a new signature',
-        (0.0, 1.0),
-    ),
-    ('diagnosis.enabled', True, 'compare the measured vibration with the prediction', None),
-    ('diagnosis.window_s', 1.0, 'length of the vibration window diagnosed [s]', (0.1, 60.0)),
-    ('diagnosis.period_s', 1.0, 'how often the window is diagnosed [s]', (0.05, 600.0)),
-]
-DEFAULTS = {name: default for name, default, *_ in SETTINGS}
-# Fewest vibration samples per diagnosis window: what diagnosis.diagnose needs
-# to assess a window at all (it also wants 10 ball passages, checked there).
-MIN_WINDOW_SAMPLES = 64
-
-
-def build_model(values):
-    """BearingModel from settings; a ConfigError names the setting at fault."""
-    try:
-        bearing = load_bearing(values['bearing'])
-    except ConfigError as exc:
-        raise ConfigError('bearing', str(exc)) from exc
-    defect = None
-    if values['defect_enabled']:
-        try:
-            defect = defect_from_mapping({k: values[f'defect.{k}'] for k in DEFECT_KEYS})
-        except ConfigError as exc:
-            raise ConfigError(f'defect.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
-    try:
-        options = ModelOptions(
-            **{k.split('.', 1)[1]: values[k] for k in values if k.startswith('model.')}
-        )
-    except ConfigError as exc:
-        raise ConfigError(f'model.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
-    return BearingModel(bearing, defect, options)
-
-
-def check_settings(values):
-    """Validate every setting: its type (that of its default), range, choices and relations.
-
-    The node's parameters arrive typed by rclpy, but the replay's come from YAML
-    and the command line, so types are checked here, once, for both.
-    """
-    for name, default, _, value_range in SETTINGS:
-        value = values[name]
-        if isinstance(default, bool):
-            ok = isinstance(value, bool)
-        elif isinstance(default, (int, float)):
-            ok = (
-                isinstance(value, (int, float))
-                and not isinstance(value, bool)
-                and (isinstance(default, float) or float(value).is_integer())
-            )
-            ok = ok and math.isfinite(value)
-        elif isinstance(default, list):
-            ok = isinstance(value, (list, tuple)) and all(isinstance(v, str) for v in value)
-        else:
-            ok = isinstance(value, str)
-        if not ok:
-            raise ConfigError(
-                name, f'must be a {type(default).__name__} like {default!r}, got {value!r}'
-            )
-        if value_range and not value_range[0] <= value <= value_range[1]:
-            raise ConfigError(
-                name, f'must lie in [{value_range[0]}, {value_range[1]}], got {value}'
-            )
-    if values['cycle_trigger'] not in ('timer', 'load'):
-        raise ConfigError(
-            'cycle_trigger', f"must be 'timer' or 'load', got {values['cycle_trigger']!r}"
-        )
-    if not values['frame_id']:
-        raise ConfigError('frame_id', 'must not be empty')
-    window = values['diagnosis.window_s'] * values['vibration_sample_rate_hz']
-    if values['diagnosis.enabled'] and window < MIN_WINDOW_SAMPLES:
-        raise ConfigError(
-            'diagnosis.window_s',
-            f'{values["diagnosis.window_s"]} s at '
-            f'{values["vibration_sample_rate_hz"]} Hz is {window:.0f} samples; the envelope '
-            f'analysis needs at least {MIN_WINDOW_SAMPLES}',
-        )
-
-
-def defect_settings(defect_mapping):
-    """Settings entries for a defect given in YAML form (``config/defects/*.yaml``)."""
-    return {f'defect.{k}': float(v) for k, v in defect_mapping.items()}
-
 
 @functools.lru_cache(maxsize=8)
 def _ball_names(ball_count):
@@ -358,8 +212,7 @@ class MonitorCore:
     """The monitor's state and per-cycle logic; times are integer nanoseconds of one clock."""
 
     def __init__(self, values):
-        values = {**DEFAULTS, **values}
-        check_settings(values)
+        values = check_settings(values)
         self.model = build_model(values)
         self.values = values
         self.limits = self._limits(values)
@@ -395,8 +248,7 @@ class MonitorCore:
 
     def reconfigure(self, values):
         """Validate a full new settings dict; returns the prepared model (raises ConfigError)."""
-        values = {**DEFAULTS, **values}
-        check_settings(values)
+        values = check_settings(values)
         return build_model(values), values
 
     def apply(self, model, values):

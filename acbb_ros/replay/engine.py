@@ -60,7 +60,8 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor.core import DEFAULTS, FAULT_LEVELS, CycleResult, MonitorCore, status_texts
+from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
+from acbb_ros.monitor.settings import DEFAULTS
 from acbb_ros.bag.cdr import JointStateEncoder, serialize_diagnostics
 from acbb_ros.bag.reader import BagSource
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE

@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 import numpy as np
-from acbb_ros.monitor.core import DEFECT_KEYS
+from acbb_ros.monitor.settings import DEFECT_KEYS
 from acbb_ros.units import RPM
 
 #: Cage-angle steps of the report's sweep over one defect passage: 0.2 deg

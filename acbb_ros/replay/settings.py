@@ -3,57 +3,34 @@
 from __future__ import annotations
 
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor.core import SETTINGS, MonitorCore, defect_settings
+from acbb_ros.checks import suggestion
+from acbb_ros.monitor.settings import (
+    DEFAULTS,
+    SETTINGS,
+    build_model,
+    check_settings,
+    defect_settings,
+)
 
 #: The replay's default trigger: 'load' reproduces a live node run in load mode.
 DEFAULT_TRIGGER = 'load'
 
 
-# --------------------------------------------------------------------------
-# Settings from the command line (the node's names and validator)
-
-_SETTING_DEFAULTS = {name: default for name, default, *_ in SETTINGS}
+#: Model options may be named without their ``model.`` prefix on the command line.
 _MODEL_OPTIONS = {
-    name.split('.', 1)[1]: name for name in _SETTING_DEFAULTS if name.startswith('model.')
+    name.split('.', 1)[1]: name for name in SETTINGS.names if name.startswith('model.')
 }
 #: Node-only parameters a params file may hold; the replay ignores them.
 _NODE_ONLY_PREFIXES = ('recording.', 'use_sim_time', 'qos_overrides.')
 
 
-def _parse_value(name, text):
-    default = _SETTING_DEFAULTS[name]
-    if isinstance(default, bool):
-        lowered = text.strip().lower()
-        if lowered in ('true', '1', 'yes', 'on'):
-            return True
-        if lowered in ('false', '0', 'no', 'off'):
-            return False
-        raise ConfigError(name, f'expected true or false, got {text!r}')
-    try:
-        if isinstance(default, int):
-            return int(text)
-        if isinstance(default, float):
-            return float(text)
-    except ValueError:
-        raise ConfigError(
-            name,
-            f'expected a{"n integer" if isinstance(default, int) else " number"}, got {text!r}',
-        ) from None
-    return text
-
-
-def _setting_name(key):
-    if key in _SETTING_DEFAULTS:
-        return key
-    if key in _MODEL_OPTIONS:
-        return _MODEL_OPTIONS[key]
-    import difflib
-
-    close = difflib.get_close_matches(key, list(_SETTING_DEFAULTS) + list(_MODEL_OPTIONS), n=1)
-    raise ConfigError(
-        '--option',
-        f'unknown setting {key!r}' + (f' (did you mean {close[0]!r}?)' if close else ''),
-    )
+def _setting(key):
+    """The setting a command-line key names (``hertz`` for ``model.hertz``)."""
+    key = _MODEL_OPTIONS.get(key, key)
+    if key in SETTINGS:
+        return SETTINGS[key]
+    known = [*SETTINGS.names, *_MODEL_OPTIONS]
+    raise ConfigError('--option', f'unknown setting {key!r}{suggestion(key, known)}')
 
 
 def _flatten(mapping, prefix=''):
@@ -84,12 +61,11 @@ def settings_from_params_file(path):
     for name, value in _flatten(parameters):
         if name.startswith(_NODE_ONLY_PREFIXES):
             continue
-        if name not in _SETTING_DEFAULTS:
-            raise ConfigError(name, f'unknown parameter in {path}')
-        default = _SETTING_DEFAULTS[name]
-        if isinstance(default, float) and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        out[name] = value
+        if name not in SETTINGS:
+            raise ConfigError(
+                name, f'unknown parameter in {path}{suggestion(name, SETTINGS.names)}'
+            )
+        out[name] = SETTINGS[name].check(value)
     return out
 
 
@@ -117,9 +93,10 @@ def replay_settings(
         key, sep, text = item.partition('=')
         if not sep or not key.strip():
             raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
-        name = _setting_name(key.strip())
-        values[name] = _parse_value(name, text.strip())
-    MonitorCore(values)  # validates everything (ConfigError naming the setting)
+        setting = _setting(key.strip())
+        values[setting.name] = setting.parse(text.strip())
+    check_settings(values)  # the relations between settings
+    build_model({**DEFAULTS, **values})  # the bearing and defect files load, the model builds
     return values
 
 

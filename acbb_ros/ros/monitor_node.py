@@ -22,7 +22,6 @@ value's name says what it is, so PlotJuggler shows ``/ball_states/ball_03/
 force_outer/position`` and nobody counts indices. Only ``position`` is filled.
 """
 
-import difflib
 import math
 import sys
 import threading
@@ -35,10 +34,6 @@ from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
     SetParametersResult,
 )
 from rclpy.executors import ExternalShutdownException
@@ -49,51 +44,14 @@ from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from acbb_ros.errors import AcbbError, ConfigError
-from acbb_ros.monitor.core import SETTINGS, MonitorCore, status_texts
+from acbb_ros.monitor.core import MonitorCore, status_texts
+from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS
+from acbb_ros.ros.params import changed_values, declare_settings
 
 DIAGNOSTICS_PERIOD_S = 1.0  # diagnostic aggregators expect about 1 Hz
 MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
 
-# Node-only parameters, in addition to the monitor's SETTINGS.
-_RECORDING = [
-    ('recording.enabled', False, 'record inputs and outputs to an MCAP rosbag2 directory', None),
-    ('recording.directory', '', 'bag directory (empty: ./acbb_bag_<time>)', None),
-    (
-        'recording.topics',
-        [
-            'speed',
-            'load',
-            'vibration',
-            'ball_states',
-            'stiffness',
-            'displacement',
-            'signature',
-            'fault',
-            '/diagnostics',
-        ],
-        'topics to record (relative names resolve in the namespace)',
-        None,
-    ),
-    (
-        'recording.max_bytes',
-        0,
-        'start a new bag segment after this many bytes (0: never)',
-        (0, 2**62),
-    ),
-    (
-        'recording.max_duration_s',
-        0.0,
-        'start a new segment after this long (0: never) [s]',
-        (0.0, 1e7),
-    ),
-]
-_PARAMETERS = SETTINGS + _RECORDING
-_FOREIGN_PARAMETERS = (
-    'use_sim_time',
-    'start_type_description_service',
-)  # declared by rclpy itself
-_READ_ONLY = {name for name, *_ in _RECORDING} | {'cycle_trigger'}
 RECORDED_TYPES = {
     'speed': 'std_msgs/msg/Float64',
     'load': 'geometry_msgs/msg/WrenchStamped',
@@ -113,20 +71,8 @@ class BearingMonitor(Node):
 
     def __init__(self, **kwargs):
         super().__init__('bearing_monitor', **kwargs)
-        self._reject_unknown_overrides()
-        for name, default, description, value_range in _PARAMETERS:
-            try:
-                self.declare_parameter(
-                    name, default, _descriptor(default, description, value_range)
-                )
-            except rclpy.exceptions.ParameterException as exc:
-                # rclpy rejected a start-up value (type or range): name it, no traceback.
-                kind = type(default).__name__
-                raise ConfigError(name, f'{exc} (expected a {kind}, e.g. {default!r})') from exc
-        self._values = {name: self.get_parameter(name).value for name, *_ in _PARAMETERS}
-        self._core = MonitorCore(
-            {name: self._values[name] for name, *_ in SETTINGS}
-        )  # ConfigError if invalid
+        self._values = declare_settings(self, NODE_SETTINGS)  # ConfigError naming a bad one
+        self._core = MonitorCore({name: self._values[name] for name in SETTINGS.names})
         self._pending = None  # (model, settings, parameter values) staged by a parameter change
         self._lock = threading.Lock()
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -178,34 +124,20 @@ class BearingMonitor(Node):
         )
 
     # --- parameters -------------------------------------------------------------------
-    def _reject_unknown_overrides(self):
-        # rclpy ignores overrides of parameters that are never declared, so a typo in a
-        # YAML file or on the command line would pass unnoticed. rclpy keeps the start-up
-        # values in a private attribute only; without it this check is skipped.
-        known = {name for name, *_ in _PARAMETERS}
-        for name in sorted(getattr(self, '_parameter_overrides', None) or {}):
-            if (
-                name not in known
-                and name not in _FOREIGN_PARAMETERS
-                and not name.startswith('qos_overrides.')
-            ):
-                close = difflib.get_close_matches(name, sorted(known), n=1)
-                raise ConfigError(
-                    name, 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else '')
-                )
-
     def _on_set_parameters(self, parameters):
         with self._lock:  # build on a change still waiting for the next cycle, if any
             candidate = dict(self._pending[2] if self._pending else self._values)
         for p in parameters:
-            if p.name in _READ_ONLY and p.value != self._values.get(p.name):
+            if p.name not in NODE_SETTINGS:
+                continue  # rclpy's own (use_sim_time, qos_overrides.*)
+            if not NODE_SETTINGS[p.name].dynamic and p.value != self._values.get(p.name):
                 return SetParametersResult(
                     successful=False, reason=f'{p.name} can only be set at start-up'
                 )
-            candidate[p.name] = p.value
         try:
+            candidate.update(changed_values(NODE_SETTINGS, parameters))
             model, settings = self._core.reconfigure(
-                {name: candidate[name] for name, *_ in SETTINGS}
+                {name: candidate[name] for name in SETTINGS.names}
             )
         except AcbbError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
@@ -433,31 +365,6 @@ def _named(stamp, frame, names, values):
 
 def _key_values(mapping):
     return [KeyValue(key=key, value=text) for key, text in status_texts(mapping)]
-
-
-def _descriptor(default, description, value_range):
-    d = ParameterDescriptor(description=description, read_only=False)
-    if isinstance(default, bool):
-        d.type = ParameterType.PARAMETER_BOOL
-    elif isinstance(default, int):
-        d.type = ParameterType.PARAMETER_INTEGER
-        if value_range:
-            d.integer_range = [
-                IntegerRange(from_value=int(value_range[0]), to_value=int(value_range[1]), step=1)
-            ]
-    elif isinstance(default, float):
-        d.type = ParameterType.PARAMETER_DOUBLE
-        if value_range:
-            d.floating_point_range = [
-                FloatingPointRange(
-                    from_value=float(value_range[0]), to_value=float(value_range[1]), step=0.0
-                )
-            ]
-    elif isinstance(default, list):
-        d.type = ParameterType.PARAMETER_STRING_ARRAY
-    else:
-        d.type = ParameterType.PARAMETER_STRING
-    return d
 
 
 def main(argv=None):

@@ -65,7 +65,7 @@ def reject_unknown_overrides(node, schema):
     for name in sorted(overrides(node)):
         if name in schema or name in FOREIGN_PARAMETERS or name.startswith(FOREIGN_PREFIXES):
             continue
-        raise ConfigError(name, schema.unknown_message(name))
+        raise ConfigError(name, schema.unknown_message(name, 'parameter'))
 
 
 def declare_settings(node, schema):
@@ -82,7 +82,7 @@ def declare_settings(node, schema):
         except ParameterException as exc:
             override = overrides(node).get(setting.name)
             if override is not None:
-                setting.check(override.value, strict_float=True)  # the schema's reason
+                setting.check(override.value, strict=True)  # the schema's reason
             raise ConfigError(
                 setting.name,
                 f'{exc} (expected a {setting.type_name}, e.g. {setting.default!r})',

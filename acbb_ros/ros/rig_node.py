@@ -7,12 +7,8 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
     SetParametersResult,
 )
-from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
@@ -28,39 +24,15 @@ from acbb_ros.sim.rig import (
     MAX_BACKLOG_S,
     MAX_BLOCKS_PER_TICK,
     NODE_NAME,
-    PARAMETER_SPECS,
     PARAMETERS,
     QOS_DEPTH,
     RPM,
     OrderTracker,
-    _FOREIGN_PARAMETERS,
-    _FOREIGN_PREFIXES,
-    _unknown_message,
-    check_parameter,
     rig_settings_from_mapping,
     spall_signal,
 )
+from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.sim.vibration import OuterRaceFaultSignal
-
-
-def descriptor(spec):
-    text = spec.description
-    if spec.choices:
-        text += ' [one of: ' + ', '.join(spec.choices) + ']'
-    if not spec.dynamic:
-        text += ' (read-only)'
-    d = ParameterDescriptor(name=spec.name, description=text, read_only=not spec.dynamic)
-    if spec.kind is float and spec.minimum is not None:
-        d.floating_point_range = [
-            FloatingPointRange(
-                from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0
-            )
-        ]
-    elif spec.kind is int and spec.minimum is not None:
-        d.integer_range = [
-            IntegerRange(from_value=int(spec.minimum), to_value=int(spec.maximum), step=1)
-        ]
-    return d
 
 
 class BearingRig(Node):
@@ -68,18 +40,7 @@ class BearingRig(Node):
 
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
-        self._reject_unknown_overrides()
-        for spec in PARAMETERS:
-            try:
-                self.declare_parameter(spec.name, spec.default, descriptor(spec))
-            except ParameterException as exc:
-                # rclpy rejected a start-up value (type or range): say
-                # why in the validator's words, naming the parameter.
-                self._explain_rejected_override(spec)
-                raise ConfigError(spec.name, str(exc)) from exc
-        self.settings = rig_settings_from_mapping(
-            {spec.name: self.get_parameter(spec.name).value for spec in PARAMETERS}
-        )
+        self.settings = rig_settings_from_mapping(declare_settings(self, PARAMETERS))
         s = self.settings
         self.bearing = load_bearing(s.bearing)
         self.defect = load_defect(s.defect) if s.defect_enabled else None
@@ -112,32 +73,10 @@ class BearingRig(Node):
         )
 
     # --- parameters ---------------------------------------------------------
-    def _overrides(self):
-        # rclpy's (Jazzy) own record of the start-up values (command line,
-        # parameter files); there is no public accessor.
-        return getattr(self, '_parameter_overrides', None) or {}
-
-    def _explain_rejected_override(self, spec):
-        override = self._overrides().get(spec.name)
-        if override is not None:
-            check_parameter(spec, override.value)  # raises ConfigError with the reason
-
-    def _reject_unknown_overrides(self):
-        # rclpy silently ignores overrides of undeclared parameters; a typo
-        # in a YAML file or on the command line must not pass unnoticed.
-        for name in sorted(self._overrides()):
-            if (
-                name in PARAMETER_SPECS
-                or name in _FOREIGN_PARAMETERS
-                or name.startswith(_FOREIGN_PREFIXES)
-            ):
-                continue
-            raise ConfigError(name, _unknown_message(name))
-
     def _on_set_parameters(self, parameters):
         values = dict(self.settings.values)
-        values.update({p.name: p.value for p in parameters if p.name in PARAMETER_SPECS})
         try:
+            values.update(changed_values(PARAMETERS, parameters))
             settings = rig_settings_from_mapping(values)
         except ConfigError as exc:
             return SetParametersResult(successful=False, reason=str(exc))

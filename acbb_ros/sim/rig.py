@@ -48,16 +48,16 @@ This module is the rig's pure part: the schema, the validator
 
 from __future__ import annotations
 
-import difflib
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Mapping, Optional
+from typing import Mapping
 
 import numpy as np
 
 from acbb_ros.model.defect import effective_angular_length
 from acbb_ros.errors import ConfigError
+from acbb_ros.schema import Schema, Setting
 from acbb_ros.model.kinematics import defect_frequencies
 from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.sim.vibration import MAX_SPALL_PITCH_FRACTION, FaultSignalConfig
@@ -97,216 +97,179 @@ MAX_SEED = 2**63 - 1
 
 
 # --- the parameter schema ---------------------------------------------------------------
-@dataclass(frozen=True)
-class ParameterSpec:
-    """One node parameter: its default (which fixes its type), meaning and limits."""
-
-    name: str
-    default: object
-    description: str  #: meaning and [unit]
-    minimum: Optional[float] = None  #: inclusive lower bound (None: none)
-    maximum: Optional[float] = None  #: inclusive upper bound (None: none)
-    positive: bool = False  #: also require > 0 (an exclusive bound at 0)
-    choices: tuple = ()  #: allowed values of a string parameter
-    dynamic: bool = False  #: may change at run time
-
-    @property
-    def kind(self):
-        return type(self.default)
+def _p(*args, dynamic=False, **kwargs):
+    # Rig parameters are read-only unless marked dynamic (speed profile and load),
+    # and no string of the rig may be empty.
+    return Setting(*args, dynamic=dynamic, allow_empty=False, **kwargs)
 
 
-def _p(*args, **kwargs):
-    return ParameterSpec(*args, **kwargs)
-
-
-PARAMETERS = (
-    _p(
-        'bearing',
-        'b218',
-        'bundled bearing name (b218, rpf7039, fag_b7014ac) or path of a bearing YAML',
-    ),
-    _p('defect_enabled', True, 'false: a healthy bearing (no defect impacts in the vibration)'),
-    _p(
-        'defect',
-        'fig14',
-        'bundled defect name (config/defects/<name>.yaml) or path of a defect YAML',
-    ),
-    _p('frame_id', 'bearing', 'header.frame_id of the load messages'),
-    _p('rate_hz', 100.0, 'publication rate of speed and load [Hz]', 0.1, 1000.0),
-    _p('vibration_sample_rate_hz', 20000.0, 'accelerometer sample rate [Hz]', 100.0, 1.0e6),
-    _p('vibration_block_size', 1000, 'samples per vibration message [-]', 1, 1000000),
-    _p(
-        'speed_profile',
-        'steady',
-        "'steady' (speed_rpm) or 'ramp' (ramp_start_rpm to ramp_end_rpm "
-        'over ramp_duration_s, then held)',
-        choices=SPEED_PROFILES,
-        dynamic=True,
-    ),
-    _p(
-        'speed_rpm',
-        2000.0,
-        'inner-ring speed of the steady profile [rpm], signed',
-        -MAX_SPEED_RPM,
-        MAX_SPEED_RPM,
-        dynamic=True,
-    ),
-    _p(
-        'ramp_start_rpm',
-        500.0,
-        'speed at the start of the ramp [rpm], signed',
-        -MAX_SPEED_RPM,
-        MAX_SPEED_RPM,
-        dynamic=True,
-    ),
-    _p(
-        'ramp_end_rpm',
-        3000.0,
-        'speed at the end of the ramp and after it [rpm], signed',
-        -MAX_SPEED_RPM,
-        MAX_SPEED_RPM,
-        dynamic=True,
-    ),
-    _p(
-        'ramp_duration_s',
-        10.0,
-        'duration of the ramp [s]',
-        0.0,
-        1.0e6,
-        positive=True,
-        dynamic=True,
-    ),
-    _p(
-        'force_x',
-        200.0,
-        'radial force on the inner ring along x [N]',
-        -MAX_FORCE,
-        MAX_FORCE,
-        dynamic=True,
-    ),
-    _p(
-        'force_y',
-        200.0,
-        'radial force on the inner ring along y [N]',
-        -MAX_FORCE,
-        MAX_FORCE,
-        dynamic=True,
-    ),
-    _p(
-        'force_z', 1000.0, 'axial force on the inner ring [N]', -MAX_FORCE, MAX_FORCE, dynamic=True
-    ),
-    _p(
-        'moment_x',
-        0.0,
-        'moment on the inner ring about x [N m]',
-        -MAX_MOMENT,
-        MAX_MOMENT,
-        dynamic=True,
-    ),
-    _p(
-        'moment_y',
-        0.0,
-        'moment on the inner ring about y [N m]',
-        -MAX_MOMENT,
-        MAX_MOMENT,
-        dynamic=True,
-    ),
-    _p(
-        'load_variation',
-        0.05,
-        'relative amplitude of a slow sinusoidal variation of the whole load [-]',
-        0.0,
-        1.0,
-        dynamic=True,
-    ),
-    _p(
-        'load_variation_period_s',
-        10.0,
-        'period of that variation [s]',
-        0.0,
-        1.0e6,
-        positive=True,
-        dynamic=True,
-    ),
-    _p(
-        'resonance_hz',
-        4000.0,
-        'structural resonance excited by the impacts [Hz], below half the sample rate',
-        0.0,
-        5.0e5,
-        positive=True,
-    ),
-    _p('damping_ratio', 0.05, 'damping ratio of the resonance [-]', 0.0, 1.0, positive=True),
-    _p('impulse_amplitude', 5.0, 'envelope amplitude of one impact ring-down [m/s^2]', 0.0, 1.0e6),
-    _p(
-        'amplitude_jitter',
-        0.0,
-        'relative rms of the random impact-to-impact amplitude spread [-]',
-        0.0,
-        1.0,
-    ),
-    _p(
-        'slip_jitter', 0.01, 'relative rms of each inter-impact interval (ball slip) [-]', 0.0, 0.2
-    ),
-    _p(
-        'unbalance_amplitude',
-        0.2,
-        'amplitude of the 1x shaft-rate component at 2000 rpm, scaling with speed squared [m/s^2]',
-        0.0,
-        1.0e6,
-    ),
-    _p('noise_rms', 0.5, 'standard deviation of the broadband Gaussian noise [m/s^2]', 0.0, 1.0e6),
-    _p('seed', 1, 'seed of the vibration signal (slip, noise) [-]', 0, MAX_SEED),
-    _p('duration_s', 0.0, 'run time before a clean exit [s]; 0 runs until stopped', 0.0, 1.0e9),
+PARAMETERS = Schema(
+    [
+        _p(
+            'bearing',
+            'b218',
+            'bundled bearing name (b218, rpf7039, fag_b7014ac) or path of a bearing YAML',
+        ),
+        _p(
+            'defect_enabled', True, 'false: a healthy bearing (no defect impacts in the vibration)'
+        ),
+        _p(
+            'defect',
+            'fig14',
+            'bundled defect name (config/defects/<name>.yaml) or path of a defect YAML',
+        ),
+        _p('frame_id', 'bearing', 'header.frame_id of the load messages'),
+        _p('rate_hz', 100.0, 'publication rate of speed and load [Hz]', 0.1, 1000.0),
+        _p('vibration_sample_rate_hz', 20000.0, 'accelerometer sample rate [Hz]', 100.0, 1.0e6),
+        _p('vibration_block_size', 1000, 'samples per vibration message [-]', 1, 1000000),
+        _p(
+            'speed_profile',
+            'steady',
+            "'steady' (speed_rpm) or 'ramp' (ramp_start_rpm to ramp_end_rpm "
+            'over ramp_duration_s, then held)',
+            choices=SPEED_PROFILES,
+            dynamic=True,
+        ),
+        _p(
+            'speed_rpm',
+            2000.0,
+            'inner-ring speed of the steady profile [rpm], signed',
+            -MAX_SPEED_RPM,
+            MAX_SPEED_RPM,
+            dynamic=True,
+        ),
+        _p(
+            'ramp_start_rpm',
+            500.0,
+            'speed at the start of the ramp [rpm], signed',
+            -MAX_SPEED_RPM,
+            MAX_SPEED_RPM,
+            dynamic=True,
+        ),
+        _p(
+            'ramp_end_rpm',
+            3000.0,
+            'speed at the end of the ramp and after it [rpm], signed',
+            -MAX_SPEED_RPM,
+            MAX_SPEED_RPM,
+            dynamic=True,
+        ),
+        _p(
+            'ramp_duration_s',
+            10.0,
+            'duration of the ramp [s]',
+            0.0,
+            1.0e6,
+            positive=True,
+            dynamic=True,
+        ),
+        _p(
+            'force_x',
+            200.0,
+            'radial force on the inner ring along x [N]',
+            -MAX_FORCE,
+            MAX_FORCE,
+            dynamic=True,
+        ),
+        _p(
+            'force_y',
+            200.0,
+            'radial force on the inner ring along y [N]',
+            -MAX_FORCE,
+            MAX_FORCE,
+            dynamic=True,
+        ),
+        _p(
+            'force_z',
+            1000.0,
+            'axial force on the inner ring [N]',
+            -MAX_FORCE,
+            MAX_FORCE,
+            dynamic=True,
+        ),
+        _p(
+            'moment_x',
+            0.0,
+            'moment on the inner ring about x [N m]',
+            -MAX_MOMENT,
+            MAX_MOMENT,
+            dynamic=True,
+        ),
+        _p(
+            'moment_y',
+            0.0,
+            'moment on the inner ring about y [N m]',
+            -MAX_MOMENT,
+            MAX_MOMENT,
+            dynamic=True,
+        ),
+        _p(
+            'load_variation',
+            0.05,
+            'relative amplitude of a slow sinusoidal variation of the whole load [-]',
+            0.0,
+            1.0,
+            dynamic=True,
+        ),
+        _p(
+            'load_variation_period_s',
+            10.0,
+            'period of that variation [s]',
+            0.0,
+            1.0e6,
+            positive=True,
+            dynamic=True,
+        ),
+        _p(
+            'resonance_hz',
+            4000.0,
+            'structural resonance excited by the impacts [Hz], below half the sample rate',
+            0.0,
+            5.0e5,
+            positive=True,
+        ),
+        _p('damping_ratio', 0.05, 'damping ratio of the resonance [-]', 0.0, 1.0, positive=True),
+        _p(
+            'impulse_amplitude',
+            5.0,
+            'envelope amplitude of one impact ring-down [m/s^2]',
+            0.0,
+            1.0e6,
+        ),
+        _p(
+            'amplitude_jitter',
+            0.0,
+            'relative rms of the random impact-to-impact amplitude spread [-]',
+            0.0,
+            1.0,
+        ),
+        _p(
+            'slip_jitter',
+            0.01,
+            'relative rms of each inter-impact interval (ball slip) [-]',
+            0.0,
+            0.2,
+        ),
+        _p(
+            'unbalance_amplitude',
+            0.2,
+            'amplitude of the 1x shaft-rate component at 2000 rpm, scaling with speed squared [m/s^2]',
+            0.0,
+            1.0e6,
+        ),
+        _p(
+            'noise_rms',
+            0.5,
+            'standard deviation of the broadband Gaussian noise [m/s^2]',
+            0.0,
+            1.0e6,
+        ),
+        _p('seed', 1, 'seed of the vibration signal (slip, noise) [-]', 0, MAX_SEED),
+        _p(
+            'duration_s', 0.0, 'run time before a clean exit [s]; 0 runs until stopped', 0.0, 1.0e9
+        ),
+    ]
 )
-PARAMETER_SPECS = {spec.name: spec for spec in PARAMETERS}
-#: Parameters the node itself does not declare but rclpy does (or may).
-_FOREIGN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
-_FOREIGN_PREFIXES = ('qos_overrides.',)
-
-
-_ROS_TYPE_NAMES = {float: 'double', int: 'integer', bool: 'bool', str: 'string'}
-
-
-def check_parameter(spec, value):
-    """Return ``value`` if it fits ``spec``, else raise ConfigError naming the parameter."""
-    kind = spec.kind
-    if kind is float:
-        ok = isinstance(value, float) and not isinstance(value, bool)
-        hint = (
-            '; write it with a decimal point (2000.0, not 2000)'
-            if isinstance(value, int) and not isinstance(value, bool)
-            else ''
-        )
-    elif kind is int:
-        ok, hint = isinstance(value, int) and not isinstance(value, bool), ''
-    else:
-        ok, hint = isinstance(value, kind), ''
-    if not ok:
-        raise ConfigError(
-            spec.name,
-            f'must be of type {_ROS_TYPE_NAMES[kind]}, got '
-            f'{_ROS_TYPE_NAMES.get(type(value), type(value).__name__)} '
-            f'{value!r}{hint}',
-        )
-    if kind in (int, float):
-        if not math.isfinite(value):
-            raise ConfigError(spec.name, f'must be finite, got {value!r}')
-        if spec.positive and not value > 0:
-            raise ConfigError(spec.name, f'must be > 0, got {value!r}')
-        if (spec.minimum is not None and value < spec.minimum) or (
-            spec.maximum is not None and value > spec.maximum
-        ):
-            raise ConfigError(
-                spec.name, f'must be in [{spec.minimum:g}, {spec.maximum:g}], got {value!r}'
-            )
-    if spec.choices and value not in spec.choices:
-        raise ConfigError(
-            spec.name, f'must be one of {", ".join(map(repr, spec.choices))}, got {value!r}'
-        )
-    if kind is str and not spec.choices and not value:
-        raise ConfigError(spec.name, 'must not be empty')
-    return value
 
 
 # --- the validated settings ---------------------------------------------------------------
@@ -385,11 +348,11 @@ def rig_settings_from_mapping(mapping):
         parameter.
 
     """
-    unknown = sorted(str(name) for name in mapping if name not in PARAMETER_SPECS)
+    unknown = sorted(str(name) for name in mapping if name not in PARAMETERS)
     if unknown:
-        raise ConfigError(unknown[0], _unknown_message(unknown[0]))
+        raise ConfigError(unknown[0], PARAMETERS.unknown_message(unknown[0]))
     values = {
-        spec.name: check_parameter(spec, mapping.get(spec.name, spec.default))
+        spec.name: spec.check(mapping.get(spec.name, spec.default), strict=True)
         for spec in PARAMETERS
     }
     v = values
@@ -439,11 +402,6 @@ def rig_settings_from_mapping(mapping):
         defect=v['defect'],
         defect_enabled=v['defect_enabled'],
     )
-
-
-def _unknown_message(name):
-    close = difflib.get_close_matches(name, list(PARAMETER_SPECS), n=1)
-    return 'unknown parameter' + (f' (did you mean {close[0]!r}?)' if close else '')
 
 
 def spall_signal(signal, bearing, defect):

@@ -1,0 +1,196 @@
+"""
+Every setting of the monitor, as one schema: the node declares them as parameters, the replay reads them.
+
+:data:`SETTINGS` are what :class:`~acbb_ros.monitor.core.MonitorCore` needs;
+:data:`RECORDING` are the node's recorder (read-only once started).
+:func:`check_settings` checks each value against its setting, then the
+relations between them; :func:`build_model` turns settings into the model.
+"""
+
+from acbb_ros.errors import ConfigError
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.defect import DROP_LAWS, YAML_KEYS, defect_from_mapping
+from acbb_ros.model.options import DROP_DIRECTIONS, GYRO_SIGNS, HERTZ_ROUTES, ModelOptions
+from acbb_ros.model.solver import BearingModel
+from acbb_ros.schema import Schema, Setting
+
+#: The defect's YAML keys; settings carry them as ``defect.<key>``.
+DEFECT_KEYS = YAML_KEYS
+#: Cycle triggers: solve on a timer, or on each new load message.
+CYCLE_TRIGGERS = ('timer', 'load')
+#: Fewest vibration samples per diagnosis window: what the diagnosis needs to
+#: assess a window at all (it also wants 10 ball passages, checked there).
+MIN_WINDOW_SAMPLES = 64
+
+SETTINGS = Schema(
+    [
+        Setting('bearing', 'b218', 'bundled bearing name or YAML path'),
+        Setting('defect_enabled', True, 'model the outer-raceway defect'),
+        Setting('defect.center_azimuth_deg', 270.0, 'defect centre azimuth [deg]'),
+        Setting('defect.axial_width_mm', 3.0, 'defect axial width a [mm]'),
+        Setting('defect.angular_length_deg', 4.0, 'defect angular length theta_b [deg]'),
+        Setting('defect.depth_mm', 0.05, 'defect depth H [mm]'),
+        Setting('defect.offset_mm', 0.0, 'defect offset L from the track [mm]'),
+        Setting('defect.deflection_deg', 0.0, 'defect deflection angle alpha_beta [deg]'),
+        Setting(
+            'model.gyro_sign',
+            1,
+            'gyroscopic friction direction: 1 derived, 0 none, -1 opposite',
+            -1,
+            1,
+            choices=GYRO_SIGNS,
+        ),
+        Setting(
+            'model.include_zp', True, 'keep the axial offset zp of the inner groove centre locus'
+        ),
+        Setting('model.hertz', 'exact', 'Hertz constant route', choices=HERTZ_ROUTES),
+        Setting('model.drop_law', 'flat_sagitta', 'defect drop law', choices=DROP_LAWS),
+        Setting(
+            'model.drop_direction',
+            'radial',
+            'direction of the defect drop',
+            choices=DROP_DIRECTIONS,
+        ),
+        Setting('rate_hz', 100.0, 'prediction cycle rate [Hz]', 1.0, 2000.0),
+        Setting(
+            'cycle_trigger',
+            'timer',
+            "'timer': solve every cycle; 'load': solve on each new load message",
+            choices=CYCLE_TRIGGERS,
+            dynamic=False,
+        ),
+        Setting('input_timeout_s', 0.5, 'inputs older than this are stale [s]', 0.01, 60.0),
+        Setting('frame_id', 'bearing', 'frame the load must be expressed in', allow_empty=False),
+        Setting(
+            'vibration_sample_rate_hz',
+            20000.0,
+            'sample rate of the vibration blocks [Hz]',
+            100.0,
+            1e6,
+        ),
+        Setting('max_speed_rpm', 20000.0, 'speeds above this are rejected [rpm]', 1.0, 1e6),
+        Setting('max_force_n', 1e6, 'force components above this are rejected [N]', 1.0, 1e9),
+        Setting(
+            'max_moment_nm', 1e4, 'moment components above this are rejected [N m]', 1e-3, 1e7
+        ),
+        Setting(
+            'signature.speed_tolerance',
+            0.02,
+            'relative speed change that triggers a new signature',
+            0.0,
+            1.0,
+        ),
+        Setting(
+            'signature.load_tolerance',
+            0.05,
+            'relative load change that triggers a new signature',
+            0.0,
+            1.0,
+        ),
+        Setting('diagnosis.enabled', True, 'compare the measured vibration with the prediction'),
+        Setting(
+            'diagnosis.window_s', 1.0, 'length of the vibration window diagnosed [s]', 0.1, 60.0
+        ),
+        Setting('diagnosis.period_s', 1.0, 'how often the window is diagnosed [s]', 0.05, 600.0),
+    ]
+)
+DEFAULTS = SETTINGS.defaults
+
+#: Topics the node records by default (relative names resolve in its namespace).
+DEFAULT_RECORDED_TOPICS = [
+    'speed',
+    'load',
+    'vibration',
+    'ball_states',
+    'stiffness',
+    'displacement',
+    'signature',
+    'fault',
+    '/diagnostics',
+]
+RECORDING = Schema(
+    [
+        Setting(
+            'recording.enabled',
+            False,
+            'record inputs and outputs to an MCAP rosbag2 directory',
+            dynamic=False,
+        ),
+        Setting(
+            'recording.directory',
+            '',
+            'bag directory (empty: ./acbb_bag_<time>)',
+            dynamic=False,
+        ),
+        Setting(
+            'recording.topics',
+            DEFAULT_RECORDED_TOPICS,
+            'topics to record (relative names resolve in the namespace)',
+            dynamic=False,
+        ),
+        Setting(
+            'recording.max_bytes',
+            0,
+            'start a new bag segment after this many bytes (0: never)',
+            0,
+            2**62,
+            dynamic=False,
+        ),
+        Setting(
+            'recording.max_duration_s',
+            0.0,
+            'start a new segment after this long (0: never) [s]',
+            0.0,
+            1e7,
+            dynamic=False,
+        ),
+    ]
+)
+#: Everything the live node declares.
+NODE_SETTINGS = SETTINGS + RECORDING
+
+
+def check_settings(values):
+    """
+    Return a full settings dict: defaults, then ``values``, each checked; then the relations.
+
+    The node's parameters arrive typed by rclpy, but the replay's come from YAML
+    and the command line, so every value goes through its setting's check here,
+    once, for both.
+    """
+    values = SETTINGS.validate(values)
+    window = values['diagnosis.window_s'] * values['vibration_sample_rate_hz']
+    if values['diagnosis.enabled'] and window < MIN_WINDOW_SAMPLES:
+        raise ConfigError(
+            'diagnosis.window_s',
+            f'{values["diagnosis.window_s"]} s at '
+            f'{values["vibration_sample_rate_hz"]} Hz is {window:.0f} samples; the envelope '
+            f'analysis needs at least {MIN_WINDOW_SAMPLES}',
+        )
+    return values
+
+
+def build_model(values):
+    """Build the BearingModel of ``values``; a ConfigError names the setting at fault."""
+    try:
+        bearing = load_bearing(values['bearing'])
+    except ConfigError as exc:
+        raise ConfigError('bearing', str(exc)) from exc
+    defect = None
+    if values['defect_enabled']:
+        try:
+            defect = defect_from_mapping({k: values[f'defect.{k}'] for k in DEFECT_KEYS})
+        except ConfigError as exc:
+            raise ConfigError(f'defect.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
+    try:
+        options = ModelOptions(
+            **{k.split('.', 1)[1]: values[k] for k in values if k.startswith('model.')}
+        )
+    except ConfigError as exc:
+        raise ConfigError(f'model.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
+    return BearingModel(bearing, defect, options)
+
+
+def defect_settings(defect_mapping):
+    """Return the settings entries of a defect given in YAML form (``config/defects/*.yaml``)."""
+    return {f'defect.{k}': float(v) for k, v in defect_mapping.items()}
