@@ -27,22 +27,23 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from acbb_ros.cli.main import load_model  # noqa: E402
+from acbb_ros.cli.main import load_model
 from acbb_ros.diagnosis.fault import (
     DiagnosisConfig,
     PassageTimeModel,
     diagnose,
-    envelope_spectrum,  # noqa: E402
+    envelope_spectrum,
     fast_kurtogram,
     order_track,
     squared_envelope,
 )
-from acbb_ros.model.solver import Load  # noqa: E402
-from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
+from acbb_ros.model.solver import Load
+from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal
 from acbb_ros.units import RPM
+
+ROOT = Path(__file__).resolve().parent.parent
 
 FS = 20000.0
 N = int(FS)

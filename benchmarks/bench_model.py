@@ -38,15 +38,16 @@ import numpy as np
 import scipy
 from scipy.optimize import root
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from acbb_ros.model.bearing import load_bearing, read_yaml  # noqa: E402
-from acbb_ros.model.defect import defect_from_mapping  # noqa: E402
-from acbb_ros.model.hertz import ContactStiffnessTable  # noqa: E402
-from acbb_ros.model.kinematics import outer_control_speeds  # noqa: E402
-from acbb_ros.model.solver import BearingModel, Load  # noqa: E402
+from acbb_ros.model.bearing import load_bearing, read_yaml
+from acbb_ros.model.defect import defect_from_mapping
+from acbb_ros.model.hertz import ContactStiffnessTable
+from acbb_ros.model.kinematics import outer_control_speeds
+from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
+
+ROOT = Path(__file__).resolve().parent.parent
 
 LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)  # the paper's operating point for b218
 SPEED = 2000 * RPM
@@ -157,7 +158,10 @@ class NestedRootBaseline:
         return total
 
     def solve(self, cage_angle, u, balls):
-        """Ring equilibrium and diagonal stiffness at one cage angle, warm-started from u, balls."""
+        """Ring equilibrium and diagonal stiffness at one cage angle.
+
+        Warm-started from u, balls.
+        """
         phi = cage_angle + 2 * np.pi * np.arange(self.n) / self.n
         drop = self.model.defect_drop(phi) * 1e3
         sol = root(
@@ -251,7 +255,8 @@ def main(argv=None):
     model_sweep = statistics.median(times)
     print(
         f'(c) sweep, {SWEEP_STEPS} steps + stiffness:  median {model_sweep:8.3f} s'
-        f'  (min {min(times):.3f} s of {args.sweeps}; {1e6 * model_sweep / SWEEP_STEPS:.1f} us per step;'
+        f'  (min {min(times):.3f} s of {args.sweeps};'
+        f' {1e6 * model_sweep / SWEEP_STEPS:.1f} us per step;'
         f' {np.count_nonzero(sweep.converged)} converged;'
         f' mean {np.mean(sweep.iterations):.2f} Newton evaluations per step)'
     )
@@ -284,8 +289,10 @@ def main(argv=None):
     per_step = float(np.mean(times))
     extrapolated = per_step * SWEEP_STEPS
     print(
-        f'(d) baseline (nested scipy root, FD stiffness, warm-started): {1e3 * per_step:.1f} ms per step'
-        f' (mean of {len(subset)} evenly spaced steps, median {1e3 * statistics.median(times):.1f} ms);'
+        f'(d) baseline (nested scipy root, FD stiffness, warm-started):'
+        f' {1e3 * per_step:.1f} ms per step'
+        f' (mean of {len(subset)} evenly spaced steps,'
+        f' median {1e3 * statistics.median(times):.1f} ms);'
         f' extrapolated to {SWEEP_STEPS} steps: {extrapolated:.1f} s'
     )
     print(

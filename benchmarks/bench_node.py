@@ -23,11 +23,11 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(random.SystemRandom().randint(150, 23
 os.environ.setdefault('ROS_LOG_DIR', '/tmp/acbb-bench-log')
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / 'test'))
 
-import rclpy  # noqa: E402
-from rclpy.context import Context  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
+import rclpy
+from rclpy.context import Context
+from sensor_msgs.msg import JointState
 
-from ros_harness import Peer, start_node, stop_node  # noqa: E402
+from ros_harness import Peer, start_node, stop_node
 
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 PAGE = os.sysconf('SC_PAGE_SIZE')
@@ -132,7 +132,8 @@ def main():
         for trigger in ('load', 'timer'):
             delays, rss, rate = latency(context, trigger, args.seconds)
             print(
-                f'latency load->ball_states, trigger={trigger:5s} at 100 Hz: p50 {np.percentile(delays, 50):6.2f} ms, '
+                f'latency load->ball_states, trigger={trigger:5s} at 100 Hz: '
+                f'p50 {np.percentile(delays, 50):6.2f} ms, '
                 f'p99 {np.percentile(delays, 99):6.2f} ms, max {delays.max():6.2f} ms '
                 f'({len(delays)} loads, {rate:.1f} predictions/s), RSS {rss / 2**20:.0f} MB'
             )
@@ -141,7 +142,8 @@ def main():
             achieved, cpu, rss = sustained(context, rate, args.seconds / 2)
             keeps_up = achieved >= 0.95 * rate
             print(
-                f'rate_hz {rate:5d}: achieved {achieved:7.1f} predictions/s ({100 * achieved / rate:5.1f} %), '
+                f'rate_hz {rate:5d}: achieved {achieved:7.1f} predictions/s '
+                f'({100 * achieved / rate:5.1f} %), '
                 f'node CPU {100 * cpu:5.1f} % of one core, RSS {rss / 2**20:.0f} MB'
                 + ('' if keeps_up else '  <- falls behind')
             )

@@ -39,16 +39,16 @@ import tempfile
 import time
 from pathlib import Path
 
-for _variable in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS'):
-    os.environ[_variable] = '1'  # before numpy is imported
+# One thread in numerical libraries, set before numpy is imported.
+os.environ.update(OMP_NUM_THREADS='1', OPENBLAS_NUM_THREADS='1', MKL_NUM_THREADS='1')
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import numpy as np  # noqa: E402
-from rosbags.highlevel import AnyReader  # noqa: E402
+import numpy as np
+from rosbags.highlevel import AnyReader
 
-from acbb_ros.replay.engine import BATCH_STEPS, replay_bag  # noqa: E402
-from acbb_ros.sim.sample_bags import synthesize_rig_bag  # noqa: E402
+from acbb_ros.replay.engine import BATCH_STEPS, replay_bag
+from acbb_ros.sim.sample_bags import synthesize_rig_bag
 
 TARGET_SPEEDUP = 20.0
 PREDICTION_TOPICS = ('/ball_states', '/stiffness', '/displacement')
@@ -58,14 +58,12 @@ def print_replay(label, result):
     t = result.timing
     solve = t['cycle']
     rest = result.elapsed_s - sum(t.values())
-    target = (
-        f' (target >= {TARGET_SPEEDUP:g} x: {"met" if result.speedup >= TARGET_SPEEDUP else "NOT met"})'
-        if result.batches
-        else ''
-    )
+    met = 'met' if result.speedup >= TARGET_SPEEDUP else 'NOT met'
+    target = f' (target >= {TARGET_SPEEDUP:g} x: {met})' if result.batches else ''
     print(
         f'{label}: {result.predictions} predictions, {result.signatures} signatures, '
-        f'{len(result.diagnoses)} diagnoses; {result.elapsed_s:.2f} s wall for {result.duration_s:.2f} s of bag '
+        f'{len(result.diagnoses)} diagnoses; '
+        f'{result.elapsed_s:.2f} s wall for {result.duration_s:.2f} s of bag '
         f'= {result.speedup:.1f} x real time{target}'
     )
     for name, seconds in (
@@ -78,14 +76,15 @@ def print_replay(label, result):
     ):
         print(f'  {name:58s} {seconds:7.2f} s  {100 * seconds / result.elapsed_s:5.1f} %')
     batches = (
-        f'in {result.batches} batched solves ({result.cycles / max(result.batches, 1):.0f} cycles each '
-        'on average)'
+        f'in {result.batches} batched solves '
+        f'({result.cycles / max(result.batches, 1):.0f} cycles each on average)'
         if result.batches
         else 'one solve each'
     )
     print(
-        f'  per cycle: {1e3 * solve / max(result.cycles, 1):.3f} ms solving, {batches}; with nothing but the '
-        f'solves the replay would run at {result.duration_s / solve:.0f} x real time'
+        f'  per cycle: {1e3 * solve / max(result.cycles, 1):.3f} ms solving, {batches}; '
+        f'with nothing but the solves the replay would run at '
+        f'{result.duration_s / solve:.0f} x real time'
     )
 
 
@@ -102,7 +101,10 @@ def predictions(bag):
 
 
 def largest_difference(first, second):
-    """Largest |difference| of the two bags' predictions, relative to the largest |value| of that message."""
+    """Largest |difference| of the two bags' predictions.
+
+    Relative to the largest |value| of that message.
+    """
     a, b = predictions(first), predictions(second)
     if a.keys() != b.keys():
         return None
@@ -140,7 +142,8 @@ def main(argv=None):
         difference = largest_difference(single.output_bag, batched.output_bag)
         print(
             f'batched / unbatched: {batched.speedup / single.speedup:.2f} x the throughput, '
-            f'{single.timing["cycle"] / batched.timing["cycle"]:.1f} x faster solving; predictions apart by '
+            f'{single.timing["cycle"] / batched.timing["cycle"]:.1f} x faster solving; '
+            'predictions apart by '
             + (
                 'DIFFERENT STAMPS'
                 if difference is None

@@ -1,4 +1,4 @@
-"""Detection figures of acbb_ros.diagnosis.fault on generated signals: the numbers behind its defaults.
+"""Detection figures of acbb_ros.diagnosis.fault on generated signals: the basis of its defaults.
 
 b218 with the bundled fig14 spall, the paper's load, the predicted ball-pass
 order from the model's loaded contact angle; 1 s windows at 20 kHz from
@@ -32,19 +32,20 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from acbb_ros.cli.main import load_model  # noqa: E402
+from acbb_ros.cli.main import load_model
 from acbb_ros.diagnosis.fault import (
     DESIGN_FALSE_ALARM_RATE,
-    DiagnosisConfig,  # noqa: E402
+    DiagnosisConfig,
     PassageTimeModel,
     diagnose,
 )
-from acbb_ros.model.solver import Load  # noqa: E402
-from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal  # noqa: E402
+from acbb_ros.model.solver import Load
+from acbb_ros.sim.vibration import FaultSignalConfig, OuterRaceFaultSignal
 from acbb_ros.units import RPM
+
+ROOT = Path(__file__).resolve().parent.parent
 
 FS = 20000.0
 N = int(FS)  # 1 s windows
@@ -111,7 +112,8 @@ def main(argv=None):
     order = solution.frequencies.bpfo / (SPEED / (2 * math.pi))
     mapping = PassageTimeModel.from_model(model)
     print(
-        f'b218 fig14, load {LOAD.as_dict()} N, predicted order {order:.4f} (BPFO {order * 2000 / 60:.2f} Hz '
+        f'b218 fig14, load {LOAD.as_dict()} N, predicted order {order:.4f} '
+        f'(BPFO {order * 2000 / 60:.2f} Hz '
         f'at 2000 rpm), 1 s windows at {FS:g} Hz, threshold {CONFIG.threshold:g} '
         f'(warn {CONFIG.warn_fraction * CONFIG.threshold:g}), design false-alarm rate '
         f'{DESIGN_FALSE_ALARM_RATE:.1%}'
@@ -126,7 +128,8 @@ def main(argv=None):
         values, faults, warns = rates(order, seeds, speed, seed0)
         p50, p99, p999 = np.percentile(values, [50, 99, 99.9])
         print(
-            f'  {name:20s} {seeds:4d} seeds: false alarms {faults}/{seeds} = {faults / seeds:.2%}, '
+            f'  {name:20s} {seeds:4d} seeds: '
+            f'false alarms {faults}/{seeds} = {faults / seeds:.2%}, '
             f'false warns {warns}/{seeds} = {warns / seeds:.2%}; indicator median {p50:.2f}, '
             f'p99 {p99:.2f}, p99.9 {p999:.2f}, max {values.max():.2f}'
         )
@@ -141,7 +144,8 @@ def main(argv=None):
         all_errors.append(errors)
         snr = amplitude / NOISE
         print(
-            f'  2000 rpm  A/sigma {snr:5.2f} ({20 * math.log10(snr):+5.1f} dB): hits {hits:3d}/{seeds} '
+            f'  2000 rpm  A/sigma {snr:5.2f} ({20 * math.log10(snr):+5.1f} dB): '
+            f'hits {hits:3d}/{seeds} '
             f'= {hits / seeds:6.1%}'
         )
     for amplitude in (1.0, 5.0):
@@ -178,26 +182,30 @@ def main(argv=None):
                 )
                 row.append(f'{hits:2d}')
         print(
-            f'    {rpm:4d} rpm (BPFO {order * rpm / 60:6.1f} Hz): A/sigma 2: {row[0]}/{few} / {row[1]}/{few}, '
+            f'    {rpm:4d} rpm (BPFO {order * rpm / 60:6.1f} Hz): '
+            f'A/sigma 2: {row[0]}/{few} / {row[1]}/{few}, '
             f'A/sigma 10: {row[2]}/{few} / {row[3]}/{few}'
         )
 
     print('\n(c) matched-frequency error of the detected windows')
     errors = np.abs(np.concatenate(all_errors))
     print(
-        f'  generated at the predicted order: {len(errors)} windows, |error| median {np.median(errors):.3%}, '
+        f'  generated at the predicted order: {len(errors)} windows, '
+        f'|error| median {np.median(errors):.3%}, '
         f'max {errors.max():.3%} (bin = {1 / (order * 2000 / 60):.3%})'
     )
     slip = -0.015
     _, errors = hit_rate(order, seeds, SPEED, 1.0, 500000, true_order=order * (1 + slip))
     deviation = np.abs(errors - slip)
     print(
-        f'  generated {slip:+.1%} below it: {len(errors)} windows, error median {np.median(errors):+.3%}, '
+        f'  generated {slip:+.1%} below it: {len(errors)} windows, '
+        f'error median {np.median(errors):+.3%}, '
         f'|error - slip| median {np.median(deviation):.3%}, max {deviation.max():.3%}'
     )
 
     print(
-        '\n(d) size estimate (entry and exit events, entry at half the exit amplitude, A/sigma = 10)'
+        '\n(d) size estimate '
+        '(entry and exit events, entry at half the exit amplitude, A/sigma = 10)'
     )
     seeds = max(1, int(15 * scale))
     all_err, all_u, total = [], [], 0
@@ -218,22 +226,21 @@ def main(argv=None):
             all_u.append(u)
             label = f'{rpm} rpm' if rpm != 'ramp' else 'ramp 1500-2500'
             tau = mapping(math.radians(theta_deg), float(np.mean(speed))) * FS
+            case = f'  {label:15s} theta_b {theta_deg:.0f} deg (tau {tau:5.1f} samples): '
             if len(err):
                 e, uu = np.degrees(np.abs(err)), np.degrees(u)
                 print(
-                    f'  {label:15s} theta_b {theta_deg:.0f} deg (tau {tau:5.1f} samples): {len(err):2d}/{seeds} '
-                    f'estimated, |error| median {np.median(e):.3f} deg, max {e.max():.3f} deg, '
+                    case + f'{len(err):2d}/{seeds} estimated, '
+                    f'|error| median {np.median(e):.3f} deg, max {e.max():.3f} deg, '
                     f'uncertainty median {np.median(uu):.3f} deg, coverage {np.mean(e <= uu):.0%}'
                     + (f'; none: {dict(reasons)}' if reasons else '')
                 )
             else:
-                print(
-                    f'  {label:15s} theta_b {theta_deg:.0f} deg (tau {tau:5.1f} samples): none estimated: '
-                    f'{dict(reasons)}'
-                )
+                print(case + f'none estimated: {dict(reasons)}')
     err, u = np.degrees(np.abs(np.concatenate(all_err))), np.degrees(np.concatenate(all_u))
     print(
-        f'  all: {len(err)}/{total} estimated, |error| median {np.median(err):.3f} deg, max {err.max():.3f} deg, '
+        f'  all: {len(err)}/{total} estimated, |error| median {np.median(err):.3f} deg, '
+        f'max {err.max():.3f} deg, '
         f'coverage {np.mean(err <= u):.1%}'
     )
     print(f'\n{time.perf_counter() - started:.0f} s')

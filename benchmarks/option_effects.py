@@ -23,11 +23,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from acbb_ros.model.bearing import load_bearing, read_yaml  # noqa: E402
-from acbb_ros.model.defect import defect_from_mapping  # noqa: E402
-from acbb_ros.model.options import ModelOptions  # noqa: E402
-from acbb_ros.paths import config_dir  # noqa: E402
-from acbb_ros.model.solver import BearingModel, Load  # noqa: E402
+from acbb_ros.model.bearing import load_bearing, read_yaml
+from acbb_ros.model.defect import defect_from_mapping
+from acbb_ros.model.options import ModelOptions
+from acbb_ros.paths import config_dir
+from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
 
 SPEED_RPM = 2000.0
@@ -105,7 +105,8 @@ def format_table(rows):
     ]
     for r in rows:
         lines.append(
-            f'{r["option"]:31s} {r["kzz_mean"] / 1e6:10.3f} {_change(r["kzz_mean"], base["kzz_mean"]):+7.2f} '
+            f'{r["option"]:31s} '
+            f'{r["kzz_mean"] / 1e6:10.3f} {_change(r["kzz_mean"], base["kzz_mean"]):+7.2f} '
             f'{r["kzz_p2p"] / 1e6:9.3f} {_change(r["kzz_p2p"], base["kzz_p2p"]):+8.1f} '
             f'{r["qi_mean"]:8.2f} {_change(r["qi_mean"], base["qi_mean"]):+7.2f} '
             f'{r["qi_p2p"]:7.2f} {_change(r["qi_p2p"], base["qi_p2p"]):+7.1f} '

@@ -68,7 +68,9 @@ class Peer:
         self.load_pub.publish(msg)
 
     def run(self, seconds, until=None, every=0.01, **inputs):
-        """Spin for up to ``seconds``, publishing ``inputs`` every ``every`` s (if given); stop when until()."""
+        """Spin for up to ``seconds``, publishing ``inputs`` every ``every`` s (if given); stop
+        when until().
+        """
         deadline = time.monotonic() + seconds
         next_publish = 0.0
         while time.monotonic() < deadline:

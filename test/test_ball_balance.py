@@ -60,7 +60,9 @@ def test_every_ball_is_in_equilibrium_with_the_derived_friction(rpm, load):
 
 
 def test_spec4_friction_moment_is_minus_half_lambda_mg():
-    """Spec 4's derivation check: the friction's moment about the ball centre along e_t is -lam_o M_g / 2."""
+    """Spec 4's derivation check: the friction's moment about the ball centre along e_t
+    is -lam_o M_g / 2.
+    """
     d, ao, mg, lam = 0.02, 0.5, -0.3, 2.0
     e_r, e_z = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
     e_t = np.cross(e_z, e_r)

@@ -38,7 +38,9 @@ def _fig14_defect():
 
 
 def _state(model, speed, load=PAPER_LOAD, cage=0.05, spread=1e-7, seed=0):
-    """Ball centres X and grooves A (2, 1, N) near the equilibrium, randomly displaced by ``spread`` [m]."""
+    """Ball centres X and grooves A (2, 1, N) near the equilibrium, randomly displaced by
+    ``spread`` [m].
+    """
     s = model.solve(load, speed, cage)
     assert s.converged
     geometry = model._geometry(s.azimuth[None])
@@ -134,7 +136,9 @@ def test_residual_only_evaluation_matches():
 
 
 def test_kinematics_closed_form():
-    """omega_R omega_m sin(beta) = -omega^2 o^2 sin(a_o)/gamma' (outer control), and do/da by complex step."""
+    """omega_R omega_m sin(beta) = -omega^2 o^2 sin(a_o)/gamma' (outer control), and do/da by
+    complex step.
+    """
     h = 1e-30
     for ai, ao, g in [(0.8, 0.6, 0.2), (0.45, 0.42, 0.1), (1.2, 0.3, 0.25), (0.7, 0.7, 1e-3)]:
         ci, si, co, so = math.cos(ai), math.sin(ai), math.cos(ao), math.sin(ao)
@@ -206,7 +210,9 @@ def test_placement_keeps_guessed_deflections():
 
 
 def test_single_solve_is_the_one_step_sweep():
-    """solve() builds its Solution directly; it must equal Sweep.step(0) of the same state, types included."""
+    """solve() builds its Solution directly; it must equal Sweep.step(0) of the same state, types
+    included.
+    """
     model = BearingModel(load_bearing('b218'), _fig14_defect())
     for cage in (0.1, math.radians(270.5)):
         s = model.solve(PAPER_LOAD, 2000 * RPM, cage)

@@ -305,7 +305,7 @@ def test_load_by_path_uses_the_file_stem_as_name(tmp_path):
     assert bearing == bearing_from_mapping(B218, name='my_bearing')
 
 
-# --- bundled bearings and spec section 2 numbers ---------------------------------------------------
+# --- bundled bearings and spec section 2 numbers -------------------------------------------------
 
 
 def test_bundled_bearings_all_load():
@@ -407,7 +407,7 @@ def test_round_trip_property(mapping):
     assert again.ball_count == bearing.ball_count
 
 
-# --- the YAML 1.1 exponent quirk ---------------------------------------------------------------------
+# --- the YAML 1.1 exponent quirk -----------------------------------------------------------------
 
 
 @pytest.mark.parametrize(

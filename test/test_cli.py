@@ -123,7 +123,11 @@ class Run:
         return self._collect()[2]
 
     def __repr__(self):
-        return f'acbb {" ".join(self.args)} -> {self.returncode}\nstdout: {self.stdout[-2000:]}\nstderr: {self.stderr}'
+        return (
+            f'acbb {" ".join(self.args)} -> {self.returncode}\n'
+            f'stdout: {self.stdout[-2000:]}\n'
+            f'stderr: {self.stderr}'
+        )
 
 
 def _reject_constant(name):
@@ -240,7 +244,7 @@ def direct_model(options=None):
     )
 
 
-# --- solve --json ------------------------------------------------------------------------------------
+# --- solve --json --------------------------------------------------------------------------------
 
 
 def test_solve_json_schema(runs):
@@ -318,18 +322,20 @@ def test_solve_json_units(runs):
     k = np.array(result['stiffness'])
     assert np.all((1e7 < np.diag(k)[:3]) & (np.diag(k)[:3] < 1e9))
     assert np.all((1e4 < np.diag(k)[3:]) & (np.diag(k)[3:] < 1e7))
-    # Hz at 2000 rpm (spec 6): BPFO = N fr/2 (1 - D cos(alpha)/Dm), alpha the reported loaded angle.
+    # Hz at 2000 rpm (spec 6): BPFO = N fr/2 (1 - D cos(alpha)/Dm), alpha the reported
+    # loaded angle.
     fr = 2000 / 60
     gamma = b.ball_diameter * math.cos(result['loaded_contact_angle']) / b.pitch_diameter
     f = result['frequencies']
     assert f['bpfo'] == pytest.approx(16 * fr / 2 * (1 - gamma), rel=1e-12)
     assert f['ftf'] == pytest.approx(f['bpfo'] / 16, rel=1e-12)
     assert f['bpfi'] == pytest.approx(16 * fr / 2 * (1 + gamma), rel=1e-12)
-    # ... close to the nominal-angle values of spec 6 (230.42 Hz); the loaded angle differs by ~2 deg.
+    # ... close to the nominal-angle values of spec 6 (230.42 Hz); the loaded angle differs
+    # by ~2 deg.
     assert f['bpfo'] == pytest.approx(230.42, rel=0.01)
 
 
-# --- exit codes --------------------------------------------------------------------------------------
+# --- exit codes ----------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize('case', sorted(ERROR_CASES))
@@ -363,7 +369,7 @@ def test_not_converged_prints_result_and_exits_2(runs):
     assert len(result['balls']) == 16
 
 
-# --- sweep -----------------------------------------------------------------------------------------
+# --- sweep ---------------------------------------------------------------------------------------
 
 
 def test_sweep_json_structure(runs):
@@ -445,7 +451,7 @@ def test_sweep_plot_writes_a_png(runs):
     assert width > 500 and height > 500
 
 
-# --- finer validation paths, in-process (the same main(argv) the console script calls) -------------------
+# --- finer validation paths, in-process (the same main(argv) the console script calls) -----------
 
 
 @pytest.mark.parametrize(

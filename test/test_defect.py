@@ -7,6 +7,7 @@ prints them rounded; ``assert_printed`` accepts exactly half a unit in the last
 printed digit, the only uncertainty a rounded number carries.
 """
 
+import functools
 import math
 import pathlib
 import timeit
@@ -648,7 +649,7 @@ def test_curvature_gap_is_the_minimum_over_the_rim(
     samples = 20001
     best, spacing = math.inf, 0.0
     corners = [(-half_b, -half_a), (half_b, -half_a), (half_b, half_a), (-half_b, half_a)]
-    for (p1, q1), (p2, q2) in zip(corners, corners[1:] + corners[:1]):
+    for (p1, q1), (p2, q2) in zip(corners, corners[1:] + corners[:1], strict=True):
         t = np.linspace(0.0, 1.0, samples)
         along, across = p1 + t * (p2 - p1), q1 + t * (q2 - q1)  # defect frame
         rim_s = along * cos_d - across * sin_d  # back to track coordinates
@@ -757,7 +758,10 @@ def test_drop_is_fast_on_a_sweep():
     )
     azimuth = np.random.default_rng(1).uniform(0.0, 2.0 * math.pi, size=(3600, 16))
     for law in DROP_LAWS:
-        seconds = min(timeit.repeat(lambda: drop(defect, azimuth, law), number=5, repeat=5)) / 5
+        seconds = (
+            min(timeit.repeat(functools.partial(drop, defect, azimuth, law), number=5, repeat=5))
+            / 5
+        )
         assert seconds < 25.0e-3, (law, seconds)
 
 

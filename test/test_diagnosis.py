@@ -1,5 +1,6 @@
 """
-Tests of acbb_ros.diagnosis.fault: envelope analysis, kurtogram, order tracking, fault decision, defect size.
+Tests of acbb_ros.diagnosis.fault: envelope analysis, kurtogram, order tracking, fault decision,
+defect size.
 
 Real signal processing on generated signals (acbb_ros.sim.vibration): a signal
 with a closed-form squared envelope (amplitude modulation); defect signals of
@@ -119,7 +120,7 @@ def test_kurtogram_of_gaussian_noise_is_near_zero():
     # keeps a false failure below 1e-5 over the ~200 bands.
     x = np.random.default_rng(7).standard_normal(WINDOW)
     _, kurtosis_map = fast_kurtogram(x, FS)
-    for edges, values in zip(kurtosis_map.band_edges, kurtosis_map.kurtosis):
+    for edges, values in zip(kurtosis_map.band_edges, kurtosis_map.kurtosis, strict=True):
         bins = (edges[1] - edges[0]) / (FS / WINDOW)
         assert np.all(np.abs(values) < 5 * 2 / math.sqrt(bins))
 
@@ -151,7 +152,7 @@ def test_order_track_rejects_a_stopped_shaft():
         order_track(np.ones(WINDOW), FS, np.zeros(WINDOW))
 
 
-# --- detection -------------------------------------------------------------------------------------
+# --- detection -----------------------------------------------------------------------------------
 
 
 def test_defect_is_detected_at_the_predicted_frequency(order):
@@ -365,7 +366,7 @@ def test_no_size_when_the_passage_time_does_not_depend_on_the_length(model, orde
     assert 'long sides' in d.size_note, d.size_note
 
 
-# --- configuration ----------------------------------------------------------------------------------
+# --- configuration -------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(

@@ -97,7 +97,8 @@ def test_imports_run_downward(relative, layer, path):
         if top == 'acbb_ros' and module != 'acbb_ros':
             target = _layer_of(module)
             assert LAYERS[target] <= LAYERS[layer], (
-                f'{relative} ({layer or "base"}) imports {module} ({target or "base"}), a higher layer'
+                f'{relative} ({layer or "base"}) imports {module} ({target or "base"}), '
+                'a higher layer'
             )
 
 

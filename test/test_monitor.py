@@ -112,11 +112,13 @@ def test_signature_is_cached_until_the_operating_point_moves():
     assert core.signature_job() is not None
 
 
-# --- a cycle in two halves: begin (inputs, cage) and finish (solution), for batched solving --------------
+# --- a cycle in two halves: begin (inputs, cage) and finish (solution), for batched solving ------
 
 
 def _drive(core, steps, solve):
-    """Feed ``steps`` (t_ns, rpm, force) and cycle at each; ``solve(core, pending) -> Solution``."""
+    """Feed ``steps`` (t_ns, rpm, force) and cycle at each;
+    ``solve(core, pending) -> Solution``.
+    """
     results = []
     for t_ns, rpm, force in steps:
         _feed(core, t_ns, rpm=rpm, force=force)
@@ -152,7 +154,9 @@ def _same_records(a, b, tolerance):
 
 
 def test_cycle_is_begin_solve_finish():
-    """cycle() = begin_cycle + model.solve + finish_cycle: the same records, bit for bit, and the same state."""
+    """cycle() = begin_cycle + model.solve + finish_cycle: the same records, bit for bit, and the
+    same state.
+    """
     whole, halves = MonitorCore({}), MonitorCore({})
     for step in _steps(6):
         (split,) = _drive(
@@ -182,7 +186,8 @@ def test_begin_cycle_without_usable_inputs_is_final():
 
 
 def test_cycles_solved_in_a_batch_finish_like_single_cycles():
-    """Begin 40 cycles, solve them in one solve_batch, finish in order: what single cycles give, to tolerance.
+    """Begin 40 cycles, solve them in one solve_batch, finish in order: what single cycles give,
+    to tolerance.
 
     The batch warm-starts every step from the solution before it, not from the
     previous cycle's: the same equations from another start, so the results
@@ -213,8 +218,8 @@ def test_cycles_solved_in_a_batch_finish_like_single_cycles():
         [p.cage_angle for p in pending],
         initial=pending[0].initial,
     )
-    deferred = [batched.finish_cycle(p, s) for p, s in zip(pending, sweep.steps())]
-    for (t_ns, rpm, force), late in zip(steps, deferred):
+    deferred = [batched.finish_cycle(p, s) for p, s in zip(pending, sweep.steps(), strict=True)]
+    for (t_ns, rpm, force), late in zip(steps, deferred, strict=True):
         _feed(single, t_ns, rpm=rpm, force=force)
         _same_records(single.cycle(t_ns), late, 1e-6)
     assert single.counters == batched.counters and single.cage_angle == batched.cage_angle
@@ -222,7 +227,9 @@ def test_cycles_solved_in_a_batch_finish_like_single_cycles():
 
 
 def test_status_inputs_give_the_statuses_of_their_time():
-    """Statuses due while cycles are pending: taken then, completed once the cycles before them are finished."""
+    """Statuses due while cycles are pending: taken then, completed once the cycles before them are
+    finished.
+    """
     single, batched = MonitorCore({}), MonitorCore({})
     steps = _steps(12)
     for t_ns, rpm, force in steps[:8]:
@@ -247,14 +254,16 @@ def test_status_inputs_give_the_statuses_of_their_time():
         [p.cage_angle for p in pending],
         initial=pending[0].initial,
     )
-    for p, solution in list(zip(pending, sweep.steps()))[:8]:  # ... do not change what was due
+    # ... do not change what was due
+    for p, solution in list(zip(pending, sweep.steps(), strict=True))[:8]:
         batched.finish_cycle(p, solution)
     late = batched.statuses(due_ns, 1e-4, snapshot)
     assert [(s.suffix, s.level, s.message) for s in late] == [
         (s.suffix, s.level, s.message) for s in expected
     ]
-    for a, b in zip(expected, late):
-        # The last solve's iteration count and residual (below the force tolerance) depend on its start.
+    for a, b in zip(expected, late, strict=True):
+        # The last solve's iteration count and residual (below the force tolerance) depend on its
+        # start.
         skip = {'iterations', 'residual_norm'} if a.suffix == 'solver' else set()
         assert {k: v for k, v in a.values.items() if k not in skip} == {
             k: v for k, v in b.values.items() if k not in skip
@@ -265,7 +274,9 @@ def test_status_inputs_give_the_statuses_of_their_time():
 
 
 def test_diagnosis_due_needs_no_solution():
-    """diagnosis_due: settings, window and period only; diagnosis_job = due and a converged prediction."""
+    """diagnosis_due: settings, window and period only; diagnosis_job = due and a converged
+    prediction.
+    """
     pytest.importorskip('scipy.signal')
     core = MonitorCore(
         {'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1, 'diagnosis.period_s': 0.5}
@@ -285,7 +296,9 @@ def test_diagnosis_due_needs_no_solution():
 
 
 def test_diagnosis_waits_for_a_window_of_usable_speeds():
-    """A window holding a zero or unknown speed cannot be order-tracked: not due until it has slid past."""
+    """A window holding a zero or unknown speed cannot be order-tracked: not due until it has slid
+    past.
+    """
     core = MonitorCore({'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1})
     core.on_vibration(np.zeros(30), 30, 0)  # before any speed: unknown
     core.on_speed(2000 * RPM, 1)
@@ -352,6 +365,7 @@ def test_a_moment_change_triggers_a_new_signature():
     core.cycle(0)
     core.accept_signature(*core.signature_job()())
     assert core.signature_job() is None
-    # 5 N m on b218: far below the 5 % of |F| in newtons, but ~6 % of |F| x pitch radius (1.06e3 N x 0.063 m).
+    # 5 N m on b218: far below the 5 % of |F| in newtons, but ~6 % of |F| x pitch radius
+    # (1.06e3 N x 0.063 m).
     _feed(core, S // 10, moment=(5.0, 0.0, 0.0))
     assert core.signature_job() is not None

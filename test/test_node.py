@@ -51,7 +51,7 @@ def peer(ros_context, namespace):
 
 
 def _named(msg):
-    return dict(zip(msg.name, msg.position))
+    return dict(zip(msg.name, msg.position, strict=True))
 
 
 def test_predictions_match_the_pure_model(monitor, peer, namespace):
@@ -239,7 +239,12 @@ def test_parameter_changes_are_validated(monitor, peer, namespace):
     balls = peer.collect('ball_states', JointState)
 
     def drops():
-        return [v for m in balls for n, v in zip(m.name, m.position) if n.endswith('defect_drop')]
+        return [
+            v
+            for m in balls
+            for n, v in zip(m.name, m.position, strict=True)
+            if n.endswith('defect_drop')
+        ]
 
     # The new depth H = 0.02 mm caps the drop: wait until a ball sits on the platform (h = H).
     assert peer.run(
@@ -357,7 +362,8 @@ def test_sigkill_then_salvage_loses_at_most_about_a_second(peer, namespace, tmp_
     assert len(stamps) >= 100
     newest = max(s.sec + s.nanosec * 1e-9 for s in stamps)
     loss = (last_seen.sec + last_seen.nanosec * 1e-9) - newest
-    # The recorder flushes its chunk every 0.5 s, so at most ~0.5-1 s is lost (brief: "about one second").
+    # The recorder flushes its chunk every 0.5 s, so at most ~0.5-1 s is lost
+    # (brief: "about one second").
     assert loss <= 1.2, f'lost {loss:.2f} s of ball_states'
     assert report.message_count >= len(stamps)
     assert killed_at - newest < 5.0
@@ -389,7 +395,9 @@ def test_bundled_parameter_file_starts_the_node(peer, namespace, tmp_path):
 
 
 def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
-    """Rig and monitor as real processes: the monitor finds the rig's defect at the predicted BPFO."""
+    """Rig and monitor as real processes: the monitor finds the rig's defect at the
+    predicted BPFO.
+    """
     monitor = start_node(
         'bearing_monitor',
         'acbb_ros.ros.monitor_node',

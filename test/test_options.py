@@ -1,4 +1,6 @@
-"""Modelling options (acbb_ros.model.options): spec section 12 defaults, validation, --option parsing."""
+"""Modelling options (acbb_ros.model.options): spec section 12 defaults, validation,
+--option parsing.
+"""
 
 import dataclasses
 import itertools
@@ -57,7 +59,7 @@ def test_frozen():
 
 @pytest.mark.parametrize('combination', list(itertools.product(*CHOICES.values())))
 def test_every_combination_is_valid_and_round_trips(combination):
-    values = dict(zip(CHOICES, combination))
+    values = dict(zip(CHOICES, combination, strict=True))
     options = ModelOptions(**values)
     assert options.as_dict() == values
     assert ModelOptions(**options.as_dict()) == options

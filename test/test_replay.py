@@ -210,7 +210,7 @@ def test_sample_bag_generator_is_deterministic(tmp_path):
         ).read_bytes(), relative
 
 
-# --- replay of bags ---------------------------------------------------------------------------------
+# --- replay of bags ------------------------------------------------------------------------------
 
 
 def test_sample_bags(tmp_path, capsys):
@@ -268,7 +268,8 @@ def test_sample_bags(tmp_path, capsys):
 
 
 def test_replay_equals_the_live_node(tmp_path):
-    """bearing_monitor (cycle_trigger load, recording) fed by `acbb replay --publish`; its recorded inputs replayed.
+    """bearing_monitor (cycle_trigger load, recording) fed by `acbb replay --publish`; its recorded
+    inputs replayed.
 
     The live node solves each load at its stamp, so the replay of its
     recording gives the same predictions for the same stamps. The live node
@@ -294,7 +295,8 @@ def test_replay_equals_the_live_node(tmp_path):
         log_path=tmp_path / 'monitor.log',
     )
     try:
-        # Two subscriptions per input (the monitor's and its recorder's) must be matched before playing.
+        # Two subscriptions per input (the monitor's and its recorder's) must be matched before
+        # playing.
         player = subprocess.run(
             console('acbb', 'acbb_ros.cli.main')
             + ['replay', '--publish', str(inputs), '--subscribers', '2', '--wait', '30'],
@@ -417,7 +419,8 @@ def test_corrupted_chunk_is_skipped(short_bag, tmp_path, capsys):
     err = capsys.readouterr().err
     assert f'ERROR: {bag}: damaged bag ({mcap.name}: chunk at byte' in err and 'skipped' in err
     result = replay_bag(bag, tmp_path / 'again', report=False)
-    # One 64 KiB chunk holds ~0.4 s of this bag (mostly vibration): most loads survive, before and after it.
+    # One 64 KiB chunk holds ~0.4 s of this bag (mostly vibration): most loads survive, before and
+    # after it.
     assert 100 <= result.predictions < 200
     stamps = sorted(read_named(result.output_bag, '/ball_states'))
     assert stamps[-1] - stamps[0] > 1.8 * SECOND  # predictions after the damaged chunk too
@@ -496,7 +499,9 @@ def test_errors_of_the_command_line(short_bag, tmp_path, capsys):
 
 
 def test_replay_survives_a_missing_diagnosis_module(short_bag, tmp_path, monkeypatch):
-    """diagnosis.py is another module's job: without it the replay still predicts, and says why there is no verdict."""
+    """diagnosis.py is another module's job: without it the replay still predicts, and says why
+    there is no verdict.
+    """
     monkeypatch.setitem(
         sys.modules, 'acbb_ros.diagnosis.fault', None
     )  # makes `import` raise ImportError
@@ -507,7 +512,7 @@ def test_replay_survives_a_missing_diagnosis_module(short_bag, tmp_path, monkeyp
     assert 'diagnosis failed' in (tmp_path / 'out' / 'summary.md').read_text()
 
 
-# --- batched solves ---------------------------------------------------------------------------------
+# --- batched solves ------------------------------------------------------------------------------
 
 
 def _edited_inputs(source, target):
@@ -588,15 +593,16 @@ def _same_row(a, b):
             assert b[key] == value, key
 
 
-# Diagnostics values that differ between runs of the same inputs: the wall time of a cycle, and the
-# iteration count and residual (below the force tolerance) of the last solve, which depend on its warm
-# start (the previous cycle's solution, or the one before the batch).
+# Diagnostics values that differ between runs of the same inputs: the wall time of a cycle, and
+# the iteration count and residual (below the force tolerance) of the last solve, which depend on
+# its warm start (the previous cycle's solution, or the one before the batch).
 START_DEPENDENT = {'cycle_time_ms', 'iterations', 'residual_norm'}
 
 
 @pytest.mark.parametrize('trigger, batch_steps', [('load', 256), ('load', 7), ('timer', 256)])
 def test_batched_replay_equals_unbatched(short_bag, tmp_path, trigger, batch_steps):
-    """Batched solves change nothing but the warm starts: every output agrees with --no-batch to 1e-6.
+    """Batched solves change nothing but the warm starts: every output agrees with
+    --no-batch to 1e-6.
 
     The bag has rejected inputs, unsolvable cycles, solver failures and a gap,
     so batches end at each kind of boundary (a job, diagnostics, an
@@ -627,7 +633,7 @@ def test_batched_replay_equals_unbatched(short_bag, tmp_path, trigger, batch_ste
     ):
         assert getattr(batched, field) == getattr(single, field), field
     assert len(batched.diagnoses) == len(single.diagnoses) >= 3
-    for a, b in zip(single.diagnoses, batched.diagnoses):
+    for a, b in zip(single.diagnoses, batched.diagnoses, strict=True):
         _same_row(a, b)
     if single.verdict is not None:
         _same_row(single.verdict, batched.verdict)
@@ -642,7 +648,7 @@ def test_batched_replay_equals_unbatched(short_bag, tmp_path, trigger, batch_ste
     assert expected.keys() == actual.keys()
     for stamp, statuses in expected.items():
         for (name, level, message, values), (other_name, other_level, other_message, other) in zip(
-            statuses, actual[stamp]
+            statuses, actual[stamp], strict=False
         ):
             assert (other_name, other_level, other_message) == (name, level, message), (
                 stamp,

@@ -65,7 +65,8 @@ def test_pure_thrust_matches_spec_table(name, row):
     model = BearingModel(load_bearing(name))
     s = model.solve(Load(fz=fz), 0.0)
     assert s.converged
-    # The tables print 3 decimals of a degree, 4-5 figures elsewhere: compare at the printed precision.
+    # The tables print 3 decimals of a degree, 4-5 figures elsewhere: compare at the printed
+    # precision.
     assert np.degrees(s.contact_angle_inner) == pytest.approx(alpha_deg, abs=6e-4)
     assert s.force_inner == pytest.approx(ball_load, abs=0.06)
     assert s.displacement[2] * 1e3 == pytest.approx(delta_mm, rel=5e-4)
@@ -110,7 +111,9 @@ def test_pure_axial_invariants_at_speed():
 
 
 def test_speed_trends():
-    """C3: with speed the inner angle rises, the outer falls; equal at n = 0; the gap shrinks with Fz."""
+    """C3: with speed the inner angle rises, the outer falls; equal at n = 0; the gap
+    shrinks with Fz.
+    """
     model = BearingModel(load_bearing('b218'))
     gaps = []
     for fz in (2000.0, 8000.0, 20000.0):
@@ -161,12 +164,15 @@ def test_implicit_stiffness_equals_finite_differences(rpm, options):
     k_fd = _finite_difference_stiffness(model, s)
     assert np.abs(s.stiffness - k_fd).max() < 1e-6 * np.abs(s.stiffness).max()
     if rpm == 0:
-        # C4: symmetric at n = 0 to 1e-5 of its norm (K_Hertz depends on the angle, so not exactly).
+        # C4: symmetric at n = 0 to 1e-5 of its norm (K_Hertz depends on the angle,
+        # so not exactly).
         assert np.linalg.norm(s.stiffness - s.stiffness.T) < 1e-5 * np.linalg.norm(s.stiffness)
 
 
 def test_moment_sign_convention():
-    """Spec 1: Mx = My > 0 with Fx = Fy > 0 gives Kxx > Kyy and Ktyty > Ktxtx; flipping M swaps them."""
+    """Spec 1: Mx = My > 0 with Fx = Fy > 0 gives Kxx > Kyy and Ktyty > Ktxtx; flipping
+    M swaps them.
+    """
     model = BearingModel(load_bearing('rpf7039'))
     plus = model.solve(Load(fx=500.0, fy=500.0, fz=2000.0, mx=1.0, my=1.0), 0.0)
     minus = model.solve(Load(fx=500.0, fy=500.0, fz=2000.0, mx=-1.0, my=-1.0), 0.0)
@@ -217,7 +223,9 @@ def test_gyroscopic_option_changes_axial_stiffness():
 
 
 def test_paper_operating_point():
-    """Spec 7 note: b218 at 2000 rpm under the paper's load shifts ~78 um radially and tilts 1-2 mrad."""
+    """Spec 7 note: b218 at 2000 rpm under the paper's load shifts ~78 um radially and tilts
+    1-2 mrad.
+    """
     s = BearingModel(load_bearing('b218')).solve(PAPER_LOAD, 2000 * RPM)
     assert s.converged
     assert s.displacement[0] * 1e3 == pytest.approx(0.078, abs=0.001)
@@ -226,7 +234,9 @@ def test_paper_operating_point():
 
 
 def test_impossible_load_is_reported_not_raised():
-    """A pull on the ring (Fz < 0) cannot be carried by one ACBB row: not converged, no exception."""
+    """A pull on the ring (Fz < 0) cannot be carried by one ACBB row: not converged,
+    no exception.
+    """
     s = BearingModel(load_bearing('b218')).solve(Load(fx=100.0, fz=-500.0), 2000 * RPM)
     assert not s.converged
     assert s.iterations > 0
@@ -252,7 +262,9 @@ def test_frequencies_at_free_angle():
 
 
 def test_speed_sanity_limits():
-    """Spec 6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and omega_R/omega -> -Dm/(2D)."""
+    """Spec 6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and
+    omega_R/omega -> -Dm/(2D).
+    """
     from acbb_ros.model.kinematics import outer_control_speeds
 
     c, s = math.cos(0.6), math.sin(0.6)
@@ -297,7 +309,9 @@ bearings = st.builds(
     cage=st.floats(0.0, 2 * math.pi),
 )
 def test_properties_at_rest(bearing, axial, radial, direction, cage):
-    """At n = 0: balance, K symmetric positive definite, K = finite differences, over bearings and loads."""
+    """At n = 0: balance, K symmetric positive definite, K = finite differences, over bearings and
+    loads.
+    """
     fr = radial * axial
     load = Load(fx=fr * math.cos(direction), fy=fr * math.sin(direction), fz=axial)
     model = BearingModel(bearing)
@@ -340,16 +354,19 @@ def _fig14_model():
 
 
 def _monitor_like_steps(count, seed):
-    """Loads +-10 % about the paper's, 1500-2500 rpm and one step at rest, cage angles that put a ball on the defect."""
+    """Loads +-10 % about the paper's, 1500-2500 rpm and one step at rest, cage angles that put a
+    ball on the defect.
+    """
     rng = np.random.default_rng(seed)
     scale = 1 + 0.1 * rng.uniform(-1, 1, size=(count, 3))
     loads = [
         Load(fx=200.0 * a, fy=200.0 * b, fz=1000.0 * c, mx=float(m), my=-float(m))
-        for (a, b, c), m in zip(scale, rng.uniform(-2, 2, count))
+        for (a, b, c), m in zip(scale, rng.uniform(-2, 2, count), strict=True)
     ]
     speeds = rng.uniform(1500, 2500, count) * RPM
     speeds[3] = 0.0
-    # Ball 3 sits at 45 deg at cage angle 0: 225 deg puts it on the defect centre, 223.3 on its entry ramp.
+    # Ball 3 sits at 45 deg at cage angle 0: 225 deg puts it on the defect centre, 223.3 on its
+    # entry ramp.
     cages = np.concatenate(
         [np.radians([225.0, 223.3, 250.0]), rng.uniform(0, 2 * math.pi, count - 3)]
     )
@@ -378,7 +395,9 @@ def _assert_same_state(batch_step, single, tolerance, context):
 
 
 def test_solve_batch_equals_warm_solves_at_each_steps_inputs():
-    """Per-step loads and speeds (one at rest, balls on the defect) from one warm start = solve() from it."""
+    """Per-step loads and speeds (one at rest, balls on the defect) from one warm start = solve()
+    from it.
+    """
     model = _fig14_model()
     loads, speeds, cages = _monitor_like_steps(12, seed=3)
     initial = model.solve(PAPER_LOAD, 2000 * RPM, 0.4)
@@ -399,7 +418,8 @@ def test_solve_batch_equals_warm_solves_at_each_steps_inputs():
 
 
 def test_solve_batch_without_initial_equals_cold_solves():
-    """From the healthy guess (no initial) against cold solves: two starts, one solution to solver tolerance.
+    """From the healthy guess (no initial) against cold solves: two starts, one solution to
+    solver tolerance.
 
     The solver stops within 1e-11 m (a step) of the root, on deflections of
     ~1e-5 m; the stiffness, taken at the last evaluation, moves with
@@ -422,11 +442,13 @@ def test_solve_batch_without_initial_equals_cold_solves():
 
 
 def test_solve_batch_reports_a_step_that_does_not_converge():
-    """A load without thrust in the middle of a batch: that step is retried, reported, not raised; the rest solve."""
+    """A load without thrust in the middle of a batch: that step is retried, reported, not raised;
+    the rest solve.
+    """
     model = _fig14_model()
     loads, speeds, cages = _monitor_like_steps(6, seed=8)
-    # A radial load without thrust at rest: no equilibrium (it needs Fz >= Fr tan(alpha0)). (At speed
-    # Newton may find one with balls over the groove shoulder, which the monitor rejects.)
+    # A radial load without thrust at rest: no equilibrium (it needs Fz >= Fr tan(alpha0)). (At
+    # speed Newton may find one with balls over the groove shoulder, which the monitor rejects.)
     loads[4], speeds[4] = Load(fx=100.0), 0.0
     initial = model.solve(PAPER_LOAD, 2000 * RPM, 0.0)
     batch = model.solve_batch(loads, speeds, cages, initial=initial)
@@ -440,7 +462,9 @@ def test_solve_batch_reports_a_step_that_does_not_converge():
 
 
 def test_solve_batch_of_one_load_and_speed_is_the_sweep():
-    """Every step with the sweep's load and speed, no initial: the sweep's start and iterates, bit for bit."""
+    """Every step with the sweep's load and speed, no initial: the sweep's start and iterates,
+    bit for bit.
+    """
     model = _fig14_model()
     cages = np.radians(np.linspace(220.0, 252.0, 17))
     sweep = model.sweep(PAPER_LOAD, 2000 * RPM, cages)

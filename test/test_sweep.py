@@ -32,6 +32,7 @@ CENTRE_DEG = 270.0 - 360.0 * BALL / 16  # cage angle with ball 3 at the defect c
 PITCH_DEG = 360.0 / 16
 RO = B218.outer_raceway_radius
 RB = B218.ball_radius
+DEFAULT_OPTIONS = ModelOptions()
 # at a ring residual of 1e-6 N on contact forces of ~100 N and steps below
 # 1e-11 m on deflections of ~3e-6 m, so states agree to ~1e-8 relative at worst.
 SAME_STATE = 1e-8
@@ -55,7 +56,7 @@ def cage_grid(half_deg, step_deg):
 
 
 @functools.lru_cache(maxsize=None)
-def healthy(half_deg, step_deg, options=ModelOptions()):
+def healthy(half_deg, step_deg, options=DEFAULT_OPTIONS):
     sweep = BearingModel(B218, None, options).sweep(
         PAPER_LOAD, SPEED, np.radians(cage_grid(half_deg, step_deg))
     )
@@ -63,7 +64,7 @@ def healthy(half_deg, step_deg, options=ModelOptions()):
     return sweep
 
 
-def passage(defect, half_deg, step_deg, options=ModelOptions()):
+def passage(defect, half_deg, step_deg, options=DEFAULT_OPTIONS):
     """(cage angles [deg], healthy sweep, defective sweep); every step must converge."""
     cage = cage_grid(half_deg, step_deg)
     sweep = BearingModel(B218, defect, options).sweep(PAPER_LOAD, SPEED, np.radians(cage))
@@ -151,7 +152,8 @@ def test_depth_limited_mutation_is_a_trapezoid():
         ('contact_angle_outer', -1),
     ):
         d = sign * deviation(s, h, name)
-        # The mutation deepens strictly along the entry ramp and recedes strictly along the exit ramp ...
+        # The mutation deepens strictly along the entry ramp and recedes strictly along the exit
+        # ramp ...
         assert np.all(np.diff(d[np.append(entry, platform[0])]) > 0), name
         assert np.all(np.diff(d[np.insert(leaving, 0, platform[-1])]) < 0), name
         # ... and is nearly flat on the platform: it varies there only because the
@@ -182,7 +184,7 @@ def test_short_defect_mutation_is_a_cusp():
         assert np.all(np.diff(d[centre : inside[-1] + 1]) < 0), name
 
 
-# --- peaks against H, a, theta_b, L ----------------------------------------------------------------
+# --- peaks against H, a, theta_b, L --------------------------------------------------------------
 
 PEAK_FIELDS = ('force_inner', 'force_outer', 'contact_angle_inner', 'contact_angle_outer')
 
@@ -316,7 +318,7 @@ def test_peaks_shrink_with_offset_and_vanish_at_half_width():
             assert relative(getattr(s, name), getattr(h, name)) < SAME_STATE, name
 
 
-# --- the critical deflection angle ---------------------------------------------------------------------
+# --- the critical deflection angle ---------------------------------------------------------------
 
 FIG22 = dict(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05)  # spec 10.4: b = 2.5783 mm, h_a = 4.5 nm
 ARC = RO * math.radians(FIG22['theta_b_deg'])
@@ -386,7 +388,7 @@ def test_contact_condition_changes_at_the_critical_deflection():
     assert expected_zone_deg(1.0) == pytest.approx(0.889, abs=0.001)
 
 
-# --- sweep invariants --------------------------------------------------------------------------------
+# --- sweep invariants ----------------------------------------------------------------------------
 
 
 def test_healthy_sweep_repeats_with_the_ball_pitch():
@@ -466,7 +468,7 @@ def test_sweep_equals_individual_solves(index):
     assert np.array_equal(step.defect_drop, solved.defect_drop)  # pure geometry
 
 
-# --- what each modelling option changes (the numbers: benchmarks/option_effects.py) ----------------------
+# --- what each modelling option changes (the numbers: benchmarks/option_effects.py) --------------
 
 OPTION_VARIANTS = {
     'default': {},
@@ -504,7 +506,10 @@ def test_option_effects_table(option_sweeps):
     print('\noption                           Kzz mean d%   Kzz p2p d%   Qi3 mean d%   Qi3 p2p d%')
     for name, sweep in option_sweeps.items():
         stats = _stats(sweep)
-        print(f'{name:32s}' + ''.join(f'{100 * (v / b - 1):+12.2f}' for v, b in zip(stats, base)))
+        print(
+            f'{name:32s}'
+            + ''.join(f'{100 * (v / b - 1):+12.2f}' for v, b in zip(stats, base, strict=True))
+        )
     k = {name: _stats(s)[0] for name, s in option_sweeps.items()}
     # Gyroscopic friction direction (spec 4 [FLAG]): Kzz changes by a factor of about 2
     # between +1 and -1, and none (0) lies between them.

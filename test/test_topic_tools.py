@@ -224,7 +224,7 @@ def test_echo_count_and_field(publisher):
     values = [float(chunk) for chunk in text.split('---') if chunk.strip()]
     assert len(values) == 3
     # Consecutive messages of the publisher's counter (step 0.5).
-    assert all(b - a == pytest.approx(0.5) for a, b in zip(values, values[1:]))
+    assert all(b - a == pytest.approx(0.5) for a, b in zip(values, values[1:], strict=False))
 
 
 def test_echo_bad_field(publisher, capsys):

@@ -52,7 +52,9 @@ def squared_envelope_spectrum(x, fs, centre, bandwidth):
 
 
 def line_to_floor_ratios(freqs, power, line, harmonics=(1, 2, 3)):
-    """Peak power within +-1 Hz of each harmonic of ``line`` over the median of 20-1000 Hz off the lines."""
+    """Peak power within +-1 Hz of each harmonic of ``line`` over the median of 20-1000 Hz off the
+    lines.
+    """
     off_line = (freqs > 20) & (freqs < 1000)
     for k in range(1, 5):
         off_line &= np.abs(freqs - k * line) > 5
@@ -113,7 +115,7 @@ def test_any_partition_into_blocks_gives_the_same_samples(bpfo_order, sizes):
     pieces_stream = OuterRaceFaultSignal(config, bpfo_order, seed=11)
     cuts = np.cumsum([0] + sizes)
     pieces = np.concatenate(
-        [pieces_stream.next_block(b - a, speed[a:b]) for a, b in zip(cuts, cuts[1:])]
+        [pieces_stream.next_block(b - a, speed[a:b]) for a, b in zip(cuts, cuts[1:], strict=False)]
     )
     # The same operations in the same order: equal up to rounding (the
     # ring-down sums are accumulated per block; 1e-12 m/s^2 is 1e4 ulp of the
