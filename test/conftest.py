@@ -16,6 +16,7 @@ equally safe. It deliberately does not import rclpy itself: a test may check
 that importing the core model does not pull rclpy in.
 """
 
+import importlib.util
 import os
 import random
 import shutil
@@ -66,3 +67,69 @@ def ros_context():
         yield context
     finally:
         rclpy.try_shutdown(context=context)
+
+
+# --- the marker of tests that need ROS ------------------------------------------------------
+# Modules that need a ROS installation to import (rclpy or the message packages at their top):
+# without one they are not collected, and `pytest -m "not ros"` runs the pure side alone.
+ROS_MODULES = (
+    'test_node.py',
+    'test_rig.py',
+    'test_topic_tools.py',
+    'test_recording.py',
+    'test_replay.py',
+    'test_environment.py',
+)
+_HAVE_ROS = importlib.util.find_spec('rclpy') is not None
+collect_ignore = [] if _HAVE_ROS else [*ROS_MODULES, 'ros_harness.py']
+
+
+def pytest_configure(config):
+    config.addinivalue_line('markers', 'ros: needs a ROS 2 installation (rclpy, DDS)')
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in ROS_MODULES and item.get_closest_marker('pure') is None:
+            item.add_marker(pytest.mark.ros)
+
+
+# --- the common bearings, defects, loads and models (built once per session) --------------
+@pytest.fixture(scope='session')
+def b218():
+    """The paper's B218 bearing (Table 4), SI."""
+    from acbb_ros.model.bearing import load_bearing
+
+    return load_bearing('b218')
+
+
+@pytest.fixture(scope='session')
+def fig14():
+    """The paper's Figure 14 defect (a = 3 mm, theta_b = 4 deg, H = 0.05 mm at 270 deg)."""
+    from acbb_ros.model.defect import load_defect
+
+    return load_defect('fig14')
+
+
+@pytest.fixture(scope='session')
+def paper_load():
+    """The paper's operating load: Fx = Fy = 200 N, Fz = 1000 N."""
+    from acbb_ros.model.solver import Load
+
+    return Load(fx=200.0, fy=200.0, fz=1000.0)
+
+
+@pytest.fixture(scope='session')
+def b218_model(b218):
+    """A healthy B218 with the default options (models hold no state between solves)."""
+    from acbb_ros.model.solver import BearingModel
+
+    return BearingModel(b218)
+
+
+@pytest.fixture(scope='session')
+def b218_fig14_model(b218, fig14):
+    """The B218 with the Figure 14 defect, default options."""
+    from acbb_ros.model.solver import BearingModel
+
+    return BearingModel(b218, fig14)

@@ -1,4 +1,4 @@
-"""The public Python API: ``import acbb_ros`` is cheap, every exported name resolves, one version."""
+"""The public Python API: `import acbb_ros` is cheap, every exported name resolves, one version."""
 
 import re
 import subprocess

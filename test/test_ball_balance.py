@@ -9,7 +9,6 @@ add up to zero on every ball.
 import numpy as np
 import pytest
 
-from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.options import ModelOptions
 from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
@@ -33,8 +32,8 @@ def _kinematics(bearing, alpha_i, alpha_o, omega):
 
 @pytest.mark.parametrize('rpm', [3000.0, 10000.0])
 @pytest.mark.parametrize('load', [Load(fz=3000.0), Load(fx=300.0, fy=-100.0, fz=2000.0, mx=5.0)])
-def test_every_ball_is_in_equilibrium_with_the_derived_friction(rpm, load):
-    bearing = load_bearing('b218')
+def test_every_ball_is_in_equilibrium_with_the_derived_friction(b218, rpm, load):
+    bearing = b218
     s = BearingModel(bearing, options=ModelOptions(gyro_sign=1)).solve(
         load, rpm * RPM, cage_angle=0.2
     )

@@ -78,9 +78,9 @@ def test_analytic_jacobian_equals_complex_step(name, options, rpm):
     )
 
 
-def test_analytic_jacobian_with_open_contacts():
+def test_analytic_jacobian_with_open_contacts(b218_model):
     """Balls pulled apart by 2 um: the weak open-contact spring is differentiated alike."""
-    model = BearingModel(load_bearing('b218'))
+    model = b218_model
     x, grooves = _state(model, 2000 * RPM)
     normal = x / np.hypot(x[0], x[1])
     x_open = x - 4e-6 * normal  # away from the outer race, towards the inner
@@ -117,9 +117,9 @@ _B218_MODELS = {
 _B218_STATE = _state(_B218_MODELS[1], 2000 * RPM, spread=0.0)
 
 
-def test_residual_only_evaluation_matches():
+def test_residual_only_evaluation_matches(b218_model):
     """BallEquations.residual (for checking a state) gives the values of linearise and terms."""
-    model = BearingModel(load_bearing('b218'))
+    model = b218_model
     x, grooves = _state(model, 6000 * RPM)
     omega_sq = (6000 * RPM) ** 2
     residual, reaction, deflection, load, normal = model._balls.residual(x, grooves, omega_sq)
@@ -153,8 +153,8 @@ def test_kinematics_closed_form():
 
 
 @pytest.mark.parametrize('shape', [(2, 1, 16), (2, 3600, 16)])  # the matrix and the Horner paths
-def test_stacked_contact_tables(shape):
-    bearing = load_bearing('b218')
+def test_stacked_contact_tables(b218, shape):
+    bearing = b218
     inner, outer = (
         hertz.ContactStiffnessTable(bearing, 'inner'),
         hertz.ContactStiffnessTable(bearing, 'outer'),
@@ -170,9 +170,9 @@ def test_stacked_contact_tables(shape):
     np.testing.assert_allclose(pair.value(c), value, rtol=1e-15)
 
 
-def test_solver_on_complex_step_reference_gives_the_same_solution():
+def test_solver_on_complex_step_reference_gives_the_same_solution(b218):
     """The whole solve on the complex-step Jacobian: same state and stiffness (spec C4 level)."""
-    bearing, defect = load_bearing('b218'), _fig14_defect()
+    bearing, defect = b218, _fig14_defect()
     analytic = BearingModel(bearing, defect)
     reference = BearingModel(bearing, defect, jacobian='complex_step')
     for cage in (0.05, math.radians(270.3)):
@@ -184,14 +184,14 @@ def test_solver_on_complex_step_reference_gives_the_same_solution():
         assert np.abs(a.stiffness - b.stiffness).max() < 1e-7 * np.abs(b.stiffness).max()
 
 
-def test_unknown_jacobian_route_is_rejected():
+def test_unknown_jacobian_route_is_rejected(b218):
     with pytest.raises(ValueError, match='jacobian'):
-        BearingModel(load_bearing('b218'), jacobian='finite_difference')
+        BearingModel(b218, jacobian='finite_difference')
 
 
-def test_placement_keeps_guessed_deflections():
+def test_placement_keeps_guessed_deflections(b218_model):
     """place(): balls whose grooves moved far keep their deflections; the others keep X."""
-    model = BearingModel(load_bearing('b218'))
+    model = b218_model
     s = model.solve(PAPER_LOAD, 2000 * RPM)
     geometry = model._geometry(s.azimuth[None])
     grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, s.displacement[None])
@@ -209,11 +209,11 @@ def test_placement_keeps_guessed_deflections():
     np.testing.assert_array_equal(placed[:, :, untouched], x[:, :, untouched])
 
 
-def test_single_solve_is_the_one_step_sweep():
+def test_single_solve_is_the_one_step_sweep(b218):
     """solve() builds its Solution directly; it must equal Sweep.step(0) of the same state, types
     included.
     """
-    model = BearingModel(load_bearing('b218'), _fig14_defect())
+    model = BearingModel(b218, _fig14_defect())
     for cage in (0.1, math.radians(270.5)):
         s = model.solve(PAPER_LOAD, 2000 * RPM, cage)
         geometry = model._geometry(s.azimuth[None])
@@ -234,9 +234,9 @@ def test_single_solve_is_the_one_step_sweep():
                 assert a == b, field.name
 
 
-def test_reported_contacts_follow_from_the_ball_state():
+def test_reported_contacts_follow_from_the_ball_state(b218):
     """Angles and loads reported from the last evaluation equal those computed from ball_state."""
-    model = BearingModel(load_bearing('b218'), _fig14_defect())
+    model = BearingModel(b218, _fig14_defect())
     sweep = model.sweep(PAPER_LOAD, 2000 * RPM, np.radians(np.arange(0, 360, 2.5)))
     geometry = model._geometry(sweep.azimuth)
     grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, sweep.displacement)
@@ -252,17 +252,17 @@ def test_reported_contacts_follow_from_the_ball_state():
     np.testing.assert_allclose(sweep.force_outer, loads[1], rtol=1e-12, atol=1e-12)
 
 
-def test_frequency_table_matches_defect_frequencies():
-    bearing = load_bearing('b218')
+def test_frequency_table_matches_defect_frequencies(b218):
+    bearing = b218
     angles = np.linspace(0.3, 0.9, 7)
     expected = np.stack(defect_frequencies(bearing, 2000 * RPM, angles).as_tuple(), -1)
     np.testing.assert_array_equal(defect_frequency_table(bearing, 2000 * RPM, angles), expected)
 
 
-def test_warm_start_interpolation():
+def test_warm_start_interpolation(b218_model):
     """Cubic interpolation of the previous ball states over azimuth: exact at the same azimuths,
     exact for cubic trends in the ball index, and periodic."""
-    model = BearingModel(load_bearing('b218'))
+    model = b218_model
     s = model.solve(PAPER_LOAD, 2000 * RPM, 0.3)
     same = model._warm_balls(s, s.azimuth[None])
     np.testing.assert_allclose(same[0], s.ball_state, rtol=1e-14, atol=1e-20)

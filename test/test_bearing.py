@@ -67,10 +67,10 @@ def assert_names_key(mapping, key, match=None):
 # --- keys ------------------------------------------------------------------------------------
 
 
-def test_reference_mapping_is_valid():
+def test_reference_mapping_is_valid(b218):
     bearing = bearing_from_mapping(B218, name='b218')
     assert isinstance(bearing, Bearing)
-    assert bearing == load_bearing('b218')
+    assert bearing == b218
 
 
 @pytest.mark.parametrize(
@@ -225,10 +225,10 @@ def test_outer_raceway_radius():
     ).outer_raceway_radius == pytest.approx(0.085)
 
 
-def test_b218_raceway_radius_is_the_zero_load_groove_bottom():
+def test_b218_raceway_radius_is_the_zero_load_groove_bottom(b218):
     # Spec 2: Table 4's Ro is the outer raceway radius, consistent with alpha0 = 40 deg:
     # Ro = Dm/2 + ro - (ro - D/2) cos(alpha0). Table precision: 1e-4 mm.
-    b = load_bearing('b218')
+    b = b218
     groove_bottom = (
         b.pitch_diameter / 2
         + b.outer_groove_radius
@@ -316,8 +316,8 @@ def test_bundled_bearings_all_load():
         assert bearing == load_bearing(config_dir() / 'bearings' / f'{name}.yaml')
 
 
-def test_b218_spec_section_2_numbers():
-    b = load_bearing('b218')
+def test_b218_spec_section_2_numbers(b218):
+    b = b218
     # The spec prints A0, rp, zp to 1e-5/1e-4 mm, m to 1e-3 g and J to 5 figures:
     # compare at half a unit of the last printed digit.
     assert b.groove_centre_distance / MM == pytest.approx(1.03124, abs=5e-6)
@@ -442,10 +442,10 @@ def test_yaml11_exponent_with_negative_sign_and_no_dot(tmp_path):
     assert load_bearing(path).inner_clearance == pytest.approx(1e-6, rel=1e-15)
 
 
-def test_bundled_b218_file_uses_the_quirk():
+def test_bundled_b218_file_uses_the_quirk(b218):
     text = (config_dir() / 'bearings' / 'b218.yaml').read_text()
     assert 'elastic_modulus_mpa: 2.075e5' in text
-    assert load_bearing('b218').elastic_modulus == 2.075e11
+    assert b218.elastic_modulus == 2.075e11
 
 
 def test_exponent_quirk_does_not_accept_other_strings():

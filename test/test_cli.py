@@ -284,7 +284,7 @@ def test_solve_json_equals_the_model(runs):
     assert result['iterations'] == s.iterations
 
 
-def test_solve_json_units(runs):
+def test_solve_json_units(b218, runs):
     """SI throughout, checked from the printed numbers alone (spec 2, 6, 22)."""
     result = strict_json(runs[1]['solve_json'].stdout)
     balls = result['balls']
@@ -301,7 +301,7 @@ def test_solve_json_units(runs):
     assert np.all(np.delete(drop, 2) == 0)
     # Ring force and moment balance (eq. 22) in N and N m, with rp and zp in metres:
     # the printed SI forces and angles carry exactly the commanded load.
-    b = load_bearing('b218')
+    b = b218
     rp, zp = b.inner_groove_locus_radius, b.inner_groove_locus_offset
     lever = q_i * (rp * np.sin(alpha_i) - zp * np.cos(alpha_i))
     carried = [

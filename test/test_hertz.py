@@ -68,9 +68,9 @@ def test_harris_constant_for_steel():
         assert constant == pytest.approx(harris, rel=3e-3)
 
 
-def test_series_constant_b218():
+def test_series_constant_b218(b218):
     # model-spec 5: Kn = 4.674e5 N/mm^1.5 for b218 (4 figures).
-    b = load_bearing('b218')
+    b = b218
     c = math.cos(b.free_contact_angle)
     kn = hertz.series_constant(hertz.constant_at(b, 'inner', c), hertz.constant_at(b, 'outer', c))
     assert kn / N_PER_MM15 == pytest.approx(4.674e5, rel=1e-4)
@@ -78,8 +78,8 @@ def test_series_constant_b218():
 
 @pytest.mark.parametrize('route', ['exact', 'brewe_hamrock_1977', 'hamrock_brewe_1983'])
 @pytest.mark.parametrize('race', ['inner', 'outer'])
-def test_table_reproduces_route(route, race):
-    bearing = load_bearing('b218')
+def test_table_reproduces_route(b218, route, race):
+    bearing = b218
     table = hertz.ContactStiffnessTable(bearing, race, route)
     for alpha in np.radians([0.5, 10, 25, 40, 55, 70, 85]):
         # The fit is checked to 1e-12: far below any physical effect, well above rounding.
@@ -88,8 +88,8 @@ def test_table_reproduces_route(route, race):
         )
 
 
-def test_table_accepts_complex_argument():
-    table = hertz.ContactStiffnessTable(load_bearing('b218'), 'inner')
+def test_table_accepts_complex_argument(b218):
+    table = hertz.ContactStiffnessTable(b218, 'inner')
     c, step = 0.7, 1e-30
     derivative = (table(c + 1j * step)).imag / step
     central = (table(c + 1e-6) - table(c - 1e-6)) / 2e-6

@@ -92,9 +92,9 @@ def test_pure_thrust_closed_form_to_1e6(name, fz):
     assert s.stiffness[2, 2] == pytest.approx(0.002 * fz / (z_up - z_dn), rel=1e-6)
 
 
-def test_pure_axial_invariants_at_speed():
+def test_pure_axial_invariants_at_speed(b218_model):
     """C5: pure axial load gives Kxx = Kyy, Ktx = Kty, no radial shift or tilt, equal balls."""
-    model = BearingModel(load_bearing('b218'))
+    model = b218_model
     s = model.solve(Load(fz=5000.0), 6000 * RPM, cage_angle=0.123)
     assert s.converged
     k = s.stiffness
@@ -110,11 +110,11 @@ def test_pure_axial_invariants_at_speed():
     assert np.sum(s.force_inner * np.sin(s.contact_angle_inner)) == pytest.approx(5000.0, rel=1e-8)
 
 
-def test_speed_trends():
+def test_speed_trends(b218_model):
     """C3: with speed the inner angle rises, the outer falls; equal at n = 0; the gap
     shrinks with Fz.
     """
-    model = BearingModel(load_bearing('b218'))
+    model = b218_model
     gaps = []
     for fz in (2000.0, 8000.0, 20000.0):
         still = model.solve(Load(fz=fz), 0.0)
@@ -154,9 +154,9 @@ def _finite_difference_stiffness(model, solution):
         ModelOptions(hertz='hamrock_brewe_1983'),
     ],
 )
-def test_implicit_stiffness_equals_finite_differences(rpm, options):
+def test_implicit_stiffness_equals_finite_differences(b218, rpm, options):
     """C4: K from the condensed Newton matrix = central differences of F(u), to 1e-6."""
-    model = BearingModel(load_bearing('b218'), options=options)
+    model = BearingModel(b218, options=options)
     s = model.solve(
         Load(fx=200.0, fy=200.0, fz=1000.0, mx=1.0, my=1.0), rpm * RPM, cage_angle=0.05
     )
@@ -182,9 +182,9 @@ def test_moment_sign_convention():
     assert km[0] < km[1] and km[4] < km[3]
 
 
-def test_ring_balance_and_pitch_periodicity():
+def test_ring_balance_and_pitch_periodicity(b218):
     """C5: force and moment balance; a healthy bearing repeats after one ball pitch."""
-    bearing = load_bearing('b218')
+    bearing = b218
     model = BearingModel(bearing)
     load = Load(fx=300.0, fy=-150.0, fz=1500.0, mx=2.0, my=-1.0)
     first = model.solve(load, 2000 * RPM, cage_angle=0.1)
@@ -208,9 +208,9 @@ def test_ring_balance_and_pitch_periodicity():
     np.testing.assert_allclose(reaction, load.vector, atol=1e-4)
 
 
-def test_gyroscopic_option_changes_axial_stiffness():
+def test_gyroscopic_option_changes_axial_stiffness(b218):
     """Spec 4: at 2000 rpm under the paper's load the friction direction changes Kzz markedly."""
-    bearing = load_bearing('b218')
+    bearing = b218
     kzz = {}
     for sign in (1, 0, -1):
         s = BearingModel(bearing, options=ModelOptions(gyro_sign=sign)).solve(
@@ -222,39 +222,39 @@ def test_gyroscopic_option_changes_axial_stiffness():
     assert max(kzz.values()) / min(kzz.values()) > 1.2
 
 
-def test_paper_operating_point():
+def test_paper_operating_point(b218_model):
     """Spec 7 note: b218 at 2000 rpm under the paper's load shifts ~78 um radially and tilts
     1-2 mrad.
     """
-    s = BearingModel(load_bearing('b218')).solve(PAPER_LOAD, 2000 * RPM)
+    s = b218_model.solve(PAPER_LOAD, 2000 * RPM)
     assert s.converged
     assert s.displacement[0] * 1e3 == pytest.approx(0.078, abs=0.001)
     assert s.displacement[1] * 1e3 == pytest.approx(0.078, abs=0.001)
     assert 1e-3 < abs(s.displacement[3]) < 2e-3 and 1e-3 < abs(s.displacement[4]) < 2e-3
 
 
-def test_impossible_load_is_reported_not_raised():
+def test_impossible_load_is_reported_not_raised(b218_model):
     """A pull on the ring (Fz < 0) cannot be carried by one ACBB row: not converged,
     no exception.
     """
-    s = BearingModel(load_bearing('b218')).solve(Load(fx=100.0, fz=-500.0), 2000 * RPM)
+    s = b218_model.solve(Load(fx=100.0, fz=-500.0), 2000 * RPM)
     assert not s.converged
     assert s.iterations > 0
 
 
-def test_warm_start_reproduces_cold_solution():
-    model = BearingModel(load_bearing('b218'))
+def test_warm_start_reproduces_cold_solution(b218_model):
+    model = b218_model
     cold = model.solve(PAPER_LOAD, 2000 * RPM, cage_angle=0.2)
     warm = model.solve(PAPER_LOAD, 2000 * RPM, cage_angle=0.2, initial=cold)
     assert warm.converged and warm.iterations <= 2
     np.testing.assert_allclose(warm.displacement, cold.displacement, rtol=1e-9, atol=1e-15)
 
 
-def test_frequencies_at_free_angle():
+def test_frequencies_at_free_angle(b218):
     """Spec 6: b218 at 2000 rpm with alpha0: FTF 14.401, BPFO 230.42, BPFI 302.91, BSF 92.20 Hz."""
     from acbb_ros.model.kinematics import defect_frequencies
 
-    b = load_bearing('b218')
+    b = b218
     f = defect_frequencies(b, 2000 * RPM, b.free_contact_angle)
     assert (f.ftf, f.bpfo, f.bpfi, f.bsf) == pytest.approx(
         (14.401, 230.42, 302.91, 92.20), abs=0.006
@@ -505,8 +505,8 @@ def test_sweep_steps_are_its_step_views():
             assert getattr(solution, name) == getattr(view, name), name
 
 
-def test_solve_batch_rejects_inputs_without_one_value_per_step():
-    model = BearingModel(load_bearing('b218'))
+def test_solve_batch_rejects_inputs_without_one_value_per_step(b218_model):
+    model = b218_model
     with pytest.raises(ValueError, match='one value per cage angle'):
         model.solve_batch([PAPER_LOAD] * 2, [0.0, 0.0, 0.0], [0.0, 0.1, 0.2])
     with pytest.raises(ValueError, match='loads must have one value per cage angle'):
