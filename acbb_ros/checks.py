@@ -4,7 +4,7 @@ import numpy as np
 
 
 def per_sample_speed(speed, n, name):
-    """A shaft speed [rad/s] given as one number or one per sample, as an (n,) float array.
+    """Return a shaft speed [rad/s] given as one number or one per sample, as an (n,) float array.
 
     Raises ValueError naming ``name`` for a wrong shape or a non-finite value.
     """

@@ -12,7 +12,7 @@ import numpy as np
 
 @functools.lru_cache(maxsize=1)
 def typestore():
-    """The rosbags type store of ROS 2 Jazzy, loaded once."""
+    """Return the rosbags type store of ROS 2 Jazzy, loaded once."""
     from rosbags.typesys import Stores, get_typestore
 
     return get_typestore(Stores.ROS2_JAZZY)
@@ -28,7 +28,10 @@ def _header(ts, stamp_ns, frame_id):
 
 
 def serialize_joint_state(stamp_ns, frame_id, names, values):
-    """CDR bytes of a ``sensor_msgs/JointState`` holding ``values`` in ``position`` (the slow, general way)."""
+    """CDR bytes of a ``sensor_msgs/JointState`` holding ``values`` in ``position``.
+
+    The slow, general way.
+    """
     ts = typestore()
     msg = ts.types['sensor_msgs/msg/JointState'](
         header=_header(ts, stamp_ns, frame_id),
@@ -90,7 +93,10 @@ class JointStateEncoder:
 
 
 def serialize_diagnostics(stamp_ns, statuses):
-    """CDR bytes of a ``diagnostic_msgs/DiagnosticArray``; ``statuses``: (level, name, message, hardware_id, [(key, text)])."""
+    """CDR bytes of a ``diagnostic_msgs/DiagnosticArray``.
+
+    ``statuses``: (level, name, message, hardware_id, [(key, text)]).
+    """
     ts = typestore()
     status = ts.types['diagnostic_msgs/msg/DiagnosticStatus']
     key_value = ts.types['diagnostic_msgs/msg/KeyValue']

@@ -27,7 +27,10 @@ def _mcap_files(path):
 
 
 def _unlisted_segments(path):
-    """MCAP files of a bag folder that metadata.yaml does not list (a killed recording's last segment)."""
+    """MCAP files of a bag folder that metadata.yaml does not list.
+
+    For example a killed recording's last segment.
+    """
     import yaml
 
     meta = path / 'metadata.yaml'
@@ -82,14 +85,14 @@ def _salvage_sequential(path, target, problem, on_error):
 
 def recover_indexed_mcap(path, target):
     """
-    Copy every intact chunk of closed MCAP files (footer and index present) into a clean bag at ``target``.
+    Copy every intact chunk of closed MCAP files into a clean bag at ``target``.
 
-    rosbags reads all chunks of a file together, so one chunk that fails its
-    CRC or does not decompress makes the whole file unreadable; here each
-    chunk is read on its own through the file's chunk index, with the
-    schemas and channels of the summary section, and a bad one is skipped.
-    Returns None when a file has no usable index (then only a sequential
-    salvage can help).
+    A closed file has its footer and index present. rosbags reads all
+    chunks of a file together, so one chunk that fails its CRC or does not
+    decompress makes the whole file unreadable; here each chunk is read on
+    its own through the file's chunk index, with the schemas and channels
+    of the summary section, and a bad one is skipped. Returns None when a
+    file has no usable index (then only a sequential salvage can help).
     """
     from mcap.data_stream import ReadDataStream
     from mcap.reader import make_reader
@@ -114,7 +117,7 @@ def recover_indexed_mcap(path, target):
     )
     findings, count, first, last = [], 0, None, None
     try:
-        for file, summary in zip(files, summaries):
+        for file, summary in zip(files, summaries, strict=True):
             with open(file, 'rb') as stream:
                 for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
                     try:
@@ -125,8 +128,9 @@ def recover_indexed_mcap(path, target):
                     except Exception as exc:  # noqa: BLE001 - CRC, codec or framing: skip this chunk
                         span = (index.message_end_time - index.message_start_time) * 1e-9
                         findings.append(
-                            f'{file.name}: chunk at byte {index.chunk_start_offset} ({span:.2f} s of '
-                            f'messages) damaged ({type(exc).__name__}: {exc}), skipped'
+                            f'{file.name}: chunk at byte {index.chunk_start_offset} '
+                            f'({span:.2f} s of messages) damaged '
+                            f'({type(exc).__name__}: {exc}), skipped'
                         )
                         continue
                     for record in records:
@@ -204,7 +208,10 @@ class BagSource:
                 self.reader = None
                 problem = f'{type(exc).__name__}: {exc}' if not str(exc) else str(exc)
         else:
-            problem = f'{", ".join(p.name for p in unlisted)} not listed in metadata.yaml (a killed recording)'
+            problem = (
+                f'{", ".join(p.name for p in unlisted)} not listed in metadata.yaml '
+                '(a killed recording)'
+            )
         if self.storage != 'mcap':
             raise ReplayError(f'{self.path}: cannot read the bag: {problem}')
         self._open_salvaged(problem)
@@ -215,7 +222,10 @@ class BagSource:
         return self._temporary is not None
 
     def salvage(self, problem):
-        """Read a salvaged copy from now on (after ``problem`` showed while reading the bag itself)."""
+        """Read a salvaged copy from now on.
+
+        Called after ``problem`` showed while reading the bag itself.
+        """
         if self.reader is not None:
             self.reader.close()
             self.reader = None

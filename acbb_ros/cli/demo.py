@@ -77,7 +77,8 @@ def demo_main(argv):
         stderr=subprocess.STDOUT,
     )
     print(
-        f'demo: rig (pid {rig.pid}) and monitor (pid {monitor.pid}) running for {args.duration:g} s '
+        f'demo: rig (pid {rig.pid}) and monitor (pid {monitor.pid}) '
+        f'running for {args.duration:g} s '
         f'in {args.namespace}, ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}'
     )
     started = time.monotonic()
@@ -92,7 +93,8 @@ def demo_main(argv):
     monitor_rc = _stop(monitor)
     if monitor_rc != 0 or rig_rc not in (0, -signal.SIGINT):
         print(
-            f'ERROR: monitor exited {monitor_rc}, rig exited {rig_rc}; see {out}/monitor.log, {out}/rig.log',
+            f'ERROR: monitor exited {monitor_rc}, rig exited {rig_rc}; '
+            f'see {out}/monitor.log, {out}/rig.log',
             file=sys.stderr,
         )
         return EXIT_FAILED
@@ -112,7 +114,7 @@ def read_named(bag, topics):
     series = {t: ([], None, []) for t in topics}
     with AnyReader([Path(bag)]) as reader:
         connections = [c for c in reader.connections if c.topic in topics]
-        for connection, timestamp, raw in reader.messages(connections=connections):
+        for connection, _, raw in reader.messages(connections=connections):
             msg = reader.deserialize(raw, connection.msgtype)
             times, _, values = series[connection.topic]
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -141,7 +143,8 @@ def read_operating_point(bag, ns):
     mean = np.mean(loads, axis=0)
     spread = np.ptp(loads, axis=0)
     return (
-        f'operating point: {np.mean(speeds) * 60 / (2 * math.pi):.0f} rpm, Fx {mean[0]:.0f} N, Fy {mean[1]:.0f} N, '
+        f'operating point: {np.mean(speeds) * 60 / (2 * math.pi):.0f} rpm, '
+        f'Fx {mean[0]:.0f} N, Fy {mean[1]:.0f} N, '
         f'Fz {mean[2]:.0f} N (+-{spread[2] / 2:.0f} N), Mx {mean[3]:.2f} N m, My {mean[4]:.2f} N m'
     )
 
@@ -189,7 +192,7 @@ def summarise(bag, out, namespace):
     diagonal = stiff[
         :, [stiff_names.index(f'k_{d}_{d}') for d in ('x', 'y', 'z', 'theta_x', 'theta_y')]
     ]
-    signature = dict(zip(sig_names, sig[-1])) if len(sig) else {}
+    signature = dict(zip(sig_names, sig[-1], strict=False)) if len(sig) else {}
 
     t0 = balls_t[0]
     fig, axes = plt.subplots(3, 1, figsize=(11, 9), constrained_layout=True)
@@ -220,7 +223,7 @@ def summarise(bag, out, namespace):
         harmonics = [
             [signature[f'stiffness_{d}_h{k}'] / 1e6 for k in range(1, 6)] for d in ('x', 'y', 'z')
         ]
-        for label, values in zip(('Kxx', 'Kyy', 'Kzz'), harmonics):
+        for label, values in zip(('Kxx', 'Kyy', 'Kzz'), harmonics, strict=True):
             axes[2].plot(np.arange(1, 6), values, 'o-', label=label)
         axes[2].set_xlabel('harmonic of the ball-pass frequency')
         axes[2].set_ylabel('predicted stiffness amplitude [N/um]')
@@ -238,27 +241,34 @@ def summarise(bag, out, namespace):
         operating,
         f'predictions: {len(balls_t)} ball_states messages over {balls_t[-1] - t0:.1f} s '
         f'({len(balls_t) / max(balls_t[-1] - t0, 1e-9):.1f} Hz)',
-        f"solver (last diagnostics): cycles {solver.get('cycles', '?')}, predictions {solver.get('predictions', '?')}, "
-        f"failures {solver.get('failures', '?')}, last cycle {solver.get('cycle_time_ms', '?')} ms",
-        f"inputs: rejected speed {inputs.get('rejected_speed', '?')}, load {inputs.get('rejected_load', '?')}, "
-        f"vibration {inputs.get('rejected_vibration', '?')}; vibration blocks {inputs.get('vibration_blocks', '?')}",
+        f"solver (last diagnostics): cycles {solver.get('cycles', '?')}, "
+        f"predictions {solver.get('predictions', '?')}, "
+        f"failures {solver.get('failures', '?')}, "
+        f"last cycle {solver.get('cycle_time_ms', '?')} ms",
+        f"inputs: rejected speed {inputs.get('rejected_speed', '?')}, "
+        f"load {inputs.get('rejected_load', '?')}, "
+        f"vibration {inputs.get('rejected_vibration', '?')}; "
+        f"vibration blocks {inputs.get('vibration_blocks', '?')}",
     ]
     if signature:
         lines.append(
             f"predicted defect frequencies: BPFO {signature['bpfo_hz']:.2f} Hz, BPFI "
-            f"{signature['bpfi_hz']:.2f} Hz, FTF {signature['ftf_hz']:.2f} Hz, BSF {signature['bsf_hz']:.2f} Hz"
+            f"{signature['bpfi_hz']:.2f} Hz, FTF {signature['ftf_hz']:.2f} Hz, "
+            f"BSF {signature['bsf_hz']:.2f} Hz"
         )
     for k, label in enumerate(('Kxx', 'Kyy', 'Kzz')):
         lines.append(
             f'{label}: {diagonal[:, k].min() / 1e6:.3f} .. {diagonal[:, k].max() / 1e6:.3f} N/um'
         )
     if len(fault):
-        last = dict(zip(fault_names, fault[-1]))
+        last = dict(zip(fault_names, fault[-1], strict=False))
         verdict = {0.0: 'ok', 1.0: 'warn', 2.0: 'FAULT'}.get(last['level'], '?')
         size = last['size_estimate_deg']
         lines.append(
-            f"diagnosis ({len(fault)} windows, last): {verdict}, indicator {last['indicator']:.2f}, matched "
-            f"{last['matched_frequency_hz']:.2f} Hz vs predicted {last['predicted_frequency_hz']:.2f} Hz, "
+            f"diagnosis ({len(fault)} windows, last): {verdict}, "
+            f"indicator {last['indicator']:.2f}, matched "
+            f"{last['matched_frequency_hz']:.2f} Hz "
+            f"vs predicted {last['predicted_frequency_hz']:.2f} Hz, "
             f"{int(last['harmonics_found'])} harmonics"
             + (
                 ''

@@ -260,14 +260,18 @@ def _solution_text(model, s):
         f'bearing {model.bearing.name}, {"converged" if s.converged else "NOT CONVERGED"} after '
         f'{s.iterations} Newton evaluations, ring residual {s.residual_norm:.3g}',
         'displacement: '
-        + ', '.join(f'{n} {v * 1e6:.3f} um' for n, v in zip('xyz', s.displacement[:3]))
-        + f', theta_x {s.displacement[3] * 1e3:.4f} mrad, theta_y {s.displacement[4] * 1e3:.4f} mrad',
+        + ', '.join(
+            f'{n} {v * 1e6:.3f} um' for n, v in zip('xyz', s.displacement[:3], strict=True)
+        )
+        + f', theta_x {s.displacement[3] * 1e3:.4f} mrad'
+        f', theta_y {s.displacement[4] * 1e3:.4f} mrad',
         'stiffness diagonal: '
         + ', '.join(
             f'{n} {v:.4g}'
             for n, v in zip(
                 ('Kxx [N/m]', 'Kyy [N/m]', 'Kzz [N/m]', 'Ktx [N m/rad]', 'Kty [N m/rad]'),
                 np.diag(s.stiffness),
+                strict=True,
             )
         ),
         'frequencies [Hz]: '
@@ -277,8 +281,10 @@ def _solution_text(model, s):
     ]
     for j in range(len(s.azimuth)):
         lines.append(
-            f'{j + 1:5d} {math.degrees(s.azimuth[j]):11.3f} {math.degrees(s.contact_angle_inner[j]):9.3f} '
-            f'{math.degrees(s.contact_angle_outer[j]):9.3f} {s.force_inner[j]:9.2f} {s.force_outer[j]:10.2f} '
+            f'{j + 1:5d} {math.degrees(s.azimuth[j]):11.3f} '
+            f'{math.degrees(s.contact_angle_inner[j]):9.3f} '
+            f'{math.degrees(s.contact_angle_outer[j]):9.3f} '
+            f'{s.force_inner[j]:9.2f} {s.force_outer[j]:10.2f} '
             f'{s.defect_drop[j] * 1e6:9.3f}'
         )
     return '\n'.join(lines)
@@ -310,7 +316,8 @@ def _sweep_text(model, sweep, elapsed, ball):
             ('outer contact force', sweep.force_outer[:, j], 'N', 1.0),
         ):
             lines.append(
-                f'ball {ball} {name}: {values[ok].min() * scale:.4f} .. {values[ok].max() * scale:.4f} {unit}'
+                f'ball {ball} {name}: {values[ok].min() * scale:.4f} .. '
+                f'{values[ok].max() * scale:.4f} {unit}'
             )
         for k, (name, unit, scale) in enumerate(
             (
@@ -322,12 +329,15 @@ def _sweep_text(model, sweep, elapsed, ball):
             )
         ):
             lines.append(
-                f'{name}: {diagonal[ok, k].min() * scale:.4f} .. {diagonal[ok, k].max() * scale:.4f} {unit}'
+                f'{name}: {diagonal[ok, k].min() * scale:.4f} .. '
+                f'{diagonal[ok, k].max() * scale:.4f} {unit}'
             )
     over = sweep.defect_drop[:, j] > 0
     if over.any():
         lines.append(
-            'ball {} over the defect from {:.3f} to {:.3f} deg cage angle, max drop {:.3f} um'.format(
+            (
+                'ball {} over the defect from {:.3f} to {:.3f} deg cage angle, max drop {:.3f} um'
+            ).format(
                 ball,
                 *np.degrees(sweep.cage_angle[over][[0, -1]]),
                 sweep.defect_drop[:, j].max() * 1e6,

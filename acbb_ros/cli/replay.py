@@ -86,7 +86,8 @@ def build_parser():
         '--no-batch',
         action='store_true',
         help='solve every cycle on its own, as the live node does '
-        f'(default: up to {BATCH_STEPS} cycles in one batched solve; same results to solver tolerance)',
+        f'(default: up to {BATCH_STEPS} cycles in one batched solve; '
+        'same results to solver tolerance)',
     )
     bar = p.add_mutually_exclusive_group()
     bar.add_argument(
@@ -110,7 +111,8 @@ def build_parser():
         type=float,
         default=DEFAULT_PUBLISH_WAIT_S,
         metavar='S',
-        help=f'--publish: wait up to S s for subscribers first (default {DEFAULT_PUBLISH_WAIT_S:g})',
+        help='--publish: wait up to S s for subscribers first '
+        f'(default {DEFAULT_PUBLISH_WAIT_S:g})',
     )
     p.add_argument(
         '--subscribers',
@@ -181,8 +183,9 @@ def replay_main(argv=None) -> int:
     if len(results) == 1 and not results[0].error:
         r = results[0]
         print(
-            f'{r.name}: {r.predictions} predictions from {r.duration_s:.1f} s of bag in {r.elapsed_s:.1f} s '
-            f'({r.speedup:.1f} x real time); {sum(r.rejected.values())} rejected inputs, {r.failures} failures'
+            f'{r.name}: {r.predictions} predictions from {r.duration_s:.1f} s of bag '
+            f'in {r.elapsed_s:.1f} s ({r.speedup:.1f} x real time); '
+            f'{sum(r.rejected.values())} rejected inputs, {r.failures} failures'
         )
         for line in verdict_lines(r):
             print('  ' + line.replace('**', ''))

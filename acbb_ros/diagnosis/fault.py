@@ -248,7 +248,7 @@ class KurtosisMap:
     def bands(self):
         """Every band as (level, lo [Hz], hi [Hz], kurtosis), flattened."""
         rows = []
-        for level, edges, values in zip(self.levels, self.band_edges, self.kurtosis):
+        for level, edges, values in zip(self.levels, self.band_edges, self.kurtosis, strict=True):
             for i, value in enumerate(values):
                 rows.append((level, float(edges[i]), float(edges[i + 1]), float(value)))
         return rows
@@ -649,7 +649,10 @@ def envelope_spectrum(signal, sample_rate, band=None):
 
 
 def _tree_band_counts(levels):
-    """Band counts of the 1/3-binary tree down to ``levels``: 1, 2, 3, 4, 6, 8, 12, ..., 2^levels."""
+    """Band counts of the 1/3-binary tree down to ``levels``.
+
+    The counts are 1, 2, 3, 4, 6, 8, 12, ..., 2^levels.
+    """
     counts = [1]
     for k in range(1, levels + 1):
         counts.append(2**k)
@@ -734,7 +737,10 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
-    """Shaft angle [rev] at each sample from the speed [rad/s] (trapezoidal integral, 0 at sample 0)."""
+    """Shaft angle [rev] at each sample from the speed [rad/s].
+
+    A trapezoidal integral, 0 at sample 0.
+    """
     w = np.abs(np.asarray(shaft_speed, dtype=float))
     steps = (w[1:] + w[:-1]) / 2 / (2 * math.pi * sample_rate)
     return np.concatenate(([0.0], np.cumsum(steps)))
@@ -837,7 +843,10 @@ class PassageTimeModel:
         return cls.from_bearing(model.bearing, model.defect)
 
     def effective_length(self, angular_length):
-        """theta_eff [rad] of a defect like the configured one with angular length theta_b [rad]."""
+        """theta_eff [rad] of a defect like the configured one but of another length.
+
+        ``angular_length`` is that length, theta_b [rad].
+        """
         from acbb_ros.model.defect import effective_angular_length
 
         resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
@@ -1011,8 +1020,9 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
             None,
             None,
             (
-                f'no resolvable entry/exit events: they are closer than the shortest resolvable lag '
-                f'{lo / rate * 1e3:.2f} ms ({SIZE_MIN_LAG_SAMPLES} samples at {fs:g} Hz)'
+                'no resolvable entry/exit events: they are closer than the shortest '
+                f'resolvable lag {lo / rate * 1e3:.2f} ms '
+                f'({SIZE_MIN_LAG_SAMPLES} samples at {fs:g} Hz)'
             ),
         )
     if significance < SIZE_SIGNIFICANCE or not interior:
@@ -1059,7 +1069,8 @@ def _invert_size_map(mapping, passage_time, expanded, mean_speed):
                 None,
                 (
                     f'the model\'s passage time stops growing with theta_b at {top * 1e3:.3f} ms '
-                    f'(measured {passage_time * 1e3:.3f} ms): for a deflected defect the track then '
+                    f'(measured {passage_time * 1e3:.3f} ms): '
+                    f'for a deflected defect the track then '
                     f'crosses only its long sides, so the length is not bounded'
                 ),
             )
@@ -1081,7 +1092,8 @@ def _invert_size_map(mapping, passage_time, expanded, mean_speed):
             None,
             None,
             (
-                f'measured passage time {passage_time * 1e3:.3f} ms (+- {expanded * 1e3:.3f} ms) is '
+                f'measured passage time {passage_time * 1e3:.3f} ms '
+                f'(+- {expanded * 1e3:.3f} ms) is '
                 f'below what the model maps'
             ),
         )
@@ -1236,7 +1248,7 @@ def diagnose(
         band, kurtosis_map = fast_kurtogram(
             x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth
         )
-        for level, lo, hi, value in kurtosis_map.bands():
+        for _, lo, hi, value in kurtosis_map.bands():
             if (lo, hi) == band:
                 band_kurtosis = value
         bins = (band[1] - band[0]) * n / fs
@@ -1374,7 +1386,10 @@ def _message(
         f'{predicted:.1f} Hz'
     )
     if matched is not None:
-        head += f', matched {matched:.1f} Hz ({error * 100:+.2f} %), {found}/{config.harmonics} harmonics'
+        head += (
+            f', matched {matched:.1f} Hz ({error * 100:+.2f} %), '
+            f'{found}/{config.harmonics} harmonics'
+        )
     else:
         head += ', no harmonic found'
     head += f', band {band[0]:.0f}-{band[1]:.0f} Hz ({band_choice})' + (

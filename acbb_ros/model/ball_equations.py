@@ -160,10 +160,11 @@ class BallEquations:
         return np.where(moved, np.stack([along * er + across * ez, along * ez - across * er]), x)
 
     def residual(self, x, a, omega_sq):
-        """E, r, the deflections, the loads (2, ...) and the normals (2, 2, ...) at X, A: values only.
+        """E, r, the deflections, the loads (2, ...) and the normals (2, 2, ...) at X, A.
 
-        The same numbers as :meth:`linearise` gives (and :meth:`terms`, to
-        rounding), at a fraction of the cost: for checking a state. Real.
+        Values only: the same numbers as :meth:`linearise` gives (and
+        :meth:`terms`, to rounding), at a fraction of the cost: for checking
+        a state. Real.
         """
         w = np.empty((2, 2) + x.shape[1:])
         np.subtract(a, x, out=w[:, 0])
@@ -191,10 +192,10 @@ class BallEquations:
         return residual, force[:, 0], delta, q, n
 
     def contact_state(self, x, deflection, a):
-        """Contact angles atan2(sin, cos) [rad] and loads Q [N] (2, ...) = (inner, outer), for reports.
+        """Contact angles atan2(sin, cos) [rad] and loads Q [N] (2, ...) = (inner, outer).
 
-        ``deflection`` is the ball state's (consistent with X and A); an open
-        contact carries nothing (no weak spring here).
+        For reports. ``deflection`` is the ball state's (consistent with X
+        and A); an open contact carries nothing (no weak spring here).
         """
         w = np.empty((2, 2) + x.shape[1:])
         np.subtract(a, x, out=w[:, 0])
@@ -323,7 +324,10 @@ class BallEquations:
         )
 
     def _free_column(self, ndim):
-        """The zero-deflection lengths (r_i - D/2, r_o - D/2) shaped (2, 1, ...) for ``ndim`` dimensions."""
+        """Return the zero-deflection lengths (r_i - D/2, r_o - D/2).
+
+        Shaped (2, 1, ...) for ``ndim`` dimensions.
+        """
         if ndim == 3:
             return self._free_3d
         return self.free.reshape((2,) + (1,) * (ndim - 1))
@@ -365,7 +369,10 @@ class BallEquations:
 
 
 def _turning(omega_sq):
-    """Whether the kinematic terms are needed: omega^2 is a float or an array of per-step values."""
+    """Whether the kinematic terms are needed.
+
+    omega^2 is a float or an array of per-step values.
+    """
     if type(omega_sq) is float:  # a single speed: the cheap test of the common case
         return omega_sq != 0
     return bool(np.any(omega_sq))

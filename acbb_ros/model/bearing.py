@@ -75,7 +75,7 @@ class Bearing:
 
     @property
     def ball_mass(self):
-        """m = rho*pi*D^3/6 [kg]."""
+        """Ball mass m = rho*pi*D^3/6 [kg]."""
         return self.density * math.pi * self.ball_diameter**3 / 6
 
     @property
@@ -85,18 +85,18 @@ class Bearing:
 
     @property
     def inner_groove_locus_radius(self):
-        """rp = Dm/2 + (ri - D/2) cos alpha0 [m] (spec eq. 15)."""
+        """Inner groove locus radius rp = Dm/2 + (ri - D/2) cos alpha0 [m] (spec eq. 15)."""
         return self.pitch_diameter / 2 + (self.inner_groove_radius - self.ball_radius) * math.cos(
             self.free_contact_angle
         )
 
     @property
     def inner_groove_locus_offset(self):
-        """zp = (ri - D/2) sin alpha0 [m] (spec eq. 15)."""
+        """Inner groove locus offset zp = (ri - D/2) sin alpha0 [m] (spec eq. 15)."""
         return (self.inner_groove_radius - self.ball_radius) * math.sin(self.free_contact_angle)
 
     def to_mapping(self):
-        """The YAML form (catalogue units) of this bearing."""
+        """Return the YAML form (catalogue units) of this bearing."""
         return {
             'ball_diameter_mm': self.ball_diameter / MM,
             'ball_count': self.ball_count,

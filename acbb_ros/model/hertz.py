@@ -59,7 +59,10 @@ def _curvature_difference(kappa):
 
 
 def ellipticity(f_rho):
-    """kappa = a/b solving F(rho) = [(k^2+1)E(m) - 2K(m)] / [(k^2-1)E(m)], m = 1 - 1/k^2."""
+    """Ellipticity kappa = a/b solving F(rho) = [(k^2+1)E(m) - 2K(m)] / [(k^2-1)E(m)].
+
+    Here m = 1 - 1/k^2.
+    """
     return brentq(
         lambda kappa: _curvature_difference(kappa) - f_rho, *_KAPPA_BRACKET, xtol=1e-14, rtol=1e-15
     )
@@ -164,7 +167,7 @@ class ContactTablePair:
         return self._evaluate(cos_alpha, 2)
 
     def _evaluate(self, cos_alpha, rows):
-        """The first ``rows`` of (K, dK/dc), each shaped like ``cos_alpha``."""
+        """Return the first ``rows`` of (K, dK/dc), each shaped like ``cos_alpha``."""
         shape = cos_alpha.shape
         t = (2 * cos_alpha - 1).reshape(2, -1)
         if t.shape[1] > _MATRIX_EVALUATION_LIMIT:

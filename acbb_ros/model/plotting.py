@@ -96,5 +96,5 @@ def _shade(ax, x, mask):
     if not mask.any():
         return
     edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
-    for start, stop in zip(edges[::2], edges[1::2]):
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
         ax.axvspan(x[start], x[min(stop, len(x)) - 1], color='tab:red', alpha=0.12, lw=0)

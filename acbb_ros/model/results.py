@@ -8,7 +8,7 @@ from acbb_ros.model.solver import DOF_NAMES
 
 
 def solution_to_dict(solution):
-    """The ``acbb solve --json`` object (SI: m, rad, N, N/m, N m/rad, Hz)."""
+    """Return the ``acbb solve --json`` object (SI: m, rad, N, N/m, N m/rad, Hz)."""
     balls = [
         {
             'azimuth': float(solution.azimuth[j]),
@@ -24,7 +24,7 @@ def solution_to_dict(solution):
         'converged': bool(solution.converged),
         'iterations': int(solution.iterations),
         'residual_norm': _finite_or_none(solution.residual_norm),
-        'displacement': dict(zip(DOF_NAMES, map(float, solution.displacement))),
+        'displacement': dict(zip(DOF_NAMES, map(float, solution.displacement), strict=True)),
         'stiffness': [[_finite_or_none(v) for v in row] for row in solution.stiffness],
         'balls': balls,
         'frequencies': solution.frequencies.as_dict(),

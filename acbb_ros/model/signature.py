@@ -48,7 +48,10 @@ class DefectSignature:
 
 
 def harmonic_amplitudes(samples, count):
-    """Amplitudes of harmonics 1..count of one period sampled uniformly (M, ...) -> (count, ...)."""
+    """Amplitudes of harmonics 1..count of one period sampled uniformly.
+
+    Shapes (M, ...) -> (count, ...).
+    """
     spectrum = np.fft.rfft(samples, axis=0) / samples.shape[0]
     return 2 * np.abs(spectrum[1 : count + 1])
 
@@ -60,7 +63,8 @@ def defect_signature(
     n = model.bearing.ball_count
     pitch = 2 * np.pi / n
     centre = model.defect.center_azimuth if model.defect is not None else 0.0
-    # Cage angles that carry ball 1 from half a pitch before to half a pitch after the defect centre.
+    # Cage angles that carry ball 1 from half a pitch before to half a pitch
+    # after the defect centre.
     cage = centre - pitch / 2 + pitch * np.arange(steps) / steps
     sweep = model.sweep(load, speed, cage, initial=initial)
     diagonal = np.diagonal(sweep.stiffness, axis1=1, axis2=2)

@@ -175,20 +175,28 @@ class Sweep:
         )
 
     def steps(self):
-        """Every step as a :class:`Solution`: the values of ``[self.step(i) for i in range(len(self))]``.
+        """Every step as a :class:`Solution`.
 
-        Built column by column, ~4x faster than step by step (a replay
-        turns every step of its batches into a Solution).
+        The values of ``[self.step(i) for i in range(len(self))]``, built
+        column by column, ~4x faster than step by step (a replay turns every
+        step of its batches into a Solution).
         """
         scalars = [getattr(self, name).tolist() for name in _PER_STEP_SCALARS]
         arrays = [getattr(self, name) for name in _PER_STEP_ARRAYS]
-        rows = zip(*scalars, *arrays, self.frequencies.tolist(), self.loads, self.speeds.tolist())
+        rows = zip(
+            *scalars,
+            *arrays,
+            self.frequencies.tolist(),
+            self.loads,
+            self.speeds.tolist(),
+            strict=True,
+        )
         names = _PER_STEP_SCALARS + _PER_STEP_ARRAYS
         width = len(names)
         options = self.options
         out = []
         for row in rows:
-            fields = dict(zip(names, row[:width]))
+            fields = dict(zip(names, row[:width], strict=True))
             (ftf, bpfo, bpfi, bsf), load, speed = row[width:]
             out.append(
                 Solution(
@@ -325,7 +333,10 @@ class BearingModel:
         )
 
     def _geometry(self, azimuth):
-        """The per-solve constants of a batch of ball azimuths (B, N): ring maps and defect drop."""
+        """Return the per-solve constants of a batch of ball azimuths (B, N).
+
+        These are the ring maps and the defect drop.
+        """
         zone = self._defect_zone
         if zone is None or not (np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]).any():
             drop = np.zeros(azimuth.shape)  # no ball over the defect (the usual case)
@@ -380,7 +391,7 @@ class BearingModel:
         return np.stack([rho_o * cos_a, rho_o * sin_a, delta_i, delta_o], -1)
 
     def _initial_ring(self, load):
-        """A displacement that loads every ball a little: a thrust guess (spec 9.2)."""
+        """Return a displacement that loads every ball a little: a thrust guess (spec 9.2)."""
         b = self.bearing
         alpha0 = b.free_contact_angle
         radial = math.hypot(load.fx, load.fy)
@@ -492,8 +503,8 @@ class BearingModel:
         per_step_load = load_vector.ndim == 2
         if np.ndim(omega) == 0:
             omega_sq = float(omega) ** 2
-            # The elements at zero speed (see _centre_free_balls): None for none, slice(None) for all,
-            # else a (B,) mask.
+            # The elements at zero speed (see _centre_free_balls): None for none,
+            # slice(None) for all, else a (B,) mask.
             still = None if omega_sq else slice(None)
         else:
             # (B, 1): broadcasts over the balls of each element in the ball terms.
@@ -681,11 +692,11 @@ class BearingModel:
         return self._package(load, speed, cage_angles, geometry, ring, balls, status)
 
     def solve_batch(self, loads, speeds, cage_angles, initial=None):
-        """Equilibrium of T independent operating states, each with its own load, speed and cage angle.
+        """Equilibrium of T operating states, each with its own load, speed and cage angle.
 
-        All steps are solved as one batch, the way :meth:`sweep` solves its
-        cage angles, and each step equals :meth:`solve` at its inputs to the
-        solver's tolerance.
+        The steps are independent. All steps are solved as one batch, the
+        way :meth:`sweep` solves its cage angles, and each step equals
+        :meth:`solve` at its inputs to the solver's tolerance.
 
         Parameters
         ----------
@@ -927,7 +938,10 @@ class BearingModel:
 
     # --- results ------------------------------------------------------------------------
     def _loaded_angle(self, angles, loads):
-        """Load-weighted mean contact angle (B,) [rad] of angles and loads (2, B, N); alpha0 if unloaded."""
+        """Load-weighted mean contact angle (B,) [rad] of angles and loads (2, B, N).
+
+        It is alpha0 if unloaded.
+        """
         weight = loads[0] + loads[1]
         total_weight = np.add.reduce(weight, -1)
         loaded = np.add.reduce(weight * (angles[0] + angles[1]), -1) / (
@@ -936,7 +950,7 @@ class BearingModel:
         return np.where(total_weight > 0, loaded, self.bearing.free_contact_angle)
 
     def _package(self, load, speed, cage_angles, geometry, ring, balls, status, steps=None):
-        """The :class:`Sweep` of a solved batch.
+        """Return the :class:`Sweep` of a solved batch.
 
         ``load`` and ``speed`` are those of every step (a sweep), or, with
         ``steps`` = (loads (T,) of Load, speeds (T,) [rad/s]) given, what the
@@ -983,7 +997,10 @@ class BearingModel:
         )
 
     def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
-        """The :class:`Solution` of a batch of one: ``_package(...).step(0)``, built directly."""
+        """Return the :class:`Solution` of a batch of one.
+
+        The same as ``_package(...).step(0)``, built directly.
+        """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces) = status
         loaded = self._loaded_angle(angles, forces).item()
         cage_speed = nominal_cage_speed(self.bearing, speed)
@@ -1046,7 +1063,10 @@ _RING_TOLERANCE_SCALE = 1 / np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] *
 
 
 def _step_loads(loads, count):
-    """The loads of solve_batch, T Load objects or (T, 5) [N, N m], as (tuple of T Load, (T, 5) array)."""
+    """Return the loads of solve_batch as (tuple of T Load, (T, 5) array).
+
+    ``loads`` are T Load objects or (T, 5) [N, N m].
+    """
     if isinstance(loads, Load):
         raise ValueError(
             'loads must have one Load per step (a sequence or a (T, 5) array), got a single Load'
@@ -1062,7 +1082,8 @@ def _step_loads(loads, count):
         vectors = np.array(loads, dtype=float)
         if vectors.ndim != 2 or vectors.shape[1] != 5:
             raise ValueError(
-                f'loads must be Load objects or an array of shape (T, 5), got shape {vectors.shape}'
+                'loads must be Load objects or an array of shape (T, 5), '
+                f'got shape {vectors.shape}'
             )
         step_loads = tuple(Load(*row) for row in vectors.tolist())  # validates: finite numbers
     if len(step_loads) != count:
@@ -1073,7 +1094,10 @@ def _step_loads(loads, count):
 
 
 def _adopt_retry(index, retry, ring, balls, status):
-    """Write a step solved again on its own (a Solution) into a batch's state and status, in place."""
+    """Write a step solved again on its own into a batch's state and status, in place.
+
+    ``retry`` is that step's Solution.
+    """
     converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads) = status
     ring[index], balls[index] = retry.displacement, retry.ball_state
     converged[index] = retry.converged
@@ -1156,11 +1180,13 @@ def _solve_ring(matrix, rhs):
     try:
         return np.linalg.solve(matrix, rhs[..., None])[..., 0]
     except np.linalg.LinAlgError:  # some matrix singular: solve one by one, NaN for those
-        return np.stack([_solve_ring(m[None], r[None])[0] for m, r in zip(matrix, rhs)])
+        return np.stack(
+            [_solve_ring(m[None], r[None])[0] for m, r in zip(matrix, rhs, strict=True)]
+        )
 
 
 def _largest(values, axis):
-    """max |values| over ``axis``."""
+    """Max |values| over ``axis``."""
     return np.maximum.reduce(np.abs(values), axis=axis)
 
 

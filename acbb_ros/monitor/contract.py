@@ -1,4 +1,7 @@
-"""The monitor's topic and type contract, as data: what the node subscribes to and publishes, what replay reads and writes."""
+"""The monitor's topic and type contract, as data.
+
+What the node subscribes to and publishes, what replay reads and writes.
+"""
 
 from __future__ import annotations
 

@@ -186,7 +186,7 @@ def check_settings(values):
 
 
 def defect_settings(defect_mapping):
-    """Settings entries for a defect given in YAML form (``config/defects/*.yaml``)."""
+    """Return the settings entries for a defect given in YAML form (``config/defects/*.yaml``)."""
     return {f'defect.{k}': float(v) for k, v in defect_mapping.items()}
 
 
@@ -231,7 +231,7 @@ FAULT_LEVELS = {'ok': 0.0, 'warn': 1.0, 'fault': 2.0}
 
 
 def fault_record(diagnosis):
-    """The ``fault`` topic: the diagnosis as named values (NaN where there is none)."""
+    """Build the ``fault`` topic: the diagnosis as named values (NaN where there is none)."""
 
     def value(x, scale=1.0):
         return math.nan if x is None else float(x) * scale
@@ -307,7 +307,10 @@ class Counters:
 
 @dataclass(frozen=True)
 class StatusInputs:
-    """What the statuses of one instant report about inputs and cycles: nothing that depends on a solution."""
+    """What the statuses of one instant report about inputs and cycles.
+
+    It holds nothing that depends on a solution.
+    """
 
     state: str  #: input state, as :meth:`MonitorCore.input_state`
     ages: dict  #: {'speed': age [s], 'load': age [s]}
@@ -430,7 +433,10 @@ class MonitorCore:
         return None
 
     def on_load(self, frame_id, force, moment, now_ns, stamp_ns=None):
-        """A load at receipt time ``now_ns``; ``stamp_ns`` its header stamp when cycles run on stamps."""
+        """Take a load at receipt time ``now_ns``.
+
+        ``stamp_ns`` is its header stamp when cycles run on stamps.
+        """
         if frame_id != self.values['frame_id']:
             return self._reject(
                 'load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns
@@ -509,7 +515,7 @@ class MonitorCore:
         return self.finish_cycle(pending, solution)
 
     def begin_cycle(self, now_ns):
-        """First half of :meth:`cycle`: count it, advance the cage to ``now_ns``, fix what to solve.
+        """First half of :meth:`cycle`: count it, move the cage to ``now_ns``, fix what to solve.
 
         Returns a :class:`PendingCycle` when the inputs allow a solve, else the
         cycle's final :class:`CycleResult` (no solution). Nothing here depends
@@ -540,7 +546,7 @@ class MonitorCore:
         return self.input_state(now_ns)[0] == 'ok'
 
     def finish_cycle(self, pending, solution):
-        """Second half of :meth:`cycle`: judge ``solution`` of ``pending`` and turn it into records.
+        """Second half of :meth:`cycle`: judge ``solution`` of ``pending``, turn it into records.
 
         A solution that did not converge, or is outside the model, is a
         failure (counted; the next cycle starts cold); a good one becomes the
@@ -568,10 +574,10 @@ class MonitorCore:
 
     # --- signature ------------------------------------------------------------------
     def signature_job(self):
-        """A callable computing the signature for the current inputs, or None if the cached one holds.
+        """Return a callable computing the signature for the current inputs.
 
-        The node runs it in a worker thread, the replay inline; either hands the
-        result to :meth:`accept_signature`.
+        None if the cached one holds. The node runs it in a worker thread, the
+        replay inline; either hands the result to :meth:`accept_signature`.
         """
         if not self.signature_due():
             return None
@@ -580,7 +586,7 @@ class MonitorCore:
         return lambda: (model, defect_signature(model, load, speed, initial=initial))
 
     def signature_due(self):
-        """Whether :meth:`signature_job` would give a job: a defect, inputs, and none cached for them.
+        """Whether :meth:`signature_job` would give a job: a defect, inputs, none cached for them.
 
         None is due while the last attempt (succeeded or not) is for the current
         operating point within the tolerances, so a sweep that does not converge
@@ -593,7 +599,10 @@ class MonitorCore:
         return self._moved(self.signature_attempt, self.load[0], self.speed[0])
 
     def _moved(self, reference, load, speed):
-        """Whether speed or load left the signature tolerances around ``reference`` (load, speed)."""
+        """Whether speed or load left the signature tolerances around ``reference``.
+
+        ``reference`` is (load, speed).
+        """
         ref_load, ref_speed = reference
         if abs(speed - ref_speed) > self.values['signature.speed_tolerance'] * max(
             abs(ref_speed), 1.0
@@ -625,7 +634,7 @@ class MonitorCore:
 
     # --- diagnosis: measured vibration against the prediction ------------------------
     def diagnosis_job(self, now_ns):
-        """A callable diagnosing the current vibration window, or None if it is not due.
+        """Return a callable diagnosing the current vibration window, or None if it is not due.
 
         Due every ``diagnosis.period_s`` once a full window of vibration with a
         known speed (:meth:`diagnosis_due`) and a converged prediction are at hand.
@@ -677,7 +686,7 @@ class MonitorCore:
 
     # --- diagnostics --------------------------------------------------------------
     def status_inputs(self, now_ns):
-        """The part of :meth:`statuses` at ``now_ns`` that does not depend on solutions.
+        """Return the part of :meth:`statuses` at ``now_ns`` that does not depend on solutions.
 
         Taken when statuses are due and handed to :meth:`statuses` later, once
         the cycles begun before ``now_ns`` are finished, it gives the
@@ -698,7 +707,10 @@ class MonitorCore:
         )
 
     def statuses(self, now_ns, cycle_time_s=float('nan'), inputs=None):
-        """The diagnostic statuses at ``now_ns``; ``inputs`` from :meth:`status_inputs` if taken earlier."""
+        """Return the diagnostic statuses at ``now_ns``.
+
+        ``inputs`` is from :meth:`status_inputs` if taken earlier.
+        """
         c = self.status_inputs(now_ns) if inputs is None else inputs
         state, ages = c.state, c.ages
         level, message = {

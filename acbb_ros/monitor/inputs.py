@@ -53,7 +53,10 @@ def load_problem(force, moment, limits):
 
 
 def vibration_problem(samples, declared_size, limits):
-    """``samples`` as received; ``declared_size`` from the layout (None if no layout)."""
+    """Check a vibration block: ``samples`` as received.
+
+    ``declared_size`` is the size from the layout (None if no layout).
+    """
     n = len(samples)
     if n == 0:
         return 'empty vibration block'
@@ -86,7 +89,8 @@ def solution_problem(solution):
         if angles.size and (angles.min() <= 0 or angles.max() >= np.pi / 2):
             worst = angles.min() if angles.min() <= 0 else angles.max()
             return (
-                f'{name} {np.degrees(worst):.1f} deg outside (0, 90): the ball is over the groove shoulder '
+                f'{name} {np.degrees(worst):.1f} deg outside (0, 90): '
+                'the ball is over the groove shoulder '
                 '(thrust too small for the radial load or moment?)'
             )
     return None

@@ -173,7 +173,10 @@ def verdict_of(rows):
 
 @dataclasses.dataclass(frozen=True)
 class _DeferredDiagnostics:
-    """A diagnostics message due while cycles were pending: what it reports that they cannot change."""
+    """A diagnostics message due while cycles were pending.
+
+    It keeps what the message reports that they cannot change.
+    """
 
     time_ns: int
     inputs: object  #: MonitorCore.status_inputs at time_ns
@@ -238,7 +241,10 @@ class _Replayer:
 
     # --- output ---------------------------------------------------------------
     def write_input(self, topic, data, log_ns):
-        """Copy an input message to the output bag (after the records of any cycle still pending)."""
+        """Copy an input message to the output bag.
+
+        It goes after the records of any cycle still pending.
+        """
         if self._pending:
             self._writes.append((topic, data, log_ns))
         else:
@@ -252,7 +258,10 @@ class _Replayer:
         self.recorder.write(self.out_topics[topic], encoder.encode(stamp_ns, values), log_ns)
 
     def _diagnostics(self, now_ns):
-        """The diagnostics message at ``now_ns``: written now, or after the pending cycles are finished."""
+        """Write the diagnostics message at ``now_ns``.
+
+        It is written now, or after the pending cycles are finished.
+        """
         if self._pending:
             self._writes.append(
                 _DeferredDiagnostics(
@@ -330,7 +339,7 @@ class _Replayer:
             )
 
     def finish(self):
-        """Cycles still due in timer mode, and the final diagnostics, at the last message's time."""
+        """Cycles still due in timer mode and the final diagnostics, at the last message's time."""
         if self.last_log_ns is None:
             return
         if self.trigger == 'timer' and self.next_cycle_ns is not None:
@@ -341,7 +350,7 @@ class _Replayer:
         self.flush()
 
     def _cycle(self, now_ns, log_ns):
-        """A cycle at ``now_ns``: begun now, solved now or with the next batch."""
+        """Run a cycle at ``now_ns``: begun now, solved now or with the next batch."""
         if not self.batch_steps:
             self._single_cycle(now_ns, log_ns)
             return
@@ -363,11 +372,11 @@ class _Replayer:
             self.flush()
 
     def flush(self):
-        """Solve the pending cycles in one batch; finish them and write what waited for them, in order.
+        """Solve the pending cycles in one batch; finish them and write what waited for them.
 
-        A deferred diagnostics message comes after the cycles begun before it
-        are finished and before the later ones are: it reports what an
-        unbatched replay would have reported at its time.
+        All in order: a deferred diagnostics message comes after the cycles
+        begun before it are finished and before the later ones are: it reports
+        what an unbatched replay would have reported at its time.
         """
         if not self._pending:
             return
@@ -388,7 +397,7 @@ class _Replayer:
         self.cycle_time_s = (solved - started) / len(cycles)  # a cycle's share of the batch
         finishing = other = 0.0  # time finishing cycles, and writing diagnostics (not "write")
         result = None  # of the latest cycle finished
-        finished = iter(zip(pending, batch.steps()))
+        finished = iter(zip(pending, batch.steps(), strict=True))
         for item in writes:
             if item is None:
                 (p, log_ns, _), solution = next(finished)
@@ -478,7 +487,8 @@ def _prepare_out_dir(out_dir):
             and any((out_dir / 'bag').iterdir())
         ):
             raise ReplayError(
-                f'{out_dir} exists and is not the output of an earlier replay; choose another --out'
+                f'{out_dir} exists and is not the output of an earlier replay; '
+                'choose another --out'
             )
         shutil.rmtree(out_dir)
     out_dir.mkdir(parents=True)
@@ -495,7 +505,10 @@ class _Run:
 
 
 def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
-    """Feed every input message of ``source`` to a new :class:`_Replayer`; the output bag is closed on return."""
+    """Feed every input message of ``source`` to a new :class:`_Replayer`.
+
+    The output bag is closed on return.
+    """
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
     role_of = {

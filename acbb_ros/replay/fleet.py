@@ -95,13 +95,16 @@ def replay_many(
     progress_bar=None,
     batch_steps=BATCH_STEPS,
 ):
-    """Replay ``bags`` into ``out/<name>`` each, ``jobs`` at a time in processes; results in bag order."""
+    """Replay ``bags`` into ``out/<name>`` each, ``jobs`` at a time in processes.
+
+    Returns the results in bag order.
+    """
     names = _unique_names(bags)
     outs = [Path(out) / name for name in names]
     bar = progress_bar
     if jobs <= 1 or len(bags) == 1:
         results = []
-        for index, (bag, out_dir) in enumerate(zip(bags, outs)):
+        for index, (bag, out_dir) in enumerate(zip(bags, outs, strict=True)):
 
             def progress(fraction, index=index):
                 if bar is not None:
@@ -144,7 +147,7 @@ def replay_many(
                 pool.submit(
                     _replay_job, i, bag, out_dir, settings, topics, namespace, report, batch_steps
                 )
-                for i, (bag, out_dir) in enumerate(zip(bags, outs))
+                for i, (bag, out_dir) in enumerate(zip(bags, outs, strict=True))
             ]
             # Started after the workers are forked (a fork context forks them all at the
             # first submit), so no child inherits a lock this thread holds.
@@ -217,9 +220,12 @@ def summary_table(results):
             )
         )
     widths = [max(len(str(row[k])) for row in rows + [header]) for k in range(len(header))]
-    lines = ['  '.join(str(cell).ljust(w) for cell, w in zip(header, widths)).rstrip()]
+    lines = [
+        '  '.join(str(cell).ljust(w) for cell, w in zip(header, widths, strict=True)).rstrip()
+    ]
     lines.append('  '.join('-' * w for w in widths))
     lines += [
-        '  '.join(str(cell).ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows
+        '  '.join(str(cell).ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+        for row in rows
     ]
     return '\n'.join(lines)

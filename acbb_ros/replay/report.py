@@ -31,7 +31,7 @@ def _fmt(value, spec='.1f', none='-'):
 
 
 def verdict_lines(result):
-    """The verdict as a few lines of text (also for the console)."""
+    """Return the verdict as a few lines of text (also for the console)."""
     v = result.verdict
     s = result.settings
     if 'vibration' not in result.topics:
@@ -49,13 +49,17 @@ def verdict_lines(result):
         reason = (
             result.diagnoses[-1]['message']
             if result.diagnoses
-            else f'no diagnosis (needs a full {s.get("diagnosis.window_s", 1.0):g} s vibration window with a prediction)'
+            else (
+                f'no diagnosis (needs a full {s.get("diagnosis.window_s", 1.0):g} s '
+                'vibration window with a prediction)'
+            )
         )
         return failed + [f'not assessed: {reason}']
     counts = ', '.join(f'{v["counts"][level]} {level}' for level in ('fault', 'warn', 'ok'))
     lines = failed + [
         f'fault level: **{v["level"].upper()}** ({counts} of {v["windows"]} diagnosed windows)',
-        f'indicator: {v["indicator"]:.2f} (latest {v["level"]} window; highest {v["max_indicator"]:.2f})',
+        f'indicator: {v["indicator"]:.2f} (latest {v["level"]} window; '
+        f'highest {v["max_indicator"]:.2f})',
         f'BPFO: matched {_fmt(v["matched_frequency_hz"], ".2f")} Hz, predicted '
         f'{_fmt(v["predicted_frequency_hz"], ".2f")} Hz'
         + ('' if v['frequency_error'] is None else f' ({v["frequency_error"] * 100:+.2f} %)'),
@@ -68,7 +72,8 @@ def verdict_lines(result):
             else None
         )
         lines.append(
-            f'size estimate: {v["size_estimate_deg"]:.2f} deg +- {_fmt(v["size_uncertainty_deg"], ".2f")} deg'
+            f'size estimate: {v["size_estimate_deg"]:.2f} deg '
+            f'+- {_fmt(v["size_uncertainty_deg"], ".2f")} deg'
             + ('' if model is None else f' (the model\'s defect: {model:g} deg)')
         )
     elif v['level'] == 'fault':
@@ -94,7 +99,8 @@ def summary_markdown(result):
         f'| cycles | {r.cycles} |',
         f'| predictions | {r.predictions} |',
         f'| solver failures (no result) | {r.failures} |',
-        f'| rejected inputs | {rejected} ({", ".join(f"{k} {v}" for k, v in r.rejected.items())}) |',
+        f'| rejected inputs | {rejected} '
+        f'({", ".join(f"{k} {v}" for k, v in r.rejected.items())}) |',
         f'| signatures | {r.signatures} |',
         f'| diagnosed windows | {len(r.diagnoses)} |',
     ]
@@ -136,7 +142,8 @@ def summary_markdown(result):
         '',
         f'{r.elapsed_s:.2f} s for {r.duration_s:.2f} s of bag: {r.speedup:.1f} x real time '
         f'(solve {t.get("cycle", 0):.2f} s, signature {t.get("signature", 0):.2f} s, diagnosis '
-        f'{t.get("diagnosis", 0):.2f} s, read {t.get("read", 0):.2f} s, write {t.get("write", 0):.2f} s); '
+        f'{t.get("diagnosis", 0):.2f} s, read {t.get("read", 0):.2f} s, '
+        f'write {t.get("write", 0):.2f} s); '
         + (
             f'{r.predictions + r.failures} solved cycles in {r.batches} batched solves'
             if r.batches
@@ -169,7 +176,10 @@ def _median_operating_point(replayer):
 
 
 def write_report(result, replayer):
-    """Plots and ``summary.md`` / ``summary.json`` into the result's folder; returns the paths written."""
+    """Write plots and ``summary.md`` / ``summary.json`` into the result's folder.
+
+    Returns the paths written.
+    """
     import matplotlib
 
     matplotlib.use('Agg')
@@ -250,7 +260,8 @@ def write_report(result, replayer):
                 out / 'sweep.png',
                 ball=REPORT_BALL,
                 title=f'{result.name}: median operating point {abs(speed_value) / RPM:.0f} rpm, '
-                f'Fx {load.fx:.0f} N, Fy {load.fy:.0f} N, Fz {load.fz:.0f} N; shaded: over the defect',
+                f'Fx {load.fx:.0f} N, Fy {load.fy:.0f} N, Fz {load.fz:.0f} N; '
+                'shaded: over the defect',
             )
             files.append(out / 'sweep.png')
         except Exception as exc:  # noqa: BLE001 - a report without this figure is still a report
@@ -311,7 +322,7 @@ def _plot_envelope(path, name, d, spectrum):
             ms=9,
             label='peaks found (k x matched)',
         )
-        for k, ratio, amplitude in zip(ks, d.harmonic_ratios, d.harmonic_amplitudes):
+        for k, ratio, amplitude in zip(ks, d.harmonic_ratios, d.harmonic_amplitudes, strict=True):
             ax.annotate(
                 f'{ratio:.1f}x floor',
                 (k * d.matched_frequency, amplitude),

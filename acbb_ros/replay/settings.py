@@ -1,4 +1,7 @@
-"""Replay settings: the node's parameter names and validator, from a params file and the command line."""
+"""Replay settings: the node's parameter names and validator.
+
+They come from a params file and the command line.
+"""
 
 from __future__ import annotations
 
@@ -96,7 +99,10 @@ def settings_from_params_file(path):
 def replay_settings(
     *, params_file=None, bearing=None, defect=None, vibration_rate=None, options=()
 ):
-    """The monitor settings of a replay: defaults, then the file, then the options; validated."""
+    """Build the monitor settings of a replay: defaults, then the file, then the options.
+
+    The result is validated.
+    """
     values = {'cycle_trigger': DEFAULT_TRIGGER}
     if params_file:
         values.update(settings_from_params_file(params_file))

@@ -1,4 +1,7 @@
-"""Finding the monitor's input topics in a bag (root namespace or the one namespace that holds them)."""
+"""Finding the monitor's input topics in a bag.
+
+They are in the root namespace or in the one namespace that holds them.
+"""
 
 from __future__ import annotations
 

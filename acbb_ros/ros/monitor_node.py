@@ -2,20 +2,20 @@
 
 Topics (relative, so one node per bearing runs under its own namespace):
 
-============== ===================================== ==============================================
-topic          type                                  content
-============== ===================================== ==============================================
-speed (in)     std_msgs/Float64                      inner-ring speed [rad/s], sign = direction
-load (in)      geometry_msgs/WrenchStamped           force [N], moment [N m] on the inner ring
-vibration (in) std_msgs/Float64MultiArray            acceleration block [m/s^2]
-ball_states    sensor_msgs/JointState                ``ball_03/force_outer`` ... (value in position)
-stiffness      sensor_msgs/JointState                ``k_x_x`` ... ``k_theta_y_theta_y`` (25)
-displacement   sensor_msgs/JointState                ``x y z`` [m], ``theta_x theta_y`` [rad]
-signature      sensor_msgs/JointState                frequencies [Hz], means and BPFO harmonics
-fault          sensor_msgs/JointState                diagnosis: level, indicator, matched vs predicted
-markers        visualization_msgs/MarkerArray        balls coloured by force, the defect patch
-/diagnostics   diagnostic_msgs/DiagnosticArray       solver, inputs, signature status
-============== ===================================== ==============================================
+============== =============================== =================================================
+topic          type                            content
+============== =============================== =================================================
+speed (in)     std_msgs/Float64                inner-ring speed [rad/s], sign = direction
+load (in)      geometry_msgs/WrenchStamped     force [N], moment [N m] on the inner ring
+vibration (in) std_msgs/Float64MultiArray      acceleration block [m/s^2]
+ball_states    sensor_msgs/JointState          ``ball_03/force_outer`` ... (value in position)
+stiffness      sensor_msgs/JointState          ``k_x_x`` ... ``k_theta_y_theta_y`` (25)
+displacement   sensor_msgs/JointState          ``x y z`` [m], ``theta_x theta_y`` [rad]
+signature      sensor_msgs/JointState          frequencies [Hz], means and BPFO harmonics
+fault          sensor_msgs/JointState          diagnosis: level, indicator, matched vs predicted
+markers        visualization_msgs/MarkerArray  balls coloured by force, the defect patch
+/diagnostics   diagnostic_msgs/DiagnosticArray solver, inputs, signature status
+============== =============================== =================================================
 
 JointState is used as ROS's standard *stamped array of named values*: each
 value's name says what it is, so PlotJuggler shows ``/ball_states/ball_03/
@@ -299,7 +299,7 @@ class BearingMonitor(Node):
         self._update_jobs()
 
     def _update_jobs(self):
-        """Finish and start the background jobs: the signature sweep and the vibration diagnosis."""
+        """Finish and start the background jobs: the signature sweep, the vibration diagnosis."""
         for kind, accept, topic in (
             ('signature', self._core.accept_signature, 'signature'),
             ('diagnosis', self._core.accept_diagnosis, 'fault'),
@@ -332,7 +332,7 @@ class BearingMonitor(Node):
         b = model.bearing
         array = MarkerArray()
         peak = max(float(s.force_outer.max()), 1e-9)
-        for j, (phi, force) in enumerate(zip(s.azimuth, s.force_outer)):
+        for j, (phi, force) in enumerate(zip(s.azimuth, s.force_outer, strict=True)):
             m = Marker()
             m.header.stamp, m.header.frame_id = stamp, frame
             m.ns, m.id, m.type, m.action = 'balls', j, Marker.SPHERE, Marker.ADD

@@ -67,7 +67,8 @@ def publish_bag(
             ]
             if missing:
                 log(
-                    f'acbb replay: no{" " if subscribers == 1 else f" {subscribers} "}subscriber(s) after '
+                    f'acbb replay: no{" " if subscribers == 1 else f" {subscribers} "}'
+                    'subscriber(s) after '
                     f'{wait_s:g} s on {", ".join(missing)}; publishing anyway'
                 )
             reader = source.reader

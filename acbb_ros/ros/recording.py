@@ -1,4 +1,7 @@
-"""Recording a live node's topics into a :class:`~acbb_ros.bag.writer.BagRecorder` (raw subscriptions)."""
+"""Recording a live node's topics into a :class:`~acbb_ros.bag.writer.BagRecorder`.
+
+It uses raw subscriptions.
+"""
 
 import importlib
 from typing import Iterable, Mapping, Optional

@@ -1,4 +1,7 @@
-"""``bearing_rig``: the simulated test rig as a ROS 2 node (the schema and signals: :mod:`acbb_ros.sim.rig`)."""
+"""``bearing_rig``: the simulated test rig as a ROS 2 node.
+
+For the schema and signals see :mod:`acbb_ros.sim.rig`.
+"""
 
 import array
 import sys
@@ -219,7 +222,10 @@ class BearingRig(Node):
 
 
 def main(argv=None):
-    """Entry point of ``bearing_rig``: run the rig until stopped or ``duration_s``; return the exit code."""
+    """Entry point of ``bearing_rig``: run the rig until stopped or ``duration_s``.
+
+    Returns the exit code.
+    """
     rclpy.init(args=argv)
     node = None
     try:

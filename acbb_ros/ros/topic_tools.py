@@ -162,7 +162,7 @@ def rate_statistics(stamps_ns: Sequence[int]) -> Optional[RateStatistics]:
     if len(stamps_ns) < 2:
         return None
     stamps = list(stamps_ns)
-    periods = [(b - a) * 1e-9 for a, b in zip(stamps, stamps[1:])]
+    periods = [(b - a) * 1e-9 for a, b in zip(stamps, stamps[1:], strict=False)]
     span = sum(periods)
     if span <= 0.0:
         return None
@@ -185,7 +185,7 @@ def _duration_text(duration) -> str:
 
 
 def format_endpoint(info) -> str:
-    """The ``-v`` block of ``topic info`` for one TopicEndpointInfo."""
+    """Format the ``-v`` block of ``topic info`` for one TopicEndpointInfo."""
     qos = info.qos_profile
     gid = '.'.join(f'{byte:02x}' for byte in info.endpoint_gid)
     depth = (

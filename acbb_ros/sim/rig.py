@@ -340,7 +340,7 @@ class LoadProfile:
     period: float  #: T [s]
 
     def at(self, time):
-        """The load at ``time`` [s] since start."""
+        """Return the load at ``time`` [s] since start."""
         scale = 1.0 + self.variation * math.sin(2 * math.pi * time / self.period)
         n = self.nominal
         return Load(n.fx * scale, n.fy * scale, n.fz * scale, n.mx * scale, n.my * scale)
@@ -447,7 +447,7 @@ def _unknown_message(name):
 
 
 def spall_signal(signal, bearing, defect):
-    """The signal configuration with the spall's entry event as well as its exit.
+    """Return the signal configuration with the spall's entry event as well as its exit.
 
     A ball meets the spall's leading edge, then strikes its trailing edge a
     passage time theta_eff / omega_c later: a fraction theta_eff N / (2 pi) of
@@ -502,7 +502,7 @@ class OrderTracker:
         self._point = None  # (speed, load) of the last solve
 
     def needs_solve(self, speed, load):
-        """True when (speed [rad/s], load) is beyond the tolerance from the last solve."""
+        """Return True when (speed [rad/s], load) is beyond the tolerance from the last solve."""
         if self._point is None:
             return True
         last_speed, last_load = self._point
@@ -520,7 +520,7 @@ class OrderTracker:
 
     def update(self, speed, load):
         """
-        The order at (speed [rad/s], load), solving the model if needed.
+        Return the order at (speed [rad/s], load), solving the model if needed.
 
         Returns
         -------

@@ -1,4 +1,7 @@
-"""Input bags from the simulated rig's signal code (no ROS, deterministic): the sample bags, tests, benchmarks."""
+"""Input bags from the simulated rig's signal code (no ROS, deterministic).
+
+The sample bags, and bags for the tests and benchmarks.
+"""
 
 from __future__ import annotations
 

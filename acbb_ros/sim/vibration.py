@@ -430,7 +430,7 @@ class OuterRaceFaultSignal:
 
     @staticmethod
     def _crossing(threshold, start, passages, turns):
-        """Absolute sample position [samples] and shaft angle [rev] where p crosses ``threshold``."""
+        """Absolute position [samples] and shaft angle [rev] where p crosses ``threshold``."""
         # First sample index k (within the block) with passages[k+1] >= threshold.
         k = int(np.searchsorted(passages, threshold, side='left')) - 1
         k = max(k, 0)
