@@ -1,5 +1,7 @@
 """
-Every setting of the monitor, as one schema: the node declares them as parameters, the replay reads them.
+Every setting of the monitor, as one schema.
+
+The node declares them as parameters; the replay reads the same names.
 
 :data:`SETTINGS` are what :class:`~acbb_ros.monitor.core.MonitorCore` needs;
 :data:`RECORDING` are the node's recorder (read-only once started).

@@ -1,4 +1,7 @@
-"""Replay settings: the node's parameter names and validator, from a params file and the command line."""
+"""Replay settings: the node's parameter names and validator.
+
+They come from a params file and the command line.
+"""
 
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ _NODE_ONLY_PREFIXES = ('recording.', 'use_sim_time', 'qos_overrides.')
 
 
 def _setting(key):
-    """The setting a command-line key names (``hertz`` for ``model.hertz``)."""
+    """Return the setting a command-line key names (``hertz`` for ``model.hertz``)."""
     key = _MODEL_OPTIONS.get(key, key)
     if key in SETTINGS:
         return SETTINGS[key]
@@ -72,7 +75,10 @@ def settings_from_params_file(path):
 def replay_settings(
     *, params_file=None, bearing=None, defect=None, vibration_rate=None, options=()
 ):
-    """The monitor settings of a replay: defaults, then the file, then the options; validated."""
+    """Build the monitor settings of a replay: defaults, then the file, then the options.
+
+    The result is validated.
+    """
     values = {'cycle_trigger': DEFAULT_TRIGGER}
     if params_file:
         values.update(settings_from_params_file(params_file))

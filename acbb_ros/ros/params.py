@@ -54,7 +54,7 @@ def descriptor(setting):
 
 
 def overrides(node):
-    """Return the start-up parameter values (command line, params files) rclpy holds for ``node``."""
+    """Return the start-up values (command line, params files) rclpy holds for ``node``."""
     # rclpy (Jazzy) keeps them in a private attribute and has no public
     # accessor; without it the unknown-name check is skipped, nothing else.
     return getattr(node, '_parameter_overrides', None) or {}
