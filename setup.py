@@ -52,6 +52,7 @@ def package_version():
     with open(os.path.join(package_name, 'version.py'), encoding='utf-8') as stream:
         return re.search(r"^__version__ = '([^']+)'", stream.read(), re.M).group(1)
 
+
 setup(
     name=package_name,
     version=package_version(),
