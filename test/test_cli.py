@@ -528,8 +528,7 @@ def test_unwritable_outputs_are_bad_input(capsys, tmp_path):
     assert capsys.readouterr().err.startswith('ERROR: --plot:')
 
 
-def test_help_still_exits_0(capsys):
-    with pytest.raises(SystemExit) as info:
-        main(['solve', '--help'])
-    assert info.value.code == 0
+def test_help_returns_0(capsys):
+    # main(argv) -> int returns the exit code for --help too (console_main exits with it).
+    assert main(['solve', '--help']) == EXIT_OK
     assert '--cage-angle-deg' in capsys.readouterr().out

@@ -5,7 +5,6 @@ run, stops both with SIGINT, then reads the bag back and prints a summary and
 writes plots. Everything stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE).
 """
 
-import argparse
 import math
 import os
 import random
@@ -17,6 +16,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from acbb_ros.commandline import ArgumentParser, parse_arguments
 
 EXIT_OK, EXIT_FAILED = 0, 1
 STOP_TIMEOUT_S = 10.0
@@ -45,13 +46,15 @@ def _stop(process):
 
 
 def demo_main(argv):
-    parser = argparse.ArgumentParser(prog='acbb demo', description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog='acbb demo', description=__doc__.splitlines()[0])
     parser.add_argument(
         '--duration', type=float, default=20.0, help='how long to run [s] (default 20)'
     )
     parser.add_argument('--out', default='out/demo', help='output directory (bag, plots)')
     parser.add_argument('--namespace', default='/rig/bearing', help='namespace of rig and monitor')
-    args = parser.parse_args(argv)
+    args, code = parse_arguments(parser, argv)
+    if args is None:
+        return code
     if not (math.isfinite(args.duration) and args.duration > 0):
         print('ERROR: --duration must be a positive number of seconds', file=sys.stderr)
         return EXIT_FAILED

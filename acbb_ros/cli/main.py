@@ -5,7 +5,6 @@ output. Exit codes: 0 success, 1 bad input (``ERROR: ...`` on stderr), 2 a
 solve that did not converge (its result is still printed).
 """
 
-import argparse
 import json
 import math
 import sys
@@ -14,31 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
+from acbb_ros.commandline import (
+    EXIT_BAD_INPUT,
+    EXIT_OK,
+    ArgumentParser,
+    parse_arguments,
+    report_error,
+)
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.units import RPM
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_NOT_CONVERGED = 0, 1, 2
+EXIT_NOT_CONVERGED = 2
 MAX_SPEED_RPM = 300_000.0  # well above the fastest spindle bearings (DmN ~ 3e6 mm/min)
-
-
-class _UsageError(Exception):
-    """A command line argparse rejects; carries the (sub)parser that rejected it."""
-
-    def __init__(self, parser, message):
-        super().__init__(message)
-        self.parser = parser
-
-
-class _ArgumentParser(argparse.ArgumentParser):
-    """argparse with this command's exit codes.
-
-    Plain argparse exits with 2 on a usage error, which here means "did not
-    converge"; a usage error is bad input: ``ERROR: ...`` and exit code 1.
-    Subparsers inherit the class (argparse makes them with the parent's type).
-    """
-
-    def error(self, message):
-        raise _UsageError(self, message)
 
 
 def _model_arguments(parser):
@@ -65,7 +51,7 @@ def _model_arguments(parser):
 
 
 def build_parser():
-    parser = _ArgumentParser(
+    parser = ArgumentParser(
         prog='acbb',
         description='Angular-contact ball bearing with a localized '
         'outer-raceway defect: quasi-static model, ROS 2 monitor and tools.',
@@ -133,19 +119,15 @@ def main(argv=None):
             print(f'ERROR: acbb {argv[0]} is not available: {exc}', file=sys.stderr)
             return EXIT_BAD_INPUT
         return getattr(module, function)(argv[1:])
-    try:
-        args = build_parser().parse_args(argv)
-    except _UsageError as exc:
-        exc.parser.print_usage(sys.stderr)
-        print(f'ERROR: {exc.parser.prog}: {exc}', file=sys.stderr)
-        return EXIT_BAD_INPUT
+    args, code = parse_arguments(build_parser(), argv)
+    if args is None:
+        return code
     try:
         if args.command == 'solve':
             return _solve(args)
         return _sweep(args)
     except (AcbbError, ValueError) as exc:
-        print(f'ERROR: {exc}', file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return report_error(exc)
 
 
 def load_model(bearing, defect=None, options=()):

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
+from acbb_ros.commandline import ArgumentParser, parse_arguments
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.settings import DEFAULTS
 from acbb_ros.replay.engine import BATCH_STEPS, EXIT_FAILED, EXIT_OK, _output_name
@@ -17,17 +17,8 @@ from acbb_ros.replay.topics import parse_topics_option
 # The command line
 
 
-class _ArgumentError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise _ArgumentError(message)
-
-
 def build_parser():
-    p = _Parser(
+    p = ArgumentParser(
         prog='acbb replay',
         description='Run the bearing monitor over recorded rosbag2 bags, offline and as '
         'fast as the CPU allows (or play their inputs into a live ROS graph with --publish).',
@@ -127,14 +118,9 @@ def build_parser():
 def replay_main(argv=None) -> int:
     """``acbb replay ...``; returns the exit code (0 all good, 1 an error or a damaged bag)."""
     parser = build_parser()
-    try:
-        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    except _ArgumentError as exc:
-        parser.print_usage(sys.stderr)
-        print(f'ERROR: acbb replay: {exc}', file=sys.stderr)
-        return EXIT_FAILED
-    except SystemExit as exc:  # --help
-        return EXIT_OK if exc.code in (0, None) else EXIT_FAILED
+    args, code = parse_arguments(parser, list(sys.argv[1:] if argv is None else argv))
+    if args is None:
+        return code
     try:
         if args.jobs < 1:
             raise ConfigError('--jobs', f'must be at least 1, got {args.jobs}')

@@ -27,6 +27,7 @@ from typing import Optional, Sequence
 
 import yaml
 
+from acbb_ros.commandline import ArgumentParser, parse_arguments
 from acbb_ros.errors import AcbbError
 
 #: Default time to wait for the graph to show a topic before calling it
@@ -400,8 +401,8 @@ def _cmd_hz(session: _Session, args, out) -> int:
     return 0
 
 
-def _parser() -> argparse.ArgumentParser:
-    common = argparse.ArgumentParser(add_help=False)
+def _parser() -> ArgumentParser:
+    common = ArgumentParser(add_help=False)
     common.add_argument(
         '--discovery-timeout',
         type=float,
@@ -410,7 +411,7 @@ def _parser() -> argparse.ArgumentParser:
         help='time to wait for discovery before calling a topic '
         f'absent [s] (default {DEFAULT_DISCOVERY_TIMEOUT_S:g})',
     )
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog='acbb topic', description='Inspect ROS 2 topics (no ros2cli needed).'
     )
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
@@ -470,10 +471,9 @@ def topic_main(argv: Optional[Sequence[str]] = None, out=None) -> int:
     to stderr and return 1; Ctrl-C ends echo/hz normally.
     """
     out = sys.stdout if out is None else out
-    try:
-        args = _parser().parse_args(argv)
-    except SystemExit as exc:
-        return 0 if exc.code in (0, None) else 1
+    args, code = parse_arguments(_parser(), argv)
+    if args is None:
+        return code
     if (
         args.discovery_timeout < 0
         or (getattr(args, 'timeout', None) or 0) < 0
