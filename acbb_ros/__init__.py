@@ -37,7 +37,7 @@ MPa, rpm) only in YAML keys that carry the unit in their name and on the
 command line, converted once at that edge (:mod:`acbb_ros.units`). Arrays:
 leading axis = time step (T), then ball (N); ball 1 sits at azimuth 0 at cage
 angle 0. Ring DOF order x, y, z, theta_x, theta_y. Equations are referenced
-to ``docs/model-spec.md``.
+to ``docs/model.md``.
 
 The names below are imported on first use, so ``import acbb_ros`` costs
 almost nothing and imports neither scipy nor ROS.

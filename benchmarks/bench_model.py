@@ -10,7 +10,7 @@ b218 at 2000 rpm, Fx = Fy = 200 N, Fz = 1000 N, with the default defect
     stiffness at every step;
 (d) the same sweep by a straightforward baseline, as a typical research code
     would write it: nested ``scipy.optimize.root`` on the equations of
-    model-spec sections 4 and 7 (eqs. 17-22), ball by ball. The outer root
+    docs/model.md §4 and §7 (eqs. 17-22), ball by ball. The outer root
     solves the 5 ring equations; its residual function solves the 4 equations
     of each ball with its own root, warm-started from that ball's previous
     solution; the stiffness is the central finite difference of the ring
@@ -55,7 +55,7 @@ STEP = math.radians(0.1)  # cage step of the sweep and the live node
 SWEEP_STEPS = 3600  # one revolution at 0.1 deg
 MM_TO_M = 1e-3
 
-# Baseline settings. Its equations are in the spec's units (mm, N, N mm).
+# Baseline settings. Its equations are in the paper's units (mm, N, N mm).
 # root's default method 'hybr' (MINPACK) with tolerance 1e-12 on the
 # relative change of the unknowns: the ball solves must be tight, or their
 # error shows in the finite-difference stiffness.
@@ -72,7 +72,7 @@ DIAGONAL_TO_SI = np.array([1e3, 1e3, 1e3, 1e-3, 1e-3])
 class NestedRootBaseline:
     """The 5-DOF model written plainly: scalar equations, scipy root within scipy root.
 
-    Same physics as the model (spec 3-7): groove-centre distances with the
+    Same physics as the model (docs/model.md §3-§7): groove-centre distances with the
     defect drop (eq. 14), the ball equations (17-19) with K_Hertz at the
     current angle, F_c and M_g from the outer-control kinematics (eq. 21),
     the ring equations (22). The Hertz constant K(cos alpha) and the
@@ -122,7 +122,7 @@ class NestedRootBaseline:
         ]
 
     def start_balls(self, u, phi, drop):
-        """Collinear guess of every ball (spec 9.3); only for the first step."""
+        """Collinear guess of every ball (docs/model.md §9.3); only for the first step."""
         balls = []
         for j in range(self.n):
             ar, az = self.grooves(u, phi[j], drop[j])

@@ -1,4 +1,4 @@
-"""What each modelling option (model-spec section 12) changes on the b218 default case.
+"""What each modelling option (docs/model.md §12) changes on the b218 default case.
 
 The case: b218 at 2000 rpm under the paper's load (Fx = Fy = 200 N, Fz = 1000 N),
 with the bundled defect config/defects/fig14.yaml (a = 3 mm, theta_b = 4 deg,
@@ -36,7 +36,7 @@ BALL = 3  # 1-based, as in the paper's figures
 MARGIN_DEG = 0.5  # healthy cage angles swept on either side of the defect
 STEP_DEG = 0.01  # resolves the 0.8 deg edge ramps of fig14 with ~80 steps each
 
-# Every non-default value of every option of spec section 12, one at a time.
+# Every non-default value of every option of docs/model.md §12, one at a time.
 VARIANTS = [
     ('default', {}),
     ('gyro_sign=0', {'gyro_sign': 0}),

@@ -12,7 +12,7 @@
       depth_mm: 0.05
       offset_mm: 0.0
       deflection_deg: 0.0
-    model:                         # modelling options, model-spec section 12 defaults
+    model:                         # modelling options, docs/model.md §12 defaults
       gyro_sign: 1
       include_zp: true
       hertz: exact

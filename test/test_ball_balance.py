@@ -1,8 +1,8 @@
-"""Each ball's force balance rebuilt from the reported state and spec 4's vector form.
+"""Each ball's force balance rebuilt from the reported state and docs/model.md §4 (vector form).
 
 Independent of the solver's internal equations: the contact forces and angles
 it reports, the centrifugal force and the gyroscopic friction computed here
-from spec 6's kinematics, and the friction direction derived in spec 4 must
+from the kinematics of §6, and the friction direction derived in §4 must
 add up to zero on every ball.
 """
 
@@ -15,7 +15,7 @@ from acbb_ros.units import RPM
 
 
 def _kinematics(bearing, alpha_i, alpha_o, omega):
-    """omega_m, omega_R, beta of spec 6 (outer-raceway control), written out again here."""
+    """omega_m, omega_R, beta of §6 (outer-raceway control), written out again here."""
     g = bearing.ball_diameter / bearing.pitch_diameter
     beta = np.arctan2(np.sin(alpha_o), np.cos(alpha_o) + g)
     orbit = omega * (1 - g * np.cos(alpha_i)) / (1 + np.cos(alpha_i - alpha_o))
@@ -43,7 +43,7 @@ def test_every_ball_is_in_equilibrium_with_the_derived_friction(b218, rpm, load)
     centrifugal = 0.5 * bearing.ball_mass * bearing.pitch_diameter * orbit**2
     gyroscopic = bearing.ball_inertia * spin * orbit * np.sin(beta)  # M_g [N m], signed (< 0)
     lam_o = 2.0  # outer-raceway control
-    # Spec 4: outer friction on the ball F_o = (lam_o M_g / D)(cos a_o e_z - sin a_o e_r).
+    # §4: outer friction on the ball F_o = (lam_o M_g / D)(cos a_o e_z - sin a_o e_r).
     friction_r = -(lam_o * gyroscopic / bearing.ball_diameter) * np.sin(ao)
     friction_z = (lam_o * gyroscopic / bearing.ball_diameter) * np.cos(ao)
     # Contact forces on the ball: the inner race pushes outward along its normal, the outer inward.
@@ -59,7 +59,7 @@ def test_every_ball_is_in_equilibrium_with_the_derived_friction(b218, rpm, load)
 
 
 def test_spec4_friction_moment_is_minus_half_lambda_mg():
-    """Spec 4's derivation check: the friction's moment about the ball centre along e_t
+    """The derivation check of §4: the friction's moment about the ball centre along e_t
     is -lam_o M_g / 2.
     """
     d, ao, mg, lam = 0.02, 0.5, -0.3, 2.0

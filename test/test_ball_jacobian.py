@@ -2,7 +2,7 @@
 
 acbb_ros.model.ball_equations differentiates the per-ball equations by hand; the
 complex-step route differentiates the same equations (written once, with the
-kinematics of spec eq. 21 as printed) exactly to rounding. They must agree to
+kinematics of eq. 21 as printed in docs/model.md §6) exactly to rounding. They must agree to
 rounding; 1e-9 of each block's largest entry leaves a wide margin over the
 ~1e-13 seen, and is far below anything a missing term (a slope of K_Hertz,
 F_c or M_g: 1e-4 to 1e-1 of a block) would give.
@@ -171,7 +171,7 @@ def test_stacked_contact_tables(b218, shape):
 
 
 def test_solver_on_complex_step_reference_gives_the_same_solution(b218):
-    """The whole solve on the complex-step Jacobian: same state and stiffness (spec C4 level)."""
+    """The whole solve on the complex-step Jacobian: same state and stiffness (§11 C4 level)."""
     bearing, defect = b218, _fig14_defect()
     analytic = BearingModel(bearing, defect)
     reference = BearingModel(bearing, defect, jacobian='complex_step')

@@ -209,7 +209,7 @@ def test_clearances_default_to_zero():
 
 
 def test_outer_raceway_radius():
-    # Default: pitch radius + ball radius (spec 2), exactly.
+    # Default: pitch radius + ball radius (docs/model.md §2), exactly.
     mapping = dict(B218)
     del mapping['outer_raceway_radius_mm']
     default = bearing_from_mapping(mapping)
@@ -226,7 +226,7 @@ def test_outer_raceway_radius():
 
 
 def test_b218_raceway_radius_is_the_zero_load_groove_bottom(b218):
-    # Spec 2: Table 4's Ro is the outer raceway radius, consistent with alpha0 = 40 deg:
+    # docs/model.md §2: Table 4's Ro is the outer raceway radius, consistent with alpha0 = 40 deg:
     # Ro = Dm/2 + ro - (ro - D/2) cos(alpha0). Table precision: 1e-4 mm.
     b = b218
     groove_bottom = (
@@ -305,7 +305,7 @@ def test_load_by_path_uses_the_file_stem_as_name(tmp_path):
     assert bearing == bearing_from_mapping(B218, name='my_bearing')
 
 
-# --- bundled bearings and spec section 2 numbers -------------------------------------------------
+# --- bundled bearings and docs/model.md §2 numbers -----------------------------------------------
 
 
 def test_bundled_bearings_all_load():
@@ -318,7 +318,7 @@ def test_bundled_bearings_all_load():
 
 def test_b218_spec_section_2_numbers(b218):
     b = b218
-    # The spec prints A0, rp, zp to 1e-5/1e-4 mm, m to 1e-3 g and J to 5 figures:
+    # docs/model.md §2 prints A0, rp, zp to 1e-5/1e-4 mm, m to 1e-3 g and J to 5 figures:
     # compare at half a unit of the last printed digit.
     assert b.groove_centre_distance / MM == pytest.approx(1.03124, abs=5e-6)
     assert b.inner_groove_locus_radius / MM == pytest.approx(63.0250, abs=5e-5)
@@ -334,7 +334,7 @@ def test_b218_spec_section_2_numbers(b218):
 
 
 def test_other_bundled_bearings_default_raceway_radius():
-    # FAG B7014AC: Dm/2 + D/2 = 44.75 + 6.25 = 51 mm, the table's Ro (spec 2).
+    # FAG B7014AC: Dm/2 + D/2 = 44.75 + 6.25 = 51 mm, the table's Ro (docs/model.md §2).
     assert load_bearing('fag_b7014ac').outer_raceway_radius == pytest.approx(0.051, rel=1e-15)
     assert load_bearing('rpf7039').outer_raceway_radius == pytest.approx(0.0451, rel=1e-15)
 

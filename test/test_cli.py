@@ -285,7 +285,7 @@ def test_solve_json_equals_the_model(runs):
 
 
 def test_solve_json_units(b218, runs):
-    """SI throughout, checked from the printed numbers alone (spec 2, 6, 22)."""
+    """SI throughout, checked from the printed numbers alone (docs/model.md §2, §6, eq. 22)."""
     result = strict_json(runs[1]['solve_json'].stdout)
     balls = result['balls']
     azimuth = np.array([b['azimuth'] for b in balls])
@@ -314,7 +314,7 @@ def test_solve_json_units(b218, runs):
     # Solver tolerance 1e-6 N (N m); the printed numbers add ~1e-13 relative rounding.
     assert carried == pytest.approx([200.0, 200.0, 1000.0, 5.0, -3.0], abs=1e-5)
     assert result['residual_norm'] <= 1e-5
-    # Displacements: tens of microns and about a milliradian (spec 7 note), in m and rad.
+    # Displacements: tens of microns and about a milliradian (docs/model.md §7 note), in m and rad.
     d = result['displacement']
     assert 1e-5 < math.hypot(d['x'], d['y']) < 1e-3
     assert 1e-4 < math.hypot(d['theta_x'], d['theta_y']) < 1e-2
@@ -322,7 +322,7 @@ def test_solve_json_units(b218, runs):
     k = np.array(result['stiffness'])
     assert np.all((1e7 < np.diag(k)[:3]) & (np.diag(k)[:3] < 1e9))
     assert np.all((1e4 < np.diag(k)[3:]) & (np.diag(k)[3:] < 1e7))
-    # Hz at 2000 rpm (spec 6): BPFO = N fr/2 (1 - D cos(alpha)/Dm), alpha the reported
+    # Hz at 2000 rpm (§6): BPFO = N fr/2 (1 - D cos(alpha)/Dm), alpha the reported
     # loaded angle.
     fr = 2000 / 60
     gamma = b.ball_diameter * math.cos(result['loaded_contact_angle']) / b.pitch_diameter
@@ -330,7 +330,7 @@ def test_solve_json_units(b218, runs):
     assert f['bpfo'] == pytest.approx(16 * fr / 2 * (1 - gamma), rel=1e-12)
     assert f['ftf'] == pytest.approx(f['bpfo'] / 16, rel=1e-12)
     assert f['bpfi'] == pytest.approx(16 * fr / 2 * (1 + gamma), rel=1e-12)
-    # ... close to the nominal-angle values of spec 6 (230.42 Hz); the loaded angle differs
+    # ... close to the nominal-angle values of §6 (230.42 Hz); the loaded angle differs
     # by ~2 deg.
     assert f['bpfo'] == pytest.approx(230.42, rel=0.01)
 

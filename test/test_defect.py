@@ -1,8 +1,8 @@
 """
-Tests of acbb_ros.model.defect: the defect geometry h (model-spec sections 10 and 11, C6/C7).
+Tests of acbb_ros.model.defect: the defect geometry h (docs/model.md §10 and §11, C6/C7).
 
-Reference numbers come from model-spec section 10.5 (b218 quick numbers),
-10.2 (the [FLAG] laws) and 10.4 (deflection case of Figs. 22/23).  The spec
+Reference numbers come from docs/model.md §10.5 (b218 quick numbers),
+§10.2 (the [FLAG] laws) and §10.4 (deflection case of Figs. 22/23).  The document
 prints them rounded; ``assert_printed`` accepts exactly half a unit in the last
 printed digit, the only uncertainty a rounded number carries.
 """
@@ -32,7 +32,7 @@ from acbb_ros.model.defect import (
 from acbb_ros.errors import ConfigError
 from acbb_ros.units import MM
 
-# b218, paper Table 4 / model-spec 2 and 10.5 [m].
+# b218, paper Table 4 / docs/model.md §2 and §10.5 [m].
 BALL_RADIUS = 22.225e-3 / 2.0
 OUTER_RACEWAY_RADIUS = 73.8632e-3
 OUTER_GROOVE_RADIUS = 11.62812e-3
@@ -60,7 +60,7 @@ def assert_printed(value, reference, decimals):
 
 
 def make_defect(a_mm, theta_b_deg, depth_mm, offset_mm=0.0, deflection_deg=0.0, center_deg=270.0):
-    """Build a defect through the YAML front door, in the units the spec's tables use."""
+    """Build a defect through the YAML front door, in the units of the paper's tables."""
     return defect_from_mapping(
         {
             'center_azimuth_deg': center_deg,
@@ -108,12 +108,12 @@ def platform_length(defect, half_span, step, level):
 
 
 # --------------------------------------------------------------------------------------------
-# Reference values, model-spec 10.5 (b218, flat law, defect centre)
+# Reference values, docs/model.md §10.5 (b218, flat law, defect centre)
 # --------------------------------------------------------------------------------------------
 
 
 def test_centre_drop_one_millimetre_width():
-    # C6 / spec 10.5: h_centre = 11.2543 µm for a = 1 mm with H large.  θb = 6° so
+    # C6 / docs/model.md §10.5: h_centre = 11.2543 µm for a = 1 mm with H large.  θb = 6° so
     # the end edges are farther than a/2 and only the width limits.
     defect = make_defect(a_mm=1.0, theta_b_deg=6.0, depth_mm=10.0)
     h = centre_drop(defect)
@@ -126,7 +126,7 @@ def test_centre_drop_one_millimetre_width():
 @pytest.mark.parametrize(
     'a_mm, h_um, decimals',
     [
-        # spec 10.5, "h_a vs a" row, printed to these decimals.
+        # docs/model.md §10.5, "h_a vs a" row, printed to these decimals.
         (0.02, 0.0045, 4),
         (0.1, 0.1125, 4),
         (0.3, 1.012, 3),
@@ -144,7 +144,7 @@ def test_width_limited_drop_table(a_mm, h_um, decimals):
 
 
 def test_paper_deflection_case_drop_is_nanometres():
-    # spec 10.4: a = 0.02 mm gives h_a = 4.5 nm.
+    # docs/model.md §10.4: a = 0.02 mm gives h_a = 4.5 nm.
     defect = make_defect(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05)
     assert_printed(centre_drop(defect) / 1.0e-9, 4.5, 1)
 
@@ -152,7 +152,7 @@ def test_paper_deflection_case_drop_is_nanometres():
 @pytest.mark.parametrize(
     'depth_mm, theta_a_deg',
     [
-        # spec 10.5, "θa (flat)" row, printed to 3 decimals.
+        # docs/model.md §10.5, "θa (flat)" row, printed to 3 decimals.
         (0.01, 0.366),
         (0.05, 0.817),
         (0.1, 1.154),
@@ -165,7 +165,7 @@ def test_platform_start_angle_table(depth_mm, theta_a_deg):
 
 
 def test_fig14_depth_limited_platform():
-    # spec 10.5, Fig. 14: a = 3 mm, θb = 4°: h = min(H, 101.7 µm), so H = 0.05 mm is
+    # docs/model.md §10.5, Fig. 14: a = 3 mm, θb = 4°: h = min(H, 101.7 µm), so H = 0.05 mm is
     # depth-limited: a platform h = H of length θb - 2θa (C6).
     defect = make_defect(a_mm=3.0, theta_b_deg=4.0, depth_mm=0.05)
     assert centre_drop(defect) == defect.depth  # the cap is applied exactly
@@ -174,15 +174,15 @@ def test_fig14_depth_limited_platform():
     step = 1.0e-6  # [rad] 0.07 µm of track; grid lengths are within 2 steps
     measured = platform_length(defect, defect.angular_length, step, defect.depth)
     assert expected - 2.0 * step <= measured <= expected
-    assert_printed(math.degrees(expected), 2.366, 3)  # 4° - 2·0.817° (spec 10.5 θa row)
+    assert_printed(math.degrees(expected), 2.366, 3)  # 4° - 2·0.817° (docs/model.md §10.5 θa row)
 
 
 @pytest.mark.parametrize(
     'theta_b_deg, length_deg',
     [
-        # spec 10.5, Fig. 18 (a = 1 mm, H = 0.1 mm) prints 0.23°, 1.23°, 3.23°, 5.22°.
+        # docs/model.md §10.5, Fig. 18 (a = 1 mm, H = 0.1 mm) prints 0.23°, 1.23°, 3.23°, 5.22°.
         # The width-limited platform is |s| <= b/2 - a/2, of length θb - a/Ro =
-        # θb - 0.7757°: 0.2243°, 1.2243°, 3.2243°, 5.2243°.  The spec's list is not
+        # θb - 0.7757°: 0.2243°, 1.2243°, 3.2243°, 5.2243°.  The document's list is not
         # self-consistent (a length θb - const cannot give both 3.23 and 5.22); it
         # rounded 0.7757 to 0.77 for the first three.  The values here are the
         # correct 2-decimal roundings.
@@ -195,7 +195,7 @@ def test_fig14_depth_limited_platform():
 def test_fig18_width_limited_platform(theta_b_deg, length_deg):
     defect = make_defect(a_mm=1.0, theta_b_deg=theta_b_deg, depth_mm=0.1)
     plateau = centre_drop(defect)
-    assert_printed(plateau / UM, 11.25, 2)  # spec 10.5: the peak saturates at 11.25 µm
+    assert_printed(plateau / UM, 11.25, 2)  # docs/model.md §10.5: the peak saturates at 11.25 µm
     expected = defect.angular_length - defect.axial_width / OUTER_RACEWAY_RADIUS
     step = 1.0e-6  # [rad]; grid lengths are within 2 steps
     measured = platform_length(defect, defect.angular_length, step, plateau)
@@ -204,7 +204,7 @@ def test_fig18_width_limited_platform(theta_b_deg, length_deg):
 
 
 def test_fig18_peak_grows_then_saturates_with_length():
-    # spec 10.5 / C7: the peak grows with θb until 11.25 µm is reached at θb ≈ 0.78°
+    # docs/model.md §10.5 / C7: the peak grows with θb until 11.25 µm is reached at θb ≈ 0.78°
     # (= a/Ro), then stays constant.
     saturation = 1.0 * MM / OUTER_RACEWAY_RADIUS
     assert_printed(math.degrees(saturation), 0.78, 2)
@@ -223,7 +223,7 @@ def test_fig18_peak_grows_then_saturates_with_length():
 @pytest.mark.parametrize(
     'offset_mm, h_um',
     [
-        # spec 10.5, Fig. 20 (a = 1 mm, H = 0.05 mm, θb = 6°), printed to 2 decimals.
+        # docs/model.md §10.5, Fig. 20 (a = 1 mm, H = 0.05 mm, θb = 6°), printed to 2 decimals.
         (0.0, 11.25),
         (0.1, 7.20),
         (0.25, 2.81),
@@ -248,7 +248,7 @@ def test_fig20_offset_table(offset_mm, h_um, sign):
 )
 @settings(max_examples=50, deadline=None)
 def test_disengaged_once_offset_reaches_half_width(law, a_mm, excess, sign, theta_b_deg):
-    # C6 / spec 10.3: h ≡ 0 for |L| >= a/2 (αβ = 0), with every law.
+    # C6 / docs/model.md §10.3: h ≡ 0 for |L| >= a/2 (αβ = 0), with every law.
     defect = make_defect(a_mm, theta_b_deg, 0.1, offset_mm=sign * (0.5 * a_mm + excess))
     azimuth = np.linspace(0.0, 2.0 * math.pi, 20001)
     azimuth = np.concatenate([azimuth, defect.center_azimuth + np.linspace(-0.2, 0.2, 20001)])
@@ -257,7 +257,7 @@ def test_disengaged_once_offset_reaches_half_width(law, a_mm, excess, sign, thet
 
 
 # --------------------------------------------------------------------------------------------
-# Deflection, model-spec 10.4 (Figs. 22/23: a = 0.02 mm, H = 0.05 mm, θb = 2°)
+# Deflection, docs/model.md §10.4 (Figs. 22/23: a = 0.02 mm, H = 0.05 mm, θb = 2°)
 # --------------------------------------------------------------------------------------------
 
 
@@ -267,7 +267,7 @@ def fig22_defect(deflection_deg):
 
 def test_fig22_arc_length_and_critical_angle():
     defect = fig22_defect(0.0)
-    assert_printed(OUTER_RACEWAY_RADIUS * defect.angular_length / MM, 2.5783, 4)  # b, spec 10.4
+    assert_printed(OUTER_RACEWAY_RADIUS * defect.angular_length / MM, 2.5783, 4)  # b, §10.4
     alpha_gamma = critical_deflection_angle(defect, OUTER_RACEWAY_RADIUS)
     # tan αγ = a/b (eq. 8); exact up to the rounding of atan2 and one product.
     assert math.tan(alpha_gamma) == pytest.approx(
@@ -277,7 +277,7 @@ def test_fig22_arc_length_and_critical_angle():
 
 def test_fig22_effective_length_numbers():
     alpha_gamma = critical_deflection_angle(fig22_defect(0.0), OUTER_RACEWAY_RADIUS)
-    # spec 10.4: θ_eff = 2.000° up to αγ ...
+    # docs/model.md §10.4: θ_eff = 2.000° up to αγ ...
     for deflection in np.linspace(0.0, alpha_gamma, 12, endpoint=False):
         theta_eff = effective_angular_length(
             fig22_defect(math.degrees(deflection)), OUTER_RACEWAY_RADIUS
@@ -315,7 +315,7 @@ def test_fig22_effective_length_matches_measured_extent(deflection_deg):
 
 
 def test_contact_condition_changes_at_critical_angle():
-    # C7 / spec 10.4: below αγ the track leaves through the end edges (|s'| = b/2,
+    # C7 / docs/model.md §10.4: below αγ the track leaves through the end edges (|s'| = b/2,
     # condition I-IV), above it through the long sides (|w'| = a/2, II-III); so
     # θ_eff grows with αβ below αγ and shrinks above it.
     base = fig22_defect(0.0)
@@ -342,12 +342,12 @@ def test_contact_condition_changes_at_critical_angle():
 
 
 # --------------------------------------------------------------------------------------------
-# The [FLAG] laws, model-spec 10.2
+# The [FLAG] laws, docs/model.md §10.2
 # --------------------------------------------------------------------------------------------
 
 
 def test_concave_exact_edge_drop_at_one_degree():
-    # spec 10.2: at θi = 1° from the start edge the concave form gives 63.8 µm
+    # docs/model.md §10.2: at θi = 1° from the start edge the concave form gives 63.8 µm
     # against 75.0 µm for the flat sagitta ("about 15 % smaller").  a = 20 mm and
     # H = 1 mm keep the width and the depth out of the way; θb = 4° > 2·1°.
     defect = make_defect(a_mm=20.0, theta_b_deg=4.0, depth_mm=1.0)
@@ -360,7 +360,7 @@ def test_concave_exact_edge_drop_at_one_degree():
 
 
 def test_curvature_gap_width_limited_drop():
-    # spec 10.2: in the conforming groove the width-limited drop is 0.50 µm for
+    # docs/model.md §10.2: in the conforming groove the width-limited drop is 0.50 µm for
     # a = 1 mm instead of 11.25 µm, "about 22x" smaller (22.56x: between 22 and 23).
     defect = make_defect(a_mm=1.0, theta_b_deg=6.0, depth_mm=1.0)
     gap = centre_drop(defect, 'curvature_gap')
@@ -554,7 +554,7 @@ def test_alternative_laws_never_exceed_the_flat_sagitta(defect, fractions):
 
 def paper_symmetric_drop(theta_i, defect, law):
     """
-    Spec 10.2 in the paper's variables, written independently of the module.
+    docs/model.md §10.2 in the paper's variables, written independently of the module.
 
     h = min(h1(θi), h_a, H) with θi measured from the start edge in [0, θb].
     """
@@ -564,7 +564,7 @@ def paper_symmetric_drop(theta_i, defect, law):
     ro, rb = OUTER_RACEWAY_RADIUS, BALL_RADIUS
     if law == 'flat_sagitta':
         h1 = sagitta(min(ro * edge, rb))
-    else:  # concave_exact, the three-term law of cosines of spec 10.2
+    else:  # concave_exact, the three-term law of cosines of docs/model.md §10.2
         h1 = ro * math.cos(edge) - math.sqrt(rb**2 - (ro * math.sin(edge)) ** 2) - (ro - rb)
     return min(h1, sagitta(0.5 * defect.axial_width), defect.depth)
 
@@ -581,7 +581,7 @@ def paper_symmetric_drop(theta_i, defect, law):
 def test_symmetric_case_matches_paper_variables(
     a_mm, theta_b_deg, depth_mm, center_deg, law, fractions
 ):
-    # Spec 10.2 vs 10.1 (L = 0, αβ = 0).  The naive three-term concave form
+    # docs/model.md §10.2 vs §10.1 (L = 0, αβ = 0).  The naive three-term concave form
     # cancels terms of size Ro = 0.074 m: its rounding is a few ulp(Ro) ≈ 1e-17 m,
     # well inside H_ATOL.  θb <= 12° keeps Ro sin θ < Rb (the concave edge exists).
     defect = make_defect(a_mm, theta_b_deg, depth_mm, center_deg=center_deg)
@@ -599,7 +599,7 @@ def test_symmetric_case_matches_paper_variables(
 )
 @settings(max_examples=200, deadline=None)
 def test_offset_peak_formula(a_mm, theta_b_deg, depth_mm, offset_mm):
-    # Spec 10.3: along the track d = min(b/2 - |s|, a/2 - |L|), so the centre drop
+    # docs/model.md §10.3: along the track d = min(b/2 - |s|, a/2 - |L|), so the centre drop
     # is min(H, sag(b/2), sag(a/2 - |L|)) and 0 once |L| >= a/2.
     defect = make_defect(a_mm, theta_b_deg, depth_mm, offset_mm=offset_mm)
     half_b = 0.5 * OUTER_RACEWAY_RADIUS * defect.angular_length
@@ -1022,7 +1022,7 @@ def test_bundled_fig14_defect():
     )
     # Paper Fig. 14: centre 270°, a = 3 mm, θb = 4°, H = 0.05 mm, L = 0, αβ = 0.
     assert defect == make_defect(a_mm=3.0, theta_b_deg=4.0, depth_mm=0.05)
-    # spec 10.5: depth-limited (h_a = 101.7 µm > H), so the peak is H itself.
+    # docs/model.md §10.5: depth-limited (h_a = 101.7 µm > H), so the peak is H itself.
     assert centre_drop(defect) == defect.depth
     start, end = defect_zone(defect, OUTER_RACEWAY_RADIUS)
     assert math.degrees(start) == pytest.approx(268.0, abs=1e-12)  # 270° - θb/2, a few ulp

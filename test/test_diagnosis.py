@@ -276,7 +276,7 @@ def entry_exit_window(model, order, theta_b, seed, speed=SPEED, n=WINDOW, **conf
 
 
 def test_passage_time_model_matches_the_spec(model):
-    # model-spec 6: b218 at 2000 rpm, one passage over 2 deg lasts 0.386 ms.
+    # docs/model.md §6: b218 at 2000 rpm, one passage over 2 deg lasts 0.386 ms.
     mapping = PassageTimeModel.from_model(model)
     assert mapping(math.radians(2.0), SPEED) == pytest.approx(0.386e-3, abs=0.5e-6)
 

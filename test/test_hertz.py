@@ -1,4 +1,4 @@
-"""Hertz constants against model-spec.md section 5 (check C1)."""
+"""Hertz constants against docs/model.md §5 (check C1)."""
 
 import math
 
@@ -36,7 +36,7 @@ def test_exact_route_matches_spec_table(
     assert s * MM == pytest.approx(sum_rho, abs=5e-6)
     assert f == pytest.approx(f_rho, abs=5e-6)
     k = hertz.ellipticity(f)
-    assert k == pytest.approx(kappa, abs=1e-3)  # spec rounds kappa to 3 decimals (6.9325 -> 6.933)
+    assert k == pytest.approx(kappa, abs=1e-3)  # §5 rounds kappa to 3 decimals (6.9325 -> 6.933)
     assert hertz.dimensionless_deflection(k) == pytest.approx(delta_star, abs=5e-5)
     # C1: exact route to 1e-4 relative (the table's K has 5 significant figures).
     assert hertz.constant_at(bearing, race, c) / N_PER_MM15 == pytest.approx(k_exact, rel=1e-4)
@@ -61,7 +61,7 @@ def test_closed_forms_within_spec(
 
 def test_harris_constant_for_steel():
     # Harris: K = 2.15e5 sum_rho^-1/2 delta*^-3/2 [N, mm] for E = 2.075e5 MPa, nu = 0.3
-    # (model-spec 5); 2.1345e5 for E = 2.06e5. Three printed figures: 0.3 % tolerance.
+    # (docs/model.md §5); 2.1345e5 for E = 2.06e5. Three printed figures: 0.3 % tolerance.
     for modulus, harris in ((2.075e11, 2.15e5), (2.06e11, 2.1345e5)):
         eta_per_mpa = 2 * (1 - 0.3**2) / modulus * 1e6
         constant = 4 * math.sqrt(2) / (3 * eta_per_mpa)  # N/mm^2 with sum_rho in 1/mm
@@ -69,7 +69,7 @@ def test_harris_constant_for_steel():
 
 
 def test_series_constant_b218(b218):
-    # model-spec 5: Kn = 4.674e5 N/mm^1.5 for b218 (4 figures).
+    # docs/model.md §5: Kn = 4.674e5 N/mm^1.5 for b218 (4 figures).
     b = b218
     c = math.cos(b.free_contact_angle)
     kn = hertz.series_constant(hertz.constant_at(b, 'inner', c), hertz.constant_at(b, 'outer', c))

@@ -1,6 +1,4 @@
-"""Modelling options (acbb_ros.model.options): spec section 12 defaults, validation,
---option parsing.
-"""
+"""Modelling options (acbb_ros.model.options): docs/model.md §12 defaults, validation, --option."""
 
 import dataclasses
 import itertools
@@ -17,13 +15,13 @@ from acbb_ros.model.options import (
     parse_option_assignments,
 )
 
-# model-spec section 12, items 1-4, and the values each [FLAG] allows.
+# docs/model.md §12, items 1-4, and the values each [FLAG] allows.
 SPEC_DEFAULTS = {
-    'gyro_sign': 1,  # 12.1 derived friction direction (spec 4)
+    'gyro_sign': 1,  # 12.1 derived friction direction (docs/model.md §4)
     'include_zp': True,  # 12.2 zp kept
-    'hertz': 'exact',  # 12.2 elliptic-integral route (spec 5)
-    'drop_law': 'flat_sagitta',  # 12.4 flat sagitta (spec 10.1)
-    'drop_direction': 'radial',  # 12.3 radial, as the paper says (spec 3)
+    'hertz': 'exact',  # 12.2 elliptic-integral route (docs/model.md §5)
+    'drop_law': 'flat_sagitta',  # 12.4 flat sagitta (docs/model.md §10.1)
+    'drop_direction': 'radial',  # 12.3 radial, as the paper says (docs/model.md §3)
 }
 CHOICES = {
     'gyro_sign': (1, 0, -1),

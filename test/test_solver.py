@@ -1,4 +1,4 @@
-"""The quasi-static solver against model-spec.md section 11 (C2-C5) and invariants."""
+"""The quasi-static solver against docs/model.md §11 (C2-C5) and invariants."""
 
 import math
 
@@ -16,7 +16,7 @@ PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)  # paper section 4 operating po
 
 
 def thrust_closed_form(bearing, axial_force):
-    """Harris' pure-thrust solution at n = 0 (spec C2), K at the current angle.
+    """Harris' pure-thrust solution at n = 0 (docs/model.md C2), K at the current angle.
 
     Returns contact angle [rad], ball load [N], axial displacement [m].
     """
@@ -40,7 +40,7 @@ def thrust_closed_form(bearing, axial_force):
     return alpha, ball_load, delta_z
 
 
-# model-spec C2 tables: Fz [N], alpha [deg], Q [N], delta_z [mm], Kzz [N/mm].
+# docs/model.md C2 tables: Fz [N], alpha [deg], Q [N], delta_z [mm], Kzz [N/mm].
 FAG_TABLE = [
     (500, 25.650, 60.8, 0.007304, 105518),
     (1000, 26.014, 120.0, 0.011417, 136954),
@@ -170,7 +170,7 @@ def test_implicit_stiffness_equals_finite_differences(b218, rpm, options):
 
 
 def test_moment_sign_convention():
-    """Spec 1: Mx = My > 0 with Fx = Fy > 0 gives Kxx > Kyy and Ktyty > Ktxtx; flipping
+    """§1: Mx = My > 0 with Fx = Fy > 0 gives Kxx > Kyy and Ktyty > Ktxtx; flipping
     M swaps them.
     """
     model = BearingModel(load_bearing('rpf7039'))
@@ -209,7 +209,7 @@ def test_ring_balance_and_pitch_periodicity(b218):
 
 
 def test_gyroscopic_option_changes_axial_stiffness(b218):
-    """Spec 4: at 2000 rpm under the paper's load the friction direction changes Kzz markedly."""
+    """§4: at 2000 rpm under the paper's load the friction direction changes Kzz markedly."""
     bearing = b218
     kzz = {}
     for sign in (1, 0, -1):
@@ -223,7 +223,7 @@ def test_gyroscopic_option_changes_axial_stiffness(b218):
 
 
 def test_paper_operating_point(b218_model):
-    """Spec 7 note: b218 at 2000 rpm under the paper's load shifts ~78 um radially and tilts
+    """§7 note: b218 at 2000 rpm under the paper's load shifts ~78 um radially and tilts
     1-2 mrad.
     """
     s = b218_model.solve(PAPER_LOAD, 2000 * RPM)
@@ -251,7 +251,7 @@ def test_warm_start_reproduces_cold_solution(b218_model):
 
 
 def test_frequencies_at_free_angle(b218):
-    """Spec 6: b218 at 2000 rpm with alpha0: FTF 14.401, BPFO 230.42, BPFI 302.91, BSF 92.20 Hz."""
+    """§6: b218 at 2000 rpm with alpha0: FTF 14.401, BPFO 230.42, BPFI 302.91, BSF 92.20 Hz."""
     from acbb_ros.model.kinematics import defect_frequencies
 
     b = b218
@@ -262,7 +262,7 @@ def test_frequencies_at_free_angle(b218):
 
 
 def test_speed_sanity_limits():
-    """Spec 6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and
+    """§6: alpha_i = alpha_o, gamma' -> 0 gives omega_m/omega -> 1/2 and
     omega_R/omega -> -Dm/(2D).
     """
     from acbb_ros.model.kinematics import outer_control_speeds
@@ -320,7 +320,7 @@ def test_properties_at_rest(bearing, axial, radial, direction, cage):
     assert s.residual_norm < 1e-5
     k = s.stiffness
     # Symmetric up to the small non-conservative part that K_Hertz's dependence on
-    # the current contact angle adds (spec 5 [FLAG]): ~1e-6 for the paper's cases
+    # the current contact angle adds (docs/model.md §5 [FLAG]): ~1e-6 for the paper's cases
     # (checked to 1e-5 in the C4 test), up to ~1e-5 for a small, heavily radially
     # loaded bearing drawn here.
     assert np.linalg.norm(k - k.T) < 1e-4 * np.linalg.norm(k)

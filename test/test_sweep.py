@@ -1,4 +1,4 @@
-"""Time sweeps past the defect: the paper's findings (model-spec C7) and sweep invariants.
+"""Time sweeps past the defect: the paper's findings (docs/model.md C7) and sweep invariants.
 
 The case is the paper's: b218 at 2000 rpm, Fx = Fy = 200 N, Fz = 1000 N, the
 defect centred at 270 deg. Ball 3 sits at azimuth 45 deg at cage angle 0, so it
@@ -140,7 +140,7 @@ def _ramps_and_platform(drop, depth):
 
 def test_depth_limited_mutation_is_a_trapezoid():
     # a = 3 mm bridges at 101.7 um > H = 50 um: the ball rides a platform at h = H
-    # (spec 10.2 eqs. 4-5) between two sagitta ramps of length theta_a = 0.817 deg.
+    # (docs/model.md §10.2 eqs. 4-5) between two sagitta ramps of length theta_a = 0.817 deg.
     cage, h, s = passage(make_defect(**FIG14), half_deg=3.0, step_deg=0.02)
     drop = s.defect_drop[:, BALL]
     entry, platform, leaving = _ramps_and_platform(drop, 0.05 * MM)
@@ -168,7 +168,7 @@ def test_depth_limited_mutation_is_a_trapezoid():
 
 def test_short_defect_mutation_is_a_cusp():
     # theta_b = 0.5 deg: the edge drop peaks at sagitta(Ro * 0.25 deg) = 4.67 um < H and < h_a,
-    # a pure Λ/V cusp (spec 10.2, eq. 2), extreme at the defect centre.
+    # a pure Λ/V cusp (docs/model.md §10.2, eq. 2), extreme at the defect centre.
     cage, h, s = passage(
         make_defect(a_mm=3.0, theta_b_deg=0.5, depth_mm=0.05), half_deg=0.5, step_deg=0.01
     )
@@ -208,7 +208,7 @@ def test_peaks_grow_with_depth():
 
 
 def test_peaks_grow_with_width():
-    # H = 0.2 mm is never reached: the width limits, h_a = sagitta(a/2) (spec 10.5:
+    # H = 0.2 mm is never reached: the width limits, h_a = sagitta(a/2) (docs/model.md §10.5:
     # 0.5 mm -> 2.81 um, 1 -> 11.25 um, 2 -> 45.1 um; half a unit of the printed digit).
     results = []
     for a_mm, h_a_um, printed in ((0.5, 2.81, 0.005), (1.0, 11.25, 0.005), (2.0, 45.1, 0.05)):
@@ -239,7 +239,7 @@ def _response_platform(cage, d, centre):
 
 
 def test_peaks_grow_then_saturate_with_angular_length():
-    # Spec 10.5, Fig. 18 (a = 1 mm, H = 0.1 mm): the peak grows with theta_b until the
+    # docs/model.md §10.5, Fig. 18 (a = 1 mm, H = 0.1 mm): the peak grows with theta_b until the
     # width-limited 11.25 um is reached (theta_b = 0.78 deg), then stays; the platform
     # lengthens: 0.23, 1.23, 3.23, 5.22 deg for theta_b = 1, 2, 4, 6 deg.
     step = 0.01
@@ -260,7 +260,7 @@ def test_peaks_grow_then_saturate_with_angular_length():
         assert drop.max() == pytest.approx(h_a, rel=1e-12)
         geometric = np.ptp(cage[drop >= h_a * (1 - 1e-12)])
         response = _response_platform(cage, d_qi, centre)
-        # The spec rounds to 0.01 deg; the grid is 0.01 deg and either estimate may
+        # docs/model.md rounds to 0.01 deg; the grid is 0.01 deg and either estimate may
         # lose a grid step at each end of the platform.
         assert geometric == pytest.approx(platform_deg, abs=0.03), theta_b
         assert response == pytest.approx(platform_deg, abs=0.03), theta_b
@@ -282,7 +282,7 @@ def test_peaks_grow_then_saturate_with_angular_length():
 
 
 def test_peaks_shrink_with_offset_and_vanish_at_half_width():
-    # Spec 10.5, Fig. 20 (a = 1 mm, H = 0.05 mm, theta_b = 6 deg): the width-limited
+    # docs/model.md §10.5, Fig. 20 (a = 1 mm, H = 0.05 mm, theta_b = 6 deg): the width-limited
     # drop is sagitta(a/2 - |L|): 11.25, 7.20, 2.81, 0.45, 0.11, 0 um.
     previous = None
     for offset_mm, drop_um in ((0.0, 11.25), (0.1, 7.20), (0.25, 2.81), (0.4, 0.45), (0.45, 0.11)):
@@ -301,7 +301,7 @@ def test_peaks_shrink_with_offset_and_vanish_at_half_width():
         make_defect(1.0, 6.0, 0.05, offset_mm=-0.25), half_deg=3.5, step_deg=0.05
     )
     assert relative(minus.force_inner, plus.force_inner) < SAME_STATE
-    # L = a/2: the track runs along the defect's edge; the ball is disengaged (spec 10.3).
+    # L = a/2: the track runs along the defect's edge; the ball is disengaged (§10.3).
     for offset_mm in (0.5, 0.7):
         cage, h, s = passage(
             make_defect(1.0, 6.0, 0.05, offset_mm=offset_mm), half_deg=3.5, step_deg=0.05
@@ -320,7 +320,7 @@ def test_peaks_shrink_with_offset_and_vanish_at_half_width():
 
 # --- the critical deflection angle ---------------------------------------------------------------
 
-FIG22 = dict(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05)  # spec 10.4: b = 2.5783 mm, h_a = 4.5 nm
+FIG22 = dict(a_mm=0.02, theta_b_deg=2.0, depth_mm=0.05)  # §10.4: b = 2.5783 mm, h_a = 4.5 nm
 ARC = RO * math.radians(FIG22['theta_b_deg'])
 CRITICAL_DEG = math.degrees(
     math.atan(FIG22['a_mm'] * MM / ARC)
@@ -328,7 +328,7 @@ CRITICAL_DEG = math.degrees(
 
 
 def expected_zone_deg(deflection_deg):
-    """theta_eff of eq. (8), written out from spec 10.4."""
+    """theta_eff of eq. (8), written out from docs/model.md §10.4."""
     alpha = math.radians(deflection_deg)
     if deflection_deg < CRITICAL_DEG:
         return FIG22['theta_b_deg'] / math.cos(alpha)
@@ -511,13 +511,13 @@ def test_option_effects_table(option_sweeps):
             + ''.join(f'{100 * (v / b - 1):+12.2f}' for v, b in zip(stats, base, strict=True))
         )
     k = {name: _stats(s)[0] for name, s in option_sweeps.items()}
-    # Gyroscopic friction direction (spec 4 [FLAG]): Kzz changes by a factor of about 2
+    # Gyroscopic friction direction (docs/model.md §4 [FLAG]): Kzz changes by a factor of about 2
     # between +1 and -1, and none (0) lies between them.
     assert 1.8 < k['gyro_sign=-1'] / k['default'] < 3.0
     assert k['default'] < k['gyro_sign=0'] < k['gyro_sign=-1']
-    # zp (spec 3 [FLAG]): a small change, largest on the tilt stiffness (zp is a
+    # zp (docs/model.md §3 [FLAG]): a small change, largest on the tilt stiffness (zp is a
     # lever arm): here +1.5 % on K_theta, +0.2 % on Kxx, Kyy, +0.03 % on Kzz.
-    # (The spec's "up to +-0.8 %" is for other cases; this one is at speed and tilted.)
+    # (The "up to +-0.8 %" of §3 is for other cases; this one is at speed and tilted.)
     default, no_zp = option_sweeps['default'], option_sweeps['include_zp=false']
     change = np.abs(
         np.diagonal(no_zp.stiffness, axis1=1, axis2=2)

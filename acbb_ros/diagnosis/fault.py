@@ -29,7 +29,7 @@ element bearing diagnostics -- A tutorial", MSSP 25, 2011):
    peak-to-floor ratio at the best fundamental (linear, dimensionless; about
    2 on noise, see :data:`DEFAULT_THRESHOLD` for its calibration).
 5. **Defect size** -- a spall is entered and left: two events per passage,
-   separated by the passage time tau = theta_eff / omega_c (model-spec 10.4,
+   separated by the passage time tau = theta_eff / omega_c (docs/model.md §10.4,
    omega_c the cage speed). The signal is whitened by linear prediction (the
    residual of an autoregressive model, which cancels the ring-downs so each
    event becomes a sharp spike: Sawalhi & Randall's AR pre-whitening); the
@@ -801,7 +801,7 @@ def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
 @dataclass(frozen=True)
 class PassageTimeModel:
     """
-    The model's map from defect angular length to passage time (model-spec 10.4).
+    The model's map from defect angular length to passage time (docs/model.md §10.4).
 
     ``model(theta_b, shaft_speed)`` = theta_eff(theta_b) / omega_c [s], with
     theta_eff from :func:`acbb_ros.defect.effective_angular_length` (the

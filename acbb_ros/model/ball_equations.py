@@ -1,4 +1,4 @@
-"""The equations of one ball between its grooves, and their Jacobian (spec 4-6, 8).
+"""The equations of one ball between its grooves, and their Jacobian (docs/model.md §4-§6, §8).
 
 Formulation
 -----------
@@ -27,7 +27,7 @@ Jacobian
 --------
 Everything is differentiated by hand, in real arithmetic, and nothing is
 frozen: K_Hertz, F_c and M_g depend on the contact angles and their slopes
-are included (spec 6, solver note). With d a = m . dw / rho, one contact gives
+are included (docs/model.md §6, solver note). With d a = m . dw / rho, one contact gives
 
     dP/dw = Q_rho n n^T + (Q_a / rho) n m^T + (Q / rho) m m^T,
     Q_rho = 1.5 K delta^0.5,   Q_a = -sin a K'(cos a) delta^1.5,
@@ -35,7 +35,7 @@ are included (spec 6, solver note). With d a = m . dw / rho, one contact gives
 and the kinematic terms add rank-one parts along m_k / rho_k (see
 :meth:`BallEquations.linearise`). :meth:`BallEquations.linearise_complex_step`
 differentiates :meth:`BallEquations.terms` (written once, for real or complex
-arguments, with the kinematics of :func:`~acbb_ros.kinematics.outer_control_speeds`)
+arguments, with the kinematics of :func:`~acbb_ros.model.kinematics.outer_control_speeds`)
 by complex step instead: it is the reference the analytic Jacobian is tested
 against (test/test_ball_jacobian.py), and the solver can run on it.
 
@@ -210,7 +210,7 @@ class BallEquations:
         """E (2, ...), r (2, ...) and the deflections (2, ...) at X, A (2, ...), real or complex.
 
         A direct transcription of the module docstring's equations, with the
-        kinematics of spec eq. (21) as written there (tan beta, omega_R).
+        kinematics of eq. (21) as written in docs/model.md §6 (tan beta, omega_R).
         """
         xr, xz = x
         ui, vi = a[0] - xr, a[1] - xz
@@ -336,7 +336,7 @@ class BallEquations:
         """Add -F_c e_r - 2 G m_o to E (in place); return its slopes V (component, contact, ...).
 
         F_c and G depend on the contact angles only, through the orbital speed
-        (:func:`~acbb_ros.kinematics.outer_control_orbit`): F_c = a o^2 and,
+        (:func:`~acbb_ros.model.kinematics.outer_control_orbit`): F_c = a o^2 and,
         under outer-raceway control, G = b o^2 sin a_o with b = -c_G / gamma'
         (c_G the gyro coefficient), o = omega_m / omega. With the vector
         u = a e_r + 2 b sin(a_o) m_o the force term is -o^2 u, and its slopes

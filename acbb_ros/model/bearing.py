@@ -85,14 +85,14 @@ class Bearing:
 
     @property
     def inner_groove_locus_radius(self):
-        """Inner groove locus radius rp = Dm/2 + (ri - D/2) cos alpha0 [m] (spec eq. 15)."""
+        """Inner groove locus radius rp = Dm/2 + (ri - D/2) cos alpha0 [m] (eq. 15)."""
         return self.pitch_diameter / 2 + (self.inner_groove_radius - self.ball_radius) * math.cos(
             self.free_contact_angle
         )
 
     @property
     def inner_groove_locus_offset(self):
-        """Inner groove locus offset zp = (ri - D/2) sin alpha0 [m] (spec eq. 15)."""
+        """Inner groove locus offset zp = (ri - D/2) sin alpha0 [m] (eq. 15)."""
         return (self.inner_groove_radius - self.ball_radius) * math.sin(self.free_contact_angle)
 
     def to_mapping(self):

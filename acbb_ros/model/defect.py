@@ -3,10 +3,10 @@ Localized outer-raceway defect: geometry and the radial drop h of a ball centre.
 
 The defect is a rectangular spall of circumferential length b = Ro·θb and axial
 width a, depth H, centred on the outer raceway at azimuth φc, offset axially by
-L from the ball track and rotated by αβ (model-spec section 10, paper eqs. 1-13).
+L from the ball track and rotated by αβ (docs/model.md §10, paper eqs. 1-13).
 A ball whose foot (nominal contact point) lies inside the rectangle bridges the
 rim and its centre drops radially outward by h >= 0; the solver subtracts h from
-the radial groove-centre distance (model-spec section 3, eq. 14).
+the radial groove-centre distance (docs/model.md §3, eq. 14).
 
 Conventions
 -----------
@@ -14,32 +14,32 @@ Conventions
   keys) is converted exactly once, in :func:`defect_from_mapping`.
 * Raceway-surface coordinates: s = Ro·wrap(φ - φc) along the track, with wrap
   to (-π, π], and w across it.  The ball track is the nominal outer contact
-  track, w_track = 0, held fixed in time (model-spec 10.2, [FLAG] track
+  track, w_track = 0, held fixed in time (docs/model.md §10.2, [FLAG] track
   location).
 * The defect rectangle is centred at (s, w) = (0, L) and rotated by αβ; in its
   own frame the foot is at
   ``s' =  s cos αβ + (w_track - L) sin αβ`` and
-  ``w' = -s sin αβ + (w_track - L) cos αβ`` (model-spec 10.1).
+  ``w' = -s sin αβ + (w_track - L) cos αβ`` (docs/model.md §10.1).
   ``ds = b/2 - |s'|`` is the distance from the foot to the start/end edges and
   ``dw = a/2 - |w'|`` the distance to the long sides; the foot is inside when
   both are positive.  Outside, h = 0.
 * Every law is capped by the depth H (the ball touches the bottom) and is
   continuous: h -> 0 as the foot reaches the rim.
 
-Drop laws (``DROP_LAWS``, model-spec section 12 item 4)
--------------------------------------------------------
-``'flat_sagitta'`` (default, model-spec 10.1)
+Drop laws (``DROP_LAWS``, docs/model.md §12.4)
+----------------------------------------------
+``'flat_sagitta'`` (default, docs/model.md §10.1)
     h = min(H, Rb - sqrt(Rb² - d²)) with d = min(ds, dw), the distance from the
     foot to the nearest rim edge: the sagitta of the ball over that distance.
     This covers the paper's symmetric (eq. 6), offset (eq. 7) and deflection
     (eqs. 11, 13) distributions with one formula.
-``'concave_exact'`` (model-spec 10.2, [FLAG] alternative for eq. 1)
+``'concave_exact'`` (docs/model.md §10.2, [FLAG] alternative for eq. 1)
     The circumferential (edge) drop uses the exact 2-D form for a concave race,
     the law of cosines about the ring centre O,
     h1(θ) = Ro cos θ - sqrt(Rb² - Ro² sin² θ) - (Ro - Rb) with θ = ds/Ro;
     the width bridging stays the flat sagitta of dw.  h = min(h1, h_w, H).
     About 15 % below the flat law for b218 (63.8 µm vs 75.0 µm at θ = 1°).
-``'curvature_gap'`` (model-spec 10.2, [FLAG] physically better, not the paper)
+``'curvature_gap'`` (docs/model.md §10.2, [FLAG] physically better, not the paper)
     The gap between ball and raceway near the contact, minimised over the rim:
     h = min over rim points of ½(κs Δs² + κw Δw²), with κs = 1/Rb - 1/Ro and
     κw = 1/Rb - 1/ro (ro the outer groove radius), capped by H.  In the
@@ -280,7 +280,7 @@ def critical_deflection_angle(defect, outer_raceway_radius):
     """
     Return αγ [rad], the deflection at which the track starts crossing only the long sides.
 
-    tan αγ = a/b with b = Ro·θb (model-spec 10.4, paper eq. 8).
+    tan αγ = a/b with b = Ro·θb (docs/model.md §10.4, paper eq. 8).
     ``outer_raceway_radius`` is Ro [m].
     """
     arc_length = outer_raceway_radius * defect.angular_length
@@ -291,7 +291,7 @@ def effective_angular_length(defect, outer_raceway_radius):
     """
     Return θ_eff [rad], the angular length of the track inside the rotated defect.
 
-    Eq. (8) of the paper (model-spec 10.4), for L = 0::
+    Eq. (8) of the paper (docs/model.md §10.4), for L = 0::
 
         θ_eff = θb / cos|αβ|            for |αβ| <  αγ   (start and end edges)
         θ_eff = a / (Ro · sin|αβ|)       for |αβ| >= αγ   (long sides only)
@@ -311,7 +311,7 @@ def platform_start_angle(defect, ball_radius, outer_raceway_radius, law=DEFAULT_
 
     A depth-limited platform (h = H) spans [θa, θb - θa] of the defect when
     that interval is non-empty and the width does not limit first
-    (model-spec 10.2, paper eqs. 4-5).  Per law:
+    (docs/model.md §10.2, paper eqs. 4-5).  Per law:
 
     * ``'flat_sagitta'``: θa = sqrt(H(2Rb - H))/Ro (H is taken as at most Rb,
       the deepest the sagitta reaches before the ball falls through).
@@ -345,10 +345,10 @@ def defect_zone(defect, outer_raceway_radius):
     Return the azimuth interval [rad] where the drop h can be nonzero.
 
     The track line w = 0 is intersected with the rotated rectangle
-    (model-spec 10.1).  Returns ``(start, end)`` with ``start`` in [0, 2π) and
+    (docs/model.md §10.1).  Returns ``(start, end)`` with ``start`` in [0, 2π) and
     ``end = start + length`` (so ``end`` may exceed 2π when the zone straddles
     φ = 0), or ``None`` when the track misses the defect's interior (for
-    example |L| >= a/2 at αβ = 0, model-spec 10.3).  For L = 0 the length is
+    example |L| >= a/2 at αβ = 0, docs/model.md §10.3).  For L = 0 the length is
     θ_eff of :func:`effective_angular_length`.  ``outer_raceway_radius`` is
     Ro [m].
     """
@@ -512,7 +512,7 @@ def _sagitta(distance, radius):
 
 def _concave_edge_drop(theta, rb, ro_race):
     """
-    Return the concave-race edge drop h1(θ) [m] (model-spec 10.2 [FLAG]).
+    Return the concave-race edge drop h1(θ) [m] (docs/model.md §10.2 [FLAG]).
 
     h1 = Ro cos θ - sqrt(Rb² - Ro² sin² θ) - (Ro - Rb), rewritten as
     sagitta_Rb(Ro sin θ) - 2 Ro sin²(θ/2) to avoid cancelling three large terms.
@@ -526,7 +526,7 @@ def _concave_edge_drop(theta, rb, ro_race):
 
 def _curvature_gap(s_rot, w_rot, half_b, half_a, cos_d, sin_d, *, kappa_s, kappa_w):
     """
-    Return min over the rim of the gap ½(κs Δs² + κw Δw²) [m] (model-spec 10.2 [FLAG]).
+    Return min over the rim of the gap ½(κs Δs² + κw Δw²) [m] (docs/model.md §10.2 [FLAG]).
 
     The gap is a quadratic form in track coordinates; in the defect frame its
     matrix is Rᵀ diag(κs, κw) R with R the rotation by αβ.  On each edge of the

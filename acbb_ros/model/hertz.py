@@ -1,4 +1,4 @@
-"""Hertz point contact of a ball on a raceway: Q = K * delta**1.5 (spec section 5).
+"""Hertz point contact of a ball on a raceway: Q = K * delta**1.5 (docs/model.md §5).
 
 K depends on the contact angle through gamma = D cos(alpha) / Dm. The solver
 needs K and dK/dalpha at every ball and every Newton iteration, so each route

@@ -1,4 +1,4 @@
-"""Ball kinematics under outer-raceway control and the defect frequencies (spec 6).
+"""Ball kinematics under outer-raceway control and the defect frequencies (docs/model.md §6).
 
 The functions take cosines and sines of the contact angles rather than the
 angles, because that is what the solver's unknowns give directly, and they are
@@ -118,7 +118,7 @@ def defect_frequency_table(bearing, shaft_speed, contact_angle):
 
 
 def nominal_cage_speed(bearing, shaft_speed):
-    """omega_c = (omega/2)(1 - D cos(alpha0)/Dm) [rad/s]: places the balls (spec 3)."""
+    """omega_c = (omega/2)(1 - D cos(alpha0)/Dm) [rad/s]: places the balls (docs/model.md §3)."""
     return (
         shaft_speed
         / 2

@@ -1,4 +1,4 @@
-"""Named modelling choices (model-spec.md section 12), each with its default.
+"""Named modelling choices (docs/model.md §12), each with its default.
 
 Every result carries the options it was computed with, so that a number can
 always be traced back to the choices behind it.
@@ -16,28 +16,28 @@ DROP_DIRECTIONS = ('radial', 'contact_normal')
 
 @dataclass(frozen=True)
 class ModelOptions:
-    """Modelling options; the defaults are those of model-spec.md section 12.
+    """Modelling options; the defaults are those of docs/model.md §12.
 
     gyro_sign
-        Direction of the gyroscopic friction at the outer contact (spec 4):
+        Direction of the gyroscopic friction at the outer contact (docs/model.md §4):
         +1 the derived form (default), 0 no gyroscopic moment, -1 the
         opposite friction direction some public codes use.
     include_zp
-        Keep the axial offset zp of the inner-groove-centre locus (spec 2/3,
+        Keep the axial offset zp of the inner-groove-centre locus (docs/model.md §2/§3,
         default True). Harris drops it (False).
     hertz
-        Hertz load-deflection constant (spec 5): 'exact' elliptic integrals
+        Hertz load-deflection constant (docs/model.md §5): 'exact' elliptic integrals
         (default), or the closed forms 'brewe_hamrock_1977' /
         'hamrock_brewe_1983'. Always evaluated at the current contact angle.
     drop_law
-        Defect drop law (spec 10): 'flat_sagitta' (default),
+        Defect drop law (docs/model.md §10): 'flat_sagitta' (default),
         'concave_exact', 'curvature_gap'.
     drop_direction
-        How the drop h moves the outer groove centre (spec 3): 'radial'
+        How the drop h moves the outer groove centre (docs/model.md §3): 'radial'
         (default, as the paper says) or along the nominal 'contact_normal'.
 
-    Fixed, not options: outer-raceway control throughout (spec 12.7); ball
-    placement at the nominal cage speed (spec 12.6); quasi-static (12.8).
+    Fixed, not options: outer-raceway control throughout (docs/model.md §12.7); ball
+    placement at the nominal cage speed (docs/model.md §12.6); quasi-static (§12.8).
     """
 
     gyro_sign: int = 1

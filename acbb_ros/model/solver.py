@@ -1,4 +1,4 @@
-"""Quasi-static 5-DOF equilibrium of an angular-contact ball bearing (spec 3-9).
+"""Quasi-static 5-DOF equilibrium of an angular-contact ball bearing (docs/model.md §3-§9).
 
 Unknowns: the inner-ring displacement u = (x, y, z, theta_x, theta_y) and, for
 every ball j, the position X_j = (X_r, X_z) of its centre relative to the
@@ -7,7 +7,7 @@ geometry exactly (eq. 18), so each ball has two equations, its force balance
 E_j(X_j, A_j) = 0 (eqs. 17-19); see :mod:`acbb_ros.model.ball_equations`.
 
 The ball equations and the ring balance F - sum_j T_j r_j(X_j, A_j) = 0
-(spec 22) are solved together by one damped Newton-Raphson iteration. A_j =
+(eq. 22, docs/model.md §7) are solved together by one damped Newton-Raphson iteration. A_j =
 (A_r, A_z) are the groove-centre distances of ball j; they depend linearly on
 u, A_j = A_j0 + T_j^T u, and T_j also maps the ball's reaction r_j =
 (Q_i cos a_i, Q_i sin a_i) to ring forces and moments.
@@ -18,7 +18,7 @@ convergence exactly the bearing stiffness of eqs. (23-24): the stiffness comes
 out of the last Newton evaluation without extra work.
 
 The Jacobian of the ball terms is analytic, in real arithmetic, including the
-dependence of K_Hertz, F_c and M_g on the contact angles (spec 6, solver note:
+dependence of K_Hertz, F_c and M_g on the contact angles (docs/model.md §6, solver note:
 nothing is frozen). ``BearingModel(..., jacobian='complex_step')`` takes it by
 complex step instead (exact to rounding, several times slower): the reference
 the analytic one is tested against.
@@ -47,7 +47,7 @@ JACOBIANS = ('analytic', 'complex_step')
 
 # --- numerical constants ------------------------------------------------------
 # (Those of the ball equations, COMPLEX_STEP, OPEN_CONTACT_STIFFNESS and
-# PLACEMENT_THRESHOLD, are in acbb_ros.ball_jacobian.)
+# PLACEMENT_THRESHOLD, are in acbb_ros.model.ball_equations.)
 
 
 @dataclass(frozen=True)
@@ -81,7 +81,7 @@ TILT_TOLERANCE = 1e-10  # [rad]
 FORCE_TOLERANCE = 1e-6  # [N]; moments use the same number in N m
 RELATIVE_FORCE_TOLERANCE = 1e-10  # of the largest contact force, for heavy loads
 MAX_ITERATIONS = 200
-# Cold start at speed: continue from zero speed in this many steps (spec 9.2)
+# Cold start at speed: continue from zero speed in this many steps (docs/model.md §9.2)
 # when the direct attempt fails.
 SPEED_CONTINUATION_STEPS = 4
 DEPTH_CONTINUATION_STEPS = 4
@@ -316,7 +316,7 @@ class BearingModel:
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
-        """phi_j = cage angle + 2 pi (j-1)/N, ball 1 at azimuth 0 at cage angle 0 (spec 16)."""
+        """phi_j = cage angle + 2 pi (j-1)/N, ball 1 at azimuth 0 at cage angle 0 (eq. 16)."""
         return np.asarray(cage_angle, dtype=float)[..., None] + self._pitch_offsets
 
     def defect_drop(self, azimuth):
@@ -345,7 +345,7 @@ class BearingModel:
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
 
     def _ring_maps(self, azimuth):
-        """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (spec 8 chain rule)."""
+        """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (§8 chain rule)."""
         c, s = np.cos(azimuth), np.sin(azimuth)
         maps = np.zeros((azimuth.shape[0], 5, 2, azimuth.shape[1]))
         maps[:, 0, 0], maps[:, 1, 0] = c, s
@@ -371,7 +371,7 @@ class BearingModel:
 
     # --- per-ball physics -------------------------------------------------------------
     def _initial_balls(self, grooves, omega_sq):
-        """Collinear zero-speed guess (spec 9.3), pushed outward by the centrifugal force.
+        """Collinear zero-speed guess (§9.3), pushed outward by the centrifugal force.
 
         grooves (2, B, N) -> ball states (B, N, 4).
         """
@@ -391,7 +391,7 @@ class BearingModel:
         return np.stack([rho_o * cos_a, rho_o * sin_a, delta_i, delta_o], -1)
 
     def _initial_ring(self, load):
-        """Return a displacement that loads every ball a little: a thrust guess (spec 9.2)."""
+        """Return a displacement that loads every ball a little: a thrust guess (§9.2)."""
         b = self.bearing
         alpha0 = b.free_contact_angle
         radial = math.hypot(load.fx, load.fy)
@@ -639,7 +639,7 @@ class BearingModel:
                 if not isinstance(omega_sq, float):
                     omega_sq = omega_sq[keep]
                     still = still[keep] if isinstance(still, np.ndarray) else None
-            # Step factor min(1, cap/|step|) over the ring and ball caps (spec 9.4).
+            # Step factor min(1, cap/|step|) over the ring and ball caps (docs/model.md §9.4).
             limit = np.maximum(ball_step * (1 / caps.ball), _largest(du * cap_scale, -1))
             factor = 1 / np.maximum(limit, 1.0)
             u = u + factor[:, None] * du
@@ -870,7 +870,7 @@ class BearingModel:
         return np.add.reduce(weights[..., None] * values.take(nodes, axis=0, mode='wrap'), -2)
 
     def _cold(self, load, speed, geometry):
-        """Cold start: the healthy bearing first, then the defect (spec 9.2).
+        """Cold start: the healthy bearing first, then the defect (docs/model.md §9.2).
 
         Each stage is tried directly and, if that fails, by continuation: in
         speed from zero for the healthy bearing, in defect depth for the drop.

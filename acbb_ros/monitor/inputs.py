@@ -81,7 +81,7 @@ def solution_problem(solution):
     angular-contact bearing has a shoulder there, so such a state is not a
     prediction. Only balls in contact with the inner ring count: a ball whose
     inner contact has opened is held against the outer race by its centrifugal
-    force alone, at an outer angle of about zero (spec 4), which is fine.
+    force alone, at an outer angle of about zero (docs/model.md §4), which is fine.
     """
     loaded = solution.force_inner > 0
     for name in ('contact_angle_inner', 'contact_angle_outer'):

@@ -32,7 +32,7 @@ Signal, sample by sample (sample rate fs, sample k at t_k = k / fs)::
   normal). Amplitudes are clipped at zero.
 * **Spall entry and exit (optional).** A spall of finite length is struck
   twice per passage: the ball drops in at its entry edge and strikes the
-  exit edge one passage time theta_eff / omega_c later (model-spec 10.4),
+  exit edge one passage time theta_eff / omega_c later (docs/model.md §10.4),
   a fixed fraction ``spall_pitch_fraction`` = theta_eff N / (2 pi) of the
   ball-pass period (the defect's effective angular length over the ball
   pitch), so the events stay locked through a speed change. The entry

@@ -1,6 +1,6 @@
 # Harris' 218 angular-contact ball bearing, paper Table 4.
 # Ri = 51.3969 mm and Ro = 73.8632 mm in the table are raceway radii; they agree
-# with alpha0 = 40 deg (model-spec.md section 2). Ro is the outer raceway radius
+# with alpha0 = 40 deg (docs/model.md §2). Ro is the outer raceway radius
 # used for the defect arc length b = Ro * theta_b. "Pitch radius" 125.2601 mm in
 # the table is a pitch diameter.
 ball_diameter_mm: 22.225

@@ -1,6 +1,6 @@
 # RPF7039 spindle bearing, paper Table 2 (45 mm bore, 100 mm OD).
 # The table's Ri = 22.5 and Ro = 50 mm are bore and outside radii, not raceway
-# radii, so they are not used (model-spec.md section 2); the outer raceway radius
+# radii, so they are not used (docs/model.md §2); the outer raceway radius
 # defaults to Dm/2 + D/2. "Pitch radius" 72.5 mm is a pitch diameter.
 ball_diameter_mm: 17.7
 ball_count: 12
