@@ -32,9 +32,23 @@ _MATRIX_EVALUATION_LIMIT = 384
 def curvatures(ball_diameter, pitch_diameter, groove_radius, cos_alpha, race):
     """Curvature sum and difference of a ball on the inner or outer race.
 
-    Returns (sum_rho [1/m], f_rho [-], r_x [m], r_y [m]): the curvature sum,
-    the curvature difference F(rho), and the effective radii in the rolling
-    and transverse directions.
+    Parameters
+    ----------
+    ball_diameter, pitch_diameter, groove_radius : float
+        D, Dm and the race's groove radius [m].
+    cos_alpha : float
+        Cosine of the contact angle.
+    race : {'inner', 'outer'}
+        Which race the ball touches.
+
+    Returns
+    -------
+    sum_rho : float
+        Curvature sum [1/m].
+    f_rho : float
+        Curvature difference F(rho) [-].
+    r_x, r_y : float
+        Effective radii in the rolling and transverse directions [m].
     """
     d = ball_diameter
     gamma = d * cos_alpha / pitch_diameter

@@ -14,11 +14,21 @@ import numpy as np
 def outer_control_speeds(cos_inner, sin_inner, cos_outer, sin_outer, diameter_ratio):
     """Speed ratios of a ball under outer-raceway control.
 
-    Parameters: the contact-angle cosines and sines, and gamma' = D/Dm.
-    Returns (orbit, spin, sin_pitch):
-      orbit     = omega_m / omega, orbital (cage) speed of the ball over ring speed;
-      spin      = omega_R / omega, spin about the ball's own axis (negative);
-      sin_pitch = sin(beta), beta the pitch angle of the spin axis.
+    Parameters
+    ----------
+    cos_inner, sin_inner, cos_outer, sin_outer : array_like
+        Cosines and sines of the inner and outer contact angles (real or complex).
+    diameter_ratio : float
+        gamma' = D/Dm.
+
+    Returns
+    -------
+    orbit : array_like
+        omega_m / omega, orbital (cage) speed of the ball over ring speed.
+    spin : array_like
+        omega_R / omega, spin about the ball's own axis (negative).
+    sin_pitch : array_like
+        sin(beta), beta the pitch angle of the spin axis.
     """
     g = diameter_ratio
     tan_pitch = sin_outer / (cos_outer + g)
@@ -39,8 +49,23 @@ def outer_control_orbit(cos_inner, sin_inner, cos_outer, sin_outer, diameter_rat
     """Orbital speed ratio o = omega_m / omega and its slopes along the contact angles.
 
     o = (1 - gamma' cos a_i) / (1 + cos(a_i - a_o)) (outer-raceway control).
-    Returns (o, do/da_i, do/da_o).
 
+    Parameters
+    ----------
+    cos_inner, sin_inner, cos_outer, sin_outer : array_like
+        Cosines and sines of the inner and outer contact angles a_i, a_o.
+    diameter_ratio : float
+        gamma' = D/Dm.
+
+    Returns
+    -------
+    orbit : array_like
+        o = omega_m / omega.
+    orbit_inner, orbit_outer : array_like
+        do/da_i and do/da_o [1/rad].
+
+    Notes
+    -----
     The solver's analytic Jacobian needs nothing else from the kinematics:
     with tan beta = sin a_o / (cos a_o + gamma') the spin ratio of
     :func:`outer_control_speeds` simplifies to omega_R / omega = -o R / gamma'

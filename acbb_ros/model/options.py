@@ -18,24 +18,28 @@ DROP_DIRECTIONS = ('radial', 'contact_normal')
 class ModelOptions:
     """Modelling options; the defaults are those of docs/model.md §12.
 
-    gyro_sign
+    Attributes
+    ----------
+    gyro_sign : {1, 0, -1}
         Direction of the gyroscopic friction at the outer contact (docs/model.md §4):
         +1 the derived form (default), 0 no gyroscopic moment, -1 the
         opposite friction direction some public codes use.
-    include_zp
+    include_zp : bool
         Keep the axial offset zp of the inner-groove-centre locus (docs/model.md §2/§3,
         default True). Harris drops it (False).
-    hertz
+    hertz : {'exact', 'brewe_hamrock_1977', 'hamrock_brewe_1983'}
         Hertz load-deflection constant (docs/model.md §5): 'exact' elliptic integrals
         (default), or the closed forms 'brewe_hamrock_1977' /
         'hamrock_brewe_1983'. Always evaluated at the current contact angle.
-    drop_law
+    drop_law : {'flat_sagitta', 'concave_exact', 'curvature_gap'}
         Defect drop law (docs/model.md §10): 'flat_sagitta' (default),
         'concave_exact', 'curvature_gap'.
-    drop_direction
+    drop_direction : {'radial', 'contact_normal'}
         How the drop h moves the outer groove centre (docs/model.md §3): 'radial'
         (default, as the paper says) or along the nominal 'contact_normal'.
 
+    Notes
+    -----
     Fixed, not options: outer-raceway control throughout (docs/model.md §12.7); ball
     placement at the nominal cage speed (docs/model.md §12.6); quasi-static (§12.8).
     """
