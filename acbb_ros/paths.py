@@ -22,6 +22,7 @@ This module imports neither rclpy nor anything else from ROS at import time.
 import os
 import sys
 from pathlib import Path
+from acbb_ros.errors import ConfigError
 
 PACKAGE_NAME = 'acbb_ros'
 
@@ -91,8 +92,6 @@ def bundled_or_path(kind, name_or_path):
     A bare name (no '/', no .yaml) picks the bundled file; anything else is a
     path. Raises ConfigError naming ``kind`` and listing the bundled names.
     """
-    from acbb_ros.errors import ConfigError
-
     text = str(name_or_path)
     folder = config_dir() / f'{kind}s'
     candidate = folder / f'{text}.yaml'

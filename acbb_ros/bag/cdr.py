@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import struct
 import numpy as np
+from rosbags.typesys import Stores, get_typestore
 
 # --------------------------------------------------------------------------
 # Message encoding (rosbags type store; no rclpy)
@@ -13,8 +14,6 @@ import numpy as np
 @functools.lru_cache(maxsize=1)
 def typestore():
     """Return the rosbags type store of ROS 2 Jazzy, loaded once."""
-    from rosbags.typesys import Stores, get_typestore
-
     return get_typestore(Stores.ROS2_JAZZY)
 
 

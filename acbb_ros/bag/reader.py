@@ -15,6 +15,15 @@ from pathlib import Path
 from acbb_ros.bag.cdr import typestore
 from acbb_ros.errors import ReplayError
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
+import yaml
+from acbb_ros.bag.salvage import salvage
+from acbb_ros.bag.writer import RecordingError
+from mcap.data_stream import ReadDataStream
+from mcap.reader import make_reader
+from mcap.records import Chunk, Message
+from mcap.stream_reader import breakup_chunk
+from acbb_ros.bag.writer import BagRecorder, TopicSpec
+from rosbags.highlevel import AnyReader
 
 # --------------------------------------------------------------------------
 # Opening a bag, salvaging a damaged one
@@ -31,8 +40,6 @@ def _unlisted_segments(path):
 
     For example a killed recording's last segment.
     """
-    import yaml
-
     meta = path / 'metadata.yaml'
     if not path.is_dir() or not meta.is_file():
         return []
@@ -55,9 +62,6 @@ class _Recovery:
 
 def _salvage_sequential(path, target, problem, on_error):
     """:func:`acbb_ros.recording.salvage` (stream reader: everything up to the first damage)."""
-    from acbb_ros.bag.salvage import salvage
-    from acbb_ros.bag.writer import RecordingError
-
     try:
         report = salvage(path, target)
     except (RecordingError, OSError) as exc:
@@ -94,13 +98,6 @@ def recover_indexed_mcap(path, target):
     of the summary section, and a bad one is skipped. Returns None when a
     file has no usable index (then only a sequential salvage can help).
     """
-    from mcap.data_stream import ReadDataStream
-    from mcap.reader import make_reader
-    from mcap.records import Chunk, Message
-    from mcap.stream_reader import breakup_chunk
-
-    from acbb_ros.bag.writer import BagRecorder, TopicSpec
-
     files = _mcap_files(Path(path))
     summaries = []
     for file in files:
@@ -195,7 +192,6 @@ class BagSource:
         return False
 
     def open(self):
-        from rosbags.highlevel import AnyReader
 
         unlisted = _unlisted_segments(self.path)
         problem = None
@@ -232,7 +228,6 @@ class BagSource:
         self._open_salvaged(problem)
 
     def _open_salvaged(self, problem):
-        from rosbags.highlevel import AnyReader
 
         self._temporary = Path(tempfile.mkdtemp(prefix='acbb-replay-salvage-'))
         target = self._temporary / 'bag'

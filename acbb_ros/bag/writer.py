@@ -44,6 +44,7 @@ from mcap import __version__ as _MCAP_VERSION
 from mcap.writer import CompressionType, Writer
 
 from acbb_ros.errors import AcbbError, ConfigError
+from rosbags.typesys import Stores, get_typestore
 
 #: rosbag2 metadata format written here (Jazzy's rosbag2 writes version 9).
 METADATA_VERSION = 9
@@ -84,8 +85,6 @@ class RecordingError(AcbbError):
 @functools.lru_cache(maxsize=1)
 def _typestore():
     """Return the rosbags type store of ROS 2 Jazzy (loaded once, lazily)."""
-    from rosbags.typesys import Stores, get_typestore
-
     return get_typestore(Stores.ROS2_JAZZY)
 
 

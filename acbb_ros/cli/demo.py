@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from acbb_ros.commandline import ArgumentParser, parse_arguments
+from rosbags.highlevel import AnyReader
 
 EXIT_OK, EXIT_FAILED = 0, 1
 STOP_TIMEOUT_S = 10.0
@@ -112,8 +113,6 @@ def demo_main(argv):
 
 def read_named(bag, topics):
     """{topic: (times [s], names, values (n, k))} of JointState topics in a bag."""
-    from rosbags.highlevel import AnyReader
-
     series = {t: ([], None, []) for t in topics}
     with AnyReader([Path(bag)]) as reader:
         connections = [c for c in reader.connections if c.topic in topics]
@@ -129,8 +128,6 @@ def read_named(bag, topics):
 
 def read_operating_point(bag, ns):
     """One line: mean speed [rpm] and load [N, N m] over the recording."""
-    from rosbags.highlevel import AnyReader
-
     speeds, loads = [], []
     with AnyReader([Path(bag)]) as reader:
         connections = [c for c in reader.connections if c.topic in (f'{ns}/speed', f'{ns}/load')]
@@ -153,7 +150,6 @@ def read_operating_point(bag, ns):
 
 
 def last_diagnostics(bag):
-    from rosbags.highlevel import AnyReader
 
     latest = {}
     with AnyReader([Path(bag)]) as reader:

@@ -57,6 +57,8 @@ from scipy.fft import next_fast_len
 
 from acbb_ros.checks import per_sample_speed
 from acbb_ros.errors import ConfigError
+from acbb_ros.model.kinematics import nominal_cage_speed
+from acbb_ros.model.defect import effective_angular_length
 
 # --- constants (each says why its value) ---------------------------------------------
 
@@ -826,7 +828,6 @@ class PassageTimeModel:
 
     @classmethod
     def from_bearing(cls, bearing, defect):
-        from acbb_ros.model.kinematics import nominal_cage_speed
 
         ratio = abs(float(nominal_cage_speed(bearing, 1.0)))
         return cls(
@@ -847,8 +848,6 @@ class PassageTimeModel:
 
         ``angular_length`` is that length, theta_b [rad].
         """
-        from acbb_ros.model.defect import effective_angular_length
-
         resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
         return effective_angular_length(resized, self.outer_raceway_radius)
 

@@ -57,6 +57,8 @@ import numbers
 import numpy as np
 
 from acbb_ros.errors import ConfigError
+from acbb_ros.model.bearing import read_yaml
+from acbb_ros.paths import bundled_or_path
 
 DROP_LAWS = ('flat_sagitta', 'concave_exact', 'curvature_gap')
 """Names of the drop laws, default first (see the module docstring)."""
@@ -561,8 +563,5 @@ def load_defect(name_or_path):
     A ConfigError names ``defect`` for a name or path that does not exist and
     the offending key for a file that does.
     """
-    from acbb_ros.model.bearing import read_yaml
-    from acbb_ros.paths import bundled_or_path
-
     path = bundled_or_path('defect', name_or_path)
     return defect_from_mapping(read_yaml(path), source=str(path))

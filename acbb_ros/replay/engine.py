@@ -70,6 +70,7 @@ from acbb_ros.monitor.contract import DIAGNOSTICS_PERIOD_NS, NODE_NAME, OUTPUT_T
 from acbb_ros.replay.report import write_report
 from acbb_ros.replay.settings import DEFAULT_TRIGGER
 from acbb_ros.replay.topics import find_inputs
+from acbb_ros.bag.writer import BagRecorder, TopicSpec
 
 EXIT_OK, EXIT_FAILED = 0, 1
 #: costs ~0.5-1 ms, nearly all of it Python overhead of the ~100 numpy calls
@@ -188,7 +189,6 @@ class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
     def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS):
-        from acbb_ros.bag.writer import BagRecorder, TopicSpec
 
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time

@@ -8,6 +8,8 @@ from acbb_ros.errors import AcbbError
 from acbb_ros.errors import ReplayError
 from acbb_ros.replay.engine import BATCH_STEPS, ReplayResult, _output_name, replay_bag
 from acbb_ros.replay.report import _fmt
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 # --------------------------------------------------------------------------
 # Several bags, in parallel
@@ -116,8 +118,6 @@ def replay_many(
                 )
             )
         return results
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
 
     context = multiprocessing.get_context('fork')
     queue = context.Queue()

@@ -10,6 +10,11 @@ from pathlib import Path
 import numpy as np
 from acbb_ros.monitor.settings import DEFECT_KEYS
 from acbb_ros.units import RPM
+from acbb_ros.model.solver import Load
+import textwrap
+from acbb_ros.model.plotting import plot_sweep
+from acbb_ros.diagnosis.fault import DiagnosisConfig
+from acbb_ros.diagnosis.fault import envelope_spectrum
 
 #: Cage-angle steps of the report's sweep over one defect passage: 0.2 deg
 #: steps for 16 balls over two ball pitches.
@@ -166,7 +171,6 @@ def summary_markdown(result):
 
 
 def _median_operating_point(replayer):
-    from acbb_ros.model.solver import Load
 
     speeds = np.array([v for _, v in replayer.history['speed']])
     loads = np.array([v for _, v in replayer.history['load']])
@@ -215,8 +219,6 @@ def write_report(result, replayer):
             [r['time_s'] for r in rows], [r['indicator'] for r in rows], color='0.6', lw=1
         )
         try:
-            from acbb_ros.diagnosis.fault import DiagnosisConfig
-
             axes[2].axhline(
                 DiagnosisConfig().threshold,
                 color='tab:red',
@@ -243,8 +245,6 @@ def write_report(result, replayer):
     # The model over one defect passage at the median operating point.
     speed_value, load = _median_operating_point(replayer)
     if result.predictions and speed_value is not None:
-        from acbb_ros.model.plotting import plot_sweep
-
         model = replayer.core.model
         pitch = 2 * math.pi / model.bearing.ball_count
         centre = (
@@ -275,8 +275,6 @@ def write_report(result, replayer):
         spectrum = getattr(d, 'spectrum', None)
         if spectrum is None:
             try:
-                from acbb_ros.diagnosis.fault import envelope_spectrum
-
                 samples, _speeds = replayer.core.vibration.contents()
                 spectrum = envelope_spectrum(samples, replayer.core.vibration.sample_rate, d.band)
             except Exception:  # noqa: BLE001
@@ -334,7 +332,6 @@ def _plot_envelope(path, name, d, spectrum):
         'frequency [Hz]' + (' (order-tracked, at the mean speed)' if d.order_tracked else '')
     )
     ax.set_ylabel('amplitude [(m/s^2)^2]')
-    import textwrap
 
     ax.set_title(textwrap.fill(f'{name}: {d.message}', 150), fontsize=9)
     ax.grid(alpha=0.3)

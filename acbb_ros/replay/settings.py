@@ -14,6 +14,8 @@ from acbb_ros.monitor.settings import (
     check_settings,
     defect_settings,
 )
+from acbb_ros.model.bearing import read_yaml
+from acbb_ros.model.defect import defect_to_mapping, load_defect
 
 #: The replay's default trigger: 'load' reproduces a live node run in load mode.
 DEFAULT_TRIGGER = 'load'
@@ -47,8 +49,6 @@ def _flatten(mapping, prefix=''):
 
 def settings_from_params_file(path):
     """Monitor settings from a node parameters file (``config/monitor.yaml`` form)."""
-    from acbb_ros.model.bearing import read_yaml
-
     data = read_yaml(path)
     if (
         not isinstance(data, dict)
@@ -85,8 +85,6 @@ def replay_settings(
     if bearing:
         values['bearing'] = bearing
     if defect:
-        from acbb_ros.model.defect import defect_to_mapping, load_defect
-
         try:
             loaded = load_defect(defect)  # validated: every key present, known and possible
         except ConfigError as exc:

@@ -29,6 +29,12 @@ import yaml
 
 from acbb_ros.commandline import ArgumentParser, parse_arguments
 from acbb_ros.errors import AcbbError
+from acbb_ros.ros.recording import compatible_qos, message_class
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.serialization import deserialize_message
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 
 #: Default time to wait for the graph to show a topic before calling it
 #: absent [s]: discovery between processes (Fast DDS, loopback) took about
@@ -222,9 +228,6 @@ class _Session:
     """A hidden node in a context of its own, with an executor."""
 
     def __init__(self):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
 
         self._rclpy = rclpy
         self.context = Context()
@@ -282,7 +285,6 @@ def _single_type(session: _Session, name: str, timeout_s: float) -> str:
 
 
 def _subscribe_raw(session: _Session, name: str, msgtype: str, callback):
-    from acbb_ros.ros.recording import compatible_qos, message_class
 
     try:
         cls = message_class(msgtype)
@@ -294,7 +296,6 @@ def _subscribe_raw(session: _Session, name: str, msgtype: str, callback):
 
 
 def _cmd_list(session: _Session, args, out) -> int:
-    from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
     # No topic to wait for: collect during the whole discovery period.
     time.sleep(args.discovery_timeout)
@@ -338,7 +339,6 @@ def _cmd_info(session: _Session, args, out) -> int:
 
 
 def _cmd_echo(session: _Session, args, out) -> int:
-    from rclpy.serialization import deserialize_message
 
     name = _resolve(session, args.topic)
     msgtype = _single_type(session, name, args.discovery_timeout)

@@ -12,6 +12,12 @@ from acbb_ros.errors import ConfigError
 from acbb_ros.bag.cdr import _header, typestore
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
 from acbb_ros.monitor.contract import normalise_namespace
+from acbb_ros.model.bearing import load_bearing
+from acbb_ros.model.defect import load_defect
+from acbb_ros.sim.rig import OrderTracker, rig_settings_from_mapping, spall_signal
+from acbb_ros.sim.vibration import OuterRaceFaultSignal
+from acbb_ros.bag.writer import BagRecorder
+from rosbags.rosbag2 import StoragePlugin, Writer
 
 #: First stamp of the sample bags [ns]: 2026-01-01T00:00:00Z, fixed so that
 #: regenerated bags are byte-identical.
@@ -71,11 +77,6 @@ def synthesize_rig_bag(
         Messages written per topic.
 
     """
-    from acbb_ros.model.bearing import load_bearing
-    from acbb_ros.model.defect import load_defect
-    from acbb_ros.sim.rig import OrderTracker, rig_settings_from_mapping, spall_signal
-    from acbb_ros.sim.vibration import OuterRaceFaultSignal
-
     if storage not in ('mcap', 'sqlite3'):
         raise ConfigError('storage', f"must be 'mcap' or 'sqlite3', got {storage!r}")
     if not (duration_s > 0 and math.isfinite(duration_s)):
@@ -146,8 +147,6 @@ def synthesize_rig_bag(
     counts = {role: 0 for role in roles}
     path = Path(path)
     if storage == 'mcap':
-        from acbb_ros.bag.writer import BagRecorder
-
         recorder = BagRecorder(
             path,
             {names[r]: types[r] for r in roles},
@@ -161,8 +160,6 @@ def synthesize_rig_bag(
 
         close = recorder.close
     else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-
         writer = Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3)
         writer.open()
         connections = {r: writer.add_connection(names[r], types[r], typestore=ts) for r in roles}
