@@ -55,7 +55,9 @@ from scipy import interpolate, linalg, ndimage, optimize
 from scipy import signal as sps
 from scipy.fft import next_fast_len
 
+from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
+from acbb_ros.checks import real as _real
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.kinematics import nominal_cage_speed
 from acbb_ros.model.defect import effective_angular_length
@@ -493,31 +495,6 @@ class DiagnosisConfig:
             if source is None:
                 raise
             raise ConfigError(exc.key, str(exc)[len(exc.key) + 2 :], source) from exc
-
-
-def _real(key, value, low, high, *, open_low=False, open_high=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(key, f'must be a number, got {value!r}')
-    value = float(value)
-    if not math.isfinite(value) and high != math.inf:
-        raise ConfigError(key, f'must be finite, got {value!r}')
-    below = value <= low if open_low else value < low
-    above = value >= high if open_high else value > high
-    if below or above or math.isnan(value):
-        lo_mark, hi_mark = ('(' if open_low else '['), (')' if open_high else ']')
-        raise ConfigError(key, f'must lie in {lo_mark}{low:g}, {high:g}{hi_mark}, got {value!r}')
-    return value
-
-
-def _integer(key, value, low, high):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, (float, np.floating)) and float(value).is_integer():
-            value = int(value)
-        else:
-            raise ConfigError(key, f'must be a whole number, got {value!r}')
-    if not low <= value <= high:
-        raise ConfigError(key, f'must lie in [{low}, {high}], got {value!r}')
-    return int(value)
 
 
 def _band_pair(key, value):

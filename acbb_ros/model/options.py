@@ -7,6 +7,7 @@ always be traced back to the choices behind it.
 from dataclasses import asdict, dataclass, fields, replace
 
 from acbb_ros.model.defect import DROP_LAWS  # the defect module owns its drop laws
+from acbb_ros.checks import choice as _checked_choice
 from acbb_ros.errors import ConfigError
 
 GYRO_SIGNS = (1, 0, -1)
@@ -51,12 +52,12 @@ class ModelOptions:
     drop_direction: str = 'radial'
 
     def __post_init__(self):
-        _check_choice('gyro_sign', self.gyro_sign, GYRO_SIGNS)
+        _choice('gyro_sign', self.gyro_sign, GYRO_SIGNS)
         if not isinstance(self.include_zp, bool):
             raise ConfigError('include_zp', f'must be true or false, got {self.include_zp!r}')
-        _check_choice('hertz', self.hertz, HERTZ_ROUTES)
-        _check_choice('drop_law', self.drop_law, DROP_LAWS)
-        _check_choice('drop_direction', self.drop_direction, DROP_DIRECTIONS)
+        _choice('hertz', self.hertz, HERTZ_ROUTES)
+        _choice('drop_law', self.drop_law, DROP_LAWS)
+        _choice('drop_direction', self.drop_direction, DROP_DIRECTIONS)
 
     def as_dict(self):
         return asdict(self)
@@ -70,11 +71,6 @@ class ModelOptions:
                 raise ConfigError(key, f'unknown model option (known: {", ".join(known)})')
             parsed[key] = _parse_option(key, value)
         return replace(self, **parsed)
-
-
-def _check_choice(key, value, choices):
-    if isinstance(value, bool) or value not in choices:
-        raise ConfigError(key, f'must be one of {", ".join(map(str, choices))}, got {value!r}')
 
 
 def _parse_option(key, value):
@@ -105,3 +101,8 @@ def parse_option_assignments(assignments):
             raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
         result[key.strip()] = value
     return result
+
+
+def _choice(key, value, choices):
+    # A bool is not a choice even where it compares equal to one (True == 1).
+    _checked_choice(key, repr(value) if isinstance(value, bool) else value, choices)
