@@ -74,8 +74,9 @@ def integer(key, value, low=-math.inf, high=math.inf):
 
 
 def choice(key, value, choices):
-    """``value`` if it is one of ``choices``."""
-    if value not in choices:
+    """Return ``value`` if it is one of ``choices`` (a bool is not 1 or 0 here)."""
+    is_bool_for_number = isinstance(value, bool) and not any(isinstance(c, bool) for c in choices)
+    if is_bool_for_number or value not in choices:
         allowed = ', '.join(map(str, choices))
         raise ConfigError(key, f'must be one of {allowed}, got {excerpt(value)}')
     return value

@@ -7,7 +7,7 @@ always be traced back to the choices behind it.
 from dataclasses import asdict, dataclass, fields, replace
 
 from acbb_ros.model.defect import DROP_LAWS  # the defect module owns its drop laws
-from acbb_ros.checks import choice as _checked_choice
+from acbb_ros.checks import choice as _choice
 from acbb_ros.errors import ConfigError
 
 GYRO_SIGNS = (1, 0, -1)
@@ -102,7 +102,3 @@ def parse_option_assignments(assignments):
         result[key.strip()] = value
     return result
 
-
-def _choice(key, value, choices):
-    # A bool is not a choice even where it compares equal to one (True == 1).
-    _checked_choice(key, repr(value) if isinstance(value, bool) else value, choices)
