@@ -101,4 +101,3 @@ def parse_option_assignments(assignments):
             raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
         result[key.strip()] = value
     return result
-
