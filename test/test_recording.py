@@ -315,6 +315,39 @@ def test_salvage_file_cut_inside_a_chunk(tmp_path, compression):
     assert report.last_log_time_ns == rows[-1][1]
 
 
+@pytest.mark.parametrize('damage', ['crc', 'framing'])
+def test_salvage_closed_file_skips_one_damaged_chunk_and_keeps_the_rest(tmp_path, damage):
+    """One route for a closed file: a bad chunk is skipped, reading resumes after it."""
+    bag = tmp_path / 'closed'
+    with BagRecorder(bag, {'/x': FLOAT64, '/w': WRENCH}, chunk_size=2048) as rec:
+        for i in range(600):
+            rec.write('/x', float64(i), T0 + i * 5_000_000)
+            rec.write('/w', wrench(i), T0 + i * 5_000_000 + 1)
+    path = bag / 'closed_0.mcap'
+    chunks = chunk_offsets(path)
+    start, length = chunks[len(chunks) // 2]
+    data = bytearray(path.read_bytes())
+    if damage == 'crc':
+        # Garbage inside the compressed data: the chunk record is framed, its content is not.
+        data[start + length // 2 : start + length // 2 + 64] = bytes(64)
+    else:
+        # A record length of 2**62: the sequential reader cannot step over this record;
+        # only the closed file's chunk index says where the next chunk starts.
+        data[start + 1 : start + 9] = (1 << 62).to_bytes(8, 'little')
+    path.write_bytes(bytes(data))
+
+    report = salvage(bag, tmp_path / 'clean')
+    (seg,) = report.segments
+    assert seg.complete  # the footer is still there, read past the damage
+    assert len(seg.damaged_chunks) == 1 and f'chunk at byte {start}' in seg.damaged_chunks[0]
+    xs = [m.data for topic, _, m in read_anyreader(tmp_path / 'clean') if topic == '/x']
+    # Exactly one chunk's messages are missing: those before and after it survive, in order.
+    missing = sorted(set(range(600)) - {int(x) for x in xs})
+    assert missing and missing == list(range(missing[0], missing[-1] + 1))
+    assert 0 < missing[0] and missing[-1] < 599
+    assert len(missing) < 600 // (len(chunks) // 2)  # at most about one chunk's share
+
+
 KILL_CHILD = textwrap.dedent('''
     import os, sys, time
     from rosbags.typesys import Stores, get_typestore

@@ -1,9 +1,9 @@
 """
 Opening an input bag with rosbags' AnyReader, or a recovered copy of a damaged one.
 
-A file cut short or never closed is read by :func:`acbb_ros.bag.salvage.salvage` (every record
-before the damage); a closed file with a bad chunk by :func:`recover_indexed_mcap` (every intact
-chunk, through the file's index).
+Every kind of damage goes through the one recovery route, :func:`acbb_ros.bag.salvage.salvage`:
+a file cut short or never closed yields every record before the damage; a closed file with bad
+chunks yields every intact chunk (its summary supplies the channels and the chunk index).
 """
 
 from __future__ import annotations
@@ -14,15 +14,9 @@ import tempfile
 from pathlib import Path
 from acbb_ros.bag.cdr import typestore
 from acbb_ros.errors import ReplayError
-from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
 import yaml
 from acbb_ros.bag.salvage import salvage
 from acbb_ros.bag.writer import RecordingError
-from mcap.data_stream import ReadDataStream
-from mcap.reader import make_reader
-from mcap.records import Chunk, Message
-from mcap.stream_reader import breakup_chunk
-from acbb_ros.bag.writer import BagRecorder, TopicSpec
 from rosbags.highlevel import AnyReader
 
 # --------------------------------------------------------------------------
@@ -60,8 +54,8 @@ class _Recovery:
     where: str  #: 'before the damage' or 'outside the damaged chunks'
 
 
-def _salvage_sequential(path, target, problem, on_error):
-    """:func:`acbb_ros.recording.salvage` (stream reader: everything up to the first damage)."""
+def _salvage(path, target, problem, on_error):
+    """Recover ``path`` into ``target`` with :func:`acbb_ros.bag.salvage.salvage` (one route)."""
     try:
         report = salvage(path, target)
     except (RecordingError, OSError) as exc:
@@ -69,94 +63,21 @@ def _salvage_sequential(path, target, problem, on_error):
         raise ReplayError(
             f'{path}: cannot read the bag ({problem}), and salvage failed: {exc}'
         ) from exc
-    findings = [f'{seg.path.name}: {seg.problem}' for seg in report.segments if not seg.complete]
-    findings += [
-        f'{seg.path.name}: {seg.bytes_discarded} damaged bytes skipped'
-        for seg in report.segments
-        if seg.complete and seg.bytes_discarded
-    ]
+    findings = []
+    for seg in report.segments:
+        findings += [f'{seg.path.name}: {text}' for text in seg.damaged_chunks]
+        if not seg.complete:
+            findings.append(f'{seg.path.name}: {seg.problem}')
     if not findings and _unlisted_segments(path):
         findings = [problem]
+    cut = any(not seg.complete for seg in report.segments)
     first = report.first_log_time_ns or 0
     return _Recovery(
         report.message_count,
         tuple(findings),
         first,
         report.last_log_time_ns or first,
-        'before the damage',
-    )
-
-
-def recover_indexed_mcap(path, target):
-    """
-    Copy every intact chunk of closed MCAP files into a clean bag at ``target``.
-
-    A closed file has its footer and index present. rosbags reads all
-    chunks of a file together, so one chunk that fails its CRC or does not
-    decompress makes the whole file unreadable; here each chunk is read on
-    its own through the file's chunk index, with the schemas and channels
-    of the summary section, and a bad one is skipped. Returns None when a
-    file has no usable index (then only a sequential salvage can help).
-    """
-    files = _mcap_files(Path(path))
-    summaries = []
-    for file in files:
-        try:
-            with open(file, 'rb') as stream:
-                summary = make_reader(stream).get_summary()
-        except Exception:  # noqa: BLE001 - a damaged summary: no index to go by
-            return None
-        if summary is None or not summary.chunk_indexes:
-            return None
-        summaries.append(summary)
-    recorder = BagRecorder(
-        target, {}, chunk_size=OFFLINE_CHUNK_SIZE, flush_interval_s=None, background_flush=False
-    )
-    findings, count, first, last = [], 0, None, None
-    try:
-        for file, summary in zip(files, summaries, strict=True):
-            with open(file, 'rb') as stream:
-                for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-                    try:
-                        stream.seek(index.chunk_start_offset + 1 + 8)  # opcode, record length
-                        records = breakup_chunk(
-                            Chunk.read(ReadDataStream(stream)), validate_crc=True
-                        )
-                    except Exception as exc:  # noqa: BLE001 - CRC, codec or framing: skip this chunk
-                        span = (index.message_end_time - index.message_start_time) * 1e-9
-                        findings.append(
-                            f'{file.name}: chunk at byte {index.chunk_start_offset} '
-                            f'({span:.2f} s of messages) damaged '
-                            f'({type(exc).__name__}: {exc}), skipped'
-                        )
-                        continue
-                    for record in records:
-                        if not isinstance(record, Message):
-                            continue
-                        channel = summary.channels.get(record.channel_id)
-                        schema = (
-                            summary.schemas.get(channel.schema_id) if channel is not None else None
-                        )
-                        if schema is None:
-                            continue
-                        if channel.topic not in recorder.topics:
-                            recorder.add_topic(
-                                TopicSpec(
-                                    channel.topic,
-                                    schema.name,
-                                    schema.data.decode('utf-8', errors='replace'),
-                                )
-                            )
-                        recorder.write(
-                            channel.topic, record.data, record.log_time, record.publish_time
-                        )
-                        count += 1
-                        first = record.log_time if first is None else min(first, record.log_time)
-                        last = record.log_time if last is None else max(last, record.log_time)
-    finally:
-        recorder.close()
-    return _Recovery(
-        count, tuple(findings), first or 0, last or first or 0, 'outside the damaged chunks'
+        'before the damage' if cut else 'outside the damaged chunks',
     )
 
 
@@ -228,18 +149,9 @@ class BagSource:
         self._open_salvaged(problem)
 
     def _open_salvaged(self, problem):
-
         self._temporary = Path(tempfile.mkdtemp(prefix='acbb-replay-salvage-'))
         target = self._temporary / 'bag'
-        recovery = None
-        if not _unlisted_segments(self.path):
-            # Closed files keep their index: read chunk by chunk, skipping bad chunks.
-            recovery = recover_indexed_mcap(self.path, target)
-            if recovery is None:
-                shutil.rmtree(target, ignore_errors=True)
-        if recovery is None:
-            # No index (cut short, never closed): read the records in sequence up to the damage.
-            recovery = _salvage_sequential(self.path, target, problem, self.close)
+        recovery = _salvage(self.path, target, problem, self.close)
         if not recovery.findings:
             self.close()
             raise ReplayError(f'{self.path}: cannot read the bag: {problem}')

@@ -20,6 +20,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
+from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 
 from acbb_ros.errors import ConfigError
@@ -78,6 +79,8 @@ class SegmentSalvage:
         Log time of the latest recovered message [ns].
     problem : str
         Why reading stopped before the footer ('' when complete).
+    damaged_chunks : tuple of str
+        One text per chunk skipped because it was damaged.
 
     """
 
@@ -90,6 +93,7 @@ class SegmentSalvage:
     bytes_discarded: int
     last_log_time_ns: Optional[int]
     problem: str
+    damaged_chunks: tuple = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -228,7 +232,17 @@ def _inner_records(data: bytes) -> Iterator[object]:
 
 
 class _SegmentScanner:
-    """Sequential reader of one possibly truncated, footer-less MCAP file."""
+    """
+    Sequential reader of one possibly truncated, footer-less or damaged MCAP file.
+
+    The one recovery route for every kind of damage. Records are read in
+    order, so a file cut short or never closed yields everything before the
+    cut. A chunk that fails its CRC or does not decompress is skipped. When
+    the file was closed, its summary section (read first, through the
+    footer) supplies the schemas and channels, so messages after a lost
+    channel record are not orphans, and its chunk index lets the reading
+    resume at the next chunk after a record whose framing is damaged.
+    """
 
     def __init__(self, path: Path):
         self.path = path
@@ -238,54 +252,89 @@ class _SegmentScanner:
         self.good_end = 0
         self.corrupt_bytes = 0
         self.partial_messages = 0
+        self.damaged_chunks = []  #: one text per chunk skipped
+        self.summary = _closed_file_summary(path)
+        starts = self.summary.chunk_indexes if self.summary is not None else ()
+        self._chunk_starts = sorted(index.chunk_start_offset for index in starts)
 
     def records(self) -> Iterator[tuple[object, bool]]:
         """Yield (record, from_cut_chunk) for Schema, Channel, Message records."""
+        if self.summary is not None:
+            yield from ((schema, False) for schema in self.summary.schemas.values())
+            yield from ((channel, False) for channel in self.summary.channels.values())
         with open(self.path, 'rb') as stream:
-            counting = _CountingReader(stream)
-            reader = StreamReader(
-                counting, emit_chunks=True, record_size_limit=SALVAGE_RECORD_LIMIT
-            )
-            iterator = reader.records
-            in_data_section = True
-            while True:
-                before = counting.count
-                try:
-                    record = next(iterator)
-                except StopIteration:
-                    break
-                except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
-                    self.problem = self._describe(exc, counting.short)
-                    break
-                if counting.short:
-                    self.problem = 'file ends inside a record'
-                    break
-                self.good_end = counting.count
-                if isinstance(record, Footer):
-                    self.complete = True
-                    continue
-                if isinstance(record, DataEnd):
-                    in_data_section = False
-                if not in_data_section:
-                    continue
-                if isinstance(record, Chunk):
-                    try:
-                        data = _decompress(
-                            record.compression, record.data, record.uncompressed_size
-                        )
-                        if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
-                            raise RecordingError('chunk CRC mismatch')
-                    except Exception:  # noqa: BLE001 - a bad chunk is skipped, not fatal
-                        self.corrupt_bytes += self.good_end - before
-                        continue
-                    for inner in _inner_records(data):
-                        yield inner, False
-                elif isinstance(record, (Schema, Channel, Message)):
-                    yield record, False
+            start, skip_magic = 0, False
+            while start is not None:
+                start = yield from self._read_from(stream, start, skip_magic)
+                skip_magic = True
             if not self.complete and self.good_end < self.size and self.good_end > 0:
                 stream.seek(self.good_end)
                 for inner in self._cut_chunk(stream.read()):
                     yield inner, True
+
+    def _read_from(self, stream, offset, skip_magic):
+        """Read records from byte ``offset``; return where to resume after damage, or None."""
+        stream.seek(offset)
+        counting = _CountingReader(stream)
+        reader = StreamReader(
+            counting,
+            skip_magic=skip_magic,
+            emit_chunks=True,
+            record_size_limit=SALVAGE_RECORD_LIMIT,
+        )
+        iterator = reader.records
+        in_data_section = True
+        while True:
+            before = offset + counting.count
+            try:
+                record = next(iterator)
+            except StopIteration:
+                return None
+            except (McapError, struct.error, UnicodeDecodeError, ValueError) as exc:
+                resume = self._next_chunk_after(before)
+                if resume is None:
+                    self.problem = self._describe(exc, counting.short)
+                    return None
+                self._skip_chunk(before, resume, f'{type(exc).__name__}: {exc}')
+                return resume
+            if counting.short:
+                resume = self._next_chunk_after(before)
+                if resume is None:
+                    self.problem = 'file ends inside a record'
+                    return None
+                self._skip_chunk(before, resume, 'record longer than its chunk')
+                return resume
+            self.good_end = offset + counting.count
+            if isinstance(record, Footer):
+                self.complete = True
+                return None
+            if isinstance(record, DataEnd):
+                in_data_section = False  # the summary follows (read first, through the footer)
+            if not in_data_section:
+                continue
+            if isinstance(record, Chunk):
+                try:
+                    data = _decompress(record.compression, record.data, record.uncompressed_size)
+                    if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
+                        raise RecordingError('chunk CRC mismatch')
+                except Exception as exc:  # noqa: BLE001 - a bad chunk is skipped, not fatal
+                    self._skip_chunk(before, self.good_end, f'{type(exc).__name__}: {exc}')
+                    continue
+                for inner in _inner_records(data):
+                    yield inner, False
+            elif isinstance(record, (Schema, Channel, Message)):
+                yield record, False
+
+    def _next_chunk_after(self, position):
+        """Start of the first indexed chunk after ``position`` [bytes], or None."""
+        for start in self._chunk_starts:
+            if start > position:
+                return start
+        return None
+
+    def _skip_chunk(self, start, end, reason):
+        self.corrupt_bytes += end - start
+        self.damaged_chunks.append(f'chunk at byte {start} damaged ({reason}), skipped')
 
     def _describe(self, exc: Exception, short_read: bool) -> str:
         if isinstance(exc, InvalidMagic) or self.good_end == 0:
@@ -319,6 +368,16 @@ class _SegmentScanner:
             if isinstance(inner, Message):
                 self.partial_messages += 1
             yield inner
+
+
+def _closed_file_summary(path: Path):
+    """Read the summary section of a closed MCAP file (schemas, channels, chunk index), or None."""
+    try:
+        with open(path, 'rb') as stream:
+            summary = make_reader(stream).get_summary()
+    except Exception:  # noqa: BLE001 - no readable footer or summary: read in sequence only
+        return None
+    return summary
 
 
 def _segment_files(folder: Path) -> list[Path]:
@@ -447,6 +506,7 @@ def salvage(
                     bytes_discarded=discarded + scanner.corrupt_bytes,
                     last_log_time_ns=seg_last,
                     problem='' if scanner.complete else (scanner.problem or 'no footer'),
+                    damaged_chunks=tuple(scanner.damaged_chunks),
                 )
             )
     finally:

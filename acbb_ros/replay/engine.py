@@ -11,10 +11,9 @@ a rosbag2 bag instead of DDS:
   (vibration optional) in the bag's root namespace or in the one namespace
   that holds them (detected; :func:`find_inputs`). A damaged MCAP bag is
   copied into a temporary clean bag first and replayed from there, and the
-  result says what was wrong: a file cut short or never closed by
-  :func:`acbb_ros.recording.salvage` (every record before the damage); a
-  closed file with a bad chunk by :func:`recover_indexed_mcap` (every intact
-  chunk, through the file's index).
+  result says what was wrong (:class:`acbb_ros.bag.reader.BagSource`, through
+  the one recovery route :func:`acbb_ros.bag.salvage.salvage`: every record
+  before a cut, every intact chunk of a closed file).
 * **Clock.** Bag time. Messages are fed in log-time order, each with its log
   time as the receipt time. In ``cycle_trigger: load`` (the replay default)
   every accepted load is solved at its header stamp, exactly as the live node
