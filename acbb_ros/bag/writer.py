@@ -32,7 +32,6 @@ Stamps are integer nanoseconds [ns] throughout, like rosbag2 and MCAP.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import os
 import threading
 import time
@@ -44,7 +43,7 @@ from mcap import __version__ as _MCAP_VERSION
 from mcap.writer import CompressionType, Writer
 
 from acbb_ros.errors import AcbbError, ConfigError
-from rosbags.typesys import Stores, get_typestore
+from acbb_ros.bag.cdr import typestore
 
 #: rosbag2 metadata format written here (Jazzy's rosbag2 writes version 9).
 METADATA_VERSION = 9
@@ -82,12 +81,6 @@ class RecordingError(AcbbError):
 # Topics, message definitions and QoS text
 
 
-@functools.lru_cache(maxsize=1)
-def _typestore():
-    """Return the rosbags type store of ROS 2 Jazzy (loaded once, lazily)."""
-    return get_typestore(Stores.ROS2_JAZZY)
-
-
 def message_definition(msgtype: str) -> tuple[str, str]:
     """
     Return the ``ros2msg`` definition text and RIHS01 hash of a message type.
@@ -110,7 +103,7 @@ def message_definition(msgtype: str) -> tuple[str, str]:
         When the Jazzy type store does not know the type.
 
     """
-    store = _typestore()
+    store = typestore()
     if msgtype not in store.types:
         raise ConfigError(
             'type', f'unknown message type {msgtype!r} (not in the ROS 2 Jazzy type store)'
