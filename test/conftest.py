@@ -70,28 +70,24 @@ def ros_context():
 
 
 # --- the marker of tests that need ROS ------------------------------------------------------
-# Modules that need a ROS installation to import (rclpy or the message packages at their top):
-# without one they are not collected, and `pytest -m "not ros"` runs the pure side alone.
-ROS_MODULES = (
-    'test_node.py',
-    'test_rig.py',
-    'test_topic_tools.py',
-    'test_recording.py',
-    'test_replay.py',
-    'test_environment.py',
-)
-_HAVE_ROS = importlib.util.find_spec('rclpy') is not None
-collect_ignore = [] if _HAVE_ROS else [*ROS_MODULES, 'ros_harness.py']
+# Tests that need ROS (rclpy, DDS, the nodes as processes) carry @pytest.mark.ros; these modules
+# need it to import at all (pytestmark). Without ROS installed they are not collected, so
+# `pytest -m "not ros"` runs the whole pure side on a plain `pip install .`.
+ROS_ONLY_MODULES = ('test_node.py', 'test_topic_tools.py', 'ros_harness.py')
+
+
+def _have_ros():
+    try:
+        return importlib.util.find_spec('rclpy') is not None
+    except (ImportError, ValueError):  # ValueError: blocked with sys.modules['rclpy'] = None
+        return False
+
+
+collect_ignore = [] if _have_ros() else list(ROS_ONLY_MODULES)
 
 
 def pytest_configure(config):
     config.addinivalue_line('markers', 'ros: needs a ROS 2 installation (rclpy, DDS)')
-
-
-def pytest_collection_modifyitems(config, items):
-    for item in items:
-        if item.path.name in ROS_MODULES and item.get_closest_marker('pure') is None:
-            item.add_marker(pytest.mark.ros)
 
 
 # --- the common bearings, defects, loads and models (built once per session) --------------

@@ -24,6 +24,7 @@ def test_ros_environment_is_private_and_loopback():
     assert Path(os.environ['ROS_LOG_DIR']).is_dir()
 
 
+@pytest.mark.ros
 def test_rclpy_init_and_shutdown_in_fresh_context():
     import rclpy
     from rclpy.context import Context
@@ -42,10 +43,12 @@ def test_rclpy_init_and_shutdown_in_fresh_context():
     assert not context.ok()
 
 
+@pytest.mark.ros
 def test_ros_context_fixture(ros_context):
     assert ros_context.ok()
 
 
+@pytest.mark.ros
 def test_message_packages_import():
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from geometry_msgs.msg import WrenchStamped
@@ -94,6 +97,7 @@ def test_installed_package_finds_its_config_without_the_tree():
     assert installed == source, 'installed copy is stale: run tools/setup-env'
 
 
+@pytest.mark.ros
 def test_ros_share_layout_is_installed():
     """The ament marker, package.xml and share/config for colcon-style use."""
     prefix = Path(sys.prefix)

@@ -23,6 +23,9 @@ from ros_harness import (
     values_of,
 )
 
+# Needs a ROS installation to import at all (rclpy, message packages).
+pytestmark = pytest.mark.ros
+
 PAPER_FORCE = (200.0, 200.0, 1000.0)
 
 

@@ -508,6 +508,7 @@ RECORDER = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.ros
 def test_record_from_rclpy_and_stop_with_sigint(tmp_path):
     (tmp_path / 'pub.py').write_text(PUBLISHER)
     (tmp_path / 'rec.py').write_text(RECORDER)

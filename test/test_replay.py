@@ -32,7 +32,6 @@ from acbb_ros.replay.engine import replay_bag
 from acbb_ros.replay.settings import replay_settings
 from acbb_ros.replay.topics import find_inputs
 from acbb_ros.sim.sample_bags import synthesize_rig_bag
-from ros_harness import console, start_node, stop_node
 
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE_BAGS = REPO / 'bags'
@@ -98,6 +97,7 @@ def short_bag(tmp_path_factory):
 # --- pure parts ---------------------------------------------------------------------------------
 
 
+@pytest.mark.ros
 def test_output_topics_are_the_live_nodes():
     node = pytest.importorskip('acbb_ros.ros.monitor_node')
     outputs = {
@@ -267,6 +267,7 @@ def test_sample_bags(tmp_path, capsys):
         )
 
 
+@pytest.mark.ros
 def test_replay_equals_the_live_node(tmp_path):
     """bearing_monitor (cycle_trigger load, recording) fed by `acbb replay --publish`; its recorded
     inputs replayed.
@@ -279,6 +280,8 @@ def test_replay_equals_the_live_node(tmp_path):
     must be a subset of the replay's. The speed is steady, so a skipped load
     does not change the later cage angles (they integrate speed over time).
     """
+    from ros_harness import console, start_node, stop_node
+
     namespace = f'/t{uuid.uuid4().hex[:8]}/front'
     inputs = tmp_path / 'inputs'
     synthesize_rig_bag(inputs, {'seed': 21}, duration_s=3.0, namespace=namespace)

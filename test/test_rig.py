@@ -65,6 +65,7 @@ def test_bundled_rig_yaml_lists_every_parameter_at_its_default():
     assert settings.load.nominal == Load(200.0, 200.0, 1000.0, 0.0, 0.0)
 
 
+@pytest.mark.ros
 @pytest.mark.parametrize(
     'name, value',
     [
@@ -299,6 +300,7 @@ def squared_envelope_line_ratios(x, fs, centre, line):
     return [power[np.abs(freqs - k * line) <= 1.0].max() / floor for k in (1, 2, 3)]
 
 
+@pytest.mark.ros
 def test_rig_publishes_speed_load_and_vibration_then_stops_on_sigint(start_rig, listen):
     rig = start_rig('frame_id:=rig_frame', 'seed:=3')
     listener = listen(rig)
@@ -366,6 +368,7 @@ def test_rig_publishes_speed_load_and_vibration_then_stops_on_sigint(start_rig, 
     assert seconds < 5.0
 
 
+@pytest.mark.ros
 def test_healthy_rig_streams_no_envelope_line(start_rig, listen):
     rig = start_rig('defect_enabled:=false', 'vibration_block_size:=2000')
     listener = listen(rig)
@@ -378,6 +381,7 @@ def test_healthy_rig_streams_no_envelope_line(start_rig, listen):
     assert rig.stop(signal.SIGTERM)[0] == 0, rig.stderr
 
 
+@pytest.mark.ros
 def test_ramp_profile_changes_the_speed(start_rig, listen):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
@@ -423,6 +427,7 @@ def test_ramp_profile_changes_the_speed(start_rig, listen):
     assert rig.stop()[0] == 0, rig.stderr
 
 
+@pytest.mark.ros
 def test_speed_and_load_can_change_at_run_time_within_the_schema(start_rig, listen):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient
@@ -458,6 +463,7 @@ def test_speed_and_load_can_change_at_run_time_within_the_schema(start_rig, list
     assert rig.stop()[0] == 0, rig.stderr
 
 
+@pytest.mark.ros
 def test_duration_ends_the_run_cleanly_with_the_bundled_yaml(start_rig, listen):
     rig = start_rig(
         'duration_s:=1.0', extra_args=('--params-file', str(config_dir() / 'rig.yaml'))

@@ -24,6 +24,9 @@ from acbb_ros.ros.topic_tools import (
     topic_main,
 )
 
+# Needs a ROS installation to import at all (rclpy, message packages).
+pytestmark = pytest.mark.ros
+
 REPO_ROOT = Path(acbb_ros.__file__).resolve().parent.parent
 TOPIC = '/acbb_test/x'
 RATE_HZ = 50.0
