@@ -7,6 +7,7 @@ from pathlib import Path
 
 import yaml
 
+from acbb_ros.checks import excerpt, is_real
 from acbb_ros.errors import ConfigError
 from acbb_ros.paths import bundled_or_path, config_dir
 from acbb_ros.units import MM
@@ -118,8 +119,8 @@ def number(mapping, key, source, *, integer=False):
     value = mapping[key]
     if isinstance(value, str) and _YAML11_EXPONENT.fullmatch(value.strip()):
         value = float(value)  # PyYAML reads 2.075e5 (no exponent sign) as a string
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(key, f'must be a number, got {value!r}', source)
+    if not is_real(value):
+        raise ConfigError(key, f'must be a number, got {excerpt(value)}', source)
     if not math.isfinite(value):
         raise ConfigError(key, f'must be finite, got {value!r}', source)
     if integer:

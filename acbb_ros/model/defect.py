@@ -50,12 +50,11 @@ The caller represents "no defect" by ``None``; this module never sees it.
 """
 
 from dataclasses import dataclass
-import difflib
 import math
-import numbers
 
 import numpy as np
 
+from acbb_ros.checks import excerpt, is_real, suggestion
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.bearing import read_yaml
 from acbb_ros.paths import bundled_or_path
@@ -164,9 +163,7 @@ def _as_real(value):
     Booleans are rejected although Python counts them as integers: ``true`` in
     a YAML file is never meant as a length.
     """
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        return None
-    return float(value)
+    return float(value) if is_real(value) else None
 
 
 def _range_problem(name, value):
@@ -231,8 +228,7 @@ def defect_from_mapping(mapping, source=None):
     if unknown:
         hints = []
         for key in unknown:
-            close = difflib.get_close_matches(key, YAML_KEYS, n=1)
-            hints.append(f'{key!r} (did you mean {close[0]!r}?)' if close else repr(key))
+            hints.append(f'{excerpt(key)}{suggestion(key, YAML_KEYS)}')
         raise ConfigError(
             unknown[0],
             f'unknown defect key{"s" if len(unknown) > 1 else ""} {", ".join(hints)}; '
