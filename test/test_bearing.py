@@ -309,7 +309,7 @@ def test_load_by_path_uses_the_file_stem_as_name(tmp_path):
 
 
 def test_bundled_bearings_all_load():
-    assert bundled_bearings() == ['b218', 'fag_b7014ac', 'rpf7039']
+    assert bundled_bearings() == ['6203', '6205', '6206', 'b218', 'fag_b7014ac', 'mfpt', 'rpf7039']
     for name in bundled_bearings():
         bearing = load_bearing(name)
         assert bearing.name == name
@@ -342,11 +342,18 @@ def test_other_bundled_bearings_default_raceway_radius():
 # --- round trips --------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize('name', ['b218', 'fag_b7014ac', 'rpf7039'])
+@pytest.mark.parametrize(
+    'name', ['b218', 'fag_b7014ac', 'rpf7039', '6203', '6205', '6206', 'mfpt']
+)
 def test_round_trip_through_mapping_and_yaml(name):
     bearing = load_bearing(name)
     mapping = bearing.to_mapping()
-    assert set(mapping) == set(REQUIRED + OPTIONAL)
+    if bearing.deep_groove:
+        expected = set(REQUIRED + OPTIONAL) - {'inner_clearance_mm', 'outer_clearance_mm'}
+        expected |= {'kind', 'diametral_clearance_mm'}
+    else:
+        expected = set(REQUIRED + OPTIONAL) | {'kind'}
+    assert set(mapping) == expected
     assert bearing_from_mapping(mapping, name=name) == bearing
     # ... and through YAML text (what a user saving a bearing would write).
     assert bearing_from_mapping(yaml.safe_load(yaml.safe_dump(mapping)), name=name) == bearing

@@ -18,7 +18,7 @@ _REQUIRED = (
     'ball_diameter_mm',
     'ball_count',
     'pitch_diameter_mm',
-    'free_contact_angle_deg',
+    'free_contact_angle_deg',  # optional for kind deep_groove (see _DEEP_GROOVE_OPTIONAL)
     'inner_groove_radius_mm',
     'outer_groove_radius_mm',
     'elastic_modulus_mpa',
@@ -26,6 +26,20 @@ _REQUIRED = (
     'density_kg_m3',
 )
 _OPTIONAL = ('inner_clearance_mm', 'outer_clearance_mm', 'outer_raceway_radius_mm')
+#: The bearing kinds. ``angular_contact`` (the default): a groove with one high
+#: shoulder per ring, loaded at a positive contact angle; ``deep_groove``: a
+#: radial (Conrad) groove with shoulders on both sides, so a contact angle of
+#: either sign is physical.
+KINDS = ('angular_contact', 'deep_groove')
+#: Keys only a deep-groove bearing takes.
+_DEEP_GROOVE_ONLY = ('diametral_clearance_mm', 'shoulder_contact_angle_deg')
+#: Keys of the angular-contact kind that a deep-groove bearing does not take:
+#: its radial play is the one diametral clearance.
+_ANGULAR_CONTACT_ONLY = ('inner_clearance_mm', 'outer_clearance_mm')
+# A deep-groove bearing given both a free contact angle and a diametral
+# clearance: they must agree to this many degrees (the angle a catalogue rounds
+# to; a larger mismatch is a wrong clearance or a wrong angle).
+_ANGLE_AGREEMENT_DEG = 0.01
 # A groove radius above this many ball diameters is a flat race, not a groove:
 # the Hertz and kinematic formulas here no longer describe it.
 _MAX_GROOVE_CONFORMITY = 1.0
@@ -39,10 +53,17 @@ _RACEWAY_ROUNDING_SLACK_MM = 1e-9
 
 @dataclass(frozen=True)
 class Bearing:
-    """Geometry and material of one angular-contact ball bearing, SI units.
+    """Geometry and material of one ball bearing, SI units.
 
     Built once per bearing; the solver derives its per-bearing constants from
     it. ``name`` is for reports only.
+
+    ``kind`` is ``'angular_contact'`` or ``'deep_groove'`` (:data:`KINDS`).
+    For a deep-groove bearing the free contact angle and the diametral
+    clearance are one quantity (:func:`free_contact_angle_from_clearance`):
+    the angle at which both contacts close when the rings are pushed axially
+    apart, and its reference state (ring displacement u = 0) has the rings
+    centred, every ball at contact angle 0 with the clearance shared round it.
     """
 
     name: str
@@ -58,12 +79,43 @@ class Bearing:
     inner_clearance: float = 0.0  #: ci [m], radial gap at the inner race
     outer_clearance: float = 0.0  #: co [m], radial gap at the outer race
     outer_raceway_radius: float = math.nan  #: Ro [m]; NaN means Dm/2 + D/2
+    kind: str = 'angular_contact'  #: one of :data:`KINDS`
+    diametral_clearance: float = 0.0  #: Pd [m], deep groove only: radial play across a diameter
+    #: Largest |contact angle| [rad] before the contact ellipse rides over a
+    #: deep-groove shoulder; NaN: no limit given (only 90 deg is checked).
+    shoulder_contact_angle: float = math.nan
 
     def __post_init__(self):
         if math.isnan(self.outer_raceway_radius):
             object.__setattr__(
                 self, 'outer_raceway_radius', self.pitch_diameter / 2 + self.ball_diameter / 2
             )
+        if self.kind not in KINDS:
+            raise ValueError(f'kind must be one of {", ".join(KINDS)}, got {self.kind!r}')
+
+    @property
+    def deep_groove(self):
+        """Whether this is a deep-groove (radial) bearing."""
+        return self.kind == 'deep_groove'
+
+    @property
+    def nominal_contact_angle(self):
+        """Contact angle of the reference state u = 0 [rad].
+
+        alpha0 for the angular-contact kind; 0 for a deep-groove bearing
+        (rings centred; a radial load runs its balls at about 0).
+        """
+        return 0.0 if self.deep_groove else self.free_contact_angle
+
+    @property
+    def radial_gap(self):
+        """Total radial gap between ball and grooves in the reference state [m].
+
+        ci + co for the angular-contact kind, Pd / 2 for a deep-groove bearing.
+        """
+        if self.deep_groove:
+            return self.diametral_clearance / 2
+        return self.inner_clearance + self.outer_clearance
 
     @property
     def ball_radius(self):
@@ -86,19 +138,23 @@ class Bearing:
 
     @property
     def inner_groove_locus_radius(self):
-        """Inner groove locus radius rp = Dm/2 + (ri - D/2) cos alpha0 [m] (eq. 15)."""
+        """Inner groove locus radius rp = Dm/2 + (ri - D/2) cos alpha_n [m] (eq. 15).
+
+        alpha_n is :attr:`nominal_contact_angle` (alpha0, or 0 for deep groove).
+        """
         return self.pitch_diameter / 2 + (self.inner_groove_radius - self.ball_radius) * math.cos(
-            self.free_contact_angle
+            self.nominal_contact_angle
         )
 
     @property
     def inner_groove_locus_offset(self):
-        """Inner groove locus offset zp = (ri - D/2) sin alpha0 [m] (eq. 15)."""
-        return (self.inner_groove_radius - self.ball_radius) * math.sin(self.free_contact_angle)
+        """Inner groove locus offset zp = (ri - D/2) sin alpha_n [m] (eq. 15); 0 deep groove."""
+        return (self.inner_groove_radius - self.ball_radius) * math.sin(self.nominal_contact_angle)
 
     def to_mapping(self):
         """Return the YAML form (catalogue units) of this bearing."""
-        return {
+        mapping = {
+            'kind': self.kind,
             'ball_diameter_mm': self.ball_diameter / MM,
             'ball_count': self.ball_count,
             'pitch_diameter_mm': self.pitch_diameter / MM,
@@ -112,6 +168,35 @@ class Bearing:
             'outer_clearance_mm': self.outer_clearance / MM,
             'outer_raceway_radius_mm': self.outer_raceway_radius / MM,
         }
+        if self.deep_groove:
+            del mapping['inner_clearance_mm'], mapping['outer_clearance_mm']
+            mapping['diametral_clearance_mm'] = self.diametral_clearance / MM
+            if math.isfinite(self.shoulder_contact_angle):
+                mapping['shoulder_contact_angle_deg'] = math.degrees(self.shoulder_contact_angle)
+        return mapping
+
+
+def free_contact_angle_from_clearance(clearance, inner_conformity, outer_conformity, diameter):
+    """Free contact angle [rad] of a deep-groove bearing from its diametral clearance.
+
+    cos alpha0 = 1 - Pd / (2 (fi + fo - 1) D) (Harris & Kotzalas, Essential
+    Concepts of Bearing Technology, 5th ed., sec. 2.4, eq. 2.27). With the
+    rings centred the groove centres lie in one radial plane, a distance
+    A0 - Pd/2 apart (A0 = (fi + fo - 1) D, Pd/2 the radial play); moving one
+    ring axially until both contacts close brings that distance to A0, so
+    A0 cos alpha0 = A0 - Pd/2.
+
+    Parameters
+    ----------
+    clearance : float
+        Pd, diametral clearance (any length unit, as ``diameter``).
+    inner_conformity, outer_conformity : float
+        fi = ri/D, fo = ro/D [-].
+    diameter : float
+        Ball diameter D.
+    """
+    cosine = 1 - clearance / (2 * (inner_conformity + outer_conformity - 1) * diameter)
+    return math.acos(min(1.0, max(-1.0, cosine)))
 
 
 def number(mapping, key, source, *, integer=False):
@@ -148,12 +233,39 @@ def check_keys(mapping, required, optional, source):
 
 
 def bearing_from_mapping(mapping, name='bearing', source=None):
-    """Validate a bearing mapping in catalogue units and return it in SI."""
-    check_keys(mapping, _REQUIRED, _OPTIONAL, source)
+    """Validate a bearing mapping in catalogue units and return it in SI.
+
+    ``kind`` (default ``angular_contact``) selects the keys: a deep-groove
+    bearing takes ``diametral_clearance_mm`` (default 0) and
+    ``shoulder_contact_angle_deg`` (optional), and its
+    ``free_contact_angle_deg`` is optional (from the clearance; if both are
+    given they must agree); the angular-contact kind takes the inner and outer
+    radial clearances instead.
+    """
+    kind = mapping.get('kind', 'angular_contact') if isinstance(mapping, dict) else None
+    if kind is not None and kind not in KINDS:
+        raise ConfigError('kind', f'must be one of {", ".join(KINDS)}, got {kind!r}', source)
+    deep = kind == 'deep_groove'
+    if deep:
+        required = tuple(k for k in _REQUIRED if k != 'free_contact_angle_deg')
+        optional = (
+            ('kind', 'free_contact_angle_deg')
+            + tuple(k for k in _OPTIONAL if k not in _ANGULAR_CONTACT_ONLY)
+            + _DEEP_GROOVE_ONLY
+        )
+        misplaced, other = _ANGULAR_CONTACT_ONLY, 'angular_contact (use diametral_clearance_mm)'
+    else:
+        required, optional = _REQUIRED, ('kind',) + _OPTIONAL
+        misplaced, other = _DEEP_GROOVE_ONLY, 'deep_groove'
+    if isinstance(mapping, dict):
+        for key in misplaced:
+            if key in mapping:
+                raise ConfigError(key, f'only for kind {other}, not for kind {kind}', source)
+    check_keys(mapping, required, optional, source)
     v = {
         key: number(mapping, key, source, integer=(key == 'ball_count'))
-        for key in _REQUIRED + _OPTIONAL
-        if key in mapping
+        for key in required + optional
+        if key in mapping and key != 'kind'
     }
 
     def positive(key):
@@ -172,10 +284,11 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
     diameter = v['ball_diameter_mm']
     if v['ball_count'] < 3:
         raise ConfigError('ball_count', f'must be at least 3, got {v["ball_count"]}', source)
-    if not 0 < v['free_contact_angle_deg'] < 90:
+    if not deep and not 0 < v['free_contact_angle_deg'] < 90:
         raise ConfigError(
             'free_contact_angle_deg',
-            f'must lie in (0, 90), got {v["free_contact_angle_deg"]}',
+            f'must lie in (0, 90) for an angular-contact bearing, got '
+            f'{v["free_contact_angle_deg"]} (a bearing loaded at 0 deg is kind: deep_groove)',
             source,
         )
     if not 0 < v['poisson_ratio'] < 0.5:
@@ -212,8 +325,12 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
     for key in ('inner_clearance_mm', 'outer_clearance_mm'):
         if v.get(key, 0.0) < 0:
             raise ConfigError(key, f'must not be negative, got {v[key]}', source)
-    alpha0 = math.radians(v['free_contact_angle_deg'])
+    kind = 'deep_groove' if deep else 'angular_contact'
     a0 = v['inner_groove_radius_mm'] + v['outer_groove_radius_mm'] - diameter
+    if deep:
+        alpha0, clearance, shoulder = _deep_groove_angle(v, a0, diameter, source)
+    else:
+        alpha0, clearance, shoulder = math.radians(v['free_contact_angle_deg']), 0.0, math.nan
     gaps = v.get('inner_clearance_mm', 0.0) + v.get('outer_clearance_mm', 0.0)
     if gaps >= a0 * math.cos(alpha0):
         raise ConfigError(
@@ -251,7 +368,64 @@ def bearing_from_mapping(mapping, name='bearing', source=None):
         inner_clearance=v.get('inner_clearance_mm', 0.0) * MM,
         outer_clearance=v.get('outer_clearance_mm', 0.0) * MM,
         outer_raceway_radius=raceway * MM,
+        kind=kind,
+        diametral_clearance=clearance * MM,
+        shoulder_contact_angle=shoulder,
     )
+
+
+def _deep_groove_angle(v, a0, diameter, source):
+    """Free contact angle [rad], clearance [mm] and shoulder limit [rad] of a deep-groove mapping.
+
+    The angle follows from ``diametral_clearance_mm`` (0 without one); a given
+    ``free_contact_angle_deg`` alone fixes the clearance instead; both given
+    must agree to _ANGLE_AGREEMENT_DEG.
+    """
+    fi, fo = v['inner_groove_radius_mm'] / diameter, v['outer_groove_radius_mm'] / diameter
+    angle = v.get('free_contact_angle_deg')
+    if angle is not None and not 0 <= angle < 90:
+        raise ConfigError(
+            'free_contact_angle_deg',
+            f'must lie in [0, 90) for a deep-groove bearing, got {angle}',
+            source,
+        )
+    if 'diametral_clearance_mm' in v:
+        clearance = v['diametral_clearance_mm']
+        if clearance < 0:
+            raise ConfigError(
+                'diametral_clearance_mm', f'must not be negative, got {clearance}', source
+            )
+        if clearance >= 2 * a0:
+            raise ConfigError(
+                'diametral_clearance_mm',
+                f'{clearance} mm is not below twice the groove-centre distance '
+                f'2 (ri + ro - D) = {2 * a0:.6g} mm: the ball would fall out of the groove',
+                source,
+            )
+        alpha0 = free_contact_angle_from_clearance(clearance, fi, fo, diameter)
+        if angle is not None and abs(angle - math.degrees(alpha0)) > _ANGLE_AGREEMENT_DEG:
+            raise ConfigError(
+                'free_contact_angle_deg',
+                f'{angle} deg disagrees with the {math.degrees(alpha0):.4f} deg that '
+                f'diametral_clearance_mm = {clearance} gives (cos a0 = 1 - Pd / (2 (fi + fo - 1) '
+                'D)); give one of the two',
+                source,
+            )
+    else:
+        alpha0 = math.radians(angle or 0.0)
+        clearance = 2 * a0 * (1 - math.cos(alpha0))
+    shoulder = math.nan
+    if 'shoulder_contact_angle_deg' in v:
+        limit = v['shoulder_contact_angle_deg']
+        if not math.degrees(alpha0) < limit < 90:
+            raise ConfigError(
+                'shoulder_contact_angle_deg',
+                f'must lie between the free contact angle ({math.degrees(alpha0):.4g} deg) and '
+                f'90 deg, got {limit}',
+                source,
+            )
+        shoulder = math.radians(limit)
+    return alpha0, clearance, shoulder
 
 
 def read_yaml(path):

@@ -143,9 +143,18 @@ def defect_frequency_table(bearing, shaft_speed, contact_angle):
 
 
 def nominal_cage_speed(bearing, shaft_speed):
-    """omega_c = (omega/2)(1 - D cos(alpha0)/Dm) [rad/s]: places the balls (docs/model.md §3)."""
+    """omega_c = (omega/2)(1 - D cos(alpha_n)/Dm) [rad/s]: places the balls (docs/model.md §3).
+
+    alpha_n is the bearing's nominal contact angle: alpha0 for angular
+    contact, 0 for deep groove (its balls run at about 0 under a radial load).
+    """
     return (
         shaft_speed
         / 2
-        * (1 - bearing.ball_diameter * np.cos(bearing.free_contact_angle) / bearing.pitch_diameter)
+        * (
+            1
+            - bearing.ball_diameter
+            * np.cos(bearing.nominal_contact_angle)
+            / bearing.pitch_diameter
+        )
     )

@@ -29,6 +29,7 @@ layout inside: per-ball vectors (2, B, N) with the component first, 2x2
 per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 """
 
+import enum
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -44,6 +45,35 @@ from acbb_ros.model.options import ModelOptions
 
 DOF_NAMES = ('x', 'y', 'z', 'theta_x', 'theta_y')
 JACOBIANS = ('analytic', 'complex_step')
+
+
+class SolveStatus(enum.Enum):
+    """Outcome of one equilibrium solve (``Solution.status``; per step ``Sweep.status``).
+
+    Only ``CONVERGED`` is a prediction. ``OUTSIDE_MODEL`` has converged
+    (``converged`` is True) to a state the model does not describe, e.g. an
+    angular-contact ball over its groove shoulder; the others have not
+    converged. ``status_message`` says why in words.
+    """
+
+    CONVERGED = 'converged'
+    MAX_ITERATIONS = 'max_iterations'  #: out of Newton iterations, last state reported
+    NON_FINITE = 'non_finite'  #: the iteration produced NaN or infinity
+    SINGULAR = 'singular'  #: the ring matrix is singular: a load no ball can carry
+    OUTSIDE_MODEL = 'outside_model'  #: converged, but outside what the model describes
+
+
+# The Newton codes of _newton (int8 per batch element), in SolveStatus order.
+_STATUS_ORDER = tuple(SolveStatus)
+_CONVERGED, _MAX_ITERATIONS, _NON_FINITE, _SINGULAR, _OUTSIDE = range(5)
+
+# Free (singular) ring DOFs, the rule (see BearingModel, "Singular directions"):
+# a DOF whose stiffness, scaled to a length (tilts divided by the locus radius
+# squared), is at most this fraction of the largest is free. Exact symmetry
+# leaves only rounding there (cos 90 deg = 6e-17, squared: 4e-33); the least
+# physical stiffness, the geometric Q/A of a lightly loaded ball at 0 deg, is
+# above 1e-6 of its Hertz stiffness 1.5 Q/delta for any load above 1e-9 N.
+FREE_DOF_RATIO = 1e-12
 
 # --- numerical constants ------------------------------------------------------
 # (Those of the ball equations, COMPLEX_STEP, OPEN_CONTACT_STIFFNESS and
@@ -65,6 +95,9 @@ class StepCaps:
         )
 
 
+# Stribeck's ratio of the most loaded ball's load to F_r / Z (about 4.37 at
+# zero clearance, 5 is the usual allowance for clearance): only a starting guess.
+STRIBECK_FACTOR = 5.0
 # A cold start is far from the solution: small steps keep it from overshooting
 # into tension or an inverted contact. A warm start is within a few microns
 # except for a ball dropping into the defect (up to the depth H), so it may
@@ -132,27 +165,33 @@ class Sweep:
     every step its own load and speed (``loads``, ``speeds``).
     """
 
-    cage_angle: np.ndarray  #: (T,) [rad]
+    cage_angle: np.ndarray  #: (T,) cage angle of each step [rad]
     time: np.ndarray  #: (T,) [s] at the nominal cage speed; NaN at zero speed
-    converged: np.ndarray  #: (T,) bool
-    iterations: np.ndarray  #: (T,) Newton evaluations
-    residual_norm: np.ndarray  #: (T,) norm of the ring residual [N, N m]
-    displacement: np.ndarray  #: (T, 5) x, y, z [m], theta_x, theta_y [rad]
-    stiffness: np.ndarray  #: (T, 5, 5) dF/du [N/m, N/rad, N m/m, N m/rad]
-    azimuth: np.ndarray  #: (T, N) [rad]
+    converged: np.ndarray  #: (T,) bool: Newton converged (``status`` says more)
+    iterations: np.ndarray  #: (T,) int: Newton evaluations (Jacobian and residual-only) [-]
+    residual_norm: np.ndarray  #: (T,) Euclidean norm of the ring residual [N, N m mixed]
+    displacement: np.ndarray  #: (T, 5) x, y, z [m], theta_x, theta_y [rad] of the inner ring
+    #: (T, 5, 5) dF/du [N/m, N/rad, N m/m, N m/rad]; exact zeros in the rows and
+    #: columns of ``free_dofs``; NaN where not converged
+    stiffness: np.ndarray
+    azimuth: np.ndarray  #: (T, N) ball azimuths [rad]
     contact_angle_inner: np.ndarray  #: (T, N) [rad]
     contact_angle_outer: np.ndarray  #: (T, N) [rad]
-    force_inner: np.ndarray  #: (T, N) [N]
-    force_outer: np.ndarray  #: (T, N) [N]
+    force_inner: np.ndarray  #: (T, N) inner contact loads Q_i [N] (0 where open)
+    force_outer: np.ndarray  #: (T, N) outer contact loads Q_o [N] (0 where open)
     defect_drop: np.ndarray  #: (T, N) [m]
     ball_state: np.ndarray  #: (T, N, 4) X_r, X_z, delta_i, delta_o [m], for warm starts
     loaded_contact_angle: np.ndarray  #: (T,) load-weighted mean contact angle [rad]
     load: Optional[Load]  #: the load of every step; None if the steps' loads differ
     speed: float  #: inner-ring speed of every step [rad/s]; NaN if the steps' speeds differ
-    options: ModelOptions
+    options: ModelOptions  #: the modelling options solved with
     frequencies: np.ndarray  #: (T, 4) FTF, BPFO, BPFI, BSF [Hz] at each step's loaded angle
     loads: tuple  #: (T,) the Load of each step
     speeds: np.ndarray  #: (T,) inner-ring speed of each step [rad/s]
+    status: tuple  #: (T,) SolveStatus of each step
+    status_message: tuple  #: (T,) str: each step's status in words
+    #: (T, 5) bool: ring DOFs with no stiffness (pinned, see BearingModel), in DOF_NAMES order
+    free_dofs: np.ndarray
 
     def __len__(self):
         return len(self.cage_angle)
@@ -172,6 +211,9 @@ class Sweep:
             speed=self.speeds[index].item(),
             options=self.options,
             frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']),
+            status=self.status[index],
+            status_message=self.status_message[index],
+            free_dofs=_dof_names(self.free_dofs[index]),
         )
 
     def steps(self):
@@ -189,6 +231,9 @@ class Sweep:
             self.frequencies.tolist(),
             self.loads,
             self.speeds.tolist(),
+            self.status,
+            self.status_message,
+            self.free_dofs.tolist(),
             strict=True,
         )
         names = _PER_STEP_SCALARS + _PER_STEP_ARRAYS
@@ -197,7 +242,7 @@ class Sweep:
         out = []
         for row in rows:
             fields = dict(zip(names, row[:width], strict=True))
-            (ftf, bpfo, bpfi, bsf), load, speed = row[width:]
+            (ftf, bpfo, bpfi, bsf), load, speed, status, message, free = row[width:]
             out.append(
                 Solution(
                     **fields,
@@ -207,6 +252,9 @@ class Sweep:
                     frequencies=DefectFrequencies(
                         ftf, bpfo, bpfi, bsf, fields['loaded_contact_angle']
                     ),
+                    status=status,
+                    status_message=message,
+                    free_dofs=_dof_names(free),
                 )
             )
         return out
@@ -236,27 +284,32 @@ _PER_STEP_ARRAYS = (
 
 @dataclass(frozen=True)
 class Solution:
-    """One equilibrium state (per-ball arrays have shape (N,))."""
+    """One equilibrium state (per-ball arrays have shape (N,), N balls)."""
 
-    converged: bool
-    iterations: int
-    residual_norm: float
-    displacement: np.ndarray
+    converged: bool  #: Newton converged (``status`` says whether it is a prediction)
+    iterations: int  #: Newton evaluations (Jacobian and residual-only) [-]
+    residual_norm: float  #: Euclidean norm of the ring residual [N, N m mixed]
+    displacement: np.ndarray  #: (5,) x, y, z [m], theta_x, theta_y [rad] of the inner ring
+    #: (5, 5) dF/du [N/m, N/rad, N m/m, N m/rad]; exact zeros in the rows and
+    #: columns of ``free_dofs``; NaN if not converged
     stiffness: np.ndarray
-    azimuth: np.ndarray
-    contact_angle_inner: np.ndarray
-    contact_angle_outer: np.ndarray
-    force_inner: np.ndarray
-    force_outer: np.ndarray
-    defect_drop: np.ndarray
-    ball_state: np.ndarray
-    loaded_contact_angle: float
-    frequencies: DefectFrequencies
-    cage_angle: float
-    time: float
-    load: Load
-    speed: float
-    options: ModelOptions
+    azimuth: np.ndarray  #: (N,) ball azimuths [rad]
+    contact_angle_inner: np.ndarray  #: (N,) [rad]
+    contact_angle_outer: np.ndarray  #: (N,) [rad]
+    force_inner: np.ndarray  #: (N,) inner contact loads Q_i [N] (0 where open)
+    force_outer: np.ndarray  #: (N,) outer contact loads Q_o [N] (0 where open)
+    defect_drop: np.ndarray  #: (N,) drop of each ball into the defect [m]
+    ball_state: np.ndarray  #: (N, 4) X_r, X_z, delta_i, delta_o [m], for warm starts
+    loaded_contact_angle: float  #: load-weighted mean contact angle [rad]
+    frequencies: DefectFrequencies  #: FTF, BPFO, BPFI, BSF [Hz] at the loaded angle
+    cage_angle: float  #: [rad]
+    time: float  #: cage angle over the nominal cage speed [s]; NaN at zero speed
+    load: Load  #: the load solved for [N, N m]
+    speed: float  #: inner-ring speed [rad/s]
+    options: ModelOptions  #: the modelling options solved with
+    status: SolveStatus = SolveStatus.CONVERGED  #: the outcome (see SolveStatus)
+    status_message: str = 'converged'  #: the outcome in words
+    free_dofs: tuple = ()  #: names (DOF_NAMES) of the ring DOFs with no stiffness, pinned
 
 
 class BearingModel:
@@ -271,6 +324,33 @@ class BearingModel:
     jacobian : {'analytic', 'complex_step'}
         How the ball terms are differentiated: by hand (default) or by complex
         step (the slower reference, for verification).
+
+    Notes
+    -----
+    Bearing kinds. Both kinds share the equations; they differ in the
+    reference state u = 0 and in what counts as physical. An angular-contact
+    bearing's reference has every ball touching at alpha0; its balls must stay
+    at contact angles in (0, 90) deg (a contact at or below 0 is over the
+    groove shoulder). A deep-groove bearing's reference has the rings centred
+    (groove centres in one radial plane, Pd/2 apart less than A0); a contact
+    angle of either sign is physical, up to its shoulder limit if the bearing
+    gives one. A converged state outside these ranges has status
+    ``OUTSIDE_MODEL``.
+
+    Singular directions, the rule. The reported stiffness is the tangent of
+    the true contact law: a ball with an open contact (which the iteration
+    carries on a weak regularising spring, ``OPEN_CONTACT_STIFFNESS``)
+    contributes exactly nothing to it. A ring DOF is *free* when its stiffness
+    is at most ``FREE_DOF_RATIO`` of the largest (lengths: tilts over the
+    locus radius squared), or when no inner contact carries load at all
+    (then every DOF is free). Free DOFs get exact zeros in their stiffness rows
+    and columns and are listed in ``free_dofs``; the stiffness of the other
+    DOFs is not modified. A load of exactly zero (an idle machine) pins the
+    ring at u = 0: its equilibrium is not unique (the ring floats in the
+    clearance, or touches with zero Hertz stiffness), the balls are solved in
+    the pinned ring and the reaction there is zero. A nonzero load along a
+    direction no ball supports has no equilibrium: it is reported
+    (``SINGULAR``, ``NON_FINITE`` or ``MAX_ITERATIONS``), not raised.
     """
 
     def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic'):
@@ -287,9 +367,14 @@ class BearingModel:
         self._outer_free = b.outer_groove_radius - b.ball_radius
         self._rp = b.inner_groove_locus_radius
         self._zp = b.inner_groove_locus_offset if self.options.include_zp else 0.0
-        a0, alpha0 = b.groove_centre_distance, b.free_contact_angle
-        self._a_radial0 = a0 * math.cos(alpha0) - b.inner_clearance - b.outer_clearance
-        self._a_axial0 = a0 * math.sin(alpha0)
+        # Groove-centre distances of the reference state u = 0: touching at
+        # alpha0 (angular contact) or rings centred with the clearance (deep groove).
+        a0, reference = b.groove_centre_distance, b.nominal_contact_angle
+        self._reference_angle = reference
+        self._a_radial0 = a0 * math.cos(reference) - b.radial_gap
+        self._a_axial0 = a0 * math.sin(reference)
+        # Scale of the tilt DOFs in the free-DOF rule: K_tilt / rp^2 is in N/m.
+        self._dof_scale = np.array([1.0, 1.0, 1.0, self._rp**-2, self._rp**-2])
         self._diameter_ratio = b.ball_diameter / b.pitch_diameter
         self._centrifugal_coefficient = (
             0.5 * b.ball_mass * b.pitch_diameter
@@ -308,7 +393,7 @@ class BearingModel:
         self._linearise = (
             self._balls.linearise if jacobian == 'analytic' else self._balls.linearise_complex_step
         )
-        cos0 = math.cos(alpha0)
+        cos0 = math.cos(reference)
         self._series_constant0 = series_constant(self._k_inner(cos0), self._k_outer(cos0))
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
         # Azimuths (start, end) [rad] outside which the drop is zero, or None.
@@ -363,8 +448,8 @@ class BearingModel:
         if self.options.drop_direction == 'radial':
             offsets[0] = self._a_radial0 - drop_fraction * drop
             offsets[1] = self._a_axial0
-        else:  # along the nominal contact normal
-            alpha0 = self.bearing.free_contact_angle
+        else:  # along the nominal contact normal (that of the reference state)
+            alpha0 = self._reference_angle
             offsets[0] = self._a_radial0 - drop_fraction * math.cos(alpha0) * drop
             offsets[1] = self._a_axial0 - drop_fraction * math.sin(alpha0) * drop
         return offsets
@@ -391,17 +476,52 @@ class BearingModel:
         return np.stack([rho_o * cos_a, rho_o * sin_a, delta_i, delta_o], -1)
 
     def _initial_ring(self, load):
-        """Return a displacement that loads every ball a little: a thrust guess (§9.2)."""
+        """Return a starting ring displacement (§9.2).
+
+        Angular contact: a thrust guess that loads every ball a little. Deep
+        groove: the ring moved along the load, through the clearance and by a
+        Hertz approach of its most loaded ball (Stribeck's Q_max ~ 5 F / Z),
+        and axially and in tilt far enough for the thrust and the moment.
+        """
         b = self.bearing
-        alpha0 = b.free_contact_angle
+        if not b.deep_groove:
+            alpha0 = b.free_contact_angle
+            radial = math.hypot(load.fx, load.fy)
+            per_ball = (
+                max(load.fz, 0.0) / (b.ball_count * math.sin(alpha0))
+                + 2 * radial / (b.ball_count * math.cos(alpha0))
+                + 1.0
+            )
+            approach = (per_ball / self._series_constant0) ** (2 / 3)
+            return np.array([0.0, 0.0, approach / math.sin(alpha0), 0.0, 0.0])
+        z_count, k = b.ball_count, self._series_constant0
+        a0, gap = b.groove_centre_distance, b.radial_gap
+        ring = np.zeros(5)
         radial = math.hypot(load.fx, load.fy)
-        per_ball = (
-            max(load.fz, 0.0) / (b.ball_count * math.sin(alpha0))
-            + 2 * radial / (b.ball_count * math.cos(alpha0))
-            + 1.0
-        )
-        approach = (per_ball / self._series_constant0) ** (2 / 3)
-        return np.array([0.0, 0.0, approach / math.sin(alpha0), 0.0, 0.0])
+        if radial > 0:
+            reach = gap + (STRIBECK_FACTOR * radial / z_count / k) ** (2 / 3)
+            ring[0], ring[1] = reach * load.fx / radial, reach * load.fy / radial
+        moment = math.hypot(load.mx, load.my)
+        for value, per_ball, into in (
+            (load.fz, abs(load.fz) / z_count, None),
+            (moment, 2 * moment / (z_count * self._rp), (load.mx, load.my)),
+        ):
+            if value == 0:
+                continue
+            # Axial travel that closes the clearance (angle alpha0) and then
+            # carries per_ball at the angle a with Q sin a = K (A0 a^2 / 2)^1.5 a
+            # (small angles, the contact closing by A0 a^2 / 2).
+            angle = max(b.free_contact_angle, (per_ball / (k * (a0 / 2) ** 1.5)) ** 0.25)
+            approach = (per_ball / (math.sin(angle) * k)) ** (2 / 3)
+            travel = (a0 + approach) * math.sin(angle)
+            if into is None:
+                ring[2] = math.copysign(travel, value)
+            else:  # tilt about the moment's axis: A_z = rp (theta_x sin phi - theta_y cos phi)
+                ring[3], ring[4] = (
+                    travel / self._rp * into[0] / value,
+                    travel / self._rp * into[1] / value,
+                )
+        return ring
 
     def _verify_step(
         self, check, state, dx, du, offsets, maps, load_vector, omega_sq, force_scale, fixed_ring
@@ -431,7 +551,9 @@ class BearingModel:
         norm_new = np.sqrt(np.add.reduce(ring_residual * ring_residual, -1))
         scale = force_scale[pick]
         size = _largest(residual, (0, 2)) / scale
-        if not fixed_ring:
+        if isinstance(fixed_ring, np.ndarray):  # pinned elements: no ring residual
+            size = np.maximum(size, np.where(fixed_ring[pick], 0.0, norm_new / scale))
+        elif not fixed_ring:
             size = np.maximum(size, norm_new / scale)
         ok = size <= 1
         if every and np.count_nonzero(ok) == len(ok):
@@ -495,12 +617,27 @@ class BearingModel:
         (:meth:`BallEquations.place`); the deflections written back follow
         from the geometry. Returns converged (B,), evaluations (B,) (Jacobian
         evaluations plus residual-only checks), stiffness (B, 5, 5), residual
-        norm (B,), reaction (B, 5) and the contact angles and loads (2, B, N)
-        (inner, outer) of the final state.
+        norm (B,), reaction (B, 5), the contact angles and loads (2, B, N)
+        (inner, outer) of the final state, and the status codes (B,) int8
+        (_CONVERGED, _MAX_ITERATIONS, _NON_FINITE or _SINGULAR).
+
+        An element whose load is exactly zero is pinned at u = 0 (see the
+        class notes): its ring is not stepped, only its balls are solved.
+        The returned stiffness leaves out the balls with an open contact.
         """
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
         per_step_load = load_vector.ndim == 2
+        pinned = None  # (B,) mask of the elements with zero load, where some are
+        if not fixed_ring:
+            idle = ~load_vector.any(-1)
+            if np.all(idle):
+                fixed_ring = True
+                ring[:] = 0.0
+            elif np.any(idle):
+                pinned = np.broadcast_to(idle, (batch,)).copy()
+                ring[pinned] = 0.0
+        codes = np.full(batch, _MAX_ITERATIONS, np.int8)
         if np.ndim(omega) == 0:
             omega_sq = float(omega) ** 2
             # The elements at zero speed (see _centre_free_balls): None for none,
@@ -541,7 +678,7 @@ class BearingModel:
             lin = self._linearise(x, grooves, omega_sq)
             # Condense each ball onto its groove-centre distances:
             # dX = -(w_g + M_a dA), S = dr/dA along the ball's equilibrium.
-            w_g, m_a, ball_stiffness, r_star = _condense_balls(lin)
+            w_g, m_a, ball_stiffness, r_star = _condense_balls(lin, still is not None)
             total, rhs = _to_ring_pair(maps, lin.reaction, r_star)
             ring_residual = load_vector - total
             k = _condense(maps, ball_stiffness)
@@ -550,6 +687,8 @@ class BearingModel:
             else:
                 scale = _largest(k.reshape(-1, 25)[:, ::6], -1)  # largest diagonal term
                 du = _solve_ring(k + scale[:, None, None] * ridge, load_vector - rhs)
+                if pinned is not None:
+                    du[pinned] = 0.0
             d_grooves = _to_grooves(maps, du)
             # Steps of the four ball unknowns (X_r, X_z, delta_i, delta_o):
             # the deflections follow the geometry, d delta = n . dw.
@@ -576,8 +715,12 @@ class BearingModel:
             step_size = ball_step * (1 / LENGTH_TOLERANCE)
             residual_size = _largest(lin.residual, (0, 2)) / force_scale
             if not fixed_ring:
-                step_size = np.maximum(step_size, _largest(du * _RING_TOLERANCE_SCALE, -1))
-                residual_size = np.maximum(residual_size, ring_norm / force_scale)
+                ring_step = _largest(du * _RING_TOLERANCE_SCALE, -1)
+                ring_size = ring_norm / force_scale
+                if pinned is not None:
+                    ring_size = np.where(pinned, 0.0, ring_size)
+                step_size = np.maximum(step_size, ring_step)
+                residual_size = np.maximum(residual_size, ring_size)
             done = (step_size <= 1) & (residual_size <= 1)
             finished = done | ~np.isfinite(step_size + residual_size)
             state = (x, u, lin.deflection, ring_norm, total, lin.load, lin.normal)
@@ -600,7 +743,7 @@ class BearingModel:
                     load_vector,
                     omega_sq,
                     force_scale,
-                    fixed_ring,
+                    fixed_ring if pinned is None else pinned,
                 )
                 checks[active[check]] += 1
                 done |= verified
@@ -614,12 +757,17 @@ class BearingModel:
                 rows = slice(None) if everything else finished
                 x_end, u_end, deflection_end, norm_end, total_end, load_end, normal_end = state
                 converged[active[done]] = True
+                codes[idx] = np.where(
+                    done[rows],
+                    _CONVERGED,
+                    np.where(np.isfinite(du[rows]).all(-1), _NON_FINITE, _SINGULAR),
+                )
                 contact_angle[:, idx] = np.arctan2(normal_end[1], normal_end[0])[:, rows]
                 contact_load[:, idx] = np.maximum(
                     load_end[:, rows], 0.0
                 )  # an open contact carries 0
                 evaluations[idx] = iteration + checks[idx]
-                stiffness[idx] = k[rows]
+                stiffness[idx] = _closed_stiffness(k, maps, ball_stiffness, lin.deflection, rows)
                 residual_norm[idx] = norm_end[rows]
                 reaction[idx] = total_end[rows]
                 ring[idx] = u_end[rows]
@@ -636,6 +784,8 @@ class BearingModel:
                 du, dx, ball_step = du[keep], dx[:, keep], ball_step[keep]
                 if per_step_load:
                     load_vector = load_vector[keep]
+                if pinned is not None:
+                    pinned = pinned[keep]
                 if not isinstance(omega_sq, float):
                     omega_sq = omega_sq[keep]
                     still = still[keep] if isinstance(still, np.ndarray) else None
@@ -664,6 +814,7 @@ class BearingModel:
             residual_norm,
             reaction,
             (contact_angle, contact_load),
+            codes,
         )
 
     # --- public entry points ------------------------------------------------------------
@@ -931,7 +1082,7 @@ class BearingModel:
             balls = self._initial_balls(grooves, float(speed) ** 2)
         else:
             balls = np.array(ball_guess, dtype=float)[None].copy()
-        converged, _, _, _, reaction, _ = self._newton(
+        converged, _, _, _, reaction, _, _ = self._newton(
             np.zeros(5), speed, geometry, ring, balls, fixed_ring=True
         )
         return reaction[0], balls[0], bool(converged[0])
@@ -940,14 +1091,14 @@ class BearingModel:
     def _loaded_angle(self, angles, loads):
         """Load-weighted mean contact angle (B,) [rad] of angles and loads (2, B, N).
 
-        It is alpha0 if unloaded.
+        It is the reference state's angle if unloaded (alpha0; 0 for deep groove).
         """
         weight = loads[0] + loads[1]
         total_weight = np.add.reduce(weight, -1)
         loaded = np.add.reduce(weight * (angles[0] + angles[1]), -1) / (
             2 * np.where(total_weight > 0, total_weight, 1)
         )
-        return np.where(total_weight > 0, loaded, self.bearing.free_contact_angle)
+        return np.where(total_weight > 0, loaded, self._reference_angle)
 
     def _package(self, load, speed, cage_angles, geometry, ring, balls, status, steps=None):
         """Return the :class:`Sweep` of a solved batch.
@@ -956,8 +1107,9 @@ class BearingModel:
         ``steps`` = (loads (T,) of Load, speeds (T,) [rad/s]) given, what the
         steps have in common (None and NaN where they differ).
         """
-        converged, evaluations, stiffness, residual_norm, _, (angles, forces) = status
+        converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces)
+        judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness)
         if steps is None:
             cage_speed = nominal_cage_speed(self.bearing, speed)
             time = (
@@ -994,6 +1146,9 @@ class BearingModel:
             ),
             loads=loads,
             speeds=speeds,
+            status=judged,
+            status_message=messages,
+            free_dofs=free,
         )
 
     def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
@@ -1001,8 +1156,9 @@ class BearingModel:
 
         The same as ``_package(...).step(0)``, built directly.
         """
-        converged, evaluations, stiffness, residual_norm, _, (angles, forces) = status
+        converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces).item()
+        judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness)
         cage_speed = nominal_cage_speed(self.bearing, speed)
         ftf, bpfo, bpfi, bsf = defect_frequency_table(self.bearing, speed, np.array([loaded]))[0]
         return Solution(
@@ -1025,7 +1181,96 @@ class BearingModel:
             load=load,
             speed=float(speed),
             options=self.options,
+            status=judged[0],
+            status_message=messages[0],
+            free_dofs=_dof_names(free[0]),
         )
+
+    def _judge(self, codes, angles, forces, stiffness):
+        """Status, message and free DOFs of a solved batch; the stiffness with the free zeroed.
+
+        codes (B,) from :meth:`_newton`, angles and forces (2, B, N) (inner,
+        outer), stiffness (B, 5, 5). Returns (status (B,) tuple of
+        SolveStatus, messages (B,) tuple of str, free (B, 5) bool, stiffness).
+        """
+        outside = self._outside_model(angles, forces) if (codes == _CONVERGED).any() else None
+        scaled = np.abs(np.diagonal(stiffness, axis1=1, axis2=2)) * self._dof_scale
+        largest = np.max(scaled, axis=-1, keepdims=True)
+        unloaded = np.add.reduce(forces[0], -1) <= FORCE_TOLERANCE  # no inner contact loaded
+        free = (scaled <= FREE_DOF_RATIO * largest) | unloaded[:, None]
+        free &= (codes == _CONVERGED)[:, None]
+        if free.any():
+            stiffness = stiffness.copy()
+            rows, dofs = np.nonzero(free)
+            stiffness[rows, dofs, :] = 0.0
+            stiffness[rows, :, dofs] = 0.0
+        status, messages = [], []
+        for index, code in enumerate(codes.tolist()):
+            reason = None if outside is None else outside[index]
+            if code == _CONVERGED and reason:
+                status.append(SolveStatus.OUTSIDE_MODEL)
+                messages.append(reason)
+                continue
+            status.append(_STATUS_ORDER[code])
+            if code == _CONVERGED:
+                names = _dof_names(free[index])
+                messages.append(
+                    f'converged; free DOFs (no stiffness, pinned): {", ".join(names)}'
+                    if names
+                    else 'converged'
+                )
+            else:
+                messages.append(_STATUS_MESSAGES[code])
+        return tuple(status), tuple(messages), free, stiffness
+
+    def _outside_model(self, angles, forces):
+        """Why each state of a batch is outside the model, or None (list of B).
+
+        Only balls loaded against the inner ring count: a ball whose inner
+        contact has opened is held on the outer race by its centrifugal force
+        alone, at an outer angle of about zero (§4), which is fine.
+        """
+        b = self.bearing
+        loaded = forces[0] > 0  # (B, N)
+        if b.deep_groove:
+            limit = b.shoulder_contact_angle if math.isfinite(b.shoulder_contact_angle) else None
+            bound = np.pi / 2 if limit is None else limit
+            bad = loaded[None] & (np.abs(angles) >= bound)
+        else:
+            bad = loaded[None] & ((angles <= 0) | (angles >= np.pi / 2))
+        reasons = [None] * angles.shape[1]
+        for index in np.flatnonzero(bad.any(axis=(0, 2))).tolist():
+            contact = 0 if bad[0, index].any() else 1
+            name = ('contact_angle_inner', 'contact_angle_outer')[contact]
+            values = angles[contact, index][bad[contact, index]]
+            worst = values[np.argmax(np.abs(values - np.pi / 4))]
+            if b.deep_groove:
+                reasons[index] = (
+                    f'{name} {np.degrees(worst):.1f} deg beyond '
+                    + (
+                        f'the shoulder limit {np.degrees(limit):.1f} deg'
+                        if limit is not None
+                        else '90 deg'
+                    )
+                    + ': the ball rides over the groove shoulder'
+                )
+            else:
+                reasons[index] = (
+                    f'{name} {np.degrees(worst):.1f} deg outside (0, 90): '
+                    'the ball is over the groove shoulder '
+                    '(thrust too small for the radial load or moment?)'
+                )
+        return reasons
+
+
+_STATUS_MESSAGES = {
+    _MAX_ITERATIONS: f'not converged in {MAX_ITERATIONS} Newton iterations (last state reported)',
+    _NON_FINITE: 'not converged: the Newton iteration produced a non-finite value',
+    _SINGULAR: (
+        'not converged: the ring stiffness matrix is singular '
+        '(a load along a direction that no loaded ball supports)'
+    ),
+}
 
 
 class _Geometry:
@@ -1098,13 +1343,32 @@ def _adopt_retry(index, retry, ring, balls, status):
 
     ``retry`` is that step's Solution.
     """
-    converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads) = status
+    converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads), codes = status
     ring[index], balls[index] = retry.displacement, retry.ball_state
     converged[index] = retry.converged
+    codes[index] = _CONVERGED if retry.converged else _STATUS_ORDER.index(retry.status)
     evaluations[index] += retry.iterations
     stiffness[index], residual_norm[index] = retry.stiffness, retry.residual_norm
     angles[:, index] = retry.contact_angle_inner, retry.contact_angle_outer
     contact_loads[:, index] = retry.force_inner, retry.force_outer
+
+
+def _closed_stiffness(k, maps, ball_stiffness, deflection, rows):
+    """Newton matrix ``k[rows]`` without the balls that have an open contact (B', 5, 5).
+
+    Those balls carry only the regularising weak spring; the true tangent of
+    their contribution is zero.
+    """
+    open_balls = np.minimum.reduce(deflection[:, rows], axis=0) <= 0  # (B', N)
+    if not open_balls.any():
+        return k[rows]
+    closed = ~open_balls
+    return _condense(maps[rows], ball_stiffness[:, :, rows] * closed)
+
+
+def _dof_names(free):
+    """DOF names (tuple) of a (5,) free-DOF mask."""
+    return tuple(name for name, flag in zip(DOF_NAMES, free, strict=True) if flag)
 
 
 def _to_grooves(maps, ring):
@@ -1142,12 +1406,18 @@ def _to_ring_pair(maps, first, second):
     return both[..., 0], both[..., 1]
 
 
-def _condense_balls(lin):
+def _condense_balls(lin, resting=False):
     """Solve each ball's linearised equations for its groove-centre distances.
 
     With H = dE/dX: w_g = H^-1 E and M_a = H^-1 dE/dA (closed-form 2x2
     solves), the ball stiffness S = dr/dA - dr/dX M_a and the reaction
     r* = r - dr/dX w_g that the ring sees once the ball has followed.
+
+    ``resting`` (some balls at zero speed): a ball that exactly touches both
+    races with zero deflection, on the line of centres, has no stiffness
+    across that line and a singular H (it is in neutral equilibrium, E = 0);
+    it takes no step (w_g = M_a = 0) instead of 0/0. At speed the centrifugal
+    force always loads the outer contact, so the check is skipped there.
     """
     h = lin.residual_x
     a, b, c, d = h[0, 0], h[0, 1], h[1, 0], h[1, 1]
@@ -1157,7 +1427,10 @@ def _condense_balls(lin):
     solved = np.empty_like(rhs)
     np.subtract(d * rhs[0], b * rhs[1], out=solved[0])  # adj(H) rhs
     np.subtract(a * rhs[1], c * rhs[0], out=solved[1])
-    solved /= a * d - b * c
+    determinant = a * d - b * c
+    if resting:
+        determinant = np.where(determinant == 0, np.inf, determinant)
+    solved /= determinant
     products = lin.reaction_x[:, :, None] * solved[None]
     reduced = products[:, 0] + products[:, 1]
     return (
