@@ -5,6 +5,7 @@ output. Exit codes: 0 success, 1 bad input (``ERROR: ...`` on stderr), 2 a
 solve that did not converge (its result is still printed).
 """
 
+import collections
 import json
 import math
 import sys
@@ -241,6 +242,7 @@ def _solution_text(model, s):
     lines = [
         f'bearing {model.bearing.name}, {"converged" if s.converged else "NOT CONVERGED"} after '
         f'{s.iterations} Newton evaluations, ring residual {s.residual_norm:.3g}',
+        f'status {s.status.value}: {s.status_message}',
         'displacement: '
         + ', '.join(
             f'{n} {v * 1e6:.3f} um' for n, v in zip('xyz', s.displacement[:3], strict=True)
@@ -281,6 +283,13 @@ def _sweep_text(model, sweep, elapsed, ball):
         f'bearing {model.bearing.name}, defect {"none" if model.defect is None else "yes"}, '
         f'{len(sweep)} steps in {elapsed:.3f} s, {int(ok.sum())} converged, '
         f'median {int(np.median(sweep.iterations))} Newton evaluations per step',
+        'status: '
+        + ', '.join(
+            f'{status.value} {count}'
+            for status, count in sorted(
+                collections.Counter(sweep.status).items(), key=lambda item: item[0].value
+            )
+        ),
         'cage angle {:.3f} .. {:.3f} deg'.format(*np.degrees(sweep.cage_angle[[0, -1]]))
         + (
             ''

@@ -148,7 +148,7 @@ class Bearing:
 
     @property
     def inner_groove_locus_offset(self):
-        """Inner groove locus offset zp = (ri - D/2) sin alpha_n [m] (eq. 15); 0 deep groove."""
+        """Inner groove locus offset zp = (ri - D/2) sin alpha_n [m] (eq. 15)."""
         return (self.inner_groove_radius - self.ball_radius) * math.sin(self.nominal_contact_angle)
 
     def to_mapping(self):

@@ -274,6 +274,54 @@ def defect_to_mapping(defect):
     return mapping
 
 
+def check_defect_fits(defect, bearing, source=None):
+    """Raise ConfigError (naming the YAML key) if ``defect`` does not fit ``bearing``.
+
+    A defect configured for one bearing (the bundled fig14 spall belongs to
+    b218) can be impossible on another:
+
+    * wider than the raceway: the axial extent |L| + a/2 beyond the outer
+      groove radius ro (no groove is wider than its circle's diameter 2 ro);
+      the key is ``axial_width_mm`` (``offset_mm`` if the offset alone is);
+    * deeper than the ball can drop: H above the ball radius (the sagitta of
+      a ball over any spall is at most its radius), ``depth_mm``;
+    * longer than the ball spacing: theta_b above one ball pitch 2 pi / Z (two
+      balls in the spall at once; the signature assumes one passage per
+      pitch), ``angular_length_deg``.
+    """
+    ro, rb, z = bearing.outer_groove_radius, bearing.ball_radius, bearing.ball_count
+    if abs(defect.offset) >= ro:
+        raise ConfigError(
+            'offset_mm',
+            f'|{defect.offset * 1e3:g}| mm puts the defect beyond the outer groove '
+            f'(radius {ro * 1e3:g} mm) of bearing {bearing.name}',
+            source,
+        )
+    if abs(defect.offset) + defect.axial_width / 2 > ro:
+        raise ConfigError(
+            'axial_width_mm',
+            f'{defect.axial_width * 1e3:g} mm (at offset {defect.offset * 1e3:g} mm) is wider '
+            f'than the outer raceway of bearing {bearing.name}: |L| + a/2 must not exceed the '
+            f'groove radius {ro * 1e3:g} mm',
+            source,
+        )
+    if defect.depth > rb:
+        raise ConfigError(
+            'depth_mm',
+            f'{defect.depth * 1e3:g} mm is deeper than a ball of bearing {bearing.name} can '
+            f'drop (its radius, {rb * 1e3:g} mm)',
+            source,
+        )
+    pitch = 2 * math.pi / z
+    if defect.angular_length > pitch:
+        raise ConfigError(
+            'angular_length_deg',
+            f'{math.degrees(defect.angular_length):g} deg is longer than the ball spacing of '
+            f'bearing {bearing.name} ({z} balls: {math.degrees(pitch):g} deg)',
+            source,
+        )
+
+
 def critical_deflection_angle(defect, outer_raceway_radius):
     """
     Return αγ [rad], the deflection at which the track starts crossing only the long sides.

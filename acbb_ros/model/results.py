@@ -22,6 +22,9 @@ def solution_to_dict(solution):
     ]
     return {
         'converged': bool(solution.converged),
+        'status': solution.status.value,
+        'status_message': solution.status_message,
+        'free_dofs': list(solution.free_dofs),
         'iterations': int(solution.iterations),
         'residual_norm': _finite_or_none(solution.residual_norm),
         'displacement': dict(zip(DOF_NAMES, map(float, solution.displacement), strict=True)),

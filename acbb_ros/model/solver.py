@@ -38,7 +38,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv as _lapack_solve
 
 from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
-from acbb_ros.model.defect import defect_drop, defect_zone
+from acbb_ros.model.defect import check_defect_fits, defect_drop, defect_zone
 from acbb_ros.model.hertz import ContactStiffnessTable, ContactTablePair, series_constant
 from acbb_ros.model.kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
 from acbb_ros.model.options import ModelOptions
@@ -356,6 +356,8 @@ class BearingModel:
     def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic'):
         if jacobian not in JACOBIANS:
             raise ValueError(f'jacobian must be one of {", ".join(JACOBIANS)}, got {jacobian!r}')
+        if defect is not None:
+            check_defect_fits(defect, bearing)  # ConfigError naming the defect key
         self.bearing = bearing
         self.defect = defect
         self.options = options or ModelOptions()
@@ -1109,7 +1111,12 @@ class BearingModel:
         """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces)
-        judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness)
+        idle = None
+        if steps is None:
+            idle = np.full(len(cage_angles), not load.vector.any())
+        else:
+            idle = np.array([not any(step.as_dict().values()) for step in steps[0]])
+        judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness, idle)
         if steps is None:
             cage_speed = nominal_cage_speed(self.bearing, speed)
             time = (
@@ -1158,7 +1165,9 @@ class BearingModel:
         """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces).item()
-        judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness)
+        judged, messages, free, stiffness = self._judge(
+            codes, angles, forces, stiffness, np.array([not load.vector.any()])
+        )
         cage_speed = nominal_cage_speed(self.bearing, speed)
         ftf, bpfo, bpfi, bsf = defect_frequency_table(self.bearing, speed, np.array([loaded]))[0]
         return Solution(
@@ -1186,17 +1195,20 @@ class BearingModel:
             free_dofs=_dof_names(free[0]),
         )
 
-    def _judge(self, codes, angles, forces, stiffness):
+    def _judge(self, codes, angles, forces, stiffness, idle):
         """Status, message and free DOFs of a solved batch; the stiffness with the free zeroed.
 
         codes (B,) from :meth:`_newton`, angles and forces (2, B, N) (inner,
-        outer), stiffness (B, 5, 5). Returns (status (B,) tuple of
-        SolveStatus, messages (B,) tuple of str, free (B, 5) bool, stiffness).
+        outer), stiffness (B, 5, 5), idle (B,) bool: zero load (ring pinned).
+        Returns (status (B,) tuple of SolveStatus, messages (B,) tuple of str,
+        free (B, 5) bool, stiffness).
         """
         outside = self._outside_model(angles, forces) if (codes == _CONVERGED).any() else None
         scaled = np.abs(np.diagonal(stiffness, axis1=1, axis2=2)) * self._dof_scale
         largest = np.max(scaled, axis=-1, keepdims=True)
         unloaded = np.add.reduce(forces[0], -1) <= FORCE_TOLERANCE  # no inner contact loaded
+        # A pinned (idle) ring whose balls still press on it is not in equilibrium.
+        wedged = idle & ~unloaded
         free = (scaled <= FREE_DOF_RATIO * largest) | unloaded[:, None]
         free &= (codes == _CONVERGED)[:, None]
         if free.any():
@@ -1207,6 +1219,12 @@ class BearingModel:
         status, messages = [], []
         for index, code in enumerate(codes.tolist()):
             reason = None if outside is None else outside[index]
+            if code == _CONVERGED and wedged[index]:
+                reason = (
+                    'idle (zero load) but the balls press on the ring pinned at u = 0 '
+                    f'({np.add.reduce(forces[0, index]):.3g} N in total, e.g. wedged by their '
+                    'centrifugal force): the ring would float, not a pinned equilibrium'
+                )
             if code == _CONVERGED and reason:
                 status.append(SolveStatus.OUTSIDE_MODEL)
                 messages.append(reason)

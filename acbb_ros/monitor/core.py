@@ -312,7 +312,9 @@ class MonitorCore:
                 if stamp_ns < self.load_stamp[0]:
                     return self._reject('load', 'header.stamp went backwards', now_ns)
             self.load_stamp = (stamp_ns, offset)
-        problem = load_problem(force, moment, self.limits)
+        problem = load_problem(
+            force, moment, self.limits, None if self.model is None else self.model.bearing.kind
+        )
         if problem:
             return self._reject('load', problem, now_ns)
         self.load = (
@@ -605,6 +607,8 @@ class MonitorCore:
                 message,
                 {
                     'converged': None if s is None else bool(s.converged),
+                    'status': None if s is None else s.status.value,
+                    'reason': None if s is None else s.status_message,
                     'iterations': None if s is None else s.iterations,
                     'residual_norm': None if s is None else s.residual_norm,
                     'cycle_time_ms': cycle_time_s * 1e3,

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from acbb_ros.model.solver import SolveStatus
 from acbb_ros.units import RPM
 
 
@@ -32,12 +33,19 @@ def speed_problem(speed, limits):
     return None
 
 
-def load_problem(force, moment, limits):
-    """Check a wrench (force [N], moment [N m], 3-vectors): finite, not absurd, some thrust.
+def load_problem(force, moment, limits, kind='angular_contact'):
+    """Check a wrench (force [N], moment [N m], 3-vectors): finite, not absurd, physical.
+
+    ``kind`` is the bearing kind (acbb_ros.model.bearing.KINDS; None: not
+    known yet, taken as angular contact). A deep-groove bearing takes any
+    thrust, including none and either sign. An angular-contact row takes no
+    negative thrust (its balls would be over the groove shoulder) and no
+    radial load or moment without thrust (its ring would slide off the balls);
+    with no load at all (an idle machine) it is fine.
 
     Whether a thrust can hold a given radial load and moment is left to the
-    solver: an equilibrium that exists but puts balls over the groove shoulder
-    is caught by :func:`solution_problem`, one that does not exist does not
+    solver: an equilibrium that exists but is outside the model has status
+    OUTSIDE_MODEL (:func:`solution_problem`), one that does not exist does not
     converge; both are reported, neither is published.
     """
     values = list(force) + list(moment)
@@ -47,8 +55,15 @@ def load_problem(force, moment, limits):
         return f'a force component exceeds {limits.max_force:g} N'
     if max(abs(v) for v in moment) > limits.max_moment:
         return f'a moment component exceeds {limits.max_moment:g} N m'
-    if force[2] <= 0:
+    if kind == 'deep_groove':
+        return None
+    if force[2] < 0:
         return f'thrust Fz = {force[2]:g} N: an angular-contact bearing needs positive thrust'
+    if force[2] == 0 and any(v != 0 for v in values):
+        return (
+            'thrust Fz = 0 N with a radial load or moment: an angular-contact bearing needs '
+            'positive thrust to carry them'
+        )
     return None
 
 
@@ -75,22 +90,17 @@ def vibration_problem(samples, declared_size, limits):
 def solution_problem(solution):
     """Why a converged solution is outside what the model describes, or None.
 
-    The groove of the model is a full circle, so under an extreme moment or a
-    radial load with too little thrust a ball can find an equilibrium on the
-    far side of the groove (contact angle <= 0) or past its bottom: a real
-    angular-contact bearing has a shoulder there, so such a state is not a
-    prediction. Only balls in contact with the inner ring count: a ball whose
-    inner contact has opened is held against the outer race by its centrifugal
-    force alone, at an outer angle of about zero (docs/model.md §4), which is fine.
+    The rule is the model's (:class:`acbb_ros.model.solver.SolveStatus`
+    ``OUTSIDE_MODEL``, decided with the bearing's kind): for an angular-contact
+    bearing a ball loaded against the inner ring at a contact angle outside
+    (0, 90) deg is over the groove shoulder (the model's groove is a full
+    circle, a real bearing has a shoulder there), e.g. under an extreme
+    moment or a radial load with too little thrust; for a deep-groove bearing
+    either sign is physical and only |angle| at its shoulder limit (if the
+    bearing gives one) or 90 deg is outside. A ball whose inner contact has
+    opened does not count (it is held on the outer race by its centrifugal
+    force alone, at an outer angle of about zero, docs/model.md §4).
     """
-    loaded = solution.force_inner > 0
-    for name in ('contact_angle_inner', 'contact_angle_outer'):
-        angles = getattr(solution, name)[loaded]
-        if angles.size and (angles.min() <= 0 or angles.max() >= np.pi / 2):
-            worst = angles.min() if angles.min() <= 0 else angles.max()
-            return (
-                f'{name} {np.degrees(worst):.1f} deg outside (0, 90): '
-                'the ball is over the groove shoulder '
-                '(thrust too small for the radial load or moment?)'
-            )
+    if solution.status is SolveStatus.OUTSIDE_MODEL:
+        return solution.status_message
     return None

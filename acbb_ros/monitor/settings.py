@@ -11,7 +11,7 @@ relations between them; :func:`build_model` turns settings into the model.
 
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.bearing import load_bearing
-from acbb_ros.model.defect import DROP_LAWS, YAML_KEYS, defect_from_mapping
+from acbb_ros.model.defect import DROP_LAWS, YAML_KEYS, check_defect_fits, defect_from_mapping
 from acbb_ros.model.options import DROP_DIRECTIONS, GYRO_SIGNS, HERTZ_ROUTES, ModelOptions
 from acbb_ros.model.solver import BearingModel
 from acbb_ros.schema import Schema, Setting
@@ -182,6 +182,7 @@ def build_model(values):
     if values['defect_enabled']:
         try:
             defect = defect_from_mapping({k: values[f'defect.{k}'] for k in DEFECT_KEYS})
+            check_defect_fits(defect, bearing)  # the default (fig14) spall is b218's
         except ConfigError as exc:
             raise ConfigError(f'defect.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
     try:
