@@ -631,13 +631,19 @@ class BearingModel:
         load_vector = np.asarray(load_vector, dtype=float)
         per_step_load = load_vector.ndim == 2
         pinned = None  # (B,) mask of the elements with zero load, where some are
-        if not fixed_ring:
-            idle = ~load_vector.any(-1)
-            if np.all(idle):
+        if fixed_ring:
+            pass
+        elif not per_step_load:
+            if not load_vector.any():
                 fixed_ring = True
                 ring[:] = 0.0
-            elif np.any(idle):
-                pinned = np.broadcast_to(idle, (batch,)).copy()
+        else:
+            idle = ~load_vector.any(-1)
+            if idle.all():
+                fixed_ring = True
+                ring[:] = 0.0
+            elif idle.any():
+                pinned = idle
                 ring[pinned] = 0.0
         codes = np.full(batch, _MAX_ITERATIONS, np.int8)
         if np.ndim(omega) == 0:
@@ -759,11 +765,14 @@ class BearingModel:
                 rows = slice(None) if everything else finished
                 x_end, u_end, deflection_end, norm_end, total_end, load_end, normal_end = state
                 converged[active[done]] = True
-                codes[idx] = np.where(
-                    done[rows],
-                    _CONVERGED,
-                    np.where(np.isfinite(du[rows]).all(-1), _NON_FINITE, _SINGULAR),
-                )
+                if count == np.count_nonzero(done):
+                    codes[idx] = _CONVERGED
+                else:
+                    codes[idx] = np.where(
+                        done[rows],
+                        _CONVERGED,
+                        np.where(np.isfinite(du[rows]).all(-1), _NON_FINITE, _SINGULAR),
+                    )
                 contact_angle[:, idx] = np.arctan2(normal_end[1], normal_end[0])[:, rows]
                 contact_load[:, idx] = np.maximum(
                     load_end[:, rows], 0.0
@@ -1111,11 +1120,10 @@ class BearingModel:
         """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces)
-        idle = None
         if steps is None:
-            idle = np.full(len(cage_angles), not load.vector.any())
+            idle = np.full(len(cage_angles), _is_zero(load))
         else:
-            idle = np.array([not any(step.as_dict().values()) for step in steps[0]])
+            idle = np.array([_is_zero(step) for step in steps[0]])
         judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness, idle)
         if steps is None:
             cage_speed = nominal_cage_speed(self.bearing, speed)
@@ -1166,7 +1174,7 @@ class BearingModel:
         converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces).item()
         judged, messages, free, stiffness = self._judge(
-            codes, angles, forces, stiffness, np.array([not load.vector.any()])
+            codes, angles, forces, stiffness, np.array([_is_zero(load)])
         )
         cage_speed = nominal_cage_speed(self.bearing, speed)
         ftf, bpfo, bpfi, bsf = defect_frequency_table(self.bearing, speed, np.array([loaded]))[0]
@@ -1203,14 +1211,38 @@ class BearingModel:
         Returns (status (B,) tuple of SolveStatus, messages (B,) tuple of str,
         free (B, 5) bool, stiffness).
         """
-        outside = self._outside_model(angles, forces) if (codes == _CONVERGED).any() else None
-        scaled = np.abs(np.diagonal(stiffness, axis1=1, axis2=2)) * self._dof_scale
-        largest = np.max(scaled, axis=-1, keepdims=True)
+        batch = len(codes)
+        # The usual case in few numpy calls: every step converged, loaded, every
+        # angle inside the kind's range (tested over all balls, loaded or not),
+        # no free DOF, no idle step.
+        # (A positive scaled diagonal implies a closed contact; the idle and
+        # unloaded cases, K = 0, fail the test and take the full path.)
+        scaled = stiffness.reshape(batch, 25)[:, ::6] * self._dof_scale
+        if (
+            not np.count_nonzero(codes)
+            and not np.count_nonzero(idle)
+            and self._angles_inside(angles)
+            and np.count_nonzero(
+                np.minimum.reduce(scaled, -1) > FREE_DOF_RATIO * np.maximum.reduce(scaled, -1)
+            )
+            == batch
+        ):
+            return (
+                (SolveStatus.CONVERGED,) * batch,
+                ('converged',) * batch,
+                np.zeros((batch, 5), bool),
+                stiffness,
+            )
+        good = codes == _CONVERGED
+        scaled = np.abs(scaled)  # |K_ii| in N/m, the diagonal of each 5x5 by a strided view
+        free = scaled <= FREE_DOF_RATIO * np.maximum.reduce(scaled, -1)[:, None]
         unloaded = np.add.reduce(forces[0], -1) <= FORCE_TOLERANCE  # no inner contact loaded
+        free |= unloaded[:, None]
+        free &= good[:, None]
         # A pinned (idle) ring whose balls still press on it is not in equilibrium.
         wedged = idle & ~unloaded
-        free = (scaled <= FREE_DOF_RATIO * largest) | unloaded[:, None]
-        free &= (codes == _CONVERGED)[:, None]
+        flagged = good & (self._bad_states(angles, forces) | wedged)
+        outside = self._outside_model(angles, forces) if flagged.any() else [None] * batch
         if free.any():
             stiffness = stiffness.copy()
             rows, dofs = np.nonzero(free)
@@ -1218,7 +1250,7 @@ class BearingModel:
             stiffness[rows, :, dofs] = 0.0
         status, messages = [], []
         for index, code in enumerate(codes.tolist()):
-            reason = None if outside is None else outside[index]
+            reason = outside[index]
             if code == _CONVERGED and wedged[index]:
                 reason = (
                     'idle (zero load) but the balls press on the ring pinned at u = 0 '
@@ -1240,6 +1272,32 @@ class BearingModel:
             else:
                 messages.append(_STATUS_MESSAGES[code])
         return tuple(status), tuple(messages), free, stiffness
+
+    def _angles_inside(self, angles):
+        """Whether every contact angle (2, B, N) lies in the kind's physical range."""
+        low, high = np.minimum.reduce(angles, axis=None), np.maximum.reduce(angles, axis=None)
+        if self.bearing.deep_groove:
+            bound = self.bearing.shoulder_contact_angle
+            return max(-low, high) < (bound if math.isfinite(bound) else np.pi / 2)
+        return low > 0 and high < np.pi / 2
+
+    def _bad_states(self, angles, forces):
+        """(B,) bool: some ball loaded against the inner ring at a non-physical angle.
+
+        The vectorised test of :meth:`_outside_model` (angles, forces (2, B, N)).
+        """
+        b = self.bearing
+        if b.deep_groove:
+            bound = b.shoulder_contact_angle if math.isfinite(b.shoulder_contact_angle) else None
+            bad = np.maximum.reduce(np.abs(angles), axis=0) >= (
+                np.pi / 2 if bound is None else bound
+            )
+        else:
+            bad = (np.minimum.reduce(angles, axis=0) <= 0) | (
+                np.maximum.reduce(angles, axis=0) >= np.pi / 2
+            )
+        bad &= forces[0] > 0
+        return np.logical_or.reduce(bad, axis=-1)
 
     def _outside_model(self, angles, forces):
         """Why each state of a batch is outside the model, or None (list of B).
@@ -1382,6 +1440,11 @@ def _closed_stiffness(k, maps, ball_stiffness, deflection, rows):
         return k[rows]
     closed = ~open_balls
     return _condense(maps[rows], ball_stiffness[:, :, rows] * closed)
+
+
+def _is_zero(load):
+    """Whether every component of a Load is exactly zero (an idle machine)."""
+    return not (load.fx or load.fy or load.fz or load.mx or load.my)
 
 
 def _dof_names(free):
