@@ -448,8 +448,8 @@ deep_groove_bearings = st.builds(
     direction=st.floats(0.0, 2 * math.pi),
     # Cage angle relative to the load direction, kept off 0: with zero play and
     # zero thrust a ball exactly at +-90 deg from the load touches with zero
-    # deflection and Newton stalls at ~1e-5 N (reported MAX_ITERATIONS): a known
-    # limitation, left open (see the report).
+    # deflection, at the kink of Q ~ delta^1.5, where a central difference of
+    # step h is off by ~K h^0.5 (the solve itself is fine there: tested below).
     offset=st.floats(0.003, 0.3),
 )
 def test_properties_of_deep_groove_solves(bearing, radial, thrust, direction, offset):
@@ -472,3 +472,33 @@ def test_properties_of_deep_groove_solves(bearing, radial, thrust, direction, of
     # from contact, has Q ~ delta^1.5 whose curvature ~ delta^-0.5 makes the
     # central difference's truncation error largest there.
     assert np.abs(k - k_fd).max() < 1e-5 * np.abs(k).max()
+
+
+@pytest.mark.parametrize(('balls', 'inner_conformity'), [(8, 0.53125), (6, 0.505)])
+@pytest.mark.parametrize('aligned', [0.0, 1.0])
+def test_balls_exactly_at_the_load_zone_edge_and_loose_balls(balls, inner_conformity, aligned):
+    """Zero play, zero speed, load and cage aligned: balls at exactly +-90 deg touch at zero
+    deflection, and the ball opposite the load has a gap of twice r_i - D/2 (fi = 0.505).
+
+    These once stalled at a ring residual of 1e-5 N (the regularising spring
+    of the loose balls; their equal-gap placement put the inner groove centre
+    on the ball centre); loose balls now carry exactly nothing.
+    """
+    bearing = bearing_from_mapping(
+        {
+            'kind': 'deep_groove',
+            'ball_diameter_mm': 3.0,
+            'ball_count': balls,
+            'pitch_diameter_mm': 12.0,
+            'inner_groove_radius_mm': inner_conformity * 3.0,
+            'outer_groove_radius_mm': 1.59375,
+            'elastic_modulus_mpa': 2.08e5,
+            'poisson_ratio': 0.3,
+            'density_kg_m3': 7850.0,
+        }
+    )
+    load = Load(fx=1482.0 * math.cos(aligned), fy=1482.0 * math.sin(aligned))
+    s = BearingModel(bearing).solve(load, 0.0, cage_angle=aligned)
+    assert s.status is SolveStatus.CONVERGED, s.status_message
+    assert s.residual_norm < 1e-9  # the solver's force tolerance is 1e-6 N
+    np.testing.assert_allclose(_reaction_from_outputs(bearing, s), load.vector, atol=1e-9)

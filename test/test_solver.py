@@ -9,7 +9,7 @@ from scipy.optimize import brentq
 from acbb_ros.model import hertz
 from acbb_ros.model.bearing import bearing_from_mapping, load_bearing
 from acbb_ros.model.options import ModelOptions
-from acbb_ros.model.solver import BearingModel, Load
+from acbb_ros.model.solver import BearingModel, Load, SolveStatus
 from acbb_ros.units import RPM
 
 PAPER_LOAD = Load(fx=200.0, fy=200.0, fz=1000.0)  # paper section 4 operating point for b218
@@ -447,16 +447,19 @@ def test_solve_batch_reports_a_step_that_does_not_converge():
     """
     model = _fig14_model()
     loads, speeds, cages = _monitor_like_steps(6, seed=8)
-    # A radial load without thrust at rest: no equilibrium (it needs Fz >= Fr tan(alpha0)). (At
-    # speed Newton may find one with balls over the groove shoulder, which the monitor rejects.)
+    # A radial load without thrust at rest: no physical equilibrium (it needs Fz >= Fr
+    # tan(alpha0)). Newton either does not converge or finds one with balls over the groove
+    # shoulder (status OUTSIDE_MODEL, which the monitor rejects): no prediction either way.
     loads[4], speeds[4] = Load(fx=100.0), 0.0
     initial = model.solve(PAPER_LOAD, 2000 * RPM, 0.0)
     batch = model.solve_batch(loads, speeds, cages, initial=initial)
-    assert list(batch.converged) == [True, True, True, True, False, True]
+    predictions = [status is SolveStatus.CONVERGED for status in batch.status]
+    assert predictions == [True, True, True, True, False, True]
+    assert batch.status[4] in (SolveStatus.OUTSIDE_MODEL, SolveStatus.MAX_ITERATIONS)
     assert batch.iterations[4] > 0
     for index, step in enumerate(batch.steps()):
         single = model.solve(loads[index], speeds[index], cages[index], initial=initial)
-        assert step.converged == single.converged
+        assert (step.status is SolveStatus.CONVERGED) == (single.status is SolveStatus.CONVERGED)
         if index != 4:
             _assert_same_state(step, single, 1e-9, index)
 

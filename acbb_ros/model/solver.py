@@ -526,7 +526,18 @@ class BearingModel:
         return ring
 
     def _verify_step(
-        self, check, state, dx, du, offsets, maps, load_vector, omega_sq, force_scale, fixed_ring
+        self,
+        check,
+        state,
+        dx,
+        du,
+        offsets,
+        maps,
+        load_vector,
+        omega_sq,
+        force_scale,
+        fixed_ring,
+        still=None,
     ):
         """Residual check after the last Newton step, for the batch elements in ``check`` (B,).
 
@@ -548,6 +559,12 @@ class BearingModel:
         residual, reactions, deflection_new, load_new, normal_new = self._balls.residual(
             x_new, grooves, omega_sq
         )
+        if still is not None:  # balls with room at zero speed carry nothing (_newton)
+            free = np.hypot(grooves[0], grooves[1]) < self.bearing.groove_centre_distance
+            if isinstance(still, np.ndarray):
+                free &= still[pick, None]
+            residual[:, free] = 0.0
+            reactions[:, free] = 0.0
         total_new = _to_ring(maps_new, reactions)
         ring_residual = load_vector - total_new
         norm_new = np.sqrt(np.add.reduce(ring_residual * ring_residual, -1))
@@ -576,27 +593,34 @@ class BearingModel:
         return passed, (x, u, deflection, ring_norm, total, load, normal)
 
     def _centre_free_balls(self, x, grooves, still=None):
-        """At zero speed, put every ball that has room between its grooves midway (in place).
+        """At zero speed, place every ball that has room between its grooves (in place).
 
         A ball whose groove centres are closer than A0 (|A| < A0) carries no
         load at zero speed, and any position in which neither contact is
         compressed is an equilibrium. Newton may wander into one where the
         ball touches both races off the line of centres, at the kink of the
         Hertz law, where F(u) is not smooth. The ball is placed on the line
-        of centres with both gaps equal, delta_i = delta_o = (|A| - A0)/2:
-        the unique solution of the open-contact equations with both contacts
-        open, and the limit of the loaded state as its load goes to zero.
-        ``still`` (B,) bool, if given, limits this to the batch elements at
-        zero speed (the others are left alone).
+        of centres, dividing it in the ratio of the free lengths
+        (r_o - D/2) : (r_i - D/2), so that each gap is its share of
+        |A| - A0 and both groove centres stay well away from the ball centre
+        (equal gaps would put the inner groove centre on the ball's when the
+        gap reaches 2 (r_i - D/2), e.g. a loose ball opposite a radial load
+        in a close-conforming deep groove). Both positions are the limit of
+        the loaded state as its load goes to zero. The solver takes such a
+        ball's force, reaction and stiffness as exactly zero (the true law),
+        not the regularising weak spring's. ``still`` (B,) bool, if given,
+        limits this to the batch elements at zero speed (the others are left
+        alone). Returns the mask (B, N) of the balls placed, or None.
         """
         distance = np.hypot(grooves[0], grooves[1])
-        gap = distance - self.bearing.groove_centre_distance
-        free = gap < 0
+        free = distance < self.bearing.groove_centre_distance
         if still is not None:
             free &= still[:, None]
-        if free.any():
-            scale = (self._outer_free + gap / 2) / distance
-            x[:, free] = (scale * grooves)[:, free]
+        if not free.any():
+            return None
+        scale = self._outer_free / self.bearing.groove_centre_distance
+        x[:, free] = scale * grooves[:, free]
+        return free
 
     # --- the Newton iteration -----------------------------------------------------------
     def _newton(
@@ -681,12 +705,23 @@ class BearingModel:
         cap_scale = caps.ring_scale
         for iteration in range(1, MAX_ITERATIONS + 1):
             grooves = offsets + _to_grooves(maps, u)
+            free_balls = None
             if still is not None:
-                self._centre_free_balls(x, grooves, None if isinstance(still, slice) else still)
+                free_balls = self._centre_free_balls(
+                    x, grooves, None if isinstance(still, slice) else still
+                )
             lin = self._linearise(x, grooves, omega_sq)
+            if free_balls is not None:  # exactly nothing from a ball with room (true law)
+                lin.residual[:, free_balls] = 0.0
+                lin.reaction[:, free_balls] = 0.0
             # Condense each ball onto its groove-centre distances:
             # dX = -(w_g + M_a dA), S = dr/dA along the ball's equilibrium.
             w_g, m_a, ball_stiffness, r_star = _condense_balls(lin, still is not None)
+            if free_balls is not None:
+                w_g[:, free_balls] = 0.0
+                m_a[:, :, free_balls] = 0.0
+                ball_stiffness[:, :, free_balls] = 0.0
+                r_star[:, free_balls] = 0.0
             total, rhs = _to_ring_pair(maps, lin.reaction, r_star)
             ring_residual = load_vector - total
             k = _condense(maps, ball_stiffness)
@@ -752,6 +787,7 @@ class BearingModel:
                     omega_sq,
                     force_scale,
                     fixed_ring if pinned is None else pinned,
+                    still,
                 )
                 checks[active[check]] += 1
                 done |= verified
