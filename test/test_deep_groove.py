@@ -1,5 +1,6 @@
 """Deep-groove (radial) ball bearings: catalogue, clearance, closed forms, invariants, statuses."""
 
+import json
 import math
 
 import numpy as np
@@ -502,3 +503,20 @@ def test_balls_exactly_at_the_load_zone_edge_and_loose_balls(balls, inner_confor
     assert s.status is SolveStatus.CONVERGED, s.status_message
     assert s.residual_norm < 1e-9  # the solver's force tolerance is 1e-6 N
     np.testing.assert_allclose(_reaction_from_outputs(bearing, s), load.vector, atol=1e-9)
+
+
+# --- the command line ---------------------------------------------------------------------------
+def test_cli_solves_a_deep_groove_bearing_and_reports_the_status(capsys):
+    from acbb_ros.cli.main import EXIT_OK, main
+
+    argv = ['solve', '--bearing', 'mfpt', '--fx', '1000', '--speed-rpm', '1800']
+    assert main(argv + ['--json']) == EXIT_OK
+    result = json.loads(capsys.readouterr().out)
+    assert result['status'] == 'converged' and result['free_dofs'] == []
+    assert result['frequencies']['bpfo'] / 30.0 == pytest.approx(3.245, abs=5e-4)
+    assert main(['solve', '--bearing', 'mfpt', '--json']) == EXIT_OK  # idle machine
+    idle = json.loads(capsys.readouterr().out)
+    assert idle['free_dofs'] == ['x', 'y', 'z', 'theta_x', 'theta_y']
+    assert all(v == 0.0 for row in idle['stiffness'] for v in row)
+    assert main(argv) == EXIT_OK
+    assert 'status converged: converged' in capsys.readouterr().out

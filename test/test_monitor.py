@@ -82,8 +82,23 @@ def test_state_outside_the_model_is_an_error_not_a_result():
     _feed(core, 0, force=(0.0, 0.0, 500.0), moment=(0.0, 2000.0, 0.0))
     result = core.cycle(0)
     assert result.records is None
-    assert _level(core, 0, 'solver').level == ERROR
+    status = _level(core, 0, 'solver')
+    assert status.level == ERROR
+    assert status.values['status'] == 'outside_model'
+    assert 'groove shoulder' in status.values['reason']
     assert core.counters.failures == 1
+
+
+@pytest.mark.parametrize('force', [(1000.0, 0.0, 0.0), (0.0, 0.0, 0.0), (500.0, 0.0, -200.0)])
+def test_deep_groove_bearing_without_thrust_is_a_prediction(force):
+    """The MFPT bearing under a pure radial load, no load and negative thrust: all predictions."""
+    core = MonitorCore({'bearing': 'mfpt'})
+    reasons = _feed(core, 0, force=force)
+    assert not any(reasons)
+    result = core.cycle(0)
+    assert result.records is not None
+    status = _level(core, 0, 'solver')
+    assert status.level == OK and status.values['status'] == 'converged'
 
 
 def test_reconfigure_validates_and_names_the_setting():
