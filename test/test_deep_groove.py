@@ -520,3 +520,46 @@ def test_cli_solves_a_deep_groove_bearing_and_reports_the_status(capsys):
     assert all(v == 0.0 for row in idle['stiffness'] for v in row)
     assert main(argv) == EXIT_OK
     assert 'status converged: converged' in capsys.readouterr().out
+
+
+def test_signature_of_a_deep_groove_bearing():
+    """One ball passage of the 6205 with a spall: periodic at BPFO of the 0 deg kinematics."""
+    from acbb_ros.model.signature import defect_signature
+
+    bearing = load_bearing('6205')
+    defect = Defect(
+        center_azimuth=math.pi, axial_width=1.0 * MM, angular_length=math.radians(3.0), depth=20e-6
+    )
+    speed = 1800 * RPM
+    signature = defect_signature(BearingModel(bearing, defect), Load(fx=1000.0), speed, steps=90)
+    assert signature.converged
+    bpfo = defect_frequencies(bearing, speed, 0.0).bpfo
+    assert signature.pass_frequency == pytest.approx(bpfo, rel=1e-12)
+    assert signature.frequencies.bpfo == pytest.approx(bpfo, rel=1e-9)  # loaded angle 0
+    assert signature.stiffness_harmonics[0, 0] > 0  # the defect modulates Kxx at BPFO
+
+
+@pytest.mark.parametrize('rpm', [0.0, 1800.0])
+def test_defect_offset_of_either_sign_under_radial_load(rpm):
+    """A spall offset by +L or -L from the groove bottom: the same passage under a radial load.
+
+    The deep groove is symmetric about its bottom (the nominal track at 0 deg) and a radial
+    load keeps the balls there, so the drop and the loads do not depend on the sign of L.
+    """
+    bearing = load_bearing('6205')
+    cages = np.radians(np.linspace(-3, 3, 13))
+    sweeps = []
+    for offset in (0.3e-3, -0.3e-3):
+        defect = Defect(
+            center_azimuth=0.0,
+            axial_width=1.0 * MM,
+            angular_length=math.radians(4.0),
+            depth=20e-6,
+            offset=offset,
+        )
+        sweeps.append(BearingModel(bearing, defect).sweep(Load(fx=1000.0), rpm * RPM, cages))
+    plus, minus = sweeps
+    assert plus.all_converged and minus.all_converged
+    assert plus.defect_drop[:, 0].max() > 0
+    np.testing.assert_allclose(minus.defect_drop, plus.defect_drop, rtol=1e-12, atol=1e-18)
+    np.testing.assert_allclose(minus.force_inner, plus.force_inner, rtol=1e-9, atol=1e-9)
