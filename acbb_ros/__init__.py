@@ -58,6 +58,7 @@ _EXPORTS = {
     'Load': 'acbb_ros.model.solver',
     'Solution': 'acbb_ros.model.solver',
     'Sweep': 'acbb_ros.model.solver',
+    'SolveStatus': 'acbb_ros.model.solver',
     'diagnose': 'acbb_ros.diagnosis.fault',
     'DiagnosisConfig': 'acbb_ros.diagnosis.fault',
     'Diagnosis': 'acbb_ros.diagnosis.fault',
