@@ -51,13 +51,21 @@ from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 import numpy as np
-from scipy import interpolate, linalg, ndimage, optimize
+from scipy import interpolate, linalg, optimize
 from scipy import signal as sps
 from scipy.fft import next_fast_len
 
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
 from acbb_ros.checks import real as _real
+from acbb_ros.diagnosis.hypotheses import (
+    FLOOR_HALF_WIDTH,
+    FaultOrders,
+    HypothesisResult,
+    highest_order,
+    patterns,
+    score_hypotheses,
+)
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.kinematics import nominal_cage_speed
 from acbb_ros.model.defect import effective_angular_length
@@ -94,58 +102,47 @@ BAND_WIDTH_HARMONIC_MARGIN = 1.0
 #: Fewest ball passages a window must hold to be assessed: below ~10 periods
 #: an envelope line is not narrower than the distance to its neighbours.
 MIN_PASSAGES = 10
-#: Half-width of the neighbourhood of harmonic k over which the noise floor is
-#: the median [fraction of the predicted order]: half the line spacing, so the
-#: floor is local (the squared-envelope spectrum of band-limited noise falls
-#: towards the band width) ...
-FLOOR_HALF_WIDTH = 0.5
-#: ... but never fewer than this many bins in all: the median of n
-#: Rayleigh-distributed bins scatters by ~1.2 / sqrt(n) relative, so 100 bins
-#: keep the floor within ~12 % (1 sd) for short windows, whose half line
-#: spacing holds few bins (50 at 100 passages).
-MIN_FLOOR_BINS = 100
-#: The floor neighbourhood stays above this fraction of the predicted order:
-#: the lowest bins carry the Hann leakage of the squared envelope's mean.
-FLOOR_LOWEST_ORDER = 0.25
-#: Extra bins excluded around each slip band from the floor estimate: the Hann
-#: main lobe is +-2 bins wide, so a line at the band edge cannot leak into it.
-FLOOR_GUARD_BINS = 3
-#: The slip band is never narrower than this many bins either side, so short
-#: windows (coarse bins) still search the bin the line falls into and its
-#: neighbour.
-MIN_SLIP_HALF_WIDTH_BINS = 2
-#: A harmonic's peak is taken as the largest bin within +-1 bin of k times the
-#: candidate fundamental: the Hann main lobe (+-2 bins) and the line broadening
-#: from slip jitter (pi k^2 s^2 BPFO ~ 0.7 Hz at k = 3, s = 1 %) both fit.
-PEAK_HALF_WIDTH_BINS = 1
-#: The candidate fundamental is stepped in this fraction of a bin divided by
-#: the number of harmonics, so k x candidate visits every bin of harmonic k.
-CANDIDATE_STEP_BINS = 0.5
-
-#: Fault-indicator threshold (mean peak-to-floor ratio over the harmonics),
-#: for a false-alarm rate of at most DESIGN_FALSE_ALARM_RATE per window.
-#: Calibrated on healthy windows (noise + 1x unbalance, b218, 20 kHz,
-#: kurtogram band, 3 harmonics, 2 % slip band), counting windows >= 3.0:
-#: 2000 rpm, 1 s, 1000 seeds: 0 (mean 1.93, sd 0.25, 99th percentile 2.62,
-#: max 2.99); the same through a 1500 -> 2500 rpm ramp (order tracked): 0
-#: (max 2.74); 0.5 s: 0/1000; 2 s: 1/400; 0.25 s: 1/300; 500 rpm 1 s:
-#: 1/300, 2 s: 0/300; 6000 rpm: 1/300; benchmarks/detection_figures.py, other
-#: seeds: 1/600 steady, 0/300 ramp. Pooled: 5 in 5600 windows (0.09 %), at
-#: most 0.33 % in any one condition.
+#: Outer-race indicator threshold (mean peak-to-floor ratio over the BPFO
+#: harmonics), for a false-alarm rate of at most DESIGN_FALSE_ALARM_RATE per
+#: window over all race hypotheses together. First calibrated on the
+#: outer-race hypothesis alone (noise + 1x unbalance, b218, 20 kHz, kurtogram
+#: band, 3 harmonics, 2 % slip band): 5 in 5600 windows >= 3.0, at most 0.33 %
+#: in any one condition. With the common running-median floor
+#: (acbb_ros.diagnosis.hypotheses) on 1000 healthy windows (b218 at 500, 2000
+#: and 6000 rpm, a 1500 -> 2500 rpm ramp, 0.25 s windows, and an alpha = 0
+#: MFPT-like bearing at 25 Hz and 48.8 kHz): mean 1.86, sd 0.28, max 2.85,
+#: none >= 3.0; the rates are printed by benchmarks/detection_figures.py (a).
 DEFAULT_THRESHOLD = 3.0
-#: The false-alarm rate per window the default threshold is chosen for [-]:
-#: 0.5 %, above every rate measured (at most 0.33 %, pooled 0.09 %).
+#: Thresholds of the other hypotheses, for the same false-alarm rate. The
+#: inner-race and rolling-element indicators average 9 lines (3 carriers,
+#: their sidebands at half weight), so on noise they scatter less: on the same
+#: 1000 windows inner race mean 1.73, sd 0.19, max 2.25 (worst condition
+#: 500 rpm: mean 1.55, sd 0.24); rolling element mean 1.76, sd 0.16, max 2.38.
+#: 2.6 lies ~4.5 sd above the mean in the worst condition of each, as 3.0 does
+#: for the outer race. The shaft indicator (3 lines, like the outer race's:
+#: mean 1.79, sd 0.25, max 2.98) keeps 3.0.
+DEFAULT_INNER_RACE_THRESHOLD = 2.6
+DEFAULT_ROLLING_ELEMENT_THRESHOLD = 2.6
+DEFAULT_SHAFT_THRESHOLD = 3.0
+#: The false-alarm rate per window the default thresholds are chosen for [-]:
+#: 0.5 % for 'fault' of any type (benchmarks/detection_figures.py (a) prints
+#: each hypothesis' rate and the total).
 DESIGN_FALSE_ALARM_RATE = 0.005
 #: 'warn' from this fraction of the threshold upwards: 0.9 x 3.0 = 2.7 sits
-#: near the 99.5th percentile of the healthy indicator (mean 1.93, sd 0.25):
-#: a healthy bearing warns in ~0.5-1 % of windows (benchmark: 3/600 steady,
-#: 3/300 ramp), so a node should ask for persistence before acting on 'warn'.
+#: near the 99.5th percentile of the healthy outer-race indicator: a healthy
+#: bearing warns in ~0.5-1 % of windows, so a node should ask for persistence
+#: before acting on 'warn'.
 DEFAULT_WARN_FRACTION = 0.9
-#: A single harmonic counts as found when its peak is this many times the
+#: A single line counts as found when its peak is this many times the
 #: local floor: for a Rayleigh-distributed noise amplitude (median 1.18 sigma)
 #: P(peak > 4 x median) = exp(-(4 x 1.18)^2 / 2) ~ 1.5e-5 per bin, so even the
 #: ~30 bins of the third harmonic's slip band give < 0.1 % false finds.
 DEFAULT_HARMONIC_THRESHOLD = 4.0
+#: Relative half-width of the rolling-element slip band [-]: the ball's spin
+#: slips more than the cage (its spin axis and rolling radii change with the
+#: contact angles and spin-to-roll), so BSF lines stray further from the
+#: kinematic value than the race lines do.
+DEFAULT_ROLLING_ELEMENT_SLIP = 0.04
 
 #: Signature degree of freedom compared by default: 'radial' is the
 #: root-sum-square of the x and y stiffness harmonics (an accelerometer on
@@ -266,18 +263,19 @@ class Diagnosis:
     Attributes
     ----------
     indicator : float
-        Mean over the harmonics of the peak-to-local-noise-floor ratio of the
-        envelope (order) spectrum at the best fundamental within the slip
-        band [-], linear. About 2 on noise; 0 when not assessed.
+        Indicator of ``hypothesis``: weighted mean over its lines of the
+        peak-to-noise-floor ratio of the envelope (order) spectrum at the
+        best fundamental within the slip band [-], linear. About 1.5-2 on
+        noise; 0 when not assessed.
     level : str
-        'ok', 'warn' (indicator >= warn_fraction x threshold) or 'fault'
-        (indicator >= threshold).
+        'ok', 'warn' (the strongest race hypothesis' indicator >=
+        warn_fraction x its threshold) or 'fault' (>= its threshold).
     assessed : bool
         False when the window cannot be judged (too few passages, speed
         through zero); then ``level`` is 'ok' and ``message`` says why.
     predicted_frequency : float
-        BPFO at the window's mean speed [Hz] (predicted order x mean shaft
-        frequency).
+        Fundamental of ``hypothesis`` (BPFO, BPFI or 2 x BSF) at the window's
+        mean speed [Hz] (predicted order x mean shaft frequency).
     matched_frequency : float or None
         Measured fault frequency at the mean speed [Hz] when at least one
         harmonic was found, else None.
@@ -319,6 +317,24 @@ class Diagnosis:
         Why there is no size estimate ('' when there is one).
     message : str
         One line for a human.
+    fault_type : str
+        'none', 'outer_race', 'inner_race' or 'rolling_element': the race
+        hypothesis with the largest margin (indicator / its threshold) after
+        explaining away, when that margin reaches 1 (``level`` 'fault').
+    hypothesis : str
+        The hypothesis the frequency, harmonic and indicator fields above
+        describe: the strongest race hypothesis when ``level`` is 'warn' or
+        'fault', else 'outer_race' (the model's defect).
+    threshold : float
+        The threshold of that hypothesis [-].
+    hypotheses : tuple of HypothesisResult
+        Every hypothesis tested (outer race, inner race, rolling element,
+        shaft; those whose orders were given).
+    dominance : float or None
+        Margin of the strongest race hypothesis over the next one's [-]
+        (> 1; None with a single race hypothesis).
+    frequency_source : str
+        Where the predicted orders come from (``FaultOrders.source``).
     spectrum : EnvelopeSpectrum
         The envelope spectrum searched, its axis in Hz at the mean speed
         (orders x mean shaft frequency); excluded from repr and comparison.
@@ -346,7 +362,24 @@ class Diagnosis:
     size_uncertainty: Optional[float]
     size_note: str
     message: str
+    fault_type: str = 'none'
+    hypothesis: str = 'outer_race'
+    threshold: float = DEFAULT_THRESHOLD
+    hypotheses: Tuple[HypothesisResult, ...] = ()
+    dominance: Optional[float] = None
+    frequency_source: str = 'loaded contact angle'
     spectrum: Optional[EnvelopeSpectrum] = field(default=None, repr=False, compare=False)
+
+    def indicators(self):
+        """{hypothesis name: indicator [-]} of every hypothesis tested (empty if not assessed)."""
+        return {h.name: h.indicator for h in self.hypotheses}
+
+    def result(self, name):
+        """Return the :class:`HypothesisResult` of hypothesis ``name``, or None if not tested."""
+        for h in self.hypotheses:
+            if h.name == name:
+                return h
+        return None
 
 
 # --- configuration ------------------------------------------------------------------------
@@ -389,7 +422,7 @@ class DiagnosisConfig:
         for harmonic k [-], in (0, 0.2]. Real BPFO sits 1-2 % below the
         kinematic one (cage slip), so 0.02 by default.
     threshold : float
-        Fault-indicator threshold [-], > 1 (the indicator of noise is ~2).
+        Outer-race indicator threshold [-], > 1 (the indicator of noise is ~2).
     warn_fraction : float
         'warn' from warn_fraction x threshold, in (0, 1].
     harmonic_threshold : float
@@ -397,6 +430,12 @@ class DiagnosisConfig:
     signature_dof : str
         Signature stiffness harmonics compared: 'radial' (rss of x and y),
         or one of 'x', 'y', 'z', 'theta_x', 'theta_y'.
+    inner_race_threshold, rolling_element_threshold, shaft_threshold : float
+        Thresholds of the other hypotheses' indicators [-], > 1; the
+        defaults give each the outer race's false-alarm rate.
+    rolling_element_slip_tolerance : float
+        Relative half-width of the 2 x BSF slip band [-], in (0, 0.2]
+        (wider than the races': the ball spin slips more).
 
     """
 
@@ -411,6 +450,19 @@ class DiagnosisConfig:
     warn_fraction: float = DEFAULT_WARN_FRACTION
     harmonic_threshold: float = DEFAULT_HARMONIC_THRESHOLD
     signature_dof: str = 'radial'
+    inner_race_threshold: float = DEFAULT_INNER_RACE_THRESHOLD
+    rolling_element_threshold: float = DEFAULT_ROLLING_ELEMENT_THRESHOLD
+    shaft_threshold: float = DEFAULT_SHAFT_THRESHOLD
+    rolling_element_slip_tolerance: float = DEFAULT_ROLLING_ELEMENT_SLIP
+
+    def thresholds(self):
+        """{hypothesis name: threshold [-]}."""
+        return {
+            'outer_race': self.threshold,
+            'inner_race': self.inner_race_threshold,
+            'rolling_element': self.rolling_element_threshold,
+            'shaft': self.shaft_threshold,
+        }
 
     def __post_init__(self):
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731
@@ -449,9 +501,31 @@ class DiagnosisConfig:
         set_(
             'slip_tolerance', _real('slip_tolerance', self.slip_tolerance, 0.0, 0.2, open_low=True)
         )
+        for name in ('threshold', 'inner_race_threshold', 'rolling_element_threshold'):
+            set_(
+                name,
+                _real(name, getattr(self, name), 1.0, math.inf, open_low=True, open_high=True),
+            )
         set_(
-            'threshold',
-            _real('threshold', self.threshold, 1.0, math.inf, open_low=True, open_high=True),
+            'shaft_threshold',
+            _real(
+                'shaft_threshold',
+                self.shaft_threshold,
+                1.0,
+                math.inf,
+                open_low=True,
+                open_high=True,
+            ),
+        )
+        set_(
+            'rolling_element_slip_tolerance',
+            _real(
+                'rolling_element_slip_tolerance',
+                self.rolling_element_slip_tolerance,
+                0.0,
+                0.2,
+                open_low=True,
+            ),
         )
         set_('warn_fraction', _real('warn_fraction', self.warn_fraction, 0.0, 1.0, open_low=True))
         set_(
@@ -838,70 +912,6 @@ class PassageTimeModel:
 # --- the diagnosis ------------------------------------------------------------------------------
 
 
-def _harmonic_search(axis, amplitude, order, config):
-    """
-    Find the best fundamental near ``order`` in an envelope spectrum with axis in orders.
-
-    Returns (indicator, ratios (H,), peaks (H,), floors (H,), matched order or
-    None, harmonics found).
-    """
-    H = config.harmonics
-    d = axis[1] - axis[0]
-    half = [
-        max(config.slip_tolerance * k * order, MIN_SLIP_HALF_WIDTH_BINS * d)
-        for k in range(1, H + 2)
-    ]
-    excluded = np.zeros(len(axis), dtype=bool)
-    for k in range(1, H + 2):
-        excluded |= np.abs(axis - k * order) <= half[k - 1] + FLOOR_GUARD_BINS * d
-    floors, zmax = [], []
-    for k in range(1, H + 1):
-        reach = max(FLOOR_HALF_WIDTH * order, MIN_FLOOR_BINS / 2 * d)
-        near = (
-            (np.abs(axis - k * order) <= reach) & ~excluded & (axis > FLOOR_LOWEST_ORDER * order)
-        )
-        floor = float(np.median(amplitude[near])) if np.any(near) else 0.0
-        floor = floor if floor > 0 else float(np.finfo(float).tiny)
-        floors.append(floor)
-        zmax.append(ndimage.maximum_filter1d(amplitude / floor, size=2 * PEAK_HALF_WIDTH_BINS + 1))
-    step = CANDIDATE_STEP_BINS * d / H
-    candidates = np.arange(order - half[0], order + half[0] + step / 2, step)
-    score = np.zeros(len(candidates))
-    last = len(axis) - 1
-    indices = []
-    for k in range(1, H + 1):
-        index = np.clip(np.rint(k * candidates / d).astype(int), 0, last)
-        indices.append(index)
-        score += zmax[k - 1][index]
-    score /= H
-    best = int(np.argmax(score))
-    ratios, peaks, estimates, weights = [], [], [], []
-    for k in range(1, H + 1):
-        centre = indices[k - 1][best]
-        lo, hi = (
-            max(centre - PEAK_HALF_WIDTH_BINS, 1),
-            min(centre + PEAK_HALF_WIDTH_BINS, last - 1),
-        )
-        i = lo + int(np.argmax(amplitude[lo : hi + 1]))
-        ratio = float(amplitude[i] / floors[k - 1])
-        ratios.append(ratio)
-        peaks.append(float(amplitude[i]))
-        if ratio >= config.harmonic_threshold:
-            estimates.append((i + _peak_offset(amplitude, i)) * d / k)
-            weights.append((k * ratio) ** 2)
-    matched = float(np.average(estimates, weights=weights)) if estimates else None
-    return float(score[best]), ratios, peaks, floors, matched, len(estimates)
-
-
-def _peak_offset(values, i):
-    """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
-    a, b, c = (math.log(max(v, np.finfo(float).tiny)) for v in values[i - 1 : i + 2])
-    curvature = a - 2 * b + c
-    if curvature >= 0:
-        return 0.0
-    return float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
-
-
 def _signature_correlation(signature, amplitudes, dof):
     if signature is None:
         return None
@@ -1082,7 +1092,7 @@ def _invert_size_map(mapping, passage_time, expanded, mean_speed):
     return float(estimate), float((upper - lower) / 2), None
 
 
-def _not_assessed(reason, predicted_frequency, shaft_frequency, config, band=(0.0, 0.0)):
+def _not_assessed(reason, predicted_frequency, shaft_frequency, config, orders, band=(0.0, 0.0)):
     H = config.harmonics
     zeros = tuple([0.0] * H)
     return Diagnosis(
@@ -1107,7 +1117,25 @@ def _not_assessed(reason, predicted_frequency, shaft_frequency, config, band=(0.
         size_uncertainty=None,
         size_note=f'not assessed: {reason}',
         message=f'not assessed: {reason}',
+        threshold=config.threshold,
+        frequency_source=orders.source,
     )
+
+
+def _as_orders(predicted_order):
+    if isinstance(predicted_order, FaultOrders):
+        return predicted_order
+    if (
+        isinstance(predicted_order, bool)
+        or not isinstance(predicted_order, (int, float, np.integer, np.floating))
+        or not math.isfinite(predicted_order)
+        or predicted_order <= 0
+    ):
+        raise ValueError(
+            f'predicted_order: must be a FaultOrders or a finite number > 0, '
+            f'got {predicted_order!r}'
+        )
+    return FaultOrders(bpfo=float(predicted_order))
 
 
 def diagnose(
@@ -1120,7 +1148,7 @@ def diagnose(
     defect_passage_time=None,
 ):
     """
-    Judge one vibration window against the model's predicted ball-pass order.
+    Judge one vibration window: which bearing part, if any, is faulty.
 
     Parameters
     ----------
@@ -1130,9 +1158,12 @@ def diagnose(
         [Hz].
     shaft_speed : float or array_like
         Shaft speed [rad/s], one value or (n,) per sample (sign ignored).
-    predicted_order : float
-        BPFO / shaft frequency [-] from the model at the operating point
-        (loaded contact angle), > 0.
+    predicted_order : FaultOrders or float
+        The characteristic orders (frequency / shaft frequency) from the model
+        at the operating point (loaded contact angle): every hypothesis whose
+        order is given is tested (:mod:`acbb_ros.diagnosis.hypotheses`). A
+        number is BPFO / shaft frequency alone (> 0): only the outer-race and
+        shaft hypotheses are then tested.
     config : DiagnosisConfig
     signature : acbb_ros.signature.DefectSignature or None
         The predicted stiffness signature; gives ``signature_correlation``.
@@ -1155,27 +1186,21 @@ def diagnose(
     Notes
     -----
     Window length T: the envelope spectrum's bins are 1 / T wide, i.e.
-    1 / (T x BPFO) of the line; the threshold was calibrated with windows of
+    1 / (T x BPFO) of the line; the thresholds were calibrated with windows of
     57-690 passages (T x BPFO), 1 s at 2000 rpm being 229. Fewer than
     MIN_PASSAGES passages are not assessed. To tell a 1-2 % slip from the
     kinematic line the bins must be finer than ~1 % of BPFO: T >= 100 / BPFO.
-    The size estimate needs a 'fault' level, entry and exit at least
-    SIZE_MIN_LAG_SAMPLES samples apart (0.3 ms at 20 kHz) and at most 0.45
-    ball-pass periods.
+    The size estimate needs an outer-race 'fault', entry and exit resolvable
+    (at least SIZE_MIN_LAG_SAMPLES samples apart) and at most 0.45 ball-pass
+    periods apart.
 
     """
     x = _as_signal(signal)
     fs = _as_rate(sample_rate)
     if not isinstance(config, DiagnosisConfig):
         raise TypeError(f'config: must be a DiagnosisConfig, got {type(config).__name__}')
-    if (
-        isinstance(predicted_order, bool)
-        or not isinstance(predicted_order, (int, float, np.integer, np.floating))
-        or not math.isfinite(predicted_order)
-        or predicted_order <= 0
-    ):
-        raise ValueError(f'predicted_order: must be a finite number > 0, got {predicted_order!r}')
-    order = float(predicted_order)
+    orders = _as_orders(predicted_order)
+    order = orders.bpfo
     speed = _as_speed(shaft_speed, len(x))
     n = len(x)
     duration = n / fs
@@ -1190,13 +1215,16 @@ def diagnose(
             predicted_frequency,
             shaft_frequency,
             config,
+            orders,
         )
+    pattern_list = patterns(orders, config)
+    top = highest_order(pattern_list)
 
-    # Order tracking: on when the highest harmonic would smear by more than a bin.
+    # Order tracking: on when the highest line would smear by more than a bin.
     variation = float((np.max(speed) - np.min(speed)) / mean_speed)
     tolerance = config.speed_variation_tolerance
     if tolerance is None:
-        tolerance = 1.0 / (config.harmonics * passages)
+        tolerance = order / (top * passages)
     tracked = (
         config.order_tracking if isinstance(config.order_tracking, bool) else variation > tolerance
     )
@@ -1206,21 +1234,18 @@ def diagnose(
             predicted_frequency,
             shaft_frequency,
             config,
+            orders,
         )
 
-    # Band.
-    highest = (
-        config.harmonics
-        * order
-        * float(np.max(speed))
-        / (2 * math.pi)
-        * (1 + config.slip_tolerance)
-    )
+    # Band: wide enough for the highest line of every hypothesis, plus one
+    # fundamental of margin above it (clear of the band-edge roll-off).
+    fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
+    highest = top * float(np.max(speed)) / (2 * math.pi)
     band_kurtosis = None
     if config.band == 'kurtogram':
-        min_bandwidth = (
-            (config.harmonics + BAND_WIDTH_HARMONIC_MARGIN) * highest / config.harmonics
-        )
+        min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * float(
+            np.max(speed)
+        ) / (2 * math.pi)
         band, kurtosis_map = fast_kurtogram(
             x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth
         )
@@ -1248,34 +1273,48 @@ def diagnose(
     else:
         axis, amplitude = amplitude_spectrum(envelope, fs)
         axis = axis / shaft_frequency
-    if (config.harmonics + FLOOR_HALF_WIDTH) * order * (1 + config.slip_tolerance) > axis[-1]:
+    floor_half_width = FLOOR_HALF_WIDTH * min(fundamentals)
+    if top + floor_half_width > axis[-1]:
         return _not_assessed(
-            f'harmonic {config.harmonics} of order {order:.3f} lies above the envelope '
-            f'spectrum (up to order {axis[-1]:.1f})',
+            f'the highest line searched (order {top:.1f}) lies above the envelope spectrum '
+            f'(up to order {axis[-1]:.1f})',
             predicted_frequency,
             shaft_frequency,
             config,
+            orders,
         )
-    indicator, ratios, peaks, floors, matched_order, found = _harmonic_search(
-        axis, amplitude, order, config
+    d = axis[1] - axis[0]
+    # Only the part of the spectrum the lines and their floors reach is searched.
+    used = min(len(axis), int(math.ceil((top + 2 * floor_half_width) / d)) + 1)
+    verdict = score_hypotheses(
+        d, amplitude[:used], pattern_list, config.thresholds(), floor_half_width, config
     )
-    level = (
-        'fault'
-        if indicator >= config.threshold
-        else 'warn'
-        if indicator >= config.warn_fraction * config.threshold
-        else 'ok'
-    )
-    matched_frequency = None if matched_order is None else matched_order * shaft_frequency
+    results = {h.name: h for h in verdict.results}
+    strongest = results[verdict.strongest]
+    margin = strongest.margin
+    level = 'fault' if margin >= 1 else 'warn' if margin >= config.warn_fraction else 'ok'
+    reported = strongest if level != 'ok' else results['outer_race']
+    fault_type = reported.name if level == 'fault' else 'none'
+    scale = shaft_frequency
+    predicted_frequency = reported.predicted_order * scale
+    matched_order = reported.matched_order
+    matched_frequency = None if matched_order is None else matched_order * scale
     frequency_error = (
         None if matched_frequency is None else matched_frequency / predicted_frequency - 1
     )
-    correlation = _signature_correlation(signature, peaks, config.signature_dof)
+    found = sum(r >= config.harmonic_threshold for r in reported.carrier_ratios)
+    correlation = (
+        _signature_correlation(signature, reported.carrier_amplitudes, config.signature_dof)
+        if reported.name == 'outer_race'
+        else None
+    )
 
-    # Size.
+    # Size: the model's defect is on the outer race.
     passage_time = size = size_uncertainty = None
-    if level != 'fault':
+    if fault_type == 'none':
         size_note = 'no fault detected: nothing to size'
+    elif fault_type != 'outer_race':
+        size_note = f'{fault_type} fault: the size estimate is for outer-race defects only'
     elif defect_passage_time is None:
         size_note = 'no size -> passage-time map given (defect_passage_time)'
     else:
@@ -1299,7 +1338,10 @@ def diagnose(
 
     message = _message(
         level,
-        indicator,
+        fault_type,
+        reported,
+        verdict,
+        results,
         config,
         predicted_frequency,
         matched_frequency,
@@ -1311,18 +1353,19 @@ def diagnose(
         size,
         size_uncertainty,
         size_note,
+        orders,
     )
     return Diagnosis(
-        indicator=indicator,
+        indicator=reported.indicator,
         level=level,
         assessed=True,
         predicted_frequency=predicted_frequency,
         matched_frequency=matched_frequency,
         frequency_error=frequency_error,
         harmonics_found=found,
-        harmonic_amplitudes=tuple(peaks),
-        noise_floor=tuple(floors),
-        harmonic_ratios=tuple(ratios),
+        harmonic_amplitudes=reported.carrier_amplitudes,
+        noise_floor=reported.carrier_floors,
+        harmonic_ratios=reported.carrier_ratios,
         band=(float(band[0]), float(band[1])),
         band_kurtosis=band_kurtosis,
         band_choice=band_choice,
@@ -1334,6 +1377,12 @@ def diagnose(
         size_uncertainty=size_uncertainty,
         size_note=size_note,
         message=message,
+        fault_type=fault_type,
+        hypothesis=reported.name,
+        threshold=reported.threshold,
+        hypotheses=verdict.results,
+        dominance=verdict.dominance,
+        frequency_source=orders.source,
         spectrum=EnvelopeSpectrum(
             frequency=axis * shaft_frequency,
             amplitude=amplitude,
@@ -1342,9 +1391,21 @@ def diagnose(
     )
 
 
+#: Short names of the hypotheses' fundamentals, for messages.
+FUNDAMENTAL_NAMES = {
+    'outer_race': 'BPFO',
+    'inner_race': 'BPFI',
+    'rolling_element': '2xBSF',
+    'shaft': '1x',
+}
+
+
 def _message(
     level,
-    indicator,
+    fault_type,
+    reported,
+    verdict,
+    results,
     config,
     predicted,
     matched,
@@ -1356,10 +1417,13 @@ def _message(
     size,
     size_u,
     size_note,
+    orders,
 ):
+    name = FUNDAMENTAL_NAMES[reported.name]
+    what = fault_type.replace('_', ' ') + ' fault' if fault_type != 'none' else level
     head = (
-        f'{level}: indicator {indicator:.2f} (threshold {config.threshold:g}), BPFO predicted '
-        f'{predicted:.1f} Hz'
+        f'{what}: {reported.name} indicator {reported.indicator:.2f} '
+        f'(threshold {reported.threshold:g}), {name} predicted {predicted:.1f} Hz'
     )
     if matched is not None:
         head += (
@@ -1368,11 +1432,28 @@ def _message(
         )
     else:
         head += ', no harmonic found'
+    if verdict.dominance is not None and level != 'ok':
+        head += f', {verdict.dominance:.1f}x the next hypothesis'
+    others = ', '.join(
+        f'{h.name} {h.indicator:.2f}'
+        + (f' (explained by {h.explained_by})' if h.explained_by else '')
+        for h in verdict.results
+        if h.name != reported.name
+    )
+    if others:
+        head += f'; others: {others}'
+    shaft = results.get('shaft')
+    if shaft is not None and shaft.margin >= 1 and level == 'ok':
+        head += '; shaft-related lines (1x, 2x, ... shaft), not a bearing fault'
+    if orders.bpfi is None:
+        head += '; only the outer-race hypothesis (no BPFI/BSF given)'
+    if orders.source != 'loaded contact angle':
+        head += f'; orders from the {orders.source}'
     head += f', band {band[0]:.0f}-{band[1]:.0f} Hz ({band_choice})' + (
         ', order-tracked' if tracked else ''
     )
     if size is not None:
         head += f', size {math.degrees(size):.2f} deg +- {math.degrees(size_u):.2f} deg'
-    elif level == 'fault' and size_note:
+    elif fault_type == 'outer_race' and size_note:
         head += f'; no size: {size_note}'
     return head

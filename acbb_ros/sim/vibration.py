@@ -24,12 +24,29 @@ Signal, sample by sample (sample rate fs, sample k at t_k = k / fs)::
   truncated to keep the step above ``MIN_INTERVAL_FACTOR``): a random walk,
   as the cage slip it models accumulates. ``slip_jitter`` s is the relative
   rms of each inter-impact interval at constant speed.
-* **Amplitude.** A_i = A (1 + m cos(theta(t_i) + phi_m)) (1 + j g_i): a
+* **Amplitude.** A_i = A M(q theta(t_i) + phi_m) (1 + j g_i): a
   constant impulse amplitude A by default (right for a fixed outer-race
   defect, which always sits in the same place of the load zone), an optional
-  modulation of depth m at the shaft rate (a rotating unbalance load sweeping
-  past the defect) and an optional random per-impact spread j (g_i standard
-  normal). Amplitudes are clipped at zero.
+  modulation M of depth m at q times the shaft rate and an optional random
+  per-impact spread j (g_i standard normal). Amplitudes are clipped at zero.
+  M(psi) = 1 + m cos(psi) by default (q = 1: a rotating unbalance load
+  sweeping past an outer-race defect); with a load-zone half-angle psi_l > 0,
+  M(psi) = 1 - m + m (1 - (1 - cos psi) / (1 - cos psi_l))^1.5 inside
+  |psi| < psi_l and 1 - m outside -- the Stribeck/Harris ball-load
+  distribution under a radial load, which a defect carried round by the shaft
+  (inner race, q = 1) or by the cage (rolling element, q = FTF / f_shaft)
+  passes once per turn.
+* **Other defects.** The same generator makes the other fault types: an
+  inner-race defect strikes at BPFI and passes the load zone once per shaft
+  turn (:func:`inner_race_fault_config`); a ball defect strikes both races
+  once per spin turn, i.e. at 2 x BSF, and passes the load zone once per cage
+  turn (:func:`rolling_element_fault_config`); a shaft-locked rub or
+  looseness strikes once per revolution without slip (order 1, jitter 0:
+  envelope lines at every shaft order).
+* **Step-like entry (optional).** ``entry_rise_time`` > 0 spreads the entry
+  event over that time (a Hann-shaped force rate: the ball rolls off the
+  edge rather than striking it), a smooth step whose excitation of the
+  resonance is weak; the entry time is the start of the step.
 * **Spall entry and exit (optional).** A spall of finite length is struck
   twice per passage: the ball drops in at its entry edge and strikes the
   exit edge one passage time theta_eff / omega_c later (docs/model.md §10.4),
@@ -87,6 +104,44 @@ MAX_SLIP_JITTER = 0.2
 # Largest spall fraction of the ball-pass period: below MIN_INTERVAL_FACTOR,
 # so a passage's exit event always comes before the next passage's entry.
 MAX_SPALL_PITCH_FRACTION = MIN_INTERVAL_FACTOR
+# Sub-impulses per sample of a step-like entry's rise: 4 resolve the Hann force
+# rate well below the resonance period at any sample rate the tests use.
+ENTRY_SUBSTEPS = 4
+
+
+def inner_race_fault_config(load_zone_half_angle=math.pi / 2, **overrides):
+    """FaultSignalConfig of an inner-race defect: strikes modulated by the load zone at 1x.
+
+    Use with the impact order BPFI / f_shaft. The defect turns with the shaft
+    and passes the load zone (half-angle ``load_zone_half_angle`` [rad], 90 deg:
+    a radial load with zero clearance) once per revolution, so its strikes are
+    amplitude-modulated at the shaft rate (depth 1: nothing outside the zone).
+    """
+    values = dict(
+        amplitude_modulation_depth=1.0,
+        amplitude_modulation_order=1.0,
+        load_zone_half_angle=load_zone_half_angle,
+    )
+    values.update(overrides)
+    return FaultSignalConfig(**values)
+
+
+def rolling_element_fault_config(ftf_order, load_zone_half_angle=math.pi / 2, **overrides):
+    """FaultSignalConfig of a ball defect: strikes modulated by the load zone at the cage rate.
+
+    Use with the impact order 2 x BSF / f_shaft (the spall meets both races once per
+    spin turn). ``ftf_order`` = FTF / f_shaft [-]: the cage carries the ball through
+    the load zone once per cage turn. The spin slips more than the races
+    (slip jitter 2 % by default).
+    """
+    values = dict(
+        amplitude_modulation_depth=1.0,
+        amplitude_modulation_order=ftf_order,
+        load_zone_half_angle=load_zone_half_angle,
+        slip_jitter=0.02,
+    )
+    values.update(overrides)
+    return FaultSignalConfig(**values)
 
 
 @dataclass(frozen=True)
@@ -117,6 +172,11 @@ class FaultSignalConfig:
         in [0, 1]; 0 (default) for a constant amplitude.
     amplitude_modulation_phase : float
         phi_m, phase of that modulation against the shaft angle [rad].
+    amplitude_modulation_order : float
+        q, modulation cycles per shaft turn [-], > 0; 1 (default): shaft rate.
+    load_zone_half_angle : float
+        psi_l, half-angle of the load zone [rad], in [0, pi]; 0 (default):
+        the cosine modulation.
     unbalance_amplitude : float
         U, amplitude of the 1x shaft-rate component at
         ``unbalance_reference_speed`` [m/s^2], >= 0.
@@ -136,6 +196,8 @@ class FaultSignalConfig:
     entry_amplitude_ratio : float
         Amplitude of the entry event relative to the exit impact [-], >= 0;
         used only when ``spall_pitch_fraction`` > 0.
+    entry_rise_time : float
+        Duration of a step-like entry [s], >= 0; 0 (default): an impulse.
 
     """
 
@@ -154,6 +216,9 @@ class FaultSignalConfig:
     defect_enabled: bool = True
     spall_pitch_fraction: float = 0.0
     entry_amplitude_ratio: float = 0.5
+    amplitude_modulation_order: float = 1.0
+    load_zone_half_angle: float = 0.0
+    entry_rise_time: float = 0.0
 
     def __post_init__(self):
         for name in _REAL_FIELDS:
@@ -188,6 +253,10 @@ class FaultSignalConfig:
             'spall_pitch_fraction': not 0 <= self.spall_pitch_fraction < MAX_SPALL_PITCH_FRACTION
             and f'must be in [0, {MAX_SPALL_PITCH_FRACTION})',
             'entry_amplitude_ratio': self.entry_amplitude_ratio < 0 and 'must be >= 0',
+            'amplitude_modulation_order': self.amplitude_modulation_order <= 0 and 'must be > 0',
+            'load_zone_half_angle': not 0 <= self.load_zone_half_angle <= math.pi
+            and 'must be in [0, pi]',
+            'entry_rise_time': self.entry_rise_time < 0 and 'must be >= 0',
         }
         for name, problem in problems.items():
             if problem:
@@ -225,6 +294,9 @@ _UNITS = {
     'noise_rms': 'm/s^2',
     'spall_pitch_fraction': '-',
     'entry_amplitude_ratio': '-',
+    'amplitude_modulation_order': '-',
+    'load_zone_half_angle': 'rad',
+    'entry_rise_time': 's',
 }
 _REAL_FIELDS = tuple(_UNITS)
 
@@ -292,6 +364,15 @@ class OuterRaceFaultSignal:
             2 * math.pi * c.resonance_frequency * math.sqrt(1 - c.damping_ratio**2)
         )
         self._ringdown_samples = c.ringdown_samples
+        # A step-like entry: sub-impulses at sub-sample offsets over the rise time with
+        # Hann weights summing to 1 (a smooth force step rolls off the resonance).
+        self._entry_offsets = self._entry_weights = None
+        if c.entry_rise_time > 0:
+            count = max(2, int(math.ceil(c.entry_rise_time * c.sample_rate * ENTRY_SUBSTEPS)))
+            u = (np.arange(count) + 0.5) / count
+            weights = np.sin(math.pi * u) ** 2
+            self._entry_offsets = u * c.entry_rise_time * c.sample_rate
+            self._entry_weights = weights / weights.sum()
 
     # --- properties ---------------------------------------------------------------
     @property
@@ -402,13 +483,16 @@ class OuterRaceFaultSignal:
             position, shaft_turns = self._crossing(threshold, start, passages, turns)
             slip, spread = self._impact_rng.standard_normal(2)
             amplitude = c.impulse_amplitude * (1 + c.amplitude_jitter * spread)
-            amplitude *= 1 + c.amplitude_modulation_depth * math.cos(
-                2 * math.pi * shaft_turns + c.amplitude_modulation_phase
-            )
+            amplitude *= self._modulation(shaft_turns)
             amplitude = max(amplitude, 0.0)
             if spall:
-                positions.append(position)
-                amplitudes.append(c.entry_amplitude_ratio * amplitude)
+                entry = c.entry_amplitude_ratio * amplitude
+                if self._entry_weights is None:
+                    positions.append(position)
+                    amplitudes.append(entry)
+                else:
+                    positions.extend(position + self._entry_offsets)
+                    amplitudes.extend(entry * self._entry_weights)
                 self._entry_times.append(position / c.sample_rate)
                 self._pending_exits.append((threshold + c.spall_pitch_fraction, amplitude))
             else:
@@ -427,6 +511,23 @@ class OuterRaceFaultSignal:
         if positions:
             self._active_positions = np.concatenate((self._active_positions, positions))
             self._active_amplitudes = np.concatenate((self._active_amplitudes, amplitudes))
+
+    def _modulation(self, shaft_turns):
+        """Amplitude factor M of an impact at ``shaft_turns`` [rev] (see the module notes)."""
+        c = self.config
+        m = c.amplitude_modulation_depth
+        if m == 0:
+            return 1.0
+        psi = (
+            2 * math.pi * c.amplitude_modulation_order * shaft_turns + c.amplitude_modulation_phase
+        )
+        if c.load_zone_half_angle == 0:
+            return 1 + m * math.cos(psi)
+        psi = math.remainder(psi, 2 * math.pi)
+        if abs(psi) >= c.load_zone_half_angle:
+            return 1 - m
+        share = 1 - (1 - math.cos(psi)) / (1 - math.cos(c.load_zone_half_angle))
+        return 1 - m + m * share**1.5
 
     @staticmethod
     def _crossing(threshold, start, passages, turns):

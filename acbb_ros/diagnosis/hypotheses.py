@@ -1,0 +1,502 @@
+"""
+Competing fault hypotheses tested on one envelope (order) spectrum.
+
+A localized defect on a rolling-element bearing shows as lines of the squared
+envelope's spectrum whose pattern names the part (Randall & Antoni, MSSP 25,
+2011, sections 2 and 3):
+
+* **outer race** -- harmonics of BPFO; the defect is fixed, the load on it
+  constant: no sidebands;
+* **inner race** -- harmonics of BPFI with sidebands at +-1x shaft: the
+  defect turns with the shaft through the load zone, which modulates the
+  strikes once per revolution;
+* **rolling element** -- harmonics of 2 x BSF (the spall strikes both races
+  once per spin revolution) with sidebands at +-FTF (the ball is carried
+  through the load zone by the cage);
+* **shaft** -- lines at 1x, 2x, ... shaft (unbalance, misalignment,
+  looseness): not a bearing fault, but an explanation of lines that happen to
+  sit where a race hypothesis looks (b218's BPFO order 6.88 has 7x shaft
+  inside its +-2 % slip band).
+
+Each hypothesis is scored the same way on the same normalized spectrum: the
+spectrum divided by one noise floor (a running median with the lines
+masked, :func:`noise_floor`), maximum-filtered over +-1 bin; the indicator is
+the weighted mean of that ratio over the hypothesis' lines (carriers weight 1,
+each sideband ``SIDEBAND_WEIGHT``) at the best fundamental within its slip
+band. Each has its own threshold for a common false-alarm rate (see the
+thresholds in :mod:`acbb_ros.diagnosis.fault`), so their *margins*
+(indicator / threshold) are comparable. Explaining away, in this order:
+
+1. a race hypothesis whose found lines (or whose pattern's lines at the
+   best fundamental) all sit on integer shaft orders is searched again with
+   those orders masked (nothing but shaft lines supports it);
+2. the hypothesis with the largest margin is accepted first; the lines it
+   found are masked for the others, which are searched again, and so on. A
+   weaker family cannot borrow a stronger family's lines.
+
+The verdict is the accepted-first race hypothesis when its margin reaches 1;
+``dominance`` is its margin over the next race hypothesis' margin.
+
+Pure numpy (no ROS); axes in orders (cycles per shaft revolution).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Optional, Tuple
+
+import numpy as np
+from scipy import ndimage
+
+#: Names of the hypotheses, in the order they are reported.
+HYPOTHESES = ('outer_race', 'inner_race', 'rolling_element', 'shaft')
+#: The race (bearing-fault) hypotheses: the values of ``fault_type`` besides 'none'.
+RACE_HYPOTHESES = HYPOTHESES[:3]
+FAULT_TYPES = ('none',) + RACE_HYPOTHESES
+#: Numeric code of each fault type on the ``fault`` topic (a JointState carries numbers only).
+FAULT_TYPE_CODES = {name: float(i) for i, name in enumerate(FAULT_TYPES)}
+
+#: Weight of each sideband line against its carrier's 1: a sideband pair weighs as
+#: much as the carrier, so a strongly modulated inner-race fault (carrier weak,
+#: sidebands strong, as on a heavily radially loaded rig) and an unmodulated one
+#: (pure thrust: a uniform load zone, no sidebands) score alike.
+SIDEBAND_WEIGHT = 0.5
+#: Half-width of the running-median noise floor [fraction of the lowest race
+#: fundamental]: half the line spacing, so the floor stays local (the squared
+#: envelope's spectrum of band-limited noise falls towards the band width).
+FLOOR_HALF_WIDTH = 0.5
+#: ... but never fewer than this many bins either side: the median of n
+#: Rayleigh-distributed bins scatters by ~1.2 / sqrt(n) relative, so >= 100
+#: bins keep the floor within ~12 % (1 sd).
+MIN_FLOOR_HALF_BINS = 50
+#: Step of the running median's centres [fraction of its half-width]: the floor
+#: is interpolated linearly between them (it varies over many line spacings only).
+FLOOR_STEP_FRACTION = 0.25
+#: The first pass's bins this many times above its floor are lines (for noise,
+#: P(Rayleigh > 4 x median) = exp(-(4 x 1.18)^2 / 2) ~ 1.5e-5 per bin: no noise
+#: bin is lost), and are left out of the second pass with FLOOR_GUARD_BINS
+#: either side (the Hann main lobe, +-2 bins, and one more).
+FLOOR_OUTLIER_RATIO = 4.0
+FLOOR_GUARD_BINS = 3
+#: Lowest bin the floor uses: bins 0-2 carry the Hann leakage of the squared
+#: envelope's (removed) mean.
+FLOOR_FIRST_BIN = 3
+#: A line's peak is the largest bin within +-1 bin of its position: the Hann
+#: main lobe (+-2 bins) and the broadening by slip jitter both fit.
+PEAK_HALF_WIDTH_BINS = 1
+#: The candidate fundamental is stepped in this fraction of a bin over the
+#: highest multiplier, so every line visits every bin of its band.
+CANDIDATE_STEP_BINS = 0.5
+#: A slip band is never narrower than this many bins either side (short windows).
+MIN_SLIP_HALF_WIDTH_BINS = 2
+#: A line coincides with an integer shaft order (or with another hypothesis'
+#: found line) when its peak bin lies within this many bins of it: the peak
+#: search's +-1 bin plus one bin of the other line's own spread.
+COINCIDENCE_BINS = 2
+#: The ratio a masked (explained) line counts with: the floor itself, 1.
+EXPLAINED_RATIO = 1.0
+#: Sidebands either side of each harmonic an accepted inner-race or
+#: rolling-element family claims: a load zone of half-angle 90 deg modulates
+#: with 1x, 2x, 3x... (its Fourier series falls by ~10 dB by the third), so
+#: lines up to +-3 spacings belong to it, not to a weaker hypothesis.
+FAMILY_SIDEBANDS = 3
+
+
+@dataclass(frozen=True)
+class FaultOrders:
+    """
+    The characteristic orders (frequency / shaft frequency) the hypotheses look for.
+
+    Attributes
+    ----------
+    bpfo, bpfi, bsf, ftf : float
+        Ball-pass orders of the outer and inner race, ball-spin order and
+        cage (fundamental train) order [-], > 0 (bpfi, bsf, ftf may be None:
+        that hypothesis is then not tested).
+    contact_angle : float or None
+        Contact angle they were computed at [rad].
+    source : str
+        Where they come from, for messages: 'loaded contact angle' (the
+        model's solution) or 'free contact angle (kinematics)'.
+
+    """
+
+    bpfo: float
+    bpfi: Optional[float] = None
+    bsf: Optional[float] = None
+    ftf: Optional[float] = None
+    contact_angle: Optional[float] = None
+    source: str = 'loaded contact angle'
+
+    def __post_init__(self):
+        for name in ('bpfo', 'bpfi', 'bsf', 'ftf'):
+            value = getattr(self, name)
+            if value is None and name != 'bpfo':
+                continue
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.integer, np.floating))
+                or not math.isfinite(value)
+                or value <= 0
+            ):
+                raise ValueError(f'FaultOrders.{name}: must be a finite number > 0, got {value!r}')
+            object.__setattr__(self, name, float(value))
+
+    @classmethod
+    def from_frequencies(cls, frequencies, shaft_frequency, source='loaded contact angle'):
+        """Build from ``DefectFrequencies`` [Hz] (model.kinematics) at ``shaft_frequency`` [Hz]."""
+        f = abs(float(shaft_frequency))
+        return cls(
+            bpfo=frequencies.bpfo / f,
+            bpfi=frequencies.bpfi / f,
+            bsf=frequencies.bsf / f,
+            ftf=frequencies.ftf / f,
+            contact_angle=float(frequencies.contact_angle),
+            source=source,
+        )
+
+    @classmethod
+    def from_bearing(cls, bearing, contact_angle=None):
+        """Build the kinematic orders of ``bearing`` at ``contact_angle`` [rad] (None: free)."""
+        from acbb_ros.model.kinematics import defect_frequencies
+
+        angle = bearing.free_contact_angle if contact_angle is None else contact_angle
+        source = 'free contact angle (kinematics)' if contact_angle is None else 'contact angle'
+        # At 2 pi rad/s the shaft turns at 1 Hz: the frequencies are the orders.
+        return cls.from_frequencies(defect_frequencies(bearing, 2 * math.pi, angle), 1.0, source)
+
+    def fundamental(self, name):
+        """Return the predicted fundamental order of ``name``, or None if not testable."""
+        if name == 'outer_race':
+            return self.bpfo
+        if name == 'inner_race':
+            return self.bpfi
+        if name == 'rolling_element':
+            return None if self.bsf is None or self.ftf is None else 2 * self.bsf
+        if name == 'shaft':
+            return 1.0
+        raise ValueError(f'unknown hypothesis {name!r}')
+
+
+@dataclass(frozen=True)
+class HypothesisResult:
+    """
+    One hypothesis scored on the envelope spectrum.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`HYPOTHESES`.
+    indicator : float
+        Weighted mean peak-to-floor ratio of its lines at the best fundamental
+        [-] (about 1.5-2 on noise), after explaining away.
+    threshold : float
+        Its threshold [-] (same false-alarm rate for every hypothesis).
+    predicted_order : float
+        Predicted fundamental [orders].
+    matched_order : float or None
+        Fundamental measured from the found lines [orders], None without one.
+    lines_found : int
+        Lines whose peak is >= the harmonic threshold x floor.
+    lines : int
+        Lines searched (carriers and sidebands).
+    carrier_ratios, carrier_amplitudes, carrier_floors : tuple of float
+        (H,) peak / floor, peak [(signal unit)^2] and floor at each carrier
+        harmonic k x fundamental.
+    explained_by : str
+        '' or what masked lines of it: 'shaft' or another hypothesis' name.
+
+    """
+
+    name: str
+    indicator: float
+    threshold: float
+    predicted_order: float
+    matched_order: Optional[float]
+    lines_found: int
+    lines: int
+    carrier_ratios: Tuple[float, ...]
+    carrier_amplitudes: Tuple[float, ...]
+    carrier_floors: Tuple[float, ...]
+    explained_by: str = ''
+
+    @property
+    def margin(self):
+        """Margin indicator / threshold [-]: >= 1 raises this hypothesis."""
+        return self.indicator / self.threshold
+
+
+@dataclass(frozen=True)
+class _Pattern:
+    """Lines of one hypothesis: position = multiplier x fundamental + offset [orders]."""
+
+    name: str
+    fundamental: float
+    tolerance: float  # relative half-width of the slip band
+    multipliers: np.ndarray
+    offsets: np.ndarray
+    weights: np.ndarray
+    carrier: np.ndarray  # bool: a k x fundamental line
+
+
+def patterns(orders, config):
+    """Return the line patterns of the testable hypotheses for ``orders`` and ``config``."""
+    H = config.harmonics
+    k = np.arange(1, H + 1, dtype=float)
+    out = []
+    for name in HYPOTHESES:
+        f = orders.fundamental(name)
+        if f is None:
+            continue
+        if name in ('outer_race', 'shaft'):
+            multipliers, offsets = k, np.zeros(H)
+            weights, carrier = np.ones(H), np.ones(H, dtype=bool)
+        else:
+            spacing = 1.0 if name == 'inner_race' else orders.ftf
+            multipliers = np.repeat(k, 3)
+            offsets = np.tile([0.0, -spacing, spacing], H)
+            weights = np.tile([1.0, SIDEBAND_WEIGHT, SIDEBAND_WEIGHT], H)
+            carrier = np.tile([True, False, False], H)
+        tolerance = {
+            'outer_race': config.slip_tolerance,
+            'inner_race': config.slip_tolerance,
+            'rolling_element': config.rolling_element_slip_tolerance,
+            'shaft': 0.0,  # the shaft speed is measured: its lines do not slip
+        }[name]
+        out.append(_Pattern(name, f, tolerance, multipliers, offsets, weights, carrier))
+    return out
+
+
+def highest_order(pattern_list):
+    """Highest line position any pattern searches [orders]."""
+    return max(
+        float(np.max(p.multipliers * p.fundamental * (1 + p.tolerance) + p.offsets))
+        for p in pattern_list
+    )
+
+
+def noise_floor(amplitude, step, half_width):
+    """
+    Running-median noise floor of an envelope spectrum, lines masked.
+
+    Parameters
+    ----------
+    amplitude : numpy.ndarray
+        (F,) spectrum.
+    step : float
+        Bin width [axis unit].
+    half_width : float
+        Half-width of the median [axis unit] (at least MIN_FLOOR_HALF_BINS bins).
+
+    Returns
+    -------
+    numpy.ndarray
+        (F,) floor, > 0. Two passes: the second leaves out the bins the first
+        found FLOOR_OUTLIER_RATIO above it (and their neighbours).
+    """
+    n = len(amplitude)
+    half = max(int(round(half_width / step)), MIN_FLOOR_HALF_BINS)
+    stride = max(1, int(round(FLOOR_STEP_FRACTION * half)))
+    centres = np.arange(0, n + stride, stride)
+    centres = np.minimum(centres, n - 1)
+    values = np.array(amplitude, dtype=float)
+    values[: min(FLOOR_FIRST_BIN, n)] = np.nan
+    floor = None
+    for _ in range(2):
+        padded = np.concatenate((np.full(half, np.nan), values, np.full(half, np.nan)))
+        windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)  # all-NaN windows: handled below
+            medians = np.nanmedian(windows, axis=1)
+        good = np.isfinite(medians) & (medians > 0)
+        if not np.any(good):
+            return np.full(n, np.finfo(float).tiny)
+        floor = np.interp(np.arange(n), centres[good], medians[good])
+        lines = np.array(amplitude) > FLOOR_OUTLIER_RATIO * floor
+        lines = ndimage.binary_dilation(lines, iterations=FLOOR_GUARD_BINS)
+        values = np.where(lines, np.nan, np.array(amplitude, dtype=float))
+        values[: min(FLOOR_FIRST_BIN, n)] = np.nan
+    return np.maximum(floor, np.finfo(float).tiny)
+
+
+@dataclass
+class _Search:
+    """One hypothesis' best fundamental and its lines (internal)."""
+
+    indicator: float
+    candidate: float
+    peaks: np.ndarray  # (J,) peak bin of each line
+    ratios: np.ndarray  # (J,) peak / floor at it (EXPLAINED_RATIO where masked)
+    found: np.ndarray  # (J,) bool
+    matched: Optional[float]
+
+
+def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
+    """Best fundamental of ``pattern`` in its slip band, masked bins counting as explained."""
+    last = len(amplitude) - 1
+    f0 = pattern.fundamental
+    half = max(pattern.tolerance * f0, MIN_SLIP_HALF_WIDTH_BINS * step)
+    top = float(np.max(pattern.multipliers))
+    stride = CANDIDATE_STEP_BINS * step / top
+    candidates = np.arange(f0 - half, f0 + half + stride / 2, stride)
+    positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
+    index = np.clip(np.rint(positions / step).astype(int), 0, last)
+    z = np.where(masked, EXPLAINED_RATIO, zmax)
+    score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weights.sum()
+    best = int(np.argmax(score))
+    J = len(pattern.multipliers)
+    peaks = np.empty(J, dtype=int)
+    ratios = np.empty(J)
+    found = np.zeros(J, dtype=bool)
+    estimates, weights = [], []
+    for j in range(J):
+        centre = index[j, best]
+        lo = max(centre - PEAK_HALF_WIDTH_BINS, 1)
+        hi = min(centre + PEAK_HALF_WIDTH_BINS, last - 1)
+        i = lo + int(np.argmax(np.where(masked[lo : hi + 1], -np.inf, amplitude[lo : hi + 1])))
+        if masked[i]:
+            peaks[j], ratios[j] = centre, EXPLAINED_RATIO
+            continue
+        peaks[j], ratios[j] = i, ratio[i]
+        if ratio[i] >= harmonic_threshold:
+            found[j] = True
+            position = (i + _peak_offset(amplitude, i)) * step
+            k = pattern.multipliers[j]
+            estimates.append((position - pattern.offsets[j]) / k)
+            weights.append((k * ratio[i]) ** 2)
+    matched = float(np.average(estimates, weights=weights)) if estimates else None
+    return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
+
+
+def _peak_offset(values, i):
+    """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
+    a, b, c = (math.log(max(v, np.finfo(float).tiny)) for v in values[i - 1 : i + 2])
+    curvature = a - 2 * b + c
+    if curvature >= 0:
+        return 0.0
+    return float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
+
+
+def _near(bins, centres, reach):
+    """Bool mask (len bins) of positions within ``reach`` of any of ``centres``."""
+    mask = np.zeros(bins, dtype=bool)
+    for c in centres:
+        mask[max(0, c - reach) : c + reach + 1] = True
+    return mask
+
+
+def _family_lines(pattern, search, step, ratio, harmonic_threshold):
+    """Peak bins of an accepted hypothesis' whole family of lines.
+
+    Its found lines, plus every harmonic of the matched fundamental up to the top
+    of the spectrum with sidebands up to +-FAMILY_SIDEBANDS spacings (a load zone
+    modulates with many harmonics), wherever the spectrum peaks above the
+    harmonic threshold within +-1 bin.
+    """
+    bins = list(search.peaks[search.found])
+    f = search.matched if search.matched is not None else search.candidate
+    spacing = float(np.max(np.abs(pattern.offsets)))
+    sidebands = range(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else (0,)
+    top = len(ratio) * step
+    last = len(ratio) - 1
+    for k in range(1, int(top / f) + 1):
+        for m in sidebands:
+            centre = int(round((k * f + m * spacing) / step))
+            if not 1 <= centre < last:
+                continue
+            lo, hi = centre - PEAK_HALF_WIDTH_BINS, centre + PEAK_HALF_WIDTH_BINS + 1
+            i = lo + int(np.argmax(ratio[lo:hi]))
+            if ratio[i] >= harmonic_threshold:
+                bins.append(i)
+    return bins
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What :func:`score_hypotheses` concludes (internal to the diagnosis)."""
+
+    results: Tuple[HypothesisResult, ...]  #: in HYPOTHESES order (testable ones)
+    strongest: str  #: the race hypothesis with the largest margin after explaining away
+    dominance: Optional[float]  #: its margin / the next race hypothesis' margin
+
+
+def score_hypotheses(step, amplitude, pattern_list, thresholds, floor_half_width, config):
+    """
+    Score every pattern on one spectrum (axis in orders, bin ``step``), explaining away.
+
+    ``thresholds`` maps hypothesis name -> threshold. Returns a :class:`Verdict`.
+    """
+    floor = noise_floor(amplitude, step, floor_half_width)
+    ratio = amplitude / floor
+    zmax = ndimage.maximum_filter1d(ratio, size=2 * PEAK_HALF_WIDTH_BINS + 1)
+    n = len(amplitude)
+    none = np.zeros(n, dtype=bool)
+    integer_orders = np.arange(1, int(n * step) + 1)
+    shaft_bins = _near(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
+    ht = config.harmonic_threshold
+    searches, masks, explained = {}, {}, {}
+    for p in pattern_list:
+        s = _search(p, step, amplitude, ratio, zmax, none, ht)
+        masks[p.name] = none
+        explained[p.name] = ''
+        # Shaft lines explain the candidate when every line it found, or every line of
+        # its pattern, sits on an integer shaft order: nothing else supports it.
+        on_shaft = s.found.any() and np.all(shaft_bins[s.peaks[s.found]])
+        positions = p.multipliers * s.candidate + p.offsets
+        locked = np.all(np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step)
+        if p.name != 'shaft' and (on_shaft or locked):
+            masks[p.name] = shaft_bins
+            explained[p.name] = 'shaft'
+            s = _search(p, step, amplitude, ratio, zmax, shaft_bins, ht)
+        searches[p.name] = s
+    by_name = {p.name: p for p in pattern_list}
+    races = [p.name for p in pattern_list if p.name != 'shaft']
+    remaining = list(races)
+    accepted = []
+    while remaining:
+        best = max(remaining, key=lambda name: searches[name].indicator / thresholds[name])
+        remaining.remove(best)
+        accepted.append(best)
+        s = searches[best]
+        if not s.found.any():
+            continue
+        cover = _near(n, _family_lines(by_name[best], s, step, ratio, ht), COINCIDENCE_BINS)
+        for other in remaining:
+            o = searches[other]
+            if not np.any(cover[o.peaks[o.found]]):
+                continue
+            masks[other] = masks[other] | cover
+            searches[other] = _search(
+                by_name[other], step, amplitude, ratio, zmax, masks[other], ht
+            )
+            explained[other] = ', '.join(filter(None, (explained[other], best)))
+    results = []
+    for p in pattern_list:
+        s = searches[p.name]
+        carrier = np.flatnonzero(p.carrier)
+        results.append(
+            HypothesisResult(
+                name=p.name,
+                indicator=s.indicator,
+                threshold=float(thresholds[p.name]),
+                predicted_order=p.fundamental,
+                matched_order=s.matched,
+                lines_found=int(s.found.sum()),
+                lines=len(p.multipliers),
+                carrier_ratios=tuple(float(s.ratios[j]) for j in carrier),
+                carrier_amplitudes=tuple(float(amplitude[s.peaks[j]]) for j in carrier),
+                carrier_floors=tuple(float(floor[s.peaks[j]]) for j in carrier),
+                explained_by=explained[p.name],
+            )
+        )
+    margins = {r.name: r.margin for r in results}
+    strongest, dominance = '', None
+    # Explaining away only lowers the later ones: the first accepted keeps the largest margin.
+    if accepted:
+        strongest = max(accepted, key=lambda name: margins[name])
+        if len(accepted) > 1:
+            others = max(margins[name] for name in accepted if name != strongest)
+            dominance = margins[strongest] / others if others > 0 else math.inf
+    return Verdict(tuple(results), strongest, dominance)
