@@ -289,8 +289,8 @@ def test_status_inputs_give_the_statuses_of_their_time():
 
 
 def test_diagnosis_due_needs_no_solution():
-    """diagnosis_due: settings, window and period only; diagnosis_job = due and a converged
-    prediction.
+    """diagnosis_due: settings, window and period only; without a prediction the job runs on
+    the kinematic frequencies at the free contact angle, and the fault status warns so.
     """
     pytest.importorskip('scipy.signal')
     core = MonitorCore(
@@ -301,13 +301,28 @@ def test_diagnosis_due_needs_no_solution():
         assert not core.diagnosis_due(k * S // 20)  # not a full window yet
         core.on_vibration(np.zeros(40), 40, k * S // 20)
     assert core.vibration.full and core.diagnosis_due(S // 5)
-    assert core.diagnosis_job(S // 5) is None  # no prediction to compare with ...
-    assert core.diagnosis_due(S // 5)  # ... which does not spend the period
-    _feed(core, S // 5)
-    core.cycle(S // 5)
-    assert core.diagnosis_job(S // 5) is not None
+    job = core.diagnosis_job(S // 5)  # no prediction (no load yet): kinematic orders
+    assert job is not None
+    core.accept_diagnosis(*job())
+    assert core.diagnosis.frequency_source == 'free contact angle (kinematics)'
+    fault = [s for s in core.statuses(S // 5) if s.suffix == 'fault'][0]
+    # Never a silent "not assessed": a WARN that names the fallback.
+    assert fault.level == WARN and 'kinematic frequencies' in fault.message, fault.message
+    assert fault.values['frequency_source'] == 'free contact angle (kinematics)'
     assert not core.diagnosis_due(S // 5 + S // 4)  # within diagnosis.period_s of the last
+    _feed(core, S // 5 + S // 2)
+    core.cycle(S // 5 + S // 2)
     assert core.diagnosis_due(S // 5 + S // 2)
+    job = core.diagnosis_job(S // 5 + S // 2)
+    core.accept_diagnosis(*job())
+    assert core.diagnosis.frequency_source == 'loaded contact angle'
+    fault = [s for s in core.statuses(S // 5 + S // 2) if s.suffix == 'fault'][0]
+    assert 'kinematic' not in fault.message and fault.values['fault_type'] in (
+        'none',
+        'outer_race',
+        'inner_race',
+        'rolling_element',
+    )
 
 
 def test_diagnosis_waits_for_a_window_of_usable_speeds():

@@ -83,13 +83,20 @@ def status_texts(values):
 
 
 FAULT_LEVELS = {'ok': 0.0, 'warn': 1.0, 'fault': 2.0}
+#: Hypotheses whose indicators the ``fault`` topic and status carry (as
+#: acbb_ros.diagnosis.hypotheses.HYPOTHESES; not imported: that pulls in scipy.signal).
+FAULT_HYPOTHESES = ('outer_race', 'inner_race', 'rolling_element', 'shaft')
+#: ``fault_type`` codes on the ``fault`` topic (as acbb_ros.diagnosis.FAULT_TYPE_CODES).
+FAULT_TYPE_CODES = {'none': 0.0, 'outer_race': 1.0, 'inner_race': 2.0, 'rolling_element': 3.0}
+#: ``Diagnosis.frequency_source`` of orders from the model's loaded contact angle.
+MODEL_FREQUENCIES = 'loaded contact angle'
 
 
 def fault_record(diagnosis):
     """Build the ``fault`` topic: the diagnosis as named values (NaN where there is none)."""
 
     def value(x, scale=1.0):
-        return math.nan if x is None else float(x) * scale
+        return math.nan if x is None or not math.isfinite(x) else float(x) * scale
 
     d = diagnosis
     pairs = [
@@ -102,7 +109,12 @@ def fault_record(diagnosis):
         ('signature_correlation', value(d.signature_correlation)),
         ('size_estimate_deg', value(d.size_estimate, 180 / math.pi)),
         ('size_uncertainty_deg', value(d.size_uncertainty, 180 / math.pi)),
+        ('fault_type', FAULT_TYPE_CODES[d.fault_type]),
+        ('dominance', value(d.dominance)),
+        ('kinematic_frequencies', float(d.frequency_source != MODEL_FREQUENCIES)),
     ]
+    indicators = d.indicators()
+    pairs += [(f'indicator_{h}', value(indicators.get(h))) for h in FAULT_HYPOTHESES]
     return [p[0] for p in pairs], np.array([p[1] for p in pairs])
 
 
@@ -241,6 +253,8 @@ class MonitorCore:
         )
         self.diagnosis = None  # the newest Diagnosis
         self.last_diagnosis_ns = None
+        # Why the last diagnosis job ran on kinematic orders (no prediction), or None.
+        self.diagnosis_fallback = None
 
     @staticmethod
     def _limits(values):
@@ -492,19 +506,31 @@ class MonitorCore:
         """Return a callable diagnosing the current vibration window, or None if it is not due.
 
         Due every ``diagnosis.period_s`` once a full window of vibration with a
-        known speed (:meth:`diagnosis_due`) and a converged prediction are at hand.
+        known speed is at hand (:meth:`diagnosis_due`). The characteristic orders
+        come from the last converged prediction (loaded contact angle); without
+        one, from the kinematics at the free contact angle, and the ``fault``
+        status then warns so.
         """
-        if self.previous is None or not self.diagnosis_due(now_ns):
+        if not self.diagnosis_due(now_ns):
             return None
         samples, speeds = self.vibration.contents()
         self.last_diagnosis_ns = now_ns
         from acbb_ros.diagnosis.fault import (
+            FaultOrders,
             PassageTimeModel,
             diagnose,
         )  # scipy.signal: only when used
 
-        shaft_hz = abs(self.previous.speed) / (2 * math.pi)
-        order = self.previous.frequencies.bpfo / shaft_hz
+        if self.previous is not None:
+            # The characteristic orders at the loaded contact angle of the last prediction.
+            shaft_hz = abs(self.previous.speed) / (2 * math.pi)
+            order = FaultOrders.from_frequencies(self.previous.frequencies, shaft_hz)
+            self.diagnosis_fallback = None
+        else:
+            # No prediction (unsupported state, no convergence, no load yet): the
+            # kinematic orders at the free contact angle still place the lines.
+            order = FaultOrders.from_bearing(self.model.bearing)
+            self.diagnosis_fallback = self.solution_problem or 'no converged prediction yet'
         rate, signature, model = self.vibration.sample_rate, self.signature, self.model
         # The model's mapping from defect length to passage time, for the size estimate.
         passage = PassageTimeModel.from_model(model) if model.defect is not None else None
@@ -653,16 +679,29 @@ class MonitorCore:
                     Status('fault', STALE, 'no diagnosis yet (needs a full vibration window)', {})
                 )
             else:
+                level, message = {'ok': OK, 'warn': WARN, 'fault': ERROR}[d.level], d.message
+                if d.frequency_source != MODEL_FREQUENCIES:
+                    # Never a silent "not assessed": say the model gave no frequencies.
+                    level = max(level, WARN)
+                    message = (
+                        f'no model prediction ({self.diagnosis_fallback or "none"}): diagnosed '
+                        f'on the kinematic frequencies at the {d.frequency_source}; {message}'
+                    )
+                indicators = d.indicators()
                 out.append(
                     Status(
                         'fault',
-                        {'ok': OK, 'warn': WARN, 'fault': ERROR}[d.level],
-                        d.message,
+                        level,
+                        message,
                         {
+                            'fault_type': d.fault_type,
                             'indicator': d.indicator,
+                            **{f'indicator_{h}': indicators.get(h) for h in FAULT_HYPOTHESES},
+                            'dominance': d.dominance,
                             'matched_frequency_hz': d.matched_frequency,
                             'predicted_frequency_hz': d.predicted_frequency,
                             'harmonics_found': d.harmonics_found,
+                            'frequency_source': d.frequency_source,
                             'size_estimate_deg': None
                             if d.size_estimate is None
                             else math.degrees(d.size_estimate),

@@ -146,6 +146,11 @@ def _diagnosis_row(t_s, d):
         'harmonics': len(d.harmonic_ratios),
         'size_estimate_deg': deg(d.size_estimate),
         'size_uncertainty_deg': deg(d.size_uncertainty),
+        'fault_type': d.fault_type,
+        'hypothesis': d.hypothesis,
+        **{f'indicator_{name}': value for name, value in d.indicators().items()},
+        'dominance': d.dominance,
+        'frequency_source': d.frequency_source,
         'message': d.message,
     }
 
@@ -154,19 +159,37 @@ def verdict_of(rows):
     """
     One verdict over the diagnosed windows: the level most of them have.
 
-    A tie goes to the worse level. The details (indicator, frequencies,
-    size) are those of the latest window at that level. None without an
-    assessed window.
+    A tie goes to the worse level. At level 'fault' the fault type is the
+    one most 'fault' windows have. The details (fault type, indicators,
+    frequencies, size) are those of the latest window at that level (and
+    type). None without an assessed window.
     """
     assessed = [r for r in rows if r['assessed']]
     if not assessed:
         return None
     counts = {level: sum(r['level'] == level for r in assessed) for level in FAULT_LEVELS}
     level = max(FAULT_LEVELS, key=lambda lv: (counts[lv], FAULT_LEVELS[lv]))
-    latest = [r for r in assessed if r['level'] == level][-1]
+    at_level = [r for r in assessed if r['level'] == level]
+    # Fault types among the 'fault' windows; the verdict's is the most common one (a tie
+    # goes to the latest), and its details are those of the latest window of that type.
+    type_counts = {}
+    for r in assessed:
+        if r['level'] == 'fault':
+            type_counts[r['fault_type']] = type_counts.get(r['fault_type'], 0) + 1
+    if level == 'fault':
+        kind = max(
+            type_counts,
+            key=lambda t: (
+                type_counts[t],
+                max(i for i, r in enumerate(at_level) if r['fault_type'] == t),
+            ),
+        )
+        at_level = [r for r in at_level if r['fault_type'] == kind]
+    latest = at_level[-1]
     return dict(
         latest,
         counts=counts,
+        fault_type_counts=type_counts,
         windows=len(assessed),
         max_indicator=max(r['indicator'] for r in assessed),
     )

@@ -185,25 +185,31 @@ def summary_table(results):
         'rejected',
         'failures',
         'verdict',
+        'fault type',
         'indicator',
-        'BPFO matched/predicted',
+        'matched/predicted',
         'x real time',
         'status',
     )
     rows = []
     for r in results:
         if r.error:
-            rows.append((r.name, '-', '-', '-', '-', '-', '-', '-', '-', 'ERROR'))
+            rows.append((r.name, '-', '-', '-', '-', '-', '-', '-', '-', '-', 'ERROR'))
             continue
         v = r.verdict
         if v is None:
             verdict = 'no vibration' if 'vibration' not in r.topics else 'not assessed'
-            indicator = frequencies = '-'
+            indicator = frequencies = kind = '-'
         else:
             verdict = v['level']
+            kind = v.get('fault_type', 'none')
             indicator = f'{v["indicator"]:.2f}'
+            fundamental = {'inner_race': 'BPFI', 'rolling_element': '2xBSF'}.get(
+                v.get('hypothesis'), 'BPFO'
+            )
             frequencies = (
-                f'{_fmt(v["matched_frequency_hz"])}/{_fmt(v["predicted_frequency_hz"])} Hz'
+                f'{fundamental} {_fmt(v["matched_frequency_hz"])}/'
+                f'{_fmt(v["predicted_frequency_hz"])} Hz'
             )
         rows.append(
             (
@@ -213,6 +219,7 @@ def summary_table(results):
                 str(sum(r.rejected.values())),
                 str(r.failures),
                 verdict,
+                kind,
                 indicator,
                 frequencies,
                 f'{r.speedup:.1f}',

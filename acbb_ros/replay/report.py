@@ -61,15 +61,35 @@ def verdict_lines(result):
         )
         return failed + [f'not assessed: {reason}']
     counts = ', '.join(f'{v["counts"][level]} {level}' for level in ('fault', 'warn', 'ok'))
+    fundamental = {'inner_race': 'BPFI', 'rolling_element': '2xBSF'}.get(
+        v.get('hypothesis'), 'BPFO'
+    )
+    types = v.get('fault_type_counts') or {}
     lines = failed + [
         f'fault level: **{v["level"].upper()}** ({counts} of {v["windows"]} diagnosed windows)',
+        f'fault type: **{v.get("fault_type", "none")}**'
+        + (
+            ' ('
+            + ', '.join(f'{n} {t}' for t, n in sorted(types.items()))
+            + ' of the fault windows)'
+            if types
+            else ''
+        ),
         f'indicator: {v["indicator"]:.2f} (latest {v["level"]} window; '
         f'highest {v["max_indicator"]:.2f})',
-        f'BPFO: matched {_fmt(v["matched_frequency_hz"], ".2f")} Hz, predicted '
+        'indicators per hypothesis: '
+        + ', '.join(
+            f'{name} {_fmt(v.get(f"indicator_{name}"), ".2f")}'
+            for name in ('outer_race', 'inner_race', 'rolling_element', 'shaft')
+        )
+        + ('' if v.get('dominance') is None else f' (dominance {v["dominance"]:.1f}x)'),
+        f'{fundamental}: matched {_fmt(v["matched_frequency_hz"], ".2f")} Hz, predicted '
         f'{_fmt(v["predicted_frequency_hz"], ".2f")} Hz'
         + ('' if v['frequency_error'] is None else f' ({v["frequency_error"] * 100:+.2f} %)'),
         f'harmonics found: {v["harmonics_found"]}/{v["harmonics"]}',
     ]
+    if v.get('frequency_source', 'loaded contact angle') != 'loaded contact angle':
+        lines.append(f'WARNING: no model prediction: frequencies from the {v["frequency_source"]}')
     if v['size_estimate_deg'] is not None:
         model = (
             result.settings.get('defect.angular_length_deg')
