@@ -183,6 +183,12 @@ SIZE_MAX_PERIOD_FRACTION = 0.45
 SIZE_SIGNIFICANCE = 8.0
 #: Segments of the window for the delete-one jackknife of the lag.
 SIZE_JACKKNIFE_SEGMENTS = 8
+#: Largest jackknife standard deviation of the lag, relative to the lag, for
+#: an estimate: generated entry/exit pairs give < 1 % (sub-sample timing of
+#: hundreds of pairs); a lag peak that moves by more than 10 % between
+#: segments is not one event pair repeated every passage (a measured 0.53 mm
+#: spall, 1.3 deg, was once reported as 3.4 +- 1.8 deg from such a peak).
+SIZE_MAX_RELATIVE_SPREAD = 0.10
 #: Coverage factor of the stated size uncertainty (about 95 % for a normal
 #: error): ``size_uncertainty`` is an expanded uncertainty, |error| <= it in
 #: ~95 % of cases (checked over seeds by the benchmark).
@@ -1029,10 +1035,76 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
     estimates = np.array([_lag_peak(total - part, a, b)[0] for part in parts])
     g = len(estimates)
     jackknife_sd = math.sqrt((g - 1) / g * np.sum((estimates - estimates.mean()) ** 2))
+    if jackknife_sd > SIZE_MAX_RELATIVE_SPREAD * lag:
+        return (
+            None,
+            None,
+            (
+                f'no consistent entry/exit lag: the window\'s segments disagree '
+                f'({lag / rate * 1e3:.3f} ms +- {jackknife_sd / rate * 1e3:.3f} ms, more than '
+                f'{SIZE_MAX_RELATIVE_SPREAD:.0%})'
+            ),
+        )
+    # A gentle (step-like) entry spreads the entry event: its whitened power
+    # peaks at the entry's centre (the ball's centre over the edge, which is where
+    # the model's passage time starts), and a lag peak wider than the events' own
+    # zero-lag peak says how uncertain that centre is: the excess width counts as
+    # a uniform uncertainty (excess / sqrt(12)).
+    excess = max(
+        0.0,
+        _half_widths(correlation, int(round(lag)), lo, hi) - _zero_lag_width(correlation, lo, hi),
+    )
+    shape_sd = excess / math.sqrt(12.0)
     # The data hold no finer timing than one sample (uniform, 1/sqrt(12)); the
     # sub-sample fit's bias measured on generated pairs stays below 0.15 sample.
     resolution_sd = (rate / fs) / math.sqrt(12.0)
-    return lag / rate, math.hypot(jackknife_sd, resolution_sd) / rate, None
+    standard = math.sqrt(jackknife_sd**2 + resolution_sd**2 + shape_sd**2)
+    return lag / rate, standard / rate, None
+
+
+def _crossing_distance(values, start, level, direction):
+    """Distance [samples, interpolated] from ``start`` until ``values`` drops below ``level``."""
+    i = start
+    while 0 < i < len(values) - 1 and values[i + direction] >= level:
+        i += direction
+    j = i + direction
+    if not 0 <= j < len(values) or values[i] == values[j]:
+        return float(abs(i - start))
+    return abs(i - start) + float((values[i] - level) / (values[i] - values[j]))
+
+
+def _half_widths(correlation, peak, lo, hi):
+    """Full width at half height (over the search range's median) of the lag peak [samples]."""
+    base = float(np.median(correlation[lo : hi + 1]))
+    level = base + (correlation[peak] - base) / 2
+    return _crossing_distance(correlation, peak, level, -1) + _crossing_distance(
+        correlation, peak, level, 1
+    )
+
+
+def _zero_lag_width(correlation, lo, hi):
+    """Full width at half height of the zero-lag peak [samples]: the events' own width."""
+    base = float(np.median(correlation[lo : hi + 1]))
+    level = base + (correlation[0] - base) / 2
+    return 2 * _crossing_distance(correlation, 0, level, 1)
+
+
+def _smallest_size_note(mapping, fs, mean_speed):
+    """'; ...' naming the smallest defect whose entry and exit are resolvable at ``fs``."""
+    shortest = SIZE_MIN_LAG_SAMPLES / fs
+    lo, hi = SIZE_MAP_RANGE
+    try:
+        if not mapping(lo, mean_speed) < shortest < mapping(hi, mean_speed):
+            return ''
+        theta = optimize.brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
+    except (ValueError, ZeroDivisionError):
+        return ''
+    radius = getattr(mapping, 'outer_raceway_radius', None)
+    length = '' if radius is None else f', {theta * radius * 1e3:.2f} mm'
+    return (
+        f'; defects shorter than {math.degrees(theta):.2f} deg{length} are not resolvable at '
+        f'{fs:g} Hz and this speed ({SIZE_MIN_LAG_SAMPLES} samples)'
+    )
 
 
 def _invert_size_map(mapping, passage_time, expanded, mean_speed):
@@ -1323,6 +1395,8 @@ def diagnose(
         passage_time, standard, size_note = _entry_exit_separation(
             x, fs, speed, tracked, spr, passage_period
         )
+        if passage_time is None:
+            size_note += _smallest_size_note(defect_passage_time, fs, mean_speed)
         if passage_time is not None:
             # The balls cross the defect at the real (loaded, slipping) cage speed, which the
             # matched BPFO measures: map at the shaft speed at which the nominal cage speed

@@ -46,7 +46,9 @@ Signal, sample by sample (sample rate fs, sample k at t_k = k / fs)::
 * **Step-like entry (optional).** ``entry_rise_time`` > 0 spreads the entry
   event over that time (a Hann-shaped force rate: the ball rolls off the
   edge rather than striking it), a smooth step whose excitation of the
-  resonance is weak; the entry time is the start of the step.
+  resonance is weak. The entry time is the centre of the step -- the ball's
+  centre over the edge, half of its contact off it -- and the spall's
+  passage time (hence the exit) runs from there.
 * **Spall entry and exit (optional).** A spall of finite length is struck
   twice per passage: the ball drops in at its entry edge and strikes the
   exit edge one passage time theta_eff / omega_c later (docs/model.md §10.4),
@@ -493,8 +495,19 @@ class OuterRaceFaultSignal:
                 else:
                     positions.extend(position + self._entry_offsets)
                     amplitudes.extend(entry * self._entry_weights)
-                self._entry_times.append(position / c.sample_rate)
-                self._pending_exits.append((threshold + c.spall_pitch_fraction, amplitude))
+                # A step-like entry is timed at its centre (the ball's centre over the edge,
+                # half of the contact off it): the spall's passage time runs from there, so
+                # the exit comes half the rise later than for an impulsive entry.
+                half_rise = 0.0
+                if c.entry_rise_time > 0:
+                    rate = np.interp(
+                        position - start, np.arange(len(passages) - 1), np.diff(passages)
+                    )
+                    half_rise = 0.5 * c.entry_rise_time * c.sample_rate * float(rate)
+                self._entry_times.append(position / c.sample_rate + 0.5 * c.entry_rise_time)
+                self._pending_exits.append(
+                    (threshold + half_rise + c.spall_pitch_fraction, amplitude)
+                )
             else:
                 positions.append(position)
                 amplitudes.append(amplitude)
