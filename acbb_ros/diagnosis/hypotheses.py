@@ -102,6 +102,11 @@ EXPLAINED_RATIO = 1.0
 #: with 1x, 2x, 3x... (its Fourier series falls by ~10 dB by the third), so
 #: lines up to +-3 spacings belong to it, not to a weaker hypothesis.
 FAMILY_SIDEBANDS = 3
+#: Relative half-width a family line claims around its peak [-]: the cage slip is a
+#: random walk, so harmonic k of a slipping fault spreads into skirts that grow with
+#: k (b218's 4th BPFO harmonic, 27.5 orders, stands 2-6 x the floor over +-0.3
+#: orders with 1 % jitter); half the 2 % slip band holds them.
+FAMILY_SPREAD = 0.01
 
 
 @dataclass(frozen=True)
@@ -343,7 +348,14 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
     candidates = np.arange(f0 - half, f0 + half + stride / 2, stride)
     positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
     index = np.clip(np.rint(positions / step).astype(int), 0, last)
-    z = np.where(masked, EXPLAINED_RATIO, zmax)
+    if masked.any():
+        # Masked bins neither count nor lend their peaks to neighbours through the +-1 bin
+        # maximum: filter after masking.
+        z = ndimage.maximum_filter1d(
+            np.where(masked, EXPLAINED_RATIO, ratio), size=2 * PEAK_HALF_WIDTH_BINS + 1
+        )
+    else:
+        z = zmax
     score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weights.sum()
     best = int(np.argmax(score))
     J = len(pattern.multipliers)
@@ -388,15 +400,20 @@ def _near(bins, centres, reach):
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
-    """Peak bins of an accepted hypothesis' whole family of lines.
+    """(peak bin, reach [bins]) of each line of an accepted hypothesis' whole family.
 
     Its found lines, plus every harmonic of the matched fundamental up to the top
     of the spectrum with sidebands up to +-FAMILY_SIDEBANDS spacings (a load zone
     modulates with many harmonics), wherever the spectrum peaks above the
-    harmonic threshold within +-1 bin.
+    harmonic threshold within +-1 bin. Each line claims +-FAMILY_SPREAD of its
+    order around its peak.
     """
-    bins = list(search.peaks[search.found])
     f = search.matched if search.matched is not None else search.candidate
+
+    def reach(order):
+        return max(COINCIDENCE_BINS, int(round(FAMILY_SPREAD * order / step)))
+
+    bins = [(int(i), reach(i * step)) for i in search.peaks[search.found]]
     spacing = float(np.max(np.abs(pattern.offsets)))
     sidebands = range(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else (0,)
     top = len(ratio) * step
@@ -409,7 +426,7 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
             lo, hi = centre - PEAK_HALF_WIDTH_BINS, centre + PEAK_HALF_WIDTH_BINS + 1
             i = lo + int(np.argmax(ratio[lo:hi]))
             if ratio[i] >= harmonic_threshold:
-                bins.append(i)
+                bins.append((i, reach(i * step)))
     return bins
 
 
@@ -462,7 +479,9 @@ def score_hypotheses(step, amplitude, pattern_list, thresholds, floor_half_width
         s = searches[best]
         if not s.found.any():
             continue
-        cover = _near(n, _family_lines(by_name[best], s, step, ratio, ht), COINCIDENCE_BINS)
+        cover = np.zeros(n, dtype=bool)
+        for centre, reach in _family_lines(by_name[best], s, step, ratio, ht):
+            cover[max(0, centre - reach) : centre + reach + 1] = True
         for other in remaining:
             o = searches[other]
             if not np.any(cover[o.peaks[o.found]]):
