@@ -9,7 +9,10 @@ counted). Prints:
     fast kurtogram (levels 0-6), order tracking of the 1 s envelope;
 (b) ``diagnose`` with a fixed band or the kurtogram, without and with order
     tracking (a 1500 -> 2500 rpm ramp), and with the size estimate (a spall
-    with entry and exit events, with the size -> passage-time map);
+    with entry and exit events, with the size -> passage-time map); with the
+    BPFO order alone (outer race and shaft hypotheses) or with all the
+    characteristic orders (``FaultOrders``: outer race, inner race, rolling
+    element, shaft);
 (c) each as a fraction of real time (the window lasts 1 s).
 
 Run: ``python benchmarks/bench_diagnosis.py``. The machine is shared: figures
@@ -32,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from acbb_ros.cli.main import load_model
 from acbb_ros.diagnosis.fault import (
     DiagnosisConfig,
+    FaultOrders,
     PassageTimeModel,
     diagnose,
     envelope_spectrum,
@@ -67,9 +71,9 @@ def main(argv=None):
     parser.add_argument('--repeats', type=int, default=30)
     args = parser.parse_args(argv)
     model = load_model('b218', str(ROOT / 'config/defects/fig14.yaml'))
-    order = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0), SPEED).frequencies.bpfo / (
-        SPEED / (2 * math.pi)
-    )
+    solution = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0), SPEED)
+    orders = FaultOrders.from_frequencies(solution.frequencies, SPEED / (2 * math.pi))
+    order = orders.bpfo
     mapping = PassageTimeModel.from_model(model)
     steady = OuterRaceFaultSignal(FaultSignalConfig(), order, 1).next_block(N, SPEED)
     ramp = OuterRaceFaultSignal(FaultSignalConfig(), order, 2).next_block(N, RAMP)
@@ -97,6 +101,18 @@ def main(argv=None):
         ('(a) order_track of the envelope (ramp)', lambda: order_track(envelope, FS, RAMP)),
         ('(b) diagnose: fixed band', lambda: diagnose(steady, FS, SPEED, order, fixed)),
         ('(b) diagnose: kurtogram', lambda: diagnose(steady, FS, SPEED, order)),
+        (
+            '(b) diagnose: kurtogram, all 4 hypotheses',
+            lambda: diagnose(steady, FS, SPEED, orders),
+        ),
+        (
+            '(b) diagnose: kurtogram + tracking, all 4',
+            lambda: diagnose(ramp, FS, RAMP, orders),
+        ),
+        (
+            '(b) diagnose: kurtogram + size, all 4',
+            lambda: diagnose(spall, FS, SPEED, orders, defect_passage_time=mapping),
+        ),
         (
             '(b) diagnose: fixed band + order tracking',
             lambda: diagnose(ramp, FS, RAMP, order, fixed),
