@@ -148,6 +148,7 @@ def _diagnosis_row(t_s, d):
         'size_uncertainty_deg': deg(d.size_uncertainty),
         'fault_type': d.fault_type,
         'hypothesis': d.hypothesis,
+        'threshold': float(d.threshold),
         **{f'indicator_{name}': value for name, value in d.indicators().items()},
         'dominance': d.dominance,
         'frequency_source': d.frequency_source,

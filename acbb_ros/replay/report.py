@@ -101,8 +101,10 @@ def verdict_lines(result):
             f'+- {_fmt(v["size_uncertainty_deg"], ".2f")} deg'
             + ('' if model is None else f' (the model\'s defect: {model:g} deg)')
         )
-    elif v['level'] == 'fault':
+    elif v['level'] == 'fault' and v.get('fault_type', 'outer_race') == 'outer_race':
         lines.append('size estimate: none (' + v['message'].split('no size: ')[-1] + ')')
+    elif v['level'] == 'fault':
+        lines.append('size estimate: none (outer-race defects only)')
     return lines
 
 
@@ -229,23 +231,17 @@ def write_report(result, replayer):
     if result.diagnoses:
         rows = result.diagnoses
         colours = {'ok': 'tab:green', 'warn': 'tab:orange', 'fault': 'tab:red'}
+        # Each window's reported hypothesis against its own threshold (they differ by type).
+        margins = [r['indicator'] / r.get('threshold', DiagnosisConfig().threshold) for r in rows]
         axes[2].scatter(
             [r['time_s'] for r in rows],
-            [r['indicator'] for r in rows],
+            margins,
             c=[colours[r['level']] for r in rows],
             zorder=3,
         )
-        axes[2].plot(
-            [r['time_s'] for r in rows], [r['indicator'] for r in rows], color='0.6', lw=1
-        )
+        axes[2].plot([r['time_s'] for r in rows], margins, color='0.6', lw=1)
         try:
-            axes[2].axhline(
-                DiagnosisConfig().threshold,
-                color='tab:red',
-                ls='--',
-                lw=1,
-                label='fault threshold',
-            )
+            axes[2].axhline(1.0, color='tab:red', ls='--', lw=1, label='fault threshold')
             axes[2].legend(loc='best', fontsize=8)
         except Exception:  # noqa: BLE001 - the plot does without the line
             pass
@@ -253,7 +249,7 @@ def write_report(result, replayer):
         axes[2].text(
             0.5, 0.5, 'no diagnosis', ha='center', va='center', transform=axes[2].transAxes
         )
-    axes[2].set_ylabel('fault indicator [-]')
+    axes[2].set_ylabel('indicator / threshold [-]')
     axes[2].set_xlabel('bag time [s]')
     for ax in axes:
         ax.grid(alpha=0.3)
@@ -311,6 +307,9 @@ def write_report(result, replayer):
     return [str(f) for f in files]
 
 
+_FUNDAMENTALS = {'outer_race': 'BPFO', 'inner_race': 'BPFI', 'rolling_element': '2xBSF'}
+
+
 def _plot_envelope(path, name, d, spectrum):
     import matplotlib.pyplot as plt
 
@@ -328,7 +327,9 @@ def _plot_envelope(path, name, d, spectrum):
             color='tab:blue',
             ls='--',
             lw=1,
-            label='predicted k x BPFO' if k == 1 else None,
+            label=f'predicted k x {_FUNDAMENTALS.get(d.hypothesis, "BPFO")} ({d.hypothesis})'
+            if k == 1
+            else None,
         )
     if d.matched_frequency is not None:
         ks = np.arange(1, harmonics + 1)
