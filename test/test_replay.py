@@ -250,11 +250,20 @@ def test_sample_bags(tmp_path, capsys):
             continue
         verdict = s['verdict']
         assert counts['/fault'] == len(s['diagnoses']) >= 8
+        # Every window carries the fault type and one indicator per hypothesis.
+        assert all(
+            {'fault_type', 'indicator_outer_race', 'indicator_inner_race', 'indicator_shaft'}
+            <= set(row)
+            for row in s['diagnoses']
+        )
         if name == 'healthy':
-            assert verdict['level'] == 'ok'
+            assert verdict['level'] == 'ok' and verdict['fault_type'] == 'none'
             assert all(row['level'] != 'fault' for row in s['diagnoses'])
         else:
             assert verdict['level'] == 'fault' and verdict['counts']['fault'] >= 8
+            # The simulated defect is on the outer race: typed so, not as another part.
+            assert verdict['fault_type'] == 'outer_race'
+            assert 'fault type: **outer_race**' in (tmp_path / name / 'summary.md').read_text()
             # The simulated BPFO comes from the same model: matched within the slip band (~1 %).
             assert verdict['matched_frequency_hz'] == pytest.approx(
                 verdict['predicted_frequency_hz'], rel=0.01
