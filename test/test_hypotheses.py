@@ -283,6 +283,7 @@ def test_fault_record_carries_type_and_indicators(orders):
         ('rolling_element_threshold', 'high'),
         ('shaft_threshold', -2.0),
         ('rolling_element_slip_tolerance', 0.5),
+        ('line_frequency', -50.0),
     ],
 )
 def test_bad_hypothesis_config_names_the_key(key, value):
@@ -339,3 +340,19 @@ def test_no_size_when_the_spall_is_not_resolvable_at_12_kHz(model, orders, rise_
     assert d.fault_type == 'outer_race'
     assert d.size_estimate is None and d.size_uncertainty is None
     assert 'not resolvable' in d.size_note and '12000 Hz' in d.size_note, d.size_note
+
+
+def test_mains_lines_explained_when_the_line_frequency_is_given():
+    # Envelope lines at 120, 240, 360 Hz (2 x 60 Hz mains pickup; the MFPT
+    # baselines show 120 and 360 Hz): 0.95 % above BPFI = 118.9 Hz of the
+    # alpha = 0 bearing at 25 Hz, inside its slip band, without shaft sidebands.
+    x = mfpt_window(FaultSignalConfig(slip_jitter=0.0, impulse_amplitude=1.5), 120.0 / 25.0, 3)
+    unexplained = diagnose(x, MFPT_FS, MFPT_SHAFT, MFPT)
+    assert unexplained.fault_type == 'inner_race', unexplained.message
+    explained = diagnose(x, MFPT_FS, MFPT_SHAFT, MFPT, DiagnosisConfig(line_frequency=60.0))
+    assert explained.fault_type == 'none', explained.message
+    assert explained.result('inner_race').explained_by == 'line frequency'
+    # A real inner-race fault keeps its type: its load-zone sidebands are not mains lines.
+    fault = mfpt_window(inner_race_fault_config(impulse_amplitude=2.5), MFPT.bpfi * 0.99, 3)
+    d = diagnose(fault, MFPT_FS, MFPT_SHAFT, MFPT, DiagnosisConfig(line_frequency=60.0))
+    assert d.fault_type == 'inner_race', d.message

@@ -442,6 +442,10 @@ class DiagnosisConfig:
     rolling_element_slip_tolerance : float
         Relative half-width of the 2 x BSF slip band [-], in (0, 0.2]
         (wider than the races': the ball spin slips more).
+    line_frequency : float
+        Electrical line frequency [Hz] (50 or 60) whose multiples, like
+        integer shaft orders, explain lines that alone support a race
+        hypothesis (mains pickup in the envelope); 0 (default): off.
 
     """
 
@@ -460,6 +464,7 @@ class DiagnosisConfig:
     rolling_element_threshold: float = DEFAULT_ROLLING_ELEMENT_THRESHOLD
     shaft_threshold: float = DEFAULT_SHAFT_THRESHOLD
     rolling_element_slip_tolerance: float = DEFAULT_ROLLING_ELEMENT_SLIP
+    line_frequency: float = 0.0
 
     def thresholds(self):
         """{hypothesis name: threshold [-]}."""
@@ -523,6 +528,7 @@ class DiagnosisConfig:
                 open_high=True,
             ),
         )
+        set_('line_frequency', _real('line_frequency', self.line_frequency, 0.0, 1000.0))
         set_(
             'rolling_element_slip_tolerance',
             _real(
@@ -1359,7 +1365,13 @@ def diagnose(
     # Only the part of the spectrum the lines and their floors reach is searched.
     used = min(len(axis), int(math.ceil((top + 2 * floor_half_width) / d)) + 1)
     verdict = score_hypotheses(
-        d, amplitude[:used], pattern_list, config.thresholds(), floor_half_width, config
+        d,
+        amplitude[:used],
+        pattern_list,
+        config.thresholds(),
+        floor_half_width,
+        config,
+        line_order=config.line_frequency / shaft_frequency if config.line_frequency else None,
     )
     results = {h.name: h for h in verdict.results}
     strongest = results[verdict.strongest]

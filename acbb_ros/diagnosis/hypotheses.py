@@ -28,8 +28,10 @@ thresholds in :mod:`acbb_ros.diagnosis.fault`), so their *margins*
 (indicator / threshold) are comparable. Explaining away, in this order:
 
 1. a race hypothesis whose found lines (or whose pattern's lines at the
-   best fundamental) all sit on integer shaft orders is searched again with
-   those orders masked (nothing but shaft lines supports it);
+   best fundamental) all sit on integer shaft orders -- or, when the
+   electrical line frequency is configured, on its multiples (mains
+   interference: 120 Hz and 360 Hz in the MFPT baselines) -- is searched
+   again with those orders masked (nothing else supports it);
 2. the hypothesis with the largest margin is accepted first; the lines it
    found are masked for the others, which are searched again, and so on. A
    weaker family cannot borrow a stronger family's lines.
@@ -439,11 +441,15 @@ class Verdict:
     dominance: Optional[float]  #: its margin / the next race hypothesis' margin
 
 
-def score_hypotheses(step, amplitude, pattern_list, thresholds, floor_half_width, config):
+def score_hypotheses(
+    step, amplitude, pattern_list, thresholds, floor_half_width, config, line_order=None
+):
     """
     Score every pattern on one spectrum (axis in orders, bin ``step``), explaining away.
 
-    ``thresholds`` maps hypothesis name -> threshold. Returns a :class:`Verdict`.
+    ``thresholds`` maps hypothesis name -> threshold. ``line_order``: the
+    electrical line frequency in orders (None: not explained); its multiples
+    explain lines as integer shaft orders do. Returns a :class:`Verdict`.
     """
     floor = noise_floor(amplitude, step, floor_half_width)
     ratio = amplitude / floor
@@ -452,6 +458,10 @@ def score_hypotheses(step, amplitude, pattern_list, thresholds, floor_half_width
     none = np.zeros(n, dtype=bool)
     integer_orders = np.arange(1, int(n * step) + 1)
     shaft_bins = _near(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
+    line_bins = np.zeros(n, dtype=bool)
+    if line_order:
+        multiples = np.arange(1, int(n * step / line_order) + 1) * line_order
+        line_bins = _near(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
     ht = config.harmonic_threshold
     searches, masks, explained = {}, {}, {}
     for p in pattern_list:
@@ -463,10 +473,18 @@ def score_hypotheses(step, amplitude, pattern_list, thresholds, floor_half_width
         on_shaft = s.found.any() and np.all(shaft_bins[s.peaks[s.found]])
         positions = p.multipliers * s.candidate + p.offsets
         locked = np.all(np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step)
-        if p.name != 'shaft' and (on_shaft or locked):
-            masks[p.name] = shaft_bins
-            explained[p.name] = 'shaft'
-            s = _search(p, step, amplitude, ratio, zmax, shaft_bins, ht)
+        # Electrical interference (line-frequency multiples) explains the same way.
+        on_line = s.found.any() and np.all(line_bins[s.peaks[s.found]])
+        on_either = s.found.any() and np.all((shaft_bins | line_bins)[s.peaks[s.found]])
+        if p.name != 'shaft' and (on_shaft or locked or on_line or on_either):
+            if on_shaft or locked:
+                masks[p.name], explained[p.name] = shaft_bins, 'shaft'
+            elif on_line:
+                masks[p.name], explained[p.name] = line_bins, 'line frequency'
+            else:
+                masks[p.name] = shaft_bins | line_bins
+                explained[p.name] = 'shaft, line frequency'
+            s = _search(p, step, amplitude, ratio, zmax, masks[p.name], ht)
         searches[p.name] = s
     by_name = {p.name: p for p in pattern_list}
     races = [p.name for p in pattern_list if p.name != 'shaft']

@@ -516,10 +516,13 @@ class MonitorCore:
         samples, speeds = self.vibration.contents()
         self.last_diagnosis_ns = now_ns
         from acbb_ros.diagnosis.fault import (
+            DiagnosisConfig,
             FaultOrders,
             PassageTimeModel,
             diagnose,
         )  # scipy.signal: only when used
+
+        config = DiagnosisConfig(line_frequency=self.values['diagnosis.line_frequency_hz'])
 
         if self.previous is not None:
             # The characteristic orders at the loaded contact angle of the last prediction.
@@ -537,7 +540,13 @@ class MonitorCore:
         return lambda: (
             model,
             diagnose(
-                samples, rate, speeds, order, signature=signature, defect_passage_time=passage
+                samples,
+                rate,
+                speeds,
+                order,
+                config,
+                signature=signature,
+                defect_passage_time=passage,
             ),
         )
 

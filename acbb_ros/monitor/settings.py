@@ -94,6 +94,13 @@ SETTINGS = Schema(
             'diagnosis.window_s', 1.0, 'length of the vibration window diagnosed [s]', 0.1, 60.0
         ),
         Setting('diagnosis.period_s', 1.0, 'how often the window is diagnosed [s]', 0.05, 600.0),
+        Setting(
+            'diagnosis.line_frequency_hz',
+            0.0,
+            'mains frequency whose multiples explain envelope lines (0: off) [Hz]',
+            0.0,
+            1000.0,
+        ),
     ]
 )
 DEFAULTS = SETTINGS.defaults
