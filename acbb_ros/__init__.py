@@ -62,6 +62,7 @@ _EXPORTS = {
     'diagnose': 'acbb_ros.diagnosis.fault',
     'DiagnosisConfig': 'acbb_ros.diagnosis.fault',
     'Diagnosis': 'acbb_ros.diagnosis.fault',
+    'FaultOrders': 'acbb_ros.diagnosis.hypotheses',
     'AcbbError': 'acbb_ros.errors',
     'ConfigError': 'acbb_ros.errors',
     'ReplayError': 'acbb_ros.errors',

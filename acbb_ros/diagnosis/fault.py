@@ -1,17 +1,17 @@
 """
-Outer-race fault diagnosis of a measured vibration window against the model.
+Fault diagnosis of a measured vibration window against the model: which part, and how big.
 
-The model predicts *where* a localized outer-raceway defect shows up (the
-ball-pass order BPFO / f_shaft from the loaded contact angle, and the
-stiffness signature over one passage); this module looks for it in an
-accelerometer window by the standard chain of Randall & Antoni ("Rolling
-element bearing diagnostics -- A tutorial", MSSP 25, 2011):
+The model predicts *where* defects show up (the characteristic orders BPFO,
+BPFI, BSF, FTF / f_shaft from the loaded contact angle, and the stiffness
+signature of its outer-raceway defect over one passage); this module looks for
+them in an accelerometer window by the standard chain of Randall & Antoni
+("Rolling element bearing diagnostics -- A tutorial", MSSP 25, 2011):
 
 1. **Band selection** -- the impacts ring a structural resonance, so the
    fault is visible as impulsiveness in some frequency band. The band is
    either fixed or picked by :func:`fast_kurtogram` (spectral kurtosis over a
    1/3-binary tree of bands, Antoni, MSSP 21, 2007), among the bands wide
-   enough to carry ``harmonics`` lines of BPFO. When even the best band is
+   enough to carry the highest line any hypothesis searches. When even the best band is
    not significantly impulsive (overlapping ring-downs at high speed, a weak
    fault, a healthy bearing) the widest band above that minimum width is
    used instead.
@@ -22,13 +22,18 @@ element bearing diagnostics -- A tutorial", MSSP 25, 2011):
    (:func:`order_track`), so the defect lines stay at the BPFO *order*.
    The band-pass and the envelope are done first, in time: the resonance is
    fixed in hertz, not in orders.
-4. **Harmonic search** -- the envelope (order) spectrum is divided by a local
-   noise floor (median around each harmonic, slip bands excluded) and a
-   fundamental is searched within ``slip_tolerance`` of the predicted order;
-   the fault indicator is the mean over the harmonics of the
-   peak-to-floor ratio at the best fundamental (linear, dimensionless; about
-   2 on noise, see :data:`DEFAULT_THRESHOLD` for its calibration).
-5. **Defect size** -- a spall is entered and left: two events per passage,
+4. **Competing hypotheses** -- the envelope (order) spectrum is divided by
+   one running-median noise floor and the outer-race (BPFO harmonics),
+   inner-race (BPFI harmonics with +-1x sidebands), rolling-element (2 x BSF
+   harmonics with +-FTF sidebands) and shaft (1x, 2x, 3x) patterns are each
+   scored by the weighted mean peak-to-floor ratio of their lines at the best
+   fundamental within their slip band, explaining away lines that shaft
+   orders or a stronger family account for
+   (:mod:`acbb_ros.diagnosis.hypotheses`). Each indicator (about 1.5-2 on
+   noise) has its own threshold for the same false-alarm rate (see
+   :data:`DEFAULT_THRESHOLD`); the fault type is the race hypothesis with the
+   largest indicator / threshold, when that reaches 1.
+5. **Defect size** (outer race) -- a spall is entered and left: two events per passage,
    separated by the passage time tau = theta_eff / omega_c (docs/model.md §10.4,
    omega_c the cage speed). The signal is whitened by linear prediction (the
    residual of an autoregressive model, which cancels the ring-downs so each
@@ -37,7 +42,10 @@ element bearing diagnostics -- A tutorial", MSSP 25, 2011):
    tau is mapped back to the angular length theta_b with the model's
    size -> passage-time map (:class:`PassageTimeModel`), inverted
    numerically; the uncertainty is a delete-one jackknife over segments
-   combined with the one-sample timing resolution.
+   combined with the one-sample timing resolution and the excess width of
+   a spread (step-like) entry. Entry and exit closer than
+   SIZE_MIN_LAG_SAMPLES, or segments that disagree, give no estimate and
+   say why.
 
 Everything here is pure numpy/scipy (no ROS); SI units throughout: seconds,
 hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
