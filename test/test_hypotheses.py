@@ -356,3 +356,23 @@ def test_mains_lines_explained_when_the_line_frequency_is_given():
     fault = mfpt_window(inner_race_fault_config(impulse_amplitude=2.5), MFPT.bpfi * 0.99, 3)
     d = diagnose(fault, MFPT_FS, MFPT_SHAFT, MFPT, DiagnosisConfig(line_frequency=60.0))
     assert d.fault_type == 'inner_race', d.message
+
+
+def test_no_size_from_the_shoulder_of_wide_events(model, orders):
+    # One wide, rough event per passage (white noise under a power profile of 13
+    # samples: 5 strong, 3 at 0.3, 5 strong): whitening leaves it wide, and the
+    # autocorrelation of its power has a local maximum at ~7 samples on the
+    # shoulder of the zero-lag peak, past the 6-sample minimum lag, without a dip
+    # between (without that check it was sized 1.84 deg). It is no entry/exit
+    # pair; on the MFPT outer-race records such shoulders at 0.13 ms were sized
+    # ~0.5 deg.
+    rng = np.random.default_rng(24)
+    x = 0.05 * rng.standard_normal(WINDOW)
+    profile = np.sqrt([1.0] * 5 + [0.3] * 3 + [1.0] * 5)
+    period = FS / (orders.bpfo * SPEED / (2 * math.pi))
+    for start in np.arange(10.0, WINDOW - 30, period):
+        k = int(round(start))
+        x[k : k + len(profile)] += 2.0 * profile * rng.standard_normal(len(profile))
+    d = diagnose(x, FS, SPEED, orders, defect_passage_time=PassageTimeModel.from_model(model))
+    assert d.fault_type == 'outer_race', d.message
+    assert d.size_estimate is None and 'not separated' in d.size_note, d.size_note

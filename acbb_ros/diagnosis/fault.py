@@ -44,7 +44,8 @@ them in an accelerometer window by the standard chain of Randall & Antoni
    numerically; the uncertainty is a delete-one jackknife over segments
    combined with the one-sample timing resolution and the excess width of
    a spread (step-like) entry. Entry and exit closer than
-   SIZE_MIN_LAG_SAMPLES, or segments that disagree, give no estimate and
+   SIZE_MIN_LAG_SAMPLES, a lag peak not separated from the events' own
+   width, or segments that disagree, give no estimate and
    say why.
 
 Everything here is pure numpy/scipy (no ROS); SI units throughout: seconds,
@@ -1039,6 +1040,21 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
                 f'no resolvable entry/exit events: no event pair {lo / rate * 1e3:.2f}-'
                 f'{hi / rate * 1e3:.2f} ms apart (best lag peak {significance:.1f} robust sd, '
                 f'needs {SIZE_SIGNIFICANCE:g})'
+            ),
+        )
+    # The lag peak must be a peak of its own, not the shoulder of the zero-lag peak (the
+    # whitened events' own width, which on measured data can reach past
+    # SIZE_MIN_LAG_SAMPLES): between the two the correlation dips below half the lag
+    # peak's height over the median (the Rayleigh criterion for two resolved peaks).
+    peak = int(round(lag))
+    base = float(np.median(correlation[lo : hi + 1]))
+    if float(np.min(correlation[1 : peak + 1])) > base + 0.5 * (correlation[peak] - base):
+        return (
+            None,
+            None,
+            (
+                f'no resolvable entry/exit events: the lag peak at {lag / rate * 1e3:.3f} ms is '
+                'not separated from the events\' own width (no dip between them)'
             ),
         )
     # Delete-one jackknife over contiguous segments.
