@@ -73,7 +73,12 @@ def ros_context():
 # Tests that need ROS (rclpy, DDS, the nodes as processes) carry @pytest.mark.ros; these modules
 # need it to import at all (pytestmark). Without ROS installed they are not collected, so
 # `pytest -m "not ros"` runs the whole pure side on a plain `pip install .`.
-ROS_ONLY_MODULES = ('test_node.py', 'test_topic_tools.py', 'ros_harness.py')
+ROS_ONLY_MODULES = (
+    'test_node.py',
+    'test_topic_tools.py',
+    'ros_harness.py',
+    'test_qos.py',
+)
 
 
 def _have_ros():

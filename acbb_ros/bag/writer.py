@@ -126,17 +126,77 @@ def dump_qos_profiles(profiles: Sequence[Mapping]) -> str:
     return yaml.safe_dump([dict(p) for p in profiles], default_flow_style=False, sort_keys=False)
 
 
-def load_qos_profiles(text: str) -> tuple[dict, ...]:
-    """Parse ``offered_qos_profiles`` text back to a tuple of dicts."""
-    if not text:
+def load_qos_profiles(value) -> tuple[dict, ...]:
+    """
+    Parse ``offered_qos_profiles`` back to a tuple of dicts.
+
+    ``value`` is a YAML text (MCAP channel metadata, metadata.yaml up to
+    version 8) or already a list (metadata.yaml version 9).
+    """
+    if not value:
         return ()
-    try:
-        loaded = yaml.safe_load(text)
-    except yaml.YAMLError:
+    if isinstance(value, str):
+        try:
+            value = yaml.safe_load(value)
+        except yaml.YAMLError:
+            return ()
+    if not isinstance(value, list):
         return ()
-    if not isinstance(loaded, list):
-        return ()
-    return tuple(item for item in loaded if isinstance(item, dict))
+    return tuple(dict(item) for item in value if isinstance(item, dict))
+
+
+#: ``{sec, nsec}`` of RMW_DURATION_INFINITE: what the ROS graph reports for a
+#: publisher's unset deadline, lifespan and lease duration (Fast DDS, Jazzy).
+INFINITE_DURATION = {'sec': 9_223_372_036, 'nsec': 854_775_807}
+
+
+def offered_qos(reliability: str = 'reliable', durability: str = 'volatile') -> dict:
+    """
+    Return one offered-QoS mapping as a live Jazzy recording of such a publisher holds it.
+
+    The graph reports a remote publisher's history as ``unknown`` with depth 0
+    (history is not part of the DDS discovery data) and its unset durations as
+    infinite; bags written offline (replay output, sample bags) say the same,
+    so that they cannot be told from a live recording of the same topics.
+    """
+    return {
+        'history': 'unknown',
+        'depth': 0,
+        'reliability': reliability,
+        'durability': durability,
+        'deadline': dict(INFINITE_DURATION),
+        'lifespan': dict(INFINITE_DURATION),
+        'liveliness': 'automatic',
+        'liveliness_lease_duration': dict(INFINITE_DURATION),
+        'avoid_ros_namespace_conventions': False,
+    }
+
+
+def qos_profile_list(profiles: Sequence[Mapping]) -> list[dict]:
+    """
+    Return ``offered_qos_profiles`` as metadata.yaml version 9 holds it: a list of mappings.
+
+    Jazzy's rosbag2 (metadata version 9) writes, and parses, the field as a YAML
+    sequence of QoS mappings -- ``history``, ``depth``, ``reliability``,
+    ``durability``, ``deadline``, ``lifespan``, ``liveliness``,
+    ``liveliness_lease_duration``, ``avoid_ros_namespace_conventions`` -- with
+    the policies as lower-case names and the durations as ``{sec, nsec}``; a
+    string there (the version 8 form) is refused with "bad conversion".
+    """
+    return [dict(p) for p in profiles]
+
+
+def channel_metadata(spec: TopicSpec) -> dict[str, str]:
+    """
+    Return the MCAP channel metadata of ``spec`` as rosbag2's MCAP plugin writes it.
+
+    ``offered_qos_profiles`` is the QoS list as YAML *text* (MCAP metadata
+    values are strings), ``topic_type_hash`` the type's RIHS01 hash.
+    """
+    return {
+        'offered_qos_profiles': dump_qos_profiles(spec.offered_qos),
+        'topic_type_hash': spec.type_description_hash,
+    }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -524,7 +584,7 @@ class BagRecorder:
             topic=topic,
             message_encoding='cdr',
             schema_id=schema_id,
-            metadata={'offered_qos_profiles': dump_qos_profiles(spec.offered_qos)},
+            metadata=channel_metadata(spec),
         )
         self._channel_ids[topic] = channel_id
         return channel_id
@@ -630,7 +690,7 @@ class BagRecorder:
                             'name': spec.name,
                             'type': spec.type,
                             'serialization_format': 'cdr',
-                            'offered_qos_profiles': dump_qos_profiles(spec.offered_qos),
+                            'offered_qos_profiles': qos_profile_list(spec.offered_qos),
                             'type_description_hash': spec.type_description_hash,
                         },
                         'message_count': counts[spec.name],

@@ -6,11 +6,9 @@ What the node subscribes to and publishes, what replay reads and writes.
 from __future__ import annotations
 
 
-#: Output topics and types: the live node's ``RECORDED_TYPES`` (node.py)
-#: without ``markers``, which the node does not record by default and which a
-#: report has no use for. Relative names are put in the inputs' namespace.
-#: (A test checks this against node.py, which imports rclpy and so is not
-#: imported here.)
+#: Output topics and types: :data:`RECORDED_TYPES` without the inputs and
+#: ``markers``, which the node does not record by default and which a report
+#: has no use for. Relative names are put in the inputs' namespace.
 OUTPUT_TYPES = {
     'ball_states': 'sensor_msgs/msg/JointState',
     'stiffness': 'sensor_msgs/msg/JointState',
@@ -38,3 +36,41 @@ INPUT_TYPES = {
 def normalise_namespace(namespace):
     text = '/' + namespace.strip().strip('/')
     return '' if text == '/' else text
+
+
+#: Every topic the node can record (its inputs and everything it publishes) and its type.
+RECORDED_TYPES = {
+    'speed': INPUT_TYPES['speed'][0],
+    'load': INPUT_TYPES['load'][0],
+    'vibration': INPUT_TYPES['vibration'][0],
+    **{name: msgtype for name, msgtype in OUTPUT_TYPES.items() if name != '/diagnostics'},
+    'markers': 'visualization_msgs/msg/MarkerArray',
+    '/diagnostics': OUTPUT_TYPES['/diagnostics'],
+}
+#: What the node publishes, with its type (``markers`` included).
+PUBLISHED_TYPES = {name: RECORDED_TYPES[name] for name in (*OUTPUT_TYPES, 'markers')}
+
+#: QoS of each output publisher: (reliability, durability, depth). ``signature``
+#: and ``fault`` change rarely and are latched (transient local, depth 1), so a
+#: late subscriber (RViz, a dashboard) gets the current verdict at once; the
+#: rest stream reliably with 10 messages of history (0.1 s at 100 Hz).
+OUTPUT_QOS = {
+    'ball_states': ('reliable', 'volatile', 10),
+    'stiffness': ('reliable', 'volatile', 10),
+    'displacement': ('reliable', 'volatile', 10),
+    'signature': ('reliable', 'transient_local', 1),
+    'fault': ('reliable', 'transient_local', 1),
+    'markers': ('reliable', 'volatile', 10),
+    '/diagnostics': ('reliable', 'volatile', 10),
+}
+#: QoS of the input subscriptions: best effort, so that both a sensor-data
+#: (best-effort, REP 2003) and a reliable publisher match (a best-effort
+#: subscription is compatible with either). Depth = messages kept while a
+#: cycle runs: 50 state messages are 0.5 s at 100 Hz; 50 vibration blocks are
+#: 2.5 s of 1000-sample blocks at 20 kHz, more than the longest solver stall.
+#: ``qos_overrides.<topic>.subscription.*`` parameters change them per topic.
+INPUT_QOS = {
+    'speed': ('best_effort', 'volatile', 50),
+    'load': ('best_effort', 'volatile', 50),
+    'vibration': ('best_effort', 'volatile', 50),
+}

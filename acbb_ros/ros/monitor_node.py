@@ -38,32 +38,20 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.monitor.contract import RECORDED_TYPES
 from acbb_ros.monitor.core import MonitorCore, status_texts
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS
 from acbb_ros.ros.params import changed_values, declare_settings
+from acbb_ros.ros.qos import input_profile, output_profile, overridable
 
 DIAGNOSTICS_PERIOD_S = 1.0  # diagnostic aggregators expect about 1 Hz
 MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
-
-RECORDED_TYPES = {
-    'speed': 'std_msgs/msg/Float64',
-    'load': 'geometry_msgs/msg/WrenchStamped',
-    'vibration': 'std_msgs/msg/Float64MultiArray',
-    'ball_states': 'sensor_msgs/msg/JointState',
-    'stiffness': 'sensor_msgs/msg/JointState',
-    'displacement': 'sensor_msgs/msg/JointState',
-    'signature': 'sensor_msgs/msg/JointState',
-    'fault': 'sensor_msgs/msg/JointState',
-    'markers': 'visualization_msgs/msg/MarkerArray',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
 
 
 class BearingMonitor(Node):
@@ -82,30 +70,17 @@ class BearingMonitor(Node):
         # One worker: the signature sweep and the diagnosis must not stall the cycle.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='acbb-worker')
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        # Input queues hold a few hundred ms at 100 Hz, so a slow cycle drops nothing.
-        inputs = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Float64, 'speed', self._on_speed, inputs)
-        self.create_subscription(WrenchStamped, 'load', self._on_load, inputs)
-        self.create_subscription(
-            Float64MultiArray,
-            'vibration',
-            self._on_vibration,
-            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
-        )
+        self._create_inputs()
         self._outputs = {
-            topic: self.create_publisher(JointState, topic, reliable)
-            for topic in ('ball_states', 'stiffness', 'displacement')
+            topic: self.create_publisher(JointState, topic, output_profile(topic))
+            for topic in ('ball_states', 'stiffness', 'displacement', 'signature', 'fault')
         }
-        self._outputs['signature'] = self.create_publisher(JointState, 'signature', latched)
-        self._outputs['fault'] = self.create_publisher(JointState, 'fault', latched)
-        self._pub_markers = self.create_publisher(MarkerArray, 'markers', reliable)
-        self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self._pub_markers = self.create_publisher(
+            MarkerArray, 'markers', output_profile('markers')
+        )
+        self._pub_diagnostics = self.create_publisher(
+            DiagnosticArray, '/diagnostics', output_profile('/diagnostics')
+        )
 
         self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
         self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
@@ -122,6 +97,21 @@ class BearingMonitor(Node):
             f'monitoring {model.bearing.name} ({"defect" if model.defect else "healthy"}) '
             f'at {self._values["rate_hz"]:g} Hz, trigger {self._values["cycle_trigger"]}'
         )
+
+    def _create_inputs(self):
+        """Subscribe to the inputs: sensor-data compatible, ``qos_overrides`` honoured."""
+        for topic, msg_type, callback in (
+            ('speed', Float64, self._on_speed),
+            ('load', WrenchStamped, self._on_load),
+            ('vibration', Float64MultiArray, self._on_vibration),
+        ):
+            self.create_subscription(
+                msg_type,
+                topic,
+                callback,
+                input_profile(topic),
+                qos_overriding_options=overridable(),
+            )
 
     # --- parameters -------------------------------------------------------------------
     def _on_set_parameters(self, parameters):
