@@ -78,6 +78,7 @@ ROS_ONLY_MODULES = (
     'test_topic_tools.py',
     'ros_harness.py',
     'test_qos.py',
+    'test_recording_qos.py',
 )
 
 

@@ -123,6 +123,8 @@ def test_sensor_data_publishers_feed_the_monitor(ros_context, tmp_path):
         'bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'm.log'
     )
     peer = Peer(ros_context, namespace)
+    peer.node.destroy_publisher(peer.speed_pub)  # the harness's reliable ones: replaced
+    peer.node.destroy_publisher(peer.load_pub)
     try:
         peer.speed_pub = peer.node.create_publisher(Float64, 'speed', qos_profile_sensor_data)
         peer.load_pub = peer.node.create_publisher(WrenchStamped, 'load', qos_profile_sensor_data)

@@ -545,7 +545,7 @@ def test_record_from_rclpy_and_stop_with_sigint(tmp_path):
     assert meta['custom_data']['acbb_state'] == 'closed'
     (topic,) = meta['topics_with_message_count']
     assert topic['message_count'] >= 20
-    qos = yaml.safe_load(topic['topic_metadata']['offered_qos_profiles'])
+    qos = topic['topic_metadata']['offered_qos_profiles']  # v9: a list of mappings
     assert qos[0]['reliability'] == 'reliable' and qos[0]['durability'] == 'volatile'
     for rows in (read_anyreader(bag), read_mcap(bag)):
         values = [m.data for _, _, m in rows]

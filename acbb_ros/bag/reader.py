@@ -23,6 +23,25 @@ from rosbags.highlevel import AnyReader
 # Opening a bag, salvaging a damaged one
 
 
+def offered_qos_of(reader, topic):
+    """
+    Return the offered QoS of ``topic`` in an open rosbags reader, as rosbag2 v9 mappings.
+
+    The profiles of every connection of the topic, in order, duplicates
+    dropped; ``[]`` when the bag has none (an old or a foreign bag).
+    """
+    from rosbags.rosbag2.metadata import dump_qos_v9
+
+    profiles = []
+    for connection in reader.connections:
+        if connection.topic != topic:
+            continue
+        for profile in dump_qos_v9(list(getattr(connection.ext, 'offered_qos_profiles', []))):
+            if profile not in profiles:
+                profiles.append(profile)
+    return profiles
+
+
 def _mcap_files(path):
     if path.is_file():
         return [path] if path.suffix == '.mcap' else []

@@ -62,14 +62,19 @@ from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
 from acbb_ros.monitor.settings import DEFAULTS
 from acbb_ros.bag.cdr import JointStateEncoder, serialize_diagnostics
-from acbb_ros.bag.reader import BagSource
+from acbb_ros.bag.reader import BagSource, offered_qos_of
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
 from acbb_ros.errors import ReplayError
-from acbb_ros.monitor.contract import DIAGNOSTICS_PERIOD_NS, NODE_NAME, OUTPUT_TYPES
+from acbb_ros.monitor.contract import (
+    DIAGNOSTICS_PERIOD_NS,
+    NODE_NAME,
+    OUTPUT_QOS,
+    OUTPUT_TYPES,
+)
 from acbb_ros.replay.report import write_report
 from acbb_ros.replay.settings import DEFAULT_TRIGGER
 from acbb_ros.replay.topics import find_inputs
-from acbb_ros.bag.writer import BagRecorder, TopicSpec
+from acbb_ros.bag.writer import BagRecorder, TopicSpec, offered_qos
 
 EXIT_OK, EXIT_FAILED = 0, 1
 #: costs ~0.5-1 ms, nearly all of it Python overhead of the ~100 numpy calls
@@ -199,13 +204,18 @@ class _Replayer:
         self.out_topics = {
             name: name if name.startswith('/') else f'{ns}/{name}' for name in OUTPUT_TYPES
         }
+        # QoS: the inputs' as the input bag has it, the outputs' as the live node offers.
         specs = {
-            topic: TopicSpec.from_type(topic, inputs.types[role])
+            topic: TopicSpec.from_type(
+                topic, inputs.types[role], offered_qos_of(source.reader, topic)
+            )
             for role, topic in inputs.topics.items()
         }
         specs.update(
             {
-                self.out_topics[name]: TopicSpec.from_type(self.out_topics[name], msgtype)
+                self.out_topics[name]: TopicSpec.from_type(
+                    self.out_topics[name], msgtype, [offered_qos(*OUTPUT_QOS[name][:2])]
+                )
                 for name, msgtype in OUTPUT_TYPES.items()
             }
         )

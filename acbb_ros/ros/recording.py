@@ -78,6 +78,30 @@ def compatible_qos(publishers, depth: int = SUBSCRIPTION_DEPTH):
     )
 
 
+#: How often the graph is looked at for the publishers of the recorded topics
+#: [s]: a topic whose first publisher appears is subscribed within this time
+#: (rosbag2 polls every 0.1 s); 0.2 s keeps the graph queries of ten topics
+#: at 50 per second.
+GRAPH_POLL_PERIOD_S = 0.2
+
+
+def _matches_all(profile, publishers):
+    """Return whether a subscription with ``profile`` matches every one of ``publishers``."""
+    for info in publishers:
+        offered = info.qos_profile
+        if (
+            profile.reliability == ReliabilityPolicy.RELIABLE
+            and offered.reliability != ReliabilityPolicy.RELIABLE
+        ):
+            return False
+        if (
+            profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            and offered.durability != DurabilityPolicy.TRANSIENT_LOCAL
+        ):
+            return False
+    return True
+
+
 def attach_recorder(
     node, recorder: BagRecorder, topics: Optional[Iterable[str]] = None, *, qos=None
 ) -> list:
@@ -94,16 +118,25 @@ def attach_recorder(
         Topic names, relative ones resolved in the node's namespace;
         default: every topic of the recorder.
     qos : rclpy.qos.QoSProfile, optional
-        Subscription QoS; default: reliable unless a known publisher is best
-        effort, transient-local only if every known publisher is.
+        Subscription QoS for every topic, subscribed at once; default: each
+        topic's QoS adapts to its publishers, as rosbag2 does (below).
 
     Returns
     -------
     list of rclpy.subscription.Subscription
-        Keep them alive for as long as recording should go on.
+        The subscriptions made so far; keep the list alive for as long as
+        recording should go on (it is updated in place).
 
     Notes
     -----
+    QoS follows the publishers (rosbag2's rule, :func:`compatible_qos`): a
+    topic with publishers is subscribed at once; one without is subscribed
+    when its first publisher appears (a timer looks every
+    :data:`GRAPH_POLL_PERIOD_S`), so a best-effort or a transient-local
+    publisher that starts after the recorder is matched and its latched
+    message received. A publisher that appears later and needs a weaker QoS
+    (best effort, volatile) than the subscription has makes it be recreated
+    with the QoS that matches them all.
     Log time is the node clock at the callback [ns]; publish time is the
     DDS source timestamp.  The publishers' offered QoS is read from the
     graph when the first message of a topic arrives and written to the bag.
@@ -113,20 +146,49 @@ def attach_recorder(
     known = recorder.topics
     names = list(known) if topics is None else list(topics)
     subscriptions = []
+    watched = []  # [full name, message class, callback, subscription or None, its QoS]
     for name in names:
         full_name = node.resolve_topic_name(name)
         bag_topic = full_name if full_name in known else name
         spec = known.get(bag_topic)
         if spec is None:
             raise RecordingError(f'topic {full_name} is not recorded by {recorder.directory}')
-        publishers = node.get_publishers_info_by_topic(full_name)
-        profile = qos if qos is not None else compatible_qos(publishers)
-        callback = _recording_callback(node, recorder, bag_topic, full_name)
-        subscriptions.append(
-            node.create_subscription(
-                message_class(spec.type), full_name, callback, profile, raw=True
-            )
-        )
+        entry = [
+            full_name,
+            message_class(spec.type),
+            _recording_callback(node, recorder, bag_topic, full_name),
+            None,
+            None,
+        ]
+        if qos is not None:
+            entry[3] = node.create_subscription(entry[1], full_name, entry[2], qos, raw=True)
+            subscriptions.append(entry[3])
+            continue
+        watched.append(entry)
+    if not watched:
+        return subscriptions
+
+    def follow_publishers():
+        if recorder.closed:
+            timer.cancel()
+            return
+        for entry in watched:
+            full_name, msg_class, callback, subscription, current = entry
+            publishers = node.get_publishers_info_by_topic(full_name)
+            if not publishers:
+                continue  # keep what we have (or wait for the first publisher)
+            if subscription is not None and _matches_all(current, publishers):
+                continue
+            profile = compatible_qos(publishers)
+            if subscription is not None:
+                subscriptions.remove(subscription)
+                node.destroy_subscription(subscription)
+            entry[3] = node.create_subscription(msg_class, full_name, callback, profile, raw=True)
+            entry[4] = profile
+            subscriptions.append(entry[3])
+
+    follow_publishers()  # topics that already have publishers: at once
+    timer = node.create_timer(GRAPH_POLL_PERIOD_S, follow_publishers)
     return subscriptions
 
 

@@ -16,7 +16,7 @@ from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.defect import load_defect
 from acbb_ros.sim.rig import OrderTracker, rig_settings_from_mapping, spall_signal
 from acbb_ros.sim.vibration import OuterRaceFaultSignal
-from acbb_ros.bag.writer import BagRecorder
+from acbb_ros.bag.writer import BagRecorder, TopicSpec, offered_qos
 from rosbags.rosbag2 import StoragePlugin, Writer
 
 #: First stamp of the sample bags [ns]: 2026-01-01T00:00:00Z, fixed so that
@@ -147,9 +147,10 @@ def synthesize_rig_bag(
     counts = {role: 0 for role in roles}
     path = Path(path)
     if storage == 'mcap':
+        # Offered QoS as a live recording of the rig's publishers has it (reliable).
         recorder = BagRecorder(
             path,
-            {names[r]: types[r] for r in roles},
+            {names[r]: TopicSpec.from_type(names[r], types[r], [offered_qos()]) for r in roles},
             chunk_size=OFFLINE_CHUNK_SIZE,
             flush_interval_s=None,
             background_flush=False,
