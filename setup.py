@@ -32,19 +32,42 @@ config_package = package_name + '.bundled_config'
 config_source = 'config'
 
 
+#: Files shipped from config/: parameters, bearings, defects (YAML) and the
+#: viewer layouts (RViz, Foxglove JSON, PlotJuggler XML).
+CONFIG_PATTERNS = ('*.yaml', '*.rviz', '*.json', '*.xml')
+
+
 def config_tree():
-    """Map each folder under config/ (relative, '' for the top) to its YAMLs."""
+    """Map each folder under config/ (relative, '' for the top) to its shipped files."""
     tree = {}
     for folder, _subfolders, _files in os.walk(config_source):
         relative = os.path.relpath(folder, config_source)
         relative = '' if relative == '.' else relative
-        yamls = sorted(glob(os.path.join(folder, '*.yaml')))
-        if yamls:
-            tree[relative] = yamls
+        files = sorted(
+            path for pattern in CONFIG_PATTERNS for path in glob(os.path.join(folder, pattern))
+        )
+        if files:
+            tree[relative] = files
     return dict(sorted(tree.items()))
 
 
 tree = config_tree()
+
+#: What ``pip install .`` needs for the model, the CLI and the offline replay
+#: (versions: requirements/constraints.txt). No ROS here.
+PURE_REQUIREMENTS = ['numpy', 'scipy', 'PyYAML', 'matplotlib', 'mcap', 'rosbags']
+#: ``pip install ".[ros]"``: the ROS 2 Jazzy wheels of requirements/base.txt
+#: (ros-jazzy-* names only; the [fastrtps] extra is the RMW).
+ROS_REQUIREMENTS = [
+    'ros-jazzy-rclpy[fastrtps]',
+    'ros-jazzy-common-interfaces',
+    'ros-jazzy-std-msgs',
+    'ros-jazzy-geometry-msgs',
+    'ros-jazzy-diagnostic-msgs',
+    'ros-jazzy-visualization-msgs',
+    'ros-jazzy-sensor-msgs',
+]
+TEST_REQUIREMENTS = ['pytest', 'hypothesis', 'pytest-timeout', 'mcap-ros2-support']
 
 
 def package_version():
@@ -59,7 +82,9 @@ setup(
     packages=[package_name] + find_packages(include=[package_name + '.*']) + [config_package],
     package_dir={config_package: config_source},
     package_data={
-        config_package: [os.path.join(relative, '*.yaml') for relative in tree],
+        config_package: [
+            os.path.join(relative, pattern) for relative in tree for pattern in CONFIG_PATTERNS
+        ],
     },
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -68,19 +93,22 @@ setup(
     + [
         (os.path.join('share', package_name, 'config', relative).rstrip('/'), files)
         for relative, files in tree.items()
-    ],
-    install_requires=['setuptools'],
+    ]
+    + [('share/' + package_name + '/launch', sorted(glob('launch/*.launch.*')))],
+    install_requires=['setuptools'] + PURE_REQUIREMENTS,
     zip_safe=False,
     maintainer='acbb maintainers',
     maintainer_email='acbb-maintainers@example.com',
     description='Angular-contact ball bearing monitoring for ROS 2 Jazzy.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'ros': ROS_REQUIREMENTS, 'test': TEST_REQUIREMENTS},
     entry_points={
         'console_scripts': [
             'acbb = acbb_ros.cli.main:console_main',
-            'bearing_monitor = acbb_ros.ros.monitor_node:main',
-            'bearing_rig = acbb_ros.ros.rig_node:main',
+            # Through acbb_ros.cli.nodes: without ROS they say `pip install ".[ros]"`.
+            'bearing_monitor = acbb_ros.cli.nodes:bearing_monitor',
+            'bearing_monitor_managed = acbb_ros.cli.nodes:bearing_monitor_managed',
+            'bearing_rig = acbb_ros.cli.nodes:bearing_rig',
         ],
     },
 )

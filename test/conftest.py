@@ -94,6 +94,16 @@ collect_ignore = [] if _have_ros() else list(ROS_ONLY_MODULES)
 
 def pytest_configure(config):
     config.addinivalue_line('markers', 'ros: needs a ROS 2 installation (rclpy, DDS)')
+    config.addinivalue_line(
+        'markers', 'slow: minutes (a fresh venv install); run with ACBB_RUN_SLOW=1'
+    )
+
+
+def pytest_collection_modifyitems(config, items):
+    run_slow = os.environ.get('ACBB_RUN_SLOW') == '1'
+    for item in items:
+        if item.get_closest_marker('slow') is not None and not run_slow:
+            item.add_marker(pytest.mark.skip(reason='slow: set ACBB_RUN_SLOW=1 to run it'))
 
 
 # --- the common bearings, defects, loads and models (built once per session) --------------
