@@ -79,6 +79,7 @@ ROS_ONLY_MODULES = (
     'ros_harness.py',
     'test_qos.py',
     'test_recording_qos.py',
+    'test_publish_clock.py',
 )
 
 

@@ -7,9 +7,11 @@ import uuid
 import numpy as np
 import pytest
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 
 from acbb_ros.cli.main import load_model
 from acbb_ros.model.solver import Load
@@ -63,16 +65,26 @@ def test_predictions_match_the_pure_model(monitor, peer, namespace):
     displacement = peer.collect('displacement', JointState)
     assert peer.run(
         DISCOVERY_TIMEOUT_S,
-        until=lambda: len(balls) >= 20 and len(stiffness) >= 20 and len(displacement) >= 20,
+        until=lambda: len(balls) >= 40 and len(stiffness) >= 40 and len(displacement) >= 40,
     )
     model = load_model('b218', 'config/defects/fig14.yaml')
-    by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in stiffness}
-    disp_by_stamp = {(m.header.stamp.sec, m.header.stamp.nanosec): m for m in displacement}
+
+    def key(m):
+        return (m.header.stamp.sec, m.header.stamp.nanosec)
+
+    # Predictions carry the stamp of the load they solved; in timer mode two cycles can
+    # solve the same load (at different cage angles), so only unique stamps pair up.
+    unique = set()
+    for messages in (balls, stiffness, displacement):
+        keys = [key(m) for m in messages]
+        unique |= {k for k in keys if keys.count(k) > 1}
+    by_stamp = {key(m): m for m in stiffness}
+    disp_by_stamp = {key(m): m for m in displacement}
     checked = 0
-    for msg in balls[-10:]:
-        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if key not in by_stamp or key not in disp_by_stamp:
+    for msg in balls[-30:]:
+        if key(msg) in unique or key(msg) not in by_stamp or key(msg) not in disp_by_stamp:
             continue
+        key_ = key(msg)
         values = _named(msg)
         assert msg.header.frame_id == 'bearing'
         solution = model.solve(Load(*PAPER_FORCE), 2000 * RPM, values['ball_01/azimuth'])
@@ -88,10 +100,10 @@ def test_predictions_match_the_pure_model(monitor, peer, namespace):
             assert values[f'ball_{j + 1:02d}/defect_drop'] == pytest.approx(
                 solution.defect_drop[j], abs=1e-12
             )
-        k = _named(by_stamp[key])
+        k = _named(by_stamp[key_])
         assert k['k_z_z'] == pytest.approx(solution.stiffness[2, 2], rel=1e-6)
         assert k['k_theta_x_theta_y'] == pytest.approx(solution.stiffness[3, 4], rel=1e-5, abs=1.0)
-        d = _named(disp_by_stamp[key])
+        d = _named(disp_by_stamp[key_])
         assert d['x'] == pytest.approx(solution.displacement[0], rel=1e-6)
         checked += 1
     assert checked >= 5
@@ -449,7 +461,6 @@ def test_live_diagnosis_with_the_simulated_rig(peer, namespace, tmp_path):
 
 def test_use_sim_time_stamps_follow_the_clock_topic(peer, namespace, tmp_path):
     from rosgraph_msgs.msg import Clock
-    from builtin_interfaces.msg import Time
 
     process = start_node(
         'bearing_monitor',
@@ -463,16 +474,85 @@ def test_use_sim_time_stamps_follow_the_clock_topic(peer, namespace, tmp_path):
 
     def tick():  # simulated time runs at real rate from t = 1000 s
         sim['t'] += 0.01
-        clock.publish(Clock(clock=Time(sec=int(sim['t']), nanosec=int((sim['t'] % 1) * 1e9))))
+        now = Time(sec=int(sim['t']), nanosec=int((sim['t'] % 1) * 1e9))
+        clock.publish(Clock(clock=now))
+        # The inputs are stamped on the same simulated clock, as a bag played with --clock.
+        load = WrenchStamped()
+        load.header.frame_id, load.header.stamp = 'bearing', now
+        load.wrench.force.x, load.wrench.force.y, load.wrench.force.z = PAPER_FORCE
+        peer.load_pub.publish(load)
+        peer.speed_pub.publish(Float64(data=2000.0 * RPM))
 
     peer.node.create_timer(0.01, tick)
     balls = peer.collect('ball_states', JointState)
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
     try:
-        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20), (
-            tmp_path / 'log'
-        ).read_text()
+        assert peer.run(
+            DISCOVERY_TIMEOUT_S,
+            until=lambda: len(balls) >= 20 and len(diagnostics) >= 2,
+            publish=False,
+        ), (tmp_path / 'log').read_text()
     finally:
         stop_node(process)
     stamps = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in balls[-10:]]
+    stamps += [a.header.stamp.sec + a.header.stamp.nanosec * 1e-9 for a in diagnostics[-2:]]
     # Stamps are simulated time (~1000 s + the run time), not the wall clock (~1.8e9 s).
     assert all(1000.0 < t < 1000.0 + DISCOVERY_TIMEOUT_S + 5 for t in stamps)
+
+
+def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tmp_path):
+    """Predictions: the stamp of the load solved; fault: the end of its vibration window."""
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('diagnosis.window_s', 0.5), ('diagnosis.period_s', 0.5)],
+        log_path=tmp_path / 'log',
+    )
+    # Loads stamped on a clock of their own (5000 s + k * 10 ms): no node clock is near it.
+    sent = []
+    load_pub = peer.load_pub
+
+    def publish_load():
+        k = len(sent)
+        msg = WrenchStamped()
+        msg.header.frame_id = 'bearing'
+        msg.header.stamp = Time(sec=5000 + k // 100, nanosec=(k % 100) * 10_000_000)
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = PAPER_FORCE
+        load_pub.publish(msg)
+        sent.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
+        peer.speed_pub.publish(Float64(data=2000.0 * RPM))
+
+    # Vibration every 0.25 s, 5000 samples at 20 kHz (a full block of window each):
+    # a verdict's stamp is when the newest block arrived, never when the job ended.
+    vib_pub = peer.node.create_publisher(Float64MultiArray, 'vibration', 10)
+    block = Float64MultiArray(data=list(np.sin(np.arange(5000) * 0.3)))
+    block_times = []
+
+    def publish_block():
+        block_times.append(peer.node.get_clock().now().nanoseconds)
+        vib_pub.publish(block)
+
+    peer.node.create_timer(0.01, publish_load)
+    peer.node.create_timer(0.25, publish_block)
+    balls = peer.collect('ball_states', JointState)
+    signature = peer.collect('signature', JointState)
+    fault = peer.collect('fault', JointState)
+    try:
+        assert peer.run(
+            DISCOVERY_TIMEOUT_S + 10,
+            until=lambda: len(balls) >= 50 and signature and len(fault) >= 3,
+            publish=False,
+        ), (tmp_path / 'log').read_text()[-2000:]
+    finally:
+        stop_node(process)
+    sent_set = set(sent)
+    for msg in balls[-40:] + signature:
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec) in sent_set
+    for msg in fault:
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        # Same machine, same clock: the block arrives < 50 ms after it is sent (loopback
+        # delivery is ~0.3 ms; 50 ms leaves room for a busy 2-core machine), while the
+        # job ends at a uniformly random time up to the 0.25 s block spacing later.
+        after = [stamp - t for t in block_times if t <= stamp]
+        assert after and min(after) < 50_000_000, (stamp, block_times[-5:])

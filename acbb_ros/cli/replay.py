@@ -112,6 +112,11 @@ def build_parser():
         metavar='N',
         help='--publish: subscriptions each input must have before playing starts (default 1)',
     )
+    p.add_argument(
+        '--clock',
+        action='store_true',
+        help='--publish: also publish /clock (bag time), for use_sim_time consumers',
+    )
     return p
 
 
@@ -197,6 +202,7 @@ def _publish_main(args, bags, topics):
                 rate=args.rate,
                 wait_s=args.wait,
                 subscribers=args.subscribers,
+                clock=args.clock,
                 progress=bar.update,
                 log=lambda text: print(text, file=sys.stderr),
             )

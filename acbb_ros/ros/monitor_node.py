@@ -66,7 +66,11 @@ class BearingMonitor(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cycle_time_s = float('nan')
         self._warned = {}
-        self._jobs = {}  # kind -> Future of a background job
+        self._jobs = {}  # kind -> (Future of a background job, stamp [ns] of its result)
+        # Output stamps (see _output_stamp_ns): the header stamp of the newest accepted
+        # load, and the node time the newest accepted vibration block arrived [ns].
+        self._load_stamp_ns = None
+        self._vibration_ns = None
         # One worker: the signature sweep and the diagnosis must not stall the cycle.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='acbb-worker')
 
@@ -179,14 +183,20 @@ class BearingMonitor(Node):
         )
         if problem:
             self._warn('load', f'rejected load: {problem}')
-        elif stamp_ns is not None:
+            return
+        header_ns = rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds
+        self._load_stamp_ns = header_ns if header_ns > 0 else None
+        if stamp_ns is not None:
             self._cycle(stamp_ns)
 
     def _on_vibration(self, msg):
         dims = msg.layout.dim
-        problem = self._core.on_vibration(msg.data, dims[0].size if dims else None, self._now_ns())
+        now_ns = self._now_ns()
+        problem = self._core.on_vibration(msg.data, dims[0].size if dims else None, now_ns)
         if problem:
             self._warn('vibration', f'rejected vibration: {problem}')
+        else:
+            self._vibration_ns = now_ns  # the end of the window, when it is diagnosed
 
     # --- the cycle -------------------------------------------------------------------
     def _on_timer(self):
@@ -211,7 +221,7 @@ class BearingMonitor(Node):
                 f'residual {s.residual_norm:.3g})',
             )
             return
-        stamp = rclpy.time.Time(nanoseconds=now_ns).to_msg()
+        stamp = rclpy.time.Time(nanoseconds=self._output_stamp_ns(now_ns)).to_msg()
         frame = self._values['frame_id']
         for topic, (names, values) in result.records.items():
             self._outputs[topic].publish(_named(stamp, frame, names, values))
@@ -226,7 +236,7 @@ class BearingMonitor(Node):
             ('signature', self._core.accept_signature, 'signature'),
             ('diagnosis', self._core.accept_diagnosis, 'fault'),
         ):
-            job = self._jobs.get(kind)
+            job, stamp_ns = self._jobs.get(kind, (None, None))
             if job is not None:
                 if not job.done():
                     continue
@@ -237,16 +247,35 @@ class BearingMonitor(Node):
                     self._warn(kind, f'{kind} failed: {exc}')
                     record = None
                 if record is not None:
-                    self._outputs[topic].publish(
-                        _named(self.get_clock().now().to_msg(), self._values['frame_id'], *record)
-                    )
+                    stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
+                    self._outputs[topic].publish(_named(stamp, self._values['frame_id'], *record))
             work = (
                 self._core.signature_job()
                 if kind == 'signature'
                 else self._core.diagnosis_job(self._now_ns())
             )
             if work is not None:
-                self._jobs[kind] = self._worker.submit(work)
+                # The signature describes the operating point (the newest load) it is
+                # computed for; the verdict, the window that ends with the newest block.
+                now_ns = self._now_ns()
+                stamp_ns = (
+                    self._output_stamp_ns(now_ns)
+                    if kind == 'signature'
+                    else (self._vibration_ns or now_ns)
+                )
+                self._jobs[kind] = (self._worker.submit(work), stamp_ns)
+
+    def _output_stamp_ns(self, cycle_ns):
+        """
+        Stamp of a prediction made at ``cycle_ns`` [ns]: the stamp of the load it solved.
+
+        In load-trigger mode the cycle time is that stamp; in timer mode every
+        cycle solves the newest accepted load, so its header stamp is used (the
+        cycle time when the load carries none).
+        """
+        if self._values['cycle_trigger'] == 'load' or self._load_stamp_ns is None:
+            return cycle_ns
+        return self._load_stamp_ns
 
     # --- markers and diagnostics --------------------------------------------------
     def _markers(self, s, stamp, frame):

@@ -5,11 +5,14 @@ from __future__ import annotations
 import math
 import time
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosbags.highlevel import AnyReaderError
 from rosbags.rosbag2 import ReaderError
-from acbb_ros.bag.reader import BagSource
+from rosgraph_msgs.msg import Clock
+
+from acbb_ros.bag.reader import BagSource, offered_qos_of
 from acbb_ros.errors import ReplayError
 from acbb_ros.replay.settings import DEFAULT_PUBLISH_WAIT_S, PUBLISH_QOS_DEPTH
 from acbb_ros.replay.topics import find_inputs
@@ -18,6 +21,26 @@ from acbb_ros.ros.recording import message_class
 
 # --------------------------------------------------------------------------
 # --publish: play the inputs into a live ROS graph
+
+#: QoS of /clock: what rclpy's TimeSource subscribes with (best effort, depth 1);
+#: rosbag2's player offers the same (rclcpp::ClockQoS).
+CLOCK_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def publisher_qos(offered):
+    """
+    QoS to replay a topic with, from its offered QoS in the bag (rosbag2 player's rule).
+
+    Reliable (it matches reliable and best-effort subscriptions alike);
+    transient local when every recorded publisher was (latched data stays
+    latched), else volatile.
+    """
+    latched = bool(offered) and all(p.get('durability') == 'transient_local' for p in offered)
+    return QoSProfile(
+        depth=PUBLISH_QOS_DEPTH,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
 
 
 def publish_bag(
@@ -28,6 +51,7 @@ def publish_bag(
     rate=1.0,
     wait_s=DEFAULT_PUBLISH_WAIT_S,
     subscribers=1,
+    clock=False,
     progress=None,
     log=print,
 ):
@@ -39,7 +63,10 @@ def publish_bag(
 
     Before the first message, waits up to ``wait_s`` for every input
     publisher to be matched by ``subscribers`` subscriptions (publisher-side
-    matching, so reliable delivery holds from the first message). Stops
+    matching, so reliable delivery holds from the first message). With
+    ``clock``, /clock (rosgraph_msgs/Clock) carries the bag time: it is
+    published before each message newer than the last one published, so a
+    ``use_sim_time`` node's clock (and its timers) follow the bag. Stops
     cleanly on SIGINT/SIGTERM.
     """
     if not (rate > 0 and math.isfinite(rate)):
@@ -52,11 +79,16 @@ def publish_bag(
         node = None
         try:
             node = rclpy.create_node('acbb_replay_player')
-            qos = QoSProfile(depth=PUBLISH_QOS_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
             publishers = {
-                topic: node.create_publisher(message_class(inputs.types[role]), topic, qos)
+                topic: node.create_publisher(
+                    message_class(inputs.types[role]),
+                    topic,
+                    publisher_qos(offered_qos_of(source.reader, topic)),
+                )
                 for role, topic in inputs.topics.items()
             }
+            clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
+            clock_ns = None
             deadline = time.monotonic() + wait_s
             while time.monotonic() < deadline and any(
                 p.get_subscription_count() < subscribers for p in publishers.values()
@@ -83,6 +115,10 @@ def publish_bag(
                     delay = due - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
+                    if clock_pub is not None and (clock_ns is None or log_ns > clock_ns):
+                        clock_ns = log_ns
+                        sec, nanosec = divmod(log_ns, 1_000_000_000)
+                        clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nanosec)))
                     publishers[connection.topic].publish(bytes(raw))
                     published += 1
                     if progress is not None and published % 64 == 0:
