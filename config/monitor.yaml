@@ -39,3 +39,11 @@
       topics: [speed, load, vibration, ball_states, stiffness, displacement, signature, fault, /diagnostics]
       max_bytes: 0
       max_duration_s: 0.0
+    hardware_id: ''               # the asset, e.g. "spindle 3 front" (empty: the namespace)
+    diagnostics:
+      period_s: 1.0                # /diagnostics period
+      expected_rate:               # expected input rates (0: not checked); WARN when off
+        speed_hz: 100.0
+        load_hz: 100.0
+        vibration_hz: 20.0         # blocks per second (20 kHz in blocks of 1000)
+      rate_tolerance: 0.2          # relative difference that WARNs

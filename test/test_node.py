@@ -1,6 +1,7 @@
 """bearing_monitor as a real process over real DDS (loopback), checked against the pure model."""
 
 import math
+import time
 import signal
 import uuid
 
@@ -347,7 +348,6 @@ def test_sigint_closes_a_readable_bag(peer, namespace, tmp_path):
 
 
 def test_sigkill_then_salvage_loses_at_most_about_a_second(peer, namespace, tmp_path):
-    import time
     from acbb_ros.bag.salvage import salvage
 
     bag = tmp_path / 'bag'
@@ -556,3 +556,60 @@ def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tm
         # job ends at a uniformly random time up to the 0.25 s block spacing later.
         after = [stamp - t for t in block_times if t <= stamp]
         assert after and min(after) < 50_000_000, (stamp, block_times[-5:])
+
+
+def test_diagnostics_hardware_id_period_and_input_rates(peer, namespace, tmp_path):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    process = start_node(
+        'bearing_monitor',
+        'acbb_ros.ros.monitor_node',
+        namespace,
+        [('hardware_id', 'spindle 3 front'), ('diagnostics.period_s', 0.5)],
+        log_path=tmp_path / 'log',
+    )
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    try:
+        # Speed and load at 100 Hz (the expected rate), no vibration (expected 20 Hz).
+        assert _wait_status(
+            peer,
+            diagnostics,
+            ': input rates',
+            lambda s: (
+                s.level == DiagnosticStatus.WARN
+                and s.message == 'input rate off: vibration 0 Hz (expected 20 Hz)'
+            ),
+        ), latest_status(diagnostics, ': input rates')
+        status = latest_status(diagnostics, ': input rates')
+        values = values_of(status)
+        # 100 Hz from a Python timer on a shared machine: within the 20 % tolerance.
+        assert float(values['speed_measured_hz']) == pytest.approx(100.0, rel=0.2)
+        assert 'speed' not in status.message and 'load' not in status.message
+        assert {s.hardware_id for a in diagnostics for s in a.status} == {'spindle 3 front'}
+        # Vibration not expected any more: the rates are as expected.
+        client = AsyncParameterClient(peer.node, f'{namespace}/bearing_monitor')
+        assert client.wait_for_services(timeout_sec=DISCOVERY_TIMEOUT_S)
+        future = client.set_parameters(
+            [Parameter('diagnostics.expected_rate.vibration_hz', value=0.0)]
+        )
+        peer.executor.spin_until_future_complete(future, timeout_sec=DISCOVERY_TIMEOUT_S)
+        assert future.result().results[0].successful
+        assert _wait_status(
+            peer, diagnostics, ': input rates', lambda s: s.level == DiagnosticStatus.OK
+        )
+        # Descriptors: read-only ones say so, choices are listed.
+        future = client.describe_parameters(['hardware_id', 'cycle_trigger', 'rate_hz'])
+        peer.executor.spin_until_future_complete(future, timeout_sec=DISCOVERY_TIMEOUT_S)
+        hardware, trigger, rate = future.result().descriptors
+        assert hardware.read_only and trigger.read_only and not rate.read_only
+        assert 'one of: timer, load' in trigger.additional_constraints
+        peer.run(1.6)  # a few more periods for the timing check below
+    finally:
+        stop_node(process)
+    # Published every 0.5 s: the median gap between the arrays' stamps (the node's clock
+    # when it published; a timer on a loaded machine is late by ms, not by 0.1 s).
+    stamps = [a.header.stamp.sec + a.header.stamp.nanosec * 1e-9 for a in diagnostics]
+    gaps = sorted(b - a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert len(gaps) >= 3
+    assert gaps[len(gaps) // 2] == pytest.approx(0.5, abs=0.1)

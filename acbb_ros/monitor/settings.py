@@ -4,7 +4,8 @@ Every setting of the monitor, as one schema.
 The node declares them as parameters; the replay reads the same names.
 
 :data:`SETTINGS` are what :class:`~acbb_ros.monitor.core.MonitorCore` needs;
-:data:`RECORDING` are the node's recorder (read-only once started).
+:data:`RECORDING` are the node's recorder (read-only once started);
+:data:`DIAGNOSTICS` its /diagnostics (hardware id, period, expected input rates).
 :func:`check_settings` checks each value against its setting, then the
 relations between them; :func:`build_model` turns settings into the model.
 """
@@ -148,8 +149,56 @@ RECORDING = Schema(
         ),
     ]
 )
+#: The node's /diagnostics: what it names, how often, and the input rates it expects.
+DIAGNOSTICS = Schema(
+    [
+        Setting(
+            'hardware_id',
+            '',
+            'the asset monitored, as hardware_id of every status, e.g. "spindle 3 front" '
+            '(empty: the node namespace)',
+            dynamic=False,
+        ),
+        Setting(
+            'diagnostics.period_s',
+            1.0,
+            'how often /diagnostics is published [s] (aggregators expect about 1 s)',
+            0.05,
+            60.0,
+            dynamic=False,
+        ),
+        Setting(
+            'diagnostics.expected_rate.speed_hz',
+            100.0,
+            'expected rate of speed messages (0: not checked) [Hz]',
+            0.0,
+            1e5,
+        ),
+        Setting(
+            'diagnostics.expected_rate.load_hz',
+            100.0,
+            'expected rate of load messages (0: not checked) [Hz]',
+            0.0,
+            1e5,
+        ),
+        Setting(
+            'diagnostics.expected_rate.vibration_hz',
+            20.0,
+            'expected rate of vibration blocks (0: not checked) [Hz]',
+            0.0,
+            1e5,
+        ),
+        Setting(
+            'diagnostics.rate_tolerance',
+            0.2,
+            'relative difference of a measured input rate from the expected one that WARNs',
+            0.0,
+            10.0,
+        ),
+    ]
+)
 #: Everything the live node declares.
-NODE_SETTINGS = SETTINGS + RECORDING
+NODE_SETTINGS = SETTINGS + RECORDING + DIAGNOSTICS
 
 
 def check_settings(values):

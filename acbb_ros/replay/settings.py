@@ -26,7 +26,13 @@ _MODEL_OPTIONS = {
     name.split('.', 1)[1]: name for name in SETTINGS.names if name.startswith('model.')
 }
 #: Node-only parameters a params file may hold; the replay ignores them.
-_NODE_ONLY_PREFIXES = ('recording.', 'use_sim_time', 'qos_overrides.')
+_NODE_ONLY_PREFIXES = (
+    'recording.',
+    'use_sim_time',
+    'qos_overrides.',
+    'diagnostics.',
+    'hardware_id',
+)
 
 
 def _setting(key):

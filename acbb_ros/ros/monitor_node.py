@@ -45,11 +45,11 @@ from visualization_msgs.msg import Marker, MarkerArray
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.contract import RECORDED_TYPES
 from acbb_ros.monitor.core import MonitorCore, status_texts
+from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS
 from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.ros.qos import input_profile, output_profile, overridable
 
-DIAGNOSTICS_PERIOD_S = 1.0  # diagnostic aggregators expect about 1 Hz
 MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
 
@@ -87,7 +87,8 @@ class BearingMonitor(Node):
         )
 
         self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self._rates = RateCounter(self._now_ns())  # messages per input, per period
+        self.create_timer(self._values['diagnostics.period_s'], self._publish_diagnostics)
         self._last_markers_ns = 0
         if self._values['diagnosis.enabled']:
             # Import scipy.signal now: importing it in the worker at the first diagnosis
@@ -165,11 +166,13 @@ class BearingMonitor(Node):
             self.get_logger().warning(text)
 
     def _on_speed(self, msg):
+        self._rates.count('speed')
         problem = self._core.on_speed(msg.data, self._now_ns())
         if problem:
             self._warn('speed', f'rejected speed: {problem}')
 
     def _on_load(self, msg):
+        self._rates.count('load')
         f, m = msg.wrench.force, msg.wrench.torque
         # In load-trigger mode each load is solved for the instant it was measured: its
         # stamp is the cycle time, so a replay of the bag reproduces the outputs exactly.
@@ -190,6 +193,7 @@ class BearingMonitor(Node):
             self._cycle(stamp_ns)
 
     def _on_vibration(self, msg):
+        self._rates.count('vibration')
         dims = msg.layout.dim
         now_ns = self._now_ns()
         problem = self._core.on_vibration(msg.data, dims[0].size if dims else None, now_ns)
@@ -316,7 +320,8 @@ class BearingMonitor(Node):
 
     def _publish_diagnostics(self):
         name = self.get_fully_qualified_name()
-        hardware = self._core.model.bearing.name
+        hardware = self._values['hardware_id'] or self.get_namespace()
+        now_ns = self._now_ns()
         statuses = [
             DiagnosticStatus(
                 level=bytes([st.level]),
@@ -325,7 +330,10 @@ class BearingMonitor(Node):
                 hardware_id=hardware,
                 values=_key_values(st.values),
             )
-            for st in self._core.statuses(self._now_ns(), self._cycle_time_s)
+            for st in [
+                *self._core.statuses(now_ns, self._cycle_time_s),
+                self._rate_status(now_ns),
+            ]
         ]
         if self._recorder is not None:
             statuses.append(
@@ -340,6 +348,14 @@ class BearingMonitor(Node):
         array = DiagnosticArray(status=statuses)
         array.header.stamp = self.get_clock().now().to_msg()
         self._pub_diagnostics.publish(array)
+
+    def _rate_status(self, now_ns):
+        """Return the ``input rates`` status: messages per input since the last diagnostics."""
+        counts, elapsed_s = self._rates.take(now_ns)
+        expected = {
+            role: self._values[f'diagnostics.expected_rate.{role}_hz'] for role in RATE_INPUTS
+        }
+        return rate_status(expected, counts, elapsed_s, self._values['diagnostics.rate_tolerance'])
 
     # --- recording ---------------------------------------------------------------
     def _start_recording(self):
