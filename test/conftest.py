@@ -80,6 +80,7 @@ ROS_ONLY_MODULES = (
     'test_qos.py',
     'test_recording_qos.py',
     'test_publish_clock.py',
+    'test_lifecycle.py',
 )
 
 

@@ -59,11 +59,23 @@ class BearingMonitor(Node):
 
     def __init__(self, **kwargs):
         super().__init__('bearing_monitor', **kwargs)
-        self._values = declare_settings(self, NODE_SETTINGS)  # ConfigError naming a bad one
+        self._configure()
+        self._activate()
+
+    # --- set-up in two steps (the managed variant runs them as lifecycle transitions) ---
+    def _configure(self):
+        """Declare and check the parameters, build the model; ConfigError names a bad one."""
+        if not getattr(self, '_declared', False):
+            self._values = declare_settings(self, NODE_SETTINGS)  # ConfigError naming a bad one
+            self._declared = True
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+        else:  # configured again after a cleanup: the parameters as they are now
+            self._values = {
+                s.name: s.check(self.get_parameter(s.name).value) for s in NODE_SETTINGS
+            }
         self._core = MonitorCore({name: self._values[name] for name in SETTINGS.names})
         self._pending = None  # (model, settings, parameter values) staged by a parameter change
         self._lock = threading.Lock()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cycle_time_s = float('nan')
         self._warned = {}
         self._jobs = {}  # kind -> (Future of a background job, stamp [ns] of its result)
@@ -73,7 +85,11 @@ class BearingMonitor(Node):
         self._vibration_ns = None
         # One worker: the signature sweep and the diagnosis must not stall the cycle.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='acbb-worker')
+        self._recorder = None
+        self._activations = 0
 
+    def _activate(self):
+        """Subscribe, publish, start the timers and the recording."""
         self._create_inputs()
         self._outputs = {
             topic: self.create_publisher(JointState, topic, output_profile(topic))
@@ -88,15 +104,17 @@ class BearingMonitor(Node):
 
         self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
         self._rates = RateCounter(self._now_ns())  # messages per input, per period
-        self.create_timer(self._values['diagnostics.period_s'], self._publish_diagnostics)
+        self._diagnostics_timer = self.create_timer(
+            self._values['diagnostics.period_s'], self._publish_diagnostics
+        )
         self._last_markers_ns = 0
         if self._values['diagnosis.enabled']:
             # Import scipy.signal now: importing it in the worker at the first diagnosis
             # (about 1 s) would hold the interpreter while inputs queue up.
             import acbb_ros.diagnosis.fault  # noqa: F401
-        self._recorder = None
         if self._values['recording.enabled']:
             self._start_recording()
+        self._activations += 1
         model = self._core.model
         self.get_logger().info(
             f'monitoring {model.bearing.name} ({"defect" if model.defect else "healthy"}) '
@@ -105,21 +123,26 @@ class BearingMonitor(Node):
 
     def _create_inputs(self):
         """Subscribe to the inputs: sensor-data compatible, ``qos_overrides`` honoured."""
+        self._inputs = []
         for topic, msg_type, callback in (
             ('speed', Float64, self._on_speed),
             ('load', WrenchStamped, self._on_load),
             ('vibration', Float64MultiArray, self._on_vibration),
         ):
-            self.create_subscription(
-                msg_type,
-                topic,
-                callback,
-                input_profile(topic),
-                qos_overriding_options=overridable(),
+            self._inputs.append(
+                self.create_subscription(
+                    msg_type,
+                    topic,
+                    callback,
+                    input_profile(topic),
+                    qos_overriding_options=overridable(),
+                )
             )
 
     # --- parameters -------------------------------------------------------------------
     def _on_set_parameters(self, parameters):
+        if self._core is None:  # the managed node, unconfigured: checked at configure
+            return SetParametersResult(successful=True)
         with self._lock:  # build on a change still waiting for the next cycle, if any
             candidate = dict(self._pending[2] if self._pending else self._values)
         for p in parameters:
@@ -363,6 +386,8 @@ class BearingMonitor(Node):
         from acbb_ros.ros.recording import attach_recorder
 
         directory = self._values['recording.directory'] or time.strftime('acbb_bag_%Y%m%d_%H%M%S')
+        if self._activations:  # the managed node activated again: a bag per activation
+            directory = f'{directory}_{self._activations}'
         topics = {}
         for topic in self._values['recording.topics']:
             msgtype = RECORDED_TYPES.get(topic)
@@ -381,6 +406,21 @@ class BearingMonitor(Node):
         )
         self._recording_subscriptions = attach_recorder(self, self._recorder, list(topics))
         self.get_logger().info(f'recording {len(topics)} topics to {directory}')
+
+    def _deactivate(self):
+        """Stop subscribing, publishing and recording (the reverse of :meth:`_activate`)."""
+        for timer in (self._timer, self._diagnostics_timer):
+            timer.cancel()
+            self.destroy_timer(timer)
+        for subscription in self._inputs + list(getattr(self, '_recording_subscriptions', [])):
+            self.destroy_subscription(subscription)
+        self._inputs, self._recording_subscriptions = [], []
+        for publisher in [*self._outputs.values(), self._pub_markers, self._pub_diagnostics]:
+            self.destroy_publisher(publisher)
+        self._outputs = {}
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
 
     def close(self):
         """Stop background work and close the recording cleanly."""
