@@ -68,6 +68,8 @@ ROS_REQUIREMENTS = [
     'ros-jazzy-sensor-msgs',
 ]
 TEST_REQUIREMENTS = ['pytest', 'hypothesis', 'pytest-timeout', 'mcap-ros2-support']
+#: ``pip install ".[foxglove]"``: the monitor's optional Foxglove WebSocket server.
+FOXGLOVE_REQUIREMENTS = ['foxglove-sdk']
 
 
 def package_version():
@@ -101,7 +103,11 @@ setup(
     maintainer_email='acbb-maintainers@example.com',
     description='Angular-contact ball bearing monitoring for ROS 2 Jazzy.',
     license='Apache-2.0',
-    extras_require={'ros': ROS_REQUIREMENTS, 'test': TEST_REQUIREMENTS},
+    extras_require={
+        'ros': ROS_REQUIREMENTS,
+        'foxglove': FOXGLOVE_REQUIREMENTS,
+        'test': TEST_REQUIREMENTS,
+    },
     entry_points={
         'console_scripts': [
             'acbb = acbb_ros.cli.main:console_main',

@@ -47,3 +47,7 @@
         load_hz: 100.0
         vibration_hz: 20.0         # blocks per second (20 kHz in blocks of 1000)
       rate_tolerance: 0.2          # relative difference that WARNs
+    foxglove:                      # Foxglove WebSocket server (pip install ".[foxglove]")
+      enabled: false
+      host: 127.0.0.1              # 0.0.0.0 to serve other machines
+      port: 8765

@@ -81,6 +81,7 @@ ROS_ONLY_MODULES = (
     'test_recording_qos.py',
     'test_publish_clock.py',
     'test_lifecycle.py',
+    'test_foxglove.py',
 )
 
 

@@ -197,8 +197,34 @@ DIAGNOSTICS = Schema(
         ),
     ]
 )
+#: The optional Foxglove WebSocket server (``pip install ".[foxglove]"``).
+FOXGLOVE = Schema(
+    [
+        Setting(
+            'foxglove.enabled',
+            False,
+            'serve the outputs to Foxglove over WebSocket (foxglove-sdk)',
+            dynamic=False,
+        ),
+        Setting(
+            'foxglove.host',
+            '127.0.0.1',
+            'address the server listens on (0.0.0.0: every interface)',
+            dynamic=False,
+            allow_empty=False,
+        ),
+        Setting(
+            'foxglove.port',
+            8765,
+            "server port (Foxglove's default 8765; 0: any free port)",
+            0,
+            65535,
+            dynamic=False,
+        ),
+    ]
+)
 #: Everything the live node declares.
-NODE_SETTINGS = SETTINGS + RECORDING + DIAGNOSTICS
+NODE_SETTINGS = SETTINGS + RECORDING + DIAGNOSTICS + FOXGLOVE
 
 
 def check_settings(values):

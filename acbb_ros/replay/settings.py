@@ -32,6 +32,7 @@ _NODE_ONLY_PREFIXES = (
     'qos_overrides.',
     'diagnostics.',
     'hardware_id',
+    'foxglove.',
 )
 
 

@@ -43,7 +43,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from acbb_ros.errors import AcbbError, ConfigError
-from acbb_ros.monitor.contract import RECORDED_TYPES
+from acbb_ros.monitor.contract import PUBLISHED_TYPES, RECORDED_TYPES
 from acbb_ros.monitor.core import MonitorCore, status_texts
 from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS
@@ -101,6 +101,9 @@ class BearingMonitor(Node):
         self._pub_diagnostics = self.create_publisher(
             DiagnosticArray, '/diagnostics', output_profile('/diagnostics')
         )
+        self._foxglove = None
+        if self._values['foxglove.enabled']:
+            self._serve_foxglove()
 
         self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
         self._rates = RateCounter(self._now_ns())  # messages per input, per period
@@ -416,14 +419,44 @@ class BearingMonitor(Node):
             self.destroy_subscription(subscription)
         self._inputs, self._recording_subscriptions = [], []
         for publisher in [*self._outputs.values(), self._pub_markers, self._pub_diagnostics]:
-            self.destroy_publisher(publisher)
+            self.destroy_publisher(getattr(publisher, 'publisher', publisher))  # unmirrored
         self._outputs = {}
+        self._close_foxglove()
         if self._recorder is not None:
             self._recorder.close()
             self._recorder = None
 
+    def _serve_foxglove(self):
+        """Start the Foxglove WebSocket server; mirror every output to it."""
+        from acbb_ros.ros.foxglove_server import FoxgloveServer
+
+        self._foxglove = FoxgloveServer(
+            self.get_fully_qualified_name(),
+            self._values['foxglove.host'],
+            self._values['foxglove.port'],
+        )
+        clock = self.get_clock()
+
+        def mirror(publisher, topic):
+            name = self.resolve_topic_name(topic)
+            return self._foxglove.mirror(publisher, name, PUBLISHED_TYPES[topic], clock)
+
+        self._outputs = {t: mirror(p, t) for t, p in self._outputs.items()}
+        self._pub_markers = mirror(self._pub_markers, 'markers')
+        self._pub_diagnostics = mirror(self._pub_diagnostics, '/diagnostics')
+        self.get_logger().info(
+            f'Foxglove WebSocket server on ws://{self._values["foxglove.host"]}:'
+            f'{self._foxglove.port}'
+        )
+
+    def _close_foxglove(self):
+        if getattr(self, '_foxglove', None) is not None:
+            self._foxglove.close()
+            self._foxglove = None
+
     def close(self):
         """Stop background work and close the recording cleanly."""
+        self._close_foxglove()
         self._worker.shutdown(wait=False, cancel_futures=True)
         if self._recorder is not None:
             self._recorder.close()
