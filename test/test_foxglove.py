@@ -22,6 +22,8 @@ from std_msgs.msg import Float64MultiArray
 from acbb_ros.bag.cdr import typestore
 from ros_harness import DISCOVERY_TIMEOUT_S, Peer, start_node, stop_node
 
+pytestmark = pytest.mark.ros
+
 websockets = pytest.importorskip('websockets')
 pytest.importorskip('foxglove')
 

@@ -10,6 +10,8 @@ from sensor_msgs.msg import JointState
 
 from ros_harness import DISCOVERY_TIMEOUT_S, Peer, start_node, stop_node
 
+pytestmark = pytest.mark.ros
+
 
 class Lifecycle:
     """Client of a managed node's change_state / get_state services."""

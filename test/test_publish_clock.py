@@ -5,6 +5,7 @@ import subprocess
 import threading
 import uuid
 
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -12,6 +13,8 @@ from sensor_msgs.msg import JointState
 from acbb_ros.ros.publish import CLOCK_QOS
 from acbb_ros.sim.sample_bags import SAMPLE_EPOCH_NS, synthesize_rig_bag
 from ros_harness import DISCOVERY_TIMEOUT_S, Peer, console, start_node, stop_node
+
+pytestmark = pytest.mark.ros
 
 DURATION_S = 3.0
 

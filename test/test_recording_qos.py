@@ -17,6 +17,8 @@ from acbb_ros.bag.writer import BagRecorder
 from acbb_ros.ros.recording import GRAPH_POLL_PERIOD_S, attach_recorder
 from ros_harness import DISCOVERY_TIMEOUT_S, Peer, start_node, stop_node
 
+pytestmark = pytest.mark.ros
+
 
 def _metadata_qos(bag):
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
