@@ -506,7 +506,7 @@ def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tm
         'bearing_monitor',
         'acbb_ros.ros.monitor_node',
         namespace,
-        [('diagnosis.window_s', 0.5), ('diagnosis.period_s', 0.5)],
+        [('diagnosis.window_s', 0.5), ('diagnosis.period_s', 0.25)],
         log_path=tmp_path / 'log',
     )
     # Loads stamped on a clock of their own (5000 s + k * 10 ms): no node clock is near it.
@@ -523,10 +523,11 @@ def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tm
         sent.append((msg.header.stamp.sec, msg.header.stamp.nanosec))
         peer.speed_pub.publish(Float64(data=2000.0 * RPM))
 
-    # Vibration every 0.25 s, 5000 samples at 20 kHz (a full block of window each):
-    # a verdict's stamp is when the newest block arrived, never when the job ended.
+    # Vibration once a second, 10000 samples at 20 kHz (a full window each), diagnosed
+    # every 0.25 s: the verdicts on one block carry one stamp, when that block arrived
+    # (the end of their window), never when their job ended.
     vib_pub = peer.node.create_publisher(Float64MultiArray, 'vibration', 10)
-    block = Float64MultiArray(data=list(np.sin(np.arange(5000) * 0.3)))
+    block = Float64MultiArray(data=list(np.sin(np.arange(10000) * 0.3)))
     block_times = []
 
     def publish_block():
@@ -534,14 +535,14 @@ def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tm
         vib_pub.publish(block)
 
     peer.node.create_timer(0.01, publish_load)
-    peer.node.create_timer(0.25, publish_block)
+    peer.node.create_timer(1.0, publish_block)
     balls = peer.collect('ball_states', JointState)
     signature = peer.collect('signature', JointState)
     fault = peer.collect('fault', JointState)
     try:
         assert peer.run(
             DISCOVERY_TIMEOUT_S + 10,
-            until=lambda: len(balls) >= 50 and signature and len(fault) >= 3,
+            until=lambda: len(balls) >= 50 and signature and len(fault) >= 6,
             publish=False,
         ), (tmp_path / 'log').read_text()[-2000:]
     finally:
@@ -549,13 +550,15 @@ def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tm
     sent_set = set(sent)
     for msg in balls[-40:] + signature:
         assert (msg.header.stamp.sec, msg.header.stamp.nanosec) in sent_set
-    for msg in fault:
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        # Same machine, same clock: the block arrives < 50 ms after it is sent (loopback
-        # delivery is ~0.3 ms; 50 ms leaves room for a busy 2-core machine), while the
-        # job ends at a uniformly random time up to the 0.25 s block spacing later.
+    stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in fault]
+    # About four verdicts per block share its stamp (job end times would all differ).
+    assert len(set(stamps)) <= len(stamps) - 2, stamps
+    for stamp in stamps:
+        # Same machine, same clock: the node takes the block in < 300 ms after it is sent
+        # (loopback delivery is ~0.3 ms; the rest is a busy executor on a loaded 2-core
+        # machine), well inside the 1 s block spacing.
         after = [stamp - t for t in block_times if t <= stamp]
-        assert after and min(after) < 50_000_000, (stamp, block_times[-5:])
+        assert after and min(after) < 300_000_000, (stamp, block_times[-5:])
 
 
 def test_diagnostics_hardware_id_period_and_input_rates(peer, namespace, tmp_path):

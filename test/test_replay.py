@@ -27,7 +27,8 @@ from acbb_ros.bag.writer import BagRecorder, TopicSpec
 from acbb_ros.bag.cdr import JointStateEncoder, serialize_joint_state, typestore
 from acbb_ros.cli.replay import replay_main
 from acbb_ros.errors import ReplayError
-from acbb_ros.monitor.contract import INPUT_TYPES, OUTPUT_TYPES
+from acbb_ros.monitor.contract import DIAGNOSTICS_PERIOD_NS, INPUT_TYPES, OUTPUT_TYPES
+from acbb_ros.monitor.settings import NODE_SETTINGS
 from acbb_ros.replay.engine import replay_bag
 from acbb_ros.replay.settings import replay_settings
 from acbb_ros.replay.topics import find_inputs
@@ -107,7 +108,8 @@ def test_output_topics_are_the_live_nodes():
     assert {role: types[0] for role, types in INPUT_TYPES.items()} == {
         k: node.RECORDED_TYPES[k] for k in INPUT_TYPES
     }
-    assert node.DIAGNOSTICS_PERIOD_S == 1.0
+    # The replay writes diagnostics every DIAGNOSTICS_PERIOD_NS, the node's default period.
+    assert NODE_SETTINGS['diagnostics.period_s'].default * 1e9 == DIAGNOSTICS_PERIOD_NS
 
 
 def test_joint_state_encoder_gives_the_serializers_bytes():

@@ -154,7 +154,9 @@ def test_order_tracker_keeps_the_last_order_when_the_model_fails():
 
 def test_console_script_is_declared():
     (entry,) = importlib.metadata.entry_points(group='console_scripts', name='bearing_rig')
-    assert entry.value == 'acbb_ros.ros.rig_node:main'
+    # Through acbb_ros.cli.nodes, which runs acbb_ros.ros.rig_node:main (or, without ROS,
+    # says to install the [ros] extra).
+    assert entry.value == 'acbb_ros.cli.nodes:bearing_rig'
 
 
 # --- the process ---------------------------------------------------------------------------
