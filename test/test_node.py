@@ -554,11 +554,10 @@ def test_timer_mode_outputs_carry_the_stamps_of_their_inputs(peer, namespace, tm
     # About four verdicts per block share its stamp (job end times would all differ).
     assert len(set(stamps)) <= len(stamps) - 2, stamps
     for stamp in stamps:
-        # Same machine, same clock: the node takes the block in < 300 ms after it is sent
-        # (loopback delivery is ~0.3 ms; the rest is a busy executor on a loaded 2-core
-        # machine), well inside the 1 s block spacing.
+        # The block's DDS source timestamp: same machine, same clock, taken just after
+        # block_times; 50 ms of slack for a preempted test process on a loaded machine.
         after = [stamp - t for t in block_times if t <= stamp]
-        assert after and min(after) < 300_000_000, (stamp, block_times[-5:])
+        assert after and min(after) < 50_000_000, (stamp, block_times[-5:])
 
 
 def test_diagnostics_hardware_id_period_and_input_rates(peer, namespace, tmp_path):

@@ -218,7 +218,7 @@ class BearingMonitor(Node):
         if stamp_ns is not None:
             self._cycle(stamp_ns)
 
-    def _on_vibration(self, msg):
+    def _on_vibration(self, msg, info):
         self._rates.count('vibration')
         dims = msg.layout.dim
         now_ns = self._now_ns()
@@ -226,7 +226,20 @@ class BearingMonitor(Node):
         if problem:
             self._warn('vibration', f'rejected vibration: {problem}')
         else:
-            self._vibration_ns = now_ns  # the end of the window, when it is diagnosed
+            self._vibration_ns = self._sent_ns(info, now_ns)  # the end of the window
+
+    def _sent_ns(self, info, now_ns):
+        """
+        When a message was sent [ns]: its DDS source timestamp, on the system clock.
+
+        A block's last sample is about that old, however long the executor took
+        to take it in; with ``use_sim_time`` the node clock is another clock, so
+        ``now_ns`` (the node time it was taken in) stands in.
+        """
+        sent = info.get('source_timestamp') if isinstance(info, dict) else None
+        if not sent or self.get_clock().ros_time_is_active:
+            return now_ns
+        return int(sent)
 
     # --- the cycle -------------------------------------------------------------------
     def _on_timer(self):
