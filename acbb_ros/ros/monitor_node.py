@@ -38,32 +38,20 @@ from rcl_interfaces.msg import (
 )
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.monitor.contract import PUBLISHED_TYPES, RECORDED_TYPES
 from acbb_ros.monitor.core import MonitorCore, status_texts
+from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS
 from acbb_ros.ros.params import changed_values, declare_settings
+from acbb_ros.ros.qos import input_profile, output_profile, overridable
 
-DIAGNOSTICS_PERIOD_S = 1.0  # diagnostic aggregators expect about 1 Hz
 MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
-
-RECORDED_TYPES = {
-    'speed': 'std_msgs/msg/Float64',
-    'load': 'geometry_msgs/msg/WrenchStamped',
-    'vibration': 'std_msgs/msg/Float64MultiArray',
-    'ball_states': 'sensor_msgs/msg/JointState',
-    'stiffness': 'sensor_msgs/msg/JointState',
-    'displacement': 'sensor_msgs/msg/JointState',
-    'signature': 'sensor_msgs/msg/JointState',
-    'fault': 'sensor_msgs/msg/JointState',
-    'markers': 'visualization_msgs/msg/MarkerArray',
-    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
-}
 
 
 class BearingMonitor(Node):
@@ -71,60 +59,93 @@ class BearingMonitor(Node):
 
     def __init__(self, **kwargs):
         super().__init__('bearing_monitor', **kwargs)
-        self._values = declare_settings(self, NODE_SETTINGS)  # ConfigError naming a bad one
+        self._configure()
+        self._activate()
+
+    # --- set-up in two steps (the managed variant runs them as lifecycle transitions) ---
+    def _configure(self):
+        """Declare and check the parameters, build the model; ConfigError names a bad one."""
+        if not getattr(self, '_declared', False):
+            self._values = declare_settings(self, NODE_SETTINGS)  # ConfigError naming a bad one
+            self._declared = True
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+        else:  # configured again after a cleanup: the parameters as they are now
+            self._values = {
+                s.name: s.check(self.get_parameter(s.name).value) for s in NODE_SETTINGS
+            }
         self._core = MonitorCore({name: self._values[name] for name in SETTINGS.names})
         self._pending = None  # (model, settings, parameter values) staged by a parameter change
         self._lock = threading.Lock()
-        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._cycle_time_s = float('nan')
         self._warned = {}
-        self._jobs = {}  # kind -> Future of a background job
+        self._jobs = {}  # kind -> (Future of a background job, stamp [ns] of its result)
+        # Output stamps (see _output_stamp_ns): the header stamp of the newest accepted
+        # load, and the node time the newest accepted vibration block arrived [ns].
+        self._load_stamp_ns = None
+        self._vibration_ns = None
         # One worker: the signature sweep and the diagnosis must not stall the cycle.
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='acbb-worker')
+        self._recorder = None
+        self._activations = 0
 
-        reliable = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-        latched = QoSProfile(
-            depth=1,
-            reliability=ReliabilityPolicy.RELIABLE,
-            durability=DurabilityPolicy.TRANSIENT_LOCAL,
-        )
-        # Input queues hold a few hundred ms at 100 Hz, so a slow cycle drops nothing.
-        inputs = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(Float64, 'speed', self._on_speed, inputs)
-        self.create_subscription(WrenchStamped, 'load', self._on_load, inputs)
-        self.create_subscription(
-            Float64MultiArray,
-            'vibration',
-            self._on_vibration,
-            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
-        )
+    def _activate(self):
+        """Subscribe, publish, start the timers and the recording."""
+        self._create_inputs()
         self._outputs = {
-            topic: self.create_publisher(JointState, topic, reliable)
-            for topic in ('ball_states', 'stiffness', 'displacement')
+            topic: self.create_publisher(JointState, topic, output_profile(topic))
+            for topic in ('ball_states', 'stiffness', 'displacement', 'signature', 'fault')
         }
-        self._outputs['signature'] = self.create_publisher(JointState, 'signature', latched)
-        self._outputs['fault'] = self.create_publisher(JointState, 'fault', latched)
-        self._pub_markers = self.create_publisher(MarkerArray, 'markers', reliable)
-        self._pub_diagnostics = self.create_publisher(DiagnosticArray, '/diagnostics', reliable)
+        self._pub_markers = self.create_publisher(
+            MarkerArray, 'markers', output_profile('markers')
+        )
+        self._pub_diagnostics = self.create_publisher(
+            DiagnosticArray, '/diagnostics', output_profile('/diagnostics')
+        )
+        self._foxglove = None
+        if self._values['foxglove.enabled']:
+            self._serve_foxglove()
 
         self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
-        self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics)
+        self._rates = RateCounter(self._now_ns())  # messages per input, per period
+        self._diagnostics_timer = self.create_timer(
+            self._values['diagnostics.period_s'], self._publish_diagnostics
+        )
         self._last_markers_ns = 0
         if self._values['diagnosis.enabled']:
             # Import scipy.signal now: importing it in the worker at the first diagnosis
             # (about 1 s) would hold the interpreter while inputs queue up.
             import acbb_ros.diagnosis.fault  # noqa: F401
-        self._recorder = None
         if self._values['recording.enabled']:
             self._start_recording()
+        self._activations += 1
         model = self._core.model
         self.get_logger().info(
             f'monitoring {model.bearing.name} ({"defect" if model.defect else "healthy"}) '
             f'at {self._values["rate_hz"]:g} Hz, trigger {self._values["cycle_trigger"]}'
         )
 
+    def _create_inputs(self):
+        """Subscribe to the inputs: sensor-data compatible, ``qos_overrides`` honoured."""
+        self._inputs = []
+        for topic, msg_type, callback in (
+            ('speed', Float64, self._on_speed),
+            ('load', WrenchStamped, self._on_load),
+            ('vibration', Float64MultiArray, self._on_vibration),
+        ):
+            self._inputs.append(
+                self.create_subscription(
+                    msg_type,
+                    topic,
+                    callback,
+                    input_profile(topic),
+                    qos_overriding_options=overridable(),
+                )
+            )
+
     # --- parameters -------------------------------------------------------------------
     def _on_set_parameters(self, parameters):
+        if self._core is None:  # the managed node, unconfigured: checked at configure
+            return SetParametersResult(successful=True)
         with self._lock:  # build on a change still waiting for the next cycle, if any
             candidate = dict(self._pending[2] if self._pending else self._values)
         for p in parameters:
@@ -171,11 +192,13 @@ class BearingMonitor(Node):
             self.get_logger().warning(text)
 
     def _on_speed(self, msg):
+        self._rates.count('speed')
         problem = self._core.on_speed(msg.data, self._now_ns())
         if problem:
             self._warn('speed', f'rejected speed: {problem}')
 
     def _on_load(self, msg):
+        self._rates.count('load')
         f, m = msg.wrench.force, msg.wrench.torque
         # In load-trigger mode each load is solved for the instant it was measured: its
         # stamp is the cycle time, so a replay of the bag reproduces the outputs exactly.
@@ -189,14 +212,34 @@ class BearingMonitor(Node):
         )
         if problem:
             self._warn('load', f'rejected load: {problem}')
-        elif stamp_ns is not None:
+            return
+        header_ns = rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds
+        self._load_stamp_ns = header_ns if header_ns > 0 else None
+        if stamp_ns is not None:
             self._cycle(stamp_ns)
 
-    def _on_vibration(self, msg):
+    def _on_vibration(self, msg, info):
+        self._rates.count('vibration')
         dims = msg.layout.dim
-        problem = self._core.on_vibration(msg.data, dims[0].size if dims else None, self._now_ns())
+        now_ns = self._now_ns()
+        problem = self._core.on_vibration(msg.data, dims[0].size if dims else None, now_ns)
         if problem:
             self._warn('vibration', f'rejected vibration: {problem}')
+        else:
+            self._vibration_ns = self._sent_ns(info, now_ns)  # the end of the window
+
+    def _sent_ns(self, info, now_ns):
+        """
+        When a message was sent [ns]: its DDS source timestamp, on the system clock.
+
+        A block's last sample is about that old, however long the executor took
+        to take it in; with ``use_sim_time`` the node clock is another clock, so
+        ``now_ns`` (the node time it was taken in) stands in.
+        """
+        sent = info.get('source_timestamp') if isinstance(info, dict) else None
+        if not sent or self.get_clock().ros_time_is_active:
+            return now_ns
+        return int(sent)
 
     # --- the cycle -------------------------------------------------------------------
     def _on_timer(self):
@@ -221,7 +264,7 @@ class BearingMonitor(Node):
                 f'residual {s.residual_norm:.3g})',
             )
             return
-        stamp = rclpy.time.Time(nanoseconds=now_ns).to_msg()
+        stamp = rclpy.time.Time(nanoseconds=self._output_stamp_ns(now_ns)).to_msg()
         frame = self._values['frame_id']
         for topic, (names, values) in result.records.items():
             self._outputs[topic].publish(_named(stamp, frame, names, values))
@@ -236,7 +279,7 @@ class BearingMonitor(Node):
             ('signature', self._core.accept_signature, 'signature'),
             ('diagnosis', self._core.accept_diagnosis, 'fault'),
         ):
-            job = self._jobs.get(kind)
+            job, stamp_ns = self._jobs.get(kind, (None, None))
             if job is not None:
                 if not job.done():
                     continue
@@ -247,16 +290,35 @@ class BearingMonitor(Node):
                     self._warn(kind, f'{kind} failed: {exc}')
                     record = None
                 if record is not None:
-                    self._outputs[topic].publish(
-                        _named(self.get_clock().now().to_msg(), self._values['frame_id'], *record)
-                    )
+                    stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
+                    self._outputs[topic].publish(_named(stamp, self._values['frame_id'], *record))
             work = (
                 self._core.signature_job()
                 if kind == 'signature'
                 else self._core.diagnosis_job(self._now_ns())
             )
             if work is not None:
-                self._jobs[kind] = self._worker.submit(work)
+                # The signature describes the operating point (the newest load) it is
+                # computed for; the verdict, the window that ends with the newest block.
+                now_ns = self._now_ns()
+                stamp_ns = (
+                    self._output_stamp_ns(now_ns)
+                    if kind == 'signature'
+                    else (self._vibration_ns or now_ns)
+                )
+                self._jobs[kind] = (self._worker.submit(work), stamp_ns)
+
+    def _output_stamp_ns(self, cycle_ns):
+        """
+        Stamp of a prediction made at ``cycle_ns`` [ns]: the stamp of the load it solved.
+
+        In load-trigger mode the cycle time is that stamp; in timer mode every
+        cycle solves the newest accepted load, so its header stamp is used (the
+        cycle time when the load carries none).
+        """
+        if self._values['cycle_trigger'] == 'load' or self._load_stamp_ns is None:
+            return cycle_ns
+        return self._load_stamp_ns
 
     # --- markers and diagnostics --------------------------------------------------
     def _markers(self, s, stamp, frame):
@@ -297,7 +359,8 @@ class BearingMonitor(Node):
 
     def _publish_diagnostics(self):
         name = self.get_fully_qualified_name()
-        hardware = self._core.model.bearing.name
+        hardware = self._values['hardware_id'] or self.get_namespace()
+        now_ns = self._now_ns()
         statuses = [
             DiagnosticStatus(
                 level=bytes([st.level]),
@@ -306,7 +369,10 @@ class BearingMonitor(Node):
                 hardware_id=hardware,
                 values=_key_values(st.values),
             )
-            for st in self._core.statuses(self._now_ns(), self._cycle_time_s)
+            for st in [
+                *self._core.statuses(now_ns, self._cycle_time_s),
+                self._rate_status(now_ns),
+            ]
         ]
         if self._recorder is not None:
             statuses.append(
@@ -322,12 +388,22 @@ class BearingMonitor(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._pub_diagnostics.publish(array)
 
+    def _rate_status(self, now_ns):
+        """Return the ``input rates`` status: messages per input since the last diagnostics."""
+        counts, elapsed_s = self._rates.take(now_ns)
+        expected = {
+            role: self._values[f'diagnostics.expected_rate.{role}_hz'] for role in RATE_INPUTS
+        }
+        return rate_status(expected, counts, elapsed_s, self._values['diagnostics.rate_tolerance'])
+
     # --- recording ---------------------------------------------------------------
     def _start_recording(self):
         from acbb_ros.bag.writer import BagRecorder
         from acbb_ros.ros.recording import attach_recorder
 
         directory = self._values['recording.directory'] or time.strftime('acbb_bag_%Y%m%d_%H%M%S')
+        if self._activations:  # the managed node activated again: a bag per activation
+            directory = f'{directory}_{self._activations}'
         topics = {}
         for topic in self._values['recording.topics']:
             msgtype = RECORDED_TYPES.get(topic)
@@ -347,8 +423,53 @@ class BearingMonitor(Node):
         self._recording_subscriptions = attach_recorder(self, self._recorder, list(topics))
         self.get_logger().info(f'recording {len(topics)} topics to {directory}')
 
+    def _deactivate(self):
+        """Stop subscribing, publishing and recording (the reverse of :meth:`_activate`)."""
+        for timer in (self._timer, self._diagnostics_timer):
+            timer.cancel()
+            self.destroy_timer(timer)
+        for subscription in self._inputs + list(getattr(self, '_recording_subscriptions', [])):
+            self.destroy_subscription(subscription)
+        self._inputs, self._recording_subscriptions = [], []
+        for publisher in [*self._outputs.values(), self._pub_markers, self._pub_diagnostics]:
+            self.destroy_publisher(getattr(publisher, 'publisher', publisher))  # unmirrored
+        self._outputs = {}
+        self._close_foxglove()
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
+
+    def _serve_foxglove(self):
+        """Start the Foxglove WebSocket server; mirror every output to it."""
+        from acbb_ros.ros.foxglove_server import FoxgloveServer
+
+        self._foxglove = FoxgloveServer(
+            self.get_fully_qualified_name(),
+            self._values['foxglove.host'],
+            self._values['foxglove.port'],
+        )
+        clock = self.get_clock()
+
+        def mirror(publisher, topic):
+            name = self.resolve_topic_name(topic)
+            return self._foxglove.mirror(publisher, name, PUBLISHED_TYPES[topic], clock)
+
+        self._outputs = {t: mirror(p, t) for t, p in self._outputs.items()}
+        self._pub_markers = mirror(self._pub_markers, 'markers')
+        self._pub_diagnostics = mirror(self._pub_diagnostics, '/diagnostics')
+        self.get_logger().info(
+            f'Foxglove WebSocket server on ws://{self._values["foxglove.host"]}:'
+            f'{self._foxglove.port}'
+        )
+
+    def _close_foxglove(self):
+        if getattr(self, '_foxglove', None) is not None:
+            self._foxglove.close()
+            self._foxglove = None
+
     def close(self):
         """Stop background work and close the recording cleanly."""
+        self._close_foxglove()
         self._worker.shutdown(wait=False, cancel_futures=True)
         if self._recorder is not None:
             self._recorder.close()
