@@ -444,7 +444,11 @@ deep_groove_bearings = st.builds(
 @settings(max_examples=30, deadline=None)
 @given(
     bearing=deep_groove_bearings,
-    radial=st.floats(200.0, 5000.0),
+    # Radial load as a fraction of the basic static load rating (ISO 76: C0r = f0 Z D^2 cos a,
+    # f0 ~ 12.3 N/mm^2 for radial ball bearings): a fixed range in newtons would put a 3 mm
+    # ball under ten times its rating, where the ball rides over the shoulder (reported as
+    # OUTSIDE_MODEL, correctly) instead of solving inside the model.
+    load_fraction=st.floats(0.05, 1.0),
     thrust=st.floats(-0.5, 0.5),
     direction=st.floats(0.0, 2 * math.pi),
     # Cage angle relative to the load direction, kept off 0: with zero play and
@@ -453,8 +457,10 @@ deep_groove_bearings = st.builds(
     # step h is off by ~K h^0.5 (the solve itself is fine there: tested below).
     offset=st.floats(0.003, 0.3),
 )
-def test_properties_of_deep_groove_solves(bearing, radial, thrust, direction, offset):
+def test_properties_of_deep_groove_solves(bearing, load_fraction, thrust, direction, offset):
     """At n = 0: converged, balanced, K = finite differences, over geometries and loads."""
+    static_rating = 12.3e6 * bearing.ball_count * bearing.ball_diameter**2  # [N], D in m
+    radial = load_fraction * static_rating
     cage = direction + offset
     load = Load(
         fx=radial * math.cos(direction), fy=radial * math.sin(direction), fz=thrust * radial
