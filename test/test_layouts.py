@@ -10,10 +10,11 @@ import json
 import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from types import SimpleNamespace
 
+import numpy as np
 import yaml
 
+from acbb_ros.diagnosis.fault import diagnose
 from acbb_ros.monitor.contract import NODE_NAME, PUBLISHED_TYPES
 from acbb_ros.monitor.core import STIFFNESS_NAMES, _ball_names, fault_record
 from acbb_ros.monitor.settings import SETTINGS
@@ -29,18 +30,9 @@ BALLS = 16
 def _names(topic):
     """Value names, in order, of a JointState output."""
     if topic == 'fault':
-        diagnosis = SimpleNamespace(
-            level='ok',
-            indicator=None,
-            predicted_frequency=None,
-            matched_frequency=None,
-            frequency_error=None,
-            harmonics_found=0,
-            signature_correlation=None,
-            size_estimate=None,
-            size_uncertainty=None,
-        )
-        return fault_record(diagnosis)[0]
+        # A real diagnosis (of noise), so the names are those the node publishes.
+        noise = np.random.default_rng(0).normal(size=20000)
+        return fault_record(diagnose(noise, 20000.0, 200.0, 6.88))[0]
     if topic == 'ball_states':
         return list(_ball_names(BALLS))
     if topic == 'stiffness':
