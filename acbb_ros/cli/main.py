@@ -94,6 +94,7 @@ def build_parser():
         ('topic', 'list / info / echo / hz of ROS topics (ros2 topic for pip installs)'),
         ('demo', 'run the simulated rig and the monitor, record, summarise'),
         ('replay', 'run the model and diagnosis over recorded bags'),
+        ('validate', 'validate the monitor on measured data (validate mfpt)'),
     ):
         sub.add_parser(name, help=help_text, add_help=False)
     return parser
@@ -105,6 +106,7 @@ _DELEGATED = {
     'topic': ('acbb_ros.ros.topic_tools', 'topic_main'),
     'demo': ('acbb_ros.cli.demo', 'demo_main'),
     'replay': ('acbb_ros.cli.replay', 'replay_main'),
+    'validate': ('acbb_ros.cli.validate', 'validate_main'),
 }
 
 
