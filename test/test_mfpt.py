@@ -322,3 +322,10 @@ def test_validate_rejects_an_unknown_record(tmp_path, capsys):
     code = main(['validate', 'mfpt', '--cache', str(tmp_path), '--records', 'baseline_9'])
     assert code == 1
     assert "--records: no record 'baseline_9'" in capsys.readouterr().err
+
+
+def test_validate_rejects_an_unknown_option(tmp_path, capsys):
+    code = main(['validate', 'mfpt', '--cache', str(tmp_path), '--option', 'diagnosis.windw_s=2'])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "unknown setting 'diagnosis.windw_s'" in err and 'diagnosis.window_s' in err

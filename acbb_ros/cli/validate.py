@@ -59,15 +59,15 @@ def build_parser():
 
 
 def _options(items):
-    from acbb_ros.replay.settings import _parse_value, _setting_name
+    from acbb_ros.replay.settings import _setting
 
     out = {}
     for item in items:
         key, sep, text = item.partition('=')
         if not sep or not key.strip():
             raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
-        name = _setting_name(key.strip())
-        out[name] = _parse_value(name, text.strip())
+        setting = _setting(key.strip())
+        out[setting.name] = setting.parse(text.strip())
     return out
 
 
