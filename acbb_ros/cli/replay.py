@@ -56,8 +56,15 @@ def build_parser():
         '--vibration-rate',
         type=float,
         metavar='HZ',
-        help='vibration sample rate [Hz] (default: '
-        f'vibration_sample_rate_hz, {DEFAULTS["vibration_sample_rate_hz"]:g})',
+        help='vibration sample rate [Hz] (default: measured in each bag, samples per second '
+        'of log time; a given rate that differs from the bag\'s by more than 1 %% is warned '
+        f'about; {DEFAULTS["vibration_sample_rate_hz"]:g} when it cannot be measured)',
+    )
+    p.add_argument(
+        '--static-load',
+        metavar='FX,FY,FZ[,MX,MY]',
+        help='no load topic: this load on the inner ring in every cycle [N, N m] '
+        '(cycles on a timer at rate_hz; a load topic in the bag is ignored)',
     )
     p.add_argument(
         '--option',
@@ -139,6 +146,7 @@ def replay_main(argv=None) -> int:
             defect=args.defect,
             vibration_rate=args.vibration_rate,
             options=args.option,
+            static_load=args.static_load,
         )
     except (AcbbError, OSError) as exc:
         print(f'ERROR: {exc}', file=sys.stderr)
@@ -171,6 +179,10 @@ def replay_main(argv=None) -> int:
             )
         elif r.damage:
             print(f'ERROR: {r.bag}: {r.damage}', file=sys.stderr)
+        for text in r.notices:
+            print(f'WARNING: {r.name}: {text}', file=sys.stderr)
+        if r.trouble and not r.error:
+            print(f'ERROR: {r.name}: {r.trouble}', file=sys.stderr)
     if len(results) == 1 and not results[0].error:
         r = results[0]
         print(

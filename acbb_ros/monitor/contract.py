@@ -26,8 +26,10 @@ DIAGNOSTICS_PERIOD_NS = 1_000_000_000
 #: of each is what the node subscribes to; the others are read the same way.
 INPUT_ROLES = ('speed', 'load', 'vibration')
 REQUIRED_ROLES = ('speed', 'load')
+#: The speed topic's default name when the speed is a joint's velocity (setting speed_joint).
+JOINT_STATES_TOPIC = 'joint_states'
 INPUT_TYPES = {
-    'speed': ('std_msgs/msg/Float64', 'std_msgs/msg/Float32'),
+    'speed': ('std_msgs/msg/Float64', 'std_msgs/msg/Float32', 'sensor_msgs/msg/JointState'),
     'load': ('geometry_msgs/msg/WrenchStamped',),
     'vibration': ('std_msgs/msg/Float64MultiArray', 'std_msgs/msg/Float32MultiArray'),
 }

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.inputs import (
     InputLimits,
     load_problem,
@@ -29,7 +30,7 @@ from acbb_ros.monitor.inputs import (
 from acbb_ros.model.kinematics import nominal_cage_speed
 from acbb_ros.model.signature import defect_signature
 from acbb_ros.model.solver import DOF_NAMES, Load
-from acbb_ros.monitor.settings import build_model, check_settings
+from acbb_ros.monitor.settings import STATIC_LOAD_KEYS, build_model, check_settings
 from acbb_ros.units import RPM
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
@@ -170,6 +171,8 @@ class Counters:
     vibration_blocks: int = 0
     vibration_samples: int = 0
     last_rejection: str = ''
+    empty_frame_loads: int = 0  #: loads with an empty frame_id taken as frame_id
+    skipped_joint_states: int = 0  #: JointState messages without the speed joint
 
 
 @dataclass(frozen=True)
@@ -187,6 +190,8 @@ class StatusInputs:
     vibration_samples: int
     last_rejection: str
     cage_angle: float  #: [rad]
+    empty_frame_loads: int = 0
+    skipped_joint_states: int = 0
 
 
 @dataclass(frozen=True)
@@ -224,6 +229,34 @@ class CycleResult:
     )
 
 
+def _load_text(load):
+    return (
+        f'Fx {load.fx:g} N, Fy {load.fy:g} N, Fz {load.fz:g} N, '
+        f'Mx {load.mx:g} N m, My {load.my:g} N m'
+    )
+
+
+def static_load(values, limits):
+    """
+    Return the static load of ``values`` (a Load), or None when ``static_load.enabled`` is off.
+
+    Raises
+    ------
+    ConfigError
+        The static load is one the load topic would reject (naming the
+        component at fault where there is one).
+
+    """
+    if not values['static_load.enabled']:
+        return None
+    numbers = [float(values[k]) for k in STATIC_LOAD_KEYS]
+    problem = load_problem(numbers[:3], numbers[3:] + [0.0], limits)
+    if problem:
+        key = 'static_load.force_z_n' if 'thrust' in problem else 'static_load'
+        raise ConfigError(key, f'{problem} (the static load {", ".join(map(str, numbers))})')
+    return Load(*numbers)
+
+
 class MonitorCore:
     """The monitor's state and per-cycle logic; times are integer nanoseconds of one clock."""
 
@@ -255,6 +288,22 @@ class MonitorCore:
         self.last_diagnosis_ns = None
         # Why the last diagnosis job ran on kinematic orders (no prediction), or None.
         self.diagnosis_fallback = None
+        self.notices = []  # one-time warnings not yet taken by the caller (take_notices)
+        self._noticed = set()
+        self.static_load = static_load(values, self.limits)
+        if self.static_load is not None:
+            self.load = (self.static_load, 0)
+
+    def _notice(self, key, text):
+        """Queue ``text`` for the caller to log, once per ``key`` over the core's life."""
+        if key not in self._noticed:
+            self._noticed.add(key)
+            self.notices.append(text)
+
+    def take_notices(self):
+        """Return the one-time warnings queued since the last call (and forget them)."""
+        notices, self.notices = self.notices, []
+        return notices
 
     @staticmethod
     def _limits(values):
@@ -267,12 +316,16 @@ class MonitorCore:
     def reconfigure(self, values):
         """Validate a full new settings dict; returns the prepared model (raises ConfigError)."""
         values = check_settings(values)
+        static_load(values, self._limits(values))
         return build_model(values), values
 
     def apply(self, model, values):
         """Swap in a model prepared by :meth:`reconfigure` (atomically, between cycles)."""
         self.model, self.values = model, values
         self.limits = self._limits(values)
+        self.static_load = static_load(values, self.limits)
+        if self.static_load is not None:
+            self.load = (self.static_load, self.load[1] if self.load else 0)
         self.previous = None
         self.signature, self.signature_attempt, self.signature_failed = None, None, False
         if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != (
@@ -304,10 +357,24 @@ class MonitorCore:
 
         ``stamp_ns`` is its header stamp when cycles run on stamps.
         """
-        if frame_id != self.values['frame_id']:
-            return self._reject(
-                'load', f"frame_id {frame_id!r} is not {self.values['frame_id']!r}", now_ns
+        if self.static_load is not None:
+            self._notice(
+                'static_load',
+                'load messages are ignored: static_load.enabled uses the static load '
+                f'{_load_text(self.static_load)}',
             )
+            return None
+        frame = self.values['frame_id']
+        if frame_id == '' and self.values['accept_empty_frame_id']:
+            self.counters.empty_frame_loads += 1
+            self._notice(
+                'empty_frame_id',
+                f'a load has an empty header.frame_id: taken as {frame!r} (counted; set '
+                'accept_empty_frame_id false to reject such loads)',
+            )
+        elif frame_id != frame:
+            why = ' (accept_empty_frame_id is false)' if frame_id == '' else ''
+            return self._reject('load', f'frame_id {frame_id!r} is not {frame!r}{why}', now_ns)
         if stamp_ns is not None:
             # Cycles run on the stamps, freshness on receipt times. A constant offset
             # between the two (another machine's clock, a bag played back) is fine; an
@@ -344,6 +411,40 @@ class MonitorCore:
         self.rejected_at['load'] = None
         return None
 
+    def on_joint_state(self, names, velocities, now_ns):
+        """Take the shaft speed from a JointState: the velocity of the ``speed_joint``.
+
+        A message without that joint is skipped (counted, noticed once): a
+        ``joint_states`` topic often carries other joints in other messages.
+        Returns None (taken or skipped) or why the speed was rejected.
+        """
+        joint = self.values['speed_joint']
+        names = list(names)
+        if not joint:
+            return self._reject(
+                'speed',
+                'a sensor_msgs/JointState speed needs the setting speed_joint '
+                f'(joints in the message: {", ".join(names) or "none"})',
+                now_ns,
+            )
+        if joint not in names:
+            self.counters.skipped_joint_states += 1
+            self._notice(
+                'joint_missing',
+                f'a JointState without the joint {joint!r} was skipped (joints: '
+                f'{", ".join(names) or "none"}); such messages are counted',
+            )
+            return None
+        index = names.index(joint)
+        if len(velocities) != len(names):
+            return self._reject(
+                'speed',
+                f'JointState has {len(velocities)} velocities for {len(names)} joints: '
+                f'no velocity of {joint!r}',
+                now_ns,
+            )
+        return self.on_speed(float(velocities[index]), now_ns)
+
     def on_vibration(self, samples, declared_size, now_ns):
         problem = vibration_problem(samples, declared_size, self.limits)
         if problem:
@@ -355,6 +456,8 @@ class MonitorCore:
 
     def input_state(self, now_ns):
         """('ok' | 'missing' | 'stale' | 'rejected', {'speed': age [s], 'load': age [s]})."""
+        if self.static_load is not None:
+            self.load = (self.static_load, now_ns)  # given by the settings: always fresh
         ages = {
             name: math.inf if value is None else (now_ns - value[1]) * 1e-9
             for name, value in (('speed', self.speed), ('load', self.load))
@@ -594,6 +697,8 @@ class MonitorCore:
             c.vibration_samples,
             c.last_rejection,
             self.cage_angle,
+            c.empty_frame_loads,
+            c.skipped_joint_states,
         )
 
     def statuses(self, now_ns, cycle_time_s=float('nan'), inputs=None):
@@ -625,6 +730,13 @@ class MonitorCore:
                     'vibration_blocks': c.vibration_blocks,
                     'vibration_samples': c.vibration_samples,
                     'last_rejection': c.last_rejection,
+                    'load_source': (
+                        'topic'
+                        if self.static_load is None
+                        else f'static {_load_text(self.static_load)}'
+                    ),
+                    'loads_empty_frame_id': c.empty_frame_loads,
+                    'skipped_joint_states': c.skipped_joint_states,
                 },
             )
         ]

@@ -10,6 +10,8 @@ The node declares them as parameters; the replay reads the same names.
 relations between them; :func:`build_model` turns settings into the model.
 """
 
+import math
+
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.defect import DROP_LAWS, YAML_KEYS, check_defect_fits, defect_from_mapping
@@ -64,6 +66,33 @@ SETTINGS = Schema(
         ),
         Setting('input_timeout_s', 0.5, 'inputs older than this are stale [s]', 0.01, 60.0),
         Setting('frame_id', 'bearing', 'frame the load must be expressed in', allow_empty=False),
+        Setting(
+            'accept_empty_frame_id',
+            True,
+            'take a load with an empty header.frame_id as expressed in frame_id '
+            '(counted, warned once); false: reject it',
+        ),
+        Setting(
+            'static_load.enabled',
+            False,
+            'no load topic: use the static load below in every cycle (needs cycle_trigger timer)',
+        ),
+        Setting(
+            'static_load.force_x_n', 0.0, 'static load: radial force Fx on the inner ring [N]'
+        ),
+        Setting(
+            'static_load.force_y_n', 0.0, 'static load: radial force Fy on the inner ring [N]'
+        ),
+        Setting('static_load.force_z_n', 0.0, 'static load: thrust Fz on the inner ring [N]'),
+        Setting('static_load.moment_x_nm', 0.0, 'static load: moment Mx on the inner ring [N m]'),
+        Setting('static_load.moment_y_nm', 0.0, 'static load: moment My on the inner ring [N m]'),
+        Setting(
+            'speed_joint',
+            '',
+            'read the shaft speed from this joint\'s velocity in a sensor_msgs/JointState '
+            '(topic joint_states) instead of std_msgs/Float64 speed; empty: Float64',
+            dynamic=False,
+        ),
         Setting(
             'vibration_sample_rate_hz',
             20000.0,
@@ -230,8 +259,26 @@ FOXGLOVE = Schema(
         ),
     ]
 )
+#: Vibration message types the node can subscribe to (the replay reads either from a bag).
+VIBRATION_TYPES = {
+    'float64': 'std_msgs/msg/Float64MultiArray',
+    'float32': 'std_msgs/msg/Float32MultiArray',
+}
+#: The node's input message types (fixed at start-up: a subscription has one type).
+NODE_INPUTS = Schema(
+    [
+        Setting(
+            'vibration_type',
+            'float64',
+            'vibration message type: float64 (std_msgs/Float64MultiArray) or float32 '
+            '(std_msgs/Float32MultiArray)',
+            choices=tuple(VIBRATION_TYPES),
+            dynamic=False,
+        ),
+    ]
+)
 #: Everything the live node declares.
-NODE_SETTINGS = SETTINGS + RECORDING + DIAGNOSTICS + FOXGLOVE
+NODE_SETTINGS = SETTINGS + RECORDING + DIAGNOSTICS + FOXGLOVE + NODE_INPUTS
 
 
 def check_settings(values):
@@ -243,6 +290,12 @@ def check_settings(values):
     once, for both.
     """
     values = SETTINGS.validate(values)
+    if values['static_load.enabled'] and values['cycle_trigger'] == 'load':
+        raise ConfigError(
+            'cycle_trigger',
+            "'load' solves on each load message, and static_load.enabled means there are "
+            "none: use cycle_trigger 'timer' with a static load",
+        )
     window = values['diagnosis.window_s'] * values['vibration_sample_rate_hz']
     if values['diagnosis.enabled'] and window < MIN_WINDOW_SAMPLES:
         raise ConfigError(
@@ -274,6 +327,37 @@ def build_model(values):
     except ConfigError as exc:
         raise ConfigError(f'model.{exc.key}', str(exc).split(': ', 1)[-1]) from exc
     return BearingModel(bearing, defect, options)
+
+
+#: The static load's settings, in Load order (Fx, Fy, Fz, Mx, My).
+STATIC_LOAD_KEYS = tuple(
+    f'static_load.{k}'
+    for k in ('force_x_n', 'force_y_n', 'force_z_n', 'moment_x_nm', 'moment_y_nm')
+)
+
+
+def static_load_settings(text):
+    """
+    Return the settings of ``--static-load FX,FY,FZ[,MX,MY]`` (N, N m).
+
+    Raises
+    ------
+    ConfigError
+        Not 3 or 5 finite numbers (naming ``--static-load``).
+
+    """
+    parts = [p.strip() for p in str(text).split(',')]
+    try:
+        numbers = [float(p) for p in parts]
+    except ValueError:
+        numbers = None
+    if numbers is None or len(numbers) not in (3, 5) or not all(map(math.isfinite, numbers)):
+        raise ConfigError(
+            '--static-load',
+            f'expected FX,FY,FZ or FX,FY,FZ,MX,MY in N and N m, got {text!r}',
+        )
+    numbers += [0.0] * (5 - len(numbers))
+    return {'static_load.enabled': True, **dict(zip(STATIC_LOAD_KEYS, numbers, strict=True))}
 
 
 def defect_settings(defect_mapping):

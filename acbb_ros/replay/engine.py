@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import shutil
 import time
 from pathlib import Path
@@ -67,16 +68,23 @@ from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
 from acbb_ros.errors import ReplayError
 from acbb_ros.monitor.contract import (
     DIAGNOSTICS_PERIOD_NS,
+    JOINT_STATES_TOPIC,
     NODE_NAME,
     OUTPUT_QOS,
     OUTPUT_TYPES,
+    REQUIRED_ROLES,
 )
 from acbb_ros.replay.report import write_report
 from acbb_ros.replay.settings import DEFAULT_TRIGGER
+from acbb_ros.replay.rates import RATE_TOLERANCE, MeasuredRate, measure_vibration_rate
 from acbb_ros.replay.topics import find_inputs
 from acbb_ros.bag.writer import BagRecorder, TopicSpec, offered_qos
 
 EXIT_OK, EXIT_FAILED = 0, 1
+#: A replay in which more than this share of an input's messages was rejected,
+#: or of the solved cycles failed, is not a result: it says so and fails.
+TROUBLE_SHARE = 0.5
+_NUMBER = re.compile(r'[-+]?\d+(\.\d*)?([eE][-+]?\d+)?')
 #: costs ~0.5-1 ms, nearly all of it Python overhead of the ~100 numpy calls
 #: per Newton iteration; batched, that overhead is shared, and past ~100
 #: steps a step costs ~0.05 ms. In practice batches end earlier, before the
@@ -124,6 +132,11 @@ class ReplayResult:
     batches: int = 0  #: batched solves of the solvable cycles (0: each solved on its own)
     settings: dict = dataclasses.field(default_factory=dict)
     files: tuple = ()
+    notices: tuple = ()  #: one-time warnings (empty frame_id taken, rate mismatch, ...)
+    #: Where the vibration sample rate came from: 'given', 'from the bag', 'default' ('': none).
+    vibration_rate_source: str = ''
+    #: Why the replay gave (nearly) nothing: most inputs rejected, most cycles failed ('': fine).
+    trouble: str = ''
 
     @property
     def speedup(self):
@@ -132,7 +145,7 @@ class ReplayResult:
 
     @property
     def ok(self):
-        return not self.error and not self.damage
+        return not self.error and not self.damage and not self.trouble
 
 
 def _diagnosis_row(t_s, d):
@@ -254,6 +267,9 @@ class _Replayer:
         self._encoders = {}
         self.messages = {role: 0 for role in inputs.topics}
         self.rejection_examples = []
+        self.notices = []
+        # (role, reason with its numbers blanked) -> [count, the first reason as given]
+        self.reasons = {}
         self.signatures = 0
         self.diagnoses = []
         self.latest_diagnosis = {}  # level -> Diagnosis (the report's envelope spectrum)
@@ -348,8 +364,12 @@ class _Replayer:
         self.last_log_ns = log_ns
         self.messages[role] += 1
         if role == 'speed':
-            problem = core.on_speed(float(msg.data), log_ns)
-            self.history['speed'].append((log_ns, float(msg.data)))
+            if hasattr(msg, 'velocity'):  # sensor_msgs/JointState: the speed_joint's velocity
+                problem = core.on_joint_state(msg.name, msg.velocity, log_ns)
+            else:
+                problem = core.on_speed(float(msg.data), log_ns)
+            if problem is None and core.speed is not None and core.speed[1] == log_ns:
+                self.history['speed'].append((log_ns, core.speed[0]))
         elif role == 'load':
             f, m = msg.wrench.force, msg.wrench.torque
             force, moment = (f.x, f.y, f.z), (m.x, m.y, m.z)
@@ -367,10 +387,23 @@ class _Replayer:
         else:
             dims = msg.layout.dim
             problem = core.on_vibration(msg.data, dims[0].size if dims else None, log_ns)
-        if problem and len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
-            self.rejection_examples.append(
-                f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}'
-            )
+        if problem:
+            self._count_reason(role, problem)
+            if len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
+                self.rejection_examples.append(
+                    f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}'
+                )
+        if core.notices:
+            self.notices.extend(core.take_notices())
+
+    def _count_reason(self, role, text):
+        entry = self.reasons.setdefault((role, _NUMBER.sub('#', text)), [0, text])
+        entry[0] += 1
+
+    def top_reason(self, role):
+        """Return the most frequent reason of ``role`` ('solver' for failed cycles), or ''."""
+        entries = [v for (r, _), v in self.reasons.items() if r == role]
+        return max(entries, key=lambda e: e[0])[1] if entries else ''
 
     def finish(self):
         """Cycles still due in timer mode and the final diagnostics, at the last message's time."""
@@ -437,6 +470,8 @@ class _Replayer:
                 (p, log_ns, _), solution = next(finished)
                 t0 = clock()
                 result = core.finish_cycle(p, solution)
+                if core.solution_problem:
+                    self._count_reason('solver', core.solution_problem)
                 finishing += clock() - t0
                 if result.records is not None:
                     for topic, (names, values) in result.records.items():
@@ -464,6 +499,7 @@ class _Replayer:
             return
         self.cycle_time_s = middle - started
         if result.records is None:
+            self._count_reason('solver', self.core.solution_problem or 'no result')
             return  # a failure: counted by the core, reported by its diagnostics
         for topic, (names, values) in result.records.items():
             self._write_named(topic, now_ns, log_ns, names, values)
@@ -585,6 +621,56 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     return _Run(replayer, first, last, ignored, read_error)
 
 
+def _vibration_rate(source, inputs, values, given, notices):
+    """Return the settings with the bag's vibration rate if none was given, and its source."""
+    topic = inputs.topics['vibration']
+    connection = next(c for c in source.reader.connections if c.topic == topic)
+    try:
+        measured = measure_vibration_rate(source.reader, connection)
+    except Exception as exc:  # noqa: BLE001 - a damaged bag: the replay says what is wrong
+        measured = MeasuredRate(math.nan, 0, 0.0, f'{type(exc).__name__}: {exc}')
+    rate = values['vibration_sample_rate_hz']
+    if given:
+        if math.isfinite(measured.rate_hz) and abs(rate / measured.rate_hz - 1) > RATE_TOLERANCE:
+            notices.append(
+                f'the given vibration sample rate {rate:g} Hz differs from the bag\'s '
+                f'{measured.rate_hz:g} Hz ({measured.blocks} messages over '
+                f'{measured.span_s:.2f} s of log time) by {(rate / measured.rate_hz - 1):+.1%}'
+            )
+        return values, 'given'
+    if not math.isfinite(measured.rate_hz):
+        notices.append(
+            f'the vibration sample rate cannot be measured in the bag ({measured.reason}): '
+            f'the default {rate:g} Hz is used (give it with --vibration-rate)'
+        )
+        return values, 'default'
+    values = {**values, 'vibration_sample_rate_hz': measured.rate_hz}
+    MonitorCore(values)  # e.g. too short a window at this rate: the ConfigError names it
+    return values, 'from the bag'
+
+
+def _trouble(replayer):
+    """Why a replay is no result: most of an input's messages rejected, most cycles failed."""
+    c = replayer.core.counters
+    problems = []
+    for role, count in replayer.messages.items():
+        rejected = c.rejected.get(role, 0)
+        if count and rejected > TROUBLE_SHARE * count:
+            problems.append(
+                f'most {role} messages rejected ({rejected}/{count}): {replayer.top_reason(role)}'
+            )
+    solved = c.predictions + c.failures
+    if solved and c.failures > TROUBLE_SHARE * solved:
+        problems.append(
+            f'most cycles failed ({c.failures}/{solved}): {replayer.top_reason("solver")}'
+        )
+    if not problems and c.cycles and not c.predictions:
+        problems.append(
+            f'no predictions in {c.cycles} cycles ({c.last_rejection or "no usable inputs"})'
+        )
+    return '; '.join(problems)
+
+
 def replay_bag(
     bag,
     out_dir,
@@ -638,9 +724,20 @@ def replay_bag(
     MonitorCore(values)  # settings errors before any output is created
     if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
         raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
+    topics = dict(topics or {})
+    if values['speed_joint'] and 'speed' not in topics:
+        topics['speed'] = JOINT_STATES_TOPIC
+    # With a static load the bag needs no load topic (one there is ignored, and said so).
+    required = ('speed',) if values['static_load.enabled'] else REQUIRED_ROLES
     started = time.perf_counter()
     with BagSource(bag) as source:
-        inputs = find_inputs(source.available(), topics, namespace)
+        inputs = find_inputs(source.available(), topics, namespace, required)
+        notices = []
+        rate_source = ''
+        if 'vibration' in inputs.topics:
+            values, rate_source = _vibration_rate(
+                source, inputs, values, 'vibration_sample_rate_hz' in (settings or {}), notices
+            )
         out_dir = _prepare_out_dir(out_dir)
         run = _run(source, inputs, values, out_dir, progress, batch_steps)
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
@@ -652,7 +749,7 @@ def replay_bag(
             except ReplayError:
                 pass  # nothing better to be had: keep what was read before the error
             else:
-                inputs = find_inputs(source.available(), topics, namespace)
+                inputs = find_inputs(source.available(), topics, namespace, required)
                 out_dir = _prepare_out_dir(out_dir)
                 run = _run(source, inputs, values, out_dir, progress, batch_steps)
         replayer = run.replayer
@@ -687,6 +784,9 @@ def replay_bag(
             timing=dict(replayer.timing),
             batches=replayer.batches,
             settings=dict(values),
+            notices=tuple(notices + replayer.notices),
+            vibration_rate_source=rate_source,
+            trouble=_trouble(replayer),
         )
         if progress is not None:
             progress(1.0)

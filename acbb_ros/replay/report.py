@@ -8,7 +8,7 @@ import math
 import sys
 from pathlib import Path
 import numpy as np
-from acbb_ros.monitor.settings import DEFECT_KEYS
+from acbb_ros.monitor.settings import DEFECT_KEYS, STATIC_LOAD_KEYS
 from acbb_ros.units import RPM
 from acbb_ros.model.solver import Load
 import textwrap
@@ -108,6 +108,15 @@ def verdict_lines(result):
     return lines
 
 
+def _load_source(s):
+    """Where the replay's loads came from, as a line of the summary."""
+    if s.get('static_load.enabled'):
+        given = ', '.join(f'{k.split(".", 1)[1]} {s[k]:g}' for k in STATIC_LOAD_KEYS if k in s)
+        return f'static (no load topic): {given}'
+    empty = ' (an empty frame_id taken as it)' if s.get('accept_empty_frame_id', True) else ''
+    return f'the load topic, frame `{s.get("frame_id", "bearing")}`{empty}'
+
+
 def summary_markdown(result):
     """``summary.md`` of one replay."""
     r = result
@@ -115,6 +124,10 @@ def summary_markdown(result):
     lines = [f'# Replay of `{r.bag}`', '']
     if r.damage:
         lines += [f'> **ERROR: {r.damage}**', '']
+    if r.trouble:
+        lines += [f'> **FAILED: {r.trouble}**', '']
+    if r.notices:
+        lines += ['## Warnings', ''] + [f'- {text}' for text in r.notices] + ['']
     lines += ['## Verdict', ''] + [f'- {line}' for line in verdict_lines(r)] + ['']
     lines += [
         '## Counts',
@@ -152,13 +165,16 @@ def summary_markdown(result):
         f'- storage {r.storage}, {r.duration_s:.2f} s of inputs, namespace `{r.namespace}`',
         '- topics: ' + ', '.join(f'{role} `{topic}`' for role, topic in r.topics.items()),
         f'- bearing {s["bearing"]}, defect {defect}',
+        f'- load: {_load_source(s)}',
         f'- cycle trigger {s["cycle_trigger"]}'
         + (
             f' at {s["rate_hz"]:g} Hz'
             if s['cycle_trigger'] == 'timer'
             else ' (each load solved at its stamp)'
         ),
-        f'- vibration sample rate {s["vibration_sample_rate_hz"]:g} Hz, diagnosis window '
+        f'- vibration sample rate {s["vibration_sample_rate_hz"]:g} Hz'
+        + (f' ({r.vibration_rate_source})' if r.vibration_rate_source else '')
+        + ', diagnosis window '
         f'{s["diagnosis.window_s"]:g} s every {s["diagnosis.period_s"]:g} s',
         f'- output bag: `{r.output_bag}` (MCAP, the live node\'s topics and types)',
         '',
@@ -196,6 +212,9 @@ def _median_operating_point(replayer):
 
     speeds = np.array([v for _, v in replayer.history['speed']])
     loads = np.array([v for _, v in replayer.history['load']])
+    static = replayer.core.static_load
+    if static is not None:
+        loads = np.array([[static.fx, static.fy, static.fz, static.mx, static.my]])
     if not len(speeds) or not len(loads):
         return None, None
     return float(np.median(speeds)), Load(*np.median(loads, axis=0))

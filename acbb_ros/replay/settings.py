@@ -13,6 +13,7 @@ from acbb_ros.monitor.settings import (
     build_model,
     check_settings,
     defect_settings,
+    static_load_settings,
 )
 from acbb_ros.model.bearing import read_yaml
 from acbb_ros.model.defect import defect_to_mapping, load_defect
@@ -33,6 +34,7 @@ _NODE_ONLY_PREFIXES = (
     'diagnostics.',
     'hardware_id',
     'foxglove.',
+    'vibration_type',
 )
 
 
@@ -80,15 +82,29 @@ def settings_from_params_file(path):
 
 
 def replay_settings(
-    *, params_file=None, bearing=None, defect=None, vibration_rate=None, options=()
+    *,
+    params_file=None,
+    bearing=None,
+    defect=None,
+    vibration_rate=None,
+    options=(),
+    static_load=None,
 ):
     """Build the monitor settings of a replay: defaults, then the file, then the options.
 
-    The result is validated.
+    The result is validated. ``static_load`` is the text of ``--static-load
+    FX,FY,FZ[,MX,MY]`` [N, N m]: it enables the static load and, unless the
+    file or an option sets ``cycle_trigger``, cycles on a timer (there are no
+    load messages to trigger on). ``vibration_sample_rate_hz`` is in the
+    result only when given (the file, ``vibration_rate`` or an option): the
+    replay measures it in each bag otherwise.
     """
     values = {'cycle_trigger': DEFAULT_TRIGGER}
+    trigger_given = False
     if params_file:
-        values.update(settings_from_params_file(params_file))
+        from_file = settings_from_params_file(params_file)
+        values.update(from_file)
+        trigger_given = 'cycle_trigger' in from_file
     if bearing:
         values['bearing'] = bearing
     if defect:
@@ -106,8 +122,18 @@ def replay_settings(
             raise ConfigError('--option', f'expected KEY=VALUE, got {item!r}')
         setting = _setting(key.strip())
         values[setting.name] = setting.parse(text.strip())
+        trigger_given = trigger_given or setting.name == 'cycle_trigger'
+    if static_load is not None:
+        values.update(static_load_settings(static_load))
+        if not trigger_given:
+            values['cycle_trigger'] = 'timer'
     check_settings(values)  # the relations between settings
     build_model({**DEFAULTS, **values})  # the bearing and defect files load, the model builds
+    if values.get('static_load.enabled'):
+        from acbb_ros.monitor.core import static_load as check_static_load
+        from acbb_ros.monitor.core import MonitorCore
+
+        check_static_load({**DEFAULTS, **values}, MonitorCore._limits({**DEFAULTS, **values}))
     return values
 
 

@@ -32,6 +32,7 @@ def find_inputs(
     available: Mapping[str, Optional[str]],
     requested: Mapping[str, str] = None,
     namespace: Optional[str] = None,
+    required=REQUIRED_ROLES,
 ) -> InputTopics:
     """
     Pick the input topics of a bag and check their types.
@@ -48,6 +49,9 @@ def find_inputs(
         holds the relative speed and load names.
     namespace : str, optional
         Namespace to look relative names up in ('' or '/' for the root).
+    required : tuple of str
+        Roles the bag must have (default speed and load; the others are
+        optional unless requested).
 
     Raises
     ------
@@ -76,7 +80,7 @@ def find_inputs(
         ns = _parent(names['speed'])
     else:
         found = None
-        for role in REQUIRED_ROLES:
+        for role in required:
             name = names[role]
             here = {
                 topic[: -len(name) - 1]
@@ -85,8 +89,10 @@ def find_inputs(
             }
             found = here if found is None else found & here
         if not found:
+            which = ' and '.join(repr(names[role]) for role in required)
             raise ReplayError(
-                f'no namespace holds both {names["speed"]!r} and {names["load"]!r} topics '
+                f'no namespace holds {"both " if len(required) > 1 else "the "}{which} '
+                f'topic{"s" if len(required) > 1 else ""} '
                 f'(topics in the bag: {listing}); name them with --topics'
             )
         if len(found) > 1:
@@ -102,8 +108,8 @@ def find_inputs(
         name = names[role]
         topic = name if name.startswith('/') else f'{ns}/{name}'
         if topic not in available:
-            if role == 'vibration' and role not in (requested or {}):
-                continue  # optional: predictions only
+            if role not in required and role not in (requested or {}):
+                continue  # optional: vibration (predictions only), load (a static one)
             raise ReplayError(
                 f'{role} topic {topic} is not in the bag (topics in the bag: {listing})'
             )

@@ -6,8 +6,14 @@ Topics (relative, so one node per bearing runs under its own namespace):
 topic          type                            content
 ============== =============================== =================================================
 speed (in)     std_msgs/Float64                inner-ring speed [rad/s], sign = direction
-load (in)      geometry_msgs/WrenchStamped     force [N], moment [N m] on the inner ring
-vibration (in) std_msgs/Float64MultiArray      acceleration block [m/s^2]
+joint_states   sensor_msgs/JointState          instead of speed when ``speed_joint`` is set:
+(in)                                           that joint's velocity [rad/s]
+load (in)      geometry_msgs/WrenchStamped     force [N], moment [N m] on the inner ring; an
+                                               empty frame_id is taken as ``frame_id``
+                                               (``accept_empty_frame_id``); none is needed
+                                               with ``static_load.enabled``
+vibration (in) std_msgs/Float64MultiArray      acceleration block [m/s^2]; Float32MultiArray
+                                               with ``vibration_type: float32``
 ball_states    sensor_msgs/JointState          ``ball_03/force_outer`` ... (value in position)
 stiffness      sensor_msgs/JointState          ``k_x_x`` ... ``k_theta_y_theta_y`` (25)
 displacement   sensor_msgs/JointState          ``x y z`` [m], ``theta_x theta_y`` [rad]
@@ -39,19 +45,30 @@ from rcl_interfaces.msg import (
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float32MultiArray, Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.contract import PUBLISHED_TYPES, RECORDED_TYPES
 from acbb_ros.monitor.core import MonitorCore, status_texts
+from acbb_ros.monitor.contract import JOINT_STATES_TOPIC
 from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
-from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS
+from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS, VIBRATION_TYPES
 from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.ros.qos import input_profile, output_profile, overridable
 
 MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
+
+
+def recorded_types(values):
+    """Return the topics the node can record and their types, for its input settings."""
+    types = dict(RECORDED_TYPES)
+    types['vibration'] = VIBRATION_TYPES[values['vibration_type']]
+    if values['speed_joint']:
+        del types['speed']
+        types = {JOINT_STATES_TOPIC: 'sensor_msgs/msg/JointState', **types}
+    return types
 
 
 class BearingMonitor(Node):
@@ -127,17 +144,27 @@ class BearingMonitor(Node):
     def _create_inputs(self):
         """Subscribe to the inputs: sensor-data compatible, ``qos_overrides`` honoured."""
         self._inputs = []
-        for topic, msg_type, callback in (
-            ('speed', Float64, self._on_speed),
-            ('load', WrenchStamped, self._on_load),
-            ('vibration', Float64MultiArray, self._on_vibration),
+        # The speed from a drive's JointState (speed_joint) or a Float64; the vibration as
+        # Float64MultiArray or Float32MultiArray (vibration_type): one type per subscription.
+        speed = (
+            (JOINT_STATES_TOPIC, JointState, self._on_joint_state)
+            if self._values['speed_joint']
+            else ('speed', Float64, self._on_speed)
+        )
+        vibration = (
+            Float32MultiArray if self._values['vibration_type'] == 'float32' else Float64MultiArray
+        )
+        for role, (topic, msg_type, callback) in (
+            ('speed', speed),
+            ('load', ('load', WrenchStamped, self._on_load)),
+            ('vibration', ('vibration', vibration, self._on_vibration)),
         ):
             self._inputs.append(
                 self.create_subscription(
                     msg_type,
                     topic,
                     callback,
-                    input_profile(topic),
+                    input_profile(role),
                     qos_overriding_options=overridable(),
                 )
             )
@@ -191,11 +218,22 @@ class BearingMonitor(Node):
             self._warned[key] = now
             self.get_logger().warning(text)
 
+    def _notices(self):
+        for text in self._core.take_notices():
+            self.get_logger().warning(text)
+
     def _on_speed(self, msg):
         self._rates.count('speed')
         problem = self._core.on_speed(msg.data, self._now_ns())
         if problem:
             self._warn('speed', f'rejected speed: {problem}')
+
+    def _on_joint_state(self, msg):
+        self._rates.count('speed')
+        problem = self._core.on_joint_state(msg.name, msg.velocity, self._now_ns())
+        if problem:
+            self._warn('speed', f'rejected speed: {problem}')
+        self._notices()
 
     def _on_load(self, msg):
         self._rates.count('load')
@@ -217,6 +255,7 @@ class BearingMonitor(Node):
         self._load_stamp_ns = header_ns if header_ns > 0 else None
         if stamp_ns is not None:
             self._cycle(stamp_ns)
+        self._notices()
 
     def _on_vibration(self, msg, info):
         self._rates.count('vibration')
@@ -394,6 +433,8 @@ class BearingMonitor(Node):
         expected = {
             role: self._values[f'diagnostics.expected_rate.{role}_hz'] for role in RATE_INPUTS
         }
+        if self._values['static_load.enabled']:
+            expected['load'] = 0.0  # no load topic to expect: the static load stands in
         return rate_status(expected, counts, elapsed_s, self._values['diagnostics.rate_tolerance'])
 
     # --- recording ---------------------------------------------------------------
@@ -405,12 +446,15 @@ class BearingMonitor(Node):
         if self._activations:  # the managed node activated again: a bag per activation
             directory = f'{directory}_{self._activations}'
         topics = {}
+        known = recorded_types(self._values)
         for topic in self._values['recording.topics']:
-            msgtype = RECORDED_TYPES.get(topic)
+            if topic == 'speed' and self._values['speed_joint']:
+                topic = JOINT_STATES_TOPIC  # the speed comes from there
+            msgtype = known.get(topic)
             if msgtype is None:
                 raise ConfigError(
                     'recording.topics',
-                    f'cannot record {topic!r} (known: {", ".join(RECORDED_TYPES)})',
+                    f'cannot record {topic!r} (known: {", ".join(known)})',
                 )
             topics[self.resolve_topic_name(topic)] = msgtype
         self._recording_directory = directory
