@@ -22,6 +22,16 @@
     cycle_trigger: timer           # timer: every cycle; load: on each new load message
     input_timeout_s: 0.5
     frame_id: bearing
+    accept_empty_frame_id: true    # a load with an empty frame_id is in frame_id (warned once)
+    static_load:                   # no load topic: this load in every cycle (cycle_trigger timer)
+      enabled: false
+      force_x_n: 0.0
+      force_y_n: 0.0
+      force_z_n: 0.0
+      moment_x_nm: 0.0
+      moment_y_nm: 0.0
+    speed_joint: ''                # non-empty: speed = this joint's velocity on joint_states
+    vibration_type: float64        # float64 / float32: std_msgs/Float64MultiArray / Float32...
     vibration_sample_rate_hz: 20000.0
     max_speed_rpm: 20000.0
     max_force_n: 1000000.0

@@ -176,6 +176,17 @@ def _replay_one(bag, out_dir, settings, topics, namespace, report, progress, bat
         return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
 
 
+def _trouble_status(trouble):
+    """Return the status column of a replay: 'ok', 'REJECTED: load', 'FAILED: cycles'."""
+    if not trouble:
+        return 'ok'
+    if trouble.startswith('most cycles failed'):
+        return 'FAILED: cycles'
+    if trouble.startswith('most '):
+        return 'REJECTED: ' + trouble[len('most ') :].split(' ', 1)[0]
+    return 'FAILED: no predictions'
+
+
 def summary_table(results):
     """One line per bag, for the console."""
     header = (
@@ -223,7 +234,7 @@ def summary_table(results):
                 indicator,
                 frequencies,
                 f'{r.speedup:.1f}',
-                'DAMAGED' if r.damage else 'ok',
+                'DAMAGED' if r.damage else _trouble_status(r.trouble),
             )
         )
     widths = [max(len(str(row[k])) for row in rows + [header]) for k in range(len(header))]
