@@ -75,6 +75,7 @@ def ros_context():
 # `pytest -m "not ros"` runs the whole pure side on a plain `pip install .`.
 ROS_ONLY_MODULES = (
     'test_node.py',
+    'test_node_inputs.py',
     'test_topic_tools.py',
     'ros_harness.py',
     'test_qos.py',
