@@ -2,26 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
+from acbb_ros.commandline import ArgumentParser, parse_arguments, report_error
 from acbb_ros.errors import AcbbError, ConfigError
 
 EXIT_OK, EXIT_FAILED, EXIT_TARGETS_MISSED = 0, 1, 2
 
 
-class _ArgumentError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise _ArgumentError(message)
-
-
 def build_parser():
-    p = _Parser(
+    p = ArgumentParser(
         prog='acbb validate',
         description='Validate the monitor on measured data. mfpt: the MFPT bearing fault '
         'records (CC BY-NC-SA 4.0; downloaded from PyPI into a cache at validation time, '
@@ -83,15 +74,9 @@ def validate_main(argv=None) -> int:
 
     from acbb_ros.replay import mfpt
 
-    parser = build_parser()
-    try:
-        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-    except _ArgumentError as exc:
-        parser.print_usage(sys.stderr)
-        print(f'ERROR: acbb validate: {exc}', file=sys.stderr)
-        return EXIT_FAILED
-    except SystemExit as exc:  # --help
-        return EXIT_OK if exc.code in (0, None) else EXIT_FAILED
+    args, code = parse_arguments(build_parser(), list(sys.argv[1:] if argv is None else argv))
+    if args is None:
+        return code
     try:
         if args.jobs < 1:
             raise ConfigError('--jobs', f'must be at least 1, got {args.jobs}')
@@ -106,8 +91,7 @@ def validate_main(argv=None) -> int:
             log=lambda text: print(text, file=sys.stderr),
         )
     except (AcbbError, OSError) as exc:
-        print(f'ERROR: {exc}', file=sys.stderr)
-        return EXIT_FAILED
+        return report_error(exc)
     print('MFPT bearing records (CC BY-NC-SA 4.0, MFPT Society), shaft 25 Hz')
     print()
     print(mfpt.confusion_table(rows))
