@@ -141,6 +141,12 @@ def test_bag_holds_the_record_as_the_monitor_inputs(tmp_path):
     assert [t for t, _ in blocks] == expected
     assert [msg.layout.dim[0].size for _, msg in blocks] == [len(msg.data) for _, msg in blocks]
     assert len(blocks[-1][1].data) == gs.size % 1000  # the short last block is kept
+    # The experiment's thrust goes into Fz, nothing else changes.
+    mfpt.write_record_bag(record, tmp_path / 'thrust', block_samples=1000, thrust_n=300.0)
+    _, thrusted = _read_bag(tmp_path / 'thrust')
+    assert {(m.wrench.force.y, m.wrench.force.z) for _, m in thrusted['/load']} == {
+        (-270.0 * LBF, 300.0)
+    }
 
 
 def _tar(path, members):
@@ -303,6 +309,8 @@ def test_validate_command_end_to_end(tmp_path, capsys):
         for row in rows.values():
             assert row['rejected'] == loads and row['predictions'] == 0
             assert row['reported'] == 'not assessed'
+            assert row['status'] == 'failed'
+            assert row['top_reason'].startswith(f'most load messages rejected ({loads}/{loads})')
             assert 'thrust' in row['top_reason']
     else:
         # With the bundled deep-groove MFPT bearing the radial loads are solved and the

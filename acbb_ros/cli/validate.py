@@ -41,6 +41,14 @@ def build_parser():
         metavar='KEY=VALUE',
         help='a monitor setting over the validation\'s (as acbb replay --option); repeatable',
     )
+    p.add_argument(
+        '--thrust-n',
+        type=float,
+        default=0.0,
+        metavar='N',
+        help='an experiment: add this thrust [N] to the recorded radial loads (the MFPT rig has '
+        'none; default 0)',
+    )
     p.add_argument('--report', action='store_true', help='write each replay\'s summary and plots')
     p.add_argument('--json', metavar='FILE', help='also write the rows as JSON')
     p.add_argument(
@@ -80,6 +88,8 @@ def validate_main(argv=None) -> int:
     try:
         if args.jobs < 1:
             raise ConfigError('--jobs', f'must be at least 1, got {args.jobs}')
+        if not math.isfinite(args.thrust_n):
+            raise ConfigError('--thrust-n', f'must be a finite number of N, got {args.thrust_n}')
         names = [n.strip() for n in (args.records or '').split(',') if n.strip()]
         rows = mfpt.validate(
             args.cache,
@@ -88,11 +98,15 @@ def validate_main(argv=None) -> int:
             options=_options(args.option),
             report=args.report,
             jobs=args.jobs,
+            thrust_n=args.thrust_n,
             log=lambda text: print(text, file=sys.stderr),
         )
     except (AcbbError, OSError) as exc:
         return report_error(exc)
-    print('MFPT bearing records (CC BY-NC-SA 4.0, MFPT Society), shaft 25 Hz')
+    print(
+        'MFPT bearing records (CC BY-NC-SA 4.0, MFPT Society), shaft 25 Hz, '
+        + (f'radial load + {args.thrust_n:g} N thrust' if args.thrust_n else 'radial load only')
+    )
     print()
     print(mfpt.confusion_table(rows))
     print()

@@ -348,7 +348,9 @@ def record_paths(records_dir):
     return sorted(paths, key=key)
 
 
-def write_record_bag(record, path, *, block_samples=BLOCK_SAMPLES, rate_hz=STATE_RATE_HZ):
+def write_record_bag(
+    record, path, *, block_samples=BLOCK_SAMPLES, rate_hz=STATE_RATE_HZ, thrust_n=0.0
+):
     """
     Write ``record`` as the input bag of the monitor (MCAP); returns the messages per topic.
 
@@ -356,7 +358,8 @@ def write_record_bag(record, path, *, block_samples=BLOCK_SAMPLES, rate_hz=STATE
     1, ... while within the record), speed before the load of the same tick;
     vibration block i logged when its last sample is due, start + (i + 1) n / sr.
     The load is the recorded radial load on the inner ring along -y (the
-    model's load zone around azimuth 270 deg), no thrust, no moment.
+    model's load zone around azimuth 270 deg), no moment, and no thrust
+    unless ``thrust_n`` [N] is given (an experiment: the rig has none).
     """
     from acbb_ros.bag.cdr import _header, typestore
     from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE, BagRecorder
@@ -375,7 +378,7 @@ def write_record_bag(record, path, *, block_samples=BLOCK_SAMPLES, rate_hz=STATE
     speed = T['std_msgs/msg/Float64'](data=2 * math.pi * record.shaft_hz)
     speed_cdr = ts.serialize_cdr(speed, types['/speed'])
     zero = vector3(x=0.0, y=0.0, z=0.0)
-    force = vector3(x=0.0, y=-record.load_n, z=0.0)
+    force = vector3(x=0.0, y=-record.load_n, z=float(thrust_n))
     start = RECORD_EPOCH_NS
 
     def load_cdr(stamp):
@@ -534,6 +537,8 @@ def row_of(record, result):
         reason = result.diagnoses[-1]['message']
     if result.error:
         status, reason = 'error', result.error
+    elif result.trouble:
+        status, reason = 'failed', result.trouble
     elif v is None:
         status = 'no verdict'
     else:
@@ -562,7 +567,15 @@ def row_of(record, result):
 
 
 def validate(
-    cache_dir=None, out_dir=None, *, names=None, options=None, report=False, log=None, jobs=1
+    cache_dir=None,
+    out_dir=None,
+    *,
+    names=None,
+    options=None,
+    report=False,
+    log=None,
+    jobs=1,
+    thrust_n=0.0,
 ):
     """
     Fetch, convert and replay the MFPT records; one :class:`Row` per record.
@@ -583,6 +596,10 @@ def validate(
         Called with progress lines.
     jobs : int
         Records replayed in parallel (processes).
+    thrust_n : float
+        Thrust added to the recorded radial loads [N]: 0 (the rig has none)
+        but for experiments, e.g. with a model that cannot carry a load
+        without thrust.
 
     """
     say = log or (lambda text: None)
@@ -606,7 +623,8 @@ def validate(
     records, tasks = [], []
     for path in paths:
         record = read_record(path)
-        bag = bags / f'{record.name}_b{BLOCK_SAMPLES}'
+        suffix = f'_thrust{thrust_n:g}' if thrust_n else ''
+        bag = bags / f'{record.name}_b{BLOCK_SAMPLES}{suffix}'
         if not (bag / 'metadata.yaml').is_file():
             if bag.exists():
                 import shutil
@@ -614,7 +632,7 @@ def validate(
                 shutil.rmtree(bag)
             say(f'converting {record.name} ({record.duration_s:.0f} s, {record.sample_rate:g} Hz)')
             bag.parent.mkdir(parents=True, exist_ok=True)
-            write_record_bag(record, bag)
+            write_record_bag(record, bag, thrust_n=thrust_n)
         records.append(record)
         tasks.append((bag, out / record.name, validation_settings(record, bearing, options)))
 
