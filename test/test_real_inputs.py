@@ -77,6 +77,12 @@ def test_static_load_needs_no_load_messages():
     assert core.on_load('bearing', (1.0, 2.0, 3.0), (0.0, 0.0, 0.0), 10_001 * MS) is None
     assert core.load[0].fx == 200.0
     assert 'load messages are ignored' in core.take_notices()[0]
+    # Switched off at run time: the load topic's again, nothing until its first message.
+    model, settings = core.reconfigure({**core.values, 'static_load.enabled': False})
+    core.apply(model, settings)
+    assert core.cycle(10_002 * MS).state == 'missing'
+    assert core.on_load('bearing', *PAPER_LOAD, 10_003 * MS) is None
+    assert core.cycle(10_003 * MS).state == 'ok'
 
 
 def test_static_load_settings_are_checked():

@@ -323,9 +323,12 @@ class MonitorCore:
         """Swap in a model prepared by :meth:`reconfigure` (atomically, between cycles)."""
         self.model, self.values = model, values
         self.limits = self._limits(values)
+        was_static = self.static_load is not None
         self.static_load = static_load(values, self.limits)
         if self.static_load is not None:
             self.load = (self.static_load, self.load[1] if self.load else 0)
+        elif was_static:
+            self.load = None  # from now on the load topic's: wait for its first message
         self.previous = None
         self.signature, self.signature_attempt, self.signature_failed = None, None, False
         if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != (
