@@ -180,7 +180,12 @@ def fetch(cache_dir=None, log=None):
     records = cache / 'records'
     done = records / '.complete'
     if done.is_file() and done.read_text().strip() == SDIST_SHA256:
-        return records
+        if (
+            len(list(records.glob('*/*.mat'))) == EXPECTED_RECORDS
+            or not (cache / SDIST_FILE).is_file()
+        ):
+            return records  # complete, or as complete as it can be without the archive
+        done.unlink()  # a record went missing: extract again from the archive
     cache.mkdir(parents=True, exist_ok=True)
     archive = cache / SDIST_FILE
     if not archive.is_file():
