@@ -221,6 +221,7 @@ def _row(name, true, reported, level, matched=math.nan, windows=3, alarms=0):
         reported=reported,
         windows=windows,
         alarm_windows=alarms,
+        alarms=('warn outer_race',) * alarms,
         predicted_hz=math.nan,
         matched_hz=matched,
         published_hz=order * 25.0,
@@ -265,7 +266,9 @@ def test_confusion_and_targets():
     assert results['outer-race'] == (False, '1/2 (missed: OuterRaceFault_2)')
     assert results['no'][0] is False and 'baseline_2' in results['no'][1]
     assert results['baselines'][0] is False
-    assert 'false alarms: 1/6' in results['baselines'][1]
+    assert results['baselines'][1].endswith(
+        'false alarms: 1/6 diagnosed healthy windows (1 warn outer_race)'
+    )
     assert results['inner-race'] == (False, '1/2')
     text = mfpt.confusion_table(rows)
     assert text.splitlines()[0].startswith('| true \\ reported | none | outer_race |')

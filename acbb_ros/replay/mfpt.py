@@ -500,6 +500,7 @@ class Row:
     reported: str  #: reported fault type
     windows: int  #: diagnosed windows
     alarm_windows: int  #: of them at warn or fault
+    alarms: tuple  #: per alarmed window: 'fault inner_race', 'warn outer_race', ...
     predicted_hz: float  #: the model's predicted frequency of the reported family (NaN: none)
     matched_hz: float  #: the matched line (NaN: none)
     published_hz: float  #: published frequency of the reported family, else the true one
@@ -524,6 +525,12 @@ class Row:
 
 def _nan(value):
     return math.nan if value is None else float(value)
+
+
+def _alarm_text(window):
+    """Name an alarmed window: its level and the hypothesis it rests on."""
+    family = window.get('hypothesis') or window.get('fault_type') or 'outer_race'
+    return f'{window["level"]} {family}'
 
 
 def row_of(record, result):
@@ -561,6 +568,7 @@ def row_of(record, result):
         reported=reported,
         windows=len(rows),
         alarm_windows=sum(r['level'] != 'ok' for r in rows),
+        alarms=tuple(_alarm_text(r) for r in rows if r['level'] != 'ok'),
         predicted_hz=_nan(v['predicted_frequency_hz']) if v else math.nan,
         matched_hz=_nan(v['matched_frequency_hz']) if v else math.nan,
         published_hz=published,
@@ -794,12 +802,17 @@ def targets(rows):
     alarms = sum(r.alarm_windows for r in base)
     windows = sum(r.windows for r in base)
     level0 = [r for r in base if r.level != 'ok']
+    kinds = {}
+    for r in base:
+        for text in r.alarms:
+            kinds[text] = kinds.get(text, 0) + 1
+    which = ', '.join(f'{n} {text}' for text, n in sorted(kinds.items()))
     out.append(
         (
             'baselines at level 0 (ok)',
             not level0 and bool(base),
             f'{len(base) - len(level0)}/{len(base)}; false alarms: {alarms}/{windows} '
-            'diagnosed healthy windows',
+            'diagnosed healthy windows' + (f' ({which})' if which else ''),
         )
     )
     bad_inner = [r for r in inner if r.reported != 'inner_race']
