@@ -20,7 +20,7 @@ from rosbags.highlevel import AnyReader
 
 from acbb_ros.cli.main import main
 from acbb_ros.errors import ConfigError, ReplayError
-from acbb_ros.model.bearing import bundled_bearings, load_bearing
+from acbb_ros.model.bearing import load_bearing
 from acbb_ros.replay import mfpt
 from acbb_ros.units import LBF, STANDARD_GRAVITY
 
@@ -199,12 +199,17 @@ def test_default_cache_follows_xdg(monkeypatch, tmp_path):
     assert mfpt.default_cache_dir() == tmp_path / 'acbb_ros' / 'mfpt'
 
 
-def test_stand_in_bearing_has_the_mfpt_geometry(tmp_path):
-    bearing = load_bearing(mfpt.mfpt_bearing(tmp_path))
-    assert bearing.ball_count == 8
-    # 0.235 in and 1.245 in to 1 um (the YAML states mm to 1 um or better).
-    assert bearing.ball_diameter == pytest.approx(0.235 * 0.0254, abs=1e-6)
-    assert bearing.pitch_diameter == pytest.approx(1.245 * 0.0254, abs=1e-6)
+def test_bundled_bearing_gives_the_published_fault_orders():
+    """The published factors and the bundled geometry agree at the free contact angle (0 deg)."""
+    from acbb_ros.model.kinematics import defect_frequencies
+
+    bearing = load_bearing(mfpt.BEARING)
+    f = defect_frequencies(bearing, 2 * math.pi * SHAFT_HZ, bearing.free_contact_angle)
+    # The published factors have 4 significant digits: agreement to 0.05 %.
+    assert f.bpfo / SHAFT_HZ == pytest.approx(mfpt.PUBLISHED_ORDERS['outer_race'], rel=5e-4)
+    assert f.bpfi / SHAFT_HZ == pytest.approx(mfpt.PUBLISHED_ORDERS['inner_race'], rel=5e-4)
+    # BSF: the published 63.91 Hz is 0.1 % above the relation's 63.86 Hz.
+    assert f.bsf / SHAFT_HZ == pytest.approx(mfpt.PUBLISHED_ORDERS['rolling_element'], rel=2e-3)
 
 
 def _row(name, true, reported, level, matched=math.nan, windows=3, alarms=0):
@@ -305,25 +310,19 @@ def test_validate_command_end_to_end(tmp_path, capsys):
         assert (cache / 'bags' / f'{name}_b{mfpt.BLOCK_SAMPLES}' / 'metadata.yaml').is_file()
         assert (tmp_path / 'out' / name / 'bag' / 'metadata.yaml').is_file()
     loads = int(3.0 * mfpt.STATE_RATE_HZ) + 1
-    if 'mfpt' not in bundled_bearings():
-        # A model without deep-groove support takes no load without thrust: every one is
-        # rejected, said in the status, and the targets are missed (exit code 2).
-        assert code == 2
-        for row in rows.values():
-            assert row['rejected'] == loads and row['predictions'] == 0
-            assert row['reported'] == 'not assessed'
-            assert row['status'] == 'failed'
-            assert row['top_reason'].startswith(f'most load messages rejected ({loads}/{loads})')
-            assert 'thrust' in row['top_reason']
-    else:
-        # With the bundled deep-groove MFPT bearing the radial loads are solved and the
-        # generated outer-race record is found at the published BPFO.
-        out_row = rows['OuterRaceFault_1']
-        assert out_row['predictions'] == loads and out_row['rejected'] == 0
-        assert out_row['reported'] == 'outer_race'
-        # 2 %: the issue's target for the MFPT records.
-        assert abs(out_row['matched_error']) <= mfpt.FREQUENCY_TARGET
-        assert rows['baseline_1']['reported'] == 'none'
+    # The bundled deep-groove MFPT bearing takes the radial loads without thrust: every one is
+    # solved, and the generated outer-race record is found at the published BPFO.
+    out_row = rows['OuterRaceFault_1']
+    assert out_row['predictions'] == loads and out_row['rejected'] == 0
+    assert out_row['status'] == 'ok' and out_row['reported'] == 'outer_race'
+    # 2 %: the issue's target for the MFPT records.
+    assert abs(out_row['matched_error']) <= mfpt.FREQUENCY_TARGET
+    assert rows['baseline_1']['reported'] == 'none'
+    assert rows['baseline_1']['alarms'] == []
+    targets = {t['target'].split(' ')[0]: t['met'] for t in data['targets']}
+    # No inner-race record here: that target cannot be met, so the exit code says a miss.
+    assert targets == {'outer-race': True, 'no': True, 'baselines': True, 'inner-race': False}
+    assert code == 2
 
 
 def test_validate_rejects_an_unknown_record(tmp_path, capsys):

@@ -236,9 +236,11 @@ def _load_text(load):
     )
 
 
-def static_load(values, limits):
+def static_load(values, limits, kind=None):
     """
     Return the static load of ``values`` (a Load), or None when ``static_load.enabled`` is off.
+
+    ``kind`` is the bearing kind, as for the load topic (None: angular contact).
 
     Raises
     ------
@@ -250,7 +252,7 @@ def static_load(values, limits):
     if not values['static_load.enabled']:
         return None
     numbers = [float(values[k]) for k in STATIC_LOAD_KEYS]
-    problem = load_problem(numbers[:3], numbers[3:] + [0.0], limits)
+    problem = load_problem(numbers[:3], numbers[3:] + [0.0], limits, kind)
     if problem:
         key = 'static_load.force_z_n' if 'thrust' in problem else 'static_load'
         raise ConfigError(key, f'{problem} (the static load {", ".join(map(str, numbers))})')
@@ -290,7 +292,7 @@ class MonitorCore:
         self.diagnosis_fallback = None
         self.notices = []  # one-time warnings not yet taken by the caller (take_notices)
         self._noticed = set()
-        self.static_load = static_load(values, self.limits)
+        self.static_load = static_load(values, self.limits, self.model.bearing.kind)
         if self.static_load is not None:
             self.load = (self.static_load, 0)
 
@@ -316,15 +318,16 @@ class MonitorCore:
     def reconfigure(self, values):
         """Validate a full new settings dict; returns the prepared model (raises ConfigError)."""
         values = check_settings(values)
-        static_load(values, self._limits(values))
-        return build_model(values), values
+        model = build_model(values)
+        static_load(values, self._limits(values), model.bearing.kind)
+        return model, values
 
     def apply(self, model, values):
         """Swap in a model prepared by :meth:`reconfigure` (atomically, between cycles)."""
         self.model, self.values = model, values
         self.limits = self._limits(values)
         was_static = self.static_load is not None
-        self.static_load = static_load(values, self.limits)
+        self.static_load = static_load(values, self.limits, model.bearing.kind)
         if self.static_load is not None:
             self.load = (self.static_load, self.load[1] if self.load else 0)
         elif was_static:

@@ -37,7 +37,8 @@ system would have recorded: ``speed`` (std_msgs/Float64 [rad/s]) and
 radial load, no thrust, no moment [N]) at :data:`STATE_RATE_HZ`, and
 ``vibration`` (std_msgs/Float64MultiArray blocks of :data:`BLOCK_SAMPLES`
 samples in m/s^2), each block logged when its last sample is due.
-:func:`validate` replays every bag with the MFPT bearing and tabulates the
+:func:`validate` replays every bag with the bundled MFPT bearing
+(``config/bearings/mfpt.yaml``, deep groove) and tabulates the
 reported fault type against the true one (:func:`confusion_table`).
 """
 
@@ -99,26 +100,8 @@ RECORD_EPOCH_NS = 1_358_380_800_000_000_000
 #: frame_id of the converted loads (the monitor's default ``frame_id``).
 FRAME_ID = 'bearing'
 
-#: The MFPT rig's bearing, for a model without the bundled ``mfpt`` bearing:
-#: its published geometry (8 balls, 0.235 in, pitch 1.245 in); groove radii of
-#: 0.52 ball diameters (a common deep-groove conformity: the data set does not
-#: give them), bearing steel. The free contact angle 0 is not accepted by an
-#: angular-contact-only model, so this stand-in states the smallest proxy angle.
-FALLBACK_BEARING_YAML = """\
-# Stand-in for config/bearings/mfpt.yaml, written by acbb validate mfpt because
-# the installed acbb_ros bundles no 'mfpt' bearing. MFPT data set geometry:
-# 8 balls of 0.235 in on a 1.245 in pitch circle, contact angle 0; groove radii
-# 0.52 D assumed; free contact angle 1 deg: a proxy (0 needs deep-groove support).
-ball_diameter_mm: 5.969
-ball_count: 8
-pitch_diameter_mm: 31.623
-free_contact_angle_deg: 1.0
-inner_groove_radius_mm: 3.10388
-outer_groove_radius_mm: 3.10388
-elastic_modulus_mpa: 2.075e5
-poisson_ratio: 0.3
-density_kg_m3: 7800.0
-"""
+#: The bundled MFPT rig bearing (config/bearings/mfpt.yaml: deep groove, 0 deg).
+BEARING = 'mfpt'
 
 
 def default_cache_dir():
@@ -442,19 +425,6 @@ def write_record_bag(
 # The validation
 
 
-def mfpt_bearing(cache_dir):
-    """Return the bundled ``mfpt`` bearing if there is one, else a stand-in YAML in the cache."""
-    from acbb_ros.model.bearing import bundled_bearings
-
-    if 'mfpt' in bundled_bearings():
-        return 'mfpt'
-    path = Path(cache_dir) / 'mfpt_standin.yaml'
-    if not path.is_file() or path.read_text() != FALLBACK_BEARING_YAML:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(FALLBACK_BEARING_YAML)
-    return str(path)
-
-
 def validation_settings(record, bearing, options=None):
     """Monitor settings for one record: the MFPT bearing, the record's rate, no modelled defect.
 
@@ -621,7 +591,7 @@ def validate(
     cache = cache.resolve()
     out = Path(out_dir) if out_dir else cache / 'replay'
     bags = cache / 'bags'
-    bearing = mfpt_bearing(cache)
+    bearing = BEARING
     paths = record_paths(records_dir)
     if names:
         wanted = set(names)

@@ -130,10 +130,9 @@ def replay_settings(
     check_settings(values)  # the relations between settings
     build_model({**DEFAULTS, **values})  # the bearing and defect files load, the model builds
     if values.get('static_load.enabled'):
-        from acbb_ros.monitor.core import static_load as check_static_load
         from acbb_ros.monitor.core import MonitorCore
 
-        check_static_load({**DEFAULTS, **values}, MonitorCore._limits({**DEFAULTS, **values}))
+        MonitorCore(values)  # a static load the load topic would reject: the key named
     return values
 
 
