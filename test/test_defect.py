@@ -432,6 +432,9 @@ def test_drop_is_zero_outside_and_positive_inside_the_zone(defect, law, u, v):
     # A zone only a few ulp long is a grazing corner: which side of the rim its
     # points fall on is decided by rounding.  1e-9 rad is 1e6 times that.
     assume(length > 1.0e-9)
+    # A track that runs along the spall's edge (|offset| = a/2, deflection ~1e-18 rad) is the
+    # same grazing case along the track: zone and drop then disagree only by rounding.
+    assume(abs(abs(defect.offset) - defect.axial_width / 2) > 1.0e-12)
     inside = start + u * length
     assert float(drop(defect, inside, law)) > 0.0
     # Outside: the rest of the circle, kept 1e-9 rad off the rim for the same reason.
