@@ -113,3 +113,87 @@ def serialize_diagnostics(stamp_ns, statuses):
         ],
     )
     return ts.serialize_cdr(msg, 'diagnostic_msgs/msg/DiagnosticArray')
+
+
+# --------------------------------------------------------------------------
+# Decoding of the monitor's input messages (replay): the few fields it reads
+
+#: CDR encapsulation header of little-endian plain CDR (what ROS 2 writes on x86 and ARM).
+_CDR_LE = (b'\x00\x01', 4)
+_F64 = struct.Struct('<d')
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iII')  # sec, nanosec, then the frame_id string length
+_WRENCH = struct.Struct('<6d')
+
+
+def _little_endian(raw):
+    return bytes(raw[:2]) == _CDR_LE[0]
+
+
+def decode_float64(raw):
+    """Return ``data`` of a little-endian CDR ``std_msgs/Float64`` (None: another encoding)."""
+    if len(raw) < 12 or not _little_endian(raw):
+        return None
+    return _F64.unpack_from(raw, 4)[0]
+
+
+def decode_wrench_stamped(raw):
+    """
+    Read the fields of a ``geometry_msgs/WrenchStamped`` that the monitor uses.
+
+    Returns ``(frame_id, (fx, fy, fz), (mx, my, mz), stamp_ns)`` from a
+    little-endian CDR message, or None for another encoding or a message that
+    does not parse (the caller then uses the general deserializer, which
+    reports the error).
+    """
+    if len(raw) < 16 or not _little_endian(raw):
+        return None
+    sec, nanosec, length = _STAMP.unpack_from(raw, 4)
+    end = 16 + length  # the string (with its NUL) starts at 16 (4 header + 12)
+    offset = 4 + (((end - 4) + 7) & ~7)  # the doubles: 8-aligned from the encapsulation end
+    if length == 0 or len(raw) < offset + 48 or raw[end - 1] != 0:
+        return None
+    try:
+        frame_id = bytes(raw[16 : end - 1]).decode()
+    except UnicodeDecodeError:
+        return None
+    w = _WRENCH.unpack_from(raw, offset)
+    return frame_id, w[:3], w[3:], sec * 1_000_000_000 + nanosec
+
+
+def decode_float64_multi_array(raw):
+    """
+    Read ``(data, first dimension's size or None)`` of a ``std_msgs/Float64MultiArray``.
+
+    ``data`` is a read-only float64 array over ``raw`` (no copy). None for
+    another encoding or a message that does not parse.
+    """
+    if len(raw) < 16 or not _little_endian(raw):
+        return None
+    size = len(raw)
+    (dims,) = _U32.unpack_from(raw, 4)
+    position = 8  # in the buffer; CDR alignment is counted from byte 4
+    first = None
+    for k in range(dims):
+        if position + 4 > size:
+            return None
+        (length,) = _U32.unpack_from(raw, position)
+        position += 4 + length
+        position = 4 + (((position - 4) + 3) & ~3)
+        if position + 8 > size:
+            return None
+        dim_size, _stride = struct.unpack_from('<II', raw, position)
+        position += 8
+        if k == 0:
+            first = dim_size
+    if position + 8 > size:
+        return None
+    _data_offset, count = struct.unpack_from('<II', raw, position)
+    position += 8
+    if count:
+        position = 4 + (((position - 4) + 7) & ~7)
+    if position + 8 * count > size:
+        return None
+    if not count:
+        return np.zeros(0), first
+    return np.frombuffer(raw, dtype='<f8', count=count, offset=position), first

@@ -83,6 +83,11 @@ def build_parser():
     out.add_argument('--json', action='store_true', help='print every step as JSON (SI units)')
     out.add_argument('--csv', metavar='FILE', help='write one row per step to FILE')
     sweep.add_argument(
+        '--npz',
+        metavar='FILE.npz',
+        help='write every step column by column to FILE.npz (numpy.load; for large sweeps)',
+    )
+    sweep.add_argument(
         '--plot', metavar='FILE.png', help='draw the paper-style figures to FILE.png'
     )
     sweep.add_argument(
@@ -204,8 +209,7 @@ def parse_sweep_range(text):
 
 
 def _sweep(args):
-    from acbb_ros.model.plotting import plot_sweep
-    from acbb_ros.model.results import sweep_to_dict, write_sweep_csv
+    from acbb_ros.model.results import sweep_json, write_sweep_csv, write_sweep_npz
 
     model = load_model(args.bearing, args.defect, args.option)
     cage = parse_sweep_range(args.cage_angle_deg)
@@ -215,9 +219,15 @@ def _sweep(args):
     sweep = model.sweep(_load(args), args.speed_rpm * RPM, cage)
     elapsed = time.perf_counter() - started
     if args.json:
-        print(json.dumps(sweep_to_dict(sweep)))
+        sys.stdout.write(sweep_json(sweep) + '\n')  # = json.dumps(sweep_to_dict(sweep))
     else:
         print(_sweep_text(model, sweep, elapsed, args.ball))
+    if args.npz:
+        try:
+            write_sweep_npz(sweep, args.npz)
+        except OSError as exc:
+            raise ConfigError('--npz', f'cannot write {args.npz}: {exc.strerror or exc}') from exc
+        print(f'wrote {args.npz}', file=sys.stderr if args.json else sys.stdout)
     if args.csv:
         try:
             write_sweep_csv(sweep, args.csv)
@@ -225,6 +235,8 @@ def _sweep(args):
             raise ConfigError('--csv', f'cannot write {args.csv}: {exc.strerror or exc}') from exc
         print(f'wrote {args.csv}', file=sys.stderr if args.json else sys.stdout)
     if args.plot:
+        from acbb_ros.model.plotting import plot_sweep  # matplotlib: only when plotting
+
         try:
             Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
             plot_sweep(sweep, args.plot, ball=args.ball)

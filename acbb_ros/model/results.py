@@ -1,6 +1,7 @@
 """Results in plain data: the JSON and CSV forms of solutions and sweeps (SI units)."""
 
 import csv
+import json
 
 import numpy as np
 
@@ -87,3 +88,134 @@ def write_sweep_csv(sweep, path):
                 + [repr(float(v)) for v in diagonal[i]]
                 + [repr(float(v)) for v in stacked[i]]
             )
+
+
+# --------------------------------------------------------------------------
+# Large sweeps: the same JSON text, built column by column, and a columnar .npz
+
+#: ``sweep_json`` fields of each ball, in ``solution_to_dict`` order.
+_BALL_FIELDS = (
+    'azimuth',
+    'contact_angle_inner',
+    'contact_angle_outer',
+    'force_inner',
+    'force_outer',
+    'defect_drop',
+)
+
+
+def _json_numbers(values, finite_only=False):
+    """JSON texts of the floats in ``values`` (any shape), as ``json.dumps`` writes them.
+
+    ``json`` writes a float with ``float.__repr__`` and non-finite values as
+    ``NaN`` / ``Infinity`` / ``-Infinity``, or as ``null`` where the dict form
+    uses :func:`_finite_or_none` (``finite_only``).
+    """
+    values = np.asarray(values, dtype=float)
+    texts = np.array(list(map(float.__repr__, values.ravel().tolist())), dtype=object)
+    bad = ~np.isfinite(values.ravel())
+    if bad.any():
+        if finite_only:
+            texts[bad] = 'null'
+        else:
+            texts[bad] = [json.dumps(v) for v in values.ravel()[bad].tolist()]
+    return texts.reshape(values.shape)
+
+
+def sweep_json(sweep):
+    """
+    Return the text of ``json.dumps(sweep_to_dict(sweep))``, built faster.
+
+    A 3600-step sweep of a 25-ball bearing is ~16 MB of JSON; building the
+    3600 dicts and encoding them took ~0.8 s. This formats each column of the
+    sweep once (``float.__repr__``, what ``json`` uses) and joins the step
+    texts from a template. ``test_sweep`` checks it against the general path
+    character for character.
+    """
+    steps = len(sweep)
+    converged = ['true' if c else 'false' for c in sweep.converged.tolist()]
+    iterations = [str(int(i)) for i in sweep.iterations.tolist()]
+    residual = _json_numbers(sweep.residual_norm, finite_only=True)
+    displacement = _json_numbers(sweep.displacement)
+    stiffness = _json_numbers(sweep.stiffness, finite_only=True)
+    balls = np.stack([_json_numbers(getattr(sweep, name)) for name in _BALL_FIELDS], axis=-1)
+    frequencies = _json_numbers(sweep.frequencies)
+    loaded = _json_numbers(sweep.loaded_contact_angle)
+    cage = _json_numbers(sweep.cage_angle)
+    speeds = _json_numbers(sweep.speeds)
+    options = json.dumps(sweep.options.as_dict())
+    load_texts = {}
+    ball_template = ', '.join(f'"{name}": %s' for name in _BALL_FIELDS).join('{}')
+    displacement_template = ', '.join(f'"{name}": %s' for name in DOF_NAMES).join('{}')
+    frequency_template = ', '.join(f'"{name}": %s' for name in ('ftf', 'bpfo', 'bpfi', 'bsf'))
+    frequency_template = frequency_template.join('{}')
+    out = []
+    for i in range(steps):
+        load = sweep.loads[i]
+        load_text = load_texts.get(load)
+        if load_text is None:
+            load_text = load_texts[load] = json.dumps(load.as_dict())
+        out.append(
+            f'{{"converged": {converged[i]}, "iterations": {iterations[i]}, '
+            f'"residual_norm": {residual[i]}, '
+            f'"displacement": {displacement_template % tuple(displacement[i])}, '
+            '"stiffness": ['
+            + ', '.join('[' + ', '.join(row) + ']' for row in stiffness[i])
+            + '], "balls": ['
+            + ', '.join([ball_template % tuple(ball) for ball in balls[i]])
+            + f'], "frequencies": {frequency_template % tuple(frequencies[i])}, '
+            f'"loaded_contact_angle": {loaded[i]}, "cage_angle": {cage[i]}, '
+            f'"speed": {speeds[i]}, "load": {load_text}, "options": {options}}}'
+        )
+    time = _json_numbers(sweep.time, finite_only=True)
+    return (
+        '{"cage_angle": ['
+        + ', '.join(cage)
+        + '], "time": ['
+        + ', '.join(time)
+        + '], "steps": ['
+        + ', '.join(out)
+        + ']}'
+    )
+
+
+#: Arrays of a :class:`~acbb_ros.model.solver.Sweep` written by :func:`write_sweep_npz`.
+NPZ_ARRAYS = (
+    'cage_angle',
+    'time',
+    'converged',
+    'iterations',
+    'residual_norm',
+    'displacement',
+    'stiffness',
+    'azimuth',
+    'contact_angle_inner',
+    'contact_angle_outer',
+    'force_inner',
+    'force_outer',
+    'defect_drop',
+    'loaded_contact_angle',
+    'frequencies',
+    'speeds',
+)
+
+
+def write_sweep_npz(sweep, path):
+    """
+    Write a sweep column by column to a NumPy ``.npz`` file (SI units, uncompressed).
+
+    One array per :data:`NPZ_ARRAYS` name with the :class:`Sweep` shapes
+    (leading axis = step), plus ``loads`` (T, 5: fx, fy, fz [N], mx, my
+    [N m]), ``dof_names``, ``frequency_names`` and ``options`` (the modelling
+    options as a JSON text). ``numpy.load(path)`` reads it back; for a
+    3600-step sweep it is ~6 MB and written in ~10 ms, against ~16 MB of JSON.
+    """
+    arrays = {name: np.asarray(getattr(sweep, name)) for name in NPZ_ARRAYS}
+    arrays['loads'] = np.array(
+        [[load.fx, load.fy, load.fz, load.mx, load.my] for load in sweep.loads], dtype=float
+    ).reshape(len(sweep), 5)
+    arrays['dof_names'] = np.array(DOF_NAMES)
+    arrays['frequency_names'] = np.array(('ftf', 'bpfo', 'bpfi', 'bsf'))
+    arrays['options'] = np.array(json.dumps(sweep.options.as_dict()))
+    with open(path, 'wb') as handle:
+        np.savez(handle, **arrays)

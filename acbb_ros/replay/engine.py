@@ -61,7 +61,13 @@ from typing import Callable, Optional
 from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
 from acbb_ros.monitor.settings import DEFAULTS
-from acbb_ros.bag.cdr import JointStateEncoder, serialize_diagnostics
+from acbb_ros.bag.cdr import (
+    JointStateEncoder,
+    decode_float64,
+    decode_float64_multi_array,
+    decode_wrench_stamped,
+    serialize_diagnostics,
+)
 from acbb_ros.bag.reader import BagSource, offered_qos_of
 from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
 from acbb_ros.errors import ReplayError
@@ -331,7 +337,12 @@ class _Replayer:
 
     # --- the loop --------------------------------------------------------------
     def feed(self, role, msg, log_ns):
-        """One input message at its log time [ns]."""
+        """One input message at its log time [ns].
+
+        ``msg`` is what :func:`_input_decoder` gives for the role: the speed
+        [rad/s]; (frame_id, force, moment, stamp [ns]) of a load; (samples,
+        first dimension's size or None) of a vibration block.
+        """
         core = self.core
         if self.trigger == 'timer':
             if self.next_cycle_ns is None:
@@ -348,14 +359,12 @@ class _Replayer:
         self.last_log_ns = log_ns
         self.messages[role] += 1
         if role == 'speed':
-            problem = core.on_speed(float(msg.data), log_ns)
-            self.history['speed'].append((log_ns, float(msg.data)))
+            problem = core.on_speed(msg, log_ns)
+            self.history['speed'].append((log_ns, msg))
         elif role == 'load':
-            f, m = msg.wrench.force, msg.wrench.torque
-            force, moment = (f.x, f.y, f.z), (m.x, m.y, m.z)
-            stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            frame_id, force, moment, stamp_ns = msg
             problem = core.on_load(
-                msg.header.frame_id,
+                frame_id,
                 force,
                 moment,
                 log_ns,
@@ -365,8 +374,7 @@ class _Replayer:
             if problem is None and self.trigger == 'load':
                 self._cycle(stamp_ns, log_ns)
         else:
-            dims = msg.layout.dim
-            problem = core.on_vibration(msg.data, dims[0].size if dims else None, log_ns)
+            problem = core.on_vibration(msg[0], msg[1], log_ns)
         if problem and len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
             self.rejection_examples.append(
                 f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}'
@@ -538,6 +546,54 @@ class _Run:
     read_error: str  #: ' after 1.234 s: ReaderError: ...' when reading failed, else ''
 
 
+def _general_value(role, msg):
+    """Return what :meth:`_Replayer.feed` takes for ``role``, from a deserialized message."""
+    if role == 'speed':
+        return float(msg.data)
+    if role == 'load':
+        f, m = msg.wrench.force, msg.wrench.torque
+        stamp = msg.header.stamp
+        return (
+            msg.header.frame_id,
+            (f.x, f.y, f.z),
+            (m.x, m.y, m.z),
+            stamp.sec * 1_000_000_000 + stamp.nanosec,
+        )
+    dims = msg.layout.dim
+    return msg.data, dims[0].size if dims else None
+
+
+#: Decoders of the input types that read only the fields the monitor uses, straight from the
+#: CDR bytes: ~10x cheaper than building the full message with the general deserializer.
+_FAST_DECODERS = {
+    'std_msgs/msg/Float64': decode_float64,
+    'geometry_msgs/msg/WrenchStamped': decode_wrench_stamped,
+    'std_msgs/msg/Float64MultiArray': decode_float64_multi_array,
+}
+
+
+def _input_decoder(role, msgtype, deserialize):
+    """``decode(raw)`` -> the value :meth:`_Replayer.feed` takes for ``role``.
+
+    The fast decoder where there is one, else (or where it declines: another
+    encoding, a malformed message) the general deserializer, which raises on
+    what it cannot read.
+    """
+    fast = _FAST_DECODERS.get(msgtype)
+
+    def general(raw):
+        return _general_value(role, deserialize(raw, msgtype))
+
+    if fast is None:
+        return general
+
+    def decode(raw):
+        value = fast(raw)
+        return general(raw) if value is None else value
+
+    return decode
+
+
 def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     """Feed every input message of ``source`` to a new :class:`_Replayer`.
 
@@ -549,6 +605,9 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
         c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t
     }
     topic_of = {c.id: c.topic for c in connections}
+    decoders = {
+        c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
+    }
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
     replayer = _Replayer(source, inputs, values, out_dir, batch_steps)
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
@@ -556,7 +615,6 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     read_error = ''
     count = 0
     try:
-        deserialize = reader.deserialize
         write = replayer.write_input
         timing = replayer.timing
         iterator = reader.messages(connections=connections)
@@ -564,7 +622,7 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
             t0 = time.perf_counter()
             try:
                 connection, log_ns, raw = next(iterator)
-                msg = deserialize(raw, connection.msgtype)
+                msg = decoders[connection.id](raw)
             except StopIteration:
                 break
             except Exception as exc:  # noqa: BLE001 - damage found while reading: keep what came before
