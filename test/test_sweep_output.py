@@ -1,4 +1,4 @@
-"""The fast forms of a sweep: ``sweep_json`` is the text of the dict form; ``--npz`` round-trips."""
+"""Fast forms of a sweep: ``sweep_json`` is the dict form's text; ``--npz`` round-trips."""
 
 import json
 import math
