@@ -42,6 +42,8 @@ import yaml
 from mcap import __version__ as _MCAP_VERSION
 from mcap.writer import CompressionType, Writer
 
+from acbb_ros.bag.mcap_fast import use_fast_chunks
+
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.bag.cdr import typestore
 
@@ -559,6 +561,7 @@ class BagRecorder:
         self._writer = Writer(
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
+        use_fast_chunks(self._writer)  # the same bytes, ~2x faster per message
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
         # Header and magic go to the file at once: an empty segment is a
         # valid (footer-less) MCAP that the salvage reader accepts.

@@ -62,6 +62,7 @@ from typing import Optional, Tuple
 import numpy as np
 from scipy import interpolate, linalg, optimize
 from scipy import signal as sps
+from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
 from scipy.fft import next_fast_len
 
 from acbb_ros.checks import integer as _integer
@@ -689,8 +690,8 @@ def amplitude_spectrum(x, rate):
     x = np.asarray(x, dtype=float)
     window = np.hanning(len(x))
     n_fft = next_fast_len(len(x))
-    spectrum = np.fft.rfft((x - x.mean()) * window, n=n_fft)
-    return np.fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window.sum()
+    spectrum = _fft.rfft((x - x.mean()) * window, n=n_fft)
+    return _fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window.sum()
 
 
 def envelope_spectrum(signal, sample_rate, band=None):
@@ -778,7 +779,7 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
     ):
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
     n = len(x)
-    spectrum = np.fft.fft(x - x.mean())
+    spectrum = _fft.fft(x - x.mean())
     positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n
     rows_level, rows_edges, rows_kurtosis = [], [], []
@@ -788,7 +789,7 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
         if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
             break
         bins = spectrum[: count * width].reshape(count, width)
-        envelope = np.fft.ifft(bins, n=2 * width, axis=1)
+        envelope = _fft.ifft(bins, n=2 * width, axis=1)
         power = envelope.real**2 + envelope.imag**2
         mean_power = power.mean(axis=1)
         with np.errstate(invalid='ignore', divide='ignore'):
@@ -970,8 +971,8 @@ def _lag_peak(correlation, lo, hi):
 def _autocorrelation(x, max_lag):
     n = len(x)
     n_fft = next_fast_len(n + max_lag + 1)
-    spectrum = np.fft.rfft(x - x.mean(), n=n_fft)
-    return np.fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft)[: max_lag + 1]
+    spectrum = _fft.rfft(x - x.mean(), n=n_fft)
+    return _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft)[: max_lag + 1]
 
 
 def prediction_residual(signal, order=SIZE_AR_ORDER):

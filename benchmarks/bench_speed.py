@@ -1,0 +1,153 @@
+"""Issue 11's speed figures, each against the code before the speed work, in one run.
+
+Both sides run as separate processes pinned to the same CPU, interleaved
+(new, baseline, new, baseline, ...) so that the load of the shared machine
+falls on both alike; figures are medians of ``--repeats`` runs, in wall time
+and in CPU time (the CPU time is the steadier on a loaded machine: it leaves
+out the time the process waited for a core). The baseline is commit
+:data:`baseline.BASELINE_COMMIT`, extracted by :mod:`baseline`.
+
+* **replay, in-process**: :func:`replay_bag` of a 60 s rig bag (20 kHz
+  vibration, 100 Hz load and speed), no report, imports excluded; bag seconds
+  per second (target >= 100 x).
+* **replay, command line**: ``acbb replay`` of a 120 s bag with the report,
+  the whole process (start-up, imports, plots); target >= 50 x.
+* **sweep --json**: a 3600-step ``acbb sweep ... --json``, the whole
+  process (target <= 0.6 s); and ``--npz`` (new only).
+
+    python benchmarks/bench_speed.py [--repeats 3] [--cpu N]
+"""
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import baseline  # noqa: E402
+
+IN_PROCESS = """
+import sys, time
+from acbb_ros.replay.engine import replay_bag
+import scipy.signal  # imports are not in-process throughput (the CLI figure has them)
+started = time.process_time()
+result = replay_bag(sys.argv[1], sys.argv[2], report=False)
+print(result.duration_s, result.elapsed_s, time.process_time() - started)
+"""
+SWEEP = [
+    *('sweep', '--bearing', 'b218', '--defect', 'fig14', '--fx', '200', '--fy', '200'),
+    *('--fz', '1000', '--speed-rpm', '2000', '--cage-angle-deg', '0:36:3600'),
+]
+
+
+def ratio(new, old):
+    return f'{old / new:.2f} x faster' if new > 0 else 'n/a'
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--repeats', type=int, default=3, help='runs of each side (median)')
+    parser.add_argument('--cpu', type=int, default=None, help='CPU to pin to (default: lowest)')
+    args = parser.parse_args(argv)
+    cpu = min(os.sched_getaffinity(0)) if args.cpu is None else args.cpu
+    old_tree = baseline.checkout()
+    sides = {'new': baseline.environment(baseline.ROOT)}
+    if old_tree is not None:
+        sides['baseline'] = baseline.environment(old_tree)
+    print(
+        f'speed: pinned to CPU {cpu}; {args.repeats} runs per side (medians); '
+        f'baseline {baseline.BASELINE_COMMIT if old_tree else "not available (no git)"}; '
+        f'{baseline.load_text()}'
+    )
+    work = Path(tempfile.mkdtemp(prefix='acbb-bench-speed-'))
+    python = sys.executable
+    try:
+        from acbb_ros.sim.sample_bags import synthesize_rig_bag
+
+        bags = {}
+        for seconds in (60, 120):
+            bags[seconds] = work / f'rig_{seconds}s'
+            synthesize_rig_bag(bags[seconds], {'seed': 7}, duration_s=float(seconds))
+
+        # Replay in-process (no report).
+        commands = {
+            side: ([python, '-c', IN_PROCESS, str(bags[60]), str(work / f'in_{side}')], env)
+            for side, env in sides.items()
+        }
+        results = baseline.measure(commands, args.repeats, cpu)
+        figures = {}
+        for side, (_, _, out) in results.items():
+            duration, elapsed, used = map(float, out.split())
+            figures[side] = (duration / elapsed, duration / used, elapsed, used)
+        for side, (speed, cpu_speed, elapsed, used) in figures.items():
+            print(
+                f'  replay in-process, 60 s bag, {side:8s}: {elapsed:6.2f} s wall = '
+                f'{speed:6.1f} x real time; {used:6.2f} s CPU = {cpu_speed:6.1f} x '
+                '(target >= 100 x)'
+            )
+        if 'baseline' in figures:
+            print(
+                f'    new / baseline: {figures["new"][0] / figures["baseline"][0]:.2f} x (wall), '
+                f'{figures["new"][1] / figures["baseline"][1]:.2f} x (CPU)'
+            )
+
+        # Replay from the command line, with the report.
+        commands = {
+            side: (
+                [python, '-m', 'acbb_ros.cli.main', 'replay', str(bags[120])]
+                + ['--out', str(work / f'cli_{side}'), '--no-progress'],
+                env,
+            )
+            for side, env in sides.items()
+        }
+        results = baseline.measure(commands, args.repeats, cpu)
+        for side, (wall, used, _) in results.items():
+            print(
+                f'  acbb replay 120 s bag + report, {side:8s}: {wall:6.2f} s wall = '
+                f'{120 / wall:6.1f} x; {used:6.2f} s CPU = {120 / used:6.1f} x (target >= 50 x)'
+            )
+        if 'baseline' in results:
+            print(
+                f'    new / baseline: {results["baseline"][0] / results["new"][0]:.2f} x (wall), '
+                f'{results["baseline"][1] / results["new"][1]:.2f} x (CPU)'
+            )
+
+        # Sweep, the whole process.
+        commands = {
+            side: ([python, '-m', 'acbb_ros.cli.main', *SWEEP, '--json'], env)
+            for side, env in sides.items()
+        }
+        commands['new --npz'] = (
+            [python, '-m', 'acbb_ros.cli.main', *SWEEP, '--npz', str(work / 'sweep.npz')],
+            sides['new'],
+        )
+        results = baseline.measure(commands, args.repeats, cpu)
+        if 'baseline' in results and results['new'][2] != results['baseline'][2]:
+            print('  WARNING: sweep --json printed different text than the baseline')
+        for side, (wall, used, out) in results.items():
+            size = (
+                f'{len(out) / 1e6:.1f} MB JSON'
+                if 'npz' not in side
+                else (f'{(work / "sweep.npz").stat().st_size / 1e6:.1f} MB .npz')
+            )
+            print(
+                f'  acbb sweep 3600 steps, {side:9s}: {wall:5.2f} s wall, {used:5.2f} s CPU, '
+                f'{size} (target <= 0.6 s)'
+            )
+        if 'baseline' in results:
+            print(
+                f'    --json new / baseline: {ratio(results["new"][0], results["baseline"][0])} '
+                f'(wall), {ratio(results["new"][1], results["baseline"][1])} (CPU)'
+            )
+        print(f'  {baseline.load_text()} at the end')
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
