@@ -70,6 +70,9 @@ ROS_REQUIREMENTS = [
 TEST_REQUIREMENTS = ['pytest', 'hypothesis', 'pytest-timeout', 'mcap-ros2-support']
 #: ``pip install ".[foxglove]"``: the monitor's optional Foxglove WebSocket server.
 FOXGLOVE_REQUIREMENTS = ['foxglove-sdk']
+#: ``pip install ".[fleet]"``: ``acbb replay --scheduler``, bags as tasks on a dask.distributed
+#: cluster.
+FLEET_REQUIREMENTS = ['distributed']
 
 
 def package_version():
@@ -107,6 +110,7 @@ setup(
         'ros': ROS_REQUIREMENTS,
         'foxglove': FOXGLOVE_REQUIREMENTS,
         'test': TEST_REQUIREMENTS,
+        'fleet': FLEET_REQUIREMENTS,
     },
     entry_points={
         'console_scripts': [

@@ -71,6 +71,13 @@ def build_parser():
         '--jobs', type=int, default=1, metavar='N', help='bags replayed in parallel (processes)'
     )
     p.add_argument(
+        '--scheduler',
+        metavar='ADDRESS',
+        help='run the bags as tasks on the dask.distributed cluster whose scheduler is at '
+        'ADDRESS (e.g. tcp://127.0.0.1:8786; workers: dask worker ADDRESS); bags and --out '
+        'must be on a file system the workers share. Needs the extra acbb_ros[fleet]',
+    )
+    p.add_argument(
         '--no-report', action='store_true', help='write only the output bag (no plots, no summary)'
     )
     p.add_argument(
@@ -129,6 +136,10 @@ def replay_main(argv=None) -> int:
     try:
         if args.jobs < 1:
             raise ConfigError('--jobs', f'must be at least 1, got {args.jobs}')
+        if args.scheduler is not None and (args.jobs > 1 or args.publish):
+            raise ConfigError(
+                '--scheduler', 'replays on a cluster: not together with --jobs or --publish'
+            )
         topics = parse_topics_option(args.topics)
         bags = expand_bags(args.bags)
         if args.publish:
@@ -155,7 +166,12 @@ def replay_main(argv=None) -> int:
             report=not args.no_report,
             progress_bar=bar,
             batch_steps=0 if args.no_batch else BATCH_STEPS,
+            scheduler=args.scheduler,
         )
+    except AcbbError as exc:  # e.g. no scheduler at --scheduler
+        bar.close()
+        print(f'ERROR: {exc}', file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         bar.close()
         print('ERROR: interrupted', file=sys.stderr)

@@ -1,10 +1,24 @@
-"""Many bags: expanding the inputs, parallel replay over processes, the summary table."""
+"""
+Many bags: expanding the inputs, parallel replay over processes or a cluster, the summary table.
+
+* ``jobs`` > 1: a local process pool (fork), one bag per task.
+* ``scheduler``: the bags as tasks on a dask.distributed cluster (the
+  optional dependency ``distributed``, extra ``fleet``): the scheduler at
+  that address hands each bag to a worker (``dask worker ADDRESS``), which
+  replays it with the same :func:`~acbb_ros.replay.engine.replay_bag` and
+  writes its outputs to ``out/<name>`` itself. The bags and ``out`` must be
+  on a file system that the workers see under the same paths (paths are
+  made absolute before they are sent); only the small
+  :class:`~acbb_ros.replay.engine.ReplayResult` comes back.
+"""
 
 from __future__ import annotations
 
 import threading
+import uuid
 from pathlib import Path
-from acbb_ros.errors import AcbbError
+
+from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.errors import ReplayError
 from acbb_ros.replay.engine import BATCH_STEPS, ReplayResult, _output_name, replay_bag
 from acbb_ros.replay.report import _fmt
@@ -96,14 +110,28 @@ def replay_many(
     report=True,
     progress_bar=None,
     batch_steps=BATCH_STEPS,
+    scheduler=None,
 ):
     """Replay ``bags`` into ``out/<name>`` each, ``jobs`` at a time in processes.
 
-    Returns the results in bag order.
+    With ``scheduler`` (a dask.distributed scheduler address such as
+    ``tcp://127.0.0.1:8786``) the bags run as tasks on that cluster instead
+    (``jobs`` is then unused). Returns the results in bag order.
+
+    Raises
+    ------
+    ConfigError
+        ``scheduler`` given without ``distributed`` installed, or no scheduler
+        answering at that address.
+
     """
     names = _unique_names(bags)
     outs = [Path(out) / name for name in names]
     bar = progress_bar
+    if scheduler is not None:
+        return _replay_on_cluster(
+            scheduler, bags, outs, names, settings, topics, namespace, report, bar, batch_steps
+        )
     if jobs <= 1 or len(bags) == 1:
         results = []
         for index, (bag, out_dir) in enumerate(zip(bags, outs, strict=True)):
@@ -157,6 +185,65 @@ def replay_many(
         stop.set()
         if reader.is_alive():
             reader.join(timeout=2.0)
+    return results
+
+
+#: How long to wait for the scheduler to answer [s]: a local or LAN scheduler answers in
+#: well under a second; a few seconds allow for a busy one without hanging on a wrong address.
+SCHEDULER_TIMEOUT_S = 10.0
+
+
+def _replay_on_cluster(
+    scheduler, bags, outs, names, settings, topics, namespace, report, bar, batch_steps
+):
+    """Each bag as one task on the dask.distributed cluster at ``scheduler``; results in order."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:
+        raise ConfigError(
+            '--scheduler',
+            f'needs the optional dependency distributed (pip install "acbb_ros[fleet]"): {exc}',
+        ) from exc
+    try:
+        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise ConfigError(
+            '--scheduler', f'no dask scheduler answers at {scheduler}: {exc}'
+        ) from exc
+    results = [None] * len(bags)
+    try:
+        futures = {}
+        for index, (bag, out_dir) in enumerate(zip(bags, outs, strict=True)):
+            future = client.submit(
+                _replay_job,
+                index,
+                str(Path(bag).resolve()),
+                str(Path(out_dir).resolve()),
+                settings,
+                topics,
+                namespace,
+                report,
+                batch_steps,
+                pure=False,  # a replay writes files: never skipped as a cached result
+                key=f'acbb-replay-{index}-{names[index]}-{uuid.uuid4().hex[:8]}',
+            )
+            futures[future] = index
+        done = 0
+        for future in as_completed(futures, loop=client.loop):
+            index = futures[future]
+            try:
+                results[index] = future.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker must not lose the others
+                results[index] = ReplayResult(
+                    bag=str(bags[index]),
+                    name=names[index],
+                    error=f'on the cluster: {type(exc).__name__}: {exc}',
+                )
+            done += 1
+            if bar is not None:
+                bar.update(done / len(bags), f'{done}/{len(bags)} bags done')
+    finally:
+        client.close()
     return results
 
 
