@@ -118,6 +118,7 @@ setup(
             # Through acbb_ros.cli.nodes: without ROS they say `pip install ".[ros]"`.
             'bearing_monitor = acbb_ros.cli.nodes:bearing_monitor',
             'bearing_monitor_managed = acbb_ros.cli.nodes:bearing_monitor_managed',
+            'bearing_monitor_host = acbb_ros.cli.nodes:bearing_monitor_host',
             'bearing_rig = acbb_ros.cli.nodes:bearing_rig',
         ],
     },

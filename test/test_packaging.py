@@ -239,7 +239,9 @@ sys.exit(getattr(nodes, sys.argv[1])())
 """
 
 
-@pytest.mark.parametrize('script', ['bearing_monitor', 'bearing_rig', 'bearing_monitor_managed'])
+@pytest.mark.parametrize(
+    'script', ['bearing_monitor', 'bearing_rig', 'bearing_monitor_managed', 'bearing_monitor_host']
+)
 def test_node_scripts_without_ros_name_the_ros_extra(script):
     # rclpy made unimportable, as in a `pip install .` without the [ros] extra.
     result = subprocess.run(

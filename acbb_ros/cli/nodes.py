@@ -64,6 +64,11 @@ def bearing_monitor_managed(argv=None):
     return _run('bearing_monitor_managed', 'acbb_ros.ros.managed_monitor', argv)
 
 
+def bearing_monitor_host(argv=None):
+    """``bearing_monitor_host``: several monitors in one process."""
+    return _run('bearing_monitor_host', 'acbb_ros.ros.monitor_host', argv)
+
+
 def bearing_rig(argv=None):
     """``bearing_rig``: the simulated rig."""
     return _run('bearing_rig', 'acbb_ros.ros.rig_node', argv)

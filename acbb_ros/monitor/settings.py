@@ -129,7 +129,7 @@ RECORDING = Schema(
         Setting(
             'recording.directory',
             '',
-            'bag directory (empty: ./acbb_bag_<time>)',
+            'bag directory (empty: ./acbb_bag_<time>[_<namespace>])',
             dynamic=False,
         ),
         Setting(

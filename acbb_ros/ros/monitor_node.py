@@ -401,7 +401,11 @@ class BearingMonitor(Node):
         from acbb_ros.bag.writer import BagRecorder
         from acbb_ros.ros.recording import attach_recorder
 
-        directory = self._values['recording.directory'] or time.strftime('acbb_bag_%Y%m%d_%H%M%S')
+        directory = self._values['recording.directory']
+        if not directory:
+            # With the namespace: monitors started together in one host get folders of their own.
+            suffix = self.get_namespace().strip('/').replace('/', '_')
+            directory = time.strftime('acbb_bag_%Y%m%d_%H%M%S') + (f'_{suffix}' if suffix else '')
         if self._activations:  # the managed node activated again: a bag per activation
             directory = f'{directory}_{self._activations}'
         topics = {}

@@ -1,0 +1,116 @@
+"""bearing_monitor_host: two monitors in one process over real DDS (loopback), independent."""
+
+import os
+import subprocess
+import uuid
+from pathlib import Path
+
+import pytest
+import yaml
+from rosbags.highlevel import AnyReader
+from sensor_msgs.msg import JointState
+
+from acbb_ros.errors import ConfigError
+from acbb_ros.ros.monitor_host import load_host_config
+from ros_harness import DISCOVERY_TIMEOUT_S, Peer, console, stop_node
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _start_host(config, log_path):
+    args = console('bearing_monitor_host', 'acbb_ros.ros.monitor_host') + ['--monitors', config]
+    return subprocess.Popen(
+        [*args], env=dict(os.environ), stdout=open(log_path, 'w'), stderr=subprocess.STDOUT
+    )
+
+
+def test_two_monitors_publish_with_their_own_parameters(ros_context, tmp_path):
+    root = f'/h{uuid.uuid4().hex[:8]}'
+    front, rear = f'{root}/front', f'{root}/rear'
+    config = tmp_path / 'host.yaml'
+    config.write_text(
+        yaml.safe_dump(
+            {
+                'monitors': [
+                    # The bundled parameters file (b218, defect, timer trigger) ...
+                    {'namespace': front, 'params_file': str(ROOT / 'config' / 'monitor.yaml')},
+                    # ... and another bearing, frame and recording for the second monitor only.
+                    {
+                        'namespace': rear,
+                        'parameters': {
+                            'bearing': 'rpf7039',
+                            'defect_enabled': False,
+                            'frame_id': 'housing',
+                            'recording': {
+                                'enabled': True,
+                                'directory': str(tmp_path / 'rear_bag'),
+                            },
+                        },
+                    },
+                ]
+            }
+        )
+    )
+    host = _start_host(str(config), tmp_path / 'host.log')
+    peers = {front: Peer(ros_context, front), rear: Peer(ros_context, rear, 'rear_peer')}
+    try:
+        got = {ns: p.collect('ball_states', JointState) for ns, p in peers.items()}
+        frames = {front: 'bearing', rear: 'housing'}
+        for ns, peer in peers.items():
+            assert peer.run(
+                DISCOVERY_TIMEOUT_S, until=lambda g=got[ns]: len(g) >= 3, frame=frames[ns]
+            ), f'{ns}: no ball_states (host log: {(tmp_path / "host.log").read_text()[-2000:]})'
+        # Each monitor publishes in its namespace, in its own frame, for its own bearing.
+        assert {m.header.frame_id for m in got[front]} == {'bearing'}
+        assert {m.header.frame_id for m in got[rear]} == {'housing'}
+        balls = {ns: {n.split('/')[0] for n in msgs[-1].name} for ns, msgs in got.items()}
+        assert len(balls[front]) != len(balls[rear])  # b218 and rpf7039 differ in ball count
+        # A load in the other monitor's frame is rejected there: parameters are independent.
+        before = len(got[rear])
+        peers[rear].run(1.0, frame='bearing')
+        assert len(got[rear]) - before <= 2  # at most the cycles already under way
+    finally:
+        for peer in peers.values():
+            peer.close()
+        assert stop_node(host) == 0, (tmp_path / 'host.log').read_text()[-2000:]
+    # Only the rear monitor recorded, and its bag holds its own namespace's topics.
+    with AnyReader([tmp_path / 'rear_bag']) as reader:
+        topics = set(reader.topics)
+    assert f'{rear}/ball_states' in topics
+    assert not any(t.startswith(front) for t in topics)
+
+
+@pytest.mark.parametrize(
+    'text, key',
+    [
+        ('monitors: []', 'monitors'),
+        ('monitors: [{params_file: x.yaml}]', 'monitors[0].namespace'),
+        ('monitors: [{namespace: relative}]', 'monitors[0].namespace'),
+        ('monitors: [{namespace: /a}, {namespace: /a}]', 'monitors[1].namespace'),
+        ('monitors: [{namespace: /a, params_file: nosuch.yaml}]', 'monitors[0].params_file'),
+        ('monitors: [{namespace: /a, parameter: {}}]', 'monitors[0].parameter'),
+        ('monitors: [{namespace: /a, parameters: [1]}]', 'monitors[0].parameters'),
+        ('monitor: []', 'monitors'),
+    ],
+)
+def test_bad_host_files_name_the_key(tmp_path, text, key):
+    path = tmp_path / 'host.yaml'
+    path.write_text(text)
+    with pytest.raises(ConfigError) as caught:
+        load_host_config(path)
+    assert caught.value.key == key
+
+
+def test_parameters_are_flattened_and_paths_resolved(tmp_path):
+    (tmp_path / 'p.yaml').write_text('/**: {ros__parameters: {rate_hz: 50.0}}')
+    path = tmp_path / 'host.yaml'
+    path.write_text(
+        'monitors:\n'
+        '  - {namespace: /a/, params_file: p.yaml, parameters: {recording: {enabled: true}}}\n'
+    )
+    (monitor,) = load_host_config(path)
+    assert monitor == {
+        'namespace': '/a',
+        'params_file': tmp_path / 'p.yaml',
+        'parameters': {'recording.enabled': True},
+    }
