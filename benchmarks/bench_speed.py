@@ -5,7 +5,7 @@ Both sides run as separate processes pinned to the same CPU, interleaved
 falls on both alike; figures are medians of ``--repeats`` runs, in wall time
 and in CPU time (the CPU time is the steadier on a loaded machine: it leaves
 out the time the process waited for a core). The baseline is commit
-:data:`baseline.BASELINE_COMMIT`, extracted by :mod:`baseline`.
+:data:`_baseline.BASELINE_COMMIT`, extracted by :mod:`_baseline`.
 
 * **replay, in-process**: :func:`replay_bag` of a 60 s rig bag (20 kHz
   vibration, 100 Hz load and speed), no report, imports excluded; bag seconds
@@ -28,7 +28,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import baseline  # noqa: E402
+import _baseline as baseline  # noqa: E402
 
 IN_PROCESS = """
 import sys, time
