@@ -82,6 +82,7 @@ ROS_ONLY_MODULES = (
     'test_publish_clock.py',
     'test_lifecycle.py',
     'test_foxglove.py',
+    'test_monitor_host.py',
 )
 
 

@@ -14,6 +14,8 @@ from acbb_ros.errors import ConfigError
 from acbb_ros.ros.monitor_host import load_host_config
 from ros_harness import DISCOVERY_TIMEOUT_S, Peer, console, stop_node
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -34,13 +36,14 @@ def test_two_monitors_publish_with_their_own_parameters(ros_context, tmp_path):
                 'monitors': [
                     # The bundled parameters file (b218, defect, timer trigger) ...
                     {'namespace': front, 'params_file': str(ROOT / 'config' / 'monitor.yaml')},
-                    # ... and another bearing, frame and recording for the second monitor only.
+                    # ... another bearing, frame, trigger and a recording for the second only.
                     {
                         'namespace': rear,
                         'parameters': {
                             'bearing': 'rpf7039',
                             'defect_enabled': False,
                             'frame_id': 'housing',
+                            'cycle_trigger': 'load',
                             'recording': {
                                 'enabled': True,
                                 'directory': str(tmp_path / 'rear_bag'),
@@ -66,9 +69,17 @@ def test_two_monitors_publish_with_their_own_parameters(ros_context, tmp_path):
         balls = {ns: {n.split('/')[0] for n in msgs[-1].name} for ns, msgs in got.items()}
         assert len(balls[front]) != len(balls[rear])  # b218 and rpf7039 differ in ball count
         # A load in the other monitor's frame is rejected there: parameters are independent.
+        # (Load trigger: each prediction carries its load's stamp, so one made from a load
+        # sent after the switch would have a later stamp; a backlog of earlier ones may come.)
+        switch_ns = peers[rear].node.get_clock().now().nanoseconds
         before = len(got[rear])
         peers[rear].run(1.0, frame='bearing')
-        assert len(got[rear]) - before <= 2  # at most the cycles already under way
+        later = [
+            m
+            for m in got[rear][before:]
+            if m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec >= switch_ns
+        ]
+        assert later == []
     finally:
         for peer in peers.values():
             peer.close()
