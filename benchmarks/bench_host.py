@@ -130,9 +130,7 @@ class Driver:
 def measure(context, namespaces, pids, seconds):
     driver = Driver(context, namespaces)
     try:
-        ready = driver.run(
-            READY_TIMEOUT_S, until=lambda: all(driver.arrivals.values())
-        )
+        ready = driver.run(READY_TIMEOUT_S, until=lambda: all(driver.arrivals.values()))
         if not ready:
             silent = [ns for ns, a in driver.arrivals.items() if not a]
             raise RuntimeError(f'no ball_states from {len(silent)} monitors, e.g. {silent[:3]}')

@@ -11,8 +11,8 @@ unbatched (``--no-batch``: one ``model.solve`` per cycle, as the live node),
 and prints:
 
 * the bag (size, messages) and how long writing it took;
-* for each replay, its wall time and bag time per wall second (target >= 20 x
-  for the batched one) and where the time goes: model solves (begin, solve,
+* for each replay, its wall time and bag time per wall second (target >= 100 x
+  for the batched one; issue 11) and where the time goes: model solves (begin, solve,
   finish of every cycle), signature sweeps, diagnoses, reading +
   deserializing, writing outputs, the rest;
 * how far the two replays' predictions are apart (they must agree to solver
@@ -50,7 +50,7 @@ from rosbags.highlevel import AnyReader
 from acbb_ros.replay.engine import BATCH_STEPS, replay_bag
 from acbb_ros.sim.sample_bags import synthesize_rig_bag
 
-TARGET_SPEEDUP = 20.0
+TARGET_SPEEDUP = 100.0  # issue 11 (was 20 x before it)
 PREDICTION_TOPICS = ('/ball_states', '/stiffness', '/displacement')
 
 
