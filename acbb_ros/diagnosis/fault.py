@@ -779,7 +779,8 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
     ):
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
     n = len(x)
-    spectrum = _fft.fft(x - x.mean())
+    # Only bins below fs/2 are used: the half spectrum of the real signal (the same values).
+    spectrum = _fft.rfft(x - x.mean())
     positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n
     rows_level, rows_edges, rows_kurtosis = [], [], []
