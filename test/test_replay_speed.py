@@ -182,3 +182,26 @@ def test_big_endian_is_left_to_the_general_path():
     assert decode_float64(bytes(raw)) is None
     assert decode_wrench_stamped(bytes(raw)) is None
     assert decode_float64_multi_array(bytes(raw)) is None
+
+
+def test_vibration_window_shifts_as_np_roll_did():
+    from acbb_ros.monitor.core import VibrationWindow
+
+    rng = np.random.default_rng(3)
+    window = VibrationWindow(1000.0, 0.05)  # 50 samples
+    samples, speeds = np.zeros(50), np.full(50, np.nan)
+    last = np.nan
+    for n in (1, 7, 50, 13, 80, 49, 2):  # shorter, equal to and longer than the window
+        block, speed = rng.normal(size=n), float(rng.uniform(100, 200))
+        window.append(block, speed)
+        # The implementation before: two np.roll copies, then the tail overwritten.
+        kept = block[-50:]
+        k = len(kept)
+        samples, speeds = np.roll(samples, -k), np.roll(speeds, -k)
+        samples[-k:] = kept
+        start = last if np.isfinite(last) else speed
+        speeds[-k:] = start + (speed - start) * np.arange(1, k + 1) / k
+        last = speed
+        got_samples, got_speeds = window.contents()
+        np.testing.assert_array_equal(got_samples, samples)
+        np.testing.assert_array_equal(got_speeds, speeds)

@@ -135,8 +135,10 @@ class VibrationWindow:
     def append(self, samples, speed):
         block = np.asarray(samples, dtype=float)[-self.size :]
         n = len(block)
-        self._samples = np.roll(self._samples, -n)
-        self._speeds = np.roll(self._speeds, -n)
+        # Shift in place: what np.roll(-n) and overwriting the tail gave, without two copies of
+        # the window per block (numpy copies overlapping slices correctly).
+        self._samples[:-n] = self._samples[n:]
+        self._speeds[:-n] = self._speeds[n:]
         self._samples[-n:] = block
         # The speed topic is sampled far slower than the vibration: ramp linearly
         # from the previous block's speed so that order tracking sees no steps.
