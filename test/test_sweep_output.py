@@ -27,6 +27,18 @@ def test_sweep_json_with_non_finite_values(b218_model):
     assert json.loads(text)['time'] == [None, None]
 
 
+def test_sweep_json_with_free_dofs():
+    # A deep-groove bearing without load and clearance to spare: every ring DOF is free
+    # (pinned, listed in free_dofs), which the text must carry as the dict form does.
+    from acbb_ros.model.bearing import load_bearing
+    from acbb_ros.model.solver import BearingModel
+
+    model = BearingModel(load_bearing('6205'))
+    sweep = model.sweep(Load(), 1500 * RPM, np.radians(np.linspace(0, 20, 8)))
+    assert np.asarray(sweep.free_dofs).any()
+    assert sweep_json(sweep) == json.dumps(sweep_to_dict(sweep))
+
+
 def test_npz_round_trip(b218_fig14_model, paper_load, tmp_path):
     sweep = b218_fig14_model.sweep(paper_load, 1500 * RPM, np.radians(np.linspace(0, 20, 30)))
     path = tmp_path / 'sweep.npz'
@@ -37,6 +49,9 @@ def test_npz_round_trip(b218_fig14_model, paper_load, tmp_path):
         np.testing.assert_array_equal(data['loads'][0], paper_load.vector)
         assert json.loads(str(data['options'])) == sweep.options.as_dict()
         assert tuple(data['dof_names']) == ('x', 'y', 'z', 'theta_x', 'theta_y')
+        assert data['status'].tolist() == [status.value for status in sweep.status]
+        assert data['status_message'].tolist() == list(sweep.status_message)
+        np.testing.assert_array_equal(data['free_dofs'], sweep.free_dofs)
 
 
 def test_cli_npz_and_json_agree(tmp_path, capsys):

@@ -149,14 +149,30 @@ def sweep_json(sweep):
     displacement_template = ', '.join(f'"{name}": %s' for name in DOF_NAMES).join('{}')
     frequency_template = ', '.join(f'"{name}": %s' for name in ('ftf', 'bpfo', 'bpfi', 'bsf'))
     frequency_template = frequency_template.join('{}')
+    # Status, its words and the free DOFs repeat from step to step: each text made once.
+    status_texts = {}
+    free_texts = {}
+    free_rows = np.asarray(sweep.free_dofs, dtype=bool).reshape(steps, len(DOF_NAMES))
     out = []
     for i in range(steps):
         load = sweep.loads[i]
         load_text = load_texts.get(load)
         if load_text is None:
             load_text = load_texts[load] = json.dumps(load.as_dict())
+        key = (sweep.status[i], sweep.status_message[i])
+        status_text = status_texts.get(key)
+        if status_text is None:
+            status_text = status_texts[key] = (
+                f'"status": {json.dumps(key[0].value)}, "status_message": {json.dumps(key[1])}'
+            )
+        free = tuple(free_rows[i].tolist())
+        free_text = free_texts.get(free)
+        if free_text is None:
+            names = [name for name, flag in zip(DOF_NAMES, free, strict=True) if flag]
+            free_text = free_texts[free] = json.dumps(names)
         out.append(
-            f'{{"converged": {converged[i]}, "iterations": {iterations[i]}, '
+            f'{{"converged": {converged[i]}, {status_text}, "free_dofs": {free_text}, '
+            f'"iterations": {iterations[i]}, '
             f'"residual_norm": {residual[i]}, '
             f'"displacement": {displacement_template % tuple(displacement[i])}, '
             '"stiffness": ['
@@ -206,9 +222,10 @@ def write_sweep_npz(sweep, path):
 
     One array per :data:`NPZ_ARRAYS` name with the :class:`Sweep` shapes
     (leading axis = step), plus ``loads`` (T, 5: fx, fy, fz [N], mx, my
-    [N m]), ``dof_names``, ``frequency_names`` and ``options`` (the modelling
-    options as a JSON text). ``numpy.load(path)`` reads it back; for a
-    3600-step sweep it is ~6 MB and written in ~10 ms, against ~16 MB of JSON.
+    [N m]), ``status`` and ``status_message`` (T,: texts), ``free_dofs`` (T, 5:
+    bool, in ``dof_names`` order), ``dof_names``, ``frequency_names`` and
+    ``options`` (the modelling options as a JSON text). ``numpy.load(path)``
+    reads it back; for a 3600-step sweep it is ~4 MB, against ~16 MB of JSON.
     """
     arrays = {name: np.asarray(getattr(sweep, name)) for name in NPZ_ARRAYS}
     arrays['loads'] = np.array(
@@ -217,5 +234,8 @@ def write_sweep_npz(sweep, path):
     arrays['dof_names'] = np.array(DOF_NAMES)
     arrays['frequency_names'] = np.array(('ftf', 'bpfo', 'bpfi', 'bsf'))
     arrays['options'] = np.array(json.dumps(sweep.options.as_dict()))
+    arrays['status'] = np.array([status.value for status in sweep.status])
+    arrays['status_message'] = np.array(sweep.status_message)
+    arrays['free_dofs'] = np.asarray(sweep.free_dofs, dtype=bool).reshape(len(sweep), 5)
     with open(path, 'wb') as handle:
         np.savez(handle, **arrays)
