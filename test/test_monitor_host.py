@@ -5,12 +5,15 @@ import subprocess
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
 
 from acbb_ros.errors import ConfigError
+from acbb_ros.model.bearing import load_bearing
 from acbb_ros.ros.monitor_host import load_host_config
 from ros_harness import DISCOVERY_TIMEOUT_S, Peer, console, stop_node
 
@@ -58,6 +61,7 @@ def test_two_monitors_publish_with_their_own_parameters(ros_context, tmp_path):
     peers = {front: Peer(ros_context, front), rear: Peer(ros_context, rear, 'rear_peer')}
     try:
         got = {ns: p.collect('ball_states', JointState) for ns, p in peers.items()}
+        markers = peers[front].collect('markers', MarkerArray)
         frames = {front: 'bearing', rear: 'housing'}
         for ns, peer in peers.items():
             assert peer.run(
@@ -68,6 +72,21 @@ def test_two_monitors_publish_with_their_own_parameters(ros_context, tmp_path):
         assert {m.header.frame_id for m in got[rear]} == {'housing'}
         balls = {ns: {n.split('/')[0] for n in msgs[-1].name} for ns, msgs in got.items()}
         assert len(balls[front]) != len(balls[rear])  # b218 and rpf7039 differ in ball count
+        # Markers (10 Hz, reused between messages): 16 balls on the pitch circle and the
+        # defect patch; the balls move with the cage from one message to the next.
+        peers[front].run(DISCOVERY_TIMEOUT_S, until=lambda: len(markers) >= 3, frame='bearing')
+        pitch_radius = load_bearing('b218').pitch_diameter / 2
+        positions = []
+        for array in markers[-2:]:
+            balls = [m for m in array.markers if m.ns == 'balls']
+            assert len(balls) == 16 and [m.ns for m in array.markers].count('defect') == 1
+            xy = np.array([(m.pose.position.x, m.pose.position.y) for m in balls])
+            # Positions are pitch_radius * (cos, sin): exact up to rounding.
+            np.testing.assert_allclose(np.hypot(*xy.T), pitch_radius, rtol=1e-12)
+            assert all(abs(m.color.r + m.color.b - 1.0) < 1e-6 for m in balls)  # float32 colour
+            assert {m.header.frame_id for m in array.markers} == {'bearing'}
+            positions.append(xy)
+        assert not np.array_equal(*positions)
         # A load in the other monitor's frame is rejected there: parameters are independent.
         # (Load trigger: each prediction carries its load's stamp, so one made from a load
         # sent after the switch would have a later stamp; a backlog of earlier ones may come.)

@@ -321,27 +321,44 @@ class BearingMonitor(Node):
         return self._load_stamp_ns
 
     # --- markers and diagnostics --------------------------------------------------
+    #: (model, MarkerArray, ball markers) made for that model: the markers are reused, only
+    #: their stamps, ball positions and colours change (building 17 Marker objects at 10 Hz
+    #: cost about as much as the solve in a host of many monitors).
+    _marker_cache = None
+
     def _markers(self, s, stamp, frame):
         model = self._core.model
+        if self._marker_cache is None or self._marker_cache[0] is not model:
+            self._marker_cache = (model, *self._new_markers(model, len(s.azimuth)))
+        _, array, balls = self._marker_cache
+        half_pitch = model.bearing.pitch_diameter / 2
+        peak = max(float(s.force_outer.max()), 1e-9)
+        for m, phi, force in zip(balls, s.azimuth.tolist(), s.force_outer.tolist(), strict=True):
+            m.pose.position.x = half_pitch * math.cos(phi)
+            m.pose.position.y = half_pitch * math.sin(phi)
+            share = force / peak  # blue (unloaded) to red (most loaded)
+            m.color.r, m.color.b = share, 1.0 - share
+        for m in array.markers:
+            m.header.stamp, m.header.frame_id = stamp, frame
+        return array
+
+    @staticmethod
+    def _new_markers(model, ball_count):
+        """Build the MarkerArray of ``model`` (balls, then the defect patch), and its balls."""
         b = model.bearing
         array = MarkerArray()
-        peak = max(float(s.force_outer.max()), 1e-9)
-        for j, (phi, force) in enumerate(zip(s.azimuth, s.force_outer, strict=True)):
+        for j in range(ball_count):
             m = Marker()
-            m.header.stamp, m.header.frame_id = stamp, frame
             m.ns, m.id, m.type, m.action = 'balls', j, Marker.SPHERE, Marker.ADD
-            m.pose.position.x = b.pitch_diameter / 2 * math.cos(phi)
-            m.pose.position.y = b.pitch_diameter / 2 * math.sin(phi)
             m.pose.orientation.w = 1.0
             m.scale.x = m.scale.y = m.scale.z = b.ball_diameter
-            share = float(force) / peak  # blue (unloaded) to red (most loaded)
-            m.color.r, m.color.g, m.color.b, m.color.a = share, 0.2, 1.0 - share, 1.0
+            m.color.g, m.color.a = 0.2, 1.0
             m.lifetime = Duration(sec=1)
             array.markers.append(m)
+        balls = list(array.markers)
         d = model.defect
         if d is not None:
             m = Marker()
-            m.header.stamp, m.header.frame_id = stamp, frame
             m.ns, m.id, m.type, m.action = 'defect', 0, Marker.CUBE, Marker.ADD
             radius = b.outer_raceway_radius
             m.pose.position.x = radius * math.cos(d.center_azimuth)
@@ -355,7 +372,7 @@ class BearingMonitor(Node):
             m.color.r, m.color.g, m.color.b, m.color.a = 1.0, 0.6, 0.0, 0.9
             m.lifetime = Duration(sec=1)
             array.markers.append(m)
-        return array
+        return array, balls
 
     def _publish_diagnostics(self):
         name = self.get_fully_qualified_name()
