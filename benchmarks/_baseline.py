@@ -22,8 +22,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-#: The last commit of main before issue 11's speed work.
-BASELINE_COMMIT = '2625c0e'
+#: main without issue 11's speed work (and with everything else merged before it: the solver
+#: status, the fault-type diagnosis), so that a ratio is the speed work's alone.
+BASELINE_COMMIT = '06ce186'
 
 
 def checkout():

@@ -1,8 +1,9 @@
 """The faster replay gives what the replay before it gave (issue 11).
 
 ``test/data/replay_reference.npz`` holds the outputs of the sample bags
-replayed by the implementation before the speed work (commit 2625c0e;
-``test/data/make_replay_reference.py`` writes it). A change that is meant to
+replayed by the implementation without the speed work (main at 06ce186,
+with the fault-type diagnosis; ``test/data/make_replay_reference.py`` writes
+it). A change that is meant to
 change the predictions or verdicts (a new diagnosis, a model change) must
 regenerate it with that script, and say so.
 

@@ -1,7 +1,7 @@
 """Write ``replay_reference.npz``: the replay of the sample bags, for ``test_replay_speed``.
 
 Run with the implementation whose outputs are the reference on ``sys.path``
-(the one before the replay was made faster, commit 2625c0e):
+(the one without the replay speed work: main at 06ce186):
 
     PYTHONPATH=<checkout> python test/data/make_replay_reference.py
 
