@@ -26,12 +26,28 @@ Crash safety comes from three rules:
   sequential stream reader (no index, no footer needed) and writes a clean
   bag.
 
+Write errors never escape :meth:`BagRecorder.write`: a full disk (ENOSPC,
+EDQUOT), a permission or an I/O error stops the recording, and the data
+already written stays a readable bag:
+
+* a segment's bytes reach its file in whole pieces (a chunk, a record group);
+  a piece the disk refuses halfway is cut off again (``ftruncate``), so the
+  file is always a prefix of complete records;
+* a *reserve* file of ``reserve_bytes`` (grown with what closing the segment
+  needs: the chunk in progress, the summary's chunk indexes, metadata.yaml)
+  is deleted when the disk is full, which makes room to finish the segment
+  and rewrite metadata.yaml: every segment listed there is complete;
+* while stopped, each message offered is counted as lost (per topic, bytes);
+  :attr:`BagRecorder.health` says what happened; with ``resume_on_space``
+  the recording goes on in a new segment once the disk has room again.
+
 Stamps are integer nanoseconds [ns] throughout, like rosbag2 and MCAP.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import errno
 import os
 import threading
 import time
@@ -68,6 +84,24 @@ DEFAULT_FLUSH_INTERVAL_S = 0.5
 MESSAGE_RECORD_OVERHEAD = 31
 #: Shortest sleep of the flush thread [s], so that it never spins.
 MIN_FLUSH_WAIT_S = 0.001
+#: How often free space is checked (low-space warning, resuming) [s]:
+#: a statvfs costs microseconds, so once a second is free and fast enough.
+SPACE_CHECK_PERIOD_S = 1.0
+#: Name of the reserve file inside the bag folder (hidden; readers list
+#: metadata.yaml's files or ``*.mcap`` only).
+RESERVE_FILENAME = '.acbb_reserve'
+#: Default reserve [bytes]: four default chunks (the one in progress, its
+#: compression worst case, the summary and metadata of a short segment).
+DEFAULT_RESERVE_BYTES = 4 * DEFAULT_CHUNK_SIZE
+#: What finishing a segment writes per chunk written so far [bytes]: a chunk
+#: index record (about 90 bytes) plus 10 bytes per channel, rounded up.
+CHUNK_INDEX_BYTES = 128
+#: Fixed part of finishing a segment and rewriting metadata.yaml [bytes]:
+#: summary records, footer, the rosbag2 metadata record, the temporary copy of
+#: metadata.yaml; measured at 3-6 kB for ten topics, doubled.
+FINISH_FIXED_BYTES = 16 * 1024
+#: Errors that mean "no space": the recording may resume when space returns.
+SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 _COMPRESSION = {
     'zstd': CompressionType.ZSTD,
     'lz4': CompressionType.LZ4,
@@ -251,6 +285,115 @@ def _as_spec(name: str, value: Union[str, TopicSpec]) -> TopicSpec:
 # Writing
 
 
+@dataclasses.dataclass(frozen=True)
+class RecorderHealth:
+    """
+    What a recording is doing, for a diagnostic status.
+
+    Attributes
+    ----------
+    state : {'recording', 'paused', 'stopped', 'closed'}
+        ``'paused'``: the disk was full and the recording resumes when it
+        has room again; ``'stopped'``: a write error ended it for good.
+    reason : str
+        The last write error (``''`` if none), e.g. ``'[Errno 28] No space
+        left on device (writing bag_0.mcap)'``.
+    free_bytes : int or None
+        Free space of the bag's file system at the last check [bytes].
+    low_space : bool
+        ``free_bytes`` is below ``min_free_bytes``.
+    written : dict
+        Topic -> messages written.
+    lost : dict
+        Topic -> messages offered but not in the bag (refused while paused or
+        stopped, or in the part of a segment the disk refused).
+    lost_bytes : int
+        Serialized size of those messages plus record overhead [bytes].
+    failures : int
+        Write errors that stopped the recording.
+    resumes : int
+        Times the recording went on in a new segment after a full disk.
+    segments : int
+        Complete segments listed in metadata.yaml.
+
+    """
+
+    state: str
+    reason: str
+    free_bytes: Optional[int]
+    low_space: bool
+    written: dict
+    lost: dict
+    lost_bytes: int
+    failures: int
+    resumes: int
+    segments: int
+
+    @property
+    def lost_messages(self) -> int:
+        return sum(self.lost.values())
+
+
+class _SegmentFile:
+    """
+    The file of one segment, written in whole pieces.
+
+    The MCAP writer writes into memory; :meth:`commit` hands the pieces to
+    the operating system and, if the disk refuses part of them, cuts the
+    file back to where it was, so the file always ends after a complete
+    record. What was not committed stays buffered.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self.committed = 0  #: bytes in the file [bytes]
+        self._buffer = bytearray()
+
+    def write(self, data) -> int:
+        self._buffer += data
+        return len(data)
+
+    def tell(self) -> int:
+        return self.committed + len(self._buffer)
+
+    def flush(self) -> None:
+        """Nothing: the recorder commits (the MCAP writer calls this in ``flush``)."""
+
+    @property
+    def pending(self) -> int:
+        """Bytes written by the MCAP writer but not yet committed [bytes]."""
+        return len(self._buffer)
+
+    def commit(self) -> None:
+        """Write the buffer to the file; on an error cut back to the old end, keep it, raise."""
+        if not self._buffer:
+            return
+        written = 0
+        with memoryview(self._buffer) as view:
+            try:
+                while written < len(view):
+                    written += os.write(self._fd, view[written:])
+            except OSError:
+                if written:
+                    try:
+                        os.ftruncate(self._fd, self.committed)
+                        os.lseek(self._fd, self.committed, os.SEEK_SET)
+                    except OSError:
+                        pass
+                raise
+        self.committed += written
+        self._buffer.clear()
+
+    def fsync(self) -> None:
+        os.fsync(self._fd)
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            fd, self._fd = self._fd, -1
+            os.close(fd)
+
+
 @dataclasses.dataclass
 class _Segment:
     """Book-keeping of one MCAP file (mutable while it is being written)."""
@@ -302,6 +445,19 @@ class BagRecorder:
     fsync : bool
         Also fsync at each timed flush (survives power loss, costs I/O).
         Segment ends and metadata rewrites are always fsynced.
+    reserve_bytes : int, optional
+        Size of the reserve file released when the disk is full, so that
+        the segment in progress and metadata.yaml can still be finished
+        [bytes]; grown as the segment's summary grows. Default
+        :data:`DEFAULT_RESERVE_BYTES` when flushing on time (live
+        recording), else 0 (no reserve).
+    min_free_bytes : int
+        :attr:`health` reports ``low_space`` when the file system has less
+        free space than this [bytes] (0: never).
+    resume_on_space : bool
+        After a full disk, go on in a new segment once there is room again
+        (``min_free_bytes`` plus the reserve plus one chunk); else the
+        recording stays stopped.
 
     Notes
     -----
@@ -323,6 +479,9 @@ class BagRecorder:
         compression: str = 'zstd',
         background_flush: bool = True,
         fsync: bool = False,
+        reserve_bytes: Optional[int] = None,
+        min_free_bytes: int = 0,
+        resume_on_space: bool = False,
     ):
         if max_bytes is not None and max_bytes <= 0:
             raise ConfigError('max_bytes', f'must be positive, got {max_bytes}')
@@ -336,6 +495,12 @@ class BagRecorder:
             raise ConfigError(
                 'compression', f'must be one of {sorted(_COMPRESSION)}, got {compression!r}'
             )
+        if reserve_bytes is None:
+            reserve_bytes = DEFAULT_RESERVE_BYTES if flush_interval_s is not None else 0
+        if reserve_bytes < 0:
+            raise ConfigError('reserve_bytes', f'must be >= 0, got {reserve_bytes}')
+        if min_free_bytes < 0:
+            raise ConfigError('min_free_bytes', f'must be >= 0, got {min_free_bytes}')
         self.directory = Path(directory)
         self._specs: dict[str, TopicSpec] = {}
         for name, value in topics.items():
@@ -348,13 +513,28 @@ class BagRecorder:
         self._flush_interval_s = None if flush_interval_s is None else float(flush_interval_s)
         self._compression = _COMPRESSION[compression]
         self._fsync = fsync
+        self._reserve_minimum = int(reserve_bytes)
+        self._min_free_bytes = int(min_free_bytes)
+        self._resume_on_space = bool(resume_on_space)
 
         self._lock = threading.RLock()
         self._closed = False
+        self._state = 'recording'
+        self._reason = ''
+        self._failures = 0
+        self._resumes = 0
+        self._free_bytes: Optional[int] = None
+        self._last_space_check = -float('inf')
+        self._lost: dict[str, int] = {name: 0 for name in self._specs}
+        self._lost_bytes = 0
+        self._uncommitted: dict[str, list] = {}  # topic -> [messages, bytes] not yet on disk
+        self._reserve_size = 0
+        self._chunks = 0  # pieces committed to the current segment (chunk index estimate)
+        self._next_index = 0
         self._counts: dict[str, int] = {name: 0 for name in self._specs}
         self._finished: list[_Segment] = []
         self._segment: Optional[_Segment] = None
-        self._file = None
+        self._file: Optional[_SegmentFile] = None
         self._writer: Optional[Writer] = None
         self._schema_ids: dict[str, int] = {}
         self._channel_ids: dict[str, int] = {}
@@ -362,15 +542,21 @@ class BagRecorder:
         self._pending_bytes = 0
         self._pending_count = 0
         self._flushed_bytes = 0
+        self._finishing = False  # the writer's finish() ran; its bytes may await a commit
         self._last_flush = time.monotonic()
 
-        if self.directory.exists():
-            if not self.directory.is_dir() or any(self.directory.iterdir()):
-                raise RecordingError(f'{self.directory} exists and is not an empty folder')
-        self.directory.mkdir(parents=True, exist_ok=True)
-        with self._lock:
-            self._open_segment()
-            self._write_metadata()
+        try:
+            if self.directory.exists():
+                if not self.directory.is_dir() or any(self.directory.iterdir()):
+                    raise RecordingError(f'{self.directory} exists and is not an empty folder')
+            self.directory.mkdir(parents=True, exist_ok=True)
+            with self._lock:
+                self._grow_reserve()
+                self._open_segment()
+                self._write_metadata()
+        except OSError as exc:
+            raise RecordingError(f'cannot record to {self.directory}: {exc}') from exc
+        self._check_space(force=True)
 
         self._stop = threading.Event()
         self._thread = None
@@ -407,6 +593,36 @@ class BagRecorder:
     def closed(self) -> bool:
         return self._closed
 
+    @property
+    def health(self) -> RecorderHealth:
+        """State, last error, free space and losses (a snapshot)."""
+        with self._lock:
+            state = 'closed' if self._closed else self._state
+            low = (
+                self._free_bytes is not None
+                and self._min_free_bytes > 0
+                and self._free_bytes < self._min_free_bytes
+            )
+            return RecorderHealth(
+                state=state,
+                reason=self._reason,
+                free_bytes=self._free_bytes,
+                low_space=low,
+                written=dict(self._counts),
+                lost=dict(self._lost),
+                lost_bytes=self._lost_bytes,
+                failures=self._failures,
+                resumes=self._resumes,
+                segments=len(self._finished),
+            )
+
+    def count_lost(self, topic: str, messages: int = 1, nbytes: int = 0) -> None:
+        """Count messages of ``topic`` that never reached :meth:`write` (a full queue)."""
+        with self._lock:
+            if topic in self._lost:
+                self._lost[topic] += int(messages)
+                self._lost_bytes += int(nbytes)
+
     def add_topic(self, spec: TopicSpec) -> None:
         """Add a topic while recording; the name must be new."""
         with self._lock:
@@ -415,6 +631,7 @@ class BagRecorder:
                 raise RecordingError(f'topic {spec.name} is already recorded')
             self._specs[spec.name] = spec
             self._counts[spec.name] = 0
+            self._lost[spec.name] = 0
 
     def set_offered_qos(self, topic: str, profiles: Sequence[Mapping]) -> None:
         """
@@ -439,7 +656,7 @@ class BagRecorder:
 
     def write(
         self, topic: str, data, log_time_ns: int, publish_time_ns: Optional[int] = None
-    ) -> None:
+    ) -> bool:
         """
         Record one serialized message.
 
@@ -454,6 +671,13 @@ class BagRecorder:
         publish_time_ns : int, optional
             Send time [ns]; defaults to ``log_time_ns``.
 
+        Returns
+        -------
+        bool
+            Whether the message was taken; False while the recording is
+            paused or stopped by a write error (the message is counted as
+            lost). Write errors are never raised.
+
         """
         log_time_ns = int(log_time_ns)
         with self._lock:
@@ -461,41 +685,67 @@ class BagRecorder:
             if topic not in self._specs:
                 raise RecordingError(f'topic {topic} is not recorded by this bag')
             size = len(data) + MESSAGE_RECORD_OVERHEAD
-            if self._rotation_due(log_time_ns, size):
-                self._rotate()
-            channel_id = self._channel_ids.get(topic)
-            if channel_id is None:
-                channel_id = self._register(topic)
-            self._writer.add_message(
-                channel_id=channel_id,
-                log_time=log_time_ns,
-                data=bytes(data),
-                publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-                sequence=(self._counts[topic] + 1) & 0xFFFFFFFF,
-            )
-            self._segment.add(log_time_ns)
-            self._counts[topic] += 1
-            self._segment_counts[topic] = self._segment_counts.get(topic, 0) + 1
-            self._pending_bytes += size
-            self._pending_count += 1
-            if self._pending_bytes >= self._chunk_size or (
-                self._flush_interval_s is not None
-                and time.monotonic() - self._last_flush >= self._flush_interval_s
+            if self._state != 'recording' or time.monotonic() >= (
+                self._last_space_check + SPACE_CHECK_PERIOD_S
             ):
-                self._flush_locked()
+                self._check_space()
+            if self._state != 'recording':
+                self._lost[topic] += 1
+                self._lost_bytes += size
+                return False
+            try:
+                self._write_locked(topic, data, log_time_ns, publish_time_ns, size)
+            except OSError as exc:
+                self._fail(exc)
+            return True
+
+    def _write_locked(self, topic, data, log_time_ns, publish_time_ns, size) -> None:
+        if self._rotation_due(log_time_ns, size):
+            self._rotate()
+        channel_id = self._channel_ids.get(topic)
+        if channel_id is None:
+            channel_id = self._register(topic)
+        self._writer.add_message(
+            channel_id=channel_id,
+            log_time=log_time_ns,
+            data=bytes(data),
+            publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
+            sequence=(self._counts[topic] + 1) & 0xFFFFFFFF,
+        )
+        self._segment.add(log_time_ns)
+        self._counts[topic] += 1
+        self._segment_counts[topic] = self._segment_counts.get(topic, 0) + 1
+        waiting = self._uncommitted.setdefault(topic, [0, 0])
+        waiting[0] += 1
+        waiting[1] += size
+        self._pending_bytes += size
+        self._pending_count += 1
+        if self._pending_bytes >= self._chunk_size or (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self._flush_locked()
+        elif self._file.pending:  # the writer closed a chunk by itself
+            self._commit()
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS now."""
         with self._lock:
-            if not self._closed:
-                self._flush_locked()
+            if not self._closed and self._state == 'recording':
+                try:
+                    self._flush_locked()
+                except OSError as exc:
+                    self._fail(exc)
 
     def split(self) -> None:
         """Finish the current segment now and start the next (no-op if it is empty)."""
         with self._lock:
             self._check_open()
-            if self._segment.count:
-                self._rotate()
+            if self._state == 'recording' and self._segment.count:
+                try:
+                    self._rotate()
+                except OSError as exc:
+                    self._fail(exc)
 
     def close(self) -> None:
         """Finish the last segment and write the final metadata.yaml (idempotent)."""
@@ -503,16 +753,22 @@ class BagRecorder:
         with self._lock:
             if self._closed:
                 return
-            self._closed = True
             self._stop.set()
             thread = self._thread
+            if self._state == 'recording':
+                try:
+                    if self._segment.count == 0 and self._finished:
+                        self._discard_empty_segment()
+                    else:
+                        self._finish_segment()
+                except OSError as exc:
+                    self._fail(exc)
+            self._closed = True
             try:
-                if self._segment.count == 0 and self._finished:
-                    self._discard_empty_segment()
-                else:
-                    self._finish_segment()
-            finally:
                 self._write_metadata()
+            except OSError as exc:
+                self._reason = self._reason or _describe(exc, METADATA_FILENAME)
+            self._drop_reserve()
         if thread is not None and thread is not threading.current_thread():
             thread.join(timeout=5.0)
 
@@ -555,25 +811,158 @@ class BagRecorder:
         return self._flushed_bytes + size > self._max_bytes
 
     def _open_segment(self) -> None:
-        index = len(self._finished)
+        index = self._next_index
         path = self.directory / f'{self.directory.name}_{index}.mcap'
-        self._file = open(path, 'xb')
+        self._file = _SegmentFile(path)
+        self._next_index += 1
         self._writer = Writer(
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
         use_fast_chunks(self._writer)  # the same bytes, ~2x faster per message
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
-        # Header and magic go to the file at once: an empty segment is a
-        # valid (footer-less) MCAP that the salvage reader accepts.
-        self._file.flush()
         self._segment = _Segment(path)
         self._schema_ids = {}
         self._channel_ids = {}
         self._segment_counts = {}
+        self._uncommitted = {}
+        self._chunks = 0
         self._pending_bytes = 0
         self._pending_count = 0
+        # Header and magic go to the file at once: an empty segment is a
+        # valid (footer-less) MCAP that the salvage reader accepts.
+        self._commit()
         self._flushed_bytes = self._file.tell()
         self._last_flush = time.monotonic()
+
+    def _commit(self) -> None:
+        """Hand what the MCAP writer wrote to the file (OSError on a write error)."""
+        if self._file.pending:
+            self._file.commit()
+            self._chunks += 1
+            self._uncommitted = {}
+            self._grow_reserve()
+
+    # -- reserve, free space, failing and resuming ---------------------------
+
+    def _finish_bytes(self) -> int:
+        """Upper estimate of what finishing the open segment writes [bytes]."""
+        pending = self._file.pending if self._file is not None else 0
+        return (
+            pending
+            + self._chunk_size
+            + self._chunks * CHUNK_INDEX_BYTES
+            + sum(len(spec.message_definition) + 256 for spec in self._specs.values())
+            + FINISH_FIXED_BYTES
+        )
+
+    def _grow_reserve(self) -> None:
+        """Keep the reserve at least as large as finishing the segment needs (OSError)."""
+        if not self._reserve_minimum:
+            return
+        needed = self._reserve_minimum
+        if self._file is not None:
+            needed = max(needed, self._finish_bytes())
+        if needed <= self._reserve_size:
+            return
+        # Grow in steps of a quarter of the minimum so this runs rarely.
+        target = needed + self._reserve_minimum // 4
+        fd = os.open(self.directory / RESERVE_FILENAME, os.O_WRONLY | os.O_CREAT, 0o644)
+        try:
+            os.posix_fallocate(fd, 0, target)
+        finally:
+            os.close(fd)
+        self._reserve_size = target
+
+    def _drop_reserve(self) -> None:
+        try:
+            (self.directory / RESERVE_FILENAME).unlink()
+        except OSError:
+            pass
+        self._reserve_size = 0
+
+    def _check_space(self, force: bool = False) -> None:
+        """Measure free space; resume a paused recording when there is room."""
+        now = time.monotonic()
+        if not force and now < self._last_space_check + SPACE_CHECK_PERIOD_S:
+            return
+        self._last_space_check = now
+        try:
+            stat = os.statvfs(self.directory)
+        except OSError:
+            self._free_bytes = None
+            return
+        self._free_bytes = stat.f_bavail * stat.f_frsize
+        if self._state == 'paused' and not self._closed:
+            needed = self._min_free_bytes + self._reserve_minimum + 2 * self._chunk_size
+            if self._free_bytes >= needed:
+                self._resume()
+
+    def _resume(self) -> None:
+        """Go on in a new segment after a full disk (stay paused if it is still full)."""
+        try:
+            self._grow_reserve()
+            self._open_segment()
+            self._write_metadata()
+        except OSError as exc:
+            self._reason = _describe(exc, 'resuming')
+            self._abandon_segment()
+            self._drop_reserve()
+            return
+        self._state = 'recording'
+        self._resumes += 1
+
+    def _fail(self, exc: OSError) -> None:
+        """
+        Stop recording after a write error, keeping what is on disk readable.
+
+        The reserve is released (a full disk then has room), the segment in
+        progress finished if possible, else cut at its last complete piece
+        and left out of metadata.yaml (``acbb salvage`` reads it); messages
+        not on disk are counted as lost.
+        """
+        self._failures += 1
+        name = self._segment.path.name if self._segment is not None else METADATA_FILENAME
+        self._reason = _describe(exc, name)
+        space = exc.errno in SPACE_ERRNOS
+        if space:
+            self._drop_reserve()
+        if self._segment is not None:
+            try:
+                if self._segment.count == 0:
+                    self._discard_empty_segment()
+                else:
+                    self._finish_segment()
+            except OSError:
+                self._abandon_segment()
+        self._state = 'paused' if space and self._resume_on_space else 'stopped'
+        try:
+            self._write_metadata()
+        except OSError:
+            pass  # the previous metadata.yaml stays (atomic replace), listing complete segments
+        if not space:
+            self._drop_reserve()
+        self._last_space_check = time.monotonic()
+
+    def _abandon_segment(self) -> None:
+        """Close the open segment as it is on disk; count what it holds as lost."""
+        segment, self._segment = self._segment, None
+        stream, self._file, self._writer = self._file, None, None
+        self._finishing = False
+        if stream is not None:
+            stream.close()
+        if segment is None:
+            return
+        for topic, count in self._segment_counts.items():
+            self._counts[topic] -= count
+            self._lost[topic] += count
+        self._lost_bytes += sum(size for _, size in self._uncommitted.values())
+        self._segment_counts = {}
+        self._uncommitted = {}
+        if segment.count == 0 or stream is None or stream.committed == 0:
+            try:
+                segment.path.unlink()
+            except OSError:
+                pass
 
     def _register(self, topic: str) -> int:
         spec = self._specs[topic]
@@ -595,8 +984,9 @@ class BagRecorder:
     def _flush_locked(self) -> None:
         if self._pending_count:
             self._writer.flush()
+            self._commit()
             if self._fsync:
-                os.fsync(self._file.fileno())
+                self._file.fsync()
         self._pending_bytes = 0
         self._pending_count = 0
         self._flushed_bytes = self._file.tell()
@@ -610,41 +1000,59 @@ class BagRecorder:
             with self._lock:
                 if self._closed:
                     return
+                self._check_space()
+                if self._state != 'recording':
+                    timeout = SPACE_CHECK_PERIOD_S
+                    continue
                 if time.monotonic() - self._last_flush >= self._flush_interval_s:
-                    self._flush_locked()
-                timeout = max(
-                    self._last_flush + self._flush_interval_s - time.monotonic(), MIN_FLUSH_WAIT_S
+                    try:
+                        self._flush_locked()
+                    except OSError as exc:
+                        self._fail(exc)
+                        timeout = SPACE_CHECK_PERIOD_S
+                        continue
+                timeout = min(
+                    max(
+                        self._last_flush + self._flush_interval_s - time.monotonic(),
+                        MIN_FLUSH_WAIT_S,
+                    ),
+                    SPACE_CHECK_PERIOD_S,
                 )
 
     def _finish_segment(self) -> None:
-        segment, self._segment = self._segment, None
+        """Write the segment's summary and footer; on OSError it stays open, unlisted."""
+        segment = self._segment
         if segment is None:
             return
-        writer, self._writer = self._writer, None
-        stream, self._file = self._file, None
-        self._segment_counts = {}
-        self._finished.append(segment)
-        try:
+        writer, stream = self._writer, self._file
+        if not self._finishing:
             # The whole-bag metadata, as rosbag2's MCAP plugin embeds it, so a
-            # single segment file still says what it belongs to.
-            writer.add_metadata(
-                'rosbag2',
-                {
-                    'serialized_metadata': yaml.safe_dump(
-                        self._metadata()['rosbag2_bagfile_information'], sort_keys=False
-                    )
-                },
-            )
+            # single segment file still says what it belongs to (computed as
+            # if this segment were finished already).
+            self._finished.append(segment)
+            try:
+                text = yaml.safe_dump(
+                    self._metadata()['rosbag2_bagfile_information'], sort_keys=False
+                )
+            finally:
+                self._finished.pop()
+            writer.add_metadata('rosbag2', {'serialized_metadata': text})
             writer.finish()
-            stream.flush()
-            os.fsync(stream.fileno())
-        finally:
-            stream.close()
+            self._finishing = True
+        stream.commit()  # a retry after an error commits what finish() wrote before
+        stream.fsync()
+        stream.close()
+        self._finishing = False
+        self._finished.append(segment)
+        self._segment, self._writer, self._file = None, None, None
+        self._segment_counts = {}
+        self._uncommitted = {}
 
     def _discard_empty_segment(self) -> None:
         """Drop the open segment that never got a message (after a split)."""
         segment, self._segment = self._segment, None
         stream, self._file, self._writer = self._file, None, None
+        self._finishing = False
         stream.close()
         segment.path.unlink()
 
@@ -714,13 +1122,27 @@ class BagRecorder:
         _atomic_write(self.directory / METADATA_FILENAME, text)
 
 
+def _describe(exc: OSError, doing: str) -> str:
+    """One line for a write error: ``'[Errno 28] No space left on device (bag_0.mcap)'``."""
+    if exc.errno is not None:
+        return f'[Errno {exc.errno}] {exc.strerror or os.strerror(exc.errno)} ({doing})'
+    return f'{exc} ({doing})'
+
+
 def _atomic_write(path: Path, text: str) -> None:
     """Replace ``path`` by ``text`` so that readers see old or new, never half."""
     tmp = path.with_name(path.name + '.tmp')
-    with open(tmp, 'w', encoding='utf-8') as stream:
-        stream.write(text)
-        stream.flush()
-        os.fsync(stream.fileno())
+    try:
+        with open(tmp, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+            stream.flush()
+            os.fsync(stream.fileno())
+    except OSError:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise
     os.replace(tmp, path)
     try:
         dir_fd = os.open(path.parent, os.O_RDONLY)

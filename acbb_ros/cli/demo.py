@@ -46,6 +46,36 @@ def _stop(process):
         return process.wait(timeout=STOP_TIMEOUT_S)
 
 
+#: What a demo writes into ``--out``: only these may be replaced by a later demo.
+DEMO_OUTPUTS = frozenset({'bag', 'monitor.log', 'rig.log', 'demo.png'})
+
+
+def foreign_output(out):
+    """
+    Say why ``out`` must not be overwritten by a demo, or return None.
+
+    A missing or empty folder is fine, and so is an earlier demo's output:
+    only :data:`DEMO_OUTPUTS`, with ``bag`` (if present) a bag folder (its
+    ``metadata.yaml``) or empty. Anything else is someone's data.
+    """
+    out = Path(out)
+    if not out.exists():
+        return None
+    if not out.is_dir():
+        return f'{out} exists and is not a folder'
+    entries = {p.name for p in out.iterdir()}
+    strangers = sorted(entries - DEMO_OUTPUTS)
+    if strangers:
+        shown = ', '.join(strangers[:3]) + (' ...' if len(strangers) > 3 else '')
+        return f'{out} is not empty and not the output of an earlier demo (holds {shown})'
+    bag = out / 'bag'
+    if bag.exists() and (
+        not bag.is_dir() or (not (bag / 'metadata.yaml').exists() and any(bag.iterdir()))
+    ):
+        return f'{bag} exists and is not a bag an earlier demo recorded'
+    return None
+
+
 def demo_main(argv):
     parser = ArgumentParser(prog='acbb demo', description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -61,6 +91,10 @@ def demo_main(argv):
         return EXIT_FAILED
     out = Path(args.out)
     bag = out / 'bag'
+    problem = foreign_output(out)
+    if problem:
+        print(f'ERROR: {problem}; choose another --out', file=sys.stderr)
+        return EXIT_FAILED
     if bag.exists():
         shutil.rmtree(bag)
     out.mkdir(parents=True, exist_ok=True)

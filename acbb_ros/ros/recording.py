@@ -1,6 +1,13 @@
 """Recording a live node's topics into a :class:`~acbb_ros.bag.writer.BagRecorder`.
 
-It uses raw subscriptions.
+It uses raw subscriptions. Each callback takes the message it is given and
+then drains its queue with direct takes (:data:`MAX_DRAIN` at most): an
+executor dispatch costs about 100-200 us in rclpy, a take about 10 us, so
+one dispatch per burst instead of one per message lets a Python node record
+a 5 kHz topic while it also runs its own callbacks. Messages lost before
+the callback (a full queue, a reliable publisher's history overrun) show as
+gaps in the DDS publication sequence numbers and are counted per topic
+(:meth:`BagRecorder.count_lost`).
 """
 
 import importlib
@@ -14,9 +21,13 @@ from acbb_ros.errors import ConfigError
 # --------------------------------------------------------------------------
 # rclpy edge
 
-#: History depth of the recording subscriptions: room for about 1 s of a
-#: 100 Hz topic while the executor is busy elsewhere.
-SUBSCRIPTION_DEPTH = 100
+#: History depth of the recording subscriptions [messages]: 0.2 s of a 5 kHz
+#: topic (10 s of a 100 Hz one), the longest the executor is busy elsewhere
+#: (a cold solve, a diagnosis holding the interpreter) without a loss.
+SUBSCRIPTION_DEPTH = 1000
+#: Most messages one callback takes from its queue after the one it was given:
+#: 0.1 s of a 5 kHz topic, so other callbacks still run at least every ~10 ms.
+MAX_DRAIN = 500
 
 
 def qos_profile_to_dict(profile) -> dict:
@@ -162,6 +173,7 @@ def attach_recorder(
         ]
         if qos is not None:
             entry[3] = node.create_subscription(entry[1], full_name, entry[2], qos, raw=True)
+            entry[2].subscription = entry[3]  # the drain takes from it
             subscriptions.append(entry[3])
             continue
         watched.append(entry)
@@ -184,6 +196,7 @@ def attach_recorder(
                 subscriptions.remove(subscription)
                 node.destroy_subscription(subscription)
             entry[3] = node.create_subscription(msg_class, full_name, callback, profile, raw=True)
+            callback.subscription = entry[3]  # the drain takes from it
             entry[4] = profile
             subscriptions.append(entry[3])
 
@@ -192,13 +205,36 @@ def attach_recorder(
     return subscriptions
 
 
+class _DropCounter:
+    """
+    Counts messages a subscription never got, from publication sequence gaps.
+
+    Messages carry no publisher id here, so gaps are only counted while the
+    topic has a single publisher (with several, their numbers interleave);
+    a number at or below the last one means a new publisher: no gap.
+    """
+
+    def __init__(self):
+        self.last = None
+
+    def gap(self, info, subscription) -> int:
+        seq = info.get('publication_sequence_number') if isinstance(info, Mapping) else None
+        if not isinstance(seq, int):
+            return 0
+        last, self.last = self.last, seq
+        if last is None or seq <= last + 1:
+            return 0
+        if subscription is not None and subscription.handle.get_publisher_count() != 1:
+            return 0
+        return seq - last - 1
+
+
 def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: str):
     clock = node.get_clock()
     state = {'qos_done': recorder.has_messages(bag_topic)}
+    drops = _DropCounter()
 
-    def on_message(data, info):
-        if recorder.closed:
-            return
+    def record(data, info):
         if not state['qos_done']:
             state['qos_done'] = True
             offered = [
@@ -207,11 +243,26 @@ def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: 
             ]
             if offered and not recorder.has_messages(bag_topic):
                 recorder.set_offered_qos(bag_topic, offered)
+        lost = drops.gap(info, on_message.subscription)
+        if lost:
+            recorder.count_lost(bag_topic, lost)
         sent = info.get('source_timestamp') if isinstance(info, Mapping) else None
+        recorder.write(bag_topic, data, clock.now().nanoseconds, sent or None)
+
+    def on_message(data, info):
+        if recorder.closed:
+            return
         try:
-            recorder.write(bag_topic, data, clock.now().nanoseconds, sent or None)
+            record(data, info)
+            subscription = on_message.subscription
+            for _ in range(MAX_DRAIN if subscription is not None else 0):
+                taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                record(*taken)
         except RecordingError:
             if not recorder.closed:
                 raise
 
+    on_message.subscription = None
     return on_message
