@@ -84,6 +84,7 @@ ROS_ONLY_MODULES = (
     'test_lifecycle.py',
     'test_foxglove.py',
     'test_monitor_host.py',
+    'test_failsafe_node.py',
 )
 
 

@@ -565,3 +565,106 @@ def _read_line(proc, timeout_s):
         if proc.poll() is not None:
             return f'exited with {proc.returncode}'
     return 'timeout'
+
+
+# --------------------------------------------------------------------------
+# Write errors: a real, small file system (tmpfs) filled up
+
+
+def _payload(i):
+    """A Float64MultiArray of about 840 bytes serialized, numbered ``i``."""
+    import numpy as np
+
+    types = STORE.types
+    layout = types['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0)
+    data = np.full(100, float(i))
+    return STORE.serialize_cdr(types[ARRAY](layout=layout, data=data), ARRAY)
+
+
+def _numbers(bag):
+    """Message numbers in the bag, via rosbags and via mcap (each checked against the other)."""
+    by_rosbags = [int(msg.data[0]) for _, _, msg in read_anyreader(bag)]
+    by_mcap = sorted(int(msg.data[0]) for _, _, msg in read_mcap(bag))
+    assert sorted(by_rosbags) == by_mcap
+    return by_mcap
+
+
+def test_disk_full_pauses_keeps_the_bag_readable_and_resumes(tmp_path):
+    from fs_harness import fill, free_bytes, small_tmpfs
+
+    with small_tmpfs(tmp_path / 'fs', 2 * 2**20) as fs:
+        filler = fill(fs, 600 * 2**10)  # about 600 KiB for the bag
+        rec = BagRecorder(
+            fs / 'bag',
+            {'/v': ARRAY},
+            chunk_size=16 * 2**10,
+            compression='none',  # incompressible size: the disk fills predictably
+            background_flush=False,
+            reserve_bytes=64 * 2**10,
+            min_free_bytes=300 * 2**10,
+            resume_on_space=True,
+        )
+        offered, low_seen, i = 0, False, 0
+        # 600 KiB / 870 bytes a message: about 700 fit; 3000 is beyond any margin.
+        for i in range(3000):
+            offered += 1
+            low_seen = low_seen or rec.health.low_space
+            if not rec.write('/v', _payload(i), T0 + i * 1000):
+                break
+        health = rec.health
+        assert health.state == 'paused'
+        assert 'No space left on device' in health.reason
+        assert low_seen  # the free-space threshold warned before the disk was full
+        assert health.failures == 1
+        # Everything written before the error is a readable, complete bag now.
+        numbers = _numbers(fs / 'bag')
+        assert numbers == list(range(len(numbers)))
+        assert len(numbers) == health.written['/v']
+        assert len(numbers) + health.lost['/v'] == offered
+        assert health.lost_bytes > 0
+        # Writes while the disk is full are counted, never raised.
+        assert not rec.write('/v', _payload(-1), T0)
+        assert rec.health.lost['/v'] == health.lost['/v'] + 1
+        # Space returns: the recording goes on in a new segment.
+        os.unlink(filler)
+        assert free_bytes(fs) > 2**20  # the bag holds about 600 KiB of the 2 MiB
+        time.sleep(1.1)  # SPACE_CHECK_PERIOD_S: the next write checks again
+        assert rec.write('/v', _payload(5000), T0 + 5000 * 1000)
+        rec.close()
+        health = rec.health
+        assert health.resumes == 1 and health.segments == 2
+        numbers = _numbers(fs / 'bag')
+        assert numbers[-1] == 5000 and len(numbers) == health.written['/v']
+        assert not (fs / 'bag' / '.acbb_reserve').exists()
+
+
+def test_disk_full_without_resume_stops(tmp_path):
+    from fs_harness import fill, small_tmpfs
+
+    with small_tmpfs(tmp_path / 'fs', 1 * 2**20) as fs:
+        filler = fill(fs, 400 * 2**10)
+        rec = BagRecorder(
+            fs / 'bag',
+            {'/v': ARRAY},
+            compression='none',
+            background_flush=False,
+            reserve_bytes=64 * 2**10,
+        )
+        i = 0
+        while rec.write('/v', _payload(i), T0 + i) and i < 3000:
+            i += 1
+        assert rec.health.state == 'stopped'
+        os.unlink(filler)
+        time.sleep(1.1)
+        assert not rec.write('/v', _payload(0), T0)  # stays stopped: not configured to resume
+        rec.close()
+        assert rec.health.state == 'closed'
+        assert _numbers(fs / 'bag') == list(range(rec.health.written['/v']))
+
+
+def test_unwritable_directory_is_a_recording_error(tmp_path):
+    from fs_harness import small_tmpfs
+
+    with small_tmpfs(tmp_path / 'ro', 2**20, read_only=True) as fs:
+        with pytest.raises(RecordingError, match='Read-only file system'):
+            BagRecorder(fs / 'bag', {'/v': ARRAY})

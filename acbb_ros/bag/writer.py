@@ -837,7 +837,10 @@ class BagRecorder:
     def _commit(self) -> None:
         """Hand what the MCAP writer wrote to the file (OSError on a write error)."""
         if self._file.pending:
+            size = self._file.pending
             self._file.commit()
+            if self._free_bytes is not None:  # kept current between checks
+                self._free_bytes = max(self._free_bytes - size, 0)
             self._chunks += 1
             self._uncommitted = {}
             self._grow_reserve()

@@ -183,6 +183,32 @@ RECORDING = Schema(
             1e7,
             dynamic=False,
         ),
+        # 100 MiB: the default topics write about 0.2 MB/s (20 kHz vibration as
+        # float64 dominates), so this warns about 8 minutes before the disk is full.
+        Setting(
+            'recording.min_free_bytes',
+            100 * 2**20,
+            "'recording' warns when the disk has less free space than this (0: never) [bytes]",
+            0,
+            2**62,
+            dynamic=False,
+        ),
+        Setting(
+            'recording.resume_on_space',
+            True,
+            'after a full disk, go on recording in a new segment once space returns',
+            dynamic=False,
+        ),
+        # 256 KiB: four 64 KiB chunks, what finishing a segment of the default
+        # chunking needs (the recorder grows it with the segment's summary).
+        Setting(
+            'recording.reserve_bytes',
+            256 * 2**10,
+            'space held back to finish the segment and metadata.yaml on a full disk [bytes]',
+            0,
+            2**40,
+            dynamic=False,
+        ),
     ]
 )
 #: The node's /diagnostics: what it names, how often, and the input rates it expects.

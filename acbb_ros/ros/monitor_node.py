@@ -50,7 +50,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.contract import PUBLISHED_TYPES, RECORDED_TYPES
-from acbb_ros.monitor.core import MonitorCore, status_texts
+from acbb_ros.monitor.core import ERROR, OK, WARN, MonitorCore, status_texts
 from acbb_ros.monitor.contract import JOINT_STATES_TOPIC
 from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS, VIBRATION_TYPES
@@ -431,13 +431,16 @@ class BearingMonitor(Node):
             ]
         ]
         if self._recorder is not None:
+            level, message, values = recording_status(
+                self._recorder.health, self._recording_directory, self._min_free_bytes
+            )
             statuses.append(
                 DiagnosticStatus(
-                    level=DiagnosticStatus.OK,
+                    level=bytes([level]),
                     name=f'{name}: recording',
                     hardware_id=hardware,
-                    message=f'recording to {self._recording_directory}',
-                    values=_key_values({'messages': sum(self._recorder.message_counts.values())}),
+                    message=message,
+                    values=_key_values(values),
                 )
             )
         array = DiagnosticArray(status=statuses)
@@ -456,7 +459,7 @@ class BearingMonitor(Node):
 
     # --- recording ---------------------------------------------------------------
     def _start_recording(self):
-        from acbb_ros.bag.writer import BagRecorder
+        from acbb_ros.bag.writer import BagRecorder, RecordingError
         from acbb_ros.ros.recording import attach_recorder
 
         directory = self._values['recording.directory']
@@ -479,12 +482,19 @@ class BearingMonitor(Node):
                 )
             topics[self.resolve_topic_name(topic)] = msgtype
         self._recording_directory = directory
-        self._recorder = BagRecorder(
-            directory,
-            topics,
-            max_bytes=self._values['recording.max_bytes'] or None,
-            max_duration_s=self._values['recording.max_duration_s'] or None,
-        )
+        self._min_free_bytes = self._values['recording.min_free_bytes']
+        try:
+            self._recorder = BagRecorder(
+                directory,
+                topics,
+                max_bytes=self._values['recording.max_bytes'] or None,
+                max_duration_s=self._values['recording.max_duration_s'] or None,
+                reserve_bytes=self._values['recording.reserve_bytes'],
+                min_free_bytes=self._min_free_bytes,
+                resume_on_space=self._values['recording.resume_on_space'],
+            )
+        except RecordingError as exc:
+            raise ConfigError('recording.directory', str(exc)) from exc
         self._recording_subscriptions = attach_recorder(self, self._recorder, list(topics))
         self.get_logger().info(f'recording {len(topics)} topics to {directory}')
 
@@ -539,6 +549,52 @@ class BearingMonitor(Node):
         if self._recorder is not None:
             self._recorder.close()
             self._recorder = None
+
+
+def recording_status(health, directory, min_free_bytes):
+    """
+    Level, message and values of the ``…: recording`` status from a RecorderHealth.
+
+    OK while recording with room; WARN below ``min_free_bytes`` free or after
+    losses; ERROR while paused by a full disk or stopped by a write error,
+    with the reason. Values: totals, then ``lost <topic>`` per topic that lost any.
+    """
+    lost = health.lost_messages
+    free = health.free_bytes
+    if health.state == 'paused':
+        level = ERROR
+        message = f'recording paused, disk full: {health.reason}; resumes when space returns'
+    elif health.state == 'stopped':
+        level = ERROR
+        message = f'recording stopped: {health.reason}'
+    elif health.low_space:
+        level = WARN
+        message = (
+            f'recording to {directory}: only {free / 2**20:.1f} MiB free '
+            f'(warns below {min_free_bytes / 2**20:.1f} MiB)'
+        )
+    elif lost:
+        level = WARN
+        message = f'recording to {directory}; {lost} messages lost'
+        if health.reason:
+            message += f' (last error: {health.reason})'
+    else:
+        level, message = OK, f'recording to {directory}'
+    values = {
+        'state': health.state,
+        'messages': sum(health.written.values()),
+        'lost_messages': lost,
+        'lost_bytes': health.lost_bytes,
+        'free_bytes': free,
+        'failures': health.failures,
+        'resumes': health.resumes,
+        'segments': health.segments,
+        'reason': health.reason,
+    }
+    for topic, count in health.lost.items():
+        if count:
+            values[f'lost {topic}'] = count
+    return level, message, values
 
 
 def _named(stamp, frame, names, values):

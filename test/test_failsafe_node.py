@@ -1,0 +1,119 @@
+"""The live node under failures, as a real process over real DDS: a full disk, a bad directory."""
+
+import os
+import signal
+import uuid
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+
+from fs_harness import fill, small_tmpfs
+from ros_harness import DISCOVERY_TIMEOUT_S, Peer, latest_status, start_node, stop_node, values_of
+
+pytestmark = pytest.mark.ros
+ERROR_LEVEL = b'\x02'
+
+
+@pytest.fixture
+def namespace():
+    return f'/f{uuid.uuid4().hex[:8]}/front'
+
+
+@pytest.fixture
+def peer(ros_context, namespace):
+    p = Peer(ros_context, namespace)
+    yield p
+    p.close()
+
+
+def _read_back(bag):
+    """Messages per topic via rosbags; every listed file also opens with the mcap reader."""
+    import yaml
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([bag]) as reader:
+        counts = {}
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    for name in meta['relative_file_paths']:
+        with open(bag / name, 'rb') as stream:
+            summary = make_reader(stream).get_summary()
+            assert summary is not None and summary.statistics.message_count > 0
+    return counts, meta
+
+
+def test_disk_full_keeps_the_node_predicting_and_resumes(peer, namespace, tmp_path):
+    with small_tmpfs(tmp_path / 'fs', 2 * 2**20) as fs:
+        # About 700 KiB for the bag: the node's default topics write ~150 kB/s
+        # (ball_states dominate), so the disk is full within about five seconds.
+        filler = fill(fs, 700 * 2**10)
+        bag = fs / 'bag'
+        process = start_node(
+            'bearing_monitor',
+            'acbb_ros.ros.monitor_node',
+            namespace,
+            [
+                ('recording.enabled', 'true'),
+                ('recording.directory', str(bag)),
+                ('recording.min_free_bytes', 400 * 2**10),
+                ('recording.reserve_bytes', 64 * 2**10),
+            ],
+            log_path=tmp_path / 'monitor.log',
+        )
+        balls = peer.collect('ball_states', JointState)
+        diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+
+        def recording():
+            return latest_status(diagnostics, ': recording')
+
+        try:
+            assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20)
+            full = peer.run(
+                30.0,
+                until=lambda: recording() is not None and recording().level == ERROR_LEVEL,
+            )
+            assert full, (tmp_path / 'monitor.log').read_text()[-2000:]
+            status = recording()
+            values = values_of(status)
+            assert 'No space left on device' in status.message
+            assert int(values['lost_messages']) > 0 and int(values['lost_bytes']) > 0
+            assert any(key.startswith('lost /') for key in values)
+            # The node goes on predicting with a full disk.
+            before = len(balls)
+            assert peer.run(3.0, until=lambda: len(balls) >= before + 100)
+            assert process.poll() is None
+            # Space returns: the recording resumes in a new segment.
+            os.unlink(filler)
+            resumed = peer.run(
+                15.0,
+                until=lambda: (
+                    recording() is not None and values_of(recording()).get('resumes') == '1'
+                ),
+            )
+            assert resumed, values_of(recording())
+            assert peer.run(2.0)
+        finally:
+            rc = stop_node(process, signal.SIGINT)
+        assert rc == 0, (tmp_path / 'monitor.log').read_text()[-2000:]
+        counts, meta = _read_back(bag)
+        assert len(meta['relative_file_paths']) >= 2
+        assert counts[f'{namespace}/ball_states'] >= 50
+
+
+def test_unwritable_recording_directory_names_the_parameter(namespace, tmp_path):
+    with small_tmpfs(tmp_path / 'ro', 2**20, read_only=True) as fs:
+        process = start_node(
+            'bearing_monitor',
+            'acbb_ros.ros.monitor_node',
+            namespace,
+            [('recording.enabled', 'true'), ('recording.directory', str(fs / 'bag'))],
+            log_path=tmp_path / 'log',
+        )
+        assert process.wait(timeout=30) == 1
+        log = (tmp_path / 'log').read_text()
+        assert 'recording.directory' in log and 'Read-only file system' in log
+        assert 'Traceback' not in log
