@@ -288,6 +288,14 @@ def test_status_inputs_give_the_statuses_of_their_time():
     assert late[1].values['cycles'] == 8 and late[0].values['rejected_load'] == 0
 
 
+_RNG = np.random.default_rng(7)
+
+
+def _noise(n):
+    """A live sensor's block: 1 m/s^2 RMS noise (all zeros is a dead sensor, not diagnosed)."""
+    return _RNG.standard_normal(n)
+
+
 def test_diagnosis_due_needs_no_solution():
     """diagnosis_due: settings, window and period only; without a prediction the job runs on
     the kinematic frequencies at the free contact angle, and the fault status warns so.
@@ -299,7 +307,7 @@ def test_diagnosis_due_needs_no_solution():
     core.on_speed(2000 * RPM, 0)
     for k in range(1, 4):
         assert not core.diagnosis_due(k * S // 20)  # not a full window yet
-        core.on_vibration(np.zeros(40), 40, k * S // 20)
+        core.on_vibration(_noise(40), 40, k * S // 20)
     assert core.vibration.full and core.diagnosis_due(S // 5)
     job = core.diagnosis_job(S // 5)  # no prediction (no load yet): kinematic orders
     assert job is not None
@@ -330,14 +338,14 @@ def test_diagnosis_waits_for_a_window_of_usable_speeds():
     past.
     """
     core = MonitorCore({'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1})
-    core.on_vibration(np.zeros(30), 30, 0)  # before any speed: unknown
+    core.on_vibration(_noise(30), 30, 0)  # before any speed: unknown
     core.on_speed(2000 * RPM, 1)
     t = 2
     for block, speed in [(40, 2000), (40, 2000), (20, 0), (30, 2000), (40, 2000), (40, 2000)] + [
         (50, 1900)
     ] * 3:
         core.on_speed(speed * RPM, t)
-        core.on_vibration(np.zeros(block), block, t)
+        core.on_vibration(_noise(block), block, t)
         _, speeds = core.vibration.contents()
         direct = bool(np.isfinite(speeds).all() and np.abs(speeds).min() > 0)
         assert core.vibration.speeds_usable == direct, t

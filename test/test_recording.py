@@ -668,3 +668,46 @@ def test_unwritable_directory_is_a_recording_error(tmp_path):
     with small_tmpfs(tmp_path / 'ro', 2**20, read_only=True) as fs:
         with pytest.raises(RecordingError, match='Read-only file system'):
             BagRecorder(fs / 'bag', {'/v': ARRAY})
+
+
+def test_messages_lost_before_the_callback_are_counted(ros_context, tmp_path):
+    """A queue overrun shows as a gap in the publication sequence numbers: counted per topic."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    from acbb_ros.ros.recording import attach_recorder
+
+    node = rclpy.create_node('drops', context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    best_effort = QoSProfile(depth=5, reliability=ReliabilityPolicy.BEST_EFFORT)
+    publisher = node.create_publisher(Float64, '/drops', best_effort)
+    rec = BagRecorder(tmp_path / 'bag', {'/drops': FLOAT64})
+    try:
+        attach_recorder(node, rec, qos=best_effort)
+
+        def spin_until(count):
+            deadline = time.monotonic() + 10.0
+            while rec.message_counts['/drops'] < count and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            for _ in range(20):  # then take whatever else arrives
+                executor.spin_once(timeout_sec=0.01)
+
+        while publisher.get_subscription_count() == 0:
+            executor.spin_once(timeout_sec=0.05)
+        publisher.publish(Float64(data=0.0))
+        spin_until(1)
+        assert rec.message_counts['/drops'] == 1
+        # 200 more while nothing spins: the depth-5 queue keeps the newest 5.
+        for i in range(200):
+            publisher.publish(Float64(data=float(i + 1)))
+        spin_until(6)
+        health = rec.health
+        assert health.written['/drops'] == 6
+        assert health.lost['/drops'] == 195  # every message is either in the bag or counted
+    finally:
+        rec.close()
+        executor.shutdown()
+        node.destroy_node()

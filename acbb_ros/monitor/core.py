@@ -13,6 +13,7 @@ does both with one ``model.solve`` in between (the live node); the replay
 begins many cycles, solves them in one batch and finishes them in order.
 """
 
+import collections
 import functools
 import math
 from dataclasses import dataclass, field
@@ -22,7 +23,9 @@ import numpy as np
 from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.inputs import (
     InputLimits,
+    SensorLimits,
     load_problem,
+    sensor_problem,
     solution_problem,
     speed_problem,
     vibration_problem,
@@ -34,6 +37,12 @@ from acbb_ros.monitor.settings import STATIC_LOAD_KEYS, build_model, check_setti
 from acbb_ros.units import RPM
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+#: Span of block receipts over which missing samples are counted [ns]: blocks
+#: arrive every 10-100 ms with receipt jitter of a few ms, so 2 s keeps that
+#: jitter a few % of the span while a lasting loss still shows within 2 s.
+MISSING_SPAN_NS = 2_000_000_000
+#: Shortest span that is judged [ns]: less would make jitter look like a loss.
+MIN_MISSING_SPAN_NS = 1_000_000_000
 
 BALL_QUANTITIES = (
     'azimuth',
@@ -132,6 +141,7 @@ class VibrationWindow:
         self._last_unusable = (
             -1
         )  # index (in samples ever appended) of the newest non-finite or zero speed
+        self._last_bad = -1  # index of the newest sample of a block with a sensor fault
 
     def append(self, samples, speed):
         block = np.asarray(samples, dtype=float)[-self.size :]
@@ -150,6 +160,15 @@ class VibrationWindow:
         usable = np.isfinite(self._speeds[-n:]) & (self._speeds[-n:] != 0)
         if not usable.all():
             self._last_unusable = self._count - n + int(np.flatnonzero(~usable)[-1])
+
+    def mark_bad(self):
+        """Mark the newest block (appended or refused) faulty: unhealthy for a window."""
+        self._last_bad = max(self._count - 1, 0)
+
+    @property
+    def healthy(self):
+        """No sample in the window is from (or next to) a block with a sensor fault."""
+        return self._last_bad < self._count - self.size
 
     @property
     def full(self):
@@ -194,6 +213,8 @@ class StatusInputs:
     cage_angle: float  #: [rad]
     empty_frame_loads: int = 0
     skipped_joint_states: int = 0
+    sensor: str = ''  #: what is wrong with the vibration input ('' if nothing)
+    sensor_faults: int = 0  #: vibration blocks with a sensor fault so far
 
 
 @dataclass(frozen=True)
@@ -292,6 +313,11 @@ class MonitorCore:
         self.last_diagnosis_ns = None
         # Why the last diagnosis job ran on kinematic orders (no prediction), or None.
         self.diagnosis_fallback = None
+        self.sensor_limits = self._sensor_limits(values)
+        self.sensor_fault = None  # (reason, receipt time [ns]) of the newest faulty block
+        self.sensor_faults = 0  # blocks with a sensor fault
+        self.last_vibration_ns = None  # receipt time of the newest block, good or bad
+        self._arrivals = collections.deque()  # (receipt time [ns], samples) of recent blocks
         self.notices = []  # one-time warnings not yet taken by the caller (take_notices)
         self._noticed = set()
         self.static_load = static_load(values, self.limits, self.model.bearing.kind)
@@ -317,6 +343,18 @@ class MonitorCore:
             max_moment=values['max_moment_nm'],
         )
 
+    @staticmethod
+    def _sensor_limits(values):
+        return SensorLimits(
+            flat_ptp=values['vibration.flat_ptp_mps2'],
+            stuck_run=max(
+                2, int(round(values['vibration.stuck_s'] * values['vibration_sample_rate_hz']))
+            ),
+            clip_fraction=values['vibration.clip_fraction'],
+            min_rms=values['vibration.min_rms_mps2'],
+            max_rms=values['vibration.max_rms_mps2'],
+        )
+
     def reconfigure(self, values):
         """Validate a full new settings dict; returns the prepared model (raises ConfigError)."""
         values = check_settings(values)
@@ -334,6 +372,7 @@ class MonitorCore:
             self.load = (self.static_load, self.load[1] if self.load else 0)
         elif was_static:
             self.load = None  # from now on the load topic's: wait for its first message
+        self.sensor_limits = self._sensor_limits(values)
         self.previous = None
         self.signature, self.signature_attempt, self.signature_failed = None, None, False
         if (values['vibration_sample_rate_hz'], values['diagnosis.window_s']) != (
@@ -454,13 +493,68 @@ class MonitorCore:
         return self.on_speed(float(velocities[index]), now_ns)
 
     def on_vibration(self, samples, declared_size, now_ns):
+        """Take a vibration block; returns why it was refused, or None.
+
+        A block that is well-formed but cannot come from a working sensor
+        (:func:`~acbb_ros.monitor.inputs.sensor_problem`, or samples missing
+        against ``vibration_sample_rate_hz``) is kept, but marks the window
+        unhealthy: no diagnosis until it has slid out (:attr:`sensor_fault`).
+        """
+        checks = self.values['vibration.checks_enabled']
+        self.last_vibration_ns = now_ns
         problem = vibration_problem(samples, declared_size, self.limits)
         if problem:
+            if checks:
+                self._sensor_fault(problem, now_ns)
             return self._reject('vibration', problem, now_ns)
+        values = np.asarray(samples, dtype=float)
         self.counters.vibration_blocks += 1
-        self.counters.vibration_samples += len(samples)
-        self.vibration.append(samples, self.speed[0] if self.speed else math.nan)
+        self.counters.vibration_samples += len(values)
+        self.vibration.append(values, self.speed[0] if self.speed else math.nan)
+        if checks:
+            fault = sensor_problem(values, self.sensor_limits) or self._missing_samples(
+                len(values), now_ns
+            )
+            if fault:
+                self._sensor_fault(fault, now_ns)
         return None
+
+    def _sensor_fault(self, reason, now_ns):
+        self.sensor_fault = (reason, now_ns)
+        self.sensor_faults += 1
+        self.vibration.mark_bad()
+
+    def _missing_samples(self, n, now_ns):
+        """Compare the samples of the last blocks with the sample rate: why not, or None."""
+        arrivals = self._arrivals
+        arrivals.append((now_ns, n))
+        while now_ns - arrivals[0][0] > MISSING_SPAN_NS:
+            arrivals.popleft()
+        span_ns = now_ns - arrivals[0][0]
+        if len(arrivals) < 3 or span_ns < MIN_MISSING_SPAN_NS:
+            return None
+        # The first block's samples were taken before its receipt: not in the span.
+        received = sum(k for _, k in arrivals) - arrivals[0][1]
+        expected = self.values['vibration_sample_rate_hz'] * span_ns * 1e-9
+        short = 1.0 - received / expected
+        if abs(short) <= self.values['vibration.missing_fraction']:
+            return None
+        what = 'missing samples' if short > 0 else 'more samples than the sample rate implies'
+        return (
+            f'{what}: {received} in {span_ns * 1e-9:.2f} s, {expected:.0f} expected at '
+            f'vibration_sample_rate_hz {self.values["vibration_sample_rate_hz"]:g}'
+        )
+
+    def sensor_state(self, now_ns):
+        """Say what is wrong with the vibration input at ``now_ns`` ('' if nothing known)."""
+        if not self.values['vibration.checks_enabled'] or self.last_vibration_ns is None:
+            return ''
+        age = (now_ns - self.last_vibration_ns) * 1e-9
+        if self.values['diagnosis.enabled'] and age > self.values['vibration.timeout_s']:
+            return f'no vibration for {age:.1f} s'
+        if self.sensor_fault is not None and not self.vibration.healthy:
+            return f'vibration {self.sensor_fault[0]}'
+        return ''
 
     def input_state(self, now_ns):
         """('ok' | 'missing' | 'stale' | 'rejected', {'speed': age [s], 'load': age [s]})."""
@@ -672,6 +766,10 @@ class MonitorCore:
         """
         if not self.values['diagnosis.enabled'] or not self.vibration.full:
             return False
+        if self.values['vibration.checks_enabled'] and (
+            not self.vibration.healthy or self.sensor_state(now_ns)
+        ):
+            return False  # a faulty sensor's window is not assessed
         if (
             self.last_diagnosis_ns is not None
             and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
@@ -707,6 +805,8 @@ class MonitorCore:
             self.cage_angle,
             c.empty_frame_loads,
             c.skipped_joint_states,
+            self.sensor_state(now_ns),
+            self.sensor_faults,
         )
 
     def statuses(self, now_ns, cycle_time_s=float('nan'), inputs=None):
@@ -724,6 +824,9 @@ class MonitorCore:
         }[state]
         if state == 'ok' and c.last_rejection:
             message = f'inputs fresh (last rejection: {c.last_rejection})'
+        if c.sensor:
+            level = max(level, WARN) if level != STALE else level
+            message = f'sensor fault: {c.sensor}; {message}'
         out = [
             Status(
                 'inputs',
@@ -745,6 +848,8 @@ class MonitorCore:
                     ),
                     'loads_empty_frame_id': c.empty_frame_loads,
                     'skipped_joint_states': c.skipped_joint_states,
+                    'sensor_fault': c.sensor,
+                    'sensor_fault_blocks': c.sensor_faults,
                 },
             )
         ]
@@ -803,7 +908,9 @@ class MonitorCore:
                 )
         if self.values['diagnosis.enabled']:
             d = self.diagnosis
-            if d is None:
+            if c.sensor:
+                out.append(Status('fault', STALE, f'not assessed: {c.sensor}', {}))
+            elif d is None:
                 out.append(
                     Status('fault', STALE, 'no diagnosis yet (needs a full vibration window)', {})
                 )

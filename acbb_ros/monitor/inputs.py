@@ -87,6 +87,60 @@ def vibration_problem(samples, declared_size, limits):
     return None
 
 
+@dataclass(frozen=True)
+class SensorLimits:
+    """
+    What a live accelerometer channel's blocks look like; outside it the sensor is faulty.
+
+    ISO 13373-1 (data acquisition for vibration condition monitoring) asks
+    that the measurement chain be checked before data are analysed: a dead,
+    disconnected, saturated or overloaded channel gives data that look like a
+    quiet machine. These are the usual acquisition checks (the defaults are
+    the monitor settings ``vibration.*`` in :mod:`acbb_ros.monitor.settings`).
+    """
+
+    flat_ptp: float = 1e-6  #: a block whose peak-to-peak is below this is constant [m/s^2]
+    stuck_run: int = 100  #: this many equal consecutive samples: a stuck value [samples]
+    clip_fraction: float = 0.01  #: share of samples at the block's peak: clipping [-]
+    min_rms: float = 1e-3  #: AC RMS below this: no live sensor [m/s^2]
+    max_rms: float = 1000.0  #: AC RMS above this: overload or wrong scale [m/s^2]
+
+
+def sensor_problem(values, limits):
+    """
+    Why a finite vibration block cannot be from a working sensor, or None.
+
+    Checks, in order: flat line (constant block), clipping (many samples exactly
+    at the block's peak magnitude, the plateau a saturated amplifier or ADC
+    leaves), stuck value (a long run of one value), implausible RMS.
+    ``values`` is a float array (already checked finite by
+    :func:`vibration_problem`).
+    """
+    n = len(values)
+    peak_to_peak = float(values.max() - values.min())
+    if peak_to_peak <= limits.flat_ptp:
+        return f'flat line: every sample is {values[0]:.6g} m/s^2 (dead or disconnected sensor?)'
+    magnitude = np.abs(values)
+    at_peak = int(np.count_nonzero(magnitude >= magnitude.max()))
+    if at_peak > 1 and at_peak >= limits.clip_fraction * n:
+        return (
+            f'clipping: {at_peak} of {n} samples at the peak {magnitude.max():.6g} m/s^2 '
+            '(sensor or input range saturated)'
+        )
+    if n >= limits.stuck_run:
+        changes = np.flatnonzero(np.diff(values) != 0)
+        edges = np.concatenate(([-1], changes, [n - 1]))
+        run = int(np.diff(edges).max())
+        if run >= limits.stuck_run:
+            return f'stuck value: one value repeated for {run} samples'
+    rms = float(np.std(values))
+    if rms < limits.min_rms:
+        return f'implausible RMS {rms:.3g} m/s^2 (below {limits.min_rms:g}: no live sensor?)'
+    if rms > limits.max_rms:
+        return f'implausible RMS {rms:.3g} m/s^2 (above {limits.max_rms:g}: overload or scale?)'
+    return None
+
+
 def solution_problem(solution):
     """Why a converged solution is outside what the model describes, or None.
 

@@ -131,6 +131,78 @@ SETTINGS = Schema(
             0.0,
             1000.0,
         ),
+        # Sensor health (ISO 13373-1: check the measurement chain before analysing its
+        # data). A block failing one of these is kept out of the diagnosis, `inputs`
+        # warns naming the fault and `fault` is "not assessed" until the window is clean.
+        Setting(
+            'vibration.checks_enabled',
+            True,
+            'check each vibration block for sensor faults (flat, clipped, stuck, RMS, gaps)',
+        ),
+        # Below any DAQ's quantisation step (a 24-bit ADC over +-50 g: 6e-5 m/s^2):
+        # a block this flat is one repeated number.
+        Setting(
+            'vibration.flat_ptp_mps2',
+            1e-6,
+            'a block with a smaller peak-to-peak is a flat line [m/s^2]',
+            0.0,
+            1e3,
+        ),
+        # 5 ms is 100 samples at 20 kHz: broadband bearing vibration plus sensor noise
+        # changes the ADC code every few samples; holding one value for 5 ms is a
+        # frozen channel (typical DAQ "stuck sample" checks use 50-200 samples).
+        Setting(
+            'vibration.stuck_s',
+            0.005,
+            'one value repeated this long is a stuck sensor [s]',
+            1e-4,
+            10.0,
+        ),
+        # A saturated amplifier or ADC leaves plateaus at the rail. A full-scale sine
+        # on a 16-bit ADC has 0.5 % of its samples at the top code, broadband
+        # vibration far fewer; 1 % at the block's peak is clipping.
+        Setting(
+            'vibration.clip_fraction',
+            0.01,
+            'share of samples at the peak magnitude that means clipping [-]',
+            1e-4,
+            1.0,
+        ),
+        # 1e-3 m/s^2 (0.1 mg) RMS is below the broadband noise floor of industrial
+        # ICP accelerometers (typically 0.2-1 mg), so a live sensor never reads less.
+        Setting(
+            'vibration.min_rms_mps2',
+            1e-3,
+            'AC RMS of a block below this is implausible (no live sensor) [m/s^2]',
+            0.0,
+            1e3,
+        ),
+        # 1000 m/s^2 (about 100 g) RMS: machinery accelerometers span +-50-500 g peak,
+        # and ISO 10816 severity zones end far below this on bearing housings.
+        Setting(
+            'vibration.max_rms_mps2',
+            1000.0,
+            'AC RMS of a block above this is implausible (overload, wrong scale) [m/s^2]',
+            1e-3,
+            1e6,
+        ),
+        # Receipt-time jitter of blocks over the 2 s span measured is a few %; a 10 %
+        # shortfall is samples dropped by the DAQ, the network or the publisher.
+        Setting(
+            'vibration.missing_fraction',
+            0.1,
+            'share of the samples vibration_sample_rate_hz implies that may be missing [-]',
+            0.001,
+            1.0,
+        ),
+        # Blocks come every 10-100 ms; 1 s without one is a lost sensor stream.
+        Setting(
+            'vibration.timeout_s',
+            1.0,
+            'after this long without a vibration block the fault is not assessed [s]',
+            0.01,
+            600.0,
+        ),
     ]
 )
 DEFAULTS = SETTINGS.defaults

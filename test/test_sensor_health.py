@@ -1,0 +1,165 @@
+"""Sensor health of the vibration input: each fault warns on `inputs`, and `fault` is not assessed.
+
+Real signal processing on generated signals, through MonitorCore (what the node and the replay
+share) and through a replay of a real bag.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from acbb_ros.monitor.core import OK, STALE, WARN, MonitorCore
+from acbb_ros.monitor.inputs import SensorLimits, sensor_problem
+from acbb_ros.units import RPM
+
+S = 1_000_000_000  # one second [ns]
+RATE = 20000.0  # vibration sample rate [Hz] (the default)
+BLOCK = 1000  # samples per block (the rig's default: 20 blocks/s)
+RNG = np.random.default_rng(3)
+
+
+def live_block(n=BLOCK, rms=0.5):
+    """A working accelerometer: broadband noise plus a 1x tone (what the rig sends)."""
+    t = np.arange(n) / RATE
+    return rms * RNG.standard_normal(n) + 0.2 * np.sin(2 * math.pi * 33.3 * t)
+
+
+FAULTS = {
+    'flat line': lambda: np.zeros(BLOCK),
+    'flat line (offset)': lambda: np.full(BLOCK, 2.5),
+    'stuck value': lambda: np.concatenate([live_block(600), np.full(400, 0.123)]),
+    'clipping': lambda: np.clip(live_block(rms=5.0), -4.0, 4.0),
+    'implausible RMS (low)': lambda: 2e-4 * RNG.standard_normal(BLOCK),
+    'implausible RMS (high)': lambda: live_block(rms=5000.0),
+}
+EXPECTED_WORD = {
+    'flat line': 'flat line',
+    'flat line (offset)': 'flat line',
+    'stuck value': 'stuck value',
+    'clipping': 'clipping',
+    'implausible RMS (low)': 'implausible RMS',
+    'implausible RMS (high)': 'implausible RMS',
+}
+
+
+def test_a_working_sensor_passes_every_check():
+    limits = SensorLimits(stuck_run=100)
+    for _ in range(50):
+        assert sensor_problem(live_block(), limits) is None
+    # A full-scale sine on a 16-bit ADC: quantised, 0.5 % of samples at the top code,
+    # below the 1 % clipping default.
+    t = np.arange(BLOCK) / RATE
+    codes = np.round(32767 * np.sin(2 * math.pi * 157.0 * t)) / 32767
+    assert sensor_problem(codes, limits) is None
+
+
+@pytest.mark.parametrize('name', sorted(FAULTS))
+def test_each_fault_is_named(name):
+    problem = sensor_problem(FAULTS[name](), SensorLimits(stuck_run=100))
+    assert problem is not None and EXPECTED_WORD[name] in problem
+
+
+def _core(**settings):
+    core = MonitorCore({'diagnosis.window_s': 0.5, **settings})
+    return core
+
+
+def _run(core, blocks, t0=0, period_ns=BLOCK * S // int(RATE)):
+    """Feed speed, load and one block per period; returns the time after the last block."""
+    t = t0
+    for block in blocks:
+        core.on_speed(2000 * RPM, t)
+        core.on_load('bearing', (200.0, 200.0, 1000.0), (0.0, 0.0, 0.0), t)
+        core.on_vibration(block, len(block), t)
+        t += period_ns
+    return t
+
+
+def _status(core, t, suffix):
+    return next(s for s in core.statuses(t) if s.suffix == suffix)
+
+
+def _diagnose(core, t):
+    """Run the cycle and, if due, the diagnosis (inline, as the replay does)."""
+    core.cycle(t)
+    job = core.diagnosis_job(t)
+    if job is not None:
+        core.accept_diagnosis(*job())
+    return job is not None
+
+
+@pytest.mark.parametrize('name', sorted(FAULTS) + ['NaN blocks'])
+def test_a_faulty_sensor_warns_and_is_not_assessed(name):
+    core = _core()
+    t = _run(core, [live_block() for _ in range(20)])  # 1 s of a working sensor
+    assert _diagnose(core, t)
+    assert _status(core, t, 'fault').level in (OK, WARN, 2)  # a verdict
+    make = (lambda: np.full(BLOCK, np.nan)) if name == 'NaN blocks' else FAULTS[name]
+    t = _run(core, [make() for _ in range(40)], t0=t)  # 2 s of the fault
+    inputs = _status(core, t, 'inputs')
+    assert inputs.level == WARN and 'sensor fault' in inputs.message, inputs.message
+    word = 'non-finite' if name == 'NaN blocks' else EXPECTED_WORD[name]
+    assert word in inputs.values['sensor_fault']
+    fault = _status(core, t, 'fault')
+    assert fault.level == STALE and fault.message.startswith('not assessed'), fault.message
+    assert not _diagnose(core, t + S)  # never a verdict from the faulty window
+    # A working sensor again: assessed once the window is clean.
+    t = _run(core, [live_block() for _ in range(12)], t0=t + S)
+    assert _status(core, t, 'inputs').level == OK
+    assert _diagnose(core, t)
+    assert _status(core, t, 'fault').level != STALE
+
+
+def test_missing_samples_are_a_sensor_fault():
+    core = _core()
+    # Half the blocks lost: a block every 100 ms holding 50 ms of samples.
+    t = _run(core, [live_block() for _ in range(30)], period_ns=S // 10)
+    inputs = _status(core, t, 'inputs')
+    assert inputs.level == WARN and 'missing samples' in inputs.values['sensor_fault']
+    assert _status(core, t, 'fault').level == STALE
+
+
+def test_no_vibration_at_all_makes_the_fault_stale():
+    core = _core()
+    t = _run(core, [live_block() for _ in range(20)])
+    assert _diagnose(core, t)
+    verdict = _status(core, t, 'fault')
+    assert verdict.level != STALE
+    # The sensor stream stops; speed and load go on.
+    for k in range(1, 30):
+        core.on_speed(2000 * RPM, t + k * S // 10)
+        core.on_load('bearing', (200.0, 200.0, 1000.0), (0.0, 0.0, 0.0), t + k * S // 10)
+    later = t + 3 * S
+    fault = _status(core, later, 'fault')
+    assert fault.level == STALE and 'no vibration for' in fault.message
+    assert _status(core, later, 'inputs').level == WARN
+
+
+def test_checks_can_be_switched_off():
+    core = _core(**{'vibration.checks_enabled': False})
+    t = _run(core, [np.zeros(BLOCK) for _ in range(20)])
+    assert _status(core, t, 'inputs').level == OK
+    assert _diagnose(core, t)
+
+
+def test_replay_of_a_dead_sensor_is_not_assessed(tmp_path):
+    """All-zero vibration in a bag: the replay's verdict is 'not assessed', never 'ok'."""
+    from acbb_ros.replay.engine import replay_bag
+    from acbb_ros.sim.sample_bags import synthesize_rig_bag
+
+    synthesize_rig_bag(
+        tmp_path / 'in',
+        {
+            'seed': 4,
+            'defect_enabled': False,
+            'noise_rms': 0.0,
+            'unbalance_amplitude': 0.0,
+        },
+        duration_s=3.0,
+    )
+    result = replay_bag(tmp_path / 'in', tmp_path / 'out')
+    assert result.predictions > 0
+    assert result.verdict is None and result.diagnoses == ()
+    summary = (tmp_path / 'out' / 'summary.md').read_text()
+    assert 'not assessed' in summary
