@@ -194,6 +194,7 @@ class Counters:
     last_rejection: str = ''
     empty_frame_loads: int = 0  #: loads with an empty frame_id taken as frame_id
     skipped_joint_states: int = 0  #: JointState messages without the speed joint
+    time_base_changes: int = 0  #: lasting load-stamp steps accepted as a new time base
 
 
 @dataclass(frozen=True)
@@ -215,6 +216,7 @@ class StatusInputs:
     skipped_joint_states: int = 0
     sensor: str = ''  #: what is wrong with the vibration input ('' if nothing)
     sensor_faults: int = 0  #: vibration blocks with a sensor fault so far
+    time_base_changes: int = 0  #: load-stamp steps accepted as a new time base
 
 
 @dataclass(frozen=True)
@@ -305,6 +307,7 @@ class MonitorCore:
         self.solution_problem = None  # why the last solve is not a result, or None
         self.signature_attempt = None  # (Load, speed) of the last signature job started
         self.load_stamp = None  # (stamp, stamp - receipt) [ns] of the last accepted stamped load
+        self.stamp_candidate = None  # [offset, stamp, loads] of a stamp step being confirmed
         self.signature_failed = False  # that job's sweep did not converge
         self.vibration = VibrationWindow(
             values['vibration_sample_rate_hz'], values['diagnosis.window_s']
@@ -428,17 +431,25 @@ class MonitorCore:
             # unset stamp, one that jumps against its receipt or runs backwards is not.
             if stamp_ns <= 0:
                 return self._reject('load', 'header.stamp is not set', now_ns)
+            # A lasting step (NTP, a restarted rig) becomes the new time base once
+            # load_stamp_confirm loads in a row agree on it; until then they are rejected.
             offset = stamp_ns - now_ns
             if self.load_stamp is not None:
                 jump = (offset - self.load_stamp[1]) * 1e-9
-                if abs(jump) > self.values['input_timeout_s']:
-                    return self._reject(
-                        'load',
-                        f'header.stamp jumped by {jump:+.3f} s against its receipt time',
-                        now_ns,
-                    )
-                if stamp_ns < self.load_stamp[0]:
-                    return self._reject('load', 'header.stamp went backwards', now_ns)
+                if abs(jump) > self.values['input_timeout_s'] or stamp_ns < self.load_stamp[0]:
+                    if not self._confirm_time_base(stamp_ns, offset):
+                        what = (
+                            f'header.stamp jumped by {jump:+.3f} s against its receipt time'
+                            if abs(jump) > self.values['input_timeout_s']
+                            else 'header.stamp went backwards'
+                        )
+                        agreed = self.stamp_candidate[2]
+                        needed = self.values['load_stamp_confirm']
+                        return self._reject(
+                            'load', f'{what} ({agreed} of {needed} loads confirm it)', now_ns
+                        )
+                else:
+                    self.stamp_candidate = None
             self.load_stamp = (stamp_ns, offset)
         problem = load_problem(
             force, moment, self.limits, None if self.model is None else self.model.bearing.kind
@@ -491,6 +502,20 @@ class MonitorCore:
                 now_ns,
             )
         return self.on_speed(float(velocities[index]), now_ns)
+
+    def _confirm_time_base(self, stamp_ns, offset):
+        """Count a load that disagrees with the time base; True once the new one is confirmed."""
+        timeout_ns = self.values['input_timeout_s'] * 1e9
+        candidate = self.stamp_candidate
+        if candidate is None or abs(offset - candidate[0]) > timeout_ns or stamp_ns < candidate[1]:
+            self.stamp_candidate = [offset, stamp_ns, 1]
+        else:
+            candidate[0], candidate[1], candidate[2] = offset, stamp_ns, candidate[2] + 1
+        if self.stamp_candidate[2] < self.values['load_stamp_confirm']:
+            return False
+        self.stamp_candidate = None
+        self.counters.time_base_changes += 1
+        return True
 
     def on_vibration(self, samples, declared_size, now_ns):
         """Take a vibration block; returns why it was refused, or None.
@@ -598,7 +623,7 @@ class MonitorCore:
         (see :meth:`would_solve`) no unsolvable cycle is begun in between.
         """
         self.counters.cycles += 1
-        state, _ = self.input_state(now_ns)
+        state, _ = self.input_state(self.receipt_time(now_ns))
         speed = self.speed[0] if self.speed else 0.0
         if self.last_cycle_ns is not None:
             dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
@@ -617,7 +642,19 @@ class MonitorCore:
         An unsolvable cycle's :meth:`begin_cycle` clears the last solution, so
         a caller holding unfinished cycles finishes them first.
         """
-        return self.input_state(now_ns)[0] == 'ok'
+        return self.input_state(self.receipt_time(now_ns))[0] == 'ok'
+
+    def receipt_time(self, cycle_ns):
+        """Return the receipt-clock time of a cycle at ``cycle_ns`` (for freshness).
+
+        In load-trigger mode cycles run on load stamps while freshness is
+        judged on receipt times: the two differ by the stamp offset of the
+        current time base (0 on one clock, hours for a bag of another machine,
+        a step after an accepted clock step).
+        """
+        if self.values['cycle_trigger'] == 'load' and self.load_stamp is not None:
+            return cycle_ns - self.load_stamp[1]
+        return cycle_ns
 
     def finish_cycle(self, pending, solution):
         """Second half of :meth:`cycle`: judge ``solution`` of ``pending``, turn it into records.
@@ -767,7 +804,7 @@ class MonitorCore:
         if not self.values['diagnosis.enabled'] or not self.vibration.full:
             return False
         if self.values['vibration.checks_enabled'] and (
-            not self.vibration.healthy or self.sensor_state(now_ns)
+            not self.vibration.healthy or self.sensor_state(self.receipt_time(now_ns))
         ):
             return False  # a faulty sensor's window is not assessed
         if (
@@ -807,6 +844,7 @@ class MonitorCore:
             c.skipped_joint_states,
             self.sensor_state(now_ns),
             self.sensor_faults,
+            c.time_base_changes,
         )
 
     def statuses(self, now_ns, cycle_time_s=float('nan'), inputs=None):
@@ -850,6 +888,7 @@ class MonitorCore:
                     'skipped_joint_states': c.skipped_joint_states,
                     'sensor_fault': c.sensor,
                     'sensor_fault_blocks': c.sensor_faults,
+                    'time_base_changes': c.time_base_changes,
                 },
             )
         ]

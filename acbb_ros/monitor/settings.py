@@ -65,6 +65,15 @@ SETTINGS = Schema(
             dynamic=False,
         ),
         Setting('input_timeout_s', 0.5, 'inputs older than this are stale [s]', 0.01, 60.0),
+        # 10 loads (0.1 s at 100 Hz): one glitched stamp is rejected, ten in a row that
+        # agree on a new stamp-to-receipt offset are a lasting clock step (NTP, a restart).
+        Setting(
+            'load_stamp_confirm',
+            10,
+            "cycle_trigger 'load': loads in a row that confirm a stamp step as the new time base",
+            1,
+            100000,
+        ),
         Setting('frame_id', 'bearing', 'frame the load must be expressed in', allow_empty=False),
         Setting(
             'accept_empty_frame_id',

@@ -245,9 +245,12 @@ class BearingMonitor(Node):
             if self._values['cycle_trigger'] == 'load'
             else None
         )
+        changes = self._core.counters.time_base_changes
         problem = self._core.on_load(
             msg.header.frame_id, (f.x, f.y, f.z), (m.x, m.y, m.z), self._now_ns(), stamp_ns
         )
+        if self._core.counters.time_base_changes != changes:
+            self.get_logger().warning('load stamps stepped: accepted as the new time base')
         if problem:
             self._warn('load', f'rejected load: {problem}')
             return
