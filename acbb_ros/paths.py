@@ -22,7 +22,11 @@ This module imports neither rclpy nor anything else from ROS at import time.
 import os
 import sys
 from pathlib import Path
+from acbb_ros.checks import excerpt
 from acbb_ros.errors import ConfigError
+
+#: Longest name or path accepted (Linux PATH_MAX): longer text is not a path.
+MAX_PATH_CHARS = 4096
 
 PACKAGE_NAME = 'acbb_ros'
 
@@ -93,6 +97,8 @@ def bundled_or_path(kind, name_or_path):
     path. Raises ConfigError naming ``kind`` and listing the bundled names.
     """
     text = str(name_or_path)
+    if len(text) > MAX_PATH_CHARS or '\0' in text:
+        raise ConfigError(kind, f'{excerpt(text)} is not a name or a file path')
     folder = config_dir() / f'{kind}s'
     candidate = folder / f'{text}.yaml'
     if '/' not in text and not text.endswith(('.yaml', '.yml')) and candidate.exists():
@@ -101,6 +107,6 @@ def bundled_or_path(kind, name_or_path):
     if not path.exists():
         bundled = ', '.join(sorted(p.stem for p in folder.glob('*.yaml')))
         raise ConfigError(
-            kind, f'{text!r} is neither a bundled {kind} ({bundled}) nor an existing file'
+            kind, f'{excerpt(text)} is neither a bundled {kind} ({bundled}) nor an existing file'
         )
     return path

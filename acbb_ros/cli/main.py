@@ -22,10 +22,27 @@ from acbb_ros.commandline import (
     report_error,
 )
 from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.checks import excerpt
 from acbb_ros.units import RPM
 
 EXIT_NOT_CONVERGED = 2
 MAX_SPEED_RPM = 300_000.0  # well above the fastest spindle bearings (DmN ~ 3e6 mm/min)
+#: Largest force component asked about [N]: 100 MN is beyond the static capacity of
+#: any ball bearing (large slewing rings reach tens of MN).
+MAX_FORCE_N = 1e8
+#: Largest moment component [N m]: 100 MN at a 1 m pitch radius.
+MAX_MOMENT_NM = 1e8
+#: Most sweep steps parsed before any memory estimate (an array of them is built).
+MAX_SWEEP_STEPS = 10_000_000
+#: Share of the available memory a sweep may plan to use [-]: the solver needs
+#: work arrays beside the results, and the machine other processes.
+SWEEP_MEMORY_SHARE = 0.5
+#: Peak memory of a sweep per step [bytes] = SWEEP_STEP_BYTES + SWEEP_BALL_BYTES x balls:
+#: measured with tracemalloc for b218 with fig14 (16 balls), 500 and 2000 steps: 1.6 kB
+#: per step kept, 22.3 kB per step at the peak (the solver's work arrays); 512 + 16 x 1408
+#: = 23.0 kB covers it.
+SWEEP_STEP_BYTES = 512
+SWEEP_BALL_BYTES = 1408
 
 
 def _model_arguments(parser):
@@ -156,6 +173,17 @@ def _load(args):
     for name in ('fx', 'fy', 'fz', 'mx', 'my', 'speed_rpm'):
         if not math.isfinite(getattr(args, name)):
             raise ConfigError(f'--{name.replace("_", "-")}', 'must be finite')
+    for names, limit, unit in (
+        (('fx', 'fy', 'fz'), MAX_FORCE_N, 'N'),
+        (('mx', 'my'), MAX_MOMENT_NM, 'N m'),
+    ):
+        for name in names:
+            if abs(getattr(args, name)) > limit:
+                raise ConfigError(
+                    f'--{name}',
+                    f'|{getattr(args, name):g}| {unit} is beyond any ball bearing '
+                    f'(limit {limit:g} {unit})',
+                )
     # A modelling tool may be asked about any load (an impossible one is reported as
     # not converged), but not about speeds no ball bearing reaches.
     if abs(args.speed_rpm) > MAX_SPEED_RPM:
@@ -192,7 +220,27 @@ def _warn_if_outside_model(solution):
         )
 
 
-def parse_sweep_range(text):
+def _warn_if_sweep_outside_model(sweep):
+    """Warn, as ``solve`` does, for converged steps outside what the model describes."""
+    from acbb_ros.monitor.inputs import solution_problem
+
+    outside, first = 0, None
+    for k in np.flatnonzero(sweep.converged):
+        problem = solution_problem(sweep.step(int(k)))
+        if problem:
+            outside += 1
+            if first is None:
+                first = (int(k), problem)
+    if outside:
+        angle = math.degrees(sweep.cage_angle[first[0]])
+        print(
+            f'WARNING: {outside} of {len(sweep)} steps are outside what the model describes; '
+            f'first at cage angle {angle:.3f} deg: {first[1]}',
+            file=sys.stderr,
+        )
+
+
+def parse_sweep_range(text, max_steps=MAX_SWEEP_STEPS):
     parts = text.split(':')
     try:
         start, stop, steps = float(parts[0]), float(parts[1]), int(parts[2])
@@ -201,20 +249,58 @@ def parse_sweep_range(text):
     except (ValueError, IndexError):
         raise ConfigError(
             '--cage-angle-deg',
-            f'expected START:STOP:STEPS (degrees, degrees, count), got {text!r}',
+            f'expected START:STOP:STEPS (degrees, degrees, count), got {excerpt(text)}',
         ) from None
     if not (math.isfinite(start) and math.isfinite(stop)) or steps < 1:
         raise ConfigError(
-            '--cage-angle-deg', f'needs finite angles and at least 1 step, got {text!r}'
+            '--cage-angle-deg', f'needs finite angles and at least 1 step, got {excerpt(text)}'
+        )
+    if steps > max_steps:
+        raise ConfigError(
+            '--cage-angle-deg', f'{steps} steps: more than this machine can hold ({max_steps})'
         )
     return np.radians(np.linspace(start, stop, steps))
+
+
+def available_memory():
+    """MemAvailable of /proc/meminfo [bytes], or None where there is none."""
+    try:
+        with open('/proc/meminfo', encoding='ascii') as stream:
+            for line in stream:
+                if line.startswith('MemAvailable:'):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def sweep_memory_limit(text, ball_count):
+    """Return the most steps memory allows a sweep here; a ConfigError if ``text`` asks more."""
+    per_step = SWEEP_STEP_BYTES + SWEEP_BALL_BYTES * ball_count
+    available = available_memory()
+    if available is None:
+        return MAX_SWEEP_STEPS
+    allowed = int(available * SWEEP_MEMORY_SHARE // per_step)
+    try:
+        steps = int(text.split(':')[2])
+    except (IndexError, ValueError):
+        return allowed  # parse_sweep_range says what is wrong
+    if steps > allowed:
+        raise ConfigError(
+            '--cage-angle-deg',
+            f'{steps} steps need about {steps * per_step / 2**20:.0f} MiB, more than '
+            f'{SWEEP_MEMORY_SHARE:.0%} of the {available / 2**20:.0f} MiB available; '
+            f'use at most {allowed} steps',
+        )
+    return allowed
 
 
 def _sweep(args):
     from acbb_ros.model.results import sweep_json, write_sweep_csv, write_sweep_npz
 
     model = load_model(args.bearing, args.defect, args.option)
-    cage = parse_sweep_range(args.cage_angle_deg)
+    allowed = sweep_memory_limit(args.cage_angle_deg, model.bearing.ball_count)
+    cage = parse_sweep_range(args.cage_angle_deg, min(allowed, MAX_SWEEP_STEPS))
     if not 1 <= args.ball <= model.bearing.ball_count:
         raise ConfigError('--ball', f'must lie in 1..{model.bearing.ball_count}, got {args.ball}')
     started = time.perf_counter()
@@ -224,6 +310,7 @@ def _sweep(args):
         sys.stdout.write(sweep_json(sweep) + '\n')  # = json.dumps(sweep_to_dict(sweep))
     else:
         print(_sweep_text(model, sweep, elapsed, args.ball))
+    _warn_if_sweep_outside_model(sweep)
     if args.npz:
         try:
             write_sweep_npz(sweep, args.npz)

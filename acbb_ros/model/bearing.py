@@ -207,10 +207,10 @@ def number(mapping, key, source, *, integer=False):
     if not is_real(value):
         raise ConfigError(key, f'must be a number, got {excerpt(value)}', source)
     if not math.isfinite(value):
-        raise ConfigError(key, f'must be finite, got {value!r}', source)
+        raise ConfigError(key, f'must be finite, got {excerpt(value)}', source)
     if integer:
         if float(value) != int(value):
-            raise ConfigError(key, f'must be a whole number, got {value!r}', source)
+            raise ConfigError(key, f'must be a whole number, got {excerpt(value)}', source)
         return int(value)
     return float(value)
 
@@ -225,7 +225,7 @@ def check_keys(mapping, required, optional, source):
     for key in mapping:
         if key not in required and key not in optional:
             raise ConfigError(
-                str(key), f'unknown key (allowed: {", ".join(required + optional)})', source
+                str(key)[:80], f'unknown key (allowed: {", ".join(required + optional)})', source
             )
     for key in required:
         if key not in mapping:
@@ -428,20 +428,65 @@ def _deep_groove_angle(v, a0, diameter, source):
     return alpha0, clearance, shoulder
 
 
+#: Largest configuration file read [bytes]: bearing, defect and replay files
+#: are 1-3 kB (config/rig.yaml, the largest, 2.4 kB); 256 KiB is 100 times that
+#: and parses in well under a second, while a huge file is refused unread (a
+#: 50 MB file took minutes to parse).
+MAX_CONFIG_BYTES = 256 * 1024
+#: Longest YAML parser message quoted in an error [characters].
+MAX_YAML_ERROR_CHARS = 300
+#: libyaml's loader where PyYAML has it (about 10 times faster), else PyYAML's own.
+_SAFE_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def _parse_config_yaml(text):
+    """
+    Parse YAML text without anchors and aliases.
+
+    A configuration file has no use for them, and an alias "bomb" (nested
+    aliases) expands a 1 kB file to gigabytes: the event stream is checked
+    for aliases first, before anything is composed.
+    """
+    for event in yaml.parse(text, Loader=_SAFE_LOADER):
+        if isinstance(event, yaml.AliasEvent):
+            mark = event.start_mark
+            where = f' (line {mark.line + 1}, column {mark.column + 1})' if mark else ''
+            raise yaml.YAMLError(
+                f'YAML aliases (*name) are not allowed in configuration files{where}'
+            )
+    return yaml.load(text, Loader=_SAFE_LOADER)  # noqa: S506 (a safe loader)
+
+
 def read_yaml(path):
+    """
+    Parse a configuration YAML file, safely.
+
+    Files over :data:`MAX_CONFIG_BYTES` and YAML aliases are refused (a
+    ConfigError naming the file); parser messages are quoted shortened.
+    """
     path = Path(path)
     try:
-        text = path.read_text(encoding='utf-8')
+        with open(path, 'rb') as stream:
+            data = stream.read(MAX_CONFIG_BYTES + 1)
     except OSError as exc:
         raise ConfigError(str(path), f'cannot read: {exc.strerror}') from exc
+    if len(data) > MAX_CONFIG_BYTES:
+        raise ConfigError(
+            str(path), f'larger than {MAX_CONFIG_BYTES} bytes: not a configuration file'
+        )
+    try:
+        text = data.decode('utf-8')
     except UnicodeDecodeError as exc:
         raise ConfigError(
             str(path), f'not a UTF-8 text file: {exc.reason} at byte {exc.start}'
         ) from exc
     try:
-        return yaml.safe_load(text)
+        return _parse_config_yaml(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(str(path), f'not valid YAML: {exc}') from exc
+        message = str(exc)
+        if len(message) > MAX_YAML_ERROR_CHARS:
+            message = message[:MAX_YAML_ERROR_CHARS] + ' ...'
+        raise ConfigError(str(path), f'not valid YAML: {message}') from exc
 
 
 def bundled_bearings():

@@ -251,13 +251,13 @@ def defect_from_mapping(mapping, source=None):
                 hint = '; YAML reads an exponent without a dot (1e-3) as text: write 1.0e-3'
             raise ConfigError(
                 key,
-                f'must be a real number [{unit}], got {type(raw).__name__} {raw!r}{hint}',
+                f'must be a real number [{unit}], got {type(raw).__name__} {excerpt(raw)}{hint}',
                 source,
             )
         values[name] = to_si(value)
         problem = _range_problem(name, values[name])
         if problem is not None:
-            raise ConfigError(key, f'{problem} (got {raw!r} {unit})', source)
+            raise ConfigError(key, f'{problem} (got {excerpt(raw)} {unit})', source)
     return Defect(**values)
 
 

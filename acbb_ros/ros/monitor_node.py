@@ -29,6 +29,7 @@ force_outer/position`` and nobody counts indices. Only ``position`` is filled.
 """
 
 import math
+import re
 import sys
 import threading
 import time
@@ -600,6 +601,22 @@ def recording_status(health, directory, min_free_bytes):
     return level, message, values
 
 
+def startup_error_text(exc):
+    """
+    One line naming what rcl refused at start-up, without rcl's source locations.
+
+    ``failed to initialize rcl: Couldn't parse params file: '--params-file x.yaml'.
+    Error: Error parsing a event near line 3, at /project/src/parse.c:782, ...``
+    becomes ``--params-file x.yaml: cannot parse: Error parsing a event near line 3``.
+    """
+    text = str(exc)
+    found = re.search(r"params file: '--params-file ([^']*)'\.? *(?:Error: )?(.*)", text)
+    if found:
+        path, reason = found.group(1), re.split(r', at /', found.group(2))[0]
+        return f'--params-file {path}: cannot read or parse: {reason}'
+    return re.split(r', at /', text)[0]
+
+
 def _named(stamp, frame, names, values):
     msg = JointState()
     msg.header.stamp, msg.header.frame_id = stamp, frame
@@ -614,7 +631,11 @@ def _key_values(mapping):
 
 def main(argv=None):
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # rcl's RCLError: a bad --params-file or --ros-args
+        print(f'ERROR: {startup_error_text(exc)}', file=sys.stderr)
+        return 1
     node = None
     try:
         node = BearingMonitor()

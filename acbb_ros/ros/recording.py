@@ -11,11 +11,13 @@ gaps in the DDS publication sequence numbers and are counted per topic
 """
 
 import importlib
+import re
 from typing import Iterable, Mapping, Optional
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from acbb_ros.bag.writer import BagRecorder, RecordingError
+from acbb_ros.checks import excerpt
 from acbb_ros.errors import ConfigError
 
 # --------------------------------------------------------------------------
@@ -55,15 +57,61 @@ def qos_profile_to_dict(profile) -> dict:
     }
 
 
-def message_class(msgtype: str):
-    """Import the Python class of ``'pkg/msg/Name'`` (e.g. ``std_msgs.msg.Float64``)."""
-    parts = msgtype.split('/')
-    if len(parts) != 3 or not all(parts):
-        raise ConfigError('type', f'expected pkg/msg/Name, got {msgtype!r}')
+#: ``pkg/msg/Name`` as ROS names them: a package name (lower case, digits,
+#: underscores) and a message name in CamelCase.
+_MSGTYPE = re.compile(r'[a-z][a-z0-9_]{0,99}/msg/[A-Z][A-Za-z0-9]{0,99}')
+#: Message packages accepted when the ament index cannot be read: the ones
+#: this package itself uses (all of ROS 2's common_interfaces ship with it).
+KNOWN_MESSAGE_PACKAGES = frozenset(
+    {
+        'builtin_interfaces',
+        'diagnostic_msgs',
+        'geometry_msgs',
+        'rcl_interfaces',
+        'rosgraph_msgs',
+        'sensor_msgs',
+        'std_msgs',
+        'visualization_msgs',
+    }
+)
+
+
+def _is_interface_message(package: str, name: str) -> bool:
+    """Tell whether ``package`` declares the message ``name`` in the ament index."""
     try:
-        return getattr(importlib.import_module(f'{parts[0]}.{parts[1]}'), parts[2])
+        from ament_index_python.resources import get_resource
+    except ImportError:
+        return package in KNOWN_MESSAGE_PACKAGES
+    try:
+        content, _ = get_resource('rosidl_interfaces', package)
+    except (LookupError, OSError, ValueError):
+        return package in KNOWN_MESSAGE_PACKAGES
+    entries = {line.strip() for line in content.splitlines()}
+    return f'msg/{name}.msg' in entries or f'msg/{name}.idl' in entries
+
+
+def message_class(msgtype: str):
+    """
+    Import the Python class of ``'pkg/msg/Name'`` (e.g. ``std_msgs.msg.Float64``).
+
+    Only ROS interface packages are imported: the name must have the ROS
+    form and the package must list the message in the ament index
+    (``rosidl_interfaces``), so a type name seen on the graph cannot make this
+    process import an arbitrary module.
+    """
+    if not isinstance(msgtype, str) or not _MSGTYPE.fullmatch(msgtype):
+        raise ConfigError(
+            'type', f'expected a ROS message type pkg/msg/Name, got {excerpt(msgtype)}'
+        )
+    package, _, name = msgtype.split('/')
+    if not _is_interface_message(package, name):
+        raise ConfigError(
+            'type', f'{msgtype} is not a message of an installed ROS interface package'
+        )
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
     except (ImportError, AttributeError) as exc:
-        raise ConfigError('type', f'cannot import message type {msgtype!r}: {exc}') from exc
+        raise ConfigError('type', f'cannot import message type {msgtype}: {exc}') from exc
 
 
 def compatible_qos(publishers, depth: int = SUBSCRIPTION_DEPTH):
