@@ -43,6 +43,8 @@ PUBLISHER_DEPTH = 1000
 #: Loads are published in bursts every BURST_PERIOD_S [s]: a Python loop cannot
 #: sleep 200 us reliably, 1 ms bursts of rate/1000 messages keep the mean rate.
 BURST_PERIOD_S = 0.001
+#: Longest wait for the node to work off its backlog after the flood [s].
+DRAIN_WAIT_S = 30
 
 
 def flood(context, rate, seconds, directory):
@@ -90,7 +92,15 @@ def flood(context, rate, seconds, directory):
             peer.executor.spin_once(timeout_sec=max(0.0, next_burst - time.monotonic()))
         elapsed = time.monotonic() - start
         predictions = len(balls) / elapsed
-        peer.run(3.0, publish=False)  # let the node drain and publish /diagnostics
+        # Let the node work off its backlog: until the recorded count stops growing.
+        last = None
+        for _ in range(DRAIN_WAIT_S):
+            peer.run(1.0, publish=False)
+            status = latest_status(diagnostics, ': recording')
+            count = values_of(status).get('messages') if status is not None else None
+            if count is not None and count == last:
+                break
+            last = count
         status = latest_status(diagnostics, ': recording')
         reported = values_of(status) if status is not None else {}
     finally:

@@ -2,6 +2,8 @@
 
 import os
 import signal
+import subprocess
+import time
 import uuid
 
 import pytest
@@ -9,7 +11,15 @@ from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 
 from fs_harness import fill, small_tmpfs
-from ros_harness import DISCOVERY_TIMEOUT_S, Peer, latest_status, start_node, stop_node, values_of
+from ros_harness import (
+    DISCOVERY_TIMEOUT_S,
+    Peer,
+    console,
+    latest_status,
+    start_node,
+    stop_node,
+    values_of,
+)
 
 pytestmark = pytest.mark.ros
 ERROR_LEVEL = b'\x02'
@@ -117,3 +127,103 @@ def test_unwritable_recording_directory_names_the_parameter(namespace, tmp_path)
         log = (tmp_path / 'log').read_text()
         assert 'recording.directory' in log and 'Read-only file system' in log
         assert 'Traceback' not in log
+
+
+def test_bad_params_file_names_it_without_a_traceback(namespace, tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('bearing_monitor:\n  ros__parameters:\n    rate_hz: [1.0, 2.0\n')
+    for path in (bad, tmp_path / 'missing.yaml'):
+        log = tmp_path / f'{path.stem}.log'
+        args = console('bearing_monitor', 'acbb_ros.ros.monitor_node')
+        with open(log, 'w') as out:
+            rc = subprocess.run(
+                args + ['--ros-args', '--params-file', str(path)],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                timeout=60,
+            ).returncode
+        text = log.read_text()
+        assert rc == 1, text
+        assert f'--params-file {path}' in text and 'Traceback' not in text
+
+
+def test_message_types_come_only_from_interface_packages():
+    from acbb_ros.errors import ConfigError
+    from acbb_ros.ros.recording import message_class
+
+    assert message_class('std_msgs/msg/Float64').__name__ == 'Float64'
+    for name in ('os/msg/System', 'subprocess/msg/Popen', 'std_msgs/msg/NoSuch', 'x.y/msg/Z'):
+        with pytest.raises(ConfigError):
+            message_class(name)
+
+
+def _vibration(samples):
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label='sample', size=len(samples), stride=len(samples))]
+    msg.data = [float(v) for v in samples]
+    return msg
+
+
+def test_a_dead_accelerometer_is_not_a_healthy_bearing(peer, namespace, tmp_path):
+    """All-zero vibration, live: 'inputs' warns 'flat line', 'fault' is not assessed."""
+    from std_msgs.msg import Float64MultiArray
+
+    process = start_node(
+        'bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'log'
+    )
+    vibration = peer.node.create_publisher(Float64MultiArray, 'vibration', 50)
+    diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    zeros = _vibration([0.0] * 1000)  # 50 ms at the default 20 kHz
+    peer.node.create_timer(0.05, lambda: vibration.publish(zeros))
+
+    def warned():
+        inputs, fault = (
+            latest_status(diagnostics, ': inputs'),
+            latest_status(diagnostics, ': fault'),
+        )
+        return (
+            inputs is not None
+            and 'flat line' in values_of(inputs).get('sensor_fault', '')
+            and fault is not None
+            and fault.message.startswith('not assessed')
+        )
+
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S + 5.0, until=warned)
+        inputs = latest_status(diagnostics, ': inputs')
+        assert inputs.level == b'\x01'  # WARN
+        assert latest_status(diagnostics, ': fault').level == b'\x03'  # STALE
+    finally:
+        assert stop_node(process) == 0
+
+
+def test_a_hostile_bearing_file_at_run_time_is_refused_quickly(peer, namespace, tmp_path):
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from test_failsafe_cli import BOMB
+
+    bomb = tmp_path / 'bomb.yaml'
+    bomb.write_text(BOMB)
+    process = start_node(
+        'bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'log'
+    )
+    balls = peer.collect('ball_states', JointState)
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S, until=lambda: len(balls) >= 20)
+        client = AsyncParameterClient(peer.node, f'{namespace}/bearing_monitor')
+        assert client.wait_for_services(timeout_sec=DISCOVERY_TIMEOUT_S)
+        started = time.monotonic()
+        future = client.set_parameters([Parameter('bearing', value=str(bomb))])
+        peer.executor.spin_until_future_complete(future, timeout_sec=10)
+        result = future.result().results[0]
+        # The unfixed node spent 7-16 s and 1.5 GB here; a refusal is milliseconds (2 s: a
+        # loaded 2-core machine).
+        assert time.monotonic() - started < 2.0
+        assert not result.successful and 'aliases' in result.reason and len(result.reason) < 600
+        before = len(balls)
+        assert peer.run(2.0, until=lambda: len(balls) >= before + 50)  # still predicting
+    finally:
+        assert stop_node(process) == 0

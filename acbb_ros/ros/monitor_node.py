@@ -55,6 +55,7 @@ from acbb_ros.monitor.core import ERROR, OK, WARN, MonitorCore, status_texts
 from acbb_ros.monitor.contract import JOINT_STATES_TOPIC
 from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS, VIBRATION_TYPES
+from acbb_ros.ros.drain import drain
 from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.ros.qos import input_profile, output_profile, overridable
 
@@ -157,7 +158,7 @@ class BearingMonitor(Node):
         )
         for role, (topic, msg_type, callback) in (
             ('speed', speed),
-            ('load', ('load', WrenchStamped, self._on_load)),
+            ('load', ('load', WrenchStamped, self._on_load_burst)),
             ('vibration', ('vibration', vibration, self._on_vibration)),
         ):
             self._inputs.append(
@@ -169,6 +170,7 @@ class BearingMonitor(Node):
                     qos_overriding_options=overridable(),
                 )
             )
+        self._load_subscription = self._inputs[1]
 
     # --- parameters -------------------------------------------------------------------
     def _on_set_parameters(self, parameters):
@@ -235,6 +237,12 @@ class BearingMonitor(Node):
         if problem:
             self._warn('speed', f'rejected speed: {problem}')
         self._notices()
+
+    def _on_load_burst(self, msg):
+        # Take the loads queued behind this one too: one executor dispatch per burst, so a
+        # flood of loads cannot starve the cycle and the recorder (each is still checked).
+        self._on_load(msg)
+        drain(self._load_subscription, lambda m, _info: self._on_load(m))
 
     def _on_load(self, msg):
         self._rates.count('load')

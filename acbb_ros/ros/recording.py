@@ -1,7 +1,7 @@
 """Recording a live node's topics into a :class:`~acbb_ros.bag.writer.BagRecorder`.
 
 It uses raw subscriptions. Each callback takes the message it is given and
-then drains its queue with direct takes (:data:`MAX_DRAIN` at most): an
+then drains its queue with direct takes (:data:`~acbb_ros.ros.drain.MAX_DRAIN` at most): an
 executor dispatch costs about 100-200 us in rclpy, a take about 10 us, so
 one dispatch per burst instead of one per message lets a Python node record
 a 5 kHz topic while it also runs its own callbacks. Messages lost before
@@ -19,6 +19,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from acbb_ros.bag.writer import BagRecorder, RecordingError
 from acbb_ros.checks import excerpt
 from acbb_ros.errors import ConfigError
+from acbb_ros.ros.drain import drain
 
 # --------------------------------------------------------------------------
 # rclpy edge
@@ -27,9 +28,6 @@ from acbb_ros.errors import ConfigError
 #: topic (10 s of a 100 Hz one), the longest the executor is busy elsewhere
 #: (a cold solve, a diagnosis holding the interpreter) without a loss.
 SUBSCRIPTION_DEPTH = 1000
-#: Most messages one callback takes from its queue after the one it was given:
-#: 0.1 s of a 5 kHz topic, so other callbacks still run at least every ~10 ms.
-MAX_DRAIN = 500
 
 
 def qos_profile_to_dict(profile) -> dict:
@@ -302,12 +300,8 @@ def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: 
             return
         try:
             record(data, info)
-            subscription = on_message.subscription
-            for _ in range(MAX_DRAIN if subscription is not None else 0):
-                taken = subscription.handle.take_message(subscription.msg_type, True)
-                if taken is None:
-                    break
-                record(*taken)
+            if on_message.subscription is not None:
+                drain(on_message.subscription, record)
         except RecordingError:
             if not recorder.closed:
                 raise
