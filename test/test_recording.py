@@ -711,3 +711,55 @@ def test_messages_lost_before_the_callback_are_counted(ros_context, tmp_path):
         rec.close()
         executor.shutdown()
         node.destroy_node()
+
+
+_FILE_TOO_LARGE_CHILD = textwrap.dedent(
+    '''
+    import json, resource, signal, sys
+    sys.path.insert(0, sys.argv[2])
+    from test_recording import ARRAY, T0, _payload
+    from acbb_ros.bag.writer import BagRecorder
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # EFBIG instead of the signal
+    rec = BagRecorder(sys.argv[1], {'/v': ARRAY}, compression='none', background_flush=False)
+    # No file may grow past 200 kB from here on: an I/O error that is not a full disk.
+    resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, resource.RLIM_INFINITY))
+    offered = 0
+    for i in range(2000):
+        offered += 1
+        if not rec.write('/v', _payload(i), T0 + i):
+            break
+    rec.write('/v', _payload(-1), T0)
+    rec.close()
+    h = rec.health
+    print(json.dumps({'state': h.state, 'reason': h.reason, 'written': h.written['/v'],
+                      'lost': h.lost['/v'], 'offered': offered + 1, 'failures': h.failures}))
+    '''
+)
+
+
+def test_a_write_error_that_is_not_a_full_disk_stops_the_recording(tmp_path):
+    """EFBIG (a file size limit) in a real process: stopped, reported, the bag stays readable."""
+    import json
+
+    done = subprocess.run(
+        [
+            sys.executable,
+            '-c',
+            _FILE_TOO_LARGE_CHILD,
+            str(tmp_path / 'bag'),
+            str(Path(__file__).parent),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=child_env(),
+    )
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report['state'] == 'closed' and report['failures'] == 1
+    assert 'File too large' in report['reason']
+    assert report['written'] + report['lost'] == report['offered']
+    assert report['written'] > 100  # the complete chunks before the limit are in the bag
+    numbers = _numbers(tmp_path / 'bag')
+    assert numbers == list(range(report['written']))

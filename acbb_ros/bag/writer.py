@@ -100,6 +100,19 @@ CHUNK_INDEX_BYTES = 128
 #: summary records, footer, the rosbag2 metadata record, the temporary copy of
 #: metadata.yaml; measured at 3-6 kB for ten topics, doubled.
 FINISH_FIXED_BYTES = 16 * 1024
+#: What ends a segment that cannot take its summary: a DataEnd record (opcode
+#: 0x0F, length 4, CRC 0), a Footer with no summary (opcode 0x02, length 20,
+#: summary start 0, summary offset start 0, CRC 0) and the magic. 50 bytes:
+#: the MCAP readers (mcap, rosbags) then read the file by scanning it.
+MCAP_TAIL_WITHOUT_SUMMARY = (
+    b'\x0f'
+    + (4).to_bytes(8, 'little')
+    + bytes(4)
+    + b'\x02'
+    + (20).to_bytes(8, 'little')
+    + bytes(20)
+    + b'\x89MCAP0\r\n'
+)
 #: Errors that mean "no space": the recording may resume when space returns.
 SPACE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT})
 _COMPRESSION = {
@@ -384,6 +397,11 @@ class _SegmentFile:
                 raise
         self.committed += written
         self._buffer.clear()
+
+    def end_with(self, data: bytes) -> None:
+        """Drop what is not committed and commit ``data`` after the last complete piece."""
+        self._buffer = bytearray(data)
+        self.commit()
 
     def fsync(self) -> None:
         os.fsync(self._fd)
@@ -936,7 +954,8 @@ class BagRecorder:
                 else:
                     self._finish_segment()
             except OSError:
-                self._abandon_segment()
+                if not self._end_without_summary():
+                    self._abandon_segment()
         self._state = 'paused' if space and self._resume_on_space else 'stopped'
         try:
             self._write_metadata()
@@ -945,6 +964,39 @@ class BagRecorder:
         if not space:
             self._drop_reserve()
         self._last_space_check = time.monotonic()
+
+    def _end_without_summary(self) -> bool:
+        """
+        End the open segment after its last complete piece, without a summary.
+
+        What did not reach the file is counted as lost; the segment is then a
+        complete, listed MCAP file (readers scan it). False if even the 50
+        bytes of :data:`MCAP_TAIL_WITHOUT_SUMMARY` cannot be written.
+        """
+        segment, stream = self._segment, self._file
+        try:
+            stream.end_with(MCAP_TAIL_WITHOUT_SUMMARY)
+            stream.fsync()
+        except OSError:
+            return False
+        stream.close()
+        for topic, (count, size) in self._uncommitted.items():
+            self._counts[topic] -= count
+            self._lost[topic] += count
+            self._lost_bytes += size
+            segment.count -= count
+        self._segment, self._writer, self._file = None, None, None
+        self._finishing = False
+        self._segment_counts = {}
+        self._uncommitted = {}
+        if segment.count > 0:
+            self._finished.append(segment)
+        else:
+            try:
+                segment.path.unlink()
+            except OSError:
+                pass
+        return True
 
     def _abandon_segment(self) -> None:
         """Close the open segment as it is on disk; count what it holds as lost."""
