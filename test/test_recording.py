@@ -670,6 +670,7 @@ def test_unwritable_directory_is_a_recording_error(tmp_path):
             BagRecorder(fs / 'bag', {'/v': ARRAY})
 
 
+@pytest.mark.ros
 def test_messages_lost_before_the_callback_are_counted(ros_context, tmp_path):
     """A queue overrun shows as a gap in the publication sequence numbers: counted per topic."""
     import rclpy
