@@ -106,7 +106,8 @@ def vibration_faults(context, rows):
                 state.update(make=make, every=1)
             before = len(balls)
             started = time.monotonic()
-            peer.run(3.5)
+            # Missing samples are judged over 5-10 s of blocks (MISSING_SPAN_NS).
+            peer.run(7.0 if make is None else 3.5)
             rate = (len(balls) - before) / (time.monotonic() - started)
             inputs = latest_status(diagnostics, ': inputs')
             fault_text = values_of(inputs).get('sensor_fault', '') if inputs else ''

@@ -114,7 +114,7 @@ def test_a_faulty_sensor_warns_and_is_not_assessed(name):
 def test_missing_samples_are_a_sensor_fault():
     core = _core()
     # Half the blocks lost: a block every 100 ms holding 50 ms of samples.
-    t = _run(core, [live_block() for _ in range(30)], period_ns=S // 10)
+    t = _run(core, [live_block() for _ in range(80)], period_ns=S // 10)  # 8 s: 5 s judged
     inputs = _status(core, t, 'inputs')
     assert inputs.level == WARN and 'missing samples' in inputs.values['sensor_fault']
     assert _status(core, t, 'fault').level == STALE

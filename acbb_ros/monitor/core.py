@@ -37,12 +37,13 @@ from acbb_ros.monitor.settings import STATIC_LOAD_KEYS, build_model, check_setti
 from acbb_ros.units import RPM
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
-#: Span of block receipts over which missing samples are counted [ns]: blocks
-#: arrive every 10-100 ms with receipt jitter of a few ms, so 2 s keeps that
-#: jitter a few % of the span while a lasting loss still shows within 2 s.
-MISSING_SPAN_NS = 2_000_000_000
-#: Shortest span that is judged [ns]: less would make jitter look like a loss.
-MIN_MISSING_SPAN_NS = 1_000_000_000
+#: Span of block receipts over which missing samples are counted [ns]. Receipt
+#: times carry the transport's latency: on a loaded host a burst can arrive
+#: 0.5 s late, which over 10 s is 5 %, half the default tolerance
+#: (vibration.missing_fraction); a lasting loss still shows within 5-10 s.
+MISSING_SPAN_NS = 10_000_000_000
+#: Shortest span that is judged [ns]: 0.5 s of latency over 5 s is 10 %.
+MIN_MISSING_SPAN_NS = 5_000_000_000
 
 BALL_QUANTITIES = (
     'azimuth',

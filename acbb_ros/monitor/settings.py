@@ -195,7 +195,7 @@ SETTINGS = Schema(
             1e-3,
             1e6,
         ),
-        # Receipt-time jitter of blocks over the 2 s span measured is a few %; a 10 %
+        # Receipt-time jitter of blocks over the 5-10 s span measured is a few %; a 10 %
         # shortfall is samples dropped by the DAQ, the network or the publisher.
         Setting(
             'vibration.missing_fraction',
