@@ -69,6 +69,12 @@ def flood(context, rate, seconds, directory):
     try:
         if not peer.run(30.0, until=lambda: len(balls) >= 20):
             raise RuntimeError('node produced no predictions')
+        # The flood's own publisher must be matched with both of the node's load
+        # subscriptions (the monitor's and the recorder's) before it starts: discovery
+        # takes up to 2-3 s here, and a message sent before the match is not lost by
+        # the recorder, it was never sent to it.
+        if not peer.run(30.0, until=lambda: loads.get_subscription_count() >= 2):
+            raise RuntimeError('the node did not subscribe to the flood')
         peer.run(1.0)
         msg = WrenchStamped()
         msg.header.frame_id = 'bearing'

@@ -764,3 +764,18 @@ def test_a_write_error_that_is_not_a_full_disk_stops_the_recording(tmp_path):
     assert report['written'] > 100  # the complete chunks before the limit are in the bag
     numbers = _numbers(tmp_path / 'bag')
     assert numbers == list(range(report['written']))
+
+
+@pytest.mark.ros
+def test_drop_counter_follows_two_publishers():
+    """Two publishers' sequence numbers interleave; each gap is counted once, none invented."""
+    from acbb_ros.ros.recording import _DropCounter
+
+    # A at 5 kHz (loses 60-64), B at 100 Hz started earlier (loses 20-29): by time of arrival.
+    a = [(k / 5000.0, k) for k in range(1, 2001) if not 60 <= k <= 64]
+    b = [(0.0001 + k / 100.0 - 0.05, k) for k in range(1, 41) if not 20 <= k <= 29]
+    counter = _DropCounter()
+    counted = sum(
+        counter.gap({'publication_sequence_number': seq}, lambda: 2) for _, seq in sorted(a + b)
+    )
+    assert counted == 15

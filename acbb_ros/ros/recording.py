@@ -24,10 +24,12 @@ from acbb_ros.ros.drain import drain
 # --------------------------------------------------------------------------
 # rclpy edge
 
-#: History depth of the recording subscriptions [messages]: 0.2 s of a 5 kHz
-#: topic (10 s of a 100 Hz one), the longest the executor is busy elsewhere
-#: (a cold solve, a diagnosis holding the interpreter) without a loss.
-SUBSCRIPTION_DEPTH = 1000
+#: History depth of the recording subscriptions [messages]: 1 s of a 5 kHz
+#: topic (50 s of a 100 Hz one), the longest the node may be starved of CPU
+#: (a loaded host, a cold solve, a diagnosis holding the interpreter) without
+#: a loss. Samples are allocated as they arrive, so a deep queue costs memory
+#: only while the recorder is behind.
+SUBSCRIPTION_DEPTH = 5000
 
 
 def qos_profile_to_dict(profile) -> dict:
@@ -255,30 +257,50 @@ class _DropCounter:
     """
     Counts messages a subscription never got, from publication sequence gaps.
 
-    Messages carry no publisher id here, so gaps are only counted while the
-    topic has a single publisher (with several, their numbers interleave);
-    a number at or below the last one means a new publisher: no gap.
+    Each publisher numbers its messages 1, 2, 3, ... but the message info
+    names no publisher, so each number is taken as the next of the
+    publisher whose last number is the closest below it (one stream per
+    publisher; a number below every stream starts a new one, as a
+    restarted publisher does). Exact with one publisher; with several, a
+    gap near where their numbers cross may be given to the wrong one.
     """
 
     def __init__(self):
-        self.last = None
+        self.streams = []  # last sequence number of each publisher seen
 
-    def gap(self, info, subscription) -> int:
+    def gap(self, info, publishers) -> int:
+        """
+        Messages missing before this one (``info``: the rmw message info).
+
+        ``publishers()`` gives the topic's publisher count; it is asked only
+        when the number does not simply follow a stream.
+        """
         seq = info.get('publication_sequence_number') if isinstance(info, Mapping) else None
         if not isinstance(seq, int):
             return 0
-        last, self.last = self.last, seq
-        if last is None or seq <= last + 1:
-            return 0
-        if subscription is not None and subscription.handle.get_publisher_count() != 1:
-            return 0
-        return seq - last - 1
+        streams = self.streams
+        below = [k for k, last in enumerate(streams) if last < seq]
+        if below:
+            k = max(below, key=lambda i: streams[i])
+            missing = seq - streams[k] - 1
+            if missing == 0 or len(streams) >= max(publishers(), 1):
+                streams[k] = seq
+                return missing
+        elif len(streams) >= max(publishers(), 1):
+            # Below every stream with all publishers known: one restarted.
+            streams.pop(min(range(len(streams)), key=lambda i: streams[i]))
+        streams.append(seq)  # a publisher not seen yet: a new stream, no gap
+        return 0
 
 
 def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: str):
     clock = node.get_clock()
     state = {'qos_done': recorder.has_messages(bag_topic)}
     drops = _DropCounter()
+
+    def publisher_count():
+        subscription = on_message.subscription
+        return 1 if subscription is None else subscription.handle.get_publisher_count()
 
     def record(data, info):
         if not state['qos_done']:
@@ -289,7 +311,7 @@ def _recording_callback(node, recorder: BagRecorder, bag_topic: str, full_name: 
             ]
             if offered and not recorder.has_messages(bag_topic):
                 recorder.set_offered_qos(bag_topic, offered)
-        lost = drops.gap(info, on_message.subscription)
+        lost = drops.gap(info, publisher_count)
         if lost:
             recorder.count_lost(bag_topic, lost)
         sent = info.get('source_timestamp') if isinstance(info, Mapping) else None
