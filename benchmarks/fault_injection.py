@@ -115,7 +115,7 @@ def vibration_faults(context, rows):
                 (
                     name,
                     f'kept predicting ({rate:.0f}/s); no diagnosis of the faulty window',
-                    f'inputs {_status(diagnostics, ": inputs")[:5]} "{fault_text[:60]}"; '
+                    f'inputs {LEVELS[inputs.level[0]] if inputs else "none"} "{fault_text[:60]}"; '
                     f'fault {_status(diagnostics, ": fault")}',
                     'none (inputs kept; the window is not assessed)',
                 )

@@ -579,7 +579,8 @@ class MonitorCore:
         if self.values['diagnosis.enabled'] and age > self.values['vibration.timeout_s']:
             return f'no vibration for {age:.1f} s'
         if self.sensor_fault is not None and not self.vibration.healthy:
-            return f'vibration {self.sensor_fault[0]}'
+            reason = self.sensor_fault[0]
+            return reason if reason.startswith('vibration') else f'vibration {reason}'
         return ''
 
     def input_state(self, now_ns):
