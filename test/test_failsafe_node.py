@@ -197,6 +197,7 @@ def test_a_dead_accelerometer_is_not_a_healthy_bearing(peer, namespace, tmp_path
         assert latest_status(diagnostics, ': fault').level == b'\x03'  # STALE
     finally:
         assert stop_node(process) == 0
+    assert 'vibration sensor fault: flat line' in (tmp_path / 'log').read_text()
 
 
 def test_a_hostile_bearing_file_at_run_time_is_refused_quickly(peer, namespace, tmp_path):

@@ -273,11 +273,14 @@ class BearingMonitor(Node):
         self._rates.count('vibration')
         dims = msg.layout.dim
         now_ns = self._now_ns()
+        faults = self._core.sensor_faults
         problem = self._core.on_vibration(msg.data, dims[0].size if dims else None, now_ns)
         if problem:
             self._warn('vibration', f'rejected vibration: {problem}')
         else:
             self._vibration_ns = self._sent_ns(info, now_ns)  # the end of the window
+            if self._core.sensor_faults != faults:
+                self._warn('sensor', f'vibration sensor fault: {self._core.sensor_fault[0]}')
 
     def _sent_ns(self, info, now_ns):
         """
