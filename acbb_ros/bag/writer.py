@@ -1084,13 +1084,16 @@ class BagRecorder:
             # The whole-bag metadata, as rosbag2's MCAP plugin embeds it, so a
             # single segment file still says what it belongs to (computed as
             # if this segment were finished already).
+            open_counts = self._segment_counts
             self._finished.append(segment)
+            self._segment, self._segment_counts = None, {}
             try:
                 text = yaml.safe_dump(
                     self._metadata()['rosbag2_bagfile_information'], sort_keys=False
                 )
             finally:
                 self._finished.pop()
+                self._segment, self._segment_counts = segment, open_counts
             writer.add_metadata('rosbag2', {'serialized_metadata': text})
             writer.finish()
             self._finishing = True
