@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from acbb_ros.diagnosis.hypotheses import FAULT_TYPES
 from acbb_ros.commandline import ArgumentParser, parse_arguments
 from rosbags.highlevel import AnyReader
 
@@ -296,6 +297,9 @@ def summarise(bag, out, namespace):
     if len(fault):
         last = dict(zip(fault_names, fault[-1], strict=False))
         verdict = {0.0: 'ok', 1.0: 'warn', 2.0: 'FAULT'}.get(last['level'], '?')
+        code = last.get('fault_type', math.nan)
+        if np.isfinite(code) and last['level'] > 0:
+            verdict += f' {FAULT_TYPES[int(code)]}'
         size = last['size_estimate_deg']
         lines.append(
             f"diagnosis ({len(fault)} windows, last): {verdict}, "
