@@ -454,7 +454,7 @@ class OrderTracker:
     def __init__(self, bearing, options=None):
         self.bearing = bearing
         self._model = BearingModel(bearing, None, options)
-        self.order = bpfo_order(bearing, bearing.free_contact_angle)
+        self.order = bpfo_order(bearing, bearing.nominal_contact_angle)
         self.solves = 0
         self.failures = 0
         self.last_solution = None
