@@ -66,7 +66,7 @@ def test_foxglove_layout_paths_name_published_values():
     # Every panel referenced by the layout tree exists, and vice versa.
     tree = json.dumps(layout['layout'])
     assert set(re.findall(r'"([A-Za-z0-9]+![a-z]+)"', tree)) == set(panels)
-    paths = [panels['Indicator!verdict']['path']] + [
+    paths = [panels['Indicator!verdict']['path'], panels['Indicator!faulttype']['path']] + [
         p['value']
         for key, panel in panels.items()
         if key.startswith('Plot!')
@@ -84,7 +84,7 @@ def test_foxglove_layout_paths_name_published_values():
         assert PUBLISHED_TYPES[relative] == 'sensor_msgs/msg/JointState'
         name = _names(relative)[int(index)]
         label = labels.get(path)
-        if label is not None and '/' in label:
+        if label is not None and ('/' in label or label in _names(relative)):
             assert label == name, path
     assert _names('fault')[0] == 'level' and _names('fault')[1] == 'indicator'
     assert labels['/spindle/front/fault.position[2]'].startswith('predicted')
@@ -100,6 +100,12 @@ def test_foxglove_layout_paths_name_published_values():
 
     rules = {r['label']: float(r['rawValue']) for r in panels['Indicator!verdict']['rules']}
     assert rules == {name.upper(): value for name, value in FAULT_LEVELS.items()}
+    # The fault-type colours follow the codes the node publishes, on the fault_type value.
+    from acbb_ros.diagnosis import FAULT_TYPE_CODES
+
+    assert _names('fault')[9] == 'fault_type'
+    rules = {r['label']: float(r['rawValue']) for r in panels['Indicator!faulttype']['rules']}
+    assert rules == FAULT_TYPE_CODES
 
 
 def test_plotjuggler_layout_curves_name_published_values():

@@ -9,13 +9,24 @@
   <tabbed_widget name="Main Window" parent="main_window">
     <Tab containers="1" tab_name="bearing">
       <Container>
-        <DockSplitter orientation="-" sizes="0.333;0.333;0.334" count="3">
+        <DockSplitter orientation="-" sizes="0.25;0.25;0.25;0.25" count="4">
           <DockArea name="verdict">
             <plot mode="TimeSeries" style="Lines" flip_x="false" flip_y="false">
               <range left="0" right="1" top="2.1" bottom="-0.1"/>
               <limitY/>
               <curve name="/spindle/front/fault/level/position" color="#d62728"/>
               <curve name="/spindle/front/fault/indicator/position" color="#1f77b4"/>
+              <curve name="/spindle/front/fault/fault_type/position" color="#9467bd"/>
+            </plot>
+          </DockArea>
+          <DockArea name="hypotheses">
+            <plot mode="TimeSeries" style="Lines" flip_x="false" flip_y="false">
+              <range left="0" right="1" top="1" bottom="0"/>
+              <limitY/>
+              <curve name="/spindle/front/fault/indicator_outer_race/position" color="#d62728"/>
+              <curve name="/spindle/front/fault/indicator_inner_race/position" color="#9467bd"/>
+              <curve name="/spindle/front/fault/indicator_rolling_element/position" color="#8c564b"/>
+              <curve name="/spindle/front/fault/indicator_shaft/position" color="#7f7f7f"/>
             </plot>
           </DockArea>
           <DockArea name="BPFO">
