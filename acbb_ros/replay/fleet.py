@@ -81,18 +81,7 @@ def _replay_job(index, bag, out_dir, settings, topics, namespace, report, batch_
             queue.put((index, fraction))
 
     try:
-        return replay_bag(
-            bag,
-            out_dir,
-            settings,
-            topics=topics,
-            namespace=namespace,
-            report=report,
-            progress=progress,
-            batch_steps=batch_steps,
-        )
-    except (AcbbError, OSError) as exc:
-        return ReplayResult(bag=str(bag), name=Path(out_dir).name, error=str(exc))
+        return _replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps)
     except Exception as exc:  # noqa: BLE001 - one broken bag must not lose the others' results
         return ReplayResult(
             bag=str(bag), name=Path(out_dir).name, error=f'{type(exc).__name__}: {exc}'
@@ -248,6 +237,7 @@ def _replay_on_cluster(
 
 
 def _replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps):
+    """One bag: a bag that cannot be replayed becomes a result with its error."""
     try:
         return replay_bag(
             bag,
