@@ -81,7 +81,9 @@ def _replay_job(index, bag, out_dir, settings, topics, namespace, report, batch_
             queue.put((index, fraction))
 
     try:
-        return _replay_one(bag, out_dir, settings, topics, namespace, report, progress, batch_steps)
+        return _replay_one(
+            bag, out_dir, settings, topics, namespace, report, progress, batch_steps
+        )
     except Exception as exc:  # noqa: BLE001 - one broken bag must not lose the others' results
         return ReplayResult(
             bag=str(bag), name=Path(out_dir).name, error=f'{type(exc).__name__}: {exc}'
