@@ -12,8 +12,82 @@ import math
 
 import numpy as np
 from numpy.polynomial import chebyshev
-from scipy.optimize import brentq
-from scipy.special import ellipe, ellipk
+
+# The complete elliptic integrals and the root search are written here with
+# numpy alone: scipy.optimize and scipy.special cost ~0.4 s of imports, more
+# than a whole `acbb sweep` otherwise takes (issue 11).
+
+#: AGM steps for K(m) and E(m): the arithmetic-geometric mean converges
+#: quadratically, so 1 - m >= 1e-18 (kappa above the bracket's 1 + 1e-9) is
+#: at machine precision after at most 7 steps; 10 leaves a margin.
+_AGM_STEPS = 10
+
+
+def ellipk(m):
+    """Complete elliptic integral of the first kind K(m), parameter m < 1 (AGM)."""
+    a, g = 1.0, math.sqrt(1.0 - m)
+    for _ in range(_AGM_STEPS):
+        a, g = 0.5 * (a + g), math.sqrt(a * g)
+    return math.pi / (2.0 * a)
+
+
+def ellipe(m):
+    """Complete elliptic integral of the second kind E(m), parameter m < 1 (AGM).
+
+    E = K * (1 - sum 2^(n-1) c_n^2) with c_0^2 = m and c_(n+1) = (a_n - g_n) / 2.
+    """
+    a, g = 1.0, math.sqrt(1.0 - m)
+    total, weight = 0.5 * m, 0.5
+    for _ in range(_AGM_STEPS):
+        c = 0.5 * (a - g)
+        a, g = 0.5 * (a + g), math.sqrt(a * g)
+        weight *= 2.0
+        total += weight * c * c
+    return math.pi / (2.0 * a) * (1.0 - total)
+
+
+#: Iteration cap of :func:`_brent_root`: Brent's method falls back to
+#: bisection, which halves the 200-wide bracket to 1e-14 in ~54 steps.
+_ROOT_ITERATIONS = 200
+
+
+def _brent_root(f, a, b, xtol, rtol):
+    """Root of ``f`` in [a, b] (signs differ) by Brent's method (inverse quadratic/secant/bisection)."""
+    fa, fb = f(a), f(b)
+    if fa * fb > 0:
+        raise ValueError(f'no sign change of the function on [{a}, {b}]')
+    c, fc, d, e = a, fa, b - a, b - a
+    for _ in range(_ROOT_ITERATIONS):
+        if fb * fc > 0:
+            c, fc, d, e = a, fa, b - a, b - a
+        if abs(fc) < abs(fb):
+            a, b, c = b, c, b
+            fa, fb, fc = fb, fc, fb
+        tol = 2.0 * rtol * abs(b) + 0.5 * xtol
+        m = 0.5 * (c - b)
+        if abs(m) <= tol or fb == 0.0:
+            return b
+        if abs(e) >= tol and abs(fa) > abs(fb):
+            s = fb / fa
+            if a == c:  # secant
+                p, q = 2.0 * m * s, 1.0 - s
+            else:  # inverse quadratic
+                q, r = fa / fc, fb / fc
+                p = s * (2.0 * m * q * (q - r) - (b - a) * (r - 1.0))
+                q = (q - 1.0) * (r - 1.0) * (s - 1.0)
+            if p > 0:
+                q = -q
+            p = abs(p)
+            if 2.0 * p < min(3.0 * m * q - abs(tol * q), abs(e * q)):
+                e, d = d, p / q
+            else:
+                d = e = m
+        else:
+            d = e = m
+        a, fa = b, fb
+        b += d if abs(d) > tol else math.copysign(tol, m)
+        fb = f(b)
+    return b
 
 # Bracket for the ellipticity kappa = a/b: just above a circle to a very
 # slender ellipse; ball-bearing contacts lie between about 5 and 12.
@@ -77,7 +151,7 @@ def ellipticity(f_rho):
 
     Here m = 1 - 1/k^2.
     """
-    return brentq(
+    return _brent_root(
         lambda kappa: _curvature_difference(kappa) - f_rho, *_KAPPA_BRACKET, xtol=1e-14, rtol=1e-15
     )
 

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _lapack_solve
+from acbb_ros.model.lapack import dgesv as _lapack_solve  # scipy imported on first use
 
 from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
 from acbb_ros.model.defect import check_defect_fits, defect_drop, defect_zone
