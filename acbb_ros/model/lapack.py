@@ -1,18 +1,39 @@
-"""LAPACK's ``dgesv`` from scipy, imported on the first call.
+"""A 5x5 ``dgesv`` without importing scipy where scipy is not loaded yet.
 
-``scipy.linalg`` costs ~0.3 s of imports (issue 11), and the paths that solve
-batches (``acbb sweep``) never need it: numpy solves those. Only the solver's
-batch-of-one path calls :func:`dgesv`, and pays for the import then, once.
+``scipy.linalg`` costs ~0.3 s of imports (issue 11), more than the rest of an
+``acbb sweep``. The solver's batch-of-one path calls :func:`dgesv` per Newton
+step, so its cost per call matters too: scipy's LAPACK wrapper takes ~1 us,
+numpy's gufunc ~2 us plus ~2 us for the error-state context it needs to keep
+a singular matrix quiet. So the first call picks: scipy's ``dgesv`` if
+``scipy.linalg`` is already imported (the replay and the node import it for
+the diagnosis), numpy's otherwise (the CLI's solve and sweep). Both call
+LAPACK's LU solve with partial pivoting.
 """
+
+import sys
+
+import numpy as np
 
 _dgesv = None
 
 
+def _numpy_dgesv(a, b):
+    """``(None, None, x, info)`` like LAPACK: info 1 (and x NaN) where ``a`` is singular."""
+    from numpy.linalg import _umath_linalg
+
+    with np.errstate(invalid='ignore', divide='ignore', over='ignore'):
+        x = _umath_linalg.solve1(a, b)
+    return None, None, x, 0 if np.isfinite(x).all() else 1
+
+
 def dgesv(a, b):
-    """``scipy.linalg.lapack.dgesv(a, b)``: ``(lu, piv, x, info)``."""
+    """Solve ``a x = b`` (5x5): ``(lu, piv, x, info)`` as ``scipy.linalg.lapack.dgesv``."""
     global _dgesv
     if _dgesv is None:
-        from scipy.linalg.lapack import dgesv as lapack_dgesv
+        if 'scipy.linalg' in sys.modules:
+            from scipy.linalg.lapack import dgesv as lapack_dgesv
 
-        _dgesv = lapack_dgesv
+            _dgesv = lapack_dgesv
+        else:
+            _dgesv = _numpy_dgesv
     return _dgesv(a, b)
