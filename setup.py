@@ -55,7 +55,7 @@ tree = config_tree()
 
 #: What ``pip install .`` needs for the model, the CLI and the offline replay
 #: (versions: requirements/constraints.txt). No ROS here.
-PURE_REQUIREMENTS = ['numpy', 'scipy', 'PyYAML', 'matplotlib', 'mcap', 'rosbags']
+PURE_REQUIREMENTS = ['numpy', 'scipy', 'PyYAML', 'matplotlib', 'mcap', 'rosbags', 'orjson']
 #: ``pip install ".[ros]"``: the ROS 2 Jazzy wheels of requirements/base.txt
 #: (ros-jazzy-* names only; the [fastrtps] extra is the RMW).
 ROS_REQUIREMENTS = [

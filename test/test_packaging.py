@@ -55,6 +55,7 @@ PIP_TO_ROSDEP = {
     'matplotlib': 'python3-matplotlib',
     'mcap': 'python3-mcap-pip',
     'rosbags': 'python3-rosbags-pip',
+    'orjson': 'python3-orjson-pip',
     'pytest': 'python3-pytest',
     'pytest-timeout': 'python3-pytest-timeout',
     'hypothesis': 'python3-hypothesis',

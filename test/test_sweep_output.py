@@ -1,4 +1,4 @@
-"""Fast forms of a sweep: ``sweep_json`` is the dict form's text; ``--npz`` round-trips."""
+"""Fast forms of a sweep: ``sweep_json`` carries the dict form's values; ``--npz`` round-trips."""
 
 import json
 import math
@@ -11,10 +11,28 @@ from acbb_ros.model.solver import Load
 from acbb_ros.units import RPM
 
 
+def same_json(text, data):
+    """``text`` is JSON of exactly the values of ``data`` (keys and their order included).
+
+    ``sweep_json`` formats floats with orjson: shortest round-trip like ``repr``,
+    but its text may differ (``1e-7`` for ``1e-07``), so the text is compared
+    after parsing: parsed again and written by ``json``, it must be
+    ``json.dumps(data)`` character for character (this also compares NaN, which
+    ``==`` cannot).
+    """
+    return json.dumps(json.loads(text)) == json.dumps(data)
+
+
+def test_sweep_json_differs_from_json_dumps_only_in_float_text():
+    # The one difference: a float's spelling. Small values are where orjson and repr part.
+    assert same_json('[1e-7, 0.00001, -0.0]', [1e-07, 1e-05, -0.0])
+    assert not same_json('[1e-7]', [1.0000000000000002e-07])  # one ulp apart: caught
+
+
 def test_sweep_json_is_the_text_of_the_dict_form(b218_fig14_model, paper_load):
     # Cage angles across the defect: drops, contacts leaving and rejoining.
     sweep = b218_fig14_model.sweep(paper_load, 2000 * RPM, np.radians(np.linspace(0, 40, 60)))
-    assert sweep_json(sweep) == json.dumps(sweep_to_dict(sweep))
+    assert same_json(sweep_json(sweep), sweep_to_dict(sweep))
 
 
 def test_sweep_json_with_non_finite_values(b218_model):
@@ -23,7 +41,7 @@ def test_sweep_json_with_non_finite_values(b218_model):
     sweep = b218_model.sweep(Load(fz=1.0e9), 0.0, np.radians([0.0, 5.0]))
     assert not np.isfinite(sweep.time).any()
     text = sweep_json(sweep)
-    assert text == json.dumps(sweep_to_dict(sweep))
+    assert same_json(text, sweep_to_dict(sweep))
     assert json.loads(text)['time'] == [None, None]
 
 
@@ -36,7 +54,7 @@ def test_sweep_json_with_free_dofs():
     model = BearingModel(load_bearing('6205'))
     sweep = model.sweep(Load(), 1500 * RPM, np.radians(np.linspace(0, 20, 8)))
     assert np.asarray(sweep.free_dofs).any()
-    assert sweep_json(sweep) == json.dumps(sweep_to_dict(sweep))
+    assert same_json(sweep_json(sweep), sweep_to_dict(sweep))
 
 
 def test_npz_round_trip(b218_fig14_model, paper_load, tmp_path):

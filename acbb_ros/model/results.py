@@ -4,6 +4,7 @@ import csv
 import json
 
 import numpy as np
+import orjson
 
 from acbb_ros.model.solver import DOF_NAMES
 
@@ -105,92 +106,115 @@ _BALL_FIELDS = (
 
 
 def _json_numbers(values, finite_only=False):
-    """JSON texts of the floats in ``values`` (any shape), as ``json.dumps`` writes them.
+    """JSON texts of the floats in ``values`` (any shape), shortest round-trip.
 
-    ``json`` writes a float with ``float.__repr__`` and non-finite values as
-    ``NaN`` / ``Infinity`` / ``-Infinity``, or as ``null`` where the dict form
-    uses :func:`_finite_or_none` (``finite_only``).
+    orjson formats the floats (ryu: the shortest text that reads back to the
+    same double, as ``float.__repr__``, ~6x faster; the text may differ from
+    ``json.dumps``'s, e.g. ``1e-7`` for ``1e-07``, ``0.00001`` for
+    ``1e-05``, the same value). Non-finite values are ``NaN`` /
+    ``Infinity`` / ``-Infinity`` as ``json`` writes them, or ``null`` where the
+    dict form uses :func:`_finite_or_none` (``finite_only``).
     """
     values = np.asarray(values, dtype=float)
-    texts = np.array(list(map(float.__repr__, values.ravel().tolist())), dtype=object)
-    bad = ~np.isfinite(values.ravel())
+    flat = np.ascontiguousarray(values.ravel())
+    if flat.size == 0:
+        return np.empty(values.shape, dtype=object)
+    text = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY).decode()
+    texts = np.array(text[1:-1].split(','), dtype=object)
+    bad = ~np.isfinite(flat)
     if bad.any():
         if finite_only:
             texts[bad] = 'null'
         else:
-            texts[bad] = [json.dumps(v) for v in values.ravel()[bad].tolist()]
+            texts[bad] = [json.dumps(v) for v in flat[bad].tolist()]
     return texts.reshape(values.shape)
+
+
+def _texts(step_texts):
+    """One text per step, as a (steps, 1) object column."""
+    return np.array(step_texts, dtype=object).reshape(-1, 1)
 
 
 def sweep_json(sweep):
     """
-    Return the text of ``json.dumps(sweep_to_dict(sweep))``, built faster.
+    Return the JSON text of :func:`sweep_to_dict`, built faster.
 
     A 3600-step sweep of a 25-ball bearing is ~16 MB of JSON; building the
-    3600 dicts and encoding them took ~0.8 s. This formats each column of the
-    sweep once (``float.__repr__``, what ``json`` uses) and joins the step
-    texts from a template. ``test_sweep`` checks it against the general path
-    character for character.
+    3600 dicts and encoding them with ``json`` took ~0.8 s. This formats each
+    column of the sweep once (:func:`_json_numbers`), lays the texts of each
+    step side by side in one row and fills one template per step. The layout
+    (keys, order, ``", "`` and ``": "`` separators) is ``json.dumps``'s; a
+    float's text is shortest round-trip, so the text parses to the dict form's
+    values exactly (``test_sweep_output``).
     """
     steps = len(sweep)
-    converged = ['true' if c else 'false' for c in sweep.converged.tolist()]
-    iterations = [str(int(i)) for i in sweep.iterations.tolist()]
-    residual = _json_numbers(sweep.residual_norm, finite_only=True)
-    displacement = _json_numbers(sweep.displacement)
-    stiffness = _json_numbers(sweep.stiffness, finite_only=True)
-    balls = np.stack([_json_numbers(getattr(sweep, name)) for name in _BALL_FIELDS], axis=-1)
-    frequencies = _json_numbers(sweep.frequencies)
-    loaded = _json_numbers(sweep.loaded_contact_angle)
-    cage = _json_numbers(sweep.cage_angle)
-    speeds = _json_numbers(sweep.speeds)
-    options = json.dumps(sweep.options.as_dict())
-    load_texts = {}
-    ball_template = ', '.join(f'"{name}": %s' for name in _BALL_FIELDS).join('{}')
-    displacement_template = ', '.join(f'"{name}": %s' for name in DOF_NAMES).join('{}')
-    frequency_template = ', '.join(f'"{name}": %s' for name in ('ftf', 'bpfo', 'bpfi', 'bsf'))
-    frequency_template = frequency_template.join('{}')
+    columns = [
+        _texts(['true' if c else 'false' for c in sweep.converged.tolist()]),
+    ]
     # Status, its words and the free DOFs repeat from step to step: each text made once.
     status_texts = {}
     free_texts = {}
+    load_texts = {}
     free_rows = np.asarray(sweep.free_dofs, dtype=bool).reshape(steps, len(DOF_NAMES))
-    out = []
+    status_column, free_column, load_column = [], [], []
     for i in range(steps):
-        load = sweep.loads[i]
-        load_text = load_texts.get(load)
-        if load_text is None:
-            load_text = load_texts[load] = json.dumps(load.as_dict())
         key = (sweep.status[i], sweep.status_message[i])
         status_text = status_texts.get(key)
         if status_text is None:
-            status_text = status_texts[key] = (
-                f'"status": {json.dumps(key[0].value)}, "status_message": {json.dumps(key[1])}'
-            )
+            status_text = status_texts[key] = (json.dumps(key[0].value), json.dumps(key[1]))
+        status_column.append(status_text)
         free = tuple(free_rows[i].tolist())
         free_text = free_texts.get(free)
         if free_text is None:
             names = [name for name, flag in zip(DOF_NAMES, free, strict=True) if flag]
             free_text = free_texts[free] = json.dumps(names)
-        out.append(
-            f'{{"converged": {converged[i]}, {status_text}, "free_dofs": {free_text}, '
-            f'"iterations": {iterations[i]}, '
-            f'"residual_norm": {residual[i]}, '
-            f'"displacement": {displacement_template % tuple(displacement[i])}, '
-            '"stiffness": ['
-            + ', '.join('[' + ', '.join(row) + ']' for row in stiffness[i])
-            + '], "balls": ['
-            + ', '.join([ball_template % tuple(ball) for ball in balls[i]])
-            + f'], "frequencies": {frequency_template % tuple(frequencies[i])}, '
-            f'"loaded_contact_angle": {loaded[i]}, "cage_angle": {cage[i]}, '
-            f'"speed": {speeds[i]}, "load": {load_text}, "options": {options}}}'
-        )
+        free_column.append(free_text)
+        load = sweep.loads[i]
+        load_text = load_texts.get(load)
+        if load_text is None:
+            load_text = load_texts[load] = json.dumps(load.as_dict())
+        load_column.append(load_text)
+    n_balls = np.asarray(sweep.azimuth).shape[1]
+    cage = _json_numbers(sweep.cage_angle)
+    columns += [
+        np.array(status_column, dtype=object).reshape(steps, 2),
+        _texts(free_column),
+        _texts([str(int(i)) for i in sweep.iterations.tolist()]),
+        _json_numbers(sweep.residual_norm, finite_only=True).reshape(steps, 1),
+        _json_numbers(sweep.displacement).reshape(steps, -1),
+        _json_numbers(sweep.stiffness, finite_only=True).reshape(steps, -1),
+        np.stack([_json_numbers(getattr(sweep, name)) for name in _BALL_FIELDS], axis=-1).reshape(
+            steps, -1
+        ),
+        _json_numbers(sweep.frequencies).reshape(steps, -1),
+        _json_numbers(sweep.loaded_contact_angle).reshape(steps, 1),
+        cage.reshape(steps, 1),
+        _json_numbers(sweep.speeds).reshape(steps, 1),
+        _texts(load_column),
+    ]
+    rows = np.concatenate(columns, axis=1).tolist() if steps else []
+    dofs = len(DOF_NAMES)
+    displacement = ', '.join(f'"{name}": %s' for name in DOF_NAMES)
+    stiffness = ', '.join(['[' + ', '.join(['%s'] * dofs) + ']'] * dofs)
+    ball = '{' + ', '.join(f'"{name}": %s' for name in _BALL_FIELDS) + '}'
+    frequencies = ', '.join(f'"{name}": %s' for name in ('ftf', 'bpfo', 'bpfi', 'bsf'))
+    options = json.dumps(sweep.options.as_dict()).replace('%', '%%')
+    template = (
+        '{"converged": %s, "status": %s, "status_message": %s, "free_dofs": %s, '
+        '"iterations": %s, "residual_norm": %s, '
+        f'"displacement": {{{displacement}}}, "stiffness": [{stiffness}], '
+        f'"balls": [{", ".join([ball] * n_balls)}], "frequencies": {{{frequencies}}}, '
+        '"loaded_contact_angle": %s, "cage_angle": %s, "speed": %s, "load": %s, '
+        f'"options": {options}}}'
+    )
     time = _json_numbers(sweep.time, finite_only=True)
     return (
         '{"cage_angle": ['
-        + ', '.join(cage)
+        + ', '.join(cage.tolist())
         + '], "time": ['
-        + ', '.join(time)
+        + ', '.join(time.tolist())
         + '], "steps": ['
-        + ', '.join(out)
+        + ', '.join([template % tuple(row) for row in rows])
         + ']}'
     )
 
