@@ -52,7 +52,7 @@ _ROOT_ITERATIONS = 200
 
 
 def _brent_root(f, a, b, xtol, rtol):
-    """Root of ``f`` in [a, b] (signs differ) by Brent's method (inverse quadratic/secant/bisection)."""
+    """Root of ``f`` in [a, b] (signs differ): Brent's method (inverse quadratic, secant, bisection)."""
     fa, fb = f(a), f(b)
     if fa * fb > 0:
         raise ValueError(f'no sign change of the function on [{a}, {b}]')
