@@ -52,7 +52,7 @@ _ROOT_ITERATIONS = 200
 
 
 def _brent_root(f, a, b, xtol, rtol):
-    """Root of ``f`` in [a, b] (signs differ): Brent's method (inverse quadratic, secant, bisection)."""
+    """Root of ``f`` in [a, b], where its sign changes, by Brent's method."""
     fa, fb = f(a), f(b)
     if fa * fb > 0:
         raise ValueError(f'no sign change of the function on [{a}, {b}]')
@@ -88,6 +88,7 @@ def _brent_root(f, a, b, xtol, rtol):
         b += d if abs(d) > tol else math.copysign(tol, m)
         fb = f(b)
     return b
+
 
 # Bracket for the ellipticity kappa = a/b: just above a circle to a very
 # slender ellipse; ball-bearing contacts lie between about 5 and 12.
