@@ -6,12 +6,24 @@ model never needs a display.
 
 import numpy as np
 
+#: ``Figure.subplots_adjust`` margins of the 3x3 sweep figure (14 x 10 in):
+#: room for the y labels left of each panel and the x labels below it.
+SWEEP_MARGINS = {
+    'left': 0.055,
+    'right': 0.99,
+    'bottom': 0.05,
+    'top': 0.955,
+    'wspace': 0.25,
+    'hspace': 0.25,
+}
 
-def plot_sweep(sweep, path, ball=3, title=None):
+
+def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
     """Write a PNG with the time-varying curves of ``ball`` (1-based) and the stiffness.
 
     The shaded spans are the times when that ball (angle and force panels) or
-    any ball (stiffness panels) sits over the defect, h > 0.
+    any ball (stiffness panels) sits over the defect, h > 0. ``pil_kwargs``
+    (PNG only) goes to ``savefig``, e.g. a zlib level.
     """
     import matplotlib
 
@@ -27,7 +39,10 @@ def plot_sweep(sweep, path, ball=3, title=None):
     in_defect_any = (sweep.defect_drop > 0).any(axis=1)
     diagonal = np.diagonal(sweep.stiffness, axis1=1, axis2=2)
 
-    fig, axes = plt.subplots(3, 3, figsize=(14, 10), constrained_layout=True)
+    # Fixed margins, not constrained layout: that measures every text of the
+    # figure to place the axes and cost more than drawing them (issue 11).
+    fig, axes = plt.subplots(3, 3, figsize=(14, 10))
+    fig.subplots_adjust(**SWEEP_MARGINS)
     panels = [
         (
             axes[0, 0],
@@ -87,7 +102,7 @@ def plot_sweep(sweep, path, ball=3, title=None):
             'shaded: over the defect'
         )
     )
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, **({'pil_kwargs': pil_kwargs} if pil_kwargs else {}))
     plt.close(fig)
     return path
 

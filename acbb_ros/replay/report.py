@@ -21,6 +21,13 @@ from acbb_ros.diagnosis.fault import envelope_spectrum
 REPORT_SWEEP_STEPS = 226
 #: Ball whose passage the report's sweep plots (1-based; plot_sweep's default).
 REPORT_BALL = 3
+#: Top of the envelope figure's axes (fraction of its 5 in height) without a
+#: title, and what each 9 pt title line takes off it (~1.3 lines of 9 pt).
+ENVELOPE_TOP = 0.985
+ENVELOPE_TITLE_LINE = 0.034
+#: zlib level of the report's PNGs: 1 instead of PIL's 6 takes a tenth of a
+#: second off a report for files ~10 % larger (65-260 kB each).
+PNG_OPTIONS = {'compress_level': 1}
 
 
 # --------------------------------------------------------------------------
@@ -234,7 +241,10 @@ def write_report(result, replayer):
     files = []
     start = result.start_ns
     # Speed, load, fault indicator over time.
-    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True, constrained_layout=True)
+    # Fixed margins, not constrained layout: that measures every text to place
+    # the axes and cost more than drawing them (issue 11).
+    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    fig.subplots_adjust(left=0.08, right=0.985, bottom=0.06, top=0.955, hspace=0.06)
     speed = np.array(replayer.history['speed']) if replayer.history['speed'] else np.zeros((0, 2))
     if len(speed):
         axes[0].plot((speed[:, 0] - start) * 1e-9, speed[:, 1] / RPM, lw=1)
@@ -273,7 +283,7 @@ def write_report(result, replayer):
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(f'{result.name}: inputs and diagnosis')
-    fig.savefig(out / 'inputs.png', dpi=90)
+    fig.savefig(out / 'inputs.png', dpi=90, pil_kwargs=PNG_OPTIONS)
     plt.close(fig)
     files.append(out / 'inputs.png')
 
@@ -297,6 +307,7 @@ def write_report(result, replayer):
                 title=f'{result.name}: median operating point {abs(speed_value) / RPM:.0f} rpm, '
                 f'Fx {load.fx:.0f} N, Fy {load.fy:.0f} N, Fz {load.fz:.0f} N; '
                 'shaded: over the defect',
+                pil_kwargs=PNG_OPTIONS,
             )
             files.append(out / 'sweep.png')
         except Exception as exc:  # noqa: BLE001 - a report without this figure is still a report
@@ -338,7 +349,11 @@ def _plot_envelope(path, name, d, spectrum):
     f = np.asarray(spectrum.frequency)
     a = np.asarray(spectrum.amplitude)
     keep = (f > 0) & (f <= top)
-    fig, ax = plt.subplots(figsize=(11, 5), constrained_layout=True)
+    title = textwrap.fill(f'{name}: {d.message}', 150)
+    fig, ax = plt.subplots(figsize=(11, 5))
+    # Fixed margins (see write_report); the top leaves room for the title's lines.
+    top = ENVELOPE_TOP - ENVELOPE_TITLE_LINE * (title.count('\n') + 1)
+    fig.subplots_adjust(left=0.07, right=0.985, bottom=0.1, top=top)
     ax.plot(f[keep], a[keep], lw=0.8, color='0.3', label='squared-envelope spectrum')
     for k in range(1, harmonics + 1):
         ax.axvline(
@@ -373,10 +388,10 @@ def _plot_envelope(path, name, d, spectrum):
     )
     ax.set_ylabel('amplitude [(m/s^2)^2]')
 
-    ax.set_title(textwrap.fill(f'{name}: {d.message}', 150), fontsize=9)
+    ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc='best', fontsize=8)
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, pil_kwargs=PNG_OPTIONS)
     plt.close(fig)
     return path
 
