@@ -44,6 +44,52 @@ SWEEP = [
 ]
 
 
+#: Relative difference allowed between the new and the baseline sweep's
+#: values: the float text differs (orjson), the values by the last digits of
+#: the Hertz constants (numpy's elliptic integrals and root search, ~1e-13).
+SWEEP_RTOL = 1e-9
+#: Values below this (m, rad, N, ...) are compared absolutely (a drop of 0.0
+#: against 1e-300 is no difference).
+SWEEP_ATOL = 1e-12
+#: Left out of the comparison: the residual norm is the solver's round-off
+#: (~1e-9 N), not part of the answer.
+SWEEP_SKIPPED = ('residual_norm',)
+
+
+def _numbers(value, out):
+    if isinstance(value, dict):
+        out.append(tuple(value))
+        for key, item in value.items():
+            if key not in SWEEP_SKIPPED:
+                _numbers(item, out)
+    elif isinstance(value, list):
+        out.append(len(value))
+        for item in value:
+            _numbers(item, out)
+    else:
+        out.append(value)
+    return out
+
+
+def json_difference(new_text, old_text):
+    """Largest relative difference of two JSON texts' numbers; None if their structure differs."""
+    import json
+    import math
+
+    new, old = _numbers(json.loads(new_text), []), _numbers(json.loads(old_text), [])
+    if len(new) != len(old):
+        return None
+    worst = 0.0
+    for a, b in zip(new, old, strict=True):
+        if isinstance(a, float) and isinstance(b, float):
+            if math.isnan(a) and math.isnan(b):
+                continue
+            worst = max(worst, abs(a - b) / max(abs(b), SWEEP_ATOL))
+        elif a != b:
+            return None
+    return worst
+
+
 def ratio(new, old):
     return f'{old / new:.2f} x faster' if new > 0 else 'n/a'
 
@@ -126,8 +172,14 @@ def main(argv=None):
             sides['new'],
         )
         results = baseline.measure(commands, args.repeats, cpu)
-        if 'baseline' in results and results['new'][2] != results['baseline'][2]:
-            print('  WARNING: sweep --json printed different text than the baseline')
+        if 'baseline' in results:
+            difference = json_difference(results['new'][2], results['baseline'][2])
+            if difference is None:
+                print('  WARNING: sweep --json printed a different structure than the baseline')
+            elif difference > SWEEP_RTOL:
+                print(f'  WARNING: sweep --json values differ from the baseline: {difference:.1e}')
+            else:
+                print(f'  sweep --json values: within {difference:.1e} (relative) of the baseline')
         for side, (wall, used, out) in results.items():
             size = (
                 f'{len(out) / 1e6:.1f} MB JSON'
