@@ -45,7 +45,6 @@ Pure numpy (no ROS); axes in orders (cycles per shaft revolution).
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 from typing import Optional, Tuple
 
@@ -284,6 +283,21 @@ def highest_order(pattern_list):
     )
 
 
+def _row_nanmedians(windows):
+    """Median of each row of ``windows`` leaving out NaN (NaN for an all-NaN row).
+
+    What ``numpy.nanmedian(windows, axis=1)`` gives (the same two middle values
+    averaged), without its masked-array path for short rows, ~9x slower here:
+    one sort (NaN sorts last), then the middle of each row's finite values.
+    """
+    ordered = np.sort(windows, axis=1)
+    finite = np.count_nonzero(~np.isnan(windows), axis=1)
+    rows = np.arange(len(ordered))
+    lower = ordered[rows, np.maximum((finite - 1) // 2, 0)]
+    upper = ordered[rows, np.maximum(finite // 2, 0)]
+    return np.where(finite > 0, (lower + upper) / 2, np.nan)
+
+
 def noise_floor(amplitude, step, half_width):
     """
     Running-median noise floor of an envelope spectrum, lines masked.
@@ -314,9 +328,7 @@ def noise_floor(amplitude, step, half_width):
     for _ in range(2):
         padded = np.concatenate((np.full(half, np.nan), values, np.full(half, np.nan)))
         windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore', RuntimeWarning)  # all-NaN windows: handled below
-            medians = np.nanmedian(windows, axis=1)
+        medians = _row_nanmedians(windows)
         good = np.isfinite(medians) & (medians > 0)
         if not np.any(good):
             return np.full(n, np.finfo(float).tiny)
