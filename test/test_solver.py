@@ -417,6 +417,29 @@ def test_solve_batch_equals_warm_solves_at_each_steps_inputs():
         )
 
 
+def test_solve_batch_with_one_warm_start_per_step_equals_their_warm_solves():
+    """Each step from its own start (monitors of one host solved together) = solve() from it.
+
+    The starts are solutions at other loads, speeds and cage angles, so each
+    step's start differs; with the same start the Newton iterates are the
+    same (1e-9 relative: the rounding of the batched products, as above).
+    """
+    model = _fig14_model()
+    loads, speeds, cages = _monitor_like_steps(6, seed=11)
+    starts = [
+        model.solve(load, speed, cage + 0.3)
+        for load, speed, cage in zip(loads[::-1], speeds[::-1], cages, strict=True)
+    ]
+    batch = model.solve_batch(loads, speeds, cages, initial=starts)
+    assert batch.all_converged
+    for index, step in enumerate(batch.steps()):
+        single = model.solve(loads[index], speeds[index], cages[index], initial=starts[index])
+        _assert_same_state(step, single, 1e-9, index)
+        assert step.iterations == single.iterations, index
+    with pytest.raises(ValueError, match='one per cage angle'):
+        model.solve_batch(loads, speeds, cages, initial=starts[:-1])
+
+
 def test_solve_batch_without_initial_equals_cold_solves():
     """From the healthy guess (no initial) against cold solves: two starts, one solution to
     solver tolerance.

@@ -904,12 +904,13 @@ class BearingModel:
             Each step's inner-ring speed [rad/s] (a float: the same for all).
         cage_angles : array_like (T,)
             Each step's cage angle [rad].
-        initial : Solution, optional
+        initial : Solution or sequence of T Solution, optional
             Warm start for every step: its ring displacement and its ball
             states interpolated to the step's ball azimuths (as
-            :meth:`solve` does). Without one, the steps start from the
-            healthy bearing's state at the steps' median load and speed
-            (as :meth:`sweep` does).
+            :meth:`solve` does); a sequence gives each step its own (steps
+            of independent monitors of one bearing, solved together). Without
+            one, the steps start from the healthy bearing's state at the
+            steps' median load and speed (as :meth:`sweep` does).
 
         Returns
         -------
@@ -950,9 +951,21 @@ class BearingModel:
         )
         azimuth = self.ball_azimuths(cage_angles)
         geometry = self._geometry(azimuth)
-        if initial is not None:
+        starts = None  # one warm start per step
+        if isinstance(initial, Solution):
             ring = np.tile(np.asarray(initial.displacement, dtype=float), (count, 1))
             balls = self._warm_balls(initial, azimuth)
+        elif initial is not None:
+            starts = list(initial)
+            if len(starts) != count or not all(isinstance(s, Solution) for s in starts):
+                raise ValueError(
+                    f'initial must be one Solution or one per cage angle ({count}), '
+                    f'got {len(starts)} items'
+                )
+            ring = np.array([s.displacement for s in starts], dtype=float)
+            balls = np.concatenate(
+                [self._warm_balls(s, azimuth[i : i + 1]) for i, s in enumerate(starts)]
+            )
         else:
             reference_load = common[0] if same_load else Load(*np.median(vectors, axis=0).tolist())
             reference_speed = common[1] if same_speed else float(np.median(speeds))
@@ -969,7 +982,7 @@ class BearingModel:
                 if good.size:
                     start = result.step(good[np.argmin(np.abs(good - index))])
                 else:
-                    start = initial
+                    start = initial if starts is None else starts[index]
                 retry = self.solve(
                     step_loads[index],
                     speeds[index].item(),
