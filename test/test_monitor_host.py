@@ -144,3 +144,64 @@ def test_parameters_are_flattened_and_paths_resolved(tmp_path):
         'params_file': tmp_path / 'p.yaml',
         'parameters': {'recording.enabled': True},
     }
+
+
+def test_batched_cycles_equal_the_cycles_of_lone_monitors(ros_context):
+    """A host's batched solves (CycleBatcher) give what each monitor solving alone gives.
+
+    Real nodes in this process, fed the same messages through their callbacks
+    (DDS left out: what is compared is the cycle, not the transport): three
+    monitors share a CycleBatcher, three more with the same parameters solve
+    each cycle at once. Each batched step starts from its own monitor's last
+    solution, as the lone one does, so the Newton iterates are the same and
+    the states agree to the rounding of the batched products (1e-9 relative,
+    as in test_solver.py); every load is solved in both (same counts).
+    """
+    from geometry_msgs.msg import WrenchStamped
+    from std_msgs.msg import Float64
+
+    from acbb_ros.ros.monitor_host import CycleBatcher, close_monitors, create_monitors
+    from acbb_ros.units import RPM
+
+    root = f'/hb{uuid.uuid4().hex[:8]}'
+    entries = [
+        {
+            'namespace': f'{root}/{side}{k}',
+            'params_file': None,
+            'parameters': {'cycle_trigger': 'load'},
+        }
+        for side in ('batched', 'alone')
+        for k in range(3)
+    ]
+    nodes = create_monitors(entries, context=ros_context)
+    try:
+        batched, alone = nodes[:3], nodes[3:]
+        batcher = CycleBatcher(nodes[0])
+        for node in batched:
+            node.cycle_batcher = batcher
+        for node in nodes:
+            node._on_speed(Float64(data=2000 * RPM))
+        stamp_ns = nodes[0].get_clock().now().nanoseconds
+        for step in range(6):
+            stamp_ns += 10_000_000  # 100 Hz
+            for k, node in enumerate(batched + alone):
+                msg = WrenchStamped()
+                msg.header.frame_id = 'bearing'
+                msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+                msg.wrench.force.x = 200.0 + 40.0 * (k % 3) + 5.0 * step  # each its own load
+                msg.wrench.force.y = 200.0
+                msg.wrench.force.z = 1000.0 + 100.0 * (k % 3)
+                node._on_load(msg)
+            # The first cycles start cold (solved at once); the later ones wait for the batch.
+            assert len(batcher._queue) == (3 if step else 0), step
+            batcher.flush()  # what the guard condition does after the pass
+            for mine, lone in zip(batched, alone, strict=True):
+                a, b = mine._core.previous, lone._core.previous
+                assert a is not None and b is not None, step
+                assert a.cage_angle == b.cage_angle
+                np.testing.assert_allclose(a.displacement, b.displacement, rtol=1e-9, atol=0)
+                np.testing.assert_allclose(a.ball_state, b.ball_state, rtol=1e-9, atol=1e-18)
+        for mine, lone in zip(batched, alone, strict=True):
+            assert mine._core.counters.predictions == lone._core.counters.predictions == 6
+    finally:
+        close_monitors(nodes)

@@ -31,6 +31,7 @@ processes, but share the GIL).
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import rclpy
@@ -40,6 +41,7 @@ from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
 from acbb_ros.errors import AcbbError, ConfigError
+from acbb_ros.monitor.core import CycleResult
 from acbb_ros.ros.monitor_node import BearingMonitor
 
 #: Keys of one monitor's entry.
@@ -129,6 +131,99 @@ def load_host_config(path):
     return monitors
 
 
+def _same_model(a, b):
+    """Whether two monitors' models are the same bearing, defect and options (one batch)."""
+    if a is b:
+        return True
+    try:
+        return bool(
+            a.bearing == b.bearing
+            and a.defect == b.defect
+            and a.options == b.options
+            and a.jacobian == b.jacobian
+        )
+    except (TypeError, ValueError):  # a field that does not compare as one bool: not shared
+        return False
+
+
+class CycleBatcher:
+    """
+    Solve the cycles that the monitors of one host begin in one executor pass as one batch.
+
+    A warm single solve costs ~1 ms of Python (the Newton iterations of one
+    element); :meth:`BearingModel.solve_batch` of 16 elements costs little
+    more than one. A monitor's cycle is begun in its callback
+    (:meth:`MonitorCore.begin_cycle`) and queued here; a guard condition
+    makes the executor call :meth:`flush` once the callbacks that were ready
+    with it have run, which solves the queued cycles of each bearing model in
+    one batch (each from its own monitor's previous solution) and finishes
+    and publishes them in the order they were begun. A cycle with no warm
+    start (a monitor's first, or after a failure) is solved at once, as a
+    lone ``bearing_monitor`` does.
+    """
+
+    def __init__(self, node):
+        self._queue = []  # (monitor, PendingCycle, model, cycle time [ns])
+        self._queued = set()  # the monitors with a cycle in the queue
+        self._guard = node.create_guard_condition(self.flush)
+
+    def cycle(self, monitor, now_ns):
+        """Begin ``monitor``'s cycle at ``now_ns``; solve it with the next batch if it can be."""
+        core = monitor._core
+        if monitor in self._queued and (core.previous is None or not core.would_solve(now_ns)):
+            self.flush()  # keep this monitor's cycles in order (see MonitorCore.begin_cycle)
+        started = time.perf_counter()
+        pending = core.begin_cycle(now_ns)
+        if isinstance(pending, CycleResult):
+            monitor._publish_cycle(pending, now_ns, time.perf_counter() - started)
+        elif pending.initial is None:
+            solution = core.model.solve(pending.load, pending.speed, pending.cage_angle)
+            result = core.finish_cycle(pending, solution)
+            monitor._publish_cycle(result, now_ns, time.perf_counter() - started)
+        else:
+            if not self._queue:
+                self._guard.trigger()
+            self._queue.append((monitor, pending, core.model, now_ns))
+            self._queued.add(monitor)
+
+    def flush(self):
+        """Solve the queued cycles (one batch per bearing model), finish and publish them."""
+        queue, self._queue = self._queue, []
+        self._queued = set()
+        if not queue:
+            return
+        started = time.perf_counter()
+        groups = []  # (model, indices into queue)
+        for index, (_, _, model, _) in enumerate(queue):
+            for shared, members in groups:
+                if _same_model(shared, model):
+                    members.append(index)
+                    break
+            else:
+                groups.append((model, [index]))
+        solutions = [None] * len(queue)
+        for model, members in groups:
+            cycles = [queue[i][1] for i in members]
+            if len(cycles) == 1:
+                p = cycles[0]
+                solutions[members[0]] = model.solve(
+                    p.load, p.speed, p.cage_angle, initial=p.initial
+                )
+                continue
+            batch = model.solve_batch(
+                [p.load for p in cycles],
+                [p.speed for p in cycles],
+                [p.cage_angle for p in cycles],
+                initial=[p.initial for p in cycles],
+            )
+            for i, solution in zip(members, batch.steps(), strict=True):
+                solutions[i] = solution
+        share = (time.perf_counter() - started) / len(queue)  # a cycle's share of the solves
+        for (monitor, pending, _, now_ns), solution in zip(queue, solutions, strict=True):
+            result = monitor._core.finish_cycle(pending, solution)
+            monitor._publish_cycle(result, now_ns, share)
+
+
 def create_monitors(monitors, context=None):
     """One :class:`BearingMonitor` per entry of :func:`load_host_config` (closed on error)."""
     nodes = []
@@ -184,6 +279,10 @@ def main(argv=None):
     try:
         nodes = create_monitors(monitors)
         executor = SingleThreadedExecutor()
+        if len(nodes) > 1:
+            batcher = CycleBatcher(nodes[0])
+            for node in nodes:
+                node.cycle_batcher = batcher
         for node in nodes:
             executor.add_node(node)
         nodes[0].get_logger().info(

@@ -49,6 +49,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
+from acbb_ros.bag.cdr import JointStateEncoder
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.contract import PUBLISHED_TYPES, RECORDED_TYPES
 from acbb_ros.monitor.core import ERROR, OK, WARN, MonitorCore, status_texts
@@ -302,14 +303,27 @@ class BearingMonitor(Node):
         else:
             self._apply_pending()
 
+    #: A :class:`~acbb_ros.ros.monitor_host.CycleBatcher` shared by the monitors of one host
+    #: (their cycles' solves batched), or None: each cycle solved at once.
+    cycle_batcher = None
+
     def _cycle(self, at_ns=None):
         started = time.perf_counter()
+        if self.cycle_batcher is not None and self._pending is not None:
+            self.cycle_batcher.flush()  # the cycles begun so far are solved with the old model
         self._apply_pending()
         now_ns = self._now_ns() if at_ns is None else at_ns
+        if self.cycle_batcher is not None:
+            self.cycle_batcher.cycle(self, now_ns)
+            return
         result = self._core.cycle(now_ns)
+        self._publish_cycle(result, now_ns, time.perf_counter() - started)
+
+    def _publish_cycle(self, result, now_ns, cycle_time_s):
+        """Publish a finished cycle's records (and markers), warn of a failure, start jobs."""
         if result.solution is None:
             return
-        self._cycle_time_s = time.perf_counter() - started
+        self._cycle_time_s = cycle_time_s
         s = result.solution
         if result.records is None:
             self._warn(
@@ -318,14 +332,38 @@ class BearingMonitor(Node):
                 f'residual {s.residual_norm:.3g})',
             )
             return
-        stamp = rclpy.time.Time(nanoseconds=self._output_stamp_ns(now_ns)).to_msg()
+        stamp_ns = self._output_stamp_ns(now_ns)
+        stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
         frame = self._values['frame_id']
         for topic, (names, values) in result.records.items():
-            self._outputs[topic].publish(_named(stamp, frame, names, values))
+            self._outputs[topic].publish(self._joint_state(topic, stamp, stamp_ns, names, values))
         if now_ns - self._last_markers_ns >= MARKER_PERIOD_S * 1e9:
             self._last_markers_ns = now_ns
             self._pub_markers.publish(self._markers(s, stamp, frame))
         self._update_jobs()
+
+    #: {(topic, frame, names): JointStateEncoder} of the cycle's outputs (see _joint_state).
+    _encoders = None
+
+    def _joint_state(self, topic, stamp, stamp_ns, names, values):
+        """Return a cycle output: CDR bytes (publish_raw), or a JointState for the Foxglove mirror.
+
+        Building a JointState of 96 names and letting rclpy convert it costs
+        about as much as the batched solve in a host of many monitors; the
+        bytes are a template with the stamp and values replaced
+        (:class:`~acbb_ros.bag.cdr.JointStateEncoder`, the same bytes as the
+        general serializer). The Foxglove mirror serializes message objects.
+        """
+        frame = self._values['frame_id']
+        if getattr(self, '_foxglove', None) is not None:
+            return _named(stamp, frame, names, values)
+        if self._encoders is None:
+            self._encoders = {}
+        key = (topic, frame, names if isinstance(names, tuple) else tuple(names))
+        encoder = self._encoders.get(key)
+        if encoder is None:
+            encoder = self._encoders[key] = JointStateEncoder(frame, key[2])
+        return encoder.encode(stamp_ns, values)
 
     def _update_jobs(self):
         """Finish and start the background jobs: the signature sweep, the vibration diagnosis."""
