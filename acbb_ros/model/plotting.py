@@ -1,10 +1,74 @@
 """Paper-style figures of a sweep: contact angles, contact forces, diagonal stiffness.
 
-matplotlib is imported here only, with the non-interactive Agg backend, so the
-model never needs a display.
+matplotlib is imported here only, inside the functions that draw (its import
+costs ~0.4 s, issue 11), and never ``matplotlib.pyplot``: a figure is drawn on
+an Agg canvas of its own (no display, no global figure list), and pyplot's
+import alone reads every bundled style sheet (~0.05-0.1 s).
 """
 
 import numpy as np
+
+#: Points a line of the reports keeps at most; a longer series is drawn from
+#: its min/max envelope over ENVELOPE_POINTS / 2 bins, which looks the same at
+#: the reports' widths (<= 1540 px: a bin is under a pixel wide) and keeps
+#: every extreme.
+ENVELOPE_POINTS = 2000
+#: Resolution of the sweep figure [dots per inch]: 1540 x 1100 px for 14 x 10 in.
+SWEEP_DPI = 110
+
+
+def new_figure(width_in, height_in, dpi=100):
+    """Return a matplotlib ``Figure`` on its own Agg canvas (no pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    figure = Figure(figsize=(width_in, height_in), dpi=dpi)
+    FigureCanvasAgg(figure)
+    return figure
+
+
+def envelope_points(x, y, max_points=ENVELOPE_POINTS):
+    """Return ``(x, y)`` thinned to at most ``max_points`` with every bin's min and max kept.
+
+    The series is cut into at most ``max_points // 2`` bins of consecutive
+    samples; each bin gives its smallest and its largest value, in the order
+    they occur, at their own ``x`` (plus its first NaN, so that a gap still
+    breaks the line; then a bin may give 3 points). Drawn as a line, that is
+    the same picture as every sample when a bin is narrower than a pixel. A
+    series of at most ``max_points`` samples is returned as it is.
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = len(y)
+    if n <= max_points:
+        return x, y
+    width = -(-n // max(max_points // 2, 1))  # samples per bin, rounded up
+    bins = -(-n // width)
+    padded = np.full(bins * width, np.nan)
+    padded[:n] = y
+    rows = padded.reshape(bins, width)
+    gaps = np.isnan(rows)
+    gaps[-1, n - (bins - 1) * width :] = False  # the padding is no gap
+    offsets = np.arange(bins) * width
+    picks = [
+        offsets + np.argmin(np.where(gaps | np.isnan(rows), np.inf, rows), axis=1),
+        offsets + np.argmax(np.where(gaps | np.isnan(rows), -np.inf, rows), axis=1),
+    ]
+    has_gap = gaps.any(axis=1)
+    if has_gap.any():
+        picks.append((offsets + np.argmax(gaps, axis=1))[has_gap])
+    index = np.unique(np.minimum(np.concatenate(picks), n - 1))  # sorted: the samples' order
+    return x[index], y[index]
+
+
+def save_figure(figure, path, pil_kwargs=None):
+    """Draw ``figure`` at its own dpi into ``path`` (PNG, or the type its suffix names).
+
+    ``pil_kwargs`` (PNG only) goes to the PNG writer, e.g. a zlib level.
+    """
+    figure.savefig(path, dpi=figure.dpi, **({'pil_kwargs': pil_kwargs} if pil_kwargs else {}))
+    return path
+
 
 #: ``Figure.subplots_adjust`` margins of the 3x3 sweep figure (14 x 10 in):
 #: room for the y labels left of each panel and the x labels below it.
@@ -25,11 +89,6 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
     any ball (stiffness panels) sits over the defect, h > 0. ``pil_kwargs``
     (PNG only) goes to ``savefig``, e.g. a zlib level.
     """
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
     index = ball - 1
     use_time = np.all(np.isfinite(sweep.time))
     x = sweep.time * 1e3 if use_time else np.degrees(sweep.cage_angle)
@@ -41,7 +100,8 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
 
     # Fixed margins, not constrained layout: that measures every text of the
     # figure to place the axes and cost more than drawing them (issue 11).
-    fig, axes = plt.subplots(3, 3, figsize=(14, 10))
+    fig = new_figure(14, 10, dpi=SWEEP_DPI)
+    axes = fig.subplots(3, 3)
     fig.subplots_adjust(**SWEEP_MARGINS)
     panels = [
         (
@@ -102,9 +162,7 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
             'shaded: over the defect'
         )
     )
-    fig.savefig(path, dpi=110, **({'pil_kwargs': pil_kwargs} if pil_kwargs else {}))
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, pil_kwargs)
 
 
 def _shade(ax, x, mask):

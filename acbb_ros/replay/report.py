@@ -1,4 +1,10 @@
-"""The replay report: ``summary.md``, ``summary.json`` and the plots of one bag."""
+"""The replay report: ``summary.md``, ``summary.json`` and the plots of one bag.
+
+Imports what only the plots need (matplotlib, via :mod:`acbb_ros.model.plotting`)
+and the diagnosis (scipy.signal) where they are used, so that ``acbb replay``
+pays for neither before the report is drawn, and for the diagnosis not at all
+when the bag has no vibration (issue 11).
+"""
 
 from __future__ import annotations
 
@@ -6,15 +12,14 @@ import dataclasses
 import json
 import math
 import sys
+import textwrap
 from pathlib import Path
+
 import numpy as np
+
+from acbb_ros.model.solver import Load
 from acbb_ros.monitor.settings import DEFECT_KEYS, STATIC_LOAD_KEYS
 from acbb_ros.units import RPM
-from acbb_ros.model.solver import Load
-import textwrap
-from acbb_ros.model.plotting import plot_sweep
-from acbb_ros.diagnosis.fault import DiagnosisConfig
-from acbb_ros.diagnosis.fault import envelope_spectrum
 
 #: Cage-angle steps of the report's sweep over one defect passage: 0.2 deg
 #: steps for 16 balls over two ball pitches.
@@ -28,6 +33,10 @@ ENVELOPE_TITLE_LINE = 0.034
 #: zlib level of the report's PNGs: 1 instead of PIL's 6 takes a tenth of a
 #: second off a report for files ~10 % larger (65-260 kB each).
 PNG_OPTIONS = {'compress_level': 1}
+#: Resolution of the inputs (11 x 9 in: 990 x 810 px) and envelope (11 x 5 in)
+#: figures [dots per inch].
+INPUTS_DPI = 90
+ENVELOPE_DPI = 90
 
 
 # --------------------------------------------------------------------------
@@ -232,10 +241,7 @@ def write_report(result, replayer):
 
     Returns the paths written.
     """
-    import matplotlib
-
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    from acbb_ros.model.plotting import envelope_points, new_figure, plot_sweep, save_figure
 
     out = Path(result.out_dir)
     files = []
@@ -243,25 +249,29 @@ def write_report(result, replayer):
     # Speed, load, fault indicator over time.
     # Fixed margins, not constrained layout: that measures every text to place
     # the axes and cost more than drawing them (issue 11).
-    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
+    fig = new_figure(11, 9, dpi=INPUTS_DPI)
+    axes = fig.subplots(3, 1, sharex=True)
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.06, top=0.955, hspace=0.06)
     speed = np.array(replayer.history['speed']) if replayer.history['speed'] else np.zeros((0, 2))
     if len(speed):
-        axes[0].plot((speed[:, 0] - start) * 1e-9, speed[:, 1] / RPM, lw=1)
+        axes[0].plot(*envelope_points((speed[:, 0] - start) * 1e-9, speed[:, 1] / RPM), lw=1)
     axes[0].set_ylabel('speed [rpm]')
     loads = replayer.history['load']
     if loads:
         t = (np.array([x for x, _ in loads]) - start) * 1e-9
         values = np.array([v for _, v in loads])
         for k, label in enumerate(('Fx', 'Fy', 'Fz')):
-            axes[1].plot(t, values[:, k], lw=1, label=label)
+            axes[1].plot(*envelope_points(t, values[:, k]), lw=1, label=label)
         axes[1].legend(loc='best', fontsize=8)
     axes[1].set_ylabel('force [N]')
     if result.diagnoses:
         rows = result.diagnoses
         colours = {'ok': 'tab:green', 'warn': 'tab:orange', 'fault': 'tab:red'}
         # Each window's reported hypothesis against its own threshold (they differ by type).
-        margins = [r['indicator'] / r.get('threshold', DiagnosisConfig().threshold) for r in rows]
+        margins = [
+            r['indicator'] / (r['threshold'] if 'threshold' in r else _default_threshold())
+            for r in rows
+        ]
         axes[2].scatter(
             [r['time_s'] for r in rows],
             margins,
@@ -283,9 +293,8 @@ def write_report(result, replayer):
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(f'{result.name}: inputs and diagnosis')
-    fig.savefig(out / 'inputs.png', dpi=90, pil_kwargs=PNG_OPTIONS)
-    plt.close(fig)
-    files.append(out / 'inputs.png')
+    files.append(save_figure(fig, out / 'inputs.png', PNG_OPTIONS))
+    del fig, axes
 
     # The model over one defect passage at the median operating point.
     speed_value, load = _median_operating_point(replayer)
@@ -321,6 +330,8 @@ def write_report(result, replayer):
         spectrum = getattr(d, 'spectrum', None)
         if spectrum is None:
             try:
+                from acbb_ros.diagnosis.fault import envelope_spectrum
+
                 samples, _speeds = replayer.core.vibration.contents()
                 spectrum = envelope_spectrum(samples, replayer.core.vibration.sample_rate, d.band)
             except Exception:  # noqa: BLE001
@@ -340,8 +351,15 @@ def write_report(result, replayer):
 _FUNDAMENTALS = {'outer_race': 'BPFO', 'inner_race': 'BPFI', 'rolling_element': '2xBSF'}
 
 
+def _default_threshold():
+    """Return the diagnosis' default fault threshold (for windows that carry none)."""
+    from acbb_ros.diagnosis.fault import DiagnosisConfig
+
+    return DiagnosisConfig().threshold
+
+
 def _plot_envelope(path, name, d, spectrum):
-    import matplotlib.pyplot as plt
+    from acbb_ros.model.plotting import envelope_points, new_figure, save_figure
 
     harmonics = len(d.harmonic_ratios)
     predicted = d.predicted_frequency
@@ -350,11 +368,14 @@ def _plot_envelope(path, name, d, spectrum):
     a = np.asarray(spectrum.amplitude)
     keep = (f > 0) & (f <= top)
     title = textwrap.fill(f'{name}: {d.message}', 150)
-    fig, ax = plt.subplots(figsize=(11, 5))
+    fig = new_figure(11, 5, dpi=ENVELOPE_DPI)
+    ax = fig.subplots()
     # Fixed margins (see write_report); the top leaves room for the title's lines.
     top = ENVELOPE_TOP - ENVELOPE_TITLE_LINE * (title.count('\n') + 1)
     fig.subplots_adjust(left=0.07, right=0.985, bottom=0.1, top=top)
-    ax.plot(f[keep], a[keep], lw=0.8, color='0.3', label='squared-envelope spectrum')
+    ax.plot(
+        *envelope_points(f[keep], a[keep]), lw=0.8, color='0.3', label='squared-envelope spectrum'
+    )
     for k in range(1, harmonics + 1):
         ax.axvline(
             k * predicted,
@@ -391,9 +412,7 @@ def _plot_envelope(path, name, d, spectrum):
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc='best', fontsize=8)
-    fig.savefig(path, dpi=90, pil_kwargs=PNG_OPTIONS)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, PNG_OPTIONS)
 
 
 def _jsonable(value):
