@@ -10,6 +10,7 @@ import json
 import math
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -225,8 +226,13 @@ def _warn_if_sweep_outside_model(sweep):
     from acbb_ros.monitor.inputs import solution_problem
 
     outside, first = 0, None
-    for k in np.flatnonzero(sweep.converged):
-        problem = solution_problem(sweep.step(int(k)))
+    for k in np.flatnonzero(sweep.converged).tolist():
+        # The rule reads a solution's status only: each step's, without building its Solution
+        # (3600 of them took 0.09 s, issue 11).
+        status = types.SimpleNamespace(
+            status=sweep.status[k], status_message=sweep.status_message[k]
+        )
+        problem = solution_problem(status)
         if problem:
             outside += 1
             if first is None:
@@ -307,7 +313,8 @@ def _sweep(args):
     sweep = model.sweep(_load(args), args.speed_rpm * RPM, cage)
     elapsed = time.perf_counter() - started
     if args.json:
-        sys.stdout.write(sweep_json(sweep) + '\n')  # = json.dumps(sweep_to_dict(sweep))
+        sys.stdout.write(sweep_json(sweep))  # = json.dumps(sweep_to_dict(sweep))
+        sys.stdout.write('\n')  # not text + '\n': a copy of ~16 MB
     else:
         print(_sweep_text(model, sweep, elapsed, args.ball))
     _warn_if_sweep_outside_model(sweep)

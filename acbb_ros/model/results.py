@@ -105,34 +105,23 @@ _BALL_FIELDS = (
 )
 
 
-def _json_numbers(values, finite_only=False):
-    """JSON texts of the floats in ``values`` (any shape), shortest round-trip.
+def _float_block_texts(block, finite_only):
+    """Texts of a (steps, k) float block, row after row, in one flat list.
 
-    orjson formats the floats (ryu: the shortest text that reads back to the
-    same double, as ``float.__repr__``, ~6x faster; the text may differ from
-    ``json.dumps``'s, e.g. ``1e-7`` for ``1e-07``, ``0.00001`` for
-    ``1e-05``, the same value). Non-finite values are ``NaN`` /
-    ``Infinity`` / ``-Infinity`` as ``json`` writes them, or ``null`` where the
-    dict form uses :func:`_finite_or_none` (``finite_only``).
+    One orjson call and one split for the whole block (per column, the object
+    arrays and their concatenation took as long as the formatting). orjson
+    writes a non-finite value as ``null``: kept where the dict form has
+    ``null`` (columns where ``finite_only`` is True), else ``NaN`` /
+    ``Infinity`` / ``-Infinity`` as ``json`` writes them.
     """
-    values = np.asarray(values, dtype=float)
-    flat = np.ascontiguousarray(values.ravel())
+    flat = np.ascontiguousarray(block, dtype=float).ravel()
     if flat.size == 0:
-        return np.empty(values.shape, dtype=object)
-    text = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY).decode()
-    texts = np.array(text[1:-1].split(','), dtype=object)
-    bad = ~np.isfinite(flat)
-    if bad.any():
-        if finite_only:
-            texts[bad] = 'null'
-        else:
-            texts[bad] = [json.dumps(v) for v in flat[bad].tolist()]
-    return texts.reshape(values.shape)
-
-
-def _texts(step_texts):
-    """One text per step, as a (steps, 1) object column."""
-    return np.array(step_texts, dtype=object).reshape(-1, 1)
+        return []
+    texts = orjson.dumps(flat, option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].decode().split(',')
+    bad = ~np.isfinite(flat) & ~np.broadcast_to(finite_only, block.shape).ravel()
+    for k in np.flatnonzero(bad).tolist():
+        texts[k] = json.dumps(float(flat[k]))
+    return texts
 
 
 def sweep_json(sweep):
@@ -140,60 +129,64 @@ def sweep_json(sweep):
     Return the JSON text of :func:`sweep_to_dict`, built faster.
 
     A 3600-step sweep of a 25-ball bearing is ~16 MB of JSON; building the
-    3600 dicts and encoding them with ``json`` took ~0.8 s. This formats each
-    column of the sweep once (:func:`_json_numbers`), lays the texts of each
-    step side by side in one row and fills one template per step. The layout
-    (keys, order, ``", "`` and ``": "`` separators) is ``json.dumps``'s; a
-    float's text is shortest round-trip, so the text parses to the dict form's
-    values exactly (``test_sweep_output``).
+    3600 dicts and encoding them with ``json`` took ~0.8 s. This formats the
+    floats of every step at once (:func:`_float_block_texts`: they lie side
+    by side in one (steps, k) block, in the order the dict form has them) and
+    fills one template per step. The layout (keys, order, ``", "`` and ``": "``
+    separators) is ``json.dumps``'s; a float's text is shortest round-trip, so
+    the text parses to the dict form's values exactly (``test_sweep_output``).
     """
     steps = len(sweep)
-    columns = [
-        _texts(['true' if c else 'false' for c in sweep.converged.tolist()]),
-    ]
-    # Status, its words and the free DOFs repeat from step to step: each text made once.
+    # Status, its words, the free DOFs and the load repeat from step to step: each text made once.
     status_texts = {}
     free_texts = {}
     load_texts = {}
     free_rows = np.asarray(sweep.free_dofs, dtype=bool).reshape(steps, len(DOF_NAMES))
-    status_column, free_column, load_column = [], [], []
-    for i in range(steps):
+    heads, load_column = [], []
+    for i, (converged, iterations) in enumerate(
+        zip(sweep.converged.tolist(), sweep.iterations.tolist(), strict=True)
+    ):
         key = (sweep.status[i], sweep.status_message[i])
         status_text = status_texts.get(key)
         if status_text is None:
             status_text = status_texts[key] = (json.dumps(key[0].value), json.dumps(key[1]))
-        status_column.append(status_text)
         free = tuple(free_rows[i].tolist())
         free_text = free_texts.get(free)
         if free_text is None:
             names = [name for name, flag in zip(DOF_NAMES, free, strict=True) if flag]
             free_text = free_texts[free] = json.dumps(names)
-        free_column.append(free_text)
+        heads.append(
+            ('true' if converged else 'false', *status_text, free_text, str(int(iterations)))
+        )
         load = sweep.loads[i]
         load_text = load_texts.get(load)
         if load_text is None:
             load_text = load_texts[load] = json.dumps(load.as_dict())
         load_column.append(load_text)
     n_balls = np.asarray(sweep.azimuth).shape[1]
-    cage = _json_numbers(sweep.cage_angle)
-    columns += [
-        np.array(status_column, dtype=object).reshape(steps, 2),
-        _texts(free_column),
-        _texts([str(int(i)) for i in sweep.iterations.tolist()]),
-        _json_numbers(sweep.residual_norm, finite_only=True).reshape(steps, 1),
-        _json_numbers(sweep.displacement).reshape(steps, -1),
-        _json_numbers(sweep.stiffness, finite_only=True).reshape(steps, -1),
-        np.stack([_json_numbers(getattr(sweep, name)) for name in _BALL_FIELDS], axis=-1).reshape(
-            steps, -1
-        ),
-        _json_numbers(sweep.frequencies).reshape(steps, -1),
-        _json_numbers(sweep.loaded_contact_angle).reshape(steps, 1),
-        cage.reshape(steps, 1),
-        _json_numbers(sweep.speeds).reshape(steps, 1),
-        _texts(load_column),
-    ]
-    rows = np.concatenate(columns, axis=1).tolist() if steps else []
     dofs = len(DOF_NAMES)
+    # The floats of a step in template order: residual norm, displacement, stiffness, the
+    # balls' fields ball by ball, frequencies, loaded contact angle, cage angle, speed.
+    parts = [
+        (np.reshape(sweep.residual_norm, (steps, 1)), True),
+        (np.reshape(sweep.displacement, (steps, -1)), False),
+        (np.reshape(sweep.stiffness, (steps, -1)), True),
+        (
+            np.stack([np.asarray(getattr(sweep, name)) for name in _BALL_FIELDS], axis=-1).reshape(
+                steps, -1
+            ),
+            False,
+        ),
+        (np.reshape(sweep.frequencies, (steps, -1)), False),
+        (np.reshape(sweep.loaded_contact_angle, (steps, 1)), False),
+        (np.reshape(sweep.cage_angle, (steps, 1)), False),
+        (np.reshape(sweep.speeds, (steps, 1)), False),
+    ]
+    block = np.concatenate([np.asarray(values, dtype=float) for values, _ in parts], axis=1)
+    finite_only = np.concatenate([np.full(values.shape[1], flag) for values, flag in parts])
+    texts = _float_block_texts(block, finite_only)
+    width = block.shape[1]
+    cage_column = width - 2  # the cage angle's texts, also the top-level list
     displacement = ', '.join(f'"{name}": %s' for name in DOF_NAMES)
     stiffness = ', '.join(['[' + ', '.join(['%s'] * dofs) + ']'] * dofs)
     ball = '{' + ', '.join(f'"{name}": %s' for name in _BALL_FIELDS) + '}'
@@ -207,14 +200,18 @@ def sweep_json(sweep):
         '"loaded_contact_angle": %s, "cage_angle": %s, "speed": %s, "load": %s, '
         f'"options": {options}}}'
     )
-    time = _json_numbers(sweep.time, finite_only=True)
+    time_texts = _float_block_texts(np.reshape(sweep.time, (steps, 1)), np.array([True]))
+    rows = [
+        template % (*heads[i], *texts[i * width : (i + 1) * width], load_column[i])
+        for i in range(steps)
+    ]
     return (
         '{"cage_angle": ['
-        + ', '.join(cage.tolist())
+        + ', '.join(texts[cage_column::width])
         + '], "time": ['
-        + ', '.join(time.tolist())
+        + ', '.join(time_texts)
         + '], "steps": ['
-        + ', '.join([template % tuple(row) for row in rows])
+        + ', '.join(rows)
         + ']}'
     )
 
