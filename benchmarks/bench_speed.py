@@ -12,6 +12,9 @@ out the time the process waited for a core). The baseline is commit
   per second (target >= 100 x).
 * **replay, command line**: ``acbb replay`` of a 120 s bag with the report,
   the whole process (start-up, imports, plots); target >= 50 x.
+* **replay, command line, CPU split**: the same command run inside a
+  script that times its parts: interpreter start-up, the subcommand's
+  imports, the replay in-process, the report (its imports included), the rest.
 * **sweep --json**: a 3600-step ``acbb sweep ... --json``, the whole
   process (target <= 0.6 s); and ``--npz`` (new only).
 
@@ -21,6 +24,7 @@ out the time the process waited for a core). The baseline is commit
 import argparse
 import os
 import shutil
+import statistics
 import sys
 import tempfile
 from pathlib import Path
@@ -38,6 +42,38 @@ started = time.process_time()
 result = replay_bag(sys.argv[1], sys.argv[2], report=False)
 print(result.duration_s, result.elapsed_s, time.process_time() - started)
 """
+# ``acbb replay BAG --out OUT --no-progress`` in this process, its CPU time split:
+# interpreter start-up, imports of the subcommand and of the diagnosis (imported
+# at the first diagnosis otherwise, inside the replay), the replay in-process
+# (report excluded), the report (its imports included: matplotlib), the rest
+# (summary printing).
+CLI_SPLIT = """
+import contextlib, io, sys, time
+startup = time.process_time()  # the interpreter and site, before this line
+import acbb_ros.cli.main as cli
+import acbb_ros.cli.replay
+import acbb_ros.diagnosis.fault  # scipy.signal: any bag with vibration needs it, at any time
+imports = time.process_time() - startup
+import acbb_ros.replay.engine as engine, acbb_ros.replay.fleet as fleet
+spent = {'report': 0.0, 'replay': 0.0}
+def timed(key, function):
+    def run(*args, **kwargs):
+        started = time.process_time()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            spent[key] += time.process_time() - started
+    return run
+engine.write_report = timed('report', engine.write_report)
+fleet.replay_bag = timed('replay', fleet.replay_bag)
+began = time.process_time()
+with contextlib.redirect_stdout(io.StringIO()):
+    cli.main(['replay', sys.argv[1], '--out', sys.argv[2], '--no-progress'])
+total = time.process_time()
+rest = total - began - spent['replay']
+print(startup, imports, spent['replay'] - spent['report'], spent['report'], rest, total)
+"""
+CLI_SPLIT_PARTS = ('start-up', 'imports', 'replay in-process', 'report', 'rest', 'total')
 SWEEP = [
     *('sweep', '--bearing', 'b218', '--defect', 'fig14', '--fx', '200', '--fy', '200'),
     *('--fz', '1000', '--speed-rpm', '2000', '--cage-angle-deg', '0:36:3600'),
@@ -98,7 +134,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--repeats', type=int, default=3, help='runs of each side (median)')
     parser.add_argument('--cpu', type=int, default=None, help='CPU to pin to (default: lowest)')
+    parser.add_argument(
+        '--baseline',
+        metavar='COMMIT',
+        default=baseline.BASELINE_COMMIT,
+        help=f'commit to compare with (default {baseline.BASELINE_COMMIT}: before the speed work)',
+    )
     args = parser.parse_args(argv)
+    baseline.BASELINE_COMMIT = args.baseline
     cpu = min(os.sched_getaffinity(0)) if args.cpu is None else args.cpu
     old_tree = baseline.checkout()
     sides = {'new': baseline.environment(baseline.ROOT)}
@@ -160,6 +203,25 @@ def main(argv=None):
             print(
                 f'    new / baseline: {results["baseline"][0] / results["new"][0]:.2f} x (wall), '
                 f'{results["baseline"][1] / results["new"][1]:.2f} x (CPU)'
+            )
+
+        # Where the command line's time goes (CPU, medians of the runs).
+        splits = {side: [] for side in sides}
+        for _ in range(args.repeats):
+            for side, env in sides.items():
+                out = work / f'split_{side}'
+                _, _, text = baseline.run_timed(
+                    [python, '-c', CLI_SPLIT, str(bags[120]), str(out)], env, cpu
+                )
+                splits[side].append([float(v) for v in text.split()])
+        for side, rows in splits.items():
+            medians = [statistics.median(column) for column in zip(*rows, strict=True)]
+            print(
+                f'  acbb replay 120 s, CPU split, {side:8s}: '
+                + ', '.join(
+                    f'{name} {value:.2f} s'
+                    for name, value in zip(CLI_SPLIT_PARTS, medians, strict=True)
+                )
             )
 
         # Sweep, the whole process.
