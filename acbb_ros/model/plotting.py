@@ -61,6 +61,120 @@ def envelope_points(x, y, max_points=ENVELOPE_POINTS):
     return x[index], y[index]
 
 
+#: Tick marks and their labels as matplotlib's defaults draw them: tick length and
+#: label pad [pt] (rc xtick.major.size, .pad), tick width [pt], axis-label pad [pt]
+#: (rc axes.labelpad), grid colour and width (rc grid.color, grid.linewidth).
+TICK_SIZE_PT = 3.5
+TICK_PAD_PT = 3.5
+TICK_WIDTH_PT = 0.8
+LABEL_PAD_PT = 4.0
+GRID_COLOUR = '#b0b0b0'
+GRID_WIDTH_PT = 0.8
+#: Relative slack with which a tick at the edge of the view still counts as inside
+#: (matplotlib keeps such ticks too).
+TICK_EDGE_TOLERANCE = 1e-9
+
+
+def light_axes(axes, grid_alpha=None, x_labels=None):
+    """Draw the major ticks, tick labels and grid of ``axes`` with a few artists instead of many.
+
+    matplotlib makes five artists per tick (two marks, a grid line, two
+    labels): for the reports' 13 panels that was most of the drawing time
+    (issue 11). Here each panel's own locator and formatter give the same
+    ticks and texts, but all marks of an axis are one line of markers, its
+    grid one collection and each label one text; the axis labels go where
+    matplotlib puts them (past the widest tick label, ``axes.labelpad``).
+    Call it last, once the panels' data and limits are final: it fixes the
+    ticks of the limits it sees. ``axes``: panels (shared axes too); x tick
+    labels only on those in ``x_labels`` (default: all), e.g. the lowest of a
+    shared x axis. A formatter's offset (``1e6``, ``+2e3``) is still drawn by
+    matplotlib (the formatter keeps it); on an x axis it then sits next to the
+    tick labels rather than under them (no report's x axis has one).
+    """
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
+    from matplotlib.markers import TICKDOWN, TICKLEFT
+    from matplotlib.ticker import NullLocator
+    from matplotlib.transforms import ScaledTranslation
+
+    axes = list(axes)
+    x_labels = axes if x_labels is None else list(x_labels)
+    # Every tick first: shared axes share their locator, which is then replaced.
+    plans = []
+    for ax in axes:
+        for name, axis in (('x', ax.xaxis), ('y', ax.yaxis)):
+            low, high = sorted(axis.get_view_interval())
+            every = list(axis.get_major_locator()())
+            formatter = axis.get_major_formatter()
+            texts = formatter.format_ticks(every)  # as a set, as matplotlib formats them
+            slack = TICK_EDGE_TOLERANCE * (high - low)
+            kept = [
+                (v, t)
+                for v, t in zip(every, texts, strict=True)
+                if low - slack <= v <= high + slack
+            ]
+            plans.append((ax, name, axis, kept))
+    for ax, name, axis, kept in plans:
+        axis.set_major_locator(NullLocator())
+        figure = ax.figure
+        inches = figure.dpi_scale_trans
+        along = ax.get_xaxis_transform() if name == 'x' else ax.get_yaxis_transform()
+        locs = [v for v, _ in kept]
+        zeros = [0.0] * len(locs)
+        ax.add_line(
+            Line2D(
+                *((locs, zeros) if name == 'x' else (zeros, locs)),
+                transform=along,
+                marker=TICKDOWN if name == 'x' else TICKLEFT,
+                linestyle='none',
+                markersize=TICK_SIZE_PT,
+                markeredgewidth=TICK_WIDTH_PT,
+                color='black',
+                clip_on=False,
+            )
+        )
+        if grid_alpha is not None and locs:
+            ax.add_collection(
+                LineCollection(
+                    [((v, 0), (v, 1)) if name == 'x' else ((0, v), (1, v)) for v in locs],
+                    transform=along,
+                    colors=GRID_COLOUR,
+                    linewidths=GRID_WIDTH_PT,
+                    alpha=grid_alpha,
+                    zorder=1.5,  # under the lines, as axes.axisbelow 'line' puts the grid
+                ),
+                autolim=False,
+            )
+        if name == 'x' and ax not in x_labels:
+            continue
+        pad = (TICK_SIZE_PT + TICK_PAD_PT) / 72  # [in]
+        shift = (
+            ScaledTranslation(0, -pad, inches)
+            if name == 'x'
+            else ScaledTranslation(-pad, 0, inches)
+        )
+        labels = [
+            ax.text(
+                *((v, 0) if name == 'x' else (0, v)),
+                text,
+                transform=along + shift,
+                ha='center' if name == 'x' else 'right',
+                va='top' if name == 'x' else 'center_baseline',
+                fontsize='medium',
+                clip_on=False,
+            )
+            for v, text in kept
+        ]
+        renderer = figure.canvas.get_renderer()
+        boxes = [label.get_window_extent(renderer) for label in labels]
+        room = max((b.height if name == 'x' else b.width for b in boxes), default=0.0) / figure.dpi
+        gap = pad + room + LABEL_PAD_PT / 72  # [in]
+        if name == 'x':
+            axis.set_label_coords(0.5, 0, ax.transAxes + ScaledTranslation(0, -gap, inches))
+        else:
+            axis.set_label_coords(0, 0.5, ax.transAxes + ScaledTranslation(-gap, 0, inches))
+
+
 def save_figure(figure, path, pil_kwargs=None):
     """Draw ``figure`` at its own dpi into ``path`` (PNG, or the type its suffix names).
 
@@ -152,7 +266,7 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
         if (~ok).any():
             ax.plot(x[~ok], np.zeros((~ok).sum()), 'rx', label='not converged')
         ax.set_xlabel(xlabel)
-        ax.grid(alpha=0.3)
+    light_axes(axes.flat, grid_alpha=0.3)
     load = sweep.load
     fig.suptitle(
         title

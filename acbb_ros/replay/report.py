@@ -241,7 +241,13 @@ def write_report(result, replayer):
 
     Returns the paths written.
     """
-    from acbb_ros.model.plotting import envelope_points, new_figure, plot_sweep, save_figure
+    from acbb_ros.model.plotting import (
+        envelope_points,
+        light_axes,
+        new_figure,
+        plot_sweep,
+        save_figure,
+    )
 
     out = Path(result.out_dir)
     files = []
@@ -290,8 +296,7 @@ def write_report(result, replayer):
         )
     axes[2].set_ylabel('indicator / threshold [-]')
     axes[2].set_xlabel('bag time [s]')
-    for ax in axes:
-        ax.grid(alpha=0.3)
+    light_axes(axes, grid_alpha=0.3, x_labels=axes[-1:])  # x tick labels under the lowest
     fig.suptitle(f'{result.name}: inputs and diagnosis')
     files.append(save_figure(fig, out / 'inputs.png', PNG_OPTIONS))
     del fig, axes
@@ -359,7 +364,7 @@ def _default_threshold():
 
 
 def _plot_envelope(path, name, d, spectrum):
-    from acbb_ros.model.plotting import envelope_points, new_figure, save_figure
+    from acbb_ros.model.plotting import envelope_points, light_axes, new_figure, save_figure
 
     harmonics = len(d.harmonic_ratios)
     predicted = d.predicted_frequency
@@ -410,7 +415,7 @@ def _plot_envelope(path, name, d, spectrum):
     ax.set_ylabel('amplitude [(m/s^2)^2]')
 
     ax.set_title(title, fontsize=9)
-    ax.grid(alpha=0.3)
+    light_axes([ax], grid_alpha=0.3)
     ax.legend(loc='best', fontsize=8)
     return save_figure(fig, path, PNG_OPTIONS)
 
