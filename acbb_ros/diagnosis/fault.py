@@ -55,15 +55,18 @@ hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 import numpy as np
-from scipy import interpolate, linalg, optimize
-from scipy import signal as sps
 from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
+from scipy import linalg, optimize
 from scipy.fft import next_fast_len
+
+# scipy.signal and scipy.interpolate are imported where used (band_pass, order_track): both
+# pull in scipy.stats, ~0.4 s of start-up that a diagnosis in the full band never needs.
 
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
@@ -657,19 +660,67 @@ def band_pass(signal, sample_rate, band):
     nyquist = fs / 2
     if lo <= 0 and hi >= nyquist:
         return x - x.mean()
+    from scipy.signal import sosfiltfilt  # only here: see the imports
+
+    return sosfiltfilt(_butterworth(fs, lo, hi), x - x.mean())
+
+
+#: Filter designs, windows and grids kept per (sample rate, band) or length: a monitor
+#: diagnoses windows of one length at one rate, in one of a few bands, so each is designed
+#: once, not once a window. Bounded so that odd lengths (tests, sweeps) cannot grow it.
+DESIGN_CACHE_SIZE = 64
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _butterworth(fs, lo, hi):
+    """Second-order sections of the BANDPASS_ORDER Butterworth for (lo, hi) at fs (read-only).
+
+    lo <= 0 gives the low-pass, hi >= fs/2 the high-pass. Keyed by the float values
+    themselves: another rate or band is another design.
+    """
+    from scipy.signal import butter
+
     if lo <= 0:
-        sos = sps.butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
-    elif hi >= nyquist:
-        sos = sps.butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
+        sos = butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
+    elif hi >= fs / 2:
+        sos = butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
     else:
-        sos = sps.butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
-    return sps.sosfiltfilt(sos, x - x.mean())
+        sos = butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
+    sos.flags.writeable = False
+    return sos
 
 
-def _analytic(x):
-    """Analytic signal of x (FFT length rounded up to a fast size, then cut back)."""
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _analytic_weights(n_fft):
+    """(n_fft // 2 + 1,) weights of the one-sided spectrum of the analytic signal (read-only).
+
+    1 at DC (and at fs/2 for even n_fft), 2 between: what ``scipy.signal.hilbert``
+    multiplies the full spectrum by, restricted to the bins ``rfft`` gives (the
+    others are 0).
+    """
+    weights = np.full(n_fft // 2 + 1, 2.0)
+    weights[0] = 1.0
+    if n_fft % 2 == 0:
+        weights[-1] = 1.0
+    weights.flags.writeable = False
+    return weights
+
+
+def _analytic(x, spectrum=None):
+    """
+    Analytic signal of real x (FFT length rounded up to a fast size, then cut back).
+
+    ``scipy.signal.hilbert``'s construction (one-sided spectrum doubled, inverse
+    FFT) from the real FFT: half the forward transform. ``spectrum`` may give
+    ``rfft(x, n=next_fast_len(len(x)))`` when the caller has it already.
+    """
     n = len(x)
-    return sps.hilbert(x, N=next_fast_len(n))[:n]
+    n_fft = next_fast_len(n)
+    if spectrum is None:
+        spectrum = _fft.rfft(x, n=n_fft)
+    one_sided = np.zeros(n_fft, dtype=complex)
+    one_sided[: n_fft // 2 + 1] = spectrum * _analytic_weights(n_fft)
+    return _fft.ifft(one_sided, overwrite_x=True)[:n]
 
 
 def squared_envelope(signal, sample_rate, band=None):
@@ -680,6 +731,14 @@ def squared_envelope(signal, sample_rate, band=None):
     return np.abs(_analytic(filtered)) ** 2
 
 
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _hann(n):
+    """(Hann window of n points, its sum), the window read-only: built once per length."""
+    window = np.hanning(n)
+    window.flags.writeable = False
+    return window, float(window.sum())
+
+
 def amplitude_spectrum(x, rate):
     """
     Hann-windowed amplitude spectrum of x sampled at ``rate`` (mean removed).
@@ -688,10 +747,10 @@ def amplitude_spectrum(x, rate):
     c cos(2 pi f t) shows as c at f when f sits on a bin.
     """
     x = np.asarray(x, dtype=float)
-    window = np.hanning(len(x))
+    window, window_sum = _hann(len(x))
     n_fft = next_fast_len(len(x))
     spectrum = _fft.rfft((x - x.mean()) * window, n=n_fft)
-    return _fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window.sum()
+    return _fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window_sum
 
 
 def envelope_spectrum(signal, sample_rate, band=None):
@@ -780,14 +839,36 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
     n = len(x)
     # Only bins below fs/2 are used: the half spectrum of the real signal (the same values).
-    spectrum = _fft.rfft(x - x.mean())
+    best, rows = _kurtogram(_fft.rfft(x - x.mean()), n, fs, levels, min_bandwidth, False)
+    kurtosis_map = KurtosisMap(
+        levels=tuple(r[0] for r in rows),
+        band_edges=tuple(r[1] for r in rows),
+        kurtosis=tuple(r[2] for r in rows),
+    )
+    return best[1], kurtosis_map
+
+
+def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
+    """
+    The rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of the n samples.
+
+    Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
+    per level). With ``eligible_only`` the levels stop at the first whose bands
+    are narrower than ``min_bandwidth``: the bands only get narrower further down,
+    so none of them could be chosen, and :func:`diagnose` needs only the choice
+    (half the levels and their transforms at the default depth).
+    """
     positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n
-    rows_level, rows_edges, rows_kurtosis = [], [], []
+    narrowest = min(min_bandwidth, positive * bin_width)
+    rows = []
     best = (-np.inf, (0.0, fs / 2))
     for count in _tree_band_counts(levels):
         width = positive // count
         if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
+            break
+        eligible = width * bin_width >= narrowest
+        if eligible_only and not eligible:
             break
         bins = spectrum[: count * width].reshape(count, width)
         envelope = _fft.ifft(bins, n=2 * width, axis=1)
@@ -797,19 +878,12 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
             kurtosis = (power**2).mean(axis=1) / mean_power**2 - 2.0
         kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
         edges = np.arange(count + 1) * width * bin_width
-        rows_level.append(math.log2(count))
-        rows_edges.append(edges)
-        rows_kurtosis.append(kurtosis)
-        if width * bin_width >= min(min_bandwidth, positive * bin_width) and np.any(
-            np.isfinite(kurtosis)
-        ):
+        rows.append((math.log2(count), edges, kurtosis))
+        if eligible and np.any(np.isfinite(kurtosis)):
             i = int(np.nanargmax(kurtosis))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
-    kurtosis_map = KurtosisMap(
-        levels=tuple(rows_level), band_edges=tuple(rows_edges), kurtosis=tuple(rows_kurtosis)
-    )
-    return best[1], kurtosis_map
+    return best, rows
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
@@ -867,7 +941,9 @@ def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
     revolutions = shaft_revolutions(w, fs)
     count = int(math.floor(revolutions[-1] * samples_per_revolution)) + 1
     grid = np.arange(count) / samples_per_revolution
-    spline = interpolate.CubicSpline(revolutions, x, extrapolate=False)
+    from scipy.interpolate import CubicSpline  # only here: see the imports
+
+    spline = CubicSpline(revolutions, x, extrapolate=False)
     return spline(grid), samples_per_revolution
 
 
@@ -970,10 +1046,30 @@ def _lag_peak(correlation, lo, hi):
 
 
 def _autocorrelation(x, max_lag):
+    """(max_lag + 1,) linear autocorrelation sum_i x[i] x[i + k] of x minus its mean."""
     n = len(x)
     n_fft = next_fast_len(n + max_lag + 1)
     spectrum = _fft.rfft(x - x.mean(), n=n_fft)
     return _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft)[: max_lag + 1]
+
+
+def _segment_autocorrelations(x, segments, max_lag):
+    """
+    (segments, max_lag + 1) autocorrelations of the contiguous segments of x, each's mean removed.
+
+    The segments are those of ``numpy.array_split``; each row is what
+    ``_autocorrelation(segment, max_lag)`` gives (the same sums, to round-off), all
+    from one batched transform: the shorter segments (one sample shorter at most)
+    are zero-padded at the end, which adds nothing to their lag products.
+    """
+    parts = np.array_split(x, segments)
+    longest = max(len(p) for p in parts)
+    stacked = np.zeros((segments, longest))
+    for row, part in zip(stacked, parts, strict=True):
+        row[: len(part)] = part - part.mean()
+    n_fft = next_fast_len(longest + max_lag + 1)
+    spectra = _fft.rfft(stacked, n=n_fft, axis=1)
+    return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
 
 
 def prediction_residual(signal, order=SIZE_AR_ORDER):
@@ -989,7 +1085,9 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
     coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
-    return sps.lfilter(np.concatenate(([1.0], -coefficients)), [1.0], x)[order:]
+    # The FIR filter's output from sample ``order`` on, where it has its whole history
+    # (what lfilter gives there, without scipy.signal).
+    return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
 
 
 def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
@@ -1060,7 +1158,7 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
             ),
         )
     # Delete-one jackknife over contiguous segments.
-    parts = [_autocorrelation(s, hi + 1) for s in np.array_split(power, SIZE_JACKKNIFE_SEGMENTS)]
+    parts = _segment_autocorrelations(power, SIZE_JACKKNIFE_SEGMENTS, hi + 1)
     total = np.sum(parts, axis=0)
     window = max(2, int(round(0.25 * (hi - lo))))
     a, b = max(lo, int(lag) - window), min(hi, int(lag) + window + 1)
@@ -1242,6 +1340,30 @@ def _as_orders(predicted_order):
     return FaultOrders(bpfo=float(predicted_order))
 
 
+def _band_kurtosis(rows, band):
+    """Kurtosis of the band (lo, hi) in the kurtogram ``rows``, None if it is none of them."""
+    value = None
+    for _, edges, values in rows:
+        for i, v in enumerate(values):
+            if (float(edges[i]), float(edges[i + 1])) == band:
+                value = float(v)
+    return value
+
+
+def _band_envelope(x, fs, band, spectrum=None):
+    """:func:`squared_envelope` of x in ``band``.
+
+    ``spectrum``, rfft(x - mean) if known, is reused when the band is the whole one and
+    the signal's length is a fast FFT length (the analytic signal's own transform).
+    """
+    lo, hi = _clip_band(band, fs)
+    if lo <= 0 and hi >= fs / 2:
+        n = len(x)
+        reuse = spectrum if spectrum is not None and next_fast_len(n) == n else None
+        return np.abs(_analytic(x - x.mean(), reuse)) ** 2
+    return squared_envelope(x, fs, band)
+
+
 def diagnose(
     signal,
     sample_rate,
@@ -1345,17 +1467,18 @@ def diagnose(
     # fundamental of margin above it (clear of the band-edge roll-off).
     fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
     highest = top * float(np.max(speed)) / (2 * math.pi)
-    band_kurtosis = None
+    band_kurtosis = spectrum = None
     if config.band == 'kurtogram':
         min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * float(
             np.max(speed)
         ) / (2 * math.pi)
-        band, kurtosis_map = fast_kurtogram(
-            x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth
+        # fast_kurtogram's choice, from the levels that can be chosen only; its spectrum
+        # serves the envelope again when the band is the whole one.
+        spectrum = _fft.rfft(x - x.mean())
+        (_, band), rows = _kurtogram(
+            spectrum, n, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
         )
-        for _, lo, hi, value in kurtosis_map.bands():
-            if (lo, hi) == band:
-                band_kurtosis = value
+        band_kurtosis = _band_kurtosis(rows, band)
         bins = (band[1] - band[0]) * n / fs
         if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(
             bins
@@ -1369,7 +1492,7 @@ def diagnose(
         band_choice = 'fixed'
 
     # Squared envelope, (order-tracked) spectrum with the axis in orders.
-    envelope = squared_envelope(x, fs, band)
+    envelope = _band_envelope(x, fs, band, spectrum)
     spr = None
     if tracked:
         envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)
