@@ -662,7 +662,8 @@ def band_pass(signal, sample_rate, band):
         return x - x.mean()
     from scipy.signal import sosfiltfilt  # only here: see the imports
 
-    return sosfiltfilt(_butterworth(fs, lo, hi), x - x.mean())
+    # A copy of the shared design: sosfilt wants a writable array (it does not write it).
+    return sosfiltfilt(_butterworth(fs, lo, hi).copy(), x - x.mean())
 
 
 #: Filter designs, windows and grids kept per (sample rate, band) or length: a monitor
@@ -1045,6 +1046,26 @@ def _lag_peak(correlation, lo, hi):
     return lo + i + offset, float(significance), 0 < i < len(part) - 1
 
 
+def _lag_peak_positions(correlations, lo, hi):
+    """Sub-sample peak index of each row of correlations[:, lo:hi+1], as :func:`_lag_peak`'s.
+
+    The same argmax and parabolic offset, for all rows at once (the jackknife needs the
+    positions only, not the significance).
+    """
+    part = correlations[:, lo : hi + 1]
+    i = np.argmax(part, axis=1)
+    interior = (i > 0) & (i < part.shape[1] - 1)
+    rows = np.arange(len(part))
+    a = part[rows, np.maximum(i - 1, 0)]
+    b = part[rows, i]
+    c = part[rows, np.minimum(i + 1, part.shape[1] - 1)]
+    curvature = a - 2 * b + c
+    bent = interior & (curvature < 0)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        offset = np.where(bent, np.clip(0.5 * (a - c) / curvature, -0.5, 0.5), 0.0)
+    return lo + i + offset
+
+
 def _autocorrelation(x, max_lag):
     """(max_lag + 1,) linear autocorrelation sum_i x[i] x[i + k] of x minus its mean."""
     n = len(x)
@@ -1162,7 +1183,7 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
     total = np.sum(parts, axis=0)
     window = max(2, int(round(0.25 * (hi - lo))))
     a, b = max(lo, int(lag) - window), min(hi, int(lag) + window + 1)
-    estimates = np.array([_lag_peak(total - part, a, b)[0] for part in parts])
+    estimates = _lag_peak_positions(total - parts, a, b)
     g = len(estimates)
     jackknife_sd = math.sqrt((g - 1) / g * np.sum((estimates - estimates.mean()) ** 2))
     if jackknife_sd > SIZE_MAX_RELATIVE_SPREAD * lag:

@@ -25,6 +25,7 @@ from acbb_ros.monitor.inputs import (
     InputLimits,
     SensorLimits,
     load_problem,
+    block_extremes,
     sensor_problem,
     solution_problem,
     speed_problem,
@@ -135,6 +136,9 @@ class VibrationWindow:
     def __init__(self, sample_rate, duration):
         self.sample_rate, self.duration = float(sample_rate), float(duration)
         self.size = int(round(sample_rate * duration))
+        # A ring: sample k (of all ever appended) is at k % size, so a block is written once
+        # and the window is put in time order only when it is read (once a diagnosis, not
+        # once a block: shifting 2 x size values per block was most of append's cost).
         self._samples = np.zeros(self.size)
         self._speeds = np.full(self.size, np.nan)
         self._count = 0  # samples ever appended
@@ -143,23 +147,29 @@ class VibrationWindow:
             -1
         )  # index (in samples ever appended) of the newest non-finite or zero speed
         self._last_bad = -1  # index of the newest sample of a block with a sensor fault
+        self._steps = np.arange(0)  # 1 .. n of the last block's ramp
 
     def append(self, samples, speed):
         block = np.asarray(samples, dtype=float)[-self.size :]
         n = len(block)
-        # Shift in place: what np.roll(-n) and overwriting the tail gave, without two copies of
-        # the window per block (numpy copies overlapping slices correctly).
-        self._samples[:-n] = self._samples[n:]
-        self._speeds[:-n] = self._speeds[n:]
-        self._samples[-n:] = block
         # The speed topic is sampled far slower than the vibration: ramp linearly
         # from the previous block's speed so that order tracking sees no steps.
         start = self._last_speed if math.isfinite(self._last_speed) else speed
-        self._speeds[-n:] = start + (speed - start) * np.arange(1, n + 1) / n
+        if len(self._steps) != n:
+            self._steps = np.arange(1, n + 1)  # blocks keep their size: made once
+        speeds = start + (speed - start) * self._steps / n
         self._last_speed = speed
+        # The block's last n samples end at sample count + len(samples) - 1.
+        head = (self._count + len(samples) - n) % self.size
+        first = min(n, self.size - head)
+        self._samples[head : head + first] = block[:first]
+        self._speeds[head : head + first] = speeds[:first]
+        self._samples[: n - first] = block[first:]
+        self._speeds[: n - first] = speeds[first:]
         self._count += len(samples)
-        usable = np.isfinite(self._speeds[-n:]) & (self._speeds[-n:] != 0)
-        if not usable.all():
+        # Every speed finite and non-zero (ndarray.all: no zero; NaN counts as true).
+        if not (np.isfinite(speeds).all() and speeds.all()):
+            usable = np.isfinite(speeds) & (speeds != 0)
             self._last_unusable = self._count - n + int(np.flatnonzero(~usable)[-1])
 
     def mark_bad(self):
@@ -181,7 +191,12 @@ class VibrationWindow:
         return self._last_unusable < self._count - self.size
 
     def contents(self):
-        return self._samples.copy(), self._speeds.copy()
+        """(samples, speeds) of the window, oldest first: new arrays (size,)."""
+        head = self._count % self.size
+        return (
+            np.concatenate((self._samples[head:], self._samples[:head])),
+            np.concatenate((self._speeds[head:], self._speeds[:head])),
+        )
 
 
 @dataclass
@@ -322,6 +337,7 @@ class MonitorCore:
         self.sensor_faults = 0  # blocks with a sensor fault
         self.last_vibration_ns = None  # receipt time of the newest block, good or bad
         self._arrivals = collections.deque()  # (receipt time [ns], samples) of recent blocks
+        self._arrived = 0  # samples in self._arrivals (kept with it, not summed a block)
         self.notices = []  # one-time warnings not yet taken by the caller (take_notices)
         self._noticed = set()
         self.static_load = static_load(values, self.limits, self.model.bearing.kind)
@@ -528,19 +544,21 @@ class MonitorCore:
         """
         checks = self.values['vibration.checks_enabled']
         self.last_vibration_ns = now_ns
-        problem = vibration_problem(samples, declared_size, self.limits)
+        values = np.asarray(samples, dtype=float)
+        # Each block's extremes once, for both checks (two passes, not six).
+        extremes = block_extremes(values)
+        problem = vibration_problem(values, declared_size, self.limits, extremes=extremes)
         if problem:
             if checks:
                 self._sensor_fault(problem, now_ns)
             return self._reject('vibration', problem, now_ns)
-        values = np.asarray(samples, dtype=float)
         self.counters.vibration_blocks += 1
         self.counters.vibration_samples += len(values)
         self.vibration.append(values, self.speed[0] if self.speed else math.nan)
         if checks:
-            fault = sensor_problem(values, self.sensor_limits) or self._missing_samples(
-                len(values), now_ns
-            )
+            fault = sensor_problem(
+                values, self.sensor_limits, extremes=extremes
+            ) or self._missing_samples(len(values), now_ns)
             if fault:
                 self._sensor_fault(fault, now_ns)
         return None
@@ -554,13 +572,14 @@ class MonitorCore:
         """Compare the samples of the last blocks with the sample rate: why not, or None."""
         arrivals = self._arrivals
         arrivals.append((now_ns, n))
+        self._arrived += n
         while now_ns - arrivals[0][0] > MISSING_SPAN_NS:
-            arrivals.popleft()
+            self._arrived -= arrivals.popleft()[1]
         span_ns = now_ns - arrivals[0][0]
         if len(arrivals) < 3 or span_ns < MIN_MISSING_SPAN_NS:
             return None
         # The first block's samples were taken before its receipt: not in the span.
-        received = sum(k for _, k in arrivals) - arrivals[0][1]
+        received = self._arrived - arrivals[0][1]
         expected = self.values['vibration_sample_rate_hz'] * span_ns * 1e-9
         short = 1.0 - received / expected
         if abs(short) <= self.values['vibration.missing_fraction']:

@@ -67,10 +67,22 @@ def load_problem(force, moment, limits, kind='angular_contact'):
     return None
 
 
-def vibration_problem(samples, declared_size, limits):
+def block_extremes(values):
+    """(min, max) of a float block, NaN if it has a NaN; None for an empty block.
+
+    The two reductions both checks need (:func:`vibration_problem`,
+    :func:`sensor_problem`), computed once per block by the caller that runs both.
+    """
+    if len(values) == 0:
+        return None
+    return float(values.min()), float(values.max())
+
+
+def vibration_problem(samples, declared_size, limits, *, extremes=None):
     """Check a vibration block: ``samples`` as received.
 
     ``declared_size`` is the size from the layout (None if no layout).
+    ``extremes``: :func:`block_extremes` of the block as floats, if the caller has them.
     """
     n = len(samples)
     if n == 0:
@@ -79,10 +91,11 @@ def vibration_problem(samples, declared_size, limits):
         return f'vibration block of {n} samples exceeds {limits.max_block_samples}'
     if declared_size is not None and declared_size != n:
         return f'layout says {declared_size} samples but the block has {n}'
-    values = np.asarray(samples, dtype=float)
-    if not np.isfinite(values).all():
+    low, high = extremes or block_extremes(np.asarray(samples, dtype=float))
+    # min and max propagate NaN and reach any infinity: both finite iff every sample is.
+    if not (math.isfinite(low) and math.isfinite(high)):
         return 'vibration block has non-finite samples'
-    if np.abs(values).max() > limits.max_acceleration:
+    if max(-low, high) > limits.max_acceleration:
         return f'vibration sample beyond {limits.max_acceleration:g} m/s^2'
     return None
 
@@ -106,7 +119,7 @@ class SensorLimits:
     max_rms: float = 1000.0  #: AC RMS above this: overload or wrong scale [m/s^2]
 
 
-def sensor_problem(values, limits):
+def sensor_problem(values, limits, *, extremes=None):
     """
     Why a finite vibration block cannot be from a working sensor, or None.
 
@@ -114,26 +127,36 @@ def sensor_problem(values, limits):
     at the block's peak magnitude, the plateau a saturated amplifier or ADC
     leaves), stuck value (a long run of one value), implausible RMS.
     ``values`` is a float array (already checked finite by
-    :func:`vibration_problem`).
+    :func:`vibration_problem`); ``extremes`` its :func:`block_extremes`, if known.
     """
     n = len(values)
-    peak_to_peak = float(values.max() - values.min())
+    low, high = extremes or block_extremes(values)
+    peak_to_peak = high - low
     if peak_to_peak <= limits.flat_ptp:
         return f'flat line: every sample is {values[0]:.6g} m/s^2 (dead or disconnected sensor?)'
-    magnitude = np.abs(values)
-    at_peak = int(np.count_nonzero(magnitude >= magnitude.max()))
+    # The peak magnitude is max |v| = max(-min, max); |v| reaches it only at +-peak.
+    peak = max(-low, high)
+    at_peak = int(np.count_nonzero(values == high)) if high == peak else 0
+    if -low == peak:
+        at_peak += int(np.count_nonzero(values == low))
     if at_peak > 1 and at_peak >= limits.clip_fraction * n:
         return (
-            f'clipping: {at_peak} of {n} samples at the peak {magnitude.max():.6g} m/s^2 '
+            f'clipping: {at_peak} of {n} samples at the peak {peak:.6g} m/s^2 '
             '(sensor or input range saturated)'
         )
     if n >= limits.stuck_run:
-        changes = np.flatnonzero(np.diff(values) != 0)
-        edges = np.concatenate(([-1], changes, [n - 1]))
-        run = int(np.diff(edges).max())
-        if run >= limits.stuck_run:
-            return f'stuck value: one value repeated for {run} samples'
-    rms = float(np.std(values))
+        # A run of r equal samples holds r - 1 equal neighbours: with fewer than
+        # stuck_run - 1 in the whole block (a live signal has next to none) there is none.
+        repeats = n - 1 - int(np.count_nonzero(values[1:] != values[:-1]))
+        if repeats >= limits.stuck_run - 1:
+            changes = np.flatnonzero(np.diff(values) != 0)
+            edges = np.concatenate(([-1], changes, [n - 1]))
+            run = int(np.diff(edges).max())
+            if run >= limits.stuck_run:
+                return f'stuck value: one value repeated for {run} samples'
+    # np.std's arithmetic (mean, deviations, pairwise sum of squares), without its overhead.
+    deviation = values - values.sum() / n
+    rms = math.sqrt(float((deviation * deviation).sum() / n))
     if rms < limits.min_rms:
         return f'implausible RMS {rms:.3g} m/s^2 (below {limits.min_rms:g}: no live sensor?)'
     if rms > limits.max_rms:
