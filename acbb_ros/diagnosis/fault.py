@@ -54,6 +54,7 @@ hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import math
@@ -840,7 +841,7 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
     n = len(x)
     # Only bins below fs/2 are used: the half spectrum of the real signal (the same values).
-    best, rows = _kurtogram(_fft.rfft(x - x.mean()), n, fs, levels, min_bandwidth, False)
+    best, rows, _ = _kurtogram(_fft.rfft(x - x.mean()), n, fs, levels, min_bandwidth, False)
     kurtosis_map = KurtosisMap(
         levels=tuple(r[0] for r in rows),
         band_edges=tuple(r[1] for r in rows),
@@ -854,7 +855,7 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
     The rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of the n samples.
 
     Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
-    per level). With ``eligible_only`` the levels stop at the first whose bands
+    per level, level 0's complex envelope (n // 2 * 2,)). With ``eligible_only`` the levels stop at the first whose bands
     are narrower than ``min_bandwidth``: the bands only get narrower further down,
     so none of them could be chosen, and :func:`diagnose` needs only the choice
     (half the levels and their transforms at the default depth).
@@ -864,6 +865,7 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
     narrowest = min(min_bandwidth, positive * bin_width)
     rows = []
     best = (-np.inf, (0.0, fs / 2))
+    whole = None
     for count in _tree_band_counts(levels):
         width = positive // count
         if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
@@ -873,6 +875,8 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
             break
         bins = spectrum[: count * width].reshape(count, width)
         envelope = _fft.ifft(bins, n=2 * width, axis=1)
+        if count == 1:
+            whole = envelope[0]
         power = envelope.real**2 + envelope.imag**2
         mean_power = power.mean(axis=1)
         with np.errstate(invalid='ignore', divide='ignore'):
@@ -884,7 +888,7 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
             i = int(np.nanargmax(kurtosis))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
-    return best, rows
+    return best, rows, whole
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
@@ -999,7 +1003,13 @@ class PassageTimeModel:
 
         ``angular_length`` is that length, theta_b [rad].
         """
-        resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
+        if isinstance(angular_length, float) and 0.0 < angular_length <= math.pi:
+            # A length Defect accepts (the size inversion's brentq asks for dozens a
+            # window): the configured defect copied with it, without revalidating the rest.
+            resized = copy.copy(self.defect)
+            object.__setattr__(resized, 'angular_length', angular_length)
+        else:
+            resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
         return effective_angular_length(resized, self.outer_raceway_radius)
 
     def __call__(self, angular_length, shaft_speed):
@@ -1371,17 +1381,28 @@ def _band_kurtosis(rows, band):
     return value
 
 
-def _band_envelope(x, fs, band, spectrum=None):
+def _band_envelope(x, fs, band, spectrum=None, whole=None):
     """:func:`squared_envelope` of x in ``band``.
 
-    ``spectrum``, rfft(x - mean) if known, is reused when the band is the whole one and
-    the signal's length is a fast FFT length (the analytic signal's own transform).
+    ``spectrum``, rfft(x - mean), and ``whole``, the kurtogram's level-0 complex
+    envelope ifft(spectrum[:n // 2], n), are reused when known and the band is the
+    whole one and n a fast FFT length: the analytic signal is then 2 x ``whole``
+    with the DC bin's surplus taken off and the fs/2 bin (which the kurtogram's band
+    leaves out) put in, i.e. (-X[0] + X[n/2] (-1)^m) / n, for even n; the same sums
+    as its own inverse transform, to round-off.
     """
     lo, hi = _clip_band(band, fs)
     if lo <= 0 and hi >= fs / 2:
         n = len(x)
-        reuse = spectrum if spectrum is not None and next_fast_len(n) == n else None
-        return np.abs(_analytic(x - x.mean(), reuse)) ** 2
+        if spectrum is None or next_fast_len(n) != n:
+            return np.abs(_analytic(x - x.mean())) ** 2
+        if whole is None or n % 2:
+            return np.abs(_analytic(x - x.mean(), spectrum)) ** 2
+        analytic = 2.0 * whole
+        analytic -= spectrum[0] / n
+        analytic[0::2] += spectrum[n // 2] / n
+        analytic[1::2] -= spectrum[n // 2] / n
+        return np.abs(analytic) ** 2
     return squared_envelope(x, fs, band)
 
 
@@ -1488,7 +1509,7 @@ def diagnose(
     # fundamental of margin above it (clear of the band-edge roll-off).
     fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
     highest = top * float(np.max(speed)) / (2 * math.pi)
-    band_kurtosis = spectrum = None
+    band_kurtosis = spectrum = whole = None
     if config.band == 'kurtogram':
         min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * float(
             np.max(speed)
@@ -1496,7 +1517,7 @@ def diagnose(
         # fast_kurtogram's choice, from the levels that can be chosen only; its spectrum
         # serves the envelope again when the band is the whole one.
         spectrum = _fft.rfft(x - x.mean())
-        (_, band), rows = _kurtogram(
+        (_, band), rows, whole = _kurtogram(
             spectrum, n, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
         )
         band_kurtosis = _band_kurtosis(rows, band)
@@ -1513,7 +1534,7 @@ def diagnose(
         band_choice = 'fixed'
 
     # Squared envelope, (order-tracked) spectrum with the axis in orders.
-    envelope = _band_envelope(x, fs, band, spectrum)
+    envelope = _band_envelope(x, fs, band, spectrum, whole)
     spr = None
     if tracked:
         envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)

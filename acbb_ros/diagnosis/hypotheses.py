@@ -49,7 +49,6 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
-from scipy import ndimage
 
 #: Names of the hypotheses, in the order they are reported.
 HYPOTHESES = ('outer_race', 'inner_race', 'rolling_element', 'shaft')
@@ -283,6 +282,30 @@ def highest_order(pattern_list):
     )
 
 
+def _neighbour_maximum(values):
+    """Maximum of each value and its two neighbours (an edge counts its own value twice).
+
+    What ``scipy.ndimage.maximum_filter1d(values, size=3)`` gives (its default
+    'reflect' edges), in two numpy passes and without importing scipy.ndimage.
+    """
+    out = np.array(values, dtype=float)
+    np.maximum(out[1:], values[:-1], out=out[1:])
+    np.maximum(out[:-1], values[1:], out=out[:-1])
+    return out
+
+
+def _dilate(mask, reach):
+    """``mask`` widened by ``reach`` positions either side (False beyond the ends).
+
+    What ``scipy.ndimage.binary_dilation(mask, iterations=reach)`` gives in 1-D.
+    """
+    out = np.array(mask, dtype=bool)
+    for shift in range(1, min(reach, len(out)) + 1):
+        out[shift:] |= mask[:-shift]
+        out[:-shift] |= mask[shift:]
+    return out
+
+
 def _row_nanmedians(windows):
     """Median of each row of ``windows`` leaving out NaN (NaN for an all-NaN row).
 
@@ -334,7 +357,7 @@ def noise_floor(amplitude, step, half_width):
             return np.full(n, np.finfo(float).tiny)
         floor = np.interp(np.arange(n), centres[good], medians[good])
         lines = np.array(amplitude) > FLOOR_OUTLIER_RATIO * floor
-        lines = ndimage.binary_dilation(lines, iterations=FLOOR_GUARD_BINS)
+        lines = _dilate(lines, FLOOR_GUARD_BINS)
         values = np.where(lines, np.nan, np.array(amplitude, dtype=float))
         values[: min(FLOOR_FIRST_BIN, n)] = np.nan
     return np.maximum(floor, np.finfo(float).tiny)
@@ -352,6 +375,10 @@ class _Search:
     matched: Optional[float]
 
 
+#: Offsets 0 .. 2 PEAK_HALF_WIDTH_BINS of the bins a line's peak is searched in, from its lowest.
+_PEAK_STEPS = np.arange(2 * PEAK_HALF_WIDTH_BINS + 1)
+
+
 def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
     """Best fundamental of ``pattern`` in its slip band, masked bins counting as explained."""
     last = len(amplitude) - 1
@@ -365,33 +392,34 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
     if masked.any():
         # Masked bins neither count nor lend their peaks to neighbours through the +-1 bin
         # maximum: filter after masking.
-        z = ndimage.maximum_filter1d(
-            np.where(masked, EXPLAINED_RATIO, ratio), size=2 * PEAK_HALF_WIDTH_BINS + 1
-        )
+        z = _neighbour_maximum(np.where(masked, EXPLAINED_RATIO, ratio))
     else:
         z = zmax
     score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weights.sum()
     best = int(np.argmax(score))
-    J = len(pattern.multipliers)
-    peaks = np.empty(J, dtype=int)
-    ratios = np.empty(J)
-    found = np.zeros(J, dtype=bool)
+    # Each line's peak: the largest unmasked bin within +-PEAK_HALF_WIDTH_BINS of its
+    # position (and inside 1 .. last - 1), for all lines at once; the first of equal
+    # ones, and the lowest bin when all are masked (what argmax over the slice gave).
+    centres = index[:, best]
+    lo = np.maximum(centres - PEAK_HALF_WIDTH_BINS, 1)
+    hi = np.minimum(centres + PEAK_HALF_WIDTH_BINS, last - 1)
+    near = lo[:, None] + _PEAK_STEPS[None, :]
+    inside = np.minimum(near, last)
+    values = np.where((near <= hi[:, None]) & ~masked[inside], amplitude[inside], -np.inf)
+    rows = np.arange(len(centres))
+    pick = np.argmax(values, axis=1)
+    i = np.where(values[rows, pick] == -np.inf, lo, inside[rows, pick])
+    explained = masked[i]
+    peaks = np.where(explained, centres, i)
+    ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
+    found = ~explained & (ratio[i] >= harmonic_threshold)
     estimates, weights = [], []
-    for j in range(J):
-        centre = index[j, best]
-        lo = max(centre - PEAK_HALF_WIDTH_BINS, 1)
-        hi = min(centre + PEAK_HALF_WIDTH_BINS, last - 1)
-        i = lo + int(np.argmax(np.where(masked[lo : hi + 1], -np.inf, amplitude[lo : hi + 1])))
-        if masked[i]:
-            peaks[j], ratios[j] = centre, EXPLAINED_RATIO
-            continue
-        peaks[j], ratios[j] = i, ratio[i]
-        if ratio[i] >= harmonic_threshold:
-            found[j] = True
-            position = (i + _peak_offset(amplitude, i)) * step
-            k = pattern.multipliers[j]
-            estimates.append((position - pattern.offsets[j]) / k)
-            weights.append((k * ratio[i]) ** 2)
+    for j in np.flatnonzero(found):
+        line = int(i[j])
+        position = (line + _peak_offset(amplitude, line)) * step
+        k = pattern.multipliers[j]
+        estimates.append((position - pattern.offsets[j]) / k)
+        weights.append((k * ratio[line]) ** 2)
     matched = float(np.average(estimates, weights=weights)) if estimates else None
     return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
 
@@ -465,7 +493,7 @@ def score_hypotheses(
     """
     floor = noise_floor(amplitude, step, floor_half_width)
     ratio = amplitude / floor
-    zmax = ndimage.maximum_filter1d(ratio, size=2 * PEAK_HALF_WIDTH_BINS + 1)
+    zmax = _neighbour_maximum(ratio)  # the +-PEAK_HALF_WIDTH_BINS (1) bin maximum
     n = len(amplitude)
     none = np.zeros(n, dtype=bool)
     integer_orders = np.arange(1, int(n * step) + 1)
