@@ -13,17 +13,30 @@ counted). Prints:
     BPFO order alone (outer race and shaft hypotheses) or with all the
     characteristic orders (``FaultOrders``: outer race, inner race, rolling
     element, shaft);
-(c) each as a fraction of real time (the window lasts 1 s).
+(c) each as a fraction of real time (the window lasts 1 s);
+(d) the replay of a 60 s rig bag (20 kHz vibration, 1 s windows, ~59 diagnoses), this
+    tree against commit :data:`DIAGNOSIS_BASELINE` (the code before the diagnosis and
+    vibration-input speed work) in the same run: CPU time of ``diagnose`` per window and
+    in all, and of ``MonitorCore.on_vibration`` (the per-block input and sensor-health
+    checks) in all, each side a separate process, interleaved, medians of
+    ``--replays``; and whether the two sides' diagnoses agree (largest relative
+    difference of the numbers, and whether every level, fault type and message is
+    the same). Skipped without git or the commit (``--replays 0`` skips it too).
 
 Run: ``python benchmarks/bench_diagnosis.py``. The machine is shared: figures
 are noisy; this is not a test and asserts nothing.
 """
 
 import argparse
+import json
 import math
+import os
 import platform
+import shutil
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -56,6 +69,135 @@ RAMP = np.linspace(1500, 2500, N) * RPM
 BAND = (3000.0, 5000.0)  # fixed band around the generator's 4 kHz resonance
 
 
+#: main before the diagnosis / vibration-input speed work (issue 11), with the rest of the
+#: speed work merged: the ratio in (d) is this work's alone.
+DIAGNOSIS_BASELINE = '9f8addf'
+
+#: (d), run by each side: one replay of the bag, the CPU time of every diagnose call and of
+#: every on_vibration call summed, the diagnoses as rows (for the comparison).
+REPLAY_STAGES = """
+import json, sys, time
+import acbb_ros.diagnosis.fault as fault
+from acbb_ros.monitor.core import MonitorCore
+from acbb_ros.replay.engine import replay_bag
+
+spent = {'diagnose': 0.0, 'on_vibration': 0.0}
+rows = []
+
+
+def timed(name, function, keep=None):
+    def wrapper(*args, **kwargs):
+        started = time.process_time()
+        result = function(*args, **kwargs)
+        spent[name] += time.process_time() - started
+        if keep is not None:
+            keep.append(result)
+        return result
+
+    return wrapper
+
+
+diagnoses = []
+fault.diagnose = timed('diagnose', fault.diagnose, diagnoses)
+MonitorCore.on_vibration = timed('on_vibration', MonitorCore.on_vibration)
+replay_bag(sys.argv[1], sys.argv[2], report=False)
+for d in diagnoses:
+    rows.append({
+        'level': d.level, 'fault_type': d.fault_type, 'message': d.message,
+        'numbers': [d.indicator, d.matched_frequency or 0.0, d.size_estimate or 0.0,
+                    d.size_uncertainty or 0.0, d.dominance or 0.0,
+                    *d.indicators().values(), *d.harmonic_ratios, *d.noise_floor],
+    })
+print(json.dumps({'spent': spent, 'rows': rows}))
+"""
+
+
+def _source_tree(commit):
+    """This repository at ``commit`` (git archive, extracted once), or None without git/it."""
+    root = Path(__file__).resolve().parent.parent
+    target = Path(tempfile.gettempdir()) / f'acbb-diagnosis-baseline-{commit}'
+    if (target / 'acbb_ros' / '__init__.py').exists():
+        return target
+    if shutil.which('git') is None:
+        return None
+    partial = Path(tempfile.mkdtemp(prefix='acbb-diagnosis-baseline-'))
+    try:
+        archive = subprocess.run(
+            ['git', '-C', str(root), 'archive', commit], capture_output=True, check=True
+        ).stdout
+        subprocess.run(['tar', '-x', '-C', str(partial)], input=archive, check=True)
+        partial.rename(target)
+    except (subprocess.CalledProcessError, OSError):
+        shutil.rmtree(partial, ignore_errors=True)
+        return target if (target / 'acbb_ros').exists() else None
+    return target
+
+
+def replay_comparison(replays, commit):
+    """Print (d): diagnose and on_vibration CPU, this tree against ``commit``."""
+    before = _source_tree(commit)
+    if before is None:
+        print(f'(d) skipped: commit {commit} not available (no git?)')
+        return
+    from acbb_ros.sim.sample_bags import synthesize_rig_bag
+
+    sides = {'before': before, 'after': ROOT}
+    work = Path(tempfile.mkdtemp(prefix='bench-diagnosis-'))
+    try:
+        bag = work / 'rig60'
+        synthesize_rig_bag(str(bag), {'seed': 7}, duration_s=60.0)
+        spent = {side: {'diagnose': [], 'on_vibration': []} for side in sides}
+        rows = {}
+        for _ in range(replays):
+            for side, source in sides.items():
+                env = dict(os.environ, PYTHONPATH=str(source))
+                env.update(OMP_NUM_THREADS='1', OPENBLAS_NUM_THREADS='1', MKL_NUM_THREADS='1')
+                out = work / f'out-{side}'
+                shutil.rmtree(out, ignore_errors=True)
+                done = subprocess.run(
+                    [sys.executable, '-c', REPLAY_STAGES, str(bag), str(out)],
+                    env=env,
+                    cwd=work,  # not the repository: PYTHONPATH decides which acbb_ros
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
+                found = json.loads(done.stdout.strip().splitlines()[-1])
+                for name, value in found['spent'].items():
+                    spent[side][name].append(value)
+                rows[side] = found['rows']
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    windows = len(rows['after'])
+    print(
+        f'(d) 60 s rig-bag replay, {windows} diagnoses; CPU medians of {replays} replays, '
+        f'before = {commit}'
+    )
+    for name in ('diagnose', 'on_vibration'):
+        old, new = (statistics.median(spent[side][name]) for side in ('before', 'after'))
+        per = f', {old / windows * 1e3:.2f} -> {new / windows * 1e3:.2f} ms a window' * (
+            name == 'diagnose'
+        )
+        print(f'  {name:14s} {old:7.3f} s -> {new:7.3f} s ({old / new:4.2f}x){per}')
+    same = len(rows['before']) == windows and all(
+        (a['level'], a['fault_type'], a['message']) == (b['level'], b['fault_type'], b['message'])
+        for a, b in zip(rows['before'], rows['after'], strict=True)
+    )
+    worst = max(
+        (
+            abs(x - y) / abs(x)
+            for a, b in zip(rows['before'], rows['after'], strict=True)
+            for x, y in zip(a['numbers'], b['numbers'], strict=True)
+            if x != 0
+        ),
+        default=0.0,
+    )
+    print(
+        f'  diagnoses: levels, fault types and messages {"the same" if same else "DIFFER"}; '
+        f'numbers agree to {worst:.1e} relative'
+    )
+
+
 def median_time(function, repeats):
     function()
     times = []
@@ -69,6 +211,10 @@ def median_time(function, repeats):
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--repeats', type=int, default=30)
+    parser.add_argument(
+        '--replays', type=int, default=3, help='replays per side in (d); 0 skips (d)'
+    )
+    parser.add_argument('--before', default=DIAGNOSIS_BASELINE, help='baseline commit of (d)')
     args = parser.parse_args(argv)
     model = load_model('b218', str(ROOT / 'config/defects/fig14.yaml'))
     solution = model.solve(Load(fx=200.0, fy=200.0, fz=1000.0), SPEED)
@@ -130,6 +276,8 @@ def main(argv=None):
     for name, function in cases:
         cost = median_time(function, args.repeats)
         print(f'  {name:48s} {cost * 1e3:7.2f} ms   ({cost / (N / FS):.2%} of real time)')
+    if args.replays > 0:
+        replay_comparison(args.replays, args.before)
     return 0
 
 

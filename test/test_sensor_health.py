@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from acbb_ros.monitor.core import OK, STALE, WARN, MonitorCore
-from acbb_ros.monitor.inputs import SensorLimits, sensor_problem
+from acbb_ros.monitor.inputs import (
+    InputLimits,
+    SensorLimits,
+    block_extremes,
+    sensor_problem,
+    vibration_problem,
+)
 from acbb_ros.units import RPM
 
 S = 1_000_000_000  # one second [ns]
@@ -52,6 +58,81 @@ def test_a_working_sensor_passes_every_check():
     t = np.arange(BLOCK) / RATE
     codes = np.round(32767 * np.sin(2 * math.pi * 157.0 * t)) / 32767
     assert sensor_problem(codes, limits) is None
+
+
+def _reference_sensor_problem(values, limits):
+    """The checks as first written (one numpy pass per statistic), to compare with."""
+    n = len(values)
+    if float(values.max() - values.min()) <= limits.flat_ptp:
+        return f'flat line: every sample is {values[0]:.6g} m/s^2 (dead or disconnected sensor?)'
+    magnitude = np.abs(values)
+    at_peak = int(np.count_nonzero(magnitude >= magnitude.max()))
+    if at_peak > 1 and at_peak >= limits.clip_fraction * n:
+        return (
+            f'clipping: {at_peak} of {n} samples at the peak {magnitude.max():.6g} m/s^2 '
+            '(sensor or input range saturated)'
+        )
+    if n >= limits.stuck_run:
+        changes = np.flatnonzero(np.diff(values) != 0)
+        run = int(np.diff(np.concatenate(([-1], changes, [n - 1]))).max())
+        if run >= limits.stuck_run:
+            return f'stuck value: one value repeated for {run} samples'
+    rms = float(np.std(values))
+    if rms < limits.min_rms:
+        return f'implausible RMS {rms:.3g} m/s^2 (below {limits.min_rms:g}: no live sensor?)'
+    if rms > limits.max_rms:
+        return f'implausible RMS {rms:.3g} m/s^2 (above {limits.max_rms:g}: overload or scale?)'
+    return None
+
+
+def _edge_case_blocks():
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        n = int(rng.integers(2, 1500))
+        x = rng.normal(size=n) * 10 ** rng.uniform(-4, 3) + rng.normal() * 10 ** rng.uniform(-2, 2)
+        kind = rng.integers(6)
+        if kind == 1:  # clipped at one or both rails, at the block's own peak
+            top = np.quantile(np.abs(x), rng.uniform(0.9, 1.0))
+            x = np.clip(x, -top if rng.random() < 0.5 else -np.inf, top)
+        elif kind == 2:  # runs of one value, some just short of stuck_run
+            start, length = int(rng.integers(0, n)), int(rng.integers(1, 130))
+            x[start : start + length] = x[start]
+        elif kind == 3:  # many short repeats (quantised), no long run
+            x = np.round(x * 4) / 4
+        elif kind == 4:  # symmetric rails: +peak and -peak both present
+            x[: n // 3] = 1.0
+            x[n // 3 : 2 * n // 3] = -1.0
+        elif kind == 5:  # nearly flat
+            x = np.full(n, 1.25) + rng.normal(size=n) * 1e-7
+        yield x
+
+
+def test_the_one_pass_checks_say_what_the_separate_statistics_said():
+    """Same verdict and message on every block (the block's min/max shared or not)."""
+    for limits in (SensorLimits(), SensorLimits(stuck_run=20, clip_fraction=0.001)):
+        for x in _edge_case_blocks():
+            expected = _reference_sensor_problem(x, limits)
+            assert sensor_problem(x, limits) == expected
+            assert sensor_problem(x, limits, extremes=block_extremes(x)) == expected
+
+
+@pytest.mark.parametrize(
+    'block, word',
+    [
+        (np.array([0.0, np.nan, 1.0]), 'non-finite'),
+        (np.array([0.0, np.inf]), 'non-finite'),
+        (np.array([-np.inf, 0.0]), 'non-finite'),
+        (np.array([0.0, -2e5]), 'beyond'),
+        (np.array([0.0, 2e5]), 'beyond'),
+        (np.array([]), 'empty'),
+    ],
+)
+def test_the_block_checks_from_shared_extremes(block, word):
+    limits = InputLimits()
+    assert word in vibration_problem(block, None, limits)
+    if len(block):
+        assert word in vibration_problem(block, None, limits, extremes=block_extremes(block))
+    assert vibration_problem(np.array([0.0, 1e5]), None, limits) is None  # at the limit: fine
 
 
 @pytest.mark.parametrize('name', sorted(FAULTS))
@@ -163,3 +244,15 @@ def test_replay_of_a_dead_sensor_is_not_assessed(tmp_path):
     assert result.verdict is None and result.diagnoses == ()
     summary = (tmp_path / 'out' / 'summary.md').read_text()
     assert 'not assessed' in summary
+
+
+def test_missing_samples_are_counted_over_the_last_span_only():
+    """The running count of received samples drops the blocks that leave the span."""
+    core = _core()
+    t = _run(core, [live_block() for _ in range(400)])  # 20 s, every sample
+    assert core.sensor_fault is None
+    assert core._arrived == sum(n for _, n in core._arrivals) < 400 * BLOCK
+    # Then half the blocks lost: found once the complete stretch has left the span.
+    t = _run(core, [live_block() for _ in range(150)], t0=t, period_ns=S // 10)
+    assert core.sensor_fault is not None and 'missing samples' in core.sensor_fault[0]
+    assert core._arrived == sum(n for _, n in core._arrivals)

@@ -852,13 +852,14 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
 
 def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
     """
-    The rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of the n samples.
+    Compute the rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of n samples.
 
     Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
-    per level, level 0's complex envelope (n // 2 * 2,)). With ``eligible_only`` the levels stop at the first whose bands
-    are narrower than ``min_bandwidth``: the bands only get narrower further down,
-    so none of them could be chosen, and :func:`diagnose` needs only the choice
-    (half the levels and their transforms at the default depth).
+    per level, level 0's complex envelope (2 (n // 2),)). With ``eligible_only``
+    the levels stop at the first whose bands are narrower than ``min_bandwidth``:
+    the bands only get narrower further down, so none of them could be chosen, and
+    :func:`diagnose` needs only the choice (half the levels and their transforms at
+    the default depth).
     """
     positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n

@@ -191,7 +191,7 @@ class VibrationWindow:
         return self._last_unusable < self._count - self.size
 
     def contents(self):
-        """(samples, speeds) of the window, oldest first: new arrays (size,)."""
+        """Return (samples, speeds) of the window, oldest first: new (size,) arrays."""
         head = self._count % self.size
         return (
             np.concatenate((self._samples[head:], self._samples[:head])),
