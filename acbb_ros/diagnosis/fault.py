@@ -63,11 +63,12 @@ from typing import Optional, Tuple
 
 import numpy as np
 from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
-from scipy import linalg, optimize
 from scipy.fft import next_fast_len
 
 # scipy.signal and scipy.interpolate are imported where used (band_pass, order_track): both
-# pull in scipy.stats, ~0.4 s of start-up that a diagnosis in the full band never needs.
+# pull in scipy.stats, ~0.4 s of start-up that a diagnosis in the full band never needs;
+# scipy.linalg and scipy.optimize likewise (the size estimate: ~0.5 s more), for whoever
+# imports this module for its names only (the replay's report, the CLI).
 
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
@@ -1116,7 +1117,9 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     x = x - x.mean()
     r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
-    coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
+    from scipy.linalg import solve_toeplitz  # only here: see the imports
+
+    coefficients = solve_toeplitz(r[:order], r[1 : order + 1])
     # The FIR filter's output from sample ``order`` on, where it has its whole history
     # (what lfilter gives there, without scipy.signal).
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
@@ -1253,12 +1256,14 @@ def _zero_lag_width(correlation, lo, hi):
 
 def _smallest_size_note(mapping, fs, mean_speed):
     """'; ...' naming the smallest defect whose entry and exit are resolvable at ``fs``."""
+    from scipy.optimize import brentq  # only here: see the imports
+
     shortest = SIZE_MIN_LAG_SAMPLES / fs
     lo, hi = SIZE_MAP_RANGE
     try:
         if not mapping(lo, mean_speed) < shortest < mapping(hi, mean_speed):
             return ''
-        theta = optimize.brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
+        theta = brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
     except (ValueError, ZeroDivisionError):
         return ''
     radius = getattr(mapping, 'outer_raceway_radius', None)
@@ -1271,15 +1276,15 @@ def _smallest_size_note(mapping, fs, mean_speed):
 
 def _invert_size_map(mapping, passage_time, expanded, mean_speed):
     """theta_b estimate and expanded uncertainty [rad] from the passage time, or a reason."""
+    from scipy.optimize import brentq  # only here: see the imports
+
     lo, hi = SIZE_MAP_RANGE
     top = mapping(hi, mean_speed)
 
     def solve(target):
         if not mapping(lo, mean_speed) <= target <= top:
             return None
-        return optimize.brentq(
-            lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9
-        )
+        return brentq(lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9)
 
     if passage_time + expanded >= top:
         h = SIZE_MAP_STEP * hi
