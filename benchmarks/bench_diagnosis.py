@@ -16,9 +16,11 @@ counted). Prints:
 (c) each as a fraction of real time (the window lasts 1 s);
 (d) the replay of a 60 s rig bag (20 kHz vibration, 1 s windows, ~59 diagnoses), this
     tree against commit :data:`DIAGNOSIS_BASELINE` (the code before the diagnosis and
-    vibration-input speed work) in the same run: CPU time of ``diagnose`` per window and
-    in all, and of ``MonitorCore.on_vibration`` (the per-block input and sensor-health
-    checks) in all, each side a separate process, interleaved, medians of
+    vibration-input speed work) in the same run: CPU time of the replay's 'diagnosis'
+    stage (making each job, ``diagnose``, accepting the result), of ``diagnose`` alone
+    (also per window), of ``MonitorCore.on_vibration`` (the per-block input and
+    sensor-health checks), and the stage's wall time as ``ReplayResult.timing`` has it;
+    each side a separate process, interleaved, medians of
     ``--replays``; and whether the two sides' diagnoses agree (largest relative
     difference of the numbers, and whether every level, fault type and message is
     the same). Skipped without git or the commit (``--replays 0`` skips it too).
@@ -77,11 +79,14 @@ DIAGNOSIS_BASELINE = '9f8addf'
 #: every on_vibration call summed, the diagnoses as rows (for the comparison).
 REPLAY_STAGES = """
 import json, sys, time
+# Imports are not throughput (as in bench_speed's in-process figure): the modules this
+# tree imports when first used, and the baseline at start-up, are loaded before timing.
+import scipy.interpolate, scipy.linalg, scipy.optimize, scipy.signal
 import acbb_ros.diagnosis.fault as fault
 from acbb_ros.monitor.core import MonitorCore
 from acbb_ros.replay.engine import replay_bag
 
-spent = {'diagnose': 0.0, 'on_vibration': 0.0}
+spent = {'diagnosis stage': 0.0, 'diagnose': 0.0, 'on_vibration': 0.0}
 rows = []
 
 
@@ -97,10 +102,21 @@ def timed(name, function, keep=None):
     return wrapper
 
 
+def job(self, now_ns):  # the replay's 'diagnosis' stage: making the job, running it, accepting
+    started = time.process_time()
+    work = diagnosis_job(self, now_ns)
+    spent['diagnosis stage'] += time.process_time() - started
+    return None if work is None else timed('diagnosis stage', work)
+
+
 diagnoses = []
 fault.diagnose = timed('diagnose', fault.diagnose, diagnoses)
+diagnosis_job = MonitorCore.diagnosis_job
+MonitorCore.diagnosis_job = job
+MonitorCore.accept_diagnosis = timed('diagnosis stage', MonitorCore.accept_diagnosis)
 MonitorCore.on_vibration = timed('on_vibration', MonitorCore.on_vibration)
-replay_bag(sys.argv[1], sys.argv[2], report=False)
+result = replay_bag(sys.argv[1], sys.argv[2], report=False)
+spent['diagnosis stage, wall'] = result.timing['diagnosis']
 for d in diagnoses:
     rows.append({
         'level': d.level, 'fault_type': d.fault_type, 'message': d.message,
@@ -146,7 +162,7 @@ def replay_comparison(replays, commit):
     try:
         bag = work / 'rig60'
         synthesize_rig_bag(str(bag), {'seed': 7}, duration_s=60.0)
-        spent = {side: {'diagnose': [], 'on_vibration': []} for side in sides}
+        spent = {side: {} for side in sides}
         rows = {}
         for _ in range(replays):
             for side, source in sides.items():
@@ -164,7 +180,7 @@ def replay_comparison(replays, commit):
                 )
                 found = json.loads(done.stdout.strip().splitlines()[-1])
                 for name, value in found['spent'].items():
-                    spent[side][name].append(value)
+                    spent[side].setdefault(name, []).append(value)
                 rows[side] = found['rows']
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -173,12 +189,12 @@ def replay_comparison(replays, commit):
         f'(d) 60 s rig-bag replay, {windows} diagnoses; CPU medians of {replays} replays, '
         f'before = {commit}'
     )
-    for name in ('diagnose', 'on_vibration'):
+    for name in ('diagnosis stage', 'diagnose', 'on_vibration', 'diagnosis stage, wall'):
         old, new = (statistics.median(spent[side][name]) for side in ('before', 'after'))
         per = f', {old / windows * 1e3:.2f} -> {new / windows * 1e3:.2f} ms a window' * (
             name == 'diagnose'
         )
-        print(f'  {name:14s} {old:7.3f} s -> {new:7.3f} s ({old / new:4.2f}x){per}')
+        print(f'  {name:21s} {old:7.3f} s -> {new:7.3f} s ({old / new:4.2f}x){per}')
     same = len(rows['before']) == windows and all(
         (a['level'], a['fault_type'], a['message']) == (b['level'], b['fault_type'], b['message'])
         for a, b in zip(rows['before'], rows['after'], strict=True)

@@ -407,3 +407,40 @@ def test_a_moment_change_triggers_a_new_signature():
     # (1.06e3 N x 0.063 m).
     _feed(core, S // 10, moment=(5.0, 0.0, 0.0))
     assert core.signature_job() is not None
+
+
+def test_vibration_window_ring_keeps_the_ramped_speeds_and_their_usability():
+    """The ring window against a plain list of (sample, speed) pairs, steady speeds included."""
+    from acbb_ros.monitor.core import VibrationWindow
+
+    rng = np.random.default_rng(8)
+    window = VibrationWindow(1000.0, 0.1)  # 100 samples
+    samples, speeds, usable = [], [], []
+    last = math.nan
+    # Steady stretches (the constant-speed path), ramps, a stop (0), a NaN speed, blocks
+    # longer than the window, many wraps.
+    plan = [250.0] * 6 + [260.0, 0.0, 0.0, 120.0, math.nan, 130.0, 130.0, -40.0] + [90.0] * 9
+    for speed in plan:
+        n = int(rng.integers(1, 140))
+        block = rng.normal(size=n)
+        window.append(block, speed)
+        start = last if math.isfinite(last) else speed
+        ramp = start + (speed - start) * np.arange(1, n + 1) / n
+        last = speed
+        samples.extend(block)
+        speeds.extend(ramp)
+        usable.extend(np.isfinite(ramp) & (ramp != 0))
+        got_samples, got_speeds = window.contents()
+        np.testing.assert_array_equal(
+            got_samples,
+            samples[-100:]
+            if len(samples) >= 100
+            else np.concatenate((np.zeros(100 - len(samples)), samples)),
+        )
+        expected = (
+            speeds[-100:]
+            if len(speeds) >= 100
+            else np.concatenate((np.full(100 - len(speeds), np.nan), speeds))
+        )
+        np.testing.assert_array_equal(got_speeds, expected)
+        assert window.speeds_usable == (len(usable) >= 100 and all(usable[-100:])), speed

@@ -155,18 +155,25 @@ class VibrationWindow:
         # The speed topic is sampled far slower than the vibration: ramp linearly
         # from the previous block's speed so that order tracking sees no steps.
         start = self._last_speed if math.isfinite(self._last_speed) else speed
-        if len(self._steps) != n:
-            self._steps = np.arange(1, n + 1)  # blocks keep their size: made once
-        speeds = start + (speed - start) * self._steps / n
         self._last_speed = speed
         # The block's last n samples end at sample count + len(samples) - 1.
         head = (self._count + len(samples) - n) % self.size
         first = min(n, self.size - head)
         self._samples[head : head + first] = block[:first]
-        self._speeds[head : head + first] = speeds[:first]
         self._samples[: n - first] = block[first:]
-        self._speeds[: n - first] = speeds[first:]
         self._count += len(samples)
+        if speed == start and math.isfinite(speed):
+            # A steady speed: the ramp is that value throughout (start + 0 x k / n), filled.
+            self._speeds[head : head + first] = speed
+            self._speeds[: n - first] = speed
+            if speed == 0:
+                self._last_unusable = self._count - 1
+            return
+        if len(self._steps) != n:
+            self._steps = np.arange(1, n + 1)  # blocks keep their size: made once
+        speeds = start + (speed - start) * self._steps / n
+        self._speeds[head : head + first] = speeds[:first]
+        self._speeds[: n - first] = speeds[first:]
         # Every speed finite and non-zero (ndarray.all: no zero; NaN counts as true).
         if not (np.isfinite(speeds).all() and speeds.all()):
             usable = np.isfinite(speeds) & (speeds != 0)
