@@ -178,3 +178,24 @@ def test_the_dilation_is_ndimage_binary_dilation():
                 hypotheses._dilate(mask, hypotheses.FLOOR_GUARD_BINS),
                 ndimage.binary_dilation(mask, iterations=hypotheses.FLOOR_GUARD_BINS),
             )
+
+
+@pytest.mark.parametrize('n, max_lag', [(19968, 42), (19971, 41), (2000, 100), (500, 70)])
+def test_the_whole_window_correlation_from_its_segments_is_the_direct_one(n, max_lag):
+    # A positive signal with a mean (a squared residual is one): the segments' means differ
+    # from the whole's, which the recombination must account for. 500 samples: the lags
+    # reach past a segment (62), and the transform is used instead.
+    x = np.random.default_rng(n).random(n) ** 2 + 3.0
+    parts = fault._segment_autocorrelations(x, fault.SIZE_JACKKNIFE_SEGMENTS, max_lag)
+    assert _close(fault._whole_from_segments(x, parts), fault._autocorrelation(x, max_lag))
+
+
+@pytest.mark.parametrize('n', [20000, 4001])
+def test_the_ar_correlation_from_the_kurtogram_spectrum_is_the_direct_one(n):
+    x = np.random.default_rng(n).normal(size=n) + 0.5
+    centred = x - x.mean()
+    spectrum = fault._fft.rfft(centred)
+    expected = fault._autocorrelation(centred, fault.SIZE_AR_ORDER)
+    got = fault._autocorrelation_from_spectrum(centred, spectrum, fault.SIZE_AR_ORDER)
+    assert _close(got, expected)
+    assert _close(fault.prediction_residual(x, spectrum=spectrum), fault.prediction_residual(x))

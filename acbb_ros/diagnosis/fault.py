@@ -1081,7 +1081,9 @@ def _lag_peak_positions(correlations, lo, hi):
 def _autocorrelation(x, max_lag):
     """(max_lag + 1,) linear autocorrelation sum_i x[i] x[i + k] of x minus its mean."""
     n = len(x)
-    n_fft = next_fast_len(n + max_lag + 1)
+    # Any length from n + max_lag + 1 on gives the same sums (zero padding); a 5-smooth one
+    # (real=True) is the fast kind for real transforms (20250 points: 15 % faster than 20160).
+    n_fft = next_fast_len(n + max_lag + 1, real=True)
     spectrum = _fft.rfft(x - x.mean(), n=n_fft)
     return _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft)[: max_lag + 1]
 
@@ -1100,22 +1102,86 @@ def _segment_autocorrelations(x, segments, max_lag):
     stacked = np.zeros((segments, longest))
     for row, part in zip(stacked, parts, strict=True):
         row[: len(part)] = part - part.mean()
-    n_fft = next_fast_len(longest + max_lag + 1)
+    n_fft = next_fast_len(longest + max_lag + 1, real=True)  # as in _autocorrelation
     spectra = _fft.rfft(stacked, n=n_fft, axis=1)
     return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
 
 
-def prediction_residual(signal, order=SIZE_AR_ORDER):
+def _autocorrelation_from_spectrum(x, spectrum, max_lag):
+    """:func:`_autocorrelation` of centred x (n,) from ``spectrum`` = rfft(x) (n points).
+
+    The inverse transform of |spectrum|^2 is the circular autocorrelation; lag k
+    also holds the k products x[j] x[n - k + j] (j < k) that wrap around, which are
+    taken off (the same sums, to round-off; one transform instead of two).
+    """
+    n = len(x)
+    circular = _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n)[: max_lag + 1]
+    wrapped = np.correlate(x[n - max_lag :], x[:max_lag], mode='full')[
+        max_lag - 1 : 2 * max_lag - 1
+    ]
+    circular[1:] -= wrapped[::-1]
+    return circular
+
+
+def _whole_from_segments(x, parts):
+    """
+    Return :func:`_autocorrelation` of x from its segments' (:func:`_segment_autocorrelations`).
+
+    The lag-k products of x minus its mean m are those within each segment j --
+    its own centred products plus, with d_j = m_j - m, d_j times the sums of its
+    first and last n_j - k centred values plus (n_j - k) d_j^2 -- and those across
+    each boundary (k of them, found by one short convolution). The same sums, to
+    round-off, without another transform of the whole window. Falls back to the
+    transform when a lag reaches past a segment.
+    """
+    segments, width = parts.shape
+    max_lag = width - 1
+    lengths = np.array([len(p) for p in np.array_split(x, segments)])
+    if max_lag < 1 or lengths.min() <= max_lag:
+        return _autocorrelation(x, max_lag)
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    mean = x.mean()
+    means = np.add.reduceat(x, starts) / lengths
+    steps = np.arange(max_lag)
+    first = x[starts[:, None] + steps] - means[:, None]  # (segments, max_lag), centred
+    last = x[ends[:, None] - 1 - steps] - means[:, None]  # newest first
+    zero = np.zeros((segments, 1))
+    head = np.concatenate((zero, np.cumsum(first, axis=1)), axis=1)  # sums of the first k
+    tail = np.concatenate((zero, np.cumsum(last, axis=1)), axis=1)  # ... of the last k
+    total = (np.add.reduceat(x, starts) - lengths * means)[:, None]  # ~0: round-off
+    shift = (means - mean)[:, None]
+    lags = np.arange(width)
+    within = (
+        parts + shift * ((total - tail) + (total - head)) + (lengths[:, None] - lags) * shift**2
+    ).sum(axis=0)
+    # Across boundary b: sum over t = 1..k of x[b - t] x[b - t + k] (centred on the mean), the
+    # convolution of the reversed tail of one segment with the head of the next.
+    left = x[ends[:-1, None] - 1 - steps] - mean  # reversed: x[b - 1], x[b - 2], ...
+    right = x[starts[1:, None] + steps] - mean
+    n_fft = next_fast_len(2 * max_lag, real=True)
+    across = _fft.irfft(
+        _fft.rfft(left, n=n_fft, axis=1) * _fft.rfft(right, n=n_fft, axis=1), n=n_fft, axis=1
+    )[:, :max_lag].sum(axis=0)
+    within[1:] += across
+    return within
+
+
+def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
     """
     Residual of an autoregressive (linear-prediction) model fitted to ``signal``.
 
     Yule-Walker fit of ``order`` coefficients, then the prediction-error
     filter e[n] = x[n] - sum_k a_k x[n-k]. Returns the (n - order,) residual
     (the first ``order`` samples, where the filter has no history, dropped).
+    ``spectrum``: rfft(signal - its mean), when the caller has it.
     """
     x = np.asarray(signal, dtype=float)
     x = x - x.mean()
-    r = _autocorrelation(x, order)
+    if spectrum is not None and 0 < order < len(x):
+        r = _autocorrelation_from_spectrum(x, spectrum, order)
+    else:
+        r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
     from scipy.linalg import solve_toeplitz  # only here: see the imports
 
@@ -1125,7 +1191,7 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
 
 
-def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
+def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=None):
     """
     Measured entry-to-exit lag [s at the mean speed] and its standard uncertainty, or a reason.
 
@@ -1136,7 +1202,7 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
     mean speed. Returns (lag, standard uncertainty, None) or (None, None,
     reason).
     """
-    power = prediction_residual(x) ** 2
+    power = prediction_residual(x, spectrum=spectrum) ** 2
     power = np.convolve(power, SIZE_SMOOTHING, mode='same')
     mean_speed = float(np.mean(speed))
     if tracked:
@@ -1155,7 +1221,9 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
                 f'exit at {fs:g} Hz (lags from {lo / rate * 1e3:.2f} ms)'
             ),
         )
-    correlation = _autocorrelation(power, hi + 1)
+    # The jackknife's segment correlations first: the whole window's follows from them.
+    parts = _segment_autocorrelations(power, SIZE_JACKKNIFE_SEGMENTS, hi + 1)
+    correlation = _whole_from_segments(power, parts)
     lag, significance, interior = _lag_peak(correlation, lo, hi)
     if not interior and lag <= lo + 1 and significance >= SIZE_SIGNIFICANCE:
         return (
@@ -1193,7 +1261,6 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
             ),
         )
     # Delete-one jackknife over contiguous segments.
-    parts = _segment_autocorrelations(power, SIZE_JACKKNIFE_SEGMENTS, hi + 1)
     total = np.sum(parts, axis=0)
     window = max(2, int(round(0.25 * (hi - lo))))
     a, b = max(lo, int(lag) - window), min(hi, int(lag) + window + 1)
@@ -1602,7 +1669,7 @@ def diagnose(
         period_order = matched_order if matched_order is not None else order
         passage_period = 1.0 / (period_order * shaft_frequency)
         passage_time, standard, size_note = _entry_exit_separation(
-            x, fs, speed, tracked, spr, passage_period
+            x, fs, speed, tracked, spr, passage_period, spectrum
         )
         if passage_time is None:
             size_note += _smallest_size_note(defect_passage_time, fs, mean_speed)
