@@ -426,11 +426,14 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
 
 def _peak_offset(values, i):
     """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
-    a, b, c = (math.log(max(v, np.finfo(float).tiny)) for v in values[i - 1 : i + 2])
+    a, b, c = (math.log(max(v, _TINY)) for v in values[i - 1 : i + 2])
     curvature = a - 2 * b + c
     if curvature >= 0:
         return 0.0
-    return float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
+    return float(min(max(0.5 * (a - c) / curvature, -0.5), 0.5))
+
+
+_TINY = float(np.finfo(float).tiny)  # the floor of a log
 
 
 def _near(bins, centres, reach):
@@ -457,18 +460,20 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
 
     bins = [(int(i), reach(i * step)) for i in search.peaks[search.found]]
     spacing = float(np.max(np.abs(pattern.offsets)))
-    sidebands = range(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else (0,)
+    sidebands = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else [0]
     top = len(ratio) * step
     last = len(ratio) - 1
-    for k in range(1, int(top / f) + 1):
-        for m in sidebands:
-            centre = int(round((k * f + m * spacing) / step))
-            if not 1 <= centre < last:
-                continue
-            lo, hi = centre - PEAK_HALF_WIDTH_BINS, centre + PEAK_HALF_WIDTH_BINS + 1
-            i = lo + int(np.argmax(ratio[lo:hi]))
-            if ratio[i] >= harmonic_threshold:
-                bins.append((i, reach(i * step)))
+    # Every harmonic and sideband at once (np.rint, like round, rounds half to even).
+    k = np.arange(1, int(top / f) + 1)
+    centres = np.rint((k[:, None] * f + np.asarray(sidebands)[None, :] * spacing) / step)
+    centres = centres.astype(int).ravel()
+    centres = centres[(centres >= 1) & (centres < last)]
+    if len(centres):
+        near = centres[:, None] - PEAK_HALF_WIDTH_BINS + _PEAK_STEPS[None, :]
+        i = near[np.arange(len(centres)), np.argmax(ratio[near], axis=1)]
+        i = i[ratio[i] >= harmonic_threshold]
+        reaches = np.maximum(COINCIDENCE_BINS, np.rint(FAMILY_SPREAD * (i * step) / step))
+        bins.extend(zip(i.tolist(), reaches.astype(int).tolist(), strict=True))
     return bins
 
 
