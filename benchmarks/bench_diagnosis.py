@@ -2,7 +2,7 @@
 
 b218 with the fig14 spall at the paper's load; the window comes from
 acbb_ros.sim.vibration (default rig signal). Each figure is the median over
-``--repeats`` runs on one window (the first call, which warms caches, is not
+``--repeats`` runs on one window, in CPU time (the first call, which warms caches, is not
 counted). Prints:
 
 (a) the building blocks alone: squared-envelope spectrum in a fixed band, the
@@ -215,12 +215,13 @@ def replay_comparison(replays, commit):
 
 
 def median_time(function, repeats):
+    """Median CPU time [s] of ``function`` (CPU: steadier than wall time on a shared machine)."""
     function()
     times = []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = time.process_time()
         function()
-        times.append(time.perf_counter() - start)
+        times.append(time.process_time() - start)
     return statistics.median(times)
 
 
