@@ -1475,7 +1475,7 @@ def _band_envelope(x, fs, band, spectrum=None, whole=None):
         analytic -= spectrum[0] / n
         analytic[0::2] += spectrum[n // 2] / n
         analytic[1::2] -= spectrum[n // 2] / n
-        return np.abs(analytic) ** 2
+        return analytic.real**2 + analytic.imag**2  # |.|^2 without hypot's square root
     return squared_envelope(x, fs, band)
 
 
