@@ -79,8 +79,8 @@ DIAGNOSIS_BASELINE = '9f8addf'
 #: every on_vibration call summed, the diagnoses as rows (for the comparison).
 REPLAY_STAGES = """
 import json, sys, time
-# Imports are not throughput (as in bench_speed's in-process figure): the modules this
-# tree imports when first used, and the baseline at start-up, are loaded before timing.
+# Imports are not throughput (as in bench_speed's in-process figure): what a diagnosis may
+# import when first used is loaded before timing, on both sides alike.
 import scipy.interpolate, scipy.linalg, scipy.optimize, scipy.signal
 import acbb_ros.diagnosis.fault as fault
 from acbb_ros.monitor.core import MonitorCore

@@ -63,12 +63,15 @@ from typing import Optional, Tuple
 
 import numpy as np
 from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
+from scipy import interpolate, linalg, optimize
+from scipy import signal as sps
 from scipy.fft import next_fast_len
 
-# scipy.signal and scipy.interpolate are imported where used (band_pass, order_track): both
-# pull in scipy.stats, ~0.4 s of start-up that a diagnosis in the full band never needs;
-# scipy.linalg and scipy.optimize likewise (the size estimate: ~0.5 s more), for whoever
-# imports this module for its names only (the replay's report, the CLI).
+# Imported here, not where used, although scipy.signal and scipy.interpolate pull in
+# scipy.stats (~0.4 s; ~1 s with linalg and optimize): the node imports this module when it
+# activates so that its diagnosis worker does not import them at the first window, holding
+# the interpreter while inputs queue up (ros/monitor_node.py). The analytic signal, the AR
+# filter and the hypotheses' filters no longer need scipy.signal or scipy.ndimage.
 
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
@@ -662,10 +665,8 @@ def band_pass(signal, sample_rate, band):
     nyquist = fs / 2
     if lo <= 0 and hi >= nyquist:
         return x - x.mean()
-    from scipy.signal import sosfiltfilt  # only here: see the imports
-
     # A copy of the shared design: sosfilt wants a writable array (it does not write it).
-    return sosfiltfilt(_butterworth(fs, lo, hi).copy(), x - x.mean())
+    return sps.sosfiltfilt(_butterworth(fs, lo, hi).copy(), x - x.mean())
 
 
 #: Filter designs, windows and grids kept per (sample rate, band) or length: a monitor
@@ -681,14 +682,12 @@ def _butterworth(fs, lo, hi):
     lo <= 0 gives the low-pass, hi >= fs/2 the high-pass. Keyed by the float values
     themselves: another rate or band is another design.
     """
-    from scipy.signal import butter
-
     if lo <= 0:
-        sos = butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
+        sos = sps.butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
     elif hi >= fs / 2:
-        sos = butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
+        sos = sps.butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
     else:
-        sos = butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
+        sos = sps.butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
     sos.flags.writeable = False
     return sos
 
@@ -948,9 +947,7 @@ def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
     revolutions = shaft_revolutions(w, fs)
     count = int(math.floor(revolutions[-1] * samples_per_revolution)) + 1
     grid = np.arange(count) / samples_per_revolution
-    from scipy.interpolate import CubicSpline  # only here: see the imports
-
-    spline = CubicSpline(revolutions, x, extrapolate=False)
+    spline = interpolate.CubicSpline(revolutions, x, extrapolate=False)
     return spline(grid), samples_per_revolution
 
 
@@ -1183,9 +1180,7 @@ def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
     else:
         r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
-    from scipy.linalg import solve_toeplitz  # only here: see the imports
-
-    coefficients = solve_toeplitz(r[:order], r[1 : order + 1])
+    coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
     # The FIR filter's output from sample ``order`` on, where it has its whole history
     # (what lfilter gives there, without scipy.signal).
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
@@ -1323,14 +1318,12 @@ def _zero_lag_width(correlation, lo, hi):
 
 def _smallest_size_note(mapping, fs, mean_speed):
     """'; ...' naming the smallest defect whose entry and exit are resolvable at ``fs``."""
-    from scipy.optimize import brentq  # only here: see the imports
-
     shortest = SIZE_MIN_LAG_SAMPLES / fs
     lo, hi = SIZE_MAP_RANGE
     try:
         if not mapping(lo, mean_speed) < shortest < mapping(hi, mean_speed):
             return ''
-        theta = brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
+        theta = optimize.brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
     except (ValueError, ZeroDivisionError):
         return ''
     radius = getattr(mapping, 'outer_raceway_radius', None)
@@ -1343,15 +1336,15 @@ def _smallest_size_note(mapping, fs, mean_speed):
 
 def _invert_size_map(mapping, passage_time, expanded, mean_speed):
     """theta_b estimate and expanded uncertainty [rad] from the passage time, or a reason."""
-    from scipy.optimize import brentq  # only here: see the imports
-
     lo, hi = SIZE_MAP_RANGE
     top = mapping(hi, mean_speed)
 
     def solve(target):
         if not mapping(lo, mean_speed) <= target <= top:
             return None
-        return brentq(lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9)
+        return optimize.brentq(
+            lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9
+        )
 
     if passage_time + expanded >= top:
         h = SIZE_MAP_STEP * hi
