@@ -54,16 +54,24 @@ hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 import numpy as np
+from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
 from scipy import interpolate, linalg, optimize
 from scipy import signal as sps
-from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
 from scipy.fft import next_fast_len
+
+# Imported here, not where used, although scipy.signal and scipy.interpolate pull in
+# scipy.stats (~0.4 s; ~1 s with linalg and optimize): the node imports this module when it
+# activates so that its diagnosis worker does not import them at the first window, holding
+# the interpreter while inputs queue up (ros/monitor_node.py). The analytic signal, the AR
+# filter and the hypotheses' filters no longer need scipy.signal or scipy.ndimage.
 
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
@@ -657,19 +665,64 @@ def band_pass(signal, sample_rate, band):
     nyquist = fs / 2
     if lo <= 0 and hi >= nyquist:
         return x - x.mean()
+    # A copy of the shared design: sosfilt wants a writable array (it does not write it).
+    return sps.sosfiltfilt(_butterworth(fs, lo, hi).copy(), x - x.mean())
+
+
+#: Filter designs, windows and grids kept per (sample rate, band) or length: a monitor
+#: diagnoses windows of one length at one rate, in one of a few bands, so each is designed
+#: once, not once a window. Bounded so that odd lengths (tests, sweeps) cannot grow it.
+DESIGN_CACHE_SIZE = 64
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _butterworth(fs, lo, hi):
+    """Second-order sections of the BANDPASS_ORDER Butterworth for (lo, hi) at fs (read-only).
+
+    lo <= 0 gives the low-pass, hi >= fs/2 the high-pass. Keyed by the float values
+    themselves: another rate or band is another design.
+    """
     if lo <= 0:
         sos = sps.butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
-    elif hi >= nyquist:
+    elif hi >= fs / 2:
         sos = sps.butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
     else:
         sos = sps.butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
-    return sps.sosfiltfilt(sos, x - x.mean())
+    sos.flags.writeable = False
+    return sos
 
 
-def _analytic(x):
-    """Analytic signal of x (FFT length rounded up to a fast size, then cut back)."""
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _analytic_weights(n_fft):
+    """(n_fft // 2 + 1,) weights of the one-sided spectrum of the analytic signal (read-only).
+
+    1 at DC (and at fs/2 for even n_fft), 2 between: what ``scipy.signal.hilbert``
+    multiplies the full spectrum by, restricted to the bins ``rfft`` gives (the
+    others are 0).
+    """
+    weights = np.full(n_fft // 2 + 1, 2.0)
+    weights[0] = 1.0
+    if n_fft % 2 == 0:
+        weights[-1] = 1.0
+    weights.flags.writeable = False
+    return weights
+
+
+def _analytic(x, spectrum=None):
+    """
+    Analytic signal of real x (FFT length rounded up to a fast size, then cut back).
+
+    ``scipy.signal.hilbert``'s construction (one-sided spectrum doubled, inverse
+    FFT) from the real FFT: half the forward transform. ``spectrum`` may give
+    ``rfft(x, n=next_fast_len(len(x)))`` when the caller has it already.
+    """
     n = len(x)
-    return sps.hilbert(x, N=next_fast_len(n))[:n]
+    n_fft = next_fast_len(n)
+    if spectrum is None:
+        spectrum = _fft.rfft(x, n=n_fft)
+    one_sided = np.zeros(n_fft, dtype=complex)
+    one_sided[: n_fft // 2 + 1] = spectrum * _analytic_weights(n_fft)
+    return _fft.ifft(one_sided, overwrite_x=True)[:n]
 
 
 def squared_envelope(signal, sample_rate, band=None):
@@ -680,6 +733,14 @@ def squared_envelope(signal, sample_rate, band=None):
     return np.abs(_analytic(filtered)) ** 2
 
 
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _hann(n):
+    """(Hann window of n points, its sum), the window read-only: built once per length."""
+    window = np.hanning(n)
+    window.flags.writeable = False
+    return window, float(window.sum())
+
+
 def amplitude_spectrum(x, rate):
     """
     Hann-windowed amplitude spectrum of x sampled at ``rate`` (mean removed).
@@ -688,10 +749,10 @@ def amplitude_spectrum(x, rate):
     c cos(2 pi f t) shows as c at f when f sits on a bin.
     """
     x = np.asarray(x, dtype=float)
-    window = np.hanning(len(x))
+    window, window_sum = _hann(len(x))
     n_fft = next_fast_len(len(x))
     spectrum = _fft.rfft((x - x.mean()) * window, n=n_fft)
-    return _fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window.sum()
+    return _fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window_sum
 
 
 def envelope_spectrum(signal, sample_rate, band=None):
@@ -780,36 +841,55 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
     n = len(x)
     # Only bins below fs/2 are used: the half spectrum of the real signal (the same values).
-    spectrum = _fft.rfft(x - x.mean())
+    best, rows, _ = _kurtogram(_fft.rfft(x - x.mean()), n, fs, levels, min_bandwidth, False)
+    kurtosis_map = KurtosisMap(
+        levels=tuple(r[0] for r in rows),
+        band_edges=tuple(r[1] for r in rows),
+        kurtosis=tuple(r[2] for r in rows),
+    )
+    return best[1], kurtosis_map
+
+
+def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
+    """
+    Compute the rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of n samples.
+
+    Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
+    per level, level 0's complex envelope (2 (n // 2),)). With ``eligible_only``
+    the levels stop at the first whose bands are narrower than ``min_bandwidth``:
+    the bands only get narrower further down, so none of them could be chosen, and
+    :func:`diagnose` needs only the choice (half the levels and their transforms at
+    the default depth).
+    """
     positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n
-    rows_level, rows_edges, rows_kurtosis = [], [], []
+    narrowest = min(min_bandwidth, positive * bin_width)
+    rows = []
     best = (-np.inf, (0.0, fs / 2))
+    whole = None
     for count in _tree_band_counts(levels):
         width = positive // count
         if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
             break
+        eligible = width * bin_width >= narrowest
+        if eligible_only and not eligible:
+            break
         bins = spectrum[: count * width].reshape(count, width)
         envelope = _fft.ifft(bins, n=2 * width, axis=1)
+        if count == 1:
+            whole = envelope[0]
         power = envelope.real**2 + envelope.imag**2
         mean_power = power.mean(axis=1)
         with np.errstate(invalid='ignore', divide='ignore'):
             kurtosis = (power**2).mean(axis=1) / mean_power**2 - 2.0
         kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
         edges = np.arange(count + 1) * width * bin_width
-        rows_level.append(math.log2(count))
-        rows_edges.append(edges)
-        rows_kurtosis.append(kurtosis)
-        if width * bin_width >= min(min_bandwidth, positive * bin_width) and np.any(
-            np.isfinite(kurtosis)
-        ):
+        rows.append((math.log2(count), edges, kurtosis))
+        if eligible and np.any(np.isfinite(kurtosis)):
             i = int(np.nanargmax(kurtosis))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
-    kurtosis_map = KurtosisMap(
-        levels=tuple(rows_level), band_edges=tuple(rows_edges), kurtosis=tuple(rows_kurtosis)
-    )
-    return best[1], kurtosis_map
+    return best, rows, whole
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
@@ -922,7 +1002,13 @@ class PassageTimeModel:
 
         ``angular_length`` is that length, theta_b [rad].
         """
-        resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
+        if isinstance(angular_length, float) and 0.0 < angular_length <= math.pi:
+            # A length Defect accepts (the size inversion's brentq asks for dozens a
+            # window): the configured defect copied with it, without revalidating the rest.
+            resized = copy.copy(self.defect)
+            object.__setattr__(resized, 'angular_length', angular_length)
+        else:
+            resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
         return effective_angular_length(resized, self.outer_raceway_radius)
 
     def __call__(self, angular_length, shaft_speed):
@@ -969,30 +1055,138 @@ def _lag_peak(correlation, lo, hi):
     return lo + i + offset, float(significance), 0 < i < len(part) - 1
 
 
+def _lag_peak_positions(correlations, lo, hi):
+    """Sub-sample peak index of each row of correlations[:, lo:hi+1], as :func:`_lag_peak`'s.
+
+    The same argmax and parabolic offset, for all rows at once (the jackknife needs the
+    positions only, not the significance).
+    """
+    part = correlations[:, lo : hi + 1]
+    i = np.argmax(part, axis=1)
+    interior = (i > 0) & (i < part.shape[1] - 1)
+    rows = np.arange(len(part))
+    a = part[rows, np.maximum(i - 1, 0)]
+    b = part[rows, i]
+    c = part[rows, np.minimum(i + 1, part.shape[1] - 1)]
+    curvature = a - 2 * b + c
+    bent = interior & (curvature < 0)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        offset = np.where(bent, np.clip(0.5 * (a - c) / curvature, -0.5, 0.5), 0.0)
+    return lo + i + offset
+
+
 def _autocorrelation(x, max_lag):
+    """(max_lag + 1,) linear autocorrelation sum_i x[i] x[i + k] of x minus its mean."""
     n = len(x)
-    n_fft = next_fast_len(n + max_lag + 1)
+    # Any length from n + max_lag + 1 on gives the same sums (zero padding); a 5-smooth one
+    # (real=True) is the fast kind for real transforms (20250 points: 15 % faster than 20160).
+    n_fft = next_fast_len(n + max_lag + 1, real=True)
     spectrum = _fft.rfft(x - x.mean(), n=n_fft)
     return _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n_fft)[: max_lag + 1]
 
 
-def prediction_residual(signal, order=SIZE_AR_ORDER):
+def _segment_autocorrelations(x, segments, max_lag):
+    """
+    (segments, max_lag + 1) autocorrelations of the contiguous segments of x, each's mean removed.
+
+    The segments are those of ``numpy.array_split``; each row is what
+    ``_autocorrelation(segment, max_lag)`` gives (the same sums, to round-off), all
+    from one batched transform: the shorter segments (one sample shorter at most)
+    are zero-padded at the end, which adds nothing to their lag products.
+    """
+    parts = np.array_split(x, segments)
+    longest = max(len(p) for p in parts)
+    stacked = np.zeros((segments, longest))
+    for row, part in zip(stacked, parts, strict=True):
+        row[: len(part)] = part - part.mean()
+    n_fft = next_fast_len(longest + max_lag + 1, real=True)  # as in _autocorrelation
+    spectra = _fft.rfft(stacked, n=n_fft, axis=1)
+    return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
+
+
+def _autocorrelation_from_spectrum(x, spectrum, max_lag):
+    """:func:`_autocorrelation` of centred x (n,) from ``spectrum`` = rfft(x) (n points).
+
+    The inverse transform of |spectrum|^2 is the circular autocorrelation; lag k
+    also holds the k products x[j] x[n - k + j] (j < k) that wrap around, which are
+    taken off (the same sums, to round-off; one transform instead of two).
+    """
+    n = len(x)
+    circular = _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n)[: max_lag + 1]
+    wrapped = np.correlate(x[n - max_lag :], x[:max_lag], mode='full')[
+        max_lag - 1 : 2 * max_lag - 1
+    ]
+    circular[1:] -= wrapped[::-1]
+    return circular
+
+
+def _whole_from_segments(x, parts):
+    """
+    Return :func:`_autocorrelation` of x from its segments' (:func:`_segment_autocorrelations`).
+
+    The lag-k products of x minus its mean m are those within each segment j --
+    its own centred products plus, with d_j = m_j - m, d_j times the sums of its
+    first and last n_j - k centred values plus (n_j - k) d_j^2 -- and those across
+    each boundary (k of them, found by one short convolution). The same sums, to
+    round-off, without another transform of the whole window. Falls back to the
+    transform when a lag reaches past a segment.
+    """
+    segments, width = parts.shape
+    max_lag = width - 1
+    lengths = np.array([len(p) for p in np.array_split(x, segments)])
+    if max_lag < 1 or lengths.min() <= max_lag:
+        return _autocorrelation(x, max_lag)
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    mean = x.mean()
+    means = np.add.reduceat(x, starts) / lengths
+    steps = np.arange(max_lag)
+    first = x[starts[:, None] + steps] - means[:, None]  # (segments, max_lag), centred
+    last = x[ends[:, None] - 1 - steps] - means[:, None]  # newest first
+    zero = np.zeros((segments, 1))
+    head = np.concatenate((zero, np.cumsum(first, axis=1)), axis=1)  # sums of the first k
+    tail = np.concatenate((zero, np.cumsum(last, axis=1)), axis=1)  # ... of the last k
+    total = (np.add.reduceat(x, starts) - lengths * means)[:, None]  # ~0: round-off
+    shift = (means - mean)[:, None]
+    lags = np.arange(width)
+    within = (
+        parts + shift * ((total - tail) + (total - head)) + (lengths[:, None] - lags) * shift**2
+    ).sum(axis=0)
+    # Across boundary b: sum over t = 1..k of x[b - t] x[b - t + k] (centred on the mean), the
+    # convolution of the reversed tail of one segment with the head of the next.
+    left = x[ends[:-1, None] - 1 - steps] - mean  # reversed: x[b - 1], x[b - 2], ...
+    right = x[starts[1:, None] + steps] - mean
+    n_fft = next_fast_len(2 * max_lag, real=True)
+    across = _fft.irfft(
+        _fft.rfft(left, n=n_fft, axis=1) * _fft.rfft(right, n=n_fft, axis=1), n=n_fft, axis=1
+    )[:, :max_lag].sum(axis=0)
+    within[1:] += across
+    return within
+
+
+def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
     """
     Residual of an autoregressive (linear-prediction) model fitted to ``signal``.
 
     Yule-Walker fit of ``order`` coefficients, then the prediction-error
     filter e[n] = x[n] - sum_k a_k x[n-k]. Returns the (n - order,) residual
     (the first ``order`` samples, where the filter has no history, dropped).
+    ``spectrum``: rfft(signal - its mean), when the caller has it.
     """
     x = np.asarray(signal, dtype=float)
     x = x - x.mean()
-    r = _autocorrelation(x, order)
+    if spectrum is not None and 0 < order < len(x):
+        r = _autocorrelation_from_spectrum(x, spectrum, order)
+    else:
+        r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
     coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
-    return sps.lfilter(np.concatenate(([1.0], -coefficients)), [1.0], x)[order:]
+    # The FIR filter's output from sample ``order`` on, where it has its whole history
+    # (what lfilter gives there, without scipy.signal).
+    return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
 
 
-def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
+def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=None):
     """
     Measured entry-to-exit lag [s at the mean speed] and its standard uncertainty, or a reason.
 
@@ -1003,7 +1197,7 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
     mean speed. Returns (lag, standard uncertainty, None) or (None, None,
     reason).
     """
-    power = prediction_residual(x) ** 2
+    power = prediction_residual(x, spectrum=spectrum) ** 2
     power = np.convolve(power, SIZE_SMOOTHING, mode='same')
     mean_speed = float(np.mean(speed))
     if tracked:
@@ -1022,7 +1216,9 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
                 f'exit at {fs:g} Hz (lags from {lo / rate * 1e3:.2f} ms)'
             ),
         )
-    correlation = _autocorrelation(power, hi + 1)
+    # The jackknife's segment correlations first: the whole window's follows from them.
+    parts = _segment_autocorrelations(power, SIZE_JACKKNIFE_SEGMENTS, hi + 1)
+    correlation = _whole_from_segments(power, parts)
     lag, significance, interior = _lag_peak(correlation, lo, hi)
     if not interior and lag <= lo + 1 and significance >= SIZE_SIGNIFICANCE:
         return (
@@ -1060,11 +1256,10 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
             ),
         )
     # Delete-one jackknife over contiguous segments.
-    parts = [_autocorrelation(s, hi + 1) for s in np.array_split(power, SIZE_JACKKNIFE_SEGMENTS)]
     total = np.sum(parts, axis=0)
     window = max(2, int(round(0.25 * (hi - lo))))
     a, b = max(lo, int(lag) - window), min(hi, int(lag) + window + 1)
-    estimates = np.array([_lag_peak(total - part, a, b)[0] for part in parts])
+    estimates = _lag_peak_positions(total - parts, a, b)
     g = len(estimates)
     jackknife_sd = math.sqrt((g - 1) / g * np.sum((estimates - estimates.mean()) ** 2))
     if jackknife_sd > SIZE_MAX_RELATIVE_SPREAD * lag:
@@ -1242,6 +1437,41 @@ def _as_orders(predicted_order):
     return FaultOrders(bpfo=float(predicted_order))
 
 
+def _band_kurtosis(rows, band):
+    """Kurtosis of the band (lo, hi) in the kurtogram ``rows``, None if it is none of them."""
+    value = None
+    for _, edges, values in rows:
+        for i, v in enumerate(values):
+            if (float(edges[i]), float(edges[i + 1])) == band:
+                value = float(v)
+    return value
+
+
+def _band_envelope(x, fs, band, spectrum=None, whole=None):
+    """:func:`squared_envelope` of x in ``band``.
+
+    ``spectrum``, rfft(x - mean), and ``whole``, the kurtogram's level-0 complex
+    envelope ifft(spectrum[:n // 2], n), are reused when known and the band is the
+    whole one and n a fast FFT length: the analytic signal is then 2 x ``whole``
+    with the DC bin's surplus taken off and the fs/2 bin (which the kurtogram's band
+    leaves out) put in, i.e. (-X[0] + X[n/2] (-1)^m) / n, for even n; the same sums
+    as its own inverse transform, to round-off.
+    """
+    lo, hi = _clip_band(band, fs)
+    if lo <= 0 and hi >= fs / 2:
+        n = len(x)
+        if spectrum is None or next_fast_len(n) != n:
+            return np.abs(_analytic(x - x.mean())) ** 2
+        if whole is None or n % 2:
+            return np.abs(_analytic(x - x.mean(), spectrum)) ** 2
+        analytic = 2.0 * whole
+        analytic -= spectrum[0] / n
+        analytic[0::2] += spectrum[n // 2] / n
+        analytic[1::2] -= spectrum[n // 2] / n
+        return analytic.real**2 + analytic.imag**2  # |.|^2 without hypot's square root
+    return squared_envelope(x, fs, band)
+
+
 def diagnose(
     signal,
     sample_rate,
@@ -1345,17 +1575,18 @@ def diagnose(
     # fundamental of margin above it (clear of the band-edge roll-off).
     fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
     highest = top * float(np.max(speed)) / (2 * math.pi)
-    band_kurtosis = None
+    band_kurtosis = spectrum = whole = None
     if config.band == 'kurtogram':
         min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * float(
             np.max(speed)
         ) / (2 * math.pi)
-        band, kurtosis_map = fast_kurtogram(
-            x, fs, config.kurtogram_levels, min_bandwidth=min_bandwidth
+        # fast_kurtogram's choice, from the levels that can be chosen only; its spectrum
+        # serves the envelope again when the band is the whole one.
+        spectrum = _fft.rfft(x - x.mean())
+        (_, band), rows, whole = _kurtogram(
+            spectrum, n, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
         )
-        for _, lo, hi, value in kurtosis_map.bands():
-            if (lo, hi) == band:
-                band_kurtosis = value
+        band_kurtosis = _band_kurtosis(rows, band)
         bins = (band[1] - band[0]) * n / fs
         if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(
             bins
@@ -1369,7 +1600,7 @@ def diagnose(
         band_choice = 'fixed'
 
     # Squared envelope, (order-tracked) spectrum with the axis in orders.
-    envelope = squared_envelope(x, fs, band)
+    envelope = _band_envelope(x, fs, band, spectrum, whole)
     spr = None
     if tracked:
         envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)
@@ -1431,7 +1662,7 @@ def diagnose(
         period_order = matched_order if matched_order is not None else order
         passage_period = 1.0 / (period_order * shaft_frequency)
         passage_time, standard, size_note = _entry_exit_separation(
-            x, fs, speed, tracked, spr, passage_period
+            x, fs, speed, tracked, spr, passage_period, spectrum
         )
         if passage_time is None:
             size_note += _smallest_size_note(defect_passage_time, fs, mean_speed)
