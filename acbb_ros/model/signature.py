@@ -33,6 +33,9 @@ class DefectSignature:
     stiffness_harmonics: np.ndarray  #: (H, 5) amplitude at k * pass_frequency, k = 1..H
     displacement_harmonics: np.ndarray  #: (H, 5)
     converged: bool
+    #: the Sweep it comes from (ball states included): the start of the next signature
+    #: sweep and of the monitor's batches (``reference`` of BearingModel.solve_batch)
+    sweep: object = None
 
     def summary(self):
         """Flat {name: value} of the scalar part, SI units in the names' suffixes."""
@@ -57,16 +60,27 @@ def harmonic_amplitudes(samples, count):
 
 
 def defect_signature(
-    model, load, speed, steps=SIGNATURE_STEPS, harmonics=SIGNATURE_HARMONICS, initial=None
+    model,
+    load,
+    speed,
+    steps=SIGNATURE_STEPS,
+    harmonics=SIGNATURE_HARMONICS,
+    initial=None,
+    reference=None,
 ):
-    """Sweep one ball pitch, centred on a ball passing the defect centre."""
+    """Sweep one ball pitch, centred on a ball passing the defect centre.
+
+    ``initial`` (a Solution) or, better, ``reference`` (an earlier
+    signature's ``sweep``, at a nearby load and speed) is where the sweep
+    starts (see BearingModel.sweep); either only saves work.
+    """
     n = model.bearing.ball_count
     pitch = 2 * np.pi / n
     centre = model.defect.center_azimuth if model.defect is not None else 0.0
     # Cage angles that carry ball 1 from half a pitch before to half a pitch
     # after the defect centre.
     cage = centre - pitch / 2 + pitch * np.arange(steps) / steps
-    sweep = model.sweep(load, speed, cage, initial=initial)
+    sweep = model.sweep(load, speed, cage, initial=initial, reference=reference)
     diagonal = np.diagonal(sweep.stiffness, axis1=1, axis2=2)
     cage_speed = abs(nominal_cage_speed(model.bearing, speed))
     time = (cage - cage[0]) / cage_speed if cage_speed > 0 else np.full(steps, np.nan)
@@ -82,4 +96,5 @@ def defect_signature(
         stiffness_harmonics=harmonic_amplitudes(diagonal, harmonics),
         displacement_harmonics=harmonic_amplitudes(sweep.displacement, harmonics),
         converged=sweep.all_converged,
+        sweep=sweep,
     )

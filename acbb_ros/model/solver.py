@@ -32,7 +32,7 @@ per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 import enum
 import math
 from dataclasses import dataclass
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from acbb_ros.model.lapack import dgesv as _lapack_solve  # scipy imported on first use
@@ -121,6 +121,18 @@ DEPTH_CONTINUATION_STEPS = 4
 # A tiny ridge on the 5x5 Newton matrix keeps it invertible at a poor start
 # (all balls unloaded); relative to its largest diagonal term.
 RING_MATRIX_RIDGE = 1e-12
+# A reference sweep (one pitch or more of converged steps at one load and
+# speed) is used as a table of starting states over the cage phase only if no
+# two of its steps are further apart in phase than this fraction of a ball
+# pitch (0.25 deg for 16 balls): linear interpolation across such a gap errs by
+# about gap^2/8 times the curvature of the drop profile, Ro^2/Rb ~ 0.5 m/rad^2
+# for b218, i.e. ~1 um at worst, the size of today's warm-start error; within
+# the smooth parts it errs by nanometres.
+PHASE_TABLE_MAX_GAP = 1 / 90
+# A sweep of at least this many steps spanning more than one ball pitch solves
+# its first pitch first and starts the other steps from it (the state is
+# periodic in the cage angle with one pitch): a coarser sweep gains nothing.
+SELF_REFERENCE_MIN_STEPS = 200
 # Accept a state one undamped Newton step after an evaluation whose step was
 # already within the length tolerances, once a residual-only evaluation there
 # is within the force tolerances (see BearingModel._verify_step).
@@ -192,6 +204,10 @@ class Sweep:
     status_message: tuple  #: (T,) str: each step's status in words
     #: (T, 5) bool: ring DOFs with no stiffness (pinned, see BearingModel), in DOF_NAMES order
     free_dofs: np.ndarray
+    #: (T, N, 2, 2) dX/dA of each ball at its last Newton evaluation [-] (for starting
+    #: other solves from this one, see BearingModel.solve_batch ``reference``); NaN where
+    #: unknown (a step solved again on its own)
+    ball_sensitivity: Optional[np.ndarray] = None
 
     def __len__(self):
         return len(self.cage_angle)
@@ -400,6 +416,7 @@ class BearingModel:
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
         # Azimuths (start, end) [rad] outside which the drop is zero, or None.
         self._defect_zone = None if defect is None else defect_zone(defect, b.outer_raceway_radius)
+        self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
@@ -634,6 +651,7 @@ class BearingModel:
         caps=COLD_CAPS,
         fixed_ring=False,
         drop_fraction=1.0,
+        sensitivity=None,
     ):
         """Damped Newton on a batch. ring (B, 5) and balls (B, N, 4) are updated in place.
 
@@ -650,6 +668,9 @@ class BearingModel:
         An element whose load is exactly zero is pinned at u = 0 (see the
         class notes): its ring is not stepped, only its balls are solved.
         The returned stiffness leaves out the balls with an open contact.
+        ``sensitivity`` (B, N, 2, 2), if given, receives each element's dX/dA
+        (-M_a of the condensation) at its last evaluation (NaN where out of
+        iterations).
         """
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
@@ -815,6 +836,8 @@ class BearingModel:
                 )  # an open contact carries 0
                 evaluations[idx] = iteration + checks[idx]
                 stiffness[idx] = _closed_stiffness(k, maps, ball_stiffness, lin.deflection, rows)
+                if sensitivity is not None:
+                    sensitivity[idx] = -m_a[:, :, rows].transpose(2, 3, 0, 1)
                 residual_norm[idx] = norm_end[rows]
                 reaction[idx] = total_end[rows]
                 ring[idx] = u_end[rows]
@@ -843,6 +866,8 @@ class BearingModel:
             x = x + factor[:, None] * dx
         if active.size:  # out of iterations: report the last state, not converged
             evaluations[active] = MAX_ITERATIONS + checks[active]
+            if sensitivity is not None:
+                sensitivity[active] = np.nan
             grooves = offsets + _to_grooves(maps, u)
             _, reactions, deflection = self._balls.terms(x, grooves, omega_sq)
             total = _to_ring(maps, reactions)
@@ -865,19 +890,41 @@ class BearingModel:
         )
 
     # --- public entry points ------------------------------------------------------------
-    def sweep(self, load, speed, cage_angles, initial=None):
+    def sweep(self, load, speed, cage_angles, initial=None, reference=None):
         """Equilibrium at every cage angle (T,) [rad] for one load and speed [rad/s].
 
         All steps are solved as one batch. Each starts from the healthy state
-        interpolated to its cage angle (see :meth:`_healthy_guess`); steps that
-        fail from there are retried one by one from a converged neighbour.
+        interpolated to its cage angle (see :meth:`_healthy_guess`), or from
+        ``reference`` (see :meth:`solve_batch`) when it is given and usable; a
+        sweep of at least SELF_REFERENCE_MIN_STEPS steps over more than one
+        ball pitch solves its first pitch that way and starts the other steps
+        from it. Steps that fail are retried one by one from a converged
+        neighbour.
         """
         cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
         azimuth = self.ball_azimuths(cage_angles)
         geometry = self._geometry(azimuth)
-        ring, balls = self._healthy_guess(load, speed, cage_angles, initial)
-        status = self._newton(load.vector, speed, geometry, ring, balls, caps=WARM_CAPS)
-        result = self._package(load, speed, cage_angles, geometry, ring, balls, status)
+        start = None
+        if reference is not None:
+            start = self._phase_start(reference, cage_angles, load.vector, geometry)
+        if start is None and len(cage_angles) >= SELF_REFERENCE_MIN_STEPS:
+            head = cage_angles - np.minimum.reduce(cage_angles) < 2 * np.pi / len(
+                self._pitch_offsets
+            )
+            if not head.all():
+                first = self.sweep(load, speed, cage_angles[head], initial)
+                start = self._phase_start(first, cage_angles, load.vector, geometry)
+        if start is None:
+            ring, balls = self._healthy_guess(load, speed, cage_angles, initial)
+        else:
+            ring, balls = start
+        sensitivity = np.empty(balls.shape[:2] + (2, 2))
+        status = self._newton(
+            load.vector, speed, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
+        )
+        result = self._package(
+            load, speed, cage_angles, geometry, ring, balls, status, sensitivity=sensitivity
+        )
         failed = np.flatnonzero(~result.converged)
         if failed.size == 0 or failed.size == len(cage_angles):
             return result
@@ -886,10 +933,12 @@ class BearingModel:
             good = np.flatnonzero(converged)
             neighbour = good[np.argmin(np.abs(good - index))]
             retry = self.solve(load, speed, cage_angles[index], initial=result.step(neighbour))
-            _adopt_retry(index, retry, ring, balls, status)
-        return self._package(load, speed, cage_angles, geometry, ring, balls, status)
+            _adopt_retry(index, retry, ring, balls, status, sensitivity)
+        return self._package(
+            load, speed, cage_angles, geometry, ring, balls, status, sensitivity=sensitivity
+        )
 
-    def solve_batch(self, loads, speeds, cage_angles, initial=None):
+    def solve_batch(self, loads, speeds, cage_angles, initial=None, reference=None):
         """Equilibrium of T operating states, each with its own load, speed and cage angle.
 
         The steps are independent. All steps are solved as one batch, the
@@ -911,6 +960,14 @@ class BearingModel:
             of independent monitors of one bearing, solved together). Without
             one, the steps start from the healthy bearing's state at the
             steps' median load and speed (as :meth:`sweep` does).
+        reference : Sweep, optional
+            Converged states of this model at one load and speed whose cage
+            angles cover a ball pitch densely (an earlier signature sweep,
+            :data:`PHASE_TABLE_MAX_GAP`): every step then starts from them
+            instead, interpolated over the cage phase (the state is periodic
+            with one pitch) and corrected linearly for the step's load (its
+            stiffness and ``ball_sensitivity``). Only a start: the solution is
+            the same to the solver's tolerance. Ignored when not usable.
 
         Returns
         -------
@@ -951,10 +1008,14 @@ class BearingModel:
         )
         azimuth = self.ball_azimuths(cage_angles)
         geometry = self._geometry(azimuth)
+        start = None
+        if reference is not None:
+            start = self._phase_start(reference, cage_angles, vectors, geometry)
         starts = None  # one warm start per step
         if isinstance(initial, Solution):
-            ring = np.tile(np.asarray(initial.displacement, dtype=float), (count, 1))
-            balls = self._warm_balls(initial, azimuth)
+            if start is None:
+                ring = np.tile(np.asarray(initial.displacement, dtype=float), (count, 1))
+                balls = self._warm_balls(initial, azimuth)
         elif initial is not None:
             starts = list(initial)
             if len(starts) != count or not all(isinstance(s, Solution) for s in starts):
@@ -962,20 +1023,33 @@ class BearingModel:
                     f'initial must be one Solution or one per cage angle ({count}), '
                     f'got {len(starts)} items'
                 )
-            ring = np.array([s.displacement for s in starts], dtype=float)
-            balls = np.concatenate(
-                [self._warm_balls(s, azimuth[i : i + 1]) for i, s in enumerate(starts)]
-            )
-        else:
+            if start is None:
+                ring = np.array([s.displacement for s in starts], dtype=float)
+                balls = np.concatenate(
+                    [self._warm_balls(s, azimuth[i : i + 1]) for i, s in enumerate(starts)]
+                )
+        elif start is None:
             reference_load = common[0] if same_load else Load(*np.median(vectors, axis=0).tolist())
             reference_speed = common[1] if same_speed else float(np.median(speeds))
             ring, balls = self._healthy_guess(reference_load, reference_speed, cage_angles, None)
-        status = self._newton(vectors, speeds, geometry, ring, balls, caps=WARM_CAPS)
+        if start is not None:
+            ring, balls = start
+        sensitivity = np.empty(balls.shape[:2] + (2, 2))
+        status = self._newton(
+            vectors, speeds, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
+        )
         converged = status[0]
         failed = np.flatnonzero(~converged)
         if failed.size:
             result = self._package(
-                *common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds)
+                *common,
+                cage_angles,
+                geometry,
+                ring,
+                balls,
+                status,
+                steps=(step_loads, speeds),
+                sensitivity=sensitivity,
             )
             for index in failed:
                 good = np.flatnonzero(converged)  # including the steps retried with success so far
@@ -989,10 +1063,109 @@ class BearingModel:
                     cage_angles[index].item(),
                     initial=start,
                 )
-                _adopt_retry(index, retry, ring, balls, status)
+                _adopt_retry(index, retry, ring, balls, status, sensitivity)
         return self._package(
-            *common, cage_angles, geometry, ring, balls, status, steps=(step_loads, speeds)
+            *common,
+            cage_angles,
+            geometry,
+            ring,
+            balls,
+            status,
+            steps=(step_loads, speeds),
+            sensitivity=sensitivity,
         )
+
+    def _phase_table(self, reference):
+        """Return the :class:`_PhaseTable` of a reference Sweep, None if not usable (cached)."""
+        cached = self._table
+        if cached is not None and cached[0] is reference:
+            return cached[1]
+        table = self._build_phase_table(reference)
+        self._table = (reference, table)
+        return table
+
+    def _build_phase_table(self, reference):
+        """Sort a reference's converged states by cage phase over one pitch (see _PhaseTable)."""
+        n = self.bearing.ball_count
+        if (
+            not isinstance(reference, Sweep)
+            or reference.load is None
+            or not math.isfinite(reference.speed)
+            or reference.ball_sensitivity is None
+            or reference.options != self.options
+            or reference.azimuth.shape[1] != n
+        ):
+            return None
+        rows = np.flatnonzero([s is SolveStatus.CONVERGED for s in reference.status])
+        if rows.size < 2:
+            return None
+        pitch = 2 * np.pi / n
+        cage = reference.cage_angle[rows]
+        turns = np.floor(cage / pitch)
+        phase, first = np.unique(cage - turns * pitch, return_index=True)
+        rows, turns = rows[first], turns[first].astype(int)
+        if np.max(np.diff(phase, append=phase[0] + pitch)) > PHASE_TABLE_MAX_GAP * pitch:
+            return None
+        # Ball j of a step at cage angle c = phase + m pitch sits where ball j + m
+        # would at the phase alone: store the balls by that slot, (j + m) mod N.
+        slots = (np.arange(n) - turns[:, None]) % n
+        balls = np.take_along_axis(reference.ball_state[rows], slots[..., None], axis=1)
+        sensitivity = np.take_along_axis(
+            np.nan_to_num(reference.ball_sensitivity[rows]), slots[..., None, None], axis=1
+        )
+        # Close the circle: one pitch on, ball j sits where ball j + 1 did.
+        return _PhaseTable(
+            phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
+            ring=_wrapped(reference.displacement[rows]),
+            balls=_wrapped(balls, True),
+            stiffness=_wrapped(reference.stiffness[rows]),
+            sensitivity=_wrapped(sensitivity, True),
+            load=reference.load.vector,
+        )
+
+    def _phase_start(self, reference, cage_angles, loads, geometry):
+        """Return a starting ring (T, 5) and balls (T, N, 4) from a reference Sweep, or None.
+
+        The reference's states interpolated linearly over the cage phase (one
+        pitch periodic), then moved by one linear step for the difference
+        between the steps' loads (T, 5) or (5,) [N, N m] and the reference's:
+        du = K^-1 dF with the reference's stiffness, dX = (dX/dA) T^T du with
+        its ball sensitivities. The deflections follow from the geometry.
+        """
+        table = self._phase_table(reference)
+        if table is None:
+            return None
+        n = self.bearing.ball_count
+        pitch = 2 * np.pi / n
+        turns = np.floor(cage_angles / pitch)
+        phase = cage_angles - turns * pitch
+        lower = np.clip(
+            np.searchsorted(table.phase, phase, side='right') - 1, 0, len(table.phase) - 2
+        )
+        upper = lower + 1
+        weight = (phase - table.phase[lower]) / (table.phase[upper] - table.phase[lower])
+        ring = table.ring[lower] + weight[:, None] * (table.ring[upper] - table.ring[lower])
+        by_slot = table.balls[lower] + weight[:, None, None] * (
+            table.balls[upper] - table.balls[lower]
+        )
+        slots = (np.arange(n) + turns.astype(int)[:, None]) % n  # ball j sits at slot j + m
+        balls = np.take_along_axis(by_slot, slots[..., None], axis=1)
+        change = loads - table.load
+        if np.count_nonzero(change):
+            nearest = np.where(weight < 0.5, lower, upper)
+            du = _solve_ring(table.stiffness[nearest], np.broadcast_to(change, ring.shape).copy())
+            du[~np.isfinite(du)] = 0.0  # a singular or unknown stiffness: no correction
+            ring += du
+            sensitivity = np.take_along_axis(
+                table.sensitivity[nearest], slots[..., None, None], axis=1
+            )  # (T, N, 2, 2)
+            d_grooves = _to_grooves(geometry.maps, du).transpose(1, 2, 0)  # (T, N, 2)
+            balls[..., :2] += np.einsum('tnij,tnj->tni', sensitivity, d_grooves)
+        grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, ring)
+        x = balls[..., :2].transpose(2, 0, 1)
+        balls[..., 2] = np.hypot(grooves[0] - x[0], grooves[1] - x[1]) - self._inner_free
+        balls[..., 3] = np.hypot(x[0], x[1]) - self._outer_free
+        return ring, balls
 
     def _healthy_guess(self, load, speed, cage_angles, initial):
         """Ring and ball states of the healthy bearing interpolated to ``cage_angles``.
@@ -1160,7 +1333,9 @@ class BearingModel:
         )
         return np.where(total_weight > 0, loaded, self._reference_angle)
 
-    def _package(self, load, speed, cage_angles, geometry, ring, balls, status, steps=None):
+    def _package(
+        self, load, speed, cage_angles, geometry, ring, balls, status, steps=None, sensitivity=None
+    ):
         """Return the :class:`Sweep` of a solved batch.
 
         ``load`` and ``speed`` are those of every step (a sweep), or, with
@@ -1213,6 +1388,7 @@ class BearingModel:
             status=judged,
             status_message=messages,
             free_dofs=free,
+            ball_sensitivity=sensitivity,
         )
 
     def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
@@ -1398,6 +1574,32 @@ _STATUS_MESSAGES = {
 }
 
 
+class _PhaseTable(NamedTuple):
+    """A reference sweep's converged states by cage phase: one pitch and a step more each side.
+
+    Balls are stored by slot (see BearingModel._build_phase_table); the first
+    and last rows repeat the last and first states one pitch away.
+    """
+
+    phase: np.ndarray  #: (M + 2,) increasing cage phase in [-pitch, 2 pitch) [rad]
+    ring: np.ndarray  #: (M + 2, 5) [m, rad]
+    balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
+    stiffness: np.ndarray  #: (M + 2, 5, 5)
+    sensitivity: np.ndarray  #: (M + 2, N, 2, 2) dX/dA by slot [-]
+    load: np.ndarray  #: (5,) the reference's load [N, N m]
+
+
+def _wrapped(rows, by_slot=False):
+    """Rows (M, ...) with the last prepended and the first appended, one pitch away.
+
+    ``by_slot``: per-ball rows (M, N, ...), whose slots shift by one ball per pitch.
+    """
+    before, after = rows[-1:], rows[:1]
+    if by_slot:
+        before, after = np.roll(before, 1, axis=1), np.roll(after, -1, axis=1)
+    return np.concatenate([before, rows, after])
+
+
 class _Geometry:
     """What a batch of ball azimuths fixes for a whole solve: ring maps, drop, groove offsets."""
 
@@ -1463,11 +1665,12 @@ def _step_loads(loads, count):
     return step_loads, vectors
 
 
-def _adopt_retry(index, retry, ring, balls, status):
+def _adopt_retry(index, retry, ring, balls, status, sensitivity):
     """Write a step solved again on its own into a batch's state and status, in place.
 
-    ``retry`` is that step's Solution.
+    ``retry`` is that step's Solution (which has no ball sensitivity: NaN).
     """
+    sensitivity[index] = np.nan
     converged, evaluations, stiffness, residual_norm, _, (angles, contact_loads), codes = status
     ring[index], balls[index] = retry.displacement, retry.ball_state
     converged[index] = retry.converged

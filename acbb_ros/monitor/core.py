@@ -695,8 +695,17 @@ class MonitorCore:
         if not self.signature_due():
             return None
         load, speed, model, initial = self.load[0], self.speed[0], self.model, self.previous
+        reference = self.solve_reference
         self.signature_attempt = (load, speed)
-        return lambda: (model, defect_signature(model, load, speed, initial=initial))
+        return lambda: (
+            model,
+            defect_signature(model, load, speed, initial=initial, reference=reference),
+        )
+
+    @property
+    def solve_reference(self):
+        """The signature's sweep (states over one pitch): where batched solves start, or None."""
+        return None if self.signature is None else self.signature.sweep
 
     def signature_due(self):
         """Whether :meth:`signature_job` would give a job: a defect, inputs, none cached for them.

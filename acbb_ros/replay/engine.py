@@ -467,6 +467,7 @@ class _Replayer:
             [p.speed for p in cycles],
             [p.cage_angle for p in cycles],
             initial=cycles[0].initial,
+            reference=core.solve_reference,
         )
         solved = clock()
         self.cycle_time_s = (solved - started) / len(cycles)  # a cycle's share of the batch
