@@ -30,6 +30,7 @@ per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 """
 
 import enum
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
@@ -256,23 +257,33 @@ class Sweep:
         width = len(names)
         options = self.options
         out = []
+        # Every field is given, and neither class checks anything on construction:
+        # filling the instances' dicts directly builds the same frozen objects as
+        # their __init__, without one object.__setattr__ per field (~2x faster).
+        new = object.__new__
         for row in rows:
             fields = dict(zip(names, row[:width], strict=True))
             (ftf, bpfo, bpfi, bsf), load, speed, status, message, free = row[width:]
-            out.append(
-                Solution(
-                    **fields,
-                    load=load,
-                    speed=speed,
-                    options=options,
-                    frequencies=DefectFrequencies(
-                        ftf, bpfo, bpfi, bsf, fields['loaded_contact_angle']
-                    ),
-                    status=status,
-                    status_message=message,
-                    free_dofs=_dof_names(free),
-                )
+            frequencies = new(DefectFrequencies)
+            frequencies.__dict__.update(
+                ftf=ftf,
+                bpfo=bpfo,
+                bpfi=bpfi,
+                bsf=bsf,
+                contact_angle=fields['loaded_contact_angle'],
             )
+            fields.update(
+                frequencies=frequencies,
+                load=load,
+                speed=speed,
+                options=options,
+                status=status,
+                status_message=message,
+                free_dofs=_dof_names(tuple(free)),
+            )
+            solution = new(Solution)
+            solution.__dict__.update(fields)
+            out.append(solution)
         return out
 
 
@@ -1159,8 +1170,12 @@ class BearingModel:
             sensitivity = np.take_along_axis(
                 table.sensitivity[nearest], slots[..., None, None], axis=1
             )  # (T, N, 2, 2)
-            d_grooves = _to_grooves(geometry.maps, du).transpose(1, 2, 0)  # (T, N, 2)
-            balls[..., :2] += np.einsum('tnij,tnj->tni', sensitivity, d_grooves)
+            d_grooves = _to_grooves(geometry.maps, du)  # (2, T, N)
+            for row in range(2):
+                balls[..., row] += (
+                    sensitivity[..., row, 0] * d_grooves[0]
+                    + sensitivity[..., row, 1] * d_grooves[1]
+                )
         grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, ring)
         x = balls[..., :2].transpose(2, 0, 1)
         balls[..., 2] = np.hypot(grooves[0] - x[0], grooves[1] - x[1]) - self._inner_free
@@ -1701,6 +1716,12 @@ def _is_zero(load):
 
 def _dof_names(free):
     """DOF names (tuple) of a (5,) free-DOF mask."""
+    return _dof_names_of(tuple(bool(flag) for flag in free))
+
+
+@functools.lru_cache(maxsize=32)
+def _dof_names_of(free):
+    """DOF names (tuple) of a free-DOF mask as a tuple of 5 bool (32 possible: cached)."""
     return tuple(name for name, flag in zip(DOF_NAMES, free, strict=True) if flag)
 
 
