@@ -27,9 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 BASELINE_COMMIT = '06ce186'
 
 
-def checkout():
-    """Path of the baseline source tree (extracted once), or None without git or the commit."""
-    target = Path(tempfile.gettempdir()) / f'acbb-baseline-{BASELINE_COMMIT}'
+def checkout(commit=BASELINE_COMMIT):
+    """Path of the source tree of ``commit`` (extracted once); None without git or the commit."""
+    target = Path(tempfile.gettempdir()) / f'acbb-baseline-{commit}'
     if (target / 'acbb_ros' / '__init__.py').exists():
         return target
     if shutil.which('git') is None:
@@ -37,7 +37,7 @@ def checkout():
     partial = Path(tempfile.mkdtemp(prefix='acbb-baseline-'))
     try:
         archive = subprocess.run(
-            ['git', '-C', str(ROOT), 'archive', BASELINE_COMMIT],
+            ['git', '-C', str(ROOT), 'archive', commit],
             capture_output=True,
             check=True,
         ).stdout

@@ -18,7 +18,13 @@ b218 at 2000 rpm, Fx = Fy = 200 N, Fz = 1000 N, with the default defect
     mean time per step is extrapolated to 3600 steps. Each timed step is
     warm-started from the equilibrium 0.1 deg before it, as in a real 0.1 deg
     sweep. Its diagonal stiffness is compared with the model's at those steps;
-(e) the ratio of (d) to (c).
+(e) the ratio of (d) to (c);
+(f) the solving of a replay, its signatures and ``acbb sweep``
+    (benchmarks/_solver_workload.py: replay-like 100-step batches per step,
+    13 signature sweeps, the 3600-step sweep; CPU time) in this tree and in
+    the tree before the solver speed work (commit SOLVER_BASELINE), run
+    alternately in child processes, with the largest difference of their
+    results.
 
 Run: ``python benchmarks/bench_model.py`` (``./run bench`` runs every benchmark).
 The machine is shared: figures are noisy, ratios measured in one run are the
@@ -26,6 +32,7 @@ meaningful numbers. This is not a test; nothing here asserts a time.
 """
 
 import argparse
+import json
 import math
 import os
 import platform
@@ -39,6 +46,9 @@ import scipy
 from scipy.optimize import root
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import _baseline  # noqa: E402 (benchmarks/ on the path first)
 
 from acbb_ros.model.bearing import load_bearing, read_yaml
 from acbb_ros.model.defect import defect_from_mapping
@@ -54,6 +64,12 @@ SPEED = 2000 * RPM
 STEP = math.radians(0.1)  # cage step of the sweep and the live node
 SWEEP_STEPS = 3600  # one revolution at 0.1 deg
 MM_TO_M = 1e-3
+
+#: main before the solver speed work of issue 11's second session (phase-table
+#: starts, cheaper per-step results): what (f) compares with.
+SOLVER_BASELINE = '9f8addf'
+#: Runs of each tree in (f), alternating (each run takes the median of 3 inside).
+SOLVER_RUNS = 3
 
 # Baseline settings. Its equations are in the paper's units (mm, N, N mm).
 # root's default method 'hybr' (MINPACK) with tolerance 1e-12 on the
@@ -305,11 +321,70 @@ def main(argv=None):
         f'(e) speed-up over the baseline: 3600-step sweep {extrapolated / model_sweep:.0f}x;'
         f' one step, baseline vs warm single solve {per_step / warm_median:.0f}x'
     )
+    solver_comparison()
     print(
         'Targets: (b) <= 0.5 ms, (c) <= 0.5 s, (e) >= 50x. "Newton evaluations" count Jacobian'
         ' evaluations and residual-only checks alike.'
     )
     return 0
+
+
+def solver_comparison(runs=SOLVER_RUNS):
+    """(f): benchmarks/_solver_workload.py in this tree and in SOLVER_BASELINE's."""
+    workload = Path(__file__).resolve().parent / '_solver_workload.py'
+    trees = {'now': ROOT, 'before': _baseline.checkout(SOLVER_BASELINE)}
+    if trees['before'] is None:
+        print(f'(f) baseline commit {SOLVER_BASELINE} not available: no comparison')
+        trees.pop('before')
+    figures = {label: [] for label in trees}
+    for _ in range(runs):
+        for label, tree in trees.items():
+            _, _, out = _baseline.run_timed(
+                [sys.executable, str(workload)], _baseline.environment(tree)
+            )
+            figures[label].append(json.loads(out))
+    print(f'(f) solving, CPU time (median of {runs} runs; {_baseline.load_text()}):')
+    keys = (
+        ('batch_us_per_step', 'replay-like batches, per step [us]'),
+        ('signature_s', '13 signature sweeps [s]'),
+        ('sweep_s', '3600-step sweep [s]'),
+    )
+    for key, text in keys:
+        values = {
+            label: statistics.median(r[key] for r in rows) for label, rows in figures.items()
+        }
+        line = '  '.join(f'{label} {value:.4g}' for label, value in values.items())
+        ratio = f'  ({values["before"] / values["now"]:.2f}x)' if 'before' in values else ''
+        print(f'    {text:38s} {line}{ratio}')
+    now = figures['now'][-1]
+    print(
+        f'    Newton evaluations per step: batches {now["batch_evaluations"]:.2f},'
+        f' sweep {now["sweep_evaluations"]:.2f}'
+        + (
+            f' (before: {figures["before"][-1]["batch_evaluations"]:.2f},'
+            f' {figures["before"][-1]["sweep_evaluations"]:.2f})'
+            if 'before' in figures
+            else ''
+        )
+        + '; all converged: '
+        + str(all(now[k] for k in ('batch_converged', 'signature_converged', 'sweep_converged')))
+    )
+    if 'before' in figures:
+        before = figures['before'][-1]
+        worst = {}
+        for key in (
+            'batch_displacement',
+            'batch_stiffness_zz',
+            'signature_stiffness',
+            'sweep_stiffness_zz',
+            'sweep_force_inner',
+        ):
+            a, b = np.asarray(now[key]), np.asarray(before[key])
+            worst[key] = float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+        print(
+            '    largest difference now - before, relative to the largest value: '
+            + ', '.join(f'{key} {value:.1e}' for key, value in worst.items())
+        )
 
 
 if __name__ == '__main__':
