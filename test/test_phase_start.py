@@ -1,0 +1,99 @@
+"""Starting solves from a reference sweep over one ball pitch (docs/model.md §9.2).
+
+The start must not change what is solved: with and without a reference the
+same steps converge to the same states, within the solver's tolerance. Those
+tolerances (steps below 1e-11 m, residuals below 1e-6 N on contact forces of
+~100 N) let two converged states differ by ~1e-11 m in displacement; the
+stiffness is the Newton matrix of the last evaluation, taken within 1e-11 m
+of the state, and moves by ~dK/du * 1e-11 m ~ 1e-7 of its largest term (K
+~ 1e8 N/m varying over deflections of ~1e-5 m): 1e-6 leaves margin, while
+a wrong state (another ball in the defect, a wrong slot) moves it by percent.
+"""
+
+import numpy as np
+import pytest
+
+from acbb_ros.model import solver
+from acbb_ros.model.signature import defect_signature
+from acbb_ros.model.solver import BearingModel
+from acbb_ros.units import RPM
+
+SPEED = 2000 * RPM
+DISPLACEMENT = 1e-10  # [m] and [rad]: ten times the length tolerance
+STIFFNESS = 1e-6  # of the largest term (see the module docstring)
+
+
+@pytest.fixture(scope='module')
+def model(b218, fig14):
+    return BearingModel(b218, fig14)
+
+
+def _same(a, b):
+    np.testing.assert_allclose(a.displacement, b.displacement, rtol=0, atol=DISPLACEMENT)
+    scale = np.abs(b.stiffness).max()
+    np.testing.assert_allclose(a.stiffness, b.stiffness, rtol=0, atol=STIFFNESS * scale)
+    np.testing.assert_allclose(a.force_inner, b.force_inner, rtol=1e-8, atol=1e-8)
+
+
+def test_batch_from_a_signature_equals_the_batch_without(model, paper_load):
+    signature = defect_signature(model, paper_load, SPEED)
+    rng = np.random.default_rng(1)
+    count = 64
+    # Cage angles anywhere (many pitches away from the signature's), loads within 3 %.
+    cage = rng.uniform(0, 2 * np.pi, count)
+    loads = np.array([200.0, 200.0, 1000.0, 0.0, 0.0]) * (
+        1 + 0.03 * rng.uniform(-1, 1, (count, 1))
+    )
+    loads[:, 3:] = 0.0
+    plain = model.solve_batch(loads, SPEED, cage)
+    started = model.solve_batch(loads, SPEED, cage, reference=signature.sweep)
+    assert plain.all_converged and started.all_converged
+    _same(started, plain)
+    # The reference start is the better one: fewer Newton evaluations.
+    assert started.iterations.mean() < plain.iterations.mean()
+
+
+def test_long_sweep_from_its_first_pitch_equals_the_plain_sweep(model, paper_load, monkeypatch):
+    cage = np.radians(np.arange(450) * 0.1)  # two pitches: the first is solved first
+    started = model.sweep(paper_load, SPEED, cage)
+    monkeypatch.setattr(solver, 'SELF_REFERENCE_MIN_STEPS', 10**9)
+    plain = model.sweep(paper_load, SPEED, cage)
+    assert plain.all_converged and started.all_converged
+    _same(started, plain)
+    assert started.iterations.mean() < plain.iterations.mean()
+    # Steps one pitch (225 steps) apart are the same state with the balls renumbered.
+    np.testing.assert_allclose(
+        started.force_inner[225:], np.roll(started.force_inner[:225], -1, axis=1), atol=1e-6
+    )
+
+
+def test_an_unusable_reference_is_ignored(model, paper_load):
+    coarse = model.sweep(paper_load, SPEED, np.radians([0.0, 5.0, 10.0]))  # gaps > 0.25 deg
+    assert model._phase_table(coarse) is None
+    cage = np.radians([1.0, 2.0])
+    with_it = model.solve_batch([paper_load] * 2, SPEED, cage, reference=coarse)
+    without = model.solve_batch([paper_load] * 2, SPEED, cage)
+    _same(with_it, without)
+    np.testing.assert_array_equal(with_it.iterations, without.iterations)
+    other = BearingModel(model.bearing, model.defect, solver.ModelOptions(include_zp=False))
+    assert model._phase_table(other.sweep(paper_load, SPEED, np.radians([0.0]))) is None
+
+
+def test_ball_sensitivities_predict_the_balls_of_a_moved_ring(model, paper_load):
+    sweep = model.sweep(paper_load, SPEED, np.radians(np.arange(8) * 0.05))
+    assert sweep.ball_sensitivity.shape == (8, model.bearing.ball_count, 2, 2)
+    assert np.isfinite(sweep.ball_sensitivity).all()
+    step = sweep.step(3)
+    du = np.array([2e-8, -1e-8, 3e-8, 1e-7, -2e-7])  # [m, rad]: a small ring move
+    _, balls, converged = model.reaction(
+        step.displacement + du, SPEED, step.cage_angle, ball_guess=step.ball_state
+    )
+    assert converged
+    maps = model._ring_maps(step.azimuth[None])
+    d_grooves = solver._to_grooves(maps, du[None])[:, 0].T  # (N, 2)
+    predicted = np.einsum('nij,nj->ni', sweep.ball_sensitivity[3], d_grooves)
+    moved = balls[:, :2] - step.ball_state[:, :2]
+    # Linear in the move: the neglected second-order part is about (groove move ~2e-7 m) /
+    # (deflection ~1e-5 m) ~ 2e-2 of the first-order one (here 1.3e-3); a transposed or
+    # sign-flipped sensitivity misses by the whole move.
+    np.testing.assert_allclose(predicted, moved, rtol=0, atol=2e-2 * np.abs(moved).max())
