@@ -1124,13 +1124,23 @@ class BearingModel:
         sensitivity = np.take_along_axis(
             np.nan_to_num(reference.ball_sensitivity[rows]), slots[..., None, None], axis=1
         )
+        # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
+        # dX = (dX/dA) T^T du, T at the row's own ball azimuths (phase + slot pitches).
+        stiffness = reference.stiffness[rows]
+        compliance = np.zeros_like(stiffness)
+        for index, matrix in enumerate(stiffness):
+            _, _, inverse, info = _lapack_solve(matrix, np.eye(5))
+            if info == 0 and np.isfinite(inverse).all():
+                compliance[index] = inverse  # else none: no correction from this row
+        maps = self._ring_maps(phase[:, None] + self._pitch_offsets)  # (M, 5, 2, N)
+        ball_response = np.einsum('mnij,mkjn,mkl->mnil', sensitivity, maps, compliance)
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
             ring=_wrapped(reference.displacement[rows]),
             balls=_wrapped(balls, True),
-            stiffness=_wrapped(reference.stiffness[rows]),
-            sensitivity=_wrapped(sensitivity, True),
+            compliance=_wrapped(compliance),
+            ball_response=_wrapped(ball_response, True),
             load=reference.load.vector,
         )
 
@@ -1140,8 +1150,9 @@ class BearingModel:
         The reference's states interpolated linearly over the cage phase (one
         pitch periodic), then moved by one linear step for the difference
         between the steps' loads (T, 5) or (5,) [N, N m] and the reference's:
-        du = K^-1 dF with the reference's stiffness, dX = (dX/dA) T^T du with
-        its ball sensitivities. The deflections follow from the geometry.
+        du = K^-1 dF with the stiffness of the nearest reference step, dX =
+        (dX/dA) T^T du with its ball sensitivities (and its T, within half a
+        table step of the step's). The deflections follow from the geometry.
         """
         table = self._phase_table(reference)
         if table is None:
@@ -1159,23 +1170,15 @@ class BearingModel:
         by_slot = table.balls[lower] + weight[:, None, None] * (
             table.balls[upper] - table.balls[lower]
         )
-        slots = (np.arange(n) + turns.astype(int)[:, None]) % n  # ball j sits at slot j + m
-        balls = np.take_along_axis(by_slot, slots[..., None], axis=1)
         change = loads - table.load
         if np.count_nonzero(change):
             nearest = np.where(weight < 0.5, lower, upper)
-            du = _solve_ring(table.stiffness[nearest], np.broadcast_to(change, ring.shape).copy())
-            du[~np.isfinite(du)] = 0.0  # a singular or unknown stiffness: no correction
-            ring += du
-            sensitivity = np.take_along_axis(
-                table.sensitivity[nearest], slots[..., None, None], axis=1
-            )  # (T, N, 2, 2)
-            d_grooves = _to_grooves(geometry.maps, du)  # (2, T, N)
-            for row in range(2):
-                balls[..., row] += (
-                    sensitivity[..., row, 0] * d_grooves[0]
-                    + sensitivity[..., row, 1] * d_grooves[1]
-                )
+            change = np.broadcast_to(change, ring.shape)[:, :, None]  # (T, 5, 1)
+            ring += (table.compliance[nearest] @ change)[..., 0]
+            response = table.ball_response[nearest].reshape(len(ring), -1, 5) @ change
+            by_slot[..., :2] += response.reshape(len(ring), n, 2)
+        slots = (np.arange(n) + turns.astype(int)[:, None]) % n  # ball j sits at slot j + m
+        balls = by_slot[np.arange(len(slots))[:, None], slots]
         grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, ring)
         x = balls[..., :2].transpose(2, 0, 1)
         balls[..., 2] = np.hypot(grooves[0] - x[0], grooves[1] - x[1]) - self._inner_free
@@ -1599,8 +1602,8 @@ class _PhaseTable(NamedTuple):
     phase: np.ndarray  #: (M + 2,) increasing cage phase in [-pitch, 2 pitch) [rad]
     ring: np.ndarray  #: (M + 2, 5) [m, rad]
     balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
-    stiffness: np.ndarray  #: (M + 2, 5, 5)
-    sensitivity: np.ndarray  #: (M + 2, N, 2, 2) dX/dA by slot [-]
+    compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
+    ball_response: np.ndarray  #: (M + 2, N, 2, 5) dX/dF by slot
     load: np.ndarray  #: (5,) the reference's load [N, N m]
 
 
