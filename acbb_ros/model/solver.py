@@ -130,6 +130,11 @@ RING_MATRIX_RIDGE = 1e-12
 # for b218, i.e. ~1 um at worst, the size of today's warm-start error; within
 # the smooth parts it errs by nanometres.
 PHASE_TABLE_MAX_GAP = 1 / 90
+# The anchor correction of a reference start (BearingModel._phase_start) is
+# scaled by the square of the step's load change relative to the anchor's,
+# that ratio capped at this: beyond it the anchor's miss, which also holds
+# the phase interpolation error at its own phase, is a poor guide.
+ANCHOR_SCALE_LIMIT = 2.0
 # A sweep of at least this many steps spanning more than one ball pitch solves
 # its first pitch first and starts the other steps from it (the state is
 # periodic in the cage angle with one pitch): a coarser sweep gains nothing.
@@ -917,7 +922,9 @@ class BearingModel:
         geometry = self._geometry(azimuth)
         start = None
         if reference is not None:
-            start = self._phase_start(reference, cage_angles, load.vector, geometry)
+            start = self._phase_start(
+                reference, cage_angles, load.vector, geometry, _anchor(initial)
+            )
         if start is None and len(cage_angles) >= SELF_REFERENCE_MIN_STEPS:
             head = cage_angles - np.minimum.reduce(cage_angles) < 2 * np.pi / len(
                 self._pitch_offsets
@@ -1021,7 +1028,7 @@ class BearingModel:
         geometry = self._geometry(azimuth)
         start = None
         if reference is not None:
-            start = self._phase_start(reference, cage_angles, vectors, geometry)
+            start = self._phase_start(reference, cage_angles, vectors, geometry, _anchor(initial))
         starts = None  # one warm start per step
         if isinstance(initial, Solution):
             if start is None:
@@ -1144,7 +1151,7 @@ class BearingModel:
             load=reference.load.vector,
         )
 
-    def _phase_start(self, reference, cage_angles, loads, geometry):
+    def _phase_start(self, reference, cage_angles, loads, geometry, anchor=None):
         """Return a starting ring (T, 5) and balls (T, N, 4) from a reference Sweep, or None.
 
         The reference's states interpolated linearly over the cage phase (one
@@ -1152,7 +1159,11 @@ class BearingModel:
         between the steps' loads (T, 5) or (5,) [N, N m] and the reference's:
         du = K^-1 dF with the stiffness of the nearest reference step, dX =
         (dX/dA) T^T du with its ball sensitivities (and its T, within half a
-        table step of the step's). The deflections follow from the geometry.
+        table step of the step's). ``anchor``, a converged Solution near the
+        steps' loads (the previous cycle's), then moves every start by what
+        this prediction misses at the anchor, ring and balls by slot: the
+        second-order part of the load change, which varies little over the
+        phase. The deflections follow from the geometry.
         """
         table = self._phase_table(reference)
         if table is None:
@@ -1177,6 +1188,29 @@ class BearingModel:
             ring += (table.compliance[nearest] @ change)[..., 0]
             response = table.ball_response[nearest].reshape(len(ring), -1, 5) @ change
             by_slot[..., :2] += response.reshape(len(ring), n, 2)
+        if anchor is not None:
+            at = np.array([float(anchor.cage_angle)])
+            base_ring, base_balls = self._phase_start(
+                reference, at, anchor.load.vector, self._geometry(self.ball_azimuths(at))
+            )
+            # What the linear prediction misses grows as the square of the load change:
+            # scaled by s^2, s the step's load change along the anchor's (at most
+            # ANCHOR_SCALE_LIMIT, where the anchor says little about the step).
+            along = anchor.load.vector - table.load
+            size = float(along @ along)
+            scale = np.ones(len(ring))
+            if size > 0:
+                reach = np.clip(
+                    (np.atleast_2d(loads) - table.load) @ along / size,
+                    -ANCHOR_SCALE_LIMIT,
+                    ANCHOR_SCALE_LIMIT,
+                )
+                scale = np.broadcast_to(reach * reach, scale.shape)
+            ring += scale[:, None] * (anchor.displacement - base_ring[0])
+            slot_of_ball = (np.arange(n) + int(np.floor(at[0] / pitch))) % n
+            by_slot[:, slot_of_ball, :2] += scale[:, None, None] * (
+                anchor.ball_state[:, :2] - base_balls[0, :, :2]
+            )
         slots = (np.arange(n) + turns.astype(int)[:, None]) % n  # ball j sits at slot j + m
         balls = by_slot[np.arange(len(slots))[:, None], slots]
         grooves = geometry.offsets(1.0) + _to_grooves(geometry.maps, ring)
@@ -1605,6 +1639,13 @@ class _PhaseTable(NamedTuple):
     compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
     ball_response: np.ndarray  #: (M + 2, N, 2, 5) dX/dF by slot
     load: np.ndarray  #: (5,) the reference's load [N, N m]
+
+
+def _anchor(initial):
+    """Return ``initial`` if it is one converged Solution (an anchor), else None."""
+    if isinstance(initial, Solution) and initial.status is SolveStatus.CONVERGED:
+        return initial
+    return None
 
 
 def _wrapped(rows, by_slot=False):
