@@ -165,6 +165,18 @@ class Load:
             ):
                 raise ValueError(f'load {name} must be a finite number, got {value!r}')
 
+    @classmethod
+    def of_floats(cls, fx, fy, fz, mx, my):
+        """Return the Load of five finite Python floats, built without its checks.
+
+        The same object as ``Load(fx, fy, fz, mx, my)`` at a third of its cost,
+        for a caller that has checked the values already (the monitor's load
+        topic, every cycle). Raises nothing; do not pass anything else.
+        """
+        load = object.__new__(cls)
+        load.__dict__.update(fx=fx, fy=fy, fz=fz, mx=mx, my=my)
+        return load
+
     @property
     def vector(self):
         return np.array([self.fx, self.fy, self.fz, self.mx, self.my], dtype=float)

@@ -460,8 +460,9 @@ class MonitorCore:
         )
         if problem:
             return self._reject('load', problem, now_ns)
+        # load_problem has found every component finite: the Load needs no second check.
         self.load = (
-            Load(
+            Load.of_floats(
                 float(force[0]),
                 float(force[1]),
                 float(force[2]),
@@ -590,20 +591,23 @@ class MonitorCore:
         """('ok' | 'missing' | 'stale' | 'rejected', {'speed': age [s], 'load': age [s]})."""
         if self.static_load is not None:
             self.load = (self.static_load, now_ns)  # given by the settings: always fresh
-        ages = {
-            name: math.inf if value is None else (now_ns - value[1]) * 1e-9
-            for name, value in (('speed', self.speed), ('load', self.load))
-        }
+        # (Plain statements: this runs twice a cycle.)
+        speed, load = self.speed, self.load
+        speed_age = math.inf if speed is None else (now_ns - speed[1]) * 1e-9
+        load_age = math.inf if load is None else (now_ns - load[1]) * 1e-9
+        ages = {'speed': speed_age, 'load': load_age}
         timeout = self.values['input_timeout_s']
-        if any(
-            t is not None and (now_ns - t) * 1e-9 <= timeout for t in self.rejected_at.values()
-        ):
-            return 'rejected', ages  # say why there is no prediction, rather than just "stale"
-        if self.speed is None or self.load is None:
+        rejected = False  # the newest message of some input was bad
+        for t in self.rejected_at.values():
+            if t is not None:
+                if (now_ns - t) * 1e-9 <= timeout:
+                    return 'rejected', ages  # say why there is no prediction, not just "stale"
+                rejected = True
+        if speed is None or load is None:
             return 'missing', ages
-        if max(ages.values()) > timeout:
+        if max(speed_age, load_age) > timeout:
             return 'stale', ages
-        if any(t is not None for t in self.rejected_at.values()):
+        if rejected:
             return 'rejected', ages  # the newest message was bad and nothing good came since
         return 'ok', ages
 
@@ -661,12 +665,14 @@ class MonitorCore:
             return cycle_ns - self.load_stamp[1]
         return cycle_ns
 
-    def finish_cycle(self, pending, solution):
+    def finish_cycle(self, pending, solution, values=None):
         """Second half of :meth:`cycle`: judge ``solution`` of ``pending``, turn it into records.
 
         A solution that did not converge, or is outside the model, is a
         failure (counted; the next cycle starts cold); a good one becomes the
-        warm start and the cycle's records.
+        warm start and the cycle's records. ``values``, if given, are the
+        records' values (ball states, stiffness, displacement) made already
+        (:meth:`finish_batch`).
         """
         self.last_solution = solution
         self.solution_problem = (
@@ -678,15 +684,34 @@ class MonitorCore:
             return CycleResult(pending.state, solution)
         self.previous = solution
         self.counters.predictions += 1
-        return CycleResult(
-            pending.state,
-            solution,
-            {
+        if values is None:
+            records = {
                 'ball_states': ball_record(solution),
                 'stiffness': stiffness_record(solution),
                 'displacement': displacement_record(solution),
-            },
-        )
+            }
+        else:
+            records = {
+                'ball_states': (list(_ball_names(len(solution.azimuth))), values[0]),
+                'stiffness': (list(STIFFNESS_NAMES), values[1]),
+                'displacement': (list(DOF_NAMES), values[2]),
+            }
+        return CycleResult(pending.state, solution, records)
+
+    def finish_batch(self, pending, batch):
+        """Finish the cycles ``pending`` solved as ``batch`` (one step each), lazily, in order.
+
+        Yields what :meth:`finish_cycle` of each cycle with its step's
+        Solution would return, one cycle per ``next()`` (so that a caller can
+        do what falls between two cycles in between), with the records taken
+        as rows of arrays built once for the whole batch (the same values).
+        """
+        count = len(pending)
+        balls = np.stack([getattr(batch, q) for q in BALL_QUANTITIES], -1).reshape(count, -1)
+        stiffness = batch.stiffness.reshape(count, 25)
+        rows = zip(pending, batch.steps(), balls, stiffness, batch.displacement, strict=True)
+        for cycle, solution, ball_values, stiffness_values, displacement in rows:
+            yield self.finish_cycle(cycle, solution, (ball_values, stiffness_values, displacement))
 
     # --- signature ------------------------------------------------------------------
     def signature_job(self):

@@ -473,12 +473,11 @@ class _Replayer:
         self.cycle_time_s = (solved - started) / len(cycles)  # a cycle's share of the batch
         finishing = other = 0.0  # time finishing cycles, and writing diagnostics (not "write")
         result = None  # of the latest cycle finished
-        finished = iter(zip(pending, batch.steps(), strict=True))
+        finished = iter(zip(pending, core.finish_batch(cycles, batch), strict=True))
         for item in writes:
             if item is None:
-                (p, log_ns, _), solution = next(finished)
                 t0 = clock()
-                result = core.finish_cycle(p, solution)
+                (p, log_ns, _), result = next(finished)  # finishes the cycle
                 if core.solution_problem:
                     self._count_reason('solver', core.solution_problem)
                 finishing += clock() - t0
