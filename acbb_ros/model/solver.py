@@ -1146,13 +1146,18 @@ class BearingModel:
         # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
         # dX = (dX/dA) T^T du, T at the row's own ball azimuths (phase + slot pitches).
         stiffness = reference.stiffness[rows]
-        compliance = np.zeros_like(stiffness)
-        for index, matrix in enumerate(stiffness):
-            _, _, inverse, info = _lapack_solve(matrix, np.eye(5))
-            if info == 0 and np.isfinite(inverse).all():
-                compliance[index] = inverse  # else none: no correction from this row
+        try:
+            compliance = np.linalg.inv(stiffness)
+        except np.linalg.LinAlgError:  # some singular (free DOFs): those rows give none
+            compliance = np.zeros_like(stiffness)
+            for index, matrix in enumerate(stiffness):
+                _, _, inverse, info = _lapack_solve(matrix, np.eye(5))
+                if info == 0:
+                    compliance[index] = inverse
+        compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
         maps = self._ring_maps(phase[:, None] + self._pitch_offsets)  # (M, 5, 2, N)
-        ball_response = np.einsum('mnij,mkjn,mkl->mnil', sensitivity, maps, compliance)
+        # dX/dF = (dX/dA) T^T K^-1 per row and slot: (M, N, 2, 2) @ (M, N, 2, 5).
+        ball_response = sensitivity @ (maps.transpose(0, 3, 2, 1) @ compliance[:, None])
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
@@ -1202,8 +1207,12 @@ class BearingModel:
             by_slot[..., :2] += response.reshape(len(ring), n, 2)
         if anchor is not None:
             at = np.array([float(anchor.cage_angle)])
+            azimuth = np.asarray(anchor.azimuth, dtype=float)[None]
             base_ring, base_balls = self._phase_start(
-                reference, at, anchor.load.vector, self._geometry(self.ball_azimuths(at))
+                reference,
+                at,
+                anchor.load.vector,
+                _Geometry(azimuth, self._ring_maps(azimuth), anchor.defect_drop[None], self),
             )
             # What the linear prediction misses grows as the square of the load change:
             # scaled by s^2, s the step's load change along the anchor's (at most
