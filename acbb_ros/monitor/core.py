@@ -306,6 +306,8 @@ class MonitorCore:
         self.cage_angle = 0.0
         self.last_cycle_ns = None
         self.previous = None  # last converged Solution: the warm start
+        # The model whose nominal cage speed per shaft speed begin_cycle holds (a float).
+        self._cage_model, self._cage_factor = None, math.nan
         self.last_solution = None
         self.signature = None
         self.solution_problem = None  # why the last solve is not a result, or None
@@ -636,8 +638,12 @@ class MonitorCore:
         speed = self.speed[0] if self.speed else 0.0
         if self.last_cycle_ns is not None:
             dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
+            model = self.model
+            if self._cage_model is not model:  # nominal_cage_speed is (speed / 2) * factor
+                self._cage_model = model
+                self._cage_factor = float(nominal_cage_speed(model.bearing, 2.0))
             self.cage_angle = math.fmod(
-                self.cage_angle + nominal_cage_speed(self.model.bearing, speed) * dt, 2 * math.pi
+                self.cage_angle + speed / 2 * self._cage_factor * dt, 2 * math.pi
             )
         self.last_cycle_ns = now_ns
         if state != 'ok':
