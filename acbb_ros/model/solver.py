@@ -139,6 +139,11 @@ ANCHOR_SCALE_LIMIT = 2.0
 # its first pitch first and starts the other steps from it (the state is
 # periodic in the cage angle with one pitch): a coarser sweep gains nothing.
 SELF_REFERENCE_MIN_STEPS = 200
+# ... taking from the first pitch every k-th step, k such that they lie about this
+# fraction of a pitch apart (0.05 deg for 16 balls): a finer sweep is started
+# from them by interpolation, within ~1e-8 m (b218: 3600 steps of 0.01 deg in
+# 0.11 s instead of 0.19 s with every step of the first pitch solved first).
+HEAD_PHASE_STEP = 1 / 450
 # Accept a state one undamped Newton step after an evaluation whose step was
 # already within the length tolerances, once a residual-only evaluation there
 # is within the force tolerances (see BearingModel._verify_step).
@@ -925,9 +930,11 @@ class BearingModel:
         interpolated to its cage angle (see :meth:`_healthy_guess`), or from
         ``reference`` (see :meth:`solve_batch`) when it is given and usable; a
         sweep of at least SELF_REFERENCE_MIN_STEPS steps over more than one
-        ball pitch solves its first pitch that way and starts the other steps
-        from it. Steps that fail are retried one by one from a converged
-        neighbour.
+        ball pitch solves its first pitch that way (every step, or every k-th
+        of a finer sweep, HEAD_PHASE_STEP) and starts every step from it.
+        Steps that fail are retried one by one from a converged neighbour.
+        ``iterations`` counts the evaluations from the start each step was
+        given (and those of a retry).
         """
         cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
         azimuth = self.ball_azimuths(cage_angles)
@@ -938,11 +945,13 @@ class BearingModel:
                 reference, cage_angles, load.vector, geometry, _anchor(initial)
             )
         if start is None and len(cage_angles) >= SELF_REFERENCE_MIN_STEPS:
-            head = cage_angles - np.minimum.reduce(cage_angles) < 2 * np.pi / len(
-                self._pitch_offsets
-            )
-            if not head.all():
-                first = self.sweep(load, speed, cage_angles[head], initial)
+            pitch = 2 * np.pi / len(self._pitch_offsets)
+            head = np.flatnonzero(cage_angles - np.minimum.reduce(cage_angles) < pitch)
+            # (Fewer steps in the first pitch than 1 / PHASE_TABLE_MAX_GAP cannot make a table.)
+            if len(head) < len(cage_angles) and len(head) * PHASE_TABLE_MAX_GAP >= 1:
+                spacing = np.median(np.diff(np.sort(cage_angles[head])))
+                stride = max(1, int(HEAD_PHASE_STEP * pitch / spacing)) if spacing > 0 else 1
+                first = self.sweep(load, speed, cage_angles[head[::stride]], initial)
                 start = self._phase_start(first, cage_angles, load.vector, geometry)
         if start is None:
             ring, balls = self._healthy_guess(load, speed, cage_angles, initial)
