@@ -11,10 +11,11 @@ b218 with config/defects/fig14.yaml at 2000 rpm, Fx = Fy = 200 N, Fz = 1000 N:
   takes one, from the signature at the nominal load (as the replay's core
   does); per step.
 * ``signature``: 13 signatures (360 steps over one pitch) at loads rising by
-  6 % each (just over the monitor's 5 % signature tolerance), each given the
-  previous one's middle step as ``initial`` and, where taken, its sweep as
-  ``reference``; in total.
-* ``sweep``: the 3600-step sweep of ``acbb sweep --cage-angle-deg 0:36:3600``.
+  6 % each (just over the monitor's 5 % signature tolerance), each given a
+  solution at its load as ``initial`` (the monitor's previous cycle) and,
+  where taken, the previous signature's sweep as ``reference``; in total.
+* ``sweep``: the 3600-step sweep of ``acbb sweep --cage-angle-deg 0:36:3600``
+  (0 to 36 deg); ``sweep_turn``: 3600 steps of 0.1 deg (one turn, 16 pitches).
 """
 
 import inspect
@@ -76,22 +77,29 @@ def main():
             results.append(result)
         return results
 
+    # The monitor's previous solution when a signature is due: at the new load (solved
+    # beforehand, not timed).
+    signature_loads = [Load(*(LOAD * 1.06**k).tolist()) for k in range(13)]
+    latest = [model.solve(at, SPEED, 0.3) for at in signature_loads]
+
     def signatures():
-        initial, previous, out = first, None, []
-        for k in range(13):
+        previous, out = None, []
+        for at, initial in zip(signature_loads, latest, strict=True):
             extra = {'reference': previous.sweep} if takes_reference and previous else {}
-            at = Load(*(LOAD * 1.06**k).tolist())
             previous = defect_signature(model, at, SPEED, initial=initial, **extra)
-            initial = previous.sweep.step(180) if takes_reference else initial
             out.append(previous)
         return out
 
     def sweep():
+        return model.sweep(load, SPEED, np.radians(np.linspace(0.0, 36.0, 3600)))
+
+    def sweep_turn():
         return model.sweep(load, SPEED, np.radians(np.arange(3600) * 0.1))
 
     batch_time, results = cpu(replay_batches)
     signature_time, sigs = cpu(signatures)
     sweep_time, swept = cpu(sweep)
+    turn_time, _ = cpu(sweep_turn)
     print(
         json.dumps(
             {
@@ -101,6 +109,7 @@ def main():
                 'signature_s': signature_time,
                 'signature_converged': all(s.converged for s in sigs),
                 'sweep_s': sweep_time,
+                'sweep_turn_s': turn_time,
                 'sweep_evaluations': float(swept.iterations.mean()),
                 'sweep_converged': swept.all_converged,
                 # for the comparison of the two trees' results

@@ -21,7 +21,8 @@ b218 at 2000 rpm, Fx = Fy = 200 N, Fz = 1000 N, with the default defect
 (e) the ratio of (d) to (c);
 (f) the solving of a replay, its signatures and ``acbb sweep``
     (benchmarks/_solver_workload.py: replay-like 100-step batches per step,
-    13 signature sweeps, the 3600-step sweep; CPU time) in this tree and in
+    13 signature sweeps, the 3600-step sweeps of ``acbb sweep --cage-angle-deg
+    0:36:3600`` and of one turn at 0.1 deg; CPU time) in this tree and in
     the tree before the solver speed work (commit SOLVER_BASELINE), run
     alternately in child processes, with the largest difference of their
     results.
@@ -347,7 +348,8 @@ def solver_comparison(runs=SOLVER_RUNS):
     keys = (
         ('batch_us_per_step', 'replay-like batches, per step [us]'),
         ('signature_s', '13 signature sweeps [s]'),
-        ('sweep_s', '3600-step sweep [s]'),
+        ('sweep_s', 'sweep 0:36:3600 deg (acbb sweep) [s]'),
+        ('sweep_turn_s', 'sweep of 3600 x 0.1 deg [s]'),
     )
     for key, text in keys:
         values = {

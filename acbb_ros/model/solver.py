@@ -1165,8 +1165,16 @@ class BearingModel:
                     compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
         maps = self._ring_maps(phase[:, None] + self._pitch_offsets)  # (M, 5, 2, N)
-        # dX/dF = (dX/dA) T^T K^-1 per row and slot: (M, N, 2, 2) @ (M, N, 2, 5).
-        ball_response = sensitivity @ (maps.transpose(0, 3, 2, 1) @ compliance[:, None])
+        # dX/dF = (dX/dA) T^T K^-1 per row and slot: T^T K^-1 as one (2N x 5) product per
+        # row, then the 2 x 2 sensitivities term by term (tiny matmuls cost ~1 us each).
+        count = len(phase)
+        grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
+            count, 2, n, 5
+        )  # dA/dF (M, 2, N, 5)
+        ball_response = (
+            sensitivity[..., :, 0, None] * grooves[:, 0, :, None, :]
+            + sensitivity[..., :, 1, None] * grooves[:, 1, :, None, :]
+        )  # (M, N, 2, 5)
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
