@@ -1147,11 +1147,11 @@ class BearingModel:
             return None
         # Ball j of a step at cage angle c = phase + m pitch sits where ball j + m
         # would at the phase alone: store the balls by that slot, (j + m) mod N.
-        slots = (np.arange(n) - turns[:, None]) % n
-        balls = np.take_along_axis(reference.ball_state[rows], slots[..., None], axis=1)
-        sensitivity = np.take_along_axis(
-            np.nan_to_num(reference.ball_sensitivity[rows]), slots[..., None, None], axis=1
-        )
+        pick = (rows[:, None], (np.arange(n) - turns[:, None]) % n)
+        balls = reference.ball_state[pick]
+        sensitivity = reference.ball_sensitivity[pick]
+        if not np.isfinite(sensitivity).all():  # a step solved again on its own: none known
+            sensitivity = np.where(np.isfinite(sensitivity), sensitivity, 0.0)
         # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
         # dX = (dX/dA) T^T du, T at the row's own ball azimuths (phase + slot pitches).
         stiffness = reference.stiffness[rows]
@@ -1165,23 +1165,19 @@ class BearingModel:
                     compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
         maps = self._ring_maps(phase[:, None] + self._pitch_offsets)  # (M, 5, 2, N)
-        # dX/dF = (dX/dA) T^T K^-1 per row and slot: T^T K^-1 as one (2N x 5) product per
-        # row, then the 2 x 2 sensitivities term by term (tiny matmuls cost ~1 us each).
+        # dA/dF = T^T K^-1 by slot, as one (2N x 5) product per row.
         count = len(phase)
         grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
             count, 2, n, 5
-        )  # dA/dF (M, 2, N, 5)
-        ball_response = (
-            sensitivity[..., :, 0, None] * grooves[:, 0, :, None, :]
-            + sensitivity[..., :, 1, None] * grooves[:, 1, :, None, :]
-        )  # (M, N, 2, 5)
+        )
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
             ring=_wrapped(reference.displacement[rows]),
-            balls=_wrapped(balls, True),
+            balls=_wrapped(balls, 1),
             compliance=_wrapped(compliance),
-            ball_response=_wrapped(ball_response, True),
+            groove_response=_wrapped(grooves, 2),
+            sensitivity=_wrapped(sensitivity, 1),
             load=reference.load.vector,
         )
 
@@ -1220,8 +1216,15 @@ class BearingModel:
             nearest = np.where(weight < 0.5, lower, upper)
             change = np.broadcast_to(change, ring.shape)[:, :, None]  # (T, 5, 1)
             ring += (table.compliance[nearest] @ change)[..., 0]
-            response = table.ball_response[nearest].reshape(len(ring), -1, 5) @ change
-            by_slot[..., :2] += response.reshape(len(ring), n, 2)
+            d_grooves = (
+                table.groove_response[nearest].reshape(len(ring), -1, 5) @ change
+            ).reshape(len(ring), 2, n)
+            sensitivity = table.sensitivity[nearest]  # (T, N, 2, 2) by slot
+            for row in range(2):
+                by_slot[..., row] += (
+                    sensitivity[..., row, 0] * d_grooves[:, 0]
+                    + sensitivity[..., row, 1] * d_grooves[:, 1]
+                )
         if anchor is not None:
             at = np.array([float(anchor.cage_angle)])
             azimuth = np.asarray(anchor.azimuth, dtype=float)[None]
@@ -1675,7 +1678,8 @@ class _PhaseTable(NamedTuple):
     ring: np.ndarray  #: (M + 2, 5) [m, rad]
     balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
     compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
-    ball_response: np.ndarray  #: (M + 2, N, 2, 5) dX/dF by slot
+    groove_response: np.ndarray  #: (M + 2, 2, N, 5) dA/dF = T^T K^-1 by slot
+    sensitivity: np.ndarray  #: (M + 2, N, 2, 2) dX/dA by slot (0 where unknown)
     load: np.ndarray  #: (5,) the reference's load [N, N m]
 
 
@@ -1686,14 +1690,15 @@ def _anchor(initial):
     return None
 
 
-def _wrapped(rows, by_slot=False):
+def _wrapped(rows, slot_axis=None):
     """Rows (M, ...) with the last prepended and the first appended, one pitch away.
 
-    ``by_slot``: per-ball rows (M, N, ...), whose slots shift by one ball per pitch.
+    ``slot_axis``: the axis of the balls' slots in per-ball rows, which shift by
+    one ball per pitch.
     """
     before, after = rows[-1:], rows[:1]
-    if by_slot:
-        before, after = np.roll(before, 1, axis=1), np.roll(after, -1, axis=1)
+    if slot_axis is not None:
+        before, after = np.roll(before, 1, axis=slot_axis), np.roll(after, -1, axis=slot_axis)
     return np.concatenate([before, rows, after])
 
 
