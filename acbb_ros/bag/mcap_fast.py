@@ -12,11 +12,17 @@ record in one piece; :func:`use_fast_chunks` puts one into a
 writer's statistics without building the Message. The bytes are the
 library's (``test_mcap_fast`` compares the two files); with an ``mcap`` laid
 out differently from the pinned one, nothing is changed.
+
+:func:`add_message_run` adds a run of messages at once (what the replay
+writes per batch of cycles): the fixed-size record headers are one numpy
+structured array, the records one ``bytes`` join, the message indexes one
+array per channel; the bytes are again those of adding them one by one.
 """
 
 import struct
 import types
 
+import numpy as np
 from mcap._chunk_builder import ChunkBuilder
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
@@ -25,6 +31,60 @@ from mcap.records import MessageIndex
 _MESSAGE_HEADER = struct.Struct('<BQHIQQ')
 #: Bytes of a message record after its length field, besides the data.
 _MESSAGE_FIELDS = 22
+#: The fields of :data:`_MESSAGE_HEADER` as a packed numpy record (31 bytes, no padding).
+_HEADER_DTYPE = np.dtype(
+    [
+        ('opcode', 'u1'),
+        ('length', '<u8'),
+        ('channel', '<u2'),
+        ('sequence', '<u4'),
+        ('log_time', '<u8'),
+        ('publish_time', '<u8'),
+    ]
+)
+#: Bytes of a message record besides the data: opcode, length and the fields.
+MESSAGE_HEADER_SIZE = _HEADER_DTYPE.itemsize
+#: A message index record's opcode, length, channel id and records' byte length.
+_INDEX_HEADER = struct.Struct('<BQHI')
+#: Bytes of a message index record after its length field, besides the entries.
+_INDEX_FIELDS = 6
+
+
+class FastMessageIndex(MessageIndex):
+    """
+    A :class:`MessageIndex` that takes runs of entries as arrays and writes itself in one piece.
+
+    ``records`` takes single ``(log_time, offset)`` tuples as the library's
+    does; :meth:`extend` takes a ``(n, 2)`` uint64 array of them. The order
+    of the entries is the order they came in.
+    """
+
+    def __init__(self, channel_id, records):
+        super().__init__(channel_id=channel_id, records=records)
+        self.parts = []  #: (n, 2) uint64 arrays, each after the tuples before it
+
+    def extend(self, entries):
+        if self.records:
+            self.parts.append(np.array(self.records, dtype='<u8').reshape(-1, 2))
+            self.records.clear()
+        self.parts.append(entries)
+
+    def entries(self):
+        """All entries in order, as one ``(n, 2)`` little-endian uint64 array."""
+        parts = list(self.parts)
+        if self.records:
+            parts.append(np.array(self.records, dtype='<u8').reshape(-1, 2))
+        if not parts:
+            return np.zeros((0, 2), dtype='<u8')
+        return np.concatenate(parts).astype('<u8', copy=False)
+
+    def write(self, stream):
+        entries = self.entries()
+        size = entries.nbytes
+        stream.write(
+            _INDEX_HEADER.pack(Opcode.MESSAGE_INDEX, _INDEX_FIELDS + size, self.channel_id, size)
+        )
+        stream.write(entries.tobytes())
 
 
 class FastChunkBuilder(ChunkBuilder):
@@ -45,11 +105,7 @@ class FastChunkBuilder(ChunkBuilder):
             self.message_start_time = log_time
         if log_time > self.message_end_time:
             self.message_end_time = log_time
-        index = self.message_indices.get(channel_id)
-        if index is None:
-            index = self.message_indices[channel_id] = MessageIndex(
-                channel_id=channel_id, records=[]
-            )
+        index = self._index(channel_id)
         buffer = self.record_writer._buffer  # replaced at every chunk's end: look it up
         index.records.append((log_time, buffer.tell()))
         self.num_messages += 1
@@ -64,6 +120,100 @@ class FastChunkBuilder(ChunkBuilder):
             )
         )
         buffer.write(data)
+
+    def _index(self, channel_id):
+        index = self.message_indices.get(channel_id)
+        if index is None:
+            index = self.message_indices[channel_id] = FastMessageIndex(channel_id, [])
+        return index
+
+    def add_run(self, channel_ids, sequences, log_times, publish_times, sizes, datas):
+        """Add messages given as arrays of their fields (sizes: whole records [bytes]).
+
+        The same bytes and index entries as :meth:`add_fields` of each in turn.
+        """
+        count = len(datas)
+        if not count:
+            return
+        buffer = self.record_writer._buffer
+        base = buffer.tell()
+        header = np.empty(count, dtype=_HEADER_DTYPE)
+        header['opcode'] = Opcode.MESSAGE
+        header['length'] = sizes - (MESSAGE_HEADER_SIZE - _MESSAGE_FIELDS)
+        header['channel'] = channel_ids
+        header['sequence'] = sequences
+        header['log_time'] = log_times
+        header['publish_time'] = publish_times
+        ends = np.cumsum(sizes)
+        offsets = (ends - sizes + base).astype('<u8')
+        first, last = int(log_times.min()), int(log_times.max())
+        if self.num_messages == 0 or first < self.message_start_time:
+            self.message_start_time = first
+        if last > self.message_end_time:
+            self.message_end_time = last
+        for channel in _in_order_of_appearance(channel_ids):
+            where = channel_ids == channel
+            self._index(channel).extend(np.stack((log_times[where], offsets[where]), axis=1))
+        self.num_messages += count
+        head = memoryview(header.tobytes())
+        pieces = [None] * (2 * count)
+        size = MESSAGE_HEADER_SIZE
+        pieces[0::2] = [head[k : k + size] for k in range(0, count * size, size)]
+        pieces[1::2] = datas
+        buffer.write(b''.join(pieces))
+
+
+def _in_order_of_appearance(channel_ids):
+    """Return the distinct channel ids in the order of their first message (dicts follow it)."""
+    channels, first = np.unique(channel_ids, return_index=True)
+    return channels[np.argsort(first)].tolist()
+
+
+def chunk_room(writer):
+    """Bytes the chunk in progress of a fast writer takes before it closes [bytes].
+
+    The writer closes a chunk once it holds more than its chunk size.
+    """
+    return writer._Writer__chunk_size - writer._Writer__chunk_builder.count
+
+
+def add_message_run(writer, channel_ids, sequences, log_times, publish_times, sizes, datas):
+    """
+    Add a run of messages to a writer that :func:`use_fast_chunks` set up.
+
+    The same statistics and bytes as its ``add_message`` of each message in
+    turn, provided the chunk in progress does not close inside the run:
+    the caller ends a run at the first message after which it holds more than
+    the chunk size (:func:`chunk_room`); that chunk is closed here.
+
+    Parameters
+    ----------
+    writer : mcap.writer.Writer
+    channel_ids, sequences, log_times, publish_times, sizes : numpy.ndarray
+        One entry per message; ``sizes`` are whole records: data plus
+        :data:`MESSAGE_HEADER_SIZE` [bytes]. Times as uint64 [ns].
+    datas : list of bytes
+        The serialized messages.
+
+    """
+    if not len(datas):
+        return
+    statistics = writer._Writer__statistics
+    first, last = int(log_times.min()), int(log_times.max())
+    if statistics.message_count == 0 or first < statistics.message_start_time:
+        statistics.message_start_time = first
+    if last > statistics.message_end_time:
+        statistics.message_end_time = last
+    per_channel = statistics.channel_message_counts
+    for channel in _in_order_of_appearance(channel_ids):
+        per_channel[channel] = per_channel.get(channel, 0) + int(
+            np.count_nonzero(channel_ids == channel)
+        )
+    statistics.message_count += len(datas)
+    builder = writer._Writer__chunk_builder
+    builder.add_run(channel_ids, sequences, log_times, publish_times, sizes, datas)
+    if builder.count > writer._Writer__chunk_size:
+        writer._Writer__finalize_chunk()
 
 
 def _add_message(self, channel_id, log_time, data, publish_time, sequence=0):

@@ -58,7 +58,9 @@ import yaml
 from mcap import __version__ as _MCAP_VERSION
 from mcap.writer import CompressionType, Writer
 
-from acbb_ros.bag.mcap_fast import use_fast_chunks
+import numpy as np
+
+from acbb_ros.bag.mcap_fast import add_message_run, chunk_room, use_fast_chunks
 
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.bag.cdr import typestore
@@ -429,6 +431,18 @@ class _Segment:
             self.end_ns = log_time_ns
 
 
+@dataclasses.dataclass
+class _Run:
+    """Messages given to :meth:`BagRecorder.write_many`, as arrays."""
+
+    names: list  #: the topics, by code
+    codes: np.ndarray  #: each message's topic code
+    datas: list
+    sizes: np.ndarray  #: whole MCAP records [bytes]
+    log_times: np.ndarray  #: uint64 [ns]
+    publish_times: Optional[np.ndarray]  #: uint64 [ns], None: the log times
+
+
 class BagRecorder:
     """
     Write a rosbag2 directory with MCAP segments, safely against crashes.
@@ -561,6 +575,8 @@ class BagRecorder:
         self._pending_count = 0
         self._flushed_bytes = 0
         self._finishing = False  # the writer's finish() ran; its bytes may await a commit
+        self._fast = False  # the open segment's writer takes runs (write_many)
+        self._run_end = 0  # write_many: messages of the run taken so far
         self._last_flush = time.monotonic()
 
         try:
@@ -746,6 +762,161 @@ class BagRecorder:
         elif self._file.pending:  # the writer closed a chunk by itself
             self._commit()
 
+    def write_many(self, topics, datas, log_times_ns, publish_times_ns=None) -> int:
+        """
+        Record a run of serialized messages, in order, as :meth:`write` of each would.
+
+        The same file contents, chunk boundaries, commits and crash-safety
+        rules as writing them one by one (each piece handed to the OS is
+        whole; a write error stops or pauses the recording and the rest of
+        the run is counted as lost), at a fraction of the cost: a run of
+        messages that fall into one chunk is added in one piece
+        (:func:`acbb_ros.bag.mcap_fast.add_message_run`). With segment
+        rotation (``max_bytes``, ``max_duration_s``) the messages are
+        written one by one. With ``flush_interval_s`` the flush clock is
+        read once per chunk's run instead of per message.
+
+        Parameters
+        ----------
+        topics : sequence of str
+            The topic of each message (known topics).
+        datas : sequence of bytes
+            Serialized CDR messages.
+        log_times_ns : sequence of int
+            Receive times [ns].
+        publish_times_ns : sequence of int, optional
+            Send times [ns]; default the log times.
+
+        Returns
+        -------
+        int
+            Messages taken (the others are counted as lost).
+
+        """
+        count = len(datas)
+        if len(topics) != count or len(log_times_ns) != count:
+            raise ValueError('topics, datas and log_times_ns must have the same length')
+        if publish_times_ns is not None and len(publish_times_ns) != count:
+            raise ValueError('publish_times_ns must have one entry per message')
+        if not count:
+            return 0
+        with self._lock:
+            self._check_open()
+            names = list(dict.fromkeys(topics))
+            for topic in names:
+                if topic not in self._specs:
+                    raise RecordingError(f'topic {topic} is not recorded by this bag')
+            code_of = {topic: k for k, topic in enumerate(names)}
+            run = _Run(
+                names,
+                np.fromiter(map(code_of.__getitem__, topics), np.intp, count),
+                list(datas),
+                np.fromiter(map(len, datas), np.int64, count) + MESSAGE_RECORD_OVERHEAD,
+                np.array(log_times_ns, dtype=np.uint64),
+                None if publish_times_ns is None else np.array(publish_times_ns, np.uint64),
+            )
+            taken = start = 0
+            while start < count:
+                if self._state != 'recording' or time.monotonic() >= (
+                    self._last_space_check + SPACE_CHECK_PERIOD_S
+                ):
+                    self._check_space()
+                if self._state != 'recording':
+                    lost = run.codes[start:]
+                    for code, topic in enumerate(names):
+                        self._lost[topic] += int(np.count_nonzero(lost == code))
+                    self._lost_bytes += int(run.sizes[start:].sum())
+                    break
+                self._run_end = start
+                try:
+                    if self._fast and self._max_bytes is None and self._max_duration_ns is None:
+                        self._write_run(run, start)
+                    else:
+                        self._write_one(run, start)
+                except OSError as exc:
+                    self._fail(exc)
+                taken += self._run_end - start
+                start = self._run_end
+            return taken
+
+    def _write_one(self, run, k) -> None:
+        """Write message ``k`` of ``run`` as :meth:`write` does (OSError)."""
+        log_ns = int(run.log_times[k])
+        publish = None if run.publish_times is None else int(run.publish_times[k])
+        topic = run.names[run.codes[k]]
+        self._run_end = k + 1  # taken, even if the write fails (then counted as lost)
+        self._write_locked(topic, run.datas[k], log_ns, publish, int(run.sizes[k]))
+
+    def _write_run(self, run, start) -> None:
+        """Write ``run`` from ``start`` up to the message that closes a chunk (OSError)."""
+        end = len(run.datas)
+        # A topic without a channel yet is registered right before its first message,
+        # as write() does: the run stops there (the channel record goes into the chunk).
+        for code, topic in enumerate(run.names):
+            if topic not in self._channel_ids:
+                first = start + int(np.argmax(run.codes[start:] == code))
+                if run.codes[first] == code:
+                    if first == start:
+                        self._register(topic)
+                    else:
+                        end = min(end, first)
+        sizes = run.sizes[start:end]
+        total = np.cumsum(sizes)
+        # The writer closes its chunk once it holds more than chunk_size; the recorder
+        # flushes once its pending bytes reach chunk_size: the first of the two ends the run.
+        closes = min(
+            int(np.searchsorted(total, chunk_room(self._writer), side='right')),
+            int(np.searchsorted(total, self._chunk_size - self._pending_bytes, side='left')),
+        )
+        end = min(end, start + closes + 1)
+        sizes, total = sizes[: end - start], total[: end - start]
+        codes = run.codes[start:end]
+        log_times = run.log_times[start:end]
+        publish = log_times if run.publish_times is None else run.publish_times[start:end]
+        present = np.bincount(codes, minlength=len(run.names))
+        sequences = np.empty(len(codes), dtype=np.int64)
+        channel_of = np.zeros(len(run.names), dtype=np.uint16)
+        for code in np.flatnonzero(present).tolist():
+            topic = run.names[code]
+            where = codes == code
+            sequences[where] = np.arange(1, present[code] + 1) + self._counts[topic]
+            channel_of[code] = self._channel_ids[topic]
+        add_message_run(
+            self._writer,
+            channel_of[codes],
+            (sequences & 0xFFFFFFFF).astype(np.uint32),
+            log_times,
+            publish,
+            sizes,
+            run.datas[start:end],
+        )
+        self._run_end = end
+        # The recorder's book-keeping, as write() keeps it per message.
+        segment = self._segment
+        first, last = int(log_times.min()), int(log_times.max())
+        if segment.start_ns is None or first < segment.start_ns:
+            segment.start_ns = first
+        if segment.end_ns is None or last > segment.end_ns:
+            segment.end_ns = last
+        segment.count += end - start
+        nbytes = np.bincount(codes, weights=sizes, minlength=len(run.names))
+        for code in np.flatnonzero(present).tolist():
+            topic, taken = run.names[code], int(present[code])
+            self._counts[topic] += taken
+            self._segment_counts[topic] = self._segment_counts.get(topic, 0) + taken
+            waiting = self._uncommitted.setdefault(topic, [0, 0])
+            waiting[0] += taken
+            waiting[1] += int(nbytes[code])
+        self._pending_bytes += int(total[-1])
+        self._pending_count += end - start
+        if self._pending_bytes >= self._chunk_size or (
+            self._flush_interval_s is not None
+            and time.monotonic() - self._last_flush >= self._flush_interval_s
+        ):
+            self._flush_locked()
+        elif self._file.pending:  # the writer closed a chunk by itself
+            self._commit()
+
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS now."""
         with self._lock:
@@ -836,7 +1007,8 @@ class BagRecorder:
         self._writer = Writer(
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
-        use_fast_chunks(self._writer)  # the same bytes, ~2x faster per message
+        # The same bytes, ~2x faster per message; runs of messages in one piece.
+        self._fast = use_fast_chunks(self._writer)
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
         self._segment = _Segment(path)
         self._schema_ids = {}
