@@ -17,7 +17,15 @@ and prints:
   deserializing, writing outputs, the rest;
 * how far the two replays' predictions are apart (they must agree to solver
   tolerance);
-* the batched replay with the report (plots, summary) separately.
+* the batched replay with the report (plots, summary) separately;
+* the bag input and output paths alone (CPU time, median of ``--io-repeats``
+  runs, the old and the new way alternating in the same run): reading and
+  decoding the input bag with rosbags' ``AnyReader.messages`` one message at
+  a time and with :func:`acbb_ros.bag.fast_read.message_batches`; writing the
+  batched replay's output messages with one ``BagRecorder.write`` each and
+  with ``BagRecorder.write_many`` in runs (of :data:`IO_RUN`, about a solve
+  batch's output); encoding its JointStates with ``JointStateEncoder.encode``
+  each and ``encode_many`` per run. ``--io-only`` prints just these.
 
 The batched replay runs first, so it alone pays the first import of
 scipy.signal (in "diagnoses"), as a command-line replay does; the unbatched
@@ -28,7 +36,7 @@ libraries to one thread, so the figure is a per-core throughput; ``--jobs``
 in ``acbb replay`` multiplies it across bags. The machine is shared: figures
 are noisy. This is not a test; nothing asserts a time.
 
-    python benchmarks/bench_replay.py [--seconds 60] [--keep DIR]
+    python benchmarks/bench_replay.py [--seconds 60] [--keep DIR] [--io-only] [--io-repeats 5]
 """
 
 import argparse
@@ -51,6 +59,9 @@ from acbb_ros.replay.engine import BATCH_STEPS, replay_bag
 from acbb_ros.sim.sample_bags import synthesize_rig_bag
 
 TARGET_SPEEDUP = 100.0  # issue 11 (was 20 x before it)
+#: Messages per write_many / encode_many run in the I/O figures: a 60 s replay writes
+#: 31332 messages in 73 solve batches, ~430 a batch.
+IO_RUN = 430
 PREDICTION_TOPICS = ('/ball_states', '/stiffness', '/displacement')
 
 
@@ -111,11 +122,127 @@ def largest_difference(first, second):
     return max(float(np.abs(a[k] - b[k]).max() / max(np.abs(a[k]).max(), 1e-300)) for k in a)
 
 
+def _cpu_median(functions, repeats):
+    """Median CPU time [s] of each function, the functions called in turn, ``repeats`` rounds."""
+    import statistics
+
+    times = [[] for _ in functions]
+    for _ in range(repeats):
+        for k, function in enumerate(functions):
+            started = time.process_time()
+            function()
+            times[k].append(time.process_time() - started)
+    return [statistics.median(t) for t in times]
+
+
+def _figure(label, count, before, after):
+    print(
+        f'  {label}: {before:.3f} s = {count / before:,.0f} msg/s -> {after:.3f} s = '
+        f'{count / after:,.0f} msg/s ({before / after:.1f} x)'
+    )
+
+
+def bag_io_figures(bag, output_bag, work, repeats):
+    """Print the read, write and encode figures (CPU time, old way and new way, same run)."""
+    from acbb_ros.bag.cdr import JointStateEncoder, typestore
+    from acbb_ros.bag.fast_read import fast_route, message_batches
+    from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE, BagRecorder, TopicSpec
+    from acbb_ros.replay.engine import _input_decoder
+
+    with AnyReader([Path(bag)], default_typestore=typestore()) as reader:
+        connections = list(reader.connections)
+        decoders = {
+            c.id: _input_decoder(c.topic.lstrip('/'), c.msgtype, reader.deserialize)
+            for c in connections
+        }
+        count = sum(c.msgcount for c in connections)
+
+        def rosbags_read():
+            for connection, _, raw in reader.messages(connections=connections):
+                decoders[connection.id](raw)
+
+        def fast_read():
+            for batch in message_batches(reader, connections):
+                for connection, _, raw in batch:
+                    decoders[connection.id](raw)
+
+        before, after = _cpu_median([rosbags_read, fast_read], repeats)
+    print(
+        f'bag I/O, CPU time, median of {repeats} (old and new alternating; '
+        f'fast read route taken: {fast_route(reader, connections)}):'
+    )
+    _figure(f'read + decode {count} input messages', count, before, after)
+
+    with AnyReader([Path(output_bag)], default_typestore=typestore()) as reader:
+        specs = {c.topic: TopicSpec.from_type(c.topic, c.msgtype) for c in reader.connections}
+        messages = [(c.topic, bytes(raw), t) for c, t, raw in reader.messages()]
+        joint_states = [
+            (c.topic, reader.deserialize(raw, c.msgtype))
+            for c, _, raw in reader.messages()
+            if c.msgtype == 'sensor_msgs/msg/JointState'
+        ]
+    runs = [messages[k : k + IO_RUN] for k in range(0, len(messages), IO_RUN)]
+    folders = iter(range(10**6))
+
+    def recorder():
+        return BagRecorder(
+            work / f'io_{next(folders)}',
+            specs,
+            chunk_size=OFFLINE_CHUNK_SIZE,
+            flush_interval_s=None,
+            background_flush=False,
+        )
+
+    def one_by_one():
+        with recorder() as rec:
+            for message in messages:
+                rec.write(*message)
+
+    def in_runs():
+        with recorder() as rec:
+            for run in runs:
+                rec.write_many(*zip(*run, strict=True))
+
+    before, after = _cpu_median([one_by_one, in_runs], repeats)
+    _figure(f'write {len(messages)} output messages', len(messages), before, after)
+    shutil.rmtree(work, ignore_errors=True)
+
+    groups = {}
+    for topic, msg in joint_states:
+        groups.setdefault((topic, tuple(msg.name)), []).append(
+            (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec, msg.position)
+        )
+    encoders = {
+        key: JointStateEncoder(msg_frame, key[1])
+        for key, msg_frame in ((key, joint_states[0][1].header.frame_id) for key in groups)
+    }
+
+    def encode_each():
+        for key, items in groups.items():
+            for stamp, values in items:
+                encoders[key].encode(stamp, values)
+
+    def encode_runs():
+        for key, items in groups.items():
+            for k in range(0, len(items), IO_RUN // 3):
+                run = items[k : k + IO_RUN // 3]
+                encoders[key].encode_many([t for t, _ in run], [v for _, v in run])
+
+    before, after = _cpu_median([encode_each, encode_runs], repeats)
+    _figure(f'encode {len(joint_states)} JointStates', len(joint_states), before, after)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--seconds', type=float, default=60.0, help='bag length [s] (default 60)')
     parser.add_argument(
         '--keep', help='write the bag and the replay here instead of a temporary folder'
+    )
+    parser.add_argument(
+        '--io-only', action='store_true', help='only the bag read/write figures (no timing runs)'
+    )
+    parser.add_argument(
+        '--io-repeats', type=int, default=5, help='rounds of the bag I/O figures (default 5)'
     )
     args = parser.parse_args(argv)
     cpu = min(os.sched_getaffinity(0))
@@ -136,6 +263,9 @@ def main(argv=None):
         print(f'pinned to CPU {cpu} (of {os.cpu_count()}), numerical libraries single-threaded')
 
         batched = replay_bag(bag, work / 'replay' / 'batched', report=False)
+        if args.io_only:
+            bag_io_figures(bag, batched.output_bag, work / 'io', args.io_repeats)
+            return 0
         print_replay(f'batched replay (up to {BATCH_STEPS} cycles per solve)', batched)
         single = replay_bag(bag, work / 'replay' / 'single', report=False, batch_steps=0)
         print_replay('unbatched replay (--no-batch)', single)
@@ -158,6 +288,7 @@ def main(argv=None):
             f'batched, with the report (plots, summary): {with_report:.2f} s = '
             f'{args.seconds / with_report:.1f} x real time'
         )
+        bag_io_figures(bag, batched.output_bag, work / 'io', args.io_repeats)
     finally:
         if not args.keep:
             shutil.rmtree(work, ignore_errors=True)

@@ -42,6 +42,10 @@ def serialize_joint_state(stamp_ns, frame_id, names, values):
     return ts.serialize_cdr(msg, 'sensor_msgs/msg/JointState')
 
 
+#: Range of the ``sec`` field of a ``builtin_interfaces/Time`` (int32).
+_INT32_MIN, _INT32_MAX = -(2**31), 2**31 - 1
+
+
 class JointStateEncoder:
     """
     CDR bytes of JointStates whose frame and names never change: only the stamp and the values do.
@@ -89,6 +93,54 @@ class JointStateEncoder:
         if self.fast:
             return self._encode(stamp_ns, values)
         return serialize_joint_state(stamp_ns, self.frame_id, self.names, values)
+
+    def encode_many(self, stamps_ns, values):
+        """
+        CDR bytes of one message per row of ``values``, stamped with ``stamps_ns`` [ns].
+
+        The same bytes as :meth:`encode` of each row, made with one numpy
+        array of all the messages (whose rows the returned memoryviews are:
+        no copy per message).
+
+        Parameters
+        ----------
+        stamps_ns : sequence of int
+            One stamp per message [ns].
+        values : array_like, shape (messages, names)
+            The ``position`` values of each message.
+
+        Returns
+        -------
+        list of bytes-like
+            ``bytes`` or read-only byte memoryviews.
+
+        """
+        values = np.asarray(values, dtype='<f8')
+        stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        if values.ndim != 2 or values.shape[1] != self._count:
+            raise ValueError(f'expected rows of {self._count} values, got shape {values.shape}')
+        if len(stamps) != len(values):
+            raise ValueError(f'expected {len(values)} stamps, got {len(stamps)}')
+        sec, nanosec = np.divmod(stamps, 1_000_000_000)
+        if (
+            not self.fast or not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX
+        ):  # the general serializer (or the error it raises), message by message
+            return [self.encode(int(t), row) for t, row in zip(stamps, values, strict=True)]
+        head, middle, tail = self._head, self._middle, self._tail
+        at_values = len(head) + 8 + len(middle)
+        at_tail = at_values + 8 * self._count
+        size = at_tail + len(tail)
+        rows = np.empty((len(stamps), size), dtype=np.uint8)
+        rows[:, : len(head)] = np.frombuffer(head, dtype=np.uint8)
+        rows[:, len(head) : len(head) + 4] = sec.astype('<i4').view(np.uint8).reshape(-1, 4)
+        rows[:, len(head) + 4 : len(head) + 8] = (
+            nanosec.astype('<u4').view(np.uint8).reshape(-1, 4)
+        )
+        rows[:, len(head) + 8 : at_values] = np.frombuffer(middle, dtype=np.uint8)
+        rows[:, at_values:at_tail] = np.ascontiguousarray(values).view(np.uint8)
+        rows[:, at_tail:] = np.frombuffer(tail, dtype=np.uint8)
+        raw = memoryview(rows.reshape(-1)).toreadonly()
+        return [raw[k : k + size] for k in range(0, len(raw), size)]
 
 
 def serialize_diagnostics(stamp_ns, statuses):

@@ -19,13 +19,21 @@ structured array, the records one ``bytes`` join, the message indexes one
 array per channel; the bytes are again those of adding them one by one.
 """
 
+import functools
 import struct
 import types
+import zlib
 
 import numpy as np
 from mcap._chunk_builder import ChunkBuilder
 from mcap.opcode import Opcode
-from mcap.records import MessageIndex
+from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.writer import CompressionType, IndexType
+
+try:
+    import zstandard
+except ImportError:  # pragma: no cover - a dependency of mcap
+    zstandard = None
 
 #: A message record's opcode, length, channel id, sequence, log and publish time.
 _MESSAGE_HEADER = struct.Struct('<BQHIQQ')
@@ -160,7 +168,7 @@ class FastChunkBuilder(ChunkBuilder):
         size = MESSAGE_HEADER_SIZE
         pieces[0::2] = [head[k : k + size] for k in range(0, count * size, size)]
         pieces[1::2] = datas
-        buffer.write(b''.join(pieces))
+        buffer.writelines(pieces)  # one copy (a join would be two)
 
 
 def _in_order_of_appearance(channel_ids):
@@ -243,13 +251,78 @@ _WRITER_ATTRIBUTES = (
 )
 
 
-def use_fast_chunks(writer):
+#: Private attributes of mcap's Writer that :func:`_finalize_chunk` uses besides those.
+_FINALIZE_ATTRIBUTES = (
+    '_Writer__compression',
+    '_Writer__enable_crcs',
+    '_Writer__flush',
+    '_Writer__stream',
+    '_Writer__record_builder',
+    '_Writer__index_types',
+    '_Writer__chunk_indices',
+)
+
+
+def _finalize_chunk(self, compressor):
+    """``Writer.__finalize_chunk`` of mcap 1.6 with zstd at ``compressor``'s level.
+
+    The library's steps and records (chunk, message indexes, chunk index);
+    only the compressed bytes differ from its ``zstandard.compress`` (level 3).
+    """
+    builder = self._Writer__chunk_builder
+    if builder.num_messages == 0:
+        return
+    self._Writer__statistics.chunk_count += 1
+    chunk_data = builder.end()
+    compressed = compressor.compress(chunk_data)
+    chunk = Chunk(
+        compression='zstd',
+        data=compressed,
+        message_start_time=builder.message_start_time,
+        message_end_time=builder.message_end_time,
+        uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,
+        uncompressed_size=len(chunk_data),
+    )
+    flush, stream, records = (
+        self._Writer__flush,
+        self._Writer__stream,
+        self._Writer__record_builder,
+    )
+    flush()
+    chunk_start_offset = stream.tell()
+    chunk.write(records)
+    index = ChunkIndex(
+        message_start_time=chunk.message_start_time,
+        message_end_time=chunk.message_end_time,
+        chunk_start_offset=chunk_start_offset,
+        chunk_length=records.count,
+        message_index_offsets={},
+        message_index_length=0,
+        compression=chunk.compression,
+        compressed_size=len(compressed),
+        uncompressed_size=chunk.uncompressed_size,
+    )
+    flush()
+    index_start = stream.tell()
+    if self._Writer__index_types & IndexType.MESSAGE:
+        for channel_id, message_index in builder.message_indices.items():
+            index.message_index_offsets[channel_id] = index_start + records.count
+            message_index.write(records)
+    index.message_index_length = records.count
+    flush()
+    self._Writer__chunk_indices.append(index)
+    builder.reset()
+
+
+def use_fast_chunks(writer, zstd_level=None):
     """Give a chunking :class:`mcap.writer.Writer` the fast message path (before ``start``).
 
     Its chunk builder becomes a :class:`FastChunkBuilder` and its
-    ``add_message`` :func:`_add_message`. Returns whether it did: False for a
-    writer without chunks, or an ``mcap`` whose writer or builder is laid out
-    differently from the pinned version (then nothing is changed).
+    ``add_message`` :func:`_add_message`; with ``zstd_level`` (a zstd
+    writer), chunks are compressed at that level (the library: 3). Returns
+    whether it did: False for a writer without chunks, or an ``mcap`` whose
+    writer or builder is laid out differently from the pinned version (then
+    nothing is changed).
     """
     builder = getattr(writer, '_Writer__chunk_builder', None)
     if (
@@ -258,6 +331,19 @@ def use_fast_chunks(writer):
         or not all(hasattr(writer, name) for name in _WRITER_ATTRIBUTES)
     ):
         return False
+    if (
+        zstd_level is not None
+        and zstandard is not None
+        and getattr(writer, '_Writer__compression', None) == CompressionType.ZSTD
+        and all(hasattr(writer, name) for name in _FINALIZE_ATTRIBUTES)
+    ):
+        # Writer calls self.__finalize_chunk(), i.e. this instance attribute.
+        writer._Writer__finalize_chunk = types.MethodType(
+            functools.partial(
+                _finalize_chunk, compressor=zstandard.ZstdCompressor(level=int(zstd_level))
+            ),
+            writer,
+        )
     writer._Writer__chunk_builder = FastChunkBuilder()
     writer.add_message = types.MethodType(_add_message, writer)
     return True

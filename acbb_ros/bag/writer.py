@@ -79,6 +79,12 @@ DEFAULT_CHUNK_SIZE = 64 * 1024
 #: sample bags) [bytes]: no process can be killed mid-file, so no crash safety
 #: is needed; 1 MiB chunks compress well and keep the index small.
 OFFLINE_CHUNK_SIZE = 1 << 20
+#: zstd level of bags written offline (replay output): level 1 compresses the replay's
+#: chunks (names and doubles) ~1.7x faster than the library's level 3, to the same size
+#: (measured on a 60 s replay's 1 MiB chunks: 1.2 vs 2.0 ms, 435 vs 437 kB a chunk).
+OFFLINE_ZSTD_LEVEL = 1
+#: zstd levels :class:`BagRecorder` takes (zstd's fast levels go lower; these suffice).
+ZSTD_LEVELS = range(-7, 23)
 #: Default upper bound on the age of data not yet handed to the OS [s].
 DEFAULT_FLUSH_INTERVAL_S = 0.5
 #: Bytes an MCAP Message record adds around the payload: opcode (1), record
@@ -490,6 +496,10 @@ class BagRecorder:
         After a full disk, go on in a new segment once there is room again
         (``min_free_bytes`` plus the reserve plus one chunk); else the
         recording stays stopped.
+    zstd_level : int, optional
+        zstd level of the chunks (``compression='zstd'``); default the
+        ``mcap`` library's (3). :data:`OFFLINE_ZSTD_LEVEL` for bags written
+        offline.
 
     Notes
     -----
@@ -514,6 +524,7 @@ class BagRecorder:
         reserve_bytes: Optional[int] = None,
         min_free_bytes: int = 0,
         resume_on_space: bool = False,
+        zstd_level: Optional[int] = None,
     ):
         if max_bytes is not None and max_bytes <= 0:
             raise ConfigError('max_bytes', f'must be positive, got {max_bytes}')
@@ -533,6 +544,17 @@ class BagRecorder:
             raise ConfigError('reserve_bytes', f'must be >= 0, got {reserve_bytes}')
         if min_free_bytes < 0:
             raise ConfigError('min_free_bytes', f'must be >= 0, got {min_free_bytes}')
+        if zstd_level is not None and (
+            isinstance(zstd_level, bool)
+            or not isinstance(zstd_level, int)
+            or zstd_level not in ZSTD_LEVELS
+        ):
+            raise ConfigError(
+                'zstd_level',
+                f'must be a whole number from {ZSTD_LEVELS[0]} to {ZSTD_LEVELS[-1]} '
+                f'or None, got {zstd_level!r}',
+            )
+        self._zstd_level = zstd_level
         self.directory = Path(directory)
         self._specs: dict[str, TopicSpec] = {}
         for name, value in topics.items():
@@ -1008,7 +1030,7 @@ class BagRecorder:
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
         # The same bytes, ~2x faster per message; runs of messages in one piece.
-        self._fast = use_fast_chunks(self._writer)
+        self._fast = use_fast_chunks(self._writer, self._zstd_level)
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
         self._segment = _Segment(path)
         self._schema_ids = {}

@@ -69,8 +69,9 @@ from acbb_ros.bag.cdr import (
     decode_wrench_stamped,
     serialize_diagnostics,
 )
+from acbb_ros.bag.fast_read import message_batches
 from acbb_ros.bag.reader import BagSource, offered_qos_of
-from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE
+from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE, OFFLINE_ZSTD_LEVEL
 from acbb_ros.errors import ReplayError
 from acbb_ros.monitor.contract import (
     DIAGNOSTICS_PERIOD_NS,
@@ -97,6 +98,10 @@ _NUMBER = re.compile(r'[-+]?\d+(\.\d*)?([eE][-+]?\d+)?')
 #: next diagnosis (once per diagnosis.period_s, 1 s) or signature; the cap
 #: only bounds the memory of long stretches without either (~20 kB a step).
 BATCH_STEPS = 256
+#: Inputs copied to the output bag while no cycle is pending are written in runs of at most
+#: this many (one BagRecorder.write_many each: ~1 us a message instead of ~8 us one by one);
+#: any other output written first flushes the run, so the order is that of one write each.
+INPUT_RUN = 256
 #: Progress is reported every this many messages (cheap: one division).
 PROGRESS_EVERY = 256
 #: Rejection reasons kept as examples for the report (the counts are complete).
@@ -232,6 +237,47 @@ class _DeferredDiagnostics:
     messages: int  #: input messages replayed by then
 
 
+class _OutputRun:
+    """
+    Output messages of a batch, in the order written, recorded in one run.
+
+    The JointStates of one topic (same names: ball states, contact forces,
+    stiffness per cycle) are encoded together (:meth:`JointStateEncoder.encode_many`),
+    then all go to :meth:`BagRecorder.write_many`: the same bag as one
+    ``write`` per message, at a fraction of the cost.
+    """
+
+    def __init__(self, replayer):
+        self.replayer = replayer
+        self.topics, self.datas, self.log_times = [], [], []
+        self._named = {}  # (topic, names) -> [positions, stamps, values]
+
+    def add(self, topic, data, log_ns):
+        self.topics.append(topic)
+        self.datas.append(data)
+        self.log_times.append(log_ns)
+
+    def named(self, topic, stamp_ns, log_ns, names, values):
+        """Add a JointState of ``topic`` (an output name) holding ``values`` in ``position``."""
+        key = (topic, tuple(names))
+        group = self._named.get(key)
+        if group is None:
+            group = self._named[key] = [[], [], []]
+        group[0].append(len(self.datas))
+        group[1].append(stamp_ns)
+        group[2].append(values)
+        self.add(self.replayer.out_topics[topic], None, log_ns)
+
+    def write(self):
+        datas = self.datas
+        for (topic, names), (positions, stamps, values) in self._named.items():
+            encoder = self.replayer._encoder(topic, names)
+            for k, data in zip(positions, encoder.encode_many(stamps, values), strict=True):
+                datas[k] = data
+        if datas:
+            self.replayer.recorder.write_many(self.topics, datas, self.log_times)
+
+
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
@@ -267,6 +313,7 @@ class _Replayer:
             self.bag_dir,
             specs,
             chunk_size=OFFLINE_CHUNK_SIZE,
+            zstd_level=OFFLINE_ZSTD_LEVEL,
             flush_interval_s=None,
             background_flush=False,
         )
@@ -293,6 +340,8 @@ class _Replayer:
         # What is to be written once they are, in order: (topic, data, log_ns) of an input, None
         # for the next pending cycle's records, or a _DeferredDiagnostics.
         self._writes = []
+        # Inputs to copy while no cycle is pending, written as one run before any other output.
+        self._inputs = []
         self.batches = 0
 
     # --- output ---------------------------------------------------------------
@@ -304,13 +353,28 @@ class _Replayer:
         if self._pending:
             self._writes.append((topic, data, log_ns))
         else:
-            self.recorder.write(topic, data, log_ns)
+            inputs = self._inputs
+            inputs.append((topic, data, log_ns))
+            if len(inputs) >= INPUT_RUN:
+                self._write_inputs()
 
-    def _write_named(self, topic, stamp_ns, log_ns, names, values):
+    def _write_inputs(self):
+        """Write the inputs copied while no cycle was pending: they go before anything later."""
+        if self._inputs:
+            topics, datas, log_times = zip(*self._inputs, strict=True)
+            self._inputs = []
+            self.recorder.write_many(topics, datas, log_times)
+
+    def _encoder(self, topic, names):
         key = (topic, tuple(names))
         encoder = self._encoders.get(key)
         if encoder is None:
             encoder = self._encoders[key] = JointStateEncoder(self.frame, names)
+        return encoder
+
+    def _write_named(self, topic, stamp_ns, log_ns, names, values):
+        self._write_inputs()
+        encoder = self._encoder(topic, names)
         self.recorder.write(self.out_topics[topic], encoder.encode(stamp_ns, values), log_ns)
 
     def _diagnostics(self, now_ns):
@@ -328,6 +392,11 @@ class _Replayer:
             self._write_diagnostics(now_ns)
 
     def _write_diagnostics(self, now_ns, inputs=None, messages=None):
+        self._write_inputs()
+        self.recorder.write(*self._diagnostics_record(now_ns, inputs, messages))
+
+    def _diagnostics_record(self, now_ns, inputs=None, messages=None):
+        """(topic, CDR bytes, log time) of the diagnostics message at ``now_ns``."""
         hardware = self.core.model.bearing.name
         rows = [
             (st.level, f'{self.fqn}: {st.suffix}', st.message, hardware, status_texts(st.values))
@@ -347,9 +416,7 @@ class _Replayer:
                 ),
             )
         )
-        self.recorder.write(
-            self.out_topics['/diagnostics'], serialize_diagnostics(now_ns, rows), now_ns
-        )
+        return self.out_topics['/diagnostics'], serialize_diagnostics(now_ns, rows), now_ns
 
     # --- the loop --------------------------------------------------------------
     def feed(self, role, msg, log_ns):
@@ -423,6 +490,7 @@ class _Replayer:
                 self.next_cycle_ns += self.period_ns
         self._diagnostics(self.last_log_ns)
         self.flush()
+        self._write_inputs()
 
     def _cycle(self, now_ns, log_ns):
         """Run a cycle at ``now_ns``: begun now, solved now or with the next batch."""
@@ -474,6 +542,10 @@ class _Replayer:
         finishing = other = 0.0  # time finishing cycles, and writing diagnostics (not "write")
         result = None  # of the latest cycle finished
         finished = iter(zip(pending, core.finish_batch(cycles, batch), strict=True))
+        out = _OutputRun(self)  # the batch's messages, written in one run at the end
+        for item in self._inputs:  # copied before the first pending cycle began
+            out.add(*item)
+        self._inputs = []
         for item in writes:
             if item is None:
                 t0 = clock()
@@ -483,13 +555,14 @@ class _Replayer:
                 finishing += clock() - t0
                 if result.records is not None:
                     for topic, (names, values) in result.records.items():
-                        self._write_named(topic, p.time_ns, log_ns, names, values)
+                        out.named(topic, p.time_ns, log_ns, names, values)
             elif type(item) is tuple:
-                self.recorder.write(*item)
+                out.add(*item)
             else:
                 t0 = clock()
-                self._write_diagnostics(item.time_ns, item.inputs, item.messages)
+                out.add(*self._diagnostics_record(item.time_ns, item.inputs, item.messages))
                 other += clock() - t0
+        out.write()
         self.timing['cycle'] += solved - started + finishing
         self.timing['write'] += clock() - solved - finishing - other
         last, log_ns, due = pending[
@@ -654,27 +727,40 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     count = 0
     try:
         write = replayer.write_input
+        feed = replayer.feed
         timing = replayer.timing
-        iterator = reader.messages(connections=connections)
-        while True:
+        # Batches of messages (a chunk's worth) read and decoded at once, then fed in order.
+        batches = message_batches(reader, connections)
+        error = None
+        while error is None:
             t0 = time.perf_counter()
             try:
-                connection, log_ns, raw = next(iterator)
-                msg = decoders[connection.id](raw)
+                batch = next(batches)
             except StopIteration:
                 break
             except Exception as exc:  # noqa: BLE001 - damage found while reading: keep what came before
-                at = '' if last is None else f' after {(last - start) * 1e-9:.3f} s'
-                read_error = f'{at}: {type(exc).__name__}: {exc}'
-                break
+                error = exc
+                batch = ()
+            decoded = []
+            try:
+                for connection, _, raw in batch:
+                    decoded.append(decoders[connection.id](raw))
+            except Exception as exc:  # noqa: BLE001 - a message that does not parse: the same
+                error = exc
             timing['read'] += time.perf_counter() - t0
-            write(topic_of[connection.id], raw, log_ns)
-            replayer.feed(role_of[connection.id], msg, log_ns)
-            first = log_ns if first is None else first
-            last = log_ns
-            count += 1
-            if progress is not None and count % PROGRESS_EVERY == 0:
-                progress((log_ns - start) / span)
+            for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
+                cid = connection.id
+                write(topic_of[cid], raw, log_ns)
+                feed(role_of[cid], msg, log_ns)
+                count += 1
+                if progress is not None and count % PROGRESS_EVERY == 0:
+                    progress((log_ns - start) / span)
+            if decoded:
+                first = batch[0][1] if first is None else first
+                last = batch[len(decoded) - 1][1]
+        if error is not None:
+            at = '' if last is None else f' after {(last - start) * 1e-9:.3f} s'
+            read_error = f'{at}: {type(error).__name__}: {error}'
         replayer.finish()
     finally:
         replayer.recorder.close()
