@@ -99,8 +99,7 @@ class JointStateEncoder:
         CDR bytes of one message per row of ``values``, stamped with ``stamps_ns`` [ns].
 
         The same bytes as :meth:`encode` of each row, made with one numpy
-        array of all the messages (whose rows the returned memoryviews are:
-        no copy per message).
+        array of all the messages.
 
         Parameters
         ----------
@@ -111,8 +110,7 @@ class JointStateEncoder:
 
         Returns
         -------
-        list of bytes-like
-            ``bytes`` or read-only byte memoryviews.
+        list of bytes
 
         """
         values = np.asarray(values, dtype='<f8')
@@ -139,7 +137,7 @@ class JointStateEncoder:
         rows[:, len(head) + 8 : at_values] = np.frombuffer(middle, dtype=np.uint8)
         rows[:, at_values:at_tail] = np.ascontiguousarray(values).view(np.uint8)
         rows[:, at_tail:] = np.frombuffer(tail, dtype=np.uint8)
-        raw = memoryview(rows.reshape(-1)).toreadonly()
+        raw = rows.tobytes()  # bytes slices: untracked by the garbage collector (memoryviews not)
         return [raw[k : k + size] for k in range(0, len(raw), size)]
 
 

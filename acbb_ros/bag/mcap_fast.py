@@ -163,7 +163,9 @@ class FastChunkBuilder(ChunkBuilder):
             where = channel_ids == channel
             self._index(channel).extend(np.stack((log_times[where], offsets[where]), axis=1))
         self.num_messages += count
-        head = memoryview(header.tobytes())
+        # bytes slices, not memoryviews: bytes are not tracked by the garbage collector,
+        # whose collections tens of thousands of new memoryviews trigger (~10x the cost).
+        head = header.tobytes()
         pieces = [None] * (2 * count)
         size = MESSAGE_HEADER_SIZE
         pieces[0::2] = [head[k : k + size] for k in range(0, count * size, size)]
