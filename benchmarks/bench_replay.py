@@ -146,7 +146,12 @@ def bag_io_figures(bag, output_bag, work, repeats):
     """Print the read, write and encode figures (CPU time, old way and new way, same run)."""
     from acbb_ros.bag.cdr import JointStateEncoder, typestore
     from acbb_ros.bag.fast_read import fast_route, message_batches
-    from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE, BagRecorder, TopicSpec
+    from acbb_ros.bag.writer import (
+        OFFLINE_CHUNK_SIZE,
+        OFFLINE_ZSTD_LEVEL,
+        BagRecorder,
+        TopicSpec,
+    )
     from acbb_ros.replay.engine import _input_decoder
 
     with AnyReader([Path(bag)], default_typestore=typestore()) as reader:
@@ -184,27 +189,57 @@ def bag_io_figures(bag, output_bag, work, repeats):
     runs = [messages[k : k + IO_RUN] for k in range(0, len(messages), IO_RUN)]
     folders = iter(range(10**6))
 
-    def recorder():
+    def recorder(**options):
         return BagRecorder(
             work / f'io_{next(folders)}',
             specs,
             chunk_size=OFFLINE_CHUNK_SIZE,
             flush_interval_s=None,
             background_flush=False,
+            **options,
         )
 
-    def one_by_one():
-        with recorder() as rec:
-            for message in messages:
-                rec.write(*message)
+    def timed(write, **options):
+        """CPU time of the writes and the last chunk's flush (not opening and closing the bag)."""
+        rec = recorder(**options)
+        started = time.process_time()
+        write(rec)
+        rec.flush()
+        spent = time.process_time() - started
+        rec.close()
+        return spent
 
-    def in_runs():
-        with recorder() as rec:
-            for run in runs:
-                rec.write_many(*zip(*run, strict=True))
+    def one_by_one(rec):
+        for message in messages:
+            rec.write(*message)
 
-    before, after = _cpu_median([one_by_one, in_runs], repeats)
-    _figure(f'write {len(messages)} output messages', len(messages), before, after)
+    def in_runs(rec):
+        for run in runs:
+            rec.write_many(*zip(*run, strict=True))
+
+    import statistics
+
+    spent = {'before': [], 'after': []}
+    for _ in range(repeats):
+        spent['before'].append(timed(one_by_one))  # as before: zstd at the library's level 3
+        spent['after'].append(timed(in_runs, zstd_level=OFFLINE_ZSTD_LEVEL))
+    before, after = (statistics.median(spent[k]) for k in ('before', 'after'))
+    _figure(
+        f'write {len(messages)} output messages (write each, zstd 3 -> write_many, '
+        f'zstd {OFFLINE_ZSTD_LEVEL})',
+        len(messages),
+        before,
+        after,
+    )
+    spent = {'level 3': [], 'level 1': []}
+    for _ in range(repeats):
+        spent['level 3'].append(timed(in_runs))
+    _figure(
+        'of which the zstd level (write_many at zstd 3 -> zstd 1)',
+        len(messages),
+        statistics.median(spent['level 3']),
+        after,
+    )
     shutil.rmtree(work, ignore_errors=True)
 
     groups = {}

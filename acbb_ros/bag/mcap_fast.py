@@ -135,10 +135,12 @@ class FastChunkBuilder(ChunkBuilder):
             index = self.message_indices[channel_id] = FastMessageIndex(channel_id, [])
         return index
 
-    def add_run(self, channel_ids, sequences, log_times, publish_times, sizes, datas):
+    def add_run(self, channel_ids, sequences, log_times, publish_times, sizes, datas, order=None):
         """Add messages given as arrays of their fields (sizes: whole records [bytes]).
 
         The same bytes and index entries as :meth:`add_fields` of each in turn.
+        ``order``: the distinct channel ids in the order of their first message,
+        if known.
         """
         count = len(datas)
         if not count:
@@ -152,16 +154,21 @@ class FastChunkBuilder(ChunkBuilder):
         header['sequence'] = sequences
         header['log_time'] = log_times
         header['publish_time'] = publish_times
-        ends = np.cumsum(sizes)
-        offsets = (ends - sizes + base).astype('<u8')
+        entries = np.empty((count, 2), dtype='<u8')  # (log time, offset in the chunk)
+        entries[:, 0] = log_times
+        entries[:, 1] = np.cumsum(sizes) - sizes + base
         first, last = int(log_times.min()), int(log_times.max())
         if self.num_messages == 0 or first < self.message_start_time:
             self.message_start_time = first
         if last > self.message_end_time:
             self.message_end_time = last
-        for channel in _in_order_of_appearance(channel_ids):
-            where = channel_ids == channel
-            self._index(channel).extend(np.stack((log_times[where], offsets[where]), axis=1))
+        if order is None:
+            order = _in_order_of_appearance(channel_ids)
+        if len(order) == 1:
+            self._index(order[0]).extend(entries)
+        else:
+            for channel in order:
+                self._index(channel).extend(entries[channel_ids == channel])
         self.num_messages += count
         # bytes slices, not memoryviews: bytes are not tracked by the garbage collector,
         # whose collections tens of thousands of new memoryviews trigger (~10x the cost).
@@ -215,13 +222,14 @@ def add_message_run(writer, channel_ids, sequences, log_times, publish_times, si
     if last > statistics.message_end_time:
         statistics.message_end_time = last
     per_channel = statistics.channel_message_counts
-    for channel in _in_order_of_appearance(channel_ids):
+    order = _in_order_of_appearance(channel_ids)
+    for channel in order:
         per_channel[channel] = per_channel.get(channel, 0) + int(
             np.count_nonzero(channel_ids == channel)
         )
     statistics.message_count += len(datas)
     builder = writer._Writer__chunk_builder
-    builder.add_run(channel_ids, sequences, log_times, publish_times, sizes, datas)
+    builder.add_run(channel_ids, sequences, log_times, publish_times, sizes, datas, order)
     if builder.count > writer._Writer__chunk_size:
         writer._Writer__finalize_chunk()
 
