@@ -90,6 +90,9 @@ DEFAULT_FLUSH_INTERVAL_S = 0.5
 #: Bytes an MCAP Message record adds around the payload: opcode (1), record
 #: length (8), channel id (2), sequence (4), log time (8), publish time (8).
 MESSAGE_RECORD_OVERHEAD = 31
+#: Runs shorter than this go to :meth:`BagRecorder.write_many` message by message: its fixed
+#: cost (~20 numpy calls, ~30 us) is that of a few write() calls (~8 us each).
+BULK_MIN_MESSAGES = 8
 #: Shortest sleep of the flush thread [s], so that it never spins.
 MIN_FLUSH_WAIT_S = 0.001
 #: How often free space is checked (low-space warning, resuming) [s]:
@@ -824,6 +827,14 @@ class BagRecorder:
             return 0
         with self._lock:
             self._check_open()
+            if count < BULK_MIN_MESSAGES:
+                for topic in topics:
+                    self._spec(topic)  # all known, or nothing written
+                publish = publish_times_ns or (None,) * count
+                return sum(
+                    self.write(*message)
+                    for message in zip(topics, datas, log_times_ns, publish, strict=True)
+                )
             names = list(dict.fromkeys(topics))
             for topic in names:
                 if topic not in self._specs:
