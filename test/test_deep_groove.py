@@ -31,8 +31,12 @@ def _mapping(name, **changes):
 
 
 def _finite_difference_stiffness(model, solution):
-    # Steps of 1e-10 m and 1e-9 rad, as in test_solver: ~1e-5 of the deflections.
-    steps = np.array([1e-10, 1e-10, 1e-10, 1e-9, 1e-9])
+    # Steps of 1e-10 m and 1e-8 rad: ~1e-5 of the deflections. Not 1e-9 rad: a small
+    # bearing's tilt stiffness can be a few N m/rad, so 1e-9 rad changes the moment by
+    # ~1e-9 N m, under the ball equations' residual tolerance; the balls are then not
+    # re-equilibrated and the difference is the frozen-ball stiffness (2x the condensed
+    # one for a 3 mm, 5-ball, zero-play bearing at zero thrust, found by hypothesis).
+    steps = np.array([1e-10, 1e-10, 1e-10, 1e-8, 1e-8])
     k = np.zeros((5, 5))
     for j, step in enumerate(steps):
         plus, minus = solution.displacement.copy(), solution.displacement.copy()
