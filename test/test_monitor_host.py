@@ -168,7 +168,11 @@ def test_batched_cycles_equal_the_cycles_of_lone_monitors(ros_context):
         {
             'namespace': f'{root}/{side}{k}',
             'params_file': None,
-            'parameters': {'cycle_trigger': 'load'},
+            # Freshness is judged on the receipt clock (real time): on a loaded machine the
+            # cold first solves of six monitors can take longer than the default 0.5 s, making
+            # some loads stale or "jumped" for some monitors only; what is compared here is the
+            # cycle, so the inputs must stay fresh for the whole test.
+            'parameters': {'cycle_trigger': 'load', 'input_timeout_s': 60.0},
         }
         for side in ('batched', 'alone')
         for k in range(3)

@@ -44,6 +44,10 @@ from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.core import CycleResult
 from acbb_ros.ros.monitor_node import BearingMonitor
 
+#: Most batches one guard callback solves from the members' waiting loads: 0.25 s of a
+#: backlog at 100 Hz, so timers and the other callbacks still run a few times a second.
+MAX_ROUNDS = 25
+
 #: Keys of one monitor's entry.
 MONITOR_KEYS = ('namespace', 'params_file', 'parameters')
 
@@ -148,30 +152,56 @@ def _same_model(a, b):
 
 class CycleBatcher:
     """
-    Solve the cycles that the monitors of one host begin in one executor pass as one batch.
+    Solve the cycles that the monitors of one host begin together as one batch.
 
     A warm single solve costs ~1 ms of Python (the Newton iterations of one
     element); :meth:`BearingModel.solve_batch` of 16 elements costs little
     more than one. A monitor's cycle is begun in its callback
-    (:meth:`MonitorCore.begin_cycle`) and queued here; a guard condition
-    makes the executor call :meth:`flush` once the callbacks that were ready
-    with it have run, which solves the queued cycles of each bearing model in
-    one batch (each from its own monitor's previous solution) and finishes
-    and publishes them in the order they were begun. A cycle with no warm
-    start (a monitor's first, or after a failure) is solved at once, as a
-    lone ``bearing_monitor`` does.
+    (:meth:`MonitorCore.begin_cycle`) and queued here; the first one queued
+    triggers a guard condition, whose callback first takes
+    the loads already waiting on every member's subscription (so one
+    executor wake-up begins the cycles of all monitors whose loads arrived
+    meanwhile, without a pass over the wait set per load), then
+    (:meth:`flush`) solves the
+    queued cycles of each bearing model in one batch (each from its own
+    monitor's previous solution) and finishes and publishes them in the
+    order they were begun. A batch holds at most one cycle per monitor: a
+    monitor's second cycle solves the batch first, so each monitor's warm
+    starts are those it would have alone. A cycle with no warm start (a
+    monitor's first, or after a failure) is solved at once, as a lone
+    ``bearing_monitor`` does.
+
+    With ``timing``, every batched cycle's times are kept (see :attr:`TIMING_FIELDS`).
     """
 
-    def __init__(self, node):
-        self._queue = []  # (monitor, PendingCycle, model, cycle time [ns])
+    #: Per batched cycle, when ``timing`` is on: the monitor's index, the cycle time (the
+    #: load's stamp in load-trigger mode), when DDS received the load, when the host took it,
+    #: when its batch began solving, when the solve ended and when its outputs were published
+    #: (system clock [ns]), and the batch size.
+    TIMING_FIELDS = (
+        'monitor',
+        'cycle_ns',
+        'received_ns',
+        'taken_ns',
+        'batch_ns',
+        'solved_ns',
+        'published_ns',
+        'batch_size',
+    )
+
+    def __init__(self, node, members=(), timing=False):
+        self._queue = []  # (monitor, PendingCycle, model, cycle time [ns], taken [ns])
         self._queued = set()  # the monitors with a cycle in the queue
-        self._guard = node.create_guard_condition(self.flush)
+        self._members = list(members)  # the monitors whose load queues flush() takes from
+        self._index = {m: k for k, m in enumerate(self._members)}
+        self._guard = node.create_guard_condition(self._after_pass)
+        self.timing = [] if timing else None
 
     def cycle(self, monitor, now_ns):
         """Begin ``monitor``'s cycle at ``now_ns``; solve it with the next batch if it can be."""
         core = monitor._core
-        if monitor in self._queued and (core.previous is None or not core.would_solve(now_ns)):
-            self.flush()  # keep this monitor's cycles in order (see MonitorCore.begin_cycle)
+        if monitor in self._queued:
+            self.flush()  # one cycle per monitor per batch (see MonitorCore.begin_cycle)
         started = time.perf_counter()
         pending = core.begin_cycle(now_ns)
         if isinstance(pending, CycleResult):
@@ -183,8 +213,24 @@ class CycleBatcher:
         else:
             if not self._queue:
                 self._guard.trigger()
-            self._queue.append((monitor, pending, core.model, now_ns))
+            taken_ns = time.time_ns() if self.timing is not None else 0
+            self._queue.append((monitor, pending, core.model, now_ns, taken_ns))
             self._queued.add(monitor)
+
+    def _after_pass(self):
+        """Take the members' waiting loads (beginning their cycles), then solve (the guard).
+
+        Round by round, one load per member each: a backlog of many loads
+        per monitor (after a stall) is solved in batches of one cycle per
+        monitor, not one monitor's whole queue in batches of one.
+        """
+        for _ in range(MAX_ROUNDS):
+            taken = 0
+            for monitor in self._members:
+                taken += monitor._take_loads(limit=1)
+            self.flush()
+            if not taken:
+                break
 
     def flush(self):
         """Solve the queued cycles (one batch per bearing model), finish and publish them."""
@@ -193,8 +239,10 @@ class CycleBatcher:
         if not queue:
             return
         started = time.perf_counter()
+        batch_ns = time.time_ns() if self.timing is not None else 0
         groups = []  # (model, indices into queue)
-        for index, (_, _, model, _) in enumerate(queue):
+        for index, entry in enumerate(queue):
+            model = entry[2]
             for shared, members in groups:
                 if _same_model(shared, model):
                     members.append(index)
@@ -219,9 +267,31 @@ class CycleBatcher:
             for i, solution in zip(members, batch.steps(), strict=True):
                 solutions[i] = solution
         share = (time.perf_counter() - started) / len(queue)  # a cycle's share of the solves
-        for (monitor, pending, _, now_ns), solution in zip(queue, solutions, strict=True):
+        solved_ns = time.time_ns() if self.timing is not None else 0
+        for entry, solution in zip(queue, solutions, strict=True):
+            monitor, pending, _, now_ns, taken_ns = entry
             result = monitor._core.finish_cycle(pending, solution)
             monitor._publish_cycle(result, now_ns, share)
+            if self.timing is not None:
+                self.timing.append(
+                    (
+                        self._index.get(monitor, -1),
+                        now_ns,
+                        monitor._load_received_ns or 0,
+                        taken_ns,
+                        batch_ns,
+                        solved_ns,
+                        time.time_ns(),
+                        len(queue),
+                    )
+                )
+
+    def save_timing(self, path):
+        """Write the kept times to ``path`` (.npz, one int64 array per :attr:`TIMING_FIELDS`)."""
+        import numpy as np
+
+        table = np.array(self.timing or [], dtype=np.int64).reshape(-1, len(self.TIMING_FIELDS))
+        np.savez(path, **{name: table[:, k] for k, name in enumerate(self.TIMING_FIELDS)})
 
 
 def create_monitors(monitors, context=None):
@@ -261,6 +331,12 @@ def build_parser():
     parser.add_argument(
         '--monitors', required=True, metavar='FILE.yaml', help='the monitors to host (YAML)'
     )
+    parser.add_argument(
+        '--timing',
+        metavar='FILE.npz',
+        help='keep the times of every batched cycle (received, taken, solved, published) '
+        'and write them to FILE.npz at exit (benchmarks/bench_host.py reads them)',
+    )
     return parser
 
 
@@ -276,11 +352,12 @@ def main(argv=None):
     rclpy.init(args=args)
     nodes = []
     executor = None
+    batcher = None
     try:
         nodes = create_monitors(monitors)
         executor = SingleThreadedExecutor()
         if len(nodes) > 1:
-            batcher = CycleBatcher(nodes[0])
+            batcher = CycleBatcher(nodes[0], nodes, timing=options.timing is not None)
             for node in nodes:
                 node.cycle_batcher = batcher
         for node in nodes:
@@ -305,6 +382,8 @@ def main(argv=None):
             executor.shutdown(timeout_sec=1.0)
         close_monitors(nodes)
         rclpy.try_shutdown()
+        if batcher is not None and options.timing:
+            batcher.save_timing(options.timing)
     return 0
 
 

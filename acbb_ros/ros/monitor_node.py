@@ -56,12 +56,22 @@ from acbb_ros.monitor.core import ERROR, OK, WARN, MonitorCore, status_texts
 from acbb_ros.monitor.contract import JOINT_STATES_TOPIC
 from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS, VIBRATION_TYPES
-from acbb_ros.ros.drain import drain
+from acbb_ros.ros.drain import MAX_DRAIN, drain
 from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.ros.qos import input_profile, output_profile, overridable
 
 MARKER_PERIOD_S = 0.1  # 10 Hz is plenty for a 3-D view
 WARN_THROTTLE_S = 5.0
+#: Timer period in load-trigger mode [s]: there the timer only applies staged parameter
+#: changes (each load's cycle applies them first anyway), so 10 Hz is soon enough when no
+#: load comes, and a host of 16 monitors is spared 1600 executor wake-ups a second.
+PENDING_PERIOD_S = 0.1
+
+
+def timer_period_s(values):
+    """Period of the cycle timer [s]: 1 / ``rate_hz``, or :data:`PENDING_PERIOD_S` at most."""
+    period = 1.0 / values['rate_hz']
+    return period if values['cycle_trigger'] == 'timer' else max(period, PENDING_PERIOD_S)
 
 
 def recorded_types(values):
@@ -125,7 +135,7 @@ class BearingMonitor(Node):
         if self._values['foxglove.enabled']:
             self._serve_foxglove()
 
-        self._timer = self.create_timer(1.0 / self._values['rate_hz'], self._on_timer)
+        self._timer = self.create_timer(timer_period_s(self._values), self._on_timer)
         self._rates = RateCounter(self._now_ns())  # messages per input, per period
         self._diagnostics_timer = self.create_timer(
             self._values['diagnostics.period_s'], self._publish_diagnostics
@@ -203,13 +213,13 @@ class BearingMonitor(Node):
         if pending is None:
             return
         model, settings, values = pending
-        rate_changed = values['rate_hz'] != self._values['rate_hz']
+        rate_changed = timer_period_s(values) != timer_period_s(self._values)
         self._core.apply(model, settings)
         self._values = values
         if rate_changed:
             self._timer.cancel()
             self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / values['rate_hz'], self._on_timer)
+            self._timer = self.create_timer(timer_period_s(values), self._on_timer)
         self.get_logger().info('parameters applied')
 
     # --- inputs --------------------------------------------------------------------
@@ -239,11 +249,24 @@ class BearingMonitor(Node):
             self._warn('speed', f'rejected speed: {problem}')
         self._notices()
 
-    def _on_load_burst(self, msg):
+    #: When DDS received the load being handled [ns, system clock] (a host's cycle timing).
+    _load_received_ns = None
+
+    def _on_load_burst(self, msg, info):
         # Take the loads queued behind this one too: one executor dispatch per burst, so a
         # flood of loads cannot starve the cycle and the recorder (each is still checked).
+        # In a host the batcher takes them, one per monitor and batch.
+        self._on_load_with_info(msg, info)
+        if self.cycle_batcher is None:
+            self._take_loads()
+
+    def _take_loads(self, limit=MAX_DRAIN):
+        """Handle up to ``limit`` loads waiting on the load subscription; return how many."""
+        return drain(self._load_subscription, self._on_load_with_info, limit)
+
+    def _on_load_with_info(self, msg, info):
+        self._load_received_ns = info.get('received_timestamp') if isinstance(info, dict) else None
         self._on_load(msg)
-        drain(self._load_subscription, lambda m, _info: self._on_load(m))
 
     def _on_load(self, msg):
         self._rates.count('load')
@@ -336,11 +359,27 @@ class BearingMonitor(Node):
         stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
         frame = self._values['frame_id']
         for topic, (names, values) in result.records.items():
-            self._outputs[topic].publish(self._joint_state(topic, stamp, stamp_ns, names, values))
+            publisher = self._outputs[topic]
+            if self._heard(publisher):
+                publisher.publish(self._joint_state(topic, stamp, stamp_ns, names, values))
         if now_ns - self._last_markers_ns >= MARKER_PERIOD_S * 1e9:
             self._last_markers_ns = now_ns
-            self._pub_markers.publish(self._markers(s, stamp, frame))
+            if self._heard(self._pub_markers):
+                self._pub_markers.publish(self._markers(s, stamp, frame))
         self._update_jobs()
+
+    def _heard(self, publisher):
+        """
+        Whether a volatile output is worth encoding and publishing: it has a subscriber.
+
+        A message no subscription is matched to reaches nobody (volatile: no
+        late joiner gets it either), so it is not built. The recording is a
+        subscription of this node, so a recorded topic is always published; with
+        the Foxglove mirror every output is (its clients are not DDS readers).
+        """
+        if getattr(self, '_foxglove', None) is not None:
+            return True
+        return publisher.get_subscription_count() > 0
 
     #: {(topic, frame, names): JointStateEncoder} of the cycle's outputs (see _joint_state).
     _encoders = None
