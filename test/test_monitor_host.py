@@ -209,3 +209,69 @@ def test_batched_cycles_equal_the_cycles_of_lone_monitors(ros_context):
             assert mine._core.counters.predictions == lone._core.counters.predictions == 6
     finally:
         close_monitors(nodes)
+
+
+def test_one_wake_up_takes_every_monitors_waiting_load(ros_context):
+    """The batch's guard callback takes the loads waiting on every member: one batch of all.
+
+    Three monitors of one batcher in this process, their loads sent over DDS
+    by a peer node and left waiting (nothing spins): one call of the guard's
+    callback begins the three cycles and solves them together (the timing
+    says batch size 3, every cycle's load received before it was taken), as
+    one executor wake-up of the host does.
+    """
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    from acbb_ros.ros.monitor_host import CycleBatcher, close_monitors, create_monitors
+
+    root = f'/hw{uuid.uuid4().hex[:8]}'
+    entries = [
+        {
+            'namespace': f'{root}/m{k}',
+            'params_file': None,
+            'parameters': {'cycle_trigger': 'load', 'input_timeout_s': 60.0},  # as above
+        }
+        for k in range(3)
+    ]
+    nodes = create_monitors(entries, context=ros_context)
+    peers = [Peer(ros_context, e['namespace'], f'wake_peer{k}') for k, e in enumerate(entries)]
+    executor = SingleThreadedExecutor(context=ros_context)
+    try:
+        batcher = CycleBatcher(nodes[0], nodes, timing=True)
+        for node in nodes:
+            node.cycle_batcher = batcher
+            executor.add_node(node)
+        # Warm up: the first cycles are cold (solved at once); spin until each monitor has one.
+        deadline = time.monotonic() + DISCOVERY_TIMEOUT_S
+        while any(n._core.previous is None for n in nodes) and time.monotonic() < deadline:
+            for peer in peers:
+                peer.publish_inputs()
+            executor.spin_once(timeout_sec=0.01)
+        assert all(n._core.previous is not None for n in nodes)
+        end = time.monotonic() + 0.5  # finish what is in flight (nothing more is sent)
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        batcher.flush()
+        del batcher.timing[:]
+        for peer in peers:
+            peer.publish_inputs()
+        # Wait (without taking) until every monitor's load subscription holds a message.
+        time.sleep(0.5)  # in-process DDS delivers in well under a millisecond; 0.5 s is slack
+        batcher._after_pass()
+        assert len(batcher.timing) == 3, batcher.timing
+        fields = {
+            name: [row[k] for row in batcher.timing]
+            for k, name in enumerate(CycleBatcher.TIMING_FIELDS)
+        }
+        assert fields['batch_size'] == [3, 3, 3]
+        assert sorted(fields['monitor']) == [0, 1, 2]
+        assert all(
+            0 < r <= t for r, t in zip(fields['received_ns'], fields['taken_ns'], strict=True)
+        )
+    finally:
+        executor.shutdown()
+        for peer in peers:
+            peer.close()
+        close_monitors(nodes)

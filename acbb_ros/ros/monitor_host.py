@@ -44,10 +44,6 @@ from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.core import CycleResult
 from acbb_ros.ros.monitor_node import BearingMonitor
 
-#: Most batches one guard callback solves from the members' waiting loads: 0.25 s of a
-#: backlog at 100 Hz, so timers and the other callbacks still run a few times a second.
-MAX_ROUNDS = 25
-
 #: Keys of one monitor's entry.
 MONITOR_KEYS = ('namespace', 'params_file', 'parameters')
 
@@ -165,9 +161,11 @@ class CycleBatcher:
     (:meth:`flush`) solves the
     queued cycles of each bearing model in one batch (each from its own
     monitor's previous solution) and finishes and publishes them in the
-    order they were begun. A batch holds at most one cycle per monitor: a
-    monitor's second cycle solves the batch first, so each monitor's warm
-    starts are those it would have alone. A cycle with no warm start (a
+    order they were begun. Keeping up, a batch holds one cycle per monitor,
+    each warm-started from its monitor's previous solution as alone; after a
+    stall, a monitor's backlog joins one batch (each of its cycles from the
+    solution before the batch: a larger batch is cheaper per cycle, so the
+    host catches up). A cycle with no warm start (a
     monitor's first, or after a failure) is solved at once, as a lone
     ``bearing_monitor`` does.
 
@@ -200,8 +198,8 @@ class CycleBatcher:
     def cycle(self, monitor, now_ns):
         """Begin ``monitor``'s cycle at ``now_ns``; solve it with the next batch if it can be."""
         core = monitor._core
-        if monitor in self._queued:
-            self.flush()  # one cycle per monitor per batch (see MonitorCore.begin_cycle)
+        if monitor in self._queued and (core.previous is None or not core.would_solve(now_ns)):
+            self.flush()  # keep this monitor's cycles in order (see MonitorCore.begin_cycle)
         started = time.perf_counter()
         pending = core.begin_cycle(now_ns)
         if isinstance(pending, CycleResult):
@@ -218,19 +216,10 @@ class CycleBatcher:
             self._queued.add(monitor)
 
     def _after_pass(self):
-        """Take the members' waiting loads (beginning their cycles), then solve (the guard).
-
-        Round by round, one load per member each: a backlog of many loads
-        per monitor (after a stall) is solved in batches of one cycle per
-        monitor, not one monitor's whole queue in batches of one.
-        """
-        for _ in range(MAX_ROUNDS):
-            taken = 0
-            for monitor in self._members:
-                taken += monitor._take_loads(limit=1)
-            self.flush()
-            if not taken:
-                break
+        """Take the members' waiting loads (beginning their cycles), then solve (the guard)."""
+        for monitor in self._members:
+            monitor._take_loads()
+        self.flush()
 
     def flush(self):
         """Solve the queued cycles (one batch per bearing model), finish and publish them."""
