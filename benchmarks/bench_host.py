@@ -274,7 +274,9 @@ def report(label, n, figures):
     print(
         f'  {label:28s}: latency p50 {p50:7.2f} ms, p99 {p99:7.2f} ms; '
         f'{figures["rate"]:7.1f} predictions/s (of {100 * n}); '
-        f'CPU {100 * figures["cpu"]:6.1f} % of one core; RSS {figures["rss"] / 2**20:6.0f} MB '
+        f'CPU {100 * figures["cpu"]:6.1f} % of one core '
+        f'({1000 * figures["cpu"] / max(figures["rate"], 1e-9):.2f} ms a prediction); '
+        f'RSS {figures["rss"] / 2**20:6.0f} MB '
         f'(load+probe CPU {100 * figures["helpers_cpu"]:.0f} %)',
         flush=True,
     )
