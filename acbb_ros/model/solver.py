@@ -301,7 +301,7 @@ class Sweep:
                 options=options,
                 status=status,
                 status_message=message,
-                free_dofs=_dof_names(tuple(free)),
+                free_dofs=_dof_names(free),
             )
             solution = new(Solution)
             solution.__dict__.update(fields)
@@ -1802,13 +1802,19 @@ def _is_zero(load):
 
 
 def _dof_names(free):
-    """DOF names (tuple) of a (5,) free-DOF mask."""
-    return _dof_names_of(tuple(bool(flag) for flag in free))
+    """DOF names (tuple) of a (5,) free-DOF mask (array or sequence of bool)."""
+    # One bytes key per mask: a per-flag bool() conversion cost more than the rest of
+    # building a step's Solution.
+    if type(free) is np.ndarray:
+        return _dof_names_of(free.astype(bool, copy=False).tobytes())
+    if all(type(flag) is bool for flag in free):
+        return _dof_names_of(bytes(free))
+    return _dof_names_of(bytes(bool(flag) for flag in free))
 
 
 @functools.lru_cache(maxsize=32)
 def _dof_names_of(free):
-    """DOF names (tuple) of a free-DOF mask as a tuple of 5 bool (32 possible: cached)."""
+    """DOF names (tuple) of a free-DOF mask as 5 bytes of 0/1 (32 possible: cached)."""
     return tuple(name for name, flag in zip(DOF_NAMES, free, strict=True) if flag)
 
 
