@@ -80,16 +80,18 @@ SWEEP = [
 ]
 
 
-#: Relative difference allowed between the new and the baseline sweep's
-#: values: the float text differs (orjson), the values by the last digits of
-#: the Hertz constants (numpy's elliptic integrals and root search, ~1e-13).
-SWEEP_RTOL = 1e-9
+#: Relative difference allowed between the new and the baseline sweep's values.
+#: The new solver starts each step from a one-pitch reference sweep and stops
+#: after fewer iterations, so its converged states differ from the baseline's by
+#: the convergence tolerance (displacements ~3e-10 relative); the stiffness is the
+#: Newton matrix of the last iterate, and K ~ delta^0.5 turns that into ~4e-7.
+SWEEP_RTOL = 1e-6
 #: Values below this (m, rad, N, ...) are compared absolutely (a drop of 0.0
 #: against 1e-300 is no difference).
 SWEEP_ATOL = 1e-12
 #: Left out of the comparison: the residual norm is the solver's round-off
-#: (~1e-9 N), not part of the answer.
-SWEEP_SKIPPED = ('residual_norm',)
+#: (~1e-9 N) and the iteration count its effort, not part of the answer.
+SWEEP_SKIPPED = ('residual_norm', 'iterations')
 
 
 def _numbers(value, out):
