@@ -252,6 +252,9 @@ class CycleBatcher:
                 [p.speed for p in cycles],
                 [p.cage_angle for p in cycles],
                 initial=[p.initial for p in cycles],
+                # Starts from a member's signature sweep (states over one pitch, corrected
+                # for each step's load; ignored where it does not apply), as the replay does.
+                reference=queue[members[0]][0]._core.solve_reference,
             )
             for i, solution in zip(members, batch.steps(), strict=True):
                 solutions[i] = solution
