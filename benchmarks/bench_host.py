@@ -95,6 +95,7 @@ def run_load(root, n):
         msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = 200.0, 200.0, 1000.0
         speed = Float64(data=2000 * RPM)
         next_send, count = time.monotonic(), 0
+        first_send = next_send
         while rclpy.ok():
             delay = next_send - time.monotonic()
             if delay > 0:
@@ -115,6 +116,8 @@ def run_load(root, n):
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+    # What was offered: a sender starved of CPU skips ticks (it never bursts).
+    print(f'sent {count * n} {time.monotonic() - first_send:.3f}', flush=True)
     return 0
 
 
@@ -235,11 +238,14 @@ def measure(monitors, root, n, seconds, work):
     finally:
         stop(load)
         stop(probe)
+    sent = load.stdout.read().split()
+    sent_rate = float(sent[1]) / float(sent[2]) if len(sent) == 3 else float('nan')
     got = np.load(out)
     delays_ms = (got['received_ns'] - got['stamp_ns']) * 1e-6
     return {
         'delays_ms': delays_ms,
         'rate': len(delays_ms) / float(got['window_s']),
+        'sent_rate': sent_rate,
         'cpu': (cpu1 - cpu0) / elapsed,
         'helpers_cpu': (helpers1 - helpers0) / elapsed,
         'rss': rss,
@@ -273,7 +279,8 @@ def report(label, n, figures):
     p50, p99 = np.percentile(delays, [50, 99]) if len(delays) else (np.nan, np.nan)
     print(
         f'  {label:28s}: latency p50 {p50:7.2f} ms, p99 {p99:7.2f} ms; '
-        f'{figures["rate"]:7.1f} predictions/s (of {100 * n}); '
+        f'{figures["rate"]:7.1f} predictions/s (of {100 * n}; '
+        f'{figures["sent_rate"]:.0f} loads/s sent); '
         f'CPU {100 * figures["cpu"]:6.1f} % of one core '
         f'({1000 * figures["cpu"] / max(figures["rate"], 1e-9):.2f} ms a prediction); '
         f'RSS {figures["rss"] / 2**20:6.0f} MB '
