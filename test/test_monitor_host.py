@@ -211,6 +211,79 @@ def test_batched_cycles_equal_the_cycles_of_lone_monitors(ros_context):
         close_monitors(nodes)
 
 
+def test_batches_started_from_a_signature_agree_with_lone_monitors(ros_context):
+    """With a signature sweep, a host's batches start from it (the reference start).
+
+    The start differs from a lone monitor's (its previous solution), so the
+    Newton iterates do too: the converged states agree to the solver's
+    tolerances (LENGTH_TOLERANCE, TILT_TOLERANCE, twice: one for each solve),
+    not to rounding; and the batch must really have used the reference (fewer
+    iterations in total than the lone monitors took).
+    """
+    from geometry_msgs.msg import WrenchStamped
+    from std_msgs.msg import Float64
+
+    from acbb_ros.model.signature import defect_signature
+    from acbb_ros.model.solver import LENGTH_TOLERANCE, TILT_TOLERANCE
+    from acbb_ros.ros.monitor_host import CycleBatcher, close_monitors, create_monitors
+    from acbb_ros.units import RPM
+
+    root = f'/hr{uuid.uuid4().hex[:8]}'
+    entries = [
+        {
+            'namespace': f'{root}/{side}{k}',
+            'params_file': None,
+            'parameters': {'cycle_trigger': 'load', 'input_timeout_s': 60.0},
+        }
+        for side in ('batched', 'alone')
+        for k in range(3)
+    ]
+    nodes = create_monitors(entries, context=ros_context)
+    tolerance = 2 * np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] * 2)
+    try:
+        batched, alone = nodes[:3], nodes[3:]
+        batcher = CycleBatcher(nodes[0])
+        for node in batched:
+            node.cycle_batcher = batcher
+        stamp_ns = nodes[0].get_clock().now().nanoseconds
+
+        def load(k, step):
+            msg = WrenchStamped()
+            msg.header.frame_id = 'bearing'
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 10**9)
+            msg.wrench.force.x = 200.0 + 5.0 * k + 2.0 * step  # within the signature tolerance
+            msg.wrench.force.y = 200.0
+            msg.wrench.force.z = 1000.0
+            return msg
+
+        for node in nodes:
+            node._on_speed(Float64(data=2000 * RPM))
+            node._on_load(load(0, 0))  # a first cycle, then the signature at this load
+        batcher.flush()
+        for node in batched:
+            # Computed here rather than by the node's worker (which the test does not spin).
+            core = node._core
+            signature = defect_signature(core.model, core.load[0], core.speed[0])
+            assert core.accept_signature(core.model, signature) is not None
+            assert core.solve_reference is not None
+        iterations = {'batched': 0, 'alone': 0}
+        for step in range(1, 6):
+            stamp_ns += 10_000_000
+            for k, node in enumerate(batched + alone):
+                node._on_load(load(k % 3, step))
+            batcher.flush()
+            for mine, lone in zip(batched, alone, strict=True):
+                a, b = mine._core.previous, lone._core.previous
+                assert a.converged and b.converged, step
+                assert a.cage_angle == b.cage_angle
+                assert (np.abs(a.displacement - b.displacement) <= tolerance).all(), step
+                iterations['batched'] += a.iterations
+                iterations['alone'] += b.iterations
+        assert iterations['batched'] < iterations['alone'], iterations
+    finally:
+        close_monitors(nodes)
+
+
 def test_one_wake_up_takes_every_monitors_waiting_load(ros_context):
     """The batch's guard callback takes the loads waiting on every member: one batch of all.
 
