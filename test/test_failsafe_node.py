@@ -200,6 +200,40 @@ def test_a_dead_accelerometer_is_not_a_healthy_bearing(peer, namespace, tmp_path
     assert 'vibration sensor fault: flat line' in (tmp_path / 'log').read_text()
 
 
+def test_the_latched_verdict_is_withdrawn_when_the_accelerometer_dies(peer, namespace, tmp_path):
+    """A verdict on `fault`, then the sensor goes flat: `fault` ends on an all-NaN record."""
+    import math
+
+    import numpy as np
+    from std_msgs.msg import Float64MultiArray
+
+    process = start_node(
+        'bearing_monitor', 'acbb_ros.ros.monitor_node', namespace, log_path=tmp_path / 'log'
+    )
+    vibration = peer.node.create_publisher(Float64MultiArray, 'vibration', 50)
+    fault = peer.collect('fault', JointState, qos=50)  # reliable, volatile: matches the latch
+    rng = np.random.default_rng(3)
+    alive = {'on': True}
+
+    def block():
+        samples = rng.normal(0.0, 0.5, 1000) if alive['on'] else np.zeros(1000)
+        vibration.publish(_vibration(samples))  # 50 ms at the default 20 kHz
+
+    peer.node.create_timer(0.05, block)
+
+    def finite(m):
+        return any(math.isfinite(v) for v in m.position)
+
+    try:
+        assert peer.run(DISCOVERY_TIMEOUT_S + 6.0, until=lambda: any(map(finite, fault)))
+        alive['on'] = False
+        assert peer.run(6.0, until=lambda: fault and not any(map(finite, fault[-1:])))
+    finally:
+        assert stop_node(process) == 0
+    assert all(math.isnan(v) for v in fault[-1].position)
+    assert list(fault[-1].name) == list(next(m for m in fault if finite(m)).name)
+
+
 def test_a_hostile_bearing_file_at_run_time_is_refused_quickly(peer, namespace, tmp_path):
     from rclpy.parameter import Parameter
     from rclpy.parameter_client import AsyncParameterClient

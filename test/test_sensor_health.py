@@ -5,11 +5,12 @@ share) and through a replay of a real bag.
 """
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from acbb_ros.monitor.core import OK, STALE, WARN, MonitorCore
+from acbb_ros.monitor.core import OK, STALE, WARN, MonitorCore, fault_record
 from acbb_ros.monitor.inputs import (
     InputLimits,
     SensorLimits,
@@ -185,11 +186,17 @@ def test_a_faulty_sensor_warns_and_is_not_assessed(name):
     fault = _status(core, t, 'fault')
     assert fault.level == STALE and fault.message.startswith('not assessed'), fault.message
     assert not _diagnose(core, t + S)  # never a verdict from the faulty window
+    # The latched `fault` topic withdraws the last verdict: its names, every value NaN, once.
+    assert core.withdrawal_due(t + S)
+    names, values = core.withdrawn_verdict(t + S)
+    assert list(names) == list(fault_record(core.diagnosis)[0]) and np.isnan(values).all()
+    assert core.withdrawn_verdict(t + 2 * S) is None
     # A working sensor again: assessed once the window is clean.
     t = _run(core, [live_block() for _ in range(12)], t0=t + S)
     assert _status(core, t, 'inputs').level == OK
     assert _diagnose(core, t)
     assert _status(core, t, 'fault').level != STALE
+    assert not core.withdrawal_due(t) and core.withdrawn_verdict(t) is None
 
 
 def test_missing_samples_are_a_sensor_fault():
@@ -214,6 +221,7 @@ def test_no_vibration_at_all_makes_the_fault_stale():
     later = t + 3 * S
     fault = _status(core, later, 'fault')
     assert fault.level == STALE and 'no vibration for' in fault.message
+    assert np.isnan(core.withdrawn_verdict(later)[1]).all()
     assert _status(core, later, 'inputs').level == WARN
 
 
@@ -256,3 +264,40 @@ def test_missing_samples_are_counted_over_the_last_span_only():
     t = _run(core, [live_block() for _ in range(150)], t0=t, period_ns=S // 10)
     assert core.sensor_fault is not None and 'missing samples' in core.sensor_fault[0]
     assert core._arrived == sum(n for _, n in core._arrivals)
+
+
+def test_replay_withdraws_the_verdict_when_the_sensor_dies(tmp_path):
+    """Vibration that goes flat mid-bag: `fault` carries verdicts, then one all-NaN record."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    from acbb_ros.bag.cdr import typestore
+    from acbb_ros.replay.engine import replay_bag
+    from acbb_ros.sim.sample_bags import SAMPLE_EPOCH_NS, synthesize_rig_bag
+
+    synthesize_rig_bag(tmp_path / 'rig', {'seed': 4}, duration_s=5.0)
+    dies_ns = SAMPLE_EPOCH_NS + 3 * S  # two verdicts of 1 s windows (0.5 s apart) before it
+    store = typestore()
+    bag = tmp_path / 'dies'
+    with AnyReader([tmp_path / 'rig'], default_typestore=store) as reader:
+        with Writer(bag, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+            out = {
+                c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+                for c in reader.connections
+            }
+            for c, t, raw in reader.messages():
+                if c.msgtype == 'std_msgs/msg/Float64MultiArray' and t >= dies_ns:
+                    msg = reader.deserialize(raw, c.msgtype)
+                    msg.data = np.zeros_like(msg.data)  # a dead accelerometer: a flat line
+                    raw = store.serialize_cdr(msg, c.msgtype)
+                writer.write(out[c.id], t, bytes(raw))
+    result = replay_bag(bag, tmp_path / 'out', report=False)
+    assert result.predictions > 0
+    with AnyReader([Path(result.output_bag)]) as reader:
+        fault = [c for c in reader.connections if c.topic.endswith('/fault')]
+        records = [(t, reader.deserialize(raw, c.msgtype)) for c, t, raw in reader.messages(fault)]
+    verdicts = [t for t, m in records if np.isfinite(m.position).any()]
+    withdrawn = [t for t, m in records if np.isnan(m.position).all()]
+    assert verdicts and min(verdicts) < dies_ns, records
+    assert len(withdrawn) == 1 and withdrawn[0] > dies_ns and withdrawn[0] > max(verdicts)
+    assert records[-1][0] == withdrawn[0]  # the latched topic ends on 'not assessed'

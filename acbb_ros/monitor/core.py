@@ -341,6 +341,7 @@ class MonitorCore:
             values['vibration_sample_rate_hz'], values['diagnosis.window_s']
         )
         self.diagnosis = None  # the newest Diagnosis
+        self.verdict_withdrawn = False  # whether `fault` said 'not assessed' since that Diagnosis
         self.last_diagnosis_ns = None
         # Why the last diagnosis job ran on kinematic orders (no prediction), or None.
         self.diagnosis_fallback = None
@@ -889,7 +890,29 @@ class MonitorCore:
         if model is not self.model:
             return None
         self.diagnosis = diagnosis
+        self.verdict_withdrawn = False
         return fault_record(diagnosis)
+
+    def withdrawal_due(self, now_ns):
+        """Whether :meth:`withdrawn_verdict` would give a record at ``now_ns``."""
+        if self.diagnosis is None or self.verdict_withdrawn:
+            return False
+        return bool(self.sensor_state(self.receipt_time(now_ns)))
+
+    def withdrawn_verdict(self, now_ns):
+        """Return a ``fault`` record withdrawing the last verdict, once, when the sensor fails.
+
+        ``fault`` is latched (transient local): without this, a subscriber would
+        keep the last verdict, say 'ok', while the accelerometer is dead. The
+        record has the verdict's names, every value NaN ('not assessed'); it is
+        given once per faulty stretch, after a verdict, and ``fault`` carries
+        verdicts again with the next diagnosis. None otherwise.
+        """
+        if not self.withdrawal_due(now_ns):
+            return None
+        self.verdict_withdrawn = True
+        names, values = fault_record(self.diagnosis)
+        return names, np.full_like(values, math.nan)
 
     # --- diagnostics --------------------------------------------------------------
     def status_inputs(self, now_ns):

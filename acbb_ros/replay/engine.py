@@ -507,7 +507,7 @@ class _Replayer:
             return  # nothing to solve, publish or start
         # A job would start after this cycle if it gives records: solve up to here first,
         # so that the job sees the inputs and solutions of this very cycle.
-        due = core.signature_due() or core.diagnosis_due(now_ns)
+        due = core.signature_due() or core.diagnosis_due(now_ns) or core.withdrawal_due(now_ns)
         self._pending.append((pending, log_ns, due))
         self._writes.append(None)
         self.timing['cycle'] += time.perf_counter() - started
@@ -619,6 +619,9 @@ class _Replayer:
                     self.latest_diagnosis[d.level] = (d, now_ns)
             if record is not None:
                 self._write_named(topic, now_ns, log_ns, *record)
+        withdrawn = core.withdrawn_verdict(now_ns)
+        if withdrawn is not None:  # the sensor failed: `fault` says 'not assessed', as live
+            self._write_named('fault', now_ns, log_ns, *withdrawn)
 
 
 def _output_name(path):

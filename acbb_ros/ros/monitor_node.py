@@ -438,6 +438,12 @@ class BearingMonitor(Node):
                     else (self._vibration_ns or now_ns)
                 )
                 self._jobs[kind] = (self._worker.submit(work), stamp_ns)
+        if 'diagnosis' not in self._jobs:
+            now_ns = self._now_ns()
+            withdrawn = self._core.withdrawn_verdict(now_ns)
+            if withdrawn is not None:  # the sensor failed: `fault` (latched) says 'not assessed'
+                stamp = rclpy.time.Time(nanoseconds=now_ns).to_msg()
+                self._outputs['fault'].publish(_named(stamp, self._values['frame_id'], *withdrawn))
 
     def _output_stamp_ns(self, cycle_ns):
         """
