@@ -27,11 +27,11 @@ brings nodes up in order.
 import sys
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
 
 from acbb_ros.errors import AcbbError
+from acbb_ros.ros.entry import close_node, run_process
 from acbb_ros.ros.monitor_node import BearingMonitor
 
 
@@ -98,24 +98,9 @@ class ManagedBearingMonitor(LifecycleNodeMixin, BearingMonitor):
 
 
 def main(argv=None):
+    """Entry point of ``bearing_monitor_managed``; returns the exit code."""
     args = sys.argv if argv is None else argv
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ManagedBearingMonitor()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # See monitor_node.main: a signal while a callback publishes raises RCLError.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_process(args, ManagedBearingMonitor, rclpy.spin, close_node)
 
 
 if __name__ == '__main__':

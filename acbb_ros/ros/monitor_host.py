@@ -36,12 +36,13 @@ from pathlib import Path
 
 import rclpy
 import yaml
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.validate_namespace import validate_namespace
 
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.core import CycleResult
+from acbb_ros.ros.entry import run_process
 from acbb_ros.ros.monitor_node import BearingMonitor
 
 #: Keys of one monitor's entry.
@@ -341,42 +342,34 @@ def main(argv=None):
     except AcbbError as exc:
         print(f'ERROR: {exc}', file=sys.stderr)
         return 1
-    rclpy.init(args=args)
-    nodes = []
-    executor = None
-    batcher = None
-    try:
+
+    def start():
         nodes = create_monitors(monitors)
-        executor = SingleThreadedExecutor()
-        if len(nodes) > 1:
-            batcher = CycleBatcher(nodes[0], nodes, timing=options.timing is not None)
+        try:
+            executor = SingleThreadedExecutor()
+            batcher = None
+            if len(nodes) > 1:
+                batcher = CycleBatcher(nodes[0], nodes, timing=options.timing is not None)
+                for node in nodes:
+                    node.cycle_batcher = batcher
             for node in nodes:
-                node.cycle_batcher = batcher
-        for node in nodes:
-            executor.add_node(node)
+                executor.add_node(node)
+        except BaseException:
+            close_monitors(nodes)
+            raise
         nodes[0].get_logger().info(
             f'hosting {len(nodes)} monitors: {", ".join(m["namespace"] for m in monitors)}'
         )
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AcbbError as exc:
-        print(f'ERROR: {exc}', file=sys.stderr)
-        return 1
-    except rclpy.exceptions.InvalidParameterValueException as exc:
-        print(f'ERROR: {exc}', file=sys.stderr)
-        return 1
-    except Exception:
-        if rclpy.ok():  # as bearing_monitor: an RCLError during shutdown is the shutdown
-            raise
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
+        return nodes, executor, batcher
+
+    def stop(hosted):
+        nodes, executor, batcher = hosted
+        executor.shutdown(timeout_sec=1.0)
         close_monitors(nodes)
-        rclpy.try_shutdown()
         if batcher is not None and options.timing:
             batcher.save_timing(options.timing)
-    return 0
+
+    return run_process(args, start, lambda hosted: hosted[1].spin(), stop)
 
 
 if __name__ == '__main__':

@@ -29,7 +29,6 @@ force_outer/position`` and nobody counts indices. Only ``position`` is filled.
 """
 
 import math
-import re
 import sys
 import threading
 import time
@@ -43,7 +42,6 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
     SetParametersResult,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, Float64, Float64MultiArray
@@ -56,6 +54,7 @@ from acbb_ros.monitor.core import ERROR, OK, WARN, MonitorCore, status_texts
 from acbb_ros.monitor.contract import JOINT_STATES_TOPIC
 from acbb_ros.monitor.rates import RATE_INPUTS, RateCounter, rate_status
 from acbb_ros.monitor.settings import NODE_SETTINGS, SETTINGS, VIBRATION_TYPES
+from acbb_ros.ros.entry import close_node, run_process
 from acbb_ros.ros.drain import MAX_DRAIN, drain
 from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.ros.qos import input_profile, output_profile, overridable
@@ -695,22 +694,6 @@ def recording_status(health, directory, min_free_bytes):
     return level, message, values
 
 
-def startup_error_text(exc):
-    """
-    One line naming what rcl refused at start-up, without rcl's source locations.
-
-    ``failed to initialize rcl: Couldn't parse params file: '--params-file x.yaml'.
-    Error: Error parsing a event near line 3, at /project/src/parse.c:782, ...``
-    becomes ``--params-file x.yaml: cannot parse: Error parsing a event near line 3``.
-    """
-    text = str(exc)
-    found = re.search(r"params file: '--params-file ([^']*)'\.? *(?:Error: )?(.*)", text)
-    if found:
-        path, reason = found.group(1), re.split(r', at /', found.group(2))[0]
-        return f'--params-file {path}: cannot read or parse: {reason}'
-    return re.split(r', at /', text)[0]
-
-
 def _named(stamp, frame, names, values):
     msg = JointState()
     msg.header.stamp, msg.header.frame_id = stamp, frame
@@ -724,36 +707,8 @@ def _key_values(mapping):
 
 
 def main(argv=None):
-    args = sys.argv if argv is None else argv
-    try:
-        rclpy.init(args=args)
-    except Exception as exc:  # rcl's RCLError: a bad --params-file or --ros-args
-        print(f'ERROR: {startup_error_text(exc)}', file=sys.stderr)
-        return 1
-    node = None
-    try:
-        node = BearingMonitor()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except AcbbError as exc:
-        print(f'ERROR: {exc}', file=sys.stderr)
-        return 1
-    except rclpy.exceptions.InvalidParameterValueException as exc:
-        print(f'ERROR: {exc}', file=sys.stderr)
-        return 1
-    except Exception:
-        # A SIGINT/SIGTERM that lands while a callback publishes makes rclpy 7.1 raise
-        # RCLError ("context is not valid") instead of ExternalShutdownException: that is
-        # the shutdown, not a failure (seen in about 1 stop in 10 under load).
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    """Entry point of ``bearing_monitor``; returns the exit code."""
+    return run_process(sys.argv if argv is None else argv, BearingMonitor, rclpy.spin, close_node)
 
 
 if __name__ == '__main__':

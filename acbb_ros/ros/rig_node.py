@@ -12,7 +12,6 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (
     SetParametersResult,
 )
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
@@ -21,8 +20,6 @@ from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.defect import load_defect
 from acbb_ros.sim.rig import (
-    EXIT_BAD_PARAMETER,
-    EXIT_OK,
     IMPACT_HISTORY,
     MAX_BACKLOG_S,
     MAX_BLOCKS_PER_TICK,
@@ -34,6 +31,7 @@ from acbb_ros.sim.rig import (
     rig_settings_from_mapping,
     spall_signal,
 )
+from acbb_ros.ros.entry import close_node, run_process
 from acbb_ros.ros.params import changed_values, declare_settings
 from acbb_ros.sim.vibration import OuterRaceFaultSignal
 
@@ -165,30 +163,17 @@ def main(argv=None):
 
     Returns the exit code.
     """
-    rclpy.init(args=argv)
-    node = None
-    try:
+
+    def start():
         try:
-            node = BearingRig()
-        except (AcbbError, ValueError) as exc:
-            print(f'ERROR: {NODE_NAME}: {exc}', file=sys.stderr)
-            return EXIT_BAD_PARAMETER
+            return BearingRig()
+        except ValueError as exc:  # a parameter the rig's pure parts refuse
+            raise AcbbError(str(exc)) from exc
+
+    def spin(node):
         rclpy.spin_until_future_complete(node, node.finished)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        # SIGINT/SIGTERM shut the context down from the signal handler; if
-        # that lands while a callback publishes or while the executor builds
-        # its wait set, rclpy 7.1 raises RCLError ("context is not valid")
-        # instead of ExternalShutdownException (measured: ~1 stop in 8 at
-        # 1 kHz publishing). That is the shutdown, not a failure.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return EXIT_OK
+
+    return run_process(argv, start, spin, close_node, label=f'{NODE_NAME}: ')
 
 
 if __name__ == '__main__':

@@ -65,7 +65,6 @@ from acbb_ros.units import RPM
 
 NODE_NAME = 'bearing_rig'
 SPEED_PROFILES = ('steady', 'ramp')
-EXIT_OK, EXIT_BAD_PARAMETER = 0, 1
 
 #: Re-solve the bearing model when the speed or the load (forces and moments
 #: separately, as vector norms) has moved by more than this fraction since
