@@ -252,6 +252,11 @@ def test_replay_of_a_dead_sensor_is_not_assessed(tmp_path):
     assert result.verdict is None and result.diagnoses == ()
     summary = (tmp_path / 'out' / 'summary.md').read_text()
     assert 'not assessed' in summary
+    # ... saying why: the sensor, with the first fault's reason and how many blocks.
+    assert result.sensor_fault_blocks == result.messages['vibration'] > 0
+    assert 'flat line' in result.sensor_fault
+    assert 'not assessed: the vibration sensor failed (flat line' in summary
+    assert f'vibration sensor fault in {result.sensor_fault_blocks} of ' in summary
 
 
 def test_missing_samples_are_counted_over_the_last_span_only():
@@ -300,4 +305,6 @@ def test_replay_withdraws_the_verdict_when_the_sensor_dies(tmp_path):
     withdrawn = [t for t, m in records if np.isnan(m.position).all()]
     assert verdicts and min(verdicts) < dies_ns, records
     assert len(withdrawn) == 1 and withdrawn[0] > dies_ns and withdrawn[0] > max(verdicts)
+    # The summary keeps the verdict of the working stretch and says the rest was not assessed.
+    assert result.verdict is not None and 0 < result.sensor_fault_blocks < 100
     assert records[-1][0] == withdrawn[0]  # the latched topic ends on 'not assessed'

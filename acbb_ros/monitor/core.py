@@ -348,6 +348,7 @@ class MonitorCore:
         self.sensor_limits = self._sensor_limits(values)
         self.sensor_fault = None  # (reason, receipt time [ns]) of the newest faulty block
         self.sensor_faults = 0  # blocks with a sensor fault
+        self.first_sensor_fault = ''  # the first faulty block's reason
         self.last_vibration_ns = None  # receipt time of the newest block, good or bad
         self._arrivals = collections.deque()  # (receipt time [ns], samples) of recent blocks
         self._arrived = 0  # samples in self._arrivals (kept with it, not summed a block)
@@ -580,6 +581,8 @@ class MonitorCore:
     def _sensor_fault(self, reason, now_ns):
         self.sensor_fault = (reason, now_ns)
         self.sensor_faults += 1
+        if not self.first_sensor_fault:
+            self.first_sensor_fault = reason
         self.vibration.mark_bad()
 
     def _missing_samples(self, n, now_ns):

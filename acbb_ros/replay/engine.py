@@ -148,6 +148,10 @@ class ReplayResult:
     vibration_rate_source: str = ''
     #: Why the replay gave (nearly) nothing: most inputs rejected, most cycles failed ('': fine).
     trouble: str = ''
+    #: Vibration blocks with a sensor fault (flat line, clipping, ...) and the first one's
+    #: reason ('' if none): the windows holding them were not assessed.
+    sensor_fault_blocks: int = 0
+    sensor_fault: str = ''
 
     @property
     def speedup(self):
@@ -930,6 +934,8 @@ def replay_bag(
             diagnoses=tuple(replayer.diagnoses),
             job_failures={k: list(v) for k, v in replayer.job_failures.items()},
             verdict=verdict_of(replayer.diagnoses),
+            sensor_fault_blocks=replayer.core.sensor_faults,
+            sensor_fault=replayer.core.first_sensor_fault,
             timing=dict(replayer.timing),
             batches=replayer.batches,
             settings=dict(values),

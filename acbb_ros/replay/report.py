@@ -66,16 +66,26 @@ def verdict_lines(result):
         failed = []
     if v is None and failed and not result.diagnoses:
         return failed + ['no verdict: no window could be diagnosed']
+    faulty = (
+        f'vibration sensor fault in {result.sensor_fault_blocks} of '
+        f'{result.messages.get("vibration", 0)} blocks'
+    )
+    sensor = (
+        [f'{faulty} (first: {result.sensor_fault}): the windows holding them were not assessed']
+        if result.sensor_fault_blocks
+        else []
+    )
     if v is None:
-        reason = (
-            result.diagnoses[-1]['message']
-            if result.diagnoses
-            else (
+        if result.diagnoses:
+            reason = result.diagnoses[-1]['message']
+        elif result.sensor_fault_blocks:
+            reason = f'the vibration sensor failed ({result.sensor_fault})'
+        else:
+            reason = (
                 f'no diagnosis (needs a full {s.get("diagnosis.window_s", 1.0):g} s '
                 'vibration window with a prediction)'
             )
-        )
-        return failed + [f'not assessed: {reason}']
+        return failed + [f'not assessed: {reason}'] + ([faulty] if sensor else [])
     counts = ', '.join(f'{v["counts"][level]} {level}' for level in ('fault', 'warn', 'ok'))
     fundamental = {'inner_race': 'BPFI', 'rolling_element': '2xBSF'}.get(
         v.get('hypothesis'), 'BPFO'
@@ -121,7 +131,7 @@ def verdict_lines(result):
         lines.append('size estimate: none (' + v['message'].split('no size: ')[-1] + ')')
     elif v['level'] == 'fault':
         lines.append('size estimate: none (outer-race defects only)')
-    return lines
+    return lines + sensor
 
 
 def _load_source(s):
