@@ -90,6 +90,21 @@ def _replay_job(index, bag, out_dir, settings, topics, namespace, report, batch_
         )
 
 
+def process_context():
+    """Return the multiprocessing context of parallel replays: a preloaded fork server.
+
+    Not a plain fork: the caller may run threads (a ROS context's DDS threads,
+    a progress reader), and a child forked while another thread holds a lock
+    or is mid-allocation can deadlock or crash (seen: a segmentation fault in
+    a worker's garbage collection after ROS tests in the same process). The
+    fork server is a fresh single-threaded process that has imported the
+    replay once; workers fork from it, so they start as fast as forks.
+    """
+    context = multiprocessing.get_context('forkserver')
+    context.set_forkserver_preload(['acbb_ros.replay.engine'])
+    return context
+
+
 def replay_many(
     bags,
     out,
@@ -138,7 +153,7 @@ def replay_many(
             )
         return results
 
-    context = multiprocessing.get_context('fork')
+    context = process_context()
     queue = context.Queue()
     fractions = [0.0] * len(bags)
     stop = threading.Event()
@@ -168,8 +183,6 @@ def replay_many(
                 )
                 for i, (bag, out_dir) in enumerate(zip(bags, outs, strict=True))
             ]
-            # Started after the workers are forked (a fork context forks them all at the
-            # first submit), so no child inherits a lock this thread holds.
             reader.start()
             results = [f.result() for f in futures]
     finally:

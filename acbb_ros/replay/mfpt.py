@@ -620,11 +620,12 @@ def validate(
         tasks.append((bag, out / record.name, validation_settings(record, bearing, options)))
 
     if jobs > 1 and len(tasks) > 1:
-        import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
+        from acbb_ros.replay.fleet import process_context
+
         with ProcessPoolExecutor(
-            max_workers=min(jobs, len(tasks)), mp_context=multiprocessing.get_context('fork')
+            max_workers=min(jobs, len(tasks)), mp_context=process_context()
         ) as pool:
             results = list(pool.map(_replay_task, [(t, report) for t in tasks]))
     else:
