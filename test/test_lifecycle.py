@@ -13,6 +13,10 @@ from ros_harness import DISCOVERY_TIMEOUT_S, Peer, start_node, stop_node
 pytestmark = pytest.mark.ros
 
 
+#: How long one get_state waits before it is asked again while matching [s].
+RETRY_S = 2.0
+
+
 class Lifecycle:
     """Client of a managed node's change_state / get_state services."""
 
@@ -22,6 +26,16 @@ class Lifecycle:
         self.get = peer.node.create_client(GetState, f'{node}/get_state')
         assert self.change.wait_for_service(timeout_sec=DISCOVERY_TIMEOUT_S)
         assert self.get.wait_for_service(timeout_sec=DISCOVERY_TIMEOUT_S)
+        # wait_for_service sees the server's request reader; the server may not yet see the
+        # client's response reader, and a response sent before that match is lost (seen once
+        # in CI: get_state unanswered for 20 s). get_state is harmless to repeat: ask until
+        # one answer arrives, so that both directions are matched before a transition.
+        for _ in range(int(DISCOVERY_TIMEOUT_S / RETRY_S)):
+            future = self.get.call_async(GetState.Request())
+            self.peer.executor.spin_until_future_complete(future, timeout_sec=RETRY_S)
+            if future.done():
+                break
+            self.get.remove_pending_request(future)
 
     def _call(self, client, request):
         future = client.call_async(request)
