@@ -45,7 +45,10 @@ from pathlib import Path
 import numpy as np
 import scipy
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import _baseline as baseline  # noqa: E402
 
 from acbb_ros.cli.main import load_model
 from acbb_ros.diagnosis.fault import (
@@ -128,30 +131,9 @@ print(json.dumps({'spent': spent, 'rows': rows}))
 """
 
 
-def _source_tree(commit):
-    """This repository at ``commit`` (git archive, extracted once), or None without git/it."""
-    root = Path(__file__).resolve().parent.parent
-    target = Path(tempfile.gettempdir()) / f'acbb-diagnosis-baseline-{commit}'
-    if (target / 'acbb_ros' / '__init__.py').exists():
-        return target
-    if shutil.which('git') is None:
-        return None
-    partial = Path(tempfile.mkdtemp(prefix='acbb-diagnosis-baseline-'))
-    try:
-        archive = subprocess.run(
-            ['git', '-C', str(root), 'archive', commit], capture_output=True, check=True
-        ).stdout
-        subprocess.run(['tar', '-x', '-C', str(partial)], input=archive, check=True)
-        partial.rename(target)
-    except (subprocess.CalledProcessError, OSError):
-        shutil.rmtree(partial, ignore_errors=True)
-        return target if (target / 'acbb_ros').exists() else None
-    return target
-
-
 def replay_comparison(replays, commit):
     """Print (d): diagnose and on_vibration CPU, this tree against ``commit``."""
-    before = _source_tree(commit)
+    before = baseline.checkout(commit)
     if before is None:
         print(f'(d) skipped: commit {commit} not available (no git?)')
         return

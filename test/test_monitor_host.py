@@ -146,6 +146,24 @@ def test_parameters_are_flattened_and_paths_resolved(tmp_path):
     }
 
 
+def _batched_and_alone(prefix):
+    """Host entries of three monitors to batch and three to leave alone, load-triggered."""
+    root = f'{prefix}{uuid.uuid4().hex[:8]}'
+    return [
+        {
+            'namespace': f'{root}/{side}{k}',
+            'params_file': None,
+            # Freshness is judged on the receipt clock (real time): on a loaded machine the
+            # cold first solves of six monitors can take longer than the default 0.5 s, making
+            # some loads stale or "jumped" for some monitors only; what is compared here is the
+            # cycle, so the inputs must stay fresh for the whole test.
+            'parameters': {'cycle_trigger': 'load', 'input_timeout_s': 60.0},
+        }
+        for side in ('batched', 'alone')
+        for k in range(3)
+    ]
+
+
 def test_batched_cycles_equal_the_cycles_of_lone_monitors(ros_context):
     """A host's batched solves (CycleBatcher) give what each monitor solving alone gives.
 
@@ -163,21 +181,7 @@ def test_batched_cycles_equal_the_cycles_of_lone_monitors(ros_context):
     from acbb_ros.ros.monitor_host import CycleBatcher, close_monitors, create_monitors
     from acbb_ros.units import RPM
 
-    root = f'/hb{uuid.uuid4().hex[:8]}'
-    entries = [
-        {
-            'namespace': f'{root}/{side}{k}',
-            'params_file': None,
-            # Freshness is judged on the receipt clock (real time): on a loaded machine the
-            # cold first solves of six monitors can take longer than the default 0.5 s, making
-            # some loads stale or "jumped" for some monitors only; what is compared here is the
-            # cycle, so the inputs must stay fresh for the whole test.
-            'parameters': {'cycle_trigger': 'load', 'input_timeout_s': 60.0},
-        }
-        for side in ('batched', 'alone')
-        for k in range(3)
-    ]
-    nodes = create_monitors(entries, context=ros_context)
+    nodes = create_monitors(_batched_and_alone('/hb'), context=ros_context)
     try:
         batched, alone = nodes[:3], nodes[3:]
         batcher = CycleBatcher(nodes[0])
@@ -228,17 +232,7 @@ def test_batches_started_from_a_signature_agree_with_lone_monitors(ros_context):
     from acbb_ros.ros.monitor_host import CycleBatcher, close_monitors, create_monitors
     from acbb_ros.units import RPM
 
-    root = f'/hr{uuid.uuid4().hex[:8]}'
-    entries = [
-        {
-            'namespace': f'{root}/{side}{k}',
-            'params_file': None,
-            'parameters': {'cycle_trigger': 'load', 'input_timeout_s': 60.0},
-        }
-        for side in ('batched', 'alone')
-        for k in range(3)
-    ]
-    nodes = create_monitors(entries, context=ros_context)
+    nodes = create_monitors(_batched_and_alone('/hr'), context=ros_context)
     tolerance = 2 * np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] * 2)
     try:
         batched, alone = nodes[:3], nodes[3:]

@@ -779,6 +779,10 @@ class BagRecorder:
         waiting[1] += size
         self._pending_bytes += size
         self._pending_count += 1
+        self._flush_if_due()
+
+    def _flush_if_due(self):
+        """Close the chunk when it is full or the flush interval is over; commit a closed one."""
         if self._pending_bytes >= self._chunk_size or (
             self._flush_interval_s is not None
             and time.monotonic() - self._last_flush >= self._flush_interval_s
@@ -942,13 +946,7 @@ class BagRecorder:
             waiting[1] += int(nbytes[code])
         self._pending_bytes += int(total[-1])
         self._pending_count += end - start
-        if self._pending_bytes >= self._chunk_size or (
-            self._flush_interval_s is not None
-            and time.monotonic() - self._last_flush >= self._flush_interval_s
-        ):
-            self._flush_locked()
-        elif self._file.pending:  # the writer closed a chunk by itself
-            self._commit()
+        self._flush_if_due()
 
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the OS now."""

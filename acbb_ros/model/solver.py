@@ -1077,19 +1077,23 @@ class BearingModel:
         status = self._newton(
             vectors, speeds, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
         )
+        # The arrays are updated in place by the retries: packaged once before them (their
+        # starts) and once after.
+        package = functools.partial(
+            self._package,
+            *common,
+            cage_angles,
+            geometry,
+            ring,
+            balls,
+            status,
+            steps=(step_loads, speeds),
+            sensitivity=sensitivity,
+        )
         converged = status[0]
         failed = np.flatnonzero(~converged)
         if failed.size:
-            result = self._package(
-                *common,
-                cage_angles,
-                geometry,
-                ring,
-                balls,
-                status,
-                steps=(step_loads, speeds),
-                sensitivity=sensitivity,
-            )
+            result = package()
             for index in failed:
                 good = np.flatnonzero(converged)  # including the steps retried with success so far
                 if good.size:
@@ -1103,16 +1107,7 @@ class BearingModel:
                     initial=start,
                 )
                 _adopt_retry(index, retry, ring, balls, status, sensitivity)
-        return self._package(
-            *common,
-            cage_angles,
-            geometry,
-            ring,
-            balls,
-            status,
-            steps=(step_loads, speeds),
-            sensitivity=sensitivity,
-        )
+        return package()
 
     def _phase_table(self, reference):
         """Return the :class:`_PhaseTable` of a reference Sweep, None if not usable (cached)."""
