@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 import acbb_ros
+from acbb_ros.cli.nodes import ROS_MODULES
 
 PACKAGE = Path(acbb_ros.__file__).resolve().parent
 
@@ -29,21 +30,8 @@ LAYERS = {
     'ros': 5,
     'cli': 6,
 }
-# Packages that need a ROS installation (rclpy, its message and index packages).
-ROS_PACKAGES = {
-    'rclpy',
-    'rcl_interfaces',
-    'builtin_interfaces',
-    'std_msgs',
-    'geometry_msgs',
-    'sensor_msgs',
-    'diagnostic_msgs',
-    'visualization_msgs',
-    'lifecycle_msgs',
-    'rosgraph_msgs',
-    'ament_index_python',
-    'rosidl_runtime_py',
-}
+# Packages that need a ROS installation: the list the node entry points use.
+ROS_PACKAGES = set(ROS_MODULES)
 
 
 def _modules():

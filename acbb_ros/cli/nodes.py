@@ -10,7 +10,9 @@ installation is reported in one line naming the fix, with exit code 1.
 import importlib
 import sys
 
-#: Top-level modules that a ROS 2 installation provides (rclpy and the messages).
+#: Top-level modules that a ROS 2 installation provides (rclpy, the messages, the index):
+#: the missing ones that mean "no ROS" here, and the ones test/test_layers.py allows in ros/
+#: only.
 ROS_MODULES = (
     'rclpy',
     'rcl_interfaces',
@@ -23,6 +25,7 @@ ROS_MODULES = (
     'lifecycle_msgs',
     'rosgraph_msgs',
     'ament_index_python',
+    'rosidl_runtime_py',
 )
 EXIT_NO_ROS = 1
 
