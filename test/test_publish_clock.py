@@ -7,8 +7,10 @@ import uuid
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
 
 from acbb_ros.ros.publish import CLOCK_QOS
 from acbb_ros.sim.sample_bags import SAMPLE_EPOCH_NS, synthesize_rig_bag
@@ -39,12 +41,19 @@ def test_use_sim_time_monitor_follows_the_played_bag(ros_context, tmp_path):
     peer.node.create_subscription(Clock, '/clock', clock.append, CLOCK_QOS)
     balls = peer.collect('ball_states', JointState)
     diagnostics = peer.collect('/diagnostics', DiagnosticArray)
+    # The peer takes the inputs too, so that the player can wait for two subscribers (the
+    # monitor and the peer) on every topic, /clock included: the peer's ticks then start with
+    # the bag (it once matched 2.9 s late and saw 5 ticks).
+    inputs = (('speed', Float64), ('load', WrenchStamped), ('vibration', Float64MultiArray))
+    for name, kind in inputs:
+        peer.collect(name, kind)
     result = {}
 
     def play():
         result['player'] = subprocess.run(
             console('acbb', 'acbb_ros.cli.main')
-            + ['replay', '--publish', '--clock', str(bag), '--wait', '30', '--no-progress'],
+            + ['replay', '--publish', '--clock', str(bag), '--wait', '30', '--subscribers', '2']
+            + ['--no-progress'],
             env=dict(os.environ),
             capture_output=True,
             text=True,

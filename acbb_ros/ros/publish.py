@@ -62,8 +62,9 @@ def publish_bag(
     whose readable part was published, '' when intact).
 
     Before the first message, waits up to ``wait_s`` for every input
-    publisher to be matched by ``subscribers`` subscriptions (publisher-side
-    matching, so reliable delivery holds from the first message). With
+    publisher (and /clock with ``clock``) to be matched by ``subscribers``
+    subscriptions (publisher-side matching, so reliable delivery holds from
+    the first message). With
     ``clock``, /clock (rosgraph_msgs/Clock) carries the bag time: it is
     published before each message newer than the last one published, so a
     ``use_sim_time`` node's clock (and its timers) follow the bag. Stops
@@ -89,14 +90,14 @@ def publish_bag(
             }
             clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
             clock_ns = None
+            # /clock too: a use_sim_time node must have its clock from the first message.
+            waited = publishers | ({'/clock': clock_pub} if clock else {})
             deadline = time.monotonic() + wait_s
             while time.monotonic() < deadline and any(
-                p.get_subscription_count() < subscribers for p in publishers.values()
+                p.get_subscription_count() < subscribers for p in waited.values()
             ):
                 time.sleep(0.02)
-            missing = [
-                t for t, p in publishers.items() if p.get_subscription_count() < subscribers
-            ]
+            missing = [t for t, p in waited.items() if p.get_subscription_count() < subscribers]
             if missing:
                 log(
                     f'acbb replay: no{" " if subscribers == 1 else f" {subscribers} "}'
