@@ -1032,19 +1032,54 @@ def _signature_correlation(signature, amplitudes, dof):
     count = min(len(predicted), len(amplitudes))
     if count < MIN_CORRELATION_HARMONICS:
         return None
-    measured = np.asarray(amplitudes[:count], dtype=float)
+    measured = [float(v) for v in amplitudes[:count]]
     predicted = predicted[:count] / predicted[0] if predicted[0] > 0 else predicted[:count]
-    if np.std(measured) == 0 or np.std(predicted) == 0:
+    return _pearson(measured, predicted.tolist())
+
+
+def _pearson(a, b):
+    """Pearson correlation of two short lists of floats, or None when either is constant.
+
+    ``numpy.corrcoef``'s arithmetic (deviations from the mean, the covariance over the
+    two standard deviations, clipped to [-1, 1]) in plain Python: for the few harmonics
+    compared, numpy's array bookkeeping cost ~20 times the sums. Constant means every
+    deviation from the mean is 0 (what ``numpy.std(x) == 0`` tests).
+    """
+    n = len(a)
+    mean_a, mean_b = sum(a) / n, sum(b) / n
+    da = [v - mean_a for v in a]
+    db = [v - mean_b for v in b]
+    if not any(da) or not any(db):
         return None
-    return float(np.corrcoef(measured, predicted)[0, 1])
+    scale = n - 1
+    covariance = sum(x * y for x, y in zip(da, db, strict=True)) / scale
+    sd_a = math.sqrt(sum(x * x for x in da) / scale)
+    sd_b = math.sqrt(sum(y * y for y in db) / scale)
+    return min(max(covariance / sd_a / sd_b, -1.0), 1.0)
 
 
-def _lag_peak(correlation, lo, hi):
-    """(peak index, significance) of correlation[lo:hi+1]; the index is sub-sample."""
+def _median(values):
+    """Median of a short 1-D float array: what ``numpy.median`` gives, without its overhead.
+
+    The middle value of the sorted values, or the mean of the two middle ones (halving
+    their sum is exact, as numpy's mean of the two is). For the lag search's ~30-300
+    values, where ``numpy.median``'s own bookkeeping costs several times the sort.
+    """
+    ordered = np.sort(values)
+    n = len(ordered)
+    return float((ordered[(n - 1) // 2] + ordered[n // 2]) / 2)
+
+
+def _lag_peak(correlation, lo, hi, median=None):
+    """(peak index, significance) of correlation[lo:hi+1]; the index is sub-sample.
+
+    ``median``: the median of correlation[lo:hi+1] when the caller has it.
+    """
     part = correlation[lo : hi + 1]
     i = int(np.argmax(part))
-    median = float(np.median(part))
-    spread = 1.4826 * float(np.median(np.abs(part - median)))
+    if median is None:
+        median = _median(part)
+    spread = 1.4826 * _median(np.abs(part - median))
     significance = (part[i] - median) / spread if spread > 0 else 0.0
     offset = 0.0
     if 0 < i < len(part) - 1:
@@ -1094,11 +1129,17 @@ def _segment_autocorrelations(x, segments, max_lag):
     from one batched transform: the shorter segments (one sample shorter at most)
     are zero-padded at the end, which adds nothing to their lag products.
     """
-    parts = np.array_split(x, segments)
-    longest = max(len(p) for p in parts)
-    stacked = np.zeros((segments, longest))
-    for row, part in zip(stacked, parts, strict=True):
-        row[: len(part)] = part - part.mean()
+    if len(x) % segments == 0:
+        # Equal segments (the usual case: a window of whole blocks): one reshape.
+        stacked = x.reshape(segments, -1)
+        stacked = stacked - stacked.mean(axis=1, keepdims=True)
+        longest = stacked.shape[1]
+    else:
+        parts = np.array_split(x, segments)
+        longest = max(len(p) for p in parts)
+        stacked = np.zeros((segments, longest))
+        for row, part in zip(stacked, parts, strict=True):
+            row[: len(part)] = part - part.mean()
     n_fft = next_fast_len(longest + max_lag + 1, real=True)  # as in _autocorrelation
     spectra = _fft.rfft(stacked, n=n_fft, axis=1)
     return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
@@ -1133,7 +1174,9 @@ def _whole_from_segments(x, parts):
     """
     segments, width = parts.shape
     max_lag = width - 1
-    lengths = np.array([len(p) for p in np.array_split(x, segments)])
+    # The lengths numpy.array_split gives: the first len(x) % segments one longer.
+    lengths = np.full(segments, len(x) // segments)
+    lengths[: len(x) % segments] += 1
     if max_lag < 1 or lengths.min() <= max_lag:
         return _autocorrelation(x, max_lag)
     ends = np.cumsum(lengths)
@@ -1153,13 +1196,14 @@ def _whole_from_segments(x, parts):
         parts + shift * ((total - tail) + (total - head)) + (lengths[:, None] - lags) * shift**2
     ).sum(axis=0)
     # Across boundary b: sum over t = 1..k of x[b - t] x[b - t + k] (centred on the mean), the
-    # convolution of the reversed tail of one segment with the head of the next.
+    # convolution of the reversed tail of one segment with the head of the next: lag k
+    # (1..max_lag) is entry k - 1 of the convolution. A few hundred products a boundary,
+    # directly: cheaper than three transforms of (segments - 1, 2 max_lag).
     left = x[ends[:-1, None] - 1 - steps] - mean  # reversed: x[b - 1], x[b - 2], ...
     right = x[starts[1:, None] + steps] - mean
-    n_fft = next_fast_len(2 * max_lag, real=True)
-    across = _fft.irfft(
-        _fft.rfft(left, n=n_fft, axis=1) * _fft.rfft(right, n=n_fft, axis=1), n=n_fft, axis=1
-    )[:, :max_lag].sum(axis=0)
+    across = np.zeros(max_lag)
+    for tail, head in zip(left, right, strict=True):
+        across += np.convolve(tail, head)[:max_lag]
     within[1:] += across
     return within
 
@@ -1219,7 +1263,10 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     # The jackknife's segment correlations first: the whole window's follows from them.
     parts = _segment_autocorrelations(power, SIZE_JACKKNIFE_SEGMENTS, hi + 1)
     correlation = _whole_from_segments(power, parts)
-    lag, significance, interior = _lag_peak(correlation, lo, hi)
+    # The median of the search range: the baseline of the peak's significance, of the dip
+    # test and of both half widths below (one sort, not four).
+    base = _median(correlation[lo : hi + 1])
+    lag, significance, interior = _lag_peak(correlation, lo, hi, base)
     if not interior and lag <= lo + 1 and significance >= SIZE_SIGNIFICANCE:
         return (
             None,
@@ -1245,7 +1292,6 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     # SIZE_MIN_LAG_SAMPLES): between the two the correlation dips below half the lag
     # peak's height over the median (the Rayleigh criterion for two resolved peaks).
     peak = int(round(lag))
-    base = float(np.median(correlation[lo : hi + 1]))
     if float(np.min(correlation[1 : peak + 1])) > base + 0.5 * (correlation[peak] - base):
         return (
             None,
@@ -1279,7 +1325,8 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     # a uniform uncertainty (excess / sqrt(12)).
     excess = max(
         0.0,
-        _half_widths(correlation, int(round(lag)), lo, hi) - _zero_lag_width(correlation, lo, hi),
+        _half_widths(correlation, int(round(lag)), lo, hi, base)
+        - _zero_lag_width(correlation, lo, hi, base),
     )
     shape_sd = excess / math.sqrt(12.0)
     # The data hold no finer timing than one sample (uniform, 1/sqrt(12)); the
@@ -1300,18 +1347,26 @@ def _crossing_distance(values, start, level, direction):
     return abs(i - start) + float((values[i] - level) / (values[i] - values[j]))
 
 
-def _half_widths(correlation, peak, lo, hi):
-    """Full width at half height (over the search range's median) of the lag peak [samples]."""
-    base = float(np.median(correlation[lo : hi + 1]))
+def _half_widths(correlation, peak, lo, hi, base=None):
+    """Full width at half height (over the search range's median) of the lag peak [samples].
+
+    ``base``: that median, when the caller has it.
+    """
+    if base is None:
+        base = _median(correlation[lo : hi + 1])
     level = base + (correlation[peak] - base) / 2
     return _crossing_distance(correlation, peak, level, -1) + _crossing_distance(
         correlation, peak, level, 1
     )
 
 
-def _zero_lag_width(correlation, lo, hi):
-    """Full width at half height of the zero-lag peak [samples]: the events' own width."""
-    base = float(np.median(correlation[lo : hi + 1]))
+def _zero_lag_width(correlation, lo, hi, base=None):
+    """Full width at half height of the zero-lag peak [samples]: the events' own width.
+
+    ``base``: the median of correlation[lo:hi+1], when the caller has it.
+    """
+    if base is None:
+        base = _median(correlation[lo : hi + 1])
     level = base + (correlation[0] - base) / 2
     return 2 * _crossing_distance(correlation, 0, level, 1)
 

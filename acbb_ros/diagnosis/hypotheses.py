@@ -44,6 +44,7 @@ Pure numpy (no ROS); axes in orders (cycles per shaft revolution).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Optional, Tuple
@@ -342,25 +343,48 @@ def noise_floor(amplitude, step, half_width):
     """
     n = len(amplitude)
     half = max(int(round(half_width / step)), MIN_FLOOR_HALF_BINS)
-    stride = max(1, int(round(FLOOR_STEP_FRACTION * half)))
-    centres = np.arange(0, n + stride, stride)
-    centres = np.minimum(centres, n - 1)
-    values = np.array(amplitude, dtype=float)
-    values[: min(FLOOR_FIRST_BIN, n)] = np.nan
+    centres, windows_index = _floor_windows(n, half)
+    amplitude = np.asarray(amplitude, dtype=float)
+    bins = np.arange(n)
     floor = None
+    # NaN-padded by ``half`` either side; the pads stay NaN, the middle is refilled per pass.
+    padded = np.full(n + 2 * half, np.nan)
+    values = padded[half : half + n]
+    values[:] = amplitude
     for _ in range(2):
-        padded = np.concatenate((np.full(half, np.nan), values, np.full(half, np.nan)))
-        windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
-        medians = _row_nanmedians(windows)
+        values[: min(FLOOR_FIRST_BIN, n)] = np.nan
+        medians = _row_nanmedians(padded[windows_index])
         good = np.isfinite(medians) & (medians > 0)
         if not np.any(good):
-            return np.full(n, np.finfo(float).tiny)
-        floor = np.interp(np.arange(n), centres[good], medians[good])
-        lines = np.array(amplitude) > FLOOR_OUTLIER_RATIO * floor
-        lines = _dilate(lines, FLOOR_GUARD_BINS)
-        values = np.where(lines, np.nan, np.array(amplitude, dtype=float))
-        values[: min(FLOOR_FIRST_BIN, n)] = np.nan
-    return np.maximum(floor, np.finfo(float).tiny)
+            return np.full(n, _TINY)
+        floor = np.interp(bins, centres[good], medians[good])
+        lines = _dilate(amplitude > FLOOR_OUTLIER_RATIO * floor, FLOOR_GUARD_BINS)
+        np.copyto(values, amplitude)
+        values[lines] = np.nan
+    return np.maximum(floor, _TINY)
+
+
+#: Window layouts of the running median kept per (spectrum length, half-width): a monitor's
+#: windows have one length and their floors nearly one half-width, so the index grid is
+#: built once, not twice a window. Bounded so that sweeps over lengths cannot grow it.
+FLOOR_LAYOUT_CACHE_SIZE = 32
+
+
+@functools.lru_cache(maxsize=FLOOR_LAYOUT_CACHE_SIZE)
+def _floor_windows(n, half):
+    """(centres, (C, 2 half + 1) indices into the NaN-padded spectrum) of the running median.
+
+    The median centres step by FLOOR_STEP_FRACTION of the half-width (the last one at the
+    last bin); row c indexes the bins centre - half .. centre + half of the spectrum padded
+    with ``half`` NaNs either side (what ``sliding_window_view(padded, 2 half + 1)[centres]``
+    gathers). Read-only: shared between calls.
+    """
+    stride = max(1, int(round(FLOOR_STEP_FRACTION * half)))
+    centres = np.minimum(np.arange(0, n + stride, stride), n - 1)
+    index = centres[:, None] + np.arange(2 * half + 1)[None, :]
+    centres.flags.writeable = False
+    index.flags.writeable = False
+    return centres, index
 
 
 @dataclass
@@ -379,16 +403,30 @@ class _Search:
 _PEAK_STEPS = np.arange(2 * PEAK_HALF_WIDTH_BINS + 1)
 
 
-def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
-    """Best fundamental of ``pattern`` in its slip band, masked bins counting as explained."""
-    last = len(amplitude) - 1
+def _candidates(pattern, step, last):
+    """(candidate fundamentals, (J, C) bin of each line at each candidate) of ``pattern``.
+
+    The candidates step through the slip band by CANDIDATE_STEP_BINS of a bin at the highest
+    multiplier; the bins are clipped to 0 .. ``last``. They depend on the pattern and the
+    spectrum's bin width only: computed once per pattern and spectrum, however often it is
+    searched with other bins masked.
+    """
     f0 = pattern.fundamental
     half = max(pattern.tolerance * f0, MIN_SLIP_HALF_WIDTH_BINS * step)
     top = float(np.max(pattern.multipliers))
     stride = CANDIDATE_STEP_BINS * step / top
     candidates = np.arange(f0 - half, f0 + half + stride / 2, stride)
     positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
-    index = np.clip(np.rint(positions / step).astype(int), 0, last)
+    return candidates, np.clip(np.rint(positions / step).astype(int), 0, last)
+
+
+def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, grid=None):
+    """Best fundamental of ``pattern`` in its slip band, masked bins counting as explained.
+
+    ``grid``: its :func:`_candidates` on this spectrum, when the caller has them.
+    """
+    last = len(amplitude) - 1
+    candidates, index = _candidates(pattern, step, last) if grid is None else grid
     if masked.any():
         # Masked bins neither count nor lend their peaks to neighbours through the +-1 bin
         # maximum: filter after masking.
@@ -414,14 +452,19 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold):
     ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
     found = ~explained & (ratio[i] >= harmonic_threshold)
     estimates, weights = [], []
-    for j in np.flatnonzero(found):
+    for j in np.flatnonzero(found).tolist():
         line = int(i[j])
         position = (line + _peak_offset(amplitude, line)) * step
-        k = pattern.multipliers[j]
-        estimates.append((position - pattern.offsets[j]) / k)
-        weights.append((k * ratio[line]) ** 2)
-    matched = float(np.average(estimates, weights=weights)) if estimates else None
+        k = float(pattern.multipliers[j])
+        estimates.append((position - float(pattern.offsets[j])) / k)
+        weights.append((k * float(ratio[line])) ** 2)
+    matched = _weighted_mean(estimates, weights) if estimates else None
     return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
+
+
+def _weighted_mean(values, weights):
+    """sum(w x) / sum(w) of two short lists: ``numpy.average``'s result, in plain Python."""
+    return sum(w * v for v, w in zip(values, weights, strict=True)) / sum(weights)
 
 
 def _peak_offset(values, i):
@@ -509,8 +552,10 @@ def score_hypotheses(
         line_bins = _near(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
     ht = config.harmonic_threshold
     searches, masks, explained = {}, {}, {}
+    # Each pattern's candidates and their bins, for all of its searches on this spectrum.
+    grids = {p.name: _candidates(p, step, n - 1) for p in pattern_list}
     for p in pattern_list:
-        s = _search(p, step, amplitude, ratio, zmax, none, ht)
+        s = _search(p, step, amplitude, ratio, zmax, none, ht, grids[p.name])
         masks[p.name] = none
         explained[p.name] = ''
         # Shaft lines explain the candidate when every line it found, or every line of
@@ -529,7 +574,7 @@ def score_hypotheses(
             else:
                 masks[p.name] = shaft_bins | line_bins
                 explained[p.name] = 'shaft, line frequency'
-            s = _search(p, step, amplitude, ratio, zmax, masks[p.name], ht)
+            s = _search(p, step, amplitude, ratio, zmax, masks[p.name], ht, grids[p.name])
         searches[p.name] = s
     by_name = {p.name: p for p in pattern_list}
     races = [p.name for p in pattern_list if p.name != 'shaft']
@@ -551,7 +596,7 @@ def score_hypotheses(
                 continue
             masks[other] = masks[other] | cover
             searches[other] = _search(
-                by_name[other], step, amplitude, ratio, zmax, masks[other], ht
+                by_name[other], step, amplitude, ratio, zmax, masks[other], ht, grids[other]
             )
             explained[other] = ', '.join(filter(None, (explained[other], best)))
     results = []
