@@ -199,3 +199,130 @@ def test_the_ar_correlation_from_the_kurtogram_spectrum_is_the_direct_one(n):
     got = fault._autocorrelation_from_spectrum(centred, spectrum, fault.SIZE_AR_ORDER)
     assert _close(got, expected)
     assert _close(fault.prediction_residual(x, spectrum=spectrum), fault.prediction_residual(x))
+
+
+def _reference_kurtosis(spectrum, n, count):
+    """Spectral kurtosis of each of ``count`` equal bands by the definition (issue 11's before).
+
+    Each band's complex envelope from its bins zero-padded x 2 (2 x bins samples), then
+    <|c|^4> / <|c|^2>^2 - 2, with numpy's means.
+    """
+    width = (n // 2) // count
+    envelope = np.fft.ifft(spectrum[: count * width].reshape(count, width), n=2 * width, axis=1)
+    power = np.abs(envelope) ** 2
+    return (power**2).mean(axis=1) / power.mean(axis=1) ** 2 - 2.0
+
+
+def _impulsive(n, fs, seed):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fs
+    x = rng.normal(size=n)
+    return x + 4 * np.sin(2 * np.pi * 0.21 * fs * t) * (np.sin(2 * np.pi * 41 * t) > 0.97)
+
+
+@pytest.mark.parametrize('n', [20000, 48828, 97656, 10007, 4096])
+def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
+    # 20000: the 3-band level has 3333 bins (2 x 3333 = 2 3 11 101, taken at 6750 samples);
+    # 48828 and 97656: the MFPT records' rates over 1 s; 10007: odd, a prime.
+    fs = float(n)
+    x = _impulsive(n, fs, n)
+    spectrum = fault._fft.rfft(x - x.mean())
+    (_, band), rows, whole = fault._kurtogram(spectrum, n, fs, 6, 0.0, eligible_only=False)
+    best = (-np.inf, None)
+    for level, edges, kurtosis in rows:
+        count = len(kurtosis)
+        expected = _reference_kurtosis(spectrum, n, count)
+        # The ratio <|c|^4> / <|c|^2>^2 (~2-10) agrees to round-off; the kurtosis itself is
+        # that minus 2, so compare relative to the ratio, not to the kurtosis (near 0 for
+        # Gaussian bands, where subtracting 2 cancels the leading digits).
+        assert np.max(np.abs(kurtosis - expected) / (expected + 2)) <= ROUND_OFF, count
+        assert level == math.log2(count)
+        i = int(np.argmax(expected))
+        if expected[i] > best[0]:
+            best = (expected[i], (float(edges[i]), float(edges[i + 1])))
+    assert band == best[1]
+    # The whole band's envelope (used again by the diagnosis) keeps its n samples.
+    assert len(whole) == 2 * (n // 2)
+
+
+@pytest.mark.parametrize('width', [3333, 1666, 2500, 101])
+def test_envelope_samples_below_twice_the_bins_minus_one_change_the_kurtosis(width):
+    # The bound the kurtogram's fast lengths rest on is tight: from 2 width - 1 samples on
+    # the kurtosis is that of 2 width samples, with one sample fewer it is not (|c|^2's
+    # highest and lowest frequencies then alias onto DC in <|c|^4>).
+    rng = np.random.default_rng(width)
+    bins = rng.normal(size=width) + 1j * rng.normal(size=width)
+    bins[: width // 10] *= 6  # a coloured band: its |c|^2 has strong high harmonics
+
+    def kurtosis(samples):
+        power = np.abs(np.fft.ifft(bins, n=samples)) ** 2
+        return (power**2).mean() / power.mean() ** 2 - 2.0
+
+    reference = kurtosis(2 * width)
+    assert fault._envelope_samples(width, False) >= 2 * width - 1
+    for samples in (2 * width - 1, fault._envelope_samples(width, False), 3 * width):
+        assert abs(kurtosis(samples) - reference) <= ROUND_OFF * (reference + 2), samples
+    # Round-off is ~1e-15 of the ratio; the alias moves it by ~1e-4 or more.
+    assert abs(kurtosis(2 * width - 2) - reference) > 1e3 * ROUND_OFF * (reference + 2)
+
+
+def test_the_short_median_is_numpys():
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 34, 35, 301):
+        values = rng.normal(size=n)
+        values[: n // 3] = values[0]  # ties
+        assert fault._median(values) == float(np.median(values)), n
+
+
+def test_the_pearson_correlation_is_numpys():
+    rng = np.random.default_rng(6)
+    for n in (3, 4, 7, 20):
+        a, b = rng.random(n), rng.random(n) * 1e-3
+        expected = float(np.corrcoef(a, b)[0, 1])
+        assert abs(fault._pearson(a.tolist(), b.tolist()) - expected) <= ROUND_OFF, n
+    assert fault._pearson([1.0, 2.0, 3.0], [2.0, 4.0, 6.0]) == pytest.approx(1.0, abs=1e-15)
+    # Constant (every deviation from the mean 0): no correlation, where numpy.std is 0.
+    assert fault._pearson([0.5, 0.5, 0.5], [1.0, 2.0, 3.0]) is None
+    assert fault._pearson([1.0, 2.0, 3.0], [5.0, 5.0, 5.0]) is None
+    # 0.1 three times has a mean one ulp off 0.1: numpy.std is not 0 there, and neither
+    # is it constant here (numpy.corrcoef gives 0).
+    assert fault._pearson([0.1, 0.1, 0.1], [1.0, 2.0, 3.0]) == float(
+        np.corrcoef([0.1, 0.1, 0.1], [1.0, 2.0, 3.0])[0, 1]
+    )
+
+
+def _reference_noise_floor(amplitude, step, half_width):
+    """The running-median floor as before issue 11: sliding windows, numpy.nanmedian."""
+    n = len(amplitude)
+    half = max(int(round(half_width / step)), hypotheses.MIN_FLOOR_HALF_BINS)
+    stride = max(1, int(round(hypotheses.FLOOR_STEP_FRACTION * half)))
+    centres = np.minimum(np.arange(0, n + stride, stride), n - 1)
+    values = np.array(amplitude, dtype=float)
+    values[: hypotheses.FLOOR_FIRST_BIN] = np.nan
+    for _ in range(2):
+        padded = np.concatenate((np.full(half, np.nan), values, np.full(half, np.nan)))
+        windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
+        medians = np.nanmedian(windows, axis=1)
+        good = np.isfinite(medians) & (medians > 0)
+        floor = np.interp(np.arange(n), centres[good], medians[good])
+        lines = ndimage.binary_dilation(
+            amplitude > hypotheses.FLOOR_OUTLIER_RATIO * floor,
+            iterations=hypotheses.FLOOR_GUARD_BINS,
+        )
+        values = np.where(lines, np.nan, amplitude)
+        values[: hypotheses.FLOOR_FIRST_BIN] = np.nan
+    return np.maximum(floor, np.finfo(float).tiny)
+
+
+def test_the_noise_floor_with_kept_window_grids_is_the_direct_one():
+    rng = np.random.default_rng(7)
+    # Two lengths and half-widths, then the first again: a grid kept for the wrong length
+    # or half-width would take other bins.
+    for n, half_width in ((1149, 2.76), (3000, 1.0), (1149, 1.5), (1149, 2.76)):
+        step = 0.03
+        amplitude = rng.rayleigh(size=n) * np.linspace(2.0, 1.0, n)
+        amplitude[rng.integers(10, n, 12)] *= 30  # lines, masked in the second pass
+        np.testing.assert_array_equal(
+            hypotheses.noise_floor(amplitude, step, half_width),
+            _reference_noise_floor(amplitude, step, half_width),
+        )

@@ -807,8 +807,9 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
     envelope is obtained exactly rather than by the cascade of
     quasi-analytic filters: the FFT bins of the band, zero-padded x 2,
     inverse-transformed (a brick-wall band-pass, decimated to twice the
-    band width). The spectral kurtosis of a band is that of its complex
-    envelope c: SK = <|c|^4> / <|c|^2>^2 - 2 (0 for Gaussian noise). One
+    band width; any length from twice the bins minus one on gives the same
+    kurtosis, so a fast one is used). The spectral kurtosis of a band is that
+    of its complex envelope c: SK = <|c|^4> / <|c|^2>^2 - 2 (0 for Gaussian noise). One
     forward FFT and one batched inverse FFT per level: O(n log n x levels).
 
     Parameters
@@ -875,7 +876,7 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
         if eligible_only and not eligible:
             break
         bins = spectrum[: count * width].reshape(count, width)
-        envelope = _fft.ifft(bins, n=2 * width, axis=1)
+        envelope = _fft.ifft(bins, n=_envelope_samples(width, count == 1), axis=1)
         if count == 1:
             whole = envelope[0]
         power = envelope.real**2 + envelope.imag**2
@@ -890,6 +891,26 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
     return best, rows, whole
+
+
+def _envelope_samples(width, whole):
+    """Return how many samples of a band's complex envelope the kurtogram takes.
+
+    2 ``width`` for the ``whole`` band, else the fastest FFT length >= 2 ``width`` - 1.
+
+    The band's |c|^2 holds frequencies -(width - 1) .. width - 1 (bin differences), so
+    any M >= 2 width - 1 samples of c over the window give the same <|c|^2> (its DC
+    term) and <|c|^4> (the sum of its squared Fourier coefficients: no two of them
+    alias to DC when M exceeds their largest sum, 2 width - 2); only the scale of c,
+    which the kurtosis divides out, follows M. So the kurtosis is the same number
+    (to round-off) as from the 2 ``width`` samples of the zero-padded x 2 transform,
+    from the shortest fast length instead: 3 bands of 3333 bins (2 x 3333 = 6666 =
+    2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster. ``whole`` (the
+    level-0 band, whose envelope the diagnosis uses again) keeps 2 ``width``.
+    """
+    if whole:
+        return 2 * width
+    return next_fast_len(2 * width - 1)
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
