@@ -886,8 +886,9 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
         kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
         edges = np.arange(count + 1) * width * bin_width
         rows.append((math.log2(count), edges, kurtosis))
-        if eligible and np.any(np.isfinite(kurtosis)):
-            i = int(np.nanargmax(kurtosis))
+        if eligible and np.isfinite(kurtosis).any():
+            # numpy.nanargmax's choice (NaN ranks lowest), without its overhead per level.
+            i = int(np.argmax(np.where(np.isnan(kurtosis), -np.inf, kurtosis)))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
     return best, rows, whole
@@ -1631,14 +1632,15 @@ def diagnose(
     top = highest_order(pattern_list)
 
     # Order tracking: on when the highest line would smear by more than a bin.
-    variation = float((np.max(speed) - np.min(speed)) / mean_speed)
+    fastest, slowest = float(np.max(speed)), float(np.min(speed))
+    variation = (fastest - slowest) / mean_speed
     tolerance = config.speed_variation_tolerance
     if tolerance is None:
         tolerance = order / (top * passages)
     tracked = (
         config.order_tracking if isinstance(config.order_tracking, bool) else variation > tolerance
     )
-    if tracked and np.min(speed) <= 0:
+    if tracked and slowest <= 0:
         return _not_assessed(
             'the shaft stops within the window (no angle to track)',
             predicted_frequency,
@@ -1650,12 +1652,12 @@ def diagnose(
     # Band: wide enough for the highest line of every hypothesis, plus one
     # fundamental of margin above it (clear of the band-edge roll-off).
     fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
-    highest = top * float(np.max(speed)) / (2 * math.pi)
+    highest = top * fastest / (2 * math.pi)
     band_kurtosis = spectrum = whole = None
     if config.band == 'kurtogram':
-        min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * float(
-            np.max(speed)
-        ) / (2 * math.pi)
+        min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * fastest / (
+            2 * math.pi
+        )
         # fast_kurtogram's choice, from the levels that can be chosen only; its spectrum
         # serves the envelope again when the band is the whole one.
         spectrum = _fft.rfft(x - x.mean())

@@ -250,21 +250,18 @@ class _Pattern:
 def patterns(orders, config):
     """Return the line patterns of the testable hypotheses for ``orders`` and ``config``."""
     H = config.harmonics
-    k = np.arange(1, H + 1, dtype=float)
     out = []
     for name in HYPOTHESES:
         f = orders.fundamental(name)
         if f is None:
             continue
-        if name in ('outer_race', 'shaft'):
-            multipliers, offsets = k, np.zeros(H)
-            weights, carrier = np.ones(H), np.ones(H, dtype=bool)
-        else:
+        sidebands = name not in ('outer_race', 'shaft')
+        multipliers, sides, weights, carrier = _line_layout(H, sidebands)
+        if sidebands:
             spacing = 1.0 if name == 'inner_race' else orders.ftf
-            multipliers = np.repeat(k, 3)
-            offsets = np.tile([0.0, -spacing, spacing], H)
-            weights = np.tile([1.0, SIDEBAND_WEIGHT, SIDEBAND_WEIGHT], H)
-            carrier = np.tile([True, False, False], H)
+            offsets = sides * spacing
+        else:
+            offsets = sides
         tolerance = {
             'outer_race': config.slip_tolerance,
             'inner_race': config.slip_tolerance,
@@ -273,6 +270,29 @@ def patterns(orders, config):
         }[name]
         out.append(_Pattern(name, f, tolerance, multipliers, offsets, weights, carrier))
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _line_layout(harmonics, sidebands):
+    """(multipliers, offsets / spacing, weights, carrier) of a pattern's lines (read-only).
+
+    Without sidebands: the harmonics 1..H, offsets 0, weights 1, all carriers. With
+    them: each harmonic followed by its lower and upper sideband (offsets -1, +1
+    spacing, weight SIDEBAND_WEIGHT). The same for every window: built once per H.
+    """
+    k = np.arange(1, harmonics + 1, dtype=float)
+    if sidebands:
+        layout = (
+            np.repeat(k, 3),
+            np.tile([0.0, -1.0, 1.0], harmonics),
+            np.tile([1.0, SIDEBAND_WEIGHT, SIDEBAND_WEIGHT], harmonics),
+            np.tile([True, False, False], harmonics),
+        )
+    else:
+        layout = (k, np.zeros(harmonics), np.ones(harmonics), np.ones(harmonics, dtype=bool))
+    for array in layout:
+        array.flags.writeable = False
+    return layout
 
 
 def highest_order(pattern_list):
