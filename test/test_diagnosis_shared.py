@@ -241,8 +241,12 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
         if expected[i] > best[0]:
             best = (expected[i], (float(edges[i]), float(edges[i + 1])))
     assert band == best[1]
-    # The whole band's envelope (used again by the diagnosis) keeps its n samples.
-    assert len(whole) == 2 * (n // 2)
+    # The whole band's envelope (used again by the diagnosis) keeps its n samples where n is a
+    # fast length (20000, 4096); elsewhere it is taken at a fast length and not passed on.
+    if fault.next_fast_len(2 * (n // 2)) == 2 * (n // 2):
+        assert len(whole) == 2 * (n // 2)
+    else:
+        assert whole is None
 
 
 @pytest.mark.parametrize('width', [3333, 1666, 2500, 101])

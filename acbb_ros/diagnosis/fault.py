@@ -856,9 +856,11 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
     Compute the rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of n samples.
 
     Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
-    per level, level 0's complex envelope (2 (n // 2),)). With ``eligible_only``
-    the levels stop at the first whose bands are narrower than ``min_bandwidth``:
-    the bands only get narrower further down, so none of them could be chosen, and
+    per level, level 0's complex envelope (2 (n // 2),) or None when 2 (n // 2) is not
+    a fast FFT length (it is then taken at another length, :func:`_envelope_samples`)).
+    With ``eligible_only`` the levels stop at the first whose bands are narrower than
+    ``min_bandwidth``: the bands only get narrower further down, so none of them could
+    be chosen, and
     :func:`diagnose` needs only the choice (half the levels and their transforms at
     the default depth).
     """
@@ -876,8 +878,9 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
         if eligible_only and not eligible:
             break
         bins = spectrum[: count * width].reshape(count, width)
-        envelope = _fft.ifft(bins, n=_envelope_samples(width, count == 1), axis=1)
-        if count == 1:
+        samples = _envelope_samples(width, count == 1)
+        envelope = _fft.ifft(bins, n=samples, axis=1)
+        if count == 1 and samples == 2 * width:
             whole = envelope[0]
         power = envelope.real**2 + envelope.imag**2
         mean_power = power.mean(axis=1)
@@ -897,7 +900,8 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
 def _envelope_samples(width, whole):
     """Return how many samples of a band's complex envelope the kurtogram takes.
 
-    2 ``width`` for the ``whole`` band, else the fastest FFT length >= 2 ``width`` - 1.
+    The fastest FFT length >= 2 ``width`` - 1; for the ``whole`` band (level 0) 2 ``width``
+    when that is a fast length itself, so that its envelope serves the diagnosis again.
 
     The band's |c|^2 holds frequencies -(width - 1) .. width - 1 (bin differences), so
     any M >= 2 width - 1 samples of c over the window give the same <|c|^2> (its DC
@@ -906,10 +910,10 @@ def _envelope_samples(width, whole):
     which the kurtosis divides out, follows M. So the kurtosis is the same number
     (to round-off) as from the 2 ``width`` samples of the zero-padded x 2 transform,
     from the shortest fast length instead: 3 bands of 3333 bins (2 x 3333 = 6666 =
-    2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster. ``whole`` (the
-    level-0 band, whose envelope the diagnosis uses again) keeps 2 ``width``.
+    2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster; the whole band of a
+    1 s MFPT record at 97656 Hz (2^3 3 13 313) 98000.
     """
-    if whole:
+    if whole and next_fast_len(2 * width) == 2 * width:
         return 2 * width
     return next_fast_len(2 * width - 1)
 
