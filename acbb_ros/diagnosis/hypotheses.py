@@ -433,11 +433,15 @@ def _candidates(pattern, step, last):
     """
     f0 = pattern.fundamental
     half = max(pattern.tolerance * f0, MIN_SLIP_HALF_WIDTH_BINS * step)
-    top = float(np.max(pattern.multipliers))
+    top = float(pattern.multipliers.max())
     stride = CANDIDATE_STEP_BINS * step / top
     candidates = np.arange(f0 - half, f0 + half + stride / 2, stride)
     positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
-    return candidates, np.clip(np.rint(positions / step).astype(int), 0, last)
+    index = np.rint(positions / step).astype(int)
+    # Clipped to 0 .. last (numpy.clip's result, without its wrapper's overhead).
+    np.maximum(index, 0, out=index)
+    np.minimum(index, last, out=index)
+    return candidates, index
 
 
 def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, grid=None):
