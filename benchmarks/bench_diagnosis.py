@@ -12,7 +12,7 @@ counted). Prints:
     with entry and exit events, with the size -> passage-time map); with the
     BPFO order alone (outer race and shaft hypotheses) or with all the
     characteristic orders (``FaultOrders``: outer race, inner race, rolling
-    element, shaft);
+    element, shaft); and once a 1 s window at the MFPT records' 97656 Hz;
 (c) each as a fraction of real time (the window lasts 1 s);
 (d) the replay of a 60 s rig bag (20 kHz vibration, 1 s windows, ~59 diagnoses), this
     tree against commit :data:`DIAGNOSIS_BASELINE` (the code before the diagnosis and
@@ -72,6 +72,9 @@ N = int(FS)
 SPEED = 2000 * RPM
 RAMP = np.linspace(1500, 2500, N) * RPM
 BAND = (3000.0, 5000.0)  # fixed band around the generator's 4 kHz resonance
+#: The MFPT records' higher rate: 1 s windows of 97656 = 2^3 3 13 313 samples, whose kurtogram
+#: levels have no fast length at twice their bins (acbb_ros.diagnosis.fault._envelope_samples).
+MFPT_RATE = 97656.0
 
 
 #: main before the diagnosis / vibration-input speed work (issue 11), with the rest of the
@@ -234,6 +237,9 @@ def main(argv=None):
     spall_ramp = OuterRaceFaultSignal(
         FaultSignalConfig(spall_pitch_fraction=fraction), order, 4
     ).next_block(N, RAMP)
+    mfpt_rate = OuterRaceFaultSignal(
+        FaultSignalConfig(sample_rate=MFPT_RATE), order, 5
+    ).next_block(int(MFPT_RATE), SPEED)
     envelope = squared_envelope(ramp, FS, BAND)
     fixed = DiagnosisConfig(band=BAND)
     print(
@@ -249,6 +255,10 @@ def main(argv=None):
         (
             '(b) diagnose: kurtogram, all 4 hypotheses',
             lambda: diagnose(steady, FS, SPEED, orders),
+        ),
+        (
+            '(b) diagnose: kurtogram, all 4, 97656 Hz',
+            lambda: diagnose(mfpt_rate, MFPT_RATE, SPEED, orders),
         ),
         (
             '(b) diagnose: kurtogram + tracking, all 4',
