@@ -807,8 +807,9 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
     envelope is obtained exactly rather than by the cascade of
     quasi-analytic filters: the FFT bins of the band, zero-padded x 2,
     inverse-transformed (a brick-wall band-pass, decimated to twice the
-    band width). The spectral kurtosis of a band is that of its complex
-    envelope c: SK = <|c|^4> / <|c|^2>^2 - 2 (0 for Gaussian noise). One
+    band width; any length from twice the bins minus one on gives the same
+    kurtosis, so a fast one is used). The spectral kurtosis of a band is that
+    of its complex envelope c: SK = <|c|^4> / <|c|^2>^2 - 2 (0 for Gaussian noise). One
     forward FFT and one batched inverse FFT per level: O(n log n x levels).
 
     Parameters
@@ -855,9 +856,11 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
     Compute the rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of n samples.
 
     Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
-    per level, level 0's complex envelope (2 (n // 2),)). With ``eligible_only``
-    the levels stop at the first whose bands are narrower than ``min_bandwidth``:
-    the bands only get narrower further down, so none of them could be chosen, and
+    per level, level 0's complex envelope (2 (n // 2),) or None when 2 (n // 2) is not
+    a fast FFT length (it is then taken at another length, :func:`_envelope_samples`)).
+    With ``eligible_only`` the levels stop at the first whose bands are narrower than
+    ``min_bandwidth``: the bands only get narrower further down, so none of them could
+    be chosen, and
     :func:`diagnose` needs only the choice (half the levels and their transforms at
     the default depth).
     """
@@ -875,8 +878,9 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
         if eligible_only and not eligible:
             break
         bins = spectrum[: count * width].reshape(count, width)
-        envelope = _fft.ifft(bins, n=2 * width, axis=1)
-        if count == 1:
+        samples = _envelope_samples(width, count == 1)
+        envelope = _fft.ifft(bins, n=samples, axis=1)
+        if count == 1 and samples == 2 * width:
             whole = envelope[0]
         power = envelope.real**2 + envelope.imag**2
         mean_power = power.mean(axis=1)
@@ -885,11 +889,33 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
         kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
         edges = np.arange(count + 1) * width * bin_width
         rows.append((math.log2(count), edges, kurtosis))
-        if eligible and np.any(np.isfinite(kurtosis)):
-            i = int(np.nanargmax(kurtosis))
+        if eligible and np.isfinite(kurtosis).any():
+            # numpy.nanargmax's choice (NaN ranks lowest), without its overhead per level.
+            i = int(np.argmax(np.where(np.isnan(kurtosis), -np.inf, kurtosis)))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
     return best, rows, whole
+
+
+def _envelope_samples(width, whole):
+    """Return how many samples of a band's complex envelope the kurtogram takes.
+
+    The fastest FFT length >= 2 ``width`` - 1; for the ``whole`` band (level 0) 2 ``width``
+    when that is a fast length itself, so that its envelope serves the diagnosis again.
+
+    The band's |c|^2 holds frequencies -(width - 1) .. width - 1 (bin differences), so
+    any M >= 2 width - 1 samples of c over the window give the same <|c|^2> (its DC
+    term) and <|c|^4> (the sum of its squared Fourier coefficients: no two of them
+    alias to DC when M exceeds their largest sum, 2 width - 2); only the scale of c,
+    which the kurtosis divides out, follows M. So the kurtosis is the same number
+    (to round-off) as from the 2 ``width`` samples of the zero-padded x 2 transform,
+    from the shortest fast length instead: 3 bands of 3333 bins (2 x 3333 = 6666 =
+    2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster; the whole band of a
+    1 s MFPT record at 97656 Hz (2^3 3 13 313) 98000.
+    """
+    if whole and next_fast_len(2 * width) == 2 * width:
+        return 2 * width
+    return next_fast_len(2 * width - 1)
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
@@ -1032,19 +1058,54 @@ def _signature_correlation(signature, amplitudes, dof):
     count = min(len(predicted), len(amplitudes))
     if count < MIN_CORRELATION_HARMONICS:
         return None
-    measured = np.asarray(amplitudes[:count], dtype=float)
+    measured = [float(v) for v in amplitudes[:count]]
     predicted = predicted[:count] / predicted[0] if predicted[0] > 0 else predicted[:count]
-    if np.std(measured) == 0 or np.std(predicted) == 0:
+    return _pearson(measured, predicted.tolist())
+
+
+def _pearson(a, b):
+    """Pearson correlation of two short lists of floats, or None when either is constant.
+
+    ``numpy.corrcoef``'s arithmetic (deviations from the mean, the covariance over the
+    two standard deviations, clipped to [-1, 1]) in plain Python: for the few harmonics
+    compared, numpy's array bookkeeping cost ~20 times the sums. Constant means every
+    deviation from the mean is 0 (what ``numpy.std(x) == 0`` tests).
+    """
+    n = len(a)
+    mean_a, mean_b = sum(a) / n, sum(b) / n
+    da = [v - mean_a for v in a]
+    db = [v - mean_b for v in b]
+    if not any(da) or not any(db):
         return None
-    return float(np.corrcoef(measured, predicted)[0, 1])
+    scale = n - 1
+    covariance = sum(x * y for x, y in zip(da, db, strict=True)) / scale
+    sd_a = math.sqrt(sum(x * x for x in da) / scale)
+    sd_b = math.sqrt(sum(y * y for y in db) / scale)
+    return min(max(covariance / sd_a / sd_b, -1.0), 1.0)
 
 
-def _lag_peak(correlation, lo, hi):
-    """(peak index, significance) of correlation[lo:hi+1]; the index is sub-sample."""
+def _median(values):
+    """Median of a short 1-D float array: what ``numpy.median`` gives, without its overhead.
+
+    The middle value of the sorted values, or the mean of the two middle ones (halving
+    their sum is exact, as numpy's mean of the two is). For the lag search's ~30-300
+    values, where ``numpy.median``'s own bookkeeping costs several times the sort.
+    """
+    ordered = np.sort(values)
+    n = len(ordered)
+    return float((ordered[(n - 1) // 2] + ordered[n // 2]) / 2)
+
+
+def _lag_peak(correlation, lo, hi, median=None):
+    """(peak index, significance) of correlation[lo:hi+1]; the index is sub-sample.
+
+    ``median``: the median of correlation[lo:hi+1] when the caller has it.
+    """
     part = correlation[lo : hi + 1]
     i = int(np.argmax(part))
-    median = float(np.median(part))
-    spread = 1.4826 * float(np.median(np.abs(part - median)))
+    if median is None:
+        median = _median(part)
+    spread = 1.4826 * _median(np.abs(part - median))
     significance = (part[i] - median) / spread if spread > 0 else 0.0
     offset = 0.0
     if 0 < i < len(part) - 1:
@@ -1094,11 +1155,17 @@ def _segment_autocorrelations(x, segments, max_lag):
     from one batched transform: the shorter segments (one sample shorter at most)
     are zero-padded at the end, which adds nothing to their lag products.
     """
-    parts = np.array_split(x, segments)
-    longest = max(len(p) for p in parts)
-    stacked = np.zeros((segments, longest))
-    for row, part in zip(stacked, parts, strict=True):
-        row[: len(part)] = part - part.mean()
+    if len(x) % segments == 0:
+        # Equal segments (the usual case: a window of whole blocks): one reshape.
+        stacked = x.reshape(segments, -1)
+        stacked = stacked - stacked.mean(axis=1, keepdims=True)
+        longest = stacked.shape[1]
+    else:
+        parts = np.array_split(x, segments)
+        longest = max(len(p) for p in parts)
+        stacked = np.zeros((segments, longest))
+        for row, part in zip(stacked, parts, strict=True):
+            row[: len(part)] = part - part.mean()
     n_fft = next_fast_len(longest + max_lag + 1, real=True)  # as in _autocorrelation
     spectra = _fft.rfft(stacked, n=n_fft, axis=1)
     return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
@@ -1133,7 +1200,9 @@ def _whole_from_segments(x, parts):
     """
     segments, width = parts.shape
     max_lag = width - 1
-    lengths = np.array([len(p) for p in np.array_split(x, segments)])
+    # The lengths numpy.array_split gives: the first len(x) % segments one longer.
+    lengths = np.full(segments, len(x) // segments)
+    lengths[: len(x) % segments] += 1
     if max_lag < 1 or lengths.min() <= max_lag:
         return _autocorrelation(x, max_lag)
     ends = np.cumsum(lengths)
@@ -1153,13 +1222,14 @@ def _whole_from_segments(x, parts):
         parts + shift * ((total - tail) + (total - head)) + (lengths[:, None] - lags) * shift**2
     ).sum(axis=0)
     # Across boundary b: sum over t = 1..k of x[b - t] x[b - t + k] (centred on the mean), the
-    # convolution of the reversed tail of one segment with the head of the next.
+    # convolution of the reversed tail of one segment with the head of the next: lag k
+    # (1..max_lag) is entry k - 1 of the convolution. A few hundred products a boundary,
+    # directly: cheaper than three transforms of (segments - 1, 2 max_lag).
     left = x[ends[:-1, None] - 1 - steps] - mean  # reversed: x[b - 1], x[b - 2], ...
     right = x[starts[1:, None] + steps] - mean
-    n_fft = next_fast_len(2 * max_lag, real=True)
-    across = _fft.irfft(
-        _fft.rfft(left, n=n_fft, axis=1) * _fft.rfft(right, n=n_fft, axis=1), n=n_fft, axis=1
-    )[:, :max_lag].sum(axis=0)
+    across = np.zeros(max_lag)
+    for tail, head in zip(left, right, strict=True):
+        across += np.convolve(tail, head)[:max_lag]
     within[1:] += across
     return within
 
@@ -1219,7 +1289,10 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     # The jackknife's segment correlations first: the whole window's follows from them.
     parts = _segment_autocorrelations(power, SIZE_JACKKNIFE_SEGMENTS, hi + 1)
     correlation = _whole_from_segments(power, parts)
-    lag, significance, interior = _lag_peak(correlation, lo, hi)
+    # The median of the search range: the baseline of the peak's significance, of the dip
+    # test and of both half widths below (one sort, not four).
+    base = _median(correlation[lo : hi + 1])
+    lag, significance, interior = _lag_peak(correlation, lo, hi, base)
     if not interior and lag <= lo + 1 and significance >= SIZE_SIGNIFICANCE:
         return (
             None,
@@ -1245,7 +1318,6 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     # SIZE_MIN_LAG_SAMPLES): between the two the correlation dips below half the lag
     # peak's height over the median (the Rayleigh criterion for two resolved peaks).
     peak = int(round(lag))
-    base = float(np.median(correlation[lo : hi + 1]))
     if float(np.min(correlation[1 : peak + 1])) > base + 0.5 * (correlation[peak] - base):
         return (
             None,
@@ -1279,7 +1351,8 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     # a uniform uncertainty (excess / sqrt(12)).
     excess = max(
         0.0,
-        _half_widths(correlation, int(round(lag)), lo, hi) - _zero_lag_width(correlation, lo, hi),
+        _half_widths(correlation, int(round(lag)), lo, hi, base)
+        - _zero_lag_width(correlation, lo, hi, base),
     )
     shape_sd = excess / math.sqrt(12.0)
     # The data hold no finer timing than one sample (uniform, 1/sqrt(12)); the
@@ -1300,18 +1373,26 @@ def _crossing_distance(values, start, level, direction):
     return abs(i - start) + float((values[i] - level) / (values[i] - values[j]))
 
 
-def _half_widths(correlation, peak, lo, hi):
-    """Full width at half height (over the search range's median) of the lag peak [samples]."""
-    base = float(np.median(correlation[lo : hi + 1]))
+def _half_widths(correlation, peak, lo, hi, base=None):
+    """Full width at half height (over the search range's median) of the lag peak [samples].
+
+    ``base``: that median, when the caller has it.
+    """
+    if base is None:
+        base = _median(correlation[lo : hi + 1])
     level = base + (correlation[peak] - base) / 2
     return _crossing_distance(correlation, peak, level, -1) + _crossing_distance(
         correlation, peak, level, 1
     )
 
 
-def _zero_lag_width(correlation, lo, hi):
-    """Full width at half height of the zero-lag peak [samples]: the events' own width."""
-    base = float(np.median(correlation[lo : hi + 1]))
+def _zero_lag_width(correlation, lo, hi, base=None):
+    """Full width at half height of the zero-lag peak [samples]: the events' own width.
+
+    ``base``: the median of correlation[lo:hi+1], when the caller has it.
+    """
+    if base is None:
+        base = _median(correlation[lo : hi + 1])
     level = base + (correlation[0] - base) / 2
     return 2 * _crossing_distance(correlation, 0, level, 1)
 
@@ -1555,14 +1636,15 @@ def diagnose(
     top = highest_order(pattern_list)
 
     # Order tracking: on when the highest line would smear by more than a bin.
-    variation = float((np.max(speed) - np.min(speed)) / mean_speed)
+    fastest, slowest = float(np.max(speed)), float(np.min(speed))
+    variation = (fastest - slowest) / mean_speed
     tolerance = config.speed_variation_tolerance
     if tolerance is None:
         tolerance = order / (top * passages)
     tracked = (
         config.order_tracking if isinstance(config.order_tracking, bool) else variation > tolerance
     )
-    if tracked and np.min(speed) <= 0:
+    if tracked and slowest <= 0:
         return _not_assessed(
             'the shaft stops within the window (no angle to track)',
             predicted_frequency,
@@ -1574,12 +1656,12 @@ def diagnose(
     # Band: wide enough for the highest line of every hypothesis, plus one
     # fundamental of margin above it (clear of the band-edge roll-off).
     fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
-    highest = top * float(np.max(speed)) / (2 * math.pi)
+    highest = top * fastest / (2 * math.pi)
     band_kurtosis = spectrum = whole = None
     if config.band == 'kurtogram':
-        min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * float(
-            np.max(speed)
-        ) / (2 * math.pi)
+        min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * fastest / (
+            2 * math.pi
+        )
         # fast_kurtogram's choice, from the levels that can be chosen only; its spectrum
         # serves the envelope again when the band is the whole one.
         spectrum = _fft.rfft(x - x.mean())
