@@ -333,9 +333,51 @@ def test_properties_at_rest(bearing, axial, radial, direction, cage):
 @settings(max_examples=15, deadline=None)
 @given(bearing=bearings, axial=st.floats(500.0, 5000.0), rpm=st.floats(500.0, 8000.0))
 def test_pure_thrust_at_speed_is_balanced(bearing, axial, rpm):
-    s = BearingModel(bearing).solve(Load(fz=axial), rpm * RPM)
-    assert s.converged
+    model = BearingModel(bearing)
+    s = model.solve(Load(fz=axial), rpm * RPM)
+    if not s.converged:
+        _assert_past_a_fold(model, Load(fz=axial), rpm)
+        return
     assert np.sum(s.force_inner * np.sin(s.contact_angle_inner)) == pytest.approx(axial, rel=1e-8)
+
+
+def _assert_past_a_fold(model, load, rpm):
+    """A pure-thrust solve that fails must lie at or beyond the end of the branch from rest.
+
+    A light thrust at speed has a fold: as the centrifugal force grows, the
+    inner contact angle climbs towards 90 deg and the axial stiffness falls
+    to zero at a finite speed, beyond which the branch from rest no longer
+    exists (e.g. 18 balls of 21 mm, 500 N: at 1575.9 rpm, 80 deg). There the
+    solver must report, not converge. Walked up from rest with warm starts,
+    the branch must end before ``rpm`` and with its axial stiffness gone: a
+    branch that reaches ``rpm`` is one the cold solve missed.
+    """
+    previous = rest = model.solve(load, 0.0)
+    assert rest.status is SolveStatus.CONVERGED
+    reached, failed = 0.0, None
+    for speed in np.linspace(0.0, rpm, 101)[1:]:  # steps of 1 % of rpm
+        step = model.solve(load, speed * RPM, initial=previous)
+        if step.status is not SolveStatus.CONVERGED:
+            failed = speed
+            break
+        previous, reached = step, speed
+    assert failed is not None, f'the branch from rest reaches {rpm} rpm: the cold solve missed it'
+    stepped = previous
+    for _ in range(20):  # bisect the last step to 1e-6 of it
+        speed = (reached + failed) / 2
+        step = model.solve(load, speed * RPM, initial=previous)
+        if step.status is SolveStatus.CONVERGED:
+            previous, reached = step, speed
+        else:
+            failed = speed
+    # Near a fold the stiffness goes as the square root of the distance to it:
+    # within 1e-6 of a step of the end, ~1e-3 of its value at the last whole
+    # step (unless that step itself fell within 1.6e-5 of a step of the fold).
+    # A branch that merely ends in a solver failure keeps its stiffness.
+    assert previous.stiffness[2, 2] < 0.25 * stepped.stiffness[2, 2], (
+        f'the branch ends at {reached:.3f} rpm with K_zz {previous.stiffness[2, 2]:.3g} N/m '
+        f'({stepped.stiffness[2, 2]:.3g} one step before): a solver failure, not a fold'
+    )
 
 
 # --- solve_batch: many operating states in one batched Newton ----------------------
