@@ -30,6 +30,7 @@ processes, but share the GIL).
 """
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -37,7 +38,10 @@ from pathlib import Path
 import rclpy
 import yaml
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
+from rclpy.subscription import Subscription
+from rclpy.task import Future
 from rclpy.validate_namespace import validate_namespace
 
 from acbb_ros.errors import AcbbError, ConfigError
@@ -47,6 +51,15 @@ from acbb_ros.ros.monitor_node import BearingMonitor
 
 #: Keys of one monitor's entry.
 MONITOR_KEYS = ('namespace', 'params_file', 'parameters')
+#: The executors ``--executor`` offers.
+EXECUTORS = ('events', 'single')
+#: With the EventsExecutor (no guard conditions) a batch is solved when every member has a
+#: cycle in it, or by a timer once its first cycle has waited BATCH_HOLD_S [s]: long enough
+#: for a burst of loads sent together (16 publishes from one Python process: ~1-2 ms on a
+#: loaded machine) to join one batch, short against the 20 ms latency target. The timer
+#: ticks every BATCH_TICK_S [s] (a tick with nothing to solve costs a few us).
+BATCH_HOLD_S = 0.003
+BATCH_TICK_S = 0.001
 
 
 def _flatten(mapping, prefix=''):
@@ -188,12 +201,19 @@ class CycleBatcher:
         'batch_size',
     )
 
-    def __init__(self, node, members=(), timing=False):
+    def __init__(self, node, members=(), timing=False, period_s=None, hold_s=0.0):
         self._queue = []  # (monitor, PendingCycle, model, cycle time [ns], taken [ns])
         self._queued = set()  # the monitors with a cycle in the queue
         self._members = list(members)  # the monitors whose load queues flush() takes from
         self._index = {m: k for k, m in enumerate(self._members)}
-        self._guard = node.create_guard_condition(self._after_pass)
+        if period_s is None:
+            self._guard = node.create_guard_condition(self._after_pass)
+            self._timer = None
+        else:  # the EventsExecutor has no guard conditions: a timer flushes instead
+            self._guard = None
+            self._timer = node.create_timer(period_s, self._on_timer)
+        self._hold_ns = int(hold_s * 1e9)
+        self._first_ns = 0  # when the first cycle of the queue was queued (monotonic [ns])
         self.timing = [] if timing else None
 
     def cycle(self, monitor, now_ns):
@@ -211,10 +231,19 @@ class CycleBatcher:
             monitor._publish_cycle(result, now_ns, time.perf_counter() - started)
         else:
             if not self._queue:
-                self._guard.trigger()
+                if self._guard is not None:
+                    self._guard.trigger()
+                self._first_ns = time.monotonic_ns()
             taken_ns = time.time_ns() if self.timing is not None else 0
             self._queue.append((monitor, pending, core.model, now_ns, taken_ns))
             self._queued.add(monitor)
+            if len(self._queued) == len(self._members):
+                self.flush()  # a cycle of every member: nothing more to wait for
+
+    def _on_timer(self):
+        """Solve what is queued once it has waited ``hold_s`` (the timer of an EventsExecutor)."""
+        if self._queue and time.monotonic_ns() - self._first_ns >= self._hold_ns:
+            self.flush()
 
     def _after_pass(self):
         """Take the members' waiting loads (beginning their cycles), then solve (the guard)."""
@@ -287,8 +316,41 @@ class CycleBatcher:
         np.savez(path, **{name: table[:, k] for k, name in enumerate(self.TIMING_FIELDS)})
 
 
+def _with_info(callback):
+    """``callback(msg, info)`` callable as rclpy's executors call it: with both, or one pair."""
+
+    def call(*args):
+        # rclpy 7.1's EventsExecutor passes the (msg, info) pair as one argument.
+        callback(*(args[0] if len(args) == 1 else args))
+
+    return call
+
+
+class HostedMonitor(BearingMonitor):
+    """
+    A :class:`BearingMonitor` whose callbacks run on either executor of the host.
+
+    rclpy 7.1's EventsExecutor hands a subscription callback that takes the
+    message info (the load's receipt time, the vibration's source timestamp,
+    the recorder's sequence numbers) the pair ``(msg, info)`` as one argument
+    (and fails with the two-argument form); the SingleThreadedExecutor passes
+    two. Each such callback is wrapped to take both forms, also for the
+    subscriptions the recorder makes later.
+    """
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, **kwargs):
+        subscription = super().create_subscription(
+            msg_type, topic, callback, qos_profile, **kwargs
+        )
+        if subscription._callback_type is Subscription.CallbackType.WithMessageInfo:
+            subscription.callback = _with_info(callback)  # (its setter: one-argument type)
+            # The type both executors read: with the info (one pair, or two arguments).
+            subscription._callback_type = Subscription.CallbackType.WithMessageInfo
+        return subscription
+
+
 def create_monitors(monitors, context=None):
-    """One :class:`BearingMonitor` per entry of :func:`load_host_config` (closed on error)."""
+    """One :class:`HostedMonitor` per entry of :func:`load_host_config` (closed on error)."""
     nodes = []
     try:
         for entry in monitors:
@@ -297,7 +359,7 @@ def create_monitors(monitors, context=None):
                 cli_args = ['--ros-args', '--params-file', str(entry['params_file'])]
             overrides = [Parameter(name, value=v) for name, v in entry['parameters'].items()]
             nodes.append(
-                BearingMonitor(
+                HostedMonitor(
                     namespace=entry['namespace'],
                     cli_args=cli_args,
                     parameter_overrides=overrides,
@@ -330,6 +392,13 @@ def build_parser():
         help='keep the times of every batched cycle (received, taken, solved, published) '
         'and write them to FILE.npz at exit (benchmarks/bench_host.py reads them)',
     )
+    parser.add_argument(
+        '--executor',
+        choices=EXECUTORS,
+        default='events',
+        help='events: rclpy.experimental.EventsExecutor (default; its wait loop is C++), '
+        'single: SingleThreadedExecutor (a wait set rebuilt in Python on every wake-up)',
+    )
     return parser
 
 
@@ -346,10 +415,17 @@ def main(argv=None):
     def start():
         nodes = create_monitors(monitors)
         try:
-            executor = SingleThreadedExecutor()
+            events = options.executor == 'events'
+            executor = EventsExecutor() if events else SingleThreadedExecutor()
             batcher = None
             if len(nodes) > 1:
-                batcher = CycleBatcher(nodes[0], nodes, timing=options.timing is not None)
+                batcher = CycleBatcher(
+                    nodes[0],
+                    nodes,
+                    timing=options.timing is not None,
+                    period_s=BATCH_TICK_S if events else None,
+                    hold_s=BATCH_HOLD_S,
+                )
                 for node in nodes:
                     node.cycle_batcher = batcher
             for node in nodes:
@@ -369,7 +445,35 @@ def main(argv=None):
         if batcher is not None and options.timing:
             batcher.save_timing(options.timing)
 
-    return run_process(args, start, lambda hosted: hosted[1].spin(), stop)
+    if options.executor == 'events':
+        # SIGINT must not raise KeyboardInterrupt inside a callback the EventsExecutor runs (it
+        # logs that as a fatal callback error): rclpy's own handler shuts the context down
+        # and _spin_events returns.
+        signal.signal(signal.SIGINT, _ignore_signal)
+        spin = _spin_events
+    else:
+        spin = _spin
+    return run_process(args, start, spin, stop)
+
+
+def _spin(hosted):
+    hosted[1].spin()
+
+
+def _ignore_signal(signum, frame):
+    """Python-level SIGINT handler of an EventsExecutor host: rclpy's C handler acts."""
+
+
+#: How often an EventsExecutor host checks for shutdown [s]: rclpy 7.1's signal handler
+#: shuts the context down but does not wake that executor, so its spin would not return.
+SHUTDOWN_POLL_S = 0.1
+
+
+def _spin_events(hosted):
+    """Spin an EventsExecutor until the context is shut down (SIGINT, SIGTERM)."""
+    executor, never = hosted[1], Future()
+    while rclpy.ok():
+        executor.spin_until_future_complete(never, timeout_sec=SHUTDOWN_POLL_S)
 
 
 if __name__ == '__main__':

@@ -43,11 +43,12 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float32MultiArray, Float64, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
-from acbb_ros.bag.cdr import JointStateEncoder
+from acbb_ros.bag.cdr import JointStateEncoder, decode_wrench_stamped
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.monitor.contract import PUBLISHED_TYPES, RECORDED_TYPES
 from acbb_ros.monitor.core import ERROR, OK, WARN, MonitorCore, status_texts
@@ -166,10 +167,12 @@ class BearingMonitor(Node):
         vibration = (
             Float32MultiArray if self._values['vibration_type'] == 'float32' else Float64MultiArray
         )
-        for role, (topic, msg_type, callback) in (
-            ('speed', speed),
-            ('load', ('load', WrenchStamped, self._on_load_burst)),
-            ('vibration', ('vibration', vibration, self._on_vibration)),
+        # The load as CDR bytes (raw), read with the project's decoder (_on_load_raw): rclpy's
+        # WrenchStamped objects cost ~65 us a message, a host takes 1600 of them a second.
+        for role, (topic, msg_type, callback), raw in (
+            ('speed', speed, False),
+            ('load', ('load', WrenchStamped, self._on_load_burst), True),
+            ('vibration', ('vibration', vibration, self._on_vibration), False),
         ):
             self._inputs.append(
                 self.create_subscription(
@@ -178,6 +181,7 @@ class BearingMonitor(Node):
                     callback,
                     input_profile(role),
                     qos_overriding_options=overridable(),
+                    raw=raw,
                 )
             )
         self._load_subscription = self._inputs[1]
@@ -251,42 +255,54 @@ class BearingMonitor(Node):
     #: When DDS received the load being handled [ns, system clock] (a host's cycle timing).
     _load_received_ns = None
 
-    def _on_load_burst(self, msg, info):
+    def _on_load_burst(self, raw, info):
         # Take the loads queued behind this one too: one executor dispatch per burst, so a
         # flood of loads cannot starve the cycle and the recorder (each is still checked).
         # In a host the batcher takes them, one per monitor and batch.
-        self._on_load_with_info(msg, info)
+        self._on_load_raw(raw, info)
         if self.cycle_batcher is None:
             self._take_loads()
 
     def _take_loads(self, limit=MAX_DRAIN):
         """Handle up to ``limit`` loads waiting on the load subscription; return how many."""
-        return drain(self._load_subscription, self._on_load_with_info, limit)
+        return drain(self._load_subscription, self._on_load_raw, limit)
 
-    def _on_load_with_info(self, msg, info):
+    def _on_load_raw(self, raw, info):
+        """Handle a load's CDR bytes: decoded here, checked as every load is (:meth:`_on_load`)."""
         self._load_received_ns = info.get('received_timestamp') if isinstance(info, dict) else None
-        self._on_load(msg)
+        fields = decode_wrench_stamped(raw)
+        if fields is None:  # not little-endian plain CDR, or not parsed: rclpy's deserializer
+            self._on_load(deserialize_message(bytes(raw), WrenchStamped))
+        else:
+            self._on_load_fields(*fields)
 
     def _on_load(self, msg):
+        """Handle a WrenchStamped message (a test's, or one that needed rclpy's decoding)."""
+        f, m, stamp = msg.wrench.force, msg.wrench.torque, msg.header.stamp
+        self._on_load_fields(
+            msg.header.frame_id,
+            (f.x, f.y, f.z),
+            (m.x, m.y, m.z),
+            stamp.sec * 1_000_000_000 + stamp.nanosec,
+        )
+
+    def _on_load_fields(self, frame_id, force, moment, header_ns):
+        """
+        Take one load: frame, force [N], moment [N m], header stamp [ns]; checked by the core.
+
+        A negative stamp (``sec`` < 0) counts as unset, as a zero one does.
+        """
         self._rates.count('load')
-        f, m = msg.wrench.force, msg.wrench.torque
         # In load-trigger mode each load is solved for the instant it was measured: its
         # stamp is the cycle time, so a replay of the bag reproduces the outputs exactly.
-        stamp_ns = (
-            rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds
-            if self._values['cycle_trigger'] == 'load'
-            else None
-        )
+        stamp_ns = header_ns if self._values['cycle_trigger'] == 'load' else None
         changes = self._core.counters.time_base_changes
-        problem = self._core.on_load(
-            msg.header.frame_id, (f.x, f.y, f.z), (m.x, m.y, m.z), self._now_ns(), stamp_ns
-        )
+        problem = self._core.on_load(frame_id, force, moment, self._now_ns(), stamp_ns)
         if self._core.counters.time_base_changes != changes:
             self.get_logger().warning('load stamps stepped: accepted as the new time base')
         if problem:
             self._warn('load', f'rejected load: {problem}')
             return
-        header_ns = rclpy.time.Time.from_msg(msg.header.stamp).nanoseconds
         self._load_stamp_ns = header_ns if header_ns > 0 else None
         if stamp_ns is not None:
             self._cycle(stamp_ns)
@@ -355,15 +371,18 @@ class BearingMonitor(Node):
             )
             return
         stamp_ns = self._output_stamp_ns(now_ns)
-        stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
+        stamp = None  # the builtin_interfaces Time, made only for a message object
         frame = self._values['frame_id']
         for topic, (names, values) in result.records.items():
             publisher = self._outputs[topic]
             if self._heard(publisher):
+                if stamp is None and getattr(self, '_foxglove', None) is not None:
+                    stamp = rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
                 publisher.publish(self._joint_state(topic, stamp, stamp_ns, names, values))
         if now_ns - self._last_markers_ns >= MARKER_PERIOD_S * 1e9:
             self._last_markers_ns = now_ns
             if self._heard(self._pub_markers):
+                stamp = stamp or rclpy.time.Time(nanoseconds=stamp_ns).to_msg()
                 self._pub_markers.publish(self._markers(s, stamp, frame))
         self._update_jobs()
 
@@ -405,6 +424,7 @@ class BearingMonitor(Node):
 
     def _update_jobs(self):
         """Finish and start the background jobs: the signature sweep, the vibration diagnosis."""
+        now_ns = self._now_ns()  # one clock reading for the whole pass (run every cycle)
         for kind, accept, topic in (
             ('signature', self._core.accept_signature, 'signature'),
             ('diagnosis', self._core.accept_diagnosis, 'fault'),
@@ -425,12 +445,11 @@ class BearingMonitor(Node):
             work = (
                 self._core.signature_job()
                 if kind == 'signature'
-                else self._core.diagnosis_job(self._now_ns())
+                else self._core.diagnosis_job(now_ns)
             )
             if work is not None:
                 # The signature describes the operating point (the newest load) it is
                 # computed for; the verdict, the window that ends with the newest block.
-                now_ns = self._now_ns()
                 stamp_ns = (
                     self._output_stamp_ns(now_ns)
                     if kind == 'signature'
@@ -438,7 +457,6 @@ class BearingMonitor(Node):
                 )
                 self._jobs[kind] = (self._worker.submit(work), stamp_ns)
         if 'diagnosis' not in self._jobs:
-            now_ns = self._now_ns()
             withdrawn = self._core.withdrawn_verdict(now_ns)
             if withdrawn is not None:  # the sensor failed: `fault` (latched) says 'not assessed'
                 stamp = rclpy.time.Time(nanoseconds=now_ns).to_msg()
