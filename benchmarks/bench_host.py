@@ -323,6 +323,16 @@ def breakdown(timing_path, probe):
         ('total', arrived - c['cycle_ns']),
     ]
     sizes = c['batch_size']
+    # What the host solved of the loads sent in the probe's window (by their stamps), against
+    # what the probe took: the probe's reliable readers can lose messages when the probe is
+    # starved (each writer keeps 10), the host's count is its own.
+    first, last = probe['received_ns'].min(), probe['received_ns'].max()
+    solved = int(((t['cycle_ns'] >= first) & (t['cycle_ns'] <= last)).sum())
+    span_s = max((last - first) * 1e-9, 1e-9)
+    print(
+        f'    host solved {solved / span_s:.1f} loads/s in the window (the probe took '
+        f'{len(probe["received_ns"]) / span_s:.1f}/s)'
+    )
     print(
         f'    where the latency goes ({len(index)} cycles; batch size p50 '
         f'{np.median(sizes):.0f}, min {sizes.min()}):'

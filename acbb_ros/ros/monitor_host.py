@@ -5,7 +5,8 @@ A gearbox has 6-12 bearings; one ``bearing_monitor`` process each costs
 ~150 MB. The host reads a YAML list of monitors and runs a
 :class:`~acbb_ros.ros.monitor_node.BearingMonitor` for each, each under its
 own namespace with its own parameters (and its own recording, if enabled),
-all on one ``SingleThreadedExecutor``::
+all on one executor (rclpy's EventsExecutor by default, ``--executor single`` for
+the SingleThreadedExecutor)::
 
     bearing_monitor_host --monitors config/monitor_host.yaml [--ros-args ...]
 
@@ -167,21 +168,28 @@ class CycleBatcher:
     A warm single solve costs ~1 ms of Python (the Newton iterations of one
     element); :meth:`BearingModel.solve_batch` of 16 elements costs little
     more than one. A monitor's cycle is begun in its callback
-    (:meth:`MonitorCore.begin_cycle`) and queued here; the first one queued
-    triggers a guard condition, whose callback first takes
-    the loads already waiting on every member's subscription (so one
-    executor wake-up begins the cycles of all monitors whose loads arrived
-    meanwhile, without a pass over the wait set per load), then
-    (:meth:`flush`) solves the
-    queued cycles of each bearing model in one batch (each from its own
-    monitor's previous solution) and finishes and publishes them in the
-    order they were begun. Keeping up, a batch holds one cycle per monitor,
-    each warm-started from its monitor's previous solution as alone; after a
-    stall, a monitor's backlog joins one batch (each of its cycles from the
-    solution before the batch: a larger batch is cheaper per cycle, so the
-    host catches up). A cycle with no warm start (a
-    monitor's first, or after a failure) is solved at once, as a lone
-    ``bearing_monitor`` does.
+    (:meth:`MonitorCore.begin_cycle`) and queued here. The queue is solved
+    (:meth:`flush`) at once when it holds a cycle of every member (the
+    ``members`` given: nothing more to wait for), else:
+
+    * on the SingleThreadedExecutor (``period_s`` None), by a guard
+      condition triggered by the first cycle queued, whose callback first
+      takes the loads already waiting on every member's subscription (one
+      executor wake-up begins the cycles of all monitors whose loads arrived
+      meanwhile, without a pass over the wait set per load);
+    * on the EventsExecutor (no guard conditions; its C++ loop dispatches
+      each message cheaply), by a timer ticking every ``period_s`` once the
+      queue's first cycle has waited ``hold_s``.
+
+    :meth:`flush` solves the queued cycles of each bearing model in one
+    batch (each from its own monitor's previous solution) and finishes and
+    publishes them in the order they were begun. Keeping up, a batch holds
+    one cycle per monitor, each warm-started from its monitor's previous
+    solution as alone; after a stall, a monitor's backlog joins one batch
+    (each of its cycles from the solution before the batch: a larger batch
+    is cheaper per cycle, so the host catches up). A cycle with no warm
+    start (a monitor's first, or after a failure) is solved at once, as a
+    lone ``bearing_monitor`` does.
 
     With ``timing``, every batched cycle's times are kept (see :attr:`TIMING_FIELDS`).
     """
