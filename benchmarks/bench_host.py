@@ -289,8 +289,11 @@ def report(label, n, figures):
     )
 
 
-def breakdown(timing_path, probe):
-    """Print where a host cycle's latency goes: p50 and p99 of each stage [ms]."""
+def breakdown(timing_path, probe, cpu):
+    """Print where a host cycle's latency goes: p50 and p99 of each stage [ms].
+
+    ``cpu``: the host's CPU over the window [s per s].
+    """
     t = np.load(timing_path)
     if not len(t['cycle_ns']):
         print('    (no timing recorded)')
@@ -331,7 +334,8 @@ def breakdown(timing_path, probe):
     span_s = max((last - first) * 1e-9, 1e-9)
     print(
         f'    host solved {solved / span_s:.1f} loads/s in the window (the probe took '
-        f'{len(probe["received_ns"]) / span_s:.1f}/s)'
+        f'{len(probe["received_ns"]) / span_s:.1f}/s): '
+        f'{1000 * cpu * span_s / max(solved, 1):.2f} ms CPU a solved load'
     )
     print(
         f'    where the latency goes ({len(index)} cycles; batch size p50 '
@@ -420,7 +424,7 @@ def main(argv=None):
             )
             report(f'{label}, {n} monitors', n, figures)
             if timing is not None:
-                breakdown(timing, figures['probe'])
+                breakdown(timing, figures['probe'], figures['cpu'])
             results.setdefault(label, []).append(figures)
     if not args.no_processes:
         root = f'/bp{uuid.uuid4().hex[:6]}'

@@ -127,7 +127,7 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
     Three monitors share a timer-driven batcher: a burst of one load each is
     solved as soon as the third arrives (batch size 3); a burst that misses
     one monitor is solved by the timer once its first cycle has waited the
-    hold time (batch size 2, solved no sooner). The load's DDS receipt time
+    hold time (batch size 2, solved no sooner; the one-shot timer). The load's DDS receipt time
     reaches the callback through the executor's (msg, info) pair.
     """
     from rclpy.experimental import EventsExecutor
@@ -135,7 +135,6 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
 
     from acbb_ros.ros.monitor_host import (
         BATCH_HOLD_S,
-        BATCH_TICK_S,
         CycleBatcher,
         close_monitors,
         create_monitors,
@@ -154,9 +153,7 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
         return until()
 
     try:
-        batcher = CycleBatcher(
-            nodes[0], nodes, timing=True, period_s=BATCH_TICK_S, hold_s=BATCH_HOLD_S
-        )
+        batcher = CycleBatcher(nodes[0], nodes, timing=True, hold_s=BATCH_HOLD_S)
         for node in nodes:
             node.cycle_batcher = batcher
             executor.add_node(node)
@@ -188,9 +185,9 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
         assert [row[fields['batch_size']] for row in batcher.timing] == [2, 2]
         first_taken = min(row[fields['taken_ns']] for row in batcher.timing)
         waited_s = (batcher.timing[0][fields['batch_ns']] - first_taken) * 1e-9
-        # Held for the hold time at least (both clocks are the system clock; the timer's
-        # monotonic reading and time_ns differ by far less than the 1 ms tick).
-        assert waited_s >= BATCH_HOLD_S - BATCH_TICK_S, waited_s
+        # Held for the hold time at least (the timer runs on the node's clock, the timing on
+        # time_ns: both the system clock here; 0.5 ms for the rounding of timer wake-ups).
+        assert waited_s >= BATCH_HOLD_S - 0.5e-3, waited_s
     finally:
         executor.shutdown()
         for peer in peers:
@@ -205,7 +202,7 @@ def test_a_batch_is_solved_when_every_member_has_a_cycle(ros_context):
     nodes = create_monitors(_entries('/hf', 3), context=ros_context)
     try:
         # A timer period no test outlasts: only the full batch can solve it here.
-        batcher = CycleBatcher(nodes[0], nodes, timing=True, period_s=3600.0, hold_s=3600.0)
+        batcher = CycleBatcher(nodes[0], nodes, timing=True, hold_s=3600.0)
         for node in nodes:
             node.cycle_batcher = batcher
             node._on_speed(Float64(data=2000 * RPM))

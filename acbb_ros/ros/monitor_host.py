@@ -55,12 +55,11 @@ MONITOR_KEYS = ('namespace', 'params_file', 'parameters')
 #: The executors ``--executor`` offers.
 EXECUTORS = ('events', 'single')
 #: With the EventsExecutor (no guard conditions) a batch is solved when every member has a
-#: cycle in it, or by a timer once its first cycle has waited BATCH_HOLD_S [s]: long enough
-#: for a burst of loads sent together (16 publishes from one Python process: ~1-2 ms on a
-#: loaded machine) to join one batch, short against the 20 ms latency target. The timer
-#: ticks every BATCH_TICK_S [s] (a tick with nothing to solve costs a few us).
+#: cycle in it, or by a one-shot timer once its first cycle has waited BATCH_HOLD_S [s]: long
+#: enough for a burst of loads sent together (16 publishes from one Python process: ~1-2 ms
+#: on a loaded machine) to join one batch, short against the 20 ms latency target. (A timer
+#: ticking every millisecond instead cost ~10 % of a core in an idle host.)
 BATCH_HOLD_S = 0.003
-BATCH_TICK_S = 0.001
 
 
 def _flatten(mapping, prefix=''):
@@ -172,14 +171,14 @@ class CycleBatcher:
     (:meth:`flush`) at once when it holds a cycle of every member (the
     ``members`` given: nothing more to wait for), else:
 
-    * on the SingleThreadedExecutor (``period_s`` None), by a guard
+    * on the SingleThreadedExecutor (``hold_s`` None), by a guard
       condition triggered by the first cycle queued, whose callback first
       takes the loads already waiting on every member's subscription (one
       executor wake-up begins the cycles of all monitors whose loads arrived
       meanwhile, without a pass over the wait set per load);
-    * on the EventsExecutor (no guard conditions; its C++ loop dispatches
-      each message cheaply), by a timer ticking every ``period_s`` once the
-      queue's first cycle has waited ``hold_s``.
+    * on the EventsExecutor (``hold_s`` given; it has no guard conditions,
+      and its C++ loop dispatches each message cheaply), by a one-shot timer
+      once the queue's first cycle has waited ``hold_s`` [s].
 
     :meth:`flush` solves the queued cycles of each bearing model in one
     batch (each from its own monitor's previous solution) and finishes and
@@ -209,19 +208,18 @@ class CycleBatcher:
         'batch_size',
     )
 
-    def __init__(self, node, members=(), timing=False, period_s=None, hold_s=0.0):
+    def __init__(self, node, members=(), timing=False, hold_s=None):
         self._queue = []  # (monitor, PendingCycle, model, cycle time [ns], taken [ns])
         self._queued = set()  # the monitors with a cycle in the queue
         self._members = list(members)  # the monitors whose load queues flush() takes from
         self._index = {m: k for k, m in enumerate(self._members)}
-        if period_s is None:
+        if hold_s is None:
             self._guard = node.create_guard_condition(self._after_pass)
             self._timer = None
-        else:  # the EventsExecutor has no guard conditions: a timer flushes instead
+        else:  # the EventsExecutor has no guard conditions: a one-shot timer flushes instead
             self._guard = None
-            self._timer = node.create_timer(period_s, self._on_timer)
-        self._hold_ns = int(hold_s * 1e9)
-        self._first_ns = 0  # when the first cycle of the queue was queued (monotonic [ns])
+            self._timer = node.create_timer(hold_s, self._on_timer)
+            self._timer.cancel()  # started (reset) by the first cycle queued
         self.timing = [] if timing else None
 
     def cycle(self, monitor, now_ns):
@@ -241,7 +239,8 @@ class CycleBatcher:
             if not self._queue:
                 if self._guard is not None:
                     self._guard.trigger()
-                self._first_ns = time.monotonic_ns()
+                else:
+                    self._timer.reset()  # fires hold_s from now, unless flushed before
             taken_ns = time.time_ns() if self.timing is not None else 0
             self._queue.append((monitor, pending, core.model, now_ns, taken_ns))
             self._queued.add(monitor)
@@ -249,9 +248,8 @@ class CycleBatcher:
                 self.flush()  # a cycle of every member: nothing more to wait for
 
     def _on_timer(self):
-        """Solve what is queued once it has waited ``hold_s`` (the timer of an EventsExecutor)."""
-        if self._queue and time.monotonic_ns() - self._first_ns >= self._hold_ns:
-            self.flush()
+        """Solve what is queued: its first cycle has waited ``hold_s`` (EventsExecutor)."""
+        self.flush()
 
     def _after_pass(self):
         """Take the members' waiting loads (beginning their cycles), then solve (the guard)."""
@@ -263,6 +261,8 @@ class CycleBatcher:
         """Solve the queued cycles (one batch per bearing model), finish and publish them."""
         queue, self._queue = self._queue, []
         self._queued = set()
+        if self._timer is not None:
+            self._timer.cancel()  # one shot: until the next first cycle
         if not queue:
             return
         started = time.perf_counter()
@@ -431,8 +431,7 @@ def main(argv=None):
                     nodes[0],
                     nodes,
                     timing=options.timing is not None,
-                    period_s=BATCH_TICK_S if events else None,
-                    hold_s=BATCH_HOLD_S,
+                    hold_s=BATCH_HOLD_S if events else None,
                 )
                 for node in nodes:
                     node.cycle_batcher = batcher
