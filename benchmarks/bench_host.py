@@ -26,6 +26,7 @@ machine is shared: figures are noisy; the load average is printed.
 
     python benchmarks/bench_host.py [--monitors 16] [--seconds 10] [--repeats 1]
                                     [--baseline REV | --baseline none] [--no-processes]
+                                    [--single-executor]
 """
 
 import argparse
@@ -357,6 +358,12 @@ def main(argv=None):
         help=f'git revision of the baseline host (default {HOST_BASELINE}); "none": skip it',
     )
     parser.add_argument('--no-processes', action='store_true', help='skip the N processes')
+    parser.add_argument(
+        '--single-executor',
+        action='store_true',
+        help="also this host on the SingleThreadedExecutor (the default is rclpy's "
+        'EventsExecutor)',
+    )
     parser.add_argument('--role', choices=('load', 'probe'), help=argparse.SUPPRESS)
     parser.add_argument('--root', help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
@@ -379,7 +386,10 @@ def main(argv=None):
         flush=True,
     )
     work = Path(tempfile.mkdtemp(prefix='acbb-bench-host-'))
-    hosts = [('this host', console('bearing_monitor_host', 'acbb_ros.ros.monitor_host'), None)]
+    host = console('bearing_monitor_host', 'acbb_ros.ros.monitor_host')
+    hosts = [('this host', host, None)]
+    if args.single_executor:
+        hosts.append(('this host, --executor single', [*host, '--executor', 'single'], None))
     if args.baseline != 'none':
         import _baseline
 
