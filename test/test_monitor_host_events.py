@@ -153,7 +153,10 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
         return until()
 
     try:
-        batcher = CycleBatcher(nodes[0], nodes, timing=True, hold_s=BATCH_HOLD_S)
+        # A hold far longer than DDS takes here: the partial batch below waits for the timer
+        # however loaded the machine is (the host's BATCH_HOLD_S is tuned for 16 loads).
+        hold_s = 100 * BATCH_HOLD_S
+        batcher = CycleBatcher(nodes[0], nodes, timing=True, hold_s=hold_s)
         for node in nodes:
             node.cycle_batcher = batcher
             executor.add_node(node)
@@ -187,7 +190,7 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
         waited_s = (batcher.timing[0][fields['batch_ns']] - first_taken) * 1e-9
         # Held for the hold time at least (the timer runs on the node's clock, the timing on
         # time_ns: both the system clock here; 0.5 ms for the rounding of timer wake-ups).
-        assert waited_s >= BATCH_HOLD_S - 0.5e-3, waited_s
+        assert waited_s >= hold_s - 0.5e-3, waited_s
     finally:
         executor.shutdown()
         for peer in peers:
@@ -196,7 +199,11 @@ def test_events_executor_batches_a_burst_and_keeps_the_message_info(ros_context)
 
 
 def test_a_batch_is_solved_when_every_member_has_a_cycle(ros_context):
-    """The batch does not wait for the timer once each member's cycle is queued (no spin)."""
+    """The batch does not wait for the timer once each member's cycle is queued (no spin).
+
+    Unless the loads are a backlog (taken long after DDS received them): then the
+    batch grows, each monitor's cycles joining it, until the timer solves it.
+    """
     from acbb_ros.ros.monitor_host import CycleBatcher, close_monitors, create_monitors
 
     nodes = create_monitors(_entries('/hf', 3), context=ros_context)
@@ -215,5 +222,15 @@ def test_a_batch_is_solved_when_every_member_has_a_cycle(ros_context):
             assert len(batcher._queue) == (k + 1) % 3, k  # the third empties it
         assert [row[-1] for row in batcher.timing] == [3, 3, 3]
         assert all(n._core.counters.predictions == 2 for n in nodes)
+        # Loads DDS received long ago (a backlog): the batch keeps growing instead.
+        old = {'received_timestamp': time.time_ns() - 1_000_000_000}
+        for step in (2, 3):
+            for node in nodes:
+                raw = serialize_message(_wrench(stamp_ns + step * 10_000_000, (200.0, 200.0, 1e3)))
+                node._on_load_raw(raw, old)
+        assert len(batcher._queue) == 6
+        batcher.flush()  # what the timer does
+        assert [row[-1] for row in batcher.timing[3:]] == [6] * 6
+        assert all(n._core.counters.predictions == 4 for n in nodes)
     finally:
         close_monitors(nodes)

@@ -160,6 +160,23 @@ def _same_model(a, b):
         return False
 
 
+#: A load taken this long after DDS received it [s] means the host is working off a backlog
+#: (keeping up, loads wait ~0.5 ms, 2 ms at p99): its batch is not solved when every member
+#: has a cycle in it but grows until the guard or the timer solves it, so the backlog is
+#: solved in fewer, larger batches (cheaper per cycle: the host catches up).
+BACKLOG_S = 0.005
+
+
+def _behind(monitor):
+    """Whether ``monitor``'s cycle being queued solves a load that waited :data:`BACKLOG_S`."""
+    received = monitor._load_received_ns
+    return (
+        received is not None
+        and monitor._values['cycle_trigger'] == 'load'
+        and time.time_ns() - received > BACKLOG_S * 1e9
+    )
+
+
 class CycleBatcher:
     """
     Solve the cycles that the monitors of one host begin together as one batch.
@@ -169,7 +186,8 @@ class CycleBatcher:
     more than one. A monitor's cycle is begun in its callback
     (:meth:`MonitorCore.begin_cycle`) and queued here. The queue is solved
     (:meth:`flush`) at once when it holds a cycle of every member (the
-    ``members`` given: nothing more to wait for), else:
+    ``members`` given: nothing more to wait for; unless the host is behind,
+    see :data:`BACKLOG_S`), else:
 
     * on the SingleThreadedExecutor (``hold_s`` None), by a guard
       condition triggered by the first cycle queued, whose callback first
@@ -244,7 +262,7 @@ class CycleBatcher:
             taken_ns = time.time_ns() if self.timing is not None else 0
             self._queue.append((monitor, pending, core.model, now_ns, taken_ns))
             self._queued.add(monitor)
-            if len(self._queued) == len(self._members):
+            if len(self._queued) == len(self._members) and not _behind(monitor):
                 self.flush()  # a cycle of every member: nothing more to wait for
 
     def _on_timer(self):
