@@ -26,6 +26,7 @@ machine is shared: figures are noisy; the load average is printed.
 
     python benchmarks/bench_host.py [--monitors 16] [--seconds 10] [--repeats 1]
                                     [--baseline REV | --baseline none] [--no-processes]
+                                    [--single-executor]
 """
 
 import argparse
@@ -289,8 +290,11 @@ def report(label, n, figures):
     )
 
 
-def breakdown(timing_path, probe):
-    """Print where a host cycle's latency goes: p50 and p99 of each stage [ms]."""
+def breakdown(timing_path, probe, cpu):
+    """Print where a host cycle's latency goes: p50 and p99 of each stage [ms].
+
+    ``cpu``: the host's CPU over the window [s per s].
+    """
     t = np.load(timing_path)
     if not len(t['cycle_ns']):
         print('    (no timing recorded)')
@@ -323,6 +327,17 @@ def breakdown(timing_path, probe):
         ('total', arrived - c['cycle_ns']),
     ]
     sizes = c['batch_size']
+    # What the host solved of the loads sent in the probe's window (by their stamps), against
+    # what the probe took: the probe's reliable readers can lose messages when the probe is
+    # starved (each writer keeps 10), the host's count is its own.
+    first, last = probe['received_ns'].min(), probe['received_ns'].max()
+    solved = int(((t['cycle_ns'] >= first) & (t['cycle_ns'] <= last)).sum())
+    span_s = max((last - first) * 1e-9, 1e-9)
+    print(
+        f'    host solved {solved / span_s:.1f} loads/s in the window (the probe took '
+        f'{len(probe["received_ns"]) / span_s:.1f}/s): '
+        f'{1000 * cpu * span_s / max(solved, 1):.2f} ms CPU a solved load'
+    )
     print(
         f'    where the latency goes ({len(index)} cycles; batch size p50 '
         f'{np.median(sizes):.0f}, min {sizes.min()}):'
@@ -343,6 +358,12 @@ def main(argv=None):
         help=f'git revision of the baseline host (default {HOST_BASELINE}); "none": skip it',
     )
     parser.add_argument('--no-processes', action='store_true', help='skip the N processes')
+    parser.add_argument(
+        '--single-executor',
+        action='store_true',
+        help="also this host on the SingleThreadedExecutor (the default is rclpy's "
+        'EventsExecutor)',
+    )
     parser.add_argument('--role', choices=('load', 'probe'), help=argparse.SUPPRESS)
     parser.add_argument('--root', help=argparse.SUPPRESS)
     parser.add_argument('--out', help=argparse.SUPPRESS)
@@ -365,7 +386,10 @@ def main(argv=None):
         flush=True,
     )
     work = Path(tempfile.mkdtemp(prefix='acbb-bench-host-'))
-    hosts = [('this host', console('bearing_monitor_host', 'acbb_ros.ros.monitor_host'), None)]
+    host = console('bearing_monitor_host', 'acbb_ros.ros.monitor_host')
+    hosts = [('this host', host, None)]
+    if args.single_executor:
+        hosts.append(('this host, --executor single', [*host, '--executor', 'single'], None))
     if args.baseline != 'none':
         import _baseline
 
@@ -410,7 +434,7 @@ def main(argv=None):
             )
             report(f'{label}, {n} monitors', n, figures)
             if timing is not None:
-                breakdown(timing, figures['probe'])
+                breakdown(timing, figures['probe'], figures['cpu'])
             results.setdefault(label, []).append(figures)
     if not args.no_processes:
         root = f'/bp{uuid.uuid4().hex[:6]}'
