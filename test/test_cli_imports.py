@@ -2,8 +2,9 @@
 
 Every check runs the real command in a fresh interpreter and then looks at
 ``sys.modules``: matplotlib (~0.4 s of imports) only once a figure is drawn,
-scipy.signal (~0.5 s: it pulls in scipy.stats, optimize, interpolate) only
-where a diagnosis runs. The replay's report is watched from inside: the check
+and no scipy at all (~0.8 s for scipy.fft, .signal, .linalg and what they pull
+in): not even the diagnosis needs it (acbb_ros/diagnosis/numerics.py). The
+replay's report is watched from inside: the check
 wraps ``engine.write_report`` to note what was imported when the report began,
 so an import of matplotlib anywhere before it (cli, engine, report module,
 plotting module) fails the test.
@@ -22,7 +23,7 @@ from acbb_ros.sim.sample_bags import synthesize_rig_bag
 REPO = Path(__file__).resolve().parents[1]
 SUBPROCESS_TIMEOUT_S = 180  # a 2 s replay takes a few seconds; this only catches hangs
 MODEL = ['--bearing', 'b218', '--defect', 'fig14', '--fx', '200', '--fy', '200', '--fz', '1000']
-WATCHED = ('matplotlib', 'scipy.signal', 'scipy.stats', 'rclpy')
+WATCHED = ('matplotlib', 'scipy', 'rclpy')
 
 # Runs ``acbb`` (main(argv)) in this interpreter, then prints which watched
 # modules were loaded: {'code': ..., 'loaded': [...], 'at_report': [...] or None}.
@@ -112,10 +113,11 @@ def test_sweep_plot_imports_matplotlib_but_no_signal_processing(tmp_path):
 def test_replay_imports_matplotlib_only_when_the_report_is_drawn(bags, tmp_path):
     run = run_acbb(['replay', bags / 'rig', '--out', tmp_path, '--no-progress'])
     assert run['code'] == 0
-    # The diagnosis ran before the report (scipy.signal), matplotlib not yet ...
-    assert run['at_report'] == ['scipy.signal', 'scipy.stats'], run
+    # The diagnosis ran before the report (its spectrum is envelope.png) without scipy,
+    # matplotlib not yet ...
+    assert run['at_report'] == [], run
     # ... and the report drew its figures with it.
-    assert run['loaded'] == ['matplotlib', 'scipy.signal', 'scipy.stats'], run
+    assert run['loaded'] == ['matplotlib'], run
     for figure in ('inputs.png', 'sweep.png', 'envelope.png'):
         assert (tmp_path / 'rig' / figure).stat().st_size > 0
 
@@ -123,12 +125,40 @@ def test_replay_imports_matplotlib_only_when_the_report_is_drawn(bags, tmp_path)
 def test_replay_without_report_never_imports_matplotlib(bags, tmp_path):
     run = run_acbb(['replay', bags / 'rig', '--out', tmp_path, '--no-progress', '--no-report'])
     assert run['code'] == 0 and run['at_report'] is None
-    assert run['loaded'] == ['scipy.signal', 'scipy.stats'], run
+    assert run['loaded'] == [], run
     assert not list((tmp_path / 'rig').glob('*.png'))
 
 
+def test_every_diagnosis_path_runs_without_scipy():
+    # The band-pass (a kurtogram band), order tracking (a speed ramp) and the defect-size
+    # estimate (Toeplitz solve, root finding) in a fresh interpreter: none imports scipy.
+    code = textwrap.dedent(
+        """
+        import sys
+        import numpy as np
+        from acbb_ros.diagnosis import fault
+        fs, n = 20000.0, 40000
+        t = np.arange(n) / fs
+        x = np.random.default_rng(2).normal(size=n)
+        x[:: 97] += 8.0  # impulses: a kurtogram band and a size estimate to make
+        fault.band_pass(x, fs, (2000.0, 6000.0))
+        fault.order_track(x, fs, 2 * np.pi * (20.0 + 10.0 * t))
+        fault.prediction_residual(x)
+        model = lambda theta, speed: theta / speed
+        fault._invert_size_map(model, 0.01, 0.001, 1.0)
+        fault._smallest_size_note(model, fs, 1.0)
+        print(sorted(m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')))
+        """
+    )
+    result = subprocess.run(
+        [sys.executable, '-c', code], capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == '[]', result.stdout
+
+
 def test_replay_without_vibration_imports_no_signal_processing(bags, tmp_path):
-    # No vibration topic: no diagnosis, so neither the replay nor its report needs scipy.signal.
+    # No vibration topic: no diagnosis; neither the replay nor its report needs scipy.
     run = run_acbb(['replay', bags / 'quiet', '--out', tmp_path, '--no-progress'])
     assert run['code'] == 0
     assert run['at_report'] == [] and run['loaded'] == ['matplotlib'], run

@@ -9,6 +9,9 @@ module                    responsibility
                           and the defect-size estimate
 ``hypotheses``            the competing fault hypotheses (outer race, inner race,
                           rolling element, shaft) scored on one envelope spectrum
+``numerics``              numpy versions of the few scipy routines the diagnosis
+                          uses (Butterworth design, zero-phase filter, spline,
+                          root finder, Toeplitz solve), so that it imports no scipy
 ========================  ==========================================================
 """
 

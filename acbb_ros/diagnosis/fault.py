@@ -48,7 +48,7 @@ them in an accelerometer window by the standard chain of Randall & Antoni
    width, or segments that disagree, give no estimate and
    say why.
 
-Everything here is pure numpy/scipy (no ROS); SI units throughout: seconds,
+Everything here is pure numpy (no ROS, no scipy); SI units throughout: seconds,
 hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
 """
 
@@ -62,20 +62,25 @@ from dataclasses import dataclass, field
 from typing import Optional, Tuple
 
 import numpy as np
-from scipy import fft as _fft  # not np.fft: ~4x faster on real input, and caches its plans
-from scipy import interpolate, linalg, optimize
-from scipy import signal as sps
-from scipy.fft import next_fast_len
+from numpy import fft as _fft
 
-# Imported here, not where used, although scipy.signal and scipy.interpolate pull in
-# scipy.stats (~0.4 s; ~1 s with linalg and optimize): the node imports this module when it
-# activates so that its diagnosis worker does not import them at the first window, holding
-# the interpreter while inputs queue up (ros/monitor_node.py). The analytic signal, the AR
-# filter and the hypotheses' filters no longer need scipy.signal or scipy.ndimage.
+# numpy only: scipy.fft (which pulls in scipy.special), .signal, .interpolate, .optimize and
+# .linalg cost ~0.8 s of imports (issue 11), so the Butterworth design and zero-phase filter,
+# the spline, the root finder and the Toeplitz solve are numpy versions checked against
+# scipy (acbb_ros/diagnosis/numerics.py), and the FFTs are numpy's (numpy 2's pocketfft,
+# as fast as scipy's for these lengths).
 
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
 from acbb_ros.checks import real as _real
+from acbb_ros.diagnosis.numerics import (
+    CubicSpline,
+    ZeroPhaseFilter,
+    brentq,
+    butterworth_sos,
+    next_fast_len,
+    solve_yule_walker,
+)
 from acbb_ros.diagnosis.hypotheses import (
     FLOOR_HALF_WIDTH,
     FaultOrders,
@@ -665,8 +670,7 @@ def band_pass(signal, sample_rate, band):
     nyquist = fs / 2
     if lo <= 0 and hi >= nyquist:
         return x - x.mean()
-    # A copy of the shared design: sosfilt wants a writable array (it does not write it).
-    return sps.sosfiltfilt(_butterworth(fs, lo, hi).copy(), x - x.mean())
+    return _zero_phase_filter(fs, lo, hi)(x - x.mean())
 
 
 #: Filter designs, windows and grids kept per (sample rate, band) or length: a monitor
@@ -683,13 +687,19 @@ def _butterworth(fs, lo, hi):
     themselves: another rate or band is another design.
     """
     if lo <= 0:
-        sos = sps.butter(BANDPASS_ORDER, hi, btype='lowpass', fs=fs, output='sos')
+        sos = butterworth_sos(BANDPASS_ORDER, hi, fs, 'lowpass')
     elif hi >= fs / 2:
-        sos = sps.butter(BANDPASS_ORDER, lo, btype='highpass', fs=fs, output='sos')
+        sos = butterworth_sos(BANDPASS_ORDER, lo, fs, 'highpass')
     else:
-        sos = sps.butter(BANDPASS_ORDER, [lo, hi], btype='bandpass', fs=fs, output='sos')
+        sos = butterworth_sos(BANDPASS_ORDER, (lo, hi), fs, 'bandpass')
     sos.flags.writeable = False
     return sos
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _zero_phase_filter(fs, lo, hi):
+    """``sosfiltfilt`` with :func:`_butterworth`'s design, its responses kept per length."""
+    return ZeroPhaseFilter(_butterworth(fs, lo, hi))
 
 
 @functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
@@ -722,7 +732,7 @@ def _analytic(x, spectrum=None):
         spectrum = _fft.rfft(x, n=n_fft)
     one_sided = np.zeros(n_fft, dtype=complex)
     one_sided[: n_fft // 2 + 1] = spectrum * _analytic_weights(n_fft)
-    return _fft.ifft(one_sided, overwrite_x=True)[:n]
+    return _fft.ifft(one_sided, out=one_sided)[:n]
 
 
 def squared_envelope(signal, sample_rate, band=None):
@@ -973,7 +983,7 @@ def order_track(signal, sample_rate, shaft_speed, samples_per_revolution=None):
     revolutions = shaft_revolutions(w, fs)
     count = int(math.floor(revolutions[-1] * samples_per_revolution)) + 1
     grid = np.arange(count) / samples_per_revolution
-    spline = interpolate.CubicSpline(revolutions, x, extrapolate=False)
+    spline = CubicSpline(revolutions, x)  # not-a-knot; NaN outside, as extrapolate=False
     return spline(grid), samples_per_revolution
 
 
@@ -1250,7 +1260,7 @@ def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
     else:
         r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
-    coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
+    coefficients = solve_yule_walker(r[: order + 1])  # Levinson-Durbin
     # The FIR filter's output from sample ``order`` on, where it has its whole history
     # (what lfilter gives there, without scipy.signal).
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
@@ -1404,7 +1414,7 @@ def _smallest_size_note(mapping, fs, mean_speed):
     try:
         if not mapping(lo, mean_speed) < shortest < mapping(hi, mean_speed):
             return ''
-        theta = optimize.brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
+        theta = brentq(lambda t: mapping(t, mean_speed) - shortest, lo, hi, xtol=1e-9)
     except (ValueError, ZeroDivisionError):
         return ''
     radius = getattr(mapping, 'outer_raceway_radius', None)
@@ -1423,9 +1433,7 @@ def _invert_size_map(mapping, passage_time, expanded, mean_speed):
     def solve(target):
         if not mapping(lo, mean_speed) <= target <= top:
             return None
-        return optimize.brentq(
-            lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9
-        )
+        return brentq(lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9)
 
     if passage_time + expanded >= top:
         h = SIZE_MAP_STEP * hi
