@@ -234,10 +234,12 @@ def summary_markdown(result):
     return '\n'.join(lines)
 
 
-def _median_operating_point(replayer):
+def _median_operating_point(replayer, speeds, loads):
+    """(median speed [rad/s], median Load) of the replay's inputs, (None, None) without them.
 
-    speeds = np.array([v for _, v in replayer.history['speed']])
-    loads = np.array([v for _, v in replayer.history['load']])
+    ``speeds``: (n,) [rad/s]; ``loads``: (m, 5) Fx Fy Fz [N] Mx My [N m] (the
+    arrays :func:`write_report` made of ``replayer.history`` for its figure).
+    """
     static = replayer.core.static_load
     if static is not None:
         loads = np.array([[static.fx, static.fy, static.fz, static.mx, static.my]])
@@ -268,14 +270,15 @@ def write_report(result, replayer):
     fig = new_figure(11, 9, dpi=INPUTS_DPI)
     axes = fig.subplots(3, 1, sharex=True)
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.06, top=0.955, hspace=0.06)
+    # The inputs' histories as arrays once: the figure and the median operating point use them.
     speed = np.array(replayer.history['speed']) if replayer.history['speed'] else np.zeros((0, 2))
+    loads = replayer.history['load']
+    values = np.array([v for _, v in loads]) if loads else np.zeros((0, 5))
     if len(speed):
         axes[0].plot(*envelope_points((speed[:, 0] - start) * 1e-9, speed[:, 1] / RPM), lw=1)
     axes[0].set_ylabel('speed [rpm]')
-    loads = replayer.history['load']
     if loads:
         t = (np.array([x for x, _ in loads]) - start) * 1e-9
-        values = np.array([v for _, v in loads])
         for k, label in enumerate(('Fx', 'Fy', 'Fz')):
             axes[1].plot(*envelope_points(t, values[:, k]), lw=1, label=label)
         axes[1].legend(loc='best', fontsize=8)
@@ -312,7 +315,7 @@ def write_report(result, replayer):
     del fig, axes
 
     # The model over one defect passage at the median operating point.
-    speed_value, load = _median_operating_point(replayer)
+    speed_value, load = _median_operating_point(replayer, speed[:, 1], values)
     if result.predictions and speed_value is not None:
         model = replayer.core.model
         pitch = 2 * math.pi / model.bearing.ball_count
