@@ -38,7 +38,7 @@ ROS_PACKAGE_KEYS = {
 ROSDISTRO_PYTHON_KEYS = {
     'python3-setuptools': 'setup.py',
     'python3-numpy': 'the model',
-    'python3-scipy': 'the diagnosis (scipy.signal)',
+    'python3-scipy': 'MFPT .mat files (scipy.io)',
     'python3-yaml': 'config files, bag metadata',
     'python3-matplotlib': 'plots of the CLI and the replay report',
     'python3-pytest': 'tests',

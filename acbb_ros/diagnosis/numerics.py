@@ -26,6 +26,7 @@ as scipy's C recursion at 20 kHz and up to ~1.5 x at 98 kHz.
 """
 
 import math
+import sys
 
 import numpy as np
 
@@ -343,7 +344,7 @@ def _unit_circle(n_fft):
 # --- root finding ------------------------------------------------------------------------
 
 #: scipy's brentq defaults: rtol 4 eps (its smallest allowed), 100 iterations.
-BRENTQ_RTOL = 4 * np.finfo(float).eps
+BRENTQ_RTOL = 4 * sys.float_info.epsilon
 BRENTQ_MAXITER = 100
 
 

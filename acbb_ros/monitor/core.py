@@ -99,7 +99,7 @@ def status_texts(values):
 
 FAULT_LEVELS = {'ok': 0.0, 'warn': 1.0, 'fault': 2.0}
 #: Hypotheses whose indicators the ``fault`` topic and status carry (as
-#: acbb_ros.diagnosis.hypotheses.HYPOTHESES; not imported: that pulls in scipy.signal).
+#: acbb_ros.diagnosis.hypotheses.HYPOTHESES; not imported: the diagnosis costs ~0.2 s of imports).
 FAULT_HYPOTHESES = ('outer_race', 'inner_race', 'rolling_element', 'shaft')
 #: ``fault_type`` codes on the ``fault`` topic (as acbb_ros.diagnosis.FAULT_TYPE_CODES).
 FAULT_TYPE_CODES = {'none': 0.0, 'outer_race': 1.0, 'inner_race': 2.0, 'rolling_element': 3.0}
@@ -837,7 +837,7 @@ class MonitorCore:
             FaultOrders,
             PassageTimeModel,
             diagnose,
-        )  # scipy.signal: only when used
+        )  # only when used (~0.2 s of imports)
 
         config = DiagnosisConfig(line_frequency=self.values['diagnosis.line_frequency_hz'])
 

@@ -1,7 +1,7 @@
 """The replay report: ``summary.md``, ``summary.json`` and the plots of one bag.
 
 Imports what only the plots need (matplotlib, via :mod:`acbb_ros.model.plotting`)
-and the diagnosis (scipy.signal) where they are used, so that ``acbb replay``
+and the diagnosis where they are used, so that ``acbb replay``
 pays for neither before the report is drawn, and for the diagnosis not at all
 when the bag has no vibration (issue 11).
 """

@@ -141,8 +141,8 @@ class BearingMonitor(Node):
         )
         self._last_markers_ns = 0
         if self._values['diagnosis.enabled']:
-            # Import scipy.signal now: importing it in the worker at the first diagnosis
-            # (about 1 s) would hold the interpreter while inputs queue up.
+            # Import the diagnosis now: importing it in the worker at the first diagnosis
+            # (~0.2 s) would hold the interpreter while inputs queue up.
             import acbb_ros.diagnosis.fault  # noqa: F401
         if self._values['recording.enabled']:
             self._start_recording()
