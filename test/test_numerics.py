@@ -186,8 +186,11 @@ def test_the_yule_walker_solve_is_scipys_solve_toeplitz(order):
         assert np.max(np.abs(actual - expected)) <= tolerance * scale, order
 
 
-def test_the_yule_walker_solve_reports_a_singular_system_as_nan():
-    assert np.isnan(numerics.solve_yule_walker([1.0, 1.0, 1.0])).all()
+def test_the_yule_walker_solve_refuses_a_singular_system_as_scipy_does():
+    with pytest.raises(np.linalg.LinAlgError):
+        numerics.solve_yule_walker([1.0, 1.0, 1.0])
+    with pytest.raises(np.linalg.LinAlgError):
+        linalg.solve_toeplitz([1.0, 1.0], [1.0, 1.0])
 
 
 def _shaft_grid(n, rng):

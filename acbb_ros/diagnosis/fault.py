@@ -1260,7 +1260,7 @@ def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
     else:
         r = _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
-    coefficients = solve_yule_walker(r[: order + 1])  # Levinson-Durbin
+    coefficients = solve_yule_walker(r[: order + 1])  # Toeplitz: T(r[:order]) a = r[1:]
     # The FIR filter's output from sample ``order`` on, where it has its whole history
     # (what lfilter gives there, without scipy.signal).
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')

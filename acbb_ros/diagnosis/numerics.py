@@ -410,27 +410,19 @@ def brentq(f, a, b, xtol=2e-12, rtol=BRENTQ_RTOL, maxiter=BRENTQ_MAXITER):
 
 def solve_yule_walker(r):
     """
-    Coefficients a of T a = r[1:] with T the symmetric Toeplitz matrix of r[:-1] (Levinson-Durbin).
+    Coefficients a of T a = r[1:] with T the symmetric Toeplitz matrix of r[:-1].
 
     The same solution as ``scipy.linalg.solve_toeplitz(r[:-1], r[1:])`` (to
-    round-off, which grows with T's condition number), in O(order^2). A
-    non-positive prediction error (T not positive definite) gives NaNs, where
-    scipy's general Levinson recursion would divide by zero or go on.
+    round-off, which grows with T's condition number). scipy runs the Levinson
+    recursion, O(order^2); at the diagnosis' order (32) a dense LU solve with
+    partial pivoting (numpy's LAPACK gufunc, O(order^3) = ~10^4 flops) takes
+    about as long (~20 us; the recursion in Python, ~200 us) and is at least as
+    stable. A singular T raises numpy.linalg.LinAlgError, as scipy's does.
     """
     r = np.asarray(r, dtype=float)
-    order = len(r) - 1
-    a = np.zeros(order)
-    error = r[0]
-    for k in range(order):
-        # Reflection coefficient: the part of r[k+1] the order-k predictor misses.
-        reflection = (r[k + 1] - np.dot(a[:k], r[k:0:-1])) / error
-        if k:
-            a[:k] = a[:k] - reflection * a[k - 1 :: -1]
-        a[k] = reflection
-        error *= 1.0 - reflection * reflection
-        if not error > 0:
-            return np.full(order, np.nan)
-    return a
+    index = np.arange(len(r) - 1)
+    toeplitz = r[np.abs(index[:, None] - index[None, :])]
+    return np.linalg.solve(toeplitz, r[1:])
 
 
 # --- cubic spline ---------------------------------------------------------------------------
@@ -448,25 +440,26 @@ def _solve_tridiagonal(lower, diagonal, upper, rhs):
     n = len(diagonal)
     if n == 1:
         return rhs / diagonal
-    # Pad with identity rows (0 x + 1 x + 0 x = 0) on both sides: index i -> i + 1.
+    # Pad with identity rows (0 x + 1 x + 0 x = 0) on both sides: row i is index i + 1.
+    # The rows kept (0, 2, 4, ...) are then [1 : n + 1 : 2], their neighbours one
+    # index either side; slices, not index arrays (views: no gathering).
     a = np.concatenate(([0.0], lower, [0.0]))
     b = np.concatenate(([1.0], diagonal, [1.0]))
     c = np.concatenate(([0.0], upper, [0.0]))
     d = np.concatenate(([0.0], rhs, [0.0]))
     a[1], c[n] = 0.0, 0.0
-    keep = np.arange(1, n + 1, 2)  # rows 0, 2, 4, ... of the system
-    alpha = -a[keep] / b[keep - 1]
-    gamma = -c[keep] / b[keep + 1]
-    x_even = _solve_tridiagonal(
-        alpha * a[keep - 1],
-        b[keep] + alpha * c[keep - 1] + gamma * a[keep + 1],
-        gamma * c[keep + 1],
-        d[keep] + alpha * d[keep - 1] + gamma * d[keep + 1],
-    )
+    keep, before, after = slice(1, n + 1, 2), slice(0, n, 2), slice(2, n + 2, 2)
+    alpha = -a[keep] / b[before]
+    gamma = -c[keep] / b[after]
     x = np.zeros(n + 2)
-    x[keep] = x_even
-    odd = np.arange(2, n + 1, 2)
-    x[odd] = (d[odd] - a[odd] * x[odd - 1] - c[odd] * x[odd + 1]) / b[odd]
+    x[keep] = _solve_tridiagonal(
+        alpha * a[before],
+        b[keep] + alpha * c[before] + gamma * a[after],
+        gamma * c[after],
+        d[keep] + alpha * d[before] + gamma * d[after],
+    )
+    odd, before, after = slice(2, n + 1, 2), slice(1, n, 2), slice(3, n + 2, 2)
+    x[odd] = (d[odd] - a[odd] * x[before] - c[odd] * x[after]) / b[odd]
     return x[1 : n + 1]
 
 
