@@ -19,6 +19,17 @@ def test_numpy_path_solves_like_lapack():
         np.testing.assert_allclose(x, expected, rtol=1e-12, atol=1e-14)
 
 
+def test_numpy_path_solves_columns_like_lapack():
+    # A 2-D right-hand side is columns (the solver inverts a matrix with b = I).
+    rng = np.random.default_rng(12)
+    a = rng.normal(size=(5, 5)) + 3 * np.eye(5)
+    for b in (np.eye(5), rng.normal(size=(5, 3))):
+        _, _, x, info = lapack._numpy_dgesv(a, b)
+        _, _, expected, expected_info = scipy_dgesv(a, b)
+        assert info == expected_info == 0
+        np.testing.assert_allclose(x, expected, rtol=1e-12, atol=1e-14)  # as above
+
+
 def test_numpy_path_reports_a_singular_matrix_quietly(recwarn):
     a = np.ones((5, 5))  # rank 1
     _, _, x, info = lapack._numpy_dgesv(a, np.arange(5.0))
