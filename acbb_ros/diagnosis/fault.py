@@ -73,14 +73,6 @@ from numpy import fft as _fft
 from acbb_ros.checks import integer as _integer
 from acbb_ros.checks import per_sample_speed
 from acbb_ros.checks import real as _real
-from acbb_ros.diagnosis.numerics import (
-    CubicSpline,
-    ZeroPhaseFilter,
-    brentq,
-    butterworth_sos,
-    next_fast_len,
-    solve_yule_walker,
-)
 from acbb_ros.diagnosis.hypotheses import (
     FLOOR_HALF_WIDTH,
     FaultOrders,
@@ -88,6 +80,14 @@ from acbb_ros.diagnosis.hypotheses import (
     highest_order,
     patterns,
     score_hypotheses,
+)
+from acbb_ros.diagnosis.numerics import (
+    CubicSpline,
+    ZeroPhaseFilter,
+    brentq,
+    butterworth_sos,
+    next_fast_len,
+    solve_yule_walker,
 )
 from acbb_ros.errors import ConfigError
 from acbb_ros.model.kinematics import nominal_cage_speed
