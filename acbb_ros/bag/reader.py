@@ -14,9 +14,8 @@ import tempfile
 from pathlib import Path
 from acbb_ros.bag.cdr import typestore
 from acbb_ros.errors import ReplayError
-import yaml
 from acbb_ros.bag.salvage import salvage
-from acbb_ros.bag.writer import RecordingError
+from acbb_ros.bag.writer import RecordingError, load_yaml
 from rosbags.highlevel import AnyReader
 
 # --------------------------------------------------------------------------
@@ -57,7 +56,7 @@ def _unlisted_segments(path):
     if not path.is_dir() or not meta.is_file():
         return []
     try:
-        info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        info = load_yaml(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
         listed = {Path(p).name for p in info.get('relative_file_paths') or ()}
     except Exception:  # noqa: BLE001 - a bad metadata.yaml is rosbags' error to report
         return []

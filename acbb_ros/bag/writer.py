@@ -137,6 +137,23 @@ class RecordingError(AcbbError):
     """A recording cannot be written or a broken one cannot be salvaged."""
 
 
+#: libyaml's emitter and parser where PyYAML was built with them (its wheels are): the same
+#: text and values as ``yaml.safe_dump`` / ``yaml.safe_load`` (test_bag_metadata compares the
+#: texts), ~5x faster; a recording dumps its metadata at start, per segment and at close.
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def dump_yaml(data) -> str:
+    """``yaml.safe_dump(data, sort_keys=False, default_flow_style=False)``, with libyaml."""
+    return yaml.dump(data, Dumper=_YAML_DUMPER, sort_keys=False, default_flow_style=False)
+
+
+def load_yaml(text):
+    """``yaml.safe_load(text)``, with libyaml (raises yaml.YAMLError)."""
+    return yaml.load(text, Loader=_YAML_LOADER)
+
+
 # --------------------------------------------------------------------------
 # Topics, message definitions and QoS text
 
@@ -183,7 +200,21 @@ def dump_qos_profiles(profiles: Sequence[Mapping]) -> str:
     """
     if not profiles:
         return ''
-    return yaml.safe_dump([dict(p) for p in profiles], default_flow_style=False, sort_keys=False)
+    plain = [dict(p) for p in profiles]
+    key = repr(plain)  # the values are plain data: equal reprs, equal texts
+    text = _QOS_TEXTS.get(key)
+    if text is None:
+        text = dump_yaml(plain)
+        if len(_QOS_TEXTS) < _QOS_TEXTS_KEPT:
+            _QOS_TEXTS[key] = text
+    return text
+
+
+#: Texts of :func:`dump_qos_profiles` by the repr of their profiles: a bag's topics have a few
+#: kinds of QoS, and each topic's text is made for every segment's channel.
+_QOS_TEXTS = {}
+#: Most texts kept (a process records a few kinds of publishers).
+_QOS_TEXTS_KEPT = 256
 
 
 def load_qos_profiles(value) -> tuple[dict, ...]:
@@ -197,7 +228,7 @@ def load_qos_profiles(value) -> tuple[dict, ...]:
         return ()
     if isinstance(value, str):
         try:
-            value = yaml.safe_load(value)
+            value = load_yaml(value)
         except yaml.YAMLError:
             return ()
     if not isinstance(value, list):
@@ -1291,9 +1322,7 @@ class BagRecorder:
             self._finished.append(segment)
             self._segment, self._segment_counts = None, {}
             try:
-                text = yaml.safe_dump(
-                    self._metadata()['rosbag2_bagfile_information'], sort_keys=False
-                )
+                text = dump_yaml(self._metadata()['rosbag2_bagfile_information'])
             finally:
                 self._finished.pop()
                 self._segment, self._segment_counts = segment, open_counts
@@ -1379,7 +1408,7 @@ class BagRecorder:
         }
 
     def _write_metadata(self) -> None:
-        text = yaml.safe_dump(self._metadata(), sort_keys=False, default_flow_style=False)
+        text = dump_yaml(self._metadata())
         _atomic_write(self.directory / METADATA_FILENAME, text)
 
 

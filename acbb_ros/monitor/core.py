@@ -29,6 +29,7 @@ from acbb_ros.monitor.inputs import (
     sensor_problem,
     solution_problem,
     speed_problem,
+    status_problem,
     vibration_problem,
 )
 from acbb_ros.model.kinematics import nominal_cage_speed
@@ -742,12 +743,58 @@ class MonitorCore:
         do what falls between two cycles in between), with the records taken
         as rows of arrays built once for the whole batch (the same values).
         """
-        count = len(pending)
-        balls = np.stack([getattr(batch, q) for q in BALL_QUANTITIES], -1).reshape(count, -1)
-        stiffness = batch.stiffness.reshape(count, 25)
-        rows = zip(pending, batch.steps(), balls, stiffness, batch.displacement, strict=True)
+        balls, stiffness, displacement = self.batch_records(batch).values()
+        rows = zip(pending, batch.steps(), balls[1], stiffness[1], displacement[1], strict=True)
         for cycle, solution, ball_values, stiffness_values, displacement in rows:
             yield self.finish_cycle(cycle, solution, (ball_values, stiffness_values, displacement))
+
+    @staticmethod
+    def batch_problems(batch):
+        """Why each step of a solved batch is not a prediction (None where it is), in order.
+
+        As :meth:`finish_cycle` judges each step's Solution (``solution_problem``).
+        """
+        return [
+            (status_problem(status, message) or None) if converged else 'did not converge'
+            for converged, status, message in zip(
+                batch.converged.tolist(), batch.status, batch.status_message, strict=True
+            )
+        ]
+
+    @staticmethod
+    def batch_records(batch):
+        """``{topic: (names, values)}`` of every step of ``batch``; ``values`` has a row per step.
+
+        Row ``k`` holds the values of :meth:`finish_cycle`'s records of step ``k``
+        (those of the steps that are predictions are published).
+        """
+        count = len(batch)
+        balls = np.stack([getattr(batch, q) for q in BALL_QUANTITIES], -1).reshape(count, -1)
+        return {
+            'ball_states': (_ball_names(batch.azimuth.shape[1]), balls),
+            'stiffness': (STIFFNESS_NAMES, batch.stiffness.reshape(count, 25)),
+            'displacement': (DOF_NAMES, batch.displacement),
+        }
+
+    def finish_steps(self, batch, problems, start, stop):
+        """Finish the cycles of steps ``start`` .. ``stop - 1`` of ``batch`` at once.
+
+        The monitor is left as :meth:`finish_cycle` of each step in turn
+        leaves it (counters, the last solution and its problem, the warm
+        start), with only the last step made a Solution; ``problems`` is
+        :meth:`batch_problems` of the batch. The caller publishes the records
+        of the steps without a problem (:meth:`batch_records`) and finishes
+        the steps of a batch in order, each once.
+        """
+        if stop <= start:
+            return
+        failed = sum(p is not None for p in problems[start:stop])
+        self.counters.failures += failed
+        self.counters.predictions += stop - start - failed
+        solution = batch.step(stop - 1)
+        self.last_solution = solution
+        self.solution_problem = problems[stop - 1]
+        self.previous = None if self.solution_problem else solution
 
     # --- signature ------------------------------------------------------------------
     def signature_job(self):

@@ -178,6 +178,14 @@ def solution_problem(solution):
     opened does not count (it is held on the outer race by its centrifugal
     force alone, at an outer angle of about zero, docs/model.md §4).
     """
-    if solution.status is SolveStatus.OUTSIDE_MODEL:
-        return solution.status_message
+    return status_problem(solution.status, solution.status_message)
+
+
+def status_problem(status, message):
+    """:func:`solution_problem` of a converged solution with ``status`` and ``status_message``.
+
+    For the steps of a batch, which hold them as sequences (``Sweep.status``).
+    """
+    if status is SolveStatus.OUTSIDE_MODEL:
+        return message
     return None

@@ -241,47 +241,6 @@ class _DeferredDiagnostics:
     messages: int  #: input messages replayed by then
 
 
-class _OutputRun:
-    """
-    Output messages of a batch, in the order written, recorded in one run.
-
-    The JointStates of one topic (same names: ball states, contact forces,
-    stiffness per cycle) are encoded together (:meth:`JointStateEncoder.encode_many`),
-    then all go to :meth:`BagRecorder.write_many`: the same bag as one
-    ``write`` per message, at a fraction of the cost.
-    """
-
-    def __init__(self, replayer):
-        self.replayer = replayer
-        self.topics, self.datas, self.log_times = [], [], []
-        self._named = {}  # (topic, names) -> [positions, stamps, values]
-
-    def add(self, topic, data, log_ns):
-        self.topics.append(topic)
-        self.datas.append(data)
-        self.log_times.append(log_ns)
-
-    def named(self, topic, stamp_ns, log_ns, names, values):
-        """Add a JointState of ``topic`` (an output name) holding ``values`` in ``position``."""
-        key = (topic, tuple(names))
-        group = self._named.get(key)
-        if group is None:
-            group = self._named[key] = [[], [], []]
-        group[0].append(len(self.datas))
-        group[1].append(stamp_ns)
-        group[2].append(values)
-        self.add(self.replayer.out_topics[topic], None, log_ns)
-
-    def write(self):
-        datas = self.datas
-        for (topic, names), (positions, stamps, values) in self._named.items():
-            encoder = self.replayer._encoder(topic, names)
-            for k, data in zip(positions, encoder.encode_many(stamps, values), strict=True):
-                datas[k] = data
-        if datas:
-            self.replayer.recorder.write_many(self.topics, datas, self.log_times)
-
-
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
@@ -543,36 +502,74 @@ class _Replayer:
         )
         solved = clock()
         self.cycle_time_s = (solved - started) / len(cycles)  # a cycle's share of the batch
-        finishing = other = 0.0  # time finishing cycles, and writing diagnostics (not "write")
-        result = None  # of the latest cycle finished
-        finished = iter(zip(pending, core.finish_batch(cycles, batch), strict=True))
-        out = _OutputRun(self)  # the batch's messages, written in one run at the end
-        for item in self._inputs:  # copied before the first pending cycle began
-            out.add(*item)
+        # What finishing the cycles takes is 'cycle' time; the rest of what follows is 'write'
+        # time, but for the diagnostics messages (their statuses are neither).
+        problems = core.batch_problems(batch)
+        records = core.batch_records(batch)
+        finishing = clock() - solved
+        other = 0.0
+        # The batch's output messages in the order written, recorded in one run: the inputs
+        # copied before the first pending cycle began, then `writes` with each predicted
+        # cycle's records in place (filled below: the JointStates of a topic, which have the
+        # same names every cycle, are encoded together).
+        topics, datas, log_times = [], [], []
+        for topic, data, log_ns in self._inputs:
+            topics.append(topic)
+            datas.append(data)
+            log_times.append(log_ns)
         self._inputs = []
+        record_topics = [self.out_topics[topic] for topic in records]
+        width = len(record_topics)
+        blank = (None,) * width
+        rows, slots, stamps = [], [], []  # of the predicted cycles: step, first record, stamp
+        step = finished = 0  # the next cycle's step; steps finished in the core
+        count_reason = self._count_reason
         for item in writes:
             if item is None:
-                t0 = clock()
-                (p, log_ns, _), result = next(finished)  # finishes the cycle
-                if core.solution_problem:
-                    self._count_reason('solver', core.solution_problem)
-                finishing += clock() - t0
-                if result.records is not None:
-                    for topic, (names, values) in result.records.items():
-                        out.named(topic, p.time_ns, log_ns, names, values)
+                if problems[step] is None:
+                    rows.append(step)
+                    slots.append(len(datas))
+                    stamps.append(pending[step][0].time_ns)
+                    topics += record_topics
+                    datas += blank
+                    log_times += (pending[step][1],) * width
+                else:
+                    count_reason('solver', problems[step])
+                step += 1
             elif type(item) is tuple:
-                out.add(*item)
-            else:
+                topics.append(item[0])
+                datas.append(item[1])
+                log_times.append(item[2])
+            else:  # the statuses after the cycles begun before it, as unbatched
                 t0 = clock()
-                out.add(*self._diagnostics_record(item.time_ns, item.inputs, item.messages))
-                other += clock() - t0
-        out.write()
+                core.finish_steps(batch, problems, finished, step)
+                finished = step
+                t1 = clock()
+                topic, data, log_ns = self._diagnostics_record(
+                    item.time_ns, item.inputs, item.messages
+                )
+                topics.append(topic)
+                datas.append(data)
+                log_times.append(log_ns)
+                finishing += t1 - t0
+                other += clock() - t1
+        t0 = clock()
+        core.finish_steps(batch, problems, finished, step)
+        finishing += clock() - t0
+        if rows:
+            whole = len(rows) == len(problems)
+            for offset, (topic, (names, values)) in enumerate(records.items()):
+                encoded = self._encoder(topic, names).encode_many(
+                    stamps, values if whole else values[rows]
+                )
+                for slot, data in zip(slots, encoded, strict=True):
+                    datas[slot + offset] = data
+        if datas:
+            self.recorder.write_many(topics, datas, log_times)
         self.timing['cycle'] += solved - started + finishing
         self.timing['write'] += clock() - solved - finishing - other
-        last, log_ns, due = pending[
-            -1
-        ]  # the cycle of `result`: every cycle has one None in writes
-        if due and result.records is not None:
+        last, log_ns, due = pending[-1]
+        if due and problems[-1] is None:
             self._jobs(last.time_ns, log_ns)
 
     def _single_cycle(self, now_ns, log_ns):
