@@ -35,6 +35,8 @@ try:
 except ImportError:  # pragma: no cover - a dependency of mcap
     zstandard = None
 
+#: The zstd level of the ``mcap`` writer (``zstandard.compress``'s default).
+LIBRARY_ZSTD_LEVEL = 3
 #: A message record's opcode, length, channel id, sequence, log and publish time.
 _MESSAGE_HEADER = struct.Struct('<BQHIQQ')
 #: Bytes of a message record after its length field, besides the data.
@@ -273,11 +275,13 @@ _FINALIZE_ATTRIBUTES = (
 )
 
 
-def _finalize_chunk(self, compressor):
+def _finalize_chunk(self, compressor, crc=True):
     """``Writer.__finalize_chunk`` of mcap 1.6 with zstd at ``compressor``'s level.
 
     The library's steps and records (chunk, message indexes, chunk index);
     only the compressed bytes differ from its ``zstandard.compress`` (level 3).
+    Without ``crc`` the chunk's CRC field is 0 (MCAP: not computed); the
+    compressor then writes its frames' content checksum instead.
     """
     builder = self._Writer__chunk_builder
     if builder.num_messages == 0:
@@ -290,7 +294,7 @@ def _finalize_chunk(self, compressor):
         data=compressed,
         message_start_time=builder.message_start_time,
         message_end_time=builder.message_end_time,
-        uncompressed_crc=zlib.crc32(chunk_data) if self._Writer__enable_crcs else 0,
+        uncompressed_crc=zlib.crc32(chunk_data) if crc and self._Writer__enable_crcs else 0,
         uncompressed_size=len(chunk_data),
     )
     flush, stream, records = (
@@ -324,12 +328,17 @@ def _finalize_chunk(self, compressor):
     builder.reset()
 
 
-def use_fast_chunks(writer, zstd_level=None):
+def use_fast_chunks(writer, zstd_level=None, chunk_crc=True):
     """Give a chunking :class:`mcap.writer.Writer` the fast message path (before ``start``).
 
     Its chunk builder becomes a :class:`FastChunkBuilder` and its
     ``add_message`` :func:`_add_message`; with ``zstd_level`` (a zstd
-    writer), chunks are compressed at that level (the library: 3). Returns
+    writer), chunks are compressed at that level (the library: 3). Without
+    ``chunk_crc`` (a zstd writer) the chunks carry no CRC32 of their records
+    (the field is 0, which MCAP readers take as "none": ~0.6 ms a MiB saved)
+    and their zstd frames the format's content checksum instead (XXH64,
+    checked by every zstd decompressor when it decompresses the chunk, at a
+    fraction of the cost), so a damaged chunk is still found. Returns
     whether it did: False for a writer without chunks, or an ``mcap`` whose
     writer or builder is laid out differently from the pinned version (then
     nothing is changed).
@@ -342,15 +351,18 @@ def use_fast_chunks(writer, zstd_level=None):
     ):
         return False
     if (
-        zstd_level is not None
+        (zstd_level is not None or not chunk_crc)
         and zstandard is not None
         and getattr(writer, '_Writer__compression', None) == CompressionType.ZSTD
         and all(hasattr(writer, name) for name in _FINALIZE_ATTRIBUTES)
     ):
+        level = LIBRARY_ZSTD_LEVEL if zstd_level is None else int(zstd_level)
         # Writer calls self.__finalize_chunk(), i.e. this instance attribute.
         writer._Writer__finalize_chunk = types.MethodType(
             functools.partial(
-                _finalize_chunk, compressor=zstandard.ZstdCompressor(level=int(zstd_level))
+                _finalize_chunk,
+                compressor=zstandard.ZstdCompressor(level=level, write_checksum=not chunk_crc),
+                crc=chunk_crc,
             ),
             writer,
         )

@@ -79,10 +79,11 @@ DEFAULT_CHUNK_SIZE = 64 * 1024
 #: sample bags) [bytes]: no process can be killed mid-file, so no crash safety
 #: is needed; 1 MiB chunks compress well and keep the index small.
 OFFLINE_CHUNK_SIZE = 1 << 20
-#: zstd level of bags written offline (replay output): level 1 compresses the replay's
-#: chunks (names and doubles) ~1.7x faster than the library's level 3, to the same size
-#: (measured on a 60 s replay's 1 MiB chunks: 1.2 vs 2.0 ms, 435 vs 437 kB a chunk).
-OFFLINE_ZSTD_LEVEL = 1
+#: zstd level of bags written offline (replay output): one of zstd's fast levels. On a 60 s
+#: replay's 36 1-MiB chunks (names, doubles and the copied vibration samples, which do not
+#: compress): level 3 (the library's) 83 ms, 14.9 MB; 1: 50 ms, 14.9 MB; -3: 23 ms, 15.6 MB
+#: (decompressing 10 ms instead of 30-47): +4 % of file for half the compression time.
+OFFLINE_ZSTD_LEVEL = -3
 #: zstd levels :class:`BagRecorder` takes (zstd's fast levels go lower; these suffice).
 ZSTD_LEVELS = range(-7, 23)
 #: Default upper bound on the age of data not yet handed to the OS [s].
@@ -534,6 +535,12 @@ class BagRecorder:
         zstd level of the chunks (``compression='zstd'``); default the
         ``mcap`` library's (3). :data:`OFFLINE_ZSTD_LEVEL` for bags written
         offline.
+    chunk_crc : bool
+        Give each chunk the CRC32 of its records (default). False, with zstd:
+        the chunks' zstd frames carry zstd's content checksum instead (the
+        CRC field is 0, "none" for MCAP readers; every zstd decompressor
+        checks the frame's), which costs a fraction of the CRC32 (bags written
+        offline); with another compression, False is ignored.
 
     Notes
     -----
@@ -559,6 +566,7 @@ class BagRecorder:
         min_free_bytes: int = 0,
         resume_on_space: bool = False,
         zstd_level: Optional[int] = None,
+        chunk_crc: bool = True,
     ):
         if max_bytes is not None and max_bytes <= 0:
             raise ConfigError('max_bytes', f'must be positive, got {max_bytes}')
@@ -589,6 +597,7 @@ class BagRecorder:
                 f'or None, got {zstd_level!r}',
             )
         self._zstd_level = zstd_level
+        self._chunk_crc = bool(chunk_crc)
         self.directory = Path(directory)
         self._specs: dict[str, TopicSpec] = {}
         for name, value in topics.items():
@@ -1070,7 +1079,7 @@ class BagRecorder:
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
         # The same bytes, ~2x faster per message; runs of messages in one piece.
-        self._fast = use_fast_chunks(self._writer, self._zstd_level)
+        self._fast = use_fast_chunks(self._writer, self._zstd_level, self._chunk_crc)
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
         self._segment = _Segment(path)
         self._schema_ids = {}

@@ -61,7 +61,7 @@ from pathlib import Path
 from typing import Callable, Optional
 from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
-from acbb_ros.monitor.settings import DEFAULTS
+from acbb_ros.monitor.settings import DEFAULTS, check_settings
 from acbb_ros.bag.cdr import (
     JointStateEncoder,
     decode_float64,
@@ -244,11 +244,10 @@ class _DeferredDiagnostics:
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
-    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS):
-
+    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS, core=None):
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time
-        self.core = MonitorCore(settings)
+        self.core = MonitorCore(settings) if core is None else core
         self.trigger = settings['cycle_trigger']
         self.frame = settings['frame_id']
         ns = inputs.namespace
@@ -277,6 +276,7 @@ class _Replayer:
             specs,
             chunk_size=OFFLINE_CHUNK_SIZE,
             zstd_level=OFFLINE_ZSTD_LEVEL,
+            chunk_crc=False,  # zstd's frame checksums instead: the same check, ~10x cheaper
             flush_interval_s=None,
             background_flush=False,
         )
@@ -709,9 +709,10 @@ def _input_decoder(role, msgtype, deserialize):
     return decode
 
 
-def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
+def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None):
     """Feed every input message of ``source`` to a new :class:`_Replayer`.
 
+    ``core``: a new MonitorCore of ``values`` to run it (default: one made here).
     The output bag is closed on return.
     """
     reader = source.reader
@@ -724,7 +725,7 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
         c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
     }
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
-    replayer = _Replayer(source, inputs, values, out_dir, batch_steps)
+    replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core)
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
     first = last = None
     read_error = ''
@@ -795,7 +796,7 @@ def _vibration_rate(source, inputs, values, given, notices):
         )
         return values, 'default'
     values = {**values, 'vibration_sample_rate_hz': measured.rate_hz}
-    MonitorCore(values)  # e.g. too short a window at this rate: the ConfigError names it
+    check_settings(values)  # e.g. too short a window at this rate: the ConfigError names it
     return values, 'from the bag'
 
 
@@ -871,7 +872,8 @@ def replay_bag(
 
     """
     values = {**DEFAULTS, 'cycle_trigger': DEFAULT_TRIGGER, **(settings or {})}
-    MonitorCore(values)  # settings errors before any output is created
+    core = MonitorCore(values)  # settings errors before any output is created
+    checked = values
     if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
         raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
     topics = dict(topics or {})
@@ -889,7 +891,16 @@ def replay_bag(
                 source, inputs, values, 'vibration_sample_rate_hz' in (settings or {}), notices
             )
         out_dir = _prepare_out_dir(out_dir)
-        run = _run(source, inputs, values, out_dir, progress, batch_steps)
+        # The core that checked the settings runs the replay if they are still those.
+        run = _run(
+            source,
+            inputs,
+            values,
+            out_dir,
+            progress,
+            batch_steps,
+            core if values == checked else None,
+        )
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
             # rosbags opened the bag but a chunk is bad (it decompresses chunks
             # ahead, so the error can come before any message): start again

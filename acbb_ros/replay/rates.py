@@ -5,6 +5,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from acbb_ros.bag.cdr import decode_float64_multi_array
+from acbb_ros.bag.fast_read import message_batches
+
 #: Log time over which the rate is measured [s]: long enough that the jitter
 #: of a live recording's log times (~1 ms per message) is < 0.1 % of it, short
 #: enough that a long bag is not read twice.
@@ -53,9 +56,8 @@ def measure_vibration_rate(reader, connection, span_s=RATE_SPAN_S):
     first_ns = last_ns = None
     first_size = total = blocks = 0
     limit_ns = int(span_s * 1e9)
-    for conn, log_ns, raw in reader.messages(connections=[connection]):
-        msg = reader.deserialize(raw, conn.msgtype)
-        size = len(msg.data)
+    for conn, log_ns, raw in _messages(reader, connection):
+        size = _samples(reader, conn, raw)
         if first_ns is None:
             first_ns, first_size = log_ns, size
         elif log_ns - first_ns > limit_ns:
@@ -73,3 +75,18 @@ def measure_vibration_rate(reader, connection, span_s=RATE_SPAN_S):
     span = (last_ns - first_ns) * 1e-9
     rate = (total - first_size) / span
     return MeasuredRate(round(rate / RATE_RESOLUTION_HZ) * RATE_RESOLUTION_HZ, blocks, span)
+
+
+def _messages(reader, connection):
+    """Yield the messages of ``connection`` in order, read as the replay reads them."""
+    for batch in message_batches(reader, [connection]):
+        yield from batch
+
+
+def _samples(reader, connection, raw):
+    """Return the samples in a vibration message: its ``data``'s length."""
+    if connection.msgtype == 'std_msgs/msg/Float64MultiArray':
+        decoded = decode_float64_multi_array(raw)  # the replay's decoder (None: it declines)
+        if decoded is not None:
+            return len(decoded[0])
+    return len(reader.deserialize(raw, connection.msgtype).data)
