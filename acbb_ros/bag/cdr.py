@@ -145,7 +145,52 @@ def serialize_diagnostics(stamp_ns, statuses):
     """CDR bytes of a ``diagnostic_msgs/DiagnosticArray``.
 
     ``statuses``: (level, name, message, hardware_id, [(key, text)]).
+    Written field by field (strings and their 4-byte alignment), ~10x cheaper
+    than building the message objects for the general serializer; the same
+    bytes (the test suite compares the two), which is used for what this
+    does not take (a stamp outside int32 seconds, a level outside a byte).
     """
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    try:
+        out = [_CDR_HEADER, _STAMP_FIELDS.pack(sec, nanosec)]
+        size = 8  # bytes after the encapsulation header: alignment is counted from there
+        size = _put_string(out, size, '')  # header.frame_id
+        pad = -size % 4
+        out.append(b'\x00' * pad + _U32.pack(len(statuses)))
+        size += pad + 4
+        for level, name, message, hardware, values in statuses:
+            out.append(_BYTE.pack(level))
+            size += 1
+            size = _put_string(out, size, name)
+            size = _put_string(out, size, message)
+            size = _put_string(out, size, hardware)
+            pad = -size % 4
+            out.append(b'\x00' * pad + _U32.pack(len(values)))
+            size += pad + 4
+            for key, text in values:
+                size = _put_string(out, size, key)
+                size = _put_string(out, size, text)
+    except struct.error:
+        return _serialize_diagnostics_general(stamp_ns, statuses)
+    return b''.join(out)
+
+
+#: Little-endian plain CDR's encapsulation header.
+_CDR_HEADER = b'\x00\x01\x00\x00'
+_STAMP_FIELDS = struct.Struct('<iI')
+_BYTE = struct.Struct('<B')
+
+
+def _put_string(out, size, text):
+    """Append a CDR string at ``size`` bytes (4-aligned length, UTF-8, NUL); the new size."""
+    data = text.encode()
+    pad = -size % 4
+    out.append(b'\x00' * pad + _U32.pack(len(data) + 1) + data + b'\x00')
+    return size + pad + 4 + len(data) + 1
+
+
+def _serialize_diagnostics_general(stamp_ns, statuses):
+    """:func:`serialize_diagnostics` with the rosbags type store's serializer."""
     ts = typestore()
     status = ts.types['diagnostic_msgs/msg/DiagnosticStatus']
     key_value = ts.types['diagnostic_msgs/msg/KeyValue']

@@ -335,6 +335,8 @@ class MonitorCore:
         self.signature = None
         self.solution_problem = None  # why the last solve is not a result, or None
         self.signature_attempt = None  # (Load, speed) of the last signature job started
+        # (reference, values, model, ...) of _moved's last reference: its bounds, made once.
+        self._moved_bounds = (None, None, None)
         self.load_stamp = None  # (stamp, stamp - receipt) [ns] of the last accepted stamped load
         self.stamp_candidate = None  # [offset, stamp, loads] of a stamp step being confirmed
         self.signature_failed = False  # that job's sweep did not converge
@@ -836,24 +838,44 @@ class MonitorCore:
 
         ``reference`` is (load, speed).
         """
-        ref_load, ref_speed = reference
-        if abs(speed - ref_speed) > self.values['signature.speed_tolerance'] * max(
-            abs(ref_speed), 1.0
+        bounds = self._moved_bounds
+        if (
+            bounds[0] is not reference
+            or bounds[1] is not self.values
+            or bounds[2] is not self.model
         ):
-            return True
-        tolerance = self.values['signature.load_tolerance']
+            bounds = self._moved_bounds = self._tolerance_bounds(reference)
+        _, _, _, ref_load, ref_speed, speed_bound, force_bound, moment_bound = bounds
         # Plain floats, not Load.vector and np.linalg.norm: this runs every cycle.
-        force = max(math.hypot(ref_load.fx, ref_load.fy, ref_load.fz), 1.0)
+        if abs(speed - ref_speed) > speed_bound:
+            return True
         if (
             math.hypot(load.fx - ref_load.fx, load.fy - ref_load.fy, load.fz - ref_load.fz)
-            > tolerance * force
+            > force_bound
         ):
             return True
+        return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > moment_bound
+
+    def _tolerance_bounds(self, reference):
+        """Return what :meth:`_moved` compares with for ``reference`` (settings and model)."""
+        ref_load, ref_speed = reference
+        speed_bound = self.values['signature.speed_tolerance'] * max(abs(ref_speed), 1.0)
+        tolerance = self.values['signature.load_tolerance']
+        force = max(math.hypot(ref_load.fx, ref_load.fy, ref_load.fz), 1.0)
         # Moments against their own size or the force's moment about the pitch radius [N m].
         moment = max(
             math.hypot(ref_load.mx, ref_load.my), force * self.model.bearing.pitch_diameter / 2
         )
-        return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > tolerance * moment
+        return (
+            reference,
+            self.values,
+            self.model,
+            ref_load,
+            ref_speed,
+            speed_bound,
+            tolerance * force,
+            tolerance * moment,
+        )
 
     def accept_signature(self, model, signature):
         """Keep a finished signature if it is for the current model; returns its record or None."""
@@ -923,17 +945,18 @@ class MonitorCore:
         solution, so a caller holding unsolved cycles can tell when it must
         finish them first.
         """
+        # All side-effect free: the test that fails most cycles (one diagnosis a period) first.
+        if (
+            self.last_diagnosis_ns is not None
+            and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
+        ):
+            return False
         if not self.values['diagnosis.enabled'] or not self.vibration.full:
             return False
         if self.values['vibration.checks_enabled'] and (
             not self.vibration.healthy or self.sensor_state(self.receipt_time(now_ns))
         ):
             return False  # a faulty sensor's window is not assessed
-        if (
-            self.last_diagnosis_ns is not None
-            and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
-        ):
-            return False
         return self.vibration.speeds_usable
 
     def accept_diagnosis(self, model, diagnosis):
