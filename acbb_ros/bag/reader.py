@@ -14,6 +14,7 @@ import tempfile
 from pathlib import Path
 from acbb_ros.bag.cdr import typestore
 from acbb_ros.errors import ReplayError
+from acbb_ros.bag.fast_yaml import libyaml_for_rosbags
 from acbb_ros.bag.salvage import salvage
 from acbb_ros.bag.writer import RecordingError, load_yaml
 from rosbags.highlevel import AnyReader
@@ -137,7 +138,8 @@ class BagSource:
         if not unlisted:
             try:
                 self.reader = AnyReader([self.path], default_typestore=typestore())
-                self.reader.open()
+                with libyaml_for_rosbags():
+                    self.reader.open()
                 return
             except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds; judged below
                 self.reader = None
@@ -183,7 +185,8 @@ class BagSource:
         )
         try:
             self.reader = AnyReader([target], default_typestore=typestore())
-            self.reader.open()
+            with libyaml_for_rosbags():
+                self.reader.open()
         except Exception as exc:  # noqa: BLE001
             self.close()
             raise ReplayError(
