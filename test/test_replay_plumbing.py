@@ -11,7 +11,6 @@
 """
 
 import math
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -237,11 +236,9 @@ def test_a_damaged_offline_chunk_is_found_by_every_reader(tmp_path):
     with open(path, 'rb') as stream, pytest.raises(Exception):  # noqa: B017, PT011
         for _ in make_reader(stream).iter_messages():
             pass
-    # What it is compared with: the CRC32 that is not there would have changed too.
-    with open(path, 'rb') as stream:
-        damaged = next(c for c in _chunks(path) if c.message_start_time == chunk.message_start_time)
-    assert damaged.data != chunk.data
-    assert zlib.crc32(damaged.data) != zlib.crc32(chunk.data)
+    start = chunk.message_start_time
+    damaged = next(c for c in _chunks(path) if c.message_start_time == start)
+    assert damaged.data != chunk.data  # the damage is in the chunk the readers refused
 
 
 # --------------------------------------------------------------------------
