@@ -52,6 +52,7 @@ report's text and plots.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 import re
@@ -59,6 +60,9 @@ import shutil
 import time
 from pathlib import Path
 from typing import Callable, Optional
+
+import numpy as np
+
 from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
 from acbb_ros.monitor.settings import DEFAULTS, check_settings
@@ -300,11 +304,13 @@ class _Replayer:
         self.batch_steps = int(batch_steps)  # 0: every cycle solved on its own
         # Cycles begun and not yet solved: (PendingCycle, log time [ns], jobs due after it).
         self._pending = []
-        # What is to be written once they are, in order: (topic, data, log_ns) of an input, None
-        # for the next pending cycle's records, or a _DeferredDiagnostics.
+        # What is to be written, in order, once the pending cycles are solved (or, while none
+        # is, the inputs copied since the last output, written as one run before any other):
+        # (topic, data, log_ns) of an input, (None, _DeferredDiagnostics, log_ns) of a
+        # diagnostics message. Each pending cycle's records go before the entry at its slot.
         self._writes = []
-        # Inputs to copy while no cycle is pending, written as one run before any other output.
-        self._inputs = []
+        self._slots = []  # per pending cycle: len(self._writes) when it began
+        self._deferred = []  # indices in self._writes of the diagnostics messages
         self.batches = 0
 
     # --- output ---------------------------------------------------------------
@@ -313,19 +319,16 @@ class _Replayer:
 
         It goes after the records of any cycle still pending.
         """
-        if self._pending:
-            self._writes.append((topic, data, log_ns))
-        else:
-            inputs = self._inputs
-            inputs.append((topic, data, log_ns))
-            if len(inputs) >= INPUT_RUN:
-                self._write_inputs()
+        writes = self._writes
+        writes.append((topic, data, log_ns))
+        if not self._pending and len(writes) >= INPUT_RUN:
+            self._write_inputs()
 
     def _write_inputs(self):
         """Write the inputs copied while no cycle was pending: they go before anything later."""
-        if self._inputs:
-            topics, datas, log_times = zip(*self._inputs, strict=True)
-            self._inputs = []
+        if self._writes:
+            topics, datas, log_times = zip(*self._writes, strict=True)
+            self._writes = []
             self.recorder.write_many(topics, datas, log_times)
 
     def _encoder(self, topic, names):
@@ -346,9 +349,14 @@ class _Replayer:
         It is written now, or after the pending cycles are finished.
         """
         if self._pending:
+            self._deferred.append(len(self._writes))
             self._writes.append(
-                _DeferredDiagnostics(
-                    now_ns, self.core.status_inputs(now_ns), sum(self.messages.values())
+                (
+                    None,
+                    _DeferredDiagnostics(
+                        now_ns, self.core.status_inputs(now_ns), sum(self.messages.values())
+                    ),
+                    now_ns,
                 )
             )
         else:
@@ -472,7 +480,7 @@ class _Replayer:
         # so that the job sees the inputs and solutions of this very cycle.
         due = core.signature_due() or core.diagnosis_due(now_ns) or core.withdrawal_due(now_ns)
         self._pending.append((pending, log_ns, due))
-        self._writes.append(None)
+        self._slots.append(len(self._writes))
         self.timing['cycle'] += time.perf_counter() - started
         if due or len(self._pending) >= self.batch_steps:
             self.flush()
@@ -486,8 +494,8 @@ class _Replayer:
         """
         if not self._pending:
             return
-        pending, writes = self._pending, self._writes
-        self._pending, self._writes = [], []
+        pending, writes, slots, deferred = self._pending, self._writes, self._slots, self._deferred
+        self._pending, self._writes, self._slots, self._deferred = [], [], [], []
         core = self.core
         clock = time.perf_counter
         started = clock()
@@ -506,64 +514,32 @@ class _Replayer:
         # time, but for the diagnostics messages (their statuses are neither).
         problems = core.batch_problems(batch)
         records = core.batch_records(batch)
+        for problem in filter(None, problems):
+            self._count_reason('solver', problem)
         finishing = clock() - solved
         other = 0.0
-        # The batch's output messages in the order written, recorded in one run: the inputs
-        # copied before the first pending cycle began, then `writes` with each predicted
-        # cycle's records in place (filled below: the JointStates of a topic, which have the
-        # same names every cycle, are encoded together).
-        topics, datas, log_times = [], [], []
-        for topic, data, log_ns in self._inputs:
-            topics.append(topic)
-            datas.append(data)
-            log_times.append(log_ns)
-        self._inputs = []
-        record_topics = [self.out_topics[topic] for topic in records]
-        width = len(record_topics)
-        blank = (None,) * width
-        rows, slots, stamps = [], [], []  # of the predicted cycles: step, first record, stamp
-        step = finished = 0  # the next cycle's step; steps finished in the core
-        count_reason = self._count_reason
-        for item in writes:
-            if item is None:
-                if problems[step] is None:
-                    rows.append(step)
-                    slots.append(len(datas))
-                    stamps.append(pending[step][0].time_ns)
-                    topics += record_topics
-                    datas += blank
-                    log_times += (pending[step][1],) * width
-                else:
-                    count_reason('solver', problems[step])
-                step += 1
-            elif type(item) is tuple:
-                topics.append(item[0])
-                datas.append(item[1])
-                log_times.append(item[2])
-            else:  # the statuses after the cycles begun before it, as unbatched
-                t0 = clock()
-                core.finish_steps(batch, problems, finished, step)
-                finished = step
-                t1 = clock()
-                topic, data, log_ns = self._diagnostics_record(
-                    item.time_ns, item.inputs, item.messages
-                )
-                topics.append(topic)
-                datas.append(data)
-                log_times.append(log_ns)
-                finishing += t1 - t0
-                other += clock() - t1
+        topics, datas, log_times = map(list, zip(*writes, strict=True)) if writes else ([], [], [])
+        finished = 0  # steps finished in the core
+        for at in deferred:  # the statuses after the cycles begun before it, as unbatched
+            t0 = clock()
+            begun = bisect.bisect_right(slots, at)
+            core.finish_steps(batch, problems, finished, begun)
+            finished = begun
+            t1 = clock()
+            item = datas[at]
+            topics[at], datas[at], log_times[at] = self._diagnostics_record(
+                item.time_ns, item.inputs, item.messages
+            )
+            finishing += t1 - t0
+            other += clock() - t1
         t0 = clock()
-        core.finish_steps(batch, problems, finished, step)
+        core.finish_steps(batch, problems, finished, len(cycles))
         finishing += clock() - t0
-        if rows:
-            whole = len(rows) == len(problems)
-            for offset, (topic, (names, values)) in enumerate(records.items()):
-                encoded = self._encoder(topic, names).encode_many(
-                    stamps, values if whole else values[rows]
-                )
-                for slot, data in zip(slots, encoded, strict=True):
-                    datas[slot + offset] = data
+        predicted = [k for k, problem in enumerate(problems) if problem is None]
+        if predicted:
+            topics, datas, log_times = self._with_records(
+                (topics, datas, log_times), records, predicted, slots, pending
+            )
         if datas:
             self.recorder.write_many(topics, datas, log_times)
         self.timing['cycle'] += solved - started + finishing
@@ -571,6 +547,38 @@ class _Replayer:
         last, log_ns, due = pending[-1]
         if due and problems[-1] is None:
             self._jobs(last.time_ns, log_ns)
+
+    def _with_records(self, columns, records, predicted, slots, pending):
+        """Insert the records of the ``predicted`` cycles into the (topics, datas, log times).
+
+        Cycle ``k``'s records go before the entry at ``slots[k]``, in the order of
+        ``records``; the JointStates of a topic, which have the same names every
+        cycle, are encoded together.
+        """
+        topics, datas, log_times = columns
+        width = len(records)
+        count = len(topics)
+        at = np.asarray(slots)[predicted]  # the predicted cycles' slots, ascending
+        # Where each entry goes: after the records of the cycles at or before its slot.
+        moved = np.arange(count) + width * np.searchsorted(at, np.arange(count), side='right')
+        first = at + width * np.arange(len(at))  # each predicted cycle's first record
+        size = count + width * len(at)
+        out_topics, out_datas = np.empty(size, dtype=object), np.empty(size, dtype=object)
+        out_log_times = np.empty(size, dtype=np.int64)
+        out_topics[moved] = np.fromiter(topics, dtype=object, count=count)
+        out_datas[moved] = np.fromiter(datas, dtype=object, count=count)
+        out_log_times[moved] = log_times
+        stamps = [pending[k][0].time_ns for k in predicted]
+        cycle_log_times = [pending[k][1] for k in predicted]
+        whole = len(predicted) == len(pending)
+        for offset, (topic, (names, values)) in enumerate(records.items()):
+            encoded = self._encoder(topic, names).encode_many(
+                stamps, values if whole else values[predicted]
+            )
+            out_topics[first + offset] = self.out_topics[topic]
+            out_datas[first + offset] = np.fromiter(encoded, dtype=object, count=len(encoded))
+            out_log_times[first + offset] = cycle_log_times
+        return out_topics.tolist(), out_datas.tolist(), out_log_times.tolist()
 
     def _single_cycle(self, now_ns, log_ns):
         started = time.perf_counter()
