@@ -281,6 +281,9 @@ class CycleResult:
     )
 
 
+_new = object.__new__
+
+
 def _load_text(load):
     return (
         f'Fx {load.fx:g} N, Fy {load.fy:g} N, Fz {load.fz:g} N, '
@@ -657,7 +660,7 @@ class MonitorCore:
         )
         return self.finish_cycle(pending, solution)
 
-    def begin_cycle(self, now_ns):
+    def begin_cycle(self, now_ns, state=None):
         """First half of :meth:`cycle`: count it, move the cage to ``now_ns``, fix what to solve.
 
         Returns a :class:`PendingCycle` when the inputs allow a solve, else the
@@ -665,9 +668,12 @@ class MonitorCore:
         on earlier cycles' solutions, so cycles may be begun before the
         earlier ones are finished, provided they are finished in order and
         (see :meth:`would_solve`) no unsolvable cycle is begun in between.
+        ``state``: :meth:`cycle_state` at ``now_ns`` if the caller has taken it
+        since the last input (else it is taken here).
         """
         self.counters.cycles += 1
-        state, _ = self.input_state(self.receipt_time(now_ns))
+        if state is None:
+            state = self.cycle_state(now_ns)
         speed = self.speed[0] if self.speed else 0.0
         if self.last_cycle_ns is not None:
             dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
@@ -682,7 +688,18 @@ class MonitorCore:
         if state != 'ok':
             self.last_solution = None
             return CycleResult(state)
-        return PendingCycle(now_ns, state, self.load[0], speed, self.cage_angle, self.previous)
+        # The frozen dataclass's fields filled directly (its __init__ sets each through
+        # object.__setattr__): the same object, and this runs every cycle.
+        pending = _new(PendingCycle)
+        pending.__dict__.update(
+            time_ns=now_ns,
+            state=state,
+            load=self.load[0],
+            speed=speed,
+            cage_angle=self.cage_angle,
+            initial=self.previous,
+        )
+        return pending
 
     def would_solve(self, now_ns):
         """Whether a cycle begun at ``now_ns`` would be solvable (a :class:`PendingCycle`).
@@ -690,7 +707,11 @@ class MonitorCore:
         An unsolvable cycle's :meth:`begin_cycle` clears the last solution, so
         a caller holding unfinished cycles finishes them first.
         """
-        return self.input_state(self.receipt_time(now_ns))[0] == 'ok'
+        return self.cycle_state(now_ns) == 'ok'
+
+    def cycle_state(self, now_ns):
+        """Return the input state of a cycle at ``now_ns`` ('ok': it would be solved)."""
+        return self.input_state(self.receipt_time(now_ns))[0]
 
     def receipt_time(self, cycle_ns):
         """Return the receipt-clock time of a cycle at ``cycle_ns`` (for freshness).

@@ -469,10 +469,11 @@ class _Replayer:
             self._single_cycle(now_ns, log_ns)
             return
         core = self.core
-        if self._pending and not core.would_solve(now_ns):
+        state = core.cycle_state(now_ns)  # solving the pending cycles does not change it
+        if self._pending and state != 'ok':
             self.flush()  # an unsolvable cycle clears the latest solution: keep the order
         started = time.perf_counter()
-        pending = core.begin_cycle(now_ns)
+        pending = core.begin_cycle(now_ns, state)
         if isinstance(pending, CycleResult):
             self.timing['cycle'] += time.perf_counter() - started
             return  # nothing to solve, publish or start
