@@ -222,7 +222,8 @@ _WRENCH = struct.Struct('<6d')
 
 
 def _little_endian(raw):
-    return bytes(raw[:2]) == _CDR_LE[0]
+    """Whether ``raw`` (2 bytes or more) starts with the little-endian CDR header."""
+    return raw[0] == 0 and raw[1] == 1  # _CDR_LE[0], without a slice per message
 
 
 def decode_float64(raw):

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import functools
 import os
 import threading
 import time
@@ -159,6 +160,7 @@ def load_yaml(text):
 # Topics, message definitions and QoS text
 
 
+@functools.lru_cache(maxsize=128)  # the Jazzy type store is fixed: one text per type
 def message_definition(msgtype: str) -> tuple[str, str]:
     """
     Return the ``ros2msg`` definition text and RIHS01 hash of a message type.
