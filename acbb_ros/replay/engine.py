@@ -253,6 +253,8 @@ class _Replayer:
         self.source_start = source.reader.start_time
         self.core = MonitorCore(settings) if core is None else core
         self.trigger = settings['cycle_trigger']
+        # The trigger as flags (feed tests them every message).
+        self._timer, self._on_stamps = self.trigger == 'timer', self.trigger == 'load'
         self.frame = settings['frame_id']
         ns = inputs.namespace
         self.fqn = f'{ns}/{NODE_NAME}'
@@ -398,7 +400,7 @@ class _Replayer:
         first dimension's size or None) of a vibration block.
         """
         core = self.core
-        if self.trigger == 'timer':
+        if self._timer:
             if self.next_cycle_ns is None:
                 self.next_cycle_ns = log_ns + self.period_ns
             while self.next_cycle_ns < log_ns:  # messages logged at a cycle's time came first
@@ -421,15 +423,12 @@ class _Replayer:
                 self.history['speed'].append((log_ns, core.speed[0]))
         elif role == 'load':
             frame_id, force, moment, stamp_ns = msg
+            on_stamps = self._on_stamps
             problem = core.on_load(
-                frame_id,
-                force,
-                moment,
-                log_ns,
-                stamp_ns if self.trigger == 'load' else None,
+                frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
             )
             self.history['load'].append((log_ns, force + moment[:2]))
-            if problem is None and self.trigger == 'load':
+            if problem is None and on_stamps:
                 self._cycle(stamp_ns, log_ns)
         else:
             problem = core.on_vibration(msg[0], msg[1], log_ns)
@@ -729,7 +728,7 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, cor
     role_of = {
         c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t
     }
-    topic_of = {c.id: c.topic for c in connections}
+    route = {c.id: (c.topic, role_of[c.id]) for c in connections}  # what to write, what to feed
     decoders = {
         c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
     }
@@ -762,13 +761,19 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, cor
             except Exception as exc:  # noqa: BLE001 - a message that does not parse: the same
                 error = exc
             timing['read'] += time.perf_counter() - t0
-            for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
-                cid = connection.id
-                write(topic_of[cid], raw, log_ns)
-                feed(role_of[cid], msg, log_ns)
-                count += 1
-                if progress is not None and count % PROGRESS_EVERY == 0:
-                    progress((log_ns - start) / span)
+            if progress is None:
+                for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
+                    topic, role = route[connection.id]
+                    write(topic, raw, log_ns)
+                    feed(role, msg, log_ns)
+            else:
+                for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
+                    topic, role = route[connection.id]
+                    write(topic, raw, log_ns)
+                    feed(role, msg, log_ns)
+                    count += 1
+                    if count % PROGRESS_EVERY == 0:
+                        progress((log_ns - start) / span)
             if decoded:
                 first = batch[0][1] if first is None else first
                 last = batch[len(decoded) - 1][1]
