@@ -222,20 +222,22 @@ def bag_io_figures(bag, output_bag, work, repeats):
     spent = {'before': [], 'after': []}
     for _ in range(repeats):
         spent['before'].append(timed(one_by_one))  # as before: zstd at the library's level 3
-        spent['after'].append(timed(in_runs, zstd_level=OFFLINE_ZSTD_LEVEL))
+        # As the replay writes: its zstd level, frame checksums instead of chunk CRC32s.
+        spent['after'].append(timed(in_runs, zstd_level=OFFLINE_ZSTD_LEVEL, chunk_crc=False))
     before, after = (statistics.median(spent[k]) for k in ('before', 'after'))
     _figure(
         f'write {len(messages)} output messages (write each, zstd 3 -> write_many, '
-        f'zstd {OFFLINE_ZSTD_LEVEL})',
+        f'zstd {OFFLINE_ZSTD_LEVEL}, no chunk CRC32)',
         len(messages),
         before,
         after,
     )
-    spent = {'level 3': [], 'level 1': []}
+    spent = {'level 3': []}
     for _ in range(repeats):
         spent['level 3'].append(timed(in_runs))
     _figure(
-        'of which the zstd level (write_many at zstd 3 -> zstd 1)',
+        f'of which the zstd level and CRC32s (write_many at zstd 3 -> zstd {OFFLINE_ZSTD_LEVEL}, '
+        'no chunk CRC32)',
         len(messages),
         statistics.median(spent['level 3']),
         after,
