@@ -2,9 +2,9 @@
 
 * libyaml's emitter writes the metadata texts ``yaml.safe_dump`` writes;
   :mod:`acbb_ros.bag.fast_yaml` reads what ruamel reads (rosbags' loader);
-* the replay output's chunks carry zstd frame checksums instead of CRC32s:
-  rosbags and mcap read the same messages as from a CRC32 bag, and a damaged
-  chunk is still found by each reader;
+* the replay output's chunks carry zstd frame checksums instead of CRC32s
+  (and its files are not fsynced): rosbags and mcap read the same messages as
+  from a CRC32 bag, and a damaged chunk is still found by each reader;
 * the diagnostics CDR writer gives the general serializer's bytes;
 * the wrench checks give the general checks' answers;
 * a batch finished at once leaves the core as finishing it cycle by cycle.
@@ -172,6 +172,7 @@ def _record(directory, chunk_crc):
         flush_interval_s=None,
         background_flush=False,
         chunk_crc=chunk_crc,
+        durable=chunk_crc,  # the replay's recorder: neither CRC32s nor fsyncs
     ) as rec:
         for start in range(0, len(messages), 100):
             assert rec.write_many(*zip(*messages[start : start + 100], strict=True)) == 100

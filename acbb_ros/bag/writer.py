@@ -519,7 +519,13 @@ class BagRecorder:
         Without it the interval is only checked in :meth:`write`.
     fsync : bool
         Also fsync at each timed flush (survives power loss, costs I/O).
-        Segment ends and metadata rewrites are always fsynced.
+        Segment ends and metadata rewrites are fsynced unless ``durable`` is off.
+    durable : bool
+        Fsync segment ends and metadata.yaml rewrites (default). False for
+        bags written offline (replay output), which a crash or power loss
+        leaves to be written again: the writes are the same, the operating
+        system puts them on disk when it will (~20 ms of waiting for a 15 MB
+        replay output saved); metadata.yaml is still replaced atomically.
     reserve_bytes : int, optional
         Size of the reserve file released when the disk is full, so that
         the segment in progress and metadata.yaml can still be finished
@@ -564,6 +570,7 @@ class BagRecorder:
         compression: str = 'zstd',
         background_flush: bool = True,
         fsync: bool = False,
+        durable: bool = True,
         reserve_bytes: Optional[int] = None,
         min_free_bytes: int = 0,
         resume_on_space: bool = False,
@@ -612,6 +619,7 @@ class BagRecorder:
         self._flush_interval_s = None if flush_interval_s is None else float(flush_interval_s)
         self._compression = _COMPRESSION[compression]
         self._fsync = fsync
+        self._durable = bool(durable)
         self._reserve_minimum = int(reserve_bytes)
         self._min_free_bytes = int(min_free_bytes)
         self._resume_on_space = bool(resume_on_space)
@@ -1341,7 +1349,8 @@ class BagRecorder:
             writer.finish()
             self._finishing = True
         stream.commit()  # a retry after an error commits what finish() wrote before
-        stream.fsync()
+        if self._durable:
+            stream.fsync()
         stream.close()
         self._finishing = False
         self._finished.append(segment)
@@ -1420,7 +1429,7 @@ class BagRecorder:
 
     def _write_metadata(self) -> None:
         text = dump_yaml(self._metadata())
-        _atomic_write(self.directory / METADATA_FILENAME, text)
+        _atomic_write(self.directory / METADATA_FILENAME, text, self._durable)
 
 
 def _describe(exc: OSError, doing: str) -> str:
@@ -1430,14 +1439,18 @@ def _describe(exc: OSError, doing: str) -> str:
     return f'{exc} ({doing})'
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    """Replace ``path`` by ``text`` so that readers see old or new, never half."""
+def _atomic_write(path: Path, text: str, durable: bool = True) -> None:
+    """Replace ``path`` by ``text`` so that readers see old or new, never half.
+
+    ``durable``: fsync the file and its folder (so that a power loss leaves old or new too).
+    """
     tmp = path.with_name(path.name + '.tmp')
     try:
         with open(tmp, 'w', encoding='utf-8') as stream:
             stream.write(text)
             stream.flush()
-            os.fsync(stream.fileno())
+            if durable:
+                os.fsync(stream.fileno())
     except OSError:
         try:
             tmp.unlink()
@@ -1445,6 +1458,8 @@ def _atomic_write(path: Path, text: str) -> None:
             pass
         raise
     os.replace(tmp, path)
+    if not durable:
+        return
     try:
         dir_fd = os.open(path.parent, os.O_RDONLY)
     except OSError:

@@ -283,6 +283,7 @@ class _Replayer:
             chunk_size=OFFLINE_CHUNK_SIZE,
             zstd_level=OFFLINE_ZSTD_LEVEL,
             chunk_crc=False,  # zstd's frame checksums instead: the same check, ~10x cheaper
+            durable=False,  # offline: a crash means replaying again, no fsync needed
             flush_interval_s=None,
             background_flush=False,
         )
