@@ -351,3 +351,49 @@ def test_a_batch_finished_at_once_leaves_the_core_as_cycle_by_cycle():
         for topic, (names, values) in records.items():
             assert list(names) == list(expected[topic][0])
             assert np.array_equal(values[k], expected[topic][1])
+
+
+# --------------------------------------------------------------------------
+# The sensor checks of many blocks at once
+
+
+def _blocks():
+    """Healthy, flat, clipped (one end, both ends), stuck, quiet, overloaded, non-finite blocks."""
+    rng = np.random.default_rng(11)
+    n = 1000
+    healthy = [rng.normal(0, 5, n) for _ in range(20)]
+    flat = [np.full(n, 0.25), np.zeros(n)]
+    clipped = np.clip(rng.normal(0, 5, n), -100, 6.0)
+    both = np.clip(rng.normal(0, 5, n), -6.0, 6.0)
+    stuck = rng.normal(0, 5, n)
+    stuck[300:450] = 1.5
+    short_stuck = rng.normal(0, 5, n)
+    short_stuck[10:60] = 2.0
+    quiet, loud = rng.normal(0, 1e-4, n), rng.normal(0, 5e3, n)
+    bad = rng.normal(0, 5, n)
+    bad[7] = math.nan
+    spread = [rng.normal(0, 10.0**e, n) for e in range(-5, 5)]
+    return healthy + flat + [clipped, both, stuck, short_stuck, quiet, loud, bad] + spread
+
+
+def test_sensor_checks_of_many_blocks_are_those_of_each():
+    from acbb_ros.monitor.inputs import (
+        SensorLimits,
+        block_extremes,
+        sensor_problem,
+        sensor_problems,
+    )
+
+    blocks = _blocks()
+    limits = SensorLimits()
+    together = sensor_problems(np.stack(blocks), limits)
+    problems = set()
+    for block, (extremes, problem) in zip(blocks, together, strict=True):
+        assert extremes == block_extremes(block) or math.isnan(extremes[0])
+        if np.isfinite(block).all():
+            assert problem == sensor_problem(block, limits)
+            kinds = ('flat line', 'clipping', 'stuck value', 'implausible RMS')
+            problems.add(
+                next((k for k in kinds if problem.startswith(k)), problem) if problem else None
+            )
+    assert problems == {None, 'flat line', 'clipping', 'stuck value', 'implausible RMS'}

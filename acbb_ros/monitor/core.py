@@ -555,19 +555,23 @@ class MonitorCore:
         self.counters.time_base_changes += 1
         return True
 
-    def on_vibration(self, samples, declared_size, now_ns):
+    def on_vibration(self, samples, declared_size, now_ns, checked=None):
         """Take a vibration block; returns why it was refused, or None.
 
         A block that is well-formed but cannot come from a working sensor
         (:func:`~acbb_ros.monitor.inputs.sensor_problem`, or samples missing
         against ``vibration_sample_rate_hz``) is kept, but marks the window
         unhealthy: no diagnosis until it has slid out (:attr:`sensor_fault`).
+        ``checked``: the block's (extremes, sensor problem) as
+        :func:`~acbb_ros.monitor.inputs.sensor_problems` gives them with
+        :attr:`sensor_limits` (the replay checks a chunk's blocks at once), or
+        None: checked here.
         """
         checks = self.values['vibration.checks_enabled']
         self.last_vibration_ns = now_ns
         values = np.asarray(samples, dtype=float)
         # Each block's extremes once, for both checks (two passes, not six).
-        extremes = block_extremes(values)
+        extremes = block_extremes(values) if checked is None else checked[0]
         problem = vibration_problem(values, declared_size, self.limits, extremes=extremes)
         if problem:
             if checks:
@@ -577,9 +581,11 @@ class MonitorCore:
         self.counters.vibration_samples += len(values)
         self.vibration.append(values, self.speed[0] if self.speed else math.nan)
         if checks:
-            fault = sensor_problem(
-                values, self.sensor_limits, extremes=extremes
-            ) or self._missing_samples(len(values), now_ns)
+            if checked is None:
+                fault = sensor_problem(values, self.sensor_limits, extremes=extremes)
+            else:
+                fault = checked[1]
+            fault = fault or self._missing_samples(len(values), now_ns)
             if fault:
                 self._sensor_fault(fault, now_ns)
         return None

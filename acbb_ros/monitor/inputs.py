@@ -157,36 +157,98 @@ def sensor_problem(values, limits, *, extremes=None):
     """
     n = len(values)
     low, high = extremes or block_extremes(values)
+
+    def equal_to(level):
+        return int(np.count_nonzero(values == level))
+
+    def repeats():
+        return n - 1 - int(np.count_nonzero(values[1:] != values[:-1]))
+
+    def rms():
+        # np.std's arithmetic (mean, deviations, pairwise sum of squares), without its overhead.
+        deviation = values - values.sum() / n
+        return math.sqrt(float((deviation * deviation).sum() / n))
+
+    return _sensor_verdict(values, low, high, limits, equal_to, repeats, rms)
+
+
+def sensor_problems(blocks, limits):
+    """
+    :func:`block_extremes` and :func:`sensor_problem` of each row of ``blocks``.
+
+    ``blocks`` is a (blocks, samples) float array, samples >= 1. The same
+    numbers and answers as the functions of each row (the reductions run
+    along each row as they run along a 1-D block), with each reduction made
+    once for all rows: for the replay, which has a chunk's blocks at once.
+    A row that is not finite gets its extremes and a meaningless problem
+    (:func:`vibration_problem` refuses such a block first).
+
+    Returns
+    -------
+    list of ((low, high), problem or None)
+
+    """
+    count, n = blocks.shape
+    with np.errstate(invalid='ignore', over='ignore'):
+        lows, highs = blocks.min(axis=1), blocks.max(axis=1)
+        at_low = np.count_nonzero(blocks == lows[:, None], axis=1).tolist()
+        at_high = np.count_nonzero(blocks == highs[:, None], axis=1).tolist()
+        repeats = (n - 1 - np.count_nonzero(blocks[:, 1:] != blocks[:, :-1], axis=1)).tolist()
+        deviation = blocks - (blocks.sum(axis=1) / n)[:, None]
+        mean_squares = ((deviation * deviation).sum(axis=1) / n).tolist()
+    out = []
+    for k, (low, high) in enumerate(zip(lows.tolist(), highs.tolist(), strict=True)):
+
+        def equal_to(level, k=k, low=low):
+            return at_low[k] if level == low else at_high[k]
+
+        problem = _sensor_verdict(
+            blocks[k],
+            low,
+            high,
+            limits,
+            equal_to,
+            lambda k=k: repeats[k],
+            lambda k=k: math.sqrt(mean_squares[k]) if mean_squares[k] >= 0 else math.nan,
+        )
+        out.append(((low, high), problem))
+    return out
+
+
+def _sensor_verdict(values, low, high, limits, equal_to, repeats, rms):
+    """:func:`sensor_problem` of a block given its extremes and ways to count and measure it.
+
+    ``equal_to(level)``: samples equal to ``low`` or ``high``; ``repeats()``:
+    equal neighbours; ``rms()``: AC RMS [m/s^2]. Each is asked for only when a
+    check needs it.
+    """
+    n = len(values)
     peak_to_peak = high - low
     if peak_to_peak <= limits.flat_ptp:
         return f'flat line: every sample is {values[0]:.6g} m/s^2 (dead or disconnected sensor?)'
     # The peak magnitude is max |v| = max(-min, max); |v| reaches it only at +-peak.
     peak = max(-low, high)
-    at_peak = int(np.count_nonzero(values == high)) if high == peak else 0
+    at_peak = equal_to(high) if high == peak else 0
     if -low == peak:
-        at_peak += int(np.count_nonzero(values == low))
+        at_peak += equal_to(low)
     if at_peak > 1 and at_peak >= limits.clip_fraction * n:
         return (
             f'clipping: {at_peak} of {n} samples at the peak {peak:.6g} m/s^2 '
             '(sensor or input range saturated)'
         )
-    if n >= limits.stuck_run:
-        # A run of r equal samples holds r - 1 equal neighbours: with fewer than
-        # stuck_run - 1 in the whole block (a live signal has next to none) there is none.
-        repeats = n - 1 - int(np.count_nonzero(values[1:] != values[:-1]))
-        if repeats >= limits.stuck_run - 1:
-            changes = np.flatnonzero(np.diff(values) != 0)
-            edges = np.concatenate(([-1], changes, [n - 1]))
-            run = int(np.diff(edges).max())
-            if run >= limits.stuck_run:
-                return f'stuck value: one value repeated for {run} samples'
-    # np.std's arithmetic (mean, deviations, pairwise sum of squares), without its overhead.
-    deviation = values - values.sum() / n
-    rms = math.sqrt(float((deviation * deviation).sum() / n))
-    if rms < limits.min_rms:
-        return f'implausible RMS {rms:.3g} m/s^2 (below {limits.min_rms:g}: no live sensor?)'
-    if rms > limits.max_rms:
-        return f'implausible RMS {rms:.3g} m/s^2 (above {limits.max_rms:g}: overload or scale?)'
+    # A run of r equal samples holds r - 1 equal neighbours: with fewer than
+    # stuck_run - 1 in the whole block (a live signal has next to none) there is none.
+    if n >= limits.stuck_run and repeats() >= limits.stuck_run - 1:
+        changes = np.flatnonzero(np.diff(values) != 0)
+        edges = np.concatenate(([-1], changes, [n - 1]))
+        run = int(np.diff(edges).max())
+        if run >= limits.stuck_run:
+            return f'stuck value: one value repeated for {run} samples'
+    value = rms()
+    if value < limits.min_rms:
+        return f'implausible RMS {value:.3g} m/s^2 (below {limits.min_rms:g}: no live sensor?)'
+    if value > limits.max_rms:
+        return f'implausible RMS {value:.3g} m/s^2 (above {limits.max_rms:g}: overload or scale?)'
     return None
 
 

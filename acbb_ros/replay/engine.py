@@ -65,6 +65,7 @@ import numpy as np
 
 from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
+from acbb_ros.monitor.inputs import sensor_problems
 from acbb_ros.monitor.settings import DEFAULTS, check_settings
 from acbb_ros.bag.cdr import (
     JointStateEncoder,
@@ -431,8 +432,8 @@ class _Replayer:
             self.history['load'].append((log_ns, force + moment[:2]))
             if problem is None and on_stamps:
                 self._cycle(stamp_ns, log_ns)
-        else:
-            problem = core.on_vibration(msg[0], msg[1], log_ns)
+        else:  # (samples, size) or (samples, size, checked): see _check_blocks
+            problem = core.on_vibration(*msg[:2], log_ns, *msg[2:])
         if problem:
             self._count_reason(role, problem)
             if len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
@@ -730,11 +731,14 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, cor
         c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t
     }
     route = {c.id: (c.topic, role_of[c.id]) for c in connections}  # what to write, what to feed
+    vibration = {cid for cid, role in role_of.items() if role == 'vibration'}
     decoders = {
         c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
     }
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
     replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core)
+    # The sensor checks of a batch's vibration blocks, made for all of them at once.
+    check_blocks = bool(vibration) and replayer.core.values['vibration.checks_enabled']
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
     first = last = None
     read_error = ''
@@ -762,6 +766,8 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, cor
             except Exception as exc:  # noqa: BLE001 - a message that does not parse: the same
                 error = exc
             timing['read'] += time.perf_counter() - t0
+            if check_blocks and decoded:
+                _check_blocks(batch, decoded, vibration, replayer.core.sensor_limits)
             if progress is None:
                 for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
                     topic, role = route[connection.id]
@@ -785,6 +791,24 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, cor
     finally:
         replayer.recorder.close()
     return _Run(replayer, first, last, ignored, read_error)
+
+
+def _check_blocks(batch, decoded, vibration, limits):
+    """Give each decoded vibration block of ``batch`` its sensor checks (``sensor_problems``).
+
+    ``decoded[k]`` becomes (samples, size, (extremes, sensor problem)), what
+    MonitorCore.on_vibration takes as checked; blocks of one length are checked together.
+    """
+    by_length = {}
+    for k in range(len(decoded)):
+        if batch[k][0].id in vibration:
+            samples = np.asarray(decoded[k][0], dtype=float)
+            if samples.ndim == 1 and len(samples):
+                by_length.setdefault(len(samples), []).append((k, samples))
+    for blocks in by_length.values():
+        checked = sensor_problems(np.stack([samples for _, samples in blocks]), limits)
+        for (k, _), result in zip(blocks, checked, strict=True):
+            decoded[k] = (decoded[k][0], decoded[k][1], result)
 
 
 def _vibration_rate(source, inputs, values, given, notices):
