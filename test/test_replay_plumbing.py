@@ -397,3 +397,21 @@ def test_sensor_checks_of_many_blocks_are_those_of_each():
                 next((k for k in kinds if problem.startswith(k)), problem) if problem else None
             )
     assert problems == {None, 'flat line', 'clipping', 'stuck value', 'implausible RMS'}
+
+
+def test_the_collector_threshold_is_put_back(tmp_path):
+    """Raised while replaying (also when replays overlap), the old one afterwards."""
+    import gc
+
+    from acbb_ros.replay.engine import REPLAY_GC_THRESHOLD, _young_collections_every, replay_bag
+
+    before = gc.get_threshold()
+    with _young_collections_every(REPLAY_GC_THRESHOLD):
+        assert gc.get_threshold()[0] == max(before[0], REPLAY_GC_THRESHOLD)
+        with _young_collections_every(REPLAY_GC_THRESHOLD):
+            pass
+        assert gc.get_threshold()[0] == max(before[0], REPLAY_GC_THRESHOLD)
+    assert gc.get_threshold() == before
+    result = replay_bag(ROOT / 'bags' / 'healthy', tmp_path / 'out', report=False)
+    assert result.ok and result.predictions > 0
+    assert gc.get_threshold() == before

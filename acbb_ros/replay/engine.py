@@ -53,10 +53,13 @@ report's text and plots.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import dataclasses
+import gc
 import math
 import re
 import shutil
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Optional
@@ -111,6 +114,10 @@ INPUT_RUN = 256
 PROGRESS_EVERY = 256
 #: Rejection reasons kept as examples for the report (the counts are complete).
 MAX_REJECTION_EXAMPLES = 5
+#: Young-generation threshold of the garbage collector while a bag is replayed (default 700):
+#: one young collection for a 60 s bag instead of ~45, and full ones 100 times rarer; at most
+#: this many container objects wait for a collection (a few MB).
+REPLAY_GC_THRESHOLD = 10_000
 
 
 # --------------------------------------------------------------------------
@@ -719,12 +726,49 @@ def _input_decoder(role, msgtype, deserialize):
     return decode
 
 
+@contextlib.contextmanager
+def _young_collections_every(allocations):
+    """Run the block with Python's youngest-generation threshold at least ``allocations``.
+
+    The cyclic garbage collector runs a young collection every 700 net
+    allocations of container objects by default, and a full one (every object
+    of the process: the type store, scipy, the model) every 100 of those;
+    a replay allocates and frees a few tuples per message, which triggered ~45
+    young collections and, now and then, a full one (~60 ms) per 60 s of bag.
+    Its garbage goes by reference counting; the rare cycles are collected
+    as before, later. The old threshold is put back on leaving (it is
+    process-wide: other threads collect less often meanwhile, too).
+    """
+    with _GC_LOCK:  # replays in threads: the first sets it, the last puts the old one back
+        if not _GC_SAVED:
+            old = gc.get_threshold()
+            _GC_SAVED.append(old)
+            gc.set_threshold(max(old[0], allocations), *old[1:])
+        _GC_SAVED.append(None)
+    try:
+        yield
+    finally:
+        with _GC_LOCK:
+            _GC_SAVED.pop()
+            if len(_GC_SAVED) == 1:
+                gc.set_threshold(*_GC_SAVED.pop())
+
+
+_GC_LOCK = threading.Lock()
+_GC_SAVED = []  # [the threshold before, then one None per replay running]
+
+
 def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None):
     """Feed every input message of ``source`` to a new :class:`_Replayer`.
 
     ``core``: a new MonitorCore of ``values`` to run it (default: one made here).
     The output bag is closed on return.
     """
+    with _young_collections_every(REPLAY_GC_THRESHOLD):
+        return _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core)
+
+
+def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core):
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
     role_of = {
