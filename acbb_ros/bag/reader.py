@@ -14,9 +14,9 @@ import tempfile
 from pathlib import Path
 from acbb_ros.bag.cdr import typestore
 from acbb_ros.errors import ReplayError
-import yaml
+from acbb_ros.bag.fast_yaml import libyaml_for_rosbags
 from acbb_ros.bag.salvage import salvage
-from acbb_ros.bag.writer import RecordingError
+from acbb_ros.bag.writer import RecordingError, load_yaml
 from rosbags.highlevel import AnyReader
 
 # --------------------------------------------------------------------------
@@ -57,7 +57,7 @@ def _unlisted_segments(path):
     if not path.is_dir() or not meta.is_file():
         return []
     try:
-        info = yaml.safe_load(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
+        info = load_yaml(meta.read_text(encoding='utf-8'))['rosbag2_bagfile_information']
         listed = {Path(p).name for p in info.get('relative_file_paths') or ()}
     except Exception:  # noqa: BLE001 - a bad metadata.yaml is rosbags' error to report
         return []
@@ -138,7 +138,8 @@ class BagSource:
         if not unlisted:
             try:
                 self.reader = AnyReader([self.path], default_typestore=typestore())
-                self.reader.open()
+                with libyaml_for_rosbags():
+                    self.reader.open()
                 return
             except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds; judged below
                 self.reader = None
@@ -184,7 +185,8 @@ class BagSource:
         )
         try:
             self.reader = AnyReader([target], default_typestore=typestore())
-            self.reader.open()
+            with libyaml_for_rosbags():
+                self.reader.open()
         except Exception as exc:  # noqa: BLE001
             self.close()
             raise ReplayError(

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import functools
 import os
 import threading
 import time
@@ -79,10 +80,11 @@ DEFAULT_CHUNK_SIZE = 64 * 1024
 #: sample bags) [bytes]: no process can be killed mid-file, so no crash safety
 #: is needed; 1 MiB chunks compress well and keep the index small.
 OFFLINE_CHUNK_SIZE = 1 << 20
-#: zstd level of bags written offline (replay output): level 1 compresses the replay's
-#: chunks (names and doubles) ~1.7x faster than the library's level 3, to the same size
-#: (measured on a 60 s replay's 1 MiB chunks: 1.2 vs 2.0 ms, 435 vs 437 kB a chunk).
-OFFLINE_ZSTD_LEVEL = 1
+#: zstd level of bags written offline (replay output): one of zstd's fast levels. On a 60 s
+#: replay's 36 1-MiB chunks (names, doubles and the copied vibration samples, which do not
+#: compress): level 3 (the library's) 83 ms, 14.9 MB; 1: 50 ms, 14.9 MB; -3: 23 ms, 15.6 MB
+#: (decompressing 10 ms instead of 30-47): +4 % of file for half the compression time.
+OFFLINE_ZSTD_LEVEL = -3
 #: zstd levels :class:`BagRecorder` takes (zstd's fast levels go lower; these suffice).
 ZSTD_LEVELS = range(-7, 23)
 #: Default upper bound on the age of data not yet handed to the OS [s].
@@ -137,10 +139,28 @@ class RecordingError(AcbbError):
     """A recording cannot be written or a broken one cannot be salvaged."""
 
 
+#: libyaml's emitter and parser where PyYAML was built with them (its wheels are): the same
+#: text and values as ``yaml.safe_dump`` / ``yaml.safe_load`` (test_bag_metadata compares the
+#: texts), ~5x faster; a recording dumps its metadata at start, per segment and at close.
+_YAML_DUMPER = getattr(yaml, 'CSafeDumper', yaml.SafeDumper)
+_YAML_LOADER = getattr(yaml, 'CSafeLoader', yaml.SafeLoader)
+
+
+def dump_yaml(data) -> str:
+    """``yaml.safe_dump(data, sort_keys=False, default_flow_style=False)``, with libyaml."""
+    return yaml.dump(data, Dumper=_YAML_DUMPER, sort_keys=False, default_flow_style=False)
+
+
+def load_yaml(text):
+    """``yaml.safe_load(text)``, with libyaml (raises yaml.YAMLError)."""
+    return yaml.load(text, Loader=_YAML_LOADER)
+
+
 # --------------------------------------------------------------------------
 # Topics, message definitions and QoS text
 
 
+@functools.lru_cache(maxsize=128)  # the Jazzy type store is fixed: one text per type
 def message_definition(msgtype: str) -> tuple[str, str]:
     """
     Return the ``ros2msg`` definition text and RIHS01 hash of a message type.
@@ -183,7 +203,21 @@ def dump_qos_profiles(profiles: Sequence[Mapping]) -> str:
     """
     if not profiles:
         return ''
-    return yaml.safe_dump([dict(p) for p in profiles], default_flow_style=False, sort_keys=False)
+    plain = [dict(p) for p in profiles]
+    key = repr(plain)  # the values are plain data: equal reprs, equal texts
+    text = _QOS_TEXTS.get(key)
+    if text is None:
+        text = dump_yaml(plain)
+        if len(_QOS_TEXTS) < _QOS_TEXTS_KEPT:
+            _QOS_TEXTS[key] = text
+    return text
+
+
+#: Texts of :func:`dump_qos_profiles` by the repr of their profiles: a bag's topics have a few
+#: kinds of QoS, and each topic's text is made for every segment's channel.
+_QOS_TEXTS = {}
+#: Most texts kept (a process records a few kinds of publishers).
+_QOS_TEXTS_KEPT = 256
 
 
 def load_qos_profiles(value) -> tuple[dict, ...]:
@@ -197,7 +231,7 @@ def load_qos_profiles(value) -> tuple[dict, ...]:
         return ()
     if isinstance(value, str):
         try:
-            value = yaml.safe_load(value)
+            value = load_yaml(value)
         except yaml.YAMLError:
             return ()
     if not isinstance(value, list):
@@ -485,7 +519,13 @@ class BagRecorder:
         Without it the interval is only checked in :meth:`write`.
     fsync : bool
         Also fsync at each timed flush (survives power loss, costs I/O).
-        Segment ends and metadata rewrites are always fsynced.
+        Segment ends and metadata rewrites are fsynced unless ``durable`` is off.
+    durable : bool
+        Fsync segment ends and metadata.yaml rewrites (default). False for
+        bags written offline (replay output), which a crash or power loss
+        leaves to be written again: the writes are the same, the operating
+        system puts them on disk when it will (~20 ms of waiting for a 15 MB
+        replay output saved); metadata.yaml is still replaced atomically.
     reserve_bytes : int, optional
         Size of the reserve file released when the disk is full, so that
         the segment in progress and metadata.yaml can still be finished
@@ -503,6 +543,12 @@ class BagRecorder:
         zstd level of the chunks (``compression='zstd'``); default the
         ``mcap`` library's (3). :data:`OFFLINE_ZSTD_LEVEL` for bags written
         offline.
+    chunk_crc : bool
+        Give each chunk the CRC32 of its records (default). False, with zstd:
+        the chunks' zstd frames carry zstd's content checksum instead (the
+        CRC field is 0, "none" for MCAP readers; every zstd decompressor
+        checks the frame's), which costs a fraction of the CRC32 (bags written
+        offline); with another compression, False is ignored.
 
     Notes
     -----
@@ -524,10 +570,12 @@ class BagRecorder:
         compression: str = 'zstd',
         background_flush: bool = True,
         fsync: bool = False,
+        durable: bool = True,
         reserve_bytes: Optional[int] = None,
         min_free_bytes: int = 0,
         resume_on_space: bool = False,
         zstd_level: Optional[int] = None,
+        chunk_crc: bool = True,
     ):
         if max_bytes is not None and max_bytes <= 0:
             raise ConfigError('max_bytes', f'must be positive, got {max_bytes}')
@@ -558,6 +606,7 @@ class BagRecorder:
                 f'or None, got {zstd_level!r}',
             )
         self._zstd_level = zstd_level
+        self._chunk_crc = bool(chunk_crc)
         self.directory = Path(directory)
         self._specs: dict[str, TopicSpec] = {}
         for name, value in topics.items():
@@ -570,6 +619,7 @@ class BagRecorder:
         self._flush_interval_s = None if flush_interval_s is None else float(flush_interval_s)
         self._compression = _COMPRESSION[compression]
         self._fsync = fsync
+        self._durable = bool(durable)
         self._reserve_minimum = int(reserve_bytes)
         self._min_free_bytes = int(min_free_bytes)
         self._resume_on_space = bool(resume_on_space)
@@ -1039,7 +1089,7 @@ class BagRecorder:
             self._file, chunk_size=self._chunk_size, compression=self._compression
         )
         # The same bytes, ~2x faster per message; runs of messages in one piece.
-        self._fast = use_fast_chunks(self._writer, self._zstd_level)
+        self._fast = use_fast_chunks(self._writer, self._zstd_level, self._chunk_crc)
         self._writer.start(profile='ros2', library=f'acbb_ros recording, mcap {_MCAP_VERSION}')
         self._segment = _Segment(path)
         self._schema_ids = {}
@@ -1291,9 +1341,7 @@ class BagRecorder:
             self._finished.append(segment)
             self._segment, self._segment_counts = None, {}
             try:
-                text = yaml.safe_dump(
-                    self._metadata()['rosbag2_bagfile_information'], sort_keys=False
-                )
+                text = dump_yaml(self._metadata()['rosbag2_bagfile_information'])
             finally:
                 self._finished.pop()
                 self._segment, self._segment_counts = segment, open_counts
@@ -1301,7 +1349,8 @@ class BagRecorder:
             writer.finish()
             self._finishing = True
         stream.commit()  # a retry after an error commits what finish() wrote before
-        stream.fsync()
+        if self._durable:
+            stream.fsync()
         stream.close()
         self._finishing = False
         self._finished.append(segment)
@@ -1379,8 +1428,8 @@ class BagRecorder:
         }
 
     def _write_metadata(self) -> None:
-        text = yaml.safe_dump(self._metadata(), sort_keys=False, default_flow_style=False)
-        _atomic_write(self.directory / METADATA_FILENAME, text)
+        text = dump_yaml(self._metadata())
+        _atomic_write(self.directory / METADATA_FILENAME, text, self._durable)
 
 
 def _describe(exc: OSError, doing: str) -> str:
@@ -1390,14 +1439,18 @@ def _describe(exc: OSError, doing: str) -> str:
     return f'{exc} ({doing})'
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    """Replace ``path`` by ``text`` so that readers see old or new, never half."""
+def _atomic_write(path: Path, text: str, durable: bool = True) -> None:
+    """Replace ``path`` by ``text`` so that readers see old or new, never half.
+
+    ``durable``: fsync the file and its folder (so that a power loss leaves old or new too).
+    """
     tmp = path.with_name(path.name + '.tmp')
     try:
         with open(tmp, 'w', encoding='utf-8') as stream:
             stream.write(text)
             stream.flush()
-            os.fsync(stream.fileno())
+            if durable:
+                os.fsync(stream.fileno())
     except OSError:
         try:
             tmp.unlink()
@@ -1405,6 +1458,8 @@ def _atomic_write(path: Path, text: str) -> None:
             pass
         raise
     os.replace(tmp, path)
+    if not durable:
+        return
     try:
         dir_fd = os.open(path.parent, os.O_RDONLY)
     except OSError:

@@ -29,6 +29,7 @@ from acbb_ros.monitor.inputs import (
     sensor_problem,
     solution_problem,
     speed_problem,
+    status_problem,
     vibration_problem,
 )
 from acbb_ros.model.kinematics import nominal_cage_speed
@@ -280,6 +281,9 @@ class CycleResult:
     )
 
 
+_new = object.__new__
+
+
 def _load_text(load):
     return (
         f'Fx {load.fx:g} N, Fy {load.fy:g} N, Fz {load.fz:g} N, '
@@ -334,6 +338,8 @@ class MonitorCore:
         self.signature = None
         self.solution_problem = None  # why the last solve is not a result, or None
         self.signature_attempt = None  # (Load, speed) of the last signature job started
+        # (reference, values, model, ...) of _moved's last reference: its bounds, made once.
+        self._moved_bounds = (None, None, None)
         self.load_stamp = None  # (stamp, stamp - receipt) [ns] of the last accepted stamped load
         self.stamp_candidate = None  # [offset, stamp, loads] of a stamp step being confirmed
         self.signature_failed = False  # that job's sweep did not converge
@@ -549,19 +555,23 @@ class MonitorCore:
         self.counters.time_base_changes += 1
         return True
 
-    def on_vibration(self, samples, declared_size, now_ns):
+    def on_vibration(self, samples, declared_size, now_ns, checked=None):
         """Take a vibration block; returns why it was refused, or None.
 
         A block that is well-formed but cannot come from a working sensor
         (:func:`~acbb_ros.monitor.inputs.sensor_problem`, or samples missing
         against ``vibration_sample_rate_hz``) is kept, but marks the window
         unhealthy: no diagnosis until it has slid out (:attr:`sensor_fault`).
+        ``checked``: the block's (extremes, sensor problem) as
+        :func:`~acbb_ros.monitor.inputs.sensor_problems` gives them with
+        :attr:`sensor_limits` (the replay checks a chunk's blocks at once), or
+        None: checked here.
         """
         checks = self.values['vibration.checks_enabled']
         self.last_vibration_ns = now_ns
         values = np.asarray(samples, dtype=float)
         # Each block's extremes once, for both checks (two passes, not six).
-        extremes = block_extremes(values)
+        extremes = block_extremes(values) if checked is None else checked[0]
         problem = vibration_problem(values, declared_size, self.limits, extremes=extremes)
         if problem:
             if checks:
@@ -571,9 +581,11 @@ class MonitorCore:
         self.counters.vibration_samples += len(values)
         self.vibration.append(values, self.speed[0] if self.speed else math.nan)
         if checks:
-            fault = sensor_problem(
-                values, self.sensor_limits, extremes=extremes
-            ) or self._missing_samples(len(values), now_ns)
+            if checked is None:
+                fault = sensor_problem(values, self.sensor_limits, extremes=extremes)
+            else:
+                fault = checked[1]
+            fault = fault or self._missing_samples(len(values), now_ns)
             if fault:
                 self._sensor_fault(fault, now_ns)
         return None
@@ -654,7 +666,7 @@ class MonitorCore:
         )
         return self.finish_cycle(pending, solution)
 
-    def begin_cycle(self, now_ns):
+    def begin_cycle(self, now_ns, state=None):
         """First half of :meth:`cycle`: count it, move the cage to ``now_ns``, fix what to solve.
 
         Returns a :class:`PendingCycle` when the inputs allow a solve, else the
@@ -662,9 +674,12 @@ class MonitorCore:
         on earlier cycles' solutions, so cycles may be begun before the
         earlier ones are finished, provided they are finished in order and
         (see :meth:`would_solve`) no unsolvable cycle is begun in between.
+        ``state``: :meth:`cycle_state` at ``now_ns`` if the caller has taken it
+        since the last input (else it is taken here).
         """
         self.counters.cycles += 1
-        state, _ = self.input_state(self.receipt_time(now_ns))
+        if state is None:
+            state = self.cycle_state(now_ns)
         speed = self.speed[0] if self.speed else 0.0
         if self.last_cycle_ns is not None:
             dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
@@ -679,7 +694,18 @@ class MonitorCore:
         if state != 'ok':
             self.last_solution = None
             return CycleResult(state)
-        return PendingCycle(now_ns, state, self.load[0], speed, self.cage_angle, self.previous)
+        # The frozen dataclass's fields filled directly (its __init__ sets each through
+        # object.__setattr__): the same object, and this runs every cycle.
+        pending = _new(PendingCycle)
+        pending.__dict__.update(
+            time_ns=now_ns,
+            state=state,
+            load=self.load[0],
+            speed=speed,
+            cage_angle=self.cage_angle,
+            initial=self.previous,
+        )
+        return pending
 
     def would_solve(self, now_ns):
         """Whether a cycle begun at ``now_ns`` would be solvable (a :class:`PendingCycle`).
@@ -687,7 +713,11 @@ class MonitorCore:
         An unsolvable cycle's :meth:`begin_cycle` clears the last solution, so
         a caller holding unfinished cycles finishes them first.
         """
-        return self.input_state(self.receipt_time(now_ns))[0] == 'ok'
+        return self.cycle_state(now_ns) == 'ok'
+
+    def cycle_state(self, now_ns):
+        """Return the input state of a cycle at ``now_ns`` ('ok': it would be solved)."""
+        return self.input_state(self.receipt_time(now_ns))[0]
 
     def receipt_time(self, cycle_ns):
         """Return the receipt-clock time of a cycle at ``cycle_ns`` (for freshness).
@@ -742,12 +772,58 @@ class MonitorCore:
         do what falls between two cycles in between), with the records taken
         as rows of arrays built once for the whole batch (the same values).
         """
-        count = len(pending)
-        balls = np.stack([getattr(batch, q) for q in BALL_QUANTITIES], -1).reshape(count, -1)
-        stiffness = batch.stiffness.reshape(count, 25)
-        rows = zip(pending, batch.steps(), balls, stiffness, batch.displacement, strict=True)
+        balls, stiffness, displacement = self.batch_records(batch).values()
+        rows = zip(pending, batch.steps(), balls[1], stiffness[1], displacement[1], strict=True)
         for cycle, solution, ball_values, stiffness_values, displacement in rows:
             yield self.finish_cycle(cycle, solution, (ball_values, stiffness_values, displacement))
+
+    @staticmethod
+    def batch_problems(batch):
+        """Why each step of a solved batch is not a prediction (None where it is), in order.
+
+        As :meth:`finish_cycle` judges each step's Solution (``solution_problem``).
+        """
+        return [
+            (status_problem(status, message) or None) if converged else 'did not converge'
+            for converged, status, message in zip(
+                batch.converged.tolist(), batch.status, batch.status_message, strict=True
+            )
+        ]
+
+    @staticmethod
+    def batch_records(batch):
+        """``{topic: (names, values)}`` of every step of ``batch``; ``values`` has a row per step.
+
+        Row ``k`` holds the values of :meth:`finish_cycle`'s records of step ``k``
+        (those of the steps that are predictions are published).
+        """
+        count = len(batch)
+        balls = np.stack([getattr(batch, q) for q in BALL_QUANTITIES], -1).reshape(count, -1)
+        return {
+            'ball_states': (_ball_names(batch.azimuth.shape[1]), balls),
+            'stiffness': (STIFFNESS_NAMES, batch.stiffness.reshape(count, 25)),
+            'displacement': (DOF_NAMES, batch.displacement),
+        }
+
+    def finish_steps(self, batch, problems, start, stop):
+        """Finish the cycles of steps ``start`` .. ``stop - 1`` of ``batch`` at once.
+
+        The monitor is left as :meth:`finish_cycle` of each step in turn
+        leaves it (counters, the last solution and its problem, the warm
+        start), with only the last step made a Solution; ``problems`` is
+        :meth:`batch_problems` of the batch. The caller publishes the records
+        of the steps without a problem (:meth:`batch_records`) and finishes
+        the steps of a batch in order, each once.
+        """
+        if stop <= start:
+            return
+        failed = sum(p is not None for p in problems[start:stop])
+        self.counters.failures += failed
+        self.counters.predictions += stop - start - failed
+        solution = batch.step(stop - 1)
+        self.last_solution = solution
+        self.solution_problem = problems[stop - 1]
+        self.previous = None if self.solution_problem else solution
 
     # --- signature ------------------------------------------------------------------
     def signature_job(self):
@@ -789,24 +865,44 @@ class MonitorCore:
 
         ``reference`` is (load, speed).
         """
-        ref_load, ref_speed = reference
-        if abs(speed - ref_speed) > self.values['signature.speed_tolerance'] * max(
-            abs(ref_speed), 1.0
+        bounds = self._moved_bounds
+        if (
+            bounds[0] is not reference
+            or bounds[1] is not self.values
+            or bounds[2] is not self.model
         ):
-            return True
-        tolerance = self.values['signature.load_tolerance']
+            bounds = self._moved_bounds = self._tolerance_bounds(reference)
+        _, _, _, ref_load, ref_speed, speed_bound, force_bound, moment_bound = bounds
         # Plain floats, not Load.vector and np.linalg.norm: this runs every cycle.
-        force = max(math.hypot(ref_load.fx, ref_load.fy, ref_load.fz), 1.0)
+        if abs(speed - ref_speed) > speed_bound:
+            return True
         if (
             math.hypot(load.fx - ref_load.fx, load.fy - ref_load.fy, load.fz - ref_load.fz)
-            > tolerance * force
+            > force_bound
         ):
             return True
+        return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > moment_bound
+
+    def _tolerance_bounds(self, reference):
+        """Return what :meth:`_moved` compares with for ``reference`` (settings and model)."""
+        ref_load, ref_speed = reference
+        speed_bound = self.values['signature.speed_tolerance'] * max(abs(ref_speed), 1.0)
+        tolerance = self.values['signature.load_tolerance']
+        force = max(math.hypot(ref_load.fx, ref_load.fy, ref_load.fz), 1.0)
         # Moments against their own size or the force's moment about the pitch radius [N m].
         moment = max(
             math.hypot(ref_load.mx, ref_load.my), force * self.model.bearing.pitch_diameter / 2
         )
-        return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > tolerance * moment
+        return (
+            reference,
+            self.values,
+            self.model,
+            ref_load,
+            ref_speed,
+            speed_bound,
+            tolerance * force,
+            tolerance * moment,
+        )
 
     def accept_signature(self, model, signature):
         """Keep a finished signature if it is for the current model; returns its record or None."""
@@ -876,17 +972,18 @@ class MonitorCore:
         solution, so a caller holding unsolved cycles can tell when it must
         finish them first.
         """
+        # All side-effect free: the test that fails most cycles (one diagnosis a period) first.
+        if (
+            self.last_diagnosis_ns is not None
+            and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
+        ):
+            return False
         if not self.values['diagnosis.enabled'] or not self.vibration.full:
             return False
         if self.values['vibration.checks_enabled'] and (
             not self.vibration.healthy or self.sensor_state(self.receipt_time(now_ns))
         ):
             return False  # a faulty sensor's window is not assessed
-        if (
-            self.last_diagnosis_ns is not None
-            and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
-        ):
-            return False
         return self.vibration.speeds_usable
 
     def accept_diagnosis(self, model, diagnosis):

@@ -52,16 +52,24 @@ report's text and plots.
 
 from __future__ import annotations
 
+import bisect
+import contextlib
 import dataclasses
+import gc
 import math
 import re
 import shutil
+import threading
 import time
 from pathlib import Path
 from typing import Callable, Optional
+
+import numpy as np
+
 from acbb_ros.errors import ConfigError
 from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
-from acbb_ros.monitor.settings import DEFAULTS
+from acbb_ros.monitor.inputs import sensor_problems
+from acbb_ros.monitor.settings import DEFAULTS, check_settings
 from acbb_ros.bag.cdr import (
     JointStateEncoder,
     decode_float64,
@@ -106,6 +114,10 @@ INPUT_RUN = 256
 PROGRESS_EVERY = 256
 #: Rejection reasons kept as examples for the report (the counts are complete).
 MAX_REJECTION_EXAMPLES = 5
+#: Young-generation threshold of the garbage collector while a bag is replayed (default 700):
+#: one young collection for a 60 s bag instead of ~45, and full ones 100 times rarer; at most
+#: this many container objects wait for a collection (a few MB).
+REPLAY_GC_THRESHOLD = 10_000
 
 
 # --------------------------------------------------------------------------
@@ -241,56 +253,16 @@ class _DeferredDiagnostics:
     messages: int  #: input messages replayed by then
 
 
-class _OutputRun:
-    """
-    Output messages of a batch, in the order written, recorded in one run.
-
-    The JointStates of one topic (same names: ball states, contact forces,
-    stiffness per cycle) are encoded together (:meth:`JointStateEncoder.encode_many`),
-    then all go to :meth:`BagRecorder.write_many`: the same bag as one
-    ``write`` per message, at a fraction of the cost.
-    """
-
-    def __init__(self, replayer):
-        self.replayer = replayer
-        self.topics, self.datas, self.log_times = [], [], []
-        self._named = {}  # (topic, names) -> [positions, stamps, values]
-
-    def add(self, topic, data, log_ns):
-        self.topics.append(topic)
-        self.datas.append(data)
-        self.log_times.append(log_ns)
-
-    def named(self, topic, stamp_ns, log_ns, names, values):
-        """Add a JointState of ``topic`` (an output name) holding ``values`` in ``position``."""
-        key = (topic, tuple(names))
-        group = self._named.get(key)
-        if group is None:
-            group = self._named[key] = [[], [], []]
-        group[0].append(len(self.datas))
-        group[1].append(stamp_ns)
-        group[2].append(values)
-        self.add(self.replayer.out_topics[topic], None, log_ns)
-
-    def write(self):
-        datas = self.datas
-        for (topic, names), (positions, stamps, values) in self._named.items():
-            encoder = self.replayer._encoder(topic, names)
-            for k, data in zip(positions, encoder.encode_many(stamps, values), strict=True):
-                datas[k] = data
-        if datas:
-            self.replayer.recorder.write_many(self.topics, datas, self.log_times)
-
-
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
-    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS):
-
+    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS, core=None):
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time
-        self.core = MonitorCore(settings)
+        self.core = MonitorCore(settings) if core is None else core
         self.trigger = settings['cycle_trigger']
+        # The trigger as flags (feed tests them every message).
+        self._timer, self._on_stamps = self.trigger == 'timer', self.trigger == 'load'
         self.frame = settings['frame_id']
         ns = inputs.namespace
         self.fqn = f'{ns}/{NODE_NAME}'
@@ -318,6 +290,8 @@ class _Replayer:
             specs,
             chunk_size=OFFLINE_CHUNK_SIZE,
             zstd_level=OFFLINE_ZSTD_LEVEL,
+            chunk_crc=False,  # zstd's frame checksums instead: the same check, ~10x cheaper
+            durable=False,  # offline: a crash means replaying again, no fsync needed
             flush_interval_s=None,
             background_flush=False,
         )
@@ -341,11 +315,13 @@ class _Replayer:
         self.batch_steps = int(batch_steps)  # 0: every cycle solved on its own
         # Cycles begun and not yet solved: (PendingCycle, log time [ns], jobs due after it).
         self._pending = []
-        # What is to be written once they are, in order: (topic, data, log_ns) of an input, None
-        # for the next pending cycle's records, or a _DeferredDiagnostics.
+        # What is to be written, in order, once the pending cycles are solved (or, while none
+        # is, the inputs copied since the last output, written as one run before any other):
+        # (topic, data, log_ns) of an input, (None, _DeferredDiagnostics, log_ns) of a
+        # diagnostics message. Each pending cycle's records go before the entry at its slot.
         self._writes = []
-        # Inputs to copy while no cycle is pending, written as one run before any other output.
-        self._inputs = []
+        self._slots = []  # per pending cycle: len(self._writes) when it began
+        self._deferred = []  # indices in self._writes of the diagnostics messages
         self.batches = 0
 
     # --- output ---------------------------------------------------------------
@@ -354,19 +330,16 @@ class _Replayer:
 
         It goes after the records of any cycle still pending.
         """
-        if self._pending:
-            self._writes.append((topic, data, log_ns))
-        else:
-            inputs = self._inputs
-            inputs.append((topic, data, log_ns))
-            if len(inputs) >= INPUT_RUN:
-                self._write_inputs()
+        writes = self._writes
+        writes.append((topic, data, log_ns))
+        if not self._pending and len(writes) >= INPUT_RUN:
+            self._write_inputs()
 
     def _write_inputs(self):
         """Write the inputs copied while no cycle was pending: they go before anything later."""
-        if self._inputs:
-            topics, datas, log_times = zip(*self._inputs, strict=True)
-            self._inputs = []
+        if self._writes:
+            topics, datas, log_times = zip(*self._writes, strict=True)
+            self._writes = []
             self.recorder.write_many(topics, datas, log_times)
 
     def _encoder(self, topic, names):
@@ -387,9 +360,14 @@ class _Replayer:
         It is written now, or after the pending cycles are finished.
         """
         if self._pending:
+            self._deferred.append(len(self._writes))
             self._writes.append(
-                _DeferredDiagnostics(
-                    now_ns, self.core.status_inputs(now_ns), sum(self.messages.values())
+                (
+                    None,
+                    _DeferredDiagnostics(
+                        now_ns, self.core.status_inputs(now_ns), sum(self.messages.values())
+                    ),
+                    now_ns,
                 )
             )
         else:
@@ -431,7 +409,7 @@ class _Replayer:
         first dimension's size or None) of a vibration block.
         """
         core = self.core
-        if self.trigger == 'timer':
+        if self._timer:
             if self.next_cycle_ns is None:
                 self.next_cycle_ns = log_ns + self.period_ns
             while self.next_cycle_ns < log_ns:  # messages logged at a cycle's time came first
@@ -454,18 +432,15 @@ class _Replayer:
                 self.history['speed'].append((log_ns, core.speed[0]))
         elif role == 'load':
             frame_id, force, moment, stamp_ns = msg
+            on_stamps = self._on_stamps
             problem = core.on_load(
-                frame_id,
-                force,
-                moment,
-                log_ns,
-                stamp_ns if self.trigger == 'load' else None,
+                frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
             )
             self.history['load'].append((log_ns, force + moment[:2]))
-            if problem is None and self.trigger == 'load':
+            if problem is None and on_stamps:
                 self._cycle(stamp_ns, log_ns)
-        else:
-            problem = core.on_vibration(msg[0], msg[1], log_ns)
+        else:  # (samples, size) or (samples, size, checked): see _check_blocks
+            problem = core.on_vibration(*msg[:2], log_ns, *msg[2:])
         if problem:
             self._count_reason(role, problem)
             if len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
@@ -502,10 +477,11 @@ class _Replayer:
             self._single_cycle(now_ns, log_ns)
             return
         core = self.core
-        if self._pending and not core.would_solve(now_ns):
+        state = core.cycle_state(now_ns)  # solving the pending cycles does not change it
+        if self._pending and state != 'ok':
             self.flush()  # an unsolvable cycle clears the latest solution: keep the order
         started = time.perf_counter()
-        pending = core.begin_cycle(now_ns)
+        pending = core.begin_cycle(now_ns, state)
         if isinstance(pending, CycleResult):
             self.timing['cycle'] += time.perf_counter() - started
             return  # nothing to solve, publish or start
@@ -513,7 +489,7 @@ class _Replayer:
         # so that the job sees the inputs and solutions of this very cycle.
         due = core.signature_due() or core.diagnosis_due(now_ns) or core.withdrawal_due(now_ns)
         self._pending.append((pending, log_ns, due))
-        self._writes.append(None)
+        self._slots.append(len(self._writes))
         self.timing['cycle'] += time.perf_counter() - started
         if due or len(self._pending) >= self.batch_steps:
             self.flush()
@@ -527,8 +503,8 @@ class _Replayer:
         """
         if not self._pending:
             return
-        pending, writes = self._pending, self._writes
-        self._pending, self._writes = [], []
+        pending, writes, slots, deferred = self._pending, self._writes, self._slots, self._deferred
+        self._pending, self._writes, self._slots, self._deferred = [], [], [], []
         core = self.core
         clock = time.perf_counter
         started = clock()
@@ -543,37 +519,75 @@ class _Replayer:
         )
         solved = clock()
         self.cycle_time_s = (solved - started) / len(cycles)  # a cycle's share of the batch
-        finishing = other = 0.0  # time finishing cycles, and writing diagnostics (not "write")
-        result = None  # of the latest cycle finished
-        finished = iter(zip(pending, core.finish_batch(cycles, batch), strict=True))
-        out = _OutputRun(self)  # the batch's messages, written in one run at the end
-        for item in self._inputs:  # copied before the first pending cycle began
-            out.add(*item)
-        self._inputs = []
-        for item in writes:
-            if item is None:
-                t0 = clock()
-                (p, log_ns, _), result = next(finished)  # finishes the cycle
-                if core.solution_problem:
-                    self._count_reason('solver', core.solution_problem)
-                finishing += clock() - t0
-                if result.records is not None:
-                    for topic, (names, values) in result.records.items():
-                        out.named(topic, p.time_ns, log_ns, names, values)
-            elif type(item) is tuple:
-                out.add(*item)
-            else:
-                t0 = clock()
-                out.add(*self._diagnostics_record(item.time_ns, item.inputs, item.messages))
-                other += clock() - t0
-        out.write()
+        # What finishing the cycles takes is 'cycle' time; the rest of what follows is 'write'
+        # time, but for the diagnostics messages (their statuses are neither).
+        problems = core.batch_problems(batch)
+        records = core.batch_records(batch)
+        for problem in filter(None, problems):
+            self._count_reason('solver', problem)
+        finishing = clock() - solved
+        other = 0.0
+        topics, datas, log_times = map(list, zip(*writes, strict=True)) if writes else ([], [], [])
+        finished = 0  # steps finished in the core
+        for at in deferred:  # the statuses after the cycles begun before it, as unbatched
+            t0 = clock()
+            begun = bisect.bisect_right(slots, at)
+            core.finish_steps(batch, problems, finished, begun)
+            finished = begun
+            t1 = clock()
+            item = datas[at]
+            topics[at], datas[at], log_times[at] = self._diagnostics_record(
+                item.time_ns, item.inputs, item.messages
+            )
+            finishing += t1 - t0
+            other += clock() - t1
+        t0 = clock()
+        core.finish_steps(batch, problems, finished, len(cycles))
+        finishing += clock() - t0
+        predicted = [k for k, problem in enumerate(problems) if problem is None]
+        if predicted:
+            topics, datas, log_times = self._with_records(
+                (topics, datas, log_times), records, predicted, slots, pending
+            )
+        if datas:
+            self.recorder.write_many(topics, datas, log_times)
         self.timing['cycle'] += solved - started + finishing
         self.timing['write'] += clock() - solved - finishing - other
-        last, log_ns, due = pending[
-            -1
-        ]  # the cycle of `result`: every cycle has one None in writes
-        if due and result.records is not None:
+        last, log_ns, due = pending[-1]
+        if due and problems[-1] is None:
             self._jobs(last.time_ns, log_ns)
+
+    def _with_records(self, columns, records, predicted, slots, pending):
+        """Insert the records of the ``predicted`` cycles into the (topics, datas, log times).
+
+        Cycle ``k``'s records go before the entry at ``slots[k]``, in the order of
+        ``records``; the JointStates of a topic, which have the same names every
+        cycle, are encoded together.
+        """
+        topics, datas, log_times = columns
+        width = len(records)
+        count = len(topics)
+        at = np.asarray(slots)[predicted]  # the predicted cycles' slots, ascending
+        # Where each entry goes: after the records of the cycles at or before its slot.
+        moved = np.arange(count) + width * np.searchsorted(at, np.arange(count), side='right')
+        first = at + width * np.arange(len(at))  # each predicted cycle's first record
+        size = count + width * len(at)
+        out_topics, out_datas = np.empty(size, dtype=object), np.empty(size, dtype=object)
+        out_log_times = np.empty(size, dtype=np.int64)
+        out_topics[moved] = np.fromiter(topics, dtype=object, count=count)
+        out_datas[moved] = np.fromiter(datas, dtype=object, count=count)
+        out_log_times[moved] = log_times
+        stamps = [pending[k][0].time_ns for k in predicted]
+        cycle_log_times = [pending[k][1] for k in predicted]
+        whole = len(predicted) == len(pending)
+        for offset, (topic, (names, values)) in enumerate(records.items()):
+            encoded = self._encoder(topic, names).encode_many(
+                stamps, values if whole else values[predicted]
+            )
+            out_topics[first + offset] = self.out_topics[topic]
+            out_datas[first + offset] = np.fromiter(encoded, dtype=object, count=len(encoded))
+            out_log_times[first + offset] = cycle_log_times
+        return out_topics.tolist(), out_datas.tolist(), out_log_times.tolist()
 
     def _single_cycle(self, now_ns, log_ns):
         started = time.perf_counter()
@@ -712,22 +726,63 @@ def _input_decoder(role, msgtype, deserialize):
     return decode
 
 
-def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
+@contextlib.contextmanager
+def _young_collections_every(allocations):
+    """Run the block with Python's youngest-generation threshold at least ``allocations``.
+
+    The cyclic garbage collector runs a young collection every 700 net
+    allocations of container objects by default, and a full one (every object
+    of the process: the type store, scipy, the model) every 100 of those;
+    a replay allocates and frees a few tuples per message, which triggered ~45
+    young collections and, now and then, a full one (~60 ms) per 60 s of bag.
+    Its garbage goes by reference counting; the rare cycles are collected
+    as before, later. The old threshold is put back on leaving (it is
+    process-wide: other threads collect less often meanwhile, too).
+    """
+    with _GC_LOCK:  # replays in threads: the first sets it, the last puts the old one back
+        if not _GC_SAVED:
+            old = gc.get_threshold()
+            _GC_SAVED.append(old)
+            gc.set_threshold(max(old[0], allocations), *old[1:])
+        _GC_SAVED.append(None)
+    try:
+        yield
+    finally:
+        with _GC_LOCK:
+            _GC_SAVED.pop()
+            if len(_GC_SAVED) == 1:
+                gc.set_threshold(*_GC_SAVED.pop())
+
+
+_GC_LOCK = threading.Lock()
+_GC_SAVED = []  # [the threshold before, then one None per replay running]
+
+
+def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None):
     """Feed every input message of ``source`` to a new :class:`_Replayer`.
 
+    ``core``: a new MonitorCore of ``values`` to run it (default: one made here).
     The output bag is closed on return.
     """
+    with _young_collections_every(REPLAY_GC_THRESHOLD):
+        return _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core)
+
+
+def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core):
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
     role_of = {
         c.id: role for c in connections for role, t in inputs.topics.items() if c.topic == t
     }
-    topic_of = {c.id: c.topic for c in connections}
+    route = {c.id: (c.topic, role_of[c.id]) for c in connections}  # what to write, what to feed
+    vibration = {cid for cid, role in role_of.items() if role == 'vibration'}
     decoders = {
         c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
     }
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
-    replayer = _Replayer(source, inputs, values, out_dir, batch_steps)
+    replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core)
+    # The sensor checks of a batch's vibration blocks, made for all of them at once.
+    check_blocks = bool(vibration) and replayer.core.values['vibration.checks_enabled']
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
     first = last = None
     read_error = ''
@@ -755,13 +810,21 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
             except Exception as exc:  # noqa: BLE001 - a message that does not parse: the same
                 error = exc
             timing['read'] += time.perf_counter() - t0
-            for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
-                cid = connection.id
-                write(topic_of[cid], raw, log_ns)
-                feed(role_of[cid], msg, log_ns)
-                count += 1
-                if progress is not None and count % PROGRESS_EVERY == 0:
-                    progress((log_ns - start) / span)
+            if check_blocks and decoded:
+                _check_blocks(batch, decoded, vibration, replayer.core.sensor_limits)
+            if progress is None:
+                for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
+                    topic, role = route[connection.id]
+                    write(topic, raw, log_ns)
+                    feed(role, msg, log_ns)
+            else:
+                for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
+                    topic, role = route[connection.id]
+                    write(topic, raw, log_ns)
+                    feed(role, msg, log_ns)
+                    count += 1
+                    if count % PROGRESS_EVERY == 0:
+                        progress((log_ns - start) / span)
             if decoded:
                 first = batch[0][1] if first is None else first
                 last = batch[len(decoded) - 1][1]
@@ -772,6 +835,24 @@ def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS):
     finally:
         replayer.recorder.close()
     return _Run(replayer, first, last, ignored, read_error)
+
+
+def _check_blocks(batch, decoded, vibration, limits):
+    """Give each decoded vibration block of ``batch`` its sensor checks (``sensor_problems``).
+
+    ``decoded[k]`` becomes (samples, size, (extremes, sensor problem)), what
+    MonitorCore.on_vibration takes as checked; blocks of one length are checked together.
+    """
+    by_length = {}
+    for k in range(len(decoded)):
+        if batch[k][0].id in vibration:
+            samples = np.asarray(decoded[k][0], dtype=float)
+            if samples.ndim == 1 and len(samples):
+                by_length.setdefault(len(samples), []).append((k, samples))
+    for blocks in by_length.values():
+        checked = sensor_problems(np.stack([samples for _, samples in blocks]), limits)
+        for (k, _), result in zip(blocks, checked, strict=True):
+            decoded[k] = (decoded[k][0], decoded[k][1], result)
 
 
 def _vibration_rate(source, inputs, values, given, notices):
@@ -798,7 +879,7 @@ def _vibration_rate(source, inputs, values, given, notices):
         )
         return values, 'default'
     values = {**values, 'vibration_sample_rate_hz': measured.rate_hz}
-    MonitorCore(values)  # e.g. too short a window at this rate: the ConfigError names it
+    check_settings(values)  # e.g. too short a window at this rate: the ConfigError names it
     return values, 'from the bag'
 
 
@@ -874,7 +955,8 @@ def replay_bag(
 
     """
     values = {**DEFAULTS, 'cycle_trigger': DEFAULT_TRIGGER, **(settings or {})}
-    MonitorCore(values)  # settings errors before any output is created
+    core = MonitorCore(values)  # settings errors before any output is created
+    checked = values
     if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
         raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
     topics = dict(topics or {})
@@ -892,7 +974,16 @@ def replay_bag(
                 source, inputs, values, 'vibration_sample_rate_hz' in (settings or {}), notices
             )
         out_dir = _prepare_out_dir(out_dir)
-        run = _run(source, inputs, values, out_dir, progress, batch_steps)
+        # The core that checked the settings runs the replay if they are still those.
+        run = _run(
+            source,
+            inputs,
+            values,
+            out_dir,
+            progress,
+            batch_steps,
+            core if values == checked else None,
+        )
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
             # rosbags opened the bag but a chunk is bad (it decompresses chunks
             # ahead, so the error can come before any message): start again
