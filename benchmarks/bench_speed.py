@@ -37,7 +37,7 @@ import _baseline as baseline  # noqa: E402
 IN_PROCESS = """
 import sys, time
 from acbb_ros.replay.engine import replay_bag
-import scipy.signal  # imports are not in-process throughput (the CLI figure has them)
+import acbb_ros.diagnosis.fault  # imports are not in-process throughput (the CLI has them)
 started = time.process_time()
 result = replay_bag(sys.argv[1], sys.argv[2], report=False)
 print(result.duration_s, result.elapsed_s, time.process_time() - started)

@@ -149,7 +149,7 @@ BAD_BEARING = (
 )
 
 # The contract's bad inputs, as real processes: name -> (arguments, the key the ERROR line names).
-# More paths run in-process below (each process costs ~0.7 s, mostly importing scipy).
+# More paths run in-process below (each process costs ~0.5 s, mostly its imports).
 ERROR_CASES = {
     'unknown_bearing': (['solve', '--bearing', 'nosuch', '--json'], 'nosuch'),
     'bad_bearing_key': (['solve', '--bearing', 'bad_bearing.yaml', '--json'], 'ball_diamater_mm'),

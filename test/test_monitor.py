@@ -300,7 +300,6 @@ def test_diagnosis_due_needs_no_solution():
     """diagnosis_due: settings, window and period only; without a prediction the job runs on
     the kinematic frequencies at the free contact angle, and the fault status warns so.
     """
-    pytest.importorskip('scipy.signal')
     core = MonitorCore(
         {'vibration_sample_rate_hz': 1000.0, 'diagnosis.window_s': 0.1, 'diagnosis.period_s': 0.5}
     )
