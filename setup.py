@@ -17,15 +17,27 @@ twice, from the one source folder:
 
 Both lists come from one walk of ``config/``, so a new YAML or subfolder is
 picked up without editing this file. Note that setuptools reuses ``build/``:
-``tools/setup-env`` deletes it before each build so a removed file cannot
-linger in the wheel.
+``tools/setup-env`` builds from a fresh copy of the tree so a removed file
+cannot linger in the wheel.
+
+The compiled Newton kernel
+--------------------------
+``acbb_ros/model/_newton_kernel.c`` is built as a setuptools extension into
+``acbb_ros/model/_newton_kernel<EXTENSION_SUFFIX>``: plain C99 without the
+Python C API, loaded by ``acbb_ros.model.kernel`` with ctypes (docs/model.md
+§9.5). It is optional: where no C compiler works, the build says so and
+goes on, and the model solves with numpy (and warns once that it does). The
+SHA-256 of the source is compiled in, so that a library built from another
+version of the source is refused rather than used (a stale in-place build).
 """
 
+import hashlib
 import os
 import re
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
+from setuptools.command.build_ext import build_ext
 
 package_name = 'acbb_ros'
 config_package = package_name + '.bundled_config'
@@ -75,6 +87,39 @@ FOXGLOVE_REQUIREMENTS = ['foxglove-sdk']
 FLEET_REQUIREMENTS = ['distributed']
 
 
+#: The C source of the Newton kernel (shipped in the sdist, see MANIFEST.in).
+KERNEL_SOURCE = 'acbb_ros/model/_newton_kernel.c'
+#: ISO C99 (its strict mode: no FMA contraction, so that the kernel rounds as numpy
+#: does), optimised; never -ffast-math (the kernel tests for NaN).
+KERNEL_FLAGS = ['-std=c99', '-O2']
+
+
+class BuildPlainC(build_ext):
+    """build_ext for shared libraries without the Python C API (no ``PyInit_`` to export)."""
+
+    def get_export_symbols(self, ext):
+        return ext.export_symbols
+
+    def build_extensions(self):
+        if self.compiler.compiler_type == 'unix':
+            for extension in self.extensions:
+                extension.extra_compile_args = KERNEL_FLAGS + extension.extra_compile_args
+        super().build_extensions()
+
+
+def kernel_extension():
+    """Return the Newton kernel's Extension, its source digest compiled in (module doc)."""
+    with open(KERNEL_SOURCE, 'rb') as stream:
+        digest = hashlib.sha256(stream.read()).hexdigest()
+    return Extension(
+        package_name + '.model._newton_kernel',
+        sources=[KERNEL_SOURCE],
+        define_macros=[('ACBB_KERNEL_SOURCE_SHA256', f'"{digest}"')],
+        libraries=['m'] if os.name == 'posix' else [],
+        optional=True,
+    )
+
+
 def package_version():
     """Read ``__version__`` from acbb_ros/version.py without importing the package."""
     with open(os.path.join(package_name, 'version.py'), encoding='utf-8') as stream:
@@ -100,6 +145,8 @@ setup(
         for relative, files in tree.items()
     ]
     + [('share/' + package_name + '/launch', sorted(glob('launch/*.launch.*')))],
+    ext_modules=[kernel_extension()],
+    cmdclass={'build_ext': BuildPlainC},
     install_requires=['setuptools'] + PURE_REQUIREMENTS,
     zip_safe=False,
     maintainer='acbb maintainers',

@@ -247,6 +247,14 @@ class ContactTablePair:
         slope[:, :-1] = 2 * power[:, 1:] * np.arange(1, self.degree + 1)  # dK/dc = 2 dK/dt
         self._coefficients = np.stack([power, slope], 1)  # (contact, value/slope, power)
 
+    @property
+    def coefficients(self):
+        """Return K and dK/dc as power series in t = 2c - 1: (contact, value/slope, power).
+
+        Lowest power first.
+        """
+        return self._coefficients.copy()
+
     def value(self, cos_alpha):
         """K [N/m^1.5] of ``cos_alpha`` (2, ...) = (inner, outer), real."""
         return self._evaluate(cos_alpha, 1)[0]

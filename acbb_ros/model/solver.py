@@ -41,6 +41,7 @@ from acbb_ros.model.lapack import dgesv as _lapack_solve  # scipy imported on fi
 from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
 from acbb_ros.model.defect import check_defect_fits, defect_drop, defect_zone
 from acbb_ros.model.hertz import ContactStiffnessTable, ContactTablePair, series_constant
+from acbb_ros.model.kernel import KERNELS, NewtonKernel, resolve as _resolve_kernel
 from acbb_ros.model.kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
 from acbb_ros.model.options import ModelOptions
 
@@ -373,6 +374,15 @@ class BearingModel:
     jacobian : {'analytic', 'complex_step'}
         How the ball terms are differentiated: by hand (default) or by complex
         step (the slower reference, for verification).
+    kernel : {'auto', 'compiled', 'numpy'}
+        Who does the Newton iterations' arithmetic (docs/model.md §9.5,
+        :mod:`acbb_ros.model.kernel`): 'auto' (default) the compiled kernel
+        if its library loads, else numpy with one warning saying why;
+        'compiled' the kernel or :class:`~acbb_ros.model.kernel.KernelUnavailable`;
+        'numpy' the numpy code, the reference. The environment variable
+        ``ACBB_KERNEL`` replaces 'auto'. The kernel has the analytic Jacobian
+        only: with ``jacobian='complex_step'`` 'auto' means numpy. The
+        resolved choice ('compiled' or 'numpy') is the attribute ``kernel``.
 
     Notes
     -----
@@ -402,9 +412,13 @@ class BearingModel:
     (``SINGULAR``, ``NON_FINITE`` or ``MAX_ITERATIONS``), not raised.
     """
 
-    def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic'):
+    def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic', kernel='auto'):
         if jacobian not in JACOBIANS:
             raise ValueError(f'jacobian must be one of {", ".join(JACOBIANS)}, got {jacobian!r}')
+        if kernel not in KERNELS:
+            raise ValueError(f'kernel must be one of {", ".join(KERNELS)}, got {kernel!r}')
+        if jacobian != 'analytic' and kernel == 'compiled':
+            raise ValueError("kernel='compiled' has the analytic Jacobian only")
         if defect is not None:
             check_defect_fits(defect, bearing)  # ConfigError naming the defect key
         self.bearing = bearing
@@ -444,6 +458,22 @@ class BearingModel:
         self._linearise = (
             self._balls.linearise if jacobian == 'analytic' else self._balls.linearise_complex_step
         )
+        self.kernel = 'numpy' if jacobian != 'analytic' else _resolve_kernel(kernel)
+        self._kernel = None
+        if self.kernel == 'compiled':
+            self._kernel = NewtonKernel(
+                self._balls,
+                b.groove_centre_distance,
+                {
+                    'open_stiffness': OPEN_CONTACT_STIFFNESS,
+                    'force_tolerance': FORCE_TOLERANCE,
+                    'relative_force_tolerance': RELATIVE_FORCE_TOLERANCE,
+                    'inverse_length_tolerance': 1 / LENGTH_TOLERANCE,
+                    'ring_tolerance_scale': _RING_TOLERANCE_SCALE,
+                    'ridge': RING_MATRIX_RIDGE,
+                    'verify': VERIFY_LAST_STEP,
+                },
+            )
         cos0 = math.cos(reference)
         self._series_constant0 = series_constant(self._k_inner(cos0), self._k_outer(cos0))
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
@@ -704,7 +734,22 @@ class BearingModel:
         ``sensitivity`` (B, N, 2, 2), if given, receives each element's dX/dA
         (-M_a of the condensation) at its last evaluation (NaN where out of
         iterations).
+
+        With the compiled kernel (``kernel``), :meth:`_newton_compiled` does the
+        same iteration.
         """
+        if self._kernel is not None:
+            return self._newton_compiled(
+                load_vector,
+                omega,
+                geometry,
+                ring,
+                balls,
+                caps=caps,
+                fixed_ring=fixed_ring,
+                drop_fraction=drop_fraction,
+                sensitivity=sensitivity,
+            )
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
         per_step_load = load_vector.ndim == 2
@@ -916,6 +961,129 @@ class BearingModel:
             converged,
             evaluations,
             stiffness,
+            residual_norm,
+            reaction,
+            (contact_angle, contact_load),
+            codes,
+        )
+
+    def _newton_compiled(
+        self,
+        load_vector,
+        omega,
+        geometry,
+        ring,
+        balls,
+        *,
+        caps,
+        fixed_ring,
+        drop_fraction,
+        sensitivity,
+    ):
+        """:meth:`_newton` by the compiled kernel: the same iteration, inputs and results.
+
+        ``acbb_newton`` in _newton_kernel.c iterates every element of the
+        batch to its end, each on its own: the batch elements are independent,
+        and the active set of :meth:`_newton` only skips the finished ones.
+        Here: the set-up (pinned elements, speeds, the placed start) and an
+        element out of iterations, as in :meth:`_newton`.
+        """
+        batch, count = balls.shape[:2]
+        load_vector = np.ascontiguousarray(load_vector, dtype=float)
+        pinned = None  # (B,) uint8: the elements with zero load, where some are
+        if fixed_ring:
+            pass
+        elif load_vector.ndim == 1:
+            if not load_vector.any():
+                fixed_ring = True
+                ring[:] = 0.0
+        else:
+            idle = ~load_vector.any(-1)
+            if idle.all():
+                fixed_ring = True
+                ring[:] = 0.0
+            elif idle.any():
+                pinned = idle.view(np.uint8)
+                ring[idle] = 0.0
+        # omega^2 as the kernel takes it, one (1,) or one per element (B,), and as the
+        # ball terms take it (a float or (B, 1)); `still` (B,) uint8: the elements at zero
+        # speed, None for none (see _centre_free_balls).
+        if np.ndim(omega) == 0:
+            omega_sq = float(omega) ** 2
+            speeds = np.array([omega_sq])
+            still = None if omega_sq else np.ones(batch, np.uint8)
+        else:
+            speeds = np.square(np.asarray(omega, dtype=float)).reshape(batch)
+            omega_sq = speeds.reshape(batch, 1)
+            still = (speeds == 0).view(np.uint8)
+            if not np.count_nonzero(still):
+                still = None
+        maps = np.ascontiguousarray(geometry.maps)
+        offsets = np.ascontiguousarray(geometry.offsets(drop_fraction))
+        u = np.ascontiguousarray(ring, dtype=float).copy()
+        x = np.ascontiguousarray(
+            self._balls.place(
+                balls[..., :2].transpose(2, 0, 1),
+                balls[..., 2:].transpose(2, 0, 1),
+                offsets + _to_grooves(maps, u),
+            )
+        )  # (2, B, N): the start, then each element's final state
+        results = {
+            'codes': np.full(batch, _MAX_ITERATIONS, np.int8),
+            'evaluations': np.zeros(batch, np.int64),
+            'stiffness': np.full((batch, 5, 5), np.nan),
+            'residual_norm': np.full(batch, np.nan),
+            'reaction': np.full((batch, 5), np.nan),
+            'contact_angle': np.full((2, batch, count), np.nan),
+            'contact_load': np.full((2, batch, count), np.nan),
+            'deflection': np.empty((2, batch, count)),
+            'sensitivity': None if sensitivity is None else np.empty((batch, count, 2, 2)),
+        }
+        self._kernel.newton(
+            x,
+            u,
+            offsets,
+            maps,
+            load_vector,
+            speeds,
+            still,
+            still is not None,
+            fixed_ring,
+            pinned,
+            caps,
+            MAX_ITERATIONS,
+            results,
+        )
+        codes = results['codes']
+        deflection = results['deflection']
+        contact_angle, contact_load = results['contact_angle'], results['contact_load']
+        residual_norm, reaction = results['residual_norm'], results['reaction']
+        if sensitivity is not None:
+            sensitivity[...] = results['sensitivity']
+        active = np.flatnonzero(codes == _MAX_ITERATIONS)
+        if active.size:  # out of iterations: report the last state, not converged
+            if sensitivity is not None:
+                sensitivity[active] = np.nan
+            rows_x, rows_u = x[:, active], u[active]
+            rows_maps = maps[active]
+            grooves = offsets[:, active] + _to_grooves(rows_maps, rows_u)
+            speed_rows = omega_sq if isinstance(omega_sq, float) else omega_sq[active]
+            _, reactions, rows_deflection = self._balls.terms(rows_x, grooves, speed_rows)
+            total = _to_ring(rows_maps, reactions)
+            rows_load = load_vector if load_vector.ndim == 1 else load_vector[active]
+            residual_norm[active] = np.linalg.norm(rows_load - total, axis=-1)
+            reaction[active] = total
+            deflection[:, active] = rows_deflection
+            contact_angle[:, active], contact_load[:, active] = self._balls.contact_state(
+                rows_x, rows_deflection, grooves
+            )
+        ring[...] = u
+        balls[..., :2] = x.transpose(1, 2, 0)
+        balls[..., 2:] = deflection.transpose(1, 2, 0)
+        return (
+            codes == _CONVERGED,
+            results['evaluations'].astype(int, copy=False),
+            results['stiffness'],
             residual_norm,
             reaction,
             (contact_angle, contact_load),
@@ -1300,9 +1468,9 @@ class BearingModel:
     def _healthy_solution(self, load, speed):
         if self.defect is None:
             return self.solve(load, speed, 0.0)
-        return BearingModel(self.bearing, None, self.options, jacobian=self.jacobian).solve(
-            load, speed, 0.0
-        )
+        return BearingModel(
+            self.bearing, None, self.options, jacobian=self.jacobian, kernel=self.kernel
+        ).solve(load, speed, 0.0)
 
     def solve(self, load, speed, cage_angle=0.0, initial=None):
         """Equilibrium at one cage angle [rad]; warm-started from ``initial`` if given.
