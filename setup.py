@@ -25,7 +25,7 @@ The compiled Newton kernel
 ``acbb_ros/model/_newton_kernel.c`` is built as a setuptools extension into
 ``acbb_ros/model/_newton_kernel<EXTENSION_SUFFIX>``: plain C99 without the
 Python C API, loaded by ``acbb_ros.model.kernel`` with ctypes (docs/model.md
-§9.5). It is optional: where no C compiler works, the build says so and
+§9.8). It is optional: where no C compiler works, the build says so and
 goes on, and the model solves with numpy (and warns once that it does). The
 SHA-256 of the source is compiled in, so that a library built from another
 version of the source is refused rather than used (a stale in-place build).

@@ -6,6 +6,7 @@ Pure: no ROS needed (the launch files are parsed, not launched: ``launch`` is no
 import ast
 import os
 import re
+import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -289,6 +290,21 @@ def test_pure_pip_install_in_a_fresh_venv(tmp_path):
         check=True,
     )
     assert probe.stdout.strip() == 'None'  # really without ROS
+    # The wheel's compiled part: the Newton kernel built by the install, and used.
+    kernel = subprocess.run(
+        [
+            str(python),
+            '-c',
+            'from acbb_ros.model.kernel import load_library, resolve; '
+            'print(load_library()[1], resolve("auto"))',
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        check=True,
+    )
+    assert kernel.stdout.split() == ['None', 'compiled'], kernel.stdout + kernel.stderr
     solve = subprocess.run(
         [str(venv / 'bin' / 'acbb'), 'solve', '--bearing', 'b218', '--fz', '4450', '--json'],
         capture_output=True,
@@ -317,3 +333,80 @@ def test_pure_pip_install_in_a_fresh_venv(tmp_path):
         [str(venv / 'bin' / 'bearing_monitor')], capture_output=True, text=True, env=env
     )
     assert monitor.returncode == 1 and 'pip install ".[ros]"' in monitor.stderr
+
+
+#: What an sdist is built from (a copy: setuptools writes build/ and egg-info beside it).
+SDIST_INPUTS = (
+    'acbb_ros',
+    'config',
+    'docs',
+    'launch',
+    'resource',
+    'package.xml',
+    'setup.py',
+    'setup.cfg',
+    'MANIFEST.in',
+)
+KERNEL_SOURCE = 'acbb_ros/model/_newton_kernel.c'
+
+
+def test_the_kernel_source_is_declared_for_the_sdist_and_the_build():
+    lists_text = (ROOT / 'setup.py').read_text()
+    assert f"KERNEL_SOURCE = '{KERNEL_SOURCE}'" in lists_text
+    assert 'ext_modules=[kernel_extension()]' in lists_text
+    manifest = (ROOT / 'MANIFEST.in').read_text().splitlines()
+    assert f'include {KERNEL_SOURCE}' in manifest
+    assert (ROOT / KERNEL_SOURCE).is_file()
+
+
+@pytest.mark.slow
+def test_the_sdist_carries_the_kernel_source_and_its_wheel_the_library(tmp_path):
+    """``setup.py sdist`` ships the C source; a wheel built from that sdist has the library."""
+    import tarfile
+    import zipfile
+
+    tree = tmp_path / 'tree'
+    tree.mkdir()
+    ignore = shutil.ignore_patterns('__pycache__', '*.pyc', '*.so', '*.pyd')
+    for name in SDIST_INPUTS:
+        source = ROOT / name
+        if source.is_dir():
+            shutil.copytree(source, tree / name, ignore=ignore)
+        else:
+            shutil.copy2(source, tree / name)
+    dist = tmp_path / 'dist'
+    subprocess.run(
+        [sys.executable, 'setup.py', '-q', 'sdist', '-d', str(dist)],
+        cwd=tree,
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    (archive,) = dist.glob('*.tar.gz')
+    with tarfile.open(archive) as tar:
+        names = tar.getnames()
+    assert any(name.endswith('/' + KERNEL_SOURCE) for name in names), names
+    wheels = tmp_path / 'wheels'
+    subprocess.run(
+        [
+            sys.executable,
+            '-m',
+            'pip',
+            'wheel',
+            '--quiet',
+            '--no-deps',
+            '--no-build-isolation',
+            '-w',
+            str(wheels),
+            str(archive),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    (wheel,) = wheels.glob('*.whl')
+    assert not wheel.name.endswith('-none-any.whl')  # a platform wheel: it has a compiled part
+    with zipfile.ZipFile(wheel) as contents:
+        libraries = [n for n in contents.namelist() if '/_newton_kernel' in n]
+    assert len(libraries) == 1 and libraries[0].startswith('acbb_ros/model/_newton_kernel')
+    assert not libraries[0].endswith('.c')

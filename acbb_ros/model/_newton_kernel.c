@@ -10,11 +10,15 @@
  *   acbb_residual         BallEquations.residual (values only)
  *   acbb_condense_balls   solver._condense_balls
  *   acbb_condense_ring    solver._condense and solver._to_ring_pair
- *   acbb_iterate          one iteration of BearingModel._newton for a whole batch: the
- *                         free-ball centring at zero speed, the linearisation, both
- *                         condensations, the ridge-regularised 5x5 ring solve, the steps,
+ *   acbb_solve_ring       the ridge-regularised 5x5 ring solve of BearingModel._newton
+ *   acbb_newton           BearingModel._newton's iteration for a whole batch, every element
+ *                         to its end: the free-ball centring at zero speed, the
+ *                         linearisation, both condensations, the ring solve, the steps,
  *                         the convergence sizes, the residual-only check of the undamped
  *                         step (BearingModel._verify_step) and the damped update.
+ *
+ * Build: setup.py (a setuptools extension, -std=c99 -O2: strict ISO C, so no contraction
+ * into fused multiply-adds that numpy does not do; never -ffast-math, the code tests NaN).
  *
  * Array layout (C order, float64), as in the numpy code: per-ball vectors (2, B, N) with
  * the component first, per-ball 2x2 matrices (2, 2, B, N), per-contact pairs (2, B, N)

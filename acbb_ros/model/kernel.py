@@ -1,16 +1,22 @@
-"""The compiled Newton kernel: ``_newton_kernel.c`` through ctypes (docs/model.md §9.5).
+"""The compiled Newton kernel: ``_newton_kernel.c`` through ctypes (docs/model.md §9.8).
 
 The solver's Newton iteration (:meth:`BearingModel._newton
 <acbb_ros.model.solver.BearingModel._newton>`) spends its time in a few
 dozen numpy operations per iteration on arrays of B x N balls: at the batch
 sizes of a replay (~80 steps x 16 balls) numpy is bound both by the number
-of its calls and by the work per element. ``_newton_kernel.c`` does one
-whole iteration of a batch in one call: the linearisation of every ball
-(:meth:`BallEquations.linearise <acbb_ros.model.ball_equations.BallEquations.linearise>`),
-both condensations, the ridge-regularised 5x5 ring solve, the steps, the
+of its calls and by the work per element. ``acbb_newton`` in
+``_newton_kernel.c`` runs the whole iteration of a batch in one call, every
+element to its end on its own (the elements are independent: the numpy
+loop's active set only skips the finished ones): per evaluation the
+linearisation of every ball (:meth:`BallEquations.linearise
+<acbb_ros.model.ball_equations.BallEquations.linearise>`), both
+condensations, the ridge-regularised 5x5 ring solve, the steps, the
 convergence sizes, the residual-only check of the last step
-(``BearingModel._verify_step``) and the damped update. The batch
-bookkeeping (active set, statuses, retries, results) stays in Python.
+(``BearingModel._verify_step``) and the damped update. The set-up, the
+statuses, an element out of iterations, the retries and the results stay in
+Python (``BearingModel._newton_compiled``). Measured on a replay's batches
+the numpy bookkeeping of the active set cost as much as the kernel's
+arithmetic, hence the one call per solve rather than per iteration.
 
 It is plain C99 without the Python C API, built by ``setup.py`` as a
 setuptools extension (so ``pip install .`` compiles it; gcc or any C99
@@ -88,9 +94,17 @@ def _model_struct():
     return Model
 
 
+def _library_folder():
+    """Where the library is looked for: beside this module."""
+    return Path(__file__).parent
+
+
 def library_path(folder=None):
-    """Return the library next to this module (the first EXTENSION_SUFFIXES match), or None."""
-    folder = Path(__file__).parent if folder is None else Path(folder)
+    """Return the library in ``folder`` (default: beside this module), or None.
+
+    The first file ``_newton_kernel`` + one of EXTENSION_SUFFIXES there.
+    """
+    folder = _library_folder() if folder is None else Path(folder)
     for suffix in importlib.machinery.EXTENSION_SUFFIXES:
         candidate = folder / (LIBRARY_NAME + suffix)
         if candidate.is_file():
@@ -116,7 +130,7 @@ def load_library():
     if path is None:
         suffixes = ', '.join(importlib.machinery.EXTENSION_SUFFIXES)
         return None, (
-            f'no {LIBRARY_NAME}{{{suffixes}}} in {Path(__file__).parent} '
+            f'no {LIBRARY_NAME}{{{suffixes}}} in {_library_folder()} '
             '(not built: install with `pip install .` or run tools/setup-env)'
         )
     import ctypes

@@ -375,7 +375,7 @@ class BearingModel:
         How the ball terms are differentiated: by hand (default) or by complex
         step (the slower reference, for verification).
     kernel : {'auto', 'compiled', 'numpy'}
-        Who does the Newton iterations' arithmetic (docs/model.md §9.5,
+        Who does the Newton iterations' arithmetic (docs/model.md §9.8,
         :mod:`acbb_ros.model.kernel`): 'auto' (default) the compiled kernel
         if its library loads, else numpy with one warning saying why;
         'compiled' the kernel or :class:`~acbb_ros.model.kernel.KernelUnavailable`;
