@@ -1333,14 +1333,15 @@ class BearingModel:
         grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
             count, 2, n, 5
         )
+        # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2).
+        response = np.ascontiguousarray(np.einsum('mjrc,mcjk->mkjr', sensitivity, grooves))
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
             ring=_wrapped(reference.displacement[rows]),
             balls=_wrapped(balls, 1),
             compliance=_wrapped(compliance),
-            groove_response=_wrapped(grooves, 2),
-            sensitivity=_wrapped(sensitivity, 1),
+            ball_response=_wrapped(response, 2),
             load=reference.load.vector,
         )
 
@@ -1363,11 +1364,15 @@ class BearingModel:
             return None
         n = self.bearing.ball_count
         pitch = 2 * np.pi / n
+        count = len(cage_angles)
+        if anchor is not None:
+            # The anchor's own prediction is one more row of the same computation.
+            cage_angles = np.append(cage_angles, float(anchor.cage_angle))
+            loads = np.vstack([np.broadcast_to(loads, (count, 5)), anchor.load.vector])
         turns = np.floor(cage_angles / pitch)
         phase = cage_angles - turns * pitch
-        lower = np.clip(
-            np.searchsorted(table.phase, phase, side='right') - 1, 0, len(table.phase) - 2
-        )
+        lower = np.searchsorted(table.phase, phase, side='right') - 1
+        np.minimum(np.maximum(lower, 0, out=lower), len(table.phase) - 2, out=lower)
         upper = lower + 1
         weight = (phase - table.phase[lower]) / (table.phase[upper] - table.phase[lower])
         ring = table.ring[lower] + weight[:, None] * (table.ring[upper] - table.ring[lower])
@@ -1377,43 +1382,31 @@ class BearingModel:
         change = loads - table.load
         if np.count_nonzero(change):
             nearest = np.where(weight < 0.5, lower, upper)
-            change = np.broadcast_to(change, ring.shape)[:, :, None]  # (T, 5, 1)
-            ring += (table.compliance[nearest] @ change)[..., 0]
-            d_grooves = (
-                table.groove_response[nearest].reshape(len(ring), -1, 5) @ change
-            ).reshape(len(ring), 2, n)
-            sensitivity = table.sensitivity[nearest]  # (T, N, 2, 2) by slot
-            for row in range(2):
-                by_slot[..., row] += (
-                    sensitivity[..., row, 0] * d_grooves[:, 0]
-                    + sensitivity[..., row, 1] * d_grooves[:, 1]
-                )
-        if anchor is not None:
-            at = np.array([float(anchor.cage_angle)])
-            azimuth = np.asarray(anchor.azimuth, dtype=float)[None]
-            base_ring, base_balls = self._phase_start(
-                reference,
-                at,
-                anchor.load.vector,
-                _Geometry(azimuth, self._ring_maps(azimuth), anchor.defect_drop[None], self),
+            change = np.broadcast_to(change, ring.shape)  # (T, 5)
+            # (Products summed by one reduction over the load's axis, not a stacked matmul
+            # of 5-vectors: for these sizes several times cheaper.)
+            ring += np.add.reduce(table.compliance[nearest] * change[:, None], -1)
+            by_slot[..., :2] += np.add.reduce(
+                table.ball_response[nearest] * change[:, :, None, None], 1
             )
+        if anchor is not None:
+            base_ring, base_slots, anchor_turns = ring[-1], by_slot[-1], int(turns[-1])
+            ring, by_slot, turns, loads = ring[:-1], by_slot[:-1], turns[:-1], loads[:-1]
             # What the linear prediction misses grows as the square of the load change:
             # scaled by s^2, s the step's load change along the anchor's (at most
             # ANCHOR_SCALE_LIMIT, where the anchor says little about the step).
             along = anchor.load.vector - table.load
             size = float(along @ along)
-            scale = np.ones(len(ring))
+            scale = np.ones(count)
             if size > 0:
                 reach = np.clip(
-                    (np.atleast_2d(loads) - table.load) @ along / size,
-                    -ANCHOR_SCALE_LIMIT,
-                    ANCHOR_SCALE_LIMIT,
+                    (loads - table.load) @ along / size, -ANCHOR_SCALE_LIMIT, ANCHOR_SCALE_LIMIT
                 )
-                scale = np.broadcast_to(reach * reach, scale.shape)
-            ring += scale[:, None] * (anchor.displacement - base_ring[0])
-            slot_of_ball = (np.arange(n) + int(np.floor(at[0] / pitch))) % n
+                scale = reach * reach
+            ring += scale[:, None] * (anchor.displacement - base_ring)
+            slot_of_ball = (np.arange(n) + anchor_turns) % n  # the anchor's ball j: slot j + m
             by_slot[:, slot_of_ball, :2] += scale[:, None, None] * (
-                anchor.ball_state[:, :2] - base_balls[0, :, :2]
+                anchor.ball_state[:, :2] - base_slots[slot_of_ball, :2]
             )
         slots = (np.arange(n) + turns.astype(int)[:, None]) % n  # ball j sits at slot j + m
         balls = by_slot[np.arange(len(slots))[:, None], slots]
@@ -1841,8 +1834,9 @@ class _PhaseTable(NamedTuple):
     ring: np.ndarray  #: (M + 2, 5) [m, rad]
     balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
     compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
-    groove_response: np.ndarray  #: (M + 2, 2, N, 5) dA/dF = T^T K^-1 by slot
-    sensitivity: np.ndarray  #: (M + 2, N, 2, 2) dX/dA by slot (0 where unknown)
+    #: (M + 2, 5, N, 2) dX/dF = (dX/dA) T^T K^-1 by slot, the load component first (0
+    #: where dX/dA is unknown)
+    ball_response: np.ndarray
     load: np.ndarray  #: (5,) the reference's load [N, N m]
 
 
