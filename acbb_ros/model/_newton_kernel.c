@@ -17,7 +17,7 @@
  *                         the convergence sizes, the residual-only check of the undamped
  *                         step (BearingModel._verify_step) and the damped update.
  *
- * Build: setup.py (a setuptools extension, -std=c99 -O2: strict ISO C, so no contraction
+ * Build: setup.py (a setuptools extension, -std=c99 -O3: strict ISO C, so no contraction
  * into fused multiply-adds that numpy does not do; never -ffast-math, the code tests NaN).
  *
  * Array layout (C order, float64), as in the numpy code: per-ball vectors (2, B, N) with

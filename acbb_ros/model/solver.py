@@ -263,50 +263,92 @@ class Sweep:
         column by column, ~4x faster than step by step (a replay turns every
         step of its batches into a Solution).
         """
-        scalars = [getattr(self, name).tolist() for name in _PER_STEP_SCALARS]
-        arrays = [getattr(self, name) for name in _PER_STEP_ARRAYS]
+        # The free-DOF names of every row at once, by the row's 5 flags as a number.
+        free = [
+            _DOF_NAMES_BY_CODE[code]
+            for code in (self.free_dofs.astype(np.intp) @ _DOF_CODE_WEIGHTS).tolist()
+        ]
         rows = zip(
-            *scalars,
-            *arrays,
+            *(getattr(self, name).tolist() for name in _PER_STEP_SCALARS),
+            *(getattr(self, name) for name in _PER_STEP_ARRAYS),
             self.frequencies.tolist(),
             self.loads,
             self.speeds.tolist(),
             self.status,
             self.status_message,
-            self.free_dofs.tolist(),
+            free,
             strict=True,
         )
-        names = _PER_STEP_SCALARS + _PER_STEP_ARRAYS
-        width = len(names)
         options = self.options
         out = []
         # Every field is given, and neither class checks anything on construction:
         # filling the instances' dicts directly builds the same frozen objects as
-        # their __init__, without one object.__setattr__ per field (~2x faster).
+        # their __init__, without one object.__setattr__ per field (~2x faster); one
+        # dict display per instance, fields in the order of _PER_STEP_SCALARS and
+        # _PER_STEP_ARRAYS, then the rest (as the Solution's own fields are set).
         new = object.__new__
-        for row in rows:
-            fields = dict(zip(names, row[:width], strict=True))
-            (ftf, bpfo, bpfi, bsf), load, speed, status, message, free = row[width:]
+        append = out.append
+        for (
+            cage_angle,
+            time,
+            converged,
+            iterations,
+            residual_norm,
+            loaded_contact_angle,
+            displacement,
+            stiffness,
+            azimuth,
+            contact_angle_inner,
+            contact_angle_outer,
+            force_inner,
+            force_outer,
+            drop,
+            ball_state,
+            (ftf, bpfo, bpfi, bsf),
+            load,
+            speed,
+            status,
+            message,
+            free_dofs,
+        ) in rows:
             frequencies = new(DefectFrequencies)
             frequencies.__dict__.update(
-                ftf=ftf,
-                bpfo=bpfo,
-                bpfi=bpfi,
-                bsf=bsf,
-                contact_angle=fields['loaded_contact_angle'],
-            )
-            fields.update(
-                frequencies=frequencies,
-                load=load,
-                speed=speed,
-                options=options,
-                status=status,
-                status_message=message,
-                free_dofs=_dof_names(free),
+                {
+                    'ftf': ftf,
+                    'bpfo': bpfo,
+                    'bpfi': bpfi,
+                    'bsf': bsf,
+                    'contact_angle': loaded_contact_angle,
+                }
             )
             solution = new(Solution)
-            solution.__dict__.update(fields)
-            out.append(solution)
+            solution.__dict__.update(
+                {
+                    'cage_angle': cage_angle,
+                    'time': time,
+                    'converged': converged,
+                    'iterations': iterations,
+                    'residual_norm': residual_norm,
+                    'loaded_contact_angle': loaded_contact_angle,
+                    'displacement': displacement,
+                    'stiffness': stiffness,
+                    'azimuth': azimuth,
+                    'contact_angle_inner': contact_angle_inner,
+                    'contact_angle_outer': contact_angle_outer,
+                    'force_inner': force_inner,
+                    'force_outer': force_outer,
+                    'defect_drop': drop,
+                    'ball_state': ball_state,
+                    'frequencies': frequencies,
+                    'load': load,
+                    'speed': speed,
+                    'options': options,
+                    'status': status,
+                    'status_message': message,
+                    'free_dofs': free_dofs,
+                }
+            )
+            append(solution)
         return out
 
 
@@ -1969,6 +2011,10 @@ def _dof_names(free):
     return _dof_names_of(bytes(bool(flag) for flag in free))
 
 
+#: 2^k for DOF k: a free-DOF mask (5,) as one number (Sweep.steps).
+_DOF_CODE_WEIGHTS = 1 << np.arange(5)
+
+
 @functools.lru_cache(maxsize=32)
 def _dof_names_of(free):
     """DOF names (tuple) of a free-DOF mask as 5 bytes of 0/1 (32 possible: cached)."""
@@ -2092,3 +2138,9 @@ def _periodic_interpolation(query, sample_points, sample_values, period=2 * np.p
     weight = (q - points[lower]) / (points[upper] - points[lower])
     weight = weight.reshape(weight.shape + (1,) * (values.ndim - 1))
     return (1 - weight) * values[lower] + weight * values[upper]
+
+
+#: The free-DOF names of each of the 32 masks, by their number (see _DOF_CODE_WEIGHTS).
+_DOF_NAMES_BY_CODE = tuple(
+    tuple(name for k, name in enumerate(DOF_NAMES) if code >> k & 1) for code in range(32)
+)
