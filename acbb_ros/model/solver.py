@@ -547,10 +547,11 @@ class BearingModel:
         These are the ring maps and the defect drop.
         """
         zone = self._defect_zone
-        if zone is None or not (np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]).any():
-            drop = np.zeros(azimuth.shape)  # no ball over the defect (the usual case)
-        else:
-            drop = self.defect_drop(azimuth)
+        drop = np.zeros(azimuth.shape)  # no ball over the defect: the usual case
+        if zone is not None:
+            inside = np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]
+            if np.count_nonzero(inside):  # the drop of the balls over it (0 elsewhere)
+                drop[inside] = self.defect_drop(azimuth[inside])
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
 
     def _ring_maps(self, azimuth):
@@ -1375,8 +1376,12 @@ class BearingModel:
         grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
             count, 2, n, 5
         )
-        # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2).
-        response = np.ascontiguousarray(np.einsum('mjrc,mcjk->mkjr', sensitivity, grooves))
+        # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2), as
+        # the two terms of the 2x2 product (einsum takes ten times as long).
+        response = (
+            grooves[:, 0].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 0]
+            + grooves[:, 1].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 1]
+        )
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
