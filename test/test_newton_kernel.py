@@ -302,6 +302,39 @@ def test_sweep_with_and_without_reference_agrees_with_numpy(name, rng):
     _assert_same_solutions(batch, batch_reference)
 
 
+def test_reference_start_agrees_with_numpy_to_rounding(rng):
+    # BearingModel._phase_start: the phase table's interpolation, the linear load step and
+    # the anchor's correction, compiled (acbb_phase_start) and in numpy, for steps at cage
+    # angles of any sign and turn (ball slots wrap), with and without an anchor, with
+    # per-step loads, one load, and the reference's own load (no load step).
+    model = MODELS['b218 fig14']
+    twin = _numpy_twin(model)
+    load = LOADS['b218 fig14']
+    pitch = 2 * np.pi / model.bearing.ball_count
+    cage = model.defect.center_azimuth - pitch / 2 + pitch * np.arange(120) / 120
+    reference = twin.sweep(load, 2000 * RPM, cage)
+    assert model._phase_table(reference) is not None  # usable (PHASE_TABLE_MAX_GAP)
+    steps = rng.uniform(-20, 20, 60)
+    geometry = model._geometry(model.ball_azimuths(steps))
+    loads = load.vector * rng.uniform(0.8, 1.2, (60, 1))
+    anchor = twin.solve(Load(*loads[0]), 2000 * RPM, steps[0])
+    for anchor_given in (None, anchor):
+        for step_loads in (loads, loads[3], load.vector):
+            ring, balls = model._phase_start(reference, steps, step_loads, geometry, anchor_given)
+            ring_expected, balls_expected = twin._phase_start(
+                reference, steps, step_loads, geometry, anchor_given
+            )
+            assert ring.shape == ring_expected.shape and balls.shape == balls_expected.shape
+            # Lengths of ~1e-4 m, sums of a few terms in another order: a few ulps.
+            _close(ring[:, :3], ring_expected[:, :3], what='ring translation')
+            _close(ring[:, 3:], ring_expected[:, 3:], what='ring tilt')
+            _close(balls[..., :2], balls_expected[..., :2], what='ball centres')
+            # Deflections: differences of lengths ~1e-3 m (rho - free): to 1e-12 of those.
+            _close(
+                balls[..., 2:], balls_expected[..., 2:], model.bearing.ball_diameter, 'deflection'
+            )
+
+
 def test_reports_the_same_failures_as_numpy():
     model = MODELS['b218 fig14']
     twin = _numpy_twin(model)

@@ -11,6 +11,7 @@
  *   acbb_condense_balls   solver._condense_balls
  *   acbb_condense_ring    solver._condense and solver._to_ring_pair
  *   acbb_solve_ring       the ridge-regularised 5x5 ring solve of BearingModel._newton
+ *   acbb_phase_start      BearingModel._phase_start from its _PhaseTable (the reference start)
  *   acbb_newton           BearingModel._newton's iteration for a whole batch, every element
  *                         to its end: the free-ball centring at zero speed, the
  *                         linearisation, both condensations, the ring solve, the steps,
@@ -899,5 +900,162 @@ int acbb_newton(const acbb_model *model, int64_t batch, int64_t balls, double *x
     }
     free(state);
     free(trial);
+    return 0;
+}
+
+/* --- the reference start (BearingModel._phase_start) ------------------------------------- */
+
+/* The phase table's interpolation at one cage angle and its linear load correction:
+ * the ring (5,) and the ball states by slot (N, 4). */
+static void phase_row(int64_t rows, const double *phase, const double *ring,
+                      const double *balls, const double *compliance, const double *response,
+                      const double *table_load, int64_t count, double pitch, double cage,
+                      const double *load, int correct, double *ring_out, double *slots_out,
+                      double *turns_out)
+{
+    const double turns = floor(cage / pitch);
+    const double at = cage - turns * pitch;
+    /* searchsorted(phase, at, 'right') - 1, clipped to [0, rows - 2]. */
+    int64_t low = 0, high = rows;
+    while (low < high) {
+        const int64_t middle = low + (high - low) / 2;
+        if (phase[middle] <= at) {
+            low = middle + 1;
+        } else {
+            high = middle;
+        }
+    }
+    int64_t lower = low - 1;
+    lower = lower < 0 ? 0 : (lower > rows - 2 ? rows - 2 : lower);
+    const int64_t upper = lower + 1;
+    const double weight = (at - phase[lower]) / (phase[upper] - phase[lower]);
+    for (int k = 0; k < ACBB_RING; ++k) {
+        const double a = ring[ACBB_RING * lower + k], b = ring[ACBB_RING * upper + k];
+        ring_out[k] = a + weight * (b - a);
+    }
+    for (int64_t i = 0; i < 4 * count; ++i) {
+        const double a = balls[4 * count * lower + i], b = balls[4 * count * upper + i];
+        slots_out[i] = a + weight * (b - a);
+    }
+    if (correct) {
+        const int64_t nearest = weight < 0.5 ? lower : upper;
+        double change[ACBB_RING];
+        for (int k = 0; k < ACBB_RING; ++k) {
+            change[k] = load[k] - table_load[k];
+        }
+        const double *c = compliance + ACBB_RING * ACBB_RING * nearest;
+        for (int k = 0; k < ACBB_RING; ++k) {
+            double value = c[ACBB_RING * k] * change[0];
+            for (int l = 1; l < ACBB_RING; ++l) {
+                value += c[ACBB_RING * k + l] * change[l];
+            }
+            ring_out[k] += value;
+        }
+        const double *r = response + ACBB_RING * 2 * count * nearest; /* (5, N, 2) */
+        for (int64_t j = 0; j < count; ++j) {
+            for (int i = 0; i < 2; ++i) {
+                double value = r[2 * j + i] * change[0];
+                for (int k = 1; k < ACBB_RING; ++k) {
+                    value += r[2 * count * k + 2 * j + i] * change[k];
+                }
+                slots_out[4 * j + i] += value;
+            }
+        }
+    }
+    *turns_out = turns;
+}
+
+/* (j + m) mod n for any integer m, in [0, n). */
+static inline int64_t slot_of(int64_t j, int64_t m, int64_t n)
+{
+    int64_t slot = (j + m) % n;
+    return slot < 0 ? slot + n : slot;
+}
+
+/*
+ * BearingModel._phase_start from its _PhaseTable: rows M + 2 of phase (M + 2,), ring
+ * (M + 2, 5), balls (M + 2, N, 4) by slot, compliance (M + 2, 5, 5), response (M + 2, 5,
+ * N, 2), table_load (5,); T steps at cage angles (T,) with loads (T, 5) or (5,)
+ * (load_stride 5 or 0); correct: whether any load differs from the table's (numpy's
+ * test, for the whole call); the anchor (has_anchor): its cage angle, load (5,),
+ * displacement (5,) and ball states (N, 4), and the scale limit; offsets (2, T, N) and
+ * maps (T, 5, 2, N) of the steps; the free lengths. Writes ring (T, 5) and balls
+ * (T, N, 4). Returns 0, or -1 if out of memory.
+ */
+int acbb_phase_start(int64_t rows, const double *phase, const double *ring, const double *balls,
+                     const double *compliance, const double *response, const double *table_load,
+                     int64_t steps, int64_t count, double pitch, const double *cage,
+                     const double *loads, int64_t load_stride, int64_t correct,
+                     int64_t has_anchor, double anchor_cage, const double *anchor_load,
+                     const double *anchor_displacement, const double *anchor_balls,
+                     double scale_limit, const double *offsets, const double *maps,
+                     double inner_free, double outer_free, double *ring_out, double *balls_out)
+{
+    double *scratch = malloc(sizeof(double) * (size_t)(8 * (count > 0 ? count : 1)));
+    if (scratch == NULL) {
+        return -1;
+    }
+    double *slots = scratch, *base_slots = scratch + 4 * count;
+    double base_ring[ACBB_RING], along[ACBB_RING], size = 0, anchor_turns = 0;
+    if (has_anchor) {
+        phase_row(rows, phase, ring, balls, compliance, response, table_load, count, pitch,
+                  anchor_cage, anchor_load, (int)correct, base_ring, base_slots,
+                  &anchor_turns);
+        for (int k = 0; k < ACBB_RING; ++k) {
+            along[k] = anchor_load[k] - table_load[k];
+            size += along[k] * along[k];
+        }
+    }
+    const int64_t size_steps = steps * count;
+    for (int64_t t = 0; t < steps; ++t) {
+        double *rt = ring_out + ACBB_RING * t;
+        double turns;
+        const double *load = loads + load_stride * t;
+        phase_row(rows, phase, ring, balls, compliance, response, table_load, count, pitch,
+                  cage[t], load, (int)correct, rt, slots, &turns);
+        if (has_anchor) {
+            /* The second-order part the linear step misses, from the anchor, scaled by the
+             * square of the step's load change along the anchor's. */
+            double scale = 1.0;
+            if (size > 0) {
+                double reach = 0;
+                for (int k = 0; k < ACBB_RING; ++k) {
+                    reach += (load[k] - table_load[k]) * along[k];
+                }
+                reach /= size;
+                reach = reach < -scale_limit ? -scale_limit
+                                             : (reach > scale_limit ? scale_limit : reach);
+                scale = reach * reach;
+            }
+            for (int k = 0; k < ACBB_RING; ++k) {
+                rt[k] += scale * (anchor_displacement[k] - base_ring[k]);
+            }
+            for (int64_t j = 0; j < count; ++j) {
+                const int64_t slot = slot_of(j, (int64_t)anchor_turns, count);
+                for (int i = 0; i < 2; ++i) {
+                    slots[4 * slot + i] += scale * (anchor_balls[4 * j + i] - base_slots[4 * slot + i]);
+                }
+            }
+        }
+        /* Ball j sits at slot j + m; its deflections follow from the geometry. */
+        const double *mt = maps + (int64_t)ACBB_RING * 2 * count * t;
+        for (int64_t j = 0; j < count; ++j) {
+            const double *from = slots + 4 * slot_of(j, (int64_t)turns, count);
+            double *to = balls_out + 4 * (count * t + j);
+            to[0] = from[0];
+            to[1] = from[1];
+            double groove[2];
+            for (int i = 0; i < 2; ++i) {
+                double value = 0;
+                for (int row = 0; row < ACBB_RING; ++row) {
+                    value += rt[row] * mt[(2 * row + i) * count + j];
+                }
+                groove[i] = offsets[i * size_steps + count * t + j] + value;
+            }
+            to[2] = hypot(groove[0] - to[0], groove[1] - to[1]) - inner_free;
+            to[3] = hypot(to[0], to[1]) - outer_free;
+        }
+    }
+    free(scratch);
     return 0;
 }

@@ -17,6 +17,8 @@ statuses, an element out of iterations, the retries and the results stay in
 Python (``BearingModel._newton_compiled``). Measured on a replay's batches
 the numpy bookkeeping of the active set cost as much as the kernel's
 arithmetic, hence the one call per solve rather than per iteration.
+``acbb_phase_start`` does ``BearingModel._phase_start`` (the reference start)
+from the same ``_PhaseTable``.
 
 It is plain C99 without the Python C API, built by ``setup.py`` as a
 setuptools extension (so ``pip install .`` compiles it; gcc or any C99
@@ -170,6 +172,11 @@ def _declare(library):
         'acbb_condense_balls': [integer, integer] + [pointer] * 10,
         'acbb_condense_ring': [integer, integer] + [pointer] * 7,
         'acbb_solve_ring': [integer, real, pointer, pointer, pointer],
+        'acbb_phase_start': [integer]
+        + [pointer] * 6
+        + [integer, integer, real]
+        + [pointer, pointer, integer, integer, integer, real, pointer, pointer, pointer, real]
+        + [pointer, pointer, real, real, pointer, pointer],
         'acbb_newton': [pointer, integer, integer]
         + [pointer] * 5
         + [integer, pointer, integer, pointer, integer, integer, pointer, real, pointer, integer]
@@ -178,7 +185,7 @@ def _declare(library):
     for name, arguments in signatures.items():
         function = getattr(library, name)
         function.argtypes = arguments
-        function.restype = ctypes.c_int if name == 'acbb_newton' else None
+        function.restype = ctypes.c_int if name in ('acbb_newton', 'acbb_phase_start') else None
 
 
 @functools.lru_cache(maxsize=None)
@@ -460,6 +467,72 @@ class NewtonKernel:
         )
         if failed:
             raise MemoryError('acbb_newton: out of memory')
+
+    def phase_start(self, table, cage_angles, loads, anchor, geometry, scale_limit, free):
+        """Run ``acbb_phase_start``: ``BearingModel._phase_start`` from its table.
+
+        ``table`` a ``_PhaseTable``; cage angles (T,), loads (T, 5) or (5,);
+        ``anchor`` a converged Solution or None; ``geometry`` the steps'
+        ``_Geometry``; ``free`` the free lengths (r_i - D/2, r_o - D/2).
+        Returns the starting ring (T, 5) and balls (T, N, 4).
+        """
+        cage_angles = _c_array(cage_angles)
+        loads = _c_array(loads)
+        steps, balls = geometry.azimuth.shape
+        rows = len(table.phase)
+        arrays = [
+            _c_array(a)
+            for a in (
+                table.phase,
+                table.ring,
+                table.balls,
+                table.compliance,
+                table.ball_response,
+                table.load,
+            )
+        ]
+        _check('ball_response', arrays[4], (rows, 5, balls, 2), np.float64)
+        _check('balls', arrays[2], (rows, balls, 4), np.float64)
+        offsets, maps = _c_array(geometry.offsets(1.0)), _c_array(geometry.maps)
+        _check('cage_angles', cage_angles, (steps,), np.float64)
+        _check('loads', loads, (steps, 5) if loads.ndim == 2 else (5,), np.float64)
+        change = loads - arrays[5]
+        if anchor is None:
+            anchor_values = [np.zeros(5), np.zeros(5), np.zeros((balls, 4))]
+            anchor_cage = 0.0
+        else:
+            anchor_values = [
+                _c_array(anchor.load.vector),
+                _c_array(anchor.displacement),
+                _c_array(anchor.ball_state),
+            ]
+            anchor_cage = float(anchor.cage_angle)
+            change = np.append(change, anchor_values[0] - arrays[5])
+        ring, start = np.empty((steps, 5)), np.empty((steps, balls, 4))
+        failed = self._library.acbb_phase_start(
+            rows,
+            *(_address(a) for a in arrays),
+            steps,
+            balls,
+            2 * np.pi / balls,
+            _address(cage_angles),
+            _address(loads),
+            5 if loads.ndim == 2 else 0,
+            int(bool(np.count_nonzero(change))),
+            int(anchor is not None),
+            anchor_cage,
+            *(_address(a) for a in anchor_values),
+            float(scale_limit),
+            _address(offsets),
+            _address(maps),
+            float(free[0]),
+            float(free[1]),
+            _address(ring),
+            _address(start),
+        )
+        if failed:
+            raise MemoryError('acbb_phase_start: out of memory')
+        return ring, start
 
 
 def _check(name, array, shape, dtype):

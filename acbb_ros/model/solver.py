@@ -1388,7 +1388,7 @@ class BearingModel:
             ring=_wrapped(reference.displacement[rows]),
             balls=_wrapped(balls, 1),
             compliance=_wrapped(compliance),
-            ball_response=_wrapped(response, 2),
+            ball_response=np.ascontiguousarray(_wrapped(response, 2)),
             load=reference.load.vector,
         )
 
@@ -1409,6 +1409,16 @@ class BearingModel:
         table = self._phase_table(reference)
         if table is None:
             return None
+        if self._kernel is not None:  # the same arithmetic, compiled (docs/model.md §9.8)
+            return self._kernel.phase_start(
+                table,
+                cage_angles,
+                loads,
+                anchor,
+                geometry,
+                ANCHOR_SCALE_LIMIT,
+                (self._inner_free, self._outer_free),
+            )
         n = self.bearing.ball_count
         pitch = 2 * np.pi / n
         count = len(cage_angles)
