@@ -41,6 +41,7 @@ from acbb_ros.model.lapack import dgesv as _lapack_solve  # scipy imported on fi
 from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
 from acbb_ros.model.defect import check_defect_fits, defect_drop, defect_zone
 from acbb_ros.model.hertz import ContactStiffnessTable, ContactTablePair, series_constant
+from acbb_ros.model.kernel import KERNELS, NewtonKernel, resolve as _resolve_kernel
 from acbb_ros.model.kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
 from acbb_ros.model.options import ModelOptions
 
@@ -262,50 +263,92 @@ class Sweep:
         column by column, ~4x faster than step by step (a replay turns every
         step of its batches into a Solution).
         """
-        scalars = [getattr(self, name).tolist() for name in _PER_STEP_SCALARS]
-        arrays = [getattr(self, name) for name in _PER_STEP_ARRAYS]
+        # The free-DOF names of every row at once, by the row's 5 flags as a number.
+        free = [
+            _DOF_NAMES_BY_CODE[code]
+            for code in (self.free_dofs.astype(np.intp) @ _DOF_CODE_WEIGHTS).tolist()
+        ]
         rows = zip(
-            *scalars,
-            *arrays,
+            *(getattr(self, name).tolist() for name in _PER_STEP_SCALARS),
+            *(getattr(self, name) for name in _PER_STEP_ARRAYS),
             self.frequencies.tolist(),
             self.loads,
             self.speeds.tolist(),
             self.status,
             self.status_message,
-            self.free_dofs.tolist(),
+            free,
             strict=True,
         )
-        names = _PER_STEP_SCALARS + _PER_STEP_ARRAYS
-        width = len(names)
         options = self.options
         out = []
         # Every field is given, and neither class checks anything on construction:
         # filling the instances' dicts directly builds the same frozen objects as
-        # their __init__, without one object.__setattr__ per field (~2x faster).
+        # their __init__, without one object.__setattr__ per field (~2x faster); one
+        # dict display per instance, fields in the order of _PER_STEP_SCALARS and
+        # _PER_STEP_ARRAYS, then the rest (as the Solution's own fields are set).
         new = object.__new__
-        for row in rows:
-            fields = dict(zip(names, row[:width], strict=True))
-            (ftf, bpfo, bpfi, bsf), load, speed, status, message, free = row[width:]
+        append = out.append
+        for (
+            cage_angle,
+            time,
+            converged,
+            iterations,
+            residual_norm,
+            loaded_contact_angle,
+            displacement,
+            stiffness,
+            azimuth,
+            contact_angle_inner,
+            contact_angle_outer,
+            force_inner,
+            force_outer,
+            drop,
+            ball_state,
+            (ftf, bpfo, bpfi, bsf),
+            load,
+            speed,
+            status,
+            message,
+            free_dofs,
+        ) in rows:
             frequencies = new(DefectFrequencies)
             frequencies.__dict__.update(
-                ftf=ftf,
-                bpfo=bpfo,
-                bpfi=bpfi,
-                bsf=bsf,
-                contact_angle=fields['loaded_contact_angle'],
-            )
-            fields.update(
-                frequencies=frequencies,
-                load=load,
-                speed=speed,
-                options=options,
-                status=status,
-                status_message=message,
-                free_dofs=_dof_names(free),
+                {
+                    'ftf': ftf,
+                    'bpfo': bpfo,
+                    'bpfi': bpfi,
+                    'bsf': bsf,
+                    'contact_angle': loaded_contact_angle,
+                }
             )
             solution = new(Solution)
-            solution.__dict__.update(fields)
-            out.append(solution)
+            solution.__dict__.update(
+                {
+                    'cage_angle': cage_angle,
+                    'time': time,
+                    'converged': converged,
+                    'iterations': iterations,
+                    'residual_norm': residual_norm,
+                    'loaded_contact_angle': loaded_contact_angle,
+                    'displacement': displacement,
+                    'stiffness': stiffness,
+                    'azimuth': azimuth,
+                    'contact_angle_inner': contact_angle_inner,
+                    'contact_angle_outer': contact_angle_outer,
+                    'force_inner': force_inner,
+                    'force_outer': force_outer,
+                    'defect_drop': drop,
+                    'ball_state': ball_state,
+                    'frequencies': frequencies,
+                    'load': load,
+                    'speed': speed,
+                    'options': options,
+                    'status': status,
+                    'status_message': message,
+                    'free_dofs': free_dofs,
+                }
+            )
+            append(solution)
         return out
 
 
@@ -373,6 +416,15 @@ class BearingModel:
     jacobian : {'analytic', 'complex_step'}
         How the ball terms are differentiated: by hand (default) or by complex
         step (the slower reference, for verification).
+    kernel : {'auto', 'compiled', 'numpy'}
+        Who does the Newton iterations' arithmetic (docs/model.md §9.8,
+        :mod:`acbb_ros.model.kernel`): 'auto' (default) the compiled kernel
+        if its library loads, else numpy with one warning saying why;
+        'compiled' the kernel or :class:`~acbb_ros.model.kernel.KernelUnavailable`;
+        'numpy' the numpy code, the reference. The environment variable
+        ``ACBB_KERNEL`` replaces 'auto'. The kernel has the analytic Jacobian
+        only: with ``jacobian='complex_step'`` 'auto' means numpy. The
+        resolved choice ('compiled' or 'numpy') is the attribute ``kernel``.
 
     Notes
     -----
@@ -402,9 +454,13 @@ class BearingModel:
     (``SINGULAR``, ``NON_FINITE`` or ``MAX_ITERATIONS``), not raised.
     """
 
-    def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic'):
+    def __init__(self, bearing, defect=None, options=None, *, jacobian='analytic', kernel='auto'):
         if jacobian not in JACOBIANS:
             raise ValueError(f'jacobian must be one of {", ".join(JACOBIANS)}, got {jacobian!r}')
+        if kernel not in KERNELS:
+            raise ValueError(f'kernel must be one of {", ".join(KERNELS)}, got {kernel!r}')
+        if jacobian != 'analytic' and kernel == 'compiled':
+            raise ValueError("kernel='compiled' has the analytic Jacobian only")
         if defect is not None:
             check_defect_fits(defect, bearing)  # ConfigError naming the defect key
         self.bearing = bearing
@@ -444,6 +500,22 @@ class BearingModel:
         self._linearise = (
             self._balls.linearise if jacobian == 'analytic' else self._balls.linearise_complex_step
         )
+        self.kernel = 'numpy' if jacobian != 'analytic' else _resolve_kernel(kernel)
+        self._kernel = None
+        if self.kernel == 'compiled':
+            self._kernel = NewtonKernel(
+                self._balls,
+                b.groove_centre_distance,
+                {
+                    'open_stiffness': OPEN_CONTACT_STIFFNESS,
+                    'force_tolerance': FORCE_TOLERANCE,
+                    'relative_force_tolerance': RELATIVE_FORCE_TOLERANCE,
+                    'inverse_length_tolerance': 1 / LENGTH_TOLERANCE,
+                    'ring_tolerance_scale': _RING_TOLERANCE_SCALE,
+                    'ridge': RING_MATRIX_RIDGE,
+                    'verify': VERIFY_LAST_STEP,
+                },
+            )
         cos0 = math.cos(reference)
         self._series_constant0 = series_constant(self._k_inner(cos0), self._k_outer(cos0))
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
@@ -475,10 +547,11 @@ class BearingModel:
         These are the ring maps and the defect drop.
         """
         zone = self._defect_zone
-        if zone is None or not (np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]).any():
-            drop = np.zeros(azimuth.shape)  # no ball over the defect (the usual case)
-        else:
-            drop = self.defect_drop(azimuth)
+        drop = np.zeros(azimuth.shape)  # no ball over the defect: the usual case
+        if zone is not None:
+            inside = np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]
+            if np.count_nonzero(inside):  # the drop of the balls over it (0 elsewhere)
+                drop[inside] = self.defect_drop(azimuth[inside])
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
 
     def _ring_maps(self, azimuth):
@@ -704,7 +777,22 @@ class BearingModel:
         ``sensitivity`` (B, N, 2, 2), if given, receives each element's dX/dA
         (-M_a of the condensation) at its last evaluation (NaN where out of
         iterations).
+
+        With the compiled kernel (``kernel``), :meth:`_newton_compiled` does the
+        same iteration.
         """
+        if self._kernel is not None:
+            return self._newton_compiled(
+                load_vector,
+                omega,
+                geometry,
+                ring,
+                balls,
+                caps=caps,
+                fixed_ring=fixed_ring,
+                drop_fraction=drop_fraction,
+                sensitivity=sensitivity,
+            )
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
         per_step_load = load_vector.ndim == 2
@@ -916,6 +1004,129 @@ class BearingModel:
             converged,
             evaluations,
             stiffness,
+            residual_norm,
+            reaction,
+            (contact_angle, contact_load),
+            codes,
+        )
+
+    def _newton_compiled(
+        self,
+        load_vector,
+        omega,
+        geometry,
+        ring,
+        balls,
+        *,
+        caps,
+        fixed_ring,
+        drop_fraction,
+        sensitivity,
+    ):
+        """:meth:`_newton` by the compiled kernel: the same iteration, inputs and results.
+
+        ``acbb_newton`` in _newton_kernel.c iterates every element of the
+        batch to its end, each on its own: the batch elements are independent,
+        and the active set of :meth:`_newton` only skips the finished ones.
+        Here: the set-up (pinned elements, speeds, the placed start) and an
+        element out of iterations, as in :meth:`_newton`.
+        """
+        batch, count = balls.shape[:2]
+        load_vector = np.ascontiguousarray(load_vector, dtype=float)
+        pinned = None  # (B,) uint8: the elements with zero load, where some are
+        if fixed_ring:
+            pass
+        elif load_vector.ndim == 1:
+            if not load_vector.any():
+                fixed_ring = True
+                ring[:] = 0.0
+        else:
+            idle = ~load_vector.any(-1)
+            if idle.all():
+                fixed_ring = True
+                ring[:] = 0.0
+            elif idle.any():
+                pinned = idle.view(np.uint8)
+                ring[idle] = 0.0
+        # omega^2 as the kernel takes it, one (1,) or one per element (B,), and as the
+        # ball terms take it (a float or (B, 1)); `still` (B,) uint8: the elements at zero
+        # speed, None for none (see _centre_free_balls).
+        if np.ndim(omega) == 0:
+            omega_sq = float(omega) ** 2
+            speeds = np.array([omega_sq])
+            still = None if omega_sq else np.ones(batch, np.uint8)
+        else:
+            speeds = np.square(np.asarray(omega, dtype=float)).reshape(batch)
+            omega_sq = speeds.reshape(batch, 1)
+            still = (speeds == 0).view(np.uint8)
+            if not np.count_nonzero(still):
+                still = None
+        maps = np.ascontiguousarray(geometry.maps)
+        offsets = np.ascontiguousarray(geometry.offsets(drop_fraction))
+        u = np.ascontiguousarray(ring, dtype=float).copy()
+        x = np.ascontiguousarray(
+            self._balls.place(
+                balls[..., :2].transpose(2, 0, 1),
+                balls[..., 2:].transpose(2, 0, 1),
+                offsets + _to_grooves(maps, u),
+            )
+        )  # (2, B, N): the start, then each element's final state
+        results = {
+            'codes': np.full(batch, _MAX_ITERATIONS, np.int8),
+            'evaluations': np.zeros(batch, np.int64),
+            'stiffness': np.full((batch, 5, 5), np.nan),
+            'residual_norm': np.full(batch, np.nan),
+            'reaction': np.full((batch, 5), np.nan),
+            'contact_angle': np.full((2, batch, count), np.nan),
+            'contact_load': np.full((2, batch, count), np.nan),
+            'deflection': np.empty((2, batch, count)),
+            'sensitivity': None if sensitivity is None else np.empty((batch, count, 2, 2)),
+        }
+        self._kernel.newton(
+            x,
+            u,
+            offsets,
+            maps,
+            load_vector,
+            speeds,
+            still,
+            still is not None,
+            fixed_ring,
+            pinned,
+            caps,
+            MAX_ITERATIONS,
+            results,
+        )
+        codes = results['codes']
+        deflection = results['deflection']
+        contact_angle, contact_load = results['contact_angle'], results['contact_load']
+        residual_norm, reaction = results['residual_norm'], results['reaction']
+        if sensitivity is not None:
+            sensitivity[...] = results['sensitivity']
+        active = np.flatnonzero(codes == _MAX_ITERATIONS)
+        if active.size:  # out of iterations: report the last state, not converged
+            if sensitivity is not None:
+                sensitivity[active] = np.nan
+            rows_x, rows_u = x[:, active], u[active]
+            rows_maps = maps[active]
+            grooves = offsets[:, active] + _to_grooves(rows_maps, rows_u)
+            speed_rows = omega_sq if isinstance(omega_sq, float) else omega_sq[active]
+            _, reactions, rows_deflection = self._balls.terms(rows_x, grooves, speed_rows)
+            total = _to_ring(rows_maps, reactions)
+            rows_load = load_vector if load_vector.ndim == 1 else load_vector[active]
+            residual_norm[active] = np.linalg.norm(rows_load - total, axis=-1)
+            reaction[active] = total
+            deflection[:, active] = rows_deflection
+            contact_angle[:, active], contact_load[:, active] = self._balls.contact_state(
+                rows_x, rows_deflection, grooves
+            )
+        ring[...] = u
+        balls[..., :2] = x.transpose(1, 2, 0)
+        balls[..., 2:] = deflection.transpose(1, 2, 0)
+        return (
+            codes == _CONVERGED,
+            results['evaluations'].astype(int, copy=False),
+            results['stiffness'],
             residual_norm,
             reaction,
             (contact_angle, contact_load),
@@ -1165,14 +1376,19 @@ class BearingModel:
         grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
             count, 2, n, 5
         )
+        # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2), as
+        # the two terms of the 2x2 product (einsum takes ten times as long).
+        response = (
+            grooves[:, 0].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 0]
+            + grooves[:, 1].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 1]
+        )
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
         return _PhaseTable(
             phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
             ring=_wrapped(reference.displacement[rows]),
             balls=_wrapped(balls, 1),
             compliance=_wrapped(compliance),
-            groove_response=_wrapped(grooves, 2),
-            sensitivity=_wrapped(sensitivity, 1),
+            ball_response=np.ascontiguousarray(_wrapped(response, 2)),
             load=reference.load.vector,
         )
 
@@ -1193,13 +1409,27 @@ class BearingModel:
         table = self._phase_table(reference)
         if table is None:
             return None
+        if self._kernel is not None:  # the same arithmetic, compiled (docs/model.md §9.8)
+            return self._kernel.phase_start(
+                table,
+                cage_angles,
+                loads,
+                anchor,
+                geometry,
+                ANCHOR_SCALE_LIMIT,
+                (self._inner_free, self._outer_free),
+            )
         n = self.bearing.ball_count
         pitch = 2 * np.pi / n
+        count = len(cage_angles)
+        if anchor is not None:
+            # The anchor's own prediction is one more row of the same computation.
+            cage_angles = np.append(cage_angles, float(anchor.cage_angle))
+            loads = np.vstack([np.broadcast_to(loads, (count, 5)), anchor.load.vector])
         turns = np.floor(cage_angles / pitch)
         phase = cage_angles - turns * pitch
-        lower = np.clip(
-            np.searchsorted(table.phase, phase, side='right') - 1, 0, len(table.phase) - 2
-        )
+        lower = np.searchsorted(table.phase, phase, side='right') - 1
+        np.minimum(np.maximum(lower, 0, out=lower), len(table.phase) - 2, out=lower)
         upper = lower + 1
         weight = (phase - table.phase[lower]) / (table.phase[upper] - table.phase[lower])
         ring = table.ring[lower] + weight[:, None] * (table.ring[upper] - table.ring[lower])
@@ -1209,43 +1439,31 @@ class BearingModel:
         change = loads - table.load
         if np.count_nonzero(change):
             nearest = np.where(weight < 0.5, lower, upper)
-            change = np.broadcast_to(change, ring.shape)[:, :, None]  # (T, 5, 1)
-            ring += (table.compliance[nearest] @ change)[..., 0]
-            d_grooves = (
-                table.groove_response[nearest].reshape(len(ring), -1, 5) @ change
-            ).reshape(len(ring), 2, n)
-            sensitivity = table.sensitivity[nearest]  # (T, N, 2, 2) by slot
-            for row in range(2):
-                by_slot[..., row] += (
-                    sensitivity[..., row, 0] * d_grooves[:, 0]
-                    + sensitivity[..., row, 1] * d_grooves[:, 1]
-                )
-        if anchor is not None:
-            at = np.array([float(anchor.cage_angle)])
-            azimuth = np.asarray(anchor.azimuth, dtype=float)[None]
-            base_ring, base_balls = self._phase_start(
-                reference,
-                at,
-                anchor.load.vector,
-                _Geometry(azimuth, self._ring_maps(azimuth), anchor.defect_drop[None], self),
+            change = np.broadcast_to(change, ring.shape)  # (T, 5)
+            # (Products summed by one reduction over the load's axis, not a stacked matmul
+            # of 5-vectors: for these sizes several times cheaper.)
+            ring += np.add.reduce(table.compliance[nearest] * change[:, None], -1)
+            by_slot[..., :2] += np.add.reduce(
+                table.ball_response[nearest] * change[:, :, None, None], 1
             )
+        if anchor is not None:
+            base_ring, base_slots, anchor_turns = ring[-1], by_slot[-1], int(turns[-1])
+            ring, by_slot, turns, loads = ring[:-1], by_slot[:-1], turns[:-1], loads[:-1]
             # What the linear prediction misses grows as the square of the load change:
             # scaled by s^2, s the step's load change along the anchor's (at most
             # ANCHOR_SCALE_LIMIT, where the anchor says little about the step).
             along = anchor.load.vector - table.load
             size = float(along @ along)
-            scale = np.ones(len(ring))
+            scale = np.ones(count)
             if size > 0:
                 reach = np.clip(
-                    (np.atleast_2d(loads) - table.load) @ along / size,
-                    -ANCHOR_SCALE_LIMIT,
-                    ANCHOR_SCALE_LIMIT,
+                    (loads - table.load) @ along / size, -ANCHOR_SCALE_LIMIT, ANCHOR_SCALE_LIMIT
                 )
-                scale = np.broadcast_to(reach * reach, scale.shape)
-            ring += scale[:, None] * (anchor.displacement - base_ring[0])
-            slot_of_ball = (np.arange(n) + int(np.floor(at[0] / pitch))) % n
+                scale = reach * reach
+            ring += scale[:, None] * (anchor.displacement - base_ring)
+            slot_of_ball = (np.arange(n) + anchor_turns) % n  # the anchor's ball j: slot j + m
             by_slot[:, slot_of_ball, :2] += scale[:, None, None] * (
-                anchor.ball_state[:, :2] - base_balls[0, :, :2]
+                anchor.ball_state[:, :2] - base_slots[slot_of_ball, :2]
             )
         slots = (np.arange(n) + turns.astype(int)[:, None]) % n  # ball j sits at slot j + m
         balls = by_slot[np.arange(len(slots))[:, None], slots]
@@ -1300,9 +1518,9 @@ class BearingModel:
     def _healthy_solution(self, load, speed):
         if self.defect is None:
             return self.solve(load, speed, 0.0)
-        return BearingModel(self.bearing, None, self.options, jacobian=self.jacobian).solve(
-            load, speed, 0.0
-        )
+        return BearingModel(
+            self.bearing, None, self.options, jacobian=self.jacobian, kernel=self.kernel
+        ).solve(load, speed, 0.0)
 
     def solve(self, load, speed, cage_angle=0.0, initial=None):
         """Equilibrium at one cage angle [rad]; warm-started from ``initial`` if given.
@@ -1673,8 +1891,9 @@ class _PhaseTable(NamedTuple):
     ring: np.ndarray  #: (M + 2, 5) [m, rad]
     balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
     compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
-    groove_response: np.ndarray  #: (M + 2, 2, N, 5) dA/dF = T^T K^-1 by slot
-    sensitivity: np.ndarray  #: (M + 2, N, 2, 2) dX/dA by slot (0 where unknown)
+    #: (M + 2, 5, N, 2) dX/dF = (dX/dA) T^T K^-1 by slot, the load component first (0
+    #: where dX/dA is unknown)
+    ball_response: np.ndarray
     load: np.ndarray  #: (5,) the reference's load [N, N m]
 
 
@@ -1807,6 +2026,10 @@ def _dof_names(free):
     return _dof_names_of(bytes(bool(flag) for flag in free))
 
 
+#: 2^k for DOF k: a free-DOF mask (5,) as one number (Sweep.steps).
+_DOF_CODE_WEIGHTS = 1 << np.arange(5)
+
+
 @functools.lru_cache(maxsize=32)
 def _dof_names_of(free):
     """DOF names (tuple) of a free-DOF mask as 5 bytes of 0/1 (32 possible: cached)."""
@@ -1930,3 +2153,9 @@ def _periodic_interpolation(query, sample_points, sample_values, period=2 * np.p
     weight = (q - points[lower]) / (points[upper] - points[lower])
     weight = weight.reshape(weight.shape + (1,) * (values.ndim - 1))
     return (1 - weight) * values[lower] + weight * values[upper]
+
+
+#: The free-DOF names of each of the 32 masks, by their number (see _DOF_CODE_WEIGHTS).
+_DOF_NAMES_BY_CODE = tuple(
+    tuple(name for k, name in enumerate(DOF_NAMES) if code >> k & 1) for code in range(32)
+)
