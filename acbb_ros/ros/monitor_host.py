@@ -146,7 +146,7 @@ def load_host_config(path):
 
 
 def _same_model(a, b):
-    """Whether two monitors' models are the same bearing, defect and options (one batch)."""
+    """Whether two monitors' models are one bearing, defect, options and kernel (one batch)."""
     if a is b:
         return True
     try:
@@ -155,6 +155,7 @@ def _same_model(a, b):
             and a.defect == b.defect
             and a.options == b.options
             and a.jacobian == b.jacobian
+            and a.kernel == b.kernel
         )
     except (TypeError, ValueError):  # a field that does not compare as one bool: not shared
         return False
