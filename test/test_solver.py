@@ -336,21 +336,24 @@ def test_pure_thrust_at_speed_is_balanced(bearing, axial, rpm):
     model = BearingModel(bearing)
     s = model.solve(Load(fz=axial), rpm * RPM)
     if not s.converged:
-        _assert_past_a_fold(model, Load(fz=axial), rpm)
+        _assert_past_the_branch_end(model, Load(fz=axial), rpm)
         return
     assert np.sum(s.force_inner * np.sin(s.contact_angle_inner)) == pytest.approx(axial, rel=1e-8)
 
 
-def _assert_past_a_fold(model, load, rpm):
-    """A pure-thrust solve that fails must lie at or beyond the end of the branch from rest.
+def _assert_past_the_branch_end(model, load, rpm):
+    """A pure-thrust solve that fails must lie beyond the end of the branch from rest.
 
-    A light thrust at speed has a fold: as the centrifugal force grows, the
-    inner contact angle climbs towards 90 deg and the axial stiffness falls
-    to zero at a finite speed, beyond which the branch from rest no longer
-    exists (e.g. 18 balls of 21 mm, 500 N: at 1575.9 rpm, 80 deg). There the
-    solver must report, not converge. Walked up from rest with warm starts,
-    the branch must end before ``rpm`` and with its axial stiffness gone: a
-    branch that reaches ``rpm`` is one the cold solve missed.
+    As the centrifugal force of a light thrust grows with speed, the inner
+    contact angle climbs towards 90 deg, and the branch from rest ends at a
+    finite speed in one of two ways: at a fold, where the axial stiffness
+    falls to zero and the branch turns back (e.g. 18 balls of 21 mm, 500 N:
+    at 1575.98 rpm, 80 deg), or where the angle reaches 90 deg, the end of
+    what the model describes (18 balls of 22 mm, 500 N: 1793 rpm). Beyond
+    either the solver must report, not converge. Walked up from rest with
+    warm starts, the branch must end before ``rpm``, in one of those two
+    ways: a branch that reaches ``rpm`` is one the cold solve missed, and
+    one that ends elsewhere is a solver failure.
     """
     previous = rest = model.solve(load, 0.0)
     assert rest.status is SolveStatus.CONVERGED
@@ -373,10 +376,14 @@ def _assert_past_a_fold(model, load, rpm):
     # Near a fold the stiffness goes as the square root of the distance to it:
     # within 1e-6 of a step of the end, ~1e-3 of its value at the last whole
     # step (unless that step itself fell within 1.6e-5 of a step of the fold).
-    # A branch that merely ends in a solver failure keeps its stiffness.
-    assert previous.stiffness[2, 2] < 0.25 * stepped.stiffness[2, 2], (
-        f'the branch ends at {reached:.3f} rpm with K_zz {previous.stiffness[2, 2]:.3g} N/m '
-        f'({stepped.stiffness[2, 2]:.3g} one step before): a solver failure, not a fold'
+    at_fold = previous.stiffness[2, 2] < 0.25 * stepped.stiffness[2, 2]
+    # At the 90 deg end the angle moves ~0.03 deg per rpm: 1e-6 of a step is
+    # far closer than 0.1 deg.
+    inner_angle = np.degrees(np.max(previous.contact_angle_inner))
+    assert at_fold or inner_angle > 89.9, (
+        f'the branch ends at {reached:.3f} rpm at {inner_angle:.2f} deg with K_zz '
+        f'{previous.stiffness[2, 2]:.3g} N/m ({stepped.stiffness[2, 2]:.3g} one step before): '
+        'a solver failure, neither a fold nor the end of the model'
     )
 
 

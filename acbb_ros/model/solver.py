@@ -796,21 +796,7 @@ class BearingModel:
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
         per_step_load = load_vector.ndim == 2
-        pinned = None  # (B,) mask of the elements with zero load, where some are
-        if fixed_ring:
-            pass
-        elif not per_step_load:
-            if not load_vector.any():
-                fixed_ring = True
-                ring[:] = 0.0
-        else:
-            idle = ~load_vector.any(-1)
-            if idle.all():
-                fixed_ring = True
-                ring[:] = 0.0
-            elif idle.any():
-                pinned = idle
-                ring[pinned] = 0.0
+        fixed_ring, pinned = _pin_idle(load_vector, ring, fixed_ring)
         codes = np.full(batch, _MAX_ITERATIONS, np.int8)
         if np.ndim(omega) == 0:
             omega_sq = float(omega) ** 2
@@ -1033,21 +1019,9 @@ class BearingModel:
         """
         batch, count = balls.shape[:2]
         load_vector = np.ascontiguousarray(load_vector, dtype=float)
-        pinned = None  # (B,) uint8: the elements with zero load, where some are
-        if fixed_ring:
-            pass
-        elif load_vector.ndim == 1:
-            if not load_vector.any():
-                fixed_ring = True
-                ring[:] = 0.0
-        else:
-            idle = ~load_vector.any(-1)
-            if idle.all():
-                fixed_ring = True
-                ring[:] = 0.0
-            elif idle.any():
-                pinned = idle.view(np.uint8)
-                ring[idle] = 0.0
+        fixed_ring, pinned = _pin_idle(load_vector, ring, fixed_ring)
+        if pinned is not None:
+            pinned = pinned.view(np.uint8)  # as the kernel takes it
         # omega^2 as the kernel takes it, one (1,) or one per element (B,), and as the
         # ball terms take it (a float or (B, 1)); `still` (B,) uint8: the elements at zero
         # speed, None for none (see _centre_free_balls).
@@ -2008,6 +1982,31 @@ def _closed_stiffness(k, maps, ball_stiffness, deflection, rows):
         return k[rows]
     closed = ~open_balls
     return _condense(maps[rows], ball_stiffness[:, :, rows] * closed)
+
+
+def _pin_idle(load_vector, ring, fixed_ring):
+    """Pin the elements with zero load at u = 0 (``ring`` (B, 5) in place; see BearingModel).
+
+    ``load_vector`` is one load (5,) or one per element (B, 5). Returns
+    (fixed_ring, pinned): fixed_ring True where every element is idle (or it
+    was given True), else pinned, the (B,) bool mask of the idle elements
+    where only some are, or None.
+    """
+    if fixed_ring:
+        return True, None
+    if load_vector.ndim == 1:
+        if not load_vector.any():
+            ring[:] = 0.0
+            return True, None
+        return False, None
+    idle = ~load_vector.any(-1)
+    if idle.all():
+        ring[:] = 0.0
+        return True, None
+    if idle.any():
+        ring[idle] = 0.0
+        return False, idle
+    return False, None
 
 
 def _is_zero(load):
