@@ -21,6 +21,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from acbb_ros.bag.cdr import JointStateEncoder, serialize_joint_state
 from acbb_ros.bag.fast_read import fast_route, message_batches
+from acbb_ros.bag.mcap_fast import channel_groups
 from acbb_ros.bag.salvage import salvage
 from acbb_ros.bag.writer import BagRecorder
 
@@ -148,6 +149,92 @@ def test_write_many_with_rotation_and_zstd_level(tmp_path):
     assert read_mcap(tmp_path / 'many' / 'bag') == expected
 
 
+def replay_like_messages(cycles, seed):
+    """[(topic, CDR bytes, log time)] laid out as a replay writes them, with random content.
+
+    Per cycle: the inputs that arrived (a random subset of /speed, /vibration,
+    /late), then three JointState topics of different sizes made by
+    encode_many (random stamps and values), one of them first appearing late.
+    """
+    rng = np.random.default_rng(seed)
+    joints = {
+        f'/joints_{k}': JointStateEncoder(f'frame_{k}', [f'j{k}_{m}' for m in range(size)])
+        for k, size in enumerate((1, 7, 40))
+    }
+    stamps = T0 + np.cumsum(rng.integers(0, 5_000_000, size=cycles))
+    encoded = {
+        topic: encoder.encode_many(stamps, rng.normal(size=(cycles, encoder._count)))
+        for topic, encoder in joints.items()
+    }
+    out = []
+    for k, t in enumerate(stamps.tolist()):
+        for topic in ('/speed', '/vibration', '/late'):
+            if rng.random() < 0.5 and (topic != '/late' or k > cycles // 3):
+                data = float64(k) if topic != '/vibration' else array(k, int(rng.integers(1, 300)))
+                out.append((topic, data, t))
+        for topic, datas in encoded.items():
+            if topic != '/joints_2' or k > cycles // 2:
+                out.append((topic, datas[k], t))
+    return out
+
+
+@pytest.mark.parametrize('seed', [1, 2, 3])
+def test_write_many_of_replay_like_runs_writes_the_bytes_of_one_write_each(tmp_path, seed):
+    """Many topics, registered mid-run, in runs across chunks: the bytes of write() each.
+
+    With the options of the replay's output (zstd at a fast level, no chunk
+    CRC), and read back by rosbags and mcap (every message, in order).
+    """
+    written = replay_like_messages(600, seed)
+    topics = {**TOPICS, **{f'/joints_{k}': JOINTS for k in range(3)}}
+    options = {'chunk_size': 32 * 1024, 'zstd_level': -3, 'chunk_crc': False}
+    runs = np.random.default_rng(seed).integers(1, 400, size=len(written))
+    rec = {}
+    for name, split in (('one', None), ('many', runs)):
+        options_all = {'flush_interval_s': None, 'background_flush': False, **options}
+        with BagRecorder(tmp_path / name / 'bag', topics, **options_all) as rec[name]:
+            if split is None:
+                for message in written:
+                    assert rec[name].write(*message)
+            else:
+                start = 0
+                for size in split.tolist():
+                    part = written[start : start + size]
+                    if not part:
+                        break
+                    start += len(part)
+                    assert rec[name].write_many(*zip(*part, strict=True)) == len(part)
+    assert rec['one'].message_counts == rec['many'].message_counts
+    for name in ('bag_0.mcap', 'metadata.yaml'):
+        assert (tmp_path / 'one' / 'bag' / name).read_bytes() == (
+            tmp_path / 'many' / 'bag' / name
+        ).read_bytes()
+    with open(tmp_path / 'many' / 'bag' / 'bag_0.mcap', 'rb') as stream:
+        read = [
+            (c.topic, m.log_time, m.data)
+            for _, c, m in make_reader(stream).iter_messages(log_time_order=False)
+        ]
+    assert read == [(topic, t, bytes(data)) for topic, data, t in written]
+    with AnyReader([tmp_path / 'many' / 'bag'], default_typestore=STORE) as reader:
+        joints = [
+            reader.deserialize(raw, c.msgtype)
+            for c, _, raw in reader.messages()
+            if c.topic == '/joints_1'
+        ]
+    assert len(joints) == 600 and all(len(msg.position) == 7 for msg in joints)
+
+
+def test_channel_groups_split_a_run_by_channel_in_order_of_first_message():
+    rng = np.random.default_rng(4)
+    for count in (0, 1, 2, 17, 500):
+        ids = rng.choice([3, 9, 1, 40, 7], size=count).astype(np.uint16)
+        groups = channel_groups(ids)
+        firsts = list(dict.fromkeys(ids.tolist()))  # the channels by first appearance
+        assert [channel for channel, _ in groups] == firsts
+        for channel, where in groups:
+            assert where.tolist() == np.flatnonzero(ids == channel).tolist()
+
+
 def test_zstd_level_changes_the_compressed_bytes_only(tmp_path):
     written = messages(1500, seed=4)
     record(tmp_path / 'lib' / 'bag', written, [100] * 1500, chunk_size=16384)
@@ -259,6 +346,23 @@ def test_encode_many_equals_encode_and_decodes(tmp_path):
         encoder.encode_many([2**31 * SECOND], values[:1])
     with pytest.raises(ValueError, match='rows of 12'):
         encoder.encode_many([T0], np.zeros((1, 3)))
+
+
+def test_encode_many_equals_the_general_serializer_for_random_names_and_frames():
+    """Names and frames of every length mod 8 (the doubles' padding varies): the same bytes."""
+    rng = np.random.default_rng(12)
+    for trial in range(24):
+        frame = 'f' * int(rng.integers(0, 12))
+        names = ['n' * int(rng.integers(0, 9)) + str(k) for k in range(int(rng.integers(0, 30)))]
+        encoder = JointStateEncoder(frame, names)
+        assert encoder.fast, (frame, names)
+        count = int(rng.integers(1, 20))
+        stamps = rng.integers(-(2**31) * SECOND, (2**31 - 1) * SECOND, size=count)
+        values = rng.normal(size=(count, len(names))) * 10.0 ** rng.integers(-300, 300)
+        assert encoder.encode_many(stamps, values) == [
+            serialize_joint_state(int(t), frame, names, v)
+            for t, v in zip(stamps, values, strict=True)
+        ], trial
 
 
 def rosbags_messages(bag):

@@ -70,6 +70,9 @@ class JointStateEncoder:
             template[end:],
         )
         self._count = n
+        # The whole message with a zero stamp and zero values: encode_many's rows start as it.
+        self._row = np.frombuffer(template, dtype=np.uint8)
+        self._at_values = len(self._head) + 8 + len(self._middle)
         probe = np.linspace(-1.5, 2.5, n)
         self.fast = self._encode(1_234_567_891_011, probe) == serialize_joint_state(
             1_234_567_891_011, frame_id, self.names, probe
@@ -124,19 +127,16 @@ class JointStateEncoder:
             not self.fast or not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX
         ):  # the general serializer (or the error it raises), message by message
             return [self.encode(int(t), row) for t, row in zip(stamps, values, strict=True)]
-        head, middle, tail = self._head, self._middle, self._tail
-        at_values = len(head) + 8 + len(middle)
-        at_tail = at_values + 8 * self._count
-        size = at_tail + len(tail)
+        at_values = self._at_values
+        size = len(self._row)
         rows = np.empty((len(stamps), size), dtype=np.uint8)
-        rows[:, : len(head)] = np.frombuffer(head, dtype=np.uint8)
-        rows[:, len(head) : len(head) + 4] = sec.astype('<i4').view(np.uint8).reshape(-1, 4)
-        rows[:, len(head) + 4 : len(head) + 8] = (
-            nanosec.astype('<u4').view(np.uint8).reshape(-1, 4)
+        rows[:] = self._row
+        # sec (int32, two's complement) and nanosec (uint32): one little-endian uint64 each.
+        stamp = (sec & 0xFFFFFFFF).astype('<u8') | (nanosec.astype('<u8') << np.uint64(32))
+        rows[:, 4:12] = stamp.view(np.uint8).reshape(-1, 8)
+        rows[:, at_values : at_values + 8 * self._count] = np.ascontiguousarray(values).view(
+            np.uint8
         )
-        rows[:, len(head) + 8 : at_values] = np.frombuffer(middle, dtype=np.uint8)
-        rows[:, at_values:at_tail] = np.ascontiguousarray(values).view(np.uint8)
-        rows[:, at_tail:] = np.frombuffer(tail, dtype=np.uint8)
         raw = rows.tobytes()  # bytes slices: untracked by the garbage collector (memoryviews not)
         return [raw[k : k + size] for k in range(0, len(raw), size)]
 

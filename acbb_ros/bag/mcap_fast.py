@@ -137,12 +137,11 @@ class FastChunkBuilder(ChunkBuilder):
             index = self.message_indices[channel_id] = FastMessageIndex(channel_id, [])
         return index
 
-    def add_run(self, channel_ids, sequences, log_times, publish_times, sizes, datas, order=None):
+    def add_run(self, channel_ids, sequences, log_times, publish_times, sizes, datas, groups=None):
         """Add messages given as arrays of their fields (sizes: whole records [bytes]).
 
         The same bytes and index entries as :meth:`add_fields` of each in turn.
-        ``order``: the distinct channel ids in the order of their first message,
-        if known.
+        ``groups``: :func:`channel_groups` of ``channel_ids``, if known.
         """
         count = len(datas)
         if not count:
@@ -164,13 +163,13 @@ class FastChunkBuilder(ChunkBuilder):
             self.message_start_time = first
         if last > self.message_end_time:
             self.message_end_time = last
-        if order is None:
-            order = _in_order_of_appearance(channel_ids)
-        if len(order) == 1:
-            self._index(order[0]).extend(entries)
+        if groups is None:
+            groups = channel_groups(channel_ids)
+        if len(groups) == 1:
+            self._index(groups[0][0]).extend(entries)
         else:
-            for channel in order:
-                self._index(channel).extend(entries[channel_ids == channel])
+            for channel, where in groups:
+                self._index(channel).extend(entries[where])
         self.num_messages += count
         # bytes slices, not memoryviews: bytes are not tracked by the garbage collector,
         # whose collections tens of thousands of new memoryviews trigger (~10x the cost).
@@ -182,10 +181,26 @@ class FastChunkBuilder(ChunkBuilder):
         buffer.writelines(pieces)  # one copy (a join would be two)
 
 
-def _in_order_of_appearance(channel_ids):
-    """Return the distinct channel ids in the order of their first message (dicts follow it)."""
-    channels, first = np.unique(channel_ids, return_index=True)
-    return channels[np.argsort(first)].tolist()
+def channel_groups(channel_ids):
+    """
+    Split a run by channel: ``[(channel id, positions of its messages)]``.
+
+    The channels in the order of their first message (the order the
+    message indexes, dicts, take them in), each one's positions ascending:
+    one stable sort of the run instead of a mask per channel.
+    """
+    channel_ids = np.asarray(channel_ids)
+    if not len(channel_ids):
+        return []
+    order = np.argsort(channel_ids, kind='stable')
+    ordered = channel_ids[order]
+    starts = np.flatnonzero(np.concatenate(([True], ordered[1:] != ordered[:-1])))
+    bounds = np.append(starts, len(order)).tolist()
+    channels = ordered[starts].tolist()
+    return [
+        (channels[g], order[bounds[g] : bounds[g + 1]])
+        for g in np.argsort(order[starts]).tolist()  # by each channel's first message
+    ]
 
 
 def chunk_room(writer):
@@ -196,7 +211,9 @@ def chunk_room(writer):
     return writer._Writer__chunk_size - writer._Writer__chunk_builder.count
 
 
-def add_message_run(writer, channel_ids, sequences, log_times, publish_times, sizes, datas):
+def add_message_run(
+    writer, channel_ids, sequences, log_times, publish_times, sizes, datas, groups=None
+):
     """
     Add a run of messages to a writer that :func:`use_fast_chunks` set up.
 
@@ -213,6 +230,8 @@ def add_message_run(writer, channel_ids, sequences, log_times, publish_times, si
         :data:`MESSAGE_HEADER_SIZE` [bytes]. Times as uint64 [ns].
     datas : list of bytes
         The serialized messages.
+    groups : list, optional
+        :func:`channel_groups` of ``channel_ids``, if the caller has it.
 
     """
     if not len(datas):
@@ -224,14 +243,13 @@ def add_message_run(writer, channel_ids, sequences, log_times, publish_times, si
     if last > statistics.message_end_time:
         statistics.message_end_time = last
     per_channel = statistics.channel_message_counts
-    order = _in_order_of_appearance(channel_ids)
-    for channel in order:
-        per_channel[channel] = per_channel.get(channel, 0) + int(
-            np.count_nonzero(channel_ids == channel)
-        )
+    if groups is None:
+        groups = channel_groups(channel_ids)
+    for channel, where in groups:
+        per_channel[channel] = per_channel.get(channel, 0) + len(where)
     statistics.message_count += len(datas)
     builder = writer._Writer__chunk_builder
-    builder.add_run(channel_ids, sequences, log_times, publish_times, sizes, datas, order)
+    builder.add_run(channel_ids, sequences, log_times, publish_times, sizes, datas, groups)
     if builder.count > writer._Writer__chunk_size:
         writer._Writer__finalize_chunk()
 

@@ -61,7 +61,7 @@ from mcap.writer import CompressionType, Writer
 
 import numpy as np
 
-from acbb_ros.bag.mcap_fast import add_message_run, chunk_room, use_fast_chunks
+from acbb_ros.bag.mcap_fast import add_message_run, channel_groups, chunk_room, use_fast_chunks
 
 from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.bag.cdr import typestore
@@ -960,14 +960,18 @@ class BagRecorder:
         codes = run.codes[start:end]
         log_times = run.log_times[start:end]
         publish = log_times if run.publish_times is None else run.publish_times[start:end]
-        present = np.bincount(codes, minlength=len(run.names))
+        # Per topic (in the order of its first message): its messages' positions in the run.
+        by_code = channel_groups(codes)
         sequences = np.empty(len(codes), dtype=np.int64)
         channel_of = np.zeros(len(run.names), dtype=np.uint16)
-        for code in np.flatnonzero(present).tolist():
+        groups = []
+        for code, where in by_code:
             topic = run.names[code]
-            where = codes == code
-            sequences[where] = np.arange(1, present[code] + 1) + self._counts[topic]
-            channel_of[code] = self._channel_ids[topic]
+            sequences[where] = np.arange(
+                self._counts[topic] + 1, self._counts[topic] + 1 + len(where)
+            )
+            channel_of[code] = channel = self._channel_ids[topic]
+            groups.append((channel, where))
         add_message_run(
             self._writer,
             channel_of[codes],
@@ -976,6 +980,7 @@ class BagRecorder:
             publish,
             sizes,
             run.datas[start:end],
+            groups,
         )
         self._run_end = end
         # The recorder's book-keeping, as write() keeps it per message.
@@ -986,9 +991,9 @@ class BagRecorder:
         if segment.end_ns is None or last > segment.end_ns:
             segment.end_ns = last
         segment.count += end - start
-        nbytes = np.bincount(codes, weights=sizes, minlength=len(run.names))
-        for code in np.flatnonzero(present).tolist():
-            topic, taken = run.names[code], int(present[code])
+        nbytes = np.bincount(codes, weights=sizes, minlength=len(run.names)).tolist()
+        for code, where in by_code:
+            topic, taken = run.names[code], len(where)
             self._counts[topic] += taken
             self._segment_counts[topic] = self._segment_counts.get(topic, 0) + taken
             waiting = self._uncommitted.setdefault(topic, [0, 0])
