@@ -25,6 +25,7 @@ that is the same filter to round-off); per 1 s window it takes about as long
 as scipy's C recursion at 20 kHz and up to ~1.5 x at 98 kHz.
 """
 
+import functools
 import math
 import sys
 
@@ -44,7 +45,12 @@ def next_fast_len(target, real=False):
     The same as ``scipy.fft.next_fast_len(target, real)``: 5-smooth lengths for
     real transforms, 11-smooth for complex ones.
     """
-    target = int(target)
+    return _next_fast_len(int(target), bool(real))
+
+
+# A diagnosis asks for the same few lengths every window; the search costs ~0.1 ms.
+@functools.lru_cache(maxsize=1024)
+def _next_fast_len(target, real):
     if target <= 6:
         return max(target, 1)
     factors = _REAL_FACTORS if real else _COMPLEX_FACTORS
