@@ -88,13 +88,14 @@ def light_axes(axes, grid_alpha=None, x_labels=None):
     ticks of the limits it sees. ``axes``: panels (shared axes too); x tick
     labels only on those in ``x_labels`` (default: all), e.g. the lowest of a
     shared x axis. A formatter's offset (``1e6``, ``+2e3``) is still drawn by
-    matplotlib (the formatter keeps it); on an x axis it then sits next to the
-    tick labels rather than under them (no report's x axis has one).
+    matplotlib (a formatter without labels keeps it: with no ticks left,
+    matplotlib's own formatter would say none); on an x axis it then sits next
+    to the tick labels rather than under them (no report's x axis has one).
     """
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
     from matplotlib.markers import TICKDOWN, TICKLEFT
-    from matplotlib.ticker import NullLocator
+    from matplotlib.ticker import FixedFormatter, NullLocator
     from matplotlib.transforms import ScaledTranslation
 
     axes = list(axes)
@@ -107,15 +108,19 @@ def light_axes(axes, grid_alpha=None, x_labels=None):
             every = list(axis.get_major_locator()())
             formatter = axis.get_major_formatter()
             texts = formatter.format_ticks(every)  # as a set, as matplotlib formats them
+            offset = formatter.get_offset()  # what format_ticks found for the whole set
             slack = TICK_EDGE_TOLERANCE * (high - low)
             kept = [
                 (v, t)
                 for v, t in zip(every, texts, strict=True)
                 if low - slack <= v <= high + slack
             ]
-            plans.append((ax, name, axis, kept))
-    for ax, name, axis, kept in plans:
+            plans.append((ax, name, axis, kept, offset))
+    for ax, name, axis, kept, offset in plans:
         axis.set_major_locator(NullLocator())
+        keeper = FixedFormatter([])  # no labels of its own, the offset text only
+        keeper.set_offset_string(offset)
+        axis.set_major_formatter(keeper)
         figure = ax.figure
         inches = figure.dpi_scale_trans
         along = ax.get_xaxis_transform() if name == 'x' else ax.get_yaxis_transform()
@@ -185,14 +190,15 @@ def save_figure(figure, path, pil_kwargs=None):
 
 
 #: ``Figure.subplots_adjust`` margins of the 3x3 sweep figure (14 x 10 in):
-#: room for the y labels left of each panel and the x labels below it.
+#: room for the y labels left of each panel, and for the x labels below the
+#: lowest row only (all panels share the x axis).
 SWEEP_MARGINS = {
     'left': 0.055,
     'right': 0.99,
     'bottom': 0.05,
     'top': 0.955,
     'wspace': 0.25,
-    'hspace': 0.25,
+    'hspace': 0.08,
 }
 
 
@@ -214,8 +220,11 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
 
     # Fixed margins, not constrained layout: that measures every text of the
     # figure to place the axes and cost more than drawing them (issue 11).
+    # One x axis for all panels (the same times): its tick labels and label are
+    # drawn under the lowest row only, a third of the texts (text is most of the
+    # drawing time, issue 11).
     fig = new_figure(14, 10, dpi=SWEEP_DPI)
-    axes = fig.subplots(3, 3)
+    axes = fig.subplots(3, 3, sharex=True)
     fig.subplots_adjust(**SWEEP_MARGINS)
     panels = [
         (
@@ -265,8 +274,9 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
             ax.set_ylabel(label)
         if (~ok).any():
             ax.plot(x[~ok], np.zeros((~ok).sum()), 'rx', label='not converged')
+    for ax in axes[-1]:
         ax.set_xlabel(xlabel)
-    light_axes(axes.flat, grid_alpha=0.3)
+    light_axes(axes.flat, grid_alpha=0.3, x_labels=axes[-1])
     load = sweep.load
     fig.suptitle(
         title
