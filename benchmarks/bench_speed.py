@@ -18,6 +18,12 @@ out the time the process waited for a core). The baseline is commit
 * **sweep --json**: a 3600-step ``acbb sweep ... --json``, the whole
   process (target <= 0.6 s); and ``--npz`` (new only).
 
+Both sides' ``acbb_ros`` are byte-compiled first, as ``pip install`` does for
+the installed command: with ``PYTHONDONTWRITEBYTECODE`` set (this machine's
+sessions set it) a source tree on ``PYTHONPATH`` has no ``.pyc`` otherwise,
+and every run compiled its ~50 modules again (~0.1 s of the command line's
+imports that an installed ``acbb`` never pays).
+
     python benchmarks/bench_speed.py [--repeats 3] [--cpu N]
 """
 
@@ -25,6 +31,7 @@ import argparse
 import os
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -128,6 +135,13 @@ def json_difference(new_text, old_text):
     return worst
 
 
+def byte_compile(tree):
+    """Write the ``.pyc`` of ``tree``'s ``acbb_ros`` (``__pycache__``, ignored by git)."""
+    subprocess.run(
+        [sys.executable, '-m', 'compileall', '-q', str(Path(tree) / 'acbb_ros')], check=True
+    )
+
+
 def ratio(new, old):
     return f'{old / new:.2f} x faster' if new > 0 else 'n/a'
 
@@ -149,6 +163,9 @@ def main(argv=None):
     sides = {'new': baseline.environment(baseline.ROOT)}
     if old_tree is not None:
         sides['baseline'] = baseline.environment(old_tree)
+    for tree in (baseline.ROOT, old_tree):
+        if tree is not None:
+            byte_compile(tree)
     print(
         f'speed: pinned to CPU {cpu}; {args.repeats} runs per side (medians); '
         f'baseline {baseline.BASELINE_COMMIT if old_tree else "not available (no git)"}; '
