@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from acbb_ros.model.plotting import envelope_points, light_axes, new_figure
+from acbb_ros.model.plotting import envelope_points, light_axes, new_figure, save_figure, write_png
 
 
 def test_envelope_points_keeps_every_bins_extremes():
@@ -109,3 +109,27 @@ def test_import_figure_skips_only_the_set_docstrings():
     assert 'linewidth' in seen['kwdoc'] and 'linewidth' in seen['later_doc']
     assert 'color' in seen['signature'] and 'linewidth' in seen['signature']
     assert seen['set'] == ['tab:red', 2.5]
+
+
+def test_write_png_round_trips_the_canvas_pixels(tmp_path):
+    from PIL import Image
+
+    figure = new_figure(3, 2, dpi=90)
+    ax = figure.subplots()
+    ax.plot([0, 1, 2], [1, 0, 2], color='tab:red')
+    figure.canvas.draw()
+    pixels = np.asarray(figure.canvas.buffer_rgba()).copy()
+    save_figure(figure, tmp_path / 'a.png')
+    with Image.open(tmp_path / 'a.png') as image:
+        assert image.mode == 'RGB'  # opaque: no alpha channel written
+        # PIL reads the resolution back from pixels per metre, to ~1e-3 dpi.
+        assert np.allclose(image.info['dpi'], (90, 90), atol=0.01)
+        assert np.array_equal(np.asarray(image), pixels[:, :, :3])
+    # A see-through background keeps its alpha.
+    see_through = pixels.copy()
+    see_through[:10, :, 3] = 0
+    write_png(tmp_path / 'b.png', see_through, 90)
+    with Image.open(tmp_path / 'b.png') as image:
+        assert image.mode == 'RGBA'
+        assert np.array_equal(np.asarray(image), see_through)
+    assert (pixels[:, :, :3] < 100).any()  # something was drawn

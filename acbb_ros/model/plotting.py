@@ -6,6 +6,8 @@ an Agg canvas of its own (no display, no global figure list), and pyplot's
 import alone reads every bundled style sheet (~0.05-0.1 s).
 """
 
+from pathlib import Path
+
 import numpy as np
 
 #: Points a line of the reports keeps at most; a longer series is drawn from
@@ -217,13 +219,64 @@ def light_axes(axes, grid_alpha=None, x_labels=None):
             axis.set_label_coords(0, 0.5, ax.transAxes + ScaledTranslation(-gap, 0, inches))
 
 
-def save_figure(figure, path, pil_kwargs=None):
+#: zlib level of the figures' PNGs: 1, the fastest that compresses. A plot is
+#: mostly runs of one colour, so level 1 gives files ~10 % larger than level 6
+#: (PIL's default) in a fraction of the time (issue 11).
+PNG_LEVEL = 1
+#: Inches per metre: a PNG states its resolution in pixels per metre (pHYs).
+METRES_PER_INCH = 0.0254
+
+
+def save_figure(figure, path, png_level=PNG_LEVEL):
     """Draw ``figure`` at its own dpi into ``path`` (PNG, or the type its suffix names).
 
-    ``pil_kwargs`` (PNG only) goes to the PNG writer, e.g. a zlib level.
+    A PNG is written by :func:`write_png` from the canvas' pixels.
     """
-    figure.savefig(path, dpi=figure.dpi, **({'pil_kwargs': pil_kwargs} if pil_kwargs else {}))
+    if Path(path).suffix.lower() != '.png':
+        figure.savefig(path, dpi=figure.dpi)
+        return path
+    canvas = figure.canvas
+    canvas.draw()
+    write_png(path, np.asarray(canvas.buffer_rgba()), figure.dpi, png_level)
     return path
+
+
+def write_png(path, rgba, dpi, level=PNG_LEVEL):
+    """Write ``rgba`` ((height, width, 4) uint8) as a PNG of ``dpi`` dots per inch.
+
+    RGB when every pixel is opaque (a figure on its white background: the same
+    pixels in three quarters of the bytes), RGBA otherwise. The rows go
+    unfiltered to zlib: PIL's PNG encoder (via ``savefig``) took twice as long
+    at the same zlib level (the report's three PNGs: ~75 against ~40 ms CPU)
+    for files of about the same size (-8 to +8 %).
+    """
+    import zlib
+
+    height, width, _ = rgba.shape
+    opaque = bool((rgba[:, :, 3] == 255).all())
+    channels = 3 if opaque else 4
+    rows = np.zeros((height, 1 + width * channels), np.uint8)  # a 0 byte per row: no filter
+    rows[:, 1:] = rgba[:, :, :channels].reshape(height, width * channels)
+
+    def chunk(kind, data):
+        body = kind + data
+        return len(data).to_bytes(4, 'big') + body + zlib.crc32(body).to_bytes(4, 'big')
+
+    header = (
+        width.to_bytes(4, 'big')
+        + height.to_bytes(4, 'big')
+        # 8 bits per channel, truecolour (2) or with alpha (6); deflate, no filters, no interlace
+        + bytes([8, 2 if opaque else 6, 0, 0, 0])
+    )
+    per_metre = round(dpi / METRES_PER_INCH).to_bytes(4, 'big')
+    Path(path).write_bytes(
+        b'\x89PNG\r\n\x1a\n'
+        + chunk(b'IHDR', header)
+        + chunk(b'pHYs', per_metre + per_metre + b'\x01')  # unit 1: the metre
+        + chunk(b'tEXt', b'Software\x00acbb_ros (matplotlib Agg)')
+        + chunk(b'IDAT', zlib.compress(rows.tobytes(), level))
+        + chunk(b'IEND', b'')
+    )
 
 
 #: ``Figure.subplots_adjust`` margins of the 3x3 sweep figure (14 x 10 in):
@@ -239,12 +292,11 @@ SWEEP_MARGINS = {
 }
 
 
-def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
+def plot_sweep(sweep, path, ball=3, title=None):
     """Write a PNG with the time-varying curves of ``ball`` (1-based) and the stiffness.
 
     The shaded spans are the times when that ball (angle and force panels) or
-    any ball (stiffness panels) sits over the defect, h > 0. ``pil_kwargs``
-    (PNG only) goes to ``savefig``, e.g. a zlib level.
+    any ball (stiffness panels) sits over the defect, h > 0.
     """
     index = ball - 1
     use_time = np.all(np.isfinite(sweep.time))
@@ -323,7 +375,7 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
             'shaded: over the defect'
         )
     )
-    return save_figure(fig, path, pil_kwargs)
+    return save_figure(fig, path)
 
 
 def _shade(ax, x, mask):

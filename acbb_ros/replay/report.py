@@ -30,9 +30,6 @@ REPORT_BALL = 3
 #: title, and what each 9 pt title line takes off it (~1.3 lines of 9 pt).
 ENVELOPE_TOP = 0.985
 ENVELOPE_TITLE_LINE = 0.034
-#: zlib level of the report's PNGs: 1 instead of PIL's 6 takes a tenth of a
-#: second off a report for files ~10 % larger (65-260 kB each).
-PNG_OPTIONS = {'compress_level': 1}
 #: Resolution of the inputs (11 x 9 in: 990 x 810 px) and envelope (11 x 5 in)
 #: figures [dots per inch].
 INPUTS_DPI = 90
@@ -311,7 +308,7 @@ def write_report(result, replayer):
     axes[2].set_xlabel('bag time [s]')
     light_axes(axes, grid_alpha=0.3, x_labels=axes[-1:])  # x tick labels under the lowest
     fig.suptitle(f'{result.name}: inputs and diagnosis')
-    files.append(save_figure(fig, out / 'inputs.png', PNG_OPTIONS))
+    files.append(save_figure(fig, out / 'inputs.png'))
     del fig, axes
 
     # The model over one defect passage at the median operating point.
@@ -334,7 +331,6 @@ def write_report(result, replayer):
                 title=f'{result.name}: median operating point {abs(speed_value) / RPM:.0f} rpm, '
                 f'Fx {load.fx:.0f} N, Fy {load.fy:.0f} N, Fz {load.fz:.0f} N; '
                 'shaded: over the defect',
-                pil_kwargs=PNG_OPTIONS,
             )
             files.append(out / 'sweep.png')
         except Exception as exc:  # noqa: BLE001 - a report without this figure is still a report
@@ -430,7 +426,7 @@ def _plot_envelope(path, name, d, spectrum):
     ax.set_title(title, fontsize=9)
     light_axes([ax], grid_alpha=0.3)
     ax.legend(loc='best', fontsize=8)
-    return save_figure(fig, path, PNG_OPTIONS)
+    return save_figure(fig, path)
 
 
 def _jsonable(value):
