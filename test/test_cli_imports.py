@@ -3,8 +3,8 @@
 Every check runs the real command in a fresh interpreter and then looks at
 ``sys.modules``: matplotlib (~0.4 s of imports) only once a figure is drawn,
 and no scipy at all (~0.8 s for scipy.fft, .signal, .linalg and what they pull
-in): not even the diagnosis needs it (acbb_ros/diagnosis/numerics.py). The
-replay's report is watched from inside: the check
+in): not even the diagnosis needs it (acbb_ros/diagnosis/numerics.py); no
+process pool for one bag. The replay's report is watched from inside: the check
 wraps ``engine.write_report`` to note what was imported when the report began,
 so an import of matplotlib anywhere before it (cli, engine, report module,
 plotting module) fails the test.
@@ -23,7 +23,9 @@ from acbb_ros.sim.sample_bags import synthesize_rig_bag
 REPO = Path(__file__).resolve().parents[1]
 SUBPROCESS_TIMEOUT_S = 180  # a 2 s replay takes a few seconds; this only catches hangs
 MODEL = ['--bearing', 'b218', '--defect', 'fig14', '--fx', '200', '--fy', '200', '--fz', '1000']
-WATCHED = ('matplotlib', 'scipy', 'rclpy')
+#: concurrent.futures.process (with multiprocessing, ~0.01 s): only a replay of several
+#: bags in parallel (--jobs) needs worker processes.
+WATCHED = ('matplotlib', 'scipy', 'rclpy', 'concurrent.futures.process')
 
 # Runs ``acbb`` (main(argv)) in this interpreter, then prints which watched
 # modules were loaded: {'code': ..., 'loaded': [...], 'at_report': [...] or None}.

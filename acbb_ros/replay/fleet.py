@@ -22,8 +22,6 @@ from acbb_ros.errors import AcbbError, ConfigError
 from acbb_ros.errors import ReplayError
 from acbb_ros.replay.engine import BATCH_STEPS, ReplayResult, _output_name, replay_bag
 from acbb_ros.replay.report import _fmt
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 
 # --------------------------------------------------------------------------
 # Several bags, in parallel
@@ -100,6 +98,8 @@ def process_context():
     fork server is a fresh single-threaded process that has imported the
     replay once; workers fork from it, so they start as fast as forks.
     """
+    import multiprocessing  # here: a one-bag replay needs no processes (~0.01 s of imports)
+
     context = multiprocessing.get_context('forkserver')
     context.set_forkserver_preload(['acbb_ros.replay.engine'])
     return context
@@ -152,6 +152,8 @@ def replay_many(
                 )
             )
         return results
+
+    from concurrent.futures import ProcessPoolExecutor
 
     context = process_context()
     queue = context.Queue()
