@@ -9,6 +9,7 @@ when the bag has no vibration (issue 11).
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import math
 import sys
@@ -248,8 +249,22 @@ def _median_operating_point(replayer, speeds, loads):
 def write_report(result, replayer):
     """Write plots and ``summary.md`` / ``summary.json`` into the result's folder.
 
-    Returns the paths written.
+    Returns the paths written. Python's cyclic garbage collector is paused
+    meanwhile (and its state put back after): importing matplotlib and building
+    the figures allocate so many objects that it ran full collections, each
+    walking the whole replay's heap, ~0.05 s of a report's ~0.55 s CPU (issue 11).
+    The figures' own cycles are freed at the next collection after the report.
     """
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        return _write_report(result, replayer)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _write_report(result, replayer):
     from acbb_ros.model.plotting import (
         envelope_points,
         light_axes,
