@@ -127,7 +127,10 @@ def test_pure_requirements_match_package_xml_and_base_txt():
     ros = [r for r in base if r.startswith('ros-')]
     assert sorted(lists['ROS_REQUIREMENTS']) == sorted(ros)
     assert all(r.startswith('ros-jazzy-') for r in ros)  # unprefixed ros-* is a newer distro
-    pure = sorted(r.lower() for r in base if not r.startswith('ros-'))
+    # Names only: base.txt may bound a version (matplotlib<3.11), the pins are constraints.txt's.
+    pure = sorted(
+        re.split(r'[<>=!~;\s]', r, maxsplit=1)[0].lower() for r in base if not r.startswith('ros-')
+    )
     assert sorted(r.lower() for r in lists['PURE_REQUIREMENTS'] + ['mcap-ros2-support']) == sorted(
         pure
     )
