@@ -256,7 +256,9 @@ def write_png(path, rgba, dpi, level=PNG_LEVEL):
     opaque = bool((rgba[:, :, 3] == 255).all())
     channels = 3 if opaque else 4
     rows = np.zeros((height, 1 + width * channels), np.uint8)  # a 0 byte per row: no filter
-    rows[:, 1:] = rgba[:, :, :channels].reshape(height, width * channels)
+    # One copy: the rows' pixel bytes seen as (height, width, channels) (a view: only the
+    # contiguous last axis is split).
+    rows[:, 1:].reshape(height, width, channels)[...] = rgba[:, :, :channels]
 
     def chunk(kind, data):
         body = kind + data
