@@ -6,6 +6,8 @@ an Agg canvas of its own (no display, no global figure list), and pyplot's
 import alone reads every bundled style sheet (~0.05-0.1 s).
 """
 
+from pathlib import Path
+
 import numpy as np
 
 #: Points a line of the reports keeps at most; a longer series is drawn from
@@ -17,11 +19,48 @@ ENVELOPE_POINTS = 2000
 SWEEP_DPI = 110
 
 
-def new_figure(width_in, height_in, dpi=100):
-    """Return a matplotlib ``Figure`` on its own Agg canvas (no pyplot)."""
+def _no_kwdoc(artist):
+    """Stand-in for ``matplotlib.artist.kwdoc`` while matplotlib is imported: no text."""
+    return ''
+
+
+def import_figure():
+    """Return matplotlib's ``Figure`` and ``FigureCanvasAgg``, imported without Artist docstrings.
+
+    As matplotlib's modules define their Artist subclasses, each class gets a
+    ``set`` method whose docstring lists every property and the values it
+    takes (``matplotlib.artist.kwdoc``, from every setter's docstring): ~0.07 s
+    of the ~0.28 s CPU that importing the figure and the Agg canvas costs
+    (issue 11), for text that only ``help()`` shows. During that import
+    ``kwdoc`` gives no text; the signatures and everything that draws are as
+    they were, and ``kwdoc`` is put back at once, so classes defined later get
+    their full docstrings. Only the classes of that import (and the docstrings
+    matplotlib fills in from them) lack the property lists. Nothing changes when
+    ``matplotlib.figure`` is imported already.
+    """
+    import sys
+
+    if 'matplotlib.figure' not in sys.modules:
+        import matplotlib.artist
+
+        full = getattr(matplotlib.artist, 'kwdoc', None)
+        if full is not None:
+            matplotlib.artist.kwdoc = _no_kwdoc
+        try:
+            import matplotlib.backends.backend_agg
+            import matplotlib.figure
+        finally:
+            if full is not None:
+                matplotlib.artist.kwdoc = full
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    return Figure, FigureCanvasAgg
+
+
+def new_figure(width_in, height_in, dpi=100):
+    """Return a matplotlib ``Figure`` on its own Agg canvas (no pyplot)."""
+    Figure, FigureCanvasAgg = import_figure()
     figure = Figure(figsize=(width_in, height_in), dpi=dpi)
     FigureCanvasAgg(figure)
     return figure
@@ -88,13 +127,14 @@ def light_axes(axes, grid_alpha=None, x_labels=None):
     ticks of the limits it sees. ``axes``: panels (shared axes too); x tick
     labels only on those in ``x_labels`` (default: all), e.g. the lowest of a
     shared x axis. A formatter's offset (``1e6``, ``+2e3``) is still drawn by
-    matplotlib (the formatter keeps it); on an x axis it then sits next to the
-    tick labels rather than under them (no report's x axis has one).
+    matplotlib (a formatter without labels keeps it: with no ticks left,
+    matplotlib's own formatter would say none); on an x axis it then sits next
+    to the tick labels rather than under them (no report's x axis has one).
     """
     from matplotlib.collections import LineCollection
     from matplotlib.lines import Line2D
     from matplotlib.markers import TICKDOWN, TICKLEFT
-    from matplotlib.ticker import NullLocator
+    from matplotlib.ticker import FixedFormatter, NullLocator
     from matplotlib.transforms import ScaledTranslation
 
     axes = list(axes)
@@ -107,15 +147,19 @@ def light_axes(axes, grid_alpha=None, x_labels=None):
             every = list(axis.get_major_locator()())
             formatter = axis.get_major_formatter()
             texts = formatter.format_ticks(every)  # as a set, as matplotlib formats them
+            offset = formatter.get_offset()  # what format_ticks found for the whole set
             slack = TICK_EDGE_TOLERANCE * (high - low)
             kept = [
                 (v, t)
                 for v, t in zip(every, texts, strict=True)
                 if low - slack <= v <= high + slack
             ]
-            plans.append((ax, name, axis, kept))
-    for ax, name, axis, kept in plans:
+            plans.append((ax, name, axis, kept, offset))
+    for ax, name, axis, kept, offset in plans:
         axis.set_major_locator(NullLocator())
+        keeper = FixedFormatter([])  # no labels of its own, the offset text only
+        keeper.set_offset_string(offset)
+        axis.set_major_formatter(keeper)
         figure = ax.figure
         inches = figure.dpi_scale_trans
         along = ax.get_xaxis_transform() if name == 'x' else ax.get_yaxis_transform()
@@ -175,33 +219,86 @@ def light_axes(axes, grid_alpha=None, x_labels=None):
             axis.set_label_coords(0, 0.5, ax.transAxes + ScaledTranslation(-gap, 0, inches))
 
 
-def save_figure(figure, path, pil_kwargs=None):
+#: zlib level of the figures' PNGs: 1, the fastest that compresses. A plot is
+#: mostly runs of one colour, so level 1 gives files ~10 % larger than level 6
+#: (PIL's default) in a fraction of the time (issue 11).
+PNG_LEVEL = 1
+#: Inches per metre: a PNG states its resolution in pixels per metre (pHYs).
+METRES_PER_INCH = 0.0254
+
+
+def save_figure(figure, path, png_level=PNG_LEVEL):
     """Draw ``figure`` at its own dpi into ``path`` (PNG, or the type its suffix names).
 
-    ``pil_kwargs`` (PNG only) goes to the PNG writer, e.g. a zlib level.
+    A PNG is written by :func:`write_png` from the canvas' pixels.
     """
-    figure.savefig(path, dpi=figure.dpi, **({'pil_kwargs': pil_kwargs} if pil_kwargs else {}))
+    if Path(path).suffix.lower() != '.png':
+        figure.savefig(path, dpi=figure.dpi)
+        return path
+    canvas = figure.canvas
+    canvas.draw()
+    write_png(path, np.asarray(canvas.buffer_rgba()), figure.dpi, png_level)
     return path
 
 
+def write_png(path, rgba, dpi, level=PNG_LEVEL):
+    """Write ``rgba`` ((height, width, 4) uint8) as a PNG of ``dpi`` dots per inch.
+
+    RGB when every pixel is opaque (a figure on its white background: the same
+    pixels in three quarters of the bytes), RGBA otherwise. The rows go
+    unfiltered to zlib: PIL's PNG encoder (via ``savefig``) took twice as long
+    at the same zlib level (the report's three PNGs: ~75 against ~40 ms CPU)
+    for files of about the same size (-8 to +8 %).
+    """
+    import zlib
+
+    height, width, _ = rgba.shape
+    opaque = bool((rgba[:, :, 3] == 255).all())
+    channels = 3 if opaque else 4
+    rows = np.zeros((height, 1 + width * channels), np.uint8)  # a 0 byte per row: no filter
+    # One copy: the rows' pixel bytes seen as (height, width, channels) (a view: only the
+    # contiguous last axis is split).
+    rows[:, 1:].reshape(height, width, channels)[...] = rgba[:, :, :channels]
+
+    def chunk(kind, data):
+        body = kind + data
+        return len(data).to_bytes(4, 'big') + body + zlib.crc32(body).to_bytes(4, 'big')
+
+    header = (
+        width.to_bytes(4, 'big')
+        + height.to_bytes(4, 'big')
+        # 8 bits per channel, truecolour (2) or with alpha (6); deflate, no filters, no interlace
+        + bytes([8, 2 if opaque else 6, 0, 0, 0])
+    )
+    per_metre = round(dpi / METRES_PER_INCH).to_bytes(4, 'big')
+    Path(path).write_bytes(
+        b'\x89PNG\r\n\x1a\n'
+        + chunk(b'IHDR', header)
+        + chunk(b'pHYs', per_metre + per_metre + b'\x01')  # unit 1: the metre
+        + chunk(b'tEXt', b'Software\x00acbb_ros (matplotlib Agg)')
+        + chunk(b'IDAT', zlib.compress(rows.tobytes(), level))
+        + chunk(b'IEND', b'')
+    )
+
+
 #: ``Figure.subplots_adjust`` margins of the 3x3 sweep figure (14 x 10 in):
-#: room for the y labels left of each panel and the x labels below it.
+#: room for the y labels left of each panel, and for the x labels below the
+#: lowest row only (all panels share the x axis).
 SWEEP_MARGINS = {
     'left': 0.055,
     'right': 0.99,
     'bottom': 0.05,
     'top': 0.955,
     'wspace': 0.25,
-    'hspace': 0.25,
+    'hspace': 0.08,
 }
 
 
-def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
+def plot_sweep(sweep, path, ball=3, title=None):
     """Write a PNG with the time-varying curves of ``ball`` (1-based) and the stiffness.
 
     The shaded spans are the times when that ball (angle and force panels) or
-    any ball (stiffness panels) sits over the defect, h > 0. ``pil_kwargs``
-    (PNG only) goes to ``savefig``, e.g. a zlib level.
+    any ball (stiffness panels) sits over the defect, h > 0.
     """
     index = ball - 1
     use_time = np.all(np.isfinite(sweep.time))
@@ -214,8 +311,11 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
 
     # Fixed margins, not constrained layout: that measures every text of the
     # figure to place the axes and cost more than drawing them (issue 11).
+    # One x axis for all panels (the same times): its tick labels and label are
+    # drawn under the lowest row only, a third of the texts (text is most of the
+    # drawing time, issue 11).
     fig = new_figure(14, 10, dpi=SWEEP_DPI)
-    axes = fig.subplots(3, 3)
+    axes = fig.subplots(3, 3, sharex=True)
     fig.subplots_adjust(**SWEEP_MARGINS)
     panels = [
         (
@@ -265,8 +365,9 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
             ax.set_ylabel(label)
         if (~ok).any():
             ax.plot(x[~ok], np.zeros((~ok).sum()), 'rx', label='not converged')
+    for ax in axes[-1]:
         ax.set_xlabel(xlabel)
-    light_axes(axes.flat, grid_alpha=0.3)
+    light_axes(axes.flat, grid_alpha=0.3, x_labels=axes[-1])
     load = sweep.load
     fig.suptitle(
         title
@@ -276,7 +377,7 @@ def plot_sweep(sweep, path, ball=3, title=None, pil_kwargs=None):
             'shaded: over the defect'
         )
     )
-    return save_figure(fig, path, pil_kwargs)
+    return save_figure(fig, path)
 
 
 def _shade(ax, x, mask):
