@@ -1,10 +1,5 @@
 """The figures' drawing helpers: min/max thinning of long lines, ticks with few artists."""
 
-import json
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from acbb_ros.model.plotting import envelope_points, light_axes, new_figure, save_figure, write_png
@@ -66,49 +61,6 @@ def test_light_axes_draws_the_same_pixels_as_matplotlibs_ticks():
     assert np.array_equal(ours, theirs)
     # The figure has ticks at all (a blank comparison would pass too).
     assert (ours[..., :3] < 100).sum() > 2000
-
-
-IMPORT_CHECK = """
-import inspect, json, sys
-from acbb_ros.model.plotting import import_figure
-assert 'matplotlib' not in sys.modules
-Figure, canvas = import_figure()
-import matplotlib.artist
-from matplotlib.lines import Line2D
-line = Line2D([0, 1], [0, 1])
-line.set(color='tab:red', linewidth=2.5)  # set() of a class from the quiet import
-
-
-class Later(Line2D):  # defined after the import: its docstring is written again
-    pass
-
-
-print(json.dumps({
-    'restored': matplotlib.artist.kwdoc.__name__,
-    'kwdoc': matplotlib.artist.kwdoc(Line2D),
-    'later_doc': Later.set.__doc__,
-    'quiet_doc': Line2D.set.__doc__,
-    'signature': list(inspect.signature(Line2D.set).parameters),
-    'set': [line.get_color(), line.get_linewidth()],
-}))
-"""
-
-
-def test_import_figure_skips_only_the_set_docstrings():
-    # A fresh interpreter: matplotlib must not be imported yet for the quiet import to run.
-    done = subprocess.run(
-        [sys.executable, '-c', IMPORT_CHECK],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=Path(__file__).resolve().parents[1],  # this tree's acbb_ros
-    )
-    seen = json.loads(done.stdout)
-    assert 'linewidth' not in seen['quiet_doc']  # the import skipped the property list
-    assert seen['restored'] == 'kwdoc'  # matplotlib's own function is back
-    assert 'linewidth' in seen['kwdoc'] and 'linewidth' in seen['later_doc']
-    assert 'color' in seen['signature'] and 'linewidth' in seen['signature']
-    assert seen['set'] == ['tab:red', 2.5]
 
 
 def test_write_png_round_trips_the_canvas_pixels(tmp_path):

@@ -19,48 +19,11 @@ ENVELOPE_POINTS = 2000
 SWEEP_DPI = 110
 
 
-def _no_kwdoc(artist):
-    """Stand-in for ``matplotlib.artist.kwdoc`` while matplotlib is imported: no text."""
-    return ''
-
-
-def import_figure():
-    """Return matplotlib's ``Figure`` and ``FigureCanvasAgg``, imported without Artist docstrings.
-
-    As matplotlib's modules define their Artist subclasses, each class gets a
-    ``set`` method whose docstring lists every property and the values it
-    takes (``matplotlib.artist.kwdoc``, from every setter's docstring): ~0.07 s
-    of the ~0.28 s CPU that importing the figure and the Agg canvas costs
-    (issue 11), for text that only ``help()`` shows. During that import
-    ``kwdoc`` gives no text; the signatures and everything that draws are as
-    they were, and ``kwdoc`` is put back at once, so classes defined later get
-    their full docstrings. Only the classes of that import (and the docstrings
-    matplotlib fills in from them) lack the property lists. Nothing changes when
-    ``matplotlib.figure`` is imported already.
-    """
-    import sys
-
-    if 'matplotlib.figure' not in sys.modules:
-        import matplotlib.artist
-
-        full = getattr(matplotlib.artist, 'kwdoc', None)
-        if full is not None:
-            matplotlib.artist.kwdoc = _no_kwdoc
-        try:
-            import matplotlib.backends.backend_agg
-            import matplotlib.figure
-        finally:
-            if full is not None:
-                matplotlib.artist.kwdoc = full
+def new_figure(width_in, height_in, dpi=100):
+    """Return a matplotlib ``Figure`` on its own Agg canvas (no pyplot)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    return Figure, FigureCanvasAgg
-
-
-def new_figure(width_in, height_in, dpi=100):
-    """Return a matplotlib ``Figure`` on its own Agg canvas (no pyplot)."""
-    Figure, FigureCanvasAgg = import_figure()
     figure = Figure(figsize=(width_in, height_in), dpi=dpi)
     FigureCanvasAgg(figure)
     return figure
