@@ -2,7 +2,7 @@
 The diagnosis' cached designs and shared intermediate results give what computing afresh gives.
 
 acbb_ros.diagnosis.fault keeps Butterworth designs per (sample rate, band) and Hann
-windows per length, takes the kurtogram's spectrum and level-0 envelope on into the
+windows per length, takes the kurtogram's spectrum and level-0 Hilbert transform on into the
 envelope, computes only the kurtogram levels that can be chosen, and batches the
 size estimate's jackknife; acbb_ros.diagnosis.hypotheses does its +-1 bin maximum
 and line dilation in numpy. Each is compared here with the direct computation (scipy's
@@ -69,13 +69,15 @@ def test_a_kept_design_cannot_be_changed_by_a_caller():
 
 
 @pytest.mark.parametrize('n', [20000, 19999, 10007, 64])
-def test_the_analytic_signal_is_scipy_hilbert(n):
+def test_the_quadrature_is_the_imaginary_part_of_scipy_hilbert(n):
     # Even, odd, prime (next_fast_len pads it) and short lengths.
     x = np.random.default_rng(n).normal(size=n)
     expected = sps.hilbert(x, N=fault.next_fast_len(n))[:n]
-    assert _close(fault._analytic(x), expected)
+    # The real part of scipy's analytic signal is x again (to round-off).
+    assert _close(x, expected.real)
+    assert _close(fault._quadrature(x), expected.imag)
     spectrum = fault._fft.rfft(x, n=fault.next_fast_len(n))
-    assert _close(fault._analytic(x, spectrum), expected)
+    assert _close(fault._quadrature(x, spectrum), expected.imag)
 
 
 @pytest.mark.parametrize('n', [20000, 19999, 4000])
@@ -83,15 +85,23 @@ def test_the_whole_band_envelope_from_the_kurtogram_is_the_direct_one(n):
     fs = 20000.0
     rng = np.random.default_rng(7)
     x = rng.normal(size=n) + 3.0  # a mean, which the envelope removes
-    spectrum = fault._fft.rfft(x - x.mean())
-    _, _, whole = fault._kurtogram(spectrum, n, fs, 3, 0.0, eligible_only=True)
-    expected = squared_envelope(x, fs, (0.0, fs / 2))
-    assert _close(fault._band_envelope(x, fs, (0.0, fs / 2), spectrum, whole), expected)
-    assert _close(fault._band_envelope(x, fs, (0.0, fs / 2), spectrum), expected)
+    centred = x - x.mean()
+    spectrum = fault._fft.rfft(centred)
+    _, _, quadrature = fault._kurtogram(centred, spectrum, fs, 3, 0.0, eligible_only=True)
+    # Level 0 is taken from the Hilbert transform where n is even and a fast length.
+    assert (quadrature is None) == (n % 2 == 1)
+    # scipy's analytic signal of the centred window, on the FFT length the envelope takes.
+    expected = np.abs(sps.hilbert(centred, N=fault.next_fast_len(n))[:n]) ** 2
+    whole = (0.0, fs / 2)
+    assert _close(squared_envelope(x, fs, whole), expected)
+    assert _close(fault._band_envelope(x, fs, whole, centred, spectrum, quadrature), expected)
+    assert _close(fault._band_envelope(x, fs, whole, centred, spectrum), expected)
+    assert _close(fault._band_envelope(x, fs, whole), expected)
     # Not the whole band: filtered as before, whatever is passed.
     band = (2000.0, 6000.0)
     assert _close(
-        fault._band_envelope(x, fs, band, spectrum, whole), squared_envelope(x, fs, band)
+        fault._band_envelope(x, fs, band, centred, spectrum, quadrature),
+        np.abs(sps.hilbert(_reference_band_pass(x, fs, band), N=fault.next_fast_len(n))[:n]) ** 2,
     )
 
 
@@ -105,8 +115,9 @@ def test_the_eligible_levels_choose_what_the_whole_kurtogram_chooses(min_bandwid
         t = np.arange(len(x)) / fs
         x += 3 * np.sin(2 * np.pi * 4200 * t) * (np.sin(2 * np.pi * 37 * t) > 0.98)
         band, kurtosis_map = fast_kurtogram(x, fs, min_bandwidth=min_bandwidth)
+        centred = x - x.mean()
         (_, chosen), rows, _ = fault._kurtogram(
-            fault._fft.rfft(x - x.mean()), len(x), fs, 6, min_bandwidth, eligible_only=True
+            centred, fault._fft.rfft(centred), fs, 6, min_bandwidth, eligible_only=True
         )
         assert chosen == band
         expected = [v for _, lo, hi, v in kurtosis_map.bands() if (lo, hi) == band]
@@ -190,15 +201,31 @@ def test_the_whole_window_correlation_from_its_segments_is_the_direct_one(n, max
     assert _close(fault._whole_from_segments(x, parts), fault._autocorrelation(x, max_lag))
 
 
-@pytest.mark.parametrize('n', [20000, 4001])
-def test_the_ar_correlation_from_the_kurtogram_spectrum_is_the_direct_one(n):
+@pytest.mark.parametrize('n, max_lag', [(20000, 32), (4001, 32), (40, 39), (5, 1)])
+def test_the_direct_lag_products_are_the_transforms(n, max_lag):
+    # A mean left in (the products are of x as given); the longest lag one below n.
     x = np.random.default_rng(n).normal(size=n) + 0.5
     centred = x - x.mean()
-    spectrum = fault._fft.rfft(centred)
-    expected = fault._autocorrelation(centred, fault.SIZE_AR_ORDER)
-    got = fault._autocorrelation_from_spectrum(centred, spectrum, fault.SIZE_AR_ORDER)
-    assert _close(got, expected)
-    assert _close(fault.prediction_residual(x, spectrum=spectrum), fault.prediction_residual(x))
+    assert _close(fault._lag_products(centred, max_lag), fault._autocorrelation(x, max_lag))
+    expected = [float(np.dot(x[: n - k], x[k:])) for k in range(max_lag + 1)]
+    assert _close(fault._lag_products(x, max_lag), np.array(expected))
+
+
+def test_the_prediction_residual_is_the_lfilter_of_the_yule_walker_fit():
+    from scipy import linalg
+
+    x = np.random.default_rng(11).normal(size=5000)
+    x = np.convolve(x, [1.0, 0.9, 0.5], mode='same') + 0.2  # coloured, with a mean
+    centred = x - x.mean()
+    order = fault.SIZE_AR_ORDER
+    r = fault._autocorrelation(centred, order)
+    r[0] *= 1 + fault.SIZE_AR_LOADING
+    coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
+    expected = sps.lfilter(np.concatenate(([1.0], -coefficients)), [1.0], centred)[order:]
+    # The Toeplitz system's condition number (~1e2 here) multiplies the round-off.
+    assert np.max(np.abs(fault.prediction_residual(x) - expected)) <= 1e-10 * np.max(
+        np.abs(expected)
+    )
 
 
 def _reference_kurtosis(spectrum, n, count):
@@ -226,8 +253,11 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
     # 48828 and 97656: the MFPT records' rates over 1 s; 10007: odd, a prime.
     fs = float(n)
     x = _impulsive(n, fs, n)
-    spectrum = fault._fft.rfft(x - x.mean())
-    (_, band), rows, whole = fault._kurtogram(spectrum, n, fs, 6, 0.0, eligible_only=False)
+    centred = x - x.mean()
+    spectrum = fault._fft.rfft(centred)
+    (_, band), rows, quadrature = fault._kurtogram(
+        centred, spectrum, fs, 6, 0.0, eligible_only=False
+    )
     best = (-np.inf, None)
     for level, edges, kurtosis in rows:
         count = len(kurtosis)
@@ -241,12 +271,12 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
         if expected[i] > best[0]:
             best = (expected[i], (float(edges[i]), float(edges[i + 1])))
     assert band == best[1]
-    # The whole band's envelope (used again by the diagnosis) keeps its n samples where n is a
-    # fast length (20000, 4096); elsewhere it is taken at a fast length and not passed on.
-    if fault.next_fast_len(2 * (n // 2)) == 2 * (n // 2):
-        assert len(whole) == 2 * (n // 2)
+    # Level 0 comes from the Hilbert transform (used again for the envelope) where n is even
+    # and a fast length (20000, 4096); elsewhere from the transform the other levels take.
+    if n % 2 == 0 and fault.next_fast_len(n) == n:
+        assert _close(quadrature, sps.hilbert(centred).imag)
     else:
-        assert whole is None
+        assert quadrature is None
 
 
 @pytest.mark.parametrize('width', [3333, 1666, 2500, 101])
@@ -263,8 +293,8 @@ def test_envelope_samples_below_twice_the_bins_minus_one_change_the_kurtosis(wid
         return (power**2).mean() / power.mean() ** 2 - 2.0
 
     reference = kurtosis(2 * width)
-    assert fault._envelope_samples(width, False) >= 2 * width - 1
-    for samples in (2 * width - 1, fault._envelope_samples(width, False), 3 * width):
+    assert fault._envelope_samples(width) >= 2 * width - 1
+    for samples in (2 * width - 1, fault._envelope_samples(width), 3 * width):
         assert abs(kurtosis(samples) - reference) <= ROUND_OFF * (reference + 2), samples
     # Round-off is ~1e-15 of the ratio; the alias moves it by ~1e-4 or more.
     assert abs(kurtosis(2 * width - 2) - reference) > 1e3 * ROUND_OFF * (reference + 2)

@@ -702,37 +702,33 @@ def _zero_phase_filter(fs, lo, hi):
     return ZeroPhaseFilter(_butterworth(fs, lo, hi))
 
 
-@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
-def _analytic_weights(n_fft):
-    """(n_fft // 2 + 1,) weights of the one-sided spectrum of the analytic signal (read-only).
-
-    1 at DC (and at fs/2 for even n_fft), 2 between: what ``scipy.signal.hilbert``
-    multiplies the full spectrum by, restricted to the bins ``rfft`` gives (the
-    others are 0).
+def _quadrature(x, spectrum=None):
     """
-    weights = np.full(n_fft // 2 + 1, 2.0)
-    weights[0] = 1.0
-    if n_fft % 2 == 0:
-        weights[-1] = 1.0
-    weights.flags.writeable = False
-    return weights
+    Hilbert transform of real x: the imaginary part of its analytic signal.
 
-
-def _analytic(x, spectrum=None):
-    """
-    Analytic signal of real x (FFT length rounded up to a fast size, then cut back).
-
-    ``scipy.signal.hilbert``'s construction (one-sided spectrum doubled, inverse
-    FFT) from the real FFT: half the forward transform. ``spectrum`` may give
+    ``scipy.signal.hilbert(x, N=next_fast_len(len(x)))[:len(x)]`` is ``x + 1j h``: its
+    one-sided spectrum (X_0, 2 X_k, X_{N/2}) has the real part x and, as the imaginary
+    part, the real signal of spectrum -i X_k at 0 < k < N/2 (0 at DC and at fs/2). So h
+    is one real inverse FFT (half the work of the complex one the analytic signal
+    takes), and the real part is x itself, not its FFT round trip. ``spectrum`` may give
     ``rfft(x, n=next_fast_len(len(x)))`` when the caller has it already.
     """
     n = len(x)
     n_fft = next_fast_len(n)
     if spectrum is None:
         spectrum = _fft.rfft(x, n=n_fft)
-    one_sided = np.zeros(n_fft, dtype=complex)
-    one_sided[: n_fft // 2 + 1] = spectrum * _analytic_weights(n_fft)
-    return _fft.ifft(one_sided, out=one_sided)[:n]
+    rotated = spectrum * -1j
+    rotated[0] = 0.0
+    if n_fft % 2 == 0:
+        rotated[-1] = 0.0
+    return _fft.irfft(rotated, n=n_fft)[:n]
+
+
+def _power(x, h):
+    """|x + i h|^2 of real arrays x and h: the squared envelope, without forming x + i h."""
+    power = np.square(x)
+    power += np.square(h)
+    return power
 
 
 def squared_envelope(signal, sample_rate, band=None):
@@ -740,7 +736,7 @@ def squared_envelope(signal, sample_rate, band=None):
     x = np.asarray(signal, dtype=float)
     fs = _as_rate(sample_rate)
     filtered = x - x.mean() if band is None else band_pass(x, fs, band)
-    return np.abs(_analytic(filtered)) ** 2
+    return _power(filtered, _quadrature(filtered))
 
 
 @functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
@@ -850,9 +846,9 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
         or not 0 <= levels <= 20
     ):
         raise ValueError(f'levels: must be a whole number in [0, 20], got {levels!r}')
-    n = len(x)
+    centred = x - x.mean()
     # Only bins below fs/2 are used: the half spectrum of the real signal (the same values).
-    best, rows, _ = _kurtogram(_fft.rfft(x - x.mean()), n, fs, levels, min_bandwidth, False)
+    best, rows, _ = _kurtogram(centred, _fft.rfft(centred), fs, levels, min_bandwidth, False)
     kurtosis_map = KurtosisMap(
         levels=tuple(r[0] for r in rows),
         band_edges=tuple(r[1] for r in rows),
@@ -861,25 +857,31 @@ def fast_kurtogram(signal, sample_rate, levels=DEFAULT_KURTOGRAM_LEVELS, *, min_
     return best[1], kurtosis_map
 
 
-def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
+def _kurtogram(centred, spectrum, fs, levels, min_bandwidth, eligible_only):
     """
-    Compute the rows of :func:`fast_kurtogram` from ``spectrum`` = rfft(x - mean) of n samples.
+    Compute the rows of :func:`fast_kurtogram` from ``centred`` = x - mean and its rfft.
 
     Returns ((kurtosis, band) of the best eligible band, [(level, edges, kurtosis)]
-    per level, level 0's complex envelope (2 (n // 2),) or None when 2 (n // 2) is not
-    a fast FFT length (it is then taken at another length, :func:`_envelope_samples`)).
-    With ``eligible_only`` the levels stop at the first whose bands are narrower than
-    ``min_bandwidth``: the bands only get narrower further down, so none of them could
-    be chosen, and
-    :func:`diagnose` needs only the choice (half the levels and their transforms at
-    the default depth).
+    per level, the Hilbert transform of ``centred`` (:func:`_quadrature`) when level 0
+    was taken from it, else None). With ``eligible_only`` the levels stop at the first
+    whose bands are narrower than ``min_bandwidth``: the bands only get narrower
+    further down, so none of them could be chosen, and :func:`diagnose` needs only the
+    choice (half the levels and their transforms at the default depth).
+
+    Level 0 (bins 0 .. n/2 - 1) of an even, fast length n: its complex envelope on n
+    samples, ifft(X[:n/2], n), is half the analytic signal centred + i h without the DC
+    bin's surplus and the fs/2 bin (which the band leaves out), i.e. ((centred + d) + i h)
+    / 2 with d[m] = (X_0 - X_{n/2} (-1)^m) / n: the same samples to round-off from one real
+    inverse transform (h) instead of a complex one, and h serves the envelope again.
+    Other lengths take level 0 at :func:`_envelope_samples` as the other levels.
     """
+    n = len(centred)
     positive = n // 2  # bins 0 .. positive - 1 span [0, fs/2)
     bin_width = fs / n
     narrowest = min(min_bandwidth, positive * bin_width)
     rows = []
     best = (-np.inf, (0.0, fs / 2))
-    whole = None
+    quadrature = None
     for count in _tree_band_counts(levels):
         width = positive // count
         if width < MIN_KURTOGRAM_BAND_BINS and count > 1:
@@ -887,16 +889,18 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
         eligible = width * bin_width >= narrowest
         if eligible_only and not eligible:
             break
-        bins = spectrum[: count * width].reshape(count, width)
-        samples = _envelope_samples(width, count == 1)
-        envelope = _fft.ifft(bins, n=samples, axis=1)
-        if count == 1 and samples == 2 * width:
-            whole = envelope[0]
-        power = envelope.real**2 + envelope.imag**2
-        mean_power = power.mean(axis=1)
-        with np.errstate(invalid='ignore', divide='ignore'):
-            kurtosis = (power**2).mean(axis=1) / mean_power**2 - 2.0
-        kurtosis = np.where(mean_power > 0, kurtosis, np.nan)
+        if count == 1 and n % 2 == 0 and next_fast_len(n) == n:
+            quadrature = _quadrature(centred, spectrum)
+            nyquist = spectrum[positive].real / n
+            real = centred + spectrum[0].real / n
+            real[0::2] -= nyquist
+            real[1::2] += nyquist
+            power = _power(real, quadrature)[None, :]
+        else:
+            bins = spectrum[: count * width].reshape(count, width)
+            envelope = _fft.ifft(bins, n=_envelope_samples(width), axis=1)
+            power = _power(envelope.real, envelope.imag)
+        kurtosis = _spectral_kurtosis(power)
         edges = np.arange(count + 1) * width * bin_width
         rows.append((math.log2(count), edges, kurtosis))
         if eligible and np.isfinite(kurtosis).any():
@@ -904,14 +908,24 @@ def _kurtogram(spectrum, n, fs, levels, min_bandwidth, eligible_only):
             i = int(np.argmax(np.where(np.isnan(kurtosis), -np.inf, kurtosis)))
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
-    return best, rows, whole
+    return best, rows, quadrature
 
 
-def _envelope_samples(width, whole):
+def _spectral_kurtosis(power):
+    """<p^2> / <p>^2 - 2 of each row of ``power`` = |c|^2 (NaN where <p> = 0).
+
+    As M sum(p^2) / sum(p)^2 - 2 (M samples a row): the same ratio, one pass for each sum.
+    """
+    total = power.sum(axis=1)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        kurtosis = power.shape[1] * np.einsum('ij,ij->i', power, power) / total**2 - 2.0
+    return np.where(total > 0, kurtosis, np.nan)
+
+
+def _envelope_samples(width):
     """Return how many samples of a band's complex envelope the kurtogram takes.
 
-    The fastest FFT length >= 2 ``width`` - 1; for the ``whole`` band (level 0) 2 ``width``
-    when that is a fast length itself, so that its envelope serves the diagnosis again.
+    The fastest FFT length >= 2 ``width`` - 1.
 
     The band's |c|^2 holds frequencies -(width - 1) .. width - 1 (bin differences), so
     any M >= 2 width - 1 samples of c over the window give the same <|c|^2> (its DC
@@ -923,8 +937,6 @@ def _envelope_samples(width, whole):
     2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster; the whole band of a
     1 s MFPT record at 97656 Hz (2^3 3 13 313) 98000.
     """
-    if whole and next_fast_len(2 * width) == 2 * width:
-        return 2 * width
     return next_fast_len(2 * width - 1)
 
 
@@ -1181,20 +1193,21 @@ def _segment_autocorrelations(x, segments, max_lag):
     return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
 
 
-def _autocorrelation_from_spectrum(x, spectrum, max_lag):
-    """:func:`_autocorrelation` of centred x (n,) from ``spectrum`` = rfft(x) (n points).
+def _lag_products(x, max_lag):
+    """
+    (max_lag + 1,) sums sum_i x[i] x[i + k], k = 0 .. max_lag, of x (n,), 0 < max_lag < n.
 
-    The inverse transform of |spectrum|^2 is the circular autocorrelation; lag k
-    also holds the k products x[j] x[n - k + j] (j < k) that wrap around, which are
-    taken off (the same sums, to round-off; one transform instead of two).
+    :func:`_autocorrelation`'s sums (of x as given: no mean is removed here) directly,
+    for a few lags: ``numpy.correlate`` of x with its first n - max_lag samples gives
+    every lag's products but those that start in the last max_lag samples, which are
+    the lag products of that tail alone. (max_lag + 1) n multiplications: for the AR
+    fit's 33 lags of a 1 s window cheaper than a transform of the window.
     """
     n = len(x)
-    circular = _fft.irfft(spectrum.real**2 + spectrum.imag**2, n=n)[: max_lag + 1]
-    wrapped = np.correlate(x[n - max_lag :], x[:max_lag], mode='full')[
-        max_lag - 1 : 2 * max_lag - 1
-    ]
-    circular[1:] -= wrapped[::-1]
-    return circular
+    tail = x[n - max_lag :]
+    sums = np.correlate(x, x[: n - max_lag], mode='valid')
+    sums[:max_lag] += np.correlate(tail, tail, mode='full')[max_lag - 1 :]
+    return sums
 
 
 def _whole_from_segments(x, parts):
@@ -1244,21 +1257,17 @@ def _whole_from_segments(x, parts):
     return within
 
 
-def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
+def prediction_residual(signal, order=SIZE_AR_ORDER):
     """
     Residual of an autoregressive (linear-prediction) model fitted to ``signal``.
 
     Yule-Walker fit of ``order`` coefficients, then the prediction-error
     filter e[n] = x[n] - sum_k a_k x[n-k]. Returns the (n - order,) residual
     (the first ``order`` samples, where the filter has no history, dropped).
-    ``spectrum``: rfft(signal - its mean), when the caller has it.
     """
     x = np.asarray(signal, dtype=float)
     x = x - x.mean()
-    if spectrum is not None and 0 < order < len(x):
-        r = _autocorrelation_from_spectrum(x, spectrum, order)
-    else:
-        r = _autocorrelation(x, order)
+    r = _lag_products(x, order) if 0 < order < len(x) else _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
     coefficients = solve_yule_walker(r[: order + 1])  # Toeplitz: T(r[:order]) a = r[1:]
     # The FIR filter's output from sample ``order`` on, where it has its whole history
@@ -1266,7 +1275,7 @@ def prediction_residual(signal, order=SIZE_AR_ORDER, spectrum=None):
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
 
 
-def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=None):
+def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
     """
     Measured entry-to-exit lag [s at the mean speed] and its standard uncertainty, or a reason.
 
@@ -1277,7 +1286,7 @@ def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period, spectrum=
     mean speed. Returns (lag, standard uncertainty, None) or (None, None,
     reason).
     """
-    power = prediction_residual(x, spectrum=spectrum) ** 2
+    power = prediction_residual(x) ** 2
     power = np.convolve(power, SIZE_SMOOTHING, mode='same')
     mean_speed = float(np.mean(speed))
     if tracked:
@@ -1536,29 +1545,23 @@ def _band_kurtosis(rows, band):
     return value
 
 
-def _band_envelope(x, fs, band, spectrum=None, whole=None):
+def _band_envelope(x, fs, band, centred=None, spectrum=None, quadrature=None):
     """:func:`squared_envelope` of x in ``band``.
 
-    ``spectrum``, rfft(x - mean), and ``whole``, the kurtogram's level-0 complex
-    envelope ifft(spectrum[:n // 2], n), are reused when known and the band is the
-    whole one and n a fast FFT length: the analytic signal is then 2 x ``whole``
-    with the DC bin's surplus taken off and the fs/2 bin (which the kurtogram's band
-    leaves out) put in, i.e. (-X[0] + X[n/2] (-1)^m) / n, for even n; the same sums
-    as its own inverse transform, to round-off.
+    For the whole band the envelope is centred^2 + h^2, ``centred`` = x - mean and h its
+    Hilbert transform: ``quadrature``, the kurtogram's (:func:`_kurtogram`), when given;
+    else from ``spectrum`` = rfft(centred) when n is a fast FFT length (the transform
+    :func:`_quadrature` would take); else computed. Other bands are filtered.
     """
     lo, hi = _clip_band(band, fs)
-    if lo <= 0 and hi >= fs / 2:
-        n = len(x)
-        if spectrum is None or next_fast_len(n) != n:
-            return np.abs(_analytic(x - x.mean())) ** 2
-        if whole is None or n % 2:
-            return np.abs(_analytic(x - x.mean(), spectrum)) ** 2
-        analytic = 2.0 * whole
-        analytic -= spectrum[0] / n
-        analytic[0::2] += spectrum[n // 2] / n
-        analytic[1::2] -= spectrum[n // 2] / n
-        return analytic.real**2 + analytic.imag**2  # |.|^2 without hypot's square root
-    return squared_envelope(x, fs, band)
+    if lo > 0 or hi < fs / 2:
+        return squared_envelope(x, fs, band)
+    if centred is None:
+        centred = x - x.mean()
+    if quadrature is None:
+        fast = spectrum is not None and next_fast_len(len(x)) == len(x)
+        quadrature = _quadrature(centred, spectrum if fast else None)
+    return _power(centred, quadrature)
 
 
 def diagnose(
@@ -1665,16 +1668,17 @@ def diagnose(
     # fundamental of margin above it (clear of the band-edge roll-off).
     fundamentals = [p.fundamental for p in pattern_list if p.name != 'shaft']
     highest = top * fastest / (2 * math.pi)
-    band_kurtosis = spectrum = whole = None
+    band_kurtosis = centred = spectrum = quadrature = None
     if config.band == 'kurtogram':
         min_bandwidth = highest + BAND_WIDTH_HARMONIC_MARGIN * max(fundamentals) * fastest / (
             2 * math.pi
         )
         # fast_kurtogram's choice, from the levels that can be chosen only; its spectrum
-        # serves the envelope again when the band is the whole one.
-        spectrum = _fft.rfft(x - x.mean())
-        (_, band), rows, whole = _kurtogram(
-            spectrum, n, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
+        # and level 0's Hilbert transform serve the envelope again for the whole band.
+        centred = x - x.mean()
+        spectrum = _fft.rfft(centred)
+        (_, band), rows, quadrature = _kurtogram(
+            centred, spectrum, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
         )
         band_kurtosis = _band_kurtosis(rows, band)
         bins = (band[1] - band[0]) * n / fs
@@ -1690,7 +1694,7 @@ def diagnose(
         band_choice = 'fixed'
 
     # Squared envelope, (order-tracked) spectrum with the axis in orders.
-    envelope = _band_envelope(x, fs, band, spectrum, whole)
+    envelope = _band_envelope(x, fs, band, centred, spectrum, quadrature)
     spr = None
     if tracked:
         envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)
@@ -1752,7 +1756,7 @@ def diagnose(
         period_order = matched_order if matched_order is not None else order
         passage_period = 1.0 / (period_order * shaft_frequency)
         passage_time, standard, size_note = _entry_exit_separation(
-            x, fs, speed, tracked, spr, passage_period, spectrum
+            x, fs, speed, tracked, spr, passage_period
         )
         if passage_time is None:
             size_note += _smallest_size_note(defect_passage_time, fs, mean_speed)
