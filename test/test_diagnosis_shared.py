@@ -279,6 +279,17 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
         assert quadrature is None
 
 
+@pytest.mark.parametrize('count, width', [(2, 5000), (3, 3333), (6, 1666), (5, 101)])
+def test_the_band_envelopes_are_the_scaled_inverse_transforms_reversed(count, width):
+    spectrum = np.fft.rfft(_impulsive(2 * count * width + 7, 20000.0, width))
+    got = fault._band_envelopes(spectrum, count, width)
+    samples = fault._envelope_samples(width)
+    bins = spectrum[: count * width].reshape(count, width)
+    expected = samples * np.fft.ifft(bins, n=samples, axis=1)
+    # Sample m of the forward transform is sample -m (mod M) of M x the inverse one.
+    assert _close(got, np.roll(expected[:, ::-1], 1, axis=1))
+
+
 @pytest.mark.parametrize('width', [3333, 1666, 2500, 101])
 def test_envelope_samples_below_twice_the_bins_minus_one_change_the_kurtosis(width):
     # The bound the kurtogram's fast lengths rest on is tight: from 2 width - 1 samples on

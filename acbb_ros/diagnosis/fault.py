@@ -897,8 +897,7 @@ def _kurtogram(centred, spectrum, fs, levels, min_bandwidth, eligible_only):
             real[1::2] += nyquist
             power = _power(real, quadrature)[None, :]
         else:
-            bins = spectrum[: count * width].reshape(count, width)
-            envelope = _fft.ifft(bins, n=_envelope_samples(width), axis=1)
+            envelope = _band_envelopes(spectrum, count, width)
             power = _power(envelope.real, envelope.imag)
         kurtosis = _spectral_kurtosis(power)
         edges = np.arange(count + 1) * width * bin_width
@@ -909,6 +908,23 @@ def _kurtogram(centred, spectrum, fs, levels, min_bandwidth, eligible_only):
             if kurtosis[i] > best[0]:
                 best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
     return best, rows, quadrature
+
+
+def _band_envelopes(spectrum, count, width):
+    """
+    (count, M) complex envelopes of the ``count`` bands of ``width`` bins of ``spectrum``.
+
+    Row j is M x ifft(spectrum[j width : (j + 1) width], n=M) reversed in time (sample m
+    of one is sample -m mod M of the other), M = :func:`_envelope_samples`: the forward
+    transform, which skips the 1 / M scaling; the kurtosis, a ratio of means over all
+    samples, sees neither the scale nor the order. Transformed in place in one padded
+    array (numpy's ``n=`` padding would copy the bins into another one first).
+    """
+    samples = _envelope_samples(width)
+    envelope = np.empty((count, samples), dtype=complex)
+    envelope[:, :width] = spectrum[: count * width].reshape(count, width)
+    envelope[:, width:] = 0.0
+    return _fft.fft(envelope, axis=1, out=envelope)
 
 
 def _spectral_kurtosis(power):
