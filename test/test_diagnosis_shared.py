@@ -137,8 +137,9 @@ def test_hann_windows_are_kept_per_length():
         assert len(frequency) == n_fft // 2 + 1
 
 
-@pytest.mark.parametrize('n', [19968, 19971, 2500])
+@pytest.mark.parametrize('n', [19968, 19971, 2500, 300])
 def test_the_batched_jackknife_correlations_are_the_segments_own(n):
+    # Equal and unequal segments; 300 samples: segments of 37-38, shorter than the lags.
     x = np.random.default_rng(n).random(n)
     batched = fault._segment_autocorrelations(x, fault.SIZE_JACKKNIFE_SEGMENTS, 41)
     for row, part in zip(batched, np.array_split(x, fault.SIZE_JACKKNIFE_SEGMENTS), strict=True):

@@ -1189,24 +1189,25 @@ def _segment_autocorrelations(x, segments, max_lag):
     (segments, max_lag + 1) autocorrelations of the contiguous segments of x, each's mean removed.
 
     The segments are those of ``numpy.array_split``; each row is what
-    ``_autocorrelation(segment, max_lag)`` gives (the same sums, to round-off), all
-    from one batched transform: the shorter segments (one sample shorter at most)
-    are zero-padded at the end, which adds nothing to their lag products.
+    ``_autocorrelation(segment, max_lag)`` gives (the same sums, to round-off), by
+    direct lag products (:func:`_lag_products`): for the ~40 lags the size estimate
+    searches, 8 of them cost about half of the segments' transforms (a forward and an
+    inverse each). A segment no longer than ``max_lag`` is transformed.
     """
     if len(x) % segments == 0:
         # Equal segments (the usual case: a window of whole blocks): one reshape.
         stacked = x.reshape(segments, -1)
-        stacked = stacked - stacked.mean(axis=1, keepdims=True)
-        longest = stacked.shape[1]
+        parts = stacked - stacked.mean(axis=1, keepdims=True)
     else:
-        parts = np.array_split(x, segments)
-        longest = max(len(p) for p in parts)
-        stacked = np.zeros((segments, longest))
-        for row, part in zip(stacked, parts, strict=True):
-            row[: len(part)] = part - part.mean()
-    n_fft = next_fast_len(longest + max_lag + 1, real=True)  # as in _autocorrelation
-    spectra = _fft.rfft(stacked, n=n_fft, axis=1)
-    return _fft.irfft(spectra.real**2 + spectra.imag**2, n=n_fft, axis=1)[:, : max_lag + 1]
+        parts = [part - part.mean() for part in np.array_split(x, segments)]
+    return np.array(
+        [
+            _lag_products(part, max_lag)
+            if max_lag < len(part)
+            else _autocorrelation(part, max_lag)
+            for part in parts
+        ]
+    )
 
 
 def _lag_products(x, max_lag):
