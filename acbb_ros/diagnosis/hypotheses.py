@@ -503,29 +503,35 @@ def _peak_offset(values, i):
 _TINY = float(np.finfo(float).tiny)  # the floor of a log
 
 
-def _near(bins, centres, reach):
-    """Bool mask (len bins) of positions within ``reach`` of any of ``centres``."""
-    mask = np.zeros(bins, dtype=bool)
-    for c in centres:
-        mask[max(0, c - reach) : c + reach + 1] = True
-    return mask
+def _cover(bins, centres, reaches):
+    """
+    Bool mask (len ``bins``) of the positions within ``reaches`` of ``centres`` (all >= 0).
+
+    What ``mask[max(0, c - r) : c + r + 1] = True`` for each centre c and its reach r
+    gives, for all of them at once: the intervals' starts and ends are counted
+    (``numpy.bincount``), and a position is covered where more intervals have started
+    than ended up to it. ``reaches``: one number for all, or one per centre.
+    """
+    centres = np.asarray(centres, dtype=int)
+    reaches = np.broadcast_to(np.asarray(reaches, dtype=int), centres.shape)
+    starts = np.minimum(np.maximum(centres - reaches, 0), bins)
+    ends = np.minimum(centres + reaches + 1, bins)
+    starts, ends = starts[starts < ends], ends[starts < ends]
+    opened = np.bincount(starts, minlength=bins + 1) - np.bincount(ends, minlength=bins + 1)
+    return np.cumsum(opened[:bins]) > 0
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
-    """(peak bin, reach [bins]) of each line of an accepted hypothesis' whole family.
+    """(peak bins, reaches [bins]) of the lines of an accepted hypothesis' whole family.
 
     Its found lines, plus every harmonic of the matched fundamental up to the top
     of the spectrum with sidebands up to +-FAMILY_SIDEBANDS spacings (a load zone
     modulates with many harmonics), wherever the spectrum peaks above the
     harmonic threshold within +-1 bin. Each line claims +-FAMILY_SPREAD of its
-    order around its peak.
+    order around its peak, at least COINCIDENCE_BINS.
     """
     f = search.matched if search.matched is not None else search.candidate
-
-    def reach(order):
-        return max(COINCIDENCE_BINS, int(round(FAMILY_SPREAD * order / step)))
-
-    bins = [(int(i), reach(i * step)) for i in search.peaks[search.found]]
+    peaks = [search.peaks[search.found]]
     spacing = float(np.max(np.abs(pattern.offsets)))
     sidebands = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else [0]
     top = len(ratio) * step
@@ -538,10 +544,10 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     if len(centres):
         near = centres[:, None] - PEAK_HALF_WIDTH_BINS + _PEAK_STEPS[None, :]
         i = near[np.arange(len(centres)), np.argmax(ratio[near], axis=1)]
-        i = i[ratio[i] >= harmonic_threshold]
-        reaches = np.maximum(COINCIDENCE_BINS, np.rint(FAMILY_SPREAD * (i * step) / step))
-        bins.extend(zip(i.tolist(), reaches.astype(int).tolist(), strict=True))
-    return bins
+        peaks.append(i[ratio[i] >= harmonic_threshold])
+    peaks = np.concatenate(peaks)
+    reaches = np.maximum(COINCIDENCE_BINS, np.rint(FAMILY_SPREAD * (peaks * step) / step))
+    return peaks, reaches.astype(int)
 
 
 @dataclass(frozen=True)
@@ -569,11 +575,11 @@ def score_hypotheses(
     n = len(amplitude)
     none = np.zeros(n, dtype=bool)
     integer_orders = np.arange(1, int(n * step) + 1)
-    shaft_bins = _near(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
+    shaft_bins = _cover(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
     line_bins = np.zeros(n, dtype=bool)
     if line_order:
         multiples = np.arange(1, int(n * step / line_order) + 1) * line_order
-        line_bins = _near(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
+        line_bins = _cover(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
     ht = config.harmonic_threshold
     searches, masks, explained = {}, {}, {}
     # Each pattern's candidates and their bins, for all of its searches on this spectrum.
@@ -611,9 +617,7 @@ def score_hypotheses(
         s = searches[best]
         if not s.found.any():
             continue
-        cover = np.zeros(n, dtype=bool)
-        for centre, reach in _family_lines(by_name[best], s, step, ratio, ht):
-            cover[max(0, centre - reach) : centre + reach + 1] = True
+        cover = _cover(n, *_family_lines(by_name[best], s, step, ratio, ht))
         for other in remaining:
             o = searches[other]
             if not np.any(cover[o.peaks[o.found]]):
@@ -626,7 +630,7 @@ def score_hypotheses(
     results = []
     for p in pattern_list:
         s = searches[p.name]
-        carrier = np.flatnonzero(p.carrier)
+        peaks = s.peaks[p.carrier]
         results.append(
             HypothesisResult(
                 name=p.name,
@@ -636,9 +640,9 @@ def score_hypotheses(
                 matched_order=s.matched,
                 lines_found=int(s.found.sum()),
                 lines=len(p.multipliers),
-                carrier_ratios=tuple(float(s.ratios[j]) for j in carrier),
-                carrier_amplitudes=tuple(float(amplitude[s.peaks[j]]) for j in carrier),
-                carrier_floors=tuple(float(floor[s.peaks[j]]) for j in carrier),
+                carrier_ratios=tuple(s.ratios[p.carrier].tolist()),
+                carrier_amplitudes=tuple(amplitude[peaks].tolist()),
+                carrier_floors=tuple(floor[peaks].tolist()),
                 explained_by=explained[p.name],
             )
         )
