@@ -757,8 +757,11 @@ def amplitude_spectrum(x, rate):
     x = np.asarray(x, dtype=float)
     window, window_sum = _hann(len(x))
     n_fft = next_fast_len(len(x))
-    spectrum = _fft.rfft((x - x.mean()) * window, n=n_fft)
-    return _fft.rfftfreq(n_fft, 1.0 / rate), 2.0 * np.abs(spectrum) / window_sum
+    windowed = x - x.mean()
+    windowed *= window
+    amplitude = np.abs(_fft.rfft(windowed, n=n_fft))
+    amplitude *= 2.0 / window_sum
+    return _fft.rfftfreq(n_fft, 1.0 / rate), amplitude
 
 
 def envelope_spectrum(signal, sample_rate, band=None):
@@ -902,11 +905,13 @@ def _kurtogram(centred, spectrum, fs, levels, min_bandwidth, eligible_only):
         kurtosis = _spectral_kurtosis(power)
         edges = np.arange(count + 1) * width * bin_width
         rows.append((math.log2(count), edges, kurtosis))
-        if eligible and np.isfinite(kurtosis).any():
-            # numpy.nanargmax's choice (NaN ranks lowest), without its overhead per level.
-            i = int(np.argmax(np.where(np.isnan(kurtosis), -np.inf, kurtosis)))
-            if kurtosis[i] > best[0]:
-                best = (float(kurtosis[i]), (float(edges[i]), float(edges[i + 1])))
+        values = kurtosis.tolist()
+        if eligible and any(map(math.isfinite, values)):
+            # The level's first largest (numpy.nanargmax's choice: NaN ranks lowest, and
+            # compares False) when it beats the best so far; in Python for a few bands.
+            for i, value in enumerate(values):
+                if value > best[0]:
+                    best = (value, (float(edges[i]), float(edges[i + 1])))
     return best, rows, quadrature
 
 
@@ -933,9 +938,9 @@ def _spectral_kurtosis(power):
     As M sum(p^2) / sum(p)^2 - 2 (M samples a row): the same ratio, one pass for each sum.
     """
     total = power.sum(axis=1)
-    with np.errstate(invalid='ignore', divide='ignore'):
-        kurtosis = power.shape[1] * np.einsum('ij,ij->i', power, power) / total**2 - 2.0
-    return np.where(total > 0, kurtosis, np.nan)
+    # An empty band (sum 0) divides by NaN: its kurtosis is NaN, without a 0 / 0 warning.
+    total = np.where(total > 0, total, np.nan)
+    return power.shape[1] * np.einsum('ij,ij->i', power, power) / total**2 - 2.0
 
 
 def _envelope_samples(width):
