@@ -386,3 +386,41 @@ def test_the_line_cover_is_the_union_of_the_slices():
                 for c, r in zip(centres, np.broadcast_to(reach, centres.shape), strict=True):
                     expected[max(0, c - r) : c + r + 1] = True
                 np.testing.assert_array_equal(hypotheses._cover(n, centres, reach), expected)
+
+
+def _reference_peaks(centres, amplitude, masked):
+    """Each line's peak as the per-line slices found it: the first largest unmasked bin in
+    max(c - 1, 1) .. min(c + 1, last - 1), or the lowest of them when all are masked."""
+    last = len(amplitude) - 1
+    peaks = []
+    for c in centres:
+        lo, hi = max(c - 1, 1), min(c + 1, last - 1)
+        free = [b for b in range(lo, hi + 1) if not masked[b]]
+        peaks.append(max(free, key=lambda b: (amplitude[b], -b)) if free else lo)
+    return np.array(peaks)
+
+
+def test_the_line_peaks_are_the_slices_first_largest_unmasked_bin():
+    orders = hypotheses.FaultOrders(bpfo=3.1, bpfi=4.7, bsf=1.3, ftf=0.4)
+    config = fault.DiagnosisConfig(harmonics=3)
+    rng = np.random.default_rng(9)
+    # Lines past the end (40 bins of 0.05 orders: clipped to the last bin), inside, and on
+    # the first bins (2 orders a bin: the shaft line on bin 0).
+    for n, step in ((40, 0.05), (200, 0.05), (60, 2.0)):
+        for density in (0.0, 0.1, 0.6, 1.0):
+            # Quantised amplitudes: ties between neighbours, which the first bin wins.
+            amplitude = rng.integers(1, 4, size=n).astype(float)
+            masked = rng.random(n) < density
+            ratio = amplitude / 1.5
+            zmax = hypotheses._neighbour_maximum(ratio)
+            for pattern in hypotheses.patterns(orders, config):
+                grid = hypotheses._candidates(pattern, step, n - 1)
+                search = hypotheses._search(
+                    pattern, step, amplitude, ratio, zmax, masked, 2.0, grid
+                )
+                z = hypotheses._neighbour_maximum(np.where(masked, 1.0, ratio))
+                score = (pattern.weights[:, None] * z[grid[1]]).sum(axis=0)
+                centres = grid[1][:, int(np.argmax(score))]
+                i = _reference_peaks(centres, amplitude, masked)
+                np.testing.assert_array_equal(search.peaks, np.where(masked[i], centres, i))
+                np.testing.assert_array_equal(search.found, ~masked[i] & (ratio[i] >= 2.0))

@@ -419,8 +419,9 @@ class _Search:
     matched: Optional[float]
 
 
-#: Offsets 0 .. 2 PEAK_HALF_WIDTH_BINS of the bins a line's peak is searched in, from its lowest.
-_PEAK_STEPS = np.arange(2 * PEAK_HALF_WIDTH_BINS + 1)
+#: Offsets -PEAK_HALF_WIDTH_BINS .. PEAK_HALF_WIDTH_BINS of the bins a line's peak is searched
+#: in, from its position.
+_PEAK_OFFSETS = np.arange(-PEAK_HALF_WIDTH_BINS, PEAK_HALF_WIDTH_BINS + 1)
 
 
 def _candidates(pattern, step, last):
@@ -451,7 +452,8 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     """
     last = len(amplitude) - 1
     candidates, index = _candidates(pattern, step, last) if grid is None else grid
-    if masked.any():
+    any_masked = bool(masked.any())
+    if any_masked:
         # Masked bins neither count nor lend their peaks to neighbours through the +-1 bin
         # maximum: filter after masking.
         z = _neighbour_maximum(np.where(masked, EXPLAINED_RATIO, ratio))
@@ -462,15 +464,16 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     # Each line's peak: the largest unmasked bin within +-PEAK_HALF_WIDTH_BINS of its
     # position (and inside 1 .. last - 1), for all lines at once; the first of equal
     # ones, and the lowest bin when all are masked (what argmax over the slice gave).
+    # The bins are clipped to 1 .. last - 1: a clipped one repeats its edge neighbour,
+    # which changes neither the lowest largest bin nor the lowest bin.
     centres = index[:, best]
-    lo = np.maximum(centres - PEAK_HALF_WIDTH_BINS, 1)
-    hi = np.minimum(centres + PEAK_HALF_WIDTH_BINS, last - 1)
-    near = lo[:, None] + _PEAK_STEPS[None, :]
-    inside = np.minimum(near, last)
-    values = np.where((near <= hi[:, None]) & ~masked[inside], amplitude[inside], -np.inf)
-    rows = np.arange(len(centres))
-    pick = np.argmax(values, axis=1)
-    i = np.where(values[rows, pick] == -np.inf, lo, inside[rows, pick])
+    near = centres[:, None] + _PEAK_OFFSETS[None, :]
+    np.maximum(near, 1, out=near)
+    np.minimum(near, last - 1, out=near)
+    values = amplitude[near]
+    if any_masked:
+        values = np.where(masked[near], -np.inf, values)
+    i = near[np.arange(len(centres)), np.argmax(values, axis=1)]
     explained = masked[i]
     peaks = np.where(explained, centres, i)
     ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
@@ -542,7 +545,7 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     centres = centres.astype(int).ravel()
     centres = centres[(centres >= 1) & (centres < last)]
     if len(centres):
-        near = centres[:, None] - PEAK_HALF_WIDTH_BINS + _PEAK_STEPS[None, :]
+        near = centres[:, None] + _PEAK_OFFSETS[None, :]
         i = near[np.arange(len(centres)), np.argmax(ratio[near], axis=1)]
         peaks.append(i[ratio[i] >= harmonic_threshold])
     peaks = np.concatenate(peaks)
