@@ -374,20 +374,6 @@ def test_the_noise_floor_with_kept_window_grids_is_the_direct_one():
         )
 
 
-def test_the_line_cover_is_the_union_of_the_slices():
-    rng = np.random.default_rng(8)
-    for n in (1, 5, 200, 1149):
-        for lines in (0, 1, 3, 60):
-            # Centres anywhere from 0 to beyond the end, reaches 0 to past the whole mask.
-            centres = rng.integers(0, n + 10, size=lines)
-            reaches = rng.integers(0, n // 4 + 3, size=lines)
-            for reach in (reaches, hypotheses.COINCIDENCE_BINS):
-                expected = np.zeros(n, dtype=bool)
-                for c, r in zip(centres, np.broadcast_to(reach, centres.shape), strict=True):
-                    expected[max(0, c - r) : c + r + 1] = True
-                np.testing.assert_array_equal(hypotheses._cover(n, centres, reach), expected)
-
-
 def _reference_peaks(centres, amplitude, masked):
     """Each line's peak as the per-line slices found it: the first largest unmasked bin in
     max(c - 1, 1) .. min(c + 1, last - 1), or the lowest of them when all are masked."""

@@ -510,18 +510,16 @@ def _cover(bins, centres, reaches):
     """
     Bool mask (len ``bins``) of the positions within ``reaches`` of ``centres`` (all >= 0).
 
-    What ``mask[max(0, c - r) : c + r + 1] = True`` for each centre c and its reach r
-    gives, for all of them at once: the intervals' starts and ends are counted
-    (``numpy.bincount``), and a position is covered where more intervals have started
-    than ended up to it. ``reaches``: one number for all, or one per centre.
+    ``reaches``: one number for all, or one per centre. A slice per centre over Python
+    ints: for the few to few dozen lines of a spectrum as cheap as counting the
+    intervals' starts and ends with numpy (``bincount``, then ``cumsum``) for the ~34
+    shaft orders of a 1 s window, and about twice as cheap for a dozen family lines.
     """
-    centres = np.asarray(centres, dtype=int)
-    reaches = np.broadcast_to(np.asarray(reaches, dtype=int), centres.shape)
-    starts = np.minimum(np.maximum(centres - reaches, 0), bins)
-    ends = np.minimum(centres + reaches + 1, bins)
-    starts, ends = starts[starts < ends], ends[starts < ends]
-    opened = np.bincount(starts, minlength=bins + 1) - np.bincount(ends, minlength=bins + 1)
-    return np.cumsum(opened[:bins]) > 0
+    mask = np.zeros(bins, dtype=bool)
+    reaches = np.broadcast_to(reaches, np.shape(centres))
+    for centre, reach in zip(np.asarray(centres).tolist(), reaches.tolist(), strict=True):
+        mask[max(0, centre - reach) : centre + reach + 1] = True
+    return mask
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
