@@ -2,7 +2,7 @@
 The diagnosis' cached designs and shared intermediate results give what computing afresh gives.
 
 acbb_ros.diagnosis.fault keeps Butterworth designs per (sample rate, band) and Hann
-windows per length, takes the kurtogram's spectrum and level-0 envelope on into the
+windows per length, takes the kurtogram's spectrum and level-0 Hilbert transform on into the
 envelope, computes only the kurtogram levels that can be chosen, and batches the
 size estimate's jackknife; acbb_ros.diagnosis.hypotheses does its +-1 bin maximum
 and line dilation in numpy. Each is compared here with the direct computation (scipy's
@@ -69,13 +69,15 @@ def test_a_kept_design_cannot_be_changed_by_a_caller():
 
 
 @pytest.mark.parametrize('n', [20000, 19999, 10007, 64])
-def test_the_analytic_signal_is_scipy_hilbert(n):
+def test_the_quadrature_is_the_imaginary_part_of_scipy_hilbert(n):
     # Even, odd, prime (next_fast_len pads it) and short lengths.
     x = np.random.default_rng(n).normal(size=n)
     expected = sps.hilbert(x, N=fault.next_fast_len(n))[:n]
-    assert _close(fault._analytic(x), expected)
+    # The real part of scipy's analytic signal is x again (to round-off).
+    assert _close(x, expected.real)
+    assert _close(fault._quadrature(x), expected.imag)
     spectrum = fault._fft.rfft(x, n=fault.next_fast_len(n))
-    assert _close(fault._analytic(x, spectrum), expected)
+    assert _close(fault._quadrature(x, spectrum), expected.imag)
 
 
 @pytest.mark.parametrize('n', [20000, 19999, 4000])
@@ -83,15 +85,23 @@ def test_the_whole_band_envelope_from_the_kurtogram_is_the_direct_one(n):
     fs = 20000.0
     rng = np.random.default_rng(7)
     x = rng.normal(size=n) + 3.0  # a mean, which the envelope removes
-    spectrum = fault._fft.rfft(x - x.mean())
-    _, _, whole = fault._kurtogram(spectrum, n, fs, 3, 0.0, eligible_only=True)
-    expected = squared_envelope(x, fs, (0.0, fs / 2))
-    assert _close(fault._band_envelope(x, fs, (0.0, fs / 2), spectrum, whole), expected)
-    assert _close(fault._band_envelope(x, fs, (0.0, fs / 2), spectrum), expected)
+    centred = x - x.mean()
+    spectrum = fault._fft.rfft(centred)
+    _, _, quadrature = fault._kurtogram(centred, spectrum, fs, 3, 0.0, eligible_only=True)
+    # Level 0 is taken from the Hilbert transform where n is even and a fast length.
+    assert (quadrature is None) == (n % 2 == 1)
+    # scipy's analytic signal of the centred window, on the FFT length the envelope takes.
+    expected = np.abs(sps.hilbert(centred, N=fault.next_fast_len(n))[:n]) ** 2
+    whole = (0.0, fs / 2)
+    assert _close(squared_envelope(x, fs, whole), expected)
+    assert _close(fault._band_envelope(x, fs, whole, centred, spectrum, quadrature), expected)
+    assert _close(fault._band_envelope(x, fs, whole, centred, spectrum), expected)
+    assert _close(fault._band_envelope(x, fs, whole), expected)
     # Not the whole band: filtered as before, whatever is passed.
     band = (2000.0, 6000.0)
     assert _close(
-        fault._band_envelope(x, fs, band, spectrum, whole), squared_envelope(x, fs, band)
+        fault._band_envelope(x, fs, band, centred, spectrum, quadrature),
+        np.abs(sps.hilbert(_reference_band_pass(x, fs, band), N=fault.next_fast_len(n))[:n]) ** 2,
     )
 
 
@@ -105,8 +115,9 @@ def test_the_eligible_levels_choose_what_the_whole_kurtogram_chooses(min_bandwid
         t = np.arange(len(x)) / fs
         x += 3 * np.sin(2 * np.pi * 4200 * t) * (np.sin(2 * np.pi * 37 * t) > 0.98)
         band, kurtosis_map = fast_kurtogram(x, fs, min_bandwidth=min_bandwidth)
+        centred = x - x.mean()
         (_, chosen), rows, _ = fault._kurtogram(
-            fault._fft.rfft(x - x.mean()), len(x), fs, 6, min_bandwidth, eligible_only=True
+            centred, fault._fft.rfft(centred), fs, 6, min_bandwidth, eligible_only=True
         )
         assert chosen == band
         expected = [v for _, lo, hi, v in kurtosis_map.bands() if (lo, hi) == band]
@@ -126,8 +137,9 @@ def test_hann_windows_are_kept_per_length():
         assert len(frequency) == n_fft // 2 + 1
 
 
-@pytest.mark.parametrize('n', [19968, 19971, 2500])
+@pytest.mark.parametrize('n', [19968, 19971, 2500, 300])
 def test_the_batched_jackknife_correlations_are_the_segments_own(n):
+    # Equal and unequal segments; 300 samples: segments of 37-38, shorter than the lags.
     x = np.random.default_rng(n).random(n)
     batched = fault._segment_autocorrelations(x, fault.SIZE_JACKKNIFE_SEGMENTS, 41)
     for row, part in zip(batched, np.array_split(x, fault.SIZE_JACKKNIFE_SEGMENTS), strict=True):
@@ -190,15 +202,31 @@ def test_the_whole_window_correlation_from_its_segments_is_the_direct_one(n, max
     assert _close(fault._whole_from_segments(x, parts), fault._autocorrelation(x, max_lag))
 
 
-@pytest.mark.parametrize('n', [20000, 4001])
-def test_the_ar_correlation_from_the_kurtogram_spectrum_is_the_direct_one(n):
+@pytest.mark.parametrize('n, max_lag', [(20000, 32), (4001, 32), (40, 39), (5, 1)])
+def test_the_direct_lag_products_are_the_transforms(n, max_lag):
+    # A mean left in (the products are of x as given); the longest lag one below n.
     x = np.random.default_rng(n).normal(size=n) + 0.5
     centred = x - x.mean()
-    spectrum = fault._fft.rfft(centred)
-    expected = fault._autocorrelation(centred, fault.SIZE_AR_ORDER)
-    got = fault._autocorrelation_from_spectrum(centred, spectrum, fault.SIZE_AR_ORDER)
-    assert _close(got, expected)
-    assert _close(fault.prediction_residual(x, spectrum=spectrum), fault.prediction_residual(x))
+    assert _close(fault._lag_products(centred, max_lag), fault._autocorrelation(x, max_lag))
+    expected = [float(np.dot(x[: n - k], x[k:])) for k in range(max_lag + 1)]
+    assert _close(fault._lag_products(x, max_lag), np.array(expected))
+
+
+def test_the_prediction_residual_is_the_lfilter_of_the_yule_walker_fit():
+    from scipy import linalg
+
+    x = np.random.default_rng(11).normal(size=5000)
+    x = np.convolve(x, [1.0, 0.9, 0.5], mode='same') + 0.2  # coloured, with a mean
+    centred = x - x.mean()
+    order = fault.SIZE_AR_ORDER
+    r = fault._autocorrelation(centred, order)
+    r[0] *= 1 + fault.SIZE_AR_LOADING
+    coefficients = linalg.solve_toeplitz(r[:order], r[1 : order + 1])
+    expected = sps.lfilter(np.concatenate(([1.0], -coefficients)), [1.0], centred)[order:]
+    # The Toeplitz system's condition number (~1e2 here) multiplies the round-off.
+    assert np.max(np.abs(fault.prediction_residual(x) - expected)) <= 1e-10 * np.max(
+        np.abs(expected)
+    )
 
 
 def _reference_kurtosis(spectrum, n, count):
@@ -226,8 +254,11 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
     # 48828 and 97656: the MFPT records' rates over 1 s; 10007: odd, a prime.
     fs = float(n)
     x = _impulsive(n, fs, n)
-    spectrum = fault._fft.rfft(x - x.mean())
-    (_, band), rows, whole = fault._kurtogram(spectrum, n, fs, 6, 0.0, eligible_only=False)
+    centred = x - x.mean()
+    spectrum = fault._fft.rfft(centred)
+    (_, band), rows, quadrature = fault._kurtogram(
+        centred, spectrum, fs, 6, 0.0, eligible_only=False
+    )
     best = (-np.inf, None)
     for level, edges, kurtosis in rows:
         count = len(kurtosis)
@@ -241,12 +272,23 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
         if expected[i] > best[0]:
             best = (expected[i], (float(edges[i]), float(edges[i + 1])))
     assert band == best[1]
-    # The whole band's envelope (used again by the diagnosis) keeps its n samples where n is a
-    # fast length (20000, 4096); elsewhere it is taken at a fast length and not passed on.
-    if fault.next_fast_len(2 * (n // 2)) == 2 * (n // 2):
-        assert len(whole) == 2 * (n // 2)
+    # Level 0 comes from the Hilbert transform (used again for the envelope) where n is even
+    # and a fast length (20000, 4096); elsewhere from the transform the other levels take.
+    if n % 2 == 0 and fault.next_fast_len(n) == n:
+        assert _close(quadrature, sps.hilbert(centred).imag)
     else:
-        assert whole is None
+        assert quadrature is None
+
+
+@pytest.mark.parametrize('count, width', [(2, 5000), (3, 3333), (6, 1666), (5, 101)])
+def test_the_band_envelopes_are_the_scaled_inverse_transforms_reversed(count, width):
+    spectrum = np.fft.rfft(_impulsive(2 * count * width + 7, 20000.0, width))
+    got = fault._band_envelopes(spectrum, count, width)
+    samples = fault._envelope_samples(width)
+    bins = spectrum[: count * width].reshape(count, width)
+    expected = samples * np.fft.ifft(bins, n=samples, axis=1)
+    # Sample m of the forward transform is sample -m (mod M) of M x the inverse one.
+    assert _close(got, np.roll(expected[:, ::-1], 1, axis=1))
 
 
 @pytest.mark.parametrize('width', [3333, 1666, 2500, 101])
@@ -263,8 +305,8 @@ def test_envelope_samples_below_twice_the_bins_minus_one_change_the_kurtosis(wid
         return (power**2).mean() / power.mean() ** 2 - 2.0
 
     reference = kurtosis(2 * width)
-    assert fault._envelope_samples(width, False) >= 2 * width - 1
-    for samples in (2 * width - 1, fault._envelope_samples(width, False), 3 * width):
+    assert fault._envelope_samples(width) >= 2 * width - 1
+    for samples in (2 * width - 1, fault._envelope_samples(width), 3 * width):
         assert abs(kurtosis(samples) - reference) <= ROUND_OFF * (reference + 2), samples
     # Round-off is ~1e-15 of the ratio; the alias moves it by ~1e-4 or more.
     assert abs(kurtosis(2 * width - 2) - reference) > 1e3 * ROUND_OFF * (reference + 2)
@@ -330,3 +372,41 @@ def test_the_noise_floor_with_kept_window_grids_is_the_direct_one():
             hypotheses.noise_floor(amplitude, step, half_width),
             _reference_noise_floor(amplitude, step, half_width),
         )
+
+
+def _reference_peaks(centres, amplitude, masked):
+    """Each line's peak as the per-line slices found it: the first largest unmasked bin in
+    max(c - 1, 1) .. min(c + 1, last - 1), or the lowest of them when all are masked."""
+    last = len(amplitude) - 1
+    peaks = []
+    for c in centres:
+        lo, hi = max(c - 1, 1), min(c + 1, last - 1)
+        free = [b for b in range(lo, hi + 1) if not masked[b]]
+        peaks.append(max(free, key=lambda b: (amplitude[b], -b)) if free else lo)
+    return np.array(peaks)
+
+
+def test_the_line_peaks_are_the_slices_first_largest_unmasked_bin():
+    orders = hypotheses.FaultOrders(bpfo=3.1, bpfi=4.7, bsf=1.3, ftf=0.4)
+    config = fault.DiagnosisConfig(harmonics=3)
+    rng = np.random.default_rng(9)
+    # Lines past the end (40 bins of 0.05 orders: clipped to the last bin), inside, and on
+    # the first bins (2 orders a bin: the shaft line on bin 0).
+    for n, step in ((40, 0.05), (200, 0.05), (60, 2.0)):
+        for density in (0.0, 0.1, 0.6, 1.0):
+            # Quantised amplitudes: ties between neighbours, which the first bin wins.
+            amplitude = rng.integers(1, 4, size=n).astype(float)
+            masked = rng.random(n) < density
+            ratio = amplitude / 1.5
+            zmax = hypotheses._neighbour_maximum(ratio)
+            for pattern in hypotheses.patterns(orders, config):
+                grid = hypotheses._candidates(pattern, step, n - 1)
+                search = hypotheses._search(
+                    pattern, step, amplitude, ratio, zmax, masked, 2.0, grid
+                )
+                z = hypotheses._neighbour_maximum(np.where(masked, 1.0, ratio))
+                score = (pattern.weights[:, None] * z[grid[1]]).sum(axis=0)
+                centres = grid[1][:, int(np.argmax(score))]
+                i = _reference_peaks(centres, amplitude, masked)
+                np.testing.assert_array_equal(search.peaks, np.where(masked[i], centres, i))
+                np.testing.assert_array_equal(search.found, ~masked[i] & (ratio[i] >= 2.0))

@@ -419,8 +419,9 @@ class _Search:
     matched: Optional[float]
 
 
-#: Offsets 0 .. 2 PEAK_HALF_WIDTH_BINS of the bins a line's peak is searched in, from its lowest.
-_PEAK_STEPS = np.arange(2 * PEAK_HALF_WIDTH_BINS + 1)
+#: Offsets -PEAK_HALF_WIDTH_BINS .. PEAK_HALF_WIDTH_BINS of the bins a line's peak is searched
+#: in, from its position.
+_PEAK_OFFSETS = np.arange(-PEAK_HALF_WIDTH_BINS, PEAK_HALF_WIDTH_BINS + 1)
 
 
 def _candidates(pattern, step, last):
@@ -451,7 +452,8 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     """
     last = len(amplitude) - 1
     candidates, index = _candidates(pattern, step, last) if grid is None else grid
-    if masked.any():
+    any_masked = bool(masked.any())
+    if any_masked:
         # Masked bins neither count nor lend their peaks to neighbours through the +-1 bin
         # maximum: filter after masking.
         z = _neighbour_maximum(np.where(masked, EXPLAINED_RATIO, ratio))
@@ -462,15 +464,16 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     # Each line's peak: the largest unmasked bin within +-PEAK_HALF_WIDTH_BINS of its
     # position (and inside 1 .. last - 1), for all lines at once; the first of equal
     # ones, and the lowest bin when all are masked (what argmax over the slice gave).
+    # The bins are clipped to 1 .. last - 1: a clipped one repeats its edge neighbour,
+    # which changes neither the lowest largest bin nor the lowest bin.
     centres = index[:, best]
-    lo = np.maximum(centres - PEAK_HALF_WIDTH_BINS, 1)
-    hi = np.minimum(centres + PEAK_HALF_WIDTH_BINS, last - 1)
-    near = lo[:, None] + _PEAK_STEPS[None, :]
-    inside = np.minimum(near, last)
-    values = np.where((near <= hi[:, None]) & ~masked[inside], amplitude[inside], -np.inf)
-    rows = np.arange(len(centres))
-    pick = np.argmax(values, axis=1)
-    i = np.where(values[rows, pick] == -np.inf, lo, inside[rows, pick])
+    near = centres[:, None] + _PEAK_OFFSETS[None, :]
+    np.maximum(near, 1, out=near)
+    np.minimum(near, last - 1, out=near)
+    values = amplitude[near]
+    if any_masked:
+        values = np.where(masked[near], -np.inf, values)
+    i = near[np.arange(len(centres)), np.argmax(values, axis=1)]
     explained = masked[i]
     peaks = np.where(explained, centres, i)
     ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
@@ -503,29 +506,33 @@ def _peak_offset(values, i):
 _TINY = float(np.finfo(float).tiny)  # the floor of a log
 
 
-def _near(bins, centres, reach):
-    """Bool mask (len bins) of positions within ``reach`` of any of ``centres``."""
+def _cover(bins, centres, reaches):
+    """
+    Bool mask (len ``bins``) of the positions within ``reaches`` of ``centres`` (all >= 0).
+
+    ``reaches``: one number for all, or one per centre. A slice per centre over Python
+    ints: for the few to few dozen lines of a spectrum as cheap as counting the
+    intervals' starts and ends with numpy (``bincount``, then ``cumsum``) for the ~34
+    shaft orders of a 1 s window, and about twice as cheap for a dozen family lines.
+    """
     mask = np.zeros(bins, dtype=bool)
-    for c in centres:
-        mask[max(0, c - reach) : c + reach + 1] = True
+    reaches = np.broadcast_to(reaches, np.shape(centres))
+    for centre, reach in zip(np.asarray(centres).tolist(), reaches.tolist(), strict=True):
+        mask[max(0, centre - reach) : centre + reach + 1] = True
     return mask
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
-    """(peak bin, reach [bins]) of each line of an accepted hypothesis' whole family.
+    """(peak bins, reaches [bins]) of the lines of an accepted hypothesis' whole family.
 
     Its found lines, plus every harmonic of the matched fundamental up to the top
     of the spectrum with sidebands up to +-FAMILY_SIDEBANDS spacings (a load zone
     modulates with many harmonics), wherever the spectrum peaks above the
     harmonic threshold within +-1 bin. Each line claims +-FAMILY_SPREAD of its
-    order around its peak.
+    order around its peak, at least COINCIDENCE_BINS.
     """
     f = search.matched if search.matched is not None else search.candidate
-
-    def reach(order):
-        return max(COINCIDENCE_BINS, int(round(FAMILY_SPREAD * order / step)))
-
-    bins = [(int(i), reach(i * step)) for i in search.peaks[search.found]]
+    peaks = [search.peaks[search.found]]
     spacing = float(np.max(np.abs(pattern.offsets)))
     sidebands = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else [0]
     top = len(ratio) * step
@@ -536,12 +543,12 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     centres = centres.astype(int).ravel()
     centres = centres[(centres >= 1) & (centres < last)]
     if len(centres):
-        near = centres[:, None] - PEAK_HALF_WIDTH_BINS + _PEAK_STEPS[None, :]
+        near = centres[:, None] + _PEAK_OFFSETS[None, :]
         i = near[np.arange(len(centres)), np.argmax(ratio[near], axis=1)]
-        i = i[ratio[i] >= harmonic_threshold]
-        reaches = np.maximum(COINCIDENCE_BINS, np.rint(FAMILY_SPREAD * (i * step) / step))
-        bins.extend(zip(i.tolist(), reaches.astype(int).tolist(), strict=True))
-    return bins
+        peaks.append(i[ratio[i] >= harmonic_threshold])
+    peaks = np.concatenate(peaks)
+    reaches = np.maximum(COINCIDENCE_BINS, np.rint(FAMILY_SPREAD * (peaks * step) / step))
+    return peaks, reaches.astype(int)
 
 
 @dataclass(frozen=True)
@@ -569,11 +576,11 @@ def score_hypotheses(
     n = len(amplitude)
     none = np.zeros(n, dtype=bool)
     integer_orders = np.arange(1, int(n * step) + 1)
-    shaft_bins = _near(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
+    shaft_bins = _cover(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
     line_bins = np.zeros(n, dtype=bool)
     if line_order:
         multiples = np.arange(1, int(n * step / line_order) + 1) * line_order
-        line_bins = _near(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
+        line_bins = _cover(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
     ht = config.harmonic_threshold
     searches, masks, explained = {}, {}, {}
     # Each pattern's candidates and their bins, for all of its searches on this spectrum.
@@ -611,9 +618,7 @@ def score_hypotheses(
         s = searches[best]
         if not s.found.any():
             continue
-        cover = np.zeros(n, dtype=bool)
-        for centre, reach in _family_lines(by_name[best], s, step, ratio, ht):
-            cover[max(0, centre - reach) : centre + reach + 1] = True
+        cover = _cover(n, *_family_lines(by_name[best], s, step, ratio, ht))
         for other in remaining:
             o = searches[other]
             if not np.any(cover[o.peaks[o.found]]):
@@ -626,7 +631,7 @@ def score_hypotheses(
     results = []
     for p in pattern_list:
         s = searches[p.name]
-        carrier = np.flatnonzero(p.carrier)
+        peaks = s.peaks[p.carrier]
         results.append(
             HypothesisResult(
                 name=p.name,
@@ -636,9 +641,9 @@ def score_hypotheses(
                 matched_order=s.matched,
                 lines_found=int(s.found.sum()),
                 lines=len(p.multipliers),
-                carrier_ratios=tuple(float(s.ratios[j]) for j in carrier),
-                carrier_amplitudes=tuple(float(amplitude[s.peaks[j]]) for j in carrier),
-                carrier_floors=tuple(float(floor[s.peaks[j]]) for j in carrier),
+                carrier_ratios=tuple(s.ratios[p.carrier].tolist()),
+                carrier_amplitudes=tuple(amplitude[peaks].tolist()),
+                carrier_floors=tuple(floor[peaks].tolist()),
                 explained_by=explained[p.name],
             )
         )
