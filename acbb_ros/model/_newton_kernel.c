@@ -83,6 +83,18 @@ static inline double nan_max(double a, double b)
 }
 
 /*
+ * |(x, y)| as sqrt(x^2 + y^2): the lengths here (ball-to-groove distances and groove-centre
+ * distances, ~1e-4 to 1 m) are far from where squaring over- or underflows (|x| beyond
+ * ~1e154 or below ~1e-154), where hypot's scaling matters; in range the two differ by at
+ * most an ulp. hypot took ~10 % of a replay's kernel time (glibc's is exact to 1 ulp by
+ * careful splitting).
+ */
+static inline double length(double x, double y)
+{
+    return sqrt(x * x + y * y);
+}
+
+/*
  * K and dK/dc of both contacts at t = 2c - 1 by Horner's rule, the four series side by
  * side (independent chains: their latencies overlap). The slope's top coefficient is 0
  * (it has one degree less), so its chain starts exactly where a shorter one would.
@@ -145,7 +157,7 @@ static void linearise_ball(const acbb_model *model, double xr, double xz, double
     const double free_length[2] = {model->inner_free, model->outer_free};
     double inv_rho[2], delta_of[2], t[2], stiffness_of[2], slope_of[2];
     for (int k = 0; k < 2; ++k) {
-        const double rho = hypot(w[0][k], w[1][k]);
+        const double rho = length(w[0][k], w[1][k]);
         inv_rho[k] = 1 / rho;
         n[0][k] = w[0][k] * inv_rho[k];
         n[1][k] = w[1][k] * inv_rho[k];
@@ -300,7 +312,7 @@ static void residual_ball(const acbb_model *model, double xr, double xz, double 
     const double free_length[2] = {model->inner_free, model->outer_free};
     double force[2][2], t[2], stiffness[2];
     for (int k = 0; k < 2; ++k) {
-        const double rho = hypot(w[0][k], w[1][k]);
+        const double rho = length(w[0][k], w[1][k]);
         out->normal[0][k] = w[0][k] / rho;
         out->normal[1][k] = w[1][k] / rho;
         out->deflection[k] = rho - free_length[k];
@@ -604,7 +616,7 @@ static double evaluate(const element *el, double *x, const double *u, double *k,
         grooves_of(el, j, u, ball->groove);
         ball->free_ball = 0;
         if (el->centring
-            && hypot(ball->groove[0], ball->groove[1]) < model->centre_distance) {
+            && length(ball->groove[0], ball->groove[1]) < model->centre_distance) {
             const double scale = model->outer_free / model->centre_distance;
             *xr = scale * ball->groove[0];
             *xz = scale * ball->groove[1];
@@ -712,7 +724,7 @@ static int verify(const element *el, const double *x, const double *u, const dou
         grooves_of(el, j, u_new, groove);
         residual_ball(model, x[j] + ball->w_g[0], x[size + j] + ball->w_g[1], groove[0],
                       groove[1], el->omega_sq, values);
-        if (el->centring && hypot(groove[0], groove[1]) < model->centre_distance) {
+        if (el->centring && length(groove[0], groove[1]) < model->centre_distance) {
             values->residual[0] = values->residual[1] = 0;
             values->reaction[0] = values->reaction[1] = 0;
         }
@@ -1052,8 +1064,8 @@ int acbb_phase_start(int64_t rows, const double *phase, const double *ring, cons
                 }
                 groove[i] = offsets[i * size_steps + count * t + j] + value;
             }
-            to[2] = hypot(groove[0] - to[0], groove[1] - to[1]) - inner_free;
-            to[3] = hypot(to[0], to[1]) - outer_free;
+            to[2] = length(groove[0] - to[0], groove[1] - to[1]) - inner_free;
+            to[3] = length(to[0], to[1]) - outer_free;
         }
     }
     free(scratch);
