@@ -68,7 +68,7 @@ size_t acbb_model_size(void) { return sizeof(acbb_model); }
 const char *acbb_kernel_source(void) { return ACBB_KERNEL_SOURCE_SHA256; }
 
 /* Version of the calling convention below; kernel.py refuses a library of another. */
-int acbb_kernel_version(void) { return 1; }
+int acbb_kernel_version(void) { return 2; }
 
 /* Max |v| that propagates NaN, like numpy.maximum.reduce (fmax would drop it). */
 static inline double largest(double current, double value)
@@ -918,12 +918,15 @@ int acbb_newton(const acbb_model *model, int64_t batch, int64_t balls, double *x
 /* --- the reference start (BearingModel._phase_start) ------------------------------------- */
 
 /* The phase table's interpolation at one cage angle and its linear load correction:
- * the ring (5,) and the ball states by slot (N, 4). */
+ * the ring (5,) and the ball states by slot (N, 4). The correction of the nearest row:
+ * du = K^-1 dF, and by slot dX = (dX/dA) T^T du with the row's maps T (5, 2, N) and ball
+ * sensitivities dX/dA (N, 2, 2) (numpy multiplies dF by the product of the three, made
+ * once per table: the same to rounding). */
 static void phase_row(int64_t rows, const double *phase, const double *ring,
-                      const double *balls, const double *compliance, const double *response,
-                      const double *table_load, int64_t count, double pitch, double cage,
-                      const double *load, int correct, double *ring_out, double *slots_out,
-                      double *turns_out)
+                      const double *balls, const double *compliance, const double *maps,
+                      const double *sensitivity, const double *table_load, int64_t count,
+                      double pitch, double cage, const double *load, int correct,
+                      double *ring_out, double *slots_out, double *turns_out)
 {
     const double turns = floor(cage / pitch);
     const double at = cage - turns * pitch;
@@ -956,21 +959,29 @@ static void phase_row(int64_t rows, const double *phase, const double *ring,
             change[k] = load[k] - table_load[k];
         }
         const double *c = compliance + ACBB_RING * ACBB_RING * nearest;
+        double du[ACBB_RING];
         for (int k = 0; k < ACBB_RING; ++k) {
             double value = c[ACBB_RING * k] * change[0];
             for (int l = 1; l < ACBB_RING; ++l) {
                 value += c[ACBB_RING * k + l] * change[l];
             }
+            du[k] = value;
             ring_out[k] += value;
         }
-        const double *r = response + ACBB_RING * 2 * count * nearest; /* (5, N, 2) */
+        const double *t = maps + ACBB_RING * 2 * count * nearest; /* (5, 2, N) */
+        const double *m = sensitivity + 4 * count * nearest;      /* (N, 2, 2) */
         for (int64_t j = 0; j < count; ++j) {
+            double groove[2];
             for (int i = 0; i < 2; ++i) {
-                double value = r[2 * j + i] * change[0];
+                double value = t[i * count + j] * du[0];
                 for (int k = 1; k < ACBB_RING; ++k) {
-                    value += r[2 * count * k + 2 * j + i] * change[k];
+                    value += t[(2 * k + i) * count + j] * du[k];
                 }
-                slots_out[4 * j + i] += value;
+                groove[i] = value;
+            }
+            for (int i = 0; i < 2; ++i) {
+                const double *row = m + 4 * j + 2 * i;
+                slots_out[4 * j + i] += row[0] * groove[0] + row[1] * groove[1];
             }
         }
     }
@@ -986,16 +997,17 @@ static inline int64_t slot_of(int64_t j, int64_t m, int64_t n)
 
 /*
  * BearingModel._phase_start from its _PhaseTable: rows M + 2 of phase (M + 2,), ring
- * (M + 2, 5), balls (M + 2, N, 4) by slot, compliance (M + 2, 5, 5), response (M + 2, 5,
- * N, 2), table_load (5,); T steps at cage angles (T,) with loads (T, 5) or (5,)
- * (load_stride 5 or 0); correct: whether any load differs from the table's (numpy's
+ * (M + 2, 5), balls (M + 2, N, 4) by slot, compliance (M + 2, 5, 5), maps (M + 2, 5, 2, N)
+ * and sensitivity (M + 2, N, 2, 2) by slot, table_load (5,); T steps at cage angles (T,)
+ * with loads (T, 5) or (5,) (load_stride 5 or 0); correct: whether any load differs from the table's (numpy's
  * test, for the whole call); the anchor (has_anchor): its cage angle, load (5,),
  * displacement (5,) and ball states (N, 4), and the scale limit; offsets (2, T, N) and
  * maps (T, 5, 2, N) of the steps; the free lengths. Writes ring (T, 5) and balls
  * (T, N, 4). Returns 0, or -1 if out of memory.
  */
 int acbb_phase_start(int64_t rows, const double *phase, const double *ring, const double *balls,
-                     const double *compliance, const double *response, const double *table_load,
+                     const double *compliance, const double *table_maps,
+                     const double *sensitivity, const double *table_load,
                      int64_t steps, int64_t count, double pitch, const double *cage,
                      const double *loads, int64_t load_stride, int64_t correct,
                      int64_t has_anchor, double anchor_cage, const double *anchor_load,
@@ -1010,8 +1022,8 @@ int acbb_phase_start(int64_t rows, const double *phase, const double *ring, cons
     double *slots = scratch, *base_slots = scratch + 4 * count;
     double base_ring[ACBB_RING], along[ACBB_RING], size = 0, anchor_turns = 0;
     if (has_anchor) {
-        phase_row(rows, phase, ring, balls, compliance, response, table_load, count, pitch,
-                  anchor_cage, anchor_load, (int)correct, base_ring, base_slots,
+        phase_row(rows, phase, ring, balls, compliance, table_maps, sensitivity, table_load,
+                  count, pitch, anchor_cage, anchor_load, (int)correct, base_ring, base_slots,
                   &anchor_turns);
         for (int k = 0; k < ACBB_RING; ++k) {
             along[k] = anchor_load[k] - table_load[k];
@@ -1023,8 +1035,8 @@ int acbb_phase_start(int64_t rows, const double *phase, const double *ring, cons
         double *rt = ring_out + ACBB_RING * t;
         double turns;
         const double *load = loads + load_stride * t;
-        phase_row(rows, phase, ring, balls, compliance, response, table_load, count, pitch,
-                  cage[t], load, (int)correct, rt, slots, &turns);
+        phase_row(rows, phase, ring, balls, compliance, table_maps, sensitivity, table_load,
+                  count, pitch, cage[t], load, (int)correct, rt, slots, &turns);
         if (has_anchor) {
             /* The second-order part the linear step misses, from the anchor, scaled by the
              * square of the step's load change along the anchor's. */

@@ -60,7 +60,7 @@ LIBRARY_NAME = '_newton_kernel'
 #: The C source (shipped in the sdist; in a source checkout next to the library).
 SOURCE_NAME = '_newton_kernel.c'
 #: The calling convention this module speaks (acbb_kernel_version() of the C file).
-KERNEL_VERSION = 1
+KERNEL_VERSION = 2
 #: The largest table degree the C struct holds (ACBB_MAX_DEGREE + 1 coefficients).
 _MAX_COEFFICIENTS = 16
 
@@ -173,7 +173,7 @@ def _declare(library):
         'acbb_condense_ring': [integer, integer] + [pointer] * 7,
         'acbb_solve_ring': [integer, real, pointer, pointer, pointer],
         'acbb_phase_start': [integer]
-        + [pointer] * 6
+        + [pointer] * 7
         + [integer, integer, real]
         + [pointer, pointer, integer, integer, integer, real, pointer, pointer, pointer, real]
         + [pointer, pointer, real, real, pointer, pointer],
@@ -487,16 +487,18 @@ class NewtonKernel:
                 table.ring,
                 table.balls,
                 table.compliance,
-                table.ball_response,
+                table.maps,
+                table.sensitivity,
                 table.load,
             )
         ]
-        _check('ball_response', arrays[4], (rows, 5, balls, 2), np.float64)
+        _check('maps', arrays[4], (rows, 5, 2, balls), np.float64)
+        _check('sensitivity', arrays[5], (rows, balls, 2, 2), np.float64)
         _check('balls', arrays[2], (rows, balls, 4), np.float64)
         offsets, maps = _c_array(geometry.offsets(1.0)), _c_array(geometry.maps)
         _check('cage_angles', cage_angles, (steps,), np.float64)
         _check('loads', loads, (steps, 5) if loads.ndim == 2 else (5,), np.float64)
-        change = loads - arrays[5]
+        change = loads - arrays[6]
         if anchor is None:
             anchor_values = [np.zeros(5), np.zeros(5), np.zeros((balls, 4))]
             anchor_cage = 0.0
@@ -507,7 +509,7 @@ class NewtonKernel:
                 _c_array(anchor.ball_state),
             ]
             anchor_cage = float(anchor.cage_angle)
-            change = np.append(change, anchor_values[0] - arrays[5])
+            change = np.append(change, anchor_values[0] - arrays[6])
         ring, start = np.empty((steps, 5)), np.empty((steps, balls, 4))
         failed = self._library.acbb_phase_start(
             rows,

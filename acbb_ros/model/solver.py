@@ -522,6 +522,7 @@ class BearingModel:
         # Azimuths (start, end) [rad] outside which the drop is zero, or None.
         self._defect_zone = None if defect is None else defect_zone(defect, b.outer_raceway_radius)
         self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
+        self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
@@ -1344,27 +1345,49 @@ class BearingModel:
                 if info == 0:
                     compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
-        maps = self._ring_maps(phase[:, None] + self._pitch_offsets)  # (M, 5, 2, N)
-        # dA/dF = T^T K^-1 by slot, as one (2N x 5) product per row.
-        count = len(phase)
-        grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
-            count, 2, n, 5
-        )
-        # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2), as
-        # the two terms of the 2x2 product (einsum takes ten times as long).
-        response = (
-            grooves[:, 0].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 0]
-            + grooves[:, 1].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 1]
-        )
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
+        phase = np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch])
+        maps = self._table_maps(phase)  # (M + 2, 5, 2, N) by slot
+        sensitivity = _wrapped(sensitivity, 1)
+        compliance = _wrapped(compliance)
+        response = None
+        if self._kernel is None:  # (the kernel forms the product per step: cheaper)
+            # dA/dF = T^T K^-1 by slot, as one (2N x 5) product per row.
+            count = len(phase)
+            grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
+                count, 2, n, 5
+            )
+            # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2), as
+            # the two terms of the 2x2 product (einsum takes ten times as long).
+            response = np.ascontiguousarray(
+                grooves[:, 0].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 0]
+                + grooves[:, 1].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 1]
+            )
         return _PhaseTable(
-            phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
+            phase=phase,
             ring=_wrapped(reference.displacement[rows]),
             balls=_wrapped(balls, 1),
-            compliance=_wrapped(compliance),
-            ball_response=np.ascontiguousarray(_wrapped(response, 2)),
+            compliance=compliance,
+            maps=maps,
+            sensitivity=sensitivity,
+            ball_response=response,
             load=reference.load.vector,
         )
+
+    def _table_maps(self, phase):
+        """T (M, 5, 2, N) at the ball azimuths of cage phases (M,): of a phase table, by slot.
+
+        Cached for the last phases: the signatures, the usual references, sweep
+        the same cage angles every time.
+        """
+        key = phase.tobytes()
+        cached = self._maps_of_phases
+        if cached is None or cached[0] != key:
+            cached = self._maps_of_phases = (
+                key,
+                self._ring_maps(phase[:, None] + self._pitch_offsets),
+            )
+        return cached[1]
 
     def _phase_start(self, reference, cage_angles, loads, geometry, anchor=None):
         """Return a starting ring (T, 5) and balls (T, N, 4) from a reference Sweep, or None.
@@ -1865,8 +1888,11 @@ class _PhaseTable(NamedTuple):
     ring: np.ndarray  #: (M + 2, 5) [m, rad]
     balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
     compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
-    #: (M + 2, 5, N, 2) dX/dF = (dX/dA) T^T K^-1 by slot, the load component first (0
-    #: where dX/dA is unknown)
+    maps: np.ndarray  #: (M + 2, 5, 2, N) T at the rows' ball azimuths, by slot
+    #: (M + 2, N, 2, 2) dX/dA by slot (0 where unknown)
+    sensitivity: np.ndarray
+    #: (M + 2, 5, N, 2) dX/dF = (dX/dA) T^T K^-1 by slot, the load component first; None
+    #: for a model with the compiled kernel (which forms the product per step)
     ball_response: np.ndarray
     load: np.ndarray  #: (5,) the reference's load [N, N m]
 
