@@ -1316,7 +1316,11 @@ class BearingModel:
             or reference.azimuth.shape[1] != n
         ):
             return None
-        rows = np.flatnonzero([s is SolveStatus.CONVERGED for s in reference.status])
+        statuses = reference.status
+        if statuses.count(SolveStatus.CONVERGED) == len(statuses):  # the usual case, at C speed
+            rows = np.arange(len(statuses))
+        else:
+            rows = np.flatnonzero([s is SolveStatus.CONVERGED for s in statuses])
         if rows.size < 2:
             return None
         pitch = 2 * np.pi / n
@@ -1910,10 +1914,19 @@ def _wrapped(rows, slot_axis=None):
     ``slot_axis``: the axis of the balls' slots in per-ball rows, which shift by
     one ball per pitch.
     """
-    before, after = rows[-1:], rows[:1]
-    if slot_axis is not None:
-        before, after = np.roll(before, 1, axis=slot_axis), np.roll(after, -1, axis=slot_axis)
-    return np.concatenate([before, rows, after])
+    out = np.empty((len(rows) + 2,) + rows.shape[1:], rows.dtype)
+    out[1:-1] = rows
+    if slot_axis is None:
+        out[0], out[-1] = rows[-1], rows[0]
+        return out
+    # Slot j of the row before holds the last row's slot j - 1, of the row after the first
+    # row's slot j + 1 (np.roll by 1 and -1, by views: np.roll costs several times more).
+    axis = slot_axis - 1  # in one row
+    before, last = np.moveaxis(out[0], axis, 0), np.moveaxis(rows[-1], axis, 0)
+    before[1:], before[0] = last[:-1], last[-1]
+    after, first = np.moveaxis(out[-1], axis, 0), np.moveaxis(rows[0], axis, 0)
+    after[:-1], after[-1] = first[1:], first[0]
+    return out
 
 
 class _Geometry:
