@@ -50,6 +50,7 @@ The caller represents "no defect" by ``None``; this module never sees it.
 """
 
 from dataclasses import dataclass
+import functools
 import math
 
 import numpy as np
@@ -462,6 +463,28 @@ def defect_drop(
         For an unknown law or impossible radii.
 
     """
+    return drop_function(
+        defect,
+        ball_radius=ball_radius,
+        outer_raceway_radius=outer_raceway_radius,
+        outer_groove_radius=outer_groove_radius,
+        law=law,
+    )(azimuth)
+
+
+def drop_function(
+    defect, *, ball_radius, outer_raceway_radius, outer_groove_radius, law=DEFAULT_DROP_LAW
+):
+    """Return ``h(azimuth)``: :func:`defect_drop` with these arguments, checked once.
+
+    For a caller that computes the drop of one defect often (the model, every
+    batch): the checks cost as much as the drop of a few balls.
+
+    Raises
+    ------
+    ValueError
+        For an unknown law or impossible radii.
+    """
     _check_law(law)
     rb = _check_radius('ball_radius', ball_radius)
     ro_race = _check_radius('outer_raceway_radius', outer_raceway_radius)
@@ -470,7 +493,11 @@ def defect_drop(
         raise ValueError(f'outer_raceway_radius ({ro_race} m) must exceed ball_radius ({rb} m)')
     if ro_groove <= rb:
         raise ValueError(f'outer_groove_radius ({ro_groove} m) must exceed ball_radius ({rb} m)')
+    return functools.partial(_drop, defect, rb, ro_race, ro_groove, law)
 
+
+def _drop(defect, rb, ro_race, ro_groove, law, azimuth):
+    """:func:`defect_drop` of checked arguments."""
     phi = np.asarray(azimuth, dtype=float)
     shape = phi.shape
     phi = phi.reshape(-1)  # 1-D so that the in-place steps below also work for a scalar

@@ -162,8 +162,11 @@ def load_library():
 
 
 def _declare(library):
-    """Set the argument and result types of the library's functions."""
+    """Set the argument and result types of the library's functions (and _address's helpers)."""
+    global _ADDRESS_OF, _BYTE_AT
     import ctypes
+
+    _ADDRESS_OF, _BYTE_AT = ctypes.addressof, ctypes.c_char.from_buffer
 
     pointer, integer, real = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     signatures = {
@@ -228,8 +231,23 @@ def resolve(kernel):
     return 'numpy'
 
 
+#: ctypes.addressof and ctypes.c_char.from_buffer, set when the library loads (ctypes is
+#: imported only then): see _address.
+_ADDRESS_OF = _BYTE_AT = None
+
+
 def _address(array):
-    return array.ctypes.data
+    """Return the address of a C-contiguous array's data, as the kernel's pointers take it.
+
+    By the buffer protocol (~0.35 us) rather than ``array.ctypes.data`` (~1 us, a
+    new ctypes helper object per call): a batch passes some 40 arrays.
+    Read-only and empty arrays, which export no writable byte, take the
+    general way.
+    """
+    try:
+        return _ADDRESS_OF(_BYTE_AT(array))
+    except (TypeError, ValueError, BufferError):
+        return array.ctypes.data
 
 
 def _c_array(values, dtype=float):

@@ -31,7 +31,9 @@ per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 
 import enum
 import functools
+import itertools
 import math
+import operator
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
@@ -39,7 +41,7 @@ import numpy as np
 from acbb_ros.model.lapack import dgesv as _lapack_solve  # scipy imported on first use
 
 from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
-from acbb_ros.model.defect import check_defect_fits, defect_drop, defect_zone
+from acbb_ros.model.defect import check_defect_fits, defect_zone, drop_function
 from acbb_ros.model.hertz import ContactStiffnessTable, ContactTablePair, series_constant
 from acbb_ros.model.kernel import KERNELS, NewtonKernel, resolve as _resolve_kernel
 from acbb_ros.model.kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
@@ -521,6 +523,16 @@ class BearingModel:
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
         # Azimuths (start, end) [rad] outside which the drop is zero, or None.
         self._defect_zone = None if defect is None else defect_zone(defect, b.outer_raceway_radius)
+        # h(azimuth) of the defect (defect.defect_drop with this bearing's radii), or None.
+        self._drop = None
+        if defect is not None:
+            self._drop = drop_function(
+                defect,
+                ball_radius=b.ball_radius,
+                outer_raceway_radius=b.outer_raceway_radius,
+                outer_groove_radius=b.outer_groove_radius,
+                law=self.options.drop_law,
+            )
         self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
         self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
 
@@ -532,15 +544,7 @@ class BearingModel:
     def defect_drop(self, azimuth):
         if self.defect is None:
             return np.zeros(np.shape(azimuth))
-        b = self.bearing
-        return defect_drop(
-            azimuth,
-            self.defect,
-            ball_radius=b.ball_radius,
-            outer_raceway_radius=b.outer_raceway_radius,
-            outer_groove_radius=b.outer_groove_radius,
-            law=self.options.drop_law,
-        )
+        return self._drop(azimuth)
 
     def _geometry(self, azimuth):
         """Return the per-solve constants of a batch of ball azimuths (B, N).
@@ -557,12 +561,15 @@ class BearingModel:
 
     def _ring_maps(self, azimuth):
         """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (§8 chain rule)."""
-        c, s = np.cos(azimuth), np.sin(azimuth)
-        maps = np.zeros((azimuth.shape[0], 5, 2, azimuth.shape[1]))
-        maps[:, 0, 0], maps[:, 1, 0] = c, s
-        maps[:, 3, 0], maps[:, 4, 0] = -self._zp * s, self._zp * c
+        # Every entry written once, in place (a third of the cost of temporaries and copies).
+        maps = np.empty((azimuth.shape[0], 5, 2, azimuth.shape[1]))
+        c, s = np.cos(azimuth, out=maps[:, 0, 0]), np.sin(azimuth, out=maps[:, 1, 0])
+        maps[:, 2, 0] = maps[:, :2, 1] = 0.0
         maps[:, 2, 1] = 1.0
-        maps[:, 3, 1], maps[:, 4, 1] = self._rp * s, -self._rp * c
+        np.multiply(s, -self._zp, out=maps[:, 3, 0])
+        np.multiply(c, self._zp, out=maps[:, 4, 0])
+        np.multiply(s, self._rp, out=maps[:, 3, 1])
+        np.multiply(c, -self._rp, out=maps[:, 4, 1])
         return maps
 
     def _groove_offsets(self, drop, drop_fraction=1.0):
@@ -1275,6 +1282,7 @@ class BearingModel:
             status,
             steps=(step_loads, speeds),
             sensitivity=sensitivity,
+            idle=~vectors.any(-1),  # (what _is_zero says of each step's Load)
         )
         converged = status[0]
         failed = np.flatnonzero(~converged)
@@ -1641,19 +1649,30 @@ class BearingModel:
         return np.where(total_weight > 0, loaded, self._reference_angle)
 
     def _package(
-        self, load, speed, cage_angles, geometry, ring, balls, status, steps=None, sensitivity=None
+        self,
+        load,
+        speed,
+        cage_angles,
+        geometry,
+        ring,
+        balls,
+        status,
+        steps=None,
+        sensitivity=None,
+        idle=None,
     ):
         """Return the :class:`Sweep` of a solved batch.
 
         ``load`` and ``speed`` are those of every step (a sweep), or, with
         ``steps`` = (loads (T,) of Load, speeds (T,) [rad/s]) given, what the
-        steps have in common (None and NaN where they differ).
+        steps have in common (None and NaN where they differ). ``idle`` (T,)
+        bool, if given: which steps' loads are zero (else found from the loads).
         """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces)
         if steps is None:
             idle = np.full(len(cage_angles), _is_zero(load))
-        else:
+        elif idle is None:
             idle = np.array([_is_zero(step) for step in steps[0]])
         judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness, idle)
         if steps is None:
@@ -1963,6 +1982,10 @@ _CUBIC_NODES = np.arange(-1, 3)
 _RING_TOLERANCE_SCALE = 1 / np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] * 2)
 
 
+#: A Load's components as a tuple (fx, fy, fz, mx, my).
+_LOAD_COMPONENTS = operator.attrgetter('fx', 'fy', 'fz', 'mx', 'my')
+
+
 def _step_loads(loads, count):
     """Return the loads of solve_batch as (tuple of T Load, (T, 5) array).
 
@@ -1974,11 +1997,9 @@ def _step_loads(loads, count):
         )
     if not isinstance(loads, np.ndarray):
         loads = list(loads)
-    if isinstance(loads, list) and all(isinstance(load, Load) for load in loads):
+    if isinstance(loads, list) and all(map(isinstance, loads, itertools.repeat(Load))):
         step_loads = tuple(loads)
-        vectors = np.array(
-            [(load.fx, load.fy, load.fz, load.mx, load.my) for load in step_loads], dtype=float
-        ).reshape(-1, 5)
+        vectors = np.array(list(map(_LOAD_COMPONENTS, step_loads)), dtype=float).reshape(-1, 5)
     else:
         vectors = np.array(loads, dtype=float)
         if vectors.ndim != 2 or vectors.shape[1] != 5:
