@@ -766,6 +766,7 @@ class BearingModel:
         fixed_ring=False,
         drop_fraction=1.0,
         sensitivity=None,
+        placed=False,
     ):
         """Damped Newton on a batch. ring (B, 5) and balls (B, N, 4) are updated in place.
 
@@ -786,6 +787,10 @@ class BearingModel:
         (-M_a of the condensation) at its last evaluation (NaN where out of
         iterations).
 
+        ``placed``: the start's deflections are those of its centres in its
+        grooves (a phase-table start, :meth:`_phase_start`), so the placement
+        would keep every centre: it is skipped.
+
         With the compiled kernel (``kernel``), :meth:`_newton_compiled` does the
         same iteration.
         """
@@ -800,6 +805,7 @@ class BearingModel:
                 fixed_ring=fixed_ring,
                 drop_fraction=drop_fraction,
                 sensitivity=sensitivity,
+                placed=placed,
             )
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
@@ -832,11 +838,14 @@ class BearingModel:
         maps = geometry.maps
         offsets = geometry.offsets(drop_fraction)
         u = ring.copy()
-        x = self._balls.place(
-            balls[..., :2].transpose(2, 0, 1),
-            balls[..., 2:].transpose(2, 0, 1),
-            offsets + _to_grooves(maps, u),
-        )  # (2, B, N)
+        if placed:
+            x = balls[..., :2].transpose(2, 0, 1).copy()
+        else:
+            x = self._balls.place(
+                balls[..., :2].transpose(2, 0, 1),
+                balls[..., 2:].transpose(2, 0, 1),
+                offsets + _to_grooves(maps, u),
+            )  # (2, B, N)
         ridge = _RIDGE
         cap_scale = caps.ring_scale
         for iteration in range(1, MAX_ITERATIONS + 1):
@@ -1016,6 +1025,7 @@ class BearingModel:
         fixed_ring,
         drop_fraction,
         sensitivity,
+        placed=False,
     ):
         """:meth:`_newton` by the compiled kernel: the same iteration, inputs and results.
 
@@ -1045,14 +1055,18 @@ class BearingModel:
                 still = None
         maps = np.ascontiguousarray(geometry.maps)
         offsets = np.ascontiguousarray(geometry.offsets(drop_fraction))
-        u = np.ascontiguousarray(ring, dtype=float).copy()
-        x = np.ascontiguousarray(
-            self._balls.place(
-                balls[..., :2].transpose(2, 0, 1),
-                balls[..., 2:].transpose(2, 0, 1),
-                offsets + _to_grooves(maps, u),
+        u = np.array(ring, dtype=float, order='C')
+        if placed:
+            x = np.array(balls[..., :2].transpose(2, 0, 1), dtype=float, order='C')
+        else:
+            x = np.ascontiguousarray(
+                self._balls.place(
+                    balls[..., :2].transpose(2, 0, 1),
+                    balls[..., 2:].transpose(2, 0, 1),
+                    offsets + _to_grooves(maps, u),
+                )
             )
-        )  # (2, B, N): the start, then each element's final state
+        # x (2, B, N): the start, then each element's final state
         results = {
             'codes': np.full(batch, _MAX_ITERATIONS, np.int8),
             'evaluations': np.zeros(batch, np.int64),
@@ -1152,7 +1166,14 @@ class BearingModel:
             ring, balls = start
         sensitivity = np.empty(balls.shape[:2] + (2, 2))
         status = self._newton(
-            load.vector, speed, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
+            load.vector,
+            speed,
+            geometry,
+            ring,
+            balls,
+            caps=WARM_CAPS,
+            sensitivity=sensitivity,
+            placed=start is not None,
         )
         result = self._package(
             load, speed, cage_angles, geometry, ring, balls, status, sensitivity=sensitivity
@@ -1268,7 +1289,14 @@ class BearingModel:
             ring, balls = start
         sensitivity = np.empty(balls.shape[:2] + (2, 2))
         status = self._newton(
-            vectors, speeds, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
+            vectors,
+            speeds,
+            geometry,
+            ring,
+            balls,
+            caps=WARM_CAPS,
+            sensitivity=sensitivity,
+            placed=start is not None,
         )
         # The arrays are updated in place by the retries: packaged once before them (their
         # starts) and once after.
