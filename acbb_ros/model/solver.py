@@ -535,6 +535,7 @@ class BearingModel:
             )
         self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
         self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
+        self._last_sweep_geometry = None  # (cage angles' bytes, _Geometry): _sweep_geometry
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
@@ -558,6 +559,21 @@ class BearingModel:
             if np.count_nonzero(inside):  # the drop of the balls over it (0 elsewhere)
                 drop[inside] = self.defect_drop(azimuth[inside])
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
+
+    def _sweep_geometry(self, cage_angles):
+        """:meth:`_geometry` of the ball azimuths at ``cage_angles`` (T,), cached for the last.
+
+        Every signature sweeps the same cage angles (one pitch about the
+        defect). The cached arrays are read-only: the sweeps share them.
+        """
+        key = cage_angles.tobytes()
+        cached = self._last_sweep_geometry
+        if cached is None or cached[0] != key:
+            geometry = self._geometry(self.ball_azimuths(cage_angles))
+            for array in (geometry.azimuth, geometry.maps, geometry.drop):
+                array.setflags(write=False)
+            cached = self._last_sweep_geometry = (key, geometry)
+        return cached[1]
 
     def _ring_maps(self, azimuth):
         """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (§8 chain rule)."""
@@ -1144,8 +1160,7 @@ class BearingModel:
         given (and those of a retry).
         """
         cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
-        azimuth = self.ball_azimuths(cage_angles)
-        geometry = self._geometry(azimuth)
+        geometry = self._sweep_geometry(cage_angles)
         start = None
         if reference is not None:
             start = self._phase_start(
