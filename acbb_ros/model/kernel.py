@@ -301,6 +301,7 @@ class NewtonKernel:
             model.value[contact][: degree + 1] = coefficients[contact, 0].tolist()
             model.slope[contact][: degree + 1] = coefficients[contact, 1].tolist()
         self._model = model
+        self._table_cache = None  # see _table_arguments
         import ctypes
 
         self._model_address = ctypes.addressof(model)
@@ -497,26 +498,11 @@ class NewtonKernel:
         cage_angles = _c_array(cage_angles)
         loads = _c_array(loads)
         steps, balls = geometry.azimuth.shape
-        rows = len(table.phase)
-        arrays = [
-            _c_array(a)
-            for a in (
-                table.phase,
-                table.ring,
-                table.balls,
-                table.compliance,
-                table.maps,
-                table.sensitivity,
-                table.load,
-            )
-        ]
-        _check('maps', arrays[4], (rows, 5, 2, balls), np.float64)
-        _check('sensitivity', arrays[5], (rows, balls, 2, 2), np.float64)
-        _check('balls', arrays[2], (rows, balls, 4), np.float64)
+        rows, table_load, table_addresses = self._table_arguments(table, balls)
         offsets, maps = _c_array(geometry.offsets(1.0)), _c_array(geometry.maps)
         _check('cage_angles', cage_angles, (steps,), np.float64)
         _check('loads', loads, (steps, 5) if loads.ndim == 2 else (5,), np.float64)
-        change = loads - arrays[6]
+        correct = bool((loads != table_load).any())  # some load differs from the table's
         if anchor is None:
             anchor_values = [np.zeros(5), np.zeros(5), np.zeros((balls, 4))]
             anchor_cage = 0.0
@@ -527,18 +513,18 @@ class NewtonKernel:
                 _c_array(anchor.ball_state),
             ]
             anchor_cage = float(anchor.cage_angle)
-            change = np.append(change, anchor_values[0] - arrays[6])
+            correct = correct or bool((anchor_values[0] != table_load).any())
         ring, start = np.empty((steps, 5)), np.empty((steps, balls, 4))
         failed = self._library.acbb_phase_start(
             rows,
-            *(_address(a) for a in arrays),
+            *table_addresses,
             steps,
             balls,
             2 * np.pi / balls,
             _address(cage_angles),
             _address(loads),
             5 if loads.ndim == 2 else 0,
-            int(bool(np.count_nonzero(change))),
+            int(correct),
             int(anchor is not None),
             anchor_cage,
             *(_address(a) for a in anchor_values),
@@ -553,6 +539,39 @@ class NewtonKernel:
         if failed:
             raise MemoryError('acbb_phase_start: out of memory')
         return ring, start
+
+    def _table_arguments(self, table, balls):
+        """Return (rows, load, the addresses of its arrays) of a _PhaseTable, checked once.
+
+        Cached for the last table (a replay starts some 80 batches from each).
+        """
+        cached = self._table_cache
+        if cached is not None and cached[0] is table and cached[1] == balls:
+            return cached[2]
+        rows = len(table.phase)
+        arrays = [
+            _c_array(a)
+            for a in (
+                table.phase,
+                table.ring,
+                table.balls,
+                table.compliance,
+                table.maps,
+                table.sensitivity,
+                table.load,
+            )
+        ]
+        _check('phase', arrays[0], (rows,), np.float64)
+        _check('ring', arrays[1], (rows, 5), np.float64)
+        _check('balls', arrays[2], (rows, balls, 4), np.float64)
+        _check('compliance', arrays[3], (rows, 5, 5), np.float64)
+        _check('maps', arrays[4], (rows, 5, 2, balls), np.float64)
+        _check('sensitivity', arrays[5], (rows, balls, 2, 2), np.float64)
+        _check('load', arrays[6], (5,), np.float64)
+        # (The arrays are kept alive with their addresses.)
+        arguments = (rows, arrays[6], tuple(_address(a) for a in arrays))
+        self._table_cache = (table, balls, arguments, arrays)
+        return arguments
 
 
 def _check(name, array, shape, dtype):
