@@ -1010,10 +1010,10 @@ static inline int64_t slot_of(int64_t j, int64_t m, int64_t n)
  * (M + 2, 5), balls (M + 2, N, 4) by slot, compliance (M + 2, 5, 5), maps (M + 2, 5, 2, N)
  * and sensitivity (M + 2, N, 2, 2) by slot, table_load (5,); T steps at cage angles (T,)
  * with loads (T, 5) or (5,) (load_stride 5 or 0); correct: whether any load differs from
- * the table's (numpy's test, for the whole call); the anchor (has_anchor): its cage angle, load (5,),
- * displacement (5,) and ball states (N, 4), and the scale limit; offsets (2, T, N) and
- * maps (T, 5, 2, N) of the steps; the free lengths. Writes ring (T, 5) and balls
- * (T, N, 4). Returns 0, or -1 if out of memory.
+ * the table's (numpy's test, for the whole call); the anchor (has_anchor): its cage
+ * angle, load (5,), displacement (5,) and ball states (N, 4), and the scale limit; offsets
+ * (2, T, N) and maps (T, 5, 2, N) of the steps; the free lengths. Writes ring (T, 5) and
+ * balls (T, N, 4). Returns 0, or -1 if out of memory.
  */
 int acbb_phase_start(int64_t rows, const double *phase, const double *ring, const double *balls,
                      const double *compliance, const double *table_maps,
