@@ -345,6 +345,18 @@ def test_reports_the_same_failures_as_numpy():
         assert compiled.iterations == reference.iterations
 
 
+def test_array_addresses_are_those_numpy_gives():
+    # kernel._address takes them by the buffer protocol, falling back for what exports none.
+    assert kernel_module.load_library()[0] is not None  # (it sets _address's helpers)
+    base = np.arange(40.0)
+    read_only = np.arange(8.0)
+    read_only.setflags(write=False)
+    arrays = [base, base[8:], base.reshape(5, 8)[2:], read_only, np.empty(0), np.zeros(3, np.int8)]
+    arrays.append(np.frombuffer(bytes(16)))  # read-only memory
+    for array in arrays:
+        assert kernel_module._address(array) == array.ctypes.data
+
+
 def test_a_model_with_the_kernel_pickles():
     model = MODELS['b218 fig14']
     copy = pickle.loads(pickle.dumps(model))

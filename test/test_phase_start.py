@@ -15,7 +15,7 @@ import pytest
 
 from acbb_ros.model import solver
 from acbb_ros.model.signature import defect_signature
-from acbb_ros.model.solver import BearingModel
+from acbb_ros.model.solver import BearingModel, Load
 from acbb_ros.units import RPM
 
 SPEED = 2000 * RPM
@@ -97,3 +97,35 @@ def test_ball_sensitivities_predict_the_balls_of_a_moved_ring(model, paper_load)
     # (deflection ~1e-5 m) ~ 2e-2 of the first-order one (here 1.3e-3); a transposed or
     # sign-flipped sensitivity misses by the whole move.
     np.testing.assert_allclose(predicted, moved, rtol=0, atol=2e-2 * np.abs(moved).max())
+
+
+def test_sweeps_of_the_same_cage_angles_share_one_read_only_geometry(model, paper_load):
+    # Every signature sweeps the same pitch: its geometry is made once (_sweep_geometry).
+    cage = model.defect.center_azimuth + np.radians(np.arange(40) * 0.5 - 10)
+    first = model.sweep(paper_load, SPEED, cage)
+    again = model.sweep(Load(fx=150.0, fz=900.0), SPEED, cage.copy())
+    assert again.azimuth is first.azimuth and not again.azimuth.flags.writeable
+    assert not again.defect_drop.flags.writeable
+    # Served only for the same cage angles: others get their own azimuths and drops.
+    other = model.sweep(paper_load, SPEED, cage + 1e-3)
+    np.testing.assert_array_equal(other.azimuth, model.ball_azimuths(cage + 1e-3))
+    np.testing.assert_array_equal(other.defect_drop, model.defect_drop(other.azimuth))
+    np.testing.assert_array_equal(first.azimuth, model.ball_azimuths(cage))
+    assert np.count_nonzero(first.defect_drop) and np.count_nonzero(other.defect_drop)
+    # And what a shared geometry gives is what a fresh one does (a fresh model's).
+    fresh = BearingModel(model.bearing, model.defect).sweep(Load(fx=150.0, fz=900.0), SPEED, cage)
+    np.testing.assert_array_equal(again.displacement, fresh.displacement)
+    np.testing.assert_array_equal(again.stiffness, fresh.stiffness)
+
+
+@pytest.mark.parametrize('shape, slot_axis', [((6, 5), None), ((6, 16, 4), 1), ((6, 5, 2, 16), 3)])
+def test_wrapped_rows_close_the_circle(shape, slot_axis):
+    rows = np.random.default_rng(4).normal(size=shape)
+    wrapped = solver._wrapped(rows, slot_axis)
+    np.testing.assert_array_equal(wrapped[1:-1], rows)
+    if slot_axis is None:
+        np.testing.assert_array_equal(wrapped[0], rows[-1])
+        np.testing.assert_array_equal(wrapped[-1], rows[0])
+    else:  # one pitch before the first row, slot j holds the last row's slot j - 1
+        np.testing.assert_array_equal(wrapped[0], np.roll(rows[-1], 1, axis=slot_axis - 1))
+        np.testing.assert_array_equal(wrapped[-1], np.roll(rows[0], -1, axis=slot_axis - 1))

@@ -2042,7 +2042,11 @@ def _step_loads(loads, count):
         loads = list(loads)
     if isinstance(loads, list) and all(map(isinstance, loads, itertools.repeat(Load))):
         step_loads = tuple(loads)
-        vectors = np.array(list(map(_LOAD_COMPONENTS, step_loads)), dtype=float).reshape(-1, 5)
+        vectors = np.fromiter(
+            itertools.chain.from_iterable(map(_LOAD_COMPONENTS, step_loads)),
+            float,
+            count=5 * len(step_loads),
+        ).reshape(-1, 5)
     else:
         vectors = np.array(loads, dtype=float)
         if vectors.ndim != 2 or vectors.shape[1] != 5:
