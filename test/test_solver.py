@@ -1,5 +1,6 @@
 """The quasi-static solver against docs/model.md §11 (C2-C5) and invariants."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -578,6 +579,16 @@ def test_sweep_steps_are_its_step_views():
             'options',
         ):
             assert getattr(solution, name) == getattr(view, name), name
+        # Both fill the frozen instances' dicts directly: every field is there, as the
+        # dataclass's own __init__ (through dataclasses.replace) sets it.
+        rebuilt = dataclasses.replace(view)
+        assert view.__dict__.keys() == rebuilt.__dict__.keys() == solution.__dict__.keys()
+        for field in dataclasses.fields(rebuilt):
+            value, expected = getattr(view, field.name), getattr(rebuilt, field.name)
+            if isinstance(expected, np.ndarray):
+                np.testing.assert_array_equal(value, expected, err_msg=field.name)
+            else:
+                assert value == expected and type(value) is type(expected), field.name
 
 
 def test_solve_batch_rejects_inputs_without_one_value_per_step(b218_model):

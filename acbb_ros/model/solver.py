@@ -243,20 +243,43 @@ class Sweep:
         return bool(np.all(self.converged))
 
     def step(self, index):
-        scalars = {name: getattr(self, name)[index].item() for name in _PER_STEP_SCALARS}
-        arrays = {name: getattr(self, name)[index] for name in _PER_STEP_ARRAYS}
-        ftf, bpfo, bpfi, bsf = self.frequencies[index]
-        return Solution(
-            **scalars,
-            **arrays,
-            load=self.loads[index],
-            speed=self.speeds[index].item(),
-            options=self.options,
-            frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']),
-            status=self.status[index],
-            status_message=self.status_message[index],
-            free_dofs=_dof_names(self.free_dofs[index]),
+        """Step ``index`` as a :class:`Solution` (a row of :meth:`steps`, built alone)."""
+        # The frozen instances' dicts filled directly, as steps() does (a third of the
+        # cost of their __init__; a replay makes one per batch, the monitor's warm start).
+        loaded = self.loaded_contact_angle[index].item()
+        ftf, bpfo, bpfi, bsf = self.frequencies[index].tolist()
+        frequencies = object.__new__(DefectFrequencies)
+        frequencies.__dict__.update(
+            {'ftf': ftf, 'bpfo': bpfo, 'bpfi': bpfi, 'bsf': bsf, 'contact_angle': loaded}
         )
+        solution = object.__new__(Solution)
+        solution.__dict__.update(
+            {
+                'cage_angle': self.cage_angle[index].item(),
+                'time': self.time[index].item(),
+                'converged': self.converged[index].item(),
+                'iterations': self.iterations[index].item(),
+                'residual_norm': self.residual_norm[index].item(),
+                'loaded_contact_angle': loaded,
+                'displacement': self.displacement[index],
+                'stiffness': self.stiffness[index],
+                'azimuth': self.azimuth[index],
+                'contact_angle_inner': self.contact_angle_inner[index],
+                'contact_angle_outer': self.contact_angle_outer[index],
+                'force_inner': self.force_inner[index],
+                'force_outer': self.force_outer[index],
+                'defect_drop': self.defect_drop[index],
+                'ball_state': self.ball_state[index],
+                'frequencies': frequencies,
+                'load': self.loads[index],
+                'speed': self.speeds[index].item(),
+                'options': self.options,
+                'status': self.status[index],
+                'status_message': self.status_message[index],
+                'free_dofs': _dof_names(self.free_dofs[index]),
+            }
+        )
+        return solution
 
     def steps(self):
         """Every step as a :class:`Solution`.
