@@ -559,6 +559,7 @@ class BearingModel:
         self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
         self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
         self._last_sweep_geometry = None  # (cage angles' bytes, _Geometry): _sweep_geometry
+        self._healthy_twin = None  # this bearing without the defect (_healthy_solution)
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
@@ -1593,9 +1594,12 @@ class BearingModel:
     def _healthy_solution(self, load, speed):
         if self.defect is None:
             return self.solve(load, speed, 0.0)
-        return BearingModel(
-            self.bearing, None, self.options, jacobian=self.jacobian, kernel=self.kernel
-        ).solve(load, speed, 0.0)
+        twin = self._healthy_twin  # built on the first cold start (its Hertz tables: ~2 ms)
+        if twin is None:
+            twin = self._healthy_twin = BearingModel(
+                self.bearing, None, self.options, jacobian=self.jacobian, kernel=self.kernel
+            )
+        return twin.solve(load, speed, 0.0)
 
     def solve(self, load, speed, cage_angle=0.0, initial=None):
         """Equilibrium at one cage angle [rad]; warm-started from ``initial`` if given.
