@@ -2009,12 +2009,11 @@ def _wrapped(rows, slot_axis=None):
         out[0], out[-1] = rows[-1], rows[0]
         return out
     # Slot j of the row before holds the last row's slot j - 1, of the row after the first
-    # row's slot j + 1 (np.roll by 1 and -1, by views: np.roll costs several times more).
-    axis = slot_axis - 1  # in one row
-    before, last = np.moveaxis(out[0], axis, 0), np.moveaxis(rows[-1], axis, 0)
-    before[1:], before[0] = last[:-1], last[-1]
-    after, first = np.moveaxis(out[-1], axis, 0), np.moveaxis(rows[0], axis, 0)
-    after[:-1], after[-1] = first[1:], first[0]
+    # row's slot j + 1 (np.roll by 1 and -1, as one np.take each: np.roll costs more).
+    axis, n = slot_axis - 1, rows.shape[slot_axis]  # the slots' axis in one row
+    slots = np.arange(n)
+    np.take(rows[-1], slots - 1, axis=axis, out=out[0], mode='wrap')
+    np.take(rows[0], slots + 1, axis=axis, out=out[-1], mode='wrap')
     return out
 
 
