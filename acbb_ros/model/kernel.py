@@ -498,7 +498,9 @@ class NewtonKernel:
         cage_angles = _c_array(cage_angles)
         loads = _c_array(loads)
         steps, balls = geometry.azimuth.shape
-        rows, table_load, table_addresses = self._table_arguments(table, balls)
+        # (`kept` holds the arrays whose addresses these are for the call, whatever another
+        # thread's solve does to the cache meanwhile.)
+        rows, table_load, table_addresses, kept = self._table_arguments(table, balls)
         offsets, maps = _c_array(geometry.offsets(1.0)), _c_array(geometry.maps)
         _check('cage_angles', cage_angles, (steps,), np.float64)
         _check('loads', loads, (steps, 5) if loads.ndim == 2 else (5,), np.float64)
@@ -541,7 +543,7 @@ class NewtonKernel:
         return ring, start
 
     def _table_arguments(self, table, balls):
-        """Return (rows, load, the addresses of its arrays) of a _PhaseTable, checked once.
+        """Return (rows, load, its arrays' addresses, the arrays) of a _PhaseTable, checked once.
 
         Cached for the last table (a replay starts some 80 batches from each).
         """
@@ -568,9 +570,8 @@ class NewtonKernel:
         _check('maps', arrays[4], (rows, 5, 2, balls), np.float64)
         _check('sensitivity', arrays[5], (rows, balls, 2, 2), np.float64)
         _check('load', arrays[6], (5,), np.float64)
-        # (The arrays are kept alive with their addresses.)
-        arguments = (rows, arrays[6], tuple(_address(a) for a in arrays))
-        self._table_cache = (table, balls, arguments, arrays)
+        arguments = (rows, arrays[6], tuple(_address(a) for a in arrays), arrays)
+        self._table_cache = (table, balls, arguments)
         return arguments
 
 
