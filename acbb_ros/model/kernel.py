@@ -60,7 +60,7 @@ LIBRARY_NAME = '_newton_kernel'
 #: The C source (shipped in the sdist; in a source checkout next to the library).
 SOURCE_NAME = '_newton_kernel.c'
 #: The calling convention this module speaks (acbb_kernel_version() of the C file).
-KERNEL_VERSION = 1
+KERNEL_VERSION = 2
 #: The largest table degree the C struct holds (ACBB_MAX_DEGREE + 1 coefficients).
 _MAX_COEFFICIENTS = 16
 
@@ -162,8 +162,11 @@ def load_library():
 
 
 def _declare(library):
-    """Set the argument and result types of the library's functions."""
+    """Set the argument and result types of the library's functions (and _address's helpers)."""
+    global _ADDRESS_OF, _BYTE_AT
     import ctypes
+
+    _ADDRESS_OF, _BYTE_AT = ctypes.addressof, ctypes.c_char.from_buffer
 
     pointer, integer, real = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double
     signatures = {
@@ -173,7 +176,7 @@ def _declare(library):
         'acbb_condense_ring': [integer, integer] + [pointer] * 7,
         'acbb_solve_ring': [integer, real, pointer, pointer, pointer],
         'acbb_phase_start': [integer]
-        + [pointer] * 6
+        + [pointer] * 7
         + [integer, integer, real]
         + [pointer, pointer, integer, integer, integer, real, pointer, pointer, pointer, real]
         + [pointer, pointer, real, real, pointer, pointer],
@@ -228,8 +231,23 @@ def resolve(kernel):
     return 'numpy'
 
 
+#: ctypes.addressof and ctypes.c_char.from_buffer, set when the library loads (ctypes is
+#: imported only then): see _address.
+_ADDRESS_OF = _BYTE_AT = None
+
+
 def _address(array):
-    return array.ctypes.data
+    """Return the address of a C-contiguous array's data, as the kernel's pointers take it.
+
+    By the buffer protocol (~0.35 us) rather than ``array.ctypes.data`` (~1 us, a
+    new ctypes helper object per call): a batch passes some 40 arrays.
+    Read-only and empty arrays, which export no writable byte, take the
+    general way.
+    """
+    try:
+        return _ADDRESS_OF(_BYTE_AT(array))
+    except (TypeError, ValueError, BufferError):
+        return array.ctypes.data
 
 
 def _c_array(values, dtype=float):
@@ -283,6 +301,7 @@ class NewtonKernel:
             model.value[contact][: degree + 1] = coefficients[contact, 0].tolist()
             model.slope[contact][: degree + 1] = coefficients[contact, 1].tolist()
         self._model = model
+        self._table_cache = None  # see _table_arguments
         import ctypes
 
         self._model_address = ctypes.addressof(model)
@@ -479,24 +498,13 @@ class NewtonKernel:
         cage_angles = _c_array(cage_angles)
         loads = _c_array(loads)
         steps, balls = geometry.azimuth.shape
-        rows = len(table.phase)
-        arrays = [
-            _c_array(a)
-            for a in (
-                table.phase,
-                table.ring,
-                table.balls,
-                table.compliance,
-                table.ball_response,
-                table.load,
-            )
-        ]
-        _check('ball_response', arrays[4], (rows, 5, balls, 2), np.float64)
-        _check('balls', arrays[2], (rows, balls, 4), np.float64)
+        # (`kept` holds the arrays whose addresses these are for the call, whatever another
+        # thread's solve does to the cache meanwhile.)
+        rows, table_load, table_addresses, kept = self._table_arguments(table, balls)
         offsets, maps = _c_array(geometry.offsets(1.0)), _c_array(geometry.maps)
         _check('cage_angles', cage_angles, (steps,), np.float64)
         _check('loads', loads, (steps, 5) if loads.ndim == 2 else (5,), np.float64)
-        change = loads - arrays[5]
+        correct = bool((loads != table_load).any())  # some load differs from the table's
         if anchor is None:
             anchor_values = [np.zeros(5), np.zeros(5), np.zeros((balls, 4))]
             anchor_cage = 0.0
@@ -507,18 +515,18 @@ class NewtonKernel:
                 _c_array(anchor.ball_state),
             ]
             anchor_cage = float(anchor.cage_angle)
-            change = np.append(change, anchor_values[0] - arrays[5])
+            correct = correct or bool((anchor_values[0] != table_load).any())
         ring, start = np.empty((steps, 5)), np.empty((steps, balls, 4))
         failed = self._library.acbb_phase_start(
             rows,
-            *(_address(a) for a in arrays),
+            *table_addresses,
             steps,
             balls,
             2 * np.pi / balls,
             _address(cage_angles),
             _address(loads),
             5 if loads.ndim == 2 else 0,
-            int(bool(np.count_nonzero(change))),
+            int(correct),
             int(anchor is not None),
             anchor_cage,
             *(_address(a) for a in anchor_values),
@@ -533,6 +541,38 @@ class NewtonKernel:
         if failed:
             raise MemoryError('acbb_phase_start: out of memory')
         return ring, start
+
+    def _table_arguments(self, table, balls):
+        """Return (rows, load, its arrays' addresses, the arrays) of a _PhaseTable, checked once.
+
+        Cached for the last table (a replay starts some 80 batches from each).
+        """
+        cached = self._table_cache
+        if cached is not None and cached[0] is table and cached[1] == balls:
+            return cached[2]
+        rows = len(table.phase)
+        arrays = [
+            _c_array(a)
+            for a in (
+                table.phase,
+                table.ring,
+                table.balls,
+                table.compliance,
+                table.maps,
+                table.sensitivity,
+                table.load,
+            )
+        ]
+        _check('phase', arrays[0], (rows,), np.float64)
+        _check('ring', arrays[1], (rows, 5), np.float64)
+        _check('balls', arrays[2], (rows, balls, 4), np.float64)
+        _check('compliance', arrays[3], (rows, 5, 5), np.float64)
+        _check('maps', arrays[4], (rows, 5, 2, balls), np.float64)
+        _check('sensitivity', arrays[5], (rows, balls, 2, 2), np.float64)
+        _check('load', arrays[6], (5,), np.float64)
+        arguments = (rows, arrays[6], tuple(_address(a) for a in arrays), arrays)
+        self._table_cache = (table, balls, arguments)
+        return arguments
 
 
 def _check(name, array, shape, dtype):

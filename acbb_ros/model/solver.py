@@ -31,7 +31,9 @@ per-ball matrices (2, 2, B, N), ring maps (B, 5, 2, N); results use (B, N, ...).
 
 import enum
 import functools
+import itertools
 import math
+import operator
 from dataclasses import dataclass
 from typing import NamedTuple, Optional
 
@@ -39,7 +41,7 @@ import numpy as np
 from acbb_ros.model.lapack import dgesv as _lapack_solve  # scipy imported on first use
 
 from acbb_ros.model.ball_equations import COMPLEX_STEP, OPEN_CONTACT_STIFFNESS, BallEquations  # noqa: F401 (re-exported)
-from acbb_ros.model.defect import check_defect_fits, defect_drop, defect_zone
+from acbb_ros.model.defect import check_defect_fits, defect_zone, drop_function
 from acbb_ros.model.hertz import ContactStiffnessTable, ContactTablePair, series_constant
 from acbb_ros.model.kernel import KERNELS, NewtonKernel, resolve as _resolve_kernel
 from acbb_ros.model.kinematics import DefectFrequencies, defect_frequency_table, nominal_cage_speed
@@ -241,20 +243,43 @@ class Sweep:
         return bool(np.all(self.converged))
 
     def step(self, index):
-        scalars = {name: getattr(self, name)[index].item() for name in _PER_STEP_SCALARS}
-        arrays = {name: getattr(self, name)[index] for name in _PER_STEP_ARRAYS}
-        ftf, bpfo, bpfi, bsf = self.frequencies[index]
-        return Solution(
-            **scalars,
-            **arrays,
-            load=self.loads[index],
-            speed=self.speeds[index].item(),
-            options=self.options,
-            frequencies=DefectFrequencies(ftf, bpfo, bpfi, bsf, scalars['loaded_contact_angle']),
-            status=self.status[index],
-            status_message=self.status_message[index],
-            free_dofs=_dof_names(self.free_dofs[index]),
+        """Step ``index`` as a :class:`Solution` (a row of :meth:`steps`, built alone)."""
+        # The frozen instances' dicts filled directly, as steps() does (a third of the
+        # cost of their __init__; a replay makes one per batch, the monitor's warm start).
+        loaded = self.loaded_contact_angle[index].item()
+        ftf, bpfo, bpfi, bsf = self.frequencies[index].tolist()
+        frequencies = object.__new__(DefectFrequencies)
+        frequencies.__dict__.update(
+            {'ftf': ftf, 'bpfo': bpfo, 'bpfi': bpfi, 'bsf': bsf, 'contact_angle': loaded}
         )
+        solution = object.__new__(Solution)
+        solution.__dict__.update(
+            {
+                'cage_angle': self.cage_angle[index].item(),
+                'time': self.time[index].item(),
+                'converged': self.converged[index].item(),
+                'iterations': self.iterations[index].item(),
+                'residual_norm': self.residual_norm[index].item(),
+                'loaded_contact_angle': loaded,
+                'displacement': self.displacement[index],
+                'stiffness': self.stiffness[index],
+                'azimuth': self.azimuth[index],
+                'contact_angle_inner': self.contact_angle_inner[index],
+                'contact_angle_outer': self.contact_angle_outer[index],
+                'force_inner': self.force_inner[index],
+                'force_outer': self.force_outer[index],
+                'defect_drop': self.defect_drop[index],
+                'ball_state': self.ball_state[index],
+                'frequencies': frequencies,
+                'load': self.loads[index],
+                'speed': self.speeds[index].item(),
+                'options': self.options,
+                'status': self.status[index],
+                'status_message': self.status_message[index],
+                'free_dofs': _dof_names(self.free_dofs[index]),
+            }
+        )
+        return solution
 
     def steps(self):
         """Every step as a :class:`Solution`.
@@ -521,7 +546,20 @@ class BearingModel:
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
         # Azimuths (start, end) [rad] outside which the drop is zero, or None.
         self._defect_zone = None if defect is None else defect_zone(defect, b.outer_raceway_radius)
+        # h(azimuth) of the defect (defect.defect_drop with this bearing's radii), or None.
+        self._drop = None
+        if defect is not None:
+            self._drop = drop_function(
+                defect,
+                ball_radius=b.ball_radius,
+                outer_raceway_radius=b.outer_raceway_radius,
+                outer_groove_radius=b.outer_groove_radius,
+                law=self.options.drop_law,
+            )
         self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
+        self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
+        self._last_sweep_geometry = None  # (cage angles' bytes, _Geometry): _sweep_geometry
+        self._healthy_twin = None  # this bearing without the defect (_healthy_solution)
 
     # --- geometry ---------------------------------------------------------------
     def ball_azimuths(self, cage_angle):
@@ -531,15 +569,7 @@ class BearingModel:
     def defect_drop(self, azimuth):
         if self.defect is None:
             return np.zeros(np.shape(azimuth))
-        b = self.bearing
-        return defect_drop(
-            azimuth,
-            self.defect,
-            ball_radius=b.ball_radius,
-            outer_raceway_radius=b.outer_raceway_radius,
-            outer_groove_radius=b.outer_groove_radius,
-            law=self.options.drop_law,
-        )
+        return self._drop(azimuth)
 
     def _geometry(self, azimuth):
         """Return the per-solve constants of a batch of ball azimuths (B, N).
@@ -554,14 +584,32 @@ class BearingModel:
                 drop[inside] = self.defect_drop(azimuth[inside])
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
 
+    def _sweep_geometry(self, cage_angles):
+        """:meth:`_geometry` of the ball azimuths at ``cage_angles`` (T,), cached for the last.
+
+        Every signature sweeps the same cage angles (one pitch about the
+        defect). The cached arrays are read-only: the sweeps share them.
+        """
+        key = cage_angles.tobytes()
+        cached = self._last_sweep_geometry
+        if cached is None or cached[0] != key:
+            geometry = self._geometry(self.ball_azimuths(cage_angles))
+            for array in (geometry.azimuth, geometry.maps, geometry.drop):
+                array.setflags(write=False)
+            cached = self._last_sweep_geometry = (key, geometry)
+        return cached[1]
+
     def _ring_maps(self, azimuth):
         """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (§8 chain rule)."""
-        c, s = np.cos(azimuth), np.sin(azimuth)
-        maps = np.zeros((azimuth.shape[0], 5, 2, azimuth.shape[1]))
-        maps[:, 0, 0], maps[:, 1, 0] = c, s
-        maps[:, 3, 0], maps[:, 4, 0] = -self._zp * s, self._zp * c
+        # Every entry written once, in place (a third of the cost of temporaries and copies).
+        maps = np.empty((azimuth.shape[0], 5, 2, azimuth.shape[1]))
+        c, s = np.cos(azimuth, out=maps[:, 0, 0]), np.sin(azimuth, out=maps[:, 1, 0])
+        maps[:, 2, 0] = maps[:, :2, 1] = 0.0
         maps[:, 2, 1] = 1.0
-        maps[:, 3, 1], maps[:, 4, 1] = self._rp * s, -self._rp * c
+        np.multiply(s, -self._zp, out=maps[:, 3, 0])
+        np.multiply(c, self._zp, out=maps[:, 4, 0])
+        np.multiply(s, self._rp, out=maps[:, 3, 1])
+        np.multiply(c, -self._rp, out=maps[:, 4, 1])
         return maps
 
     def _groove_offsets(self, drop, drop_fraction=1.0):
@@ -758,6 +806,7 @@ class BearingModel:
         fixed_ring=False,
         drop_fraction=1.0,
         sensitivity=None,
+        placed=False,
     ):
         """Damped Newton on a batch. ring (B, 5) and balls (B, N, 4) are updated in place.
 
@@ -778,6 +827,10 @@ class BearingModel:
         (-M_a of the condensation) at its last evaluation (NaN where out of
         iterations).
 
+        ``placed``: the start's deflections are those of its centres in its
+        grooves (a phase-table start, :meth:`_phase_start`), so the placement
+        would keep every centre: it is skipped.
+
         With the compiled kernel (``kernel``), :meth:`_newton_compiled` does the
         same iteration.
         """
@@ -792,6 +845,7 @@ class BearingModel:
                 fixed_ring=fixed_ring,
                 drop_fraction=drop_fraction,
                 sensitivity=sensitivity,
+                placed=placed,
             )
         batch = ring.shape[0]
         load_vector = np.asarray(load_vector, dtype=float)
@@ -824,11 +878,14 @@ class BearingModel:
         maps = geometry.maps
         offsets = geometry.offsets(drop_fraction)
         u = ring.copy()
-        x = self._balls.place(
-            balls[..., :2].transpose(2, 0, 1),
-            balls[..., 2:].transpose(2, 0, 1),
-            offsets + _to_grooves(maps, u),
-        )  # (2, B, N)
+        if placed:
+            x = balls[..., :2].transpose(2, 0, 1).copy()
+        else:
+            x = self._balls.place(
+                balls[..., :2].transpose(2, 0, 1),
+                balls[..., 2:].transpose(2, 0, 1),
+                offsets + _to_grooves(maps, u),
+            )  # (2, B, N)
         ridge = _RIDGE
         cap_scale = caps.ring_scale
         for iteration in range(1, MAX_ITERATIONS + 1):
@@ -1008,6 +1065,7 @@ class BearingModel:
         fixed_ring,
         drop_fraction,
         sensitivity,
+        placed=False,
     ):
         """:meth:`_newton` by the compiled kernel: the same iteration, inputs and results.
 
@@ -1037,14 +1095,18 @@ class BearingModel:
                 still = None
         maps = np.ascontiguousarray(geometry.maps)
         offsets = np.ascontiguousarray(geometry.offsets(drop_fraction))
-        u = np.ascontiguousarray(ring, dtype=float).copy()
-        x = np.ascontiguousarray(
-            self._balls.place(
-                balls[..., :2].transpose(2, 0, 1),
-                balls[..., 2:].transpose(2, 0, 1),
-                offsets + _to_grooves(maps, u),
+        u = np.array(ring, dtype=float, order='C')
+        if placed:
+            x = np.array(balls[..., :2].transpose(2, 0, 1), dtype=float, order='C')
+        else:
+            x = np.ascontiguousarray(
+                self._balls.place(
+                    balls[..., :2].transpose(2, 0, 1),
+                    balls[..., 2:].transpose(2, 0, 1),
+                    offsets + _to_grooves(maps, u),
+                )
             )
-        )  # (2, B, N): the start, then each element's final state
+        # x (2, B, N): the start, then each element's final state
         results = {
             'codes': np.full(batch, _MAX_ITERATIONS, np.int8),
             'evaluations': np.zeros(batch, np.int64),
@@ -1122,8 +1184,7 @@ class BearingModel:
         given (and those of a retry).
         """
         cage_angles = np.atleast_1d(np.asarray(cage_angles, dtype=float))
-        azimuth = self.ball_azimuths(cage_angles)
-        geometry = self._geometry(azimuth)
+        geometry = self._sweep_geometry(cage_angles)
         start = None
         if reference is not None:
             start = self._phase_start(
@@ -1144,7 +1205,14 @@ class BearingModel:
             ring, balls = start
         sensitivity = np.empty(balls.shape[:2] + (2, 2))
         status = self._newton(
-            load.vector, speed, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
+            load.vector,
+            speed,
+            geometry,
+            ring,
+            balls,
+            caps=WARM_CAPS,
+            sensitivity=sensitivity,
+            placed=start is not None,
         )
         result = self._package(
             load, speed, cage_angles, geometry, ring, balls, status, sensitivity=sensitivity
@@ -1260,7 +1328,14 @@ class BearingModel:
             ring, balls = start
         sensitivity = np.empty(balls.shape[:2] + (2, 2))
         status = self._newton(
-            vectors, speeds, geometry, ring, balls, caps=WARM_CAPS, sensitivity=sensitivity
+            vectors,
+            speeds,
+            geometry,
+            ring,
+            balls,
+            caps=WARM_CAPS,
+            sensitivity=sensitivity,
+            placed=start is not None,
         )
         # The arrays are updated in place by the retries: packaged once before them (their
         # starts) and once after.
@@ -1274,6 +1349,7 @@ class BearingModel:
             status,
             steps=(step_loads, speeds),
             sensitivity=sensitivity,
+            idle=~vectors.any(-1),  # (what _is_zero says of each step's Load)
         )
         converged = status[0]
         failed = np.flatnonzero(~converged)
@@ -1315,7 +1391,11 @@ class BearingModel:
             or reference.azimuth.shape[1] != n
         ):
             return None
-        rows = np.flatnonzero([s is SolveStatus.CONVERGED for s in reference.status])
+        statuses = reference.status
+        if statuses.count(SolveStatus.CONVERGED) == len(statuses):  # the usual case, at C speed
+            rows = np.arange(len(statuses))
+        else:
+            rows = np.flatnonzero([s is SolveStatus.CONVERGED for s in statuses])
         if rows.size < 2:
             return None
         pitch = 2 * np.pi / n
@@ -1344,27 +1424,49 @@ class BearingModel:
                 if info == 0:
                     compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
-        maps = self._ring_maps(phase[:, None] + self._pitch_offsets)  # (M, 5, 2, N)
-        # dA/dF = T^T K^-1 by slot, as one (2N x 5) product per row.
-        count = len(phase)
-        grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
-            count, 2, n, 5
-        )
-        # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2), as
-        # the two terms of the 2x2 product (einsum takes ten times as long).
-        response = (
-            grooves[:, 0].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 0]
-            + grooves[:, 1].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 1]
-        )
         # Close the circle: one pitch on, ball j sits where ball j + 1 did.
+        phase = np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch])
+        maps = self._table_maps(phase)  # (M + 2, 5, 2, N) by slot
+        sensitivity = _wrapped(sensitivity, 1)
+        compliance = _wrapped(compliance)
+        response = None
+        if self._kernel is None:  # (the kernel forms the product per step: cheaper)
+            # dA/dF = T^T K^-1 by slot, as one (2N x 5) product per row.
+            count = len(phase)
+            grooves = (maps.reshape(count, 5, 2 * n).transpose(0, 2, 1) @ compliance).reshape(
+                count, 2, n, 5
+            )
+            # dX/dF = (dX/dA) (dA/dF) by slot, the load component first: (M, 5, N, 2), as
+            # the two terms of the 2x2 product (einsum takes ten times as long).
+            response = np.ascontiguousarray(
+                grooves[:, 0].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 0]
+                + grooves[:, 1].transpose(0, 2, 1)[..., None] * sensitivity[:, None, :, :, 1]
+            )
         return _PhaseTable(
-            phase=np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch]),
+            phase=phase,
             ring=_wrapped(reference.displacement[rows]),
             balls=_wrapped(balls, 1),
-            compliance=_wrapped(compliance),
-            ball_response=np.ascontiguousarray(_wrapped(response, 2)),
+            compliance=compliance,
+            maps=maps,
+            sensitivity=sensitivity,
+            ball_response=response,
             load=reference.load.vector,
         )
+
+    def _table_maps(self, phase):
+        """T (M, 5, 2, N) at the ball azimuths of cage phases (M,): of a phase table, by slot.
+
+        Cached for the last phases: the signatures, the usual references, sweep
+        the same cage angles every time.
+        """
+        key = phase.tobytes()
+        cached = self._maps_of_phases
+        if cached is None or cached[0] != key:
+            cached = self._maps_of_phases = (
+                key,
+                self._ring_maps(phase[:, None] + self._pitch_offsets),
+            )
+        return cached[1]
 
     def _phase_start(self, reference, cage_angles, loads, geometry, anchor=None):
         """Return a starting ring (T, 5) and balls (T, N, 4) from a reference Sweep, or None.
@@ -1492,9 +1594,12 @@ class BearingModel:
     def _healthy_solution(self, load, speed):
         if self.defect is None:
             return self.solve(load, speed, 0.0)
-        return BearingModel(
-            self.bearing, None, self.options, jacobian=self.jacobian, kernel=self.kernel
-        ).solve(load, speed, 0.0)
+        twin = self._healthy_twin  # built on the first cold start (its Hertz tables: ~2 ms)
+        if twin is None:
+            twin = self._healthy_twin = BearingModel(
+                self.bearing, None, self.options, jacobian=self.jacobian, kernel=self.kernel
+            )
+        return twin.solve(load, speed, 0.0)
 
     def solve(self, load, speed, cage_angle=0.0, initial=None):
         """Equilibrium at one cage angle [rad]; warm-started from ``initial`` if given.
@@ -1614,19 +1719,30 @@ class BearingModel:
         return np.where(total_weight > 0, loaded, self._reference_angle)
 
     def _package(
-        self, load, speed, cage_angles, geometry, ring, balls, status, steps=None, sensitivity=None
+        self,
+        load,
+        speed,
+        cage_angles,
+        geometry,
+        ring,
+        balls,
+        status,
+        steps=None,
+        sensitivity=None,
+        idle=None,
     ):
         """Return the :class:`Sweep` of a solved batch.
 
         ``load`` and ``speed`` are those of every step (a sweep), or, with
         ``steps`` = (loads (T,) of Load, speeds (T,) [rad/s]) given, what the
-        steps have in common (None and NaN where they differ).
+        steps have in common (None and NaN where they differ). ``idle`` (T,)
+        bool, if given: which steps' loads are zero (else found from the loads).
         """
         converged, evaluations, stiffness, residual_norm, _, (angles, forces), codes = status
         loaded = self._loaded_angle(angles, forces)
         if steps is None:
             idle = np.full(len(cage_angles), _is_zero(load))
-        else:
+        elif idle is None:
             idle = np.array([_is_zero(step) for step in steps[0]])
         judged, messages, free, stiffness = self._judge(codes, angles, forces, stiffness, idle)
         if steps is None:
@@ -1865,8 +1981,11 @@ class _PhaseTable(NamedTuple):
     ring: np.ndarray  #: (M + 2, 5) [m, rad]
     balls: np.ndarray  #: (M + 2, N, 4) ball states by slot [m]
     compliance: np.ndarray  #: (M + 2, 5, 5) du/dF = K^-1 (0 where K is singular)
-    #: (M + 2, 5, N, 2) dX/dF = (dX/dA) T^T K^-1 by slot, the load component first (0
-    #: where dX/dA is unknown)
+    maps: np.ndarray  #: (M + 2, 5, 2, N) T at the rows' ball azimuths, by slot
+    #: (M + 2, N, 2, 2) dX/dA by slot (0 where unknown)
+    sensitivity: np.ndarray
+    #: (M + 2, 5, N, 2) dX/dF = (dX/dA) T^T K^-1 by slot, the load component first; None
+    #: for a model with the compiled kernel (which forms the product per step)
     ball_response: np.ndarray
     load: np.ndarray  #: (5,) the reference's load [N, N m]
 
@@ -1884,10 +2003,18 @@ def _wrapped(rows, slot_axis=None):
     ``slot_axis``: the axis of the balls' slots in per-ball rows, which shift by
     one ball per pitch.
     """
-    before, after = rows[-1:], rows[:1]
-    if slot_axis is not None:
-        before, after = np.roll(before, 1, axis=slot_axis), np.roll(after, -1, axis=slot_axis)
-    return np.concatenate([before, rows, after])
+    out = np.empty((len(rows) + 2,) + rows.shape[1:], rows.dtype)
+    out[1:-1] = rows
+    if slot_axis is None:
+        out[0], out[-1] = rows[-1], rows[0]
+        return out
+    # Slot j of the row before holds the last row's slot j - 1, of the row after the first
+    # row's slot j + 1 (np.roll by 1 and -1, as one np.take each: np.roll costs more).
+    axis, n = slot_axis - 1, rows.shape[slot_axis]  # the slots' axis in one row
+    slots = np.arange(n)
+    np.take(rows[-1], slots - 1, axis=axis, out=out[0], mode='wrap')
+    np.take(rows[0], slots + 1, axis=axis, out=out[-1], mode='wrap')
+    return out
 
 
 class _Geometry:
@@ -1924,6 +2051,10 @@ _CUBIC_NODES = np.arange(-1, 3)
 _RING_TOLERANCE_SCALE = 1 / np.array([LENGTH_TOLERANCE] * 3 + [TILT_TOLERANCE] * 2)
 
 
+#: A Load's components as a tuple (fx, fy, fz, mx, my).
+_LOAD_COMPONENTS = operator.attrgetter('fx', 'fy', 'fz', 'mx', 'my')
+
+
 def _step_loads(loads, count):
     """Return the loads of solve_batch as (tuple of T Load, (T, 5) array).
 
@@ -1935,10 +2066,12 @@ def _step_loads(loads, count):
         )
     if not isinstance(loads, np.ndarray):
         loads = list(loads)
-    if isinstance(loads, list) and all(isinstance(load, Load) for load in loads):
+    if isinstance(loads, list) and all(map(isinstance, loads, itertools.repeat(Load))):
         step_loads = tuple(loads)
-        vectors = np.array(
-            [(load.fx, load.fy, load.fz, load.mx, load.my) for load in step_loads], dtype=float
+        vectors = np.fromiter(
+            itertools.chain.from_iterable(map(_LOAD_COMPONENTS, step_loads)),
+            float,
+            count=5 * len(step_loads),
         ).reshape(-1, 5)
     else:
         vectors = np.array(loads, dtype=float)
