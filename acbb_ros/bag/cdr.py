@@ -102,7 +102,7 @@ class JointStateEncoder:
         CDR bytes of one message per row of ``values``, stamped with ``stamps_ns`` [ns].
 
         The same bytes as :meth:`encode` of each row, made with one numpy
-        array of all the messages.
+        array of all the messages (:meth:`encode_rows`).
 
         Parameters
         ----------
@@ -116,6 +116,28 @@ class JointStateEncoder:
         list of bytes
 
         """
+        rows = self.encode_rows(stamps_ns, values)
+        if rows is None:  # the general serializer (or the error it raises), message by message
+            stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+            return [self.encode(int(t), row) for t, row in zip(stamps, values, strict=True)]
+        size = rows.shape[1]
+        raw = rows.tobytes()  # bytes slices: untracked by the garbage collector (memoryviews not)
+        return [raw[k : k + size] for k in range(0, len(raw), size)]
+
+    def encode_rows(self, stamps_ns, values):
+        """
+        Return the messages of :meth:`encode_many` as one array, a row each (None: cannot).
+
+        None where the template does not apply (the layout check failed, a
+        stamp outside int32 seconds, no messages): :meth:`encode_many` then
+        takes the general serializer. This is what a writer that takes whole
+        blocks of equally long messages wants: no ``bytes`` object a message.
+
+        Returns
+        -------
+        numpy.ndarray of uint8, shape (messages, bytes) or None
+
+        """
         values = np.asarray(values, dtype='<f8')
         stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
         if values.ndim != 2 or values.shape[1] != self._count:
@@ -123,13 +145,10 @@ class JointStateEncoder:
         if len(stamps) != len(values):
             raise ValueError(f'expected {len(values)} stamps, got {len(stamps)}')
         sec, nanosec = np.divmod(stamps, 1_000_000_000)
-        if (
-            not self.fast or not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX
-        ):  # the general serializer (or the error it raises), message by message
-            return [self.encode(int(t), row) for t, row in zip(stamps, values, strict=True)]
+        if not self.fast or not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX:
+            return None
         at_values = self._at_values
-        size = len(self._row)
-        rows = np.empty((len(stamps), size), dtype=np.uint8)
+        rows = np.empty((len(stamps), len(self._row)), dtype=np.uint8)
         rows[:] = self._row
         # sec (int32, two's complement) and nanosec (uint32): one little-endian uint64 each.
         stamp = (sec & 0xFFFFFFFF).astype('<u8') | (nanosec.astype('<u8') << np.uint64(32))
@@ -137,8 +156,7 @@ class JointStateEncoder:
         rows[:, at_values : at_values + 8 * self._count] = np.ascontiguousarray(values).view(
             np.uint8
         )
-        raw = rows.tobytes()  # bytes slices: untracked by the garbage collector (memoryviews not)
-        return [raw[k : k + size] for k in range(0, len(raw), size)]
+        return rows
 
 
 def serialize_diagnostics(stamp_ns, statuses):

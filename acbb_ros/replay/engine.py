@@ -110,6 +110,20 @@ BATCH_STEPS = 256
 #: this many (one BagRecorder.write_many each: ~1 us a message instead of ~8 us one by one);
 #: any other output written first flushes the run, so the order is that of one write each.
 INPUT_RUN = 256
+#: Records for the output bag are queued and handed to BagRecorder.write_many in runs of at
+#: least this many (about a 1-MiB chunk of a rig replay's): each run costs ~0.2 ms of numpy
+#: book-keeping besides its messages, and the cycles' flushes alone would give one run per
+#: ~80 messages. The file is the same as that of one write each (write_many's contract);
+#: the queue holds a few MB at most.
+OUTPUT_RUN = 1024
+#: The stages of ReplayResult.timing, which add up to its elapsed_s: reading and decoding the
+#: inputs; solving the cycles and finishing them in the core; the signature and diagnosis
+#: jobs; encoding and writing the output bag; the sensor checks of the vibration blocks;
+#: 'feed': the rest of the message loop (the core's input checks, the replay's per-message
+#: and per-cycle book-keeping, the diagnostics messages' statuses); 'other': the rest of the
+#: replay (opening the bag, measuring the vibration rate, the output folder, opening and
+#: closing the output bag, the result).
+TIMING_STAGES = ('read', 'cycle', 'signature', 'diagnosis', 'write', 'checks', 'feed', 'other')
 #: Progress is reported every this many messages (cheap: one division).
 PROGRESS_EVERY = 256
 #: Rejection reasons kept as examples for the report (the counts are complete).
@@ -151,7 +165,8 @@ class ReplayResult:
     diagnoses: tuple = ()  #: per diagnosed window: dict (see _diagnosis_row)
     job_failures: dict = dataclasses.field(default_factory=dict)  #: kind -> [count, first message]
     verdict: dict = None
-    timing: dict = dataclasses.field(default_factory=dict)  #: part -> seconds
+    #: stage -> wall time [s], the stages of TIMING_STAGES: together elapsed_s
+    timing: dict = dataclasses.field(default_factory=dict)
     batches: int = 0  #: batched solves of the solvable cycles (0: each solved on its own)
     settings: dict = dataclasses.field(default_factory=dict)
     files: tuple = ()
@@ -305,7 +320,8 @@ class _Replayer:
         self.diagnoses = []
         self.latest_diagnosis = {}  # level -> Diagnosis (the report's envelope spectrum)
         self.job_failures = {}
-        self.timing = {'read': 0.0, 'cycle': 0.0, 'signature': 0.0, 'diagnosis': 0.0, 'write': 0.0}
+        # Wall time of the replay by stage [s] (see ReplayResult.timing).
+        self.timing = dict.fromkeys(TIMING_STAGES, 0.0)
         self.cycle_time_s = math.nan
         self.history = {'speed': [], 'load': []}  # (t_ns, value(s)) for the report
         self.next_diagnostics_ns = None
@@ -323,6 +339,8 @@ class _Replayer:
         self._slots = []  # per pending cycle: len(self._writes) when it began
         self._deferred = []  # indices in self._writes of the diagnostics messages
         self.batches = 0
+        # Records for the output bag, in order, not yet handed to the recorder (see OUTPUT_RUN).
+        self._out_topics, self._out_datas, self._out_log_times = [], [], []
 
     # --- output ---------------------------------------------------------------
     def write_input(self, topic, data, log_ns):
@@ -340,7 +358,24 @@ class _Replayer:
         if self._writes:
             topics, datas, log_times = zip(*self._writes, strict=True)
             self._writes = []
-            self.recorder.write_many(topics, datas, log_times)
+            self._queue(topics, datas, log_times)
+
+    def _queue(self, topics, datas, log_times):
+        """Queue records for the output bag; hand the queue to the recorder once it is long."""
+        self._out_topics += topics
+        self._out_datas += datas
+        self._out_log_times += log_times
+        if len(self._out_datas) >= OUTPUT_RUN:
+            self.drain()
+
+    def drain(self):
+        """Write the queued records to the output bag (one BagRecorder.write_many)."""
+        if self._out_datas:
+            started = time.perf_counter()
+            columns = self._out_topics, self._out_datas, self._out_log_times
+            self._out_topics, self._out_datas, self._out_log_times = [], [], []
+            self.recorder.write_many(*columns)
+            self.timing['write'] += time.perf_counter() - started
 
     def _encoder(self, topic, names):
         key = (topic, tuple(names))
@@ -352,7 +387,7 @@ class _Replayer:
     def _write_named(self, topic, stamp_ns, log_ns, names, values):
         self._write_inputs()
         encoder = self._encoder(topic, names)
-        self.recorder.write(self.out_topics[topic], encoder.encode(stamp_ns, values), log_ns)
+        self._queue((self.out_topics[topic],), (encoder.encode(stamp_ns, values),), (log_ns,))
 
     def _diagnostics(self, now_ns):
         """Write the diagnostics message at ``now_ns``.
@@ -375,7 +410,8 @@ class _Replayer:
 
     def _write_diagnostics(self, now_ns, inputs=None, messages=None):
         self._write_inputs()
-        self.recorder.write(*self._diagnostics_record(now_ns, inputs, messages))
+        topic, data, log_ns = self._diagnostics_record(now_ns, inputs, messages)
+        self._queue((topic,), (data,), (log_ns,))
 
     def _diagnostics_record(self, now_ns, inputs=None, messages=None):
         """(topic, CDR bytes, log time) of the diagnostics message at ``now_ns``."""
@@ -470,6 +506,7 @@ class _Replayer:
         self._diagnostics(self.last_log_ns)
         self.flush()
         self._write_inputs()
+        self.drain()
 
     def _cycle(self, now_ns, log_ns):
         """Run a cycle at ``now_ns``: begun now, solved now or with the next batch."""
@@ -549,10 +586,10 @@ class _Replayer:
             topics, datas, log_times = self._with_records(
                 (topics, datas, log_times), records, predicted, slots, pending
             )
-        if datas:
-            self.recorder.write_many(topics, datas, log_times)
         self.timing['cycle'] += solved - started + finishing
         self.timing['write'] += clock() - solved - finishing - other
+        if datas:
+            self._queue(topics, datas, log_times)  # its own 'write' time when it drains
         last, log_ns, due = pending[-1]
         if due and problems[-1] is None:
             self._jobs(last.time_ns, log_ns)
@@ -581,9 +618,15 @@ class _Replayer:
         cycle_log_times = [pending[k][1] for k in predicted]
         whole = len(predicted) == len(pending)
         for offset, (topic, (names, values)) in enumerate(records.items()):
-            encoded = self._encoder(topic, names).encode_many(
-                stamps, values if whole else values[predicted]
-            )
+            encoder = self._encoder(topic, names)
+            chosen = values if whole else values[predicted]
+            rows = encoder.encode_rows(stamps, chosen)
+            if rows is None:
+                encoded = encoder.encode_many(stamps, chosen)
+            else:  # views of one block: no bytes object (and no copy) a message
+                size = rows.shape[1]
+                flat = memoryview(rows.reshape(-1))
+                encoded = [flat[k : k + size] for k in range(0, len(flat), size)]
             out_topics[first + offset] = self.out_topics[topic]
             out_datas[first + offset] = np.fromiter(encoded, dtype=object, count=len(encoded))
             out_log_times[first + offset] = cycle_log_times
@@ -809,9 +852,14 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
                     decoded.append(decoders[connection.id](raw))
             except Exception as exc:  # noqa: BLE001 - a message that does not parse: the same
                 error = exc
-            timing['read'] += time.perf_counter() - t0
+            t1 = time.perf_counter()
+            timing['read'] += t1 - t0
             if check_blocks and decoded:
                 _check_blocks(batch, decoded, vibration, replayer.core.sensor_limits)
+                t2 = time.perf_counter()
+                timing['checks'] += t2 - t1
+                t1 = t2
+            staged = sum(timing.values())  # what the stages below take is not 'feed'
             if progress is None:
                 for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
                     topic, role = route[connection.id]
@@ -825,6 +873,7 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
                     count += 1
                     if count % PROGRESS_EVERY == 0:
                         progress((log_ns - start) / span)
+            timing['feed'] += time.perf_counter() - t1 - (sum(timing.values()) - staged)
             if decoded:
                 first = batch[0][1] if first is None else first
                 last = batch[len(decoded) - 1][1]
@@ -833,7 +882,10 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
             read_error = f'{at}: {type(error).__name__}: {error}'
         replayer.finish()
     finally:
-        replayer.recorder.close()
+        try:
+            replayer.drain()  # what was queued before an error, too (nothing after finish)
+        finally:
+            replayer.recorder.close()
     return _Run(replayer, first, last, ignored, read_error)
 
 
@@ -881,6 +933,11 @@ def _vibration_rate(source, inputs, values, given, notices):
     values = {**values, 'vibration_sample_rate_hz': measured.rate_hz}
     check_settings(values)  # e.g. too short a window at this rate: the ConfigError names it
     return values, 'from the bag'
+
+
+def _with_other(timing, elapsed):
+    """Return ``timing`` with 'other': what of ``elapsed`` [s] is in none of its stages."""
+    return {**timing, 'other': max(elapsed - sum(timing.values()), 0.0)}
 
 
 def _trouble(replayer):
@@ -1027,7 +1084,7 @@ def replay_bag(
             verdict=verdict_of(replayer.diagnoses),
             sensor_fault_blocks=replayer.core.sensor_faults,
             sensor_fault=replayer.core.first_sensor_fault,
-            timing=dict(replayer.timing),
+            timing=_with_other(replayer.timing, elapsed),
             batches=replayer.batches,
             settings=dict(values),
             notices=tuple(notices + replayer.notices),
