@@ -445,3 +445,36 @@ def test_fast_reader_raises_on_a_damaged_chunk_after_the_good_ones(tmp_path):
                 pass
     assert 0 < len(got) < 3000
     assert os.path.getsize(path) == len(data)
+
+
+def test_segment_file_commits_small_and_large_pieces_in_order(tmp_path):
+    """Small writes gathered, large bytes kept as they are: the file is every byte, in order."""
+    from acbb_ros.bag.writer import _SEPARATE_PIECE, _WRITEV_PIECES, _SegmentFile
+
+    rng = np.random.default_rng(3)
+    segment = _SegmentFile(tmp_path / 'seg.mcap')
+    expected = bytearray()
+    # More pieces than one writev takes, large ones (bytes) between runs of small ones, a
+    # bytearray and a memoryview among them (copied: they could change after the write).
+    for k in range(3 * _WRITEV_PIECES):
+        size = _SEPARATE_PIECE + int(rng.integers(0, 999)) if k % 3 == 0 else int(k % 17)
+        piece = rng.integers(0, 256, size=size, dtype=np.uint8).tobytes()
+        if k % 7 == 1:
+            piece = bytearray(piece)
+        elif k % 11 == 2:
+            piece = memoryview(piece)
+        assert segment.write(piece) == size
+        expected += piece
+        if isinstance(piece, bytearray):
+            piece[:] = bytes(len(piece))  # changed after the write: not in the file
+        assert segment.tell() == len(expected)
+        if k == _WRITEV_PIECES:
+            segment.commit()
+            assert segment.pending == 0 and segment.committed == len(expected)
+    assert segment.pending == segment.tell() - segment.committed > 0
+    segment.commit()
+    assert (tmp_path / 'seg.mcap').read_bytes() == expected
+    segment.write(b'dropped')
+    segment.end_with(b'tail')
+    segment.close()
+    assert (tmp_path / 'seg.mcap').read_bytes() == expected + b'tail'

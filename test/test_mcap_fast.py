@@ -6,14 +6,14 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from acbb_ros.bag.mcap_fast import FastChunkBuilder, use_fast_chunks
+from acbb_ros.bag.mcap_fast import LIBRARY_ZSTD_LEVEL, FastChunkBuilder, use_fast_chunks
 
 
-def _write(fast, chunk_size, compression):
+def _write(fast, chunk_size, compression, **options):
     stream = io.BytesIO()
     writer = Writer(stream, chunk_size=chunk_size, compression=compression)
     if fast:
-        assert use_fast_chunks(writer)
+        assert use_fast_chunks(writer, **options)
     writer.start(profile='ros2', library='test')
     schema = writer.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data')
     channels = [writer.register_channel(f'/t{k}', 'cdr', schema) for k in range(3)]
@@ -36,6 +36,29 @@ def test_same_bytes_as_the_library(chunk_size, compression):
     messages = list(make_reader(io.BytesIO(fast)).iter_messages(log_time_order=False))
     assert len(messages) == 500
     assert [m.sequence for _, _, m in messages] == list(range(500))
+
+
+@pytest.mark.parametrize('chunk_size', [1024, 64 * 1024, 1024 * 1024])
+def test_own_chunk_records_are_the_librarys_at_its_zstd_level(chunk_size):
+    """Chunks compressed here and written straight to the stream: the library's file.
+
+    At the library's zstd level (3) and with chunk CRCs, every byte (the chunk
+    records, message indexes, summary offsets) is the library's.
+    """
+    slow = _write(False, chunk_size, CompressionType.ZSTD)
+    fast = _write(True, chunk_size, CompressionType.ZSTD, zstd_level=LIBRARY_ZSTD_LEVEL)
+    assert fast == slow
+
+
+@pytest.mark.parametrize('chunk_size', [1024, 1024 * 1024])
+def test_offline_chunks_read_back_whole(chunk_size):
+    """zstd at a fast level, no chunk CRC (the replay's output): every message read back."""
+    data = _write(True, chunk_size, CompressionType.ZSTD, zstd_level=-3, chunk_crc=False)
+    messages = list(make_reader(io.BytesIO(data)).iter_messages(log_time_order=False))
+    assert [m.sequence for _, _, m in messages] == list(range(500))
+    assert [m.data for _, _, m in messages] == [
+        bytes([i % 251]) * (i * 37 % 3000) for i in range(500)
+    ]
 
 
 def test_installed_only_into_a_chunking_writer():

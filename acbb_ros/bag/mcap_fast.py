@@ -58,6 +58,13 @@ MESSAGE_HEADER_SIZE = _HEADER_DTYPE.itemsize
 _INDEX_HEADER = struct.Struct('<BQHI')
 #: Bytes of a message index record after its length field, besides the entries.
 _INDEX_FIELDS = 6
+#: A chunk record up to its compression string: opcode, length, message start and end time,
+#: uncompressed size and CRC, the compression string's length.
+_CHUNK_HEAD = struct.Struct('<BQQQQII')
+#: Bytes of a chunk record after its length field, besides the compression string and data:
+#: the three times and sizes (24), the CRC (4), the string's length (4), the data's (8).
+_CHUNK_FIELDS = 40
+_LENGTH = struct.Struct('<Q')
 
 
 class FastMessageIndex(MessageIndex):
@@ -322,12 +329,17 @@ def _finalize_chunk(self, compressor, crc=True):
     )
     flush()
     chunk_start_offset = stream.tell()
-    chunk.write(records)
+    if getattr(self, '_Writer__enable_data_crcs', True):  # the CRC is taken in flush()
+        chunk.write(records)
+        flush()
+        chunk_length = stream.tell() - chunk_start_offset
+    else:
+        chunk_length = _write_chunk(stream, chunk)
     index = ChunkIndex(
         message_start_time=chunk.message_start_time,
         message_end_time=chunk.message_end_time,
         chunk_start_offset=chunk_start_offset,
-        chunk_length=records.count,
+        chunk_length=chunk_length,
         message_index_offsets={},
         message_index_length=0,
         compression=chunk.compression,
@@ -344,6 +356,26 @@ def _finalize_chunk(self, compressor, crc=True):
     flush()
     self._Writer__chunk_indices.append(index)
     builder.reset()
+
+
+def _write_chunk(stream, chunk):
+    """Write ``chunk``'s record as ``Chunk.write`` does, straight to ``stream``; its length.
+
+    The compressed bytes are not copied into a record builder and out again.
+    """
+    name = chunk.compression.encode()
+    head = _CHUNK_HEAD.pack(
+        Opcode.CHUNK,
+        _CHUNK_FIELDS + len(name) + len(chunk.data),
+        chunk.message_start_time,
+        chunk.message_end_time,
+        chunk.uncompressed_size,
+        chunk.uncompressed_crc,
+        len(name),
+    )
+    stream.write(head + name + _LENGTH.pack(len(chunk.data)))
+    stream.write(chunk.data)
+    return len(head) + len(name) + _LENGTH.size + len(chunk.data)
 
 
 def use_fast_chunks(writer, zstd_level=None, chunk_crc=True):

@@ -95,6 +95,11 @@ MESSAGE_RECORD_OVERHEAD = 31
 #: Runs shorter than this go to :meth:`BagRecorder.write_many` message by message: its fixed
 #: cost (~20 numpy calls, ~30 us) is that of a few write() calls (~8 us each).
 BULK_MIN_MESSAGES = 8
+#: A write to a segment file of this many bytes or more (a compressed chunk) is kept as its
+#: own piece until committed instead of being copied into the buffer of small writes.
+_SEPARATE_PIECE = 64 * 1024
+#: Pieces handed to one os.writev at most (IOV_MAX is 1024 on Linux).
+_WRITEV_PIECES = 512
 #: Shortest sleep of the flush thread [s], so that it never spins.
 MIN_FLUSH_WAIT_S = 0.001
 #: How often free space is checked (low-space warning, resuming) [s]:
@@ -399,21 +404,34 @@ class _SegmentFile:
     The MCAP writer writes into memory; :meth:`commit` hands the pieces to
     the operating system and, if the disk refuses part of them, cuts the
     file back to where it was, so the file always ends after a complete
-    record. What was not committed stays buffered.
+    record. What was not committed stays buffered. Small writes are
+    gathered in one buffer; a large one (a compressed chunk) is kept as it
+    is, not copied, and handed over with the others in one ``writev``.
     """
 
     def __init__(self, path: Path):
         self.path = path
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
         self.committed = 0  #: bytes in the file [bytes]
-        self._buffer = bytearray()
+        self._pieces = []  # bytes not yet committed, in order, the last one may be _tail
+        self._tail = None  # the bytearray small writes go into (the last piece), or None
+        self._pending = 0
 
     def write(self, data) -> int:
-        self._buffer += data
-        return len(data)
+        size = len(data)
+        if size >= _SEPARATE_PIECE and type(data) is bytes:  # immutable: kept, not copied
+            self._pieces.append(data)
+            self._tail = None
+        else:
+            if self._tail is None:
+                self._tail = bytearray()
+                self._pieces.append(self._tail)
+            self._tail += data
+        self._pending += size
+        return size
 
     def tell(self) -> int:
-        return self.committed + len(self._buffer)
+        return self.committed + self._pending
 
     def flush(self) -> None:
         """Nothing: the recorder commits (the MCAP writer calls this in ``flush``)."""
@@ -421,31 +439,40 @@ class _SegmentFile:
     @property
     def pending(self) -> int:
         """Bytes written by the MCAP writer but not yet committed [bytes]."""
-        return len(self._buffer)
+        return self._pending
 
     def commit(self) -> None:
-        """Write the buffer to the file; on an error cut back to the old end, keep it, raise."""
-        if not self._buffer:
+        """Write the pieces to the file; on an error cut back to the old end, keep them, raise."""
+        if not self._pending:
             return
         written = 0
-        with memoryview(self._buffer) as view:
-            try:
-                while written < len(view):
-                    written += os.write(self._fd, view[written:])
-            except OSError:
-                if written:
-                    try:
-                        os.ftruncate(self._fd, self.committed)
-                        os.lseek(self._fd, self.committed, os.SEEK_SET)
-                    except OSError:
-                        pass
-                raise
+        views = [memoryview(piece) for piece in self._pieces]
+        try:
+            while views:
+                done = os.writev(self._fd, views[:_WRITEV_PIECES])
+                written += done
+                while views and done >= len(views[0]):  # drop what went out whole
+                    done -= len(views.pop(0))
+                if done:
+                    views[0] = views[0][done:]
+        except OSError:
+            if written:
+                try:
+                    os.ftruncate(self._fd, self.committed)
+                    os.lseek(self._fd, self.committed, os.SEEK_SET)
+                except OSError:
+                    pass
+            raise
+        finally:
+            for view in views:
+                view.release()
         self.committed += written
-        self._buffer.clear()
+        self._pieces, self._tail, self._pending = [], None, 0
 
     def end_with(self, data: bytes) -> None:
         """Drop what is not committed and commit ``data`` after the last complete piece."""
-        self._buffer = bytearray(data)
+        self._pieces, self._tail, self._pending = [], None, 0
+        self.write(bytes(data))
         self.commit()
 
     def fsync(self) -> None:
