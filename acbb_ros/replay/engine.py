@@ -106,9 +106,9 @@ _NUMBER = re.compile(r'[-+]?\d+(\.\d*)?([eE][-+]?\d+)?')
 #: next diagnosis (once per diagnosis.period_s, 1 s) or signature; the cap
 #: only bounds the memory of long stretches without either (~20 kB a step).
 BATCH_STEPS = 256
-#: Inputs copied to the output bag while no cycle is pending are written in runs of at most
-#: this many (one BagRecorder.write_many each: ~1 us a message instead of ~8 us one by one);
-#: any other output written first flushes the run, so the order is that of one write each.
+#: Inputs copied to the output bag while no cycle is pending are handed to the output queue
+#: once this many wait (checked after each batch of messages read: memory stays bounded in a
+#: bag without cycles); any other output written first takes them along, in order.
 INPUT_RUN = 256
 #: Records for the output bag are queued and handed to BagRecorder.write_many in runs of at
 #: least this many (about a 1-MiB chunk of a rig replay's): each run costs ~0.2 ms of numpy
@@ -346,11 +346,15 @@ class _Replayer:
     def write_input(self, topic, data, log_ns):
         """Copy an input message to the output bag.
 
-        It goes after the records of any cycle still pending.
+        It goes after the records of any cycle still pending. (The message loop
+        appends to ``_writes`` itself and calls :meth:`inputs_written` per batch.)
         """
-        writes = self._writes
-        writes.append((topic, data, log_ns))
-        if not self._pending and len(writes) >= INPUT_RUN:
+        self._writes.append((topic, data, log_ns))
+        self.inputs_written()
+
+    def inputs_written(self):
+        """Hand a long run of copied inputs on while no cycle is pending (bounded memory)."""
+        if not self._pending and len(self._writes) >= INPUT_RUN:
             self._write_inputs()
 
     def _write_inputs(self):
@@ -831,7 +835,6 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
     read_error = ''
     count = 0
     try:
-        write = replayer.write_input
         feed = replayer.feed
         timing = replayer.timing
         # Batches of messages (a chunk's worth) read and decoded at once, then fed in order.
@@ -860,19 +863,22 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
                 timing['checks'] += t2 - t1
                 t1 = t2
             staged = sum(timing.values())  # what the stages below take is not 'feed'
+            # Each input is copied to the output (replayer.write_input, inlined: one call a
+            # message less) before it is fed: it goes before the records of the cycle it starts.
             if progress is None:
                 for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
                     topic, role = route[connection.id]
-                    write(topic, raw, log_ns)
+                    replayer._writes.append((topic, raw, log_ns))
                     feed(role, msg, log_ns)
             else:
                 for (connection, log_ns, raw), msg in zip(batch, decoded, strict=False):
                     topic, role = route[connection.id]
-                    write(topic, raw, log_ns)
+                    replayer._writes.append((topic, raw, log_ns))
                     feed(role, msg, log_ns)
                     count += 1
                     if count % PROGRESS_EVERY == 0:
                         progress((log_ns - start) / span)
+            replayer.inputs_written()
             timing['feed'] += time.perf_counter() - t1 - (sum(timing.values()) - staged)
             if decoded:
                 first = batch[0][1] if first is None else first
