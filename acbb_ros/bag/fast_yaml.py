@@ -15,7 +15,8 @@ every plain scalar resolves to the same tag under both resolvers (ruamel's
 own resolver is asked), and is a string, null, bool in the spelling both
 share, a decimal integer without leading zeros or underscores, or a
 decimal fraction; no explicit tags beyond those, no merge keys, no
-duplicate keys (ruamel refuses them), no ``%YAML`` directive. Anything else,
+duplicate keys (ruamel refuses them), no ``%YAML`` directive, no anchor or
+alias, no character YAML does not allow in a stream. Anything else,
 and any error, goes to ruamel itself, which then gives its own result or
 error. rosbag2's metadata (names, types, integers, QoS words) always takes
 the fast route.
@@ -42,6 +43,12 @@ _SAME_VALUES = {
     _INT: re.compile(r'[-+]?(?:0|[1-9][0-9]*)\Z'),
     _FLOAT: re.compile(r'[-+]?(?:[0-9]+\.[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?\Z'),
 }
+#: Text that ruamel alone reads: an anchor or alias anywhere (the loaders disagree on what
+#: belongs to its name: ``&0:`` is an anchor on a key in one, the anchor ``0:`` in the other),
+#: and characters YAML does not allow in a stream (ruamel refuses some that libyaml takes).
+_RUAMEL_ONLY = re.compile(
+    '[&*]|[^\x09\x0a\x0d\x20-\x7e\x85\xa0-\ud7ff\ue000-\ufffd\U00010000-\U0010ffff]'
+)
 _LOADER = getattr(yaml, 'CSafeLoader', None)
 _LOCK = threading.Lock()
 
@@ -115,7 +122,7 @@ def _key(node):
 
 def load(text):
     """Return ``YAML(typ='safe').load(text)`` of ruamel, through libyaml where they agree."""
-    if _LOADER is not None and '%YAML' not in text:
+    if _LOADER is not None and '%YAML' not in text and not _RUAMEL_ONLY.search(text):
         try:
             loader = _LOADER(text)
             try:
