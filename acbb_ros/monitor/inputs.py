@@ -191,13 +191,34 @@ def sensor_problems(blocks, limits):
     count, n = blocks.shape
     with np.errstate(invalid='ignore', over='ignore'):
         lows, highs = blocks.min(axis=1), blocks.max(axis=1)
-        at_low = np.count_nonzero(blocks == lows[:, None], axis=1).tolist()
-        at_high = np.count_nonzero(blocks == highs[:, None], axis=1).tolist()
-        repeats = (n - 1 - np.count_nonzero(blocks[:, 1:] != blocks[:, :-1], axis=1)).tolist()
+        at_low = np.count_nonzero(blocks == lows[:, None], axis=1)
+        at_high = np.count_nonzero(blocks == highs[:, None], axis=1)
+        repeats = n - 1 - np.count_nonzero(blocks[:, 1:] != blocks[:, :-1], axis=1)
         deviation = blocks - (blocks.sum(axis=1) / n)[:, None]
-        mean_squares = ((deviation * deviation).sum(axis=1) / n).tolist()
+        mean_squares = np.multiply(deviation, deviation, out=deviation).sum(axis=1) / n
+        # The rows where a check of _sensor_verdict could fire (its tests, vectorized; NaN
+        # fails every comparison, so a row that is not finite is among them): only they
+        # go through it, the others have no problem (the verdict of a live block, in
+        # Python, was most of the cost).
+        peaks = np.maximum(-lows, highs)
+        at_peak = np.where(highs == peaks, at_high, 0) + np.where(-lows == peaks, at_low, 0)
+        rms = np.sqrt(np.maximum(mean_squares, 0.0))  # math.sqrt's correctly rounded root
+        quiet = (
+            (highs - lows > limits.flat_ptp)
+            & ~((at_peak > 1) & (at_peak >= limits.clip_fraction * n))
+            & ((n < limits.stuck_run) | (repeats < limits.stuck_run - 1))
+            & (rms >= limits.min_rms)
+            & (rms <= limits.max_rms)
+        )
+    at_low, at_high, repeats = at_low.tolist(), at_high.tolist(), repeats.tolist()
+    mean_squares = mean_squares.tolist()
     out = []
-    for k, (low, high) in enumerate(zip(lows.tolist(), highs.tolist(), strict=True)):
+    for k, (low, high, fine) in enumerate(
+        zip(lows.tolist(), highs.tolist(), quiet.tolist(), strict=True)
+    ):
+        if fine:
+            out.append(((low, high), None))
+            continue
 
         def equal_to(level, k=k, low=low):
             return at_low[k] if level == low else at_high[k]
