@@ -65,6 +65,7 @@ def _ruamel_resolver():
     return VersionedResolver(), ScalarNode
 
 
+@functools.lru_cache(maxsize=4096)  # a metadata text repeats its QoS words and numbers
 def _ruamel_tag(value):
     """Return the tag ruamel's (YAML 1.2) resolver gives a plain scalar ``value``."""
     resolver, node = _ruamel_resolver()
