@@ -6,7 +6,10 @@ writing, opening and closing the bags, feeding the inputs and beginning and fini
 cycles), each the median of ``--replays`` replays after a warm-up one; with ``--baseline REV``
 (default ``main``) the same in a checkout of REV, the two alternating in fresh processes for
 ``--rounds`` rounds. The machine is shared: the ratio "rest / (solve + signature + diagnosis)"
-of the same replays is the steadier figure. This is not a test; nothing asserts a time.
+of the same replays is the steadier figure. The rest is split further by the replay's own
+stages (``ReplayResult.timing``, its clock made the CPU clock here): read, write, the sensor
+checks, feed (the message loop's other work) and other (opening and closing the bags, ...);
+a stage a revision does not have shows as '-'. This is not a test; nothing asserts a time.
 
     python benchmarks/bench_plumbing.py [--baseline main] [--rounds 3] [--replays 3]
 """
@@ -27,13 +30,23 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _baseline as baseline  # noqa: E402
 
 PARTS = ('total', 'solve', 'signature', 'diagnosis', 'rest')
+#: The stages of ReplayResult.timing that are part of the rest (where a revision has them).
+STAGES = ('read', 'write', 'checks', 'feed', 'other')
 
 
 def measure(bag, replays):
     """The medians of PARTS over ``replays`` replays of ``bag`` in this process [s CPU]."""
+    import types
+
     from acbb_ros.model import solver
     from acbb_ros.monitor import core
+    from acbb_ros.replay import engine
     from acbb_ros.replay.engine import replay_bag
+
+    # The replay's stage clock (perf_counter) made the CPU clock: its stages in CPU seconds.
+    engine.time = types.SimpleNamespace(
+        perf_counter=time.process_time, process_time=time.process_time, monotonic=time.monotonic
+    )
 
     spent = dict.fromkeys(PARTS[1:4], 0.0)
 
@@ -62,11 +75,12 @@ def measure(bag, replays):
     for k in range(replays + 1):
         spent.update(dict.fromkeys(spent, 0.0))
         started = time.process_time()
-        replay_bag(bag, out / 'out', report=False)
+        result = replay_bag(bag, out / 'out', report=False)
         total = time.process_time() - started
         if k:  # the first replay imports and warms up
-            rows.append({'total': total, **spent, 'rest': total - sum(spent.values())})
-    return {part: statistics.median(row[part] for row in rows) for part in PARTS}
+            stages = {name: result.timing[name] for name in STAGES if name in result.timing}
+            rows.append({'total': total, **spent, 'rest': total - sum(spent.values()), **stages})
+    return {part: statistics.median(row[part] for row in rows) for part in rows[0]}
 
 
 def main(argv=None):
@@ -114,6 +128,12 @@ def main(argv=None):
                 f'  round {round_} {label:>16}: total {f["total"]:.3f}  solve {f["solve"]:.3f}  '
                 f'signature {f["signature"]:.3f}  diagnosis {f["diagnosis"]:.3f}  '
                 f'rest {f["rest"]:.3f}  rest/(solve+signature+diagnosis) {f["rest"] / model:.2f}'
+            )
+            print(
+                f'  {"":>8} {"":>16}  rest: '
+                + '  '.join(
+                    f'{name} {f[name]:.3f}' if name in f else f'{name} -' for name in STAGES
+                )
             )
     print(f'  {baseline.load_text()} at the end')
     return 0
