@@ -201,10 +201,17 @@ _BYTE = struct.Struct('<B')
 
 def _put_string(out, size, text):
     """Append a CDR string at ``size`` bytes (4-aligned length, UTF-8, NUL); the new size."""
+    piece = _string_piece(text, -size % 4)
+    out.append(piece)
+    return size + len(piece)
+
+
+#: The diagnostics of a replay repeat their names, keys and many values every second.
+@functools.lru_cache(maxsize=2048)
+def _string_piece(text, pad):
+    """Return the bytes of a CDR string after ``pad`` bytes of alignment."""
     data = text.encode()
-    pad = -size % 4
-    out.append(b'\x00' * pad + _U32.pack(len(data) + 1) + data + b'\x00')
-    return size + pad + 4 + len(data) + 1
+    return b'\x00' * pad + _U32.pack(len(data) + 1) + data + b'\x00'
 
 
 def _serialize_diagnostics_general(stamp_ns, statuses):
