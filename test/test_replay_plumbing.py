@@ -415,3 +415,49 @@ def test_the_collector_threshold_is_put_back(tmp_path):
     result = replay_bag(ROOT / 'bags' / 'healthy', tmp_path / 'out', report=False)
     assert result.ok and result.predictions > 0
     assert gc.get_threshold() == before
+
+
+# --------------------------------------------------------------------------
+# The core that checked the settings takes the bag's vibration rate
+
+
+def _output_records(bag):
+    """(topic, log time, data) of every message of a replay's output bag, diagnostics aside.
+
+    The diagnostics report the measured cycle time, which differs from run to run.
+    """
+    (path,) = Path(bag).glob('*.mcap')
+    with open(path, 'rb') as stream:
+        return [
+            (channel.topic, message.log_time, message.data)
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=False)
+            if channel.topic != '/diagnostics'
+        ]
+
+
+def test_a_rate_measured_in_the_bag_gives_what_a_core_made_for_it_gives(tmp_path):
+    """The settings' core, given the bag's rate (MonitorCore.apply): a fresh core's replay.
+
+    A 10 kHz bag: measured in the bag, the core made for the default 20 kHz is set up for
+    10 kHz without building its model again; given, the core is made for 10 kHz. The same
+    predictions, diagnoses and output records.
+    """
+    from acbb_ros.replay.engine import replay_bag
+    from acbb_ros.sim.sample_bags import synthesize_rig_bag
+
+    assert DEFAULTS['vibration_sample_rate_hz'] != 10_000.0  # else nothing is set up anew
+    bag = tmp_path / 'slow'
+    synthesize_rig_bag(bag, {'vibration_sample_rate_hz': 10_000.0, 'seed': 3}, duration_s=3.0)
+    measured = replay_bag(bag, tmp_path / 'measured', report=False)
+    given = replay_bag(
+        bag, tmp_path / 'given', {'vibration_sample_rate_hz': 10_000.0}, report=False
+    )
+    assert (measured.vibration_rate_source, given.vibration_rate_source) == (
+        'from the bag',
+        'given',
+    )
+    assert measured.settings == given.settings
+    assert measured.diagnoses and measured.diagnoses == given.diagnoses
+    assert (measured.predictions, measured.signatures) == (given.predictions, given.signatures)
+    records = _output_records(measured.output_bag)
+    assert records and records == _output_records(given.output_bag)

@@ -941,6 +941,27 @@ def _vibration_rate(source, inputs, values, given, notices):
     return values, 'from the bag'
 
 
+#: The settings build_model reads (acbb_ros.monitor.settings): a core whose settings differ
+#: from the wanted ones in none of these can take them with MonitorCore.apply and its model.
+def _model_setting(name):
+    return name in ('bearing', 'defect_enabled') or name.startswith(('defect.', 'model.'))
+
+
+def _core_for(core, values):
+    """Return a core of ``values``: ``core``, given them if its model is theirs; else None.
+
+    ``core`` has run nothing yet; ``MonitorCore.apply`` then sets it up as a new one of
+    ``values`` would be, without building the same BearingModel again (~2.5 ms).
+    """
+    if values == core.values:
+        return core
+    keys = values.keys() | core.values.keys()
+    if any(_model_setting(k) and values.get(k) != core.values.get(k) for k in keys):
+        return None
+    core.apply(core.model, check_settings(values))
+    return core
+
+
 def _with_other(timing, elapsed):
     """Return ``timing`` with 'other': what of ``elapsed`` [s] is in none of its stages."""
     return {**timing, 'other': max(elapsed - sum(timing.values()), 0.0)}
@@ -1019,7 +1040,6 @@ def replay_bag(
     """
     values = {**DEFAULTS, 'cycle_trigger': DEFAULT_TRIGGER, **(settings or {})}
     core = MonitorCore(values)  # settings errors before any output is created
-    checked = values
     if isinstance(batch_steps, bool) or not isinstance(batch_steps, int) or batch_steps < 0:
         raise ConfigError('batch_steps', f'must be a whole number >= 0, got {batch_steps!r}')
     topics = dict(topics or {})
@@ -1037,16 +1057,9 @@ def replay_bag(
                 source, inputs, values, 'vibration_sample_rate_hz' in (settings or {}), notices
             )
         out_dir = _prepare_out_dir(out_dir)
-        # The core that checked the settings runs the replay if they are still those.
-        run = _run(
-            source,
-            inputs,
-            values,
-            out_dir,
-            progress,
-            batch_steps,
-            core if values == checked else None,
-        )
+        # The core that checked the settings runs the replay if they are still those, or
+        # differ only in what its model does not depend on (the bag's vibration rate).
+        run = _run(source, inputs, values, out_dir, progress, batch_steps, _core_for(core, values))
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
             # rosbags opened the bag but a chunk is bad (it decompresses chunks
             # ahead, so the error can come before any message): start again
