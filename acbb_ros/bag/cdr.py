@@ -13,8 +13,40 @@ from rosbags.typesys import Stores, get_typestore
 
 @functools.lru_cache(maxsize=1)
 def typestore():
-    """Return the rosbags type store of ROS 2 Jazzy, loaded once."""
+    """Return the rosbags type store of ROS 2 Jazzy, loaded once (~0.1 s CPU)."""
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+@functools.lru_cache(maxsize=1)
+def message_store():
+    """Return a type store of the monitor's own types alone (:mod:`.jazzy_subset`).
+
+    The same definitions, digests and serialization as :func:`typestore` for
+    those types, for ~0.01 s instead of ~0.1 s: what a replay or a recorder
+    needs. Other types need :func:`typestore`.
+    """
+    from acbb_ros.bag.jazzy_subset import FIELDDEFS
+
+    store = get_typestore(Stores.EMPTY)
+    store.register(FIELDDEFS)
+    return store
+
+
+class JazzyOnDemand:
+    """The Jazzy type store as rosbags' ``AnyReader(default_typestore=...)``, loaded on use.
+
+    ``AnyReader`` falls back on its default store only for a bag that carries
+    no message definitions (rosbag2 writes them into every MCAP file, and
+    Iron and later into sqlite3 bags too), and then reads only its
+    ``fielddefs``: most bags open without loading the whole store.
+    """
+
+    def __bool__(self):
+        return True
+
+    @property
+    def fielddefs(self):
+        return typestore().fielddefs
 
 
 def _stamp(ts, stamp_ns):
@@ -31,7 +63,7 @@ def serialize_joint_state(stamp_ns, frame_id, names, values):
 
     The slow, general way.
     """
-    ts = typestore()
+    ts = message_store()
     msg = ts.types['sensor_msgs/msg/JointState'](
         header=_header(ts, stamp_ns, frame_id),
         name=list(names),
@@ -216,7 +248,7 @@ def _string_piece(text, pad):
 
 def _serialize_diagnostics_general(stamp_ns, statuses):
     """:func:`serialize_diagnostics` with the rosbags type store's serializer."""
-    ts = typestore()
+    ts = message_store()
     status = ts.types['diagnostic_msgs/msg/DiagnosticStatus']
     key_value = ts.types['diagnostic_msgs/msg/KeyValue']
     msg = ts.types['diagnostic_msgs/msg/DiagnosticArray'](

@@ -12,7 +12,7 @@ import dataclasses
 import shutil
 import tempfile
 from pathlib import Path
-from acbb_ros.bag.cdr import typestore
+from acbb_ros.bag.cdr import JazzyOnDemand
 from acbb_ros.errors import ReplayError
 from acbb_ros.bag.fast_yaml import libyaml_for_rosbags
 from acbb_ros.bag.salvage import salvage
@@ -137,7 +137,7 @@ class BagSource:
         problem = None
         if not unlisted:
             try:
-                self.reader = AnyReader([self.path], default_typestore=typestore())
+                self.reader = AnyReader([self.path], default_typestore=JazzyOnDemand())
                 with libyaml_for_rosbags():
                     self.reader.open()
                 return
@@ -184,7 +184,7 @@ class BagSource:
             f'{recovery.where}, {(recovery.last_ns - recovery.first_ns) * 1e-9:.2f} s'
         )
         try:
-            self.reader = AnyReader([target], default_typestore=typestore())
+            self.reader = AnyReader([target], default_typestore=JazzyOnDemand())
             with libyaml_for_rosbags():
                 self.reader.open()
         except Exception as exc:  # noqa: BLE001
