@@ -349,6 +349,8 @@ class MonitorCore:
         self.diagnosis = None  # the newest Diagnosis
         self.verdict_withdrawn = False  # whether `fault` said 'not assessed' since that Diagnosis
         self.last_diagnosis_ns = None
+        # (values, model, DiagnosisConfig, PassageTimeModel) of the last diagnosis job.
+        self._diagnosis_setup = (None, None, None, None)
         # Why the last diagnosis job ran on kinematic orders (no prediction), or None.
         self.diagnosis_fallback = None
         self.sensor_limits = self._sensor_limits(values)
@@ -935,7 +937,19 @@ class MonitorCore:
             diagnose,
         )  # only when used (~0.2 s of imports)
 
-        config = DiagnosisConfig(line_frequency=self.values['diagnosis.line_frequency_hz'])
+        rate, signature, model = self.vibration.sample_rate, self.signature, self.model
+        # The configuration and the model's mapping from defect length to passage time (for
+        # the size estimate) follow from the settings and the model alone: built once for
+        # them (both are frozen), not once a job (~0.1 ms a window).
+        setup = self._diagnosis_setup
+        if setup[0] is not self.values or setup[1] is not model:
+            setup = self._diagnosis_setup = (
+                self.values,
+                model,
+                DiagnosisConfig(line_frequency=self.values['diagnosis.line_frequency_hz']),
+                PassageTimeModel.from_model(model) if model.defect is not None else None,
+            )
+        config, passage = setup[2:]
 
         if self.previous is not None:
             # The characteristic orders at the loaded contact angle of the last prediction.
@@ -947,9 +961,6 @@ class MonitorCore:
             # kinematic orders at the free contact angle still place the lines.
             order = FaultOrders.from_bearing(self.model.bearing)
             self.diagnosis_fallback = self.solution_problem or 'no converged prediction yet'
-        rate, signature, model = self.vibration.sample_rate, self.signature, self.model
-        # The model's mapping from defect length to passage time, for the size estimate.
-        passage = PassageTimeModel.from_model(model) if model.defect is not None else None
         return lambda: (
             model,
             diagnose(
