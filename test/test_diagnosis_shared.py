@@ -21,6 +21,7 @@ from scipy import signal as sps
 from acbb_ros.cli.main import load_model
 from acbb_ros.diagnosis import fault
 from acbb_ros.diagnosis import hypotheses
+from acbb_ros.diagnosis import numerics
 from acbb_ros.diagnosis.fault import (
     PassageTimeModel,
     amplitude_spectrum,
@@ -410,3 +411,65 @@ def test_the_line_peaks_are_the_slices_first_largest_unmasked_bin():
                 i = _reference_peaks(centres, amplitude, masked)
                 np.testing.assert_array_equal(search.peaks, np.where(masked[i], centres, i))
                 np.testing.assert_array_equal(search.found, ~masked[i] & (ratio[i] >= 2.0))
+
+
+def _reference_cover(bins, centres, reach):
+    """_cover's definition: a slice of +-reach around each centre, clipped to the mask."""
+    mask = np.zeros(bins, dtype=bool)
+    for centre in centres:
+        mask[max(0, centre - reach) : centre + reach + 1] = True
+    return mask
+
+
+def test_the_cover_of_one_reach_is_the_slices():
+    rng = np.random.default_rng(4)
+    # Centres on the first and last bins and past the end (the slices' ends clip them),
+    # reach 0 (the centres alone) to wider than the mask; none at all.
+    for bins, reach in ((50, 2), (50, 0), (7, 9), (1149, 2), (300, 3)):
+        for count in (0, 1, 5, 40):
+            centres = rng.integers(0, bins + 4, size=count)
+            centres[: min(count, 2)] = (0, bins - 1)[: min(count, 2)]
+            expected = _reference_cover(bins, centres.tolist(), reach)
+            np.testing.assert_array_equal(hypotheses._cover(bins, centres, reach), expected)
+    # The shaft orders of a 1 s window as score_hypotheses gives them (a Python int reach).
+    centres = np.rint(np.arange(1, 35) / 0.03).astype(int)
+    expected = _reference_cover(1149, centres.tolist(), hypotheses.COINCIDENCE_BINS)
+    np.testing.assert_array_equal(
+        hypotheses._cover(1149, centres, hypotheses.COINCIDENCE_BINS), expected
+    )
+
+
+def test_the_spectrum_of_an_owned_envelope_is_amplitude_spectrum():
+    for n, rate in ((1000, 5000.0), (1000, 20000.0), (1201, 5000.0)):
+        x = np.random.default_rng(n).normal(size=n) ** 2  # a squared envelope: mean > 0
+        window = np.hanning(n)
+        n_fft = fault.next_fast_len(n)
+        expected = 2.0 * np.abs(np.fft.rfft((x - x.mean()) * window, n=n_fft)) / window.sum()
+        frequency, amplitude = fault._owned_amplitude_spectrum(x.copy(), rate)
+        # The same operations in the same order: the same numbers, not only to round-off.
+        np.testing.assert_array_equal(amplitude, amplitude_spectrum(x, rate)[1])
+        assert _close(amplitude, expected), (n, rate)
+        # The axis is kept per (length, rate) and cannot be changed by a caller.
+        np.testing.assert_array_equal(frequency, np.fft.rfftfreq(n_fft, 1.0 / rate))
+        assert not frequency.flags.writeable
+        public = amplitude_spectrum(x, rate)[0]
+        assert public.flags.writeable and public is not frequency
+
+
+def test_the_residual_of_a_centred_signal_is_prediction_residual():
+    x = np.random.default_rng(3).normal(size=4000) + 0.3
+    np.testing.assert_array_equal(
+        fault._centred_residual(x - x.mean()), fault.prediction_residual(x)
+    )
+    np.testing.assert_array_equal(
+        fault._centred_residual(x - x.mean(), 8), fault.prediction_residual(x, 8)
+    )
+
+
+def test_the_kept_toeplitz_index_gathers_scipys_toeplitz():
+    from scipy import linalg
+
+    r = np.random.default_rng(5).normal(size=40)
+    for size in (32, 5, 32, 1):
+        np.testing.assert_array_equal(r[numerics._toeplitz_index(size)], linalg.toeplitz(r[:size]))
+    assert not numerics._toeplitz_index(32).flags.writeable

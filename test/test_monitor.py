@@ -332,6 +332,39 @@ def test_diagnosis_due_needs_no_solution():
     )
 
 
+def test_diagnosis_jobs_share_the_configuration_until_the_settings_change():
+    """The DiagnosisConfig and size map a job uses are those the settings and model give, built
+    once for them: the same objects job after job, new ones (with the new values) after apply.
+    """
+    from acbb_ros.diagnosis.fault import DiagnosisConfig, PassageTimeModel
+
+    settings = {
+        'vibration_sample_rate_hz': 1000.0,
+        'diagnosis.window_s': 0.1,
+        'diagnosis.period_s': 0.1,
+    }
+    core = MonitorCore(settings)
+    core.on_speed(2000 * RPM, 0)
+    setups = []
+    for k in range(1, 9):
+        core.on_vibration(_noise(50), 50, k * S // 20)
+        job = core.diagnosis_job(k * S // 20)
+        if job is not None:
+            core.accept_diagnosis(*job())
+            setups.append(core._diagnosis_setup)
+        if k == 5:
+            core.apply(*core.reconfigure({**settings, 'diagnosis.line_frequency_hz': 60.0}))
+    assert len(setups) >= 4
+    model = setups[0][1]
+    passage = PassageTimeModel.from_model(model) if model.defect is not None else None
+    assert setups[0][2] == DiagnosisConfig() and setups[0][3] == passage
+    before = [s for s in setups if s[0] is setups[0][0]]
+    after = [s for s in setups if s[0] is not setups[0][0]]
+    assert len(before) >= 2 and len(after) >= 1
+    assert all(s[2] is before[0][2] and s[3] is before[0][3] for s in before)
+    assert after[0][2] == DiagnosisConfig(line_frequency=60.0) and after[0][1] is core.model
+
+
 def test_diagnosis_waits_for_a_window_of_usable_speeds():
     """A window holding a zero or unknown speed cannot be order-tracked: not due until it has slid
     past.

@@ -754,14 +754,31 @@ def amplitude_spectrum(x, rate):
     Returns (frequency [1/unit of 1/rate], amplitude): a component
     c cos(2 pi f t) shows as c at f when f sits on a bin.
     """
-    x = np.asarray(x, dtype=float)
+    frequency, amplitude = _owned_amplitude_spectrum(np.array(x, dtype=float), rate)
+    return frequency.copy(), amplitude
+
+
+def _owned_amplitude_spectrum(x, rate):
+    """:func:`amplitude_spectrum` of a float array x the caller hands over (mean removed).
+
+    x is centred and windowed in place (it is not used afterwards: no copy of it), and
+    the frequency axis is :func:`_frequency_axis`'s read-only one, shared between calls.
+    """
     window, window_sum = _hann(len(x))
     n_fft = next_fast_len(len(x))
-    windowed = x - x.mean()
-    windowed *= window
-    amplitude = np.abs(_fft.rfft(windowed, n=n_fft))
+    x -= x.mean()
+    x *= window
+    amplitude = np.abs(_fft.rfft(x, n=n_fft))
     amplitude *= 2.0 / window_sum
-    return _fft.rfftfreq(n_fft, 1.0 / rate), amplitude
+    return _frequency_axis(n_fft, float(rate)), amplitude
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _frequency_axis(n_fft, rate):
+    """``numpy.fft.rfftfreq(n_fft, 1 / rate)``, read-only: built once per length and rate."""
+    frequency = _fft.rfftfreq(n_fft, 1.0 / rate)
+    frequency.flags.writeable = False
+    return frequency
 
 
 def envelope_spectrum(signal, sample_rate, band=None):
@@ -1288,7 +1305,11 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     (the first ``order`` samples, where the filter has no history, dropped).
     """
     x = np.asarray(signal, dtype=float)
-    x = x - x.mean()
+    return _centred_residual(x - x.mean(), order)
+
+
+def _centred_residual(x, order=SIZE_AR_ORDER):
+    """:func:`prediction_residual` of ``x`` whose mean is removed already (x - its mean)."""
     r = _lag_products(x, order) if 0 < order < len(x) else _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
     coefficients = solve_yule_walker(r[: order + 1])  # Toeplitz: T(r[:order]) a = r[1:]
@@ -1297,20 +1318,20 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
 
 
-def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
+def _entry_exit_separation(centred, fs, speed, mean_speed, tracked, spr, passage_period):
     """
     Measured entry-to-exit lag [s at the mean speed] and its standard uncertainty, or a reason.
 
-    The signal is whitened (:func:`prediction_residual`), squared and
+    The signal (``centred``: x minus its mean; ``mean_speed``: the mean of ``speed``) is
+    whitened (:func:`prediction_residual`), squared and
     smoothed; its autocorrelation has a peak at the entry-exit lag. In the
     order-tracked case this is done in the shaft-angle domain (the lag is then
     constant in angle through a speed change) and converted to time at the
     mean speed. Returns (lag, standard uncertainty, None) or (None, None,
     reason).
     """
-    power = prediction_residual(x) ** 2
-    power = np.convolve(power, SIZE_SMOOTHING, mode='same')
-    mean_speed = float(np.mean(speed))
+    power = _centred_residual(centred)
+    power = np.convolve(np.square(power, out=power), SIZE_SMOOTHING, mode='same')
     if tracked:
         power, spr = order_track(power, fs, speed[SIZE_AR_ORDER:], spr)
         rate = spr * mean_speed / (2 * math.pi)  # angle samples per second at the mean speed
@@ -1720,9 +1741,9 @@ def diagnose(
     spr = None
     if tracked:
         envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)
-        axis, amplitude = amplitude_spectrum(envelope, spr)
+        axis, amplitude = _owned_amplitude_spectrum(envelope, spr)
     else:
-        axis, amplitude = amplitude_spectrum(envelope, fs)
+        axis, amplitude = _owned_amplitude_spectrum(envelope, fs)
         axis = axis / shaft_frequency
     floor_half_width = FLOOR_HALF_WIDTH * min(fundamentals)
     if top + floor_half_width > axis[-1]:
@@ -1778,7 +1799,13 @@ def diagnose(
         period_order = matched_order if matched_order is not None else order
         passage_period = 1.0 / (period_order * shaft_frequency)
         passage_time, standard, size_note = _entry_exit_separation(
-            x, fs, speed, tracked, spr, passage_period
+            x - x.mean() if centred is None else centred,
+            fs,
+            speed,
+            mean_speed,
+            tracked,
+            spr,
+            passage_period,
         )
         if passage_time is None:
             size_note += _smallest_size_note(defect_passage_time, fs, mean_speed)

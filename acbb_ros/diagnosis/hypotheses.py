@@ -510,16 +510,31 @@ def _cover(bins, centres, reaches):
     """
     Bool mask (len ``bins``) of the positions within ``reaches`` of ``centres`` (all >= 0).
 
-    ``reaches``: one number for all, or one per centre. A slice per centre over Python
-    ints: for the few to few dozen lines of a spectrum as cheap as counting the
-    intervals' starts and ends with numpy (``bincount``, then ``cumsum``) for the ~34
-    shaft orders of a 1 s window, and about twice as cheap for a dozen family lines.
+    ``reaches``: one number for all (gathered at once from an offset table), or one per
+    centre (a slice per centre over Python ints: for the dozen or so lines of a family
+    about twice as cheap as the offset table or as counting the intervals' starts and
+    ends with numpy).
     """
     mask = np.zeros(bins, dtype=bool)
+    if np.ndim(reaches) == 0:
+        # One reach for all (the shaft orders, the line-frequency multiples): every covered
+        # position at once from the offsets -reach .. reach, those outside the mask dropped
+        # (what the slices' ends clip); ~half the cost of the loop for ~34 shaft orders.
+        index = (np.asarray(centres)[:, None] + _reach_offsets(int(reaches))).ravel()
+        mask[index[(index >= 0) & (index < bins)]] = True
+        return mask
     reaches = np.broadcast_to(reaches, np.shape(centres))
     for centre, reach in zip(np.asarray(centres).tolist(), reaches.tolist(), strict=True):
         mask[max(0, centre - reach) : centre + reach + 1] = True
     return mask
+
+
+@functools.lru_cache(maxsize=8)
+def _reach_offsets(reach):
+    """(2 reach + 1,) offsets -reach .. reach of :func:`_cover` (read-only), once per reach."""
+    offsets = np.arange(-reach, reach + 1)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):

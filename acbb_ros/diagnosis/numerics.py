@@ -426,9 +426,19 @@ def solve_yule_walker(r):
     stable. A singular T raises numpy.linalg.LinAlgError, as scipy's does.
     """
     r = np.asarray(r, dtype=float)
-    index = np.arange(len(r) - 1)
-    toeplitz = r[np.abs(index[:, None] - index[None, :])]
-    return np.linalg.solve(toeplitz, r[1:])
+    return np.linalg.solve(r[_toeplitz_index(len(r) - 1)], r[1:])
+
+
+@functools.lru_cache(maxsize=16)
+def _toeplitz_index(size):
+    """(size, size) indices |i - j| that gather a symmetric Toeplitz matrix (read-only).
+
+    The same for every window of one AR order: built once per order, not once a fit.
+    """
+    index = np.arange(size)
+    table = np.abs(index[:, None] - index[None, :])
+    table.flags.writeable = False
+    return table
 
 
 # --- cubic spline ---------------------------------------------------------------------------
