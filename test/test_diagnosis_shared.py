@@ -117,12 +117,15 @@ def test_the_eligible_levels_choose_what_the_whole_kurtogram_chooses(min_bandwid
         x += 3 * np.sin(2 * np.pi * 4200 * t) * (np.sin(2 * np.pi * 37 * t) > 0.98)
         band, kurtosis_map = fast_kurtogram(x, fs, min_bandwidth=min_bandwidth)
         centred = x - x.mean()
-        (_, chosen), rows, _ = fault._kurtogram(
+        (best, chosen), rows, _ = fault._kurtogram(
             centred, fault._fft.rfft(centred), fs, 6, min_bandwidth, eligible_only=True
         )
         assert chosen == band
         expected = [v for _, lo, hi, v in kurtosis_map.bands() if (lo, hi) == band]
         assert fault._band_kurtosis(rows, band) == expected[-1]
+        # diagnose takes the chosen band's kurtosis from the choice: the map's value (no
+        # choice, min_bandwidth above fs/2: -inf, and diagnose looks the band up instead).
+        assert best == expected[-1] if best > -math.inf else min_bandwidth > fs / 2
         # Only the levels down to the narrowest band that may be chosen are computed.
         assert len(rows) <= len(kurtosis_map.levels)
 

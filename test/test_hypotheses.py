@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from acbb_ros.cli.main import load_model
-from acbb_ros.diagnosis import FAULT_TYPE_CODES, FAULT_TYPES, FaultOrders
+from acbb_ros.diagnosis import FAULT_TYPE_CODES, FAULT_TYPES, FaultOrders, hypotheses
 from acbb_ros.diagnosis.fault import (
     DESIGN_FALSE_ALARM_RATE,
     DiagnosisConfig,
@@ -356,6 +356,31 @@ def test_mains_lines_explained_when_the_line_frequency_is_given():
     fault = mfpt_window(inner_race_fault_config(impulse_amplitude=2.5), MFPT.bpfi * 0.99, 3)
     d = diagnose(fault, MFPT_FS, MFPT_SHAFT, MFPT, DiagnosisConfig(line_frequency=60.0))
     assert d.fault_type == 'inner_race', d.message
+
+
+def test_no_line_frequency_scores_as_one_whose_lines_lie_beyond_the_spectrum():
+    """Without a line frequency no line is explained as mains: the verdict is that of a line
+    frequency whose first multiple lies past the spectrum (every line bin False), which takes
+    the line-frequency tests that score_hypotheses skips without one.
+    """
+    for x, orders in (
+        (mfpt_window(FaultSignalConfig(slip_jitter=0.0, impulse_amplitude=1.5), 4.8, 3), MFPT),
+        (mfpt_window(inner_race_fault_config(impulse_amplitude=2.5), MFPT.bpfi * 0.99, 3), MFPT),
+        (mfpt_window(FaultSignalConfig(impulse_amplitude=0.0), 4.8, 5), MFPT),
+    ):
+        config = DiagnosisConfig()
+        d = diagnose(x, MFPT_FS, MFPT_SHAFT, orders, config)
+        f = d.spectrum.frequency / d.shaft_frequency
+        step, amplitude = f[1] - f[0], d.spectrum.amplitude
+        pattern_list = hypotheses.patterns(orders, config)
+        half = hypotheses.FLOOR_HALF_WIDTH * min(
+            p.fundamental for p in pattern_list if p.name != 'shaft'
+        )
+        args = (step, amplitude, pattern_list, config.thresholds(), half, config)
+        beyond = 2 * len(amplitude) * step
+        assert hypotheses.score_hypotheses(*args) == hypotheses.score_hypotheses(
+            *args, line_order=beyond
+        )
 
 
 def test_no_size_from_the_shoulder_of_wide_events(model, orders):

@@ -1720,10 +1720,12 @@ def diagnose(
         # and level 0's Hilbert transform serve the envelope again for the whole band.
         centred = x - x.mean()
         spectrum = _fft.rfft(centred)
-        (_, band), rows, quadrature = _kurtogram(
+        (best, band), rows, quadrature = _kurtogram(
             centred, spectrum, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
         )
-        band_kurtosis = _band_kurtosis(rows, band)
+        # The chosen band's kurtosis is the best value (no two bands of the map are the same
+        # (lo, hi)); when none was chosen, the default band's, looked up in the map.
+        band_kurtosis = best if best > -math.inf else _band_kurtosis(rows, band)
         bins = (band[1] - band[0]) * n / fs
         if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(
             bins

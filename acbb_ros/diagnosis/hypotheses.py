@@ -606,12 +606,16 @@ def score_hypotheses(
         explained[p.name] = ''
         # Shaft lines explain the candidate when every line it found, or every line of
         # its pattern, sits on an integer shaft order: nothing else supports it.
-        on_shaft = s.found.any() and np.all(shaft_bins[s.peaks[s.found]])
+        found = s.peaks[s.found]
+        on_shaft = len(found) > 0 and bool(np.all(shaft_bins[found]))
         positions = p.multipliers * s.candidate + p.offsets
         locked = np.all(np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step)
-        # Electrical interference (line-frequency multiples) explains the same way.
-        on_line = s.found.any() and np.all(line_bins[s.peaks[s.found]])
-        on_either = s.found.any() and np.all((shaft_bins | line_bins)[s.peaks[s.found]])
+        # Electrical interference (line-frequency multiples) explains the same way; without a
+        # line frequency no bin is a line's, and shaft or line is shaft alone.
+        on_line = on_either = False
+        if line_order and len(found):
+            on_line = bool(np.all(line_bins[found]))
+            on_either = bool(np.all((shaft_bins | line_bins)[found]))
         if p.name != 'shaft' and (on_shaft or locked or on_line or on_either):
             if on_shaft or locked:
                 masks[p.name], explained[p.name] = shaft_bins, 'shaft'
