@@ -202,8 +202,13 @@ def test_the_whole_window_correlation_from_its_segments_is_the_direct_one(n, max
     # from the whole's, which the recombination must account for. 500 samples: the lags
     # reach past a segment (62), and the transform is used instead.
     x = np.random.default_rng(n).random(n) ** 2 + 3.0
-    parts = fault._segment_autocorrelations(x, fault.SIZE_JACKKNIFE_SEGMENTS, max_lag)
-    assert _close(fault._whole_from_segments(x, parts), fault._autocorrelation(x, max_lag))
+    # Two lag ranges on one length: the kept index tables are those of each.
+    for lags in (max_lag, max_lag - 3, max_lag):
+        parts = fault._segment_autocorrelations(x, fault.SIZE_JACKKNIFE_SEGMENTS, lags)
+        assert _close(fault._whole_from_segments(x, parts), fault._autocorrelation(x, lags))
+    layout = fault._segment_layout(n, fault.SIZE_JACKKNIFE_SEGMENTS, max_lag)
+    assert (layout is None) == (n == 500)
+    assert layout is None or not any(table.flags.writeable for table in layout)
 
 
 @pytest.mark.parametrize('n, max_lag', [(20000, 32), (4001, 32), (40, 39), (5, 1)])

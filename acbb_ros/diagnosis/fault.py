@@ -1263,38 +1263,65 @@ def _whole_from_segments(x, parts):
     """
     segments, width = parts.shape
     max_lag = width - 1
-    # The lengths numpy.array_split gives: the first len(x) % segments one longer.
-    lengths = np.full(segments, len(x) // segments)
-    lengths[: len(x) % segments] += 1
-    if max_lag < 1 or lengths.min() <= max_lag:
+    layout = _segment_layout(len(x), segments, max_lag)
+    if layout is None:
         return _autocorrelation(x, max_lag)
-    ends = np.cumsum(lengths)
-    starts = ends - lengths
+    lengths, starts, first, last, left, right, counts = layout
     mean = x.mean()
-    means = np.add.reduceat(x, starts) / lengths
-    steps = np.arange(max_lag)
-    first = x[starts[:, None] + steps] - means[:, None]  # (segments, max_lag), centred
-    last = x[ends[:, None] - 1 - steps] - means[:, None]  # newest first
+    sums = np.add.reduceat(x, starts)
+    means = sums / lengths
+    first = x[first] - means[:, None]  # (segments, max_lag), centred
+    last = x[last] - means[:, None]  # newest first
     zero = np.zeros((segments, 1))
     head = np.concatenate((zero, np.cumsum(first, axis=1)), axis=1)  # sums of the first k
     tail = np.concatenate((zero, np.cumsum(last, axis=1)), axis=1)  # ... of the last k
-    total = (np.add.reduceat(x, starts) - lengths * means)[:, None]  # ~0: round-off
+    total = (sums - lengths * means)[:, None]  # ~0: round-off
     shift = (means - mean)[:, None]
-    lags = np.arange(width)
-    within = (
-        parts + shift * ((total - tail) + (total - head)) + (lengths[:, None] - lags) * shift**2
-    ).sum(axis=0)
+    within = (parts + shift * ((total - tail) + (total - head)) + counts * shift**2).sum(axis=0)
     # Across boundary b: sum over t = 1..k of x[b - t] x[b - t + k] (centred on the mean), the
     # convolution of the reversed tail of one segment with the head of the next: lag k
     # (1..max_lag) is entry k - 1 of the convolution. A few hundred products a boundary,
     # directly: cheaper than three transforms of (segments - 1, 2 max_lag).
-    left = x[ends[:-1, None] - 1 - steps] - mean  # reversed: x[b - 1], x[b - 2], ...
-    right = x[starts[1:, None] + steps] - mean
+    left = x[left] - mean  # reversed: x[b - 1], x[b - 2], ...
+    right = x[right] - mean
     across = np.zeros(max_lag)
     for tail, head in zip(left, right, strict=True):
         across += np.convolve(tail, head)[:max_lag]
     within[1:] += across
     return within
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _segment_layout(n, segments, max_lag):
+    """Index tables of :func:`_whole_from_segments` for n samples (read-only), or None.
+
+    (lengths, starts, first, last, left, right, counts): the segments' lengths and starts
+    as ``numpy.array_split`` cuts them (the first n % segments one longer); the indices
+    of each segment's first max_lag samples and of its last max_lag (newest first); of
+    the max_lag samples before each inner boundary (newest first) and after it; and
+    (segments, max_lag + 1) lengths minus lags. A monitor's windows have one length and
+    a few lag ranges: built once for them, not once a window. None when a lag reaches
+    past a segment (or max_lag < 1): :func:`_autocorrelation` is taken instead.
+    """
+    lengths = np.full(segments, n // segments)
+    lengths[: n % segments] += 1
+    if max_lag < 1 or lengths.min() <= max_lag:
+        return None
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    steps = np.arange(max_lag)
+    layout = (
+        lengths,
+        starts,
+        starts[:, None] + steps,
+        ends[:, None] - 1 - steps,
+        ends[:-1, None] - 1 - steps,
+        starts[1:, None] + steps,
+        lengths[:, None] - np.arange(max_lag + 1),
+    )
+    for table in layout:
+        table.flags.writeable = False
+    return layout
 
 
 def prediction_residual(signal, order=SIZE_AR_ORDER):
