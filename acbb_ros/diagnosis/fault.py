@@ -1173,7 +1173,7 @@ def _lag_peak(correlation, lo, hi, median=None):
         a, b, c = part[i - 1 : i + 2]
         curvature = a - 2 * b + c
         if curvature < 0:
-            offset = float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
+            offset = min(max(float(0.5 * (a - c) / curvature), -0.5), 0.5)  # numpy.clip's
     return lo + i + offset, float(significance), 0 < i < len(part) - 1
 
 
