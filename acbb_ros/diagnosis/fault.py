@@ -54,7 +54,6 @@ hertz, rad/s, rad. Amplitudes of envelope spectra are in (signal unit)^2.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import functools
 import math
@@ -754,14 +753,31 @@ def amplitude_spectrum(x, rate):
     Returns (frequency [1/unit of 1/rate], amplitude): a component
     c cos(2 pi f t) shows as c at f when f sits on a bin.
     """
-    x = np.asarray(x, dtype=float)
+    frequency, amplitude = _owned_amplitude_spectrum(np.array(x, dtype=float), rate)
+    return frequency.copy(), amplitude
+
+
+def _owned_amplitude_spectrum(x, rate):
+    """:func:`amplitude_spectrum` of a float array x the caller hands over (mean removed).
+
+    x is centred and windowed in place (it is not used afterwards: no copy of it), and
+    the frequency axis is :func:`_frequency_axis`'s read-only one, shared between calls.
+    """
     window, window_sum = _hann(len(x))
     n_fft = next_fast_len(len(x))
-    windowed = x - x.mean()
-    windowed *= window
-    amplitude = np.abs(_fft.rfft(windowed, n=n_fft))
+    x -= x.mean()
+    x *= window
+    amplitude = np.abs(_fft.rfft(x, n=n_fft))
     amplitude *= 2.0 / window_sum
-    return _fft.rfftfreq(n_fft, 1.0 / rate), amplitude
+    return _frequency_axis(n_fft, float(rate)), amplitude
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _frequency_axis(n_fft, rate):
+    """``numpy.fft.rfftfreq(n_fft, 1 / rate)``, read-only: built once per length and rate."""
+    frequency = _fft.rfftfreq(n_fft, 1.0 / rate)
+    frequency.flags.writeable = False
+    return frequency
 
 
 def envelope_spectrum(signal, sample_rate, band=None):
@@ -1073,8 +1089,10 @@ class PassageTimeModel:
         """
         if isinstance(angular_length, float) and 0.0 < angular_length <= math.pi:
             # A length Defect accepts (the size inversion's brentq asks for dozens a
-            # window): the configured defect copied with it, without revalidating the rest.
-            resized = copy.copy(self.defect)
+            # window): the configured defect copied with it, without revalidating the rest
+            # (its fields copied as copy.copy copies them, at a quarter of copy.copy's cost).
+            resized = object.__new__(type(self.defect))
+            resized.__dict__.update(self.defect.__dict__)
             object.__setattr__(resized, 'angular_length', angular_length)
         else:
             resized = dataclasses.replace(self.defect, angular_length=float(angular_length))
@@ -1155,7 +1173,7 @@ def _lag_peak(correlation, lo, hi, median=None):
         a, b, c = part[i - 1 : i + 2]
         curvature = a - 2 * b + c
         if curvature < 0:
-            offset = float(np.clip(0.5 * (a - c) / curvature, -0.5, 0.5))
+            offset = min(max(float(0.5 * (a - c) / curvature), -0.5), 0.5)  # numpy.clip's
     return lo + i + offset, float(significance), 0 < i < len(part) - 1
 
 
@@ -1245,38 +1263,65 @@ def _whole_from_segments(x, parts):
     """
     segments, width = parts.shape
     max_lag = width - 1
-    # The lengths numpy.array_split gives: the first len(x) % segments one longer.
-    lengths = np.full(segments, len(x) // segments)
-    lengths[: len(x) % segments] += 1
-    if max_lag < 1 or lengths.min() <= max_lag:
+    layout = _segment_layout(len(x), segments, max_lag)
+    if layout is None:
         return _autocorrelation(x, max_lag)
-    ends = np.cumsum(lengths)
-    starts = ends - lengths
+    lengths, starts, first, last, left, right, counts = layout
     mean = x.mean()
-    means = np.add.reduceat(x, starts) / lengths
-    steps = np.arange(max_lag)
-    first = x[starts[:, None] + steps] - means[:, None]  # (segments, max_lag), centred
-    last = x[ends[:, None] - 1 - steps] - means[:, None]  # newest first
+    sums = np.add.reduceat(x, starts)
+    means = sums / lengths
+    first = x[first] - means[:, None]  # (segments, max_lag), centred
+    last = x[last] - means[:, None]  # newest first
     zero = np.zeros((segments, 1))
     head = np.concatenate((zero, np.cumsum(first, axis=1)), axis=1)  # sums of the first k
     tail = np.concatenate((zero, np.cumsum(last, axis=1)), axis=1)  # ... of the last k
-    total = (np.add.reduceat(x, starts) - lengths * means)[:, None]  # ~0: round-off
+    total = (sums - lengths * means)[:, None]  # ~0: round-off
     shift = (means - mean)[:, None]
-    lags = np.arange(width)
-    within = (
-        parts + shift * ((total - tail) + (total - head)) + (lengths[:, None] - lags) * shift**2
-    ).sum(axis=0)
+    within = (parts + shift * ((total - tail) + (total - head)) + counts * shift**2).sum(axis=0)
     # Across boundary b: sum over t = 1..k of x[b - t] x[b - t + k] (centred on the mean), the
     # convolution of the reversed tail of one segment with the head of the next: lag k
     # (1..max_lag) is entry k - 1 of the convolution. A few hundred products a boundary,
     # directly: cheaper than three transforms of (segments - 1, 2 max_lag).
-    left = x[ends[:-1, None] - 1 - steps] - mean  # reversed: x[b - 1], x[b - 2], ...
-    right = x[starts[1:, None] + steps] - mean
+    left = x[left] - mean  # reversed: x[b - 1], x[b - 2], ...
+    right = x[right] - mean
     across = np.zeros(max_lag)
     for tail, head in zip(left, right, strict=True):
         across += np.convolve(tail, head)[:max_lag]
     within[1:] += across
     return within
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _segment_layout(n, segments, max_lag):
+    """Index tables of :func:`_whole_from_segments` for n samples (read-only), or None.
+
+    (lengths, starts, first, last, left, right, counts): the segments' lengths and starts
+    as ``numpy.array_split`` cuts them (the first n % segments one longer); the indices
+    of each segment's first max_lag samples and of its last max_lag (newest first); of
+    the max_lag samples before each inner boundary (newest first) and after it; and
+    (segments, max_lag + 1) lengths minus lags. A monitor's windows have one length and
+    a few lag ranges: built once for them, not once a window. None when a lag reaches
+    past a segment (or max_lag < 1): :func:`_autocorrelation` is taken instead.
+    """
+    lengths = np.full(segments, n // segments)
+    lengths[: n % segments] += 1
+    if max_lag < 1 or lengths.min() <= max_lag:
+        return None
+    ends = np.cumsum(lengths)
+    starts = ends - lengths
+    steps = np.arange(max_lag)
+    layout = (
+        lengths,
+        starts,
+        starts[:, None] + steps,
+        ends[:, None] - 1 - steps,
+        ends[:-1, None] - 1 - steps,
+        starts[1:, None] + steps,
+        lengths[:, None] - np.arange(max_lag + 1),
+    )
+    for table in layout:
+        table.flags.writeable = False
+    return layout
 
 
 def prediction_residual(signal, order=SIZE_AR_ORDER):
@@ -1288,7 +1333,11 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     (the first ``order`` samples, where the filter has no history, dropped).
     """
     x = np.asarray(signal, dtype=float)
-    x = x - x.mean()
+    return _centred_residual(x - x.mean(), order)
+
+
+def _centred_residual(x, order=SIZE_AR_ORDER):
+    """:func:`prediction_residual` of ``x`` whose mean is removed already (x - its mean)."""
     r = _lag_products(x, order) if 0 < order < len(x) else _autocorrelation(x, order)
     r[0] *= 1 + SIZE_AR_LOADING
     coefficients = solve_yule_walker(r[: order + 1])  # Toeplitz: T(r[:order]) a = r[1:]
@@ -1297,20 +1346,20 @@ def prediction_residual(signal, order=SIZE_AR_ORDER):
     return np.convolve(x, np.concatenate(([1.0], -coefficients)), mode='valid')
 
 
-def _entry_exit_separation(x, fs, speed, tracked, spr, passage_period):
+def _entry_exit_separation(centred, fs, speed, mean_speed, tracked, spr, passage_period):
     """
     Measured entry-to-exit lag [s at the mean speed] and its standard uncertainty, or a reason.
 
-    The signal is whitened (:func:`prediction_residual`), squared and
+    The signal (``centred``: x minus its mean; ``mean_speed``: the mean of ``speed``) is
+    whitened (:func:`prediction_residual`), squared and
     smoothed; its autocorrelation has a peak at the entry-exit lag. In the
     order-tracked case this is done in the shaft-angle domain (the lag is then
     constant in angle through a speed change) and converted to time at the
     mean speed. Returns (lag, standard uncertainty, None) or (None, None,
     reason).
     """
-    power = prediction_residual(x) ** 2
-    power = np.convolve(power, SIZE_SMOOTHING, mode='same')
-    mean_speed = float(np.mean(speed))
+    power = _centred_residual(centred)
+    power = np.convolve(np.square(power, out=power), SIZE_SMOOTHING, mode='same')
     if tracked:
         power, spr = order_track(power, fs, speed[SIZE_AR_ORDER:], spr)
         rate = spr * mean_speed / (2 * math.pi)  # angle samples per second at the mean speed
@@ -1459,10 +1508,10 @@ def _smallest_size_note(mapping, fs, mean_speed):
 def _invert_size_map(mapping, passage_time, expanded, mean_speed):
     """theta_b estimate and expanded uncertainty [rad] from the passage time, or a reason."""
     lo, hi = SIZE_MAP_RANGE
-    top = mapping(hi, mean_speed)
+    bottom, top = mapping(lo, mean_speed), mapping(hi, mean_speed)
 
     def solve(target):
-        if not mapping(lo, mean_speed) <= target <= top:
+        if not bottom <= target <= top:
             return None
         return brentq(lambda theta: mapping(theta, mean_speed) - target, lo, hi, xtol=1e-9)
 
@@ -1699,10 +1748,12 @@ def diagnose(
         # and level 0's Hilbert transform serve the envelope again for the whole band.
         centred = x - x.mean()
         spectrum = _fft.rfft(centred)
-        (_, band), rows, quadrature = _kurtogram(
+        (best, band), rows, quadrature = _kurtogram(
             centred, spectrum, fs, config.kurtogram_levels, min_bandwidth, eligible_only=True
         )
-        band_kurtosis = _band_kurtosis(rows, band)
+        # The chosen band's kurtosis is the best value (no two bands of the map are the same
+        # (lo, hi)); when none was chosen, the default band's, looked up in the map.
+        band_kurtosis = best if best > -math.inf else _band_kurtosis(rows, band)
         bins = (band[1] - band[0]) * n / fs
         if band_kurtosis is not None and band_kurtosis >= KURTOGRAM_SIGNIFICANCE * 2 / math.sqrt(
             bins
@@ -1720,9 +1771,9 @@ def diagnose(
     spr = None
     if tracked:
         envelope, spr = order_track(envelope, fs, speed, config.samples_per_revolution)
-        axis, amplitude = amplitude_spectrum(envelope, spr)
+        axis, amplitude = _owned_amplitude_spectrum(envelope, spr)
     else:
-        axis, amplitude = amplitude_spectrum(envelope, fs)
+        axis, amplitude = _owned_amplitude_spectrum(envelope, fs)
         axis = axis / shaft_frequency
     floor_half_width = FLOOR_HALF_WIDTH * min(fundamentals)
     if top + floor_half_width > axis[-1]:
@@ -1778,7 +1829,13 @@ def diagnose(
         period_order = matched_order if matched_order is not None else order
         passage_period = 1.0 / (period_order * shaft_frequency)
         passage_time, standard, size_note = _entry_exit_separation(
-            x, fs, speed, tracked, spr, passage_period
+            x - x.mean() if centred is None else centred,
+            fs,
+            speed,
+            mean_speed,
+            tracked,
+            spr,
+            passage_period,
         )
         if passage_time is None:
             size_note += _smallest_size_note(defect_passage_time, fs, mean_speed)

@@ -510,16 +510,31 @@ def _cover(bins, centres, reaches):
     """
     Bool mask (len ``bins``) of the positions within ``reaches`` of ``centres`` (all >= 0).
 
-    ``reaches``: one number for all, or one per centre. A slice per centre over Python
-    ints: for the few to few dozen lines of a spectrum as cheap as counting the
-    intervals' starts and ends with numpy (``bincount``, then ``cumsum``) for the ~34
-    shaft orders of a 1 s window, and about twice as cheap for a dozen family lines.
+    ``reaches``: one number for all (gathered at once from an offset table), or one per
+    centre (a slice per centre over Python ints: for the dozen or so lines of a family
+    about twice as cheap as the offset table or as counting the intervals' starts and
+    ends with numpy).
     """
     mask = np.zeros(bins, dtype=bool)
+    if np.ndim(reaches) == 0:
+        # One reach for all (the shaft orders, the line-frequency multiples): every covered
+        # position at once from the offsets -reach .. reach, those outside the mask dropped
+        # (what the slices' ends clip); ~half the cost of the loop for ~34 shaft orders.
+        index = (np.asarray(centres)[:, None] + _reach_offsets(int(reaches))).ravel()
+        mask[index[(index >= 0) & (index < bins)]] = True
+        return mask
     reaches = np.broadcast_to(reaches, np.shape(centres))
     for centre, reach in zip(np.asarray(centres).tolist(), reaches.tolist(), strict=True):
         mask[max(0, centre - reach) : centre + reach + 1] = True
     return mask
+
+
+@functools.lru_cache(maxsize=8)
+def _reach_offsets(reach):
+    """(2 reach + 1,) offsets -reach .. reach of :func:`_cover` (read-only), once per reach."""
+    offsets = np.arange(-reach, reach + 1)
+    offsets.flags.writeable = False
+    return offsets
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
@@ -591,12 +606,16 @@ def score_hypotheses(
         explained[p.name] = ''
         # Shaft lines explain the candidate when every line it found, or every line of
         # its pattern, sits on an integer shaft order: nothing else supports it.
-        on_shaft = s.found.any() and np.all(shaft_bins[s.peaks[s.found]])
+        found = s.peaks[s.found]
+        on_shaft = len(found) > 0 and bool(np.all(shaft_bins[found]))
         positions = p.multipliers * s.candidate + p.offsets
         locked = np.all(np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step)
-        # Electrical interference (line-frequency multiples) explains the same way.
-        on_line = s.found.any() and np.all(line_bins[s.peaks[s.found]])
-        on_either = s.found.any() and np.all((shaft_bins | line_bins)[s.peaks[s.found]])
+        # Electrical interference (line-frequency multiples) explains the same way; without a
+        # line frequency no bin is a line's, and shaft or line is shaft alone.
+        on_line = on_either = False
+        if line_order and len(found):
+            on_line = bool(np.all(line_bins[found]))
+            on_either = bool(np.all((shaft_bins | line_bins)[found]))
         if p.name != 'shaft' and (on_shaft or locked or on_line or on_either):
             if on_shaft or locked:
                 masks[p.name], explained[p.name] = shaft_bins, 'shaft'
