@@ -11,6 +11,7 @@
 """
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -461,3 +462,48 @@ def test_a_rate_measured_in_the_bag_gives_what_a_core_made_for_it_gives(tmp_path
     assert (measured.predictions, measured.signatures) == (given.predictions, given.signatures)
     records = _output_records(measured.output_bag)
     assert records and records == _output_records(given.output_bag)
+
+
+def test_the_output_bag_does_not_depend_on_the_output_run(tmp_path, monkeypatch):
+    """Records handed on one flush at a time or in long runs: byte for byte the same bag.
+
+    The replay's clock is held still, so that the diagnostics (which report the
+    measured cycle time) are the same too. With a run of 1 each flush's records
+    go to write_many as they come; with the default, runs that span several
+    chunks (so chunks close inside a run).
+    """
+    import types
+
+    from acbb_ros.bag.writer import OFFLINE_CHUNK_SIZE, BagRecorder
+    from acbb_ros.replay import engine
+
+    monkeypatch.setattr(
+        engine,
+        'time',
+        types.SimpleNamespace(
+            perf_counter=lambda: 0.0, process_time=lambda: 0.0, monotonic=time.monotonic
+        ),
+    )
+    write_many = BagRecorder.write_many
+    runs = []
+
+    def spy(self, topics, datas, *args, **kwargs):
+        runs[-1].append(sum(map(len, datas)))
+        return write_many(self, topics, datas, *args, **kwargs)
+
+    monkeypatch.setattr(BagRecorder, 'write_many', spy)
+    bags = {}
+    for run in (1, engine.OUTPUT_RUN):
+        monkeypatch.setattr(engine, 'OUTPUT_RUN', run)
+        runs.append([])
+        result = engine.replay_bag(ROOT / 'bags' / 'healthy', tmp_path / str(run), report=False)
+        assert result.ok and result.predictions > 0
+        bags[run] = Path(result.output_bag)
+    one, many = bags.values()
+    names = sorted(p.name for p in one.iterdir())
+    assert names == sorted(p.name for p in many.iterdir()) and len(names) == 2
+    for name in names:
+        assert (one / name).read_bytes() == (many / name).read_bytes()
+    flushes, long_runs = runs
+    assert len(flushes) > 10 * len(long_runs)
+    assert max(flushes) < OFFLINE_CHUNK_SIZE < max(long_runs) // 2  # chunks close inside runs

@@ -111,11 +111,12 @@ BATCH_STEPS = 256
 #: bag without cycles); any other output written first takes them along, in order.
 INPUT_RUN = 256
 #: Records for the output bag are queued and handed to BagRecorder.write_many in runs of at
-#: least this many (about a 1-MiB chunk of a rig replay's): each run costs ~0.2 ms of numpy
-#: book-keeping besides its messages, and the cycles' flushes alone would give one run per
-#: ~80 messages. The file is the same as that of one write each (write_many's contract);
-#: the queue holds a few MB at most.
-OUTPUT_RUN = 1024
+#: least this many (~15 s of a rig replay's output, ~9 chunks of 1 MiB): each call costs
+#: ~0.2-0.3 ms of numpy book-keeping besides its messages, and the cycles' flushes alone
+#: would give one run per ~80 messages. Measured on the 60 s rig bag (write stage, CPU):
+#: 1024 (one chunk) ~0.099 s, 4096 ~0.09, 8192 ~0.087, 16384 no better. The file is the
+#: same as that of one write each (write_many's contract); the queue holds ~10 MB at most.
+OUTPUT_RUN = 8192
 #: The stages of ReplayResult.timing, which add up to its elapsed_s: reading and decoding the
 #: inputs; solving the cycles and finishing them in the core; the signature and diagnosis
 #: jobs; encoding and writing the output bag; the sensor checks of the vibration blocks;
