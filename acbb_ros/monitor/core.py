@@ -17,6 +17,7 @@ import collections
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -39,6 +40,7 @@ from acbb_ros.monitor.settings import STATIC_LOAD_KEYS, build_model, check_setti
 from acbb_ros.units import RPM
 
 OK, WARN, ERROR, STALE = 0, 1, 2, 3
+_TWO_PI = 2 * math.pi  # the cage angle's period [rad] (a constant, not a product a cycle)
 #: Span of block receipts over which missing samples are counted [ns]. Receipt
 #: times carry the transport's latency: on a loaded host a burst can arrive
 #: 0.5 s late, which over 10 s is 5 %, half the default tolerance
@@ -256,12 +258,12 @@ class Status:
     values: dict
 
 
-@dataclass(frozen=True)
-class PendingCycle:
+class PendingCycle(NamedTuple):
     """A begun cycle whose inputs are fixed: what :meth:`MonitorCore.finish_cycle` needs solved.
 
     Solving it is ``model.solve(load, speed, cage_angle, initial=initial)``,
-    or one step of ``model.solve_batch``.
+    or one step of ``model.solve_batch``. A named tuple, not a dataclass: one
+    is made every cycle, and a tuple is the cheapest immutable record.
     """
 
     time_ns: int  #: the cycle's time [ns]
@@ -281,7 +283,9 @@ class CycleResult:
     )
 
 
-_new = object.__new__
+#: ``tuple.__new__``: a PendingCycle made from its fields without the generated __new__'s
+#: keyword handling (a call less every cycle).
+_tuple_new = tuple.__new__
 
 
 def _load_text(load):
@@ -289,6 +293,21 @@ def _load_text(load):
         f'Fx {load.fx:g} N, Fy {load.fy:g} N, Fz {load.fz:g} N, '
         f'Mx {load.mx:g} N m, My {load.my:g} N m'
     )
+
+
+def _first_ns(seconds):
+    """Return the smallest whole number ``d`` of nanoseconds with ``d * 1e-9 >= seconds``.
+
+    For integer times, ``(t - t0) * 1e-9 < seconds`` holds exactly when
+    ``t - t0 < d`` (the product grows with ``d``): a test of elapsed seconds
+    made as one comparison with a time computed once.
+    """
+    d = math.ceil(seconds * 1e9)
+    while (d - 1) * 1e-9 >= seconds:
+        d -= 1
+    while d * 1e-9 < seconds:
+        d += 1
+    return d
 
 
 def static_load(values, limits, kind=None):
@@ -321,6 +340,7 @@ class MonitorCore:
         values = check_settings(values)
         self.model = build_model(values)
         self.values = values
+        self._take_times(values)
         self.limits = self._limits(values)
         self.counters = Counters()
         self.speed = None  # (value [rad/s], receipt time [ns]) of the newest accepted message
@@ -348,7 +368,8 @@ class MonitorCore:
         )
         self.diagnosis = None  # the newest Diagnosis
         self.verdict_withdrawn = False  # whether `fault` said 'not assessed' since that Diagnosis
-        self.last_diagnosis_ns = None
+        self._last_diagnosis_ns = None
+        self._next_diagnosis_ns = -math.inf  # no diagnosis is due before this cycle time [ns]
         # (values, model, DiagnosisConfig, PassageTimeModel) of the last diagnosis job.
         self._diagnosis_setup = (None, None, None, None)
         # Why the last diagnosis job ran on kinematic orders (no prediction), or None.
@@ -376,6 +397,24 @@ class MonitorCore:
         """Return the one-time warnings queued since the last call (and forget them)."""
         notices, self.notices = self.notices, []
         return notices
+
+    def _take_times(self, values):
+        """Keep what the per-cycle tests need of ``values`` in the form they compare with."""
+        self._on_stamps = values['cycle_trigger'] == 'load'
+        # (t - last) * 1e-9 < diagnosis.period_s, as t - last < this [ns].
+        self._diagnosis_period_ns = _first_ns(values['diagnosis.period_s'])
+
+    @property
+    def last_diagnosis_ns(self):
+        """The cycle time [ns] of the last diagnosis job started, or None."""
+        return self._last_diagnosis_ns
+
+    @last_diagnosis_ns.setter
+    def last_diagnosis_ns(self, now_ns):
+        self._last_diagnosis_ns = now_ns
+        self._next_diagnosis_ns = (
+            -math.inf if now_ns is None else now_ns + self._diagnosis_period_ns
+        )
 
     @staticmethod
     def _limits(values):
@@ -407,6 +446,8 @@ class MonitorCore:
     def apply(self, model, values):
         """Swap in a model prepared by :meth:`reconfigure` (atomically, between cycles)."""
         self.model, self.values = model, values
+        self._take_times(values)
+        self.last_diagnosis_ns = self.last_diagnosis_ns  # its next due time, for the new period
         self.limits = self._limits(values)
         was_static = self.static_load is not None
         self.static_load = static_load(values, self.limits, model.bearing.kind)
@@ -635,27 +676,34 @@ class MonitorCore:
 
     def input_state(self, now_ns):
         """('ok' | 'missing' | 'stale' | 'rejected', {'speed': age [s], 'load': age [s]})."""
+        state, speed_age, load_age = self._input_ages(now_ns)
+        return state, {'speed': speed_age, 'load': load_age}
+
+    def _input_ages(self, now_ns):
+        """(state, speed age [s], load age [s]) of :meth:`input_state`; runs every cycle."""
         if self.static_load is not None:
             self.load = (self.static_load, now_ns)  # given by the settings: always fresh
-        # (Plain statements: this runs twice a cycle.)
         speed, load = self.speed, self.load
         speed_age = math.inf if speed is None else (now_ns - speed[1]) * 1e-9
         load_age = math.inf if load is None else (now_ns - load[1]) * 1e-9
-        ages = {'speed': speed_age, 'load': load_age}
         timeout = self.values['input_timeout_s']
         rejected = False  # the newest message of some input was bad
-        for t in self.rejected_at.values():
-            if t is not None:
-                if (now_ns - t) * 1e-9 <= timeout:
-                    return 'rejected', ages  # say why there is no prediction, not just "stale"
-                rejected = True
+        rejected_at = self.rejected_at
+        if rejected_at['speed'] is not None or rejected_at['load'] is not None:
+            for t in rejected_at.values():
+                if t is not None:
+                    if (now_ns - t) * 1e-9 <= timeout:
+                        # Say why there is no prediction, not just "stale".
+                        return 'rejected', speed_age, load_age
+                    rejected = True
         if speed is None or load is None:
-            return 'missing', ages
-        if max(speed_age, load_age) > timeout:
-            return 'stale', ages
+            return 'missing', speed_age, load_age
+        if speed_age > timeout or load_age > timeout:  # max(speed_age, load_age) > timeout
+            return 'stale', speed_age, load_age
         if rejected:
-            return 'rejected', ages  # the newest message was bad and nothing good came since
-        return 'ok', ages
+            # The newest message was bad and nothing good came since.
+            return 'rejected', speed_age, load_age
+        return 'ok', speed_age, load_age
 
     # --- the cycle -------------------------------------------------------------------
     def cycle(self, now_ns):
@@ -683,31 +731,24 @@ class MonitorCore:
         if state is None:
             state = self.cycle_state(now_ns)
         speed = self.speed[0] if self.speed else 0.0
-        if self.last_cycle_ns is not None:
-            dt = max(0.0, (now_ns - self.last_cycle_ns) * 1e-9)
-            model = self.model
-            if self._cage_model is not model:  # nominal_cage_speed is (speed / 2) * factor
-                self._cage_model = model
-                self._cage_factor = float(nominal_cage_speed(model.bearing, 2.0))
+        last = self.last_cycle_ns
+        if last is not None:
+            dt = (now_ns - last) * 1e-9
+            if not dt > 0.0:  # max(0.0, dt), NaN included, without the call
+                dt = 0.0
+            if self._cage_model is not self.model:  # nominal_cage_speed is (speed / 2) * factor
+                self._cage_model = self.model
+                self._cage_factor = float(nominal_cage_speed(self.model.bearing, 2.0))
             self.cage_angle = math.fmod(
-                self.cage_angle + speed / 2 * self._cage_factor * dt, 2 * math.pi
+                self.cage_angle + speed / 2 * self._cage_factor * dt, _TWO_PI
             )
         self.last_cycle_ns = now_ns
         if state != 'ok':
             self.last_solution = None
             return CycleResult(state)
-        # The frozen dataclass's fields filled directly (its __init__ sets each through
-        # object.__setattr__): the same object, and this runs every cycle.
-        pending = _new(PendingCycle)
-        pending.__dict__.update(
-            time_ns=now_ns,
-            state=state,
-            load=self.load[0],
-            speed=speed,
-            cage_angle=self.cage_angle,
-            initial=self.previous,
+        return _tuple_new(
+            PendingCycle, (now_ns, state, self.load[0], speed, self.cage_angle, self.previous)
         )
-        return pending
 
     def would_solve(self, now_ns):
         """Whether a cycle begun at ``now_ns`` would be solvable (a :class:`PendingCycle`).
@@ -719,7 +760,7 @@ class MonitorCore:
 
     def cycle_state(self, now_ns):
         """Return the input state of a cycle at ``now_ns`` ('ok': it would be solved)."""
-        return self.input_state(self.receipt_time(now_ns))[0]
+        return self._input_ages(self.receipt_time(now_ns))[0]
 
     def receipt_time(self, cycle_ns):
         """Return the receipt-clock time of a cycle at ``cycle_ns`` (for freshness).
@@ -729,8 +770,9 @@ class MonitorCore:
         current time base (0 on one clock, hours for a bag of another machine,
         a step after an accepted clock step).
         """
-        if self.values['cycle_trigger'] == 'load' and self.load_stamp is not None:
-            return cycle_ns - self.load_stamp[1]
+        stamp = self.load_stamp
+        if stamp is not None and self._on_stamps:
+            return cycle_ns - stamp[1]
         return cycle_ns
 
     def finish_cycle(self, pending, solution, values=None):
@@ -983,11 +1025,9 @@ class MonitorCore:
         solution, so a caller holding unsolved cycles can tell when it must
         finish them first.
         """
-        # All side-effect free: the test that fails most cycles (one diagnosis a period) first.
-        if (
-            self.last_diagnosis_ns is not None
-            and (now_ns - self.last_diagnosis_ns) * 1e-9 < self.values['diagnosis.period_s']
-        ):
+        # All side-effect free: the test that fails most cycles (one diagnosis a period) first:
+        # (now_ns - last_diagnosis_ns) * 1e-9 < diagnosis.period_s, as one comparison.
+        if now_ns < self._next_diagnosis_ns:
             return False
         if not self.values['diagnosis.enabled'] or not self.vibration.full:
             return False

@@ -67,7 +67,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from acbb_ros.errors import ConfigError
-from acbb_ros.monitor.core import FAULT_LEVELS, CycleResult, MonitorCore, status_texts
+from acbb_ros.monitor.core import FAULT_LEVELS, MonitorCore, status_texts
 from acbb_ros.monitor.inputs import sensor_problems
 from acbb_ros.monitor.settings import DEFAULTS, check_settings
 from acbb_ros.bag.cdr import (
@@ -120,8 +120,9 @@ OUTPUT_RUN = 8192
 #: The stages of ReplayResult.timing, which add up to its elapsed_s: reading and decoding the
 #: inputs; solving the cycles and finishing them in the core; the signature and diagnosis
 #: jobs; encoding and writing the output bag; the sensor checks of the vibration blocks;
-#: 'feed': the rest of the message loop (the core's input checks, the replay's per-message
-#: and per-cycle book-keeping, the diagnostics messages' statuses); 'other': the rest of the
+#: 'feed': the rest of the message loop (the core's input checks and the beginning of each
+#: cycle, the replay's per-message and per-cycle book-keeping, the diagnostics messages'
+#: statuses); 'other': the rest of the
 #: replay (opening the bag, measuring the vibration rate, the output folder, opening and
 #: closing the output bag, the result).
 TIMING_STAGES = ('read', 'cycle', 'signature', 'diagnosis', 'write', 'checks', 'feed', 'other')
@@ -328,6 +329,15 @@ class _Replayer:
         self.next_diagnostics_ns = None
         self.last_log_ns = None
         self.next_cycle_ns = None
+        # The first log time [ns] at which feed has a timer cycle or a diagnostics message to
+        # write first (-inf: the first message sets the clocks): one comparison a message.
+        self._next_event_ns = -math.inf
+        # Each role's part of feed: (msg, log_ns) -> None or why the message was rejected.
+        self._takers = {
+            'speed': self._take_speed,
+            'load': self._take_load,
+            'vibration': self._take_vibration,
+        }
         self.period_ns = int(round(1e9 / settings['rate_hz']))
         self.batch_steps = int(batch_steps)  # 0: every cycle solved on its own
         # Cycles begun and not yet solved: (PendingCycle, log time [ns], jobs due after it).
@@ -449,7 +459,22 @@ class _Replayer:
         [rad/s]; (frame_id, force, moment, stamp [ns]) of a load; (samples,
         first dimension's size or None) of a vibration block.
         """
-        core = self.core
+        if log_ns >= self._next_event_ns:
+            self._events(log_ns)
+        self.last_log_ns = log_ns
+        self.messages[role] += 1
+        problem = self._takers[role](msg, log_ns)
+        if problem:
+            self._count_reason(role, problem)
+            if len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
+                self.rejection_examples.append(
+                    f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}'
+                )
+        if self.core.notices:
+            self.notices.extend(self.core.take_notices())
+
+    def _events(self, log_ns):
+        """Run the timer cycles and write the diagnostics due before a message at ``log_ns``."""
         if self._timer:
             if self.next_cycle_ns is None:
                 self.next_cycle_ns = log_ns + self.period_ns
@@ -462,34 +487,36 @@ class _Replayer:
             self._diagnostics(log_ns)
             while self.next_diagnostics_ns <= log_ns:
                 self.next_diagnostics_ns += DIAGNOSTICS_PERIOD_NS
-        self.last_log_ns = log_ns
-        self.messages[role] += 1
-        if role == 'speed':
-            if isinstance(msg, tuple):  # (names, velocities) of a JointState: the speed_joint's
-                problem = core.on_joint_state(msg[0], msg[1], log_ns)
-            else:
-                problem = core.on_speed(msg, log_ns)
-            if problem is None and core.speed is not None and core.speed[1] == log_ns:
-                self.history['speed'].append((log_ns, core.speed[0]))
-        elif role == 'load':
-            frame_id, force, moment, stamp_ns = msg
-            on_stamps = self._on_stamps
-            problem = core.on_load(
-                frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
-            )
-            self.history['load'].append((log_ns, force + moment[:2]))
-            if problem is None and on_stamps:
-                self._cycle(stamp_ns, log_ns)
-        else:  # (samples, size) or (samples, size, checked): see _check_blocks
-            problem = core.on_vibration(*msg[:2], log_ns, *msg[2:])
-        if problem:
-            self._count_reason(role, problem)
-            if len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
-                self.rejection_examples.append(
-                    f'{role} at {(log_ns - self.source_start) * 1e-9:.3f} s: {problem}'
-                )
-        if core.notices:
-            self.notices.extend(core.take_notices())
+        # Integer log times: a timer cycle is due once log_ns > next_cycle_ns.
+        cycle_ns = self.next_cycle_ns + 1 if self._timer else math.inf
+        self._next_event_ns = min(self.next_diagnostics_ns, cycle_ns)
+
+    def _take_speed(self, msg, log_ns):
+        core = self.core
+        if isinstance(msg, tuple):  # (names, velocities) of a JointState: the speed_joint's
+            problem = core.on_joint_state(msg[0], msg[1], log_ns)
+        else:
+            problem = core.on_speed(msg, log_ns)
+        if problem is None and core.speed is not None and core.speed[1] == log_ns:
+            self.history['speed'].append((log_ns, core.speed[0]))
+        return problem
+
+    def _take_load(self, msg, log_ns):
+        frame_id, force, moment, stamp_ns = msg
+        on_stamps = self._on_stamps
+        problem = self.core.on_load(
+            frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
+        )
+        self.history['load'].append((log_ns, force + moment[:2]))
+        if problem is None and on_stamps:
+            self._cycle(stamp_ns, log_ns)
+        return problem
+
+    def _take_vibration(self, msg, log_ns):
+        # (samples, size) or (samples, size, checked): see _check_blocks
+        if len(msg) == 2:
+            return self.core.on_vibration(msg[0], msg[1], log_ns)
+        return self.core.on_vibration(msg[0], msg[1], log_ns, msg[2])
 
     def _count_reason(self, role, text):
         entry = self.reasons.setdefault((role, _NUMBER.sub('#', text)), [0, text])
@@ -520,19 +547,17 @@ class _Replayer:
             return
         core = self.core
         state = core.cycle_state(now_ns)  # solving the pending cycles does not change it
-        if self._pending and state != 'ok':
+        if state != 'ok' and self._pending:
             self.flush()  # an unsolvable cycle clears the latest solution: keep the order
-        started = time.perf_counter()
+        # Beginning a cycle is the core's book-keeping ('feed' time, with the input checks).
         pending = core.begin_cycle(now_ns, state)
-        if isinstance(pending, CycleResult):
-            self.timing['cycle'] += time.perf_counter() - started
-            return  # nothing to solve, publish or start
+        if state != 'ok':
+            return  # a CycleResult: nothing to solve, publish or start
         # A job would start after this cycle if it gives records: solve up to here first,
         # so that the job sees the inputs and solutions of this very cycle.
         due = core.signature_due() or core.diagnosis_due(now_ns) or core.withdrawal_due(now_ns)
         self._pending.append((pending, log_ns, due))
         self._slots.append(len(self._writes))
-        self.timing['cycle'] += time.perf_counter() - started
         if due or len(self._pending) >= self.batch_steps:
             self.flush()
 
