@@ -136,6 +136,10 @@ def fault_record(diagnosis):
     return [p[0] for p in pairs], np.array([p[1] for p in pairs])
 
 
+#: The reductions themselves (ndarray.min and .max go through a Python wrapper first).
+_minimum, _maximum = np.minimum.reduce, np.maximum.reduce
+
+
 class VibrationWindow:
     """The newest ``duration`` seconds of vibration samples, with the shaft speed at each."""
 
@@ -153,7 +157,7 @@ class VibrationWindow:
             -1
         )  # index (in samples ever appended) of the newest non-finite or zero speed
         self._last_bad = -1  # index of the newest sample of a block with a sensor fault
-        self._steps = np.arange(0)  # 1 .. n of the last block's ramp
+        self._steps = np.arange(0.0)  # 1 .. n of the last block's ramp
 
     def append(self, samples, speed):
         block = np.asarray(samples, dtype=float)[-self.size :]
@@ -165,25 +169,38 @@ class VibrationWindow:
         # The block's last n samples end at sample count + len(samples) - 1.
         head = (self._count + len(samples) - n) % self.size
         first = min(n, self.size - head)
+        wraps = first < n  # (most blocks do not: one copy each, not two)
         self._samples[head : head + first] = block[:first]
-        self._samples[: n - first] = block[first:]
+        if wraps:
+            self._samples[: n - first] = block[first:]
         self._count += len(samples)
         if speed == start and math.isfinite(speed):
             # A steady speed: the ramp is that value throughout (start + 0 x k / n), filled.
             self._speeds[head : head + first] = speed
-            self._speeds[: n - first] = speed
+            if wraps:
+                self._speeds[: n - first] = speed
             if speed == 0:
                 self._last_unusable = self._count - 1
             return
         if len(self._steps) != n:
-            self._steps = np.arange(1, n + 1)  # blocks keep their size: made once
-        speeds = start + (speed - start) * self._steps / n
-        self._speeds[head : head + first] = speeds[:first]
-        self._speeds[: n - first] = speeds[first:]
-        # Every speed finite and non-zero (ndarray.all: no zero; NaN counts as true).
-        if not (np.isfinite(speeds).all() and speeds.all()):
+            # 1.0 .. n (exact as floats; no int-to-float cast a block): blocks keep their size.
+            self._steps = np.arange(1, n + 1, dtype=float)
+        # start + (speed - start) * steps / n, the same operations in the same order, made in
+        # the ring itself where the block does not wrap (no temporary arrays, no copies).
+        speeds = np.empty(n) if wraps else self._speeds[head : head + n]
+        np.multiply(speed - start, self._steps, out=speeds)
+        np.divide(speeds, n, out=speeds)
+        np.add(start, speeds, out=speeds)
+        if wraps:
+            self._speeds[head:] = speeds[:first]
+            self._speeds[: n - first] = speeds[first:]
+        # Every speed finite and non-zero if all are on one side of zero and within the
+        # floats (a NaN fails both: the min and max propagate it); else found one by one.
+        low, high = (_minimum(speeds), _maximum(speeds)) if n else (1.0, 1.0)
+        if not (0.0 < low and high < math.inf or -math.inf < low and high < 0.0):
             usable = np.isfinite(speeds) & (speeds != 0)
-            self._last_unusable = self._count - n + int(np.flatnonzero(~usable)[-1])
+            if not usable.all():
+                self._last_unusable = self._count - n + int(np.flatnonzero(~usable)[-1])
 
     def mark_bad(self):
         """Mark the newest block (appended or refused) faulty: unhealthy for a window."""

@@ -54,7 +54,9 @@ def load_problem(force, moment, limits, kind='angular_contact'):
         fx, fy, fz = force
         mx, my, mz = moment
         isfinite = math.isfinite
-        if not (
+        # A finite sum has no NaN or infinite term; a sum that is not (or an overflow) is
+        # settled term by term.
+        if not isfinite(fx + fy + fz + mx + my + mz) and not (
             isfinite(fx)
             and isfinite(fy)
             and isfinite(fz)
