@@ -365,6 +365,39 @@ def test_diagnosis_jobs_share_the_configuration_until_the_settings_change():
     assert after[0][2] == DiagnosisConfig(line_frequency=60.0) and after[0][1] is core.model
 
 
+def test_diagnosis_is_due_again_exactly_one_period_later():
+    """The due time kept as whole nanoseconds gives the rule's answer at the boundary.
+
+    The rule is (now - last) * 1e-9 >= diagnosis.period_s, in floats: 0.3 s is not
+    a float, so the first due nanosecond is the one the product rounds to.
+    """
+    from acbb_ros.monitor.core import _first_ns
+
+    period = 0.3
+    core = MonitorCore(
+        {
+            'vibration_sample_rate_hz': 1000.0,
+            'diagnosis.window_s': 0.1,
+            'diagnosis.period_s': period,
+        }
+    )
+    core.on_speed(2000 * RPM, 0)
+    for k in range(1, 4):
+        core.on_vibration(_noise(40), 40, k * S // 20)
+    last = S // 5
+    core.accept_diagnosis(*core.diagnosis_job(last)())
+    first = next(
+        d for d in range(int(period * 1e9) - 5, int(period * 1e9) + 5) if d * 1e-9 >= period
+    )
+    assert _first_ns(period) == first
+    assert not core.diagnosis_due(last + first - 1)
+    assert core.diagnosis_due(last + first)
+    # Every period the settings allow: the smallest whole nanosecond that is due.
+    for period in [0.05, 0.1, 1.0, 600.0, *np.random.default_rng(3).uniform(0.05, 600.0, 500)]:
+        d = _first_ns(float(period))
+        assert d * 1e-9 >= period > (d - 1) * 1e-9, period
+
+
 def test_diagnosis_waits_for_a_window_of_usable_speeds():
     """A window holding a zero or unknown speed cannot be order-tracked: not due until it has slid
     past.
