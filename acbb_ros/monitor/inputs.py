@@ -54,9 +54,7 @@ def load_problem(force, moment, limits, kind='angular_contact'):
         fx, fy, fz = force
         mx, my, mz = moment
         isfinite = math.isfinite
-        # A finite sum has no NaN or infinite term; a sum that is not (or an overflow) is
-        # settled term by term.
-        if not isfinite(fx + fy + fz + mx + my + mz) and not (
+        if not (
             isfinite(fx)
             and isfinite(fy)
             and isfinite(fz)
