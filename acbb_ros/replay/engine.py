@@ -332,11 +332,12 @@ class _Replayer:
         # The first log time [ns] at which feed has a timer cycle or a diagnostics message to
         # write first (-inf: the first message sets the clocks): one comparison a message.
         self._next_event_ns = -math.inf
-        # Each role's part of feed: (msg, log_ns) -> None or why the message was rejected.
+        # Each role's part of feed: (self, msg, log_ns) -> None or why the message was
+        # rejected (the functions, not bound methods: no reference cycle through self).
         self._takers = {
-            'speed': self._take_speed,
-            'load': self._take_load,
-            'vibration': self._take_vibration,
+            'speed': _Replayer._take_speed,
+            'load': _Replayer._take_load,
+            'vibration': _Replayer._take_vibration,
         }
         self.period_ns = int(round(1e9 / settings['rate_hz']))
         self.batch_steps = int(batch_steps)  # 0: every cycle solved on its own
@@ -463,7 +464,7 @@ class _Replayer:
             self._events(log_ns)
         self.last_log_ns = log_ns
         self.messages[role] += 1
-        problem = self._takers[role](msg, log_ns)
+        problem = self._takers[role](self, msg, log_ns)
         if problem:
             self._count_reason(role, problem)
             if len(self.rejection_examples) < MAX_REJECTION_EXAMPLES:
