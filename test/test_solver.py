@@ -605,3 +605,14 @@ def test_solve_batch_rejects_inputs_without_one_value_per_step(b218_model):
         model.solve_batch(np.array([[0.0, 0.0, np.nan, 0.0, 0.0]]), 0.0, [0.0])
     with pytest.raises(ValueError, match='non-empty'):
         model.solve_batch([], 0.0, [])
+
+
+def test_load_of_floats_is_the_checked_load():
+    """Load.of_floats (unchecked, for the monitor's load topic) builds the same frozen Load."""
+    fast, checked = (
+        Load.of_floats(1.5, -2.0, 300.0, 0.25, -4.0),
+        Load(1.5, -2.0, 300.0, 0.25, -4.0),
+    )
+    assert fast == checked and hash(fast) == hash(checked) and repr(fast) == repr(checked)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.fx = 0.0

@@ -182,7 +182,9 @@ class Load:
         topic, every cycle). Raises nothing; do not pass anything else.
         """
         load = object.__new__(cls)
-        load.__dict__.update(fx=fx, fy=fy, fz=fz, mx=mx, my=my)
+        # Stored in its __dict__ one by one: no keyword dict to build (this runs every cycle).
+        fields = load.__dict__
+        fields['fx'], fields['fy'], fields['fz'], fields['mx'], fields['my'] = fx, fy, fz, mx, my
         return load
 
     @property
