@@ -325,7 +325,9 @@ class _Replayer:
         # Wall time of the replay by stage [s] (see ReplayResult.timing).
         self.timing = dict.fromkeys(TIMING_STAGES, 0.0)
         self.cycle_time_s = math.nan
-        self.history = {'speed': [], 'load': []}  # (t_ns, value(s)) for the report
+        # For the report: (t_ns, speed [rad/s]) of the accepted speeds; (t_ns, force [N],
+        # moment [N m]) of every load (as decoded: the report takes the five it plots).
+        self.history = {'speed': [], 'load': []}
         self.next_diagnostics_ns = None
         self.last_log_ns = None
         self.next_cycle_ns = None
@@ -508,7 +510,7 @@ class _Replayer:
         problem = self.core.on_load(
             frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
         )
-        self.history['load'].append((log_ns, force + moment[:2]))
+        self.history['load'].append((log_ns, force, moment))  # Fx Fy Fz, Mx My Mz
         if problem is None and on_stamps:
             self._cycle(stamp_ns, log_ns)
         return problem

@@ -285,12 +285,14 @@ def _write_report(result, replayer):
     # The inputs' histories as arrays once: the figure and the median operating point use them.
     speed = np.array(replayer.history['speed']) if replayer.history['speed'] else np.zeros((0, 2))
     loads = replayer.history['load']
-    values = np.array([v for _, v in loads]) if loads else np.zeros((0, 5))
+    values = (
+        np.array([force + moment[:2] for _, force, moment in loads]) if loads else np.zeros((0, 5))
+    )
     if len(speed):
         axes[0].plot(*envelope_points((speed[:, 0] - start) * 1e-9, speed[:, 1] / RPM), lw=1)
     axes[0].set_ylabel('speed [rpm]')
     if loads:
-        t = (np.array([x for x, _ in loads]) - start) * 1e-9
+        t = (np.array([x for x, _, _ in loads]) - start) * 1e-9
         for k, label in enumerate(('Fx', 'Fy', 'Fz')):
             axes[1].plot(*envelope_points(t, values[:, k]), lw=1, label=label)
         axes[1].legend(loc='best', fontsize=8)
