@@ -11,8 +11,8 @@ from acbb_ros.model.bearing import MAX_CONFIG_BYTES, load_bearing, read_yaml
 
 #: The longest error message accepted [characters]: a sentence, a path and an excerpt.
 SHORT = 600
-#: A refusal must not parse or expand anything [s]; generous for a loaded 2-core machine
-#: (the unfixed alias bomb took 49 s and 3.5 GB).
+#: A refusal must not parse or expand anything [s of this process' CPU: other work on a
+#: loaded 2-core machine does not count]; generous (the unfixed alias bomb took 49 s and 3.5 GB).
 QUICK_S = 2.0
 
 BOMB = (
@@ -28,10 +28,10 @@ BOMB = (
 
 
 def _refused(path, match):
-    started = time.perf_counter()
+    started = time.process_time()
     with pytest.raises(ConfigError, match=match) as info:
         load_bearing(str(path))
-    assert time.perf_counter() - started < QUICK_S
+    assert time.process_time() - started < QUICK_S
     assert len(str(info.value)) < SHORT
     return str(info.value)
 
