@@ -32,6 +32,24 @@ def message_store():
     return store
 
 
+@functools.lru_cache(maxsize=1)
+def definition_store():
+    """Return a type store that knows the monitor's types' field definitions alone.
+
+    Enough for message definitions and digests (``generate_msgdef``,
+    ``hash_rihs01``: they read ``fielddefs`` only), without what
+    :func:`message_store` makes when it registers them (a Python class a
+    type, ~10-15 ms in a fresh process): a recorder that opens with
+    these types never needs more. The test suite compares its texts and
+    digests with the whole store's.
+    """
+    from acbb_ros.bag.jazzy_subset import FIELDDEFS
+
+    store = get_typestore(Stores.EMPTY)
+    store.fielddefs.update(FIELDDEFS)
+    return store
+
+
 class JazzyOnDemand:
     """The Jazzy type store as rosbags' ``AnyReader(default_typestore=...)``, loaded on use.
 
@@ -93,7 +111,7 @@ class JointStateEncoder:
     def __init__(self, frame_id, names):
         self.frame_id, self.names = frame_id, tuple(names)
         n = len(self.names)
-        template = serialize_joint_state(0, frame_id, self.names, np.zeros(n))
+        template = _joint_state_template(frame_id, self.names)
         # After position: two empty sequences (velocity, effort), a uint32 count each.
         end = len(template) - 8
         self._head, self._middle, self._tail = (
@@ -105,10 +123,10 @@ class JointStateEncoder:
         # The whole message with a zero stamp and zero values: encode_many's rows start as it.
         self._row = np.frombuffer(template, dtype=np.uint8)
         self._at_values = len(self._head) + 8 + len(self._middle)
-        probe = np.linspace(-1.5, 2.5, n)
-        self.fast = self._encode(1_234_567_891_011, probe) == serialize_joint_state(
-            1_234_567_891_011, frame_id, self.names, probe
-        )
+        # The template is written field by field (not by the general serializer: its first
+        # use in a process makes the type store and its code, ~20 ms); the test suite
+        # compares the two. False would send every message to the general serializer.
+        self.fast = True
 
     def _encode(self, stamp_ns, values):
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
@@ -189,6 +207,35 @@ class JointStateEncoder:
             np.uint8
         )
         return rows
+
+
+def _joint_state_template(frame_id, names):
+    """CDR bytes of a ``sensor_msgs/JointState``: zero stamp, ``names``, zero positions.
+
+    What ``serialize_joint_state(0, frame_id, names, zeros)`` gives, written
+    field by field: the header, the names, ``position`` (its doubles 8-aligned
+    when there are any), then the empty ``velocity`` and ``effort``.
+    """
+    out = [_CDR_HEADER, bytes(8)]  # the encapsulation header, then sec and nanosec
+    size = _put_string(out, 8, frame_id)  # alignment is counted after the encapsulation
+    size = _put_count(out, size, len(names))
+    for name in names:
+        size = _put_string(out, size, name)
+    size = _put_count(out, size, len(names))
+    if names:
+        pad = -size % 8
+        out.append(bytes(pad + 8 * len(names)))
+        size += pad + 8 * len(names)
+    size = _put_count(out, size, 0)  # velocity
+    _put_count(out, size, 0)  # effort
+    return b''.join(out)
+
+
+def _put_count(out, size, count):
+    """Append a sequence's uint32 length at ``size`` bytes (4-aligned); the new size."""
+    pad = -size % 4
+    out.append(b'\x00' * pad + _U32.pack(count))
+    return size + pad + 4
 
 
 def serialize_diagnostics(stamp_ns, statuses):

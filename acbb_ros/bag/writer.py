@@ -64,7 +64,7 @@ import numpy as np
 from acbb_ros.bag.mcap_fast import add_message_run, channel_groups, chunk_room, use_fast_chunks
 
 from acbb_ros.errors import AcbbError, ConfigError
-from acbb_ros.bag.cdr import message_store, typestore
+from acbb_ros.bag.cdr import definition_store, typestore
 
 #: rosbag2 metadata format written here (Jazzy's rosbag2 writes version 9).
 METADATA_VERSION = 9
@@ -188,10 +188,10 @@ def message_definition(msgtype: str) -> tuple[str, str]:
         When the Jazzy type store does not know the type.
 
     """
-    store = message_store()
-    if msgtype not in store.types:
+    store = definition_store()
+    if msgtype not in store.fielddefs:
         store = typestore()
-    if msgtype not in store.types:
+    if msgtype not in store.fielddefs:
         raise ConfigError(
             'type', f'unknown message type {msgtype!r} (not in the ROS 2 Jazzy type store)'
         )
