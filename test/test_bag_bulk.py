@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
@@ -363,6 +364,25 @@ def test_encode_many_equals_the_general_serializer_for_random_names_and_frames()
             serialize_joint_state(int(t), frame, names, v)
             for t, v in zip(stamps, values, strict=True)
         ], trial
+
+
+@settings(max_examples=150, deadline=None)  # no deadline: the first example builds the store
+@given(
+    frame=st.text(max_size=12),
+    names=st.lists(st.text(max_size=10), max_size=12),
+    stamp=st.integers(-(2**31) * SECOND, (2**31 - 1) * SECOND + SECOND - 1),
+    data=st.data(),
+)
+def test_the_written_template_equals_the_general_serializer(frame, names, stamp, data):
+    """Any frame and names (non-ASCII, empty, every length mod 4 and 8): the same bytes.
+
+    The template is written field by field, not by the general serializer.
+    """
+    values = data.draw(
+        st.lists(st.floats(allow_nan=False), min_size=len(names), max_size=len(names))
+    )
+    encoder = JointStateEncoder(frame, names)
+    assert encoder.encode(stamp, values) == serialize_joint_state(stamp, frame, names, values)
 
 
 def rosbags_messages(bag):

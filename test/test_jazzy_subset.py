@@ -11,7 +11,7 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from acbb_ros.bag import jazzy_subset
-from acbb_ros.bag.cdr import JazzyOnDemand, message_store, typestore
+from acbb_ros.bag.cdr import JazzyOnDemand, definition_store, message_store, typestore
 from acbb_ros.bag.writer import message_definition
 from acbb_ros.monitor.contract import INPUT_TYPES, RECORDED_TYPES
 from acbb_ros.replay.engine import replay_bag
@@ -48,6 +48,16 @@ def test_the_small_store_gives_the_whole_stores_definitions_and_digests(msgtype)
         msgtype, ros_version=2
     )
     assert small.hash_rihs01(msgtype) == whole.hash_rihs01(msgtype)
+    # The definitions-only store (what a recorder opens with): the same texts and digests.
+    bare = definition_store()
+    assert bare.generate_msgdef(msgtype, ros_version=2) == whole.generate_msgdef(
+        msgtype, ros_version=2
+    )
+    assert bare.hash_rihs01(msgtype) == whole.hash_rihs01(msgtype)
+    assert message_definition(msgtype) == (
+        whole.generate_msgdef(msgtype, ros_version=2)[0],
+        whole.hash_rihs01(msgtype),
+    )
 
 
 def test_other_types_still_come_from_the_whole_store():
