@@ -255,18 +255,22 @@ def serialize_diagnostics(stamp_ns, statuses):
         pad = -size % 4
         out.append(b'\x00' * pad + _U32.pack(len(statuses)))
         size += pad + 4
+        # The strings through the caches directly (no Python call a string: ~90 a message).
+        piece, pair, append = _string_piece, _pair_piece, out.append
         for level, name, message, hardware, values in statuses:
-            out.append(_BYTE.pack(level))
+            append(_BYTE.pack(level))
             size += 1
-            size = _put_string(out, size, name)
-            size = _put_string(out, size, message)
-            size = _put_string(out, size, hardware)
+            for text in (name, message, hardware):
+                data = piece(text, -size % 4)
+                append(data)
+                size += len(data)
             pad = -size % 4
-            out.append(b'\x00' * pad + _U32.pack(len(values)))
+            append(b'\x00' * pad + _U32.pack(len(values)))
             size += pad + 4
             for key, text in values:
-                size = _put_string(out, size, key)
-                size = _put_string(out, size, text)
+                data = pair(key, text, -size % 4)
+                append(data)
+                size += len(data)
     except struct.error:
         return _serialize_diagnostics_general(stamp_ns, statuses)
     return b''.join(out)
@@ -291,6 +295,14 @@ def _string_piece(text, pad):
     """Return the bytes of a CDR string after ``pad`` bytes of alignment."""
     data = text.encode()
     return b'\x00' * pad + _U32.pack(len(data) + 1) + data + b'\x00'
+
+
+#: A status's (key, value) pairs: most keys keep their value, and their place mod 4, for long.
+@functools.lru_cache(maxsize=4096)
+def _pair_piece(key, text, pad):
+    """Return the bytes of a ``diagnostic_msgs/KeyValue`` after ``pad`` bytes of alignment."""
+    first = _string_piece(key, pad)  # it starts at -pad mod 4 and ends at len(first) - pad
+    return first + _string_piece(text, (pad - len(first)) % 4)
 
 
 def _serialize_diagnostics_general(stamp_ns, statuses):
