@@ -102,10 +102,10 @@ class JointStateEncoder:
 
     A replay writes three such messages per cycle with the same 96 + 25 + 5
     names each time; serializing the names again costs ~80 us a message. The
-    bytes are a template made once by the general serializer, with the
-    stamp (bytes 4..12) and the ``position`` doubles replaced. The layout is
-    checked against the general serializer at construction (falling back to
-    it if the check fails), and the test suite compares the two.
+    bytes are a template written once field by field (:func:`_joint_state_template`),
+    with the stamp (bytes 4..12) and the ``position`` doubles replaced; the
+    test suite compares them with the general serializer's (any frame and
+    names).
     """
 
     def __init__(self, frame_id, names):
