@@ -32,6 +32,24 @@ def message_store():
     return store
 
 
+@functools.lru_cache(maxsize=1)
+def definition_store():
+    """Return a type store that knows the monitor's types' field definitions alone.
+
+    Enough for message definitions and digests (``generate_msgdef``,
+    ``hash_rihs01``: they read ``fielddefs`` only), without what
+    :func:`message_store` makes when it registers them (a Python class a
+    type, ~10-15 ms in a fresh process): a recorder that opens with
+    these types never needs more. The test suite compares its texts and
+    digests with the whole store's.
+    """
+    from acbb_ros.bag.jazzy_subset import FIELDDEFS
+
+    store = get_typestore(Stores.EMPTY)
+    store.fielddefs.update(FIELDDEFS)
+    return store
+
+
 class JazzyOnDemand:
     """The Jazzy type store as rosbags' ``AnyReader(default_typestore=...)``, loaded on use.
 
@@ -84,16 +102,16 @@ class JointStateEncoder:
 
     A replay writes three such messages per cycle with the same 96 + 25 + 5
     names each time; serializing the names again costs ~80 us a message. The
-    bytes are a template made once by the general serializer, with the
-    stamp (bytes 4..12) and the ``position`` doubles replaced. The layout is
-    checked against the general serializer at construction (falling back to
-    it if the check fails), and the test suite compares the two.
+    bytes are a template written once field by field (:func:`_joint_state_template`),
+    with the stamp (bytes 4..12) and the ``position`` doubles replaced; the
+    test suite compares them with the general serializer's (any frame and
+    names).
     """
 
     def __init__(self, frame_id, names):
         self.frame_id, self.names = frame_id, tuple(names)
         n = len(self.names)
-        template = serialize_joint_state(0, frame_id, self.names, np.zeros(n))
+        template = _joint_state_template(frame_id, self.names)
         # After position: two empty sequences (velocity, effort), a uint32 count each.
         end = len(template) - 8
         self._head, self._middle, self._tail = (
@@ -105,10 +123,10 @@ class JointStateEncoder:
         # The whole message with a zero stamp and zero values: encode_many's rows start as it.
         self._row = np.frombuffer(template, dtype=np.uint8)
         self._at_values = len(self._head) + 8 + len(self._middle)
-        probe = np.linspace(-1.5, 2.5, n)
-        self.fast = self._encode(1_234_567_891_011, probe) == serialize_joint_state(
-            1_234_567_891_011, frame_id, self.names, probe
-        )
+        # The template is written field by field (not by the general serializer: its first
+        # use in a process makes the type store and its code, ~20 ms); the test suite
+        # compares the two. False would send every message to the general serializer.
+        self.fast = True
 
     def _encode(self, stamp_ns, values):
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
@@ -191,6 +209,35 @@ class JointStateEncoder:
         return rows
 
 
+def _joint_state_template(frame_id, names):
+    """CDR bytes of a ``sensor_msgs/JointState``: zero stamp, ``names``, zero positions.
+
+    What ``serialize_joint_state(0, frame_id, names, zeros)`` gives, written
+    field by field: the header, the names, ``position`` (its doubles 8-aligned
+    when there are any), then the empty ``velocity`` and ``effort``.
+    """
+    out = [_CDR_HEADER, bytes(8)]  # the encapsulation header, then sec and nanosec
+    size = _put_string(out, 8, frame_id)  # alignment is counted after the encapsulation
+    size = _put_count(out, size, len(names))
+    for name in names:
+        size = _put_string(out, size, name)
+    size = _put_count(out, size, len(names))
+    if names:
+        pad = -size % 8
+        out.append(bytes(pad + 8 * len(names)))
+        size += pad + 8 * len(names)
+    size = _put_count(out, size, 0)  # velocity
+    _put_count(out, size, 0)  # effort
+    return b''.join(out)
+
+
+def _put_count(out, size, count):
+    """Append a sequence's uint32 length at ``size`` bytes (4-aligned); the new size."""
+    pad = -size % 4
+    out.append(b'\x00' * pad + _U32.pack(count))
+    return size + pad + 4
+
+
 def serialize_diagnostics(stamp_ns, statuses):
     """CDR bytes of a ``diagnostic_msgs/DiagnosticArray``.
 
@@ -208,18 +255,22 @@ def serialize_diagnostics(stamp_ns, statuses):
         pad = -size % 4
         out.append(b'\x00' * pad + _U32.pack(len(statuses)))
         size += pad + 4
+        # The strings through the caches directly (no Python call a string: ~90 a message).
+        piece, pair, append = _string_piece, _pair_piece, out.append
         for level, name, message, hardware, values in statuses:
-            out.append(_BYTE.pack(level))
+            append(_BYTE.pack(level))
             size += 1
-            size = _put_string(out, size, name)
-            size = _put_string(out, size, message)
-            size = _put_string(out, size, hardware)
+            for text in (name, message, hardware):
+                data = piece(text, -size % 4)
+                append(data)
+                size += len(data)
             pad = -size % 4
-            out.append(b'\x00' * pad + _U32.pack(len(values)))
+            append(b'\x00' * pad + _U32.pack(len(values)))
             size += pad + 4
             for key, text in values:
-                size = _put_string(out, size, key)
-                size = _put_string(out, size, text)
+                data = pair(key, text, -size % 4)
+                append(data)
+                size += len(data)
     except struct.error:
         return _serialize_diagnostics_general(stamp_ns, statuses)
     return b''.join(out)
@@ -244,6 +295,14 @@ def _string_piece(text, pad):
     """Return the bytes of a CDR string after ``pad`` bytes of alignment."""
     data = text.encode()
     return b'\x00' * pad + _U32.pack(len(data) + 1) + data + b'\x00'
+
+
+#: A status's (key, value) pairs: most keys keep their value, and their place mod 4, for long.
+@functools.lru_cache(maxsize=4096)
+def _pair_piece(key, text, pad):
+    """Return the bytes of a ``diagnostic_msgs/KeyValue`` after ``pad`` bytes of alignment."""
+    first = _string_piece(key, pad)  # it starts at -pad mod 4 and ends at len(first) - pad
+    return first + _string_piece(text, (pad - len(first)) % 4)
 
 
 def _serialize_diagnostics_general(stamp_ns, statuses):
