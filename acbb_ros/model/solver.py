@@ -133,6 +133,10 @@ RING_MATRIX_RIDGE = 1e-12
 # for b218, i.e. ~1 um at worst, the size of today's warm-start error; within
 # the smooth parts it errs by nanometres.
 PHASE_TABLE_MAX_GAP = 1 / 90
+# How far beyond the defect zone [rad] a ball is still a candidate for the zone's own test
+# (BearingModel._geometry): far above the rounding of a wrapped azimuth (~1e-15 rad), so
+# that no ball the test takes is missed, and far below a ball pitch, so that few are extra.
+ZONE_CANDIDATE_MARGIN = 1e-6
 # The anchor correction of a reference start (BearingModel._phase_start) is
 # scaled by the square of the step's load change relative to the anchor's,
 # that ratio capped at this: beyond it the anchor's miss, which also holds
@@ -548,6 +552,11 @@ class BearingModel:
         self._pitch_offsets = 2 * np.pi * np.arange(b.ball_count) / b.ball_count
         # Azimuths (start, end) [rad] outside which the drop is zero, or None.
         self._defect_zone = None if defect is None else defect_zone(defect, b.outer_raceway_radius)
+        # (centre, half length + ZONE_CANDIDATE_MARGIN) [rad] of the zone (see _geometry).
+        self._zone_reach = None
+        if self._defect_zone is not None:
+            start, end = self._defect_zone
+            self._zone_reach = (0.5 * (start + end), 0.5 * (end - start) + ZONE_CANDIDATE_MARGIN)
         # h(azimuth) of the defect (defect.defect_drop with this bearing's radii), or None.
         self._drop = None
         if defect is not None:
@@ -560,6 +569,7 @@ class BearingModel:
             )
         self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
         self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
+        self._last_table_order = None  # (cage angles' and rows' bytes, order): _table_order
         self._last_sweep_geometry = None  # (cage angles' bytes, _Geometry): _sweep_geometry
         self._healthy_twin = None  # this bearing without the defect (_healthy_solution)
 
@@ -581,9 +591,22 @@ class BearingModel:
         zone = self._defect_zone
         drop = np.zeros(azimuth.shape)  # no ball over the defect: the usual case
         if zone is not None:
-            inside = np.mod(azimuth - zone[0], 2 * np.pi) < zone[1] - zone[0]
-            if np.count_nonzero(inside):  # the drop of the balls over it (0 elsewhere)
-                drop[inside] = self.defect_drop(azimuth[inside])
+            # The candidates first, by the distance to the zone's centre wrapped to [-pi, pi]
+            # (rint, as defect._track_coordinate: ~5x cheaper than np.mod on every ball), then
+            # the zone's own test on those few: the same balls as that test on all.
+            centre, reach = self._zone_reach
+            near = np.subtract(azimuth, centre).reshape(-1)
+            turns = np.multiply(near, 1 / (2 * np.pi))
+            np.rint(turns, out=turns)
+            turns *= 2 * np.pi
+            near -= turns
+            candidates = np.flatnonzero(np.abs(near, out=near) < reach)
+            if candidates.size:
+                flat = azimuth.reshape(-1)
+                chosen = np.take(flat, candidates)
+                inside = candidates[np.mod(chosen - zone[0], 2 * np.pi) < zone[1] - zone[0]]
+                if inside.size:  # the drop of the balls over it (0 elsewhere)
+                    drop.reshape(-1)[inside] = self.defect_drop(np.take(flat, inside))
         return _Geometry(azimuth, self._ring_maps(azimuth), drop, self)
 
     def _sweep_geometry(self, cage_angles):
@@ -1395,23 +1418,18 @@ class BearingModel:
             return None
         statuses = reference.status
         if statuses.count(SolveStatus.CONVERGED) == len(statuses):  # the usual case, at C speed
-            rows = np.arange(len(statuses))
+            converged = None
         else:
-            rows = np.flatnonzero([s is SolveStatus.CONVERGED for s in statuses])
-        if rows.size < 2:
+            converged = np.flatnonzero([s is SolveStatus.CONVERGED for s in statuses])
+            if converged.size < 2:
+                return None
+        order = self._table_order(reference.cage_angle, converged)
+        if order is None:
             return None
-        pitch = 2 * np.pi / n
-        cage = reference.cage_angle[rows]
-        turns = np.floor(cage / pitch)
-        phase, first = np.unique(cage - turns * pitch, return_index=True)
-        rows, turns = rows[first], turns[first].astype(int)
-        if np.max(np.diff(phase, append=phase[0] + pitch)) > PHASE_TABLE_MAX_GAP * pitch:
-            return None
-        # Ball j of a step at cage angle c = phase + m pitch sits where ball j + m
-        # would at the phase alone: store the balls by that slot, (j + m) mod N.
-        pick = (rows[:, None], (np.arange(n) - turns[:, None]) % n)
-        balls = reference.ball_state[pick]
-        sensitivity = reference.ball_sensitivity[pick]
+        phase, rows, pick = order
+        balls = np.take(reference.ball_state.reshape(-1, 4), pick, axis=0).reshape(-1, n, 4)
+        sensitivity = np.take(reference.ball_sensitivity.reshape(-1, 2, 2), pick, axis=0)
+        sensitivity = sensitivity.reshape(-1, n, 2, 2)
         if not np.isfinite(sensitivity).all():  # a step solved again on its own: none known
             sensitivity = np.where(np.isfinite(sensitivity), sensitivity, 0.0)
         # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
@@ -1426,8 +1444,6 @@ class BearingModel:
                 if info == 0:
                     compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
-        # Close the circle: one pitch on, ball j sits where ball j + 1 did.
-        phase = np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch])
         maps = self._table_maps(phase)  # (M + 2, 5, 2, N) by slot
         sensitivity = _wrapped(sensitivity, 1)
         compliance = _wrapped(compliance)
@@ -1454,6 +1470,40 @@ class BearingModel:
             ball_response=response,
             load=reference.load.vector,
         )
+
+    def _table_order(self, cage_angles, converged):
+        """Return a phase table's order of the reference rows, or None if they leave a gap.
+
+        ``cage_angles`` (T,) are the reference's and ``converged`` the indices
+        of its converged rows (None: all). Returns (phase (M + 2,), rows (M,),
+        pick (M N,)): the rows' distinct cage phases in [0, pitch) sorted, with
+        the last one pitch before and the first one pitch after added; the
+        rows in that order; and the flat indices (row, ball) of the rows'
+        balls by slot. Cached for the last: every signature sweeps the same
+        cage angles, so the replay's references share it.
+        """
+        key = (cage_angles.tobytes(), None if converged is None else converged.tobytes())
+        cached = self._last_table_order
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        n = self.bearing.ball_count
+        rows = np.arange(len(cage_angles)) if converged is None else converged
+        order = None
+        if rows.size >= 2:
+            pitch = 2 * np.pi / n
+            cage = cage_angles[rows]
+            turns = np.floor(cage / pitch)
+            phase, first = np.unique(cage - turns * pitch, return_index=True)
+            rows, turns = rows[first], turns[first].astype(int)
+            if np.max(np.diff(phase, append=phase[0] + pitch)) <= PHASE_TABLE_MAX_GAP * pitch:
+                # Ball j of a step at cage angle c = phase + m pitch sits where ball j + m
+                # would at the phase alone: store the balls by that slot, (j + m) mod N.
+                pick = rows[:, None] * n + (np.arange(n) - turns[:, None]) % n
+                # Close the circle: one pitch on, ball j sits where ball j + 1 did.
+                phase = np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch])
+                order = (phase, rows, pick.reshape(-1))
+        self._last_table_order = (key, order)
+        return order
 
     def _table_maps(self, phase):
         """T (M, 5, 2, N) at the ball azimuths of cage phases (M,): of a phase table, by slot.
