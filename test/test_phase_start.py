@@ -118,14 +118,31 @@ def test_sweeps_of_the_same_cage_angles_share_one_read_only_geometry(model, pape
     np.testing.assert_array_equal(again.stiffness, fresh.stiffness)
 
 
-@pytest.mark.parametrize('shape, slot_axis', [((6, 5), None), ((6, 16, 4), 1), ((6, 5, 2, 16), 3)])
-def test_wrapped_rows_close_the_circle(shape, slot_axis):
-    rows = np.random.default_rng(4).normal(size=shape)
-    wrapped = solver._wrapped(rows, slot_axis)
-    np.testing.assert_array_equal(wrapped[1:-1], rows)
-    if slot_axis is None:
-        np.testing.assert_array_equal(wrapped[0], rows[-1])
-        np.testing.assert_array_equal(wrapped[-1], rows[0])
-    else:  # one pitch before the first row, slot j holds the last row's slot j - 1
-        np.testing.assert_array_equal(wrapped[0], np.roll(rows[-1], 1, axis=slot_axis - 1))
-        np.testing.assert_array_equal(wrapped[-1], np.roll(rows[0], -1, axis=slot_axis - 1))
+def test_phase_table_closes_the_circle_by_slot(model, paper_load):
+    # The table holds the reference's rows sorted by cage phase, each ball by its slot
+    # (j + m for a row m pitches on), with the last row repeated one pitch before and the
+    # first one pitch after, their slots shifted by a ball: checked here against a gather
+    # written out row by row.
+    sweep = defect_signature(model, paper_load, SPEED).sweep
+    table = model._build_phase_table(sweep)
+    n = model.bearing.ball_count
+    pitch = 2 * np.pi / n
+    turns = np.floor(sweep.cage_angle / pitch)
+    order = np.argsort(sweep.cage_angle - turns * pitch, kind='stable')
+    inner = slice(1, -1)
+    np.testing.assert_array_equal(table.phase[inner], np.sort(sweep.cage_angle - turns * pitch))
+    assert table.phase[0] == table.phase[-2] - pitch and table.phase[-1] == table.phase[1] + pitch
+    for index, row in enumerate(order, start=1):
+        slots = (np.arange(n) - int(turns[row])) % n  # slot j holds ball j - m
+        np.testing.assert_array_equal(table.balls[index], sweep.ball_state[row, slots])
+        np.testing.assert_array_equal(table.sensitivity[index], sweep.ball_sensitivity[row, slots])
+        np.testing.assert_array_equal(table.ring[index], sweep.displacement[row])
+        np.testing.assert_array_equal(table.compliance[index], np.linalg.inv(sweep.stiffness[row]))
+    for name in ('balls', 'sensitivity'):  # one pitch before: slot j holds the last's j - 1
+        rows = getattr(table, name)
+        np.testing.assert_array_equal(rows[0], np.roll(rows[-2], 1, axis=0))
+        np.testing.assert_array_equal(rows[-1], np.roll(rows[1], -1, axis=0))
+    for name in ('ring', 'compliance'):
+        rows = getattr(table, name)
+        np.testing.assert_array_equal(rows[0], rows[-2])
+        np.testing.assert_array_equal(rows[-1], rows[1])

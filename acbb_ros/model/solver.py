@@ -1427,6 +1427,7 @@ class BearingModel:
         if order is None:
             return None
         phase, rows, pick = order
+        # Gathered with the circle closed (see _table_order): M + 2 rows.
         balls = np.take(reference.ball_state.reshape(-1, 4), pick, axis=0).reshape(-1, n, 4)
         sensitivity = np.take(reference.ball_sensitivity.reshape(-1, 2, 2), pick, axis=0)
         sensitivity = sensitivity.reshape(-1, n, 2, 2)
@@ -1434,7 +1435,7 @@ class BearingModel:
             sensitivity = np.where(np.isfinite(sensitivity), sensitivity, 0.0)
         # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
         # dX = (dX/dA) T^T du, T at the row's own ball azimuths (phase + slot pitches).
-        stiffness = reference.stiffness[rows]
+        stiffness = np.take(reference.stiffness, rows, axis=0)  # (each inverted on its own)
         try:
             compliance = np.linalg.inv(stiffness)
         except np.linalg.LinAlgError:  # some singular (free DOFs): those rows give none
@@ -1445,8 +1446,6 @@ class BearingModel:
                     compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
         maps = self._table_maps(phase)  # (M + 2, 5, 2, N) by slot
-        sensitivity = _wrapped(sensitivity, 1)
-        compliance = _wrapped(compliance)
         response = None
         if self._kernel is None:  # (the kernel forms the product per step: cheaper)
             # dA/dF = T^T K^-1 by slot, as one (2N x 5) product per row.
@@ -1462,8 +1461,8 @@ class BearingModel:
             )
         return _PhaseTable(
             phase=phase,
-            ring=_wrapped(reference.displacement[rows]),
-            balls=_wrapped(balls, 1),
+            ring=np.take(reference.displacement, rows, axis=0),
+            balls=balls,
             compliance=compliance,
             maps=maps,
             sensitivity=sensitivity,
@@ -1475,12 +1474,15 @@ class BearingModel:
         """Return a phase table's order of the reference rows, or None if they leave a gap.
 
         ``cage_angles`` (T,) are the reference's and ``converged`` the indices
-        of its converged rows (None: all). Returns (phase (M + 2,), rows (M,),
-        pick (M N,)): the rows' distinct cage phases in [0, pitch) sorted, with
-        the last one pitch before and the first one pitch after added; the
-        rows in that order; and the flat indices (row, ball) of the rows'
-        balls by slot. Cached for the last: every signature sweeps the same
-        cage angles, so the replay's references share it.
+        of its converged rows (None: all). Returns (phase, rows,
+        pick) of M + 2 rows: the rows' distinct cage phases in [0, pitch)
+        sorted, with the last one pitch before and the first one pitch after
+        added (the circle closed); the reference's rows in that order (the
+        last, all, the first); and the flat indices (row, ball) (M + 2) N of
+        the rows' balls by slot, those of the added rows shifted by a ball
+        (one pitch on, ball j sits where ball j + 1 did). Cached for the last:
+        every signature sweeps the same cage angles, so the replay's references
+        share it.
         """
         key = (cage_angles.tobytes(), None if converged is None else converged.tobytes())
         cached = self._last_table_order
@@ -1499,9 +1501,12 @@ class BearingModel:
                 # Ball j of a step at cage angle c = phase + m pitch sits where ball j + m
                 # would at the phase alone: store the balls by that slot, (j + m) mod N.
                 pick = rows[:, None] * n + (np.arange(n) - turns[:, None]) % n
-                # Close the circle: one pitch on, ball j sits where ball j + 1 did.
+                # Close the circle: one pitch on, ball j sits where ball j + 1 did (the row
+                # before holds the last row's slot j - 1, the row after the first's j + 1).
                 phase = np.concatenate([phase[-1:] - pitch, phase, phase[:1] + pitch])
-                order = (phase, rows, pick.reshape(-1))
+                rows = np.concatenate([rows[-1:], rows, rows[:1]])
+                ends = (np.roll(pick[-1], 1), np.roll(pick[0], -1))
+                order = (phase, rows, np.concatenate([ends[0], pick.reshape(-1), ends[1]]))
         self._last_table_order = (key, order)
         return order
 
@@ -2047,26 +2052,6 @@ def _anchor(initial):
     if isinstance(initial, Solution) and initial.status is SolveStatus.CONVERGED:
         return initial
     return None
-
-
-def _wrapped(rows, slot_axis=None):
-    """Rows (M, ...) with the last prepended and the first appended, one pitch away.
-
-    ``slot_axis``: the axis of the balls' slots in per-ball rows, which shift by
-    one ball per pitch.
-    """
-    out = np.empty((len(rows) + 2,) + rows.shape[1:], rows.dtype)
-    out[1:-1] = rows
-    if slot_axis is None:
-        out[0], out[-1] = rows[-1], rows[0]
-        return out
-    # Slot j of the row before holds the last row's slot j - 1, of the row after the first
-    # row's slot j + 1 (np.roll by 1 and -1, as one np.take each: np.roll costs more).
-    axis, n = slot_axis - 1, rows.shape[slot_axis]  # the slots' axis in one row
-    slots = np.arange(n)
-    np.take(rows[-1], slots - 1, axis=axis, out=out[0], mode='wrap')
-    np.take(rows[0], slots + 1, axis=axis, out=out[-1], mode='wrap')
-    return out
 
 
 class _Geometry:
