@@ -29,8 +29,8 @@ from acbb_ros.bag import fast_yaml
 from acbb_ros.bag.cdr import _serialize_diagnostics_general, serialize_diagnostics
 from acbb_ros.bag.fast_read import message_batches
 from acbb_ros.bag.writer import BagRecorder, TopicSpec, dump_yaml, offered_qos
-from acbb_ros.monitor.core import MonitorCore
-from acbb_ros.monitor.inputs import InputLimits, load_problem
+from acbb_ros.monitor.core import MonitorCore, ball_record
+from acbb_ros.monitor.inputs import InputLimits, load_problem, solution_problem
 from acbb_ros.monitor.settings import DEFAULTS
 from acbb_ros.model.solver import Load
 
@@ -352,6 +352,19 @@ def test_a_batch_finished_at_once_leaves_the_core_as_cycle_by_cycle():
         for topic, (names, values) in records.items():
             assert list(names) == list(expected[topic][0])
             assert np.array_equal(values[k], expected[topic][1])
+
+
+def test_a_batch_of_predictions_only_takes_the_short_way_to_the_same_problems_and_records():
+    """Every step converged inside the model: no problem each, records as the steps' own."""
+    core = MonitorCore({**DEFAULTS, 'defect_enabled': False})
+    loads = [Load(100.0 + 10.0 * k, 0.0, 2000.0, 0.0, 0.0) for k in range(5)]
+    batch = core.model.solve_batch(loads, [100.0] * 5, [0.1 * k for k in range(5)])
+    assert batch.all_converged
+    steps = batch.steps()
+    assert core.batch_problems(batch) == [solution_problem(s) for s in steps] == [None] * 5
+    records = core.batch_records(batch)
+    for k, solution in enumerate(steps):
+        assert np.array_equal(records['ball_states'][1][k], ball_record(solution)[1])
 
 
 # --------------------------------------------------------------------------

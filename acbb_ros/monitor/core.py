@@ -35,7 +35,7 @@ from acbb_ros.monitor.inputs import (
 )
 from acbb_ros.model.kinematics import nominal_cage_speed
 from acbb_ros.model.signature import defect_signature
-from acbb_ros.model.solver import DOF_NAMES, Load
+from acbb_ros.model.solver import DOF_NAMES, Load, SolveStatus
 from acbb_ros.monitor.settings import STATIC_LOAD_KEYS, build_model, check_settings
 from acbb_ros.units import RPM
 
@@ -844,6 +844,9 @@ class MonitorCore:
 
         As :meth:`finish_cycle` judges each step's Solution (``solution_problem``).
         """
+        statuses = batch.status
+        if SolveStatus.OUTSIDE_MODEL not in statuses and batch.converged.all():
+            return [None] * len(statuses)  # the usual batch: every step a prediction
         return [
             (status_problem(status, message) or None) if converged else 'did not converge'
             for converged, status, message in zip(
@@ -858,8 +861,11 @@ class MonitorCore:
         Row ``k`` holds the values of :meth:`finish_cycle`'s records of step ``k``
         (those of the steps that are predictions are published).
         """
-        count = len(batch)
-        balls = np.stack([getattr(batch, q) for q in BALL_QUANTITIES], -1).reshape(count, -1)
+        count, width = batch.azimuth.shape
+        balls = np.empty((count, width, len(BALL_QUANTITIES)))  # np.stack's values, one copy each
+        for index, quantity in enumerate(BALL_QUANTITIES):
+            balls[..., index] = getattr(batch, quantity)
+        balls = balls.reshape(count, -1)
         return {
             'ball_states': (_ball_names(batch.azimuth.shape[1]), balls),
             'stiffness': (STIFFNESS_NAMES, batch.stiffness.reshape(count, 25)),
