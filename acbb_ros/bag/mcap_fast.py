@@ -105,7 +105,32 @@ class FastMessageIndex(MessageIndex):
 
 
 class FastChunkBuilder(ChunkBuilder):
-    """A :class:`ChunkBuilder` whose messages are written in one piece each."""
+    """
+    A :class:`ChunkBuilder` whose messages are written in one piece each.
+
+    With ``reuse_buffer`` (what :func:`_finalize_chunk` sets: it takes the
+    records with :meth:`records_view`, never :meth:`end`) the records'
+    buffer is kept from chunk to chunk: each chunk is written over the last
+    one's memory instead of ~1 MiB of fresh pages (~250 page faults) a chunk.
+    """
+
+    reuse_buffer = False
+
+    def records_view(self):
+        """Return the chunk's records so far: a memoryview of the buffer (release it after use)."""
+        buffer = self.record_writer._buffer
+        with buffer.getbuffer() as whole:
+            return whole[: buffer.tell()]
+
+    def reset(self):
+        if not self.reuse_buffer:
+            super().reset()
+            return
+        self.message_end_time = 0
+        self.message_indices.clear()
+        self.message_start_time = 0
+        self.record_writer._buffer.seek(0)  # overwritten by the next chunk, up to its tell()
+        self.num_messages = 0
 
     def add_message(self, message):
         self.add_fields(
@@ -312,16 +337,23 @@ def _finalize_chunk(self, compressor, crc=True):
     if builder.num_messages == 0:
         return
     self._Writer__statistics.chunk_count += 1
-    chunk_data = builder.end()
-    compressed = compressor.compress(chunk_data)
-    chunk = Chunk(
-        compression='zstd',
-        data=compressed,
-        message_start_time=builder.message_start_time,
-        message_end_time=builder.message_end_time,
-        uncompressed_crc=zlib.crc32(chunk_data) if crc and self._Writer__enable_crcs else 0,
-        uncompressed_size=len(chunk_data),
-    )
+    if builder.reuse_buffer:  # the records where they are, not a copy (see FastChunkBuilder)
+        chunk_data = builder.records_view()
+    else:
+        chunk_data = builder.end()
+    try:
+        compressed = compressor.compress(chunk_data)
+        chunk = Chunk(
+            compression='zstd',
+            data=compressed,
+            message_start_time=builder.message_start_time,
+            message_end_time=builder.message_end_time,
+            uncompressed_crc=zlib.crc32(chunk_data) if crc and self._Writer__enable_crcs else 0,
+            uncompressed_size=len(chunk_data),
+        )
+    finally:
+        if builder.reuse_buffer:
+            chunk_data.release()  # the buffer takes the next chunk's records over these
     flush, stream, records = (
         self._Writer__flush,
         self._Writer__stream,
@@ -416,6 +448,10 @@ def use_fast_chunks(writer, zstd_level=None, chunk_crc=True):
             ),
             writer,
         )
-    writer._Writer__chunk_builder = FastChunkBuilder()
+        reuse = True
+    else:
+        reuse = False
+    writer._Writer__chunk_builder = builder = FastChunkBuilder()
+    builder.reuse_buffer = reuse
     writer.add_message = types.MethodType(_add_message, writer)
     return True
