@@ -50,6 +50,34 @@ def test_own_chunk_records_are_the_librarys_at_its_zstd_level(chunk_size):
     assert fast == slow
 
 
+def test_own_chunks_reuse_one_buffer_and_write_the_librarys_bytes():
+    """Each chunk written over the last one's records (shorter ones too): the library's file."""
+    stream = io.BytesIO()
+    writer = Writer(stream, chunk_size=1024, compression=CompressionType.ZSTD)
+    assert use_fast_chunks(writer, zstd_level=LIBRARY_ZSTD_LEVEL)
+    builder = writer._Writer__chunk_builder
+    buffer = builder.record_writer._buffer
+    assert builder.reuse_buffer
+    writer.start(profile='ros2', library='test')
+    schema = writer.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data')
+    channel = writer.register_channel('/t', 'cdr', schema)
+    # Chunks of 3000, 2015, 3201 and 3 bytes of data: each but the third shorter than the last.
+    sizes = [3000, 10, 5, 2000, 1, 0, 700, 2500, 3]
+    for i, size in enumerate(sizes):
+        writer.add_message(channel, 1_000 + i, bytes([i + 1]) * size, 1_000 + i, sequence=i)
+    writer.finish()
+    assert builder.record_writer._buffer is buffer and writer._Writer__statistics.chunk_count == 4
+    library = io.BytesIO()
+    slow = Writer(library, chunk_size=1024, compression=CompressionType.ZSTD)
+    slow.start(profile='ros2', library='test')
+    schema = slow.register_schema('std_msgs/msg/Float64', 'ros2msg', b'float64 data')
+    channel = slow.register_channel('/t', 'cdr', schema)
+    for i, size in enumerate(sizes):
+        slow.add_message(channel, 1_000 + i, bytes([i + 1]) * size, 1_000 + i, sequence=i)
+    slow.finish()
+    assert stream.getvalue() == library.getvalue()
+
+
 @pytest.mark.parametrize('chunk_size', [1024, 1024 * 1024])
 def test_offline_chunks_read_back_whole(chunk_size):
     """zstd at a fast level, no chunk CRC (the replay's output): every message read back."""
