@@ -48,44 +48,30 @@ def load_problem(force, moment, limits, kind='angular_contact'):
     OUTSIDE_MODEL (:func:`solution_problem`), one that does not exist does not
     converge; both are reported, neither is published.
     """
-    if len(force) == 3 and len(moment) == 3:
-        # The wrench of a load message (every cycle in load-trigger mode): plain tests, the
-        # same answers as the general ones below.
-        fx, fy, fz = force
-        mx, my, mz = moment
-        isfinite = math.isfinite
-        if not (
-            isfinite(fx)
-            and isfinite(fy)
-            and isfinite(fz)
-            and isfinite(mx)
-            and isfinite(my)
-            and isfinite(mz)
-        ):
-            return 'load has a non-finite component'
-        bound = limits.max_force
-        if abs(fx) > bound or abs(fy) > bound or abs(fz) > bound:
-            return f'a force component exceeds {bound:g} N'
-        bound = limits.max_moment
-        if abs(mx) > bound or abs(my) > bound or abs(mz) > bound:
-            return f'a moment component exceeds {bound:g} N m'
-        if kind == 'deep_groove' or fz > 0:
-            return None
-        unloaded = fz == 0 and fx == 0 and fy == 0 and mx == 0 and my == 0 and mz == 0
-    else:
-        values = list(force) + list(moment)
-        if not all(math.isfinite(v) for v in values):
-            return 'load has a non-finite component'
-        if max(abs(v) for v in force) > limits.max_force:
-            return f'a force component exceeds {limits.max_force:g} N'
-        if max(abs(v) for v in moment) > limits.max_moment:
-            return f'a moment component exceeds {limits.max_moment:g} N m'
-        if kind == 'deep_groove':
-            return None
-        unloaded = not any(v != 0 for v in values)
-    if force[2] < 0:
-        return f'thrust Fz = {force[2]:g} N: an angular-contact bearing needs positive thrust'
-    if force[2] == 0 and not unloaded:
+    # Plain tests of the six numbers: this runs for every load message.
+    fx, fy, fz = force
+    mx, my, mz = moment
+    isfinite = math.isfinite
+    if not (
+        isfinite(fx)
+        and isfinite(fy)
+        and isfinite(fz)
+        and isfinite(mx)
+        and isfinite(my)
+        and isfinite(mz)
+    ):
+        return 'load has a non-finite component'
+    bound = limits.max_force
+    if abs(fx) > bound or abs(fy) > bound or abs(fz) > bound:
+        return f'a force component exceeds {bound:g} N'
+    bound = limits.max_moment
+    if abs(mx) > bound or abs(my) > bound or abs(mz) > bound:
+        return f'a moment component exceeds {bound:g} N m'
+    if kind == 'deep_groove' or fz > 0:
+        return None
+    if fz < 0:
+        return f'thrust Fz = {fz:g} N: an angular-contact bearing needs positive thrust'
+    if fx != 0 or fy != 0 or mx != 0 or my != 0 or mz != 0:  # Fz = 0 here
         return (
             'thrust Fz = 0 N with a radial load or moment: an angular-contact bearing needs '
             'positive thrust to carry them'
