@@ -108,6 +108,11 @@ class JointStateEncoder:
     names).
     """
 
+    #: Every message is written from the template. (The template used to be checked against
+    #: the general serializer at construction, with the general one as a fallback; it is now
+    #: written field by field, which the test suite compares with it.)
+    fast = True
+
     def __init__(self, frame_id, names):
         self.frame_id, self.names = frame_id, tuple(names)
         n = len(self.names)
@@ -123,10 +128,6 @@ class JointStateEncoder:
         # The whole message with a zero stamp and zero values: encode_many's rows start as it.
         self._row = np.frombuffer(template, dtype=np.uint8)
         self._at_values = len(self._head) + 8 + len(self._middle)
-        # The template is written field by field (not by the general serializer: its first
-        # use in a process makes the type store and its code, ~20 ms); the test suite
-        # compares the two. False would send every message to the general serializer.
-        self.fast = True
 
     def _encode(self, stamp_ns, values):
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
@@ -143,9 +144,7 @@ class JointStateEncoder:
     def encode(self, stamp_ns, values):
         if len(values) != self._count:
             raise ValueError(f'expected {self._count} values, got {len(values)}')
-        if self.fast:
-            return self._encode(stamp_ns, values)
-        return serialize_joint_state(stamp_ns, self.frame_id, self.names, values)
+        return self._encode(stamp_ns, values)
 
     def encode_many(self, stamps_ns, values):
         """
@@ -167,7 +166,7 @@ class JointStateEncoder:
 
         """
         rows = self.encode_rows(stamps_ns, values)
-        if rows is None:  # the general serializer (or the error it raises), message by message
+        if rows is None:  # message by message (a stamp outside int32 seconds raises there)
             stamps = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
             return [self.encode(int(t), row) for t, row in zip(stamps, values, strict=True)]
         size = rows.shape[1]
@@ -178,8 +177,8 @@ class JointStateEncoder:
         """
         Return the messages of :meth:`encode_many` as one array, a row each (None: cannot).
 
-        None where the template does not apply (the layout check failed, a
-        stamp outside int32 seconds, no messages): :meth:`encode_many` then
+        None where the template does not apply (a stamp outside int32
+        seconds, no messages): :meth:`encode_many` then
         takes the general serializer. This is what a writer that takes whole
         blocks of equally long messages wants: no ``bytes`` object a message.
 
@@ -195,7 +194,7 @@ class JointStateEncoder:
         if len(stamps) != len(values):
             raise ValueError(f'expected {len(values)} stamps, got {len(stamps)}')
         sec, nanosec = np.divmod(stamps, 1_000_000_000)
-        if not self.fast or not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX:
+        if not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX:
             return None
         at_values = self._at_values
         rows = np.empty((len(stamps), len(self._row)), dtype=np.uint8)
