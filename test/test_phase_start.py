@@ -146,3 +146,35 @@ def test_phase_table_closes_the_circle_by_slot(model, paper_load):
         rows = getattr(table, name)
         np.testing.assert_array_equal(rows[0], rows[-2])
         np.testing.assert_array_equal(rows[-1], rows[1])
+
+
+def test_the_table_of_the_reference_nearest_the_loads_is_used(b218, fig14, paper_load):
+    # A model keeps the tables of its last references (PHASE_TABLES_KEPT) and starts from
+    # the one at the reference's speed nearest the steps' mean load: a monitor's load that
+    # swings makes each new signature near an earlier one, not near the last.
+    model = BearingModel(b218, fig14)
+    near = defect_signature(model, paper_load, SPEED).sweep
+    far = defect_signature(model, Load(fx=210.0, fz=1050.0), SPEED, reference=near).sweep
+    other_speed = defect_signature(model, paper_load, 1.1 * SPEED, reference=far).sweep
+    rng = np.random.default_rng(2)
+    count = 64
+    cage = rng.uniform(0, 2 * np.pi, count)
+    loads = paper_load.vector * (1 + 0.002 * rng.uniform(-1, 1, (count, 1)))
+    # (A model that knows only `far` starts from it.)
+    alone = BearingModel(b218, fig14).solve_batch(loads, SPEED, cage, reference=far)
+    kept = model.solve_batch(loads, SPEED, cage, reference=far)
+    assert alone.all_converged and kept.all_converged
+    _same(kept, alone)
+    # The steps are 0.2 % from `near` and 5 % from `far`: about 2 evaluations a step from
+    # `near`, 7 from `far` (no anchor here); the same table would give the same counts.
+    assert kept.iterations.mean() < alone.iterations.mean() - 1
+    assert model._phase_table(far, loads) is model._phase_table(near)
+    # Never another speed's table (the start does not correct for speed), even at the load.
+    assert model._phase_table(other_speed, loads) is model._phase_table(other_speed)
+    assert model._phase_table(far, loads) is not model._phase_table(other_speed)
+    # At most PHASE_TABLES_KEPT, the newest first (an unusable reference's None included).
+    newer = [model.sweep(paper_load, SPEED, np.radians([0.0, 5.0])) for _ in range(3)]
+    for reference in newer:
+        assert model._phase_table(reference, loads) is None
+    assert [reference for reference, _ in model._tables] == [*newer[::-1], other_speed]
+    assert model._phase_table(other_speed, loads) is not None

@@ -142,6 +142,15 @@ ZONE_CANDIDATE_MARGIN = 1e-6
 # that ratio capped at this: beyond it the anchor's miss, which also holds
 # the phase interpolation error at its own phase, is a poor guide.
 ANCHOR_SCALE_LIMIT = 2.0
+# A model keeps the phase tables of this many references (the newest first), and a
+# reference start uses the one of them at the reference's speed nearest the steps'
+# mean load: the start misses by the square of the load change (~1e-4 m times the
+# relative change squared on the rig bearing), and a monitor's load that moves back
+# and forth makes a new signature each time it leaves the signature tolerance of the
+# last, at loads near earlier ones (the rig bag: 0.25 % from the one before last
+# instead of 5 % from the last; most of its sweeps then take two evaluations a step
+# instead of three). ~0.4 MB a table of 360 steps of 16 balls.
+PHASE_TABLES_KEPT = 4
 # A sweep of at least this many steps spanning more than one ball pitch solves
 # its first pitch first and starts the other steps from it (the state is
 # periodic in the cage angle with one pitch): a coarser sweep gains nothing.
@@ -513,6 +522,8 @@ class BearingModel:
         self._a_axial0 = a0 * math.sin(reference)
         # Scale of the tilt DOFs in the free-DOF rule: K_tilt / rp^2 is in N/m.
         self._dof_scale = np.array([1.0, 1.0, 1.0, self._rp**-2, self._rp**-2])
+        # A load in N, its moments over the inner groove locus radius (see _phase_table).
+        self._load_scale = np.array([1.0, 1.0, 1.0, 1 / self._rp, 1 / self._rp])
         self._diameter_ratio = b.ball_diameter / b.pitch_diameter
         self._centrifugal_coefficient = (
             0.5 * b.ball_mass * b.pitch_diameter
@@ -567,7 +578,9 @@ class BearingModel:
                 outer_groove_radius=b.outer_groove_radius,
                 law=self.options.drop_law,
             )
-        self._table = None  # (reference Sweep, its _PhaseTable or None): the last one built
+        # ((reference Sweep, its _PhaseTable or None), ...): the last PHASE_TABLES_KEPT built,
+        # the newest first (see _phase_table); replaced, never changed in place (threads).
+        self._tables = ()
         self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
         self._last_table_order = None  # (cage angles' and rows' bytes, order): _table_order
         self._last_sweep_geometry = None  # (cage angles' bytes, _Geometry): _sweep_geometry
@@ -1284,7 +1297,10 @@ class BearingModel:
             instead, interpolated over the cage phase (the state is periodic
             with one pitch) and corrected linearly for the step's load (its
             stiffness and ``ball_sensitivity``). Only a start: the solution is
-            the same to the solver's tolerance. Ignored when not usable.
+            the same to the solver's tolerance. Ignored when not usable. The
+            model keeps its last references' tables (PHASE_TABLES_KEPT) and
+            starts from the one at this reference's speed nearest the steps'
+            mean load.
 
         Returns
         -------
@@ -1395,14 +1411,37 @@ class BearingModel:
                 _adopt_retry(index, retry, ring, balls, status, sensitivity)
         return package()
 
-    def _phase_table(self, reference):
-        """Return the :class:`_PhaseTable` of a reference Sweep, None if not usable (cached)."""
-        cached = self._table
-        if cached is not None and cached[0] is reference:
-            return cached[1]
-        table = self._build_phase_table(reference)
-        self._table = (reference, table)
-        return table
+    def _phase_table(self, reference, loads=None):
+        """Return the :class:`_PhaseTable` to start from for ``reference``, None if not usable.
+
+        The reference's own table (built once, cached with the last
+        PHASE_TABLES_KEPT), unless ``loads`` (T, 5) or (5,) [N, N m], the
+        steps' loads, are given and the table of an earlier reference at the
+        same speed is nearer their mean load (see PHASE_TABLES_KEPT): the
+        start's error grows as the square of the load change.
+        """
+        tables = self._tables
+        for cached, known in tables:
+            if cached is reference:
+                table = known
+                break
+        else:
+            table = self._build_phase_table(reference)
+            tables = self._tables = ((reference, table),) + tables[: PHASE_TABLES_KEPT - 1]
+        if table is None or loads is None or len(tables) < 2:
+            return table
+        # The load change in N, the moments over the groove locus radius.
+        scale = self._load_scale
+        mean = np.add.reduce(np.reshape(loads, (-1, 5)), 0) * (scale / (loads.size // 5))
+        nearest, change = table, mean - scale * table.load
+        distance = change @ change
+        for cached, other in tables:
+            if other is None or other is table or cached.speed != reference.speed:
+                continue
+            change = mean - scale * other.load
+            if change @ change < distance:
+                nearest, distance = other, change @ change
+        return nearest
 
     def _build_phase_table(self, reference):
         """Sort a reference's converged states by cage phase over one pitch (see _PhaseTable)."""
@@ -1539,7 +1578,7 @@ class BearingModel:
         second-order part of the load change, which varies little over the
         phase. The deflections follow from the geometry.
         """
-        table = self._phase_table(reference)
+        table = self._phase_table(reference, loads)
         if table is None:
             return None
         if self._kernel is not None:  # the same arithmetic, compiled (docs/model.md §9.8)
