@@ -28,6 +28,7 @@ import pytest
 from acbb_ros.model import kernel as kernel_module
 from acbb_ros.model.bearing import load_bearing
 from acbb_ros.model.defect import load_defect
+from acbb_ros.model.lapack import dgesv
 from acbb_ros.model.options import ModelOptions
 from acbb_ros.model.solver import (
     LENGTH_TOLERANCE,
@@ -194,6 +195,40 @@ def test_ring_solve_is_the_ridge_regularised_lu_solve(rng):
     np.testing.assert_allclose(du[good], expected, rtol=1e-9, atol=0)
 
 
+def test_table_inverse_is_numpys_inverse_to_rounding(rng):
+    # The phase table's compliance (_build_phase_table): the reference's Newton matrices
+    # inverted, a singular one (free DOFs) giving zeros as numpy's per-matrix fallback does.
+    model = MODELS['b218 fig14']
+    load = LOADS['b218 fig14']
+    pitch = 2 * np.pi / model.bearing.ball_count
+    sweep = model.sweep(load, 2000 * RPM, pitch * np.arange(40) / 40)
+    stiffness = sweep.stiffness.copy()
+    stiffness[7] = 0.0
+    stiffness[11, 2] = stiffness[11, 3] * 2.0  # rows dependent: an exactly zero pivot
+    stiffness[11, :, 2] = stiffness[11, :, 3] * 2.0
+    stiffness[11, 2, 2] = stiffness[11, 3, 3] * 4.0
+    inverse = model._kernel.invert(stiffness)
+    good = np.ones(len(stiffness), bool)
+    good[[7, 11]] = False
+    assert not inverse[~good].any()
+    for singular in stiffness[~good]:  # as LAPACK finds them
+        assert dgesv(singular, np.eye(5))[3] != 0
+    expected = np.linalg.inv(stiffness[good])
+    # The matrices mix N/m and N m/rad (condition ~1e6): LU makes K X - I a few ulps of
+    # |K| |X| (as in the ring solve above), and X agrees with LAPACK's to ~1e-10 relative.
+    residual = stiffness[good] @ inverse[good] - np.eye(5)
+    bound = np.abs(stiffness[good]).max((1, 2)) * np.abs(inverse[good]).max((1, 2))
+    assert (np.abs(residual).max((1, 2)) <= ROUNDING * bound).all()
+    for got, want in zip(inverse[good], expected, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
+    # And the table of a sweep holds what numpy's table does.
+    twin = _numpy_twin(model)
+    reference = twin.sweep(load, 2000 * RPM, pitch * np.arange(120) / 120)
+    compiled, numpy_table = model._build_phase_table(reference), twin._build_phase_table(reference)
+    for got, want in zip(compiled.compliance, numpy_table.compliance, strict=True):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9 * np.abs(want).max())
+
+
 def _assert_same_solutions(compiled, reference, exact_iterations=True):
     assert [s.value for s in compiled.status] == [s.value for s in reference.status]
     if exact_iterations:
@@ -313,6 +348,7 @@ def test_reference_start_agrees_with_numpy_to_rounding(rng):
     pitch = 2 * np.pi / model.bearing.ball_count
     cage = model.defect.center_azimuth - pitch / 2 + pitch * np.arange(120) / 120
     reference = twin.sweep(load, 2000 * RPM, cage)
+    model._tables = twin._tables = ()  # this reference's table only (none kept nearer)
     assert model._phase_table(reference) is not None  # usable (PHASE_TABLE_MAX_GAP)
     steps = rng.uniform(-20, 20, 60)
     geometry = model._geometry(model.ball_azimuths(steps))

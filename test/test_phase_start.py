@@ -130,6 +130,12 @@ def test_phase_table_closes_the_circle_by_slot(model, paper_load):
     turns = np.floor(sweep.cage_angle / pitch)
     order = np.argsort(sweep.cage_angle - turns * pitch, kind='stable')
     inner = slice(1, -1)
+
+    def inverse(matrix):  # as the table's maker inverts: the kernel's LU, or numpy's
+        if model._kernel is None:
+            return np.linalg.inv(matrix)
+        return model._kernel.invert(matrix[None])[0]
+
     np.testing.assert_array_equal(table.phase[inner], np.sort(sweep.cage_angle - turns * pitch))
     assert table.phase[0] == table.phase[-2] - pitch and table.phase[-1] == table.phase[1] + pitch
     for index, row in enumerate(order, start=1):
@@ -137,7 +143,7 @@ def test_phase_table_closes_the_circle_by_slot(model, paper_load):
         np.testing.assert_array_equal(table.balls[index], sweep.ball_state[row, slots])
         np.testing.assert_array_equal(table.sensitivity[index], sweep.ball_sensitivity[row, slots])
         np.testing.assert_array_equal(table.ring[index], sweep.displacement[row])
-        np.testing.assert_array_equal(table.compliance[index], np.linalg.inv(sweep.stiffness[row]))
+        np.testing.assert_array_equal(table.compliance[index], inverse(sweep.stiffness[row]))
     for name in ('balls', 'sensitivity'):  # one pitch before: slot j holds the last's j - 1
         rows = getattr(table, name)
         np.testing.assert_array_equal(rows[0], np.roll(rows[-2], 1, axis=0))

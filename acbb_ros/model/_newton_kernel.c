@@ -11,6 +11,7 @@
  *   acbb_condense_balls   solver._condense_balls
  *   acbb_condense_ring    solver._condense and solver._to_ring_pair
  *   acbb_solve_ring       the ridge-regularised 5x5 ring solve of BearingModel._newton
+ *   acbb_invert_ring      the phase table's compliance K^-1 (BearingModel._build_phase_table)
  *   acbb_phase_start      BearingModel._phase_start from its _PhaseTable (the reference start)
  *   acbb_newton           BearingModel._newton's iteration for a whole batch, every element
  *                         to its end: the free-ball centring at zero speed, the
@@ -76,7 +77,7 @@ size_t acbb_model_size(void) { return sizeof(acbb_model); }
 const char *acbb_kernel_source(void) { return ACBB_KERNEL_SOURCE_SHA256; }
 
 /* Version of the calling convention below; kernel.py refuses a library of another. */
-int acbb_kernel_version(void) { return 2; }
+int acbb_kernel_version(void) { return 3; }
 
 /* Max |v| that propagates NaN, like numpy.maximum.reduce (fmax would drop it). */
 static inline double largest(double current, double value)
@@ -561,6 +562,31 @@ void acbb_solve_ring(int64_t batch, double ridge, const double *k, const double 
             matrix[i] = kb[i] + scale * (i % 6 == 0 ? ridge : 0.0);
         }
         solve_ring(matrix, rhs + ACBB_RING * b, du + ACBB_RING * b);
+    }
+}
+
+/*
+ * The inverse of each of `count` 5x5 matrices k (count, 5, 5): its columns solved from the
+ * unit vectors by solve_ring (LU with partial pivoting, as LAPACK's dgesv, which numpy's
+ * inv calls). A matrix with an exactly zero pivot (singular: dgesv's info > 0) gives
+ * zeros, as _build_phase_table's numpy fallback does.
+ */
+void acbb_invert_ring(int64_t count, const double *k, double *inverse)
+{
+    for (int64_t b = 0; b < count; ++b) {
+        const double *kb = k + ACBB_RING * ACBB_RING * b;
+        double *out = inverse + ACBB_RING * ACBB_RING * b;
+        for (int col = 0; col < ACBB_RING; ++col) {
+            double unit[ACBB_RING] = {0}, column[ACBB_RING];
+            unit[col] = 1;
+            if (solve_ring(kb, unit, column)) {
+                memset(out, 0, sizeof(double) * ACBB_RING * ACBB_RING);
+                break;
+            }
+            for (int row = 0; row < ACBB_RING; ++row) {
+                out[ACBB_RING * row + col] = column[row];
+            }
+        }
     }
 }
 

@@ -18,7 +18,7 @@ Python (``BearingModel._newton_compiled``). Measured on a replay's batches
 the numpy bookkeeping of the active set cost as much as the kernel's
 arithmetic, hence the one call per solve rather than per iteration.
 ``acbb_phase_start`` does ``BearingModel._phase_start`` (the reference start)
-from the same ``_PhaseTable``.
+from the same ``_PhaseTable``, and ``acbb_invert_ring`` the table's compliance.
 
 It is plain C99 without the Python C API, built by ``setup.py`` as a
 setuptools extension (so ``pip install .`` compiles it; gcc or any C99
@@ -60,7 +60,7 @@ LIBRARY_NAME = '_newton_kernel'
 #: The C source (shipped in the sdist; in a source checkout next to the library).
 SOURCE_NAME = '_newton_kernel.c'
 #: The calling convention this module speaks (acbb_kernel_version() of the C file).
-KERNEL_VERSION = 2
+KERNEL_VERSION = 3
 #: The largest table degree the C struct holds (ACBB_MAX_DEGREE + 1 coefficients).
 _MAX_COEFFICIENTS = 16
 
@@ -175,6 +175,7 @@ def _declare(library):
         'acbb_condense_balls': [integer, integer] + [pointer] * 10,
         'acbb_condense_ring': [integer, integer] + [pointer] * 7,
         'acbb_solve_ring': [integer, real, pointer, pointer, pointer],
+        'acbb_invert_ring': [integer, pointer, pointer],
         'acbb_phase_start': [integer]
         + [pointer] * 7
         + [integer, integer, real]
@@ -403,6 +404,20 @@ class NewtonKernel:
             len(k), float(ridge), _address(k), _address(rhs), _address(du)
         )
         return du
+
+    def invert(self, matrices):
+        """Return the inverse of each 5x5 matrix (M, 5, 5); zeros for one that is singular.
+
+        What ``_build_phase_table`` makes of the reference's stiffness in numpy
+        (np.linalg.inv, or per matrix LAPACK's dgesv where one is singular):
+        LU with partial pivoting, a singular matrix one with an exactly zero
+        pivot.
+        """
+        matrices = _c_array(matrices)
+        _check('matrices', matrices, (len(matrices), 5, 5), np.float64)
+        inverse = np.empty(matrices.shape)
+        self._library.acbb_invert_ring(len(matrices), _address(matrices), _address(inverse))
+        return inverse
 
     # --- the Newton iteration ------------------------------------------------------------
     def newton(

@@ -1475,14 +1475,17 @@ class BearingModel:
         # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
         # dX = (dX/dA) T^T du, T at the row's own ball azimuths (phase + slot pitches).
         stiffness = np.take(reference.stiffness, rows, axis=0)  # (each inverted on its own)
-        try:
-            compliance = np.linalg.inv(stiffness)
-        except np.linalg.LinAlgError:  # some singular (free DOFs): those rows give none
-            compliance = np.zeros_like(stiffness)
-            for index, matrix in enumerate(stiffness):
-                _, _, inverse, info = _lapack_solve(matrix, np.eye(5))
-                if info == 0:
-                    compliance[index] = inverse
+        if self._kernel is not None:  # the same LU, compiled (numpy's inv: ~1 us a matrix)
+            compliance = self._kernel.invert(stiffness)
+        else:
+            try:
+                compliance = np.linalg.inv(stiffness)
+            except np.linalg.LinAlgError:  # some singular (free DOFs): those rows give none
+                compliance = np.zeros_like(stiffness)
+                for index, matrix in enumerate(stiffness):
+                    _, _, inverse, info = _lapack_solve(matrix, np.eye(5))
+                    if info == 0:
+                        compliance[index] = inverse
         compliance[~np.isfinite(compliance).all(axis=(1, 2))] = 0.0
         maps = self._table_maps(phase)  # (M + 2, 5, 2, N) by slot
         response = None
