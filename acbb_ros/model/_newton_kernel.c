@@ -566,25 +566,79 @@ void acbb_solve_ring(int64_t batch, double ridge, const double *k, const double 
 }
 
 /*
- * The inverse of each of `count` 5x5 matrices k (count, 5, 5): its columns solved from the
- * unit vectors by solve_ring (LU with partial pivoting, as LAPACK's dgesv, which numpy's
- * inv calls). A matrix with an exactly zero pivot (singular: dgesv's info > 0) gives
- * zeros, as _build_phase_table's numpy fallback does.
+ * The inverse of each of `count` 5x5 matrices k (count, 5, 5): LU with partial pivoting
+ * (LAPACK's dgesv, which numpy's inv calls, and solve_ring: the same pivots and, column by
+ * column, the same operations as solve_ring on each unit vector), factored once per matrix.
+ * A matrix with an exactly zero pivot (singular: dgesv's info > 0) gives zeros, as
+ * _build_phase_table's numpy fallback does.
  */
 void acbb_invert_ring(int64_t count, const double *k, double *inverse)
 {
     for (int64_t b = 0; b < count; ++b) {
         const double *kb = k + ACBB_RING * ACBB_RING * b;
         double *out = inverse + ACBB_RING * ACBB_RING * b;
-        for (int col = 0; col < ACBB_RING; ++col) {
-            double unit[ACBB_RING] = {0}, column[ACBB_RING];
-            unit[col] = 1;
-            if (solve_ring(kb, unit, column)) {
-                memset(out, 0, sizeof(double) * ACBB_RING * ACBB_RING);
+        double a[ACBB_RING][ACBB_RING];
+        int order[ACBB_RING], singular = 0;
+        for (int row = 0; row < ACBB_RING; ++row) {
+            for (int col = 0; col < ACBB_RING; ++col) {
+                a[row][col] = kb[ACBB_RING * row + col];
+            }
+            order[row] = row;
+        }
+        for (int col = 0; col < ACBB_RING && !singular; ++col) {
+            int pivot = col;
+            double best = fabs(a[col][col]);
+            for (int row = col + 1; row < ACBB_RING; ++row) {
+                if (fabs(a[row][col]) > best) {
+                    best = fabs(a[row][col]);
+                    pivot = row;
+                }
+            }
+            if (best == 0) {
+                singular = 1;
                 break;
             }
+            if (pivot != col) {
+                for (int m = 0; m < ACBB_RING; ++m) {
+                    double swap = a[col][m];
+                    a[col][m] = a[pivot][m];
+                    a[pivot][m] = swap;
+                }
+                int swap = order[col];
+                order[col] = order[pivot];
+                order[pivot] = swap;
+            }
+            double reciprocal = 1 / a[col][col];
+            for (int row = col + 1; row < ACBB_RING; ++row) {
+                double factor = a[row][col] * reciprocal;
+                for (int m = col + 1; m < ACBB_RING; ++m) {
+                    a[row][m] -= factor * a[col][m];
+                }
+                a[row][col] = factor; /* L below the diagonal */
+            }
+        }
+        if (singular) {
+            memset(out, 0, sizeof(double) * ACBB_RING * ACBB_RING);
+            continue;
+        }
+        for (int col = 0; col < ACBB_RING; ++col) {
+            double x[ACBB_RING];
+            for (int row = 0; row < ACBB_RING; ++row) { /* the permuted unit vector, L^-1 */
+                double value = order[row] == col ? 1.0 : 0.0;
+                for (int m = 0; m < row; ++m) {
+                    value -= a[row][m] * x[m];
+                }
+                x[row] = value;
+            }
+            for (int row = ACBB_RING - 1; row >= 0; --row) { /* U^-1 */
+                double value = x[row];
+                for (int m = row + 1; m < ACBB_RING; ++m) {
+                    value -= a[row][m] * x[m];
+                }
+                x[row] = value / a[row][row];
+            }
             for (int row = 0; row < ACBB_RING; ++row) {
-                out[ACBB_RING * row + col] = column[row];
+                out[ACBB_RING * row + col] = x[row];
             }
         }
     }

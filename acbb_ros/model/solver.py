@@ -1475,7 +1475,7 @@ class BearingModel:
         # The linear response to a load change dF of each row: du = K^-1 dF and, by slot,
         # dX = (dX/dA) T^T du, T at the row's own ball azimuths (phase + slot pitches).
         stiffness = np.take(reference.stiffness, rows, axis=0)  # (each inverted on its own)
-        if self._kernel is not None:  # the same LU, compiled (numpy's inv: ~1 us a matrix)
+        if self._kernel is not None:  # the same LU, compiled: ~0.4 us a matrix, numpy 0.75
             compliance = self._kernel.invert(stiffness)
         else:
             try:
