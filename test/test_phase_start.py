@@ -161,7 +161,6 @@ def test_the_table_of_the_reference_nearest_the_loads_is_used(b218, fig14, paper
     model = BearingModel(b218, fig14)
     near = defect_signature(model, paper_load, SPEED).sweep
     far = defect_signature(model, Load(fx=210.0, fz=1050.0), SPEED, reference=near).sweep
-    other_speed = defect_signature(model, paper_load, 1.1 * SPEED, reference=far).sweep
     rng = np.random.default_rng(2)
     count = 64
     cage = rng.uniform(0, 2 * np.pi, count)
@@ -174,13 +173,18 @@ def test_the_table_of_the_reference_nearest_the_loads_is_used(b218, fig14, paper
     # The steps are 0.2 % from `near` and 5 % from `far`: about 2 evaluations a step from
     # `near`, 7 from `far` (no anchor here); the same table would give the same counts.
     assert kept.iterations.mean() < alone.iterations.mean() - 1
-    assert model._phase_table(far, loads) is model._phase_table(near)
-    # Never another speed's table (the start does not correct for speed), even at the load.
-    assert model._phase_table(other_speed, loads) is model._phase_table(other_speed)
-    assert model._phase_table(far, loads) is not model._phase_table(other_speed)
-    # At most PHASE_TABLES_KEPT, the newest first (an unusable reference's None included).
-    newer = [model.sweep(paper_load, SPEED, np.radians([0.0, 5.0])) for _ in range(3)]
-    for reference in newer:
-        assert model._phase_table(reference, loads) is None
-    assert [reference for reference, _ in model._tables] == [*newer[::-1], other_speed]
-    assert model._phase_table(other_speed, loads) is not None
+    (newest, _, far_table), (older, _, near_table) = model._tables
+    assert newest is far and older is None  # only the newest holds its sweep
+    np.testing.assert_array_equal(near_table.load, near.load.vector)
+    assert model._phase_table(far, loads) is near_table
+    assert model._phase_table(far, far.load.vector) is far_table
+    # Never another speed's table (the start does not correct for speed), even the nearer.
+    other = defect_signature(model, Load(fx=210.0, fz=1050.0), 1.1 * SPEED).sweep
+    own = model._phase_table(other)
+    assert len(model._tables) == solver.PHASE_TABLES_KEPT == 2
+    assert model._tables[1][2] is far_table
+    assert model._phase_table(other, far.load.vector * 0.999) is own
+    # An unusable reference takes a place too (its table None).
+    coarse = model.sweep(paper_load, SPEED, np.radians([0.0, 5.0]))
+    assert model._phase_table(coarse, loads) is None
+    assert model._tables[0][2] is None and model._tables[1][2] is own

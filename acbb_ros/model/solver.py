@@ -145,12 +145,13 @@ ANCHOR_SCALE_LIMIT = 2.0
 # A model keeps the phase tables of this many references (the newest first), and a
 # reference start uses the one of them at the reference's speed nearest the steps'
 # mean load: the start misses by the square of the load change (~1e-4 m times the
-# relative change squared on the rig bearing), and a monitor's load that moves back
-# and forth makes a new signature each time it leaves the signature tolerance of the
-# last, at loads near earlier ones (the rig bag: 0.25 % from the one before last
-# instead of 5 % from the last; most of its sweeps then take two evaluations a step
-# instead of three). ~0.4 MB a table of 360 steps of 16 balls.
-PHASE_TABLES_KEPT = 4
+# relative change squared on the rig bearing). A monitor's load that swings makes a new
+# signature each time it leaves the signature tolerance of the last, near the one
+# before (the rig bag: 0.25 % from it instead of 5 % from the last; most of its sweeps
+# then take two evaluations a step instead of three). Two: four saved another 2 % of
+# the batches' evaluations there, at 0.46 MB more a model and table (360 steps of 16
+# balls; the ring maps are shared).
+PHASE_TABLES_KEPT = 2
 # A sweep of at least this many steps spanning more than one ball pitch solves
 # its first pitch first and starts the other steps from it (the state is
 # periodic in the cage angle with one pitch): a coarser sweep gains nothing.
@@ -578,8 +579,9 @@ class BearingModel:
                 outer_groove_radius=b.outer_groove_radius,
                 law=self.options.drop_law,
             )
-        # ((reference Sweep, its _PhaseTable or None), ...): the last PHASE_TABLES_KEPT built,
-        # the newest first (see _phase_table); replaced, never changed in place (threads).
+        # The last PHASE_TABLES_KEPT _PhaseTables built (or None), the newest first, with
+        # their speeds (and the newest with its reference Sweep): see _phase_table. Replaced,
+        # never changed in place (a signature job may run in another thread).
         self._tables = ()
         self._maps_of_phases = None  # (phases' bytes, their ring maps): see _table_maps
         self._last_table_order = None  # (cage angles' and rows' bytes, order): _table_order
@@ -1414,20 +1416,22 @@ class BearingModel:
     def _phase_table(self, reference, loads=None):
         """Return the :class:`_PhaseTable` to start from for ``reference``, None if not usable.
 
-        The reference's own table (built once, cached with the last
-        PHASE_TABLES_KEPT), unless ``loads`` (T, 5) or (5,) [N, N m], the
-        steps' loads, are given and the table of an earlier reference at the
-        same speed is nearer their mean load (see PHASE_TABLES_KEPT): the
-        start's error grows as the square of the load change.
+        The reference's own table (built once, cached), unless ``loads`` (T,
+        5) or (5,) [N, N m], the steps' loads, are given and one of the last
+        PHASE_TABLES_KEPT tables, at the reference's speed, is nearer their
+        mean load (see PHASE_TABLES_KEPT): the start's error grows as the
+        square of the load change.
         """
-        tables = self._tables
-        for cached, known in tables:
-            if cached is reference:
-                table = known
-                break
+        tables = self._tables  # ((reference or None, speed, table), ...), the newest first
+        if tables and tables[0][0] is reference:
+            table = tables[0][2]
         else:
             table = self._build_phase_table(reference)
-            tables = self._tables = ((reference, table),) + tables[: PHASE_TABLES_KEPT - 1]
+            # Only the newest holds its reference (to be found again): the older ones are
+            # tables only, not the sweeps they came from.
+            older = tuple((None, speed, known) for _, speed, known in tables)
+            entry = (reference, getattr(reference, 'speed', math.nan), table)
+            tables = self._tables = (entry,) + older[: PHASE_TABLES_KEPT - 1]
         if table is None or loads is None or len(tables) < 2:
             return table
         # The load change in N, the moments over the groove locus radius.
@@ -1435,8 +1439,9 @@ class BearingModel:
         mean = np.add.reduce(np.reshape(loads, (-1, 5)), 0) * (scale / (loads.size // 5))
         nearest, change = table, mean - scale * table.load
         distance = change @ change
-        for cached, other in tables:
-            if other is None or other is table or cached.speed != reference.speed:
+        speed = tables[0][1]
+        for _, other_speed, other in tables[1:]:
+            if other is None or other_speed != speed:
                 continue
             change = mean - scale * other.load
             if change @ change < distance:
