@@ -130,6 +130,12 @@ def test_phase_table_closes_the_circle_by_slot(model, paper_load):
     turns = np.floor(sweep.cage_angle / pitch)
     order = np.argsort(sweep.cage_angle - turns * pitch, kind='stable')
     inner = slice(1, -1)
+
+    def inverse(matrix):  # as the table's maker inverts: the kernel's LU, or numpy's
+        if model._kernel is None:
+            return np.linalg.inv(matrix)
+        return model._kernel.invert(matrix[None])[0]
+
     np.testing.assert_array_equal(table.phase[inner], np.sort(sweep.cage_angle - turns * pitch))
     assert table.phase[0] == table.phase[-2] - pitch and table.phase[-1] == table.phase[1] + pitch
     for index, row in enumerate(order, start=1):
@@ -137,7 +143,7 @@ def test_phase_table_closes_the_circle_by_slot(model, paper_load):
         np.testing.assert_array_equal(table.balls[index], sweep.ball_state[row, slots])
         np.testing.assert_array_equal(table.sensitivity[index], sweep.ball_sensitivity[row, slots])
         np.testing.assert_array_equal(table.ring[index], sweep.displacement[row])
-        np.testing.assert_array_equal(table.compliance[index], np.linalg.inv(sweep.stiffness[row]))
+        np.testing.assert_array_equal(table.compliance[index], inverse(sweep.stiffness[row]))
     for name in ('balls', 'sensitivity'):  # one pitch before: slot j holds the last's j - 1
         rows = getattr(table, name)
         np.testing.assert_array_equal(rows[0], np.roll(rows[-2], 1, axis=0))
@@ -146,3 +152,39 @@ def test_phase_table_closes_the_circle_by_slot(model, paper_load):
         rows = getattr(table, name)
         np.testing.assert_array_equal(rows[0], rows[-2])
         np.testing.assert_array_equal(rows[-1], rows[1])
+
+
+def test_the_table_of_the_reference_nearest_the_loads_is_used(b218, fig14, paper_load):
+    # A model keeps the tables of its last references (PHASE_TABLES_KEPT) and starts from
+    # the one at the reference's speed nearest the steps' mean load: a monitor's load that
+    # swings makes each new signature near an earlier one, not near the last.
+    model = BearingModel(b218, fig14)
+    near = defect_signature(model, paper_load, SPEED).sweep
+    far = defect_signature(model, Load(fx=210.0, fz=1050.0), SPEED, reference=near).sweep
+    rng = np.random.default_rng(2)
+    count = 64
+    cage = rng.uniform(0, 2 * np.pi, count)
+    loads = paper_load.vector * (1 + 0.002 * rng.uniform(-1, 1, (count, 1)))
+    # (A model that knows only `far` starts from it.)
+    alone = BearingModel(b218, fig14).solve_batch(loads, SPEED, cage, reference=far)
+    kept = model.solve_batch(loads, SPEED, cage, reference=far)
+    assert alone.all_converged and kept.all_converged
+    _same(kept, alone)
+    # The steps are 0.2 % from `near` and 5 % from `far`: about 2 evaluations a step from
+    # `near`, 7 from `far` (no anchor here); the same table would give the same counts.
+    assert kept.iterations.mean() < alone.iterations.mean() - 1
+    (newest, _, far_table), (older, _, near_table) = model._tables
+    assert newest is far and older is None  # only the newest holds its sweep
+    np.testing.assert_array_equal(near_table.load, near.load.vector)
+    assert model._phase_table(far, loads) is near_table
+    assert model._phase_table(far, far.load.vector) is far_table
+    # Never another speed's table (the start does not correct for speed), even the nearer.
+    other = defect_signature(model, Load(fx=210.0, fz=1050.0), 1.1 * SPEED).sweep
+    own = model._phase_table(other)
+    assert len(model._tables) == solver.PHASE_TABLES_KEPT == 2
+    assert model._tables[1][2] is far_table
+    assert model._phase_table(other, far.load.vector * 0.999) is own
+    # An unusable reference takes a place too (its table None).
+    coarse = model.sweep(paper_load, SPEED, np.radians([0.0, 5.0]))
+    assert model._phase_table(coarse, loads) is None
+    assert model._tables[0][2] is None and model._tables[1][2] is own

@@ -11,6 +11,7 @@
  *   acbb_condense_balls   solver._condense_balls
  *   acbb_condense_ring    solver._condense and solver._to_ring_pair
  *   acbb_solve_ring       the ridge-regularised 5x5 ring solve of BearingModel._newton
+ *   acbb_invert_ring      the phase table's compliance K^-1 (BearingModel._build_phase_table)
  *   acbb_phase_start      BearingModel._phase_start from its _PhaseTable (the reference start)
  *   acbb_newton           BearingModel._newton's iteration for a whole batch, every element
  *                         to its end: the free-ball centring at zero speed, the
@@ -76,7 +77,7 @@ size_t acbb_model_size(void) { return sizeof(acbb_model); }
 const char *acbb_kernel_source(void) { return ACBB_KERNEL_SOURCE_SHA256; }
 
 /* Version of the calling convention below; kernel.py refuses a library of another. */
-int acbb_kernel_version(void) { return 2; }
+int acbb_kernel_version(void) { return 3; }
 
 /* Max |v| that propagates NaN, like numpy.maximum.reduce (fmax would drop it). */
 static inline double largest(double current, double value)
@@ -561,6 +562,85 @@ void acbb_solve_ring(int64_t batch, double ridge, const double *k, const double 
             matrix[i] = kb[i] + scale * (i % 6 == 0 ? ridge : 0.0);
         }
         solve_ring(matrix, rhs + ACBB_RING * b, du + ACBB_RING * b);
+    }
+}
+
+/*
+ * The inverse of each of `count` 5x5 matrices k (count, 5, 5): LU with partial pivoting
+ * (LAPACK's dgesv, which numpy's inv calls, and solve_ring: the same pivots and, column by
+ * column, the same operations as solve_ring on each unit vector), factored once per matrix.
+ * A matrix with an exactly zero pivot (singular: dgesv's info > 0) gives zeros, as
+ * _build_phase_table's numpy fallback does.
+ */
+void acbb_invert_ring(int64_t count, const double *k, double *inverse)
+{
+    for (int64_t b = 0; b < count; ++b) {
+        const double *kb = k + ACBB_RING * ACBB_RING * b;
+        double *out = inverse + ACBB_RING * ACBB_RING * b;
+        double a[ACBB_RING][ACBB_RING];
+        int order[ACBB_RING], singular = 0;
+        for (int row = 0; row < ACBB_RING; ++row) {
+            for (int col = 0; col < ACBB_RING; ++col) {
+                a[row][col] = kb[ACBB_RING * row + col];
+            }
+            order[row] = row;
+        }
+        for (int col = 0; col < ACBB_RING && !singular; ++col) {
+            int pivot = col;
+            double best = fabs(a[col][col]);
+            for (int row = col + 1; row < ACBB_RING; ++row) {
+                if (fabs(a[row][col]) > best) {
+                    best = fabs(a[row][col]);
+                    pivot = row;
+                }
+            }
+            if (best == 0) {
+                singular = 1;
+                break;
+            }
+            if (pivot != col) {
+                for (int m = 0; m < ACBB_RING; ++m) {
+                    double swap = a[col][m];
+                    a[col][m] = a[pivot][m];
+                    a[pivot][m] = swap;
+                }
+                int swap = order[col];
+                order[col] = order[pivot];
+                order[pivot] = swap;
+            }
+            double reciprocal = 1 / a[col][col];
+            for (int row = col + 1; row < ACBB_RING; ++row) {
+                double factor = a[row][col] * reciprocal;
+                for (int m = col + 1; m < ACBB_RING; ++m) {
+                    a[row][m] -= factor * a[col][m];
+                }
+                a[row][col] = factor; /* L below the diagonal */
+            }
+        }
+        if (singular) {
+            memset(out, 0, sizeof(double) * ACBB_RING * ACBB_RING);
+            continue;
+        }
+        for (int col = 0; col < ACBB_RING; ++col) {
+            double x[ACBB_RING];
+            for (int row = 0; row < ACBB_RING; ++row) { /* the permuted unit vector, L^-1 */
+                double value = order[row] == col ? 1.0 : 0.0;
+                for (int m = 0; m < row; ++m) {
+                    value -= a[row][m] * x[m];
+                }
+                x[row] = value;
+            }
+            for (int row = ACBB_RING - 1; row >= 0; --row) { /* U^-1 */
+                double value = x[row];
+                for (int m = row + 1; m < ACBB_RING; ++m) {
+                    value -= a[row][m] * x[m];
+                }
+                x[row] = value / a[row][row];
+            }
+            for (int row = 0; row < ACBB_RING; ++row) {
+                out[ACBB_RING * row + col] = x[row];
+            }
+        }
     }
 }
 
