@@ -715,8 +715,10 @@ def _quadrature(x, spectrum=None):
     n = len(x)
     n_fft = next_fast_len(n)
     if spectrum is None:
-        spectrum = _fft.rfft(x, n=n_fft)
-    rotated = spectrum * -1j
+        rotated = _fft.rfft(x, n=n_fft)
+        rotated *= -1j  # its own transform: rotated in place
+    else:
+        rotated = spectrum * -1j
     rotated[0] = 0.0
     if n_fft % 2 == 0:
         rotated[-1] = 0.0
@@ -734,8 +736,19 @@ def squared_envelope(signal, sample_rate, band=None):
     """|analytic(band-passed signal)|^2 [(signal unit)^2], same length as ``signal``."""
     x = np.asarray(signal, dtype=float)
     fs = _as_rate(sample_rate)
-    filtered = x - x.mean() if band is None else band_pass(x, fs, band)
-    return _power(filtered, _quadrature(filtered))
+    return _owned_envelope(x - x.mean() if band is None else band_pass(x, fs, band))
+
+
+def _owned_envelope(x):
+    """|x + i h|^2, h the Hilbert transform of a real array x the caller hands over.
+
+    :func:`_power` of x and :func:`_quadrature`'s h, squared in place in x and h (neither
+    is used afterwards: no two more arrays of the window's length).
+    """
+    quadrature = _quadrature(x)
+    power = np.square(x, out=x)
+    power += np.square(quadrature, out=quadrature)
+    return power
 
 
 @functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
@@ -1622,13 +1635,15 @@ def _band_envelope(x, fs, band, centred=None, spectrum=None, quadrature=None):
     For the whole band the envelope is centred^2 + h^2, ``centred`` = x - mean and h its
     Hilbert transform: ``quadrature``, the kurtogram's (:func:`_kurtogram`), when given;
     else from ``spectrum`` = rfft(centred) when n is a fast FFT length (the transform
-    :func:`_quadrature` would take); else computed. Other bands are filtered.
+    :func:`_quadrature` would take); else computed. Other bands are filtered (``centred``,
+    as :func:`band_pass` filters x - mean).
     """
     lo, hi = _clip_band(band, fs)
-    if lo > 0 or hi < fs / 2:
-        return squared_envelope(x, fs, band)
     if centred is None:
         centred = x - x.mean()
+    if lo > 0 or hi < fs / 2:
+        # band_pass's filter of x - its mean: the kurtogram's ``centred`` (left as it is).
+        return _owned_envelope(_zero_phase_filter(fs, lo, hi)(centred))
     if quadrature is None:
         fast = spectrum is not None and next_fast_len(len(x)) == len(x)
         quadrature = _quadrature(centred, spectrum if fast else None)

@@ -320,7 +320,12 @@ class ZeroPhaseFilter:
         # The correlation with h of y1, and of the start value's response.
         n_fft = next_fast_len(n + length, real=True)
         power, cross = self._long(n_fft)
-        out = np.fft.irfft(np.fft.rfft(ext, n_fft) * power + start * cross, n_fft)[:n]
+        # In place on the transform (the same products and sum, without two more arrays
+        # of n_fft / 2 + 1 complex values a call).
+        spectrum = np.fft.rfft(ext, n_fft)
+        spectrum *= power
+        spectrum += start * cross
+        out = np.fft.irfft(spectrum, n_fft)[:n]
         # y1[n - 1 .. n + L - 1] from the last L samples of ext (and the start's response).
         first = max(0, n - length)
         short = next_fast_len(n - first + length, real=True)
