@@ -289,15 +289,19 @@ def test_the_kurtogram_gives_the_kurtosis_of_the_twice_oversampled_envelope(n):
         assert quadrature is None
 
 
-@pytest.mark.parametrize('count, width', [(2, 5000), (3, 3333), (6, 1666), (5, 101)])
+@pytest.mark.parametrize('count, width', [(2, 5000), (3, 3333), (6, 1666), (5, 101), (1, 24414)])
 def test_the_band_envelopes_are_the_scaled_inverse_transforms_reversed(count, width):
+    # (1, 24414): level 0 of a 1 s window at 48828 Hz (not a fast length, so from the bins).
     spectrum = np.fft.rfft(_impulsive(2 * count * width + 7, 20000.0, width))
     got = fault._band_envelopes(spectrum, count, width)
     samples = fault._envelope_samples(width)
+    assert got.shape == (count, samples)
     bins = spectrum[: count * width].reshape(count, width)
     expected = samples * np.fft.ifft(bins, n=samples, axis=1)
-    # Sample m of the forward transform is sample -m (mod M) of M x the inverse one.
-    assert _close(got, np.roll(expected[:, ::-1], 1, axis=1))
+    # Sample m of the forward transform is sample -m (mod M) of M x the inverse one; the
+    # even samples come first, then the odd ones (the two half-length transforms).
+    forward = np.roll(expected[:, ::-1], 1, axis=1)
+    assert _close(got, np.concatenate((forward[:, 0::2], forward[:, 1::2]), axis=1))
 
 
 @pytest.mark.parametrize('width', [3333, 1666, 2500, 101])

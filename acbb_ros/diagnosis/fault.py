@@ -948,17 +948,36 @@ def _band_envelopes(spectrum, count, width):
     """
     (count, M) complex envelopes of the ``count`` bands of ``width`` bins of ``spectrum``.
 
-    Row j is M x ifft(spectrum[j width : (j + 1) width], n=M) reversed in time (sample m
-    of one is sample -m mod M of the other), M = :func:`_envelope_samples`: the forward
-    transform, which skips the 1 / M scaling; the kurtosis, a ratio of means over all
-    samples, sees neither the scale nor the order. Transformed in place in one padded
-    array (numpy's ``n=`` padding would copy the bins into another one first).
+    Row j holds the M samples of the forward transform of the band's bins zero-padded to
+    M = :func:`_envelope_samples` = 2 L, the even samples first, then the odd ones: M x
+    ifft(spectrum[j width : (j + 1) width], n=M) reversed in time and reordered. The
+    kurtosis, a ratio of means over all samples, sees neither the scale (the forward
+    transform skips the 1 / M) nor the order.
+
+    The padded transform is taken as two of length L (decimation in time of an input
+    that is zero past ``width`` <= L): sample 2 r is the L-point transform of the bins,
+    sample 2 r + 1 that of the bins times exp(-2 pi i k / M). The same samples as the
+    M-point transform of the padded bins, to round-off, without transforming the zeros:
+    the two shorter transforms of each band cost about a quarter less than the long one
+    (measured on the 20 kHz kurtogram's levels), and no array of M zeros is written.
     """
-    samples = _envelope_samples(width)
-    envelope = np.empty((count, samples), dtype=complex)
-    envelope[:, :width] = spectrum[: count * width].reshape(count, width)
-    envelope[:, width:] = 0.0
-    return _fft.fft(envelope, axis=1, out=envelope)
+    half = next_fast_len(width)
+    envelope = np.empty((count, 2, half), dtype=complex)
+    bins = spectrum[: count * width].reshape(count, width)
+    envelope[:, 0, :width] = bins
+    np.multiply(bins, _odd_sample_twiddle(width, half), out=envelope[:, 1, :width])
+    envelope[:, :, width:] = 0.0
+    rows = envelope.reshape(2 * count, half)
+    _fft.fft(rows, axis=1, out=rows)
+    return envelope.reshape(count, 2 * half)
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _odd_sample_twiddle(width, half):
+    """exp(-2 pi i k / (2 half)), k < ``width``, read-only: the odd samples' shift (per length)."""
+    twiddle = np.exp(-1j * math.pi / half * np.arange(width))
+    twiddle.flags.writeable = False
+    return twiddle
 
 
 def _spectral_kurtosis(power):
@@ -975,7 +994,8 @@ def _spectral_kurtosis(power):
 def _envelope_samples(width):
     """Return how many samples of a band's complex envelope the kurtogram takes.
 
-    The fastest FFT length >= 2 ``width`` - 1.
+    2 L, L the fastest FFT length >= ``width``: :func:`_band_envelopes` takes them as two
+    transforms of length L.
 
     The band's |c|^2 holds frequencies -(width - 1) .. width - 1 (bin differences), so
     any M >= 2 width - 1 samples of c over the window give the same <|c|^2> (its DC
@@ -983,11 +1003,11 @@ def _envelope_samples(width):
     alias to DC when M exceeds their largest sum, 2 width - 2); only the scale of c,
     which the kurtosis divides out, follows M. So the kurtosis is the same number
     (to round-off) as from the 2 ``width`` samples of the zero-padded x 2 transform,
-    from the shortest fast length instead: 3 bands of 3333 bins (2 x 3333 = 6666 =
-    2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster; the whole band of a
-    1 s MFPT record at 97656 Hz (2^3 3 13 313) 98000.
+    from two fast transforms instead: 3 bands of 3333 bins (2 x 3333 = 2 3 11 101, a
+    slow transform) take 2 x 3360 samples; the whole band of a 1 s MFPT record at
+    97656 Hz (48828 = 2^2 3 13 313 bins) 2 x 49000.
     """
-    return next_fast_len(2 * width - 1)
+    return 2 * next_fast_len(width)
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
