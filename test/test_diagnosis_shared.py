@@ -100,10 +100,17 @@ def test_the_whole_band_envelope_from_the_kurtogram_is_the_direct_one(n):
     assert _close(fault._band_envelope(x, fs, whole), expected)
     # Not the whole band: filtered as before, whatever is passed.
     band = (2000.0, 6000.0)
+    kept = centred.copy()
+    filtered = fault._band_envelope(x, fs, band, centred, spectrum, quadrature)
     assert _close(
-        fault._band_envelope(x, fs, band, centred, spectrum, quadrature),
+        filtered,
         np.abs(sps.hilbert(_reference_band_pass(x, fs, band), N=fault.next_fast_len(n))[:n]) ** 2,
     )
+    # The filter of the kurtogram's centred window is band_pass's of x - its mean: the same
+    # arithmetic, so the same bits; and the window is left as it was (worked in place, the
+    # envelope must not touch it: the size estimate takes it afterwards).
+    assert np.array_equal(filtered, squared_envelope(x, fs, band))
+    assert np.array_equal(centred, kept)
 
 
 @pytest.mark.parametrize('min_bandwidth', [0.0, 700.0, 1300.0, 2600.0, 9000.0, 1e6])
