@@ -715,8 +715,10 @@ def _quadrature(x, spectrum=None):
     n = len(x)
     n_fft = next_fast_len(n)
     if spectrum is None:
-        spectrum = _fft.rfft(x, n=n_fft)
-    rotated = spectrum * -1j
+        rotated = _fft.rfft(x, n=n_fft)
+        rotated *= -1j  # its own transform: rotated in place
+    else:
+        rotated = spectrum * -1j
     rotated[0] = 0.0
     if n_fft % 2 == 0:
         rotated[-1] = 0.0
@@ -734,8 +736,19 @@ def squared_envelope(signal, sample_rate, band=None):
     """|analytic(band-passed signal)|^2 [(signal unit)^2], same length as ``signal``."""
     x = np.asarray(signal, dtype=float)
     fs = _as_rate(sample_rate)
-    filtered = x - x.mean() if band is None else band_pass(x, fs, band)
-    return _power(filtered, _quadrature(filtered))
+    return _owned_envelope(x - x.mean() if band is None else band_pass(x, fs, band))
+
+
+def _owned_envelope(x):
+    """|x + i h|^2, h the Hilbert transform of a real array x the caller hands over.
+
+    :func:`_power` of x and :func:`_quadrature`'s h, squared in place in x and h (neither
+    is used afterwards: no two more arrays of the window's length).
+    """
+    quadrature = _quadrature(x)
+    power = np.square(x, out=x)
+    power += np.square(quadrature, out=quadrature)
+    return power
 
 
 @functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
@@ -935,17 +948,36 @@ def _band_envelopes(spectrum, count, width):
     """
     (count, M) complex envelopes of the ``count`` bands of ``width`` bins of ``spectrum``.
 
-    Row j is M x ifft(spectrum[j width : (j + 1) width], n=M) reversed in time (sample m
-    of one is sample -m mod M of the other), M = :func:`_envelope_samples`: the forward
-    transform, which skips the 1 / M scaling; the kurtosis, a ratio of means over all
-    samples, sees neither the scale nor the order. Transformed in place in one padded
-    array (numpy's ``n=`` padding would copy the bins into another one first).
+    Row j holds the M samples of the forward transform of the band's bins zero-padded to
+    M = :func:`_envelope_samples` = 2 L, the even samples first, then the odd ones: M x
+    ifft(spectrum[j width : (j + 1) width], n=M) reversed in time and reordered. The
+    kurtosis, a ratio of means over all samples, sees neither the scale (the forward
+    transform skips the 1 / M) nor the order.
+
+    The padded transform is taken as two of length L (decimation in time of an input
+    that is zero past ``width`` <= L): sample 2 r is the L-point transform of the bins,
+    sample 2 r + 1 that of the bins times exp(-2 pi i k / M). The same samples as the
+    M-point transform of the padded bins, to round-off, without transforming the zeros:
+    the two shorter transforms of each band cost about a quarter less than the long one
+    (measured on the 20 kHz kurtogram's levels), and no array of M zeros is written.
     """
-    samples = _envelope_samples(width)
-    envelope = np.empty((count, samples), dtype=complex)
-    envelope[:, :width] = spectrum[: count * width].reshape(count, width)
-    envelope[:, width:] = 0.0
-    return _fft.fft(envelope, axis=1, out=envelope)
+    half = next_fast_len(width)
+    envelope = np.empty((count, 2, half), dtype=complex)
+    bins = spectrum[: count * width].reshape(count, width)
+    envelope[:, 0, :width] = bins
+    np.multiply(bins, _odd_sample_twiddle(width, half), out=envelope[:, 1, :width])
+    envelope[:, :, width:] = 0.0
+    rows = envelope.reshape(2 * count, half)
+    _fft.fft(rows, axis=1, out=rows)
+    return envelope.reshape(count, 2 * half)
+
+
+@functools.lru_cache(maxsize=DESIGN_CACHE_SIZE)
+def _odd_sample_twiddle(width, half):
+    """exp(-2 pi i k / (2 half)), k < ``width``, read-only: the odd samples' shift (per length)."""
+    twiddle = np.exp(-1j * math.pi / half * np.arange(width))
+    twiddle.flags.writeable = False
+    return twiddle
 
 
 def _spectral_kurtosis(power):
@@ -962,7 +994,8 @@ def _spectral_kurtosis(power):
 def _envelope_samples(width):
     """Return how many samples of a band's complex envelope the kurtogram takes.
 
-    The fastest FFT length >= 2 ``width`` - 1.
+    2 L, L the fastest FFT length >= ``width``: :func:`_band_envelopes` takes them as two
+    transforms of length L.
 
     The band's |c|^2 holds frequencies -(width - 1) .. width - 1 (bin differences), so
     any M >= 2 width - 1 samples of c over the window give the same <|c|^2> (its DC
@@ -970,11 +1003,11 @@ def _envelope_samples(width):
     alias to DC when M exceeds their largest sum, 2 width - 2); only the scale of c,
     which the kurtosis divides out, follows M. So the kurtosis is the same number
     (to round-off) as from the 2 ``width`` samples of the zero-padded x 2 transform,
-    from the shortest fast length instead: 3 bands of 3333 bins (2 x 3333 = 6666 =
-    2 3 11 101, a slow transform) take 6750 samples, ~2.5x faster; the whole band of a
-    1 s MFPT record at 97656 Hz (2^3 3 13 313) 98000.
+    from two fast transforms instead: 3 bands of 3333 bins (2 x 3333 = 2 3 11 101, a
+    slow transform) take 2 x 3360 samples; the whole band of a 1 s MFPT record at
+    97656 Hz (48828 = 2^2 3 13 313 bins) 2 x 49000.
     """
-    return next_fast_len(2 * width - 1)
+    return 2 * next_fast_len(width)
 
 
 def shaft_revolutions(shaft_speed, sample_rate):
@@ -1622,13 +1655,15 @@ def _band_envelope(x, fs, band, centred=None, spectrum=None, quadrature=None):
     For the whole band the envelope is centred^2 + h^2, ``centred`` = x - mean and h its
     Hilbert transform: ``quadrature``, the kurtogram's (:func:`_kurtogram`), when given;
     else from ``spectrum`` = rfft(centred) when n is a fast FFT length (the transform
-    :func:`_quadrature` would take); else computed. Other bands are filtered.
+    :func:`_quadrature` would take); else computed. Other bands are filtered (``centred``,
+    as :func:`band_pass` filters x - mean).
     """
     lo, hi = _clip_band(band, fs)
-    if lo > 0 or hi < fs / 2:
-        return squared_envelope(x, fs, band)
     if centred is None:
         centred = x - x.mean()
+    if lo > 0 or hi < fs / 2:
+        # band_pass's filter of x - its mean: the kurtogram's ``centred`` (left as it is).
+        return _owned_envelope(_zero_phase_filter(fs, lo, hi)(centred))
     if quadrature is None:
         fast = spectrum is not None and next_fast_len(len(x)) == len(x)
         quadrature = _quadrature(centred, spectrum if fast else None)
