@@ -467,6 +467,37 @@ def test_fast_reader_raises_on_a_damaged_chunk_after_the_good_ones(tmp_path):
     assert os.path.getsize(path) == len(data)
 
 
+def test_fast_reader_takes_the_chunks_a_first_look_kept(tmp_path):
+    """A first look with keep=True (one topic, stopped early) keeps its chunks for the next
+    reading: all topics, the same messages as rosbags, though the kept chunks are damaged on
+    disk by then (they are not read again); taken once (the reading after it meets the damage).
+    """
+    bag = tmp_path / 'bag'
+    record(bag, messages(3000, seed=12), chunk_size=8192, compression='none')
+    path = bag / 'bag_0.mcap'
+    with open(path, 'rb') as stream:
+        chunks = sorted(
+            c.chunk_start_offset for c in make_reader(stream).get_summary().chunk_indexes
+        )
+    assert len(chunks) > 4
+    with AnyReader([bag], default_typestore=STORE) as reader:
+        connections = list(reader.connections)
+        expected = [(c.id, t, bytes(raw)) for c, t, raw in reader.messages(connections)]
+        speed = [c for c in connections if c.topic == '/speed']  # in every chunk
+        first_look = message_batches(reader, speed, keep=True)
+        next(first_look)
+        next(first_look)  # the first chunks (a group or two) decompressed, then no more
+        first_look.close()
+        data = bytearray(path.read_bytes())
+        data[chunks[0] + 200] ^= 0xFF  # the first chunk's CRC fails if it is read again
+        path.write_bytes(bytes(data))
+        got = [(c.id, t, raw) for b in message_batches(reader, connections) for c, t, raw in b]
+        assert got == expected
+        with pytest.raises(Exception, match='checksum mismatch'):
+            for _ in message_batches(reader, connections):
+                pass
+
+
 def test_segment_file_commits_small_and_large_pieces_in_order(tmp_path):
     """Small writes gathered, large bytes kept as they are: the file is every byte, in order."""
     from acbb_ros.bag.writer import _SEPARATE_PIECE, _WRITEV_PIECES, _SegmentFile

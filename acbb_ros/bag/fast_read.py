@@ -22,6 +22,7 @@ or per file, more than one bag -- goes through ``AnyReader.messages``
 from __future__ import annotations
 
 import struct
+import weakref
 import zlib
 
 import numpy as np
@@ -49,9 +50,15 @@ _CHUNK_CRC_AT = 9 + 24
 #: Offset of the compression string's text: after the CRC (4) and the string's length (4),
 #: as rosbags counts it (9 + 40 + the compression's length is where the data starts).
 _CHUNK_DATA_AT = 9 + 40
+#: Most bytes of decompressed chunks kept per reader for its next reading (``keep``): the
+#: replay's first chunks, which measuring the vibration rate read (10 s of a rig bag: two
+#: 1 MiB chunks), are not read and decompressed twice; a bag with larger chunks keeps fewer.
+KEEP_BYTES = 4 << 20
+#: reader -> {(file, chunk offset): the chunk's records, decompressed and checked}
+_KEPT = weakref.WeakKeyDictionary()
 
 
-def message_batches(reader, connections):
+def message_batches(reader, connections, keep=False):
     """
     Yield lists of ``(connection, log_time [ns], raw CDR bytes)`` of ``connections``.
 
@@ -63,6 +70,10 @@ def message_batches(reader, connections):
         An open reader.
     connections : list
         Connections of ``reader`` (not empty).
+    keep : bool
+        Keep the chunks decompressed here (up to :data:`KEEP_BYTES`) for the
+        next reading of ``reader`` (of any connections), which takes them
+        instead of reading them again: for a first look at the start of a bag.
 
     Raises
     ------
@@ -75,10 +86,13 @@ def message_batches(reader, connections):
     if plan is None:
         yield from _batched(reader.messages(connections=connections), GENERAL_BATCH)
         return
+    kept = _KEPT.get(reader)
+    if keep and kept is None:
+        kept = _KEPT[reader] = {}
     for path, channels, chunks in plan:
         with open(path, 'rb') as stream:
             for group in _overlapping(chunks):
-                batch = _read_group(stream, group, channels)
+                batch = _read_group(stream, group, channels, path, kept, keep)
                 if batch:
                     yield batch
 
@@ -203,36 +217,56 @@ def _decompress(data, compression, size, crc):
     return raw
 
 
-def _read_group(stream, group, channels):
-    """Return the messages of a group of chunks in rosbags' order (time, chunk offset, place)."""
+def _read_group(stream, group, channels, path=None, kept=None, keep=False):
+    """Return the messages of a group of chunks in rosbags' order (time, chunk offset, place).
+
+    ``kept``: chunks decompressed before, {(path, offset): records}, taken from
+    there instead of the file; with ``keep`` those read here are added to it.
+    """
     parts = []
     for chunk in sorted(group, key=lambda c: c.chunk_start_offset):
-        stream.seek(chunk.chunk_start_offset + _CHUNK_CRC_AT)
-        (crc,) = _CRC.unpack(_read_exact(stream, 4))
-        stream.seek(chunk.chunk_start_offset + _CHUNK_DATA_AT + len(chunk.compression))
-        data = _read_exact(stream, chunk.compressed_size)
-        raw = _decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+        raw = _chunk_records(stream, chunk, path, kept, keep)
         parts.append(_messages(raw, channels, chunk.message_start_time, chunk.message_end_time))
     if len(parts) == 1:
         messages, times = parts[0]
-        if all(a <= b for a, b in zip(times, times[1:], strict=False)):
+        if times is None:  # in order of log time already
             return messages
         order = np.argsort(np.array(times, dtype=np.uint64), kind='stable')
         return [messages[k] for k in order.tolist()]
     messages = [m for part, _ in parts for m in part]
-    times = np.array([t for _, part_times in parts for t in part_times], dtype=np.uint64)
+    times = np.array([m[1] for m in messages], dtype=np.uint64)
     # A stable sort of the messages in (chunk offset, place) order by log time is
     # rosbags' merge by (log time, chunk offset) of chunks sorted by log time.
     order = np.argsort(times, kind='stable')
     return [messages[k] for k in order.tolist()]
 
 
+def _chunk_records(stream, chunk, path, kept, keep):
+    """Return a chunk's records, decompressed and checked (from ``kept`` if they are there)."""
+    key = (path, chunk.chunk_start_offset)
+    if kept:
+        raw = kept.get(key) if keep else kept.pop(key, None)
+        if raw is not None:
+            return raw
+    stream.seek(chunk.chunk_start_offset + _CHUNK_CRC_AT)
+    (crc,) = _CRC.unpack(_read_exact(stream, 4))
+    stream.seek(chunk.chunk_start_offset + _CHUNK_DATA_AT + len(chunk.compression))
+    data = _read_exact(stream, chunk.compressed_size)
+    raw = _decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+    if keep and sum(map(len, kept.values())) + len(raw) <= KEEP_BYTES:
+        kept[key] = raw
+    return raw
+
+
 def _messages(raw, channels, start, end):
     """Return the message records of ``channels`` in a chunk, in file order, and their times.
 
-    Only those in the chunk's time range, as rosbags keeps them.
+    Only those in the chunk's time range, as rosbags keeps them. The times are
+    None when the records are in order of log time (most chunks).
     """
-    messages, times = [], []
+    messages = []
+    append = messages.append
+    ordered, previous = True, start
     size = len(raw)
     position = 0
     unpack, whole = _MESSAGE_HEAD.unpack_from, _MESSAGE_HEAD.size
@@ -253,10 +287,12 @@ def _messages(raw, channels, start, end):
                 raise _reader_error('a message record is too short')
             connection = channels.get(channel)
             if connection is not None and start <= log_time <= end:
-                messages.append((connection, log_time, raw[body + _MESSAGE_FIELDS : following]))
-                times.append(log_time)
+                append((connection, log_time, raw[body + _MESSAGE_FIELDS : following]))
+                if log_time < previous:
+                    ordered = False
+                previous = log_time
         position = following
-    return messages, times
+    return messages, None if ordered else [m[1] for m in messages]
 
 
 def _read_exact(stream, size):

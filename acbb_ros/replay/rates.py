@@ -79,7 +79,7 @@ def measure_vibration_rate(reader, connection, span_s=RATE_SPAN_S):
 
 def _messages(reader, connection):
     """Yield the messages of ``connection`` in order, read as the replay reads them."""
-    for batch in message_batches(reader, [connection]):
+    for batch in message_batches(reader, [connection], keep=True):
         yield from batch
 
 
