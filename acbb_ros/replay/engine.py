@@ -117,6 +117,11 @@ INPUT_RUN = 256
 #: 1024 (one chunk) ~0.099 s, 4096 ~0.09, 8192 ~0.087, 16384 no better. The file is the
 #: same as that of one write each (write_many's contract); the queue holds ~10 MB at most.
 OUTPUT_RUN = 8192
+#: JointState rows up to this long are handed to the output bag as bytes copies (a void array's
+#: tolist: one C loop), longer ones as memoryviews of their block (a Python slice each, ~90 ns,
+#: no copy, but tracked by the garbage collector). Measured per row: 636 bytes (stiffness)
+#: 45 ns as bytes, 132 bytes 16 ns; 3308 bytes (ball_states) 530 ns as bytes.
+SMALL_ROW_BYTES = 1024
 #: The stages of ReplayResult.timing, which add up to its elapsed_s: reading and decoding the
 #: inputs; solving the cycles and finishing them in the core; the signature and diagnosis
 #: jobs; encoding and writing the output bag; the sensor checks of the vibration blocks;
@@ -656,6 +661,8 @@ class _Replayer:
             rows = encoder.encode_rows(stamps, chosen)
             if rows is None:
                 encoded = encoder.encode_many(stamps, chosen)
+            elif rows.shape[1] <= SMALL_ROW_BYTES:  # bytes copies, made in one C loop
+                encoded = rows.view(f'V{rows.shape[1]}').ravel().tolist()
             else:  # views of one block: no bytes object (and no copy) a message
                 size = rows.shape[1]
                 flat = memoryview(rows.reshape(-1))
