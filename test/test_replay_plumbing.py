@@ -520,3 +520,70 @@ def test_the_output_bag_does_not_depend_on_the_output_run(tmp_path, monkeypatch)
     flushes, long_runs = runs
     assert len(flushes) > 10 * len(long_runs)
     assert max(flushes) < OFFLINE_CHUNK_SIZE < max(long_runs) // 2  # chunks close inside runs
+
+
+# --------------------------------------------------------------------------
+# Opening a bag of this package's own definitions
+
+
+def _deserialized(reader):
+    """The first message of each connection, deserialized: {topic: repr}."""
+    out = {}
+    for connection, _, raw in reader.messages():
+        if connection.topic not in out:
+            out[connection.topic] = repr(reader.deserialize(raw, connection.msgtype))
+    return out
+
+
+def test_an_own_bag_opens_without_its_type_store_and_reads_alike():
+    """A bag this package wrote opens without parsing and registering its definitions; its
+    first deserialize makes the store as rosbags' AnyReader does: the same messages, types
+    and digests as AnyReader.
+    """
+    from acbb_ros.bag.reader import BagSource, OwnTypesReader
+
+    bag = ROOT / 'bags' / 'healthy'
+    with AnyReader([bag]) as plain:
+        expected = _deserialized(plain)
+        store = plain.typestore
+        msgtypes = {c.msgtype for c in plain.connections}
+        digests = {t: store.hash_rihs01(t) for t in msgtypes}
+    with BagSource(bag) as source:
+        reader = source.reader
+        assert isinstance(reader, OwnTypesReader) and reader._deferred
+        assert len(reader.connections) == 3
+        assert _deserialized(reader) == expected and len(expected) == 3
+        assert not reader._deferred
+        assert {t: reader.typestore.hash_rihs01(t) for t in msgtypes} == digests
+        assert all(reader.typestore.fielddefs[t] == store.fielddefs[t] for t in msgtypes)
+
+
+def test_another_definition_opens_as_rosbags_opens_it(tmp_path):
+    """A digest this package would not write (here a wrong one): rosbags' own open, which
+    refuses it at once, as AnyReader does; a definition text of another writer: read alike.
+    """
+    from rosbags.highlevel import AnyReaderError
+
+    from acbb_ros.bag.reader import OwnTypesReader
+
+    right = TopicSpec.from_type('/speed', 'std_msgs/msg/Float64')
+    cases = {
+        'digest': TopicSpec('/speed', right.type, right.message_definition, 'RIHS01_' + '0' * 64),
+        'text': TopicSpec(
+            '/speed',
+            right.type,
+            '# a comment\n' + right.message_definition,
+            right.type_description_hash,
+        ),
+    }
+    for name, spec in cases.items():
+        with BagRecorder(tmp_path / name, {'/speed': spec}) as rec:
+            rec.write('/speed', b'\x00\x01\x00\x00' + np.float64(2.5).tobytes(), T0)
+    for reader_type in (AnyReader, OwnTypesReader):
+        with pytest.raises(AnyReaderError, match='hash mismatch'):
+            reader_type([tmp_path / 'digest']).open()
+        with reader_type([tmp_path / 'text']) as reader:
+            assert not getattr(reader, '_deferred', False)
+            assert [
+                reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
+            ] == [2.5]

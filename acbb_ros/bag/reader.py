@@ -16,11 +16,88 @@ from acbb_ros.bag.cdr import JazzyOnDemand
 from acbb_ros.errors import ReplayError
 from acbb_ros.bag.fast_yaml import libyaml_for_rosbags
 from acbb_ros.bag.salvage import salvage
-from acbb_ros.bag.writer import RecordingError, load_yaml
+from acbb_ros.bag.writer import RecordingError, load_yaml, message_definition
+from acbb_ros.errors import ConfigError
 from rosbags.highlevel import AnyReader
+from rosbags.interfaces import MessageDefinitionFormat
 
 # --------------------------------------------------------------------------
 # Opening a bag, salvaging a damaged one
+
+
+class _Entered:
+    """An ``ExitStack`` stand-in for readers entered already (:class:`OwnTypesReader`)."""
+
+    @staticmethod
+    def enter_context(context):
+        return context
+
+
+class OwnTypesReader(AnyReader):
+    """
+    rosbags' ``AnyReader``, whose type store is made when it is first used.
+
+    ``AnyReader.open`` parses the message definition of every connection,
+    registers the types (a Python class each) and checks the connections'
+    RIHS01 digests against them: ~5 ms in a fresh process, for a store that
+    a replay, which decodes its inputs itself, rarely needs. A bag whose
+    connections all carry the very definitions and digests that this package
+    writes (:func:`acbb_ros.bag.writer.message_definition`, the Jazzy
+    definitions and rosbags' own digests of them: the check passes by
+    construction) opens without them; the first use of :attr:`typestore`
+    (e.g. ``deserialize``) then runs ``AnyReader``'s own making and check of
+    the store. Any other bag opens exactly as ``AnyReader`` opens it.
+    """
+
+    _deferred = False  # the type store is to be made on first use
+
+    @property
+    def typestore(self):
+        if self._deferred:
+            self._deferred = False
+            connections, stack = self.connections, self.stack
+            self.stack = _Entered()  # AnyReader._open enters the readers: they are open
+            try:
+                super()._open()
+            finally:
+                self.stack, self.connections = stack, connections
+        return self._typestore
+
+    @typestore.setter
+    def typestore(self, store):
+        self._typestore = store
+
+    def _open(self):
+        for reader in self.readers:
+            self.stack.enter_context(reader)
+        connections = [y for x in self.readers for y in x.connections]
+        if self.is2 and connections and all(map(_own_definition, connections)):
+            self.connections = connections
+            self._deferred = True
+            return
+        stack = self.stack
+        self.stack = _Entered()
+        try:
+            super()._open()
+        finally:
+            self.stack = stack
+
+    def close(self):
+        self._deferred = False
+        super().close()
+
+
+def _own_definition(connection):
+    """Whether ``connection`` has the definition text and digest this package writes."""
+    if connection.msgdef.format != MessageDefinitionFormat.MSG:
+        return False
+    try:
+        return message_definition(connection.msgtype) == (
+            connection.msgdef.data,
+            connection.digest,
+        )
+    except ConfigError:  # a type outside the Jazzy set
+        return False
 
 
 def offered_qos_of(reader, topic):
@@ -137,7 +214,7 @@ class BagSource:
         problem = None
         if not unlisted:
             try:
-                self.reader = AnyReader([self.path], default_typestore=JazzyOnDemand())
+                self.reader = OwnTypesReader([self.path], default_typestore=JazzyOnDemand())
                 with libyaml_for_rosbags():
                     self.reader.open()
                 return
@@ -184,7 +261,7 @@ class BagSource:
             f'{recovery.where}, {(recovery.last_ns - recovery.first_ns) * 1e-9:.2f} s'
         )
         try:
-            self.reader = AnyReader([target], default_typestore=JazzyOnDemand())
+            self.reader = OwnTypesReader([target], default_typestore=JazzyOnDemand())
             with libyaml_for_rosbags():
                 self.reader.open()
         except Exception as exc:  # noqa: BLE001
