@@ -196,15 +196,15 @@ class JointStateEncoder:
         sec, nanosec = np.divmod(stamps, 1_000_000_000)
         if not len(stamps) or sec.min() < _INT32_MIN or sec.max() > _INT32_MAX:
             return None
-        at_values = self._at_values
+        at_values, end = self._at_values, self._at_values + 8 * self._count
         rows = np.empty((len(stamps), len(self._row)), dtype=np.uint8)
-        rows[:] = self._row
+        # The template around the values (which are written next: not copied twice).
+        rows[:, :at_values] = self._row[:at_values]
+        rows[:, end:] = self._row[end:]
         # sec (int32, two's complement) and nanosec (uint32): one little-endian uint64 each.
         stamp = (sec & 0xFFFFFFFF).astype('<u8') | (nanosec.astype('<u8') << np.uint64(32))
         rows[:, 4:12] = stamp.view(np.uint8).reshape(-1, 8)
-        rows[:, at_values : at_values + 8 * self._count] = np.ascontiguousarray(values).view(
-            np.uint8
-        )
+        rows[:, at_values:end] = np.ascontiguousarray(values).view(np.uint8)
         return rows
 
 
@@ -329,6 +329,7 @@ def _serialize_diagnostics_general(stamp_ns, statuses):
 # Decoding of the monitor's input messages (replay): the few fields it reads
 
 #: CDR encapsulation header of little-endian plain CDR (what ROS 2 writes on x86 and ARM).
+#: The decoders test its two bytes one by one (no slice, no call a message).
 _CDR_LE = (b'\x00\x01', 4)
 _F64 = struct.Struct('<d')
 _U32 = struct.Struct('<I')
@@ -336,14 +337,9 @@ _STAMP = struct.Struct('<iII')  # sec, nanosec, then the frame_id string length
 _WRENCH = struct.Struct('<6d')
 
 
-def _little_endian(raw):
-    """Whether ``raw`` (2 bytes or more) starts with the little-endian CDR header."""
-    return raw[0] == 0 and raw[1] == 1  # _CDR_LE[0], without a slice per message
-
-
 def decode_float64(raw):
     """Return ``data`` of a little-endian CDR ``std_msgs/Float64`` (None: another encoding)."""
-    if len(raw) < 12 or not _little_endian(raw):
+    if len(raw) < 12 or raw[0] != 0 or raw[1] != 1:  # not _CDR_LE
         return None
     return _F64.unpack_from(raw, 4)[0]
 
@@ -357,7 +353,7 @@ def decode_wrench_stamped(raw):
     does not parse (the caller then uses the general deserializer, which
     reports the error).
     """
-    if len(raw) < 16 or not _little_endian(raw):
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:  # not _CDR_LE
         return None
     sec, nanosec, length = _STAMP.unpack_from(raw, 4)
     end = 16 + length  # the string (with its NUL) starts at 16 (4 header + 12)
@@ -379,7 +375,7 @@ def decode_float64_multi_array(raw):
     ``data`` is a read-only float64 array over ``raw`` (no copy). None for
     another encoding or a message that does not parse.
     """
-    if len(raw) < 16 or not _little_endian(raw):
+    if len(raw) < 16 or raw[0] != 0 or raw[1] != 1:  # not _CDR_LE
         return None
     size = len(raw)
     (dims,) = _U32.unpack_from(raw, 4)
