@@ -98,12 +98,16 @@ class FastMessageIndex(MessageIndex):
         return np.concatenate(parts).astype('<u8', copy=False)
 
     def write(self, stream):
+        stream.write(self.record())
+
+    def record(self):
+        """Return the message index record's bytes (what :meth:`write` writes)."""
         entries = self.entries()
         size = entries.nbytes
-        stream.write(
+        return (
             _INDEX_HEADER.pack(Opcode.MESSAGE_INDEX, _INDEX_FIELDS + size, self.channel_id, size)
+            + entries.tobytes()
         )
-        stream.write(entries.tobytes())
 
 
 class FastChunkBuilder(ChunkBuilder):
@@ -383,9 +387,13 @@ def _finalize_chunk(self, compressor, crc=True):
     flush()
     index_start = stream.tell()
     if self._Writer__index_types & IndexType.MESSAGE:
+        at = index_start + records.count
+        pieces = []
         for channel_id, message_index in builder.message_indices.items():
-            index.message_index_offsets[channel_id] = index_start + records.count
-            message_index.write(records)
+            index.message_index_offsets[channel_id] = at
+            pieces.append(message_index.record())
+            at += len(pieces[-1])
+        records.write(b''.join(pieces))  # the chunk's message indexes in one piece
     index.message_index_length = records.count
     flush()
     self._Writer__chunk_indices.append(index)
