@@ -41,8 +41,8 @@ _RECORD_HEAD = 9
 #: Bytes of a message record's body before the data: channel, sequence, log and publish time.
 _MESSAGE_FIELDS = 22
 _LENGTH = struct.Struct('<Q')
-#: A message record up to its log time: opcode, length, channel, sequence, log time.
-_MESSAGE_HEAD = struct.Struct('<BQHIQ')
+#: A message record up to its log time: opcode, length, channel, (sequence: skipped), log time.
+_MESSAGE_HEAD = struct.Struct('<BQH4xQ')
 _CRC = struct.Struct('<I')
 #: Offset of a chunk record's CRC field from the record's start: opcode and length (9),
 #: message start and end time and uncompressed size (24).
@@ -273,7 +273,7 @@ def _messages(raw, channels, start, end):
     last = size - whole  # a record starting after this cannot be a whole message
     while position < size:
         if position <= last:
-            opcode, length, channel, _, log_time = unpack(raw, position)
+            opcode, length, channel, log_time = unpack(raw, position)
         elif position + _RECORD_HEAD <= size:
             opcode, length = raw[position], _LENGTH.unpack_from(raw, position + 1)[0]
         else:
