@@ -91,8 +91,9 @@ def message_batches(reader, connections, keep=False):
         kept = _KEPT[reader] = {}
     for path, channels, chunks in plan:
         with open(path, 'rb') as stream:
+            source = _ChunkFile(stream, path, kept, keep)
             for group in _overlapping(chunks):
-                batch = _read_group(stream, group, channels, path, kept, keep)
+                batch = _read_group(source, group, channels)
                 if batch:
                     yield batch
 
@@ -217,15 +218,14 @@ def _decompress(data, compression, size, crc):
     return raw
 
 
-def _read_group(stream, group, channels, path=None, kept=None, keep=False):
+def _read_group(source, group, channels):
     """Return the messages of a group of chunks in rosbags' order (time, chunk offset, place).
 
-    ``kept``: chunks decompressed before, {(path, offset): records}, taken from
-    there instead of the file; with ``keep`` those read here are added to it.
+    ``source``: the :class:`_ChunkFile` of their file.
     """
     parts = []
     for chunk in sorted(group, key=lambda c: c.chunk_start_offset):
-        raw = _chunk_records(stream, chunk, path, kept, keep)
+        raw = source.records(chunk)
         parts.append(_messages(raw, channels, chunk.message_start_time, chunk.message_end_time))
     if len(parts) == 1:
         messages, times = parts[0]
@@ -241,21 +241,45 @@ def _read_group(stream, group, channels, path=None, kept=None, keep=False):
     return [messages[k] for k in order.tolist()]
 
 
-def _chunk_records(stream, chunk, path, kept, keep):
-    """Return a chunk's records, decompressed and checked (from ``kept`` if they are there)."""
-    key = (path, chunk.chunk_start_offset)
-    if kept:
-        raw = kept.get(key) if keep else kept.pop(key, None)
-        if raw is not None:
-            return raw
-    stream.seek(chunk.chunk_start_offset + _CHUNK_CRC_AT)
-    (crc,) = _CRC.unpack(_read_exact(stream, 4))
-    stream.seek(chunk.chunk_start_offset + _CHUNK_DATA_AT + len(chunk.compression))
-    data = _read_exact(stream, chunk.compressed_size)
-    raw = _decompress(data, chunk.compression, chunk.uncompressed_size, crc)
-    if keep and sum(map(len, kept.values())) + len(raw) <= KEEP_BYTES:
-        kept[key] = raw
-    return raw
+class _ChunkFile:
+    """The chunks of one open MCAP file, read and decompressed one at a time.
+
+    ``kept``: chunks decompressed before, {(path, offset): records}, taken from
+    there instead of the file; with ``keep`` those read here are added to it.
+    A zstd chunk's compressed bytes are read into one buffer used again for
+    each (not ~1 MiB of fresh pages a chunk: page faults); the records are
+    ``zstandard``'s own new ``bytes``.
+    """
+
+    def __init__(self, stream, path, kept, keep):
+        self.stream, self.path, self.kept, self.keep = stream, path, kept, keep
+        self._buffer = bytearray()
+
+    def records(self, chunk):
+        """Return a chunk's records, decompressed and checked (from ``kept`` if they are there)."""
+        key, kept, stream = (self.path, chunk.chunk_start_offset), self.kept, self.stream
+        if kept:
+            raw = kept.get(key) if self.keep else kept.pop(key, None)
+            if raw is not None:
+                return raw
+        stream.seek(chunk.chunk_start_offset + _CHUNK_CRC_AT)
+        (crc,) = _CRC.unpack(_read_exact(stream, 4))
+        stream.seek(chunk.chunk_start_offset + _CHUNK_DATA_AT + len(chunk.compression))
+        size = chunk.compressed_size
+        if chunk.compression == 'zstd' and zstandard is not None:
+            if len(self._buffer) < size:
+                self._buffer = bytearray(size)
+            with memoryview(self._buffer) as whole, whole[:size] as data:
+                got = stream.readinto(data)
+                if got != size:
+                    raise _reader_error(f'the file ends {size - got} bytes into a chunk')
+                raw = _decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+        else:  # the records are (or come from) the bytes read: their own object
+            data = _read_exact(stream, size)
+            raw = _decompress(data, chunk.compression, chunk.uncompressed_size, crc)
+        if self.keep and sum(map(len, kept.values())) + len(raw) <= KEEP_BYTES:
+            kept[key] = raw
+        return raw
 
 
 def _messages(raw, channels, start, end):
