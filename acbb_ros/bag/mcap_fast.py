@@ -54,6 +54,8 @@ _HEADER_DTYPE = np.dtype(
 )
 #: Bytes of a message record besides the data: opcode, length and the fields.
 MESSAGE_HEADER_SIZE = _HEADER_DTYPE.itemsize
+#: A header as one opaque item: a void array's tolist gives one ``bytes`` object per item.
+_HEADER_BYTES = np.dtype(f'V{MESSAGE_HEADER_SIZE}')
 #: A message index record's opcode, length, channel id and records' byte length.
 _INDEX_HEADER = struct.Struct('<BQHI')
 #: Bytes of a message index record after its length field, besides the entries.
@@ -96,12 +98,16 @@ class FastMessageIndex(MessageIndex):
         return np.concatenate(parts).astype('<u8', copy=False)
 
     def write(self, stream):
+        stream.write(self.record())
+
+    def record(self):
+        """Return the message index record's bytes (what :meth:`write` writes)."""
         entries = self.entries()
         size = entries.nbytes
-        stream.write(
+        return (
             _INDEX_HEADER.pack(Opcode.MESSAGE_INDEX, _INDEX_FIELDS + size, self.channel_id, size)
+            + entries.tobytes()
         )
-        stream.write(entries.tobytes())
 
 
 class FastChunkBuilder(ChunkBuilder):
@@ -203,12 +209,12 @@ class FastChunkBuilder(ChunkBuilder):
             for channel, where in groups:
                 self._index(channel).extend(entries[where])
         self.num_messages += count
-        # bytes slices, not memoryviews: bytes are not tracked by the garbage collector,
-        # whose collections tens of thousands of new memoryviews trigger (~10x the cost).
-        head = header.tobytes()
+        # One bytes object a header, not a memoryview: bytes are not tracked by the garbage
+        # collector, whose collections tens of thousands of new memoryviews trigger (~10x the
+        # cost). The records as opaque (void) items: tolist makes them in one C loop, ~7x
+        # cheaper than slicing the header block in Python.
         pieces = [None] * (2 * count)
-        size = MESSAGE_HEADER_SIZE
-        pieces[0::2] = [head[k : k + size] for k in range(0, count * size, size)]
+        pieces[0::2] = header.view(_HEADER_BYTES).tolist()
         pieces[1::2] = datas
         buffer.writelines(pieces)  # one copy (a join would be two)
 
@@ -381,9 +387,13 @@ def _finalize_chunk(self, compressor, crc=True):
     flush()
     index_start = stream.tell()
     if self._Writer__index_types & IndexType.MESSAGE:
+        at = index_start + records.count
+        pieces = []
         for channel_id, message_index in builder.message_indices.items():
-            index.message_index_offsets[channel_id] = index_start + records.count
-            message_index.write(records)
+            index.message_index_offsets[channel_id] = at
+            pieces.append(message_index.record())
+            at += len(pieces[-1])
+        records.write(b''.join(pieces))  # the chunk's message indexes in one piece
     index.message_index_length = records.count
     flush()
     self._Writer__chunk_indices.append(index)
