@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.records import Chunk
@@ -294,14 +294,29 @@ COMPONENT = st.one_of(
 )
 
 
-@settings(max_examples=500, deadline=None)
+#: Bounds of the wrench checks: the defaults (which COMPONENT straddles), bounds equal to
+#: components (the strict tests of the usual-load path fail there, the general ones pass),
+#: infinite ones (an infinite component is still not finite) and a NaN one (nothing exceeds).
+BOUND = st.sampled_from([None, 1.0, 0.0, 1e6 + 1, math.inf, math.nan])
+
+
+@settings(max_examples=800, deadline=None)
 @given(
     st.tuples(COMPONENT, COMPONENT, COMPONENT),
     st.tuples(COMPONENT, COMPONENT, COMPONENT),
     st.sampled_from(['angular_contact', 'deep_groove', None]),
+    BOUND,
+    BOUND,
 )
-def test_wrench_checks_answer_as_the_general_ones(force, moment, kind):
-    limits = InputLimits()
+@example((math.inf, 0.0, 1.0), (0.0, 0.0, 0.0), None, math.inf, None)
+@example((0.0, 0.0, 1.0), (0.0, -math.inf, 0.0), 'deep_groove', None, math.inf)
+@example((1.0, -1.0, 1.0), (1.0, 0.0, -1.0), None, 1.0, 1.0)
+def test_wrench_checks_answer_as_the_general_ones(force, moment, kind, force_bound, moment_bound):
+    defaults = InputLimits()
+    limits = InputLimits(
+        max_force=defaults.max_force if force_bound is None else force_bound,
+        max_moment=defaults.max_moment if moment_bound is None else moment_bound,
+    )
     assert load_problem(force, moment, limits, kind) == _load_problem_general(
         force, moment, limits, kind
     )

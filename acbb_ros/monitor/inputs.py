@@ -51,6 +51,36 @@ def load_problem(force, moment, limits, kind='angular_contact'):
     # Plain tests of the six numbers: this runs for every load message.
     fx, fy, fz = force
     mx, my, mz = moment
+    bound, moment_bound = limits.max_force, limits.max_moment
+    # A component strictly inside its bound is finite (NaN fails every comparison, an
+    # infinity a strict one even against an infinite bound) and not beyond it: the usual
+    # load passes both tests of _wrench_bound_problem in twelve comparisons (instead of six
+    # calls of isfinite and six of abs); any other load is given its reason there.
+    if not (
+        -bound < fx < bound
+        and -bound < fy < bound
+        and -bound < fz < bound
+        and -moment_bound < mx < moment_bound
+        and -moment_bound < my < moment_bound
+        and -moment_bound < mz < moment_bound
+    ):
+        problem = _wrench_bound_problem(fx, fy, fz, mx, my, mz, bound, moment_bound)
+        if problem:
+            return problem
+    if kind == 'deep_groove' or fz > 0:
+        return None
+    if fz < 0:
+        return f'thrust Fz = {fz:g} N: an angular-contact bearing needs positive thrust'
+    if fx != 0 or fy != 0 or mx != 0 or my != 0 or mz != 0:  # Fz = 0 here
+        return (
+            'thrust Fz = 0 N with a radial load or moment: an angular-contact bearing needs '
+            'positive thrust to carry them'
+        )
+    return None
+
+
+def _wrench_bound_problem(fx, fy, fz, mx, my, mz, bound, moment_bound):
+    """:func:`load_problem`'s finiteness and bound tests of a wrench: the reason, or None."""
     isfinite = math.isfinite
     if not (
         isfinite(fx)
@@ -61,21 +91,10 @@ def load_problem(force, moment, limits, kind='angular_contact'):
         and isfinite(mz)
     ):
         return 'load has a non-finite component'
-    bound = limits.max_force
     if abs(fx) > bound or abs(fy) > bound or abs(fz) > bound:
         return f'a force component exceeds {bound:g} N'
-    bound = limits.max_moment
-    if abs(mx) > bound or abs(my) > bound or abs(mz) > bound:
-        return f'a moment component exceeds {bound:g} N m'
-    if kind == 'deep_groove' or fz > 0:
-        return None
-    if fz < 0:
-        return f'thrust Fz = {fz:g} N: an angular-contact bearing needs positive thrust'
-    if fx != 0 or fy != 0 or mx != 0 or my != 0 or mz != 0:  # Fz = 0 here
-        return (
-            'thrust Fz = 0 N with a radial load or moment: an angular-contact bearing needs '
-            'positive thrust to carry them'
-        )
+    if abs(mx) > moment_bound or abs(my) > moment_bound or abs(mz) > moment_bound:
+        return f'a moment component exceeds {moment_bound:g} N m'
     return None
 
 
@@ -177,17 +196,24 @@ def sensor_problems(blocks, limits):
     count, n = blocks.shape
     with np.errstate(invalid='ignore', over='ignore'):
         lows, highs = blocks.min(axis=1), blocks.max(axis=1)
-        at_low = np.count_nonzero(blocks == lows[:, None], axis=1)
-        at_high = np.count_nonzero(blocks == highs[:, None], axis=1)
-        repeats = n - 1 - np.count_nonzero(blocks[:, 1:] != blocks[:, :-1], axis=1)
+        # The samples at the peak magnitude max(-low, high): those at +peak (= high) if high
+        # is it, and those at -peak (= low) if -low is. One comparison of every sample with
+        # its row's level at the peak; a row with both ends there (high = -low) counts its
+        # low end on its own.
+        peaks = np.maximum(-lows, highs)
+        high_end, low_end = highs == peaks, -lows == peaks
+        at_level = _row_counts(blocks == np.where(high_end, highs, lows)[:, None])
+        at_peak = np.where(high_end | low_end, at_level, 0)
+        for k in np.flatnonzero(high_end & low_end).tolist():
+            at_peak[k] += np.count_nonzero(blocks[k] == lows[k])
+        # Equal neighbours (a != b is exactly not a == b, NaN included).
+        repeats = _row_counts(blocks[:, 1:] == blocks[:, :-1])
         deviation = blocks - (blocks.sum(axis=1) / n)[:, None]
         mean_squares = np.multiply(deviation, deviation, out=deviation).sum(axis=1) / n
         # The rows where a check of _sensor_verdict could fire (its tests, vectorized; NaN
         # fails every comparison, so a row that is not finite is among them): only they
         # go through it, the others have no problem (the verdict of a live block, in
         # Python, was most of the cost).
-        peaks = np.maximum(-lows, highs)
-        at_peak = np.where(highs == peaks, at_high, 0) + np.where(-lows == peaks, at_low, 0)
         rms = np.sqrt(np.maximum(mean_squares, 0.0))  # math.sqrt's correctly rounded root
         quiet = (
             (highs - lows > limits.flat_ptp)
@@ -196,7 +222,7 @@ def sensor_problems(blocks, limits):
             & (rms >= limits.min_rms)
             & (rms <= limits.max_rms)
         )
-    at_low, at_high, repeats = at_low.tolist(), at_high.tolist(), repeats.tolist()
+    repeats = repeats.tolist()
     mean_squares = mean_squares.tolist()
     out = []
     for k, (low, high, fine) in enumerate(
@@ -206,8 +232,8 @@ def sensor_problems(blocks, limits):
             out.append(((low, high), None))
             continue
 
-        def equal_to(level, k=k, low=low):
-            return at_low[k] if level == low else at_high[k]
+        def equal_to(level, row=blocks[k]):
+            return int(np.count_nonzero(row == level))
 
         problem = _sensor_verdict(
             blocks[k],
@@ -220,6 +246,18 @@ def sensor_problems(blocks, limits):
         )
         out.append(((low, high), problem))
     return out
+
+
+def _row_counts(mask):
+    """Count the True elements of each row of a 2-D boolean array (``count_nonzero(m, 1)``).
+
+    Counted from the positions of the True ones, which a live block has few of: a pass
+    over the mask instead of a conversion to integers and a sum along the rows.
+    """
+    rows, width = mask.shape
+    if not width:
+        return np.zeros(rows, dtype=np.intp)
+    return np.bincount(np.flatnonzero(mask) // width, minlength=rows)
 
 
 def _sensor_verdict(values, low, high, limits, equal_to, repeats, rms):

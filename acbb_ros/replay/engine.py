@@ -56,7 +56,9 @@ import bisect
 import contextlib
 import dataclasses
 import gc
+import itertools
 import math
+import operator
 import re
 import shutil
 import threading
@@ -931,6 +933,9 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
     return _Run(replayer, first, last, ignored, read_error)
 
 
+_CONNECTION, _ID = operator.itemgetter(0), operator.attrgetter('id')
+
+
 def _check_blocks(batch, decoded, vibration, limits):
     """Give each decoded vibration block of ``batch`` its sensor checks (``sensor_problems``).
 
@@ -938,13 +943,20 @@ def _check_blocks(batch, decoded, vibration, limits):
     MonitorCore.on_vibration takes as checked; blocks of one length are checked together.
     """
     by_length = {}
-    for k in range(len(decoded)):
-        if batch[k][0].id in vibration:
-            samples = np.asarray(decoded[k][0], dtype=float)
-            if samples.ndim == 1 and len(samples):
-                by_length.setdefault(len(samples), []).append((k, samples))
+    # The places of the vibration blocks among the decoded messages, found without a
+    # Python step per message (a chunk holds ~10 other messages per block).
+    places = itertools.compress(
+        range(len(decoded)),
+        map(vibration.__contains__, map(_ID, map(_CONNECTION, batch))),
+    )
+    for k in places:
+        samples = np.asarray(decoded[k][0], dtype=float)
+        if samples.ndim == 1 and len(samples):
+            by_length.setdefault(len(samples), []).append((k, samples))
     for blocks in by_length.values():
-        checked = sensor_problems(np.stack([samples for _, samples in blocks]), limits)
+        # The rows one after the other, as np.stack gives them (without its per-row steps).
+        rows = np.concatenate([samples for _, samples in blocks]).reshape(len(blocks), -1)
+        checked = sensor_problems(rows, limits)
         for (k, _), result in zip(blocks, checked, strict=True):
             decoded[k] = (decoded[k][0], decoded[k][1], result)
 
