@@ -531,9 +531,10 @@ class MonitorCore:
             # A lasting step (NTP, a restarted rig) becomes the new time base once
             # load_stamp_confirm loads in a row agree on it; until then they are rejected.
             offset = stamp_ns - now_ns
-            if self.load_stamp is not None:
-                jump = (offset - self.load_stamp[1]) * 1e-9
-                if abs(jump) > self.values['input_timeout_s'] or stamp_ns < self.load_stamp[0]:
+            last = self.load_stamp
+            if last is not None:
+                jump = (offset - last[1]) * 1e-9
+                if abs(jump) > self.values['input_timeout_s'] or stamp_ns < last[0]:
                     if not self._confirm_time_base(stamp_ns, offset):
                         what = (
                             f'header.stamp jumped by {jump:+.3f} s against its receipt time'
@@ -554,16 +555,9 @@ class MonitorCore:
         if problem:
             return self._reject('load', problem, now_ns)
         # load_problem has found every component finite: the Load needs no second check.
-        self.load = (
-            Load.of_floats(
-                float(force[0]),
-                float(force[1]),
-                float(force[2]),
-                float(moment[0]),
-                float(moment[1]),
-            ),
-            now_ns,
-        )
+        fx, fy, fz = force
+        mx, my, _ = moment
+        self.load = (Load.of_floats(float(fx), float(fy), float(fz), float(mx), float(my)), now_ns)
         self.rejected_at['load'] = None
         return None
 

@@ -507,18 +507,19 @@ class _Replayer:
             problem = core.on_joint_state(msg[0], msg[1], log_ns)
         else:
             problem = core.on_speed(msg, log_ns)
-        if problem is None and core.speed is not None and core.speed[1] == log_ns:
-            self.history['speed'].append((log_ns, core.speed[0]))
+        if problem is None:
+            speed = core.speed
+            if speed is not None and speed[1] == log_ns:
+                self.history['speed'].append((log_ns, speed[0]))
         return problem
 
     def _take_load(self, msg, log_ns):
         frame_id, force, moment, stamp_ns = msg
-        on_stamps = self._on_stamps
-        problem = self.core.on_load(
-            frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
-        )
         self.history['load'].append((log_ns, force, moment))  # Fx Fy Fz, Mx My Mz
-        if problem is None and on_stamps:
+        if not self._on_stamps:
+            return self.core.on_load(frame_id, force, moment, log_ns)
+        problem = self.core.on_load(frame_id, force, moment, log_ns, stamp_ns)
+        if problem is None:
             self._cycle(stamp_ns, log_ns)
         return problem
 
@@ -557,18 +558,20 @@ class _Replayer:
             return
         core = self.core
         state = core.cycle_state(now_ns)  # solving the pending cycles does not change it
-        if state != 'ok' and self._pending:
-            self.flush()  # an unsolvable cycle clears the latest solution: keep the order
+        if state != 'ok':
+            if self._pending:
+                self.flush()  # an unsolvable cycle clears the latest solution: keep the order
+            core.begin_cycle(now_ns, state)  # a CycleResult: nothing to solve, publish or start
+            return
         # Beginning a cycle is the core's book-keeping ('feed' time, with the input checks).
         pending = core.begin_cycle(now_ns, state)
-        if state != 'ok':
-            return  # a CycleResult: nothing to solve, publish or start
         # A job would start after this cycle if it gives records: solve up to here first,
         # so that the job sees the inputs and solutions of this very cycle.
         due = core.signature_due() or core.diagnosis_due(now_ns) or core.withdrawal_due(now_ns)
-        self._pending.append((pending, log_ns, due))
+        cycles = self._pending
+        cycles.append((pending, log_ns, due))
         self._slots.append(len(self._writes))
-        if due or len(self._pending) >= self.batch_steps:
+        if due or len(cycles) >= self.batch_steps:
             self.flush()
 
     def flush(self):
