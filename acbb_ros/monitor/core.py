@@ -160,20 +160,26 @@ class VibrationWindow:
         self._steps = np.arange(0.0)  # 1 .. n of the last block's ramp
 
     def append(self, samples, speed):
-        block = np.asarray(samples, dtype=float)[-self.size :]
+        block = np.asarray(samples, dtype=float)
+        size = self.size
+        count = len(block)
+        if count > size:
+            block = block[-size:]
         n = len(block)
         # The speed topic is sampled far slower than the vibration: ramp linearly
         # from the previous block's speed so that order tracking sees no steps.
         start = self._last_speed if math.isfinite(self._last_speed) else speed
         self._last_speed = speed
         # The block's last n samples end at sample count + len(samples) - 1.
-        head = (self._count + len(samples) - n) % self.size
-        first = min(n, self.size - head)
+        head = (self._count + count - n) % size
+        first = min(n, size - head)
         wraps = first < n  # (most blocks do not: one copy each, not two)
-        self._samples[head : head + first] = block[:first]
         if wraps:
+            self._samples[head:] = block[:first]
             self._samples[: n - first] = block[first:]
-        self._count += len(samples)
+        else:
+            self._samples[head : head + n] = block  # (no view of the whole block first)
+        self._count += count
         if speed == start and math.isfinite(speed):
             # A steady speed: the ramp is that value throughout (start + 0 x k / n), filled.
             self._speeds[head : head + first] = speed
@@ -742,6 +748,7 @@ class MonitorCore:
         if state is None:
             state = self.cycle_state(now_ns)
         speed = self.speed[0] if self.speed else 0.0
+        angle = self.cage_angle
         last = self.last_cycle_ns
         if last is not None:
             dt = (now_ns - last) * 1e-9
@@ -750,16 +757,14 @@ class MonitorCore:
             if self._cage_model is not self.model:  # nominal_cage_speed is (speed / 2) * factor
                 self._cage_model = self.model
                 self._cage_factor = float(nominal_cage_speed(self.model.bearing, 2.0))
-            self.cage_angle = math.fmod(
-                self.cage_angle + speed / 2 * self._cage_factor * dt, _TWO_PI
+            angle = self.cage_angle = math.fmod(
+                angle + speed / 2 * self._cage_factor * dt, _TWO_PI
             )
         self.last_cycle_ns = now_ns
         if state != 'ok':
             self.last_solution = None
             return CycleResult(state)
-        return _tuple_new(
-            PendingCycle, (now_ns, state, self.load[0], speed, self.cage_angle, self.previous)
-        )
+        return _tuple_new(PendingCycle, (now_ns, state, self.load[0], speed, angle, self.previous))
 
     def would_solve(self, now_ns):
         """Whether a cycle begun at ``now_ns`` would be solvable (a :class:`PendingCycle`).
@@ -933,16 +938,13 @@ class MonitorCore:
             or bounds[2] is not self.model
         ):
             bounds = self._moved_bounds = self._tolerance_bounds(reference)
-        _, _, _, ref_load, ref_speed, speed_bound, force_bound, moment_bound = bounds
+        _, _, _, ref_speed, speed_bound, fx, fy, fz, force_bound, mx, my, moment_bound = bounds
         # Plain floats, not Load.vector and np.linalg.norm: this runs every cycle.
         if abs(speed - ref_speed) > speed_bound:
             return True
-        if (
-            math.hypot(load.fx - ref_load.fx, load.fy - ref_load.fy, load.fz - ref_load.fz)
-            > force_bound
-        ):
+        if math.hypot(load.fx - fx, load.fy - fy, load.fz - fz) > force_bound:
             return True
-        return math.hypot(load.mx - ref_load.mx, load.my - ref_load.my) > moment_bound
+        return math.hypot(load.mx - mx, load.my - my) > moment_bound
 
     def _tolerance_bounds(self, reference):
         """Return what :meth:`_moved` compares with for ``reference`` (settings and model)."""
@@ -954,14 +956,19 @@ class MonitorCore:
         moment = max(
             math.hypot(ref_load.mx, ref_load.my), force * self.model.bearing.pitch_diameter / 2
         )
+        # The reference's components as they are compared (no attribute lookups a cycle).
         return (
             reference,
             self.values,
             self.model,
-            ref_load,
             ref_speed,
             speed_bound,
+            ref_load.fx,
+            ref_load.fy,
+            ref_load.fz,
             tolerance * force,
+            ref_load.mx,
+            ref_load.my,
             tolerance * moment,
         )
 
@@ -1065,7 +1072,7 @@ class MonitorCore:
         """Whether :meth:`withdrawn_verdict` would give a record at ``now_ns``."""
         if self.diagnosis is None or self.verdict_withdrawn:
             return False
-        return bool(self.sensor_state(self.receipt_time(now_ns)))
+        return self.sensor_state(self.receipt_time(now_ns)) != ''  # (a str: bool() without a call)
 
     def withdrawn_verdict(self, now_ns):
         """Return a ``fault`` record withdrawing the last verdict, once, when the sensor fails.
