@@ -602,3 +602,38 @@ def test_another_definition_opens_as_rosbags_opens_it(tmp_path):
             assert [
                 reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
             ] == [2.5]
+
+
+def test_the_inputs_history_is_kept_for_the_report_only(tmp_path, monkeypatch):
+    """The report's input figure reads the replayer's history; a replay without it keeps none.
+
+    Both replays give the same result and the same output records.
+    """
+    from acbb_ros.replay import engine
+
+    replayers = []
+    run = engine._run
+
+    def spy(*args, **kwargs):
+        out = run(*args, **kwargs)
+        replayers.append(out.replayer)
+        return out
+
+    monkeypatch.setattr(engine, '_run', spy)
+    monkeypatch.setattr(engine, 'write_report', lambda result, replayer: [])
+    bag = ROOT / 'bags' / 'healthy'
+    results = [
+        engine.replay_bag(bag, tmp_path / 'report', report=True),
+        engine.replay_bag(bag, tmp_path / 'none', report=False),
+    ]
+    kept, dropped = (r.history for r in replayers)
+    with_report, without = results
+    accepted = with_report.messages['speed'] - with_report.rejected['speed']
+    assert accepted > 0 and len(kept['speed']) == accepted
+    assert len(kept['load']) == with_report.messages['load'] > 0
+    assert dropped == {'speed': [], 'load': []}
+    plain = ('timing', 'elapsed_s', 'out_dir', 'output_bag', 'name', 'files')
+    assert {k: v for k, v in vars(with_report).items() if k not in plain} == {
+        k: v for k, v in vars(without).items() if k not in plain
+    }
+    assert _output_records(with_report.output_bag) == _output_records(without.output_bag)

@@ -280,7 +280,9 @@ class _DeferredDiagnostics:
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
-    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS, core=None):
+    def __init__(
+        self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS, core=None, history=True
+    ):
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time
         self.core = MonitorCore(settings) if core is None else core
@@ -334,7 +336,10 @@ class _Replayer:
         self.cycle_time_s = math.nan
         # For the report: (t_ns, speed [rad/s]) of the accepted speeds; (t_ns, force [N],
         # moment [N m]) of every load (as decoded: the report takes the five it plots).
+        # Kept only with ``history`` (a replay without its report leaves them empty: two
+        # tuples a cycle that nothing reads).
         self.history = {'speed': [], 'load': []}
+        self._history = bool(history)
         self.next_diagnostics_ns = None
         self.last_log_ns = None
         self.next_cycle_ns = None
@@ -507,7 +512,7 @@ class _Replayer:
             problem = core.on_joint_state(msg[0], msg[1], log_ns)
         else:
             problem = core.on_speed(msg, log_ns)
-        if problem is None:
+        if problem is None and self._history:
             speed = core.speed
             if speed is not None and speed[1] == log_ns:
                 self.history['speed'].append((log_ns, speed[0]))
@@ -515,7 +520,8 @@ class _Replayer:
 
     def _take_load(self, msg, log_ns):
         frame_id, force, moment, stamp_ns = msg
-        self.history['load'].append((log_ns, force, moment))  # Fx Fy Fz, Mx My Mz
+        if self._history:
+            self.history['load'].append((log_ns, force, moment))  # Fx Fy Fz, Mx My Mz
         if not self._on_stamps:
             return self.core.on_load(frame_id, force, moment, log_ns)
         problem = self.core.on_load(frame_id, force, moment, log_ns, stamp_ns)
@@ -846,17 +852,22 @@ _GC_LOCK = threading.Lock()
 _GC_SAVED = []  # [the threshold before, then one None per replay running]
 
 
-def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None):
+def _run(
+    source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None, history=True
+):
     """Feed every input message of ``source`` to a new :class:`_Replayer`.
 
     ``core``: a new MonitorCore of ``values`` to run it (default: one made here).
+    ``history``: keep the inputs' history for the report (``_Replayer.history``).
     The output bag is closed on return.
     """
     with _young_collections_every(REPLAY_GC_THRESHOLD):
-        return _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core)
+        return _run_collecting_less(
+            source, inputs, values, out_dir, progress, batch_steps, core, history
+        )
 
 
-def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core):
+def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core, history):
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
     role_of = {
@@ -868,7 +879,7 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
         c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
     }
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
-    replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core)
+    replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core, history)
     # The sensor checks of a batch's vibration blocks, made for all of them at once.
     check_blocks = bool(vibration) and replayer.core.values['vibration.checks_enabled']
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
@@ -1110,7 +1121,16 @@ def replay_bag(
         out_dir = _prepare_out_dir(out_dir)
         # The core that checked the settings runs the replay if they are still those, or
         # differ only in what its model does not depend on (the bag's vibration rate).
-        run = _run(source, inputs, values, out_dir, progress, batch_steps, _core_for(core, values))
+        run = _run(
+            source,
+            inputs,
+            values,
+            out_dir,
+            progress,
+            batch_steps,
+            _core_for(core, values),
+            history=report,  # only the report reads it
+        )
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
             # rosbags opened the bag but a chunk is bad (it decompresses chunks
             # ahead, so the error can come before any message): start again
@@ -1122,7 +1142,7 @@ def replay_bag(
             else:
                 inputs = find_inputs(source.available(), topics, namespace, required)
                 out_dir = _prepare_out_dir(out_dir)
-                run = _run(source, inputs, values, out_dir, progress, batch_steps)
+                run = _run(source, inputs, values, out_dir, progress, batch_steps, history=report)
         replayer = run.replayer
         damage = '; '.join(
             filter(None, (source.damage, run.read_error and f'read error{run.read_error}'))
