@@ -629,9 +629,12 @@ def test_the_inputs_history_is_kept_for_the_report_only(tmp_path, monkeypatch):
     kept, dropped = (r.history for r in replayers)
     with_report, without = results
     accepted = with_report.messages['speed'] - with_report.rejected['speed']
-    assert accepted > 0 and len(kept['speed']) == accepted
-    assert len(kept['load']) == with_report.messages['load'] > 0
-    assert dropped == {'speed': [], 'load': []}
+    (speed_ns, speeds), (load_ns, wrenches) = kept['speed'], kept['load']
+    assert accepted > 0 and len(speed_ns) == len(speeds) == accepted
+    assert len(load_ns) == len(wrenches) // 6 == with_report.messages['load'] > 0
+    assert speed_ns == sorted(speed_ns) and load_ns == sorted(load_ns)
+    assert all(type(x) is float for x in speeds + wrenches)  # numbers, not objects per message
+    assert dropped == {'speed': ([], []), 'load': ([], [])}
     plain = ('timing', 'elapsed_s', 'out_dir', 'output_bag', 'name', 'files')
     assert {k: v for k, v in vars(with_report).items() if k not in plain} == {
         k: v for k, v in vars(without).items() if k not in plain

@@ -334,12 +334,18 @@ class _Replayer:
         # Wall time of the replay by stage [s] (see ReplayResult.timing).
         self.timing = dict.fromkeys(TIMING_STAGES, 0.0)
         self.cycle_time_s = math.nan
-        # For the report: (t_ns, speed [rad/s]) of the accepted speeds; (t_ns, force [N],
-        # moment [N m]) of every load (as decoded: the report takes the five it plots).
-        # Kept only with ``history`` (a replay without its report leaves them empty: two
-        # tuples a cycle that nothing reads).
-        self.history = {'speed': [], 'load': []}
+        # For the report: ([t_ns], [speed [rad/s]]) of the accepted speeds; ([t_ns], [Fx Fy Fz
+        # [N] Mx My Mz [N m], ...]) of every load, the wrenches as decoded one after the other
+        # (the report takes the five it plots). Flat lists of numbers: no object a message
+        # that lives as long as the replay (each such tuple counted towards the garbage
+        # collector's young collections, ~2 ms each). Kept only with ``history`` (a replay
+        # without its report leaves them empty: nothing reads them).
+        self.history = {'speed': ([], []), 'load': ([], [])}
         self._history = bool(history)
+        if self._history:
+            self._speed_ns, self._speeds = (x.append for x in self.history['speed'])
+            self._load_ns = self.history['load'][0].append
+            self._wrenches = self.history['load'][1].extend
         self.next_diagnostics_ns = None
         self.last_log_ns = None
         self.next_cycle_ns = None
@@ -515,13 +521,16 @@ class _Replayer:
         if problem is None and self._history:
             speed = core.speed
             if speed is not None and speed[1] == log_ns:
-                self.history['speed'].append((log_ns, speed[0]))
+                self._speed_ns(log_ns)
+                self._speeds(speed[0])
         return problem
 
     def _take_load(self, msg, log_ns):
         frame_id, force, moment, stamp_ns = msg
         if self._history:
-            self.history['load'].append((log_ns, force, moment))  # Fx Fy Fz, Mx My Mz
+            self._load_ns(log_ns)
+            self._wrenches(force)  # Fx Fy Fz
+            self._wrenches(moment)  # Mx My Mz
         if not self._on_stamps:
             return self.core.on_load(frame_id, force, moment, log_ns)
         problem = self.core.on_load(frame_id, force, moment, log_ns, stamp_ns)

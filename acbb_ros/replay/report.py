@@ -283,16 +283,17 @@ def _write_report(result, replayer):
     axes = fig.subplots(3, 1, sharex=True)
     fig.subplots_adjust(left=0.08, right=0.985, bottom=0.06, top=0.955, hspace=0.06)
     # The inputs' histories as arrays once: the figure and the median operating point use them.
-    speed = np.array(replayer.history['speed']) if replayer.history['speed'] else np.zeros((0, 2))
-    loads = replayer.history['load']
-    values = (
-        np.array([force + moment[:2] for _, force, moment in loads]) if loads else np.zeros((0, 5))
-    )
+    # Speeds: (n, 2) [t_ns, rad/s] as floats; loads: (m, 5) Fx Fy Fz Mx My of the wrenches
+    # (flat, six numbers each: see _Replayer.history) and their times [ns].
+    speed_ns, speeds = replayer.history['speed']
+    speed = np.column_stack((np.array(speed_ns, dtype=float), np.array(speeds, dtype=float)))
+    load_ns, wrenches = replayer.history['load']
+    values = np.array(wrenches, dtype=float).reshape(-1, 6)[:, :5]
     if len(speed):
         axes[0].plot(*envelope_points((speed[:, 0] - start) * 1e-9, speed[:, 1] / RPM), lw=1)
     axes[0].set_ylabel('speed [rpm]')
-    if loads:
-        t = (np.array([x for x, _, _ in loads]) - start) * 1e-9
+    if load_ns:
+        t = (np.array(load_ns) - start) * 1e-9
         for k, label in enumerate(('Fx', 'Fy', 'Fz')):
             axes[1].plot(*envelope_points(t, values[:, k]), lw=1, label=label)
         axes[1].legend(loc='best', fontsize=8)
