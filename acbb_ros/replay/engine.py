@@ -337,9 +337,9 @@ class _Replayer:
         # For the report: ([t_ns], [speed [rad/s]]) of the accepted speeds; ([t_ns], [Fx Fy Fz
         # [N] Mx My Mz [N m], ...]) of every load, the wrenches as decoded one after the other
         # (the report takes the five it plots). Flat lists of numbers: no object a message
-        # that lives as long as the replay (each such tuple counted towards the garbage
-        # collector's young collections, ~2 ms each). Kept only with ``history`` (a replay
-        # without its report leaves them empty: nothing reads them).
+        # that lives as long as the replay (such tuples, 12000 on the 60 s rig bag, drove 3 of
+        # its 7 young collections of the garbage collector). Kept only with ``history`` (a
+        # replay without its report leaves them empty: nothing reads them).
         self.history = {'speed': ([], []), 'load': ([], [])}
         self._history = bool(history)
         if self._history:
