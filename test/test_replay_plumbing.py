@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap.records import Chunk
@@ -294,14 +294,29 @@ COMPONENT = st.one_of(
 )
 
 
-@settings(max_examples=500, deadline=None)
+#: Bounds of the wrench checks: the defaults (which COMPONENT straddles), bounds equal to
+#: components (the strict tests of the usual-load path fail there, the general ones pass),
+#: infinite ones (an infinite component is still not finite) and a NaN one (nothing exceeds).
+BOUND = st.sampled_from([None, 1.0, 0.0, 1e6 + 1, math.inf, math.nan])
+
+
+@settings(max_examples=800, deadline=None)
 @given(
     st.tuples(COMPONENT, COMPONENT, COMPONENT),
     st.tuples(COMPONENT, COMPONENT, COMPONENT),
     st.sampled_from(['angular_contact', 'deep_groove', None]),
+    BOUND,
+    BOUND,
 )
-def test_wrench_checks_answer_as_the_general_ones(force, moment, kind):
-    limits = InputLimits()
+@example((math.inf, 0.0, 1.0), (0.0, 0.0, 0.0), None, math.inf, None)
+@example((0.0, 0.0, 1.0), (0.0, -math.inf, 0.0), 'deep_groove', None, math.inf)
+@example((1.0, -1.0, 1.0), (1.0, 0.0, -1.0), None, 1.0, 1.0)
+def test_wrench_checks_answer_as_the_general_ones(force, moment, kind, force_bound, moment_bound):
+    defaults = InputLimits()
+    limits = InputLimits(
+        max_force=defaults.max_force if force_bound is None else force_bound,
+        max_moment=defaults.max_moment if moment_bound is None else moment_bound,
+    )
     assert load_problem(force, moment, limits, kind) == _load_problem_general(
         force, moment, limits, kind
     )
@@ -587,3 +602,41 @@ def test_another_definition_opens_as_rosbags_opens_it(tmp_path):
             assert [
                 reader.deserialize(raw, c.msgtype).data for c, _, raw in reader.messages()
             ] == [2.5]
+
+
+def test_the_inputs_history_is_kept_for_the_report_only(tmp_path, monkeypatch):
+    """The report's input figure reads the replayer's history; a replay without it keeps none.
+
+    Both replays give the same result and the same output records.
+    """
+    from acbb_ros.replay import engine
+
+    replayers = []
+    run = engine._run
+
+    def spy(*args, **kwargs):
+        out = run(*args, **kwargs)
+        replayers.append(out.replayer)
+        return out
+
+    monkeypatch.setattr(engine, '_run', spy)
+    monkeypatch.setattr(engine, 'write_report', lambda result, replayer: [])
+    bag = ROOT / 'bags' / 'healthy'
+    results = [
+        engine.replay_bag(bag, tmp_path / 'report', report=True),
+        engine.replay_bag(bag, tmp_path / 'none', report=False),
+    ]
+    kept, dropped = (r.history for r in replayers)
+    with_report, without = results
+    accepted = with_report.messages['speed'] - with_report.rejected['speed']
+    (speed_ns, speeds), (load_ns, wrenches) = kept['speed'], kept['load']
+    assert accepted > 0 and len(speed_ns) == len(speeds) == accepted
+    assert len(load_ns) == len(wrenches) // 6 == with_report.messages['load'] > 0
+    assert speed_ns == sorted(speed_ns) and load_ns == sorted(load_ns)
+    assert all(type(x) is float for x in speeds + wrenches)  # numbers, not objects per message
+    assert dropped == {'speed': ([], []), 'load': ([], [])}
+    plain = ('timing', 'elapsed_s', 'out_dir', 'output_bag', 'name', 'files')
+    assert {k: v for k, v in vars(with_report).items() if k not in plain} == {
+        k: v for k, v in vars(without).items() if k not in plain
+    }
+    assert _output_records(with_report.output_bag) == _output_records(without.output_bag)

@@ -56,7 +56,9 @@ import bisect
 import contextlib
 import dataclasses
 import gc
+import itertools
 import math
+import operator
 import re
 import shutil
 import threading
@@ -278,7 +280,9 @@ class _DeferredDiagnostics:
 class _Replayer:
     """The per-bag state of a replay: the core, the output bag, the counters, the report data."""
 
-    def __init__(self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS, core=None):
+    def __init__(
+        self, source, inputs, settings, out_dir, batch_steps=BATCH_STEPS, core=None, history=True
+    ):
         self.source, self.inputs, self.settings = source, inputs, settings
         self.source_start = source.reader.start_time
         self.core = MonitorCore(settings) if core is None else core
@@ -330,9 +334,18 @@ class _Replayer:
         # Wall time of the replay by stage [s] (see ReplayResult.timing).
         self.timing = dict.fromkeys(TIMING_STAGES, 0.0)
         self.cycle_time_s = math.nan
-        # For the report: (t_ns, speed [rad/s]) of the accepted speeds; (t_ns, force [N],
-        # moment [N m]) of every load (as decoded: the report takes the five it plots).
-        self.history = {'speed': [], 'load': []}
+        # For the report: ([t_ns], [speed [rad/s]]) of the accepted speeds; ([t_ns], [Fx Fy Fz
+        # [N] Mx My Mz [N m], ...]) of every load, the wrenches as decoded one after the other
+        # (the report takes the five it plots). Flat lists of numbers: no object a message
+        # that lives as long as the replay (such tuples, 12000 on the 60 s rig bag, drove 3 of
+        # its 7 young collections of the garbage collector). Kept only with ``history`` (a
+        # replay without its report leaves them empty: nothing reads them).
+        self.history = {'speed': ([], []), 'load': ([], [])}
+        self._history = bool(history)
+        if self._history:
+            self._speed_ns, self._speeds = (x.append for x in self.history['speed'])
+            self._load_ns = self.history['load'][0].append
+            self._wrenches = self.history['load'][1].extend
         self.next_diagnostics_ns = None
         self.last_log_ns = None
         self.next_cycle_ns = None
@@ -505,18 +518,23 @@ class _Replayer:
             problem = core.on_joint_state(msg[0], msg[1], log_ns)
         else:
             problem = core.on_speed(msg, log_ns)
-        if problem is None and core.speed is not None and core.speed[1] == log_ns:
-            self.history['speed'].append((log_ns, core.speed[0]))
+        if problem is None and self._history:
+            speed = core.speed
+            if speed is not None and speed[1] == log_ns:
+                self._speed_ns(log_ns)
+                self._speeds(speed[0])
         return problem
 
     def _take_load(self, msg, log_ns):
         frame_id, force, moment, stamp_ns = msg
-        on_stamps = self._on_stamps
-        problem = self.core.on_load(
-            frame_id, force, moment, log_ns, stamp_ns if on_stamps else None
-        )
-        self.history['load'].append((log_ns, force, moment))  # Fx Fy Fz, Mx My Mz
-        if problem is None and on_stamps:
+        if self._history:
+            self._load_ns(log_ns)
+            self._wrenches(force)  # Fx Fy Fz
+            self._wrenches(moment)  # Mx My Mz
+        if not self._on_stamps:
+            return self.core.on_load(frame_id, force, moment, log_ns)
+        problem = self.core.on_load(frame_id, force, moment, log_ns, stamp_ns)
+        if problem is None:
             self._cycle(stamp_ns, log_ns)
         return problem
 
@@ -555,18 +573,20 @@ class _Replayer:
             return
         core = self.core
         state = core.cycle_state(now_ns)  # solving the pending cycles does not change it
-        if state != 'ok' and self._pending:
-            self.flush()  # an unsolvable cycle clears the latest solution: keep the order
+        if state != 'ok':
+            if self._pending:
+                self.flush()  # an unsolvable cycle clears the latest solution: keep the order
+            core.begin_cycle(now_ns, state)  # a CycleResult: nothing to solve, publish or start
+            return
         # Beginning a cycle is the core's book-keeping ('feed' time, with the input checks).
         pending = core.begin_cycle(now_ns, state)
-        if state != 'ok':
-            return  # a CycleResult: nothing to solve, publish or start
         # A job would start after this cycle if it gives records: solve up to here first,
         # so that the job sees the inputs and solutions of this very cycle.
         due = core.signature_due() or core.diagnosis_due(now_ns) or core.withdrawal_due(now_ns)
-        self._pending.append((pending, log_ns, due))
+        cycles = self._pending
+        cycles.append((pending, log_ns, due))
         self._slots.append(len(self._writes))
-        if due or len(self._pending) >= self.batch_steps:
+        if due or len(cycles) >= self.batch_steps:
             self.flush()
 
     def flush(self):
@@ -841,17 +861,22 @@ _GC_LOCK = threading.Lock()
 _GC_SAVED = []  # [the threshold before, then one None per replay running]
 
 
-def _run(source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None):
+def _run(
+    source, inputs, values, out_dir, progress, batch_steps=BATCH_STEPS, core=None, history=True
+):
     """Feed every input message of ``source`` to a new :class:`_Replayer`.
 
     ``core``: a new MonitorCore of ``values`` to run it (default: one made here).
+    ``history``: keep the inputs' history for the report (``_Replayer.history``).
     The output bag is closed on return.
     """
     with _young_collections_every(REPLAY_GC_THRESHOLD):
-        return _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core)
+        return _run_collecting_less(
+            source, inputs, values, out_dir, progress, batch_steps, core, history
+        )
 
 
-def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core):
+def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps, core, history):
     reader = source.reader
     connections = [c for c in reader.connections if c.topic in inputs.topics.values()]
     role_of = {
@@ -863,7 +888,7 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
         c.id: _input_decoder(role_of[c.id], c.msgtype, reader.deserialize) for c in connections
     }
     ignored = sum(c.msgcount for c in reader.connections if c.id not in role_of)
-    replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core)
+    replayer = _Replayer(source, inputs, values, out_dir, batch_steps, core, history)
     # The sensor checks of a batch's vibration blocks, made for all of them at once.
     check_blocks = bool(vibration) and replayer.core.values['vibration.checks_enabled']
     start, span = reader.start_time, max(reader.end_time - reader.start_time, 1)
@@ -931,6 +956,9 @@ def _run_collecting_less(source, inputs, values, out_dir, progress, batch_steps,
     return _Run(replayer, first, last, ignored, read_error)
 
 
+_CONNECTION, _ID = operator.itemgetter(0), operator.attrgetter('id')
+
+
 def _check_blocks(batch, decoded, vibration, limits):
     """Give each decoded vibration block of ``batch`` its sensor checks (``sensor_problems``).
 
@@ -938,13 +966,20 @@ def _check_blocks(batch, decoded, vibration, limits):
     MonitorCore.on_vibration takes as checked; blocks of one length are checked together.
     """
     by_length = {}
-    for k in range(len(decoded)):
-        if batch[k][0].id in vibration:
-            samples = np.asarray(decoded[k][0], dtype=float)
-            if samples.ndim == 1 and len(samples):
-                by_length.setdefault(len(samples), []).append((k, samples))
+    # The places of the vibration blocks among the decoded messages, found without a
+    # Python step per message (a chunk holds ~10 other messages per block).
+    places = itertools.compress(
+        range(len(decoded)),
+        map(vibration.__contains__, map(_ID, map(_CONNECTION, batch))),
+    )
+    for k in places:
+        samples = np.asarray(decoded[k][0], dtype=float)
+        if samples.ndim == 1 and len(samples):
+            by_length.setdefault(len(samples), []).append((k, samples))
     for blocks in by_length.values():
-        checked = sensor_problems(np.stack([samples for _, samples in blocks]), limits)
+        # The rows one after the other, as np.stack gives them (without its per-row steps).
+        rows = np.concatenate([samples for _, samples in blocks]).reshape(len(blocks), -1)
+        checked = sensor_problems(rows, limits)
         for (k, _), result in zip(blocks, checked, strict=True):
             decoded[k] = (decoded[k][0], decoded[k][1], result)
 
@@ -1095,7 +1130,16 @@ def replay_bag(
         out_dir = _prepare_out_dir(out_dir)
         # The core that checked the settings runs the replay if they are still those, or
         # differ only in what its model does not depend on (the bag's vibration rate).
-        run = _run(source, inputs, values, out_dir, progress, batch_steps, _core_for(core, values))
+        run = _run(
+            source,
+            inputs,
+            values,
+            out_dir,
+            progress,
+            batch_steps,
+            _core_for(core, values),
+            history=report,  # only the report reads it
+        )
         if run.read_error and source.storage == 'mcap' and not source.salvaged:
             # rosbags opened the bag but a chunk is bad (it decompresses chunks
             # ahead, so the error can come before any message): start again
@@ -1107,7 +1151,7 @@ def replay_bag(
             else:
                 inputs = find_inputs(source.available(), topics, namespace, required)
                 out_dir = _prepare_out_dir(out_dir)
-                run = _run(source, inputs, values, out_dir, progress, batch_steps)
+                run = _run(source, inputs, values, out_dir, progress, batch_steps, history=report)
         replayer = run.replayer
         damage = '; '.join(
             filter(None, (source.damage, run.read_error and f'read error{run.read_error}'))
