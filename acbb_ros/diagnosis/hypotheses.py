@@ -50,6 +50,7 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
+from numpy.lib.stride_tricks import as_strided
 
 #: Names of the hypotheses, in the order they are reported.
 HYPOTHESES = ('outer_race', 'inner_race', 'rolling_element', 'shaft')
@@ -327,19 +328,36 @@ def _dilate(mask, reach):
     return out
 
 
-def _row_nanmedians(windows):
+def _row_nanmedians(windows, finite=None):
     """Median of each row of ``windows`` leaving out NaN (NaN for an all-NaN row).
 
     What ``numpy.nanmedian(windows, axis=1)`` gives (the same two middle values
     averaged), without its masked-array path for short rows, ~9x slower here:
-    one sort (NaN sorts last), then the middle of each row's finite values.
+    one sort (NaN sorts last), then the middle of each row's finite values (an
+    all-NaN row's middle values are NaN). ``finite``: each row's count of
+    non-NaN values, when the caller has it.
     """
     ordered = np.sort(windows, axis=1)
-    finite = np.count_nonzero(~np.isnan(windows), axis=1)
-    rows = np.arange(len(ordered))
-    lower = ordered[rows, np.maximum((finite - 1) // 2, 0)]
-    upper = ordered[rows, np.maximum(finite // 2, 0)]
-    return np.where(finite > 0, (lower + upper) / 2, np.nan)
+    if finite is None:
+        finite = np.count_nonzero(~np.isnan(windows), axis=1)
+    # Row r's k-th smallest value is ordered.flat[r x width + k].
+    width = ordered.shape[1]
+    starts = np.arange(0, ordered.size, width)
+    flat = ordered.ravel()
+    lower = flat[starts + np.maximum((finite - 1) // 2, 0)]
+    upper = flat[starts + finite // 2]
+    return (lower + upper) / 2
+
+
+def _window_counts(padded, starts, width):
+    """Non-NaN values of ``padded[s : s + width]`` for each s of ``starts``: a cumulative sum.
+
+    What counting them in the gathered windows gives, from one pass over the
+    spectrum instead of one over each of its ~8 overlapping windows.
+    """
+    cumulative = np.zeros(len(padded) + 1, dtype=np.intp)
+    np.cumsum(~np.isnan(padded), out=cumulative[1:])
+    return cumulative[starts + width] - cumulative[starts]
 
 
 def noise_floor(amplitude, step, half_width):
@@ -360,51 +378,73 @@ def noise_floor(amplitude, step, half_width):
     numpy.ndarray
         (F,) floor, > 0. Two passes: the second leaves out the bins the first
         found FLOOR_OUTLIER_RATIO above it (and their neighbours).
+
+    Notes
+    -----
+    The second pass takes again only the medians whose windows hold a bin the
+    first pass found a line's: the others see the same values, so the same
+    median (and without any line the floor is the first pass').
     """
     n = len(amplitude)
     half = max(int(round(half_width / step)), MIN_FLOOR_HALF_BINS)
-    centres, windows_index = _floor_windows(n, half)
+    centres, bins = _floor_windows(n, half)
+    width = 2 * half + 1
     amplitude = np.asarray(amplitude, dtype=float)
-    bins = np.arange(n)
-    floor = None
-    # NaN-padded by ``half`` either side; the pads stay NaN, the middle is refilled per pass.
+    # NaN-padded by ``half`` either side; the pads stay NaN, the middle is refilled for the
+    # second pass. Window c is padded[centres[c] : centres[c] + width].
     padded = np.full(n + 2 * half, np.nan)
     values = padded[half : half + n]
     values[:] = amplitude
-    for _ in range(2):
-        values[: min(FLOOR_FIRST_BIN, n)] = np.nan
-        medians = _row_nanmedians(padded[windows_index])
-        good = np.isfinite(medians) & (medians > 0)
-        if not np.any(good):
+    values[: min(FLOOR_FIRST_BIN, n)] = np.nan
+    # Window s is row s of the sliding view: gathering the rows of the median's centres
+    # copies whole rows (~2x faster than gathering their bins one by one).
+    windows = as_strided(padded, (n, width), padded.strides * 2, writeable=False)
+    counts = _window_counts(padded, centres, width)
+    medians = _row_nanmedians(windows[centres], counts)
+    floor = _interpolated_floor(bins, centres, medians)
+    if floor is None:
+        return np.full(n, _TINY)
+    lines = _dilate(amplitude > FLOOR_OUTLIER_RATIO * floor, FLOOR_GUARD_BINS)
+    values[lines] = np.nan
+    kept = _window_counts(padded, centres, width)
+    changed = kept != counts
+    if changed.any():
+        medians[changed] = _row_nanmedians(windows[centres[changed]], kept[changed])
+        floor = _interpolated_floor(bins, centres, medians)
+        if floor is None:
             return np.full(n, _TINY)
-        floor = np.interp(bins, centres[good], medians[good])
-        lines = _dilate(amplitude > FLOOR_OUTLIER_RATIO * floor, FLOOR_GUARD_BINS)
-        np.copyto(values, amplitude)
-        values[lines] = np.nan
     return np.maximum(floor, _TINY)
 
 
+def _interpolated_floor(bins, centres, medians):
+    """Interpolate the floor at ``bins`` between the usable (finite, > 0) medians (or None)."""
+    good = np.isfinite(medians) & (medians > 0)
+    if good.all():
+        return np.interp(bins, centres, medians)
+    if not good.any():
+        return None
+    return np.interp(bins, centres[good], medians[good])
+
+
 #: Window layouts of the running median kept per (spectrum length, half-width): a monitor's
-#: windows have one length and their floors nearly one half-width, so the index grid is
-#: built once, not twice a window. Bounded so that sweeps over lengths cannot grow it.
+#: windows have one length and their floors nearly one half-width, so the centres are
+#: built once, not once a window. Bounded so that sweeps over lengths cannot grow it.
 FLOOR_LAYOUT_CACHE_SIZE = 32
 
 
 @functools.lru_cache(maxsize=FLOOR_LAYOUT_CACHE_SIZE)
 def _floor_windows(n, half):
-    """(centres, (C, 2 half + 1) indices into the NaN-padded spectrum) of the running median.
+    """(centres, bins) of the running median (read-only: shared between calls).
 
     The median centres step by FLOOR_STEP_FRACTION of the half-width (the last one at the
-    last bin); row c indexes the bins centre - half .. centre + half of the spectrum padded
-    with ``half`` NaNs either side (what ``sliding_window_view(padded, 2 half + 1)[centres]``
-    gathers). Read-only: shared between calls.
+    last bin); bins: the (n,) bin numbers as floats, where the floor is interpolated.
     """
     stride = max(1, int(round(FLOOR_STEP_FRACTION * half)))
     centres = np.minimum(np.arange(0, n + stride, stride), n - 1)
-    index = centres[:, None] + np.arange(2 * half + 1)[None, :]
-    centres.flags.writeable = False
-    index.flags.writeable = False
-    return centres, index
+    bins = np.arange(n, dtype=float)
+    for table in (centres, bins):
+        table.flags.writeable = False
+    return centres, bins
 
 
 @dataclass
@@ -428,21 +468,35 @@ def _candidates(pattern, step, last):
     """(candidate fundamentals, (J, C) bin of each line at each candidate) of ``pattern``.
 
     The candidates step through the slip band by CANDIDATE_STEP_BINS of a bin at the highest
-    multiplier; the bins are clipped to 0 .. ``last``. They depend on the pattern and the
-    spectrum's bin width only: computed once per pattern and spectrum, however often it is
-    searched with other bins masked.
+    multiplier (:func:`_fundamentals`); the bins are clipped to 0 .. ``last``. They depend on
+    the pattern and the spectrum's bin width only: computed once per pattern and spectrum,
+    however often it is searched with other bins masked.
+    """
+    candidates = _fundamentals(pattern, step)
+    positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
+    return candidates, _line_bins(positions, step, last)
+
+
+def _fundamentals(pattern, step):
+    """Return the candidate fundamentals of ``pattern`` on a spectrum of bin width ``step``.
+
+    Its slip band (at least MIN_SLIP_HALF_WIDTH_BINS bins either side) in steps of
+    CANDIDATE_STEP_BINS of a bin at the highest multiplier.
     """
     f0 = pattern.fundamental
     half = max(pattern.tolerance * f0, MIN_SLIP_HALF_WIDTH_BINS * step)
     top = float(pattern.multipliers.max())
     stride = CANDIDATE_STEP_BINS * step / top
-    candidates = np.arange(f0 - half, f0 + half + stride / 2, stride)
-    positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
+    return np.arange(f0 - half, f0 + half + stride / 2, stride)
+
+
+def _line_bins(positions, step, last):
+    """Return the bins nearest ``positions`` [orders], clipped to 0 .. ``last``."""
     index = np.rint(positions / step).astype(int)
     # Clipped to 0 .. last (numpy.clip's result, without its wrapper's overhead).
     np.maximum(index, 0, out=index)
     np.minimum(index, last, out=index)
-    return candidates, index
+    return index
 
 
 def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, grid=None):
@@ -467,9 +521,7 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     # The bins are clipped to 1 .. last - 1: a clipped one repeats its edge neighbour,
     # which changes neither the lowest largest bin nor the lowest bin.
     centres = index[:, best]
-    near = centres[:, None] + _PEAK_OFFSETS[None, :]
-    np.maximum(near, 1, out=near)
-    np.minimum(near, last - 1, out=near)
+    near = _near(centres, last)
     values = amplitude[near]
     if any_masked:
         values = np.where(masked[near], -np.inf, values)
@@ -478,15 +530,113 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     peaks = np.where(explained, centres, i)
     ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
     found = ~explained & (ratio[i] >= harmonic_threshold)
+    matched = _matched(pattern, np.flatnonzero(found).tolist(), i, step, amplitude, ratio)
+    return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
+
+
+def _near(centres, last):
+    """(J, 3) bins within +-PEAK_HALF_WIDTH_BINS of each of ``centres``, clipped to 1..last-1."""
+    near = centres[:, None] + _PEAK_OFFSETS[None, :]
+    np.maximum(near, 1, out=near)
+    np.minimum(near, last - 1, out=near)
+    return near
+
+
+def _matched(pattern, found, peaks, step, amplitude, ratio):
+    """Fundamental measured from the found lines (indices ``found`` into ``peaks``), or None.
+
+    Each found line's sub-bin peak position gives one estimate (position - offset) / k; they
+    are averaged with weights (k x peak ratio)^2.
+    """
     estimates, weights = [], []
-    for j in np.flatnonzero(found).tolist():
-        line = int(i[j])
+    for j in found:
+        line = int(peaks[j])
         position = (line + _peak_offset(amplitude, line)) * step
         k = float(pattern.multipliers[j])
         estimates.append((position - float(pattern.offsets[j])) / k)
         weights.append((k * float(ratio[line])) ** 2)
-    matched = _weighted_mean(estimates, weights) if estimates else None
-    return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
+    return _weighted_mean(estimates, weights) if estimates else None
+
+
+def _first_searches(pattern_list, step, amplitude, ratio, zmax, harmonic_threshold):
+    """
+    :func:`_search` of every pattern with nothing masked, and each pattern's :func:`_candidates`.
+
+    The same searches, with the patterns' lines stacked: one gather of the +-1 bin maximum
+    at every line and candidate, one peak search over every line, instead of a dozen small
+    numpy calls per pattern. Each pattern's score is still the sum over its own lines (the
+    same sums in the same order), its best candidate the first largest.
+
+    Returns
+    -------
+    searches : list of _Search
+        In ``pattern_list`` order.
+    grids : list of (candidates, index)
+        Each pattern's :func:`_candidates` (views of the stacked tables), for its searches with
+        bins masked.
+    lines : tuple
+        (peaks, found, multipliers, offsets, candidates, starts): the stacked lines -- every
+        pattern's in turn, pattern p's from row starts[p] -- their peaks, whether found, their
+        multipliers and offsets, and each line's pattern's best candidate.
+    """
+    last = len(amplitude) - 1
+    fundamentals = [_fundamentals(p, step) for p in pattern_list]
+    counts = [len(p.multipliers) for p in pattern_list]
+    width = max(len(c) for c in fundamentals)
+    # Row p: pattern p's candidates, the columns past its own repeating its last (a column is
+    # gathered for every line; only a pattern's own columns are summed).
+    candidates = np.empty((len(pattern_list), width))
+    for row, own in zip(candidates, fundamentals, strict=True):
+        row[: len(own)] = own
+        row[len(own) :] = own[-1]
+    owner, starts = _stacking(tuple(counts))
+    multipliers = np.concatenate([p.multipliers for p in pattern_list])
+    offsets = np.concatenate([p.offsets for p in pattern_list])
+    weights = np.concatenate([p.weights for p in pattern_list])
+    positions = multipliers[:, None] * candidates[owner] + offsets[:, None]
+    index = _line_bins(positions, step, last)
+    products = weights[:, None] * zmax[index]
+    best = []
+    grids = []
+    for p, start, count, own in zip(pattern_list, starts, counts, fundamentals, strict=True):
+        rows = slice(start, start + count)
+        score = products[rows, : len(own)].sum(axis=0) / p.weights.sum()
+        b = int(np.argmax(score))
+        best.append((b, float(score[b])))
+        grids.append((own, index[rows, : len(own)]))
+    columns = np.array([b for b, _ in best])[owner]
+    rows = np.arange(len(owner))
+    near = _near(index[rows, columns], last)
+    peaks = near[rows, np.argmax(amplitude[near], axis=1)]
+    ratios = ratio[peaks]
+    found = ratios >= harmonic_threshold
+    hits = np.flatnonzero(found).tolist()
+    searches = []
+    for p, start, count, own, (b, indicator) in zip(
+        pattern_list, starts, counts, fundamentals, best, strict=True
+    ):
+        rows = slice(start, start + count)
+        own_hits = [j - start for j in hits if start <= j < start + count]
+        matched = _matched(p, own_hits, peaks[rows], step, amplitude, ratio)
+        searches.append(
+            _Search(indicator, float(own[b]), peaks[rows], ratios[rows], found[rows], matched)
+        )
+    lines = (peaks, found, multipliers, offsets, candidates[owner, columns], starts)
+    return searches, grids, lines
+
+
+@functools.lru_cache(maxsize=8)
+def _stacking(counts):
+    """(owner, starts) of patterns of ``counts`` lines stacked (read-only).
+
+    Each row's pattern and each pattern's first row: the same for every window of one
+    layout.
+    """
+    owner = np.repeat(np.arange(len(counts)), counts)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    for table in (owner, starts):
+        table.flags.writeable = False
+    return owner, starts
 
 
 def _weighted_mean(values, weights):
@@ -566,6 +716,28 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     return peaks, reaches.astype(int)
 
 
+#: Shaft-order masks kept per (spectrum length, bin width): a monitor's windows at one speed
+#: share them. Bounded so that sweeps over speeds cannot grow it.
+SHAFT_BINS_CACHE_SIZE = 32
+
+
+@functools.lru_cache(maxsize=SHAFT_BINS_CACHE_SIZE)
+def _shaft_bins(n, step):
+    """(n,) bins within COINCIDENCE_BINS of an integer shaft order (read-only)."""
+    integer_orders = np.arange(1, int(n * step) + 1)
+    mask = _cover(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
+    mask.flags.writeable = False
+    return mask
+
+
+@functools.lru_cache(maxsize=SHAFT_BINS_CACHE_SIZE)
+def _no_bins(n):
+    """(n,) False: nothing masked (read-only)."""
+    mask = np.zeros(n, dtype=bool)
+    mask.flags.writeable = False
+    return mask
+
+
 @dataclass(frozen=True)
 class Verdict:
     """What :func:`score_hypotheses` concludes (internal to the diagnosis)."""
@@ -589,37 +761,42 @@ def score_hypotheses(
     ratio = amplitude / floor
     zmax = _neighbour_maximum(ratio)  # the +-PEAK_HALF_WIDTH_BINS (1) bin maximum
     n = len(amplitude)
-    none = np.zeros(n, dtype=bool)
-    integer_orders = np.arange(1, int(n * step) + 1)
-    shaft_bins = _cover(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
-    line_bins = np.zeros(n, dtype=bool)
+    shaft_bins = _shaft_bins(n, step)
+    ht = config.harmonic_threshold
+    first, grid_list, lines = _first_searches(pattern_list, step, amplitude, ratio, zmax, ht)
+    # Each pattern's candidates and their bins, for all of its searches on this spectrum.
+    grids = {p.name: grid for p, grid in zip(pattern_list, grid_list, strict=True)}
+    # Shaft lines explain a candidate when every line it found, or every line of its
+    # pattern, sits on an integer shaft order: nothing else supports it. For every pattern
+    # at once: a line not found counts as on them (the found ones decide), ...
+    peaks, found, multipliers, offsets, candidates, starts = lines
+    any_found = np.logical_or.reduceat(found, starts)
+    on_shaft = any_found & np.logical_and.reduceat(shaft_bins[peaks] | ~found, starts)
+    # ... and the pattern at its best candidate is locked to them when every line is.
+    positions = multipliers * candidates + offsets
+    locked = np.logical_and.reduceat(
+        np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step, starts
+    )
+    # Electrical interference (line-frequency multiples) explains the same way; without a
+    # line frequency no bin is a line's, and shaft or line is shaft alone.
+    none = _no_bins(n)
+    on_line = on_either = np.zeros(len(pattern_list), dtype=bool)
+    line_bins = none
     if line_order:
         multiples = np.arange(1, int(n * step / line_order) + 1) * line_order
         line_bins = _cover(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
-    ht = config.harmonic_threshold
+        on_line = any_found & np.logical_and.reduceat(line_bins[peaks] | ~found, starts)
+        either = shaft_bins | line_bins
+        on_either = any_found & np.logical_and.reduceat(either[peaks] | ~found, starts)
     searches, masks, explained = {}, {}, {}
-    # Each pattern's candidates and their bins, for all of its searches on this spectrum.
-    grids = {p.name: _candidates(p, step, n - 1) for p in pattern_list}
-    for p in pattern_list:
-        s = _search(p, step, amplitude, ratio, zmax, none, ht, grids[p.name])
+    for k, p in enumerate(pattern_list):
+        s = first[k]
         masks[p.name] = none
         explained[p.name] = ''
-        # Shaft lines explain the candidate when every line it found, or every line of
-        # its pattern, sits on an integer shaft order: nothing else supports it.
-        found = s.peaks[s.found]
-        on_shaft = len(found) > 0 and bool(np.all(shaft_bins[found]))
-        positions = p.multipliers * s.candidate + p.offsets
-        locked = np.all(np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step)
-        # Electrical interference (line-frequency multiples) explains the same way; without a
-        # line frequency no bin is a line's, and shaft or line is shaft alone.
-        on_line = on_either = False
-        if line_order and len(found):
-            on_line = bool(np.all(line_bins[found]))
-            on_either = bool(np.all((shaft_bins | line_bins)[found]))
-        if p.name != 'shaft' and (on_shaft or locked or on_line or on_either):
-            if on_shaft or locked:
+        if p.name != 'shaft' and (on_shaft[k] or locked[k] or on_line[k] or on_either[k]):
+            if on_shaft[k] or locked[k]:
                 masks[p.name], explained[p.name] = shaft_bins, 'shaft'
-            elif on_line:
+            elif on_line[k]:
                 masks[p.name], explained[p.name] = line_bins, 'line frequency'
             else:
                 masks[p.name] = shaft_bins | line_bins
