@@ -246,6 +246,9 @@ class _Pattern:
     offsets: np.ndarray
     weights: np.ndarray
     carrier: np.ndarray  # bool: a k x fundamental line
+    spacing: float  # of the sidebands [orders] (the largest |offset|), 0 without them
+    highest: float  # the largest multiplier
+    weight_sum: float  # the sum of the weights
 
 
 def patterns(orders, config):
@@ -257,7 +260,8 @@ def patterns(orders, config):
         if f is None:
             continue
         sidebands = name not in ('outer_race', 'shaft')
-        multipliers, sides, weights, carrier = _line_layout(H, sidebands)
+        multipliers, sides, weights, carrier, highest, weight_sum = _line_layout(H, sidebands)
+        spacing = 0.0
         if sidebands:
             spacing = 1.0 if name == 'inner_race' else orders.ftf
             offsets = sides * spacing
@@ -269,17 +273,32 @@ def patterns(orders, config):
             'rolling_element': config.rolling_element_slip_tolerance,
             'shaft': 0.0,  # the shaft speed is measured: its lines do not slip
         }[name]
-        out.append(_Pattern(name, f, tolerance, multipliers, offsets, weights, carrier))
+        out.append(
+            _Pattern(
+                name,
+                f,
+                tolerance,
+                multipliers,
+                offsets,
+                weights,
+                carrier,
+                spacing,
+                highest,
+                weight_sum,
+            )
+        )
     return out
 
 
 @functools.lru_cache(maxsize=8)
 def _line_layout(harmonics, sidebands):
-    """(multipliers, offsets / spacing, weights, carrier) of a pattern's lines (read-only).
+    """(multipliers, offsets / spacing, weights, carrier, highest, weight sum) of a pattern.
 
     Without sidebands: the harmonics 1..H, offsets 0, weights 1, all carriers. With
     them: each harmonic followed by its lower and upper sideband (offsets -1, +1
-    spacing, weight SIDEBAND_WEIGHT). The same for every window: built once per H.
+    spacing, weight SIDEBAND_WEIGHT). The last line is thus the highest: the largest
+    multiplier with the largest offset. Then the largest multiplier and the weights'
+    sum. The same for every window: built once per H (the arrays read-only).
     """
     k = np.arange(1, harmonics + 1, dtype=float)
     if sidebands:
@@ -293,14 +312,19 @@ def _line_layout(harmonics, sidebands):
         layout = (k, np.zeros(harmonics), np.ones(harmonics), np.ones(harmonics, dtype=bool))
     for array in layout:
         array.flags.writeable = False
-    return layout
+    return (*layout, float(layout[0].max()), layout[2].sum())
 
 
 def highest_order(pattern_list):
-    """Highest line position any pattern searches [orders]."""
+    """Highest line position any pattern searches [orders].
+
+    Each pattern's highest is its last line (:func:`_line_layout`): the largest
+    multiplier x the top of the slip band plus the largest offset (rounding keeps the
+    order, so this is the largest of every line's multiplier x fundamental x (1 +
+    tolerance) + offset, not only close to it).
+    """
     return max(
-        float(np.max(p.multipliers * p.fundamental * (1 + p.tolerance) + p.offsets))
-        for p in pattern_list
+        float(p.highest * p.fundamental * (1 + p.tolerance) + p.spacing) for p in pattern_list
     )
 
 
@@ -485,8 +509,7 @@ def _fundamentals(pattern, step):
     """
     f0 = pattern.fundamental
     half = max(pattern.tolerance * f0, MIN_SLIP_HALF_WIDTH_BINS * step)
-    top = float(pattern.multipliers.max())
-    stride = CANDIDATE_STEP_BINS * step / top
+    stride = CANDIDATE_STEP_BINS * step / pattern.highest
     return np.arange(f0 - half, f0 + half + stride / 2, stride)
 
 
@@ -513,7 +536,7 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
         z = _neighbour_maximum(np.where(masked, EXPLAINED_RATIO, ratio))
     else:
         z = zmax
-    score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weights.sum()
+    score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weight_sum
     best = int(np.argmax(score))
     # Each line's peak: the largest unmasked bin within +-PEAK_HALF_WIDTH_BINS of its
     # position (and inside 1 .. last - 1), for all lines at once; the first of equal
@@ -530,7 +553,9 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     peaks = np.where(explained, centres, i)
     ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
     found = ~explained & (ratio[i] >= harmonic_threshold)
-    matched = _matched(pattern, np.flatnonzero(found).tolist(), i, step, amplitude, ratio)
+    hits = np.flatnonzero(found)
+    lines = _found_lines(hits, pattern.multipliers, pattern.offsets, i, amplitude, ratio)
+    matched = _matched(*lines, step)
     return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
 
 
@@ -542,20 +567,38 @@ def _near(centres, last):
     return near
 
 
-def _matched(pattern, found, peaks, step, amplitude, ratio):
-    """Fundamental measured from the found lines (indices ``found`` into ``peaks``), or None.
+def _found_lines(hits, multipliers, offsets, peaks, amplitude, ratio):
+    """Gather what :func:`_matched` reads of the lines ``hits`` (indices into the arrays).
 
-    Each found line's sub-bin peak position gives one estimate (position - offset) / k; they
-    are averaged with weights (k x peak ratio)^2.
+    Lists of their multipliers, offsets, peak bins, the 3 bins around each peak and the
+    ratios at the peaks, each gathered at once.
     """
+    lines = peaks[hits]
+    return (
+        multipliers[hits].tolist(),
+        offsets[hits].tolist(),
+        lines.tolist(),
+        amplitude[lines[:, None] + _PEAK_OFFSETS[None, :]].tolist(),
+        ratio[lines].tolist(),
+    )
+
+
+def _matched(multipliers, offsets, lines, around, ratios, step):
+    """Fundamental measured from found lines (lists of :func:`_found_lines`), or None.
+
+    Each line's sub-bin peak position gives one estimate (position - offset) / k; they are
+    averaged with weights (k x peak ratio)^2.
+    """
+    if not lines:
+        return None
     estimates, weights = [], []
-    for j in found:
-        line = int(peaks[j])
-        position = (line + _peak_offset(amplitude, line)) * step
-        k = float(pattern.multipliers[j])
-        estimates.append((position - float(pattern.offsets[j])) / k)
-        weights.append((k * float(ratio[line])) ** 2)
-    return _weighted_mean(estimates, weights) if estimates else None
+    for k, offset, line, values, r in zip(
+        multipliers, offsets, lines, around, ratios, strict=True
+    ):
+        position = (line + _log_parabola_offset(*values)) * step
+        estimates.append((position - offset) / k)
+        weights.append((k * r) ** 2)
+    return _weighted_mean(estimates, weights)
 
 
 def _first_searches(pattern_list, step, amplitude, ratio, zmax, harmonic_threshold):
@@ -600,7 +643,7 @@ def _first_searches(pattern_list, step, amplitude, ratio, zmax, harmonic_thresho
     grids = []
     for p, start, count, own in zip(pattern_list, starts, counts, fundamentals, strict=True):
         rows = slice(start, start + count)
-        score = products[rows, : len(own)].sum(axis=0) / p.weights.sum()
+        score = products[rows, : len(own)].sum(axis=0) / p.weight_sum
         b = int(np.argmax(score))
         best.append((b, float(score[b])))
         grids.append((own, index[rows, : len(own)]))
@@ -610,14 +653,18 @@ def _first_searches(pattern_list, step, amplitude, ratio, zmax, harmonic_thresho
     peaks = near[rows, np.argmax(amplitude[near], axis=1)]
     ratios = ratio[peaks]
     found = ratios >= harmonic_threshold
-    hits = np.flatnonzero(found).tolist()
+    hits = np.flatnonzero(found)
+    every = _found_lines(hits, multipliers, offsets, peaks, amplitude, ratio)
+    # The found lines of every pattern in turn: pattern p's are hits[ends[p - 1] : ends[p]].
+    ends = np.searchsorted(hits, starts + counts).tolist()
     searches = []
-    for p, start, count, own, (b, indicator) in zip(
-        pattern_list, starts, counts, fundamentals, best, strict=True
+    begin = 0
+    for start, count, end, own, (b, indicator) in zip(
+        starts, counts, ends, fundamentals, best, strict=True
     ):
         rows = slice(start, start + count)
-        own_hits = [j - start for j in hits if start <= j < start + count]
-        matched = _matched(p, own_hits, peaks[rows], step, amplitude, ratio)
+        matched = _matched(*(found_list[begin:end] for found_list in every), step)
+        begin = end
         searches.append(
             _Search(indicator, float(own[b]), peaks[rows], ratios[rows], found[rows], matched)
         )
@@ -646,7 +693,12 @@ def _weighted_mean(values, weights):
 
 def _peak_offset(values, i):
     """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
-    a, b, c = (math.log(max(v, _TINY)) for v in values[i - 1 : i + 2])
+    return _log_parabola_offset(*values[i - 1 : i + 2])
+
+
+def _log_parabola_offset(left, centre, right):
+    """Sub-bin offset of a peak ``centre`` between two neighbours: :func:`_peak_offset`."""
+    a, b, c = (math.log(max(v, _TINY)) for v in (left, centre, right))
     curvature = a - 2 * b + c
     if curvature >= 0:
         return 0.0
@@ -673,8 +725,10 @@ def _cover(bins, centres, reaches):
         index = (np.asarray(centres)[:, None] + _reach_offsets(int(reaches))).ravel()
         mask[index[(index >= 0) & (index < bins)]] = True
         return mask
-    reaches = np.broadcast_to(reaches, np.shape(centres))
-    for centre, reach in zip(np.asarray(centres).tolist(), reaches.tolist(), strict=True):
+    centres = np.asarray(centres)
+    if not isinstance(reaches, np.ndarray) or reaches.shape != centres.shape:
+        reaches = np.broadcast_to(reaches, centres.shape)
+    for centre, reach in zip(centres.tolist(), reaches.tolist(), strict=True):
         mask[max(0, centre - reach) : centre + reach + 1] = True
     return mask
 
@@ -685,6 +739,14 @@ def _reach_offsets(reach):
     offsets = np.arange(-reach, reach + 1)
     offsets.flags.writeable = False
     return offsets
+
+
+#: The sidebands (multiples of the spacing) a family claims either side of each harmonic; and
+#: the carrier alone, for a family without sidebands.
+_FAMILY_SIDEBANDS = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1)
+_NO_SIDEBANDS = np.zeros(1, dtype=int)
+_FAMILY_SIDEBANDS.flags.writeable = False
+_NO_SIDEBANDS.flags.writeable = False
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
@@ -698,13 +760,13 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     """
     f = search.matched if search.matched is not None else search.candidate
     peaks = [search.peaks[search.found]]
-    spacing = float(np.max(np.abs(pattern.offsets)))
-    sidebands = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else [0]
+    spacing = pattern.spacing
+    sidebands = _FAMILY_SIDEBANDS if spacing > 0 else _NO_SIDEBANDS
     top = len(ratio) * step
     last = len(ratio) - 1
     # Every harmonic and sideband at once (np.rint, like round, rounds half to even).
     k = np.arange(1, int(top / f) + 1)
-    centres = np.rint((k[:, None] * f + np.asarray(sidebands)[None, :] * spacing) / step)
+    centres = np.rint((k[:, None] * f + sidebands[None, :] * spacing) / step)
     centres = centres.astype(int).ravel()
     centres = centres[(centres >= 1) & (centres < last)]
     if len(centres):
