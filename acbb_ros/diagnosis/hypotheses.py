@@ -50,7 +50,6 @@ from dataclasses import dataclass
 from typing import Optional, Tuple
 
 import numpy as np
-from numpy.lib.stride_tricks import as_strided
 
 #: Names of the hypotheses, in the order they are reported.
 HYPOTHESES = ('outer_race', 'inner_race', 'rolling_element', 'shaft')
@@ -373,15 +372,18 @@ def _row_nanmedians(windows, finite=None):
     return (lower + upper) / 2
 
 
-def _window_counts(padded, starts, width):
-    """Non-NaN values of ``padded[s : s + width]`` for each s of ``starts``: a cumulative sum.
+def _window_counts(values, centres, half, inside):
+    """Non-NaN values of ``values`` within +-``half`` of each of ``centres``.
 
-    What counting them in the gathered windows gives, from one pass over the
-    spectrum instead of one over each of its ~8 overlapping windows.
+    ``inside``: how many bins each window holds inside the spectrum. Those less the NaN
+    bins within it, counted by two binary searches in the few NaN bins: what counting
+    them in the gathered windows gives, without a pass over each of the ~8 overlapping
+    windows.
     """
-    cumulative = np.zeros(len(padded) + 1, dtype=np.intp)
-    np.cumsum(~np.isnan(padded), out=cumulative[1:])
-    return cumulative[starts + width] - cumulative[starts]
+    nan = np.flatnonzero(np.isnan(values))
+    return inside - (
+        np.searchsorted(nan, centres + half, 'right') - np.searchsorted(nan, centres - half)
+    )
 
 
 def noise_floor(amplitude, step, half_width):
@@ -411,7 +413,7 @@ def noise_floor(amplitude, step, half_width):
     """
     n = len(amplitude)
     half = max(int(round(half_width / step)), MIN_FLOOR_HALF_BINS)
-    centres, bins = _floor_windows(n, half)
+    centres, bins, inside = _floor_windows(n, half)
     width = 2 * half + 1
     amplitude = np.asarray(amplitude, dtype=float)
     # NaN-padded by ``half`` either side; the pads stay NaN, the middle is refilled for the
@@ -420,17 +422,18 @@ def noise_floor(amplitude, step, half_width):
     values = padded[half : half + n]
     values[:] = amplitude
     values[: min(FLOOR_FIRST_BIN, n)] = np.nan
-    # Window s is row s of the sliding view: gathering the rows of the median's centres
+    # Window s is row s of the sliding view (what numpy's sliding_window_view and as_strided
+    # give, without their ~5-15 us of checks): gathering the rows of the median's centres
     # copies whole rows (~2x faster than gathering their bins one by one).
-    windows = as_strided(padded, (n, width), padded.strides * 2, writeable=False)
-    counts = _window_counts(padded, centres, width)
+    windows = np.ndarray((n, width), padded.dtype, padded, 0, padded.strides * 2)
+    counts = _window_counts(values, centres, half, inside)
     medians = _row_nanmedians(windows[centres], counts)
     floor = _interpolated_floor(bins, centres, medians)
     if floor is None:
         return np.full(n, _TINY)
     lines = _dilate(amplitude > FLOOR_OUTLIER_RATIO * floor, FLOOR_GUARD_BINS)
     values[lines] = np.nan
-    kept = _window_counts(padded, centres, width)
+    kept = _window_counts(values, centres, half, inside)
     changed = kept != counts
     if changed.any():
         medians[changed] = _row_nanmedians(windows[centres[changed]], kept[changed])
@@ -458,17 +461,19 @@ FLOOR_LAYOUT_CACHE_SIZE = 32
 
 @functools.lru_cache(maxsize=FLOOR_LAYOUT_CACHE_SIZE)
 def _floor_windows(n, half):
-    """(centres, bins) of the running median (read-only: shared between calls).
+    """(centres, bins, inside) of the running median (read-only: shared between calls).
 
     The median centres step by FLOOR_STEP_FRACTION of the half-width (the last one at the
-    last bin); bins: the (n,) bin numbers as floats, where the floor is interpolated.
+    last bin); bins: the (n,) bin numbers as floats, where the floor is interpolated;
+    inside: how many bins of each centre's window lie inside the spectrum.
     """
     stride = max(1, int(round(FLOOR_STEP_FRACTION * half)))
     centres = np.minimum(np.arange(0, n + stride, stride), n - 1)
     bins = np.arange(n, dtype=float)
-    for table in (centres, bins):
+    inside = np.minimum(centres + half, n - 1) - np.maximum(centres - half, 0) + 1
+    for table in (centres, bins, inside):
         table.flags.writeable = False
-    return centres, bins
+    return centres, bins, inside
 
 
 @dataclass
