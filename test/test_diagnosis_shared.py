@@ -394,6 +394,104 @@ def test_the_noise_floor_with_kept_window_grids_is_the_direct_one():
         )
 
 
+def test_the_noise_floor_redoes_only_the_windows_that_lost_bins():
+    rng = np.random.default_rng(8)
+    step, half_width = 0.03, 2.76
+    n = 1149
+    noise = rng.rayleigh(size=n)
+    cases = {'no lines (one pass)': noise.copy()}
+    lines = noise.copy()
+    lines[[100, 101, 640, 1140]] *= 40  # one line near the end: its windows are clipped
+    cases['lines'] = lines
+    gaps = lines.copy()
+    gaps[[5, 300, 301, 641]] = np.nan  # NaN bins (one inside a line's guard) are left out
+    cases['NaN bins'] = gaps
+    cases['shorter than a window'] = noise[:40] * np.linspace(1.0, 3.0, 40)
+    for name, amplitude in cases.items():
+        np.testing.assert_array_equal(
+            hypotheses.noise_floor(amplitude, step, half_width),
+            _reference_noise_floor(amplitude, step, half_width),
+            err_msg=name,
+        )
+    # Nothing usable (no finite median > 0): the floor is the smallest normal number.
+    np.testing.assert_array_equal(
+        hypotheses.noise_floor(np.zeros(200), step, half_width), np.full(200, np.finfo(float).tiny)
+    )
+
+
+def test_the_window_counts_are_the_finite_values_in_each_window():
+    rng = np.random.default_rng(10)
+    n, half = 300, 50
+    centres, _, inside = hypotheses._floor_windows(n, half)
+    for density in (0.0, 0.05, 0.5, 1.0):
+        values = rng.random(n)
+        values[rng.random(n) < density] = np.nan
+        padded = np.concatenate((np.full(half, np.nan), values, np.full(half, np.nan)))
+        windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
+        np.testing.assert_array_equal(
+            hypotheses._window_counts(values, centres, half, inside),
+            np.count_nonzero(~np.isnan(windows), axis=1),
+        )
+
+
+def _random_orders(rng):
+    return hypotheses.FaultOrders(
+        bpfo=rng.uniform(2.0, 8.0),
+        bpfi=rng.uniform(4.0, 11.0),
+        bsf=rng.uniform(1.0, 4.0),
+        ftf=rng.uniform(0.3, 0.45),
+    )
+
+
+def test_the_stacked_first_searches_are_each_patterns_own():
+    rng = np.random.default_rng(12)
+    for trial in range(30):
+        # Other harmonics counts and slip bands: patterns of other line and candidate counts.
+        config = fault.DiagnosisConfig(
+            harmonics=int(rng.integers(1, 6)),
+            slip_tolerance=rng.uniform(0.005, 0.03),
+            rolling_element_slip_tolerance=rng.uniform(0.02, 0.06),
+        )
+        orders = _random_orders(rng) if trial % 3 else hypotheses.FaultOrders(bpfo=3.3)
+        pattern_list = hypotheses.patterns(orders, config)
+        n, step = 1149, 0.03
+        amplitude = rng.rayleigh(size=n)
+        amplitude[rng.integers(3, n, 20)] *= rng.uniform(2, 30, 20)  # lines, some found
+        ratio = amplitude / np.median(amplitude)
+        zmax = hypotheses._neighbour_maximum(ratio)
+        searches, grids, _ = hypotheses._first_searches(
+            pattern_list, step, amplitude, ratio, zmax, 2.5
+        )
+        none = np.zeros(n, dtype=bool)
+        for pattern, search, grid in zip(pattern_list, searches, grids, strict=True):
+            expected_grid = hypotheses._candidates(pattern, step, n - 1)
+            for got, expected in zip(grid, expected_grid, strict=True):
+                np.testing.assert_array_equal(got, expected)
+            expected = hypotheses._search(pattern, step, amplitude, ratio, zmax, none, 2.5)
+            # The same sums in the same order: equal, not only close.
+            assert search.indicator == expected.indicator
+            assert search.candidate == expected.candidate
+            assert search.matched == expected.matched
+            for field in ('peaks', 'ratios', 'found'):
+                np.testing.assert_array_equal(getattr(search, field), getattr(expected, field))
+
+
+def test_the_highest_order_is_the_highest_of_every_line():
+    rng = np.random.default_rng(13)
+    for _ in range(200):
+        config = fault.DiagnosisConfig(
+            harmonics=int(rng.integers(1, 8)),
+            slip_tolerance=rng.uniform(0.001, 0.05),
+            rolling_element_slip_tolerance=rng.uniform(0.001, 0.08),
+        )
+        pattern_list = hypotheses.patterns(_random_orders(rng), config)
+        expected = max(
+            float(np.max(p.multipliers * p.fundamental * (1 + p.tolerance) + p.offsets))
+            for p in pattern_list
+        )
+        assert hypotheses.highest_order(pattern_list) == expected
+
+
 def _reference_peaks(centres, amplitude, masked):
     """Each line's peak as the per-line slices found it: the first largest unmasked bin in
     max(c - 1, 1) .. min(c + 1, last - 1), or the lowest of them when all are masked."""
