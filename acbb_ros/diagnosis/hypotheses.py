@@ -879,10 +879,13 @@ def score_hypotheses(
         remaining.remove(best)
         accepted.append(best)
         s = searches[best]
-        if not s.found.any():
+        # Its family can take lines only from the hypotheses left that found some: without
+        # any (always after the last), its lines need not be gathered.
+        claimable = [other for other in remaining if searches[other].found.any()]
+        if not claimable or not s.found.any():
             continue
         cover = _cover(n, *_family_lines(by_name[best], s, step, ratio, ht))
-        for other in remaining:
+        for other in claimable:
             o = searches[other]
             if not np.any(cover[o.peaks[o.found]]):
                 continue
