@@ -1225,8 +1225,10 @@ def _lag_peak_positions(correlations, lo, hi):
     c = part[rows, np.minimum(i + 1, part.shape[1] - 1)]
     curvature = a - 2 * b + c
     bent = interior & (curvature < 0)
-    with np.errstate(invalid='ignore', divide='ignore'):
-        offset = np.where(bent, np.clip(0.5 * (a - c) / curvature, -0.5, 0.5), 0.0)
+    # The offset where the peak is bent (curvature < 0: no division by 0), clipped to
+    # +-0.5 (numpy.clip's result, without its wrapper), 0 elsewhere.
+    offset = np.zeros(len(part))
+    offset[bent] = np.minimum(np.maximum(0.5 * (a[bent] - c[bent]) / curvature[bent], -0.5), 0.5)
     return lo + i + offset
 
 
@@ -1252,8 +1254,9 @@ def _segment_autocorrelations(x, segments, max_lag):
     """
     if len(x) % segments == 0:
         # Equal segments (the usual case: a window of whole blocks): one reshape.
+        # (numpy.mean's sums and division, without its wrapper's bookkeeping.)
         stacked = x.reshape(segments, -1)
-        parts = stacked - stacked.mean(axis=1, keepdims=True)
+        parts = stacked - np.add.reduce(stacked, axis=1, keepdims=True) / stacked.shape[1]
     else:
         parts = [part - part.mean() for part in np.array_split(x, segments)]
     return np.array(

@@ -905,7 +905,7 @@ def score_hypotheses(
                 threshold=float(thresholds[p.name]),
                 predicted_order=p.fundamental,
                 matched_order=s.matched,
-                lines_found=int(s.found.sum()),
+                lines_found=int(np.count_nonzero(s.found)),
                 lines=len(p.multipliers),
                 carrier_ratios=tuple(s.ratios[p.carrier].tolist()),
                 carrier_amplitudes=tuple(amplitude[peaks].tolist()),
