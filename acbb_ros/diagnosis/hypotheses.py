@@ -358,11 +358,15 @@ def _row_nanmedians(windows, finite=None):
     averaged), without its masked-array path for short rows, ~9x slower here:
     one sort (NaN sorts last), then the middle of each row's finite values (an
     all-NaN row's middle values are NaN). ``finite``: each row's count of
-    non-NaN values, when the caller has it.
+    non-NaN values, when the caller has it; then ``windows`` (C-contiguous, the
+    caller's copy) is sorted in place.
     """
-    ordered = np.sort(windows, axis=1)
     if finite is None:
+        ordered = np.sort(windows, axis=1)
         finite = np.count_nonzero(~np.isnan(windows), axis=1)
+    else:
+        ordered = windows
+        ordered.sort(axis=1)
     # Row r's k-th smallest value is ordered.flat[r x width + k].
     width = ordered.shape[1]
     starts = np.arange(0, ordered.size, width)
@@ -556,8 +560,9 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     i = near[np.arange(len(centres)), np.argmax(values, axis=1)]
     explained = masked[i]
     peaks = np.where(explained, centres, i)
-    ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
-    found = ~explained & (ratio[i] >= harmonic_threshold)
+    at_peaks = ratio[i]
+    ratios = np.where(explained, EXPLAINED_RATIO, at_peaks)
+    found = ~explained & (at_peaks >= harmonic_threshold)
     hits = np.flatnonzero(found)
     lines = _found_lines(hits, pattern.multipliers, pattern.offsets, i, amplitude, ratio)
     matched = _matched(*lines, step)
