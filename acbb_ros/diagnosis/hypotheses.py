@@ -245,6 +245,9 @@ class _Pattern:
     offsets: np.ndarray
     weights: np.ndarray
     carrier: np.ndarray  # bool: a k x fundamental line
+    spacing: float  # of the sidebands [orders] (the largest |offset|), 0 without them
+    highest: float  # the largest multiplier
+    weight_sum: float  # the sum of the weights
 
 
 def patterns(orders, config):
@@ -256,7 +259,8 @@ def patterns(orders, config):
         if f is None:
             continue
         sidebands = name not in ('outer_race', 'shaft')
-        multipliers, sides, weights, carrier = _line_layout(H, sidebands)
+        multipliers, sides, weights, carrier, highest, weight_sum = _line_layout(H, sidebands)
+        spacing = 0.0
         if sidebands:
             spacing = 1.0 if name == 'inner_race' else orders.ftf
             offsets = sides * spacing
@@ -268,17 +272,32 @@ def patterns(orders, config):
             'rolling_element': config.rolling_element_slip_tolerance,
             'shaft': 0.0,  # the shaft speed is measured: its lines do not slip
         }[name]
-        out.append(_Pattern(name, f, tolerance, multipliers, offsets, weights, carrier))
+        out.append(
+            _Pattern(
+                name,
+                f,
+                tolerance,
+                multipliers,
+                offsets,
+                weights,
+                carrier,
+                spacing,
+                highest,
+                weight_sum,
+            )
+        )
     return out
 
 
 @functools.lru_cache(maxsize=8)
 def _line_layout(harmonics, sidebands):
-    """(multipliers, offsets / spacing, weights, carrier) of a pattern's lines (read-only).
+    """(multipliers, offsets / spacing, weights, carrier, highest, weight sum) of a pattern.
 
     Without sidebands: the harmonics 1..H, offsets 0, weights 1, all carriers. With
     them: each harmonic followed by its lower and upper sideband (offsets -1, +1
-    spacing, weight SIDEBAND_WEIGHT). The same for every window: built once per H.
+    spacing, weight SIDEBAND_WEIGHT). The last line is thus the highest: the largest
+    multiplier with the largest offset. Then the largest multiplier and the weights'
+    sum. The same for every window: built once per H (the arrays read-only).
     """
     k = np.arange(1, harmonics + 1, dtype=float)
     if sidebands:
@@ -292,14 +311,19 @@ def _line_layout(harmonics, sidebands):
         layout = (k, np.zeros(harmonics), np.ones(harmonics), np.ones(harmonics, dtype=bool))
     for array in layout:
         array.flags.writeable = False
-    return layout
+    return (*layout, float(layout[0].max()), layout[2].sum())
 
 
 def highest_order(pattern_list):
-    """Highest line position any pattern searches [orders]."""
+    """Highest line position any pattern searches [orders].
+
+    Each pattern's highest is its last line (:func:`_line_layout`): the largest
+    multiplier x the top of the slip band plus the largest offset (rounding keeps the
+    order, so this is the largest of every line's multiplier x fundamental x (1 +
+    tolerance) + offset, not only close to it).
+    """
     return max(
-        float(np.max(p.multipliers * p.fundamental * (1 + p.tolerance) + p.offsets))
-        for p in pattern_list
+        float(p.highest * p.fundamental * (1 + p.tolerance) + p.spacing) for p in pattern_list
     )
 
 
@@ -327,19 +351,43 @@ def _dilate(mask, reach):
     return out
 
 
-def _row_nanmedians(windows):
+def _row_nanmedians(windows, finite=None):
     """Median of each row of ``windows`` leaving out NaN (NaN for an all-NaN row).
 
     What ``numpy.nanmedian(windows, axis=1)`` gives (the same two middle values
     averaged), without its masked-array path for short rows, ~9x slower here:
-    one sort (NaN sorts last), then the middle of each row's finite values.
+    one sort (NaN sorts last), then the middle of each row's finite values (an
+    all-NaN row's middle values are NaN). ``finite``: each row's count of
+    non-NaN values, when the caller has it; then ``windows`` (C-contiguous, the
+    caller's copy) is sorted in place.
     """
-    ordered = np.sort(windows, axis=1)
-    finite = np.count_nonzero(~np.isnan(windows), axis=1)
-    rows = np.arange(len(ordered))
-    lower = ordered[rows, np.maximum((finite - 1) // 2, 0)]
-    upper = ordered[rows, np.maximum(finite // 2, 0)]
-    return np.where(finite > 0, (lower + upper) / 2, np.nan)
+    if finite is None:
+        ordered = np.sort(windows, axis=1)
+        finite = np.count_nonzero(~np.isnan(windows), axis=1)
+    else:
+        ordered = windows
+        ordered.sort(axis=1)
+    # Row r's k-th smallest value is ordered.flat[r x width + k].
+    width = ordered.shape[1]
+    starts = np.arange(0, ordered.size, width)
+    flat = ordered.ravel()
+    lower = flat[starts + np.maximum((finite - 1) // 2, 0)]
+    upper = flat[starts + finite // 2]
+    return (lower + upper) / 2
+
+
+def _window_counts(values, centres, half, inside):
+    """Non-NaN values of ``values`` within +-``half`` of each of ``centres``.
+
+    ``inside``: how many bins each window holds inside the spectrum. Those less the NaN
+    bins within it, counted by two binary searches in the few NaN bins: what counting
+    them in the gathered windows gives, without a pass over each of the ~8 overlapping
+    windows.
+    """
+    nan = np.flatnonzero(np.isnan(values))
+    return inside - (
+        np.searchsorted(nan, centres + half, 'right') - np.searchsorted(nan, centres - half)
+    )
 
 
 def noise_floor(amplitude, step, half_width):
@@ -360,51 +408,76 @@ def noise_floor(amplitude, step, half_width):
     numpy.ndarray
         (F,) floor, > 0. Two passes: the second leaves out the bins the first
         found FLOOR_OUTLIER_RATIO above it (and their neighbours).
+
+    Notes
+    -----
+    The second pass takes again only the medians whose windows hold a bin the
+    first pass found a line's: the others see the same values, so the same
+    median (and without any line the floor is the first pass').
     """
     n = len(amplitude)
     half = max(int(round(half_width / step)), MIN_FLOOR_HALF_BINS)
-    centres, windows_index = _floor_windows(n, half)
+    centres, bins, inside = _floor_windows(n, half)
+    width = 2 * half + 1
     amplitude = np.asarray(amplitude, dtype=float)
-    bins = np.arange(n)
-    floor = None
-    # NaN-padded by ``half`` either side; the pads stay NaN, the middle is refilled per pass.
+    # NaN-padded by ``half`` either side; the pads stay NaN, the middle is refilled for the
+    # second pass. Window c is padded[centres[c] : centres[c] + width].
     padded = np.full(n + 2 * half, np.nan)
     values = padded[half : half + n]
     values[:] = amplitude
-    for _ in range(2):
-        values[: min(FLOOR_FIRST_BIN, n)] = np.nan
-        medians = _row_nanmedians(padded[windows_index])
-        good = np.isfinite(medians) & (medians > 0)
-        if not np.any(good):
+    values[: min(FLOOR_FIRST_BIN, n)] = np.nan
+    # Window s is row s of the sliding view (what numpy's sliding_window_view and as_strided
+    # give, without their ~5-15 us of checks): gathering the rows of the median's centres
+    # copies whole rows (~2x faster than gathering their bins one by one).
+    windows = np.ndarray((n, width), padded.dtype, padded, 0, padded.strides * 2)
+    counts = _window_counts(values, centres, half, inside)
+    medians = _row_nanmedians(windows[centres], counts)
+    floor = _interpolated_floor(bins, centres, medians)
+    if floor is None:
+        return np.full(n, _TINY)
+    lines = _dilate(amplitude > FLOOR_OUTLIER_RATIO * floor, FLOOR_GUARD_BINS)
+    values[lines] = np.nan
+    kept = _window_counts(values, centres, half, inside)
+    changed = kept != counts
+    if changed.any():
+        medians[changed] = _row_nanmedians(windows[centres[changed]], kept[changed])
+        floor = _interpolated_floor(bins, centres, medians)
+        if floor is None:
             return np.full(n, _TINY)
-        floor = np.interp(bins, centres[good], medians[good])
-        lines = _dilate(amplitude > FLOOR_OUTLIER_RATIO * floor, FLOOR_GUARD_BINS)
-        np.copyto(values, amplitude)
-        values[lines] = np.nan
     return np.maximum(floor, _TINY)
 
 
+def _interpolated_floor(bins, centres, medians):
+    """Interpolate the floor at ``bins`` between the usable (finite, > 0) medians (or None)."""
+    good = np.isfinite(medians) & (medians > 0)
+    if good.all():
+        return np.interp(bins, centres, medians)
+    if not good.any():
+        return None
+    return np.interp(bins, centres[good], medians[good])
+
+
 #: Window layouts of the running median kept per (spectrum length, half-width): a monitor's
-#: windows have one length and their floors nearly one half-width, so the index grid is
-#: built once, not twice a window. Bounded so that sweeps over lengths cannot grow it.
+#: windows have one length and their floors nearly one half-width, so the centres are
+#: built once, not once a window. Bounded so that sweeps over lengths cannot grow it.
 FLOOR_LAYOUT_CACHE_SIZE = 32
 
 
 @functools.lru_cache(maxsize=FLOOR_LAYOUT_CACHE_SIZE)
 def _floor_windows(n, half):
-    """(centres, (C, 2 half + 1) indices into the NaN-padded spectrum) of the running median.
+    """(centres, bins, inside) of the running median (read-only: shared between calls).
 
     The median centres step by FLOOR_STEP_FRACTION of the half-width (the last one at the
-    last bin); row c indexes the bins centre - half .. centre + half of the spectrum padded
-    with ``half`` NaNs either side (what ``sliding_window_view(padded, 2 half + 1)[centres]``
-    gathers). Read-only: shared between calls.
+    last bin); bins: the (n,) bin numbers as floats, where the floor is interpolated;
+    inside: how many bins of each centre's window lie inside the spectrum.
     """
     stride = max(1, int(round(FLOOR_STEP_FRACTION * half)))
     centres = np.minimum(np.arange(0, n + stride, stride), n - 1)
-    index = centres[:, None] + np.arange(2 * half + 1)[None, :]
-    centres.flags.writeable = False
-    index.flags.writeable = False
-    return centres, index
+    bins = np.arange(n, dtype=float)
+    inside = np.minimum(centres + half, n - 1) - np.maximum(centres - half, 0) + 1
+    for table in (centres, bins, inside):
+        table.flags.writeable = False
+    return centres, bins, inside
 
 
 @dataclass
@@ -428,21 +501,34 @@ def _candidates(pattern, step, last):
     """(candidate fundamentals, (J, C) bin of each line at each candidate) of ``pattern``.
 
     The candidates step through the slip band by CANDIDATE_STEP_BINS of a bin at the highest
-    multiplier; the bins are clipped to 0 .. ``last``. They depend on the pattern and the
-    spectrum's bin width only: computed once per pattern and spectrum, however often it is
-    searched with other bins masked.
+    multiplier (:func:`_fundamentals`); the bins are clipped to 0 .. ``last``. They depend on
+    the pattern and the spectrum's bin width only: computed once per pattern and spectrum,
+    however often it is searched with other bins masked.
+    """
+    candidates = _fundamentals(pattern, step)
+    positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
+    return candidates, _line_bins(positions, step, last)
+
+
+def _fundamentals(pattern, step):
+    """Return the candidate fundamentals of ``pattern`` on a spectrum of bin width ``step``.
+
+    Its slip band (at least MIN_SLIP_HALF_WIDTH_BINS bins either side) in steps of
+    CANDIDATE_STEP_BINS of a bin at the highest multiplier.
     """
     f0 = pattern.fundamental
     half = max(pattern.tolerance * f0, MIN_SLIP_HALF_WIDTH_BINS * step)
-    top = float(pattern.multipliers.max())
-    stride = CANDIDATE_STEP_BINS * step / top
-    candidates = np.arange(f0 - half, f0 + half + stride / 2, stride)
-    positions = pattern.multipliers[:, None] * candidates[None, :] + pattern.offsets[:, None]
+    stride = CANDIDATE_STEP_BINS * step / pattern.highest
+    return np.arange(f0 - half, f0 + half + stride / 2, stride)
+
+
+def _line_bins(positions, step, last):
+    """Return the bins nearest ``positions`` [orders], clipped to 0 .. ``last``."""
     index = np.rint(positions / step).astype(int)
     # Clipped to 0 .. last (numpy.clip's result, without its wrapper's overhead).
     np.maximum(index, 0, out=index)
     np.minimum(index, last, out=index)
-    return candidates, index
+    return index
 
 
 def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, grid=None):
@@ -459,7 +545,7 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
         z = _neighbour_maximum(np.where(masked, EXPLAINED_RATIO, ratio))
     else:
         z = zmax
-    score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weights.sum()
+    score = (pattern.weights[:, None] * z[index]).sum(axis=0) / pattern.weight_sum
     best = int(np.argmax(score))
     # Each line's peak: the largest unmasked bin within +-PEAK_HALF_WIDTH_BINS of its
     # position (and inside 1 .. last - 1), for all lines at once; the first of equal
@@ -467,26 +553,147 @@ def _search(pattern, step, amplitude, ratio, zmax, masked, harmonic_threshold, g
     # The bins are clipped to 1 .. last - 1: a clipped one repeats its edge neighbour,
     # which changes neither the lowest largest bin nor the lowest bin.
     centres = index[:, best]
-    near = centres[:, None] + _PEAK_OFFSETS[None, :]
-    np.maximum(near, 1, out=near)
-    np.minimum(near, last - 1, out=near)
+    near = _near(centres, last)
     values = amplitude[near]
     if any_masked:
         values = np.where(masked[near], -np.inf, values)
     i = near[np.arange(len(centres)), np.argmax(values, axis=1)]
     explained = masked[i]
     peaks = np.where(explained, centres, i)
-    ratios = np.where(explained, EXPLAINED_RATIO, ratio[i])
-    found = ~explained & (ratio[i] >= harmonic_threshold)
-    estimates, weights = [], []
-    for j in np.flatnonzero(found).tolist():
-        line = int(i[j])
-        position = (line + _peak_offset(amplitude, line)) * step
-        k = float(pattern.multipliers[j])
-        estimates.append((position - float(pattern.offsets[j])) / k)
-        weights.append((k * float(ratio[line])) ** 2)
-    matched = _weighted_mean(estimates, weights) if estimates else None
+    at_peaks = ratio[i]
+    ratios = np.where(explained, EXPLAINED_RATIO, at_peaks)
+    found = ~explained & (at_peaks >= harmonic_threshold)
+    hits = np.flatnonzero(found)
+    lines = _found_lines(hits, pattern.multipliers, pattern.offsets, i, amplitude, ratio)
+    matched = _matched(*lines, step)
     return _Search(float(score[best]), float(candidates[best]), peaks, ratios, found, matched)
+
+
+def _near(centres, last):
+    """(J, 3) bins within +-PEAK_HALF_WIDTH_BINS of each of ``centres``, clipped to 1..last-1."""
+    near = centres[:, None] + _PEAK_OFFSETS[None, :]
+    np.maximum(near, 1, out=near)
+    np.minimum(near, last - 1, out=near)
+    return near
+
+
+def _found_lines(hits, multipliers, offsets, peaks, amplitude, ratio):
+    """Gather what :func:`_matched` reads of the lines ``hits`` (indices into the arrays).
+
+    Lists of their multipliers, offsets, peak bins, the 3 bins around each peak and the
+    ratios at the peaks, each gathered at once.
+    """
+    lines = peaks[hits]
+    return (
+        multipliers[hits].tolist(),
+        offsets[hits].tolist(),
+        lines.tolist(),
+        amplitude[lines[:, None] + _PEAK_OFFSETS[None, :]].tolist(),
+        ratio[lines].tolist(),
+    )
+
+
+def _matched(multipliers, offsets, lines, around, ratios, step):
+    """Fundamental measured from found lines (lists of :func:`_found_lines`), or None.
+
+    Each line's sub-bin peak position gives one estimate (position - offset) / k; they are
+    averaged with weights (k x peak ratio)^2.
+    """
+    if not lines:
+        return None
+    estimates, weights = [], []
+    for k, offset, line, values, r in zip(
+        multipliers, offsets, lines, around, ratios, strict=True
+    ):
+        position = (line + _log_parabola_offset(*values)) * step
+        estimates.append((position - offset) / k)
+        weights.append((k * r) ** 2)
+    return _weighted_mean(estimates, weights)
+
+
+def _first_searches(pattern_list, step, amplitude, ratio, zmax, harmonic_threshold):
+    """
+    :func:`_search` of every pattern with nothing masked, and each pattern's :func:`_candidates`.
+
+    The same searches, with the patterns' lines stacked: one gather of the +-1 bin maximum
+    at every line and candidate, one peak search over every line, instead of a dozen small
+    numpy calls per pattern. Each pattern's score is still the sum over its own lines (the
+    same sums in the same order), its best candidate the first largest.
+
+    Returns
+    -------
+    searches : list of _Search
+        In ``pattern_list`` order.
+    grids : list of (candidates, index)
+        Each pattern's :func:`_candidates` (views of the stacked tables), for its searches with
+        bins masked.
+    lines : tuple
+        (peaks, found, multipliers, offsets, candidates, starts): the stacked lines -- every
+        pattern's in turn, pattern p's from row starts[p] -- their peaks, whether found, their
+        multipliers and offsets, and each line's pattern's best candidate.
+    """
+    last = len(amplitude) - 1
+    fundamentals = [_fundamentals(p, step) for p in pattern_list]
+    counts = [len(p.multipliers) for p in pattern_list]
+    width = max(len(c) for c in fundamentals)
+    # Row p: pattern p's candidates, the columns past its own repeating its last (a column is
+    # gathered for every line; only a pattern's own columns are summed).
+    candidates = np.empty((len(pattern_list), width))
+    for row, own in zip(candidates, fundamentals, strict=True):
+        row[: len(own)] = own
+        row[len(own) :] = own[-1]
+    owner, starts = _stacking(tuple(counts))
+    multipliers = np.concatenate([p.multipliers for p in pattern_list])
+    offsets = np.concatenate([p.offsets for p in pattern_list])
+    weights = np.concatenate([p.weights for p in pattern_list])
+    positions = multipliers[:, None] * candidates[owner] + offsets[:, None]
+    index = _line_bins(positions, step, last)
+    products = weights[:, None] * zmax[index]
+    best = []
+    grids = []
+    for p, start, count, own in zip(pattern_list, starts, counts, fundamentals, strict=True):
+        rows = slice(start, start + count)
+        score = products[rows, : len(own)].sum(axis=0) / p.weight_sum
+        b = int(np.argmax(score))
+        best.append((b, float(score[b])))
+        grids.append((own, index[rows, : len(own)]))
+    columns = np.array([b for b, _ in best])[owner]
+    rows = np.arange(len(owner))
+    near = _near(index[rows, columns], last)
+    peaks = near[rows, np.argmax(amplitude[near], axis=1)]
+    ratios = ratio[peaks]
+    found = ratios >= harmonic_threshold
+    hits = np.flatnonzero(found)
+    every = _found_lines(hits, multipliers, offsets, peaks, amplitude, ratio)
+    # The found lines of every pattern in turn: pattern p's are hits[ends[p - 1] : ends[p]].
+    ends = np.searchsorted(hits, starts + counts).tolist()
+    searches = []
+    begin = 0
+    for start, count, end, own, (b, indicator) in zip(
+        starts, counts, ends, fundamentals, best, strict=True
+    ):
+        rows = slice(start, start + count)
+        matched = _matched(*(found_list[begin:end] for found_list in every), step)
+        begin = end
+        searches.append(
+            _Search(indicator, float(own[b]), peaks[rows], ratios[rows], found[rows], matched)
+        )
+    lines = (peaks, found, multipliers, offsets, candidates[owner, columns], starts)
+    return searches, grids, lines
+
+
+@functools.lru_cache(maxsize=8)
+def _stacking(counts):
+    """(owner, starts) of patterns of ``counts`` lines stacked (read-only).
+
+    Each row's pattern and each pattern's first row: the same for every window of one
+    layout.
+    """
+    owner = np.repeat(np.arange(len(counts)), counts)
+    starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
+    for table in (owner, starts):
+        table.flags.writeable = False
+    return owner, starts
 
 
 def _weighted_mean(values, weights):
@@ -496,7 +703,12 @@ def _weighted_mean(values, weights):
 
 def _peak_offset(values, i):
     """Sub-bin offset of the peak at i by a Gaussian (log-parabola) fit, in [-0.5, 0.5]."""
-    a, b, c = (math.log(max(v, _TINY)) for v in values[i - 1 : i + 2])
+    return _log_parabola_offset(*values[i - 1 : i + 2])
+
+
+def _log_parabola_offset(left, centre, right):
+    """Sub-bin offset of a peak ``centre`` between two neighbours: :func:`_peak_offset`."""
+    a, b, c = (math.log(max(v, _TINY)) for v in (left, centre, right))
     curvature = a - 2 * b + c
     if curvature >= 0:
         return 0.0
@@ -523,8 +735,10 @@ def _cover(bins, centres, reaches):
         index = (np.asarray(centres)[:, None] + _reach_offsets(int(reaches))).ravel()
         mask[index[(index >= 0) & (index < bins)]] = True
         return mask
-    reaches = np.broadcast_to(reaches, np.shape(centres))
-    for centre, reach in zip(np.asarray(centres).tolist(), reaches.tolist(), strict=True):
+    centres = np.asarray(centres)
+    if not isinstance(reaches, np.ndarray) or reaches.shape != centres.shape:
+        reaches = np.broadcast_to(reaches, centres.shape)
+    for centre, reach in zip(centres.tolist(), reaches.tolist(), strict=True):
         mask[max(0, centre - reach) : centre + reach + 1] = True
     return mask
 
@@ -535,6 +749,14 @@ def _reach_offsets(reach):
     offsets = np.arange(-reach, reach + 1)
     offsets.flags.writeable = False
     return offsets
+
+
+#: The sidebands (multiples of the spacing) a family claims either side of each harmonic; and
+#: the carrier alone, for a family without sidebands.
+_FAMILY_SIDEBANDS = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1)
+_NO_SIDEBANDS = np.zeros(1, dtype=int)
+_FAMILY_SIDEBANDS.flags.writeable = False
+_NO_SIDEBANDS.flags.writeable = False
 
 
 def _family_lines(pattern, search, step, ratio, harmonic_threshold):
@@ -548,13 +770,13 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     """
     f = search.matched if search.matched is not None else search.candidate
     peaks = [search.peaks[search.found]]
-    spacing = float(np.max(np.abs(pattern.offsets)))
-    sidebands = np.arange(-FAMILY_SIDEBANDS, FAMILY_SIDEBANDS + 1) if spacing > 0 else [0]
+    spacing = pattern.spacing
+    sidebands = _FAMILY_SIDEBANDS if spacing > 0 else _NO_SIDEBANDS
     top = len(ratio) * step
     last = len(ratio) - 1
     # Every harmonic and sideband at once (np.rint, like round, rounds half to even).
     k = np.arange(1, int(top / f) + 1)
-    centres = np.rint((k[:, None] * f + np.asarray(sidebands)[None, :] * spacing) / step)
+    centres = np.rint((k[:, None] * f + sidebands[None, :] * spacing) / step)
     centres = centres.astype(int).ravel()
     centres = centres[(centres >= 1) & (centres < last)]
     if len(centres):
@@ -564,6 +786,28 @@ def _family_lines(pattern, search, step, ratio, harmonic_threshold):
     peaks = np.concatenate(peaks)
     reaches = np.maximum(COINCIDENCE_BINS, np.rint(FAMILY_SPREAD * (peaks * step) / step))
     return peaks, reaches.astype(int)
+
+
+#: Shaft-order masks kept per (spectrum length, bin width): a monitor's windows at one speed
+#: share them. Bounded so that sweeps over speeds cannot grow it.
+SHAFT_BINS_CACHE_SIZE = 32
+
+
+@functools.lru_cache(maxsize=SHAFT_BINS_CACHE_SIZE)
+def _shaft_bins(n, step):
+    """(n,) bins within COINCIDENCE_BINS of an integer shaft order (read-only)."""
+    integer_orders = np.arange(1, int(n * step) + 1)
+    mask = _cover(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
+    mask.flags.writeable = False
+    return mask
+
+
+@functools.lru_cache(maxsize=SHAFT_BINS_CACHE_SIZE)
+def _no_bins(n):
+    """(n,) False: nothing masked (read-only)."""
+    mask = np.zeros(n, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 @dataclass(frozen=True)
@@ -589,37 +833,42 @@ def score_hypotheses(
     ratio = amplitude / floor
     zmax = _neighbour_maximum(ratio)  # the +-PEAK_HALF_WIDTH_BINS (1) bin maximum
     n = len(amplitude)
-    none = np.zeros(n, dtype=bool)
-    integer_orders = np.arange(1, int(n * step) + 1)
-    shaft_bins = _cover(n, np.rint(integer_orders / step).astype(int), COINCIDENCE_BINS)
-    line_bins = np.zeros(n, dtype=bool)
+    shaft_bins = _shaft_bins(n, step)
+    ht = config.harmonic_threshold
+    first, grid_list, lines = _first_searches(pattern_list, step, amplitude, ratio, zmax, ht)
+    # Each pattern's candidates and their bins, for all of its searches on this spectrum.
+    grids = {p.name: grid for p, grid in zip(pattern_list, grid_list, strict=True)}
+    # Shaft lines explain a candidate when every line it found, or every line of its
+    # pattern, sits on an integer shaft order: nothing else supports it. For every pattern
+    # at once: a line not found counts as on them (the found ones decide), ...
+    peaks, found, multipliers, offsets, candidates, starts = lines
+    any_found = np.logical_or.reduceat(found, starts)
+    on_shaft = any_found & np.logical_and.reduceat(shaft_bins[peaks] | ~found, starts)
+    # ... and the pattern at its best candidate is locked to them when every line is.
+    positions = multipliers * candidates + offsets
+    locked = np.logical_and.reduceat(
+        np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step, starts
+    )
+    # Electrical interference (line-frequency multiples) explains the same way; without a
+    # line frequency no bin is a line's, and shaft or line is shaft alone.
+    none = _no_bins(n)
+    on_line = on_either = np.zeros(len(pattern_list), dtype=bool)
+    line_bins = none
     if line_order:
         multiples = np.arange(1, int(n * step / line_order) + 1) * line_order
         line_bins = _cover(n, np.rint(multiples / step).astype(int), COINCIDENCE_BINS)
-    ht = config.harmonic_threshold
+        on_line = any_found & np.logical_and.reduceat(line_bins[peaks] | ~found, starts)
+        either = shaft_bins | line_bins
+        on_either = any_found & np.logical_and.reduceat(either[peaks] | ~found, starts)
     searches, masks, explained = {}, {}, {}
-    # Each pattern's candidates and their bins, for all of its searches on this spectrum.
-    grids = {p.name: _candidates(p, step, n - 1) for p in pattern_list}
-    for p in pattern_list:
-        s = _search(p, step, amplitude, ratio, zmax, none, ht, grids[p.name])
+    for k, p in enumerate(pattern_list):
+        s = first[k]
         masks[p.name] = none
         explained[p.name] = ''
-        # Shaft lines explain the candidate when every line it found, or every line of
-        # its pattern, sits on an integer shaft order: nothing else supports it.
-        found = s.peaks[s.found]
-        on_shaft = len(found) > 0 and bool(np.all(shaft_bins[found]))
-        positions = p.multipliers * s.candidate + p.offsets
-        locked = np.all(np.abs(positions - np.rint(positions)) <= COINCIDENCE_BINS * step)
-        # Electrical interference (line-frequency multiples) explains the same way; without a
-        # line frequency no bin is a line's, and shaft or line is shaft alone.
-        on_line = on_either = False
-        if line_order and len(found):
-            on_line = bool(np.all(line_bins[found]))
-            on_either = bool(np.all((shaft_bins | line_bins)[found]))
-        if p.name != 'shaft' and (on_shaft or locked or on_line or on_either):
-            if on_shaft or locked:
+        if p.name != 'shaft' and (on_shaft[k] or locked[k] or on_line[k] or on_either[k]):
+            if on_shaft[k] or locked[k]:
                 masks[p.name], explained[p.name] = shaft_bins, 'shaft'
-            elif on_line:
+            elif on_line[k]:
                 masks[p.name], explained[p.name] = line_bins, 'line frequency'
             else:
                 masks[p.name] = shaft_bins | line_bins
@@ -635,10 +884,13 @@ def score_hypotheses(
         remaining.remove(best)
         accepted.append(best)
         s = searches[best]
-        if not s.found.any():
+        # Its family can take lines only from the hypotheses left that found some: without
+        # any (always after the last), its lines need not be gathered.
+        claimable = [other for other in remaining if searches[other].found.any()]
+        if not claimable or not s.found.any():
             continue
         cover = _cover(n, *_family_lines(by_name[best], s, step, ratio, ht))
-        for other in remaining:
+        for other in claimable:
             o = searches[other]
             if not np.any(cover[o.peaks[o.found]]):
                 continue
@@ -658,7 +910,7 @@ def score_hypotheses(
                 threshold=float(thresholds[p.name]),
                 predicted_order=p.fundamental,
                 matched_order=s.matched,
-                lines_found=int(s.found.sum()),
+                lines_found=int(np.count_nonzero(s.found)),
                 lines=len(p.multipliers),
                 carrier_ratios=tuple(s.ratios[p.carrier].tolist()),
                 carrier_amplitudes=tuple(amplitude[peaks].tolist()),
