@@ -578,3 +578,25 @@ def test_drop_law_effects(option_sweeps):
         default.defect_drop[:, BALL].max()
         == option_sweeps['drop_direction=contact_normal'].defect_drop[:, BALL].max()
     )
+
+
+def test_packaged_sweeps_are_what_their_constructor_makes():
+    """_package fills a Sweep's dict directly: every field, the same as Sweep(**fields) makes."""
+    import dataclasses
+
+    from acbb_ros.model.solver import Sweep
+
+    model = BearingModel(B218, make_defect(1.0, 10.0, 0.1), DEFAULT_OPTIONS)
+    cage = np.radians(cage_grid(4.0, 2.0))
+    loads = [PAPER_LOAD, Load(fx=210.0, fy=190.0, fz=1000.0)] * 2 + [PAPER_LOAD]
+    for sweep in (
+        model.sweep(PAPER_LOAD, SPEED, cage),
+        model.solve_batch(loads, SPEED, cage),
+    ):
+        names = [field.name for field in dataclasses.fields(Sweep)]
+        assert list(vars(sweep)) == names  # all set, in the order of the fields
+        built = Sweep(**{name: getattr(sweep, name) for name in names})
+        assert vars(built).keys() == vars(sweep).keys()
+        assert all(getattr(built, name) is getattr(sweep, name) for name in names)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            sweep.speed = 0.0

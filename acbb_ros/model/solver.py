@@ -525,6 +525,8 @@ class BearingModel:
         self._dof_scale = np.array([1.0, 1.0, 1.0, self._rp**-2, self._rp**-2])
         # A load in N, its moments over the inner groove locus radius (see _phase_table).
         self._load_scale = np.array([1.0, 1.0, 1.0, 1 / self._rp, 1 / self._rp])
+        # The ring maps' tilt entries per (sin, cos) of a ball's azimuth (see _ring_maps).
+        self._tilt_factors = np.array([[-self._zp, self._rp], [self._zp, -self._rp]])[..., None]
         self._diameter_ratio = b.ball_diameter / b.pitch_diameter
         self._centrifugal_coefficient = (
             0.5 * b.ball_mass * b.pitch_diameter
@@ -643,13 +645,13 @@ class BearingModel:
         """T (B, 5, 2, N): for ball j, columns dA_r/du and dA_z/du (§8 chain rule)."""
         # Every entry written once, in place (a third of the cost of temporaries and copies).
         maps = np.empty((azimuth.shape[0], 5, 2, azimuth.shape[1]))
-        c, s = np.cos(azimuth, out=maps[:, 0, 0]), np.sin(azimuth, out=maps[:, 1, 0])
+        np.cos(azimuth, out=maps[:, 0, 0])
+        np.sin(azimuth, out=maps[:, 1, 0])
         maps[:, 2, 0] = maps[:, :2, 1] = 0.0
         maps[:, 2, 1] = 1.0
-        np.multiply(s, -self._zp, out=maps[:, 3, 0])
-        np.multiply(c, self._zp, out=maps[:, 4, 0])
-        np.multiply(s, self._rp, out=maps[:, 3, 1])
-        np.multiply(c, -self._rp, out=maps[:, 4, 1])
+        # The tilt rows in one product: (sin, cos) (B, 2, 1, N) times their factors (2, 2, 1),
+        # theta_x: (-zp sin, rp sin), theta_y: (zp cos, -rp cos).
+        np.multiply(maps[:, 1::-1, 0, None], self._tilt_factors, out=maps[:, 3:])
         return maps
 
     def _groove_offsets(self, drop, drop_fraction=1.0):
@@ -1135,7 +1137,10 @@ class BearingModel:
                 still = None
         maps = np.ascontiguousarray(geometry.maps)
         offsets = np.ascontiguousarray(geometry.offsets(drop_fraction))
-        u = np.array(ring, dtype=float, order='C')
+        # The kernel steps the ring in place: the caller's array itself where it can take it
+        # (the usual case: a start made for this solve), else a copy written back at the end.
+        own_ring = _takes(ring, (batch, 5))
+        u = ring if own_ring else np.array(ring, dtype=float, order='C')
         if placed:
             x = np.array(balls[..., :2].transpose(2, 0, 1), dtype=float, order='C')
         else:
@@ -1146,17 +1151,21 @@ class BearingModel:
                     offsets + _to_grooves(maps, u),
                 )
             )
-        # x (2, B, N): the start, then each element's final state
+        # x (2, B, N): the start, then each element's final state. The kernel writes codes
+        # and evaluations of every element and the rest of every element that finished;
+        # those out of iterations are filled below (NaN stiffness, their last state), so no
+        # output needs filling first. The sensitivity goes straight to the caller's array.
+        direct = sensitivity is None or _takes(sensitivity, (batch, count, 2, 2))
         results = {
-            'codes': np.full(batch, _MAX_ITERATIONS, np.int8),
-            'evaluations': np.zeros(batch, np.int64),
-            'stiffness': np.full((batch, 5, 5), np.nan),
-            'residual_norm': np.full(batch, np.nan),
-            'reaction': np.full((batch, 5), np.nan),
-            'contact_angle': np.full((2, batch, count), np.nan),
-            'contact_load': np.full((2, batch, count), np.nan),
+            'codes': np.empty(batch, np.int8),
+            'evaluations': np.empty(batch, np.int64),
+            'stiffness': np.empty((batch, 5, 5)),
+            'residual_norm': np.empty(batch),
+            'reaction': np.empty((batch, 5)),
+            'contact_angle': np.empty((2, batch, count)),
+            'contact_load': np.empty((2, batch, count)),
             'deflection': np.empty((2, batch, count)),
-            'sensitivity': None if sensitivity is None else np.empty((batch, count, 2, 2)),
+            'sensitivity': sensitivity if direct else np.empty((batch, count, 2, 2)),
         }
         self._kernel.newton(
             x,
@@ -1177,10 +1186,11 @@ class BearingModel:
         deflection = results['deflection']
         contact_angle, contact_load = results['contact_angle'], results['contact_load']
         residual_norm, reaction = results['residual_norm'], results['reaction']
-        if sensitivity is not None:
+        if not direct:
             sensitivity[...] = results['sensitivity']
         active = np.flatnonzero(codes == _MAX_ITERATIONS)
         if active.size:  # out of iterations: report the last state, not converged
+            results['stiffness'][active] = np.nan
             if sensitivity is not None:
                 sensitivity[active] = np.nan
             rows_x, rows_u = x[:, active], u[active]
@@ -1196,7 +1206,8 @@ class BearingModel:
             contact_angle[:, active], contact_load[:, active] = self._balls.contact_state(
                 rows_x, rows_deflection, grooves
             )
-        ring[...] = u
+        if not own_ring:
+            ring[...] = u
         balls[..., :2] = x.transpose(1, 2, 0)
         balls[..., 2:] = deflection.transpose(1, 2, 0)
         return (
@@ -1861,35 +1872,42 @@ class BearingModel:
             moving = cage_speed != 0
             time = np.full(len(cage_angles), np.nan)
             np.divide(cage_angles, cage_speed, out=time, where=moving)
-        return Sweep(
-            cage_angle=cage_angles,
-            time=time,
-            converged=converged,
-            iterations=evaluations,
-            residual_norm=residual_norm,
-            displacement=ring,
-            stiffness=stiffness,
-            azimuth=geometry.azimuth,
-            contact_angle_inner=angles[0],
-            contact_angle_outer=angles[1],
-            force_inner=forces[0],
-            force_outer=forces[1],
-            defect_drop=geometry.drop,
-            ball_state=balls,
-            loaded_contact_angle=loaded,
-            load=load,
-            speed=float(speed),
-            options=self.options,
-            frequencies=defect_frequency_table(
-                self.bearing, speeds if steps is not None else speed, loaded
-            ),
-            loads=loads,
-            speeds=speeds,
-            status=judged,
-            status_message=messages,
-            free_dofs=free,
-            ball_sensitivity=sensitivity,
+        # Every field given, none checked on construction: the frozen instance's dict filled
+        # directly (as Sweep.steps builds its Solutions), not one object.__setattr__ a field
+        # (~7 us a batch against ~0.5). test_solver checks that every field is set.
+        sweep = object.__new__(Sweep)
+        sweep.__dict__.update(
+            {
+                'cage_angle': cage_angles,
+                'time': time,
+                'converged': converged,
+                'iterations': evaluations,
+                'residual_norm': residual_norm,
+                'displacement': ring,
+                'stiffness': stiffness,
+                'azimuth': geometry.azimuth,
+                'contact_angle_inner': angles[0],
+                'contact_angle_outer': angles[1],
+                'force_inner': forces[0],
+                'force_outer': forces[1],
+                'defect_drop': geometry.drop,
+                'ball_state': balls,
+                'loaded_contact_angle': loaded,
+                'load': load,
+                'speed': float(speed),
+                'options': self.options,
+                'frequencies': defect_frequency_table(
+                    self.bearing, speeds if steps is not None else speed, loaded
+                ),
+                'loads': loads,
+                'speeds': speeds,
+                'status': judged,
+                'status_message': messages,
+                'free_dofs': free,
+                'ball_sensitivity': sensitivity,
+            }
         )
+        return sweep
 
     def _solution(self, load, speed, cage_angle, geometry, ring, balls, status):
         """Return the :class:`Solution` of a batch of one.
@@ -2170,6 +2188,17 @@ def _step_loads(loads, count):
             f'loads must have one value per cage angle ({count}), got {len(step_loads)}'
         )
     return step_loads, vectors
+
+
+def _takes(array, shape):
+    """Whether the kernel can write ``array`` itself: writable C-contiguous float64 ``shape``."""
+    return (
+        type(array) is np.ndarray
+        and array.shape == shape
+        and array.dtype == np.float64
+        and array.flags.c_contiguous
+        and array.flags.writeable
+    )
 
 
 def _adopt_retry(index, retry, ring, balls, status, sensitivity):
