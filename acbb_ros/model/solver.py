@@ -1141,15 +1141,17 @@ class BearingModel:
         # (the usual case: a start made for this solve), else a copy written back at the end.
         own_ring = _takes(ring, (batch, 5))
         u = ring if own_ring else np.array(ring, dtype=float, order='C')
+        # The kernel's ball unknowns x and deflections (2, B, N) as the halves of one block
+        # (4, B, N): the balls (B, N, 4) are written back from it by one copy, not two.
+        state = np.empty((4, batch, count))
+        x, deflection = state[:2], state[2:]
         if placed:
-            x = np.array(balls[..., :2].transpose(2, 0, 1), dtype=float, order='C')
+            np.copyto(x, balls[..., :2].transpose(2, 0, 1))
         else:
-            x = np.ascontiguousarray(
-                self._balls.place(
-                    balls[..., :2].transpose(2, 0, 1),
-                    balls[..., 2:].transpose(2, 0, 1),
-                    offsets + _to_grooves(maps, u),
-                )
+            x[...] = self._balls.place(
+                balls[..., :2].transpose(2, 0, 1),
+                balls[..., 2:].transpose(2, 0, 1),
+                offsets + _to_grooves(maps, u),
             )
         # x (2, B, N): the start, then each element's final state. The kernel writes codes
         # and evaluations of every element and the rest of every element that finished;
@@ -1164,7 +1166,7 @@ class BearingModel:
             'reaction': np.empty((batch, 5)),
             'contact_angle': np.empty((2, batch, count)),
             'contact_load': np.empty((2, batch, count)),
-            'deflection': np.empty((2, batch, count)),
+            'deflection': deflection,
             'sensitivity': sensitivity if direct else np.empty((batch, count, 2, 2)),
         }
         self._kernel.newton(
@@ -1183,7 +1185,6 @@ class BearingModel:
             results,
         )
         codes = results['codes']
-        deflection = results['deflection']
         contact_angle, contact_load = results['contact_angle'], results['contact_load']
         residual_norm, reaction = results['residual_norm'], results['reaction']
         if not direct:
@@ -1208,8 +1209,7 @@ class BearingModel:
             )
         if not own_ring:
             ring[...] = u
-        balls[..., :2] = x.transpose(1, 2, 0)
-        balls[..., 2:] = deflection.transpose(1, 2, 0)
+        balls[...] = state.transpose(1, 2, 0)
         return (
             codes == _CONVERGED,
             results['evaluations'].astype(int, copy=False),
@@ -1403,7 +1403,7 @@ class BearingModel:
             status,
             steps=(step_loads, speeds),
             sensitivity=sensitivity,
-            idle=~vectors.any(-1),  # (what _is_zero says of each step's Load)
+            idle=~np.logical_or.reduce(vectors, -1),  # (what _is_zero says of each step's Load)
         )
         converged = status[0]
         failed = np.flatnonzero(~converged)
@@ -1828,10 +1828,13 @@ class BearingModel:
         """
         weight = loads[0] + loads[1]
         total_weight = np.add.reduce(weight, -1)
-        loaded = np.add.reduce(weight * (angles[0] + angles[1]), -1) / (
-            2 * np.where(total_weight > 0, total_weight, 1)
+        weighted = np.add.reduce(weight * (angles[0] + angles[1]), -1)
+        loaded = total_weight > 0
+        if np.count_nonzero(loaded) == len(loaded):  # the usual batch: every state loaded
+            return weighted / (2 * total_weight)
+        return np.where(
+            loaded, weighted / (2 * np.where(loaded, total_weight, 1)), self._reference_angle
         )
-        return np.where(total_weight > 0, loaded, self._reference_angle)
 
     def _package(
         self,
@@ -2245,11 +2248,12 @@ def _pin_idle(load_vector, ring, fixed_ring):
             ring[:] = 0.0
             return True, None
         return False, None
-    idle = ~load_vector.any(-1)
-    if idle.all():
+    idle = ~np.logical_or.reduce(load_vector, -1)  # (what .any(-1) calls, without its wrapper)
+    count = np.count_nonzero(idle)
+    if count == len(idle):
         ring[:] = 0.0
         return True, None
-    if idle.any():
+    if count:
         ring[idle] = 0.0
         return False, idle
     return False, None
