@@ -188,3 +188,28 @@ def test_the_table_of_the_reference_nearest_the_loads_is_used(b218, fig14, paper
     coarse = model.sweep(paper_load, SPEED, np.radians([0.0, 5.0]))
     assert model._phase_table(coarse, loads) is None
     assert model._tables[0][2] is None and model._tables[1][2] is own
+
+
+def test_the_kernel_keeps_the_arguments_of_the_tables_a_model_keeps(b218, fig14, paper_load):
+    # Batches alternate between the model's kept tables (the nearer of two): the kernel
+    # checks each table's arrays once and keeps them while either is in use, no more.
+    from acbb_ros.model import kernel
+
+    model = BearingModel(b218, fig14, kernel='compiled')
+    assert kernel.TABLES_CACHED >= solver.PHASE_TABLES_KEPT
+    near = defect_signature(model, paper_load, SPEED).sweep
+    far = defect_signature(model, Load(fx=210.0, fz=1050.0), SPEED, reference=near).sweep
+    near_table, far_table = model._phase_table(near), model._phase_table(far)
+    assert [entry[2] for entry in model._tables] == [far_table, near_table]
+    n = b218.ball_count
+    first = [model._kernel._table_arguments(t, n) for t in (near_table, far_table)]
+    again = [model._kernel._table_arguments(t, n) for t in (far_table, near_table)]
+    assert again[0] is first[1] and again[1] is first[0]  # both kept, not checked again
+    assert first[0][3][0] is near_table.phase  # the table's own (contiguous) arrays
+    # A third table pushes out the one least recently used.
+    other = defect_signature(model, Load(fx=190.0, fz=950.0), SPEED, reference=far).sweep
+    third = model._phase_table(other)
+    last = model._kernel._table_cache[0][0]
+    model._kernel._table_arguments(third, n)
+    cached = [entry[0] for entry in model._kernel._table_cache]
+    assert len(cached) == kernel.TABLES_CACHED and cached[0] is third and cached[1] is last

@@ -63,6 +63,10 @@ SOURCE_NAME = '_newton_kernel.c'
 KERNEL_VERSION = 3
 #: The largest table degree the C struct holds (ACBB_MAX_DEGREE + 1 coefficients).
 _MAX_COEFFICIENTS = 16
+#: Phase tables whose checked arrays and addresses a kernel keeps (the last used): the
+#: solver keeps PHASE_TABLES_KEPT = 2 and starts each batch from the nearer, so the replay's
+#: batches alternate between two (one kept, a third of them checked again).
+TABLES_CACHED = 2
 
 
 class KernelUnavailable(RuntimeError):
@@ -302,7 +306,7 @@ class NewtonKernel:
             model.value[contact][: degree + 1] = coefficients[contact, 0].tolist()
             model.slope[contact][: degree + 1] = coefficients[contact, 1].tolist()
         self._model = model
-        self._table_cache = None  # see _table_arguments
+        self._table_cache = ()  # ((table, balls, arguments), ...), newest first: _table_arguments
         import ctypes
 
         self._model_address = ctypes.addressof(model)
@@ -560,11 +564,14 @@ class NewtonKernel:
     def _table_arguments(self, table, balls):
         """Return (rows, load, its arrays' addresses, the arrays) of a _PhaseTable, checked once.
 
-        Cached for the last table (a replay starts some 80 batches from each).
+        Cached for the last TABLES_CACHED tables used (a replay starts some 80 batches from
+        each), replaced by one assignment (a signature job may run in another thread). The
+        cache holds at most that many tables the model may have dropped already.
         """
         cached = self._table_cache
-        if cached is not None and cached[0] is table and cached[1] == balls:
-            return cached[2]
+        for known, known_balls, arguments in cached:
+            if known is table and known_balls == balls:
+                return arguments
         rows = len(table.phase)
         arrays = [
             _c_array(a)
@@ -586,7 +593,7 @@ class NewtonKernel:
         _check('sensitivity', arrays[5], (rows, balls, 2, 2), np.float64)
         _check('load', arrays[6], (5,), np.float64)
         arguments = (rows, arrays[6], tuple(_address(a) for a in arrays), arrays)
-        self._table_cache = (table, balls, arguments)
+        self._table_cache = ((table, balls, arguments),) + cached[: TABLES_CACHED - 1]
         return arguments
 
 
