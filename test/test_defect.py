@@ -727,6 +727,9 @@ def test_drop_keeps_shape_and_matches_elementwise():
         elementwise = [float(drop(defect, float(phi), law)) for phi in azimuth.ravel()]
         np.testing.assert_array_equal(h.ravel(), elementwise)  # same arithmetic per element
         assert np.any(h > 0.0)
+        # Only balls over the defect (as the model passes them: the law on all, no selection).
+        inside = h > 0.0
+        np.testing.assert_array_equal(drop(defect, azimuth[inside], law), h[inside])
     assert drop(defect, [4.7, 4.72]).shape == (2,)
     assert drop(defect, np.empty((0, 16))).shape == (0, 16)
     non_contiguous = azimuth[:, ::2]

@@ -517,8 +517,10 @@ def _drop(defect, rb, ro_race, ro_groove, law, azimuth):
     inside = np.abs(s_rot) < half_b
     inside &= np.abs(w_rot) < half_a
 
-    # Most balls are outside the defect: apply the law to the inside ones only.
-    s_in, w_in = s_rot[inside], w_rot[inside]
+    # Most balls are outside the defect: apply the law to the inside ones only (all of
+    # them when the caller has picked those already, as the model does: no selection then).
+    everywhere = np.count_nonzero(inside) == len(inside)
+    s_in, w_in = (s_rot, w_rot) if everywhere else (s_rot[inside], w_rot[inside])
     if law == 'flat_sagitta':
         drop = _sagitta(np.minimum(half_b - np.abs(s_in), half_a - np.abs(w_in)), rb)
     elif law == 'concave_exact':
@@ -537,6 +539,8 @@ def _drop(defect, rb, ro_race, ro_groove, law, azimuth):
             kappa_s=1.0 / rb - 1.0 / ro_race,
             kappa_w=1.0 / rb - 1.0 / ro_groove,
         )
+    if everywhere:
+        return np.minimum(drop, defect.depth).reshape(shape)
     h = np.zeros(phi.shape)
     h[inside] = np.minimum(drop, defect.depth)
     return h.reshape(shape)
@@ -578,9 +582,12 @@ def _sagitta(distance, radius):
     Written as d²/(R + sqrt(R² - d²)) to avoid cancellation for d << R.
     """
     d = np.maximum(distance, 0.0)
-    root = np.sqrt(np.maximum(radius * radius - d * d, 0.0))
-    with np.errstate(divide='ignore', invalid='ignore'):
-        return np.where(d < radius, d * d / (radius + root), np.inf)
+    square = d * d
+    root = np.sqrt(np.maximum(radius * radius - square, 0.0))
+    # Divided only where d < R (radius + root > 0 there): nothing to silence, no errstate.
+    return np.divide(
+        square, radius + root, out=np.full(np.shape(square), np.inf), where=d < radius
+    )
 
 
 def _concave_edge_drop(theta, rb, ro_race):
