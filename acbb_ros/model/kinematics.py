@@ -131,9 +131,10 @@ def defect_frequency_table(bearing, shaft_speed, contact_angle):
     gamma = bearing.ball_diameter * np.cos(contact_angle) / bearing.pitch_diameter
     n = bearing.ball_count
     table = np.empty(np.shape(contact_angle) + (4,))
-    np.multiply(fr / 2, 1 - gamma, out=table[..., 0])
-    np.multiply(n * fr / 2, 1 - gamma, out=table[..., 1])
-    np.multiply(n * fr / 2, 1 + gamma, out=table[..., 2])
+    outer, passing = 1 - gamma, n * fr / 2  # (each used twice: formed once)
+    np.multiply(fr / 2, outer, out=table[..., 0])
+    np.multiply(passing, outer, out=table[..., 1])
+    np.multiply(passing, 1 + gamma, out=table[..., 2])
     np.multiply(
         bearing.pitch_diameter / (2 * bearing.ball_diameter) * fr,
         1 - gamma * gamma,
