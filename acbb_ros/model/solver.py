@@ -527,6 +527,7 @@ class BearingModel:
         self._load_scale = np.array([1.0, 1.0, 1.0, 1 / self._rp, 1 / self._rp])
         # The ring maps' tilt entries per (sin, cos) of a ball's azimuth (see _ring_maps).
         self._tilt_factors = np.array([[-self._zp, self._rp], [self._zp, -self._rp]])[..., None]
+        self._tilt_factors.setflags(write=False)  # shared by every thread's solves
         self._diameter_ratio = b.ball_diameter / b.pitch_diameter
         self._centrifugal_coefficient = (
             0.5 * b.ball_mass * b.pitch_diameter
