@@ -488,17 +488,14 @@ void acbb_condense_ring(int64_t batch, int64_t balls, const double *maps,
 }
 
 /*
- * Solve (k + ridge) du = rhs, 5x5, by LU with partial pivoting (LAPACK's dgesv does the
- * same). Returns 0, or 1 with du NaN where a pivot is exactly zero (singular).
+ * LU with partial pivoting of a 5x5, in place (LAPACK's dgetrf, which numpy's solve and inv
+ * call, takes the same pivots): U on and above the diagonal, the multipliers of L below it,
+ * order[row] the original row now at row. Returns 1 where a pivot is exactly zero (singular).
  */
-static int solve_ring(const double *matrix, const double *rhs, double *du)
+static int factor_ring(double a[ACBB_RING][ACBB_RING], int order[ACBB_RING])
 {
-    double a[ACBB_RING][ACBB_RING], b[ACBB_RING];
     for (int row = 0; row < ACBB_RING; ++row) {
-        for (int col = 0; col < ACBB_RING; ++col) {
-            a[row][col] = matrix[ACBB_RING * row + col];
-        }
-        b[row] = rhs[row];
+        order[row] = row;
     }
     for (int col = 0; col < ACBB_RING; ++col) {
         int pivot = col;
@@ -510,40 +507,70 @@ static int solve_ring(const double *matrix, const double *rhs, double *du)
             }
         }
         if (best == 0) {
-            for (int row = 0; row < ACBB_RING; ++row) {
-                du[row] = NAN;
-            }
             return 1;
         }
         if (pivot != col) {
-            for (int k = 0; k < ACBB_RING; ++k) {
-                double swap = a[col][k];
-                a[col][k] = a[pivot][k];
-                a[pivot][k] = swap;
+            for (int m = 0; m < ACBB_RING; ++m) {
+                double swap = a[col][m];
+                a[col][m] = a[pivot][m];
+                a[pivot][m] = swap;
             }
-            double swap = b[col];
-            b[col] = b[pivot];
-            b[pivot] = swap;
+            int swap = order[col];
+            order[col] = order[pivot];
+            order[pivot] = swap;
         }
-        double inverse = 1 / a[col][col];
+        double reciprocal = 1 / a[col][col];
         for (int row = col + 1; row < ACBB_RING; ++row) {
-            double factor = a[row][col] * inverse;
-            for (int k = col + 1; k < ACBB_RING; ++k) {
-                a[row][k] -= factor * a[col][k];
+            double factor = a[row][col] * reciprocal;
+            for (int m = col + 1; m < ACBB_RING; ++m) {
+                a[row][m] -= factor * a[col][m];
             }
-            b[row] -= factor * b[col];
+            a[row][col] = factor;
         }
+    }
+    return 0;
+}
+
+/* x = A^-1 b from factor_ring's L, U and order: forward through L, then back through U. */
+static void substitute_ring(double a[ACBB_RING][ACBB_RING], const int order[ACBB_RING],
+                            const double b[ACBB_RING], double x[ACBB_RING])
+{
+    for (int row = 0; row < ACBB_RING; ++row) {
+        double value = b[order[row]];
+        for (int m = 0; m < row; ++m) {
+            value -= a[row][m] * x[m];
+        }
+        x[row] = value;
     }
     for (int row = ACBB_RING - 1; row >= 0; --row) {
-        double value = b[row];
-        for (int k = row + 1; k < ACBB_RING; ++k) {
-            value -= a[row][k] * b[k];
+        double value = x[row];
+        for (int m = row + 1; m < ACBB_RING; ++m) {
+            value -= a[row][m] * x[m];
         }
-        b[row] = value / a[row][row];
+        x[row] = value / a[row][row];
     }
+}
+
+/*
+ * Solve (k + ridge) du = rhs, 5x5, by factor_ring and substitute_ring (LAPACK's dgesv does
+ * the same). Returns 0, or 1 with du NaN where a pivot is exactly zero (singular).
+ */
+static int solve_ring(const double *matrix, const double *rhs, double *du)
+{
+    double a[ACBB_RING][ACBB_RING];
+    int order[ACBB_RING];
     for (int row = 0; row < ACBB_RING; ++row) {
-        du[row] = b[row];
+        for (int col = 0; col < ACBB_RING; ++col) {
+            a[row][col] = matrix[ACBB_RING * row + col];
+        }
     }
+    if (factor_ring(a, order)) {
+        for (int row = 0; row < ACBB_RING; ++row) {
+            du[row] = NAN;
+        }
+        return 1;
+    }
+    substitute_ring(a, order, rhs, du);
     return 0;
 }
 
@@ -566,10 +593,9 @@ void acbb_solve_ring(int64_t batch, double ridge, const double *k, const double 
 }
 
 /*
- * The inverse of each of `count` 5x5 matrices k (count, 5, 5): LU with partial pivoting
- * (LAPACK's dgesv, which numpy's inv calls, and solve_ring: the same pivots and, column by
- * column, the same operations as solve_ring on each unit vector), factored once per matrix.
- * A matrix with an exactly zero pivot (singular: dgesv's info > 0) gives zeros, as
+ * The inverse of each of `count` 5x5 matrices k (count, 5, 5): factor_ring once, then
+ * substitute_ring for each unit vector (LAPACK's dgesv, which numpy's inv calls, does the
+ * same). A matrix with an exactly zero pivot (singular: dgesv's info > 0) gives zeros, as
  * _build_phase_table's numpy fallback does.
  */
 void acbb_invert_ring(int64_t count, const double *k, double *inverse)
@@ -578,65 +604,20 @@ void acbb_invert_ring(int64_t count, const double *k, double *inverse)
         const double *kb = k + ACBB_RING * ACBB_RING * b;
         double *out = inverse + ACBB_RING * ACBB_RING * b;
         double a[ACBB_RING][ACBB_RING];
-        int order[ACBB_RING], singular = 0;
+        int order[ACBB_RING];
         for (int row = 0; row < ACBB_RING; ++row) {
             for (int col = 0; col < ACBB_RING; ++col) {
                 a[row][col] = kb[ACBB_RING * row + col];
             }
-            order[row] = row;
         }
-        for (int col = 0; col < ACBB_RING && !singular; ++col) {
-            int pivot = col;
-            double best = fabs(a[col][col]);
-            for (int row = col + 1; row < ACBB_RING; ++row) {
-                if (fabs(a[row][col]) > best) {
-                    best = fabs(a[row][col]);
-                    pivot = row;
-                }
-            }
-            if (best == 0) {
-                singular = 1;
-                break;
-            }
-            if (pivot != col) {
-                for (int m = 0; m < ACBB_RING; ++m) {
-                    double swap = a[col][m];
-                    a[col][m] = a[pivot][m];
-                    a[pivot][m] = swap;
-                }
-                int swap = order[col];
-                order[col] = order[pivot];
-                order[pivot] = swap;
-            }
-            double reciprocal = 1 / a[col][col];
-            for (int row = col + 1; row < ACBB_RING; ++row) {
-                double factor = a[row][col] * reciprocal;
-                for (int m = col + 1; m < ACBB_RING; ++m) {
-                    a[row][m] -= factor * a[col][m];
-                }
-                a[row][col] = factor; /* L below the diagonal */
-            }
-        }
-        if (singular) {
+        if (factor_ring(a, order)) {
             memset(out, 0, sizeof(double) * ACBB_RING * ACBB_RING);
             continue;
         }
         for (int col = 0; col < ACBB_RING; ++col) {
-            double x[ACBB_RING];
-            for (int row = 0; row < ACBB_RING; ++row) { /* the permuted unit vector, L^-1 */
-                double value = order[row] == col ? 1.0 : 0.0;
-                for (int m = 0; m < row; ++m) {
-                    value -= a[row][m] * x[m];
-                }
-                x[row] = value;
-            }
-            for (int row = ACBB_RING - 1; row >= 0; --row) { /* U^-1 */
-                double value = x[row];
-                for (int m = row + 1; m < ACBB_RING; ++m) {
-                    value -= a[row][m] * x[m];
-                }
-                x[row] = value / a[row][row];
-            }
+            double unit[ACBB_RING] = {0}, x[ACBB_RING];
+            unit[col] = 1.0;
+            substitute_ring(a, order, unit, x);
             for (int row = 0; row < ACBB_RING; ++row) {
                 out[ACBB_RING * row + col] = x[row];
             }
