@@ -511,8 +511,14 @@ class _Run:
     codes: np.ndarray  #: each message's topic code
     datas: list
     sizes: np.ndarray  #: whole MCAP records [bytes]
+    ends: np.ndarray  #: cumulative sum of sizes: where each record ends in the run [bytes]
     log_times: np.ndarray  #: uint64 [ns]
     publish_times: Optional[np.ndarray]  #: uint64 [ns], None: the log times
+
+
+def _code_type(count):
+    """Return the smallest unsigned integer type that numbers ``count`` topics (numpy dtype)."""
+    return np.uint8 if count <= 1 << 8 else np.uint16 if count <= 1 << 16 else np.intp
 
 
 class BagRecorder:
@@ -923,11 +929,14 @@ class BagRecorder:
                 if topic not in self._specs:
                     raise RecordingError(f'topic {topic} is not recorded by this bag')
             code_of = {topic: k for k, topic in enumerate(names)}
+            sizes = np.fromiter(map(len, datas), np.int64, count) + MESSAGE_RECORD_OVERHEAD
             run = _Run(
                 names,
-                np.fromiter(map(code_of.__getitem__, topics), np.intp, count),
+                # Bytes where they can: a stable sort of bytes is a radix sort (channel_groups).
+                np.fromiter(map(code_of.__getitem__, topics), _code_type(len(names)), count),
                 list(datas),
-                np.fromiter(map(len, datas), np.int64, count) + MESSAGE_RECORD_OVERHEAD,
+                sizes,
+                np.cumsum(sizes),
                 np.array(log_times_ns, dtype=np.uint64),
                 None if publish_times_ns is None else np.array(publish_times_ns, np.uint64),
             )
@@ -976,16 +985,20 @@ class BagRecorder:
                         self._register(topic)
                     else:
                         end = min(end, first)
-        sizes = run.sizes[start:end]
-        total = np.cumsum(sizes)
+        # Where the records from start on end, counted from the run's start: the bytes from
+        # start on are ends - before (one cumulative sum a run, not one a chunk).
+        ends = run.ends[start:end]
+        before = int(run.ends[start - 1]) if start else 0
         # The writer closes its chunk once it holds more than chunk_size; the recorder
         # flushes once its pending bytes reach chunk_size: the first of the two ends the run.
         closes = min(
-            int(np.searchsorted(total, chunk_room(self._writer), side='right')),
-            int(np.searchsorted(total, self._chunk_size - self._pending_bytes, side='left')),
+            int(np.searchsorted(ends, before + chunk_room(self._writer), side='right')),
+            int(
+                np.searchsorted(ends, before + self._chunk_size - self._pending_bytes, side='left')
+            ),
         )
         end = min(end, start + closes + 1)
-        sizes, total = sizes[: end - start], total[: end - start]
+        sizes = run.sizes[start:end]
         codes = run.codes[start:end]
         log_times = run.log_times[start:end]
         publish = log_times if run.publish_times is None else run.publish_times[start:end]
@@ -1028,7 +1041,7 @@ class BagRecorder:
             waiting = self._uncommitted.setdefault(topic, [0, 0])
             waiting[0] += taken
             waiting[1] += int(nbytes[code])
-        self._pending_bytes += int(total[-1])
+        self._pending_bytes += int(run.ends[end - 1]) - before
         self._pending_count += end - start
         self._flush_if_due()
 
